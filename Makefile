@@ -36,9 +36,8 @@ smoke: install ## synth a tiny dataset, prepare it and score the oracle on it
 	$(CLI) data prepare data/synthetic-smoke --out data/synthetic-smoke-prepared
 	$(CLI) eval --method oracle --data data/synthetic-smoke-prepared --noise-px 1 --outliers 0.5
 
-data: install ## render the default synthetic 7-Scenes stand-in and prepare its pairs
-	$(CLI) data synth --out data/synthetic-7scenes --seed 0
-	$(CLI) data prepare data/synthetic-7scenes --out data/synthetic-7scenes-prepared
+data: install ## render and prepare the embedded synthetic defaults (7-Scenes stand-in and the others)
+	$(CLI) data default all
 
 bench: install ## speed/memory benchmarks -> results/bench/*.json and *.md
 	@for b in benchmarks/*.py; do echo "== $$b"; $(PY) $$b || exit 1; done

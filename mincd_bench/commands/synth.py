@@ -94,5 +94,20 @@ def synth(
         typer.echo(f"total {summary['wall_s']:.1f} s")
 
 
+def default(
+    name: str = typer.Argument("synthetic", help="synthetic (= synthetic-7scenes), a stand-in name, or all"),
+    quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
+) -> None:
+    """Render and prepare an embedded default dataset exactly as runs use it (what `--data synthetic` reads)."""
+    from mincd_bench.data.registry import ALIASES, SYNTHETIC, ensure_synthetic
+
+    names = list(SYNTHETIC) if name == "all" else [ALIASES.get(name, name)]
+    for n in names:
+        if n not in SYNTHETIC:
+            raise InputError(name, f"expected all, synthetic or one of: {', '.join(SYNTHETIC)}")
+        typer.echo(f"{n}: {ensure_synthetic(n, progress=not quiet)}")
+
+
 def register(app: typer.Typer, data_app: typer.Typer) -> None:
     data_app.command("synth")(synth)
+    data_app.command("default")(default)

@@ -17,10 +17,12 @@ from mincd_bench.data.prepared import is_prepared
 from mincd_bench.errors import InputError
 
 # How the embedded defaults are rendered and prepared (the same for every profile, so one render serves all).
-# 7-Scenes stand-in: 3 sequences of 50 frames per scene (2 train, 1 test); fragments of 25 frames
-# every 5 -> 6 per sequence; the last fragment of each train sequence is validation.
+# 7-Scenes stand-in: 5 sequences of 100 frames per scene (4 train, 1 test), each a stretch of its own
+# random loop through the room, so the test stretch sees what some train stretch saw (with the former
+# 3 x 50 frames, office's test cameras were 3.4-3.8 m from every train camera); fragments of 25 frames
+# every 5 -> 16 per sequence; every 6th fragment of a train sequence is validation.
 SYNTHETIC = {
-    "synthetic-7scenes": {"dataset": "7scenes", "frames": 150, "fragment_stride": 5, "val_every": 6},
+    "synthetic-7scenes": {"dataset": "7scenes", "frames": 500, "sequences": 5, "fragment_stride": 5, "val_every": 6},
     "synthetic-rgbdv2-like": {"dataset": "rgbdv2-like", "frames": 50, "fragment_stride": 5, "val_every": 0},
     "synthetic-scannet-like": {"dataset": "scannet-like", "frames": 50, "fragment_stride": 5, "val_every": 0},
     "synthetic-realsense-like": {"dataset": "realsense-like", "frames": 50, "fragment_stride": 5, "val_every": 0},
@@ -48,18 +50,48 @@ def _summary(root: Path) -> dict[str, Any]:
     return json.loads(path.read_text()) if path.is_file() else {}
 
 
+SPEC_FILE = "synthetic-spec.json"
+
+
+def _spec_record(spec: dict[str, Any]) -> dict[str, Any]:
+    from mincd_bench.data.synthetic import VERSION
+
+    return {**spec, "seed": SYNTH_SEED, "renderer_version": VERSION}
+
+
+def synthetic_spec(data: str) -> dict[str, Any] | None:
+    """The render + prepare spec behind an embedded dataset name (``synthetic``, a stand-in), else None."""
+    name = ALIASES.get(str(data), str(data))
+    return _spec_record(SYNTHETIC[name]) if name in SYNTHETIC else None
+
+
 def ensure_synthetic(name: str, progress: bool = True) -> Path:
-    """Renders and prepares a synthetic stand-in unless it is already there; returns the prepared root."""
+    """Renders and prepares a synthetic stand-in unless it is already there; returns the prepared root.
+
+    The prepared folder records the spec it was built from (``synthetic-spec.json``); when the spec
+    changes (a release that renders more frames, say), the render is extended (frames already on
+    disk are kept) and the pairs are prepared afresh; an interrupted render or prepare resumes.
+    """
+    import shutil
+
     from mincd_bench.data.prepare import PrepareOptions, prepare_dataset
     from mincd_bench.data.synthetic import synthesize
 
     spec = SYNTHETIC[name]
+    record = synthetic_spec(name)
     raw, prepared = data_home() / name, data_home() / f"{name}-prepared"
-    if not is_prepared(prepared) or not (prepared / "summary.json").is_file():
-        if not (raw / "dataset.json").is_file():
-            synthesize(raw, dataset=spec["dataset"], frames=spec["frames"], seed=SYNTH_SEED, progress=progress)
-        opts = PrepareOptions(fragment_stride=spec["fragment_stride"], val_every=spec["val_every"])
-        prepare_dataset(raw, prepared, opts, progress=progress)
+    spec_path = prepared / SPEC_FILE
+    current = json.loads(spec_path.read_text()) if spec_path.is_file() else None
+    if current == record and is_prepared(prepared) and _summary(prepared).get("complete"):
+        return prepared
+    if prepared.exists() and current != record:
+        shutil.rmtree(prepared)  # pairs of another spec (or of a release before spec files)
+    synthesize(raw, dataset=spec["dataset"], frames=spec["frames"], sequences=spec.get("sequences"),
+               seed=SYNTH_SEED, progress=progress)  # resumable: frames already written are skipped
+    prepared.mkdir(parents=True, exist_ok=True)
+    spec_path.write_text(json.dumps(record, indent=2))  # before preparing: an interrupted prepare resumes
+    opts = PrepareOptions(fragment_stride=spec["fragment_stride"], val_every=spec["val_every"])
+    prepare_dataset(raw, prepared, opts, progress=progress)
     return prepared
 
 
