@@ -39,6 +39,20 @@ def patch_inlier_ratio(out: MatrOutput) -> float:
     return float(torch.isin(keys, gt_keys).float().mean())
 
 
+def selection_score(mean: dict[str, float], rr_key: str) -> float:
+    """The best-checkpoint criterion: validation RR, ties broken by IR, then by PIR.
+
+    ``RR + 1e-3 IR + 1e-6 PIR`` (NaN counts 0): lexicographic while the validation split has fewer
+    than 1000 pairs (one pair more registered outweighs any IR). Without the tie-break, a run whose
+    RR stays 0 would keep its first epoch as "best" (ModelCheckpoint keeps only strict improvements).
+    """
+    def value(key: str) -> float:
+        v = float(mean.get(key, 0.0))
+        return v if v == v else 0.0
+
+    return value(rr_key) + 1e-3 * value("IR") + 1e-6 * value("PIR")
+
+
 class MatrMethod(L.LightningModule):
     """2D3D-MATR trained with its coarse + fine circle losses.
 
@@ -165,7 +179,8 @@ class MatrMethod(L.LightningModule):
     def on_validation_epoch_end(self) -> None:
         mean = self.val_metric.compute()[1] if self.val_metric is not None and self.val_metric.pairs() else {}
         rr = f"RR@{self.cfg.eval.rr_thresholds[0]:g}"
-        mean.setdefault(rr, 0.0)  # the checkpoint monitor must always exist
+        mean.setdefault(rr, 0.0)
+        mean["selection"] = selection_score(mean, rr)  # the checkpoint monitor must always exist
         if len(self.val_extra):
             mean.update(self.val_extra.compute()[1])
         self.log_dict({f"val/{k}": float(v) for k, v in mean.items() if k != "pairs" and v == v}, prog_bar=False)

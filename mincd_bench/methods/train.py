@@ -1,8 +1,8 @@
 """Training and testing one learned method through Lightning; builds its run record.
 
 A training lives in ``results/trainings/<train_id>`` (checkpoints ``last``/``best`` by validation
-RR, CSV logs, neighbour limits, ``trained.json`` once finished). Runs that differ only in their
-test sets share it: the model is trained once and tested on each set. wandb logs only when asked
+RR, ties broken by IR then PIR; CSV logs, neighbour limits, ``trained.json`` once finished). Runs
+that differ only in their test sets share it: the model is trained once and tested on each set. wandb logs only when asked
 (``use_wandb``), offline unless the user sets ``WANDB_MODE=online``.
 """
 
@@ -33,9 +33,8 @@ def build_trainer(cfg: Config, log_dir: Path, progress: bool = True, use_wandb: 
 
         os.environ.setdefault("WANDB_MODE", "offline")
         loggers.append(WandbLogger(project="mincd-bench", save_dir=str(log_dir), name=log_dir.name))
-    rr = f"val/RR@{cfg.eval.rr_thresholds[0]:g}"
-    callbacks = [ModelCheckpoint(dirpath=str(log_dir / "checkpoints"), filename="best", monitor=rr, mode="max",
-                                 save_last=True, save_top_k=1, auto_insert_metric_name=False)]
+    callbacks = [ModelCheckpoint(dirpath=str(log_dir / "checkpoints"), filename="best", monitor="val/selection",
+                                 mode="max", save_last=True, save_top_k=1, auto_insert_metric_name=False)]
     if progress:
         callbacks.append(RichProgressBar(leave=False))
     steps = cfg.train.get("max_steps_per_epoch")

@@ -82,3 +82,15 @@ def test_non_finite_loss_or_gradient_skips_the_step(tiny_prepared, results_dir):
         del methods.METHODS["poisoned"]
     assert all(torch.isfinite(p).all() for p in model.parameters())
     assert info["train_steps"] >= 3
+
+
+def test_selection_score_breaks_rr_ties_by_ir_then_pir():
+    from mincd_bench.methods.base import selection_score
+
+    rr = "RR@0.05"
+    none = {rr: 0.0, "IR": 0.0, "PIR": 0.0}
+    assert selection_score({rr: 0.0, "IR": 0.02, "PIR": 0.1}, rr) > selection_score(none, rr)
+    assert selection_score({rr: 0.0, "IR": 0.02, "PIR": 0.3}, rr) > selection_score({rr: 0.0, "IR": 0.02, "PIR": 0.1}, rr)
+    # one more registered pair of 999 outweighs any IR / PIR
+    assert selection_score({rr: 1 / 999, "IR": 0.0, "PIR": 0.0}, rr) > selection_score({rr: 0.0, "IR": 1.0, "PIR": 1.0}, rr)
+    assert selection_score({rr: 0.5, "IR": float("nan")}, rr) == 0.5
