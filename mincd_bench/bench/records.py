@@ -46,11 +46,29 @@ class RunSpec:
         object.__setattr__(self, "test", tuple(sorted(self.test)))
         object.__setattr__(self, "overrides", tuple(sorted(self.overrides)))
 
+    def _identity(self, drop: tuple[str, ...] = ()) -> dict[str, Any]:
+        """The fields that identify the run, plus a digest of the resolved config (profile files
+        and overrides) and the render spec of every embedded synthetic dataset it reads: an edited
+        profile or a new synthetic default is a new experiment, so old records are not reused."""
+        from mincd_bench.config import load_config
+        from mincd_bench.data.registry import synthetic_spec
+
+        body = {k: v for k, v in asdict(self).items() if k not in drop}
+        try:
+            resolved = json.dumps(load_config(self.profile, self.overrides), sort_keys=True, default=str)
+            body["config_digest"] = hashlib.sha256(resolved.encode()).hexdigest()[:16]
+        except InputError:  # an unknown profile or key: the run itself reports it when it starts
+            pass
+        specs = {name: spec for name in {body.get("data"), body.get("test_data")} if name
+                 and (spec := synthetic_spec(name)) is not None}
+        if specs:
+            body["synthetic_specs"] = dict(sorted(specs.items()))
+        return body
+
     @property
     def run_id(self) -> str:
-        body = asdict(self)
-        if not body["test_data"]:  # same-dataset runs keep the ids they had before test_data existed
-            del body["test_data"]
+        # same-dataset runs keep the ids they had before test_data existed
+        body = self._identity(drop=() if self.test_data else ("test_data",))
         text = json.dumps(body, sort_keys=True)
         digest = hashlib.sha256(text.encode()).hexdigest()[:12]
         train = "+".join(self.train) or "none"
@@ -61,7 +79,7 @@ class RunSpec:
     def train_id(self) -> str:
         """Identifies the training alone (no test sets): runs that differ only in what they test
         on share one trained model (``results/trainings/<train_id>``)."""
-        body = {k: v for k, v in asdict(self).items() if k not in ("test", "test_data")}
+        body = self._identity(drop=("test", "test_data"))
         digest = hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()[:12]
         return f"{self.method}-{'+'.join(self.train) or 'all'}-{self.profile}-s{self.seed}-{digest}"
 

@@ -22,6 +22,24 @@ def test_run_id_is_order_independent_and_sensitive():
     assert a.run_id.startswith("matr-chess+office-cpu-s1-")
 
 
+def test_ids_follow_the_profile_content_and_the_synthetic_spec(tmp_path, monkeypatch):
+    from mincd_bench.data import registry
+
+    profile = tmp_path / "mine.yaml"
+    profile.write_text("base: smoke\ntrain: {epochs: 1}\n")
+    spec = RunSpec("matr", ("chess",), ("fire",), profile=str(profile))
+    before = (spec.run_id, spec.train_id)
+    profile.write_text("base: smoke\ntrain: {epochs: 2}\n")  # an edited profile is another experiment
+    assert spec.run_id != before[0] and spec.train_id != before[1]
+
+    synth, real = RunSpec("matr", ("chess",), ()), RunSpec("matr", ("chess",), (), data=str(tmp_path))
+    ids = synth.run_id, synth.train_id, real.run_id
+    monkeypatch.setitem(registry.SYNTHETIC, "synthetic-7scenes",
+                        {**registry.SYNTHETIC["synthetic-7scenes"], "frames": 600})
+    assert synth.run_id != ids[0] and synth.train_id != ids[1]  # a new synthetic default is new data
+    assert real.run_id == ids[2]
+
+
 def test_record_round_trip_atomic(results_tmp):
     spec = RunSpec("oracle", (), ("chess",), overrides=("oracle.noise_px=1.0",))
     rec = RunRecord(spec=spec, metrics={"chess": {"IR": 0.5}}, mean={"IR": 0.5}, hardware={"cpu_count": 2})
