@@ -6,7 +6,7 @@ data:
   matching_radius_2d: 2.0       # paper 8 px at 640 wide
   num_workers: 1
 train:
-  epochs: 12                     # ~120 steps on a synthetic scene's 10 train pairs, ~75 s on 2 cores
+  epochs: 8                      # 400 steps on a synthetic scene's ~50 train pairs: <= 5 min on 2 cores
 eval:
   ransac_iterations: 5000
   ransac_reprojection_px: 2.0   # paper 8 px at 640 wide
