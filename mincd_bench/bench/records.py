@@ -67,8 +67,7 @@ class RunSpec:
 
     @property
     def run_id(self) -> str:
-        # same-dataset runs keep the ids they had before test_data existed
-        body = self._identity(drop=() if self.test_data else ("test_data",))
+        body = self._identity(drop=() if self.test_data else ("test_data",))  # "" = same dataset: left out
         text = json.dumps(body, sort_keys=True)
         digest = hashlib.sha256(text.encode()).hexdigest()[:12]
         train = "+".join(self.train) or "none"

@@ -46,6 +46,7 @@ def selection_score(mean: dict[str, float], rr_key: str) -> float:
     than 1000 pairs (one pair more registered outweighs any IR). Without the tie-break, a run whose
     RR stays 0 would keep its first epoch as "best" (ModelCheckpoint keeps only strict improvements).
     """
+
     def value(key: str) -> float:
         v = float(mean.get(key, 0.0))
         return v if v == v else 0.0

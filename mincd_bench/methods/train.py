@@ -2,8 +2,8 @@
 
 A training lives in ``results/trainings/<train_id>`` (checkpoints ``last``/``best`` by validation
 RR, ties broken by IR then PIR; CSV logs, neighbour limits, ``trained.json`` once finished). Runs
-that differ only in their test sets share it: the model is trained once and tested on each set. wandb logs only when asked
-(``use_wandb``), offline unless the user sets ``WANDB_MODE=online``.
+that differ only in their test sets share it: the model is trained once and tested on each set.
+wandb logs only when asked (``use_wandb``), offline unless the user sets ``WANDB_MODE=online``.
 """
 
 from __future__ import annotations
