@@ -13,6 +13,7 @@ import platform
 import subprocess
 from dataclasses import asdict, dataclass, field
 from datetime import datetime, timezone
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -46,19 +47,27 @@ class RunSpec:
         object.__setattr__(self, "test", tuple(sorted(self.test)))
         object.__setattr__(self, "overrides", tuple(sorted(self.overrides)))
 
-    def _identity(self, drop: tuple[str, ...] = ()) -> dict[str, Any]:
-        """The fields that identify the run, plus a digest of the resolved config (profile files
-        and overrides) and the render spec of every embedded synthetic dataset it reads: an edited
-        profile or a new synthetic default is a new experiment, so old records are not reused."""
+    @cached_property
+    def _config_digest(self) -> str | None:
+        """Digest of the resolved config (profile files + overrides), read once per spec; None for an
+        unknown profile or key (the run itself reports that when it starts)."""
         from mincd_bench.config import load_config
+
+        try:
+            resolved = json.dumps(load_config(self.profile, self.overrides), sort_keys=True, default=str)
+        except InputError:
+            return None
+        return hashlib.sha256(resolved.encode()).hexdigest()[:16]
+
+    def _identity(self, drop: tuple[str, ...] = ()) -> dict[str, Any]:
+        """The fields that identify the run, plus the config digest and the render spec of every
+        embedded synthetic dataset it reads: an edited profile or a new synthetic default is a new
+        experiment, so old records are not reused."""
         from mincd_bench.data.registry import synthetic_spec
 
         body = {k: v for k, v in asdict(self).items() if k not in drop}
-        try:
-            resolved = json.dumps(load_config(self.profile, self.overrides), sort_keys=True, default=str)
-            body["config_digest"] = hashlib.sha256(resolved.encode()).hexdigest()[:16]
-        except InputError:  # an unknown profile or key: the run itself reports it when it starts
-            pass
+        if self._config_digest is not None:
+            body["config_digest"] = self._config_digest
         specs = {name: spec for name in {body.get("data"), body.get("test_data")} if name
                  and (spec := synthetic_spec(name)) is not None}
         if specs:

@@ -53,16 +53,12 @@ def _summary(root: Path) -> dict[str, Any]:
 SPEC_FILE = "synthetic-spec.json"
 
 
-def _spec_record(spec: dict[str, Any]) -> dict[str, Any]:
-    from mincd_bench.data.synthetic import VERSION
-
-    return {**spec, "seed": SYNTH_SEED, "renderer_version": VERSION}
-
-
 def synthetic_spec(data: str) -> dict[str, Any] | None:
     """The render + prepare spec behind an embedded dataset name (``synthetic``, a stand-in), else None."""
+    from mincd_bench.data.synthetic import VERSION
+
     name = ALIASES.get(str(data), str(data))
-    return _spec_record(SYNTHETIC[name]) if name in SYNTHETIC else None
+    return {**SYNTHETIC[name], "seed": SYNTH_SEED, "renderer_version": VERSION} if name in SYNTHETIC else None
 
 
 def ensure_synthetic(name: str, progress: bool = True) -> Path:

@@ -30,7 +30,8 @@ def test_ids_follow_the_profile_content_and_the_synthetic_spec(tmp_path, monkeyp
     spec = RunSpec("matr", ("chess",), ("fire",), profile=str(profile))
     before = (spec.run_id, spec.train_id)
     profile.write_text("base: smoke\ntrain: {epochs: 2}\n")  # an edited profile is another experiment
-    assert spec.run_id != before[0] and spec.train_id != before[1]
+    edited = RunSpec("matr", ("chess",), ("fire",), profile=str(profile))  # a spec reads its profile once
+    assert edited.run_id != before[0] and edited.train_id != before[1]
 
     synth, real = RunSpec("matr", ("chess",), ()), RunSpec("matr", ("chess",), (), data=str(tmp_path))
     ids = synth.run_id, synth.train_id, real.run_id

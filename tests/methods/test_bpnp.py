@@ -17,6 +17,7 @@ from mincd_bench.methods.bpnp import (BPnPMethod, ContextNormNet, feature_distan
                                       select_keypoints)
 from mincd_bench.methods.train import train_and_test
 from mincd_bench.models.matr import MatrOutput
+from tests.methods.logs import logged_values
 from tests.models.test_matr import _batch as _model_batch
 from tests.models.test_matr import synthetic_pair
 
@@ -265,10 +266,8 @@ def test_bpnp_smoke_train_and_test(tiny_prepared, results_dir):
     assert rec.spec.method == "bpnp" and rec.timings["train_steps"] == 2
     for scene in rec.metrics.values():
         assert scene["pairs"] == 2 and 0.0 <= scene["IR"] <= 1.0
-    logged = (training_dir(spec) / "logs" / "version_0" / "metrics.csv").read_text()
-    header, *rows = [line.split(",") for line in logged.strip().splitlines()]
     for key in ("train/bpnp_corr_loss_step", "train/bpnp_pose_loss_step"):  # smoke: 1 epoch, pose terms from epoch 0
-        values = [float(r[header.index(key)]) for r in rows if r[header.index(key)]]
+        values = logged_values(training_dir(spec), key)
         assert values and all(math.isfinite(v) for v in values)
-    kp = [float(r[header.index("train/bpnp_keypoints_step")]) for r in rows if r[header.index("train/bpnp_keypoints_step")]]
+    kp = logged_values(training_dir(spec), "train/bpnp_keypoints_step")
     assert max(kp) >= 4

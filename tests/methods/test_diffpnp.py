@@ -15,6 +15,7 @@ from mincd_bench.methods import method_class
 from mincd_bench.methods.diffpnp import DiffPnPMethod
 from mincd_bench.methods.train import train_and_test
 from mincd_bench.models.matr import MatrOutput
+from tests.methods.logs import logged_values
 from tests.models.test_matr import synthetic_pair
 
 
@@ -131,10 +132,7 @@ def test_diffpnp_smoke_train_and_test(tiny_prepared, results_dir):
     assert rec.spec.method == "diffpnp" and rec.timings["train_steps"] == 2
     for scene in rec.metrics.values():
         assert scene["pairs"] == 2 and 0.0 <= scene["IR"] <= 1.0
-    logged = (training_dir(spec) / "logs" / "version_0" / "metrics.csv").read_text()
-    header, *rows = [line.split(",") for line in logged.strip().splitlines()]
-    col = header.index("train/pnp_valid_step")
-    valid = [float(r[col]) for r in rows if r[col]]
+    valid = logged_values(training_dir(spec), "train/pnp_valid_step")
     assert valid and max(valid) > 0  # the pose loss was computed in training
-    pose = [float(r[header.index("train/pose_loss_step")]) for r in rows if r[header.index("train/pose_loss_step")]]
+    pose = logged_values(training_dir(spec), "train/pose_loss_step")
     assert all(torch.isfinite(torch.tensor(pose)))
