@@ -276,9 +276,13 @@ def _mark_best(rt: RenderedTable) -> None:
             direction = higher_is_better(group[0].cell.metric or "")
             if direction is None or any(higher_is_better(c.cell.metric or "") != direction for c in group):
                 continue
-            best = max(c.ours for c in group) if direction else min(c.ours for c in group)
+            values = [c.ours for c in group]
+            best = max(values) if direction else min(values)
+            tol = 1e-12 * max(1.0, abs(best))
+            if all(abs(v - best) <= tol for v in values):
+                continue  # every method of ours ties (e.g. all RR 0): no best to show
             for c in group:
-                c.best = abs(c.ours - best) <= 1e-12 * max(1.0, abs(best))
+                c.best = abs(c.ours - best) <= tol
 
 
 def _hardware(h: dict) -> str:
@@ -300,8 +304,8 @@ def caption(plan: TablePlan, env: Environment, used: list[RunRecord], measuremen
              + (f" · benchmarks: {'; '.join(bench)}" if bench else "") + ".",
              f"**Paper** — the seed's Table {t.number} ({t.label}), transcribed in `baselines/table{t.number}.csv`.",
              "Each paper line is followed by ours: value (Δ = ours − paper, same unit); **bold** = best of ours per "
-             "column (per row where the methods are the columns), and the paper's own bold on its lines. "
-             "Values in the paper's units (IR, RR as fractions unless the paper prints %)."]
+             "column (per row where the methods are the columns; none where all of ours tie), and the paper's own "
+             "bold on its lines. Values in the paper's units (IR, RR as fractions unless the paper prints %)."]
     return lines
 
 

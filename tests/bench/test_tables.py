@@ -144,6 +144,18 @@ def test_best_is_marked_along_the_method_axis():
     assert rr == []  # one method of ours only (the oracle is a reference): nothing to compare
 
 
+def test_no_best_when_every_method_ties():
+    plan, env = setup_table(1, {"matr", "mincd"}, (0,))
+    records = dict([rec(plan, "matr", "chess", "", 0, metrics(SEVEN, 0.40, 0.0, step=0.0)),
+                    rec(plan, "mincd", "chess", "", 0, metrics(SEVEN, 0.50, 0.0, step=0.0))])
+    rt = render_table(plan, records, {}, env, measurements={})
+    rr = [c for c in rt.cells if c.block.id == "chess-RR" and c.status == "ok"]
+    assert len(rr) == 16 and not any(c.best for c in rr)  # RR 0 for both methods: no bold anywhere
+    ir = [c for c in rt.cells if c.block.id == "chess-IR" and c.best]
+    assert len(ir) == 8 and {c.row.label for c in ir} == {"+MinCD-Net"}
+    assert "**0.000**" not in rt.to_markdown()
+
+
 def test_table8_units_and_bench():
     rt = table8()
     assert cell(rt, "efficiency", "Baseline", "Param/M").ours == pytest.approx(1.234567)
