@@ -74,7 +74,6 @@ class Batch:
         return len(self.points)
 
 
-
 def collate(samples: list[PairSample]) -> Batch:
     """Stacks images, keeps clouds as lists; extras become per-key lists."""
     keys = samples[0].extras.keys()
