@@ -17,3 +17,6 @@ class InputError(Exception):
         self.where = str(where)
         self.expected = expected
         super().__init__(f"{self.where}: {expected}")
+
+    def __reduce__(self):  # picklable with both arguments: raised in a worker process, shown by the parent
+        return (type(self), (self.where, self.expected))

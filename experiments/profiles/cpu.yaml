@@ -4,9 +4,10 @@ data:
   image_size: [120, 160]        # 1/4 of the paper's 480x640: every pixel radius below is scaled by 1/4
   max_points: 4096
   matching_radius_2d: 2.0       # paper 8 px at 640 wide
-  num_workers: 1
+  num_workers: 0                # in-process loading: on 2 cores a loader process steals from the step (0.74 vs 0.61 s per step measured)
 train:
   epochs: 8                      # 400 steps on a synthetic scene's ~50 train pairs: <= 5 min on 2 cores
+  init: results/trunk/matr-cpu.pt  # the MATR trunk `mincd-bench pretrain` trained (train.init=scratch: from scratch)
 eval:
   ransac_iterations: 5000
   ransac_reprojection_px: 2.0   # paper 8 px at 640 wide

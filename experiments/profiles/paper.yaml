@@ -18,8 +18,15 @@ train:
   max_steps_per_epoch: null     # null = the whole train split
   val_max_pairs: null
   grad_clip: null
+  init: scratch                 # scratch | a trunk file (results/trunk/matr-<profile>.pt) the MATR weights start from
+pretrain:                       # `mincd-bench pretrain` (bench/pretrain.py): the MATR trunk on rooms no evaluation set has
+  data: synthetic-pretrain      # or a prepared folder (its train split trains, its test split validates)
+  epoch_steps: 400              # a pretraining epoch: validation, checkpoint and one lr step at its end
+  lr_gamma: 0.98                # StepLR per pretraining epoch
+  val_pairs_per_room: 3         # validation pairs per held-out room, evenly spread over its fragments
 eval:
-  ir_threshold: 0.05            # m
+  ir_threshold: 0.05            # m; IR counts only matches whose pixel has depth (official)
+  pir_acceptance_overlap: 0.3   # PIR: a GT patch pair has min overlap > this (official acceptance_overlap)
   fmr_threshold: 0.1
   rr_thresholds: [0.05, 0.1]    # RMSE thresholds (m)
   ransac_iterations: 50000

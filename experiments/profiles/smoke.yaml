@@ -8,6 +8,10 @@ train:
   epochs: 1
   max_steps_per_epoch: 2
   val_max_pairs: 2
+  init: scratch                 # the cpu trunk has the cpu widths
+pretrain:
+  epoch_steps: 2
+  val_pairs_per_room: 1
 eval:
   ransac_iterations: 500
   test_max_pairs: 2

@@ -59,6 +59,20 @@ class RunSpec:
             return None
         return hashlib.sha256(resolved.encode()).hexdigest()[:16]
 
+    @cached_property
+    def _init_digest(self) -> str | None:
+        """sha256 of the trunk a learned method starts from (``train.init``); None for scratch, the
+        oracle, or an unknown profile / missing trunk (the run reports those when it starts)."""
+        from mincd_bench.config import load_config
+        from mincd_bench.models.trunk import init_digest
+
+        if self.method == "oracle":
+            return None
+        try:
+            return init_digest(load_config(self.profile, self.overrides))
+        except InputError:
+            return None
+
     def _identity(self, drop: tuple[str, ...] = ()) -> dict[str, Any]:
         """The fields that identify the run, plus the config digest and the render spec of every
         embedded synthetic dataset it reads: an edited profile or a new synthetic default is a new
@@ -68,6 +82,8 @@ class RunSpec:
         body = {k: v for k, v in asdict(self).items() if k not in drop}
         if self._config_digest is not None:
             body["config_digest"] = self._config_digest
+        if self._init_digest is not None:
+            body["init_sha256"] = self._init_digest
         specs = {name: spec for name in {body.get("data"), body.get("test_data")} if name
                  and (spec := synthetic_spec(name)) is not None}
         if specs:

@@ -59,7 +59,8 @@ def synth(
     out: Optional[Path] = typer.Option(None, "--out", help="dataset root (default data/synthetic-<dataset>; "
                                        "for --dataset all: the parent folder, default data/)"),
     dataset: str = typer.Option("7scenes", "--dataset",
-                                help="7scenes | rgbdv2-like | scannet-like | realsense-like | all"),
+                                help="7scenes | rgbdv2-like | scannet-like | realsense-like | all | "
+                                     "pretrain (the trunk's rooms, disjoint from all the others)"),
     scenes: Optional[str] = typer.Option(None, "--scenes",
                                          help="comma-separated subset, e.g. chess,office (stand-ins: S1..S7)"),
     frames: int = typer.Option(100, "--frames", help="frames per scene, split over its sequences"),
@@ -72,14 +73,14 @@ def synth(
                                                "frame per style to this PNG (e.g. docs/synthetic-montage.png)"),
 ) -> None:
     """Render synthetic RGB-D sequences offline (resumable; frames already written are kept)."""
-    from mincd_bench.data.synthetic import DATASETS, dataset_name, synthesize
+    from mincd_bench.data.synthetic import SYNTH_DATASETS, dataset_name, synthesize
 
     if montage_png is not None:
         typer.echo(f"montage -> {montage(montage_png, seed)}")
         return
 
-    if dataset not in DATASETS + ("all",):
-        raise InputError("--dataset", f"expected one of {', '.join(DATASETS + ('all',))}, found {dataset!r}")
+    if dataset not in SYNTH_DATASETS + ("all",):
+        raise InputError("--dataset", f"expected one of {', '.join(SYNTH_DATASETS + ('all',))}, found {dataset!r}")
     if workers < 1:
         raise InputError("--workers", f"expected at least 1, found {workers}")
     if out is None:

@@ -71,6 +71,24 @@ def _resize(image: np.ndarray, size: tuple[int, int] | None) -> np.ndarray:
     return cv2.resize(image, (int(w), int(h)), interpolation=interp)
 
 
+def resize_depth(depth: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Depth ``(H0, W0)`` -> ``(H, W)`` by the source pixel nearest each target pixel's centre.
+
+    Consistent with :func:`~mincd_bench.geometry.camera.scale_intrinsics` (pixel centres): target
+    pixel ``i`` covers source ``[i s, (i + 1) s)``, ``s = H0 / H``, and reads source pixel
+    ``floor((i + 0.5) s)`` (for s = 4: pixel 4i + 2, 0.5 source px from the exact centre 4i + 1.5;
+    ``cv2.INTER_NEAREST`` reads 4i, 1.5 source px = 0.375 target px off). Depth is never blended
+    (averaging across a depth edge would invent points between the surfaces).
+    """
+    h, w = int(size[0]), int(size[1])
+    h0, w0 = depth.shape[:2]
+    if (h0, w0) == (h, w):
+        return depth
+    rows = np.minimum(np.floor((np.arange(h) + 0.5) * (h0 / h)).astype(np.int64), h0 - 1)
+    cols = np.minimum(np.floor((np.arange(w) + 0.5) * (w0 / w)).astype(np.int64), w0 - 1)
+    return np.ascontiguousarray(depth[rows[:, None], cols[None, :]])
+
+
 def read_gray(path: str | Path, size: tuple[int, int] | None = None) -> np.ndarray:
     """Any image -> ``(H, W)`` uint8 grayscale; ``size = (H, W)`` resizes to that."""
     image = _imread(path, cv2.IMREAD_GRAYSCALE, "an image (PNG/JPEG)")

@@ -17,7 +17,7 @@ from scipy.spatial import cKDTree
 from torch.utils.data import Dataset
 
 from mincd_bench.data.batch import Batch, PairSample, collate
-from mincd_bench.data.io import read_depth, read_gray
+from mincd_bench.data.io import read_depth, read_gray, resize_depth
 from mincd_bench.errors import InputError
 from mincd_bench.geometry.camera import apply_transform, depth_to_points, make_transform, project, scale_intrinsics
 
@@ -111,8 +111,11 @@ class PairDataset(Dataset):
         return points.astype(np.float32)
 
     def __getitem__(self, index: int) -> PairSample:
+        return self.sample(index, self._rng(index))
+
+    def sample(self, index: int, rng: np.random.Generator) -> PairSample:
+        """Pair ``index`` with its random point subset (and, for train, augmentation) drawn from ``rng``."""
         meta = self.pairs[index]
-        rng = self._rng(index)
         height, width = self.cfg.image_size
         gray = read_gray(meta.image_file)
         depth = read_depth(meta.depth_file, max_depth=float(self.cfg.get("max_depth", 6.0)))
@@ -123,7 +126,7 @@ class PairDataset(Dataset):
         intrinsics = scale_intrinsics(np.asarray(meta.intrinsics, np.float64), width / w0, height / h0)
         if (h0, w0) != (height, width):
             gray = cv2.resize(gray, (width, height), interpolation=cv2.INTER_AREA)
-            depth = cv2.resize(depth, (width, height), interpolation=cv2.INTER_NEAREST)
+            depth = resize_depth(depth, (height, width))
 
         points = self.load_cloud(index)
         if self.cfg.max_points and len(points) > self.cfg.max_points:

@@ -517,20 +517,66 @@ def prepare_dataset(src: str | Path, dst: str | Path, opts: PrepareOptions = Pre
     return summary
 
 
-def _run_jobs(dst: Path, jobs: list, opts: PrepareOptions, threshold: float, progress: bool) -> None:
+def _prepare_sequence(dst: Path, jobs: list, opts: PrepareOptions, threshold: float) -> int:
+    """Prepares the fragments ``jobs`` of one sequence (in order, sharing its depth maps); returns their count."""
+    depths = _DepthCache()
+    for seq, start, size, img_idx, split in jobs:
+        frames = seq.frames[start:start + size]
+        path = _record_path(dst, seq, frames[0])
+        if not _done(dst, path):
+            depths.keep(frames)
+            record = _prepare_fragment(dst, seq, frames, img_idx, split, start, opts, threshold, depths)
+            atomic_write_bytes(path, json.dumps(record, sort_keys=True).encode())
+    return len(jobs)
+
+
+def _worker_init() -> None:
+    import cv2
+
+    cv2.setNumThreads(1)
+
+
+def _run_jobs(dst: Path, jobs: list, opts: PrepareOptions, threshold: float, progress: bool,
+              workers: int | None = None) -> None:
+    """Runs the fragment jobs, one sequence per task, in ``workers`` processes (default: every core,
+    at most one per sequence); 1 runs them in this process. Each fragment's record is written when
+    it is done, so an interrupted prepare resumes."""
+    import os
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from multiprocessing import get_context
+
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-    depths = _DepthCache()
+    by_seq: dict[tuple[str, str], list] = {}
+    for job in jobs:
+        by_seq.setdefault((job[0].scene, job[0].name), []).append(job)
+    groups = list(by_seq.values())
+    workers = max(1, min(workers or os.cpu_count() or 1, len(groups)))
     columns = (TextColumn("[bold]prepare[/] {task.description}"), BarColumn(), MofNCompleteColumn(),
                TimeRemainingColumn())
     with Progress(*columns, disable=not progress, transient=False) as bar:
         task = bar.add_task("fragments", total=len(jobs))
-        for seq, start, size, img_idx, split in jobs:
-            frames = seq.frames[start:start + size]
-            path = _record_path(dst, seq, frames[0])
-            bar.update(task, description=f"{seq.scene}/{seq.name}")
-            if not _done(dst, path):
-                depths.keep(frames)
-                record = _prepare_fragment(dst, seq, frames, img_idx, split, start, opts, threshold, depths)
-                atomic_write_bytes(path, json.dumps(record, sort_keys=True).encode())
-            bar.advance(task)
+        if workers == 1:
+            for group in groups:
+                bar.update(task, description=f"{group[0][0].scene}/{group[0][0].name}")
+                bar.advance(task, _prepare_sequence(dst, group, opts, threshold))
+            return
+        bar.update(task, description=f"{len(groups)} sequences, {workers} processes")
+        saved = {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
+        os.environ.update({k: "1" for k in saved})  # the processes are the parallelism
+        try:
+            with ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_worker_init) as pool:
+                futures = [pool.submit(_prepare_sequence, dst, group, opts, threshold) for group in groups]
+                try:
+                    for future in as_completed(futures):
+                        bar.advance(task, future.result())
+                except BaseException:
+                    for future in futures:
+                        future.cancel()
+                    raise
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v

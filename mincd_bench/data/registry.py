@@ -20,12 +20,20 @@ from mincd_bench.errors import InputError
 # 7-Scenes stand-in: 5 sequences of 100 frames per scene (4 train, 1 test), each a stretch of its own
 # random loop through the room, so the test stretch sees what some train stretch saw (with the former
 # 3 x 50 frames, office's test cameras were 3.4-3.8 m from every train camera); fragments of 25 frames
-# every 5 -> 16 per sequence; every 6th fragment of a train sequence is validation.
+# every 5 -> 16 per sequence; every 6th fragment of a train sequence is validation. Every default is
+# prepared at 2 cm voxels: `data prepare`'s 1 cm default wrote 3.2 GB and took ~30 min here for clouds
+# that the cpu profile cuts to 4096 points (the paper profile: 30 000 of the ~190k left at 2 cm).
 SYNTHETIC = {
-    "synthetic-7scenes": {"dataset": "7scenes", "frames": 500, "sequences": 5, "fragment_stride": 5, "val_every": 6},
-    "synthetic-rgbdv2-like": {"dataset": "rgbdv2-like", "frames": 50, "fragment_stride": 5, "val_every": 0},
-    "synthetic-scannet-like": {"dataset": "scannet-like", "frames": 50, "fragment_stride": 5, "val_every": 0},
-    "synthetic-realsense-like": {"dataset": "realsense-like", "frames": 50, "fragment_stride": 5, "val_every": 0},
+    "synthetic-7scenes": {"dataset": "7scenes", "frames": 500, "sequences": 5, "fragment_stride": 5, "val_every": 6, "voxel": 0.02},
+    "synthetic-rgbdv2-like": {"dataset": "rgbdv2-like", "frames": 50, "fragment_stride": 5, "val_every": 0, "voxel": 0.02},
+    "synthetic-scannet-like": {"dataset": "scannet-like", "frames": 50, "fragment_stride": 5, "val_every": 0, "voxel": 0.02},
+    "synthetic-realsense-like": {"dataset": "realsense-like", "frames": 50, "fragment_stride": 5, "val_every": 0, "voxel": 0.02},
+    # The MATR trunk's pretraining set: 5 rooms of each of the 10 styles from another seed and scene
+    # indices (data/synthetic.py), 2 sequences of 60 frames per room; the last room of each style is
+    # validation (its test split). Prepared at 2 cm voxels (the cpu profile keeps 4096 points of a
+    # fragment) and pairs kept from overlap 0.4 (7-Scenes: 0.5; at 0.5 only ~45 % of these fragments are kept).
+    "synthetic-pretrain": {"dataset": "pretrain", "frames": 120, "sequences": 2, "fragment_stride": 5,
+                           "val_every": 0, "seed": 1, "voxel": 0.02, "overlap_threshold": 0.4},
 }
 ALIASES = {"synthetic": "synthetic-7scenes"}
 SYNTH_SEED = 0
@@ -58,7 +66,9 @@ def synthetic_spec(data: str) -> dict[str, Any] | None:
     from mincd_bench.data.synthetic import VERSION
 
     name = ALIASES.get(str(data), str(data))
-    return {**SYNTHETIC[name], "seed": SYNTH_SEED, "renderer_version": VERSION} if name in SYNTHETIC else None
+    if name not in SYNTHETIC:
+        return None
+    return {**SYNTHETIC[name], "seed": SYNTHETIC[name].get("seed", SYNTH_SEED), "renderer_version": VERSION}
 
 
 def ensure_synthetic(name: str, progress: bool = True) -> Path:
@@ -83,10 +93,11 @@ def ensure_synthetic(name: str, progress: bool = True) -> Path:
     if prepared.exists() and current != record:
         shutil.rmtree(prepared)  # pairs of another spec (or of a release before spec files)
     synthesize(raw, dataset=spec["dataset"], frames=spec["frames"], sequences=spec.get("sequences"),
-               seed=SYNTH_SEED, progress=progress)  # resumable: frames already written are skipped
+               seed=record["seed"], progress=progress)  # resumable: frames already written are skipped
     prepared.mkdir(parents=True, exist_ok=True)
     spec_path.write_text(json.dumps(record, indent=2))  # before preparing: an interrupted prepare resumes
-    opts = PrepareOptions(fragment_stride=spec["fragment_stride"], val_every=spec["val_every"])
+    opts = PrepareOptions(fragment_stride=spec["fragment_stride"], val_every=spec["val_every"],
+                          voxel=spec.get("voxel", PrepareOptions.voxel), overlap_threshold=spec.get("overlap_threshold"))
     prepare_dataset(raw, prepared, opts, progress=progress)
     return prepared
 

@@ -48,6 +48,17 @@ VERSION = "1.0"  # bump whenever the same seed would render different pixels
 IMAGE_SIZE = (640, 480)  # (W, H) of the 7-Scenes release
 DATASETS = ("7scenes",) + STAND_INS
 STAND_IN_SCENES = tuple(f"S{k}" for k in range(1, 8))
+# The pretraining set (`--dataset pretrain`): PRETRAIN_ROOMS rooms of every style (the seven 7-Scenes
+# styles and the three stand-ins), scene "<style>-rK". Its rooms are built with scene indices from
+# PRETRAIN_INDEX_BASE on (evaluation rooms use 0, stand-ins 0..6) and, through the registry, another
+# seed, so no pretraining room is an evaluation room. The last room of each style is the validation
+# split (written as that room's test split): the trunk is validated on rooms it never saw.
+PRETRAIN = "pretrain"
+PRETRAIN_STYLES = SEVEN_SCENES + STAND_INS
+PRETRAIN_ROOMS = 5
+PRETRAIN_INDEX_BASE = 100
+PRETRAIN_SCENES = tuple(f"{style}-r{k}" for style in PRETRAIN_STYLES for k in range(PRETRAIN_ROOMS))
+SYNTH_DATASETS = DATASETS + (PRETRAIN,)  # what `data synth --dataset` accepts; `all` = DATASETS
 _MIP_LEVELS = 6
 _NOISE_MARGIN = 64
 _PNG = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE]  # fast, small
@@ -64,13 +75,18 @@ def scene_names(dataset: str) -> tuple[str, ...]:
         return SEVEN_SCENES
     if dataset in STAND_INS:
         return STAND_IN_SCENES
-    raise InputError("--dataset", f"expected one of {', '.join(DATASETS + ('all',))}, found {dataset!r}")
+    if dataset == PRETRAIN:
+        return PRETRAIN_SCENES
+    raise InputError("--dataset", f"expected one of {', '.join(SYNTH_DATASETS + ('all',))}, found {dataset!r}")
 
 
 def _scene_style(dataset: str, scene: str) -> tuple[str, int]:
     """``(style, scene_index)`` of a scene of a dataset."""
     if dataset == "7scenes":
         return scene, 0
+    if dataset == PRETRAIN:
+        style, room = scene.rsplit("-r", 1)
+        return style, PRETRAIN_INDEX_BASE + int(room)
     return dataset, STAND_IN_SCENES.index(scene)
 
 
@@ -90,8 +106,16 @@ def sequence_sizes(frames: int, sequences: int) -> list[int]:
     return [frames // sequences + (1 if k < frames % sequences else 0) for k in range(sequences)]
 
 
-def splits(dataset: str, sequences: int) -> tuple[list[int], list[int]]:
-    """``(train, test)`` 1-based sequence numbers."""
+def is_pretrain_validation(scene: str) -> bool:
+    """The pretraining set's held-out rooms: the last room of each style."""
+    return scene.endswith(f"-r{PRETRAIN_ROOMS - 1}")
+
+
+def splits(dataset: str, sequences: int, scene: str | None = None) -> tuple[list[int], list[int]]:
+    """``(train, test)`` 1-based sequence numbers (pretraining set: of ``scene``)."""
+    if dataset == PRETRAIN:
+        every = list(range(1, sequences + 1))
+        return ([], every) if is_pretrain_validation(scene or "") else (every, [])
     if dataset != "7scenes":
         return [], list(range(1, sequences + 1))
     n_test = max(1, sequences // 3)
@@ -772,8 +796,8 @@ def _run_parallel(jobs: list[_Job], workers: int, advance) -> int:
 
 
 def _check_args(dataset, scenes, frames, sequences):
-    if dataset not in DATASETS:
-        raise InputError("--dataset", f"expected one of {', '.join(DATASETS + ('all',))}, found {dataset!r}")
+    if dataset not in SYNTH_DATASETS:
+        raise InputError("--dataset", f"expected one of {', '.join(SYNTH_DATASETS + ('all',))}, found {dataset!r}")
     valid = scene_names(dataset)
     scenes = list(valid) if scenes is None else list(scenes)
     bad = [s for s in scenes if s not in valid]
@@ -833,10 +857,10 @@ def _synthesize_one(root: Path, dataset: str, scenes, frames, sequences, seed, p
     old = _read_manifest(root, seed, image_size, dataset)
     root.mkdir(parents=True, exist_ok=True)
     sizes = sequence_sizes(frames, n_seq)
-    train, test = splits(dataset, n_seq)
     scene_info = dict(old.get("scenes", {}))
     jobs, skipped = [], 0
     for scene in scenes:
+        train, test = splits(dataset, n_seq, scene)
         scene_dir = root / scene
         scene_dir.mkdir(exist_ok=True)
         k = intrinsics(dataset, scene, image_size)

@@ -28,13 +28,18 @@ from mincd_bench.models.matr import Matr, MatrOutput
 from mincd_bench.models.pyramid import PyramidTransform, calibrate_neighbor_limits, pyramid_params
 
 
-def patch_inlier_ratio(out: MatrOutput) -> float:
-    """Share of predicted patch pairs that are GT patch pairs (NaN without GT or predictions)."""
+def patch_inlier_ratio(out: MatrOutput, acceptance_overlap: float = 0.3) -> float:
+    """Share of predicted patch pairs that are GT patch pairs (NaN without GT or predictions).
+
+    A GT patch pair is one whose min(image overlap, point overlap) > ``acceptance_overlap``, as the
+    official ``evaluate_coarse_matching`` counts it (every pair with some overlap would inflate PIR).
+    """
     gt = out.gt_overlaps
     if gt is None or out.patch_corr_img.numel() == 0:
         return float("nan")
     n_pcd = out.pcd_feats_c.shape[0]
-    gt_keys = gt.img_indices * n_pcd + gt.pcd_indices
+    accepted = torch.minimum(gt.img_overlaps, gt.pcd_overlaps) > acceptance_overlap
+    gt_keys = gt.img_indices[accepted] * n_pcd + gt.pcd_indices[accepted]
     keys = out.patch_corr_img * n_pcd + out.patch_corr_pcd
     return float(torch.isin(keys, gt_keys).float().mean())
 
@@ -161,7 +166,8 @@ class MatrMethod(L.LightningModule):
                                batch.cloud_to_camera[i], scene=batch.scene[i], pair_id=batch.pair_id[i],
                                ir_threshold=ev.ir_threshold, ransac_iterations=ev.ransac_iterations,
                                ransac_reprojection_px=ev.ransac_reprojection_px, ransac_seed=ev.ransac_seed,
-                               pir=patch_inlier_ratio(out), estimate=self.estimate_pose(out, batch, i))
+                               pir=patch_inlier_ratio(out, ev.pir_acceptance_overlap),
+                               estimate=self.estimate_pose(out, batch, i))
             metric.update(pm)
             values = self.pair_metrics(out, batch, i)
             if values and extra is not None:

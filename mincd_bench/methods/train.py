@@ -23,6 +23,7 @@ from mincd_bench.bench.records import RunRecord, RunSpec, atomic_write_text
 from mincd_bench.config import Config, _wrap, apply_overrides, load_config
 from mincd_bench.data.datamodule import I2PDataModule
 from mincd_bench.methods import method_class
+from mincd_bench.models.trunk import init_digest, init_path, load_trunk_into
 
 
 def build_trainer(cfg: Config, log_dir: Path, progress: bool = True, use_wandb: bool = False,
@@ -63,6 +64,9 @@ def train(spec: RunSpec, train_dir: Path, progress: bool = True, resume: bool = 
     dm.setup("fit")
     start = time.perf_counter()
     model = cls(cfg)
+    trunk = init_path(cfg)
+    if trunk is not None:  # every method of a table starts from the same MATR weights
+        load_trunk_into(model, trunk)
     model.prepare(dm, cache_dir=train_dir)
     dm.set_sample_transform(model.sample_transform())
     prepare_s = time.perf_counter() - start
@@ -75,6 +79,7 @@ def train(spec: RunSpec, train_dir: Path, progress: bool = True, resume: bool = 
     from mincd_bench.bench.execute import data_provenance
 
     info = {"checkpoint": best, "train_s": time.perf_counter() - start, "prepare_s": prepare_s,
+            "init": str(cfg.train.init), "init_sha256": init_digest(cfg),
             "train_steps": trainer.global_step, "epochs": model.num_epochs(),
             "train_pairs": len(dm.datasets["train"]), "val_pairs": len(dm.datasets["val"]),
             "train_scenes": sorted({p.scene for p in dm.datasets["train"].pairs}),

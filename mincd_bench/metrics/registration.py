@@ -1,7 +1,8 @@
 """Per-pair registration metrics of the 2D3D-MATR protocol (DESIGN 7).
 
 IR: share of predicted correspondences whose GT-transformed point lies within ``ir_threshold`` (m)
-of its back-projected pixel. Pose: RANSAC-PnP on the correspondences; RMSE over the whole fragment
+of its back-projected pixel, over the correspondences whose pixel has valid depth (the official
+``evaluate_fine_matching`` drops the others; 0 when none has depth). Pose: RANSAC-PnP on the correspondences; RMSE over the whole fragment
 between the GT- and the estimate-transformed points; RRE (deg) / RTE (m) of the estimate.
 """
 
@@ -31,6 +32,21 @@ class PairMetrics:
     rte: float
 
 
+def pixel_depth(pixels: np.ndarray, depth: np.ndarray) -> np.ndarray:
+    """``(K,)`` depth (m) at the nearest pixel of each ``(u, v)``; 0 outside the image."""
+    h, w = depth.shape
+    uv = np.rint(pixels).astype(np.int64).reshape(-1, 2)
+    inside = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+    z = np.zeros(len(uv))
+    z[inside] = depth[uv[inside, 1], uv[inside, 0]]
+    return z
+
+
+def valid_depth_mask(pixels: np.ndarray, depth: np.ndarray) -> np.ndarray:
+    """``(K,)`` bool: the pixel lies in the image and has depth (the official IR keeps only these)."""
+    return pixel_depth(pixels, depth) > 0
+
+
 def inlier_mask(points: np.ndarray, pixels: np.ndarray, depth: np.ndarray, intrinsics: np.ndarray,
                 cloud_to_camera: np.ndarray, threshold: float) -> np.ndarray:
     """``(K,)`` bool: ``|| T_gt p - backproject(q, depth[q]) || < threshold`` (m).
@@ -38,12 +54,8 @@ def inlier_mask(points: np.ndarray, pixels: np.ndarray, depth: np.ndarray, intri
     points ``(K, 3)`` cloud frame; pixels ``(K, 2)`` (u, v), read at the nearest pixel of ``depth
     (H, W)`` metres; a pixel outside the image or without depth is an outlier.
     """
-    h, w = depth.shape
-    uv = np.rint(pixels).astype(np.int64)
-    inside = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
-    z = np.zeros(len(uv))
-    z[inside] = depth[uv[inside, 1], uv[inside, 0]]
-    valid = inside & (z > 0)
+    z = pixel_depth(pixels, depth)
+    valid = z > 0
     img_points = backproject(pixels.astype(np.float64), z, intrinsics.astype(np.float64))
     pcd_points = apply_transform(points.astype(np.float64), cloud_to_camera.astype(np.float64))
     dist = np.linalg.norm(img_points - pcd_points, axis=1)
@@ -91,7 +103,10 @@ def evaluate_pair(corr_points, corr_pixels, fragment, depth, intrinsics, cloud_t
     pts, pix, frag = _np(corr_points).reshape(-1, 3), _np(corr_pixels).reshape(-1, 2), _np(fragment)
     k, gt = _np(intrinsics), _np(cloud_to_camera)
     num = len(pts)
-    ir = float(inlier_mask(pts, pix, _np(depth), k, gt, ir_threshold).mean()) if num else 0.0
+    depth_np = _np(depth)
+    with_depth = valid_depth_mask(pix, depth_np)  # official: IR over the matches whose pixel has depth
+    ir = float(inlier_mask(pts[with_depth], pix[with_depth], depth_np, k, gt, ir_threshold).mean()) \
+        if with_depth.any() else 0.0
     if estimate is None:
         estimate = ransac_pnp(pts, pix, k, ransac_iterations, ransac_reprojection_px, ransac_seed).cloud_to_camera
     if estimate is None or not np.all(np.isfinite(_np(estimate))):

@@ -90,3 +90,19 @@ def test_require_helpers(tmp_path):
         io.require_dir(tmp_path / "f", "the dataset root")
     with pytest.raises(InputError, match="found a folder"):
         io.require_file(tmp_path, "a pose")
+
+
+def test_resize_depth_reads_the_pixel_nearest_each_block_centre():
+    import numpy as np
+
+    from mincd_bench.data.io import resize_depth
+
+    rows, cols = np.mgrid[0:480, 0:640]
+    depth = (rows * 1000 + cols).astype(np.float32)
+    small = resize_depth(depth, (120, 160))
+    i, j = np.mgrid[0:120, 0:160]
+    # pixel centre (j + 0.5) * 4 - 0.5 = 4j + 1.5 -> source pixel 4j + 2 (INTER_NEAREST read 4j)
+    assert np.array_equal(small, ((4 * i + 2) * 1000 + 4 * j + 2).astype(np.float32))
+    assert resize_depth(depth, (480, 640)) is depth
+    odd = resize_depth(depth[:9, :9], (3, 3))  # factor 3: the exact centre 3j + 1
+    assert odd.tolist() == [[1001.0 + 3 * a + 3000 * b for a in range(3)] for b in range(3)]

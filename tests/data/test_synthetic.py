@@ -217,3 +217,37 @@ def test_two_worker_processes_write_the_same_bytes(chess, tmp_path):
     summary = synth.synthesize(par, scenes=["chess"], frames=6, sequences=3, seed=3, progress=False,
                                _image_size=SIZE, _workers=2)
     assert summary["rendered"] == 6 and _files(par) == _files(root)
+
+
+def test_pretraining_rooms_are_no_evaluation_room():
+    """No pretraining room shares its build key (seed, style, scene index) with a room of an
+    evaluation dataset, and what they render differs."""
+    from mincd_bench.data.registry import SYNTHETIC, synthetic_spec
+
+    evaluation = set()
+    for name, spec in SYNTHETIC.items():
+        if spec["dataset"] == synth.PRETRAIN:
+            continue
+        for scene in synth.scene_names(spec["dataset"]):
+            evaluation.add((synthetic_spec(name)["seed"], *synth._scene_style(spec["dataset"], scene)))
+    seed = synthetic_spec("synthetic-pretrain")["seed"]
+    pretraining = {(seed, *synth._scene_style(synth.PRETRAIN, s)) for s in synth.PRETRAIN_SCENES}
+    assert len(pretraining) == len(synth.PRETRAIN_SCENES) == 50 and not pretraining & evaluation
+    assert {style for _, style, _ in pretraining} == {style for _, style, _ in evaluation}  # every style
+    # held-out rooms: the last of each style, all their sequences in the test split
+    assert [s for s in synth.PRETRAIN_SCENES if synth.is_pretrain_validation(s)] == \
+        [f"{style}-r4" for style in synth.PRETRAIN_STYLES]
+    assert synth.splits(synth.PRETRAIN, 2, "office-r4") == ([], [1, 2])
+    assert synth.splits(synth.PRETRAIN, 2, "office-r0") == ([1, 2], [])
+    # the rooms differ: sizes of the room box, and the first rendered frame
+    for style in ("office", "scannet-like"):
+        room = build_scene(style, 0, style, 0)  # office / S1 of the stand-in
+        others = [build_scene(style, seed, f"{style}-r{k}", synth.PRETRAIN_INDEX_BASE + k) for k in range(5)]
+        assert all(not np.allclose(o.room, room.room) for o in others)
+        size = (64, 48)
+        frames = []
+        for spec, s in [(room, 0), (others[0], seed)]:
+            rt = synth.SceneRuntime(spec, size, synth.intrinsics("7scenes", "office", size))
+            rgb, _ = synth.render(rt, synth.trajectory(spec, s, 1).pose(0), np.random.default_rng(0))
+            frames.append(rgb)
+        assert not np.array_equal(frames[0], frames[1])

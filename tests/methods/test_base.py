@@ -94,3 +94,20 @@ def test_selection_score_breaks_rr_ties_by_ir_then_pir():
     # one more registered pair of 999 outweighs any IR / PIR
     assert selection_score({rr: 1 / 999, "IR": 0.0, "PIR": 0.0}, rr) > selection_score({rr: 0.0, "IR": 1.0, "PIR": 1.0}, rr)
     assert selection_score({rr: 0.5, "IR": float("nan")}, rr) == 0.5
+
+
+def test_pir_counts_only_gt_patch_pairs_with_min_overlap_above_acceptance():
+    from types import SimpleNamespace
+
+    import torch
+
+    from mincd_bench.methods.base import patch_inlier_ratio
+    from mincd_bench.models.image_patches import PatchOverlaps
+
+    gt = PatchOverlaps(img_indices=torch.tensor([0, 1, 2]), pcd_indices=torch.tensor([0, 1, 2]),
+                       img_overlaps=torch.tensor([0.5, 0.2, 0.9]), pcd_overlaps=torch.tensor([0.6, 0.9, 0.31]))
+    out = SimpleNamespace(gt_overlaps=gt, pcd_feats_c=torch.zeros(3, 4),
+                          patch_corr_img=torch.tensor([0, 1, 2, 0]), patch_corr_pcd=torch.tensor([0, 1, 2, 2]))
+    # pairs 0 and 2 are accepted (min overlap 0.5, 0.31 > 0.3); pair 1 (min 0.2) is not; (0, 2) is no GT pair
+    assert patch_inlier_ratio(out, 0.3) == pytest.approx(0.5)
+    assert patch_inlier_ratio(out, 0.0) == pytest.approx(0.75)  # every pair with some overlap (the old rule)

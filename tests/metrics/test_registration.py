@@ -115,3 +115,18 @@ def test_rotation_error_robust_to_slightly_non_orthonormal_gt():
     gt = np.eye(3) * (1 - 3e-4)  # like a 7-Scenes pose: scale off by 3e-4, no rotation
     assert rotation_error_deg(np.eye(3), gt) < 1e-6
     assert rotation_error_deg(rot_z(1.0), np.eye(3)) == pytest.approx(1.0)
+
+
+def test_ir_counts_only_matches_whose_pixel_has_depth():
+    # official evaluate_fine_matching: matches on pixels without depth are dropped before the mean
+    depth = np.full((48, 64), 2.0)
+    depth[10, 5] = 0.0
+    points = np.array([[0.0, 0, 2.0], [0.0, 0, 2.0], [0.06, 0, 2.0]])
+    pixels = np.array([[32, 24], [5, 10], [32, 24]], dtype=float)  # inlier, no depth, outlier
+    m = evaluate_pair(points, pixels, points, depth, K, np.eye(4), scene="s", pair_id="p",
+                      ransac_iterations=10)
+    assert m.ir == pytest.approx(0.5)  # 1 inlier of the 2 with depth (the old rule: 1 of 3)
+    assert m.num_corr == 3
+    none = evaluate_pair(points[1:2], pixels[1:2], points, depth, K, np.eye(4), scene="s", pair_id="p",
+                         ransac_iterations=10)
+    assert none.ir == 0.0  # nothing with depth: 0, as the official nan_to_num

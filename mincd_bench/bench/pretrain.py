@@ -1,0 +1,358 @@
+"""`mincd-bench pretrain`: the MATR trunk that cpu-profile trainings start from (``train.init``).
+
+On 2 CPU cores a few hundred steps teach MATR its patch level but not its pixel-point level, so the
+project spends the compute once: MATR trains for hours on the pretraining rooms
+(``synthetic-pretrain``: rooms of every style from seeds no evaluation set uses; its held-out rooms
+validate) and the result is committed as ``results/trunk/matr-<profile>.pt`` (fp16 weights) beside
+``matr-<profile>.json`` (command, config digest, data spec, steps, wall time, hardware, commit,
+sha256, validation curve).
+
+Training runs in pretraining epochs of ``pretrain.epoch_steps`` steps. Sample ``g`` of the whole
+training (over every session) is pair ``perm_c[g mod N]`` of cycle ``c = g // N`` with its own
+random generator ``[seed, g]``, and the torch generator is reseeded per step, so what a step sees
+depends only on its position. At the end of each epoch: validation on the held-out rooms (IR, PIR,
+FMR, RR), a full checkpoint (``last.ckpt``, written atomically: a kill at any moment leaves the
+previous one), one lr step, and the trunk and its record are exported. A resumed training
+continues exactly from the last epoch boundary (``last.ckpt``); on a machine without it, it
+continues from the committed trunk (weights, epoch count and curve; the optimiser's moments start
+afresh, which the record notes).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shlex
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import numpy as np
+import torch
+from lightning.pytorch.callbacks import Callback, RichProgressBar
+from lightning.pytorch.loggers import CSVLogger
+from torch.utils.data import DataLoader, Dataset, Sampler
+
+from mincd_bench.atomic import atomic_path, atomic_write_text
+from mincd_bench.config import ROOT, Config, load_config
+from mincd_bench.data.datamodule import I2PDataModule
+from mincd_bench.data.pairs import Collate, PairDataset
+from mincd_bench.errors import InputError
+from mincd_bench.methods.base import MatrMethod
+from mincd_bench.models.trunk import (TRUNK_FORMAT, load_trunk_into, read_trunk, record_path_of, save_trunk,
+                                      trunk_path)
+
+CURVE_KEYS = ("IR", "PIR", "FMR", "RR@0.05", "RR@0.1", "loss", "coarse_loss", "fine_loss")
+
+
+def work_dir(profile: str) -> Path:
+    """Where a pretraining keeps its full checkpoint and logs (not committed)."""
+    from mincd_bench.bench.records import results_dir
+
+    return results_dir() / "pretrain" / profile
+
+
+
+# ----------------------------------------------------------------------------- data in step order
+
+
+class StepDataset(Dataset):
+    """Global sample ``g`` -> pair ``perm_c[g mod N]`` (``c = g // N``) drawn with ``rng [seed, g]``."""
+
+    def __init__(self, pairs: PairDataset, seed: int):
+        self.pairs = pairs
+        self.seed = int(seed)
+        self._perm: tuple[int, np.ndarray] | None = None
+
+    def __len__(self) -> int:
+        return len(self.pairs)
+
+    def pair_index(self, g: int) -> int:
+        cycle, k = divmod(int(g), len(self.pairs))
+        if self._perm is None or self._perm[0] != cycle:
+            self._perm = (cycle, np.random.default_rng([self.seed, cycle, 4099]).permutation(len(self.pairs)))
+        return int(self._perm[1][k])
+
+    def __getitem__(self, g: int):
+        return self.pairs.sample(self.pair_index(g), np.random.default_rng([self.seed, int(g), 17]))
+
+
+class EpochSampler(Sampler):
+    """Yields the global sample numbers of pretraining epoch ``offset + epoch`` (``set_epoch`` by Lightning)."""
+
+    def __init__(self, samples_per_epoch: int, offset_epochs: int = 0):
+        self.n = int(samples_per_epoch)
+        self.offset = int(offset_epochs)
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def __iter__(self):
+        start = (self.offset + self.epoch) * self.n
+        return iter(range(start, start + self.n))
+
+    def __len__(self) -> int:
+        return self.n
+
+
+def spread(pairs: list, k: int) -> list:
+    """``k`` pairs of each scene, evenly spaced over its fragments (all of them if it has fewer)."""
+    by_scene: dict[str, list] = {}
+    for p in pairs:
+        by_scene.setdefault(p.scene, []).append(p)
+    out = []
+    for scene in sorted(by_scene):
+        items = by_scene[scene]
+        idx = np.unique(np.linspace(0, len(items) - 1, min(k, len(items))).round().astype(int))
+        out += [items[i] for i in idx]
+    return out
+
+
+class PretrainDataModule(I2PDataModule):
+    """Train split in step order; validation = ``val_pairs_per_room`` pairs of each held-out room
+    (the dataset's test split)."""
+
+    def __init__(self, cfg, data, seed: int = 0, offset_epochs: int = 0):
+        super().__init__(cfg, data, seed=seed)
+        self.offset_epochs = int(offset_epochs)
+
+    def setup(self, stage: str | None = None) -> None:
+        train = self._pairs("train", None)
+        val = self._pairs("test", None, strict=False)
+        if not train:
+            raise InputError(self.data, "expected train pairs for pretraining, found none")
+        if not val:
+            raise InputError(self.data, "expected held-out rooms (a test split) to validate the trunk, found none")
+        self.datasets["train"] = PairDataset(train, self.cfg.data, True, self.seed)
+        self.datasets["val"] = PairDataset(spread(val, int(self.cfg.pretrain.val_pairs_per_room)), self.cfg.data,
+                                           False, self.seed)
+
+    def train_dataloader(self) -> DataLoader:
+        workers = int(self.cfg.data.num_workers)
+        batch = int(self.cfg.train.batch_size)
+        sampler = EpochSampler(int(self.cfg.pretrain.epoch_steps) * batch, self.offset_epochs)
+        return DataLoader(StepDataset(self.datasets["train"], self.seed), batch_size=batch, sampler=sampler,
+                          num_workers=workers, collate_fn=Collate(self.sample_transform),
+                          persistent_workers=workers > 0)
+
+
+# ----------------------------------------------------------------------------- the loop's callback
+
+
+@dataclass
+class PretrainPlan:
+    """What one `pretrain` call does: train up to ``target_epochs`` (over every session) or until
+    ``hours`` of this call are spent (at an epoch boundary), whichever comes first."""
+
+    profile: str
+    data: str
+    seed: int
+    target_epochs: int | None
+    hours: float | None
+    overrides: tuple[str, ...]
+    out: Path
+    command: str
+
+
+class PretrainCallback(Callback):
+    """Per-step seeding, the curve, the atomic epoch checkpoint and the trunk export."""
+
+    def __init__(self, plan: PretrainPlan, cfg: Config, dm: PretrainDataModule, state: dict[str, Any]):
+        self.plan, self.cfg, self.dm = plan, cfg, dm
+        self.state = state  # offset_epochs, wall_s, curve, resumed_from
+        self._sums: dict[str, float] = {}
+        self._count = 0
+        self._t_call = time.time()
+        self._t_epoch = time.time()
+        self._epoch_s: list[float] = []
+
+    # Lightning stores and restores this with the checkpoint
+    def state_dict(self) -> dict[str, Any]:
+        return json.loads(json.dumps(self.state))
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        sessions = self.state.get("sessions", [])  # this call's list already holds the saved ones + this one
+        self.state.update(state_dict)
+        self.state["sessions"] = sessions
+
+    def epochs_done(self, trainer) -> int:
+        return self.state["offset_epochs"] + trainer.current_epoch
+
+    def on_train_epoch_start(self, trainer, pl_module) -> None:
+        self._sums, self._count, self._t_epoch = {}, 0, time.time()
+
+    def on_train_batch_start(self, trainer, pl_module, batch, batch_idx: int) -> None:
+        step = self.epochs_done(trainer) * int(self.cfg.pretrain.epoch_steps) + batch_idx
+        torch.manual_seed(int(np.random.default_rng([self.plan.seed, step, 29]).integers(2**62)))
+
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx: int) -> None:
+        metrics = trainer.callback_metrics
+        for key in ("loss", "coarse_loss", "fine_loss"):
+            value = metrics.get(f"train/{key}_step", metrics.get(f"train/{key}"))
+            if value is not None:
+                self._sums[key] = self._sums.get(key, 0.0) + float(value)
+        self._count += 1
+
+    def on_train_epoch_end(self, trainer, pl_module) -> None:
+        epoch_s = time.time() - self._t_epoch
+        self._epoch_s.append(epoch_s)
+        self.state["wall_s"] = float(self.state.get("wall_s", 0.0)) + epoch_s
+        done = self.epochs_done(trainer) + 1
+        point: dict[str, Any] = {"epoch": done, "step": done * int(self.cfg.pretrain.epoch_steps),
+                                 "hours": round(self.state["wall_s"] / 3600, 4), "epoch_s": round(epoch_s, 1)}
+        point.update({f"train_{k}": round(v / max(1, self._count), 5) for k, v in self._sums.items()})
+        for key in ("IR", "PIR", "FMR", "RR@0.05", "RR@0.1"):
+            value = trainer.callback_metrics.get(f"val/{key}")
+            if value is not None:
+                point[f"val_{key}"] = round(float(value), 5)
+        self.state["curve"].append(point)
+        self.state["steps"] = point["step"]
+        self.state["epochs"] = done
+        # The checkpoint holds this epoch as finished (Lightning resumes at the next one) and this
+        # callback's state; written beside last.ckpt and renamed over it.
+        with atomic_path(self.plan.out / "last.ckpt") as tmp:
+            trainer.save_checkpoint(tmp)
+        export_trunk(self.plan, self.cfg, pl_module, self.state, self.dm)
+        print(f"[pretrain] epoch {done} step {point['step']} | " + " ".join(
+            f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in point.items()
+            if k not in ("epoch", "step")), flush=True)
+        if self.plan.hours is not None:
+            spent = time.time() - self._t_call
+            if spent + float(np.mean(self._epoch_s)) > self.plan.hours * 3600:
+                trainer.should_stop = True
+
+
+def export_trunk(plan: PretrainPlan, cfg: Config, model: MatrMethod, state: dict[str, Any],
+                 dm: PretrainDataModule) -> Path:
+    """Writes the trunk (fp16 weights) and its record beside it."""
+    from mincd_bench.bench.execute import data_provenance
+    from mincd_bench.bench.records import git_commit, hardware
+    from mincd_bench.data.registry import synthetic_spec
+
+    weights = trunk_path(plan.profile) if plan.out == work_dir(plan.profile) else plan.out / f"matr-{plan.profile}.pt"
+    meta = {"profile": plan.profile, "steps": state["steps"], "epochs": state["epochs"], "config_digest": cfg.digest()}
+    sha = save_trunk(weights, model, meta)
+    sessions = list(state.get("sessions", []))
+    record = {
+        "format": TRUNK_FORMAT, "weights": weights.name, "sha256": sha, "dtype": "float16",
+        "parameters": int(sum(p.numel() for p in model.model.parameters())),
+        "profile": plan.profile, "config_digest": cfg.digest(), "overrides": list(plan.overrides),
+        "seed": plan.seed, "data": {"name": plan.data, "spec": synthetic_spec(plan.data),
+                                    **data_provenance(dm.resolved)},
+        "train_pairs": len(dm.datasets["train"]), "val_pairs": len(dm.datasets["val"]),
+        "val_scenes": sorted({p.scene for p in dm.datasets["val"].pairs}),
+        "neighbor_limits": list(model.hparams.neighbor_limits or []),
+        "steps": state["steps"], "epochs": state["epochs"], "epoch_steps": int(cfg.pretrain.epoch_steps),
+        "wall_hours": round(float(state.get("wall_s", 0.0)) / 3600, 4),
+        "sessions": sessions, "git_commit": git_commit(), "hardware": hardware(),
+        "curve": state["curve"],
+    }
+    atomic_write_text(record_path_of(weights), json.dumps(record, indent=1))
+    return weights
+
+
+# ----------------------------------------------------------------------------- the command's work
+
+
+def _session(plan: PretrainPlan, resumed_from: str, start_epoch: int) -> dict[str, Any]:
+    from mincd_bench.bench.records import git_commit, hardware
+
+    hw = hardware()
+    return {"command": plan.command, "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "resumed_from": resumed_from, "start_epoch": start_epoch, "git_commit": git_commit(),
+            "where": hw.get("gpu") or f"cpu x{hw['cpu_count']}", "torch": hw["torch"]}
+
+
+def pretrain(profile: str = "cpu", data: str | None = None, steps: int | None = None, hours: float | None = None,
+             seed: int = 0, overrides: tuple[str, ...] = (), out: Path | None = None, progress: bool = True,
+             fresh: bool = False) -> dict[str, Any]:
+    """Trains (or continues) the MATR trunk of ``profile``; returns its record.
+
+    ``steps``: the total number of steps (over every session) to reach, rounded up to whole
+    pretraining epochs; ``hours``: this call's time budget (it stops at the last epoch boundary
+    that fits). ``out`` (default ``results/pretrain/<profile>``; the trunk is then exported to
+    ``results/trunk/``; elsewhere, into ``out``). ``fresh``: ignore any checkpoint and trunk.
+    """
+    if steps is None and hours is None:
+        raise InputError("pretrain", "expected --steps or --hours (how long to train)")
+    if steps is not None and steps < 1:
+        raise InputError("--steps", f"expected a positive number of steps, found {steps}")
+    if hours is not None and not hours > 0:
+        raise InputError("--hours", f"expected a positive number of hours, found {hours}")
+    cfg = load_config(profile, overrides)
+    cfg.train.init = "scratch"  # the trunk itself starts from nothing (or from itself, below)
+    cfg.train.lr_gamma = float(cfg.pretrain.lr_gamma)
+    data = data or str(cfg.pretrain.data)
+    epoch_steps = int(cfg.pretrain.epoch_steps)
+    out = Path(out) if out is not None else work_dir(profile)
+    out.mkdir(parents=True, exist_ok=True)
+    command = "mincd-bench " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:] else "pretrain()"
+    plan = PretrainPlan(profile, data, seed, math.ceil(steps / epoch_steps) if steps else None, hours,
+                        tuple(overrides), out, command)
+
+    last = out / "last.ckpt"
+    trunk_file = trunk_path(profile) if out == work_dir(profile) else out / f"matr-{profile}.pt"
+    state: dict[str, Any] = {"offset_epochs": 0, "wall_s": 0.0, "curve": [], "steps": 0, "epochs": 0, "sessions": []}
+    ckpt = None
+    trunk_blob = None
+    if fresh:
+        last.unlink(missing_ok=True)
+        resumed_from = "scratch"
+    elif last.is_file():
+        ckpt = last
+        saved = torch.load(last, map_location="cpu", weights_only=True)
+        for key, value in saved.get("callbacks", {}).items():
+            if key.startswith("PretrainCallback"):
+                state.update(value)
+        resumed_from = f"checkpoint {last} (epoch {state['epochs']})"
+    elif trunk_file.is_file():
+        trunk_blob = read_trunk(trunk_file)
+        old = json.loads(record_path_of(trunk_file).read_text()) if record_path_of(trunk_file).is_file() else {}
+        state.update(offset_epochs=int(trunk_blob.get("epochs", 0)), steps=int(trunk_blob.get("steps", 0)),
+                     epochs=int(trunk_blob.get("epochs", 0)), curve=list(old.get("curve", [])),
+                     wall_s=float(old.get("wall_hours", 0.0)) * 3600, sessions=list(old.get("sessions", [])))
+        resumed_from = f"trunk {trunk_file} (epoch {state['epochs']}; fresh optimiser moments)"
+    else:
+        resumed_from = "scratch"
+    start_epoch = int(state["epochs"])
+    if plan.target_epochs is not None and start_epoch >= plan.target_epochs:
+        print(f"[pretrain] already at epoch {start_epoch} (step {state['steps']}) >= the {steps} steps asked")
+        return json.loads(record_path_of(trunk_file).read_text())
+    state["sessions"] = list(state.get("sessions", [])) + [_session(plan, resumed_from, start_epoch)]
+    print(f"[pretrain] {profile} on {data}: from {resumed_from}; epochs of {epoch_steps} steps", flush=True)
+
+    L.seed_everything(seed, workers=True, verbose=False)
+    dm = PretrainDataModule(cfg, data, seed=seed, offset_epochs=int(state["offset_epochs"]))
+    dm.prepare_data()
+    dm.setup("fit")
+    model = MatrMethod(cfg, neighbor_limits=trunk_blob["neighbor_limits"] if trunk_blob else None)
+    if ckpt is None:
+        model.prepare(dm, cache_dir=out)
+        if trunk_blob is not None:
+            load_trunk_into(model, trunk_file)
+            # the lr where the trunk's schedule stopped
+            cfg.train.lr = float(cfg.train.lr) * float(cfg.pretrain.lr_gamma) ** int(state["offset_epochs"])
+            model.cfg.train.lr = cfg.train.lr
+    else:
+        saved_hp = torch.load(last, map_location="cpu", weights_only=True)["hyper_parameters"]
+        model.hparams.neighbor_limits = saved_hp["neighbor_limits"]
+    dm.set_sample_transform(model.sample_transform())
+    callback = PretrainCallback(plan, cfg, dm, state)
+    remaining = (plan.target_epochs - int(state["offset_epochs"])) if plan.target_epochs is not None else 10**9
+    callbacks: list[Callback] = [callback]
+    if progress:
+        callbacks.append(RichProgressBar(leave=False))
+    trainer = L.Trainer(
+        max_epochs=remaining, accelerator="auto", devices=1, logger=CSVLogger(str(out), name="logs"),
+        callbacks=callbacks, enable_progress_bar=progress, enable_checkpointing=False, num_sanity_val_steps=0,
+        gradient_clip_val=cfg.train.get("grad_clip"), log_every_n_steps=min(50, epoch_steps),
+        enable_model_summary=False, use_distributed_sampler=False,
+    )
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    trainer.fit(model, datamodule=dm, ckpt_path=str(ckpt) if ckpt else None)
+    return json.loads(record_path_of(trunk_file).read_text())

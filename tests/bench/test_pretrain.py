@@ -1,0 +1,108 @@
+"""`mincd-bench pretrain` on the smoke profile: exact resume, continuation from the trunk, the trunk file."""
+
+import json
+
+import pytest
+import torch
+
+from mincd_bench.bench.pretrain import EpochSampler, StepDataset, pretrain, spread
+from mincd_bench.config import load_config
+from mincd_bench.errors import InputError
+from mincd_bench.methods.base import MatrMethod
+from mincd_bench.models.trunk import load_trunk_into, read_trunk, sha256_file
+
+
+def _weights(path):
+    return read_trunk(path)["state_dict"]
+
+
+def _run(data, out, steps):
+    return pretrain("smoke", str(data), steps=steps, out=out, progress=False)
+
+
+def _strip(curve):  # the wall-clock fields differ between runs
+    return [{k: v for k, v in p.items() if k not in ("hours", "epoch_s")} for p in curve]
+
+
+def test_resume_from_the_checkpoint_is_exact(tiny_prepared, results_dir, tmp_path):
+    straight = _run(tiny_prepared, tmp_path / "a", 6)
+    _run(tiny_prepared, tmp_path / "b", 2)  # stopped after the first epoch (smoke: 2 steps per epoch)
+    resumed = _run(tiny_prepared, tmp_path / "b", 6)
+    a, b = _weights(tmp_path / "a" / "matr-smoke.pt"), _weights(tmp_path / "b" / "matr-smoke.pt")
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    assert straight["steps"] == resumed["steps"] == 6 and straight["epochs"] == 3
+    assert _strip(straight["curve"]) == _strip(resumed["curve"])
+    assert [s["resumed_from"].split()[0] for s in resumed["sessions"]] == ["scratch", "checkpoint"]
+    assert set(straight["curve"][-1]) >= {"val_IR", "val_PIR", "val_FMR", "val_RR@0.05", "train_loss",
+                                           "train_fine_loss"}
+
+
+def test_continues_from_the_trunk_without_a_checkpoint(tiny_prepared, results_dir, tmp_path):
+    out = tmp_path / "c"
+    first = _run(tiny_prepared, out, 4)
+    (out / "last.ckpt").unlink()  # another machine: only the committed trunk and its record
+    before = _weights(out / "matr-smoke.pt")
+    more = _run(tiny_prepared, out, 6)
+    assert more["steps"] == 6 and len(more["curve"]) == 3 and more["curve"][:2] == first["curve"]
+    assert more["sessions"][-1]["resumed_from"].startswith("trunk") and more["sessions"][-1]["start_epoch"] == 2
+    after = _weights(out / "matr-smoke.pt")
+    assert any(not torch.equal(before[k], after[k]) for k in before)
+    # asking for fewer steps than done trains nothing and returns the record
+    assert _run(tiny_prepared, out, 4)["steps"] == 6
+
+
+def test_trunk_matches_its_record_and_loads_strictly(tiny_prepared, results_dir, tmp_path):
+    record = _run(tiny_prepared, tmp_path / "d", 2)
+    weights = tmp_path / "d" / record["weights"]
+    assert sha256_file(weights) == record["sha256"]
+    assert record["dtype"] == "float16" and all(
+        v.dtype == torch.float16 for v in _weights(weights).values() if v.is_floating_point())
+    model = MatrMethod(load_config("smoke"))
+    load_trunk_into(model, weights)
+    got = model.model.state_dict()
+    assert all(torch.equal(got[k].half(), v) for k, v in _weights(weights).items() if v.is_floating_point())
+    assert record["parameters"] == sum(p.numel() for p in model.model.parameters())
+    assert record["config_digest"] == json.loads((tmp_path / "d" / "matr-smoke.json").read_text())["config_digest"]
+    # another profile's MATR has other shapes: one clear error
+    with pytest.raises(InputError, match="expected a trunk of this profile's MATR"):
+        load_trunk_into(MatrMethod(load_config("cpu")), weights)
+
+
+def test_bad_trunk_files_are_input_errors(tmp_path):
+    with pytest.raises(InputError, match="expected a trunk file"):
+        read_trunk(tmp_path / "missing.pt")
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a trunk")
+    with pytest.raises(InputError, match="expected a trunk written by"):
+        read_trunk(bad)
+    torch.save({"state_dict": {}}, bad)
+    with pytest.raises(InputError, match="format"):
+        read_trunk(bad)
+
+
+def test_step_order_depends_only_on_the_sample_number():
+    pairs = list(range(5))
+
+    class Fake:  # stands in for PairDataset: returns (pair index, the first draw of its generator)
+        def __len__(self):
+            return len(pairs)
+
+        def sample(self, index, rng):
+            return index, float(rng.random())
+
+    data = StepDataset(Fake(), seed=3)
+    cycle0 = [data[g][0] for g in range(5)]
+    assert sorted(cycle0) == pairs  # each cycle visits every pair once
+    assert [data[g] for g in (7, 2, 7)] == [StepDataset(Fake(), 3)[7], StepDataset(Fake(), 3)[2], data[7]]
+    sampler = EpochSampler(4, offset_epochs=2)
+    sampler.set_epoch(1)
+    assert list(sampler) == [12, 13, 14, 15]
+
+
+def test_spread_takes_evenly_spaced_pairs_per_scene():
+    class P:
+        def __init__(self, scene, i):
+            self.scene, self.i = scene, i
+
+    pairs = [P("a", i) for i in range(9)] + [P("b", i) for i in range(2)]
+    assert [(p.scene, p.i) for p in spread(pairs, 3)] == [("a", 0), ("a", 4), ("a", 8), ("b", 0), ("b", 1)]
