@@ -61,6 +61,8 @@ model:
     image_tokens: [24, 32]      # 1/8 map resized to this (H, W)
     output_dim: 256             # token width after the transformer (= patch feature width)
     fourier_length: 10          # Fourier embedding: [x, sin(2^k x), cos(2^k x)], k < 10 (no pi), official
+  fine_centering: false         # true: subtract each modality's mean fine feature before normalising (a switch
+                                # against the early collapse onto one direction; official: false)
   matching:
     patch_scales: [[24, 32], [12, 16], [6, 8]]   # 1008 image patches
     max_patch_points: 128

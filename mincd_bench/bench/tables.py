@@ -306,7 +306,17 @@ def caption(plan: TablePlan, env: Environment, used: list[RunRecord], measuremen
              "Each paper line is followed by ours: value (Δ = ours − paper, same unit); **bold** = best of ours per "
              "column (per row where the methods are the columns; none where all of ours tie), and the paper's own "
              "bold on its lines. Values in the paper's units (IR, RR as fractions unless the paper prints %)."]
+    inits = sorted({_init(r.data["init"]) for r in used if r.data.get("init")})
+    if inits:
+        same = " (the same for every learned method)" if len(inits) == 1 else ""
+        lines.append(f"**Initialisation** — {'; '.join(inits)}{same}.")
     return lines
+
+
+def _init(init: dict) -> str:
+    if init.get("from", "scratch") == "scratch":
+        return "from scratch"
+    return f"MATR weights from the trunk `{init['from']}` (sha256 {str(init.get('sha256'))[:12]}), then fine-tuned"
 
 
 def render_table(plan: TablePlan, records: dict[str, RunRecord], failures: dict[str, str], env: Environment,

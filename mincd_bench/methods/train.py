@@ -27,7 +27,7 @@ from mincd_bench.models.trunk import init_digest, init_path, load_trunk_into
 
 
 def build_trainer(cfg: Config, log_dir: Path, progress: bool = True, use_wandb: bool = False,
-                  epochs: int | None = None) -> L.Trainer:
+                  epochs: int | None = None, profiler=None) -> L.Trainer:
     loggers = [CSVLogger(str(log_dir), name="logs")]  # a new version_N per (re)start: a resume keeps old logs
     if use_wandb:
         from lightning.pytorch.loggers import WandbLogger
@@ -44,7 +44,7 @@ def build_trainer(cfg: Config, log_dir: Path, progress: bool = True, use_wandb: 
         logger=loggers, callbacks=callbacks, enable_progress_bar=progress,
         limit_train_batches=int(steps) if steps else 1.0, num_sanity_val_steps=0,
         gradient_clip_val=cfg.train.get("grad_clip"), log_every_n_steps=min(10, int(steps)) if steps else 10,
-        enable_model_summary=False,
+        enable_model_summary=False, profiler=profiler,
     )
 
 
@@ -112,6 +112,7 @@ def _record(model, spec: RunSpec, dm, timings: dict, checkpoint, train_info: dic
     if train_info is not None:
         data["train"] = train_info.get("train_data")
         data["train_scenes"] = train_info.get("train_scenes")
+        data["init"] = {"from": train_info.get("init", "scratch"), "sha256": train_info.get("init_sha256")}
     return RunRecord(spec=spec, metrics=per_scene, mean=mean, config=model.cfg.to_dict(), data=data,
                      timings=timings, checkpoint=str(checkpoint) if checkpoint else None)
 

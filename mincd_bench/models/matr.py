@@ -103,6 +103,7 @@ class Matr(nn.Module):
         self.depth_mask = bool(mt.get("mask_image_patches_by_depth", True))
         self.coarse_k, self.coarse_thr, self.coarse_min = int(mt.coarse_topk), mt.coarse_threshold, int(mt.coarse_min_pairs)
         self.fine_k, self.fine_thr = int(mt.fine_topk), float(mt.fine_threshold)
+        self.fine_centering = bool(m.fine_centering)
         self.radius_3d = float(cfg.data.matching_radius_3d)
         self.radius_2d = float(cfg.data.matching_radius_2d)
 
@@ -155,6 +156,9 @@ class Matr(nn.Module):
         pcd_c, pcd_f = self.point_backbone(batch.feats[i], pyramid)
         nodes = pyramid.points[-1]
         img_feats_c, pcd_feats_c = self._coarse_image_feats(coarse_map, pcd_c, nodes)
+        if self.fine_centering:  # switch: each modality's mean feature removed before normalising
+            fine_map = fine_map - fine_map.mean(dim=(1, 2), keepdim=True)
+            pcd_f = pcd_f - pcd_f.mean(dim=0, keepdim=True)
         img_feats_f = F.normalize(fine_map, dim=0)  # (C, H, W)
         pcd_feats_f = F.normalize(pcd_f, dim=1)
 

@@ -61,3 +61,22 @@ def test_corrupt_record_names_the_file(results_tmp):
         read_record(bad)
     with pytest.raises(InputError):
         records.all_records()
+
+
+def test_ids_include_the_trunk_a_learned_method_starts_from(tmp_path):
+    a, b = tmp_path / "a.pt", tmp_path / "b.pt"
+    a.write_bytes(b"trunk a")
+    b.write_bytes(b"trunk b")
+
+    def spec(method, init):
+        return RunSpec(method, ("office",), (), profile="smoke", overrides=(f"train.init={init}",))
+
+    import hashlib
+
+    assert spec("matr", a)._identity()["init_sha256"] == hashlib.sha256(b"trunk a").hexdigest()
+    assert spec("matr", a).run_id != spec("matr", b).run_id
+    assert spec("matr", a).train_id != spec("matr", b).train_id
+    assert "init_sha256" not in spec("matr", "scratch")._identity()
+    assert "init_sha256" not in spec("oracle", a)._identity()  # the oracle trains nothing
+    b.write_bytes(b"trunk a")  # the same bytes under another name: the same weights
+    assert spec("matr", b)._identity()["init_sha256"] == spec("matr", a)._identity()["init_sha256"]

@@ -190,3 +190,19 @@ def test_measurements_read_the_matr_benchmark_and_the_plain_shape(tmp_path):
     assert m[("matr", "cpu")]["train_step_ms"] == pytest.approx(812.4)
     assert m[("matr", "cpu")]["params"] == 1234567 and m[("matr", "cpu")]["peak_memory_mb"] == 950.5
     assert m[("matr", "cpu")]["device"] == "CPU x2, peak RSS" and m[("mincd", "cpu")]["file"] == "variants.json"
+
+
+def test_caption_says_where_the_learned_weights_started():
+    plan, env = setup_table(1, {"matr", "mincd"}, (0,))
+    trunk = {"from": "results/trunk/matr-cpu.pt", "sha256": "ab" * 32}
+    pairs = [rec(plan, "matr", "chess", "", 0, metrics(SEVEN, 0.40, 0.5)),
+             rec(plan, "mincd", "chess", "", 0, metrics(SEVEN, 0.50, 0.5))]
+    for _, r in pairs:
+        r.data["init"] = dict(trunk)
+    text = render_table(plan, dict(pairs), {}, env, measurements={}).to_markdown()
+    assert ("**Initialisation** — MATR weights from the trunk `results/trunk/matr-cpu.pt` (sha256 abababababab), "
+            "then fine-tuned (the same for every learned method).") in text
+    pairs[1][1].data["init"] = {"from": "scratch", "sha256": None}
+    text = render_table(plan, dict(pairs), {}, env, measurements={}).to_markdown()
+    assert "**Initialisation** — MATR weights from the trunk `results/trunk/matr-cpu.pt` (sha256 abababababab), " \
+           "then fine-tuned; from scratch." in text

@@ -1,0 +1,131 @@
+"""Training-loop rate benchmark -> results/bench/loop.json and loop.md.
+
+How much of the model's own step rate the `run` training loop keeps: in one process, on the same
+train pairs, (a) the plain step (forward + losses + backward + Adam) on batches collated beforehand,
+median of ``--steps``; (b) the Lightning loop exactly as `run` builds it (``build_trainer``: the
+profile's loader workers, validation every epoch with RANSAC, checkpointing, logging) for
+``--epochs`` epochs, with Lightning's SimpleProfiler splitting its wall time. The ratio (a) / (b per
+step) is the share of the model's rate the loop keeps (target >= 0.85).
+
+Usage: python benchmarks/loop.py [--data synthetic] [--train office] [--profile cpu] [--epochs 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+OUT = ROOT / "results" / "bench"
+ACTIONS = ("run_training_batch", "[_TrainingEpochLoop].train_dataloader_next", "[_EvaluationLoop].val_next",
+           "[Strategy]SingleDeviceStrategy.validation_step", "[Callback]ModelCheckpoint{'monitor': 'val/selection', "
+           "'mode': 'max', 'every_n_train_steps': 0, 'every_n_epochs': 1, 'train_time_interval': None}.on_validation_end")
+
+
+def measure(args) -> dict:
+    import torch
+    from lightning.pytorch.profilers import SimpleProfiler
+
+    from mincd_bench.config import load_config
+    from mincd_bench.data.datamodule import I2PDataModule
+    from mincd_bench.methods.base import MatrMethod
+    from mincd_bench.methods.train import build_trainer
+    from mincd_bench.models.trunk import init_path, load_trunk_into
+
+    cfg = load_config(args.profile, [f"train.epochs={args.epochs}"])
+    dm = I2PDataModule(cfg, args.data, train_scenes=[args.train], seed=0)
+    dm.prepare_data()
+    dm.setup("fit")
+    work = Path(tempfile.mkdtemp(prefix="loop-bench-"))
+
+    def fresh():
+        model = MatrMethod(cfg)
+        if init_path(cfg) is not None and init_path(cfg).is_file():
+            load_trunk_into(model, init_path(cfg))
+        model.prepare(dm, cache_dir=work)
+        dm.set_sample_transform(model.sample_transform())
+        return model
+
+    torch.manual_seed(0)
+    model = fresh()
+    loader = dm.train_dataloader()
+    batches = [b for _, b in zip(range(args.steps + 1), loader)]
+    opt = torch.optim.Adam(model.parameters(), lr=1e-4)
+    times = []
+    for i, batch in enumerate(batches):
+        t = time.perf_counter()
+        loss = model.compute_losses(model(batch), batch)["loss"]
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        if i:  # the first warms up
+            times.append(time.perf_counter() - t)
+    plain = statistics.median(times)
+
+    model = fresh()
+    profiler = SimpleProfiler(dirpath=str(work), filename="profile")
+    trainer = build_trainer(cfg, work, progress=False, epochs=args.epochs, profiler=profiler)
+    t = time.perf_counter()
+    trainer.fit(model, datamodule=dm)
+    wall = time.perf_counter() - t
+    steps = trainer.global_step
+    split = {}
+    for action, durations in profiler.recorded_durations.items():
+        if action in ACTIONS or action.startswith("[Callback]ModelCheckpoint") and action.endswith("on_validation_end"):
+            split[action.split("{")[0].replace("[Callback]ModelCheckpoint", "checkpoint save")] = float(sum(durations))
+    loop = wall / steps
+    return {"profile": args.profile, "data": args.data, "train": args.train, "epochs": args.epochs,
+            "train_pairs": len(dm.datasets["train"]), "val_pairs": len(dm.datasets["val"]),
+            "num_workers": int(cfg.data.num_workers), "threads": torch.get_num_threads(),
+            "plain_step_s": plain, "plain_steps_timed": len(times), "loop_wall_s": wall, "loop_steps": steps,
+            "loop_step_s": loop, "ratio": plain / loop, "split_s": split}
+
+
+def markdown(r: dict, meta: dict) -> str:
+    lines = ["# Training-loop rate", "",
+             f"Machine: {meta['cpus']} CPUs, torch {meta['torch']}, {meta['date']}. Profile `{r['profile']}`, data "
+             f"{r['data']}, train {r['train']} ({r['train_pairs']} pairs, {r['val_pairs']} validation pairs), "
+             f"{r['epochs']} epochs, {r['num_workers']} loader workers, {r['threads']} torch threads.", "",
+             "| plain step (s) | loop per step (s) | loop wall (s) | steps | kept |",
+             "|---|---|---|---|---|",
+             f"| {r['plain_step_s']:.3f} | {r['loop_step_s']:.3f} | {r['loop_wall_s']:.1f} | {r['loop_steps']} | "
+             f"{100 * r['ratio']:.0f} % |", "", "Where the loop's wall time goes (Lightning SimpleProfiler, s):", "",
+             "| action | s | share |", "|---|---|---|"]
+    for action, s in sorted(r["split_s"].items(), key=lambda kv: -kv[1]):
+        lines.append(f"| {action} | {s:.1f} | {100 * s / r['loop_wall_s']:.0f} % |")
+    lines += ["", "plain step = forward + losses + backward + Adam on batches collated beforehand (median); "
+              "the loop = `run`'s Trainer (build_trainer) with its loader, validation, logging and checkpoints.", ""]
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--data", default="synthetic")
+    ap.add_argument("--train", default="office")
+    ap.add_argument("--profile", default="cpu")
+    ap.add_argument("--epochs", type=int, default=2)
+    ap.add_argument("--steps", type=int, default=10, help="timed plain steps")
+    args = ap.parse_args()
+    import platform
+
+    import torch
+
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    r = measure(args)
+    meta = {"machine": platform.machine(), "cpus": os.cpu_count(), "torch": torch.__version__,
+            "date": time.strftime("%Y-%m-%d %H:%M")}
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / "loop.json").write_text(json.dumps({"meta": meta, "result": r}, indent=2) + "\n")
+    (OUT / "loop.md").write_text(markdown(r, meta))
+    print(f"[bench] loop keeps {100 * r['ratio']:.0f} % of the plain step rate "
+          f"({r['plain_step_s']:.3f} vs {r['loop_step_s']:.3f} s); wrote {OUT / 'loop.md'}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,22 @@
+#!/usr/bin/env bash
+# Trains (continues) the cpu-profile MATR trunk on a machine with a GPU, in minutes rather than hours:
+# the same `mincd-bench pretrain` as on a laptop, Lightning picks the GPU (accelerator auto).
+#   bash scripts/train_trunk.sh [STEPS] [HOURS]
+# STEPS: total steps to reach over every session (default 20000); HOURS: this call's budget (default 0.2).
+# It renders and prepares the pretraining rooms first when they are not there (data/synthetic-pretrain*),
+# continues from results/pretrain/cpu/last.ckpt or else from the committed results/trunk/matr-cpu.pt,
+# and leaves the new trunk and its record in results/trunk/ (commit both).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+STEPS=${1:-20000}
+HOURS=${2:-0.2}
+bash scripts/bootstrap.sh
+CLI=.venv/bin/mincd-bench
+export WANDB_MODE=offline
+nproc_=$(nproc)
+echo "[train_trunk] $(date -u +%FT%TZ) $nproc_ cores; $(.venv/bin/python -c 'import torch; print(torch.cuda.get_device_name(0) if torch.cuda.is_available() else "no GPU: this will train on the CPU")')"
+$CLI data default synthetic-pretrain --quiet
+# loader processes feed the GPU; the profile's cpu default (0) suits 2 cores only
+workers=$(( nproc_ > 8 ? 6 : (nproc_ > 2 ? nproc_ - 2 : 0) ))
+$CLI pretrain --steps "$STEPS" --hours "$HOURS" --quiet --set data.num_workers=$workers
+ls -l results/trunk/
