@@ -141,6 +141,19 @@ def check_rigid(transform: np.ndarray, where: str | Path) -> np.ndarray:
     return transform
 
 
+def nearest_rigid(transform: np.ndarray) -> np.ndarray:
+    """``(4, 4)`` float64 with its rotation block projected onto SO(3) (SVD, the nearest rotation in
+    Frobenius norm), translation kept and last row ``0 0 0 1``. Real releases' poses deviate
+    slightly (7-Scenes: ~3e-4), and composing two of them can leave SO(3) by more than the
+    :func:`check_rigid` tolerance."""
+    transform = np.asarray(transform, np.float64)
+    u, _, vt = np.linalg.svd(transform[:3, :3])
+    out = np.eye(4)
+    out[:3, :3] = u @ np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))]) @ vt
+    out[:3, 3] = transform[:3, 3]
+    return out
+
+
 def read_pose(path: str | Path) -> np.ndarray:
     """Text file with a 4x4 rigid transform (16 numbers, row-major) -> ``(4, 4)`` float64."""
     return check_rigid(_read_matrix(path, (4, 4), "a 4x4 pose"), path)

@@ -17,7 +17,7 @@ from scipy.spatial import cKDTree
 from torch.utils.data import Dataset
 
 from mincd_bench.data.batch import Batch, PairSample, collate
-from mincd_bench.data.io import read_depth, read_gray, resize_depth
+from mincd_bench.data.io import nearest_rigid, read_depth, read_gray, resize_depth
 from mincd_bench.errors import InputError
 from mincd_bench.geometry.camera import apply_transform, depth_to_points, make_transform, project, scale_intrinsics
 
@@ -27,14 +27,6 @@ def axis_angle_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
     x, y, z = axis
     k = np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]])
     return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * (k @ k)
-
-
-def nearest_rigid(transform: np.ndarray) -> np.ndarray:
-    """``(4, 4)`` with its rotation block projected onto SO(3) (SVD). Real releases' poses deviate
-    slightly (7-Scenes: ~3e-4), which would otherwise leak into every metric and loss."""
-    u, _, vt = np.linalg.svd(transform[:3, :3])
-    rot = u @ np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))]) @ vt
-    return make_transform(rot, transform[:3, 3])
 
 
 def random_small_transform(rng: np.random.Generator, center: np.ndarray, max_angle: float,

@@ -14,6 +14,10 @@ Protocol (2D3D-MATR, DESIGN section 4), with the choices this implementation mak
 - **Image**: one per fragment, frame ``image_offset`` of it (``middle`` = index N // 2, default,
   so the GT is not the identity; ``first``; or an integer index).
   ``cloud_to_camera = inv(camera_to_world[image]) @ camera_to_world[first]``.
+- **Poses**: every raw ``camera_to_world`` is projected onto SE(3) before use, and so is the
+  composed ``cloud_to_camera`` written as ``cloud_to_image`` (rigid to ~1e-15): raw poses pass the
+  reader's check up to 1e-3 off SO(3), but two of them composed can exceed it, and a prepared
+  folder must pass its own ``data check``.
 - **Overlap**: share of fragment points that, moved into the image camera, have z > 0, project
   (nearest pixel) inside the image onto a valid depth pixel, and satisfy
   ``|z - depth| < depth_tolerance`` (0.05 m). Pairs with overlap >= ``overlap_threshold`` are kept
@@ -52,7 +56,7 @@ import numpy as np
 
 from mincd_bench.atomic import atomic_write_bytes
 from mincd_bench.data.frames import Frame, RawSequence
-from mincd_bench.data.io import image_size, read_color, read_depth
+from mincd_bench.data.io import image_size, nearest_rigid, read_color, read_depth
 from mincd_bench.data.readers import Format, read_raw
 from mincd_bench.errors import InputError
 from mincd_bench.geometry.camera import apply_transform, depth_to_points, inverse_transform, project
@@ -317,13 +321,13 @@ def _prepare_fragment(dst: Path, seq: RawSequence, frames: list[Frame], img_idx:
                       opts: PrepareOptions, threshold: float, depths: _DepthCache) -> dict:
     first, image = frames[0], frames[img_idx]
     where = f"{first.depth_file.parent} frames {first.frame_id}..{frames[-1].frame_id}"
-    world_to_first = inverse_transform(first.camera_to_world)
+    poses = [nearest_rigid(f.camera_to_world) for f in frames]  # raw poses are only nearly rigid
+    world_to_first = inverse_transform(poses[0])
     maps = [depths.get(f) for f in frames]
-    cloud = fuse_fragment(maps, [f.intrinsics for f in frames], [world_to_first @ f.camera_to_world for f in frames],
-                          opts.voxel, where)
+    cloud = fuse_fragment(maps, [f.intrinsics for f in frames], [world_to_first @ p for p in poses], opts.voxel, where)
     if len(cloud) == 0:
         raise InputError(where, "expected valid depth in the fragment's frames, found an empty fragment (no depth)")
-    cloud_to_camera = inverse_transform(image.camera_to_world) @ first.camera_to_world
+    cloud_to_camera = nearest_rigid(inverse_transform(poses[img_idx]) @ poses[0])
     image_depth = maps[img_idx]
     overlap = fragment_overlap(cloud, cloud_to_camera, image_depth, image.intrinsics, opts.depth_tolerance)
     record: dict[str, Any] = {"scene": seq.scene, "seq_name": seq.name, "split": split, "start": start,

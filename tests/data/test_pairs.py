@@ -57,7 +57,7 @@ def test_axis_angle_is_rotation(angle):
 
 
 def test_nearest_rigid_projects_to_rotation():
-    from mincd_bench.data.pairs import nearest_rigid
+    from mincd_bench.data.io import nearest_rigid
 
     t = make_transform(axis_angle_matrix(np.array([0, 0, 1.0]), 0.4) * (1 - 3e-4), np.array([1.0, 2, 3]))
     r = nearest_rigid(t)

@@ -271,3 +271,29 @@ def test_reader_option_parsing():
     assert parse_reader_options(["split=all-test", "depth_scale=4000"]) == {"split": "all-test", "depth_scale": 4000}
     with pytest.raises(InputError, match="KEY=VALUE"):
         parse_reader_options(["split"])
+
+
+def test_raw_poses_off_so3_give_a_folder_that_passes_its_own_check_and_the_oracle(tmp_path, results_dir, capsys):
+    """Item 1 of issue 12: each raw rotation scaled by 1 - 2e-4 (|det R - 1| = 6e-4, |R^T R - I| = 4e-4,
+    inside the reader's 1e-3) composes to det 0.9988 unless prepare projects onto SE(3)."""
+    from mincd_bench.bench.execute import execute
+    from mincd_bench.bench.records import RunSpec
+    from mincd_bench.data.io import check_rigid
+
+    raw = make_dataset(tmp_path / "raw", scenes=("chess",), frames=8)
+    for pose_file in sorted(raw.glob("chess/seq-*/frame-*.pose.txt")):
+        pose = np.loadtxt(pose_file)
+        pose[:3, :3] *= 1 - 2e-4
+        np.savetxt(pose_file, pose)
+        check_rigid(read_pose(pose_file), pose_file)  # each raw pose still passes the reader's check
+    out = tmp_path / "out"
+    prepare.prepare_dataset(raw, out, replace(SMALL, val_every=0))
+    for split in ("train", "test"):
+        for entry in pickle.loads((out / "metadata" / f"{split}.pkl").read_bytes()):
+            rot = entry["cloud_to_image"][:3, :3]
+            assert np.abs(rot.T @ rot - np.eye(3)).max() < 1e-12 and abs(np.linalg.det(rot) - 1) < 1e-12
+    assert main(["data", "check", str(out)]) == 0
+    assert "ok" in capsys.readouterr().out
+    record = execute(RunSpec("oracle", (), (), data=str(out), profile="smoke", seed=0,
+                             overrides=("oracle.noise_px=0.0", "oracle.outliers=0.0")), progress=False)
+    assert record.mean["pairs"] == 2 and record.mean["IR"] == 1.0 and record.mean["RR@0.05"] == 1.0
