@@ -95,6 +95,7 @@ mincd:                          # +MinCD-Net (Eqs. 10-16, Sec. 3.3.2); each offi
   lambda_chamfer: 1.0e-4        # lambda_2 of Eq. 16 (L_Chamfer)
   epochs_factor: 2.0            # MinCD trains 40 epochs = 2 x train.epochs
   warmup_share: 0.5             # lambda_1 = lambda_2 = 0 for this share of the epochs (the first 20 of 40)
+  visibility_tolerance: 0.05    # m: Eq. 14's overlap and Table 5's GT set hold only points whose |z - depth| at their pixel is below this (data prepare's overlap rule)
   tau_px2: 5.0                  # tau of Eq. 14 (px^2 at 640 wide; Eq. 17 with RR 0.05 m, f 585, d_max 10 m)
   metric_radius_px: 3.0         # Table 5: precision/recall pixel threshold (px at 640 wide)
   detector: shi-tomasi          # shi-tomasi | fast | sift | superpoint | uniform (Table 7)

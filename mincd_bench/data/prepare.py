@@ -18,9 +18,9 @@ Protocol (2D3D-MATR, DESIGN section 4), with the choices this implementation mak
   composed ``cloud_to_camera`` written as ``cloud_to_image`` (rigid to ~1e-15): raw poses pass the
   reader's check up to 1e-3 off SO(3), but two of them composed can exceed it, and a prepared
   folder must pass its own ``data check``.
-- **Overlap**: share of fragment points that, moved into the image camera, have z > 0, project
-  (nearest pixel) inside the image onto a valid depth pixel, and satisfy
-  ``|z - depth| < depth_tolerance`` (0.05 m). Pairs with overlap >= ``overlap_threshold`` are kept
+- **Overlap**: share of fragment points visible in the image by the depth-consistent rule of
+  :mod:`mincd_bench.geometry.visibility` (z > 0, nearest pixel inside the image on valid depth,
+  ``|z - depth| < depth_tolerance``, 0.05 m). Pairs with overlap >= ``overlap_threshold`` are kept
   (default: ``overlap_threshold`` of ``SRC/dataset.json`` if it has one, else the format's: 0.5
   for 7-Scenes, 0.3 for RGB-D V2).
 - **Splits**: a sequence's split as its reader gives it (``split_by_index`` cuts every sequence,
@@ -59,7 +59,8 @@ from mincd_bench.data.frames import Frame, RawSequence
 from mincd_bench.data.io import image_size, nearest_rigid, read_color, read_depth
 from mincd_bench.data.readers import Format, read_raw
 from mincd_bench.errors import InputError
-from mincd_bench.geometry.camera import apply_transform, depth_to_points, inverse_transform, project
+from mincd_bench.geometry.camera import apply_transform, depth_to_points, inverse_transform
+from mincd_bench.geometry.visibility import visible_mask
 
 SPLITS = ("train", "val", "test")
 RELEASE_DEPTH_INVALID = {0, 65535}
@@ -193,22 +194,6 @@ def fuse_fragment(depths: list[np.ndarray], intrinsics: list[np.ndarray], frame_
         points, _ = depth_to_points(depth, k)
         acc.add(apply_transform(points, transform), where)
     return acc.result()
-
-
-def visible_mask(points: np.ndarray, cloud_to_camera: np.ndarray, depth: np.ndarray, intrinsics: np.ndarray,
-                 tolerance: float) -> np.ndarray:
-    """``(N,)`` bool: point lands (nearest pixel) on a valid depth pixel with ``|z - depth| < tolerance``."""
-    cam = apply_transform(points, cloud_to_camera)
-    pixels, z = project(cam, intrinsics)
-    u = np.round(pixels[:, 0])
-    v = np.round(pixels[:, 1])
-    h, w = depth.shape
-    inside = (z > 0) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
-    ok = np.zeros(len(points), bool)
-    idx = np.flatnonzero(inside)
-    d = depth[v[idx].astype(np.int64), u[idx].astype(np.int64)]
-    ok[idx] = (d > 0) & (np.abs(z[idx] - d) < tolerance)
-    return ok
 
 
 def fragment_overlap(points: np.ndarray, cloud_to_camera: np.ndarray, depth: np.ndarray, intrinsics: np.ndarray,

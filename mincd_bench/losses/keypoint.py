@@ -11,7 +11,10 @@ pixel / a cloud point, ``d`` their L2 distance (in [0, 2]).
   keypoints, so the set lives in P. The minimum is found without gradient; its value is then
   recomputed from the selected pair, so the gradient is that of the selected distance.
 - **Overlap mask** in P (Eq. 14, first indicator, pre-computed with the GT pose): ``b_p = 1`` iff
-  ``z_p > 0`` and ``min_q ||q - pi(T_gt p)||^2 <= tau`` (tau in px^2).
+  p is visible in the image under T_gt by the depth-consistent rule of ``data prepare``'s overlap
+  (:mod:`mincd_bench.geometry.visibility`: in front, on a valid depth pixel, ``|z - depth| <``
+  ``mincd.visibility_tolerance``; occluded points are not in the overlap) and
+  ``min_q ||q - pi(T_gt p)||^2 <= tau`` (tau in px^2).
 - **L_key** (Eq. 14 as an IoU of two sets): with ``a_p = s_p * 1[s_p >= s_th]``,
   ``L_key = - sum_p a_p b_p / sum_p (a_p + b_p - a_p b_p)``, a negative soft IoU in [-1, 0]:
   the indicators of Eq. 14 have no gradient, so the learned set enters through its scores
@@ -30,6 +33,7 @@ from torch import Tensor
 from mincd_bench.errors import InputError
 from mincd_bench.geometry.camera import apply_transform, project
 from mincd_bench.geometry.chamfer import nearest_neighbours
+from mincd_bench.geometry.visibility import visible_mask
 
 
 def _safe_norm(x: Tensor) -> Tensor:
@@ -58,29 +62,32 @@ def keypoint_scores(kp_feats: Tensor, pcd_feats: Tensor, chunk_size: int = 4096)
     return torch.exp(-dist), nearest
 
 
-def keypoint_pixel_distances(keypoints: Tensor, points: Tensor, cloud_to_camera: Tensor,
-                             intrinsics: Tensor) -> Tensor:
-    """``(N,)`` squared px distance from ``pi(T p)`` to the nearest 2D keypoint; inf behind the camera
-    (``z <= 0``) or without keypoints. ``keypoints (M, 2)`` (u, v), ``points (N, 3)`` cloud frame."""
+def keypoint_pixel_distances(keypoints: Tensor, points: Tensor, cloud_to_camera: Tensor, intrinsics: Tensor,
+                             depth: Tensor, tolerance: float) -> Tensor:
+    """``(N,)`` squared px distance from ``pi(T p)`` to the nearest 2D keypoint; inf for points not
+    visible in the image (:func:`mincd_bench.geometry.visibility.visible_mask` with ``depth (H, W)`` m
+    and ``tolerance`` m: behind the camera, outside it, on a depth hole or occluded) or without
+    keypoints. ``keypoints (M, 2)`` (u, v), ``points (N, 3)`` cloud frame."""
     with torch.no_grad():
-        pix, z = project(apply_transform(points, cloud_to_camera.to(points.dtype)), intrinsics.to(points.dtype))
-        out = torch.full_like(z, float("inf"))
-        front = z > 0
-        if keypoints.shape[0] == 0 or not front.any():
+        pix, _ = project(apply_transform(points, cloud_to_camera.to(points.dtype)), intrinsics.to(points.dtype))
+        out = torch.full_like(pix[:, 0], float("inf"))
+        seen = visible_mask(points, cloud_to_camera, depth, intrinsics, tolerance)
+        if keypoints.shape[0] == 0 or not seen.any():
             return out
         kp = keypoints.to(pix.dtype)
-        src = pix[front]
+        src = pix[seen]
         idx = nearest_neighbours(src[None], kp[None])[0]
-        out[front] = ((src - kp[idx]) ** 2).sum(-1)
+        out[seen] = ((src - kp[idx]) ** 2).sum(-1)
         return out
 
 
-def overlap_mask(keypoints: Tensor, points: Tensor, cloud_to_camera: Tensor, intrinsics: Tensor,
-                 tau: float) -> Tensor:
-    """``(N,)`` bool: ``z > 0`` and ``min_q ||q - pi(T p)||^2 <= tau`` (px^2) — Eq. 14's mask in P."""
+def overlap_mask(keypoints: Tensor, points: Tensor, cloud_to_camera: Tensor, intrinsics: Tensor, depth: Tensor,
+                 tolerance: float, tau: float) -> Tensor:
+    """``(N,)`` bool: p visible (depth-consistent, ``tolerance`` m) and ``min_q ||q - pi(T p)||^2 <= tau``
+    (px^2) — Eq. 14's mask in P."""
     if not tau >= 0:
         raise InputError("mincd.tau_px2", f"expected >= 0, got {tau}")
-    return keypoint_pixel_distances(keypoints, points, cloud_to_camera, intrinsics) <= tau
+    return keypoint_pixel_distances(keypoints, points, cloud_to_camera, intrinsics, depth, tolerance) <= tau
 
 
 def keypoint_iou_loss(scores: Tensor, mask: Tensor, score_threshold: float) -> Tensor:

@@ -168,7 +168,7 @@ class MinCDMethod(MatrMethod):
         st = self.keypoint_state(out, batch, i)
         zero = out.img_feats_f.sum() * 0 + out.pcd_feats_f.sum() * 0
         points, k, gt = batch.points[i], batch.intrinsics[i], batch.cloud_to_camera[i]
-        dist2 = keypoint_pixel_distances(st.pixels, points, gt, k)
+        dist2 = keypoint_pixel_distances(st.pixels, points, gt, k, batch.depth[i], float(m.visibility_tolerance))
         if bool(m.official_key_loss):
             radii = [float(r) for r in m.official_key_disks_px]
             l_key = keypoint_mse_loss(st.scores, [dist2 <= r * r for r in radii]) + zero
@@ -216,7 +216,8 @@ class MinCDMethod(MatrMethod):
     def pair_metrics(self, out: MatrOutput, batch: Batch, i: int) -> dict[str, float]:
         """Table 5 of pair ``i``: key_precision, key_recall, key_count (metrics/keypoints.py)."""
         st = self.keypoint_state(out, batch, i, with_pose=str(self.cfg.mincd.test_pose) == "head")
-        dist2 = keypoint_pixel_distances(st.pixels, batch.points[i], batch.cloud_to_camera[i], batch.intrinsics[i])
+        dist2 = keypoint_pixel_distances(st.pixels, batch.points[i], batch.cloud_to_camera[i], batch.intrinsics[i],
+                                         batch.depth[i], float(self.cfg.mincd.visibility_tolerance))
         _, threshold = self.score_thresholds()
         values = keypoint_quality(st.scores, dist2, threshold, float(self.cfg.mincd.metric_radius_px))
         self._state_cache = None

@@ -2,8 +2,9 @@
 
 The paper: "Precision and recall are computed with respect to the pre-detected 2D keypoints
 (pixel threshold is 3)". With the learned set ``A = {p in P : s_p >= s_th}`` (scores of
-:func:`mincd_bench.losses.keypoint.keypoint_scores`) and the GT set ``G = {p in P : z_p > 0 and
-min_q ||q - pi(T_gt p)|| <= r}`` (r = 3 px at 640 wide), per pair:
+:func:`mincd_bench.losses.keypoint.keypoint_scores`) and the GT set ``G = {p in P : p visible and
+min_q ||q - pi(T_gt p)|| <= r}`` (r = 3 px at 640 wide; visible = depth-consistent under T_gt,
+:mod:`mincd_bench.geometry.visibility`, so occluded points are not in G), per pair:
 
 - ``key_precision = |A & G| / |A|`` (NaN when A is empty: the paper's "N/A" at e^-0.1),
 - ``key_recall = |A & G| / |G|`` (NaN when G is empty),

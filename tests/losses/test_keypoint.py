@@ -49,19 +49,40 @@ def test_identical_features_score_one_without_nan_gradient():
 def test_overlap_mask_against_known_projections():
     t = _pose()
     kp = torch.tensor([[10.0, 10.0], [40.0, 30.0]], dtype=torch.float64)
+    depth = torch.full((48, 64), 2.0, dtype=torch.float64)  # a wall at 2 m
     # pixels at known offsets from the keypoints, back-projected at 2 m and moved to the cloud frame
     pix = torch.tensor([[10.0, 10.0], [11.0, 11.0], [12.0, 10.0], [40.0, 32.5], [25.0, 20.0]], dtype=torch.float64)
     cam = backproject(pix, torch.full((5,), 2.0, dtype=torch.float64), K)
     behind = torch.tensor([[0.0, 0.0, -1.0]], dtype=torch.float64)  # z < 0: never in the mask
     points = apply_transform(torch.cat([cam, behind]), inverse_transform(t))
-    d2 = keypoint_pixel_distances(kp, points, t, K)
+    d2 = keypoint_pixel_distances(kp, points, t, K, depth, 0.05)
     torch.testing.assert_close(d2[:5], torch.tensor([0.0, 2.0, 4.0, 6.25, 325.0], dtype=torch.float64))
     assert math.isinf(d2[5])
-    mask = overlap_mask(kp, points, t, K, tau=5.0)
+    mask = overlap_mask(kp, points, t, K, depth, 0.05, tau=5.0)
     assert mask.tolist() == [True, True, True, False, False, False]
-    assert not overlap_mask(kp[:0], points, t, K, tau=5.0).any()
+    assert not overlap_mask(kp[:0], points, t, K, depth, 0.05, tau=5.0).any()
     with pytest.raises(InputError, match="tau"):
-        overlap_mask(kp, points, t, K, tau=-1.0)
+        overlap_mask(kp, points, t, K, depth, 0.05, tau=-1.0)
+
+
+def test_occluded_and_depth_hole_points_are_not_in_the_overlap_nor_in_table5_gt():
+    """Issue 12 item 4: a point 1 m behind the wall at a keypoint's pixel projects onto it (0 px) but
+    is occluded; a point on a depth hole is not seen either. Neither is a positive of L_key, nor in
+    Table 5's GT set (the recall denominator)."""
+    t = _pose()
+    kp = torch.tensor([[10.0, 10.0], [40.0, 30.0]], dtype=torch.float64)
+    depth = torch.full((48, 64), 2.0, dtype=torch.float64)
+    depth[30, 40] = 0.0  # no depth at the second keypoint
+    pix = torch.tensor([[10.0, 10.0], [10.0, 10.0], [40.0, 30.0], [11.0, 10.0]], dtype=torch.float64)
+    z = torch.tensor([2.0, 3.0, 2.0, 2.04], dtype=torch.float64)  # visible, occluded, on the hole, within 5 cm
+    points = apply_transform(backproject(pix, z, K), inverse_transform(t))
+    d2 = keypoint_pixel_distances(kp, points, t, K, depth, 0.05)
+    inf = math.inf
+    torch.testing.assert_close(d2, torch.tensor([0.0, inf, inf, 1.0], dtype=torch.float64), rtol=0, atol=1e-12)
+    assert overlap_mask(kp, points, t, K, depth, 0.05, tau=5.0).tolist() == [True, False, False, True]
+    # every point scores as learned: precision 2/4, recall 2/2 (the occluded and hole points are not GT)
+    q = keypoint_quality(torch.ones(4, dtype=torch.float64), d2, score_threshold=0.5, radius_px=3.0)
+    assert q == {"key_precision": 0.5, "key_recall": 1.0, "key_count": 4.0}
 
 
 def test_iou_loss_by_hand():
