@@ -159,6 +159,7 @@ class RunRecord:
     data: dict[str, Any] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
     checkpoint: str | None = None
+    selection: dict[str, Any] = field(default_factory=dict)  # the trained checkpoint's epoch and why (methods/train.py)
     git_commit: str = field(default_factory=git_commit)
     hardware: dict[str, Any] = field(default_factory=hardware)
     created: str = field(default_factory=lambda: datetime.now(timezone.utc).isoformat(timespec="seconds"))

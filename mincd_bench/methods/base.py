@@ -44,19 +44,25 @@ def patch_inlier_ratio(out: MatrOutput, acceptance_overlap: float = 0.3) -> floa
     return float(torch.isin(keys, gt_keys).float().mean())
 
 
-def selection_score(mean: dict[str, float], rr_key: str) -> float:
+INELIGIBLE_OFFSET = 10.0  # subtracted from the selection score of an epoch before the method's own losses are on
+
+
+def selection_score(mean: dict[str, float], rr_key: str, eligible: bool = True) -> float:
     """The best-checkpoint criterion: validation RR, ties broken by IR, then by PIR.
 
     ``RR + 1e-3 IR + 1e-6 PIR`` (NaN counts 0): lexicographic while the validation split has fewer
     than 1000 pairs (one pair more registered outweighs any IR). Without the tie-break, a run whose
     RR stays 0 would keep its first epoch as "best" (ModelCheckpoint keeps only strict improvements).
+    An epoch that is not ``eligible`` (trained before the method's own losses were on, see
+    :meth:`MatrMethod.own_losses_from`) scores ``INELIGIBLE_OFFSET`` (10) less, below every eligible
+    epoch (scores lie in [0, 1.0011]), so such an epoch is the best only when no epoch is eligible.
     """
 
     def value(key: str) -> float:
         v = float(mean.get(key, 0.0))
         return v if v == v else 0.0
 
-    return value(rr_key) + 1e-3 * value("IR") + 1e-6 * value("PIR")
+    return value(rr_key) + 1e-3 * value("IR") + 1e-6 * value("PIR") - (0.0 if eligible else INELIGIBLE_OFFSET)
 
 
 class MatrMethod(L.LightningModule):
@@ -109,6 +115,15 @@ class MatrMethod(L.LightningModule):
     def num_epochs(self) -> int:
         """Training epochs (MinCD-Net trains longer: its schedule overrides this)."""
         return int(self.cfg.train.epochs)
+
+    def own_losses_from(self) -> int:
+        """First epoch (0-based) trained with every one of the method's own loss terms on; the best
+        checkpoint is chosen among this epoch and later ones. MATR: 0 (its losses are always on)."""
+        return 0
+
+    def own_losses_name(self) -> str:
+        """What :meth:`own_losses_from` waits for, in words (for the run record)."""
+        return "MATR's circle losses"
 
     def extra_losses(self, outputs: list[MatrOutput], batch: Batch) -> dict[str, Tensor]:
         """A variant's own loss terms (added to ``loss``); MATR has none."""
@@ -187,7 +202,9 @@ class MatrMethod(L.LightningModule):
         mean = self.val_metric.compute()[1] if self.val_metric is not None and self.val_metric.pairs() else {}
         rr = f"RR@{self.cfg.eval.rr_thresholds[0]:g}"
         mean.setdefault(rr, 0.0)
-        mean["selection"] = selection_score(mean, rr)  # the checkpoint monitor must always exist
+        eligible = self.current_epoch >= self.own_losses_from()
+        mean["selection"] = selection_score(mean, rr, eligible)  # the checkpoint monitor must always exist
+        mean["selection_eligible"] = float(eligible)
         if len(self.val_extra):
             mean.update(self.val_extra.compute()[1])
         self.log_dict({f"val/{k}": float(v) for k, v in mean.items() if k != "pairs" and v == v}, prog_bar=False)

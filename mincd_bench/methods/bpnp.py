@@ -197,9 +197,16 @@ class BPnPMethod(MatrMethod):
             self.head_3d = ContextNormNet(channels + 3, width, depth)  # + cloud coordinates
 
     # ------------------------------------------------------------ pieces
-    def pose_loss_active(self) -> bool:
+    def own_losses_from(self) -> int:
         """The pose terms are on from epoch ``floor(warmup_share * epochs)`` (0-based)."""
-        return self.current_epoch >= int(float(self.bp.warmup_share) * self.num_epochs())
+        return int(float(self.bp.warmup_share) * self.num_epochs())
+
+    def own_losses_name(self) -> str:
+        return "the pose terms (after bpnp.warmup_share of the epochs)"
+
+    def pose_loss_active(self) -> bool:
+        """True from epoch :meth:`own_losses_from` on."""
+        return self.current_epoch >= self.own_losses_from()
 
     def keypoint_features(self, kp: Keypoints, intrinsics: Tensor) -> tuple[Tensor, Tensor]:
         """Unit features ``(m, D)``, ``(n, D)`` the assignment is computed on."""

@@ -65,11 +65,18 @@ class DiffPnPMethod(MatrMethod):
                            max_iterations=int(c["max_iterations"]))
         return result, k
 
+    def own_losses_from(self) -> int:
+        """Eq. (4)'s pose loss is on from ``diffpnp.start_epoch``."""
+        return int(self.pnp_cfg["start_epoch"])
+
+    def own_losses_name(self) -> str:
+        return "the pose loss of Eq. (4) (from diffpnp.start_epoch)"
+
     def extra_losses(self, outputs: list[MatrOutput], batch: Batch) -> dict[str, Tensor]:
         c = self.pnp_cfg
         # zero attached to the graph of every sample (a loss that is always backward-able)
         zero = sum(out.corr_scores.sum() * 0 for out in outputs) + outputs[0].img_feats_f.sum() * 0
-        if self.current_epoch < int(c["start_epoch"]):
+        if self.current_epoch < self.own_losses_from():
             return {"pose_loss": zero}
         poses, valid, counts = [], [], []
         for i, out in enumerate(outputs):

@@ -98,11 +98,18 @@ class MinCDMethod(MatrMethod):
         """Epochs with lambda_1 = lambda_2 = 0 (paper: the first 20 of 40)."""
         return int(round(float(self.cfg.mincd.warmup_share) * self.num_epochs()))
 
+    def own_losses_from(self) -> int:
+        """L_key and L_Chamfer are on from the first epoch after the warm-up."""
+        return self.warmup_epochs()
+
+    def own_losses_name(self) -> str:
+        return "L_key and L_Chamfer (after the warm-up)"
+
     def loss_weights(self, epoch: int | None = None) -> tuple[float, float]:
         """``(lambda_1, lambda_2)`` at ``epoch`` (0-based; default: the current one)."""
         m = self.cfg.mincd
         epoch = self.current_epoch if epoch is None else epoch
-        if epoch < self.warmup_epochs():
+        if epoch < self.own_losses_from():
             return 0.0, 0.0
         lk, lc = float(m.lambda_key), float(m.lambda_chamfer)
         if bool(m.official_weights):

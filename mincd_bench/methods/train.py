@@ -1,7 +1,8 @@
 """Training and testing one learned method through Lightning; builds its run record.
 
 A training lives in ``results/trainings/<train_id>`` (checkpoints ``last``/``best`` by validation
-RR, ties broken by IR then PIR; CSV logs, neighbour limits, ``trained.json`` once finished). Runs
+RR, ties broken by IR then PIR, among the epochs with the method's own losses on, the chosen epoch
+and why in ``trained.json`` and the run record's ``selection``; CSV logs, neighbour limits, ``trained.json`` once finished). Runs
 that differ only in their test sets share it: the model is trained once and tested on each set.
 wandb logs only when asked (``use_wandb``), offline unless the user sets ``WANDB_MODE=online``.
 """
@@ -78,15 +79,36 @@ def train(spec: RunSpec, train_dir: Path, progress: bool = True, resume: bool = 
     best = best if best and Path(best).is_file() else str(last)
     from mincd_bench.bench.execute import data_provenance
 
+    selection = checkpoint_selection(model, best, f"RR@{cfg.eval.rr_thresholds[0]:g}")
+
     info = {"checkpoint": best, "train_s": time.perf_counter() - start, "prepare_s": prepare_s,
             "init": str(cfg.train.init), "init_sha256": init_digest(cfg),
             "train_steps": trainer.global_step, "epochs": model.num_epochs(),
             "train_pairs": len(dm.datasets["train"]), "val_pairs": len(dm.datasets["val"]),
             "train_scenes": sorted({p.scene for p in dm.datasets["train"].pairs}),
-            "train_data": data_provenance(dm.resolved)}
+            "train_data": data_provenance(dm.resolved), "selection": selection}
     atomic_write_text(done, json.dumps(info, indent=2, sort_keys=True))
     model = cls.load_from_checkpoint(best, map_location="cpu")
     return model, {**info, "reused": False}
+
+
+def checkpoint_selection(model, checkpoint: str, rr_key: str) -> dict:
+    """Which epoch the chosen checkpoint holds, and why: ``{"epoch", "eligible_from", "epochs", "why"}``.
+
+    The best checkpoint is chosen by validation only among epochs trained with the method's own
+    losses on (:meth:`~mincd_bench.methods.base.MatrMethod.own_losses_from`); ``last.ckpt`` (no
+    validation) holds the last epoch.
+    """
+    epoch = int(torch.load(checkpoint, map_location="cpu", weights_only=True)["epoch"])
+    start, epochs, name = model.own_losses_from(), model.num_epochs(), model.own_losses_name()
+    if Path(checkpoint).name.startswith("last"):
+        why = "the last epoch (no validation pairs to select by)"
+    elif start >= epochs:
+        why = f"best by validation {rr_key} (ties: IR, then PIR) of all epochs: none had {name} on (from epoch {start})"
+    else:
+        why = (f"best by validation {rr_key} (ties: IR, then PIR) among epochs {start}..{epochs - 1}, the ones with "
+               f"{name} on" + (f"; epochs 0..{start - 1} were not eligible" if start else ""))
+    return {"epoch": epoch, "eligible_from": start, "epochs": epochs, "why": why}
 
 
 def evaluate_on(model, data: str, scenes: Sequence[str] = (), progress: bool = True, log_dir: Path | None = None):
@@ -113,7 +135,8 @@ def _record(model, spec: RunSpec, dm, timings: dict, checkpoint, train_info: dic
         data["train"] = train_info.get("train_data")
         data["train_scenes"] = train_info.get("train_scenes")
     return RunRecord(spec=spec, metrics=per_scene, mean=mean, config=model.cfg.to_dict(), data=data,
-                     timings=timings, checkpoint=str(checkpoint) if checkpoint else None)
+                     timings=timings, checkpoint=str(checkpoint) if checkpoint else None,
+                     selection=dict((train_info or {}).get("selection") or {}))
 
 
 def train_and_test(spec: RunSpec, train_dir: Path, progress: bool = True, resume: bool = True,

@@ -94,6 +94,21 @@ def test_selection_score_breaks_rr_ties_by_ir_then_pir():
     # one more registered pair of 999 outweighs any IR / PIR
     assert selection_score({rr: 1 / 999, "IR": 0.0, "PIR": 0.0}, rr) > selection_score({rr: 0.0, "IR": 1.0, "PIR": 1.0}, rr)
     assert selection_score({rr: 0.5, "IR": float("nan")}, rr) == 0.5
+    # an epoch before the method's own losses are on ranks below every eligible one (issue 12 item 3)
+    assert selection_score({rr: 1.0, "IR": 1.0, "PIR": 1.0}, rr, eligible=False) == 1.0 + 1e-3 + 1e-6 - 10.0
+    assert selection_score({rr: 1.0, "IR": 1.0, "PIR": 1.0}, rr, eligible=False) < selection_score(none, rr)
+
+
+def test_own_losses_start_epoch_of_each_method():
+    from mincd_bench.config import load_config
+    from mincd_bench.methods import method_class
+
+    starts = {}
+    for method in ("matr", "diffpnp", "bpnp", "mincd"):
+        cfg = load_config("smoke", ["train.epochs=4", "diffpnp.start_epoch=3"]).to_dict()
+        starts[method] = (method_class(method)(cfg).own_losses_from(), method_class(method)(cfg).num_epochs())
+    # MinCD: 8 epochs (2 x 4), warm-up 0.5 -> 4; BPnPNet: floor(0.5 x 4) = 2; Diff. PnP: start_epoch
+    assert starts == {"matr": (0, 4), "diffpnp": (3, 4), "bpnp": (2, 4), "mincd": (4, 8)}
 
 
 def test_pir_counts_only_gt_patch_pairs_with_min_overlap_above_acceptance():

@@ -261,13 +261,23 @@ def test_patch_keypoints_from_a_real_forward(cfg):
 def test_bpnp_smoke_train_and_test(tiny_prepared, results_dir):
     # untrained fine features rarely pass 0.75: keep every mutual top-1 match so that the layer runs
     spec = RunSpec("bpnp", ("chess",), (), data=str(tiny_prepared), profile="smoke", seed=0,
-                   overrides=("train.epochs=1", "model.matching.fine_threshold=0.0"))
+                   overrides=("train.epochs=2", "model.matching.fine_threshold=0.0"))
     rec = train_and_test(spec, training_dir(spec), progress=False)
-    assert rec.spec.method == "bpnp" and rec.timings["train_steps"] == 2
+    assert rec.spec.method == "bpnp" and rec.timings["train_steps"] == 4
     for scene in rec.metrics.values():
         assert scene["pairs"] == 2 and 0.0 <= scene["IR"] <= 1.0
-    for key in ("train/bpnp_corr_loss_step", "train/bpnp_pose_loss_step"):  # smoke: 1 epoch, pose terms from epoch 0
-        values = logged_values(training_dir(spec), key)
-        assert values and all(math.isfinite(v) for v in values)
+    # the pose terms are on from epoch floor(0.5 x 2) = 1: the best checkpoint is epoch 1's
+    assert rec.selection["epoch"] == 1 and rec.selection["eligible_from"] == 1
+    assert logged_values(training_dir(spec), "val/selection_eligible") == [0.0, 1.0]
+    # every step's total is MATR's losses plus the correspondence term; the pose terms appear from epoch 1
+    train_dir = training_dir(spec)
+    total = logged_values(train_dir, "train/loss_step")
+    parts = [logged_values(train_dir, f"train/{k}_step") for k in ("coarse_loss", "fine_loss", "bpnp_corr_loss")]
+    assert len(total) == 2 and all(len(p) == 2 for p in parts)
+    pose = logged_values(train_dir, "train/bpnp_pose_loss_step")
+    assert len(pose) == 1  # logged in epoch 1 only
+    sums = [sum(p[i] for p in parts) + (pose[0] if i == 1 else 0.0) for i in range(2)]
+    assert total == pytest.approx(sums, rel=1e-6, abs=1e-6)
+    assert all(c > 0 for c in parts[2])  # the correspondence term is active
     kp = logged_values(training_dir(spec), "train/bpnp_keypoints_step")
     assert max(kp) >= 4

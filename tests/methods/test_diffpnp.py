@@ -127,12 +127,18 @@ def test_max_correspondences_and_start_epoch(cfg):
 def test_diffpnp_smoke_train_and_test(tiny_prepared, results_dir):
     # untrained fine features rarely pass 0.75: keep every mutual top-1 match so that the PnP layer runs
     spec = RunSpec("diffpnp", ("chess",), (), data=str(tiny_prepared), profile="smoke", seed=0,
-                   overrides=("train.epochs=1", "model.matching.fine_threshold=0.0"))
+                   overrides=("train.epochs=2", "diffpnp.start_epoch=1", "model.matching.fine_threshold=0.0"))
     rec = train_and_test(spec, training_dir(spec), progress=False)
-    assert rec.spec.method == "diffpnp" and rec.timings["train_steps"] == 2
+    assert rec.spec.method == "diffpnp" and rec.timings["train_steps"] == 4
     for scene in rec.metrics.values():
         assert scene["pairs"] == 2 and 0.0 <= scene["IR"] <= 1.0
-    valid = logged_values(training_dir(spec), "train/pnp_valid_step")
-    assert valid and max(valid) > 0  # the pose loss was computed in training
-    pose = logged_values(training_dir(spec), "train/pose_loss_step")
-    assert all(torch.isfinite(torch.tensor(pose)))
+    # the pose loss is on from epoch 1 only: the best checkpoint is epoch 1's
+    assert rec.selection["epoch"] == 1 and rec.selection["eligible_from"] == 1
+    train_dir = training_dir(spec)
+    pose = logged_values(train_dir, "train/pose_loss_step")
+    assert pose[0] == 0.0 and pose[1] > 0.0  # off in epoch 0, computed in epoch 1
+    assert logged_values(train_dir, "train/pnp_valid_step") == [1.0]
+    total = logged_values(train_dir, "train/loss_step")
+    parts = [logged_values(train_dir, f"train/{k}_step") for k in ("coarse_loss", "fine_loss")]
+    # Eq. (4): the total is MATR's losses plus alpha (1) x the pose loss, step by step
+    assert total == pytest.approx([parts[0][i] + parts[1][i] + pose[i] for i in range(2)], rel=1e-6, abs=1e-6)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+from pathlib import Path
 
 import pytest
 import torch
@@ -157,6 +158,11 @@ def test_mincd_smoke_train_and_test(tiny_prepared, results_dir):
                    overrides=("train.epochs=1", "mincd.score_threshold=0.2"))  # 0.2: keypoints pass untrained
     rec = train_and_test(spec, training_dir(spec), progress=False)
     assert rec.timings["epochs"] == 2 and rec.timings["train_steps"] == 4  # warm-up epoch + MinCD epoch, 2 steps each
+    # the best checkpoint is the one epoch with L_key / L_Chamfer on, never the warm-up (issue 12 item 3)
+    assert rec.selection == {"epoch": 1, "eligible_from": 1, "epochs": 2,
+                             "why": "best by validation RR@0.05 (ties: IR, then PIR) among epochs 1..1, the ones with "
+                                    "L_key and L_Chamfer (after the warm-up) on; epochs 0..0 were not eligible"}
+    assert Path(rec.checkpoint).name == "best.ckpt"
     assert sorted(rec.metrics) == ["chess", "office"]
     for scene in rec.metrics.values():
         assert scene["key_count"] > 0
