@@ -175,9 +175,18 @@ def test_camera_paths_are_smooth_and_inside_the_room(style):
 
 
 def test_styles_differ():
-    specs = [build_scene(s, 0, s, 0) for s in ("chess", "office")]
-    assert not np.allclose(specs[0].room, specs[1].room)
-    assert len(specs[0].parts) != len(specs[1].parts)
+    """Each style builds its own furniture in a room of its own size range (not just other random draws)."""
+    from mincd_bench.data.synthetic_styles import STYLES
+
+    specs = {s: build_scene(s, 0, s, 0) for s in ("chess", "office")}
+    materials = {s: {p.material for p in spec.parts} for s, spec in specs.items()}
+    assert {"board", "boardframe"} <= materials["chess"] and "board" not in materials["office"]
+    assert {"desk", "keyboard"} <= materials["office"] and not {"desk", "keyboard"} & materials["chess"]
+    for style, spec in specs.items():
+        assert spec.style == style and set(spec.textures) == materials[style]
+        assert all(lo <= x <= hi for x, (lo, hi) in zip(spec.room, STYLES[style].room))
+    again = build_scene("chess", 0, "chess", 0)  # deterministic: the differences come from the style
+    assert np.array_equal(again.room, specs["chess"].room) and len(again.parts) == len(specs["chess"].parts)
 
 
 def test_bad_arguments_name_the_argument(tmp_path):

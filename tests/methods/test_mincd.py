@@ -22,6 +22,7 @@ from mincd_bench.methods.train import train_and_test
 from mincd_bench.metrics.extra import ExtraPairMetrics
 from mincd_bench.metrics.protocol import RegistrationMetrics
 from mincd_bench.models.pyramid import PyramidTransform, calibrate_neighbor_limits, pyramid_params
+from tests.methods.logs import logged_values
 from tests.models.test_matr import synthetic_pair
 
 
@@ -109,19 +110,60 @@ def test_losses_with_matching_features(official):
     lk, lc = m.loss_weights()
     torch.testing.assert_close(extra["key_loss"].detach(), lk * extra["key"])
     torch.testing.assert_close(extra["chamfer_loss"].detach(), lc * extra["chamfer"])
-    (extra["key_loss"] + extra["chamfer_loss"]).backward()
-    for o in outputs:
-        assert o.img_feats_f.grad.abs().sum() > 0 and o.pcd_feats_f.grad.abs().sum() > 0
-    assert m.pose_head.mlp[-1].weight.grad.abs().sum() > 0  # L_Chamfer reaches the pose head
+    # each term on its own reaches both feature maps; L_Chamfer also the pose head, L_key does not.
+    # The head's last layer starts at zero (T = I), which blocks L_Chamfer's gradient to the features
+    # until a first step has moved it: give it the small weights one step would.
+    with torch.no_grad():
+        m.pose_head.mlp[-1].weight.normal_(0.0, 1e-3, generator=torch.Generator().manual_seed(0))
+    extra = m.extra_losses(outputs, batch)
+    for term in ("chamfer_loss", "key_loss"):
+        for o in outputs:
+            o.img_feats_f.grad = o.pcd_feats_f.grad = None
+        m.pose_head.zero_grad(set_to_none=True)
+        extra[term].backward(retain_graph=True)
+        for o in outputs:
+            assert o.img_feats_f.grad.abs().sum() > 0 and o.pcd_feats_f.grad.abs().sum() > 0, term
+        head_grad = m.pose_head.mlp[-1].weight.grad
+        if term == "chamfer_loss":
+            assert head_grad.abs().sum() > 0  # L_Chamfer reaches the pose head
+        else:
+            assert head_grad is None  # L_key does not depend on the head
+
+
+def test_warmup_switches_the_terms_off_in_the_total_loss(monkeypatch):
+    """The warm-up acts on the loss that is optimised, not only on loss_weights(): smoke train.epochs=2
+    -> 4 epochs, the first 2 without L_key / L_Chamfer."""
+    m, batch = _method("train.epochs=2")
+    outputs = [_matching(o, batch, i) for i, o in enumerate(_outputs())]
+    for epoch, on in ((0, False), (1, False), (2, True), (3, True)):
+        monkeypatch.setattr(MinCDMethod, "current_epoch", property(lambda self, e=epoch: e))
+        losses = m.compute_losses(outputs, batch)
+        matr = losses["coarse_loss"] + losses["fine_loss"]
+        assert float(losses["key"]) != 0.0 and float(losses["chamfer"]) != 0.0  # computed either way
+        if on:
+            want = matr + 0.2 * losses["key"] + 1e-4 * losses["chamfer"]
+        else:
+            want = matr
+            assert float(losses["key_loss"]) == 0.0 and float(losses["chamfer_loss"]) == 0.0
+        torch.testing.assert_close(losses["loss"].detach(), want.detach(), rtol=1e-6, atol=1e-7)
 
 
 def test_table5_metrics_and_head_pose():
-    m, batch = _method("mincd.test_pose=head", "mincd.metric_radius_px=1.0")
+    m, batch = _method("mincd.test_pose=head", "mincd.metric_radius_px=1.5")
     with torch.no_grad():
         out = _matching(_outputs()[0], batch, 0)
         values = m.pair_metrics(out, batch, 0)
         assert set(values) == {"key_precision", "key_recall", "key_count"}
-        assert values["key_count"] > 0 and 0 < values["key_precision"] <= 1 and 0 < values["key_recall"] <= 1
+        # brute force: learned = score >= e^-0.4 (cdist of the features), GT = point's pixel within 1.5 px of a
+        # 2D keypoint (synthetic_pair: every point visible at its integer pixel corr_pixels)
+        kp = m.keypoint_pixels(batch, 0)
+        f2 = out.img_feats_f[:, kp[:, 1], kp[:, 0]].t()
+        learned = torch.exp(-torch.cdist(out.pcd_feats_f, f2).min(1).values) >= math.exp(-0.4)
+        gt = torch.cdist(batch.corr_pixels[0].double(), kp.double()).min(1).values <= 1.5  # no pixel at 1.5 px
+        hits = int((learned & gt).sum())
+        assert 0 < hits < int(learned.sum()) and int(gt.sum()) > 0
+        assert values == {"key_precision": hits / int(learned.sum()), "key_recall": hits / int(gt.sum()),
+                          "key_count": float(learned.sum())}
         pose = m.estimate_pose(out, batch, 0)
     assert pose.shape == (4, 4)
     torch.testing.assert_close(torch.as_tensor(pose), torch.eye(4, dtype=torch.float64))  # untrained head: identity
@@ -171,3 +213,5 @@ def test_mincd_smoke_train_and_test(tiny_prepared, results_dir):
         assert key in rec.mean
     logs = next((training_dir(spec) / "logs").rglob("metrics.csv")).read_text()
     assert "train/chamfer_loss_step" in logs and "train/keypoints_3d_step" in logs
+    key_loss = logged_values(training_dir(spec), "train/key_loss_step")
+    assert key_loss[0] == 0.0 and key_loss[1] < 0.0  # warm-up epoch: off; then lambda_1 x a negative IoU

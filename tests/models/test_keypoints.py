@@ -78,14 +78,19 @@ def test_flat_image_gives_no_keypoints():
         assert KeypointDetector(method, 16, cache=False)(flat).shape == (0, 2)
 
 
-def test_cache_returns_the_same_and_is_keyed_by_content(board):
+def test_cache_returns_the_same_and_is_keyed_by_content(board, monkeypatch):
     det = KeypointDetector("shi-tomasi", 32)
+    calls = []
+    real = det._detect
+    monkeypatch.setattr(det, "_detect", lambda image: calls.append(1) or real(image))
+    fresh = KeypointDetector("shi-tomasi", 32, cache=False)(board)
     a = det(board)
+    assert np.array_equal(a, fresh)
     a[:] = -1  # callers get copies
     b = det(board)
-    assert (b >= 0).all()
+    assert np.array_equal(b, fresh) and len(calls) == 1  # the second call came from the cache
     other = det(np.ascontiguousarray(board[::-1]))
-    assert not np.array_equal(np.sort(other, 0), np.sort(b, 0))
+    assert len(calls) == 2 and not np.array_equal(np.sort(other, 0), np.sort(b, 0))
 
 
 def test_bad_configuration_is_an_input_error(board):
