@@ -13,11 +13,19 @@ SuperGlue). Two ways to handle sets of different or variable size:
 
 Without a dustbin the default marginals are uniform over the valid rows / columns (each sums to 1).
 Gradients flow to ``scores``, ``dustbin`` and explicit marginals through the unrolled iterations.
+
+**Memory** (``checkpoint=True``): plain autograd keeps two ``(M, N)`` intermediates per iteration
+(100 iterations at M = N = 1000 in float32: ~1 GiB per sample). With ``checkpoint`` each iteration
+runs under :func:`torch.utils.checkpoint.checkpoint`: only the potentials ``f, g`` (vectors) are
+kept per iteration and one iteration's graph is rebuilt at a time in the backward, so the memory
+is ``O(iterations (M + N) + M N)`` for one extra forward pass. The gradient is that of the same
+unrolled iterations (not an implicit fixed-point gradient), so it is exactly the plain one.
 """
 
 from __future__ import annotations
 
 import torch
+from torch.utils.checkpoint import checkpoint as _checkpoint
 
 from mincd_bench.errors import InputError
 
@@ -34,6 +42,7 @@ def log_sinkhorn(
     dustbin: float | torch.Tensor | None = None,
     row_mask: torch.Tensor | None = None,
     col_mask: torch.Tensor | None = None,
+    checkpoint: bool = False,
 ) -> torch.Tensor:
     """Log transport plan for ``scores (B, M, N)`` (higher = more similar).
 
@@ -46,6 +55,8 @@ def log_sinkhorn(
             (BPnPNet: ``epsilon = 1 / lambda = 0.1`` on distances).
         dustbin: score of the dustbin row and column, or None for no dustbin.
         row_mask, col_mask: ``(B, M)`` / ``(B, N)`` bool, True = valid; padded entries get plan 0.
+        checkpoint: recompute each iteration in the backward instead of storing its intermediates
+            (module docstring: same gradient, ``O(M N)`` instead of ``O(iterations M N)`` memory).
 
     Returns:
         ``log P`` of shape ``(B, M, N)`` or ``(B, M + 1, N + 1)`` with a dustbin (last row / column);
@@ -93,11 +104,21 @@ def log_sinkhorn(
 
     f = torch.zeros_like(log_mu)
     g = torch.zeros_like(log_nu)
-    for _ in range(iterations):
-        f = log_mu - torch.logsumexp(kernel + g[:, None, :], dim=2)
-        g = log_nu - torch.logsumexp(kernel + f[:, :, None], dim=1)
+    if checkpoint and torch.is_grad_enabled():
+        for _ in range(iterations):
+            f, g = _checkpoint(_iteration, kernel, log_mu, log_nu, g, use_reentrant=False)
+    else:
+        for _ in range(iterations):
+            f, g = _iteration(kernel, log_mu, log_nu, g)
     log_plan = kernel + f[:, :, None] + g[:, None, :]
     return torch.where(valid, log_plan, torch.full_like(log_plan, float("-inf")))
+
+
+def _iteration(kernel: torch.Tensor, log_mu: torch.Tensor, log_nu: torch.Tensor,
+               g: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """One (row, column) update pair of the dual potentials: ``g -> (f, g')``."""
+    f = log_mu - torch.logsumexp(kernel + g[:, None, :], dim=2)
+    return f, log_nu - torch.logsumexp(kernel + f[:, :, None], dim=1)
 
 
 def sinkhorn(scores: torch.Tensor, *args, **kwargs) -> torch.Tensor:

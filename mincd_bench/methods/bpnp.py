@@ -13,7 +13,8 @@ declarative PnP layer; this is our reading, each choice a switch in ``bpnp``):
 3. **Assignment**: ``P = Sinkhorn(-M / mu)`` on the pairwise L2 feature distances ``M (m, n)`` with
    uniform marginals ``1/m``, ``1/n`` (``P`` sums to 1), ``mu = temperature`` (official 0.1),
    ``sinkhorn_iterations`` unrolled log-domain iterations (the official code stops on a 1e-9
-   tolerance and differentiates Sinkhorn declaratively; the result is the same plan).
+   tolerance and differentiates Sinkhorn declaratively; the result is the same plan), each
+   recomputed in the backward (``sinkhorn_checkpoint``: the same gradient in O(m n + iterations (m + n)) memory).
 4. **Pose**: the declarative RANSAC-PnP layer (:mod:`mincd_bench.geometry.declarative_pnp`):
    seeded RANSAC-P3P on the top-k entries of ``P`` for the start (``ransac_*``), LM on the
    P-weighted angular cost ``sum_ij P_ij (1 - b_i^T N(R p_j + t))`` (``max_iterations``), implicit
@@ -222,7 +223,7 @@ class BPnPMethod(MatrMethod):
         """Joint probabilities ``P (m, n)`` (sum 1) by Sinkhorn on the feature distances."""
         dists = feature_distances(img_feats, pcd_feats)
         log_p = log_sinkhorn(-dists[None], iterations=int(self.bp.sinkhorn_iterations),
-                             temperature=float(self.bp.temperature))
+                             temperature=float(self.bp.temperature), checkpoint=bool(self.bp.sinkhorn_checkpoint))
         return log_p[0].exp()
 
     def keypoints(self, out: MatrOutput, batch: Batch, i: int) -> Keypoints:

@@ -95,3 +95,22 @@ def test_gradcheck_scores_dustbin_and_marginals():
 def test_bad_input(kwargs, message):
     with pytest.raises(InputError, match="sinkhorn.*" + message.replace("(", r"\(").replace(")", r"\)")):
         log_sinkhorn(**kwargs)
+
+
+@pytest.mark.parametrize("extra", [dict(), dict(dustbin=0.3), dict(row_mask=torch.tensor([[True] * 5 + [False] * 2]))])
+def test_checkpointed_backward_equals_the_unrolled_gradient(extra):
+    """Issue 12 item 6: recomputing each iteration in the backward gives the plain unrolled gradient."""
+    s = _scores(1, 7, 6).double().requires_grad_()
+    w = torch.randn(1, 7 + ("dustbin" in extra), 6 + ("dustbin" in extra), generator=torch.Generator().manual_seed(1),
+                    dtype=torch.float64)
+    grads, plans = [], []
+    for checkpoint in (False, True):
+        log_p = log_sinkhorn(s, iterations=100, temperature=0.1, checkpoint=checkpoint, **extra)
+        (w * log_p.exp()).sum().backward()
+        grads.append(s.grad.clone())
+        plans.append(log_p.detach())
+        s.grad = None
+    assert torch.equal(plans[0], plans[1])
+    torch.testing.assert_close(grads[1], grads[0], rtol=1e-12, atol=1e-15)
+    assert grads[0].abs().max() > 1e-3
+    assert gradcheck(lambda x: log_sinkhorn(x, iterations=10, temperature=0.7, checkpoint=True), (s,))
