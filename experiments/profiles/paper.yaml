@@ -81,6 +81,9 @@ oracle:                         # the `oracle` method: GT correspondences, pertu
   noise_px: 0.0                 # Gaussian pixel noise sigma (px at the evaluated resolution)
   outliers: 0.0                 # share of correspondences replaced by uniform random pixels
 diffpnp:                        # +Diff. PnP (methods/diffpnp.py): Eq. (4) through weighted EPnP + LM (implicit gradient)
+  loss: pnp                     # pnp = Eq. (4) through the solver | epro = EPro-PnP's Monte-Carlo KL pose loss over the same solver
+  epro_samples: 512             # epro: Monte-Carlo poses per sample (EPro-PnP's count)
+  epro_proposal_scale: 1.0      # epro: proposal width x the Laplace approximation at the solver's pose
   alpha: 1.0                    # Eq. (4) weight; the paper gives no value
   pose_form: matrix             # ||T_hat - T||^2 as the squared Frobenius norm of the 4x4 difference | twist (se3_log)
   start_epoch: 0                # the paper adds Eq. (4) from the start
