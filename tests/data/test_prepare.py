@@ -133,6 +133,7 @@ def test_rerun_skips_written_pairs_and_refuses_other_parameters(raw, out, monkey
 
 
 def test_interrupted_run_keeps_pairs_and_resumes(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(os, "cpu_count", lambda: 1)  # one process: the sequences in order, the spy below sees them
     raw = make_dataset(tmp_path / "raw", frames=12)
     bad = raw / "office" / "seq-02" / "frame-000009.depth.png"
     good_bytes = bad.read_bytes()

@@ -190,7 +190,7 @@ def test_styles_differ():
 
 
 def test_bad_arguments_name_the_argument(tmp_path):
-    with pytest.raises(InputError, match="--dataset.*7scenes, rgbdv2-like, scannet-like, realsense-like, all"):
+    with pytest.raises(InputError, match="--dataset.*7scenes, rgbdv2-like, scannet-like, realsense-like, pretrain, all"):
         synth.synthesize(tmp_path, dataset="nyu")
     with pytest.raises(InputError, match="--scenes.*chess, fire, heads, office, pumpkin, kitchen, stairs"):
         synth.synthesize(tmp_path, scenes=["chess", "library"])
