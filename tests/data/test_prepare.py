@@ -298,3 +298,29 @@ def test_raw_poses_off_so3_give_a_folder_that_passes_its_own_check_and_the_oracl
     record = execute(RunSpec("oracle", (), (), data=str(out), profile="smoke", seed=0,
                              overrides=("oracle.noise_px=0.0", "oracle.outliers=0.0")), progress=False)
     assert record.mean["pairs"] == 2 and record.mean["IR"] == 1.0 and record.mean["RR@0.05"] == 1.0
+
+
+@pytest.mark.skipif(not MINI.is_dir(), reason=f"real 7-Scenes mini data not found at {MINI}")
+def test_real_poses_off_so3_pass_check_and_the_oracle(tmp_path, results_dir, capsys):
+    """Item 1 of issue 12 on real frames: 7-Scenes poses (~3e-4 off SO(3)) scaled by 1 - 2e-4 stay
+    inside the reader's 1e-3, compose beyond it (det 0.9985 before the fix), and must still pass."""
+    from mincd_bench.bench.execute import execute
+    from mincd_bench.bench.records import RunSpec
+
+    seq = tmp_path / "mini" / "redkitchen" / "seq-01"
+    seq.mkdir(parents=True)
+    os.symlink(MINI / "redkitchen" / "camera-intrinsics.txt", tmp_path / "mini" / "redkitchen" / "camera-intrinsics.txt")
+    for i in range(0, 100, 2):
+        for kind in ("color.jpg", "depth.png"):
+            os.symlink(MINI / "redkitchen" / "seq-01" / f"frame-{i:06d}.{kind}", seq / f"frame-{i:06d}.{kind}")
+        pose = np.loadtxt(MINI / "redkitchen" / "seq-01" / f"frame-{i:06d}.pose.txt")
+        pose[:3, :3] *= 1 - 2e-4
+        np.savetxt(seq / f"frame-{i:06d}.pose.txt", pose)
+    summary = prepare.prepare_dataset(tmp_path / "mini", tmp_path / "out",
+                                      prepare.PrepareOptions(voxel=0.02, split_by_index=0.5))
+    assert summary["pairs"] == {"train": 1, "val": 0, "test": 1}
+    assert main(["data", "check", str(tmp_path / "out")]) == 0
+    assert "ok" in capsys.readouterr().out
+    record = execute(RunSpec("oracle", (), (), data=str(tmp_path / "out"), profile="smoke", seed=0,
+                             overrides=("oracle.noise_px=0.0", "oracle.outliers=0.0")), progress=False)
+    assert record.mean["pairs"] == 1 and record.mean["IR"] == 1.0 and record.mean["RR@0.05"] == 1.0
