@@ -1,9 +1,10 @@
 """Training and testing one learned method through Lightning; builds its run record.
 
-A training lives in ``results/trainings/<train_id>`` (checkpoints ``last``/``best`` by validation
-RR, ties broken by IR then PIR, among the epochs with the method's own losses on, the chosen epoch
-and why in ``trained.json`` and the run record's ``selection``; CSV logs, neighbour limits, ``trained.json`` once finished). Runs
-that differ only in their test sets share it: the model is trained once and tested on each set.
+A training lives in ``results/trainings/<train_id>``: checkpoints ``last`` and ``best`` (by
+validation RR, ties broken by IR then PIR, among the epochs with the method's own losses on), CSV
+logs, neighbour limits, and ``trained.json`` once finished (with the chosen epoch and why, also the
+run record's ``selection``). Runs that differ only in their test sets share it: the model is
+trained once and tested on each set.
 wandb logs only when asked (``use_wandb``), offline unless the user sets ``WANDB_MODE=online``.
 """
 
@@ -96,13 +97,13 @@ def checkpoint_selection(model, checkpoint: str, rr_key: str) -> dict:
     """Which epoch the chosen checkpoint holds, and why: ``{"epoch", "eligible_from", "epochs", "why"}``.
 
     The best checkpoint is chosen by validation only among epochs trained with the method's own
-    losses on (:meth:`~mincd_bench.methods.base.MatrMethod.own_losses_from`); ``last.ckpt`` (no
-    validation) holds the last epoch.
+    losses on (:meth:`~mincd_bench.methods.base.MatrMethod.own_losses_from`); ``last.ckpt``, used
+    when no best checkpoint was written, holds the last epoch.
     """
     epoch = int(torch.load(checkpoint, map_location="cpu", weights_only=True)["epoch"])
     start, epochs, name = model.own_losses_from(), model.num_epochs(), model.own_losses_name()
     if Path(checkpoint).name.startswith("last"):
-        why = "the last epoch (no validation pairs to select by)"
+        why = "the last epoch (no best checkpoint by validation was written)"
     elif start >= epochs:
         why = f"best by validation {rr_key} (ties: IR, then PIR) of all epochs: none had {name} on (from epoch {start})"
     else:
