@@ -83,6 +83,9 @@ oracle:                         # the `oracle` method: GT correspondences, pertu
   noise_px: 0.0                 # Gaussian pixel noise sigma (px at the evaluated resolution)
   outliers: 0.0                 # share of correspondences replaced by uniform random pixels
 diffpnp:                        # +Diff. PnP (methods/diffpnp.py): Eq. (4) through weighted EPnP + LM (implicit gradient)
+  loss: pnp                     # pnp = Eq. (4) through the solver | epro = EPro-PnP's Monte-Carlo KL pose loss over the same solver
+  epro_samples: 512             # epro: Monte-Carlo poses per sample (EPro-PnP's count)
+  epro_proposal_scale: 1.0      # epro: proposal width x the Laplace approximation at the solver's pose
   alpha: 1.0                    # Eq. (4) weight; the paper gives no value
   pose_form: matrix             # ||T_hat - T||^2 as the squared Frobenius norm of the 4x4 difference | twist (se3_log)
   start_epoch: 0                # the paper adds Eq. (4) from the start
@@ -97,6 +100,7 @@ mincd:                          # +MinCD-Net (Eqs. 10-16, Sec. 3.3.2); each offi
   lambda_chamfer: 1.0e-4        # lambda_2 of Eq. 16 (L_Chamfer)
   epochs_factor: 2.0            # MinCD trains 40 epochs = 2 x train.epochs
   warmup_share: 0.5             # lambda_1 = lambda_2 = 0 for this share of the epochs (the first 20 of 40)
+  visibility_tolerance: 0.05    # m: Eq. 14's overlap and Table 5's GT set hold only points whose |z - depth| at their pixel is below this (data prepare's overlap rule)
   tau_px2: 5.0                  # tau of Eq. 14 (px^2 at 640 wide; Eq. 17 with RR 0.05 m, f 585, d_max 10 m)
   metric_radius_px: 3.0         # Table 5: precision/recall pixel threshold (px at 640 wide)
   detector: shi-tomasi          # shi-tomasi | fast | sift | superpoint | uniform (Table 7)
@@ -129,6 +133,7 @@ bpnp:                           # +BPnPNet (methods/bpnp.py): Sinkhorn + declara
   head_depth: 12                # cne only (official 12 residual blocks)
   temperature: 0.1              # Sinkhorn mu on the L2 feature distances (official)
   sinkhorn_iterations: 100      # unrolled log-domain iterations (official: to a 1e-9 tolerance, declarative backward)
+  sinkhorn_checkpoint: true     # recompute each iteration in the backward: the unrolled gradient in O(m n) memory (false: keep all, ~1 GiB per sample at m = n = 1000)
   correspondence_weight: 1.0    # weight of sum (1 - 2C) P (official 1)
   gamma: 1.0                    # weight of the pose terms once on (official 1)
   warmup_share: 0.5             # pose terms from epoch floor(share * epochs); the paper gives none (MinCD's 20 of 40 mirrored)

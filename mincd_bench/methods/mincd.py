@@ -98,11 +98,18 @@ class MinCDMethod(MatrMethod):
         """Epochs with lambda_1 = lambda_2 = 0 (paper: the first 20 of 40)."""
         return int(round(float(self.cfg.mincd.warmup_share) * self.num_epochs()))
 
+    def own_losses_from(self) -> int:
+        """L_key and L_Chamfer are on from the first epoch after the warm-up."""
+        return self.warmup_epochs()
+
+    def own_losses_name(self) -> str:
+        return "L_key and L_Chamfer (after the warm-up)"
+
     def loss_weights(self, epoch: int | None = None) -> tuple[float, float]:
         """``(lambda_1, lambda_2)`` at ``epoch`` (0-based; default: the current one)."""
         m = self.cfg.mincd
         epoch = self.current_epoch if epoch is None else epoch
-        if epoch < self.warmup_epochs():
+        if epoch < self.own_losses_from():
             return 0.0, 0.0
         lk, lc = float(m.lambda_key), float(m.lambda_chamfer)
         if bool(m.official_weights):
@@ -168,7 +175,7 @@ class MinCDMethod(MatrMethod):
         st = self.keypoint_state(out, batch, i)
         zero = out.img_feats_f.sum() * 0 + out.pcd_feats_f.sum() * 0
         points, k, gt = batch.points[i], batch.intrinsics[i], batch.cloud_to_camera[i]
-        dist2 = keypoint_pixel_distances(st.pixels, points, gt, k)
+        dist2 = keypoint_pixel_distances(st.pixels, points, gt, k, batch.depth[i], float(m.visibility_tolerance))
         if bool(m.official_key_loss):
             radii = [float(r) for r in m.official_key_disks_px]
             l_key = keypoint_mse_loss(st.scores, [dist2 <= r * r for r in radii]) + zero
@@ -216,7 +223,8 @@ class MinCDMethod(MatrMethod):
     def pair_metrics(self, out: MatrOutput, batch: Batch, i: int) -> dict[str, float]:
         """Table 5 of pair ``i``: key_precision, key_recall, key_count (metrics/keypoints.py)."""
         st = self.keypoint_state(out, batch, i, with_pose=str(self.cfg.mincd.test_pose) == "head")
-        dist2 = keypoint_pixel_distances(st.pixels, batch.points[i], batch.cloud_to_camera[i], batch.intrinsics[i])
+        dist2 = keypoint_pixel_distances(st.pixels, batch.points[i], batch.cloud_to_camera[i], batch.intrinsics[i],
+                                         batch.depth[i], float(self.cfg.mincd.visibility_tolerance))
         _, threshold = self.score_thresholds()
         values = keypoint_quality(st.scores, dist2, threshold, float(self.cfg.mincd.metric_radius_px))
         self._state_cache = None

@@ -133,6 +133,7 @@ def test_rerun_skips_written_pairs_and_refuses_other_parameters(raw, out, monkey
 
 
 def test_interrupted_run_keeps_pairs_and_resumes(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(os, "cpu_count", lambda: 1)  # one process: the sequences in order, the spy below sees them
     raw = make_dataset(tmp_path / "raw", frames=12)
     bad = raw / "office" / "seq-02" / "frame-000009.depth.png"
     good_bytes = bad.read_bytes()
@@ -271,3 +272,55 @@ def test_reader_option_parsing():
     assert parse_reader_options(["split=all-test", "depth_scale=4000"]) == {"split": "all-test", "depth_scale": 4000}
     with pytest.raises(InputError, match="KEY=VALUE"):
         parse_reader_options(["split"])
+
+
+def test_raw_poses_off_so3_give_a_folder_that_passes_its_own_check_and_the_oracle(tmp_path, results_dir, capsys):
+    """Item 1 of issue 12: each raw rotation scaled by 1 - 2e-4 (|det R - 1| = 6e-4, |R^T R - I| = 4e-4,
+    inside the reader's 1e-3) composes to det 0.9988 unless prepare projects onto SE(3)."""
+    from mincd_bench.bench.execute import execute
+    from mincd_bench.bench.records import RunSpec
+    from mincd_bench.data.io import check_rigid
+
+    raw = make_dataset(tmp_path / "raw", scenes=("chess",), frames=8)
+    for pose_file in sorted(raw.glob("chess/seq-*/frame-*.pose.txt")):
+        pose = np.loadtxt(pose_file)
+        pose[:3, :3] *= 1 - 2e-4
+        np.savetxt(pose_file, pose)
+        check_rigid(read_pose(pose_file), pose_file)  # each raw pose still passes the reader's check
+    out = tmp_path / "out"
+    prepare.prepare_dataset(raw, out, replace(SMALL, val_every=0))
+    for split in ("train", "test"):
+        for entry in pickle.loads((out / "metadata" / f"{split}.pkl").read_bytes()):
+            rot = entry["cloud_to_image"][:3, :3]
+            assert np.abs(rot.T @ rot - np.eye(3)).max() < 1e-12 and abs(np.linalg.det(rot) - 1) < 1e-12
+    assert main(["data", "check", str(out)]) == 0
+    assert "ok" in capsys.readouterr().out
+    record = execute(RunSpec("oracle", (), (), data=str(out), profile="smoke", seed=0,
+                             overrides=("oracle.noise_px=0.0", "oracle.outliers=0.0")), progress=False)
+    assert record.mean["pairs"] == 2 and record.mean["IR"] == 1.0 and record.mean["RR@0.05"] == 1.0
+
+
+@pytest.mark.skipif(not MINI.is_dir(), reason=f"real 7-Scenes mini data not found at {MINI}")
+def test_real_poses_off_so3_pass_check_and_the_oracle(tmp_path, results_dir, capsys):
+    """Item 1 of issue 12 on real frames: 7-Scenes poses (~3e-4 off SO(3)) scaled by 1 - 2e-4 stay
+    inside the reader's 1e-3, compose beyond it (det 0.9985 before the fix), and must still pass."""
+    from mincd_bench.bench.execute import execute
+    from mincd_bench.bench.records import RunSpec
+
+    seq = tmp_path / "mini" / "redkitchen" / "seq-01"
+    seq.mkdir(parents=True)
+    os.symlink(MINI / "redkitchen" / "camera-intrinsics.txt", tmp_path / "mini" / "redkitchen" / "camera-intrinsics.txt")
+    for i in range(0, 100, 2):
+        for kind in ("color.jpg", "depth.png"):
+            os.symlink(MINI / "redkitchen" / "seq-01" / f"frame-{i:06d}.{kind}", seq / f"frame-{i:06d}.{kind}")
+        pose = np.loadtxt(MINI / "redkitchen" / "seq-01" / f"frame-{i:06d}.pose.txt")
+        pose[:3, :3] *= 1 - 2e-4
+        np.savetxt(seq / f"frame-{i:06d}.pose.txt", pose)
+    summary = prepare.prepare_dataset(tmp_path / "mini", tmp_path / "out",
+                                      prepare.PrepareOptions(voxel=0.02, split_by_index=0.5))
+    assert summary["pairs"] == {"train": 1, "val": 0, "test": 1}
+    assert main(["data", "check", str(tmp_path / "out")]) == 0
+    assert "ok" in capsys.readouterr().out
+    record = execute(RunSpec("oracle", (), (), data=str(tmp_path / "out"), profile="smoke", seed=0,
+                             overrides=("oracle.noise_px=0.0", "oracle.outliers=0.0")), progress=False)
+    assert record.mean["pairs"] == 1 and record.mean["IR"] == 1.0 and record.mean["RR@0.05"] == 1.0
