@@ -138,3 +138,10 @@ bpnp:                           # +BPnPNet (methods/bpnp.py): Sinkhorn + declara
   ransac_seed: 0                # cv2.setRNGSeed before each start (official: unseeded)
   max_iterations: 100           # LM cap on the weighted angular cost (official: L-BFGS, <= 100 iterations)
   max_jacobian_norm: 100.0      # clip of each implicit-gradient column (official 100); null = none
+trainer:                        # where and how Lightning runs (methods/trainer_settings.py); --accelerator etc. set these
+  accelerator: auto             # auto | cpu | gpu | cuda | mps
+  devices: auto                 # auto (CPU: 1; GPUs: every visible one) | N | "0,2"
+  num_nodes: 1
+  strategy: auto                # auto | ddp | ddp_find_unused_parameters_true | ... (script-launched: no *_spawn)
+  precision: "32"               # 32 | 16-mixed | bf16-mixed
+  loggers: [csv]                # csv (always) | tensorboard | wandb (offline); not part of the run id

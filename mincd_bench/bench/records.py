@@ -1,7 +1,8 @@
 """Run specs and run records (``results/runs/<id>/record.json``), written atomically.
 
 A run is (method, train scenes, test scenes, dataset, profile, seed, overrides); its id hashes
-all of that, so the same run asked twice maps to the same record and is reused.
+all of that (the resolved config included, but not ``trainer.loggers``: what is logged does not
+change the run), so the same run asked twice maps to the same record and is reused.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from mincd_bench.config import ROOT
 from mincd_bench.errors import InputError
 
 SCHEMA = 1
+OBSERVATION_ONLY = "loggers"  # the trainer key that changes what is logged, not the run: left out of run ids
 RESULTS = ROOT / "results"  # default; $MINCD_RESULTS overrides it at every call
 
 
@@ -54,9 +56,11 @@ class RunSpec:
         from mincd_bench.config import load_config
 
         try:
-            resolved = json.dumps(load_config(self.profile, self.overrides), sort_keys=True, default=str)
+            cfg = load_config(self.profile, self.overrides)
         except InputError:
             return None
+        cfg.get("trainer", {}).pop(OBSERVATION_ONLY, None)
+        resolved = json.dumps(cfg, sort_keys=True, default=str)
         return hashlib.sha256(resolved.encode()).hexdigest()[:16]
 
     @cached_property
@@ -80,6 +84,7 @@ class RunSpec:
         from mincd_bench.data.registry import synthetic_spec
 
         body = {k: v for k, v in asdict(self).items() if k not in drop}
+        body["overrides"] = [o for o in self.overrides if not o.startswith(f"trainer.{OBSERVATION_ONLY}=")]
         if self._config_digest is not None:
             body["config_digest"] = self._config_digest
         if self._init_digest is not None:
@@ -159,6 +164,7 @@ class RunRecord:
     data: dict[str, Any] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
     checkpoint: str | None = None
+    trainer: dict[str, Any] = field(default_factory=dict)
     git_commit: str = field(default_factory=git_commit)
     hardware: dict[str, Any] = field(default_factory=hardware)
     created: str = field(default_factory=lambda: datetime.now(timezone.utc).isoformat(timespec="seconds"))
@@ -183,8 +189,13 @@ class RunRecord:
 
 
 def write_record(record: RunRecord) -> Path:
+    """Writes the record atomically and returns its path; a process of rank > 0 of a distributed
+    run (which computes the same record) returns the path without writing."""
+    from mincd_bench.methods.trainer_settings import is_rank_zero
+
     path = record_path(record.spec)
-    atomic_write_text(path, record.to_json())
+    if is_rank_zero():
+        atomic_write_text(path, record.to_json())
     return path
 
 

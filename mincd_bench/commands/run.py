@@ -7,8 +7,10 @@ from typing import Optional
 
 import typer
 
-from mincd_bench.commands import scene_list
+from mincd_bench.commands import (ACCELERATOR, DEVICES, LOGGER, NUM_NODES, PRECISION, STRATEGY, scene_list,
+                                   trainer_options, trainer_overrides)
 from mincd_bench.errors import InputError
+
 
 def print_record(record) -> None:
     from rich.console import Console
@@ -44,13 +46,16 @@ def print_record(record) -> None:
 
 def run_spec(spec, force: bool = False, progress: bool = True, resume: bool = True):
     """Reuses the spec's record if it exists (unless ``force``, which also drops its checkpoints),
-    else executes it (continuing from its last checkpoint when ``resume``) and writes the record."""
+    else executes it (continuing from its last checkpoint when ``resume``) and writes the record.
+    Under DDP every rank runs this (Lightning re-runs the command); rank 0 alone deletes, writes
+    and prints (a later rank starts while rank 0 trains: its ``--force`` must not delete)."""
     import shutil
 
     from mincd_bench.bench.execute import execute
     from mincd_bench.bench.records import find_record, record_path, run_dir, training_dir, write_record
+    from mincd_bench.methods.trainer_settings import is_rank_zero, wandb_sync_hint
 
-    if force:
+    if force and is_rank_zero():
         shutil.rmtree(run_dir(spec), ignore_errors=True)
         shutil.rmtree(training_dir(spec), ignore_errors=True)
     existing = find_record(spec)
@@ -59,7 +64,11 @@ def run_spec(spec, force: bool = False, progress: bool = True, resume: bool = Tr
         return existing
     record = execute(spec, progress=progress, resume=resume)
     path = write_record(record)
-    typer.echo(f"record: {path}")
+    if is_rank_zero():
+        typer.echo(f"record: {path}")
+        hint = wandb_sync_hint(training_dir(spec))
+        if hint:
+            typer.echo(f"wandb logged offline; to upload: {hint}")
     return record
 
 
@@ -76,17 +85,24 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         set_: list[str] = typer.Option([], "--set", help="config override KEY.PATH=VALUE (repeatable)"),
         force: bool = typer.Option(False, help="run again from scratch even if a record or checkpoint exists"),
         resume: bool = typer.Option(True, help="continue an interrupted run from its last checkpoint"),
+        accelerator: Optional[str] = ACCELERATOR, devices: Optional[str] = DEVICES,
+        num_nodes: Optional[int] = NUM_NODES, strategy: Optional[str] = STRATEGY,
+        precision: Optional[str] = PRECISION, logger: list[str] = LOGGER,
     ):
         """Train METHOD on the train scenes, test on every test scene, write a run record."""
         from mincd_bench.bench.records import RunSpec
         from mincd_bench.config import load_config
+        from mincd_bench.methods.trainer_settings import is_rank_zero, settings
 
         overrides = list(set_) + ([f"train.epochs={epochs}"] if epochs is not None else [])
-        load_config(profile, overrides)  # fail fast on a bad profile or override
+        overrides += trainer_overrides(trainer_options(accelerator, devices, num_nodes, strategy, precision, logger))
+        settings(load_config(profile, overrides).get("trainer"))  # fail fast on a bad profile, override or option
         scenes = scene_list(train, "--train")
         spec = RunSpec(method=method, train=tuple(scenes or ()), test=tuple(scene_list(test, "--test") or ()), data=data, profile=profile,
                        seed=seed, overrides=tuple(overrides))
-        print_record(run_spec(spec, force, resume=resume))
+        record = run_spec(spec, force, resume=resume)
+        if is_rank_zero():
+            print_record(record)
 
     @app.command("eval")
     def eval_(
@@ -100,17 +116,31 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         outliers: float = typer.Option(0.0, help="oracle: share of correspondences replaced by random pixels"),
         set_: list[str] = typer.Option([], "--set", help="config override KEY.PATH=VALUE (repeatable)"),
         force: bool = typer.Option(False),
+        accelerator: Optional[str] = ACCELERATOR, devices: Optional[str] = DEVICES,
+        num_nodes: Optional[int] = NUM_NODES, strategy: Optional[str] = STRATEGY,
+        precision: Optional[str] = PRECISION,
     ):
-        """Evaluate the oracle, or test a trained checkpoint, on the test scenes."""
+        """Evaluate the oracle, or test a trained checkpoint, on the test scenes (a checkpoint is
+        tested with the Trainer options and --profile's trainer section, not those it trained with)."""
         from mincd_bench.bench.records import RunSpec
+        from mincd_bench.config import load_config
+        from mincd_bench.methods.trainer_settings import is_rank_zero, settings
 
+        given = trainer_options(accelerator, devices, num_nodes, strategy, precision)
         if checkpoint is not None:
             from mincd_bench.methods.train import evaluate_checkpoint
 
             if not checkpoint.is_file():
                 raise InputError(checkpoint, "expected a checkpoint file (.ckpt)")
-            print_record(evaluate_checkpoint(checkpoint, data=data, test_scenes=tuple(scene_list(test, "--test") or ()), overrides=list(set_)))
+            section = settings({**(load_config(profile).get("trainer") or {}), **given})
+            record = evaluate_checkpoint(checkpoint, data=data, test_scenes=tuple(scene_list(test, "--test") or ()),
+                                         overrides=list(set_), trainer=section)
+            if is_rank_zero():
+                print_record(record)
             return
+        if given:
+            raise InputError("--accelerator/--devices/--num-nodes/--strategy/--precision",
+                             "expected them only with --checkpoint (the oracle runs no Trainer)")
         if method != "oracle":
             raise InputError(f"--method {method}", "expected oracle, or pass --checkpoint for a learned method")
         if noise_px < 0 or not 0.0 <= outliers <= 1.0:

@@ -177,14 +177,17 @@ class MatrMethod(L.LightningModule):
 
     def on_validation_epoch_start(self) -> None:
         scenes = sorted({p.scene for p in self.trainer.datamodule.datasets["val"].pairs})
-        self.val_metric = RegistrationMetrics(scenes, self.cfg.eval.fmr_threshold, tuple(self.cfg.eval.rr_thresholds))
+        self.val_metric = RegistrationMetrics(scenes, self.cfg.eval.fmr_threshold,
+                                              tuple(self.cfg.eval.rr_thresholds)).to(self.device)
         self.val_extra = ExtraPairMetrics()
 
     def validation_step(self, batch: Batch, batch_idx: int) -> None:
         self._evaluate(batch, self.val_metric, self.val_extra)
 
     def on_validation_epoch_end(self) -> None:
-        mean = self.val_metric.compute()[1] if self.val_metric is not None and self.val_metric.pairs() else {}
+        """Logs the validation means; under DDP the metric syncs first, so every rank logs (and its
+        checkpoint callback compares) the same ``val/selection``."""
+        mean = self.val_metric.compute()[1] if self.val_metric is not None else {}
         rr = f"RR@{self.cfg.eval.rr_thresholds[0]:g}"
         mean.setdefault(rr, 0.0)
         mean["selection"] = selection_score(mean, rr)  # the checkpoint monitor must always exist
@@ -197,7 +200,8 @@ class MatrMethod(L.LightningModule):
 
     def on_test_epoch_start(self) -> None:
         scenes = self._test_scenes or sorted({p.scene for p in self.trainer.datamodule.datasets["test"].pairs})
-        self.test_metric = RegistrationMetrics(scenes, self.cfg.eval.fmr_threshold, tuple(self.cfg.eval.rr_thresholds))
+        self.test_metric = RegistrationMetrics(scenes, self.cfg.eval.fmr_threshold,
+                                               tuple(self.cfg.eval.rr_thresholds)).to(self.device)
         self.test_extra = ExtraPairMetrics()
 
     def test_step(self, batch: Batch, batch_idx: int) -> None:

@@ -1,9 +1,11 @@
 """Training and testing one learned method through Lightning; builds its run record.
 
 A training lives in ``results/trainings/<train_id>`` (checkpoints ``last``/``best`` by validation
-RR, ties broken by IR then PIR; CSV logs, neighbour limits, ``trained.json`` once finished). Runs
-that differ only in their test sets share it: the model is trained once and tested on each set.
-wandb logs only when asked (``use_wandb``), offline unless the user sets ``WANDB_MODE=online``.
+RR, ties broken by IR then PIR; CSV logs and any other logger of ``trainer.loggers``, neighbour
+limits, ``trained.json`` once finished). Runs that differ only in their test sets share it: the
+model is trained once and tested on each set. Placement, precision and loggers come from the
+config's ``trainer`` section (:mod:`mincd_bench.methods.trainer_settings`); under DDP every rank
+runs these functions, rank 0 alone writes ``trained.json`` (Lightning writes the checkpoints there).
 """
 
 from __future__ import annotations
@@ -17,38 +19,34 @@ from typing import Sequence
 import lightning as L
 import torch
 from lightning.pytorch.callbacks import ModelCheckpoint, RichProgressBar
-from lightning.pytorch.loggers import CSVLogger
 
 from mincd_bench.bench.records import RunRecord, RunSpec, atomic_write_text
 from mincd_bench.config import Config, _wrap, apply_overrides, load_config
 from mincd_bench.data.datamodule import I2PDataModule
 from mincd_bench.methods import method_class
+from mincd_bench.methods.trainer_settings import build_loggers, is_rank_zero, resolved, settings, trainer_kwargs
 from mincd_bench.models.trunk import init_digest, init_path, load_trunk_into
 
 
-def build_trainer(cfg: Config, log_dir: Path, progress: bool = True, use_wandb: bool = False,
-                  epochs: int | None = None) -> L.Trainer:
-    loggers = [CSVLogger(str(log_dir), name="logs")]  # a new version_N per (re)start: a resume keeps old logs
-    if use_wandb:
-        from lightning.pytorch.loggers import WandbLogger
-
-        os.environ.setdefault("WANDB_MODE", "offline")
-        loggers.append(WandbLogger(project="mincd-bench", save_dir=str(log_dir), name=log_dir.name))
+def build_trainer(cfg: Config, log_dir: Path, progress: bool = True, epochs: int | None = None) -> L.Trainer:
+    """The training Trainer: placement, precision and loggers from ``cfg.trainer``, checkpoints
+    ``best`` (monitor ``val/selection``) and ``last`` in ``log_dir/checkpoints``."""
+    s = settings(cfg.get("trainer"))
     callbacks = [ModelCheckpoint(dirpath=str(log_dir / "checkpoints"), filename="best", monitor="val/selection",
                                  mode="max", save_last=True, save_top_k=1, auto_insert_metric_name=False)]
     if progress:
         callbacks.append(RichProgressBar(leave=False))
     steps = cfg.train.get("max_steps_per_epoch")
     return L.Trainer(
-        max_epochs=int(epochs if epochs is not None else cfg.train.epochs), accelerator="auto", devices=1,
-        logger=loggers, callbacks=callbacks, enable_progress_bar=progress,
+        max_epochs=int(epochs if epochs is not None else cfg.train.epochs), **trainer_kwargs(s),
+        logger=build_loggers(s, log_dir), callbacks=callbacks, enable_progress_bar=progress,
         limit_train_batches=int(steps) if steps else 1.0, num_sanity_val_steps=0,
         gradient_clip_val=cfg.train.get("grad_clip"), log_every_n_steps=min(10, int(steps)) if steps else 10,
         enable_model_summary=False,
     )
 
 
-def train(spec: RunSpec, train_dir: Path, progress: bool = True, resume: bool = True, use_wandb: bool = False):
+def train(spec: RunSpec, train_dir: Path, progress: bool = True, resume: bool = True):
     """Trains ``spec.method`` on ``spec.train`` (``()`` = every train scene) unless ``train_dir``
     already holds a finished training; returns ``(model, info)`` with the best checkpoint loaded."""
     done = train_dir / "trained.json"
@@ -70,7 +68,7 @@ def train(spec: RunSpec, train_dir: Path, progress: bool = True, resume: bool = 
     model.prepare(dm, cache_dir=train_dir)
     dm.set_sample_transform(model.sample_transform())
     prepare_s = time.perf_counter() - start
-    trainer = build_trainer(cfg, train_dir, progress, use_wandb, epochs=model.num_epochs())
+    trainer = build_trainer(cfg, train_dir, progress, epochs=model.num_epochs())
     last = train_dir / "checkpoints" / "last.ckpt"
     start = time.perf_counter()
     trainer.fit(model, datamodule=dm, ckpt_path=str(last) if resume and last.is_file() else None)
@@ -83,28 +81,36 @@ def train(spec: RunSpec, train_dir: Path, progress: bool = True, resume: bool = 
             "train_steps": trainer.global_step, "epochs": model.num_epochs(),
             "train_pairs": len(dm.datasets["train"]), "val_pairs": len(dm.datasets["val"]),
             "train_scenes": sorted({p.scene for p in dm.datasets["train"].pairs}),
-            "train_data": data_provenance(dm.resolved)}
-    atomic_write_text(done, json.dumps(info, indent=2, sort_keys=True))
+            "train_data": data_provenance(dm.resolved), "trainer": resolved(trainer)}
+    if is_rank_zero():
+        atomic_write_text(done, json.dumps(info, indent=2, sort_keys=True))
     model = cls.load_from_checkpoint(best, map_location="cpu")
     return model, {**info, "reused": False}
 
 
-def evaluate_on(model, data: str, scenes: Sequence[str] = (), progress: bool = True, log_dir: Path | None = None):
-    """Tests ``model`` on ``scenes`` (``()`` = all) of the test split of ``data``; ``(dm, seconds)``."""
+def evaluate_on(model, data: str, scenes: Sequence[str] = (), progress: bool = True, log_dir: Path | None = None,
+                trainer: dict | None = None):
+    """Tests ``model`` on ``scenes`` (``()`` = all) of the test split of ``data``; ``(dm, seconds,
+    resolved trainer settings)``. ``trainer``: a ``trainer`` section (None: the model config's).
+
+    Under DDP each rank tests its share of the pairs (the distributed sampler pads the last share
+    with repeats); the test metric syncs and counts each pair once (its pair key)."""
     dm = I2PDataModule(model.cfg, data, test_scenes=list(scenes) or None)
     dm.prepare_data()
     dm.setup("test")
     dm.set_sample_transform(model.sample_transform())
     model.set_test_scenes(dm.test_scene_names())
-    trainer = L.Trainer(accelerator="auto", devices=1, logger=False, enable_checkpointing=False,
-                        enable_progress_bar=progress, callbacks=[RichProgressBar(leave=False)] if progress else [],
-                        enable_model_summary=False, default_root_dir=str(log_dir) if log_dir else None)
+    s = settings(trainer if trainer is not None else model.cfg.get("trainer"))
+    tester = L.Trainer(**trainer_kwargs(s), logger=False, enable_checkpointing=False,
+                       enable_progress_bar=progress, callbacks=[RichProgressBar(leave=False)] if progress else [],
+                       enable_model_summary=False, default_root_dir=str(log_dir) if log_dir else None)
     start = time.perf_counter()
-    trainer.test(model, datamodule=dm, verbose=False)
-    return dm, time.perf_counter() - start
+    tester.test(model, datamodule=dm, verbose=False)
+    return dm, time.perf_counter() - start, resolved(tester)
 
 
-def _record(model, spec: RunSpec, dm, timings: dict, checkpoint, train_info: dict | None = None) -> RunRecord:
+def _record(model, spec: RunSpec, dm, timings: dict, checkpoint, trainer: dict,
+            train_info: dict | None = None) -> RunRecord:
     from mincd_bench.bench.execute import data_provenance
 
     per_scene, mean = model.test_results()
@@ -113,24 +119,26 @@ def _record(model, spec: RunSpec, dm, timings: dict, checkpoint, train_info: dic
         data["train"] = train_info.get("train_data")
         data["train_scenes"] = train_info.get("train_scenes")
     return RunRecord(spec=spec, metrics=per_scene, mean=mean, config=model.cfg.to_dict(), data=data,
-                     timings=timings, checkpoint=str(checkpoint) if checkpoint else None)
+                     timings=timings, checkpoint=str(checkpoint) if checkpoint else None, trainer=trainer)
 
 
-def train_and_test(spec: RunSpec, train_dir: Path, progress: bool = True, resume: bool = True,
-                   use_wandb: bool = False) -> RunRecord:
+def train_and_test(spec: RunSpec, train_dir: Path, progress: bool = True, resume: bool = True) -> RunRecord:
     """Trains (or reuses the finished training in ``train_dir``), then tests on ``spec.test`` of
-    ``spec.test_data`` (or ``spec.data``)."""
-    model, info = train(spec, train_dir, progress, resume, use_wandb)
-    dm, test_s = evaluate_on(model, spec.test_data or spec.data, spec.test, progress, train_dir)
+    ``spec.test_data`` (or ``spec.data``), both with the spec's ``trainer`` settings; the record's
+    ``trainer`` holds what each resolved to (``fit``: the training's, also when reused; ``test``)."""
+    model, info = train(spec, train_dir, progress, resume)
+    section = load_config(spec.profile, spec.overrides).get("trainer")
+    dm, test_s, tested = evaluate_on(model, spec.test_data or spec.data, spec.test, progress, train_dir, section)
     timings = {k: float(info[k]) for k in ("train_s", "prepare_s", "train_steps", "epochs", "train_pairs", "val_pairs")}
     timings.update({"test_s": test_s, "test_pairs": float(len(dm.datasets["test"])),
                     "training_reused": float(info["reused"])})
-    return _record(model, spec, dm, timings, info["checkpoint"], info)
+    return _record(model, spec, dm, timings, info["checkpoint"], {"fit": info.get("trainer"), "test": tested}, info)
 
 
 def evaluate_checkpoint(checkpoint: Path, data: str = "synthetic", test_scenes: Sequence[str] = (),
-                        overrides: Sequence[str] = (), progress: bool = True) -> RunRecord:
-    """Tests a saved model on ``test_scenes`` of ``data``; the record is returned, not written."""
+                        overrides: Sequence[str] = (), progress: bool = True, trainer: dict | None = None) -> RunRecord:
+    """Tests a saved model on ``test_scenes`` of ``data``; the record is returned, not written.
+    ``trainer``: where to test (a ``trainer`` section; None: the defaults)."""
     blob = torch.load(checkpoint, map_location="cpu", weights_only=True)  # read once
     hparams = blob.get("hyper_parameters", {})
     method = hparams.pop("method_key", "matr")
@@ -138,7 +146,7 @@ def evaluate_checkpoint(checkpoint: Path, data: str = "synthetic", test_scenes: 
     model.load_state_dict(blob["state_dict"])
     if overrides:
         model.cfg = _wrap(apply_overrides(model.cfg, overrides))
-    dm, test_s = evaluate_on(model, data, test_scenes, progress)
+    dm, test_s, tested = evaluate_on(model, data, test_scenes, progress, trainer=trainer or {})
     spec = RunSpec(method=method, train=tuple(hparams.get("train_scenes", ())), test=tuple(test_scenes), data=data,
                    profile=str(model.cfg.get("profile", "cpu")), overrides=tuple(overrides))
-    return _record(model, spec, dm, {"test_s": test_s}, checkpoint)
+    return _record(model, spec, dm, {"test_s": test_s}, checkpoint, {"test": tested})

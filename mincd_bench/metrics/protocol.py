@@ -7,6 +7,7 @@ RRE/RTE (mean over pairs registered at the first RR threshold), pairs.
 
 from __future__ import annotations
 
+import hashlib
 import math
 from collections import defaultdict
 from dataclasses import asdict
@@ -56,13 +57,22 @@ def aggregate(pairs: list[PairMetrics], fmr_threshold: float = 0.1,
     return per_scene, mean
 
 
+def pair_key(pair_id: str) -> int:
+    """A stable 60-bit integer for a pair id (a tensor state can hold it; strings cannot sync)."""
+    return int(hashlib.sha256(pair_id.encode()).hexdigest()[:15], 16)
+
+
 class RegistrationMetrics(Metric):
     """torchmetrics accumulator of per-pair results; ``compute()`` -> ``(per_scene, mean)``.
 
-    Scene names must be given up front (states are tensors so that they sync across processes).
+    Scene names must be given up front (states are tensors so that they sync across processes;
+    they live on the metric's device). Under DDP, ``compute()`` gathers every rank's pairs and
+    counts each pair once, by its :func:`pair_key`: the distributed sampler pads the last share
+    with repeats of the first pairs, which RANSAC (seeded per pair) scores identically.
     """
 
     full_state_update = False
+    columns = ("scene_idx", "num_corr", "ir", "pir", "rmse", "rre", "rte")
 
     def __init__(self, scenes: list[str], fmr_threshold: float = 0.1,
                  rr_thresholds: tuple[float, ...] = (0.05, 0.1), **kwargs):
@@ -70,24 +80,32 @@ class RegistrationMetrics(Metric):
         self.scenes = list(scenes)
         self.fmr_threshold = fmr_threshold
         self.rr_thresholds = tuple(rr_thresholds)
-        for name in ("scene_idx", "num_corr", "ir", "pir", "rmse", "rre", "rte"):
+        self.add_state("pair_key", default=[], dist_reduce_fx="cat")
+        for name in self.columns:
             self.add_state(name, default=[], dist_reduce_fx="cat")
 
     def update(self, pair: PairMetrics) -> None:  # type: ignore[override]
         if pair.scene not in self.scenes:
             raise KeyError(f"scene {pair.scene!r} not among the metric's scenes {self.scenes}")
-        values = asdict(pair)
-        self.scene_idx.append(torch.tensor([self.scenes.index(pair.scene)], dtype=torch.float64))
-        for name in ("num_corr", "ir", "pir", "rmse", "rre", "rte"):
-            getattr(self, name).append(torch.tensor([float(values[name])], dtype=torch.float64))
+        values = {**asdict(pair), "scene_idx": self.scenes.index(pair.scene)}
+        self.pair_key.append(torch.tensor([pair_key(pair.pair_id)], dtype=torch.int64, device=self.device))
+        for name in self.columns:
+            getattr(self, name).append(torch.tensor([float(values[name])], dtype=torch.float64, device=self.device))
 
     def pairs(self) -> list[PairMetrics]:
+        """The pairs seen (this process's, or every rank's once synced), each once, first seen first;
+        ``pair_id`` is the pair's key in hex."""
         def cat(x):
             return torch.cat(x).tolist() if isinstance(x, list) and x else (x.tolist() if torch.is_tensor(x) else [])
 
-        cols = [cat(getattr(self, n)) for n in ("scene_idx", "num_corr", "ir", "pir", "rmse", "rre", "rte")]
-        return [PairMetrics(self.scenes[int(s)], str(i), int(n), ir, pir, rmse, rre, rte)
-                for i, (s, n, ir, pir, rmse, rre, rte) in enumerate(zip(*cols))]
+        keys = cat(self.pair_key)
+        cols = [cat(getattr(self, n)) for n in self.columns]
+        out, seen = [], set()
+        for key, (s, n, ir, pir, rmse, rre, rte) in zip(keys, zip(*cols)):
+            if key not in seen:
+                seen.add(key)
+                out.append(PairMetrics(self.scenes[int(s)], f"{key:015x}", int(n), ir, pir, rmse, rre, rte))
+        return out
 
     def compute(self):  # type: ignore[override]
         return aggregate(self.pairs(), self.fmr_threshold, self.rr_thresholds)

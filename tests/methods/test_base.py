@@ -7,6 +7,7 @@ import pytest
 
 from mincd_bench.bench.records import RunSpec, training_dir
 from mincd_bench.methods.train import evaluate_checkpoint, train_and_test
+from tests.methods.test_trainer_settings import CPU_ONE
 
 
 def _spec(data, seed=0, epochs=1):
@@ -25,6 +26,7 @@ def test_matr_smoke_train_test_deterministic_resume_and_eval(tiny_prepared, resu
     ckpts = training_dir(spec) / "checkpoints"
     assert (ckpts / "last.ckpt").is_file() and (ckpts / "best.ckpt").is_file()
     assert json.loads(json.dumps(rec.config))["data"]["image_size"] == [48, 64]
+    assert rec.trainer == {"fit": CPU_ONE, "test": CPU_ONE}  # the resolved settings of each stage
 
     # same seed, another folder: the same numbers
     again = train_and_test(spec, tmp_path / "again", progress=False)
@@ -47,6 +49,7 @@ def test_matr_smoke_train_test_deterministic_resume_and_eval(tiny_prepared, resu
     # a saved checkpoint tests to the same metrics as its run
     evaluated = evaluate_checkpoint(ckpts / "last.ckpt", data=str(tiny_prepared), progress=False)
     assert evaluated.spec.method == "matr" and evaluated.spec.train == ("chess",)
+    assert evaluated.trainer == {"test": CPU_ONE}
     for scene, vals in resumed.metrics.items():
         for key in ("IR", "RR@0.05", "pairs"):
             a, b = vals[key], evaluated.metrics[scene][key]
