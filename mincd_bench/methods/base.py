@@ -141,7 +141,7 @@ class MatrMethod(L.LightningModule):
             self.log("train/skipped_steps", float(self._skipped_steps), on_step=True, batch_size=batch.size)
             return None  # Lightning skips backward and the optimizer step
         self.log_dict({f"train/{k}": v.detach() for k, v in losses.items()}, batch_size=batch.size,
-                      prog_bar=False, on_step=True, on_epoch=True)
+                      prog_bar=False, on_step=True, on_epoch=True, sync_dist=True)  # DDP: mean over ranks
         self.log("loss", losses["loss"].detach(), prog_bar=True, batch_size=batch.size, logger=False)
         return losses["loss"]
 
@@ -185,15 +185,18 @@ class MatrMethod(L.LightningModule):
         self._evaluate(batch, self.val_metric, self.val_extra)
 
     def on_validation_epoch_end(self) -> None:
-        """Logs the validation means; under DDP the metric syncs first, so every rank logs (and its
-        checkpoint callback compares) the same ``val/selection``."""
+        """Logs the validation means; under DDP the protocol metric syncs first, so every rank logs
+        (and its checkpoint callback compares) the same ``val/selection``. A variant's own metrics
+        (``val_extra``) are this process's only (not synced)."""
         mean = self.val_metric.compute()[1] if self.val_metric is not None else {}
         rr = f"RR@{self.cfg.eval.rr_thresholds[0]:g}"
         mean.setdefault(rr, 0.0)
         mean["selection"] = selection_score(mean, rr)  # the checkpoint monitor must always exist
+        self.log_dict({f"val/{k}": float(v) for k, v in mean.items() if k != "pairs" and v == v}, prog_bar=False,
+                      sync_dist=True)  # equal on every rank already: the mean changes nothing, silences Lightning
         if len(self.val_extra):
-            mean.update(self.val_extra.compute()[1])
-        self.log_dict({f"val/{k}": float(v) for k, v in mean.items() if k != "pairs" and v == v}, prog_bar=False)
+            extra = self.val_extra.compute()[1]
+            self.log_dict({f"val/{k}": float(v) for k, v in extra.items() if v == v}, prog_bar=False)
 
     def set_test_scenes(self, scenes: list[str]) -> None:
         self._test_scenes = list(scenes)

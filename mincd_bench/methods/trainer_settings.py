@@ -20,6 +20,7 @@ keeps writes on rank 0 (:func:`is_rank_zero`) and syncs its metrics through torc
 from __future__ import annotations
 
 import os
+import re
 from pathlib import Path
 from typing import Any
 
@@ -109,8 +110,9 @@ def wandb_sync_hint(log_dir: Path) -> str | None:
 def resolved(trainer) -> dict[str, Any]:
     """What a Trainer actually runs on (``auto`` resolved): recorded in every run record."""
     accel = type(trainer.accelerator).__name__.removesuffix("Accelerator").lower()
+    strategy = re.sub(r"(?<=[a-z])(?=[A-Z])", "_", type(trainer.strategy).__name__.removesuffix("Strategy")).lower()
     root = trainer.strategy.root_device
-    out = {"accelerator": accel, "strategy": getattr(trainer.strategy, "strategy_name", type(trainer.strategy).__name__),
+    out = {"accelerator": accel, "strategy": strategy,  # DDPStrategy -> ddp, SingleDeviceStrategy -> single_device
            "devices": int(trainer.num_devices), "num_nodes": int(trainer.num_nodes),
            "world_size": int(trainer.world_size), "precision": str(trainer.precision), "root_device": str(root)}
     if root.type == "cuda":
