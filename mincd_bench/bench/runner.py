@@ -10,9 +10,10 @@ stopped and never redoes a finished run.
 The executor is injected: ``executor(spec, progress=bool) -> RunRecord`` (default
 :func:`mincd_bench.bench.execute.execute`, imported when first needed). It must not write the
 record; :func:`run_one` does, in the process that ran it. ``jobs > 1`` runs independent runs in
-parallel local processes (spawned, so the executor must be importable by name); ``launcher="slurm"``
-submits them as a submitit job array (``"submitit-local"``: submitit's local executor, for trying
-the same path without a cluster).
+parallel local processes (spawned, so the executor must be importable by name), each pinned to one
+GPU when there are GPUs; ``launcher="slurm"`` submits them as a submitit job array
+(``"submitit-local"``: submitit's local executor, for trying the same path without a cluster).
+Where runs go is planned in :mod:`mincd_bench.bench.placement`; the dry run prints that plan too.
 """
 
 from __future__ import annotations
@@ -27,6 +28,8 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any, Callable
 
+from mincd_bench.bench.placement import (SlurmOptions, describe_local, describe_submitit, gpu_slots, pin_worker,
+                                         submitit_parameters, visible_gpus)
 from mincd_bench.bench.records import (RunRecord, RunSpec, atomic_write_text, find_record, record_path, results_dir,
                                        run_dir, write_record)
 from mincd_bench.bench.specs import DATASETS, STANDINS, DataSources, TableSpec, Variant, scene_matches
@@ -118,6 +121,7 @@ class Environment:
     sources: DataSources = field(default_factory=DataSources)
     profile: str = "cpu"
     seeds: tuple[int, ...] = (0,)
+    overrides: tuple[str, ...] = ()  # added to every run (the table command's Trainer options)
     available: frozenset[str] | None = None
     check_config: Callable[[str, tuple[str, ...], tuple[str, ...]], str | None] = config_problem
     scene_lister: Callable[[str], dict[str, list[str]]] = list_scenes
@@ -176,7 +180,7 @@ def plan_run(table: TableSpec, key: RunKey, env: Environment) -> PlannedRun:
         return blocked(why)
     data = test_src if oracle else train_src
     spec = RunSpec(method=key.method, train=train, test=test, data=data, profile=env.profile, seed=key.seed,
-                   overrides=variant.overrides, test_data="" if test_src == data else test_src)
+                   overrides=tuple(variant.overrides) + tuple(env.overrides), test_data="" if test_src == data else test_src)
     problem = env.check_config(env.profile, spec.overrides, variant.needs)
     if problem:
         return blocked(problem, spec)
@@ -262,8 +266,11 @@ def _execute_pool(todo, executor, jobs, console, progress, outcome: Outcome) -> 
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     ctx = multiprocessing.get_context("spawn")  # no fork of a process that may hold torch threads
+    slots = ctx.Queue()
+    for gpu in gpu_slots(jobs, visible_gpus()):
+        slots.put(gpu)
     start = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool, \
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=pin_worker, initargs=(slots,)) as pool, \
             Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                      console=console, disable=not progress) as bar:
         task = bar.add_task(f"runs ({jobs} processes)", total=len(todo))
@@ -282,19 +289,17 @@ def _execute_pool(todo, executor, jobs, console, progress, outcome: Outcome) -> 
             raise
 
 
-def _execute_submitit(todo, executor, jobs, cluster, console, progress, outcome: Outcome, slurm: dict) -> None:
+def submitit_folder() -> Path:
+    return results_dir() / "runs" / ".submitit" / "%j"
+
+
+def _execute_submitit(todo, executor, jobs, cluster, console, progress, outcome: Outcome, slurm: SlurmOptions) -> None:
     import submitit
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    folder = results_dir() / "runs" / ".submitit" / "%j"
+    folder = submitit_folder()
     ex = submitit.AutoExecutor(folder=str(folder), cluster=cluster)
-    params: dict[str, Any] = {"timeout_min": int(slurm.get("timeout_min", 24 * 60)), "name": "mincd-bench"}
-    if cluster == "slurm":
-        params.update(gpus_per_node=int(slurm.get("gpus_per_node", 1)), cpus_per_task=int(slurm.get("cpus_per_task", 8)),
-                      slurm_array_parallelism=jobs)
-        if slurm.get("partition"):
-            params["slurm_partition"] = slurm["partition"]
-    ex.update_parameters(**params)
+    ex.update_parameters(**submitit_parameters(cluster, jobs, slurm))
     specs = [run.spec for run in todo]
     jobs_ = ex.map_array(run_one, [executor] * len(specs), specs, [False] * len(specs))
     console.print(f"submitted {len(jobs_)} {cluster} jobs (logs: {folder.parent})")
@@ -307,17 +312,17 @@ def _execute_submitit(todo, executor, jobs, cluster, console, progress, outcome:
             for i in [i for i, job in pending.items() if job.done()]:
                 job = pending.pop(i)
                 try:
-                    run_id, record, error = job.result()
+                    run_id, record, error = job.results()[0]  # task 0 = rank 0 of a multi-GPU job
                 except Exception as err:  # noqa: BLE001 - the job itself failed (timeout, node failure)
                     run_id, record, error = specs[i].run_id, None, f"{type(err).__name__}: {str(err).splitlines()[0]}"
                 bar.console.print(f"  {todo[i].describe()}: {outcome.add(run_id, record, error, time.perf_counter() - start)}")
                 bar.advance(task)
             if pending:
-                time.sleep(float(slurm.get("poll_s", 2.0)))
+                time.sleep(float(slurm.poll_s))
 
 
 def execute_runs(todo: list[PlannedRun], executor: Executor | None = None, jobs: int = 1, launcher: str = "local",
-                 console=None, progress: bool = True, slurm: dict | None = None) -> Outcome:
+                 console=None, progress: bool = True, slurm: SlurmOptions | None = None) -> Outcome:
     """Executes the ``todo`` runs (distinct run ids); returns their records and failures."""
     from rich.console import Console
 
@@ -336,7 +341,7 @@ def execute_runs(todo: list[PlannedRun], executor: Executor | None = None, jobs:
         _execute_pool(todo, executor, jobs, console, progress, outcome)
     else:
         _execute_submitit(todo, executor, jobs, "slurm" if launcher == "slurm" else "local", console, progress,
-                          outcome, slurm or {})
+                          outcome, slurm or SlurmOptions())
     return outcome
 
 
@@ -413,7 +418,7 @@ def print_plan(plans: list[TablePlan], env: Environment, console) -> None:
 
 def run_tables(tables: list[TableSpec], env: Environment, jobs: int = 1, launcher: str = "local",
                dry_run: bool = False, executor: Executor | None = None, console=None, progress: bool = True,
-               slurm: dict | None = None, out_dir: Path | None = None, render: bool = True) -> Report:
+               slurm: SlurmOptions | None = None, out_dir: Path | None = None, render: bool = True) -> Report:
     """Plans, executes what is missing (each distinct run once) and renders every table.
 
     Returns the :class:`Report`; tables go to ``out_dir`` (default ``results/tables``).
@@ -432,12 +437,19 @@ def run_tables(tables: list[TableSpec], env: Environment, jobs: int = 1, launche
     todo = [r for r in runs.values() if r.status == "todo"]
     if dry_run:
         print_plan(plans, env, console)
+        where = (describe_local(jobs, visible_gpus()) if launcher == "local" else
+                 describe_submitit("slurm" if launcher == "slurm" else "local", len(todo), jobs,
+                                   slurm or SlurmOptions(), submitit_folder()))
+        for line in where:
+            console.print(line, markup=False, highlight=False, soft_wrap=True)
         return Report(plans, Outcome(), reused, dry_run=True)
     console.print(f"{len(runs)} distinct runs: {len(reused)} have records (reused), {len(todo)} to execute")
     start = time.perf_counter()
     outcome = execute_runs(todo, executor, jobs, launcher, console, progress, slurm)
     report = Report(plans, outcome, reused, wall_s=time.perf_counter() - start)
-    if render:
+    from mincd_bench.methods.trainer_settings import is_rank_zero
+
+    if render and is_rank_zero():  # a rank > 0 of a DDP run in this process computes, never writes
         from mincd_bench.bench.tables import render_and_write
 
         records = dict(outcome.records)

@@ -7,6 +7,8 @@ from typing import Optional
 
 import typer
 
+from mincd_bench.commands import (ACCELERATOR, DEVICES, LOGGER, NUM_NODES, PRECISION, STRATEGY, trainer_options,
+                                   trainer_overrides)
 from mincd_bench.errors import InputError
 
 
@@ -36,28 +38,41 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
                                                      help="a prepared self-collected (RealSense) path"),
         profile: str = typer.Option("cpu", help="smoke | cpu | paper | a YAML path"),
         seeds: int = typer.Option(1, help="seeds 0..K-1 per run (mean ± std in the table)"),
-        jobs: int = typer.Option(1, help="runs in parallel (local processes or cluster array width)"),
+        jobs: int = typer.Option(1, help="runs in parallel (local processes, one GPU each when there are GPUs; "
+                                          "or the cluster array width)"),
         launcher: str = typer.Option("local", help="local | slurm (submitit) | submitit-local"),
-        dry_run: bool = typer.Option(False, "--dry-run", help="print the plan: what exists, would run, cannot run"),
+        dry_run: bool = typer.Option(False, "--dry-run", help="print the plan: what exists, would run, cannot run, "
+                                                               "and where (GPUs per job, the submitit parameters)"),
+        gpus_per_job: int = typer.Option(1, "--gpus-per-job", help="slurm: GPUs per job (one DDP rank each)"),
         slurm_partition: Optional[str] = typer.Option(None, help="slurm partition"),
-        slurm_gpus: int = typer.Option(1, help="slurm GPUs per job"),
-        slurm_cpus: int = typer.Option(8, help="slurm CPUs per job"),
+        slurm_account: Optional[str] = typer.Option(None, help="slurm account"),
+        slurm_cpus: int = typer.Option(8, help="slurm CPUs per task"),
         slurm_timeout_min: int = typer.Option(24 * 60, help="slurm time limit per job (minutes)"),
+        accelerator: Optional[str] = ACCELERATOR, devices: Optional[str] = DEVICES,
+        num_nodes: Optional[int] = NUM_NODES, strategy: Optional[str] = STRATEGY,
+        precision: Optional[str] = PRECISION, logger: list[str] = LOGGER,
     ):
         """Regenerate a paper table: plan its runs, reuse finished ones, run the rest, render it."""
         from rich.console import Console
 
+        from mincd_bench.bench.placement import SlurmOptions
         from mincd_bench.bench.runner import Environment, run_tables
         from mincd_bench.bench.specs import load_tables
+        from mincd_bench.config import load_config
+        from mincd_bench.methods.trainer_settings import settings
 
         if seeds < 1:
             raise InputError(f"--seeds {seeds}", "expected at least 1")
+        overrides = tuple(trainer_overrides(trainer_options(accelerator, devices, num_nodes, strategy, precision,
+                                                            logger)))
+        trainer = settings(load_config(profile, overrides).get("trainer"))  # a bad option fails here, once
         env = Environment(data_sources(data, data_rgbdv2, data_scannet, data_realsense), profile,
-                          tuple(range(seeds)))
+                          tuple(range(seeds)), overrides)
+        slurm = SlurmOptions(partition=slurm_partition, account=slurm_account, gpus_per_job=gpus_per_job,
+                             cpus_per_task=slurm_cpus, timeout_min=slurm_timeout_min, nodes=trainer["num_nodes"])
         console = Console()
         report = run_tables(load_tables(which), env, jobs=jobs, launcher=launcher, dry_run=dry_run, console=console,
-                            slurm={"partition": slurm_partition, "gpus_per_node": slurm_gpus,
-                                   "cpus_per_task": slurm_cpus, "timeout_min": slurm_timeout_min})
+                            slurm=slurm)
         console.rule("what each table could and could not run" + (" (dry run)" if dry_run else ""))
         for line in report.summary() + ([report.timing()] if report.timing() else []):
             console.print(line, markup=False, highlight=False, soft_wrap=True)

@@ -69,3 +69,10 @@ def fake_execute(spec: RunSpec, progress: bool = True) -> RunRecord:
 
 def executed(log: Path) -> list[str]:
     return Path(log).read_text().split() if Path(log).is_file() else []
+
+
+def gpu_echo_execute(spec: RunSpec, progress: bool = True) -> RunRecord:
+    """``fake_execute`` whose record says which GPUs its process was given (``CUDA_VISIBLE_DEVICES``)."""
+    record = fake_execute(spec, progress)
+    record.hardware["CUDA_VISIBLE_DEVICES"] = os.environ.get("CUDA_VISIBLE_DEVICES")
+    return record

@@ -5,6 +5,7 @@ from pathlib import Path
 
 import pytest
 
+from mincd_bench.bench.placement import SlurmOptions
 from mincd_bench.bench.records import RunSpec, find_record, record_path
 from mincd_bench.bench.runner import Environment, RunKey, config_problem, plan_table, run_tables
 from mincd_bench.bench.specs import DataSources, load_table, load_tables
@@ -148,7 +149,7 @@ def test_parallel_local_processes(results_tmp):
 def test_submitit_local_executor(results_tmp):
     pytest.importorskip("submitit")
     report = run_tables(load_tables("7"), env(available=frozenset({"mincd"})), executor=fake_execute, jobs=2,
-                        launcher="submitit-local", progress=False, slurm={"poll_s": 0.2, "timeout_min": 5})
+                        launcher="submitit-local", progress=False, slurm=SlurmOptions(poll_s=0.2, timeout_min=5))
     assert not report.outcome.failures, report.outcome.failures
     assert len(report.outcome.records) == 5
     assert all(find_record(r.spec) is not None for r in report.plans[0].distinct())
