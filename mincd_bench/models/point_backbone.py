@@ -137,7 +137,8 @@ def upsample(q_points: Tensor, s_points: Tensor, s_feats: Tensor, upsampling: Te
     weights = weights / (weights.sum(1, keepdim=True) + 1e-8)
     rows = torch.arange(cols.shape[0], device=cols.device).unsqueeze(1).expand_as(cols)
     matrix = torch.sparse_coo_tensor(torch.stack([rows[valid], cols[valid]]), weights[valid],
-                                     (cols.shape[0], n), is_coalesced=True, check_invariants=False)
+                                     (cols.shape[0], n), is_coalesced=True, check_invariants=False,
+                                     device=s_feats.device)
     return torch.sparse.mm(matrix, s_feats)
 
 
