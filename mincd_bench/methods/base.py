@@ -80,8 +80,8 @@ class MatrMethod(L.LightningModule):
         self.matr_loss = MatrLoss(self.cfg)
         self.val_metric: RegistrationMetrics | None = None
         self.test_metric: RegistrationMetrics | None = None
-        self.val_extra = ExtraPairMetrics()
-        self.test_extra = ExtraPairMetrics()
+        self.val_extra = ExtraPairMetrics([])
+        self.test_extra = ExtraPairMetrics([])
         self._test_scenes: list[str] = []
         self._skipped_steps = 0
 
@@ -171,7 +171,7 @@ class MatrMethod(L.LightningModule):
             metric.update(pm)
             values = self.pair_metrics(out, batch, i)
             if values and extra is not None:
-                extra.update(pm.scene, values)
+                extra.update(pm.scene, values, pm.pair_id)
             results.append(pm)
         return results
 
@@ -179,24 +179,22 @@ class MatrMethod(L.LightningModule):
         scenes = sorted({p.scene for p in self.trainer.datamodule.datasets["val"].pairs})
         self.val_metric = RegistrationMetrics(scenes, self.cfg.eval.fmr_threshold,
                                               tuple(self.cfg.eval.rr_thresholds)).to(self.device)
-        self.val_extra = ExtraPairMetrics()
+        self.val_extra = ExtraPairMetrics(scenes).to(self.device)
 
     def validation_step(self, batch: Batch, batch_idx: int) -> None:
         self._evaluate(batch, self.val_metric, self.val_extra)
 
     def on_validation_epoch_end(self) -> None:
-        """Logs the validation means; under DDP the protocol metric syncs first, so every rank logs
-        (and its checkpoint callback compares) the same ``val/selection``. A variant's own metrics
-        (``val_extra``) are this process's only (not synced)."""
+        """Logs the validation means; under DDP the metrics sync first, so every rank logs (and its
+        checkpoint callback compares) the same ``val/selection``."""
         mean = self.val_metric.compute()[1] if self.val_metric is not None else {}
         rr = f"RR@{self.cfg.eval.rr_thresholds[0]:g}"
         mean.setdefault(rr, 0.0)
         mean["selection"] = selection_score(mean, rr)  # the checkpoint monitor must always exist
+        if len(self.val_extra):
+            mean.update(self.val_extra.compute()[1])
         self.log_dict({f"val/{k}": float(v) for k, v in mean.items() if k != "pairs" and v == v}, prog_bar=False,
                       sync_dist=True)  # equal on every rank already: the mean changes nothing, silences Lightning
-        if len(self.val_extra):
-            extra = self.val_extra.compute()[1]
-            self.log_dict({f"val/{k}": float(v) for k, v in extra.items() if v == v}, prog_bar=False)
 
     def set_test_scenes(self, scenes: list[str]) -> None:
         self._test_scenes = list(scenes)
@@ -205,7 +203,7 @@ class MatrMethod(L.LightningModule):
         scenes = self._test_scenes or sorted({p.scene for p in self.trainer.datamodule.datasets["test"].pairs})
         self.test_metric = RegistrationMetrics(scenes, self.cfg.eval.fmr_threshold,
                                                tuple(self.cfg.eval.rr_thresholds)).to(self.device)
-        self.test_extra = ExtraPairMetrics()
+        self.test_extra = ExtraPairMetrics(scenes).to(self.device)
 
     def test_step(self, batch: Batch, batch_idx: int) -> None:
         self._evaluate(batch, self.test_metric, self.test_extra)

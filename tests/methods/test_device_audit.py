@@ -88,6 +88,6 @@ def test_forward_loss_and_metrics_create_no_tensor_without_a_device(method):
         losses["loss"].backward()
         module.eval()
         with torch.no_grad():
-            module._evaluate(batch, metric, ExtraPairMetrics())
+            module._evaluate(batch, metric, ExtraPairMetrics(["box"]))
     assert audit.found == []
     assert torch.isfinite(losses["loss"]) and len(metric.pairs()) == 2

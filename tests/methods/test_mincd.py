@@ -140,7 +140,7 @@ def test_bad_configuration_is_an_input_error():
 def test_evaluate_merges_table5_metrics_into_the_test_results():
     m, batch = _method("mincd.score_threshold=0.2")  # 0.2: untrained scores (~0.25) pass
     m.test_metric = RegistrationMetrics(["box"], 0.1, (0.05, 0.1))
-    m.test_extra = ExtraPairMetrics()
+    m.test_extra = ExtraPairMetrics(["box"])
     with torch.no_grad():
         pairs = m._evaluate(batch, m.test_metric, m.test_extra)
     assert len(pairs) == 2 and len(m.test_extra) == 2

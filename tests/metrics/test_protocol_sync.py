@@ -1,5 +1,6 @@
-"""RegistrationMetrics across processes (torchmetrics' own sync over gloo): every rank computes the
-same result, each pair counted once although the distributed sampler repeats pairs to pad."""
+"""RegistrationMetrics and ExtraPairMetrics across processes (torchmetrics' own sync over gloo):
+every rank computes the same result, each pair counted once although the distributed sampler
+repeats pairs to pad."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import torch
 import torch.distributed as dist
 import torch.multiprocessing as mp
 
+from mincd_bench.metrics.extra import ExtraPairMetrics
 from mincd_bench.metrics.protocol import RegistrationMetrics, aggregate
 from mincd_bench.metrics.registration import PairMetrics
 
@@ -17,6 +19,15 @@ PAIRS = [PairMetrics("a", "a/0", 5, 0.5, 0.1, 0.01, 1.0, 0.01), PairMetrics("a",
          PairMetrics("b", "b/0", 5, 0.2, 0.3, 0.04, 2.0, 0.02)]
 # DistributedSampler(3 pairs, 2 replicas, shuffle=False) -> rank 0: 0, 2; rank 1: 1, 0 (padding repeats pair 0)
 SHARDS = [[0, 2], [1, 0]]
+EXTRA = [{"key_precision": 0.5, "key_count": 10.0}, {"key_precision": float("nan"), "key_count": 30.0},
+         {"key_precision": 0.25, "key_count": 4.0}]
+
+
+def _extra(indices) -> ExtraPairMetrics:
+    metric = ExtraPairMetrics(["a", "b"])
+    for i in indices:
+        metric.update(PAIRS[i].scene, EXTRA[i], PAIRS[i].pair_id)
+    return metric
 
 
 def _rank(rank: int, port: int, out) -> None:
@@ -25,7 +36,7 @@ def _rank(rank: int, port: int, out) -> None:
     for i in SHARDS[rank]:
         metric.update(PAIRS[i])
     local = len(metric.pairs())
-    out.put((rank, local, json.dumps(metric.compute())))
+    out.put((rank, local, json.dumps(metric.compute()), json.dumps(_extra(SHARDS[rank]).compute())))
     dist.destroy_process_group()
 
 
@@ -52,6 +63,9 @@ def test_two_ranks_compute_the_single_process_result_counting_each_pair_once():
     single = json.dumps(aggregate(PAIRS))
     assert [r[1] for r in results] == [2, 2]  # each rank saw two pairs (rank 1 a repeat)
     assert results[0][2] == results[1][2] == single  # same on both ranks = one process on the 3 pairs
+    extra = json.dumps(_extra([0, 1, 2]).compute())
+    assert results[0][3] == results[1][3] == extra
+    assert json.loads(extra)[1] == {"key_count": (20.0 + 4.0) / 2, "key_precision": (0.5 + 0.25) / 2}
     per_scene, mean = json.loads(single)
     assert mean["pairs"] == 3.0 and per_scene["a"]["pairs"] == 2.0 and per_scene["b"]["pairs"] == 1.0
 
