@@ -1,8 +1,9 @@
 """Run specs and run records (``results/runs/<id>/record.json``), written atomically.
 
 A run is (method, train scenes, test scenes, dataset, profile, seed, overrides); its id hashes
-all of that (the resolved config included, but not ``trainer.loggers``: what is logged does not
-change the run), so the same run asked twice maps to the same record and is reused.
+all of that (the resolved config included; of its ``trainer`` section only the values that differ
+from the defaults, never the loggers: what is logged does not change the run), so the same run
+asked twice maps to the same record and is reused.
 """
 
 from __future__ import annotations
@@ -23,7 +24,6 @@ from mincd_bench.config import ROOT
 from mincd_bench.errors import InputError
 
 SCHEMA = 1
-OBSERVATION_ONLY = "loggers"  # the trainer key that changes what is logged, not the run: left out of run ids
 RESULTS = ROOT / "results"  # default; $MINCD_RESULTS overrides it at every call
 
 
@@ -55,11 +55,15 @@ class RunSpec:
         unknown profile or key (the run itself reports that when it starts)."""
         from mincd_bench.config import load_config
 
+        from mincd_bench.methods.trainer_settings import run_identity
+
         try:
             cfg = load_config(self.profile, self.overrides)
+            trainer = run_identity(cfg.pop("trainer", None))
         except InputError:
             return None
-        cfg.get("trainer", {}).pop(OBSERVATION_ONLY, None)
+        if trainer:  # only what differs from the defaults: the ids of runs made before the section stay
+            cfg["trainer"] = trainer
         resolved = json.dumps(cfg, sort_keys=True, default=str)
         return hashlib.sha256(resolved.encode()).hexdigest()[:16]
 
@@ -84,7 +88,7 @@ class RunSpec:
         from mincd_bench.data.registry import synthetic_spec
 
         body = {k: v for k, v in asdict(self).items() if k not in drop}
-        body["overrides"] = [o for o in self.overrides if not o.startswith(f"trainer.{OBSERVATION_ONLY}=")]
+        body["overrides"] = [o for o in self.overrides if not o.startswith("trainer.")]  # in the config digest
         if self._config_digest is not None:
             body["config_digest"] = self._config_digest
         if self._init_digest is not None:

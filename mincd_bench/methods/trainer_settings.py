@@ -78,6 +78,13 @@ def _strategy(name: str) -> str:
     return name
 
 
+def run_identity(section: dict | None) -> dict[str, Any]:
+    """The part of a ``trainer`` section that names a run (in its id): the checked values that differ
+    from :data:`DEFAULTS`, loggers never (``{}`` for the defaults: ids from before the section stay)."""
+    s, default = settings(section), settings(None)
+    return {k: v for k, v in s.items() if k != "loggers" and v != default[k]}
+
+
 def trainer_kwargs(s: dict[str, Any]) -> dict[str, Any]:
     """The checked :func:`settings` as ``L.Trainer`` keyword arguments (placement and precision)."""
     return {k: s[k] for k in ("accelerator", "devices", "num_nodes", "strategy", "precision")}

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import hashlib
+import json
 from pathlib import Path
 
 import pytest
@@ -11,7 +13,7 @@ from mincd_bench.commands import trainer_options, trainer_overrides
 from mincd_bench.config import load_config
 from mincd_bench.errors import InputError
 from mincd_bench.methods.train import build_trainer
-from mincd_bench.methods.trainer_settings import DEFAULTS, resolved, settings
+from mincd_bench.methods.trainer_settings import DEFAULTS, resolved, run_identity, settings
 
 # what today's CPU machine gets by default (one process, one CPU device, full precision)
 CPU_ONE = {"accelerator": "cpu", "strategy": "single_device", "devices": 1, "num_nodes": 1, "world_size": 1,
@@ -65,8 +67,14 @@ def test_loggers_do_not_change_the_run_id_but_placement_and_precision_do():
     logged = RunSpec("matr", ("chess",), (), profile="smoke", overrides=('trainer.loggers=["tensorboard"]',))
     two = RunSpec("matr", ("chess",), (), profile="smoke", overrides=("trainer.devices=2",))
     half = RunSpec("matr", ("chess",), (), profile="smoke", overrides=('trainer.precision="bf16-mixed"',))
-    assert logged.run_id == base.run_id and logged.train_id == base.train_id
+    auto = RunSpec("matr", ("chess",), (), profile="smoke", overrides=('trainer.devices="auto"', "trainer.num_nodes=1"))
+    assert logged.run_id == base.run_id and logged.train_id == base.train_id and auto.run_id == base.run_id
     assert len({base.run_id, two.run_id, half.run_id}) == 3
+    # the defaults leave the config digest as it was before the section existed (old records are reused)
+    cfg = load_config("smoke")
+    del cfg["trainer"]
+    assert base._config_digest == hashlib.sha256(json.dumps(cfg, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    assert run_identity({"devices": "2", "precision": 32, "loggers": ["wandb"]}) == {"devices": 2}
 
 
 def test_the_default_trainer_on_this_cpu_machine_is_one_cpu_process(tmp_path: Path):
