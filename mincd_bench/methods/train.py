@@ -11,7 +11,6 @@ runs these functions, rank 0 alone writes ``trained.json`` (Lightning writes the
 from __future__ import annotations
 
 import json
-import os
 import time
 from pathlib import Path
 from typing import Sequence
