@@ -92,11 +92,11 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         """Train METHOD on the train scenes, test on every test scene, write a run record."""
         from mincd_bench.bench.records import RunSpec
         from mincd_bench.config import load_config
-        from mincd_bench.methods.trainer_settings import is_rank_zero, settings
+        from mincd_bench.methods.trainer_settings import check_placement, is_rank_zero, settings
 
         overrides = list(set_) + ([f"train.epochs={epochs}"] if epochs is not None else [])
         overrides += trainer_overrides(trainer_options(accelerator, devices, num_nodes, strategy, precision, logger))
-        settings(load_config(profile, overrides).get("trainer"))  # fail fast on a bad profile, override or option
+        check_placement(settings(load_config(profile, overrides).get("trainer")))  # fail fast on a bad option
         scenes = scene_list(train, "--train")
         spec = RunSpec(method=method, train=tuple(scenes or ()), test=tuple(scene_list(test, "--test") or ()), data=data, profile=profile,
                        seed=seed, overrides=tuple(overrides))
@@ -124,7 +124,7 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         tested with the Trainer options and --profile's trainer section, not those it trained with)."""
         from mincd_bench.bench.records import RunSpec
         from mincd_bench.config import load_config
-        from mincd_bench.methods.trainer_settings import is_rank_zero, settings
+        from mincd_bench.methods.trainer_settings import check_placement, is_rank_zero, settings
 
         given = trainer_options(accelerator, devices, num_nodes, strategy, precision)
         if checkpoint is not None:
@@ -133,6 +133,7 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
             if not checkpoint.is_file():
                 raise InputError(checkpoint, "expected a checkpoint file (.ckpt)")
             section = settings({**(load_config(profile).get("trainer") or {}), **given})
+            check_placement(section)
             record = evaluate_checkpoint(checkpoint, data=data, test_scenes=tuple(scene_list(test, "--test") or ()),
                                          overrides=list(set_), trainer=section)
             if is_rank_zero():

@@ -59,13 +59,15 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         from mincd_bench.bench.runner import Environment, run_tables
         from mincd_bench.bench.specs import load_tables
         from mincd_bench.config import load_config
-        from mincd_bench.methods.trainer_settings import settings
+        from mincd_bench.methods.trainer_settings import check_placement, settings
 
         if seeds < 1:
             raise InputError(f"--seeds {seeds}", "expected at least 1")
         overrides = tuple(trainer_overrides(trainer_options(accelerator, devices, num_nodes, strategy, precision,
                                                             logger)))
         trainer = settings(load_config(profile, overrides).get("trainer"))  # a bad option fails here, once
+        if launcher == "local":  # a cluster job's placement is checked where it runs
+            check_placement(trainer)
         env = Environment(data_sources(data, data_rgbdv2, data_scannet, data_realsense), profile,
                           tuple(range(seeds)), overrides)
         slurm = SlurmOptions(partition=slurm_partition, account=slurm_account, gpus_per_job=gpus_per_job,

@@ -23,7 +23,7 @@ from mincd_bench.bench.records import RunRecord, RunSpec, atomic_write_text
 from mincd_bench.config import Config, _wrap, apply_overrides, load_config
 from mincd_bench.data.datamodule import I2PDataModule
 from mincd_bench.methods import method_class
-from mincd_bench.methods.trainer_settings import build_loggers, is_rank_zero, resolved, settings, trainer_kwargs
+from mincd_bench.methods.trainer_settings import build_loggers, is_rank_zero, new_trainer, resolved, settings
 from mincd_bench.models.trunk import init_digest, init_path, load_trunk_into
 
 
@@ -36,8 +36,8 @@ def build_trainer(cfg: Config, log_dir: Path, progress: bool = True, epochs: int
     if progress:
         callbacks.append(RichProgressBar(leave=False))
     steps = cfg.train.get("max_steps_per_epoch")
-    return L.Trainer(
-        max_epochs=int(epochs if epochs is not None else cfg.train.epochs), **trainer_kwargs(s),
+    return new_trainer(
+        s, max_epochs=int(epochs if epochs is not None else cfg.train.epochs),
         logger=build_loggers(s, log_dir), callbacks=callbacks, enable_progress_bar=progress,
         limit_train_batches=int(steps) if steps else 1.0, num_sanity_val_steps=0,
         gradient_clip_val=cfg.train.get("grad_clip"), log_every_n_steps=min(10, int(steps)) if steps else 10,
@@ -100,7 +100,7 @@ def evaluate_on(model, data: str, scenes: Sequence[str] = (), progress: bool = T
     dm.set_sample_transform(model.sample_transform())
     model.set_test_scenes(dm.test_scene_names())
     s = settings(trainer if trainer is not None else model.cfg.get("trainer"))
-    tester = L.Trainer(**trainer_kwargs(s), logger=False, enable_checkpointing=False,
+    tester = new_trainer(s, logger=False, enable_checkpointing=False,
                        enable_progress_bar=progress, callbacks=[RichProgressBar(leave=False)] if progress else [],
                        enable_model_summary=False, default_root_dir=str(log_dir) if log_dir else None)
     start = time.perf_counter()

@@ -90,6 +90,25 @@ def trainer_kwargs(s: dict[str, Any]) -> dict[str, Any]:
     return {k: s[k] for k in ("accelerator", "devices", "num_nodes", "strategy", "precision")}
 
 
+def new_trainer(s: dict[str, Any], **kwargs):
+    """``L.Trainer(**trainer_kwargs(s), **kwargs)``; a placement Lightning cannot use here (no GPU
+    for ``gpu``, device indices on the CPU, FSDP on the CPU) is an InputError naming the options."""
+    import lightning as L
+    from lightning.fabric.utilities.exceptions import MisconfigurationException
+
+    placement = trainer_kwargs(s)
+    try:
+        return L.Trainer(**placement, **kwargs)
+    except (MisconfigurationException, ValueError, TypeError) as err:
+        given = ", ".join(f"{k} {v}" for k, v in placement.items())
+        raise InputError(f"trainer ({given})", f"a placement Lightning can use here: {str(err).splitlines()[0]}") from err
+
+
+def check_placement(s: dict[str, Any]) -> None:
+    """Fails fast (InputError) on a placement :func:`new_trainer` would refuse; builds nothing else."""
+    new_trainer(s, logger=False, enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False)
+
+
 def build_loggers(s: dict[str, Any], log_dir: Path) -> list:
     """One Lightning logger per name of ``s["loggers"]``, writing under ``log_dir``: CSV in ``logs/``,
     TensorBoard in ``tensorboard/``, wandb in ``wandb/`` (offline unless ``WANDB_MODE`` says otherwise)."""

@@ -13,7 +13,8 @@ from mincd_bench.commands import trainer_options, trainer_overrides
 from mincd_bench.config import load_config
 from mincd_bench.errors import InputError
 from mincd_bench.methods.train import build_trainer
-from mincd_bench.methods.trainer_settings import DEFAULTS, resolved, run_identity, settings
+from mincd_bench.cli import main
+from mincd_bench.methods.trainer_settings import DEFAULTS, check_placement, resolved, run_identity, settings
 
 # what today's CPU machine gets by default (one process, one CPU device, full precision)
 CPU_ONE = {"accelerator": "cpu", "strategy": "single_device", "devices": 1, "num_nodes": 1, "world_size": 1,
@@ -82,3 +83,18 @@ def test_the_default_trainer_on_this_cpu_machine_is_one_cpu_process(tmp_path: Pa
     assert resolved(build_trainer(cfg, tmp_path, progress=False)) == CPU_ONE
     cfg.trainer.precision = "bf16-mixed"
     assert resolved(build_trainer(cfg, tmp_path, progress=False)) == {**CPU_ONE, "precision": "bf16-mixed"}
+
+
+def test_a_placement_lightning_refuses_is_one_error_line(capsys):
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("this machine has a GPU")
+    with pytest.raises(InputError) as err:
+        check_placement(settings({"accelerator": "gpu"}))
+    assert err.value.where == "trainer (accelerator gpu, devices auto, num_nodes 1, strategy auto, precision 32)"
+    assert main(["run", "--method", "matr", "--train", "chess", "--profile", "smoke", "--accelerator", "cpu",
+                 "--devices", "0,2"]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        "error: trainer (accelerator cpu, devices 0,2, num_nodes 1, strategy auto, precision 32): a placement "
+        "Lightning can use here: `devices` selected with `CPUAccelerator` should be an int > 0."]
