@@ -1,7 +1,9 @@
 """Run specs and run records (``results/runs/<id>/record.json``), written atomically.
 
 A run is (method, train scenes, test scenes, dataset, profile, seed, overrides); its id hashes
-all of that, so the same run asked twice maps to the same record and is reused.
+all of that (the resolved config included; of its ``trainer`` section only the values that differ
+from the defaults, never the loggers: what is logged does not change the run), so the same run
+asked twice maps to the same record and is reused.
 """
 
 from __future__ import annotations
@@ -53,10 +55,16 @@ class RunSpec:
         unknown profile or key (the run itself reports that when it starts)."""
         from mincd_bench.config import load_config
 
+        from mincd_bench.methods.trainer_settings import run_identity
+
         try:
-            resolved = json.dumps(load_config(self.profile, self.overrides), sort_keys=True, default=str)
+            cfg = load_config(self.profile, self.overrides)
+            trainer = run_identity(cfg.pop("trainer", None))
         except InputError:
             return None
+        if trainer:  # only what differs from the defaults: the ids of runs made before the section stay
+            cfg["trainer"] = trainer
+        resolved = json.dumps(cfg, sort_keys=True, default=str)
         return hashlib.sha256(resolved.encode()).hexdigest()[:16]
 
     @cached_property
@@ -80,6 +88,7 @@ class RunSpec:
         from mincd_bench.data.registry import synthetic_spec
 
         body = {k: v for k, v in asdict(self).items() if k not in drop}
+        body["overrides"] = [o for o in self.overrides if not o.startswith("trainer.")]  # in the config digest
         if self._config_digest is not None:
             body["config_digest"] = self._config_digest
         if self._init_digest is not None:
@@ -160,6 +169,7 @@ class RunRecord:
     timings: dict[str, float] = field(default_factory=dict)
     checkpoint: str | None = None
     selection: dict[str, Any] = field(default_factory=dict)  # the trained checkpoint's epoch and why (methods/train.py)
+    trainer: dict[str, Any] = field(default_factory=dict)
     git_commit: str = field(default_factory=git_commit)
     hardware: dict[str, Any] = field(default_factory=hardware)
     created: str = field(default_factory=lambda: datetime.now(timezone.utc).isoformat(timespec="seconds"))
@@ -184,8 +194,13 @@ class RunRecord:
 
 
 def write_record(record: RunRecord) -> Path:
+    """Writes the record atomically and returns its path; a process of rank > 0 of a distributed
+    run (which computes the same record) returns the path without writing."""
+    from mincd_bench.methods.trainer_settings import is_rank_zero
+
     path = record_path(record.spec)
-    atomic_write_text(path, record.to_json())
+    if is_rank_zero():
+        atomic_write_text(path, record.to_json())
     return path
 
 

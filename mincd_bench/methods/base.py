@@ -86,8 +86,8 @@ class MatrMethod(L.LightningModule):
         self.matr_loss = MatrLoss(self.cfg)
         self.val_metric: RegistrationMetrics | None = None
         self.test_metric: RegistrationMetrics | None = None
-        self.val_extra = ExtraPairMetrics()
-        self.test_extra = ExtraPairMetrics()
+        self.val_extra = ExtraPairMetrics([])
+        self.test_extra = ExtraPairMetrics([])
         self._test_scenes: list[str] = []
         self._skipped_steps = 0
 
@@ -156,7 +156,7 @@ class MatrMethod(L.LightningModule):
             self.log("train/skipped_steps", float(self._skipped_steps), on_step=True, batch_size=batch.size)
             return None  # Lightning skips backward and the optimizer step
         self.log_dict({f"train/{k}": v.detach() for k, v in losses.items()}, batch_size=batch.size,
-                      prog_bar=False, on_step=True, on_epoch=True)
+                      prog_bar=False, on_step=True, on_epoch=True, sync_dist=True)  # DDP: mean over ranks
         self.log("loss", losses["loss"].detach(), prog_bar=True, batch_size=batch.size, logger=False)
         return losses["loss"]
 
@@ -186,20 +186,23 @@ class MatrMethod(L.LightningModule):
             metric.update(pm)
             values = self.pair_metrics(out, batch, i)
             if values and extra is not None:
-                extra.update(pm.scene, values)
+                extra.update(pm.scene, values, pm.pair_id)
             results.append(pm)
         return results
 
     def on_validation_epoch_start(self) -> None:
         scenes = sorted({p.scene for p in self.trainer.datamodule.datasets["val"].pairs})
-        self.val_metric = RegistrationMetrics(scenes, self.cfg.eval.fmr_threshold, tuple(self.cfg.eval.rr_thresholds))
-        self.val_extra = ExtraPairMetrics()
+        self.val_metric = RegistrationMetrics(scenes, self.cfg.eval.fmr_threshold,
+                                              tuple(self.cfg.eval.rr_thresholds)).to(self.device)
+        self.val_extra = ExtraPairMetrics(scenes).to(self.device)
 
     def validation_step(self, batch: Batch, batch_idx: int) -> None:
         self._evaluate(batch, self.val_metric, self.val_extra)
 
     def on_validation_epoch_end(self) -> None:
-        mean = self.val_metric.compute()[1] if self.val_metric is not None and self.val_metric.pairs() else {}
+        """Logs the validation means; under DDP the metrics sync first, so every rank logs (and its
+        checkpoint callback compares) the same ``val/selection``."""
+        mean = self.val_metric.compute()[1] if self.val_metric is not None else {}
         rr = f"RR@{self.cfg.eval.rr_thresholds[0]:g}"
         mean.setdefault(rr, 0.0)
         eligible = self.current_epoch >= self.own_losses_from()
@@ -207,15 +210,17 @@ class MatrMethod(L.LightningModule):
         mean["selection_eligible"] = float(eligible)
         if len(self.val_extra):
             mean.update(self.val_extra.compute()[1])
-        self.log_dict({f"val/{k}": float(v) for k, v in mean.items() if k != "pairs" and v == v}, prog_bar=False)
+        self.log_dict({f"val/{k}": float(v) for k, v in mean.items() if k != "pairs" and v == v}, prog_bar=False,
+                      sync_dist=True)  # equal on every rank already: the mean changes nothing, silences Lightning
 
     def set_test_scenes(self, scenes: list[str]) -> None:
         self._test_scenes = list(scenes)
 
     def on_test_epoch_start(self) -> None:
         scenes = self._test_scenes or sorted({p.scene for p in self.trainer.datamodule.datasets["test"].pairs})
-        self.test_metric = RegistrationMetrics(scenes, self.cfg.eval.fmr_threshold, tuple(self.cfg.eval.rr_thresholds))
-        self.test_extra = ExtraPairMetrics()
+        self.test_metric = RegistrationMetrics(scenes, self.cfg.eval.fmr_threshold,
+                                               tuple(self.cfg.eval.rr_thresholds)).to(self.device)
+        self.test_extra = ExtraPairMetrics(scenes).to(self.device)
 
     def test_step(self, batch: Batch, batch_idx: int) -> None:
         self._evaluate(batch, self.test_metric, self.test_extra)
