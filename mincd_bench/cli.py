@@ -48,30 +48,53 @@ def _quiet_libraries() -> None:
     warnings.filterwarnings("ignore", message=r".*was configured so 100% of the batches.*")
 
 
+def _usage_errors() -> tuple[type, ...]:
+    """The exception types a usage error (unknown option or command, missing or malformed value)
+    arrives as: this typer vendors its own click (``typer._click``), whose ClickException derives
+    from ``typer.TyperException``; an older typer raises the real click's."""
+    types: list[type] = [typer.TyperException]
+    try:
+        import click
+
+        types.append(click.exceptions.ClickException)
+    except ImportError:
+        pass
+    return tuple(types)
+
+
+def _usage_line(err: Exception) -> str:
+    """One line: ``error: <command path>: <click's message> (see '<command path> --help')``."""
+    ctx = getattr(err, "ctx", None)
+    where = ctx.command_path if ctx is not None else "mincd-bench"
+    message = " ".join(err.format_message().split())
+    return f"error: {where}: {message} (see '{where} --help')"
+
+
 def main(argv: list[str] | None = None) -> int:
     _quiet_libraries()
     _register()
     try:
-        app(args=argv, standalone_mode=False)
+        code = app(args=argv, prog_name="mincd-bench", standalone_mode=False)
     except InputError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("interrupted: everything finished so far is kept", file=sys.stderr)
-        return 130
+        code = 130
     except SystemExit as err:
         return int(err.code or 0)
-    except Exception as err:  # click usage errors carry their own message
-        import click
-
-        if isinstance(err, click.exceptions.ClickException):
+    except _usage_errors() as err:
+        if type(err).__name__ == "NoArgsIsHelpError":  # a bare group: its help is the message
             err.show()
-            return err.exit_code
-        if isinstance(err, click.exceptions.Abort):
-            return 130
-        raise
-    return 0
-
+        else:
+            print(_usage_line(err), file=sys.stderr)
+        return int(getattr(err, "exit_code", 2) or 2)
+    except typer.Abort as err:  # typer turns an EOFError into Abort
+        cause = err.__cause__ or err.__context__
+        print(f"error: aborted: {cause or 'end of input'}", file=sys.stderr)
+        return 1
+    if code == 130:  # typer turns Ctrl-C inside a command into Exit(130), returned without standalone mode
+        print("interrupted: everything finished so far is kept", file=sys.stderr)
+    return code if isinstance(code, int) else 0
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -1,0 +1,43 @@
+"""The CLI's exit codes and one-line errors for usage mistakes (no traceback ever)."""
+
+from __future__ import annotations
+
+import pytest
+
+from mincd_bench.cli import main
+
+
+@pytest.mark.parametrize("argv, line", [
+    (["run", "--method", "matr", "--train", "office", "--bogus"],
+     "error: mincd-bench run: No such option: --bogus (see 'mincd-bench run --help')"),
+    (["bogus"], "error: mincd-bench: No such command 'bogus'. (see 'mincd-bench --help')"),
+    (["data", "bogus"], "error: mincd-bench data: No such command 'bogus'. (see 'mincd-bench data --help')"),
+    (["run", "--train", "office"], "error: mincd-bench run: Missing option '--method'. (see 'mincd-bench run --help')"),
+    (["table"], "error: mincd-bench table: Missing argument 'which'. (see 'mincd-bench table --help')"),
+    (["run", "--method", "matr", "--train", "office", "--seed", "x"],
+     "error: mincd-bench run: Invalid value for '--seed': Input should be a valid integer, unable to parse "
+     "string as an integer (see 'mincd-bench run --help')"),
+])
+def test_usage_errors_are_one_line_and_exit_2(argv, line, capsys):
+    assert main(argv) == 2
+    captured = capsys.readouterr()
+    assert captured.err.splitlines() == [line]
+    assert captured.out == ""
+
+
+def test_a_bare_group_prints_its_help_and_exits_2(capsys):
+    assert main(["data"]) == 2
+    assert "Usage: mincd-bench data [OPTIONS] COMMAND [ARGS]..." in capsys.readouterr().out
+
+
+def test_ctrl_c_inside_a_command_exits_130_with_the_message(monkeypatch, capsys, tmp_path):
+    from mincd_bench.bench import runner
+
+    monkeypatch.setenv("MINCD_RESULTS", str(tmp_path / "results"))
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(runner, "run_tables", interrupted)
+    assert main(["table", "1", "--profile", "smoke"]) == 130
+    assert capsys.readouterr().err.splitlines() == ["interrupted: everything finished so far is kept"]
