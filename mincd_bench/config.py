@@ -102,12 +102,71 @@ def parse_override(text: str) -> tuple[list[str], Any]:
     if "=" not in text:
         raise InputError(f"--set {text}", "expected KEY.PATH=VALUE")
     key, value = text.split("=", 1)
-    return key.strip().split("."), yaml.safe_load(value)
+    try:
+        return key.strip().split("."), yaml.safe_load(value)
+    except yaml.YAMLError as err:
+        raise InputError(f"--set {text}", f"expected a YAML value after '=' ({err.__class__.__name__})") from err
+
+
+_KINDS = ((bool, "true or false"), (int, "an integer"), (float, "a number"), (str, "a string"),
+          (list, "a list"), (dict, "a config section"))
+
+
+def _kind(value: Any) -> tuple[type, str] | None:
+    """The first of :data:`_KINDS` that ``value`` is (bool before int: a bool is an int in Python)."""
+    return next((k for k in _KINDS if isinstance(value, k[0])), None)
+
+
+def _typed(where: str, reference: Any, value: Any, nullable: bool) -> Any:
+    """``value`` checked against the type of the profile's ``reference`` value; a number for a float
+    key becomes a float (``1e-4`` is a string in YAML 1.1), a non-string for a string key its text."""
+    if value is None and (nullable or reference is None):
+        return None
+    kind = _kind(reference)
+    if kind is None:  # the profile's value is null: any type goes
+        return value
+    cls, name = kind
+    if cls is float and not isinstance(value, bool):
+        if isinstance(value, (int, float)):
+            return float(value)
+        if isinstance(value, str):
+            try:
+                return float(value)
+            except ValueError:
+                pass
+    elif cls is str and value is not None and not isinstance(value, (list, dict)):
+        return value if isinstance(value, str) else str(value)
+    elif _kind(value) == kind:
+        if cls is list and reference:
+            return [_typed(where, reference[0], v, False) for v in value]
+        return value
+    null = " or null" if nullable else ""
+    has = "" if cls is dict else f" (the profile has {json.dumps(reference)})"
+    raise InputError(where, f"expected {name}{null}{has}, found {json.dumps(value)}")
+
+
+def _nullable() -> set[tuple[str, ...]]:
+    """Dotted keys that are null in some built-in profile (``train.max_steps_per_epoch``: null =
+    the whole split): ``--set KEY=null`` is a valid value there."""
+    found: set[tuple[str, ...]] = set()
+
+    def walk(node: dict, prefix: tuple[str, ...]) -> None:
+        for key, value in node.items():
+            if isinstance(value, dict):
+                walk(value, prefix + (key,))
+            elif value is None:
+                found.add(prefix + (key,))
+
+    for name in PROFILES:
+        walk(_load_raw(name), ())
+    return found
 
 
 def apply_overrides(cfg: dict, overrides: Iterable[str]) -> dict:
-    """Applies dotted ``KEY=VALUE`` overrides; unknown keys are an error (typos must not pass)."""
+    """Applies dotted ``KEY=VALUE`` overrides; unknown keys and values of another type than the
+    profile's are an error (typos must not pass, ``ransac_iterations=abc`` must not reach RANSAC)."""
     out = copy.deepcopy(dict(cfg))
+    nullable = None
     for text in overrides:
         keys, value = parse_override(text)
         node = out
@@ -117,7 +176,9 @@ def apply_overrides(cfg: dict, overrides: Iterable[str]) -> dict:
             node = node[k]
         if keys[-1] not in node:
             raise InputError(f"--set {text}", f"no config key {'.'.join(keys)!r}")
-        node[keys[-1]] = value
+        if value is None and nullable is None:
+            nullable = _nullable()
+        node[keys[-1]] = _typed(f"--set {text}", node[keys[-1]], value, tuple(keys) in (nullable or ()))
     return out
 
 

@@ -29,3 +29,29 @@ def test_bad_override_is_an_input_error(bad):
 def test_unknown_profile():
     with pytest.raises(InputError, match="expected one of"):
         load_config("laptop")
+
+
+@pytest.mark.parametrize("override, message", [
+    ("eval.ransac_iterations=abc", 'expected an integer (the profile has 500), found "abc"'),
+    ("eval.ransac_iterations=1.5", "expected an integer (the profile has 500), found 1.5"),
+    ("eval.ransac_iterations=null", "expected an integer (the profile has 500), found null"),
+    ("train.lr=abc", 'expected a number (the profile has 0.0001), found "abc"'),
+    ("model.point.kernel_jitter=1", "expected true or false (the profile has true), found 1"),
+    ("data.image_size=5", "expected a list (the profile has [48, 64]), found 5"),
+    ("data.image_size=[48, x]", 'expected an integer (the profile has 48), found "x"'),
+    ("model=3", "expected a config section, found 3"),
+    ("data.image_size=[[6", "expected a YAML value after '=' (ParserError)"),
+])
+def test_override_of_another_type_than_the_profile_is_an_input_error(override, message):
+    with pytest.raises(InputError) as err:
+        load_config("smoke", [override])
+    assert str(err.value) == f"--set {override}: {message}"
+
+
+def test_override_values_are_typed_like_the_profile():
+    cfg = load_config("smoke", ["train.lr=1e-4", "data.augment.jitter=0", "train.max_steps_per_epoch=null",
+                                "train.init=123"])
+    assert cfg.train.lr == 1e-4 and isinstance(cfg.train.lr, float)  # "1e-4" is a string in YAML 1.1
+    assert cfg.data.augment.jitter == 0.0 and isinstance(cfg.data.augment.jitter, float)
+    assert cfg.train.max_steps_per_epoch is None  # null in the paper profile: the whole split
+    assert cfg.train.init == "123"
