@@ -41,3 +41,16 @@ def test_ctrl_c_inside_a_command_exits_130_with_the_message(monkeypatch, capsys,
     monkeypatch.setattr(runner, "run_tables", interrupted)
     assert main(["table", "1", "--profile", "smoke"]) == 130
     assert capsys.readouterr().err.splitlines() == ["interrupted: everything finished so far is kept"]
+
+
+@pytest.mark.parametrize("content, found", [
+    (b"", "found an empty file"),
+    (b"\x80\x02garbage, not a checkpoint" * 8, "found an unreadable file (UnpicklingError)"),
+    (b"hello world garbage", "found an unreadable file (KeyError)"),
+])
+def test_eval_of_an_unreadable_checkpoint_is_one_line(content, found, tmp_path, capsys):
+    bad = tmp_path / "best.ckpt"
+    bad.write_bytes(content)
+    assert main(["eval", "--checkpoint", str(bad), "--profile", "smoke"]) == 2
+    assert capsys.readouterr().err.splitlines() == [f"error: --checkpoint {bad}: expected a Lightning checkpoint "
+                                                    f"(.ckpt), {found}"]

@@ -22,6 +22,7 @@ from lightning.pytorch.loggers import CSVLogger
 from mincd_bench.bench.records import RunRecord, RunSpec, atomic_write_text
 from mincd_bench.config import Config, _wrap, apply_overrides, load_config
 from mincd_bench.data.datamodule import I2PDataModule
+from mincd_bench.errors import InputError
 from mincd_bench.methods import method_class
 from mincd_bench.models.trunk import init_digest, init_path, load_trunk_into
 
@@ -128,14 +129,34 @@ def train_and_test(spec: RunSpec, train_dir: Path, progress: bool = True, resume
     return _record(model, spec, dm, timings, info["checkpoint"], info)
 
 
+def read_checkpoint(path: Path) -> dict:
+    """The checkpoint's contents (read once, tensors only); an empty, truncated or foreign file is
+    an InputError, not a pickle traceback."""
+    where = f"--checkpoint {path}"
+    if Path(path).stat().st_size == 0:
+        raise InputError(where, "expected a Lightning checkpoint (.ckpt), found an empty file")
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # noqa: BLE001 - unpickling foreign bytes raises anything (KeyError, EOFError, ...)
+        raise InputError(where, f"expected a Lightning checkpoint (.ckpt), found an unreadable file "
+                                f"({type(err).__name__})") from err
+    if not isinstance(blob, dict) or "state_dict" not in blob or "cfg" not in blob.get("hyper_parameters", {}):
+        raise InputError(where, "expected a mincd-bench checkpoint (.ckpt), found no state_dict and config in it")
+    return blob
+
+
 def evaluate_checkpoint(checkpoint: Path, data: str = "synthetic", test_scenes: Sequence[str] = (),
                         overrides: Sequence[str] = (), progress: bool = True) -> RunRecord:
     """Tests a saved model on ``test_scenes`` of ``data``; the record is returned, not written."""
-    blob = torch.load(checkpoint, map_location="cpu", weights_only=True)  # read once
+    blob = read_checkpoint(checkpoint)
     hparams = blob.get("hyper_parameters", {})
     method = hparams.pop("method_key", "matr")
     model = method_class(method)(**hparams)
-    model.load_state_dict(blob["state_dict"])
+    try:
+        model.load_state_dict(blob["state_dict"])
+    except RuntimeError as err:
+        raise InputError(f"--checkpoint {checkpoint}", f"expected the weights of a {method} model: "
+                                                       f"{str(err).splitlines()[0]}") from err
     if overrides:
         model.cfg = _wrap(apply_overrides(model.cfg, overrides))
     dm, test_s = evaluate_on(model, data, test_scenes, progress)
