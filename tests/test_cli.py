@@ -54,3 +54,18 @@ def test_eval_of_an_unreadable_checkpoint_is_one_line(content, found, tmp_path, 
     assert main(["eval", "--checkpoint", str(bad), "--profile", "smoke"]) == 2
     assert capsys.readouterr().err.splitlines() == [f"error: --checkpoint {bad}: expected a Lightning checkpoint "
                                                     f"(.ckpt), {found}"]
+
+
+@pytest.mark.parametrize("argv", [
+    ["run", "--method", "oracle", "--train", "office", "--profile", "smoke"],
+    ["eval", "--profile", "smoke"],
+    ["table", "1", "--profile", "smoke"],
+    ["leaderboard"],
+])
+def test_a_results_folder_that_cannot_be_written_is_one_line(argv, tmp_path, monkeypatch, capsys):
+    (tmp_path / "file").write_text("")
+    monkeypatch.setenv("MINCD_RESULTS", str(tmp_path / "file" / "results"))
+    assert main(argv) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        f"error: results folder {tmp_path}/file/results: expected a writable folder ($MINCD_RESULTS moves it), "
+        "found: Not a directory"]

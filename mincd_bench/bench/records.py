@@ -112,6 +112,22 @@ def results_dir() -> Path:
     return Path(os.environ.get("MINCD_RESULTS", RESULTS))
 
 
+def writable_results_dir() -> Path:
+    """The results folder, created if missing; an InputError when no file can be written in it
+    (a read-only mount, a path under a file): commands check this before any work."""
+    import tempfile
+
+    folder = results_dir()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as err:
+        raise InputError(f"results folder {folder}", f"expected a writable folder ($MINCD_RESULTS moves it), "
+                                                     f"found: {err.strerror or err}") from err
+    return folder
+
+
 def run_dir(spec: RunSpec) -> Path:
     return results_dir() / "runs" / spec.run_id
 

@@ -48,8 +48,10 @@ def run_spec(spec, force: bool = False, progress: bool = True, resume: bool = Tr
     import shutil
 
     from mincd_bench.bench.execute import execute
-    from mincd_bench.bench.records import find_record, record_path, run_dir, training_dir, write_record
+    from mincd_bench.bench.records import (find_record, record_path, run_dir, training_dir, writable_results_dir,
+                                           write_record)
 
+    writable_results_dir()
     if force:
         shutil.rmtree(run_dir(spec), ignore_errors=True)
         shutil.rmtree(training_dir(spec), ignore_errors=True)

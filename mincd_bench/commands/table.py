@@ -47,11 +47,14 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         """Regenerate a paper table: plan its runs, reuse finished ones, run the rest, render it."""
         from rich.console import Console
 
+        from mincd_bench.bench.records import writable_results_dir
         from mincd_bench.bench.runner import Environment, run_tables
         from mincd_bench.bench.specs import load_tables
 
         if seeds < 1:
             raise InputError(f"--seeds {seeds}", "expected at least 1")
+        if not dry_run:
+            writable_results_dir()
         env = Environment(data_sources(data, data_rgbdv2, data_scannet, data_realsense), profile,
                           tuple(range(seeds)))
         console = Console()
@@ -68,6 +71,8 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
     def leaderboard():
         """results/LEADERBOARD.md + .csv from every run record, with the oracle and the paper's numbers."""
         from mincd_bench.bench.leaderboard import write_leaderboard
+        from mincd_bench.bench.records import writable_results_dir
 
+        writable_results_dir()
         for path in write_leaderboard():
             typer.echo(f"wrote {path}")
