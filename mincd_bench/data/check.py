@@ -6,7 +6,8 @@ the same size, cloud ``(N, 3)`` finite and non-empty, ``cloud_to_image`` rigid, 
 residual of a sample of pairs (:func:`alignment_residual`).
 Raw (any registered format): the reader's own checks (layout, poses rigid), then per frame the
 colour and depth readable, of the same size (unless the colour is a separate camera), intrinsics
-sane for the depth size.
+sane for the depth size (:func:`check_frame`, which ``data prepare`` applies too), and per sequence
+some valid depth.
 
 The first problem raises InputError; ``collect=True`` lists every problem instead.
 """
@@ -22,6 +23,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from mincd_bench.data import prepared
+from mincd_bench.data.frames import Frame
 from mincd_bench.data.io import check_intrinsics, check_rigid, image_size, read_depth, require_dir, require_file
 from mincd_bench.data.readers import resolve_format
 from mincd_bench.errors import InputError
@@ -106,6 +108,20 @@ def _check_pair(pair: prepared.PairMeta) -> tuple[np.ndarray, np.ndarray]:
     return cloud, depth
 
 
+def check_frame(frame: Frame) -> np.ndarray:
+    """The per-frame checks that ``data check`` and ``data prepare`` both apply: pose rigid, depth
+    readable, colour readable and of the depth's size (unless the colour is a separate camera),
+    intrinsics sane for the depth size. Returns the depth map (metres, 0 = none)."""
+    check_rigid(frame.camera_to_world, f"{frame.depth_file} pose")
+    depth = read_depth(frame.depth_file, frame.depth_scale, tuple(frame.depth_invalid), frame.max_depth)
+    size = image_size(frame.color_file)
+    if frame.color_intrinsics is None and size != depth.shape:
+        raise InputError(frame.color_file, f"expected the size of its depth {frame.depth_file.name} "
+                                           f"({depth.shape[1]}x{depth.shape[0]}), found {size[1]}x{size[0]}")
+    _check_intrinsics_for(frame.intrinsics, depth.shape, f"{frame.depth_file} intrinsics")
+    return depth
+
+
 def check_prepared(root: Path, collect: bool = False, residual_pairs: int = 10, progress: bool = False) -> CheckReport:
     """Checks a prepared folder; the residual is measured on ``residual_pairs`` evenly spread pairs per split."""
     report = CheckReport(root=root, kind="prepared", format="prepared")
@@ -162,22 +178,23 @@ def check_raw(root: Path, fmt_name: str = "auto", collect: bool = False, progres
     for err in reader_problems:
         problems.add(err)
     frames = [(s, f) for s in sequences for f in s.frames]
+    with_depth: set[int] = set()  # sequences with at least one valid depth pixel
     from rich.progress import Progress
 
     with Progress(disable=not progress) as bar:
         task = bar.add_task("check frames", total=len(frames))
         for seq, frame in frames:
             try:
-                check_rigid(frame.camera_to_world, f"{frame.depth_file} pose")
-                depth = read_depth(frame.depth_file, frame.depth_scale, tuple(frame.depth_invalid), frame.max_depth)
-                size = image_size(frame.color_file)
-                if frame.color_intrinsics is None and size != depth.shape:
-                    raise InputError(frame.color_file, f"expected the size of its depth {frame.depth_file.name} "
-                                                       f"({depth.shape[1]}x{depth.shape[0]}), found {size[1]}x{size[0]}")
-                _check_intrinsics_for(frame.intrinsics, depth.shape, f"{frame.depth_file} intrinsics")
+                if (check_frame(frame) > 0).any():
+                    with_depth.add(id(seq))
             except InputError as err:
                 problems.add(err)
             bar.advance(task)
+    for seq in sequences:
+        if seq.frames and id(seq) not in with_depth and all(f.depth_file.is_file() for f in seq.frames):
+            problems.add(InputError(seq.frames[0].depth_file.parent, f"expected valid depth in some frame, found "
+                                                                     f"none in any of its {len(seq.frames)} depth "
+                                                                     f"frames (all zero or invalid)"))
     by_split: dict[str, int] = {}
     for seq in sequences:
         by_split[seq.split] = by_split.get(seq.split, 0) + len(seq.frames)

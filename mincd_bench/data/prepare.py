@@ -11,6 +11,8 @@ Protocol (2D3D-MATR, DESIGN section 4), with the choices this implementation mak
   with ``inv(camera_to_world[first]) @ camera_to_world[i]``, and the points are reduced to the
   centroid of each ``voxel``-sized cell (default 0.01 m; 0 keeps every point). Memory is bounded
   by reducing frame by frame, then merging exactly (sums and counts per cell).
+- **Checks**: every frame passes ``data check``'s per-frame checks (pose rigid, colour and depth
+  readable and of one size, intrinsics sane) before it is fused; the first failure stops prepare.
 - **Image**: one per fragment, frame ``image_offset`` of it (``middle`` = index N // 2, default,
   so the GT is not the identity; ``first``; or an integer index).
   ``cloud_to_camera = inv(camera_to_world[image]) @ camera_to_world[first]``.
@@ -51,8 +53,9 @@ import cv2
 import numpy as np
 
 from mincd_bench.atomic import atomic_write_bytes
+from mincd_bench.data.check import check_frame
 from mincd_bench.data.frames import Frame, RawSequence
-from mincd_bench.data.io import image_size, read_color, read_depth
+from mincd_bench.data.io import read_color
 from mincd_bench.data.readers import Format, read_raw
 from mincd_bench.errors import InputError
 from mincd_bench.geometry.camera import apply_transform, depth_to_points, inverse_transform, project
@@ -260,15 +263,16 @@ def _is_release_depth(frame: Frame) -> bool:
 
 
 class _DepthCache:
-    """Depth maps of the frames of the current window (bounded: evicts frames behind it)."""
+    """Depth maps of the frames of the current window (bounded: evicts frames behind it), each
+    frame checked as ``data check`` does (:func:`~mincd_bench.data.check.check_frame`) when read:
+    a depth of another size than its colour, or bad intrinsics, is an error, never fused."""
 
     def __init__(self):
         self._maps: dict[Path, np.ndarray] = {}
 
     def get(self, frame: Frame) -> np.ndarray:
         if frame.depth_file not in self._maps:
-            self._maps[frame.depth_file] = read_depth(frame.depth_file, frame.depth_scale, tuple(frame.depth_invalid),
-                                                      frame.max_depth)
+            self._maps[frame.depth_file] = check_frame(frame)
         return self._maps[frame.depth_file]
 
     def keep(self, frames: list[Frame]) -> None:
@@ -293,10 +297,6 @@ def _image_file(dst: Path, seq: RawSequence, frame: Frame, depth: np.ndarray) ->
                                           depth.shape)
             atomic_write_bytes(dst / "data" / rel, _encode_png(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), frame.color_file))
         return str(rel)
-    size = image_size(frame.color_file)
-    if size != depth.shape:
-        raise InputError(frame.color_file, f"expected the size of its depth image {frame.depth_file.name} "
-                                           f"({depth.shape[1]}x{depth.shape[0]}), found {size[1]}x{size[0]}")
     rel = rel_dir / f"frame-{frame.frame_id}.color{frame.color_file.suffix.lower()}"
     _atomic_link(frame.color_file, dst / "data" / rel)
     return str(rel)

@@ -50,6 +50,16 @@ def test_raw_damage_first_problem_or_all(raw, capsys):
     assert "found 3 problem(s)" in err and "Traceback" not in err
 
 
+def test_a_sequence_without_any_depth_is_reported(raw, capsys):
+    seq = raw / "chess" / "seq-02"
+    for depth in sorted(seq.glob("*.depth.png")):
+        cv2.imwrite(str(depth), np.zeros((48, 64), np.uint16))
+    assert main(["data", "check", str(raw)]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        f"error: {seq}: expected valid depth in some frame, found none in any of its 8 depth frames "
+        "(all zero or invalid)"]
+
+
 def test_prepared_damage_is_reported(raw, tmp_path, capsys):
     out = tmp_path / "out"
     prepare.prepare_dataset(raw, out, prepare.PrepareOptions(fragment_frames=4, voxel=0.0))

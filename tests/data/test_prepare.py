@@ -181,7 +181,7 @@ def test_bad_inputs_give_one_line_errors(tmp_path, capsys):
     colour = raw / "chess" / "seq-01" / "frame-000002.color.png"  # the middle (image) frame
     cv2.imwrite(str(colour), np.zeros((24, 32, 3), np.uint8))
     err = _cli_error(["data", "prepare", str(raw), *opts("size")], capsys)
-    assert "frame-000002.color.png: expected the size of its depth image" in err and "64x48" in err
+    assert "frame-000002.color.png: expected the size of its depth frame-000002.depth.png" in err and "64x48" in err
 
     colour.write_bytes(b"garbage")
     err = _cli_error(["data", "prepare", str(raw), *opts("garbage")], capsys)
@@ -207,6 +207,18 @@ def test_bad_inputs_give_one_line_errors(tmp_path, capsys):
         ["data", "prepare", str(raw), *opts("fmt"), "--format", "kinect"], capsys)
     assert "--fragment-frames: expected an integer >= 1" in _cli_error(
         ["data", "prepare", str(raw), *opts("zero"), "--fragment-frames", "0"], capsys)
+
+
+def test_a_depth_of_another_size_than_its_colour_is_never_fused(tmp_path, capsys):
+    raw = make_dataset(tmp_path / "raw", scenes=("chess",), seqs=1, frames=4)
+    seq = raw / "chess" / "seq-01"
+    depth = cv2.imread(str(seq / "frame-000001.depth.png"), cv2.IMREAD_UNCHANGED)  # not the image frame (2)
+    cv2.imwrite(str(seq / "frame-000001.depth.png"), cv2.resize(depth, (128, 96), interpolation=cv2.INTER_NEAREST))
+    err = _cli_error(["data", "prepare", str(raw), "--out", str(tmp_path / "out"), "--fragment-frames", "4",
+                      "--voxel", "0"], capsys)
+    assert err == (f"error: {seq / 'frame-000001.color.png'}: expected the size of its depth frame-000001.depth.png "
+                   "(128x96), found 64x48")
+    assert not (tmp_path / "out" / "data" / "chess" / "seq-01" / "cloud-000000.npy").exists()
 
 
 def test_registered_format_plugs_in_and_nonrelease_depth_is_rewritten(raw, tmp_path, monkeypatch):
