@@ -25,6 +25,26 @@ def test_usage_errors_are_one_line_and_exit_2(argv, line, capsys):
     assert captured.out == ""
 
 
+@pytest.mark.parametrize("argv, option, bound", [
+    (["run", "--method", "matr", "--train", "office", "--epochs", "-1"], "--epochs", "greater than or equal to 1"),
+    (["run", "--method", "matr", "--train", "office", "--epochs", "0"], "--epochs", "greater than or equal to 1"),
+    (["run", "--method", "matr", "--train", "office", "--seed", "-3"], "--seed", "greater than or equal to 0"),
+    (["eval", "--noise-px", "-1"], "--noise-px", "greater than or equal to 0"),
+    (["eval", "--noise-px", "nan"], "--noise-px", "greater than or equal to 0"),
+    (["eval", "--outliers", "2"], "--outliers", "less than or equal to 1"),
+    (["table", "1", "--jobs", "0"], "--jobs", "greater than or equal to 1"),
+    (["table", "1", "--seeds", "0"], "--seeds", "greater than or equal to 1"),
+    (["data", "synth", "--frames", "0"], "--frames", "greater than or equal to 1"),
+    (["data", "synth", "--workers", "0"], "--workers", "greater than or equal to 1"),
+    (["data", "check", ".", "--residual-pairs", "-1"], "--residual-pairs", "greater than or equal to 0"),
+])
+def test_numeric_options_out_of_range_are_usage_errors(argv, option, bound, capsys):
+    assert main(argv) == 2
+    where = "mincd-bench " + " ".join(argv[:2] if argv[0] == "data" else argv[:1])
+    assert capsys.readouterr().err.splitlines() == [
+        f"error: {where}: Invalid value for '{option}': Input should be {bound} (see '{where} --help')"]
+
+
 def test_a_bare_group_prints_its_help_and_exits_2(capsys):
     assert main(["data"]) == 2
     assert "Usage: mincd-bench data [OPTIONS] COMMAND [ARGS]..." in capsys.readouterr().out

@@ -107,7 +107,7 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         folder: Path = typer.Argument(..., help="raw or prepared dataset folder"),
         all_problems: bool = typer.Option(False, "--all", help="list every problem instead of stopping at the first"),
         format: str = typer.Option("auto", "--format", help="raw format (auto-detected by default)"),
-        residual_pairs: int = typer.Option(10, help="prepared data: pairs per split whose GT-alignment residual is measured"),
+        residual_pairs: int = typer.Option(10, min=0, help="prepared data: pairs per split whose GT-alignment residual is measured"),
     ) -> None:
         """Validate a dataset folder: layout, every file readable, sizes, poses rigid, intrinsics sane."""
         from mincd_bench.data.check import check_dataset

@@ -18,7 +18,7 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         profile: str = typer.Option("cpu", help="smoke | cpu | paper | a YAML path"),
         data: Optional[str] = typer.Option(None, help="default pretrain.data (synthetic-pretrain); or a prepared "
                                            "folder whose train split trains and whose test split validates"),
-        seed: int = typer.Option(0),
+        seed: int = typer.Option(0, min=0),
         set_: list[str] = typer.Option([], "--set", help="config override KEY.PATH=VALUE (repeatable)"),
         out: Optional[Path] = typer.Option(None, help="working folder (default results/pretrain/<profile>, "
                                            "exporting to results/trunk/); elsewhere the trunk goes into it"),

@@ -73,8 +73,8 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         test: str = typer.Option("all", help="test scenes, comma-separated, or all"),
         data: str = typer.Option("synthetic", help="synthetic | a stand-in name | a prepared dataset path"),
         profile: str = typer.Option("cpu", help="smoke | cpu | paper | a YAML path"),
-        seed: int = typer.Option(0),
-        epochs: Optional[int] = typer.Option(None, help="override train.epochs"),
+        seed: int = typer.Option(0, min=0),
+        epochs: Optional[int] = typer.Option(None, min=1, help="override train.epochs"),
         set_: list[str] = typer.Option([], "--set", help="config override KEY.PATH=VALUE (repeatable)"),
         force: bool = typer.Option(False, help="run again from scratch even if a record or checkpoint exists"),
         resume: bool = typer.Option(True, help="continue an interrupted run from its last checkpoint"),
@@ -97,9 +97,9 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         data: str = typer.Option("synthetic"),
         test: str = typer.Option("all", help="test scenes, comma-separated, or all"),
         profile: str = typer.Option("cpu"),
-        seed: int = typer.Option(0),
-        noise_px: float = typer.Option(0.0, help="oracle: Gaussian pixel noise sigma"),
-        outliers: float = typer.Option(0.0, help="oracle: share of correspondences replaced by random pixels"),
+        seed: int = typer.Option(0, min=0),
+        noise_px: float = typer.Option(0.0, min=0.0, help="oracle: Gaussian pixel noise sigma"),
+        outliers: float = typer.Option(0.0, min=0.0, max=1.0, help="oracle: share of correspondences replaced by random pixels"),
         set_: list[str] = typer.Option([], "--set", help="config override KEY.PATH=VALUE (repeatable)"),
         force: bool = typer.Option(False),
     ):
@@ -115,8 +115,6 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
             return
         if method != "oracle":
             raise InputError(f"--method {method}", "expected oracle, or pass --checkpoint for a learned method")
-        if noise_px < 0 or not 0.0 <= outliers <= 1.0:
-            raise InputError("--noise-px/--outliers", "expected noise >= 0 and outliers in [0, 1]")
         overrides = list(set_) + [f"oracle.noise_px={noise_px}", f"oracle.outliers={outliers}"]
         spec = RunSpec(method="oracle", train=(), test=tuple(scene_list(test, "--test") or ()), data=data, profile=profile, seed=seed,
                        overrides=tuple(overrides))

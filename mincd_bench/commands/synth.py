@@ -63,11 +63,11 @@ def synth(
                                      "pretrain (the trunk's rooms, disjoint from all the others)"),
     scenes: Optional[str] = typer.Option(None, "--scenes",
                                          help="comma-separated subset, e.g. chess,office (stand-ins: S1..S7)"),
-    frames: int = typer.Option(100, "--frames", help="frames per scene, split over its sequences"),
-    sequences: Optional[int] = typer.Option(None, "--sequences", help="sequences per scene (default 3 for 7scenes: "
+    frames: int = typer.Option(100, "--frames", min=1, help="frames per scene, split over its sequences"),
+    sequences: Optional[int] = typer.Option(None, "--sequences", min=1, help="sequences per scene (default 3 for 7scenes: "
                                             "2 train + 1 test; 1 for stand-ins)"),
-    seed: int = typer.Option(0, "--seed", help="same seed, same bytes"),
-    workers: int = typer.Option(2, "--workers", help="render processes"),
+    seed: int = typer.Option(0, "--seed", min=0, help="same seed, same bytes"),
+    workers: int = typer.Option(2, "--workers", min=1, help="render processes"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
     montage_png: Optional[Path] = typer.Option(None, "--montage", help="instead: save a labelled montage of one "
                                                "frame per style to this PNG (e.g. docs/synthetic-montage.png)"),
@@ -81,8 +81,6 @@ def synth(
 
     if dataset not in SYNTH_DATASETS + ("all",):
         raise InputError("--dataset", f"expected one of {', '.join(SYNTH_DATASETS + ('all',))}, found {dataset!r}")
-    if workers < 1:
-        raise InputError("--workers", f"expected at least 1, found {workers}")
     if out is None:
         out = Path("data") if dataset == "all" else Path("data") / dataset_name(dataset)
     summary = synthesize(out, dataset=dataset, scenes=scene_list(scenes), frames=frames, sequences=sequences,

@@ -35,14 +35,14 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         data_realsense: Optional[str] = typer.Option(None, "--data-realsense",
                                                      help="a prepared self-collected (RealSense) path"),
         profile: str = typer.Option("cpu", help="smoke | cpu | paper | a YAML path"),
-        seeds: int = typer.Option(1, help="seeds 0..K-1 per run (mean ± std in the table)"),
-        jobs: int = typer.Option(1, help="runs in parallel (local processes or cluster array width)"),
+        seeds: int = typer.Option(1, min=1, help="seeds 0..K-1 per run (mean ± std in the table)"),
+        jobs: int = typer.Option(1, min=1, help="runs in parallel (local processes or cluster array width)"),
         launcher: str = typer.Option("local", help="local | slurm (submitit) | submitit-local"),
         dry_run: bool = typer.Option(False, "--dry-run", help="print the plan: what exists, would run, cannot run"),
         slurm_partition: Optional[str] = typer.Option(None, help="slurm partition"),
-        slurm_gpus: int = typer.Option(1, help="slurm GPUs per job"),
-        slurm_cpus: int = typer.Option(8, help="slurm CPUs per job"),
-        slurm_timeout_min: int = typer.Option(24 * 60, help="slurm time limit per job (minutes)"),
+        slurm_gpus: int = typer.Option(1, min=0, help="slurm GPUs per job"),
+        slurm_cpus: int = typer.Option(8, min=1, help="slurm CPUs per job"),
+        slurm_timeout_min: int = typer.Option(24 * 60, min=1, help="slurm time limit per job (minutes)"),
     ):
         """Regenerate a paper table: plan its runs, reuse finished ones, run the rest, render it."""
         from rich.console import Console
@@ -51,8 +51,6 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         from mincd_bench.bench.runner import Environment, run_tables
         from mincd_bench.bench.specs import load_tables
 
-        if seeds < 1:
-            raise InputError(f"--seeds {seeds}", "expected at least 1")
         if not dry_run:
             writable_results_dir()
         env = Environment(data_sources(data, data_rgbdv2, data_scannet, data_realsense), profile,
