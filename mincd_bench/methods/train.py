@@ -11,8 +11,9 @@ from __future__ import annotations
 import json
 import os
 import time
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Sequence
+from typing import Iterator, Sequence
 
 import lightning as L
 import torch
@@ -49,6 +50,19 @@ def build_trainer(cfg: Config, log_dir: Path, progress: bool = True, use_wandb: 
     )
 
 
+@contextmanager
+def ctrl_c_propagates(trainer: L.Trainer) -> Iterator[None]:
+    """Lightning answers Ctrl-C inside ``fit``/``test`` with a graceful shutdown and ``sys.exit(1)``;
+    this turns that back into a KeyboardInterrupt, so the CLI exits 130 with its message and a
+    table stops instead of counting a failed run and going on to the next."""
+    try:
+        yield
+    except SystemExit:
+        if not trainer.interrupted:
+            raise
+        raise KeyboardInterrupt from None
+
+
 def train(spec: RunSpec, train_dir: Path, progress: bool = True, resume: bool = True, use_wandb: bool = False):
     """Trains ``spec.method`` on ``spec.train`` (``()`` = every train scene) unless ``train_dir``
     already holds a finished training; returns ``(model, info)`` with the best checkpoint loaded."""
@@ -74,7 +88,8 @@ def train(spec: RunSpec, train_dir: Path, progress: bool = True, resume: bool = 
     trainer = build_trainer(cfg, train_dir, progress, use_wandb, epochs=model.num_epochs())
     last = train_dir / "checkpoints" / "last.ckpt"
     start = time.perf_counter()
-    trainer.fit(model, datamodule=dm, ckpt_path=str(last) if resume and last.is_file() else None)
+    with ctrl_c_propagates(trainer):
+        trainer.fit(model, datamodule=dm, ckpt_path=str(last) if resume and last.is_file() else None)
     best = trainer.checkpoint_callback.best_model_path
     best = best if best and Path(best).is_file() else str(last)
     from mincd_bench.bench.execute import data_provenance
@@ -101,7 +116,8 @@ def evaluate_on(model, data: str, scenes: Sequence[str] = (), progress: bool = T
                         enable_progress_bar=progress, callbacks=[RichProgressBar(leave=False)] if progress else [],
                         enable_model_summary=False, default_root_dir=str(log_dir) if log_dir else None)
     start = time.perf_counter()
-    trainer.test(model, datamodule=dm, verbose=False)
+    with ctrl_c_propagates(trainer):
+        trainer.test(model, datamodule=dm, verbose=False)
     return dm, time.perf_counter() - start
 
 
