@@ -27,6 +27,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any, Callable
 
+from mincd_bench.bench.lock import run_lock
 from mincd_bench.bench.records import (RunRecord, RunSpec, atomic_write_text, find_record, record_path, results_dir,
                                        run_dir, write_record)
 from mincd_bench.bench.specs import DATASETS, STANDINS, DataSources, TableSpec, Variant, scene_matches
@@ -199,14 +200,20 @@ def plan_table(table: TableSpec, env: Environment) -> TablePlan:
 def run_one(executor: Executor, spec: RunSpec, progress: bool = False) -> tuple[str, RunRecord | None, str | None]:
     """Executes one spec and writes its record atomically; ``(run_id, record, None)`` or ``(run_id, None, error)``.
 
+It holds the run's lock (:mod:`mincd_bench.bench.lock`) throughout: a run another process is
+executing is waited for, and its record reused.
+
     An exception is caught (the other runs go on) and its traceback kept in ``runs/<id>/error.txt``;
     no record is written, so the next table command tries the run again.
     """
     try:
-        record = executor(spec, progress=progress)
-        if record.spec.run_id != spec.run_id:
-            raise RuntimeError(f"the executor returned the record of {record.spec.run_id}, not {spec.run_id}")
-        write_record(record)
+        with run_lock(spec.run_id):
+            record = find_record(spec)  # another runner may have finished it while this one waited
+            if record is None:
+                record = executor(spec, progress=progress)
+                if record.spec.run_id != spec.run_id:
+                    raise RuntimeError(f"the executor returned the record of {record.spec.run_id}, not {spec.run_id}")
+                write_record(record)
         return spec.run_id, record, None
     except Exception as err:  # noqa: BLE001 - one failed run must not stop the table
         atomic_write_text(run_dir(spec) / "error.txt", traceback.format_exc())

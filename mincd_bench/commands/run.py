@@ -44,23 +44,26 @@ def print_record(record) -> None:
 
 def run_spec(spec, force: bool = False, progress: bool = True, resume: bool = True):
     """Reuses the spec's record if it exists (unless ``force``, which also drops its checkpoints),
-    else executes it (continuing from its last checkpoint when ``resume``) and writes the record."""
+    else executes it (continuing from its last checkpoint when ``resume``) and writes the record;
+    all under the run's lock."""
     import shutil
 
     from mincd_bench.bench.execute import execute
+    from mincd_bench.bench.lock import run_lock
     from mincd_bench.bench.records import (find_record, record_path, run_dir, training_dir, writable_results_dir,
                                            write_record)
 
     writable_results_dir()
-    if force:
-        shutil.rmtree(run_dir(spec), ignore_errors=True)
-        shutil.rmtree(training_dir(spec), ignore_errors=True)
-    existing = find_record(spec)
-    if existing is not None:
-        typer.echo(f"reusing {record_path(spec)} (use --force to run again)")
-        return existing
-    record = execute(spec, progress=progress, resume=resume)
-    path = write_record(record)
+    with run_lock(spec.run_id):  # another process running the same spec: wait, then reuse its record
+        if force:
+            shutil.rmtree(run_dir(spec), ignore_errors=True)
+            shutil.rmtree(training_dir(spec), ignore_errors=True)
+        existing = find_record(spec)
+        if existing is not None:
+            typer.echo(f"reusing {record_path(spec)} (use --force to run again)")
+            return existing
+        record = execute(spec, progress=progress, resume=resume)
+        path = write_record(record)
     typer.echo(f"record: {path}")
     return record
 

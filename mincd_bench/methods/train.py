@@ -20,6 +20,7 @@ import torch
 from lightning.pytorch.callbacks import ModelCheckpoint, RichProgressBar
 from lightning.pytorch.loggers import CSVLogger
 
+from mincd_bench.bench.lock import training_lock
 from mincd_bench.bench.records import RunRecord, RunSpec, atomic_write_text
 from mincd_bench.config import Config, _wrap, apply_overrides, load_config
 from mincd_bench.data.datamodule import I2PDataModule
@@ -137,7 +138,8 @@ def train_and_test(spec: RunSpec, train_dir: Path, progress: bool = True, resume
                    use_wandb: bool = False) -> RunRecord:
     """Trains (or reuses the finished training in ``train_dir``), then tests on ``spec.test`` of
     ``spec.test_data`` (or ``spec.data``)."""
-    model, info = train(spec, train_dir, progress, resume, use_wandb)
+    with training_lock(spec.train_id):  # a run testing the same training elsewhere waits, then reuses it
+        model, info = train(spec, train_dir, progress, resume, use_wandb)
     dm, test_s = evaluate_on(model, spec.test_data or spec.data, spec.test, progress, train_dir)
     timings = {k: float(info[k]) for k in ("train_s", "prepare_s", "train_steps", "epochs", "train_pairs", "val_pairs")}
     timings.update({"test_s": test_s, "test_pairs": float(len(dm.datasets["test"])),

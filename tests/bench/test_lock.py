@@ -1,0 +1,75 @@
+"""bench/lock.py: two runners on the same run execute it once; a killed holder leaves no stuck lock."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+from mincd_bench.bench.lock import file_lock, run_lock
+from mincd_bench.bench.records import RunSpec, find_record
+from mincd_bench.bench.runner import run_one
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_two_runners_of_one_run_execute_it_once(results_dir, capsys):
+    spec = RunSpec(method="oracle", train=(), test=("scene_a",), data="/nowhere", profile="smoke")
+    calls = []
+
+    def slow_executor(spec, progress=False):
+        from tests.bench.fakes import fake_execute
+
+        calls.append(spec.run_id)
+        time.sleep(0.5)
+        return fake_execute(spec, progress=progress)
+
+    results = []
+    threads = [threading.Thread(target=lambda: results.append(run_one(slow_executor, spec))) for _ in range(2)]
+    for t in threads:
+        t.start()
+        time.sleep(0.1)
+    for t in threads:
+        t.join()
+    assert calls == [spec.run_id]
+    assert [r[2] for r in results] == [None, None] and results[0][1].to_json() == results[1][1].to_json()
+    assert find_record(spec).to_json() == results[0][1].to_json()
+    lock = results_dir / "runs" / ".locks" / f"{spec.run_id}.lock"
+    assert capsys.readouterr().err.splitlines() == [f"waiting: another process is running run {spec.run_id} (lock {lock})"]
+
+
+def test_a_killed_holder_leaves_no_stuck_lock(tmp_path):
+    path = tmp_path / "x.lock"
+    holder = subprocess.Popen([sys.executable, "-c", "import fcntl, os, time; fd = os.open(%r, os.O_RDWR | os.O_CREAT);"
+                               " fcntl.flock(fd, fcntl.LOCK_EX); print('held', flush=True); time.sleep(60)" % str(path)],
+                              stdout=subprocess.PIPE, text=True)
+    assert holder.stdout.readline() == "held\n"
+    holder.kill()
+    holder.wait()
+    start = time.perf_counter()
+    with file_lock(path, "x"):
+        pass
+    assert time.perf_counter() - start < 1.0
+
+
+def test_two_cli_runners_on_the_smoke_profile_train_once(tiny_prepared, results_dir):
+    env = {**os.environ, "MINCD_RESULTS": str(results_dir), "OMP_NUM_THREADS": "1"}
+    argv = [sys.executable, "-m", "mincd_bench.cli", "run", "--method", "matr", "--train", "chess", "--test", "chess",
+            "--data", str(tiny_prepared), "--profile", "smoke", "--epochs", "1"]
+    first = subprocess.Popen(argv, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lock_dir = results_dir / "runs" / ".locks"
+    while not lock_dir.is_dir() and first.poll() is None:  # the first holds the run's lock
+        time.sleep(0.05)
+    second = subprocess.Popen(argv, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    (out1, err1), (out2, err2) = first.communicate(timeout=600), second.communicate(timeout=600)
+    assert (first.returncode, second.returncode) == (0, 0), err1 + err2
+    run_id = next(lock_dir.glob("*.lock")).stem
+    record = results_dir / "runs" / run_id / "record.json"
+    assert f"record: {record}" in out1 and "reusing" not in out1
+    assert f"waiting: another process is running run {run_id}" in err2
+    assert f"reusing {record} (use --force to run again)" in out2 and "record: " not in out2
+    trainings = [p for p in (results_dir / "trainings").iterdir() if not p.name.startswith(".")]
+    assert len(trainings) == 1 and [p.name for p in (trainings[0] / "logs").iterdir()] == ["version_0"]
