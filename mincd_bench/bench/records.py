@@ -1,7 +1,8 @@
 """Run specs and run records (``results/runs/<id>/record.json``), written atomically.
 
 A run is (method, train scenes, test scenes, dataset, profile, seed, overrides); its id hashes
-all of that, so the same run asked twice maps to the same record and is reused.
+all of that, so the same run asked twice maps to the same record and is reused. A dataset given
+by path is keyed on its resolved path plus a digest of its prepared metadata.
 """
 
 from __future__ import annotations
@@ -27,7 +28,8 @@ RESULTS = ROOT / "results"  # default; $MINCD_RESULTS overrides it at every call
 
 @dataclass(frozen=True)
 class RunSpec:
-    """What identifies a run. ``data`` is ``synthetic`` or a dataset path; scenes are sorted.
+    """What identifies a run. ``data`` is ``synthetic`` (or a stand-in name) or a dataset path, made
+    absolute; scenes are sorted.
 
     ``test_data`` is where the test scenes come from when that is not ``data`` (a cross-dataset
     run: train on 7-Scenes, test on ScanNet); ``""`` means ``data``.
@@ -46,6 +48,22 @@ class RunSpec:
         object.__setattr__(self, "train", tuple(sorted(self.train)))
         object.__setattr__(self, "test", tuple(sorted(self.test)))
         object.__setattr__(self, "overrides", tuple(sorted(self.overrides)))
+        for name in ("data", "test_data"):  # a dataset path: absolute, so relative and absolute are one run
+            object.__setattr__(self, name, _resolved(getattr(self, name)))
+
+    @cached_property
+    def _data_digests(self) -> dict[str, str]:
+        """sha256 (16 hex) of the ``metadata/*.pkl`` of each dataset path the run reads, read once
+        per spec: the same folder prepared again with other pairs is other data."""
+        out = {}
+        for name in ("data", "test_data"):
+            files = sorted(Path(getattr(self, name) or "-").joinpath("metadata").glob("*.pkl"))
+            if getattr(self, name) and files:
+                digest = hashlib.sha256()
+                for f in files:
+                    digest.update(f.name.encode() + b"\0" + f.read_bytes())
+                out[name] = digest.hexdigest()[:16]
+        return out
 
     @cached_property
     def _config_digest(self) -> str | None:
@@ -74,9 +92,10 @@ class RunSpec:
             return None
 
     def _identity(self, drop: tuple[str, ...] = ()) -> dict[str, Any]:
-        """The fields that identify the run, plus the config digest and the render spec of every
-        embedded synthetic dataset it reads: an edited profile or a new synthetic default is a new
-        experiment, so old records are not reused."""
+        """The fields that identify the run, plus the config digest, the digest of the prepared
+        metadata of every dataset path and the render spec of every embedded synthetic dataset it
+        reads: an edited profile, re-prepared data or a new synthetic default is a new experiment,
+        so old records are not reused."""
         from mincd_bench.data.registry import synthetic_spec
 
         body = {k: v for k, v in asdict(self).items() if k not in drop}
@@ -84,6 +103,9 @@ class RunSpec:
             body["config_digest"] = self._config_digest
         if self._init_digest is not None:
             body["init_sha256"] = self._init_digest
+        digests = {k: v for k, v in self._data_digests.items() if k in body}
+        if digests:
+            body["metadata_sha256"] = digests
         specs = {name: spec for name in {body.get("data"), body.get("test_data")} if name
                  and (spec := synthetic_spec(name)) is not None}
         if specs:
@@ -106,6 +128,15 @@ class RunSpec:
         body = self._identity(drop=("test", "test_data"))
         digest = hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()[:12]
         return f"{self.method}-{'+'.join(self.train) or 'all'}-{self.profile}-s{self.seed}-{digest}"
+
+
+def _resolved(data: str) -> str:
+    """A dataset path made absolute (``~`` expanded, links resolved); a dataset name or ``""`` unchanged."""
+    from mincd_bench.data.registry import synthetic_spec
+
+    if not data or synthetic_spec(data) is not None:
+        return data
+    return str(Path(data).expanduser().resolve())
 
 
 def results_dir() -> Path:

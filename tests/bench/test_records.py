@@ -61,3 +61,17 @@ def test_corrupt_record_names_the_file(results_tmp):
         read_record(bad)
     with pytest.raises(InputError):
         records.all_records()
+
+
+def test_a_dataset_path_is_keyed_on_its_resolved_path_and_metadata(tmp_path, monkeypatch):
+    data = tmp_path / "prepared"
+    (data / "metadata").mkdir(parents=True)
+    (data / "metadata" / "train.pkl").write_bytes(b"pairs v1")
+    monkeypatch.chdir(tmp_path)
+    relative, absolute = RunSpec("matr", ("chess",), (), data="prepared"), RunSpec("matr", ("chess",), (), data=str(data))
+    assert relative.data == absolute.data == str(data)
+    assert relative.run_id == absolute.run_id and relative.train_id == absolute.train_id
+    (data / "metadata" / "train.pkl").write_bytes(b"pairs v2")  # prepared again: other pairs
+    again = RunSpec("matr", ("chess",), (), data="./prepared")
+    assert again.run_id != absolute.run_id and again.train_id != absolute.train_id
+    assert RunSpec("matr", ("chess",), ()).data == "synthetic"
