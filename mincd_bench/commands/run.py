@@ -45,7 +45,7 @@ def print_record(record) -> None:
 def run_spec(spec, force: bool = False, progress: bool = True, resume: bool = True):
     """Reuses the spec's record if it exists (unless ``force``, which also drops its checkpoints),
     else executes it (continuing from its last checkpoint when ``resume``) and writes the record;
-    all under the run's lock."""
+    all under the run's lock. Prints the record's path and the checkpoint's (learned methods)."""
     import shutil
 
     from mincd_bench.bench.execute import execute
@@ -61,10 +61,12 @@ def run_spec(spec, force: bool = False, progress: bool = True, resume: bool = Tr
         existing = find_record(spec)
         if existing is not None:
             typer.echo(f"reusing {record_path(spec)} (use --force to run again)")
-            return existing
-        record = execute(spec, progress=progress, resume=resume)
-        path = write_record(record)
-    typer.echo(f"record: {path}")
+            record = existing
+        else:
+            record = execute(spec, progress=progress, resume=resume)
+            typer.echo(f"record: {write_record(record)}")
+    if record.checkpoint:
+        typer.echo(f"checkpoint: {record.checkpoint} (mincd-bench eval --checkpoint PATH tests it elsewhere)")
     return record
 
 

@@ -56,20 +56,29 @@ def test_a_killed_holder_leaves_no_stuck_lock(tmp_path):
 
 
 def test_two_cli_runners_on_the_smoke_profile_train_once(tiny_prepared, results_dir):
+    """Both runners start while this test holds the run's lock (so both must wait: no race on who
+    comes first); once it is released, one trains and writes the record, the other reuses it."""
     env = {**os.environ, "MINCD_RESULTS": str(results_dir), "OMP_NUM_THREADS": "1"}
     argv = [sys.executable, "-m", "mincd_bench.cli", "run", "--method", "matr", "--train", "chess", "--test", "chess",
             "--data", str(tiny_prepared), "--profile", "smoke", "--epochs", "1"]
-    first = subprocess.Popen(argv, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    lock_dir = results_dir / "runs" / ".locks"
-    while not lock_dir.is_dir() and first.poll() is None:  # the first holds the run's lock
-        time.sleep(0.05)
-    second = subprocess.Popen(argv, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    (out1, err1), (out2, err2) = first.communicate(timeout=600), second.communicate(timeout=600)
-    assert (first.returncode, second.returncode) == (0, 0), err1 + err2
-    run_id = next(lock_dir.glob("*.lock")).stem
-    record = results_dir / "runs" / run_id / "record.json"
-    assert f"record: {record}" in out1 and "reusing" not in out1
-    assert f"waiting: another process is running run {run_id}" in err2
-    assert f"reusing {record} (use --force to run again)" in out2 and "record: " not in out2
+    spec = RunSpec("matr", ("chess",), ("chess",), data=str(tiny_prepared), profile="smoke",
+                   overrides=("train.epochs=1",))
+    with run_lock(spec.run_id):
+        runners = [subprocess.Popen(argv, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                   for _ in range(2)]
+        waited = []
+        for runner in runners:
+            lines = iter(runner.stderr.readline, "")
+            waited.append(next((line for line in lines if line.startswith("waiting: ")), ""))
+    assert waited == [f"waiting: another process is running run {spec.run_id} "
+                      f"(lock {results_dir / 'runs' / '.locks' / f'{spec.run_id}.lock'})\n"] * 2
+    outs = [runner.communicate(timeout=600)[0] for runner in runners]
+    assert [r.returncode for r in runners] == [0, 0]
+    record = results_dir / "runs" / spec.run_id / "record.json"
+    assert sorted(f"record: {record}" in out for out in outs) == [False, True]
+    assert sorted(f"reusing {record} (use --force to run again)" in out for out in outs) == [False, True]
     trainings = [p for p in (results_dir / "trainings").iterdir() if not p.name.startswith(".")]
     assert len(trainings) == 1 and [p.name for p in (trainings[0] / "logs").iterdir()] == ["version_0"]
+    checkpoint = (f"checkpoint: {trainings[0] / 'checkpoints' / 'best.ckpt'} "
+                  "(mincd-bench eval --checkpoint PATH tests it elsewhere)")
+    assert all(checkpoint in out.splitlines() for out in outs)
