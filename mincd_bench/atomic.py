@@ -1,6 +1,8 @@
 """Atomic file writes: a temp file in the target's folder, then ``os.replace``.
 
 Readers never see half a file, and an interrupted run leaves either the old file or the new one.
+Files get the mode a plain ``open`` would give them (0644 under the usual umask 022), not
+``mkstemp``'s 0600.
 """
 
 from __future__ import annotations
@@ -12,12 +14,20 @@ from pathlib import Path
 from typing import Iterator
 
 
+def _umask() -> int:
+    """The process's umask (reading it means setting it; it is set straight back)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 @contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yields a temp path beside ``path``; on a clean exit it replaces ``path``, else it is removed."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.fchmod(fd, 0o666 & ~_umask())
     os.close(fd)
     try:
         yield Path(tmp)
