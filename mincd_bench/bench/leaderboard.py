@@ -8,6 +8,8 @@ seen), per scene first, of IR and RR, RR being RR@0.1 on RGB-D V2 test data and 
 bound: its record on the same test data and profile, scored on the group's scenes; it is never
 ranked. The paper's numbers (Tables 1-4, real datasets) are reference rows: inline in groups on
 real data of the same setting, and all together in the last section; never ranked with ours.
+Every row says its profile and its data (synthetic or real, and which). Smoke-profile runs (tests'
+sizes, numbers that mean nothing) are listed but never ranked, and get no paper rows beside them.
 """
 
 from __future__ import annotations
@@ -25,8 +27,8 @@ from mincd_bench.bench.specs import DATASETS, STANDINS, load_table, scene_matche
 REFERENCE_TABLES = (1, 2, 3, 4)  # the method comparisons; the ablations (5-7) are MinCD-Net variants
 KIND_HINTS = {"rgbdv2": ("rgbd-scenes", "rgbdv2", "rgbd_v2", "rgbd-v2"), "scannet": ("scannet",),
               "realsense": ("realsense", "self-collected"), "7scenes": ("7scenes", "7-scenes", "sevenscenes")}
-CSV_FIELDS = ("group", "kind", "rank", "entry", "method", "overrides", "profile", "train_data", "test_data", "train",
-              "test", "rr_metric", "RR", "RR_std", "IR", "IR_std", "seeds", "runs", "source")
+CSV_FIELDS = ("group", "kind", "rank", "entry", "method", "overrides", "profile", "data", "train_data", "test_data",
+              "train", "test", "rr_metric", "RR", "RR_std", "IR", "IR_std", "seeds", "runs", "source")
 
 
 def dataset_kind(data: str, name: str = "") -> str | None:
@@ -44,6 +46,26 @@ def data_label(data: str, name: str = "") -> str:
     kind = dataset_kind(data, name)
     title = DATASETS[kind].name if kind else "data"
     return f"{title} (synthetic stand-in `{data}`)" if data in STANDINS else f"{title} `{data}`"
+
+
+def is_smoke(profile: str) -> bool:
+    """The ``smoke`` profile (by name or a YAML file named so): sizes for tests, never ranked."""
+    return Path(profile).stem == "smoke"
+
+
+def _data_text(data: str, provenance: dict | None) -> str:
+    """``synthetic `NAME_OR_PATH` `` or ``real `PATH` ``: a synthetic folder given by path says so."""
+    synthetic = data in STANDINS or bool((provenance or {}).get("synthetic"))
+    return f"{'synthetic' if synthetic else 'real'} `{data}`"
+
+
+def record_data(record: RunRecord) -> str:
+    """What a record ran on: its train data, and ``→`` its test data when that is other data."""
+    prov = record.data if isinstance(record.data, dict) else {}
+    test_data = record.spec.test_data
+    if record.spec.method == "oracle" or not test_data or test_data == record.spec.data:
+        return _data_text(test_data or record.spec.data, prov)
+    return f"{_data_text(record.spec.data, prov.get('train'))} → {_data_text(test_data, prov)}"
 
 
 def method_label(method: str) -> str:
@@ -68,6 +90,8 @@ class Entry:
     runs: tuple[str, ...] = ()
     source: str = ""
     rank: str = ""
+    profile: str = ""
+    data: str = ""
 
 
 @dataclass
@@ -131,7 +155,10 @@ def build_groups(records: list[RunRecord]) -> list[Group]:
         label = (f"train {data_label(data, name)}: {'+'.join(train) or 'all'} → test "
                  f"{data_label(test_data) if test_data != data else 'same data'}: {'+'.join(test) or 'all'}"
                  f" · profile {profile}")
-        g = Group(label, rr_metric, key, real=data not in STANDINS or test_data not in STANDINS,
+        smoke = is_smoke(profile)
+        if smoke:
+            label += " (smoke: test sizes, not ranked)"
+        g = Group(label, rr_metric, key, real=not smoke and "real `" in record_data(recs[0]),  # paper rows beside it
                   signature=(dataset_kind(data, name), tuple(train), test_kind), profile=profile)
         by_entry: dict[tuple, list[RunRecord]] = {}
         for r in recs:
@@ -143,17 +170,19 @@ def build_groups(records: list[RunRecord]) -> list[Group]:
             ir, ir_std = _mean_std([s[1] for s in scores])
             label_e = method_label(method) + (f" [{', '.join(overrides)}]" if overrides else "")
             g.entries.append(Entry("ours", label_e, method, overrides, rr, ir, rr_std, ir_std,
-                                   tuple(r.spec.seed for r in rs), tuple(r.run_id for r in rs), "run records"))
+                                   tuple(r.spec.seed for r in rs), tuple(r.run_id for r in rs), "run records",
+                                   profile=profile, data=record_data(rs[0])))
         g.entries.sort(key=_rank_key)
         for k, e in enumerate(g.entries, start=1):
-            e.rank = str(k)
+            e.rank = "—" if smoke else str(k)
         scenes = _scored_scenes(recs[0])
         for o in oracles:
             if o.spec.data == test_data and o.spec.profile == profile and all(s in o.metrics for s in scenes):
                 rr, ir = record_score(o, rr_metric, scenes)
                 label_o = method_label("oracle") + (f" [{', '.join(o.spec.overrides)}]" if o.spec.overrides else "")
                 g.entries.insert(0, Entry("oracle", label_o + " — upper bound", "oracle", o.spec.overrides, rr, ir,
-                                          seeds=(o.spec.seed,), runs=(o.run_id,), source="run records", rank="bound"))
+                                          seeds=(o.spec.seed,), runs=(o.run_id,), source="run records", rank="bound",
+                                          profile=profile, data=record_data(o)))
                 attached.add(o.run_id)
         groups.append(g)
     for o in sorted(oracles, key=lambda r: r.run_id):
@@ -167,7 +196,7 @@ def build_groups(records: list[RunRecord]) -> list[Group]:
                             f"{o.spec.profile} (oracle only)", rr_metric, profile=o.spec.profile,
                             entries=[Entry("oracle", label_o + " — upper bound", "oracle", o.spec.overrides, rr, ir,
                                            seeds=(o.spec.seed,), runs=(o.run_id,), source="run records",
-                                           rank="bound")]))
+                                           rank="bound", profile=o.spec.profile, data=record_data(o))]))
     return groups
 
 
@@ -197,7 +226,8 @@ def paper_groups(tables=REFERENCE_TABLES) -> list[Group]:
                 rr = vals.get("RR", (None, ""))
                 note = f" (RR at {rr[1][3:]} m)" if rr[1] and len(metrics) > 1 else ""
                 g.entries.append(Entry("paper", f"{label} (paper){note}", rr=rr[0], ir=vals.get("IR", (None,))[0],
-                                       source=f"baselines/table{number}.csv"))
+                                       source=f"baselines/table{number}.csv", profile="published",
+                                       data=f"real ({DATASETS[setting.test.dataset].name}, the paper's)"))
             g.entries.sort(key=_rank_key)
             for k, e in enumerate(g.entries, start=1):
                 e.rank = str(k)
@@ -212,7 +242,7 @@ def _f(v: float | None, std: float | None = None) -> str:
 
 
 def _row(g: Group, e: Entry) -> list:
-    return [g.label, e.kind, e.rank, e.label, e.method, " ".join(e.overrides), g.profile,
+    return [g.label, e.kind, e.rank, e.label, e.method, " ".join(e.overrides), e.profile, e.data,
             g.key[0] if g.key else "", g.key[1] if g.key else "", "+".join(g.key[2]) if g.key else "",
             "+".join(g.key[3]) if g.key else "", g.rr_metric, "" if e.rr is None else f"{e.rr:.6g}",
             "" if e.rr_std is None else f"{e.rr_std:.6g}", "" if e.ir is None else f"{e.ir:.6g}",
@@ -238,18 +268,20 @@ def render_leaderboard(records: list[RunRecord], references: list[Group] | None 
         rows = list(g.entries)
         if g.real:
             rows += [e for ref in references if ref.signature == g.signature for e in ref.entries]
-        md += [f"## {g.label}", "", f"| rank | method | {g.rr_metric} | IR | seeds | runs |", "|---:|:---|---:|---:|---:|:---|"]
+        md += [f"## {g.label}", "", f"| rank | method | profile | data | {g.rr_metric} | IR | seeds | runs |",
+               "|---:|:---|:---|:---|---:|---:|---:|:---|"]
         for e in rows:
             rank = "ref" if e.kind == "paper" else e.rank
-            md.append(f"| {rank} | {e.label} | {_f(e.rr, e.rr_std)} | {_f(e.ir, e.ir_std)} | "
+            md.append(f"| {rank} | {e.label} | {e.profile} | {e.data} | {_f(e.rr, e.rr_std)} | {_f(e.ir, e.ir_std)} | "
                       f"{len(e.seeds) or '—'} | {', '.join(e.runs) or e.source} |")
             w.writerow(_row(g, e))
         md.append("")
     md += ["## The paper's numbers (real datasets, as published)", ""]
     for g in references:
-        md += [f"### {g.label}", "", f"| rank | method | {g.rr_metric} | IR |", "|---:|:---|---:|---:|"]
+        md += [f"### {g.label}", "", f"| rank | method | profile | data | {g.rr_metric} | IR |",
+               "|---:|:---|:---|:---|---:|---:|"]
         for e in g.entries:
-            md.append(f"| {e.rank} | {e.label} | {_f(e.rr)} | {_f(e.ir)} |")
+            md.append(f"| {e.rank} | {e.label} | {e.profile} | {e.data} | {_f(e.rr)} | {_f(e.ir)} |")
             w.writerow(_row(g, e))
         md.append("")
     return "\n".join(md), buf.getvalue()

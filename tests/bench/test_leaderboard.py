@@ -67,12 +67,37 @@ def test_render_marks_the_paper_and_inlines_it_on_real_data(results_tmp):
     recs = [record("matr", ("office",), 0.4, 0.5), record("matr", ("office",), 0.4, 0.5, data="/data/7scenes")]
     md, table = render_leaderboard(recs)
     assert "synthetic stand-in `synthetic`" in md and "## The paper's numbers (real datasets, as published)" in md
-    real = md.split("`/data/7scenes`")[1].split("## ")[0]
-    synthetic = md.split("synthetic stand-in `synthetic`")[1].split("## ")[0]
-    assert "| ref | MATR (paper) | 0.491 | 0.456 |" in real and "(paper)" not in synthetic
+    real = md.split("## train 7-Scenes `/data/7scenes`")[1].split("## ")[0]
+    synthetic = md.split("## train 7-Scenes (synthetic stand-in `synthetic`)")[1].split("## ")[0]
+    assert "| ref | MATR (paper) | published | real (7-Scenes, the paper's) | 0.491 | 0.456 |" in real
+    assert "(paper)" not in synthetic
     rows = list(csv.DictReader(io.StringIO(table)))
     assert {r["kind"] for r in rows} == {"ours", "paper"}
     assert all(r["source"].startswith("baselines/") for r in rows if r["kind"] == "paper")
+
+
+def test_every_row_says_profile_and_data_and_smoke_runs_are_never_ranked(tmp_path):
+    folder = str(tmp_path / "my-synthetic")  # a synthetic dataset passed by path
+    recs = [record("matr", ("office",), 0.4, 0.5, data="/data/7scenes"),
+            fake_record(RunSpec("matr", ("office",), (), "/data/7scenes", "smoke"), {"fire": {"IR": 0.9, "RR@0.05": 0.9}}),
+            fake_record(RunSpec("mincd", ("office",), (), "/data/7scenes", "smoke"), {"fire": {"IR": 0.1, "RR@0.05": 0.1}}),
+            record("matr", ("office",), 0.3, 0.4, data=folder)]
+    recs[3].data = {"name": "my-synthetic", "synthetic": True}
+    md, table = render_leaderboard(recs)
+    smoke = md.split("· profile smoke (smoke: test sizes, not ranked)")[1].split("## ")[0]
+    assert smoke.splitlines()[4:6] == [
+        f"| — | MATR | smoke | real `/data/7scenes` | 0.900 | 0.900 | 1 | {recs[1].run_id} |",
+        f"| — | +MinCD-Net | smoke | real `/data/7scenes` | 0.100 | 0.100 | 1 | {recs[2].run_id} |"]
+    assert "(paper)" not in smoke  # never beside the paper's numbers
+    cpu = md.split("## train 7-Scenes `/data/7scenes`: office → test same data: all · profile cpu\n")[1].split("## ")[0]
+    assert cpu.splitlines()[3].startswith("| 1 | MATR | cpu | real `/data/7scenes` | 0.500 | 0.400 |")
+    mine = md.split(f"`{folder}`: office")[1].split("## ")[0]
+    assert mine.splitlines()[4].startswith(f"| 1 | MATR | cpu | synthetic `{folder}` | 0.400 | 0.300 |")
+    assert "(paper)" not in mine  # a synthetic folder is not the paper's data
+    rows = [r for r in csv.DictReader(io.StringIO(table)) if r["kind"] == "ours"]
+    assert [(r["rank"], r["profile"], r["data"]) for r in rows] == [
+        ("1", "cpu", "real `/data/7scenes`"), ("—", "smoke", "real `/data/7scenes`"),
+        ("—", "smoke", "real `/data/7scenes`"), ("1", "cpu", f"synthetic `{folder}`")]
 
 
 def test_write_from_stored_records_and_cli(results_tmp):
