@@ -17,7 +17,7 @@ from typing import Iterator, Sequence
 
 import lightning as L
 import torch
-from lightning.pytorch.callbacks import ModelCheckpoint, RichProgressBar
+from lightning.pytorch.callbacks import Callback, ModelCheckpoint, RichProgressBar
 from lightning.pytorch.loggers import CSVLogger
 
 from mincd_bench.bench.lock import training_lock
@@ -27,6 +27,28 @@ from mincd_bench.data.datamodule import I2PDataModule
 from mincd_bench.errors import InputError
 from mincd_bench.methods import method_class
 from mincd_bench.models.trunk import init_digest, init_path, load_trunk_into
+
+
+class ValidationLine(Callback):
+    """Prints one line per validation epoch: the metrics that pick the best checkpoint (validation
+    RR, then IR, then PIR) and whether this epoch is the new best (before ModelCheckpoint, which
+    Lightning runs last, saves it)."""
+
+    def on_validation_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        if trainer.sanity_checking:
+            return
+        metrics = trainer.callback_metrics
+        rr = f"RR@{pl_module.cfg.eval.rr_thresholds[0]:g}"
+
+        def value(key: str) -> str:
+            v = metrics.get(f"val/{key}")
+            return "—" if v is None else f"{float(v):.3f}"
+
+        selection = metrics.get("val/selection")
+        best = getattr(trainer.checkpoint_callback, "best_model_score", None)
+        new_best = selection is not None and (best is None or float(selection) > float(best))
+        print(f"epoch {trainer.current_epoch + 1}/{trainer.max_epochs}: validation {rr} {value(rr)}, IR {value('IR')}, "
+              f"PIR {value('PIR')}" + (" (new best)" if new_best else ""), flush=True)
 
 
 def build_trainer(cfg: Config, log_dir: Path, progress: bool = True, use_wandb: bool = False,
@@ -39,6 +61,7 @@ def build_trainer(cfg: Config, log_dir: Path, progress: bool = True, use_wandb: 
         loggers.append(WandbLogger(project="mincd-bench", save_dir=str(log_dir), name=log_dir.name))
     callbacks = [ModelCheckpoint(dirpath=str(log_dir / "checkpoints"), filename="best", monitor="val/selection",
                                  mode="max", save_last=True, save_top_k=1, auto_insert_metric_name=False)]
+    callbacks.append(ValidationLine())
     if progress:
         callbacks.append(RichProgressBar(leave=False))
     steps = cfg.train.get("max_steps_per_epoch")

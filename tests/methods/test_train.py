@@ -31,3 +31,22 @@ def test_ctrl_c_inside_fit_is_a_keyboard_interrupt(tmp_path):
         with ctrl_c_propagates(trainer):
             trainer.fit(_Interrupted())  # Lightning itself: sys.exit(1)
     assert trainer.interrupted
+
+
+def test_one_line_per_validation_epoch(capsys):
+    from types import SimpleNamespace
+
+    from mincd_bench.config import load_config
+    from mincd_bench.methods.train import ValidationLine
+
+    module = SimpleNamespace(cfg=load_config("smoke"))
+    checkpoint = SimpleNamespace(best_model_score=torch.tensor(0.25))
+    trainer = SimpleNamespace(sanity_checking=False, current_epoch=2, max_epochs=20, checkpoint_callback=checkpoint,
+                              callback_metrics={"val/RR@0.05": torch.tensor(0.5), "val/IR": torch.tensor(0.3125),
+                                                "val/selection": torch.tensor(0.5003)})
+    ValidationLine().on_validation_end(trainer, module)
+    checkpoint.best_model_score = torch.tensor(0.6)
+    trainer.current_epoch = 3
+    ValidationLine().on_validation_end(trainer, module)
+    assert capsys.readouterr().out.splitlines() == ["epoch 3/20: validation RR@0.05 0.500, IR 0.312, PIR — (new best)",
+                                                    "epoch 4/20: validation RR@0.05 0.500, IR 0.312, PIR —"]
