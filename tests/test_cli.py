@@ -89,3 +89,28 @@ def test_a_results_folder_that_cannot_be_written_is_one_line(argv, tmp_path, mon
     assert capsys.readouterr().err.splitlines() == [
         f"error: results folder {tmp_path}/file/results: expected a writable folder ($MINCD_RESULTS moves it), "
         "found: Not a directory"]
+
+
+def test_sigint_during_a_table_exits_130_and_keeps_the_records(tiny_prepared, tmp_path):
+    """A real Ctrl-C (SIGINT) while the second run of a smoke table trains: exit 130, the CLI's
+    message, the first run's record intact (and reused by the next table command)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from mincd_bench.bench.records import read_record
+
+    env = {**os.environ, "MINCD_RESULTS": str(tmp_path / "results"), "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
+    argv = [sys.executable, "-m", "mincd_bench.cli", "table", "1", "--profile", "smoke", "--data", str(tiny_prepared)]
+    root = Path(__file__).resolve().parents[1]
+    table = subprocess.Popen(argv, cwd=root, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    done = next((line for line in iter(table.stdout.readline, "") if ": done in " in line), "")
+    table.send_signal(signal.SIGINT)
+    out, err = table.communicate(timeout=300)
+    assert table.returncode == 130, err
+    assert err.splitlines()[-1] == "interrupted: everything finished so far is kept"
+    first = done.split(":")[0].strip()
+    assert read_record(tmp_path / "results" / "runs" / first / "record.json").run_id == first
+    assert "table 1:" not in out  # stopped: the table was not rendered as if complete
