@@ -1,7 +1,8 @@
 """`mincd-bench`: run, eval, table, leaderboard, data synth|prepare|check.
 
 Each command group lives in ``mincd_bench/commands/``; this file only assembles them and turns an
-InputError into one line on stderr with exit code 2 (no traceback).
+InputError, a usage error or an OSError on a named path into one line on stderr with exit code 2
+(no traceback); Ctrl-C exits 130.
 """
 
 from __future__ import annotations
@@ -82,6 +83,12 @@ def main(argv: list[str] | None = None) -> int:
         code = 130
     except SystemExit as err:
         return int(err.code or 0)
+    except OSError as err:  # a path the user gave (or $MINCD_RESULTS) that cannot be read or written
+        if err.filename is None:
+            raise
+        print(f"error: {err.filename}: expected a path that can be read or written, found: {err.strerror}",
+              file=sys.stderr)
+        return 2
     except _usage_errors() as err:
         if type(err).__name__ == "NoArgsIsHelpError":  # a bare group: its help is the message
             err.show()

@@ -114,3 +114,13 @@ def test_sigint_during_a_table_exits_130_and_keeps_the_records(tiny_prepared, tm
     first = done.split(":")[0].strip()
     assert read_record(tmp_path / "results" / "runs" / first / "record.json").run_id == first
     assert "table 1:" not in out  # stopped: the table was not rendered as if complete
+
+
+def test_an_output_path_under_a_file_is_one_line(tmp_path, capsys):
+    from tests.data.box_room import make_dataset
+
+    (tmp_path / "file").write_text("")
+    raw = make_dataset(tmp_path / "raw", scenes=("chess",), seqs=1, frames=4)
+    assert main(["data", "prepare", str(raw), "--out", str(tmp_path / "file" / "out")]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        f"error: {tmp_path / 'file' / 'out'}: expected a path that can be read or written, found: Not a directory"]
