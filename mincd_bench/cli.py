@@ -95,13 +95,14 @@ def main(argv: list[str] | None = None) -> int:
         else:
             print(_usage_line(err), file=sys.stderr)
         return int(getattr(err, "exit_code", 2) or 2)
-    except typer.Abort as err:  # typer turns an EOFError into Abort
+    except typer.Abort as err:  # typer turns an EOFError (end of input) into Abort
         cause = err.__cause__ or err.__context__
-        print(f"error: aborted: {cause or 'end of input'}", file=sys.stderr)
+        print("error: aborted" + (f": {type(cause).__name__} {cause}".rstrip() if cause else ""), file=sys.stderr)
         return 1
     if code == 130:  # typer turns Ctrl-C inside a command into Exit(130), returned without standalone mode
         print("interrupted: everything finished so far is kept", file=sys.stderr)
     return code if isinstance(code, int) else 0
+
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -14,7 +14,7 @@ import platform
 import subprocess
 from dataclasses import asdict, dataclass, field
 from datetime import datetime, timezone
-from functools import cached_property
+from functools import cached_property, lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -53,16 +53,14 @@ class RunSpec:
 
     @cached_property
     def _data_digests(self) -> dict[str, str]:
-        """sha256 (16 hex) of the ``metadata/*.pkl`` of each dataset path the run reads, read once
-        per spec: the same folder prepared again with other pairs is other data."""
+        """:func:`metadata_digest` of each dataset path the run reads (none for a name or a folder
+        without metadata): the same folder prepared again with other pairs is other data."""
         out = {}
         for name in ("data", "test_data"):
-            files = sorted(Path(getattr(self, name) or "-").joinpath("metadata").glob("*.pkl"))
-            if getattr(self, name) and files:
-                digest = hashlib.sha256()
-                for f in files:
-                    digest.update(f.name.encode() + b"\0" + f.read_bytes())
-                out[name] = digest.hexdigest()[:16]
+            if getattr(self, name) and synthetic_name(getattr(self, name)) is None:
+                digest = metadata_digest(getattr(self, name))
+                if digest is not None:
+                    out[name] = digest
         return out
 
     @cached_property
@@ -130,13 +128,34 @@ class RunSpec:
         return f"{self.method}-{'+'.join(self.train) or 'all'}-{self.profile}-s{self.seed}-{digest}"
 
 
-def _resolved(data: str) -> str:
-    """A dataset path made absolute (``~`` expanded, links resolved); a dataset name or ``""`` unchanged."""
+def synthetic_name(data: str) -> str | None:
+    """``data`` when it names an embedded synthetic dataset (``synthetic``, a stand-in), else None."""
     from mincd_bench.data.registry import synthetic_spec
 
-    if not data or synthetic_spec(data) is not None:
+    return data if synthetic_spec(data) is not None else None
+
+
+def _resolved(data: str) -> str:
+    """A dataset path made absolute (``~`` expanded, links resolved); a dataset name or ``""`` unchanged."""
+    if not data or synthetic_name(data) is not None:
         return data
     return str(Path(data).expanduser().resolve())
+
+
+def metadata_digest(root: str) -> str | None:
+    """sha256 (16 hex) of a prepared folder's ``metadata/*.pkl`` (names and bytes); None without any."""
+    files = sorted(Path(root).joinpath("metadata").glob("*.pkl"))
+    stamp = tuple((str(f), f.stat().st_mtime_ns, f.stat().st_size) for f in files)
+    return _digest_files(stamp) if files else None
+
+
+@lru_cache(maxsize=64)
+def _digest_files(stamp: tuple[tuple[str, int, int], ...]) -> str:
+    """Keyed on (path, mtime, size): a table's many specs on one dataset read its metadata once."""
+    digest = hashlib.sha256()
+    for name, _, _ in stamp:
+        digest.update(Path(name).name.encode() + b"\0" + Path(name).read_bytes())
+    return digest.hexdigest()[:16]
 
 
 def results_dir() -> Path:

@@ -200,8 +200,8 @@ def plan_table(table: TableSpec, env: Environment) -> TablePlan:
 def run_one(executor: Executor, spec: RunSpec, progress: bool = False) -> tuple[str, RunRecord | None, str | None]:
     """Executes one spec and writes its record atomically; ``(run_id, record, None)`` or ``(run_id, None, error)``.
 
-It holds the run's lock (:mod:`mincd_bench.bench.lock`) throughout: a run another process is
-executing is waited for, and its record reused.
+    It holds the run's lock (:mod:`mincd_bench.bench.lock`) throughout: a run another process is
+    executing is waited for, and its record reused.
 
     An exception is caught (the other runs go on) and its traceback kept in ``runs/<id>/error.txt``;
     no record is written, so the next table command tries the run again.

@@ -71,7 +71,7 @@ def test_a_dataset_path_is_keyed_on_its_resolved_path_and_metadata(tmp_path, mon
     relative, absolute = RunSpec("matr", ("chess",), (), data="prepared"), RunSpec("matr", ("chess",), (), data=str(data))
     assert relative.data == absolute.data == str(data)
     assert relative.run_id == absolute.run_id and relative.train_id == absolute.train_id
-    (data / "metadata" / "train.pkl").write_bytes(b"pairs v2")  # prepared again: other pairs
+    (data / "metadata" / "train.pkl").write_bytes(b"other pairs")  # prepared again: other pairs
     again = RunSpec("matr", ("chess",), (), data="./prepared")
     assert again.run_id != absolute.run_id and again.train_id != absolute.train_id
     assert RunSpec("matr", ("chess",), ()).data == "synthetic"
