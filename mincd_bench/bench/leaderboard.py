@@ -1,7 +1,7 @@
 """``results/LEADERBOARD.md`` + ``.csv``: every run record, grouped by data and setting, ranked by RR then IR.
 
 A group is (train data, test data, train scenes, test scenes, profile); an entry is a method with
-its config overrides, its score the mean +- std over seeds of per-record scores. A record's score
+its config overrides (and, for an ``eval --checkpoint`` record, the checkpoint), its score the mean +- std over seeds of per-record scores. A record's score
 is the mean over its *unseen* test scenes (those not trained on; all of them when every one was
 seen), per scene first, of IR and RR, RR being RR@0.1 on RGB-D V2 test data and RR@0.05 otherwise
 (the paper's thresholds). The ``oracle`` (GT correspondences with noise) is each group's upper
@@ -162,13 +162,14 @@ def build_groups(records: list[RunRecord]) -> list[Group]:
                   signature=(dataset_kind(data, name), tuple(train), test_kind), profile=profile)
         by_entry: dict[tuple, list[RunRecord]] = {}
         for r in recs:
-            by_entry.setdefault((r.spec.method, r.spec.overrides), []).append(r)
-        for (method, overrides), rs in by_entry.items():
+            by_entry.setdefault((r.spec.method, r.spec.overrides, r.spec.checkpoint), []).append(r)
+        for (method, overrides, checkpoint), rs in by_entry.items():
             rs = sorted(rs, key=lambda r: r.spec.seed)
             scores = [record_score(r, rr_metric) for r in rs]
             rr, rr_std = _mean_std([s[0] for s in scores])
             ir, ir_std = _mean_std([s[1] for s in scores])
-            label_e = method_label(method) + (f" [{', '.join(overrides)}]" if overrides else "")
+            label_e = method_label(method) + (f" [{', '.join(overrides)}]" if overrides else "") + \
+                (f" (eval of checkpoint {checkpoint[:8]})" if checkpoint else "")
             g.entries.append(Entry("ours", label_e, method, overrides, rr, ir, rr_std, ir_std,
                                    tuple(r.spec.seed for r in rs), tuple(r.run_id for r in rs), "run records",
                                    profile=profile, data=record_data(rs[0])))

@@ -32,7 +32,9 @@ class RunSpec:
     absolute; scenes are sorted.
 
     ``test_data`` is where the test scenes come from when that is not ``data`` (a cross-dataset
-    run: train on 7-Scenes, test on ScanNet); ``""`` means ``data``.
+    run: train on 7-Scenes, test on ScanNet); ``""`` means ``data``. ``checkpoint`` is the sha256
+    (16 hex) of the saved model a run tests without training (``eval --checkpoint``); ``""``: the
+    run trains (or is the oracle). Both are left out of the ids when empty.
     """
 
     method: str
@@ -43,6 +45,7 @@ class RunSpec:
     seed: int = 0
     overrides: tuple[str, ...] = ()
     test_data: str = ""
+    checkpoint: str = ""
 
     def __post_init__(self):
         object.__setattr__(self, "train", tuple(sorted(self.train)))
@@ -112,7 +115,7 @@ class RunSpec:
 
     @property
     def run_id(self) -> str:
-        body = self._identity(drop=() if self.test_data else ("test_data",))  # "" = same dataset: left out
+        body = self._identity(drop=tuple(k for k in ("test_data", "checkpoint") if not getattr(self, k)))
         text = json.dumps(body, sort_keys=True)
         digest = hashlib.sha256(text.encode()).hexdigest()[:12]
         train = "+".join(self.train) or "none"
@@ -123,7 +126,7 @@ class RunSpec:
     def train_id(self) -> str:
         """Identifies the training alone (no test sets): runs that differ only in what they test
         on share one trained model (``results/trainings/<train_id>``)."""
-        body = self._identity(drop=("test", "test_data"))
+        body = self._identity(drop=("test", "test_data") + (() if self.checkpoint else ("checkpoint",)))
         digest = hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()[:12]
         return f"{self.method}-{'+'.join(self.train) or 'all'}-{self.profile}-s{self.seed}-{digest}"
 

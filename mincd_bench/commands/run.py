@@ -108,15 +108,21 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         set_: list[str] = typer.Option([], "--set", help="config override KEY.PATH=VALUE (repeatable)"),
         force: bool = typer.Option(False),
     ):
-        """Evaluate the oracle, or test a trained checkpoint, on the test scenes."""
+        """Evaluate the oracle, or test a trained checkpoint, on the test scenes; writes a run record."""
         from mincd_bench.bench.records import RunSpec
 
         if checkpoint is not None:
             from mincd_bench.methods.train import evaluate_checkpoint
 
+            from mincd_bench.bench.records import writable_results_dir, write_record
+
             if not checkpoint.is_file():
                 raise InputError(checkpoint, "expected a checkpoint file (.ckpt)")
-            print_record(evaluate_checkpoint(checkpoint, data=data, test_scenes=tuple(scene_list(test, "--test") or ()), overrides=list(set_)))
+            writable_results_dir()
+            record = evaluate_checkpoint(checkpoint, data=data, test_scenes=tuple(scene_list(test, "--test") or ()),
+                                         overrides=list(set_))
+            typer.echo(f"record: {write_record(record)}")
+            print_record(record)
             return
         if method != "oracle":
             raise InputError(f"--method {method}", "expected oracle, or pass --checkpoint for a learned method")

@@ -188,7 +188,10 @@ def read_checkpoint(path: Path) -> dict:
 
 def evaluate_checkpoint(checkpoint: Path, data: str = "synthetic", test_scenes: Sequence[str] = (),
                         overrides: Sequence[str] = (), progress: bool = True) -> RunRecord:
-    """Tests a saved model on ``test_scenes`` of ``data``; the record is returned, not written."""
+    """Tests a saved model on ``test_scenes`` of ``data``; the record (its spec names the
+    checkpoint by sha256) is returned, not written."""
+    import hashlib
+
     blob = read_checkpoint(checkpoint)
     hparams = blob.get("hyper_parameters", {})
     method = hparams.pop("method_key", "matr")
@@ -202,5 +205,6 @@ def evaluate_checkpoint(checkpoint: Path, data: str = "synthetic", test_scenes: 
         model.cfg = _wrap(apply_overrides(model.cfg, overrides))
     dm, test_s = evaluate_on(model, data, test_scenes, progress)
     spec = RunSpec(method=method, train=tuple(hparams.get("train_scenes", ())), test=tuple(test_scenes), data=data,
-                   profile=str(model.cfg.get("profile", "cpu")), overrides=tuple(overrides))
+                   profile=str(model.cfg.get("profile", "cpu")), overrides=tuple(overrides),
+                   checkpoint=hashlib.sha256(Path(checkpoint).read_bytes()).hexdigest()[:16])
     return _record(model, spec, dm, {"test_s": test_s}, checkpoint)

@@ -1,11 +1,12 @@
 """MATR through Lightning on the smoke profile: train + test, determinism, resume, eval of a checkpoint."""
 
+import hashlib
 import json
 import math
 
 import pytest
 
-from mincd_bench.bench.records import RunSpec, training_dir
+from mincd_bench.bench.records import RunSpec, find_record, training_dir
 from mincd_bench.methods.train import evaluate_checkpoint, train_and_test
 
 
@@ -51,6 +52,16 @@ def test_matr_smoke_train_test_deterministic_resume_and_eval(tiny_prepared, resu
         for key in ("IR", "RR@0.05", "pairs"):
             a, b = vals[key], evaluated.metrics[scene][key]
             assert (math.isnan(a) and math.isnan(b)) or a == pytest.approx(b)
+
+    # eval --checkpoint writes a record like every other run, named by the checkpoint's sha256
+    from mincd_bench.cli import main
+
+    sha = hashlib.sha256((ckpts / "last.ckpt").read_bytes()).hexdigest()[:16]
+    assert evaluated.spec.checkpoint == sha and evaluated.run_id not in (spec.run_id, longer.run_id)
+    assert main(["eval", "--checkpoint", str(ckpts / "last.ckpt"), "--data", str(tiny_prepared)]) == 0
+    written = find_record(evaluated.spec)
+    assert written.spec.checkpoint == sha and written.checkpoint == str(ckpts / "last.ckpt")
+    assert json.dumps(written.metrics, sort_keys=True) == json.dumps(evaluated.metrics, sort_keys=True)
 
 
 def test_non_finite_loss_or_gradient_skips_the_step(tiny_prepared, results_dir):
