@@ -38,7 +38,7 @@ from lightning.pytorch.loggers import CSVLogger
 from torch.utils.data import DataLoader, Dataset, Sampler
 
 from mincd_bench.atomic import atomic_path, atomic_write_text
-from mincd_bench.config import ROOT, Config, load_config
+from mincd_bench.config import Config, load_config
 from mincd_bench.data.datamodule import I2PDataModule
 from mincd_bench.data.pairs import Collate, PairDataset
 from mincd_bench.errors import InputError

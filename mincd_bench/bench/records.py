@@ -3,7 +3,8 @@
 A run is (method, train scenes, test scenes, dataset, profile, seed, overrides); its id hashes
 all of that (the resolved config included; of its ``trainer`` section only the values that differ
 from the defaults, never the loggers: what is logged does not change the run), so the same run
-asked twice maps to the same record and is reused.
+asked twice maps to the same record and is reused. A dataset given by path is keyed on its
+resolved path plus a digest of its prepared metadata.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ import platform
 import subprocess
 from dataclasses import asdict, dataclass, field
 from datetime import datetime, timezone
-from functools import cached_property
+from functools import cached_property, lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -29,10 +30,13 @@ RESULTS = ROOT / "results"  # default; $MINCD_RESULTS overrides it at every call
 
 @dataclass(frozen=True)
 class RunSpec:
-    """What identifies a run. ``data`` is ``synthetic`` or a dataset path; scenes are sorted.
+    """What identifies a run. ``data`` is ``synthetic`` (or a stand-in name) or a dataset path, made
+    absolute; scenes are sorted.
 
     ``test_data`` is where the test scenes come from when that is not ``data`` (a cross-dataset
-    run: train on 7-Scenes, test on ScanNet); ``""`` means ``data``.
+    run: train on 7-Scenes, test on ScanNet); ``""`` means ``data``. ``checkpoint`` is the sha256
+    (16 hex) of the saved model a run tests without training (``eval --checkpoint``); ``""``: the
+    run trains (or is the oracle). Both are left out of the ids when empty.
     """
 
     method: str
@@ -43,11 +47,26 @@ class RunSpec:
     seed: int = 0
     overrides: tuple[str, ...] = ()
     test_data: str = ""
+    checkpoint: str = ""
 
     def __post_init__(self):
         object.__setattr__(self, "train", tuple(sorted(self.train)))
         object.__setattr__(self, "test", tuple(sorted(self.test)))
         object.__setattr__(self, "overrides", tuple(sorted(self.overrides)))
+        for name in ("data", "test_data"):  # a dataset path: absolute, so relative and absolute are one run
+            object.__setattr__(self, name, _resolved(getattr(self, name)))
+
+    @cached_property
+    def _data_digests(self) -> dict[str, str]:
+        """:func:`metadata_digest` of each dataset path the run reads (none for a name or a folder
+        without metadata): the same folder prepared again with other pairs is other data."""
+        out = {}
+        for name in ("data", "test_data"):
+            if getattr(self, name) and synthetic_name(getattr(self, name)) is None:
+                digest = metadata_digest(getattr(self, name))
+                if digest is not None:
+                    out[name] = digest
+        return out
 
     @cached_property
     def _config_digest(self) -> str | None:
@@ -82,9 +101,10 @@ class RunSpec:
             return None
 
     def _identity(self, drop: tuple[str, ...] = ()) -> dict[str, Any]:
-        """The fields that identify the run, plus the config digest and the render spec of every
-        embedded synthetic dataset it reads: an edited profile or a new synthetic default is a new
-        experiment, so old records are not reused."""
+        """The fields that identify the run, plus the config digest, the digest of the prepared
+        metadata of every dataset path and the render spec of every embedded synthetic dataset it
+        reads: an edited profile, re-prepared data or a new synthetic default is a new experiment,
+        so old records are not reused."""
         from mincd_bench.data.registry import synthetic_spec
 
         body = {k: v for k, v in asdict(self).items() if k not in drop}
@@ -93,6 +113,9 @@ class RunSpec:
             body["config_digest"] = self._config_digest
         if self._init_digest is not None:
             body["init_sha256"] = self._init_digest
+        digests = {k: v for k, v in self._data_digests.items() if k in body}
+        if digests:
+            body["metadata_sha256"] = digests
         specs = {name: spec for name in {body.get("data"), body.get("test_data")} if name
                  and (spec := synthetic_spec(name)) is not None}
         if specs:
@@ -101,7 +124,7 @@ class RunSpec:
 
     @property
     def run_id(self) -> str:
-        body = self._identity(drop=() if self.test_data else ("test_data",))  # "" = same dataset: left out
+        body = self._identity(drop=tuple(k for k in ("test_data", "checkpoint") if not getattr(self, k)))
         text = json.dumps(body, sort_keys=True)
         digest = hashlib.sha256(text.encode()).hexdigest()[:12]
         train = "+".join(self.train) or "none"
@@ -112,13 +135,59 @@ class RunSpec:
     def train_id(self) -> str:
         """Identifies the training alone (no test sets): runs that differ only in what they test
         on share one trained model (``results/trainings/<train_id>``)."""
-        body = self._identity(drop=("test", "test_data"))
+        body = self._identity(drop=("test", "test_data") + (() if self.checkpoint else ("checkpoint",)))
         digest = hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()[:12]
         return f"{self.method}-{'+'.join(self.train) or 'all'}-{self.profile}-s{self.seed}-{digest}"
 
 
+def synthetic_name(data: str) -> str | None:
+    """``data`` when it names an embedded synthetic dataset (``synthetic``, a stand-in), else None."""
+    from mincd_bench.data.registry import synthetic_spec
+
+    return data if synthetic_spec(data) is not None else None
+
+
+def _resolved(data: str) -> str:
+    """A dataset path made absolute (``~`` expanded, links resolved); a dataset name or ``""`` unchanged."""
+    if not data or synthetic_name(data) is not None:
+        return data
+    return str(Path(data).expanduser().resolve())
+
+
+def metadata_digest(root: str) -> str | None:
+    """sha256 (16 hex) of a prepared folder's ``metadata/*.pkl`` (names and bytes); None without any."""
+    files = sorted(Path(root).joinpath("metadata").glob("*.pkl"))
+    stamp = tuple((str(f), f.stat().st_mtime_ns, f.stat().st_size) for f in files)
+    return _digest_files(stamp) if files else None
+
+
+@lru_cache(maxsize=64)
+def _digest_files(stamp: tuple[tuple[str, int, int], ...]) -> str:
+    """Keyed on (path, mtime, size): a table's many specs on one dataset read its metadata once."""
+    digest = hashlib.sha256()
+    for name, _, _ in stamp:
+        digest.update(Path(name).name.encode() + b"\0" + Path(name).read_bytes())
+    return digest.hexdigest()[:16]
+
+
 def results_dir() -> Path:
     return Path(os.environ.get("MINCD_RESULTS", RESULTS))
+
+
+def writable_results_dir() -> Path:
+    """The results folder, created if missing; an InputError when no file can be written in it
+    (a read-only mount, a path under a file): commands check this before any work."""
+    import tempfile
+
+    folder = results_dir()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as err:
+        raise InputError(f"results folder {folder}", f"expected a writable folder ($MINCD_RESULTS moves it), "
+                                                     f"found: {err.strerror or err}") from err
+    return folder
 
 
 def run_dir(spec: RunSpec) -> Path:

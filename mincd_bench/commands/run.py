@@ -46,29 +46,37 @@ def print_record(record) -> None:
 
 def run_spec(spec, force: bool = False, progress: bool = True, resume: bool = True):
     """Reuses the spec's record if it exists (unless ``force``, which also drops its checkpoints),
-    else executes it (continuing from its last checkpoint when ``resume``) and writes the record.
+    else executes it (continuing from its last checkpoint when ``resume``) and writes the record;
+    all under the run's lock. Prints the record's path and the checkpoint's (learned methods).
     Under DDP every rank runs this (Lightning re-runs the command); rank 0 alone deletes, writes
     and prints (a later rank starts while rank 0 trains: its ``--force`` must not delete)."""
     import shutil
 
     from mincd_bench.bench.execute import execute
-    from mincd_bench.bench.records import find_record, record_path, run_dir, training_dir, write_record
+    from mincd_bench.bench.lock import run_lock
+    from mincd_bench.bench.records import (find_record, record_path, run_dir, training_dir, writable_results_dir,
+                                           write_record)
     from mincd_bench.methods.trainer_settings import is_rank_zero, wandb_sync_hint
 
-    if force and is_rank_zero():
-        shutil.rmtree(run_dir(spec), ignore_errors=True)
-        shutil.rmtree(training_dir(spec), ignore_errors=True)
-    existing = find_record(spec)
-    if existing is not None:
-        typer.echo(f"reusing {record_path(spec)} (use --force to run again)")
-        return existing
-    record = execute(spec, progress=progress, resume=resume)
-    path = write_record(record)
-    if is_rank_zero():
-        typer.echo(f"record: {path}")
-        hint = wandb_sync_hint(training_dir(spec))
-        if hint:
-            typer.echo(f"wandb logged offline; to upload: {hint}")
+    writable_results_dir()
+    with run_lock(spec.run_id):  # another process running the same spec: wait, then reuse its record
+        if force and is_rank_zero():
+            shutil.rmtree(run_dir(spec), ignore_errors=True)
+            shutil.rmtree(training_dir(spec), ignore_errors=True)
+        existing = find_record(spec)
+        if existing is not None:
+            typer.echo(f"reusing {record_path(spec)} (use --force to run again)")
+            record = existing
+        else:
+            record = execute(spec, progress=progress, resume=resume)
+            path = write_record(record)
+            if is_rank_zero():
+                typer.echo(f"record: {path}")
+                hint = wandb_sync_hint(training_dir(spec))
+                if hint:
+                    typer.echo(f"wandb logged offline; to upload: {hint}")
+    if record.checkpoint and is_rank_zero():
+        typer.echo(f"checkpoint: {record.checkpoint} (mincd-bench eval --checkpoint PATH tests it elsewhere)")
     return record
 
 
@@ -80,8 +88,8 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         test: str = typer.Option("all", help="test scenes, comma-separated, or all"),
         data: str = typer.Option("synthetic", help="synthetic | a stand-in name | a prepared dataset path"),
         profile: str = typer.Option("cpu", help="smoke | cpu | paper | a YAML path"),
-        seed: int = typer.Option(0),
-        epochs: Optional[int] = typer.Option(None, help="override train.epochs"),
+        seed: int = typer.Option(0, min=0),
+        epochs: Optional[int] = typer.Option(None, min=1, help="override train.epochs"),
         set_: list[str] = typer.Option([], "--set", help="config override KEY.PATH=VALUE (repeatable)"),
         force: bool = typer.Option(False, help="run again from scratch even if a record or checkpoint exists"),
         resume: bool = typer.Option(True, help="continue an interrupted run from its last checkpoint"),
@@ -111,17 +119,18 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         data: str = typer.Option("synthetic"),
         test: str = typer.Option("all", help="test scenes, comma-separated, or all"),
         profile: str = typer.Option("cpu"),
-        seed: int = typer.Option(0),
-        noise_px: float = typer.Option(0.0, help="oracle: Gaussian pixel noise sigma"),
-        outliers: float = typer.Option(0.0, help="oracle: share of correspondences replaced by random pixels"),
+        seed: int = typer.Option(0, min=0),
+        noise_px: float = typer.Option(0.0, min=0.0, help="oracle: Gaussian pixel noise sigma"),
+        outliers: float = typer.Option(0.0, min=0.0, max=1.0, help="oracle: share of correspondences replaced by random pixels"),
         set_: list[str] = typer.Option([], "--set", help="config override KEY.PATH=VALUE (repeatable)"),
         force: bool = typer.Option(False),
         accelerator: Optional[str] = ACCELERATOR, devices: Optional[str] = DEVICES,
         num_nodes: Optional[int] = NUM_NODES, strategy: Optional[str] = STRATEGY,
         precision: Optional[str] = PRECISION,
     ):
-        """Evaluate the oracle, or test a trained checkpoint, on the test scenes (a checkpoint is
-        tested with the Trainer options and --profile's trainer section, not those it trained with)."""
+        """Evaluate the oracle, or test a trained checkpoint, on the test scenes; writes a run record
+        (a checkpoint is tested with the Trainer options and --profile's trainer section, not those it
+        trained with)."""
         from mincd_bench.bench.records import RunSpec
         from mincd_bench.config import load_config
         from mincd_bench.methods.trainer_settings import check_placement, is_rank_zero, settings
@@ -130,13 +139,18 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         if checkpoint is not None:
             from mincd_bench.methods.train import evaluate_checkpoint
 
+            from mincd_bench.bench.records import writable_results_dir, write_record
+
             if not checkpoint.is_file():
                 raise InputError(checkpoint, "expected a checkpoint file (.ckpt)")
+            writable_results_dir()
             section = settings({**(load_config(profile).get("trainer") or {}), **given})
             check_placement(section)
             record = evaluate_checkpoint(checkpoint, data=data, test_scenes=tuple(scene_list(test, "--test") or ()),
                                          overrides=list(set_), trainer=section)
+            path = write_record(record)
             if is_rank_zero():
+                typer.echo(f"record: {path}")
                 print_record(record)
             return
         if given:
@@ -144,8 +158,6 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
                              "expected them only with --checkpoint (the oracle runs no Trainer)")
         if method != "oracle":
             raise InputError(f"--method {method}", "expected oracle, or pass --checkpoint for a learned method")
-        if noise_px < 0 or not 0.0 <= outliers <= 1.0:
-            raise InputError("--noise-px/--outliers", "expected noise >= 0 and outliers in [0, 1]")
         overrides = list(set_) + [f"oracle.noise_px={noise_px}", f"oracle.outliers={outliers}"]
         spec = RunSpec(method="oracle", train=(), test=tuple(scene_list(test, "--test") or ()), data=data, profile=profile, seed=seed,
                        overrides=tuple(overrides))

@@ -37,17 +37,17 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         data_realsense: Optional[str] = typer.Option(None, "--data-realsense",
                                                      help="a prepared self-collected (RealSense) path"),
         profile: str = typer.Option("cpu", help="smoke | cpu | paper | a YAML path"),
-        seeds: int = typer.Option(1, help="seeds 0..K-1 per run (mean ± std in the table)"),
-        jobs: int = typer.Option(1, help="runs in parallel (local processes, one GPU each when there are GPUs; "
-                                          "or the cluster array width)"),
+        seeds: int = typer.Option(1, min=1, help="seeds 0..K-1 per run (mean ± std in the table)"),
+        jobs: int = typer.Option(1, min=1, help="runs in parallel (local processes, one GPU each when there are "
+                                                 "GPUs; or the cluster array width)"),
         launcher: str = typer.Option("local", help="local | slurm (submitit) | submitit-local"),
         dry_run: bool = typer.Option(False, "--dry-run", help="print the plan: what exists, would run, cannot run, "
                                                                "and where (GPUs per job, the submitit parameters)"),
-        gpus_per_job: int = typer.Option(1, "--gpus-per-job", help="slurm: GPUs per job (one DDP rank each)"),
+        gpus_per_job: int = typer.Option(1, "--gpus-per-job", min=1, help="slurm: GPUs per job (one DDP rank each)"),
         slurm_partition: Optional[str] = typer.Option(None, help="slurm partition"),
         slurm_account: Optional[str] = typer.Option(None, help="slurm account"),
-        slurm_cpus: int = typer.Option(8, help="slurm CPUs per task"),
-        slurm_timeout_min: int = typer.Option(24 * 60, help="slurm time limit per job (minutes)"),
+        slurm_cpus: int = typer.Option(8, min=1, help="slurm CPUs per task"),
+        slurm_timeout_min: int = typer.Option(24 * 60, min=1, help="slurm time limit per job (minutes)"),
         accelerator: Optional[str] = ACCELERATOR, devices: Optional[str] = DEVICES,
         num_nodes: Optional[int] = NUM_NODES, strategy: Optional[str] = STRATEGY,
         precision: Optional[str] = PRECISION, logger: list[str] = LOGGER,
@@ -56,18 +56,19 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         from rich.console import Console
 
         from mincd_bench.bench.placement import SlurmOptions
+        from mincd_bench.bench.records import writable_results_dir
         from mincd_bench.bench.runner import Environment, run_tables
         from mincd_bench.bench.specs import load_tables
         from mincd_bench.config import load_config
         from mincd_bench.methods.trainer_settings import check_placement, settings
 
-        if seeds < 1:
-            raise InputError(f"--seeds {seeds}", "expected at least 1")
         overrides = tuple(trainer_overrides(trainer_options(accelerator, devices, num_nodes, strategy, precision,
                                                             logger)))
         trainer = settings(load_config(profile, overrides).get("trainer"))  # a bad option fails here, once
         if launcher == "local":  # a cluster job's placement is checked where it runs
             check_placement(trainer)
+        if not dry_run:
+            writable_results_dir()
         env = Environment(data_sources(data, data_rgbdv2, data_scannet, data_realsense), profile,
                           tuple(range(seeds)), overrides)
         slurm = SlurmOptions(partition=slurm_partition, account=slurm_account, gpus_per_job=gpus_per_job,
@@ -85,6 +86,8 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
     def leaderboard():
         """results/LEADERBOARD.md + .csv from every run record, with the oracle and the paper's numbers."""
         from mincd_bench.bench.leaderboard import write_leaderboard
+        from mincd_bench.bench.records import writable_results_dir
 
+        writable_results_dir()
         for path in write_leaderboard():
             typer.echo(f"wrote {path}")

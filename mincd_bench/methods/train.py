@@ -14,19 +14,44 @@ from __future__ import annotations
 
 import json
 import time
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Sequence
+from typing import Iterator, Sequence
 
 import lightning as L
 import torch
-from lightning.pytorch.callbacks import ModelCheckpoint, RichProgressBar
+from lightning.pytorch.callbacks import Callback, ModelCheckpoint, RichProgressBar
 
+from mincd_bench.bench.lock import training_lock
 from mincd_bench.bench.records import RunRecord, RunSpec, atomic_write_text
 from mincd_bench.config import Config, _wrap, apply_overrides, load_config
 from mincd_bench.data.datamodule import I2PDataModule
+from mincd_bench.errors import InputError
 from mincd_bench.methods import method_class
 from mincd_bench.methods.trainer_settings import build_loggers, is_rank_zero, new_trainer, resolved, settings
 from mincd_bench.models.trunk import init_digest, init_path, load_trunk_into
+
+
+class ValidationLine(Callback):
+    """Prints one line per validation epoch: the metrics that pick the best checkpoint (validation
+    RR, then IR, then PIR) and whether this epoch is the new best (before ModelCheckpoint, which
+    Lightning runs last, saves it)."""
+
+    def on_validation_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        if trainer.sanity_checking:
+            return
+        metrics = trainer.callback_metrics
+        rr = f"RR@{pl_module.cfg.eval.rr_thresholds[0]:g}"
+
+        def value(key: str) -> str:
+            v = metrics.get(f"val/{key}")
+            return "—" if v is None else f"{float(v):.3f}"
+
+        selection = metrics.get("val/selection")
+        best = getattr(trainer.checkpoint_callback, "best_model_score", None)
+        new_best = selection is not None and (best is None or float(selection) > float(best))
+        print(f"epoch {trainer.current_epoch + 1}/{trainer.max_epochs}: validation {rr} {value(rr)}, IR {value('IR')}, "
+              f"PIR {value('PIR')}" + (" (new best)" if new_best else ""), flush=True)
 
 
 def build_trainer(cfg: Config, log_dir: Path, progress: bool = True, epochs: int | None = None,
@@ -37,6 +62,7 @@ def build_trainer(cfg: Config, log_dir: Path, progress: bool = True, epochs: int
     s = settings(cfg.get("trainer"))
     callbacks = [ModelCheckpoint(dirpath=str(log_dir / "checkpoints"), filename="best", monitor="val/selection",
                                  mode="max", save_last=True, save_top_k=1, auto_insert_metric_name=False)]
+    callbacks.append(ValidationLine())
     if progress:
         callbacks.append(RichProgressBar(leave=False))
     steps = cfg.train.get("max_steps_per_epoch")
@@ -47,6 +73,19 @@ def build_trainer(cfg: Config, log_dir: Path, progress: bool = True, epochs: int
         gradient_clip_val=cfg.train.get("grad_clip"), log_every_n_steps=min(10, int(steps)) if steps else 10,
         enable_model_summary=False, profiler=profiler,
     )
+
+
+@contextmanager
+def ctrl_c_propagates(trainer: L.Trainer) -> Iterator[None]:
+    """Lightning answers Ctrl-C inside ``fit``/``test`` with a graceful shutdown and ``sys.exit(1)``;
+    this turns that back into a KeyboardInterrupt, so the CLI exits 130 with its message and a
+    table stops instead of counting a failed run and going on to the next."""
+    try:
+        yield
+    except SystemExit:
+        if not trainer.interrupted:
+            raise
+        raise KeyboardInterrupt from None
 
 
 def train(spec: RunSpec, train_dir: Path, progress: bool = True, resume: bool = True):
@@ -74,7 +113,8 @@ def train(spec: RunSpec, train_dir: Path, progress: bool = True, resume: bool = 
     trainer = build_trainer(cfg, train_dir, progress, epochs=model.num_epochs())
     last = train_dir / "checkpoints" / "last.ckpt"
     start = time.perf_counter()
-    trainer.fit(model, datamodule=dm, ckpt_path=str(last) if resume and last.is_file() else None)
+    with ctrl_c_propagates(trainer):
+        trainer.fit(model, datamodule=dm, ckpt_path=str(last) if resume and last.is_file() else None)
     best = trainer.checkpoint_callback.best_model_path
     best = best if best and Path(best).is_file() else str(last)
     from mincd_bench.bench.execute import data_provenance
@@ -129,7 +169,8 @@ def evaluate_on(model, data: str, scenes: Sequence[str] = (), progress: bool = T
                        enable_progress_bar=progress, callbacks=[RichProgressBar(leave=False)] if progress else [],
                        enable_model_summary=False, default_root_dir=str(log_dir) if log_dir else None)
     start = time.perf_counter()
-    tester.test(model, datamodule=dm, verbose=False)
+    with ctrl_c_propagates(tester):
+        tester.test(model, datamodule=dm, verbose=False)
     return dm, time.perf_counter() - start, resolved(tester)
 
 
@@ -152,7 +193,8 @@ def train_and_test(spec: RunSpec, train_dir: Path, progress: bool = True, resume
     """Trains (or reuses the finished training in ``train_dir``), then tests on ``spec.test`` of
     ``spec.test_data`` (or ``spec.data``), both with the spec's ``trainer`` settings; the record's
     ``trainer`` holds what each resolved to (``fit``: the training's, also when reused; ``test``)."""
-    model, info = train(spec, train_dir, progress, resume)
+    with training_lock(spec.train_id):  # a run testing the same training elsewhere waits, then reuses it
+        model, info = train(spec, train_dir, progress, resume)
     section = load_config(spec.profile, spec.overrides).get("trainer")
     dm, test_s, tested = evaluate_on(model, spec.test_data or spec.data, spec.test, progress, train_dir, section)
     timings = {k: float(info[k]) for k in ("train_s", "prepare_s", "train_steps", "epochs", "train_pairs", "val_pairs")}
@@ -161,18 +203,42 @@ def train_and_test(spec: RunSpec, train_dir: Path, progress: bool = True, resume
     return _record(model, spec, dm, timings, info["checkpoint"], {"fit": info.get("trainer"), "test": tested}, info)
 
 
+def read_checkpoint(path: Path) -> dict:
+    """The checkpoint's contents (read once, tensors only); an empty, truncated or foreign file is
+    an InputError, not a pickle traceback."""
+    where = f"--checkpoint {path}"
+    if Path(path).stat().st_size == 0:
+        raise InputError(where, "expected a Lightning checkpoint (.ckpt), found an empty file")
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # noqa: BLE001 - unpickling foreign bytes raises anything (KeyError, EOFError, ...)
+        raise InputError(where, f"expected a Lightning checkpoint (.ckpt), found an unreadable file "
+                                f"({type(err).__name__})") from err
+    if not isinstance(blob, dict) or "state_dict" not in blob or "cfg" not in blob.get("hyper_parameters", {}):
+        raise InputError(where, "expected a mincd-bench checkpoint (.ckpt), found no state_dict and config in it")
+    return blob
+
+
 def evaluate_checkpoint(checkpoint: Path, data: str = "synthetic", test_scenes: Sequence[str] = (),
                         overrides: Sequence[str] = (), progress: bool = True, trainer: dict | None = None) -> RunRecord:
-    """Tests a saved model on ``test_scenes`` of ``data``; the record is returned, not written.
-    ``trainer``: where to test (a ``trainer`` section; None: the defaults)."""
-    blob = torch.load(checkpoint, map_location="cpu", weights_only=True)  # read once
+    """Tests a saved model on ``test_scenes`` of ``data``; the record (its spec names the
+    checkpoint by sha256) is returned, not written. ``trainer``: where to test (a ``trainer``
+    section; None: the defaults)."""
+    import hashlib
+
+    blob = read_checkpoint(checkpoint)
     hparams = blob.get("hyper_parameters", {})
     method = hparams.pop("method_key", "matr")
     model = method_class(method)(**hparams)
-    model.load_state_dict(blob["state_dict"])
+    try:
+        model.load_state_dict(blob["state_dict"])
+    except RuntimeError as err:
+        raise InputError(f"--checkpoint {checkpoint}", f"expected the weights of a {method} model: "
+                                                       f"{str(err).splitlines()[0]}") from err
     if overrides:
         model.cfg = _wrap(apply_overrides(model.cfg, overrides))
     dm, test_s, tested = evaluate_on(model, data, test_scenes, progress, trainer=trainer or {})
     spec = RunSpec(method=method, train=tuple(hparams.get("train_scenes", ())), test=tuple(test_scenes), data=data,
-                   profile=str(model.cfg.get("profile", "cpu")), overrides=tuple(overrides))
+                   profile=str(model.cfg.get("profile", "cpu")), overrides=tuple(overrides),
+                   checkpoint=hashlib.sha256(Path(checkpoint).read_bytes()).hexdigest()[:16])
     return _record(model, spec, dm, {"test_s": test_s}, checkpoint, {"test": tested})

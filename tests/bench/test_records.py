@@ -80,3 +80,17 @@ def test_ids_include_the_trunk_a_learned_method_starts_from(tmp_path):
     assert "init_sha256" not in spec("oracle", a)._identity()  # the oracle trains nothing
     b.write_bytes(b"trunk a")  # the same bytes under another name: the same weights
     assert spec("matr", b)._identity()["init_sha256"] == spec("matr", a)._identity()["init_sha256"]
+
+
+def test_a_dataset_path_is_keyed_on_its_resolved_path_and_metadata(tmp_path, monkeypatch):
+    data = tmp_path / "prepared"
+    (data / "metadata").mkdir(parents=True)
+    (data / "metadata" / "train.pkl").write_bytes(b"pairs v1")
+    monkeypatch.chdir(tmp_path)
+    relative, absolute = RunSpec("matr", ("chess",), (), data="prepared"), RunSpec("matr", ("chess",), (), data=str(data))
+    assert relative.data == absolute.data == str(data)
+    assert relative.run_id == absolute.run_id and relative.train_id == absolute.train_id
+    (data / "metadata" / "train.pkl").write_bytes(b"other pairs")  # prepared again: other pairs
+    again = RunSpec("matr", ("chess",), (), data="./prepared")
+    assert again.run_id != absolute.run_id and again.train_id != absolute.train_id
+    assert RunSpec("matr", ("chess",), ()).data == "synthetic"

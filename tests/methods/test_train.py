@@ -1,0 +1,52 @@
+"""methods/train.py: Ctrl-C inside Lightning reaches the CLI as a KeyboardInterrupt."""
+
+from __future__ import annotations
+
+import lightning as L
+import pytest
+import torch
+
+from mincd_bench.methods.train import ctrl_c_propagates
+
+
+class _Interrupted(L.LightningModule):
+    def __init__(self):
+        super().__init__()
+        self.layer = torch.nn.Linear(1, 1)
+
+    def training_step(self, batch, batch_idx):
+        raise KeyboardInterrupt
+
+    def train_dataloader(self):
+        return torch.utils.data.DataLoader(torch.zeros(4, 1), batch_size=2)
+
+    def configure_optimizers(self):
+        return torch.optim.SGD(self.parameters(), lr=0.1)
+
+
+def test_ctrl_c_inside_fit_is_a_keyboard_interrupt(tmp_path):
+    trainer = L.Trainer(max_epochs=1, logger=False, enable_checkpointing=False, enable_progress_bar=False,
+                        enable_model_summary=False, default_root_dir=str(tmp_path), accelerator="cpu")
+    with pytest.raises(KeyboardInterrupt):
+        with ctrl_c_propagates(trainer):
+            trainer.fit(_Interrupted())  # Lightning itself: sys.exit(1)
+    assert trainer.interrupted
+
+
+def test_one_line_per_validation_epoch(capsys):
+    from types import SimpleNamespace
+
+    from mincd_bench.config import load_config
+    from mincd_bench.methods.train import ValidationLine
+
+    module = SimpleNamespace(cfg=load_config("smoke"))
+    checkpoint = SimpleNamespace(best_model_score=torch.tensor(0.25))
+    trainer = SimpleNamespace(sanity_checking=False, current_epoch=2, max_epochs=20, checkpoint_callback=checkpoint,
+                              callback_metrics={"val/RR@0.05": torch.tensor(0.5), "val/IR": torch.tensor(0.3125),
+                                                "val/selection": torch.tensor(0.5003)})
+    ValidationLine().on_validation_end(trainer, module)
+    checkpoint.best_model_score = torch.tensor(0.6)
+    trainer.current_epoch = 3
+    ValidationLine().on_validation_end(trainer, module)
+    assert capsys.readouterr().out.splitlines() == ["epoch 3/20: validation RR@0.05 0.500, IR 0.312, PIR — (new best)",
+                                                    "epoch 4/20: validation RR@0.05 0.500, IR 0.312, PIR —"]
