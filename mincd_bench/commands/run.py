@@ -115,7 +115,8 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
     @app.command("eval")
     def eval_(
         method: str = typer.Option("oracle", help="oracle (learned methods: use --checkpoint)"),
-        checkpoint: Optional[Path] = typer.Option(None, help="a Lightning checkpoint of a learned method"),
+        checkpoint: Optional[Path] = typer.Option(None, help="a Lightning checkpoint of a learned method, or a "
+                                                  "trunk (results/trunk/matr-cpu.pt: MATR of --profile, not fine-tuned)"),
         data: str = typer.Option("synthetic"),
         test: str = typer.Option("all", help="test scenes, comma-separated, or all"),
         profile: str = typer.Option("cpu"),
@@ -147,7 +148,7 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
             section = settings({**(load_config(profile).get("trainer") or {}), **given})
             check_placement(section)
             record = evaluate_checkpoint(checkpoint, data=data, test_scenes=tuple(scene_list(test, "--test") or ()),
-                                         overrides=list(set_), trainer=section)
+                                         overrides=list(set_), trainer=section, profile=profile)
             path = write_record(record)
             if is_rank_zero():
                 typer.echo(f"record: {path}")

@@ -220,21 +220,32 @@ def read_checkpoint(path: Path) -> dict:
 
 
 def evaluate_checkpoint(checkpoint: Path, data: str = "synthetic", test_scenes: Sequence[str] = (),
-                        overrides: Sequence[str] = (), progress: bool = True, trainer: dict | None = None) -> RunRecord:
+                        overrides: Sequence[str] = (), progress: bool = True, trainer: dict | None = None,
+                        profile: str = "cpu") -> RunRecord:
     """Tests a saved model on ``test_scenes`` of ``data``; the record (its spec names the
     checkpoint by sha256) is returned, not written. ``trainer``: where to test (a ``trainer``
-    section; None: the defaults)."""
+    section; None: the defaults). A trunk file (``mincd-bench pretrain``) is tested as MATR of
+    ``profile`` with the trunk's weights and neighbour limits, without fine-tuning."""
     import hashlib
 
-    blob = read_checkpoint(checkpoint)
-    hparams = blob.get("hyper_parameters", {})
-    method = hparams.pop("method_key", "matr")
-    model = method_class(method)(**hparams)
-    try:
-        model.load_state_dict(blob["state_dict"])
-    except RuntimeError as err:
-        raise InputError(f"--checkpoint {checkpoint}", f"expected the weights of a {method} model: "
-                                                       f"{str(err).splitlines()[0]}") from err
+    from mincd_bench.models.trunk import is_trunk, load_trunk_into
+
+    if is_trunk(checkpoint):
+        from mincd_bench.methods.base import MatrMethod
+
+        method, hparams = "matr", {}
+        model = MatrMethod(load_config(profile, ["train.init=scratch"]))
+        model.hparams.neighbor_limits = load_trunk_into(model, checkpoint)["neighbor_limits"]
+    else:
+        blob = read_checkpoint(checkpoint)
+        hparams = blob.get("hyper_parameters", {})
+        method = hparams.pop("method_key", "matr")
+        model = method_class(method)(**hparams)
+        try:
+            model.load_state_dict(blob["state_dict"])
+        except RuntimeError as err:
+            raise InputError(f"--checkpoint {checkpoint}", f"expected the weights of a {method} model: "
+                                                           f"{str(err).splitlines()[0]}") from err
     if overrides:
         model.cfg = _wrap(apply_overrides(model.cfg, overrides))
     dm, test_s, tested = evaluate_on(model, data, test_scenes, progress, trainer=trainer or {})

@@ -68,6 +68,15 @@ def read_trunk(path: str | Path) -> dict[str, Any]:
     return blob
 
 
+def is_trunk(path: str | Path) -> bool:
+    """True for a readable trunk file (a Lightning checkpoint or anything else: False)."""
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception:  # noqa: BLE001 - not a trunk, whatever it is
+        return False
+    return isinstance(blob, dict) and blob.get("format") == TRUNK_FORMAT
+
+
 def init_path(cfg: Config) -> Path | None:
     """The trunk a training starts from (``train.init``), or None for ``scratch``."""
     init = str(cfg.train.init)

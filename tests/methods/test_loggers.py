@@ -17,7 +17,7 @@ def test_smoke_run_with_tensorboard_and_wandb_loggers(tiny_prepared, results_dir
                "--profile", "smoke", "--logger", "tensorboard", "--logger", "wandb"])
     out = capsys.readouterr().out
     assert rc == 0
-    (train_dir,) = (results_dir / "trainings").iterdir()
+    (train_dir,) = [p for p in (results_dir / "trainings").iterdir() if not p.name.startswith(".")]  # not .locks
     assert sorted(p.name for p in train_dir.iterdir()) == ["checkpoints", "logs", "neighbor_limits.json",
                                                           "tensorboard", "trained.json", "wandb"]
     assert (train_dir / "logs" / "version_0" / "metrics.csv").is_file()  # csv stays on

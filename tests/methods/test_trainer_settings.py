@@ -57,9 +57,10 @@ def test_command_line_options_become_overrides_of_the_section():
     overrides = trainer_overrides(given)
     assert overrides == ['trainer.accelerator="cpu"', "trainer.devices=2", 'trainer.strategy="ddp"',
                          'trainer.precision="bf16-mixed"', 'trainer.loggers=["tensorboard"]']
-    assert dict(load_config("smoke", overrides).trainer) == {"accelerator": "cpu", "devices": 2, "num_nodes": 1,
-                                                             "strategy": "ddp", "precision": "bf16-mixed",
-                                                             "loggers": ["tensorboard"]}
+    section = load_config("smoke", overrides).trainer  # devices is a string key (auto): "2" until settings()
+    assert dict(section) == {"accelerator": "cpu", "devices": "2", "num_nodes": 1, "strategy": "ddp",
+                             "precision": "bf16-mixed", "loggers": ["tensorboard"]}
+    assert settings(section)["devices"] == 2
     assert trainer_options() == {}
 
 
