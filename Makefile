@@ -13,7 +13,7 @@ DATA ?= synthetic
 JOBS ?= 1
 
 .DEFAULT_GOAL := help
-.PHONY: help install test test-slow lint smoke bench gpu-check data table1 table2 table3 table4 table5 table6 table7 table8 tables leaderboard clean
+.PHONY: help trunk install test test-slow lint smoke bench gpu-check data table1 table2 table3 table4 table5 table6 table7 table8 tables leaderboard clean
 
 help: ## list the targets
 	@grep -hE '^[a-z0-9_ -]+:.*## ' $(MAKEFILE_LIST) | awk -F ':.*## ' '{printf "  \033[36m%-12s\033[0m %s\n", $$1, $$2}'
@@ -38,6 +38,9 @@ smoke: install ## synth a tiny dataset, prepare it and score the oracle on it
 
 data: install ## render and prepare the embedded synthetic defaults (7-Scenes stand-in and the others)
 	$(CLI) data default all
+
+trunk: install ## continue the cpu-profile MATR trunk for HOURS (default 2) from results/trunk/ (docs/trunk.md)
+	$(CLI) pretrain --hours $(or $(HOURS),2)
 
 bench: install ## speed/memory benchmarks -> results/bench/*.json and *.md (the GPU one: make gpu-check)
 	@for b in $(filter-out benchmarks/gpu.py,$(wildcard benchmarks/*.py)); do echo "== $$b"; $(PY) $$b || exit 1; done

@@ -106,3 +106,18 @@ def test_spread_takes_evenly_spaced_pairs_per_scene():
 
     pairs = [P("a", i) for i in range(9)] + [P("b", i) for i in range(2)]
     assert [(p.scene, p.i) for p in spread(pairs, 3)] == [("a", 0), ("a", 4), ("a", 8), ("b", 0), ("b", 1)]
+
+
+def test_eval_of_a_trunk_tests_matr_with_its_weights(tiny_prepared, results_dir, tmp_path):
+    import hashlib
+
+    from mincd_bench.methods.train import evaluate_checkpoint
+    from mincd_bench.models.trunk import is_trunk
+
+    record = _run(tiny_prepared, tmp_path / "e", 2)
+    weights = tmp_path / "e" / record["weights"]
+    assert is_trunk(weights) and not is_trunk(tmp_path / "e" / "last.ckpt")
+    rec = evaluate_checkpoint(weights, data=str(tiny_prepared), profile="smoke", progress=False)
+    assert rec.spec.method == "matr" and rec.spec.profile == "smoke"
+    assert rec.spec.checkpoint == hashlib.sha256(weights.read_bytes()).hexdigest()[:16]
+    assert sorted(rec.metrics) == ["chess", "office"] and rec.metrics["chess"]["pairs"] == 2
