@@ -536,6 +536,8 @@ def _run_jobs(dst: Path, jobs: list, opts: PrepareOptions, threshold: float, pro
 
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
+    from mincd_bench.processes import one_thread_per_process
+
     by_seq: dict[tuple[str, str], list] = {}
     for job in jobs:
         by_seq.setdefault((job[0].scene, job[0].name), []).append(job)
@@ -551,21 +553,13 @@ def _run_jobs(dst: Path, jobs: list, opts: PrepareOptions, threshold: float, pro
                 bar.advance(task, _prepare_sequence(dst, group, opts, threshold))
             return
         bar.update(task, description=f"{len(groups)} sequences, {workers} processes")
-        saved = {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
-        os.environ.update({k: "1" for k in saved})  # the processes are the parallelism
-        try:
-            with ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_worker_init) as pool:
-                futures = [pool.submit(_prepare_sequence, dst, group, opts, threshold) for group in groups]
-                try:
-                    for future in as_completed(futures):
-                        bar.advance(task, future.result())
-                except BaseException:
-                    for future in futures:
-                        future.cancel()
-                    raise
-        finally:
-            for k, v in saved.items():
-                if v is None:
-                    os.environ.pop(k, None)
-                else:
-                    os.environ[k] = v
+        with one_thread_per_process(), ProcessPoolExecutor(workers, mp_context=get_context("spawn"),
+                                                           initializer=_worker_init) as pool:
+            futures = [pool.submit(_prepare_sequence, dst, group, opts, threshold) for group in groups]
+            try:
+                for future in as_completed(futures):
+                    bar.advance(task, future.result())
+            except BaseException:
+                for future in futures:
+                    future.cancel()
+                raise

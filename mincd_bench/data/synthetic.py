@@ -42,6 +42,7 @@ import numpy as np
 from mincd_bench.atomic import atomic_write_bytes
 from mincd_bench.data.synthetic_styles import BOX, CYL, SEVEN_SCENES, STAND_INS, STYLES, TEX, SceneSpec, build_scene
 from mincd_bench.errors import InputError
+from mincd_bench.processes import one_thread_per_process
 
 GENERATOR = "mincd-bench synthetic renderer (mincd_bench.data.synthetic)"
 VERSION = "1.0"  # bump whenever the same seed would render different pixels
@@ -758,18 +759,9 @@ def _run_parallel(jobs: list[_Job], workers: int, advance) -> int:
     queue = ctx.Queue()
     procs = [ctx.Process(target=_worker_main, args=(jobs, cursor, queue, k % 2 == 1), daemon=True)
              for k in range(workers)]
-    threads = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-    saved = {k: os.environ.get(k) for k in threads}
-    os.environ.update({k: "1" for k in threads})  # one thread per worker: the workers are the parallelism
-    try:
+    with one_thread_per_process():
         for proc in procs:
             proc.start()
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
     written, finished = 0, 0
     try:
         while finished < workers:
