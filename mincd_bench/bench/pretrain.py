@@ -354,5 +354,8 @@ def pretrain(profile: str = "cpu", data: str | None = None, steps: int | None = 
         enable_model_summary=False, use_distributed_sampler=False,
     )
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-    trainer.fit(model, datamodule=dm, ckpt_path=str(ckpt) if ckpt else None)
+    from mincd_bench.methods.train import ctrl_c_propagates
+
+    with ctrl_c_propagates(trainer):  # Ctrl-C: exit 130; the last epoch's checkpoint and trunk stay
+        trainer.fit(model, datamodule=dm, ckpt_path=str(ckpt) if ckpt else None)
     return json.loads(record_path_of(trunk_file).read_text())
