@@ -42,7 +42,8 @@ def sha256_file(path: Path) -> str:
 
 
 def save_trunk(path: Path, model, meta: dict[str, Any]) -> str:
-    """Writes the MATR weights (fp16) with their neighbour limits; returns the file's sha256."""
+    """Writes ``model.model`` (a MATR LightningModule's Matr) in fp16 with its neighbour limits;
+    returns the file's sha256."""
     state = {k: (v.detach().cpu().half() if v.is_floating_point() else v.detach().cpu())
              for k, v in model.model.state_dict().items()}
     blob = {"format": TRUNK_FORMAT, "state_dict": state,
@@ -87,7 +88,8 @@ def init_path(cfg: Config) -> Path | None:
 
 
 def load_trunk_into(model, path: str | Path) -> dict[str, Any]:
-    """Loads a trunk's weights into ``model.model`` (strict: every tensor, every shape)."""
+    """Loads a trunk's weights into ``model.model`` (a MATR LightningModule or a variant: strict,
+    every tensor, every shape); returns the trunk file's contents."""
     blob = read_trunk(path)
     state = model.model.state_dict()
     weights = {k: v.to(state[k].dtype) if k in state else v for k, v in blob["state_dict"].items()}
