@@ -24,8 +24,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "results" / "bench"
 ACTIONS = ("run_training_batch", "[_TrainingEpochLoop].train_dataloader_next", "[_EvaluationLoop].val_next",
-           "[Strategy]SingleDeviceStrategy.validation_step", "[Callback]ModelCheckpoint{'monitor': 'val/selection', "
-           "'mode': 'max', 'every_n_train_steps': 0, 'every_n_epochs': 1, 'train_time_interval': None}.on_validation_end")
+           "[Strategy]SingleDeviceStrategy.validation_step")  # + ModelCheckpoint's save (its key names its arguments)
 
 
 def measure(args) -> dict:
@@ -77,8 +76,10 @@ def measure(args) -> dict:
     steps = trainer.global_step
     split = {}
     for action, durations in profiler.recorded_durations.items():
-        if action in ACTIONS or action.startswith("[Callback]ModelCheckpoint") and action.endswith("on_validation_end"):
-            split[action.split("{")[0].replace("[Callback]ModelCheckpoint", "checkpoint save")] = float(sum(durations))
+        if action in ACTIONS:
+            split[action] = float(sum(durations))
+        elif action.startswith("[Callback]ModelCheckpoint") and action.endswith("on_validation_end"):
+            split["checkpoint save"] = float(sum(durations))
     loop = wall / steps
     return {"profile": args.profile, "data": args.data, "train": args.train, "epochs": args.epochs,
             "train_pairs": len(dm.datasets["train"]), "val_pairs": len(dm.datasets["val"]),

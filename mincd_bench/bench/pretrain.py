@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import shlex
 import sys
 import time
@@ -299,6 +298,7 @@ def pretrain(profile: str = "cpu", data: str | None = None, steps: int | None = 
     trunk_file = trunk_path(profile) if out == work_dir(profile) else out / f"matr-{profile}.pt"
     state: dict[str, Any] = {"offset_epochs": 0, "wall_s": 0.0, "curve": [], "steps": 0, "epochs": 0, "sessions": []}
     ckpt = None
+    saved: dict[str, Any] = {}
     trunk_blob = None
     if fresh:
         last.unlink(missing_ok=True)
@@ -339,8 +339,7 @@ def pretrain(profile: str = "cpu", data: str | None = None, steps: int | None = 
             cfg.train.lr = float(cfg.train.lr) * float(cfg.pretrain.lr_gamma) ** int(state["offset_epochs"])
             model.cfg.train.lr = cfg.train.lr
     else:
-        saved_hp = torch.load(last, map_location="cpu", weights_only=True)["hyper_parameters"]
-        model.hparams.neighbor_limits = saved_hp["neighbor_limits"]
+        model.hparams.neighbor_limits = saved["hyper_parameters"]["neighbor_limits"]  # read once, above
     dm.set_sample_transform(model.sample_transform())
     callback = PretrainCallback(plan, cfg, dm, state)
     remaining = (plan.target_epochs - int(state["offset_epochs"])) if plan.target_epochs is not None else 10**9
@@ -353,7 +352,6 @@ def pretrain(profile: str = "cpu", data: str | None = None, steps: int | None = 
         gradient_clip_val=cfg.train.get("grad_clip"), log_every_n_steps=min(50, epoch_steps),
         enable_model_summary=False, use_distributed_sampler=False,
     )
-    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     from mincd_bench.methods.train import ctrl_c_propagates
 
     with ctrl_c_propagates(trainer):  # Ctrl-C: exit 130; the last epoch's checkpoint and trunk stay

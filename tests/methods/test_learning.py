@@ -1,9 +1,10 @@
 """The fine level learns: MATR on the cpu profile memorises one real 7-Scenes pair.
 
 A regression test of learning itself (model, losses, optimiser): a change that stops the
-pixel-point features from learning leaves IR near 0 here. Measured when written (2026-12-16, this
-code, 2 cores): IR 0.18 / 0.34 / 0.51 / 0.64 after 100 / 200 / 300 / 400 steps (0 before). Fixed
-step count, no timing. ~3-4 min on 2 cores.
+pixel-point features from learning leaves IR near 0 here. Measured when written (2026-12-16, 2
+cores): this test, IR 0.000 -> 0.665 after 400 steps; the same pair with neighbour limits calibrated
+on all 23 train clouds of the mini set: IR 0.18 / 0.34 / 0.51 / 0.64 after 100 / 200 / 300 / 400
+steps. Fixed step count, no timing. ~3-5 min on 2 cores.
 """
 
 from __future__ import annotations
