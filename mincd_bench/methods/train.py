@@ -24,7 +24,7 @@ from lightning.pytorch.callbacks import Callback, ModelCheckpoint, RichProgressB
 
 from mincd_bench.bench.lock import training_lock
 from mincd_bench.bench.records import RunRecord, RunSpec, atomic_write_text
-from mincd_bench.config import Config, _wrap, apply_overrides, load_config
+from mincd_bench.config import Config, apply_overrides, load_config
 from mincd_bench.data.datamodule import I2PDataModule
 from mincd_bench.errors import InputError
 from mincd_bench.methods import method_class
@@ -234,20 +234,20 @@ def evaluate_checkpoint(checkpoint: Path, data: str = "synthetic", test_scenes: 
         from mincd_bench.methods.base import MatrMethod
 
         method, hparams = "matr", {}
-        model = MatrMethod(load_config(profile, ["train.init=scratch"]))
+        model = MatrMethod(load_config(profile, ["train.init=scratch", *overrides]))
         model.hparams.neighbor_limits = load_trunk_into(model, checkpoint)["neighbor_limits"]
     else:
         blob = read_checkpoint(checkpoint)
         hparams = blob.get("hyper_parameters", {})
         method = hparams.pop("method_key", "matr")
+        if overrides:  # before the model is built: its modules read their settings when constructed
+            hparams["cfg"] = apply_overrides(hparams["cfg"], overrides)
         model = method_class(method)(**hparams)
         try:
             model.load_state_dict(blob["state_dict"])
         except RuntimeError as err:
             raise InputError(f"--checkpoint {checkpoint}", f"expected the weights of a {method} model: "
                                                            f"{str(err).splitlines()[0]}") from err
-    if overrides:
-        model.cfg = _wrap(apply_overrides(model.cfg, overrides))
     dm, test_s, tested = evaluate_on(model, data, test_scenes, progress, trainer=trainer or {})
     spec = RunSpec(method=method, train=tuple(hparams.get("train_scenes", ())), test=tuple(test_scenes), data=data,
                    profile=str(model.cfg.get("profile", "cpu")), overrides=tuple(overrides),

@@ -16,7 +16,7 @@ def _spec(data, seed=0, epochs=1):
                    overrides=(f"train.epochs={epochs}",))
 
 
-def test_matr_smoke_train_test_deterministic_resume_and_eval(tiny_prepared, results_dir, tmp_path):
+def test_matr_smoke_train_test_deterministic_resume_and_eval(tiny_prepared, results_dir, tmp_path, monkeypatch):
     spec = _spec(tiny_prepared)
     rec = train_and_test(spec, training_dir(spec), progress=False)
     assert sorted(rec.metrics) == ["chess", "office"]  # every test scene of the dataset
@@ -55,6 +55,16 @@ def test_matr_smoke_train_test_deterministic_resume_and_eval(tiny_prepared, resu
         for key in ("IR", "RR@0.05", "pairs"):
             a, b = vals[key], evaluated.metrics[scene][key]
             assert (math.isnan(a) and math.isnan(b)) or a == pytest.approx(b)
+
+    # test-time overrides reach the modules built from the config (they were applied after building)
+    import mincd_bench.methods.train as train_module
+
+    built, evaluate_on = [], train_module.evaluate_on
+    monkeypatch.setattr(train_module, "evaluate_on", lambda model, *a, **k: (built.append(model), evaluate_on(model, *a, **k))[1])
+    evaluate_checkpoint(ckpts / "last.ckpt", data=str(tiny_prepared), progress=False,
+                        overrides=["model.matching.fine_threshold=0.625", "model.matching.coarse_topk=2"])
+    assert (built[0].model.fine_thr, built[0].model.coarse_k) == (0.625, 2)
+    assert (built[0].cfg.model.matching.fine_threshold, built[0].cfg.model.matching.coarse_topk) == (0.625, 2)
 
     # eval --checkpoint writes a record like every other run, named by the checkpoint's sha256
     from mincd_bench.cli import main
