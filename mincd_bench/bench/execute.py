@@ -10,6 +10,7 @@ import time
 
 from mincd_bench.bench.records import RunRecord, RunSpec, training_dir
 from mincd_bench.config import load_config
+from mincd_bench.metrics.correspondences import RunCorrespondences, eval_settings, first_seen
 from mincd_bench.metrics.protocol import aggregate
 
 
@@ -32,12 +33,16 @@ def execute_oracle(spec: RunSpec, progress: bool = True) -> RunRecord:
     dm.prepare_data()
     dm.setup("test")
     start = time.perf_counter()
+    kept: list = []
     with Progress(disable=not progress, transient=True) as bar:
         task = bar.add_task(f"oracle on {len(dm.datasets['test'])} pairs", total=len(dm.datasets["test"]))
-        pairs = Oracle(cfg, spec.seed).evaluate(dm.datasets["test"], progress=lambda i, n: bar.update(task, completed=i))
+        pairs = Oracle(cfg, spec.seed).evaluate(dm.datasets["test"], progress=lambda i, n: bar.update(task, completed=i),
+                                                keep=kept)
     per_scene, mean = aggregate(pairs, cfg.eval.fmr_threshold, tuple(cfg.eval.rr_thresholds))
+    corr = RunCorrespondences(first_seen(kept), {"method": "oracle", "eval": eval_settings(cfg.eval)})
     return RunRecord(spec=spec, metrics=per_scene, mean=mean, config=cfg.to_dict(),
-                     data=data_provenance(dm.resolved), timings={"test_s": time.perf_counter() - start})
+                     data=data_provenance(dm.resolved), timings={"test_s": time.perf_counter() - start},
+                     correspondences=corr)
 
 
 def execute(spec: RunSpec, progress: bool = True, resume: bool = True) -> RunRecord:

@@ -14,7 +14,7 @@ import json
 import os
 import platform
 import subprocess
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from datetime import datetime, timezone
 from functools import cached_property, lru_cache
 from pathlib import Path
@@ -228,6 +228,8 @@ class RunRecord:
 
     ``metrics`` maps test scene -> metric name -> value (IR, FMR, PIR, RR@0.05, RR@0.1, RRE, RTE,
     pairs); ``mean`` is the mean over test scenes (per-scene first, as the protocol says).
+    ``correspondences``: what the test scored, per pair (not part of the JSON: :func:`write_record`
+    saves it beside, as ``correspondences.npz``, for ``mincd-bench rescore`` and ``figure``).
     """
 
     spec: RunSpec
@@ -243,13 +245,15 @@ class RunRecord:
     hardware: dict[str, Any] = field(default_factory=hardware)
     created: str = field(default_factory=lambda: datetime.now(timezone.utc).isoformat(timespec="seconds"))
     schema: int = SCHEMA
+    correspondences: Any = field(default=None, repr=False, compare=False)  # a RunCorrespondences, or None
 
     @property
     def run_id(self) -> str:
         return self.spec.run_id
 
     def to_json(self) -> str:
-        body = asdict(self)
+        body = asdict(replace(self, correspondences=None))
+        body.pop("correspondences")
         body["run_id"] = self.run_id
         return json.dumps(body, indent=2, sort_keys=True)
 
@@ -262,13 +266,25 @@ class RunRecord:
         return cls(spec=spec, **body)
 
 
+def correspondences_path(spec_or_dir: RunSpec | Path) -> Path:
+    """``runs/<id>/correspondences.npz``: the per-pair correspondences of a run's test."""
+    from mincd_bench.metrics.correspondences import FILE_NAME
+
+    folder = spec_or_dir if isinstance(spec_or_dir, Path) else run_dir(spec_or_dir)
+    return folder / FILE_NAME
+
+
 def write_record(record: RunRecord) -> Path:
-    """Writes the record atomically and returns its path; a process of rank > 0 of a distributed
-    run (which computes the same record) returns the path without writing."""
+    """Writes the record atomically and returns its path, its correspondences (if any) first, beside
+    it (a record on disk means both are complete); a process of rank > 0 of a distributed run (which
+    computes the same record) returns the path without writing."""
     from mincd_bench.methods.trainer_settings import is_rank_zero
 
     path = record_path(record.spec)
     if is_rank_zero():
+        if record.correspondences is not None:
+            record.correspondences.meta["run_id"] = record.run_id
+            record.correspondences.save(correspondences_path(record.spec))
         atomic_write_text(path, record.to_json())
     return path
 
@@ -288,3 +304,14 @@ def find_record(spec: RunSpec) -> RunRecord | None:
 
 def all_records() -> list[RunRecord]:
     return [read_record(p) for p in sorted((results_dir() / "runs").glob("*/record.json"))]
+
+
+def resolve_run(text: str) -> Path:
+    """The run folder named by ``text``: a run id under ``results/runs``, a run folder, or its
+    ``record.json``; an InputError when none holds a record."""
+    given = Path(text).expanduser()
+    for folder in ([given.parent] if given.is_file() else [given]) + [results_dir() / "runs" / text]:
+        if (folder / "record.json").is_file():
+            return folder
+    raise InputError(text, f"expected a run id (a folder of {results_dir() / 'runs'}), a run folder or its "
+                           "record.json; found no record there")

@@ -23,7 +23,7 @@ import time
 import traceback
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from pathlib import Path
 from typing import Any, Callable
@@ -218,6 +218,7 @@ def run_one(executor: Executor, spec: RunSpec, progress: bool = False) -> tuple[
                 if record.spec.run_id != spec.run_id:
                     raise RuntimeError(f"the executor returned the record of {record.spec.run_id}, not {spec.run_id}")
                 write_record(record)
+                record = replace(record, correspondences=None)  # saved beside it; not sent back to the parent
         return spec.run_id, record, None
     except Exception as err:  # noqa: BLE001 - one failed run must not stop the table
         atomic_write_text(run_dir(spec) / "error.txt", traceback.format_exc())

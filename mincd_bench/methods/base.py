@@ -21,9 +21,10 @@ from torch import Tensor
 from mincd_bench.config import Config, _wrap
 from mincd_bench.data.batch import Batch
 from mincd_bench.losses.circle import MatrLoss
+from mincd_bench.metrics.correspondences import PairCorrespondences, RunCorrespondences, eval_settings, gather
 from mincd_bench.metrics.extra import ExtraPairMetrics
 from mincd_bench.metrics.protocol import RegistrationMetrics
-from mincd_bench.metrics.registration import PairMetrics, evaluate_pair
+from mincd_bench.metrics.registration import PairMetrics
 from mincd_bench.models.matr import Matr, MatrOutput
 from mincd_bench.models.pyramid import PyramidTransform, calibrate_neighbor_limits, pyramid_params
 
@@ -89,6 +90,7 @@ class MatrMethod(L.LightningModule):
         self.val_extra = ExtraPairMetrics([])
         self.test_extra = ExtraPairMetrics([])
         self._test_scenes: list[str] = []
+        self._test_pairs: list[PairCorrespondences] = []  # what the test scored, per pair (correspondences.npz)
         self._skipped_steps = 0
 
     # ------------------------------------------------------------ data hooks
@@ -171,18 +173,24 @@ class MatrMethod(L.LightningModule):
             self._skipped_steps += 1
             self.log("train/skipped_steps", float(self._skipped_steps), on_step=True)
 
-    def _evaluate(self, batch: Batch, metric: RegistrationMetrics,
-                  extra: ExtraPairMetrics | None = None) -> list[PairMetrics]:
+    def _evaluate(self, batch: Batch, metric: RegistrationMetrics, extra: ExtraPairMetrics | None = None,
+                  keep: list[PairCorrespondences] | None = None) -> list[PairMetrics]:
+        """Scores every pair of the batch (protocol, DESIGN 7) into ``metric``; ``keep`` gets what
+        each pair was scored from (the test saves it beside the record, for ``rescore``)."""
         ev = self.cfg.eval
         outputs = self(batch)
         results = []
         for i, out in enumerate(outputs):
-            pm = evaluate_pair(out.corr_points, out.corr_pixels, batch.points[i], batch.depth[i], batch.intrinsics[i],
-                               batch.cloud_to_camera[i], scene=batch.scene[i], pair_id=batch.pair_id[i],
-                               ir_threshold=ev.ir_threshold, ransac_iterations=ev.ransac_iterations,
-                               ransac_reprojection_px=ev.ransac_reprojection_px, ransac_seed=ev.ransac_seed,
-                               pir=patch_inlier_ratio(out, ev.pir_acceptance_overlap),
-                               estimate=self.estimate_pose(out, batch, i))
+            pair = PairCorrespondences.capture(
+                out.corr_points, out.corr_pixels, out.corr_scores.detach(), batch.points[i], batch.depth[i],
+                batch.image_u8[i], batch.intrinsics[i], batch.cloud_to_camera[i], pair_id=batch.pair_id[i],
+                scene=batch.scene[i], dataset=batch.dataset[i], pir=patch_inlier_ratio(out, ev.pir_acceptance_overlap),
+                own_pose=self.estimate_pose(out, batch, i))
+            pm, estimate = pair.score(float(ev.ir_threshold), int(ev.ransac_iterations),
+                                      float(ev.ransac_reprojection_px), int(ev.ransac_seed))
+            if keep is not None:
+                pair.estimate = estimate if estimate is not None else np.full((4, 4), np.nan)
+                keep.append(pair)
             metric.update(pm)
             values = self.pair_metrics(out, batch, i)
             if values and extra is not None:
@@ -221,9 +229,16 @@ class MatrMethod(L.LightningModule):
         self.test_metric = RegistrationMetrics(scenes, self.cfg.eval.fmr_threshold,
                                                tuple(self.cfg.eval.rr_thresholds)).to(self.device)
         self.test_extra = ExtraPairMetrics(scenes).to(self.device)
+        self._test_pairs = []
 
     def test_step(self, batch: Batch, batch_idx: int) -> None:
-        self._evaluate(batch, self.test_metric, self.test_extra)
+        self._evaluate(batch, self.test_metric, self.test_extra, keep=self._test_pairs)
+
+    def test_correspondences(self) -> RunCorrespondences:
+        """What the last test scored, per pair, each pair once in the order the test metric counted
+        them (under DDP every rank's, gathered: call it on every rank, as :meth:`test_results`)."""
+        return RunCorrespondences(gather(self._test_pairs), {"method": self.method_key,
+                                                             "eval": eval_settings(self.cfg.eval)})
 
     def test_results(self) -> tuple[dict[str, dict[str, float]], dict[str, float]]:
         if self.test_metric is None:

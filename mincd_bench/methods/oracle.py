@@ -12,7 +12,8 @@ import numpy as np
 import torch
 
 from mincd_bench.data.batch import PairSample
-from mincd_bench.metrics.registration import PairMetrics, evaluate_pair
+from mincd_bench.metrics.correspondences import PairCorrespondences
+from mincd_bench.metrics.registration import PairMetrics
 
 
 class Oracle:
@@ -39,18 +40,23 @@ class Oracle:
         return points, pixels
 
     @torch.no_grad()
-    def evaluate(self, dataset, progress=None) -> list[PairMetrics]:
-        """Per-pair metrics over a :class:`~mincd_bench.data.pairs.PairDataset`."""
+    def evaluate(self, dataset, progress=None, keep: list[PairCorrespondences] | None = None) -> list[PairMetrics]:
+        """Per-pair metrics over a :class:`~mincd_bench.data.pairs.PairDataset`; ``keep`` gets what
+        each pair was scored from (saved beside the record, as a learned method's test)."""
         ev = self.cfg.eval
         results = []
         for i in range(len(dataset)):
             sample = dataset[i]
             points, pixels = self.correspondences(sample, i)
-            results.append(evaluate_pair(points, pixels, sample.points, sample.depth, sample.intrinsics,
-                                         sample.cloud_to_camera, scene=sample.scene, pair_id=sample.pair_id,
-                                         ir_threshold=ev.ir_threshold, ransac_iterations=ev.ransac_iterations,
-                                         ransac_reprojection_px=ev.ransac_reprojection_px,
-                                         ransac_seed=ev.ransac_seed))
+            pair = PairCorrespondences.capture(points, pixels, None, sample.points, sample.depth, sample.image_u8,
+                                               sample.intrinsics, sample.cloud_to_camera, pair_id=sample.pair_id,
+                                               scene=sample.scene, dataset=sample.dataset)
+            pm, estimate = pair.score(float(ev.ir_threshold), int(ev.ransac_iterations),
+                                      float(ev.ransac_reprojection_px), int(ev.ransac_seed))
+            if keep is not None:
+                pair.estimate = estimate if estimate is not None else np.full((4, 4), np.nan)
+                keep.append(pair)
+            results.append(pm)
             if progress is not None:
                 progress(i + 1, len(dataset))
         return results

@@ -179,6 +179,7 @@ def _record(model, spec: RunSpec, dm, timings: dict, checkpoint, trainer: dict,
     from mincd_bench.bench.execute import data_provenance
 
     per_scene, mean = model.test_results()
+    correspondences = model.test_correspondences()  # every rank: under DDP it gathers (rank 0 writes)
     data = data_provenance(dm.resolved)
     if train_info is not None:
         data["train"] = train_info.get("train_data")
@@ -186,7 +187,7 @@ def _record(model, spec: RunSpec, dm, timings: dict, checkpoint, trainer: dict,
         data["init"] = {"from": train_info.get("init", "scratch"), "sha256": train_info.get("init_sha256")}
     return RunRecord(spec=spec, metrics=per_scene, mean=mean, config=model.cfg.to_dict(), data=data,
                      timings=timings, checkpoint=str(checkpoint) if checkpoint else None, trainer=trainer,
-                     selection=dict((train_info or {}).get("selection") or {}))
+                     selection=dict((train_info or {}).get("selection") or {}), correspondences=correspondences)
 
 
 def train_and_test(spec: RunSpec, train_dir: Path, progress: bool = True, resume: bool = True) -> RunRecord:
