@@ -1,4 +1,4 @@
-"""`mincd-bench`: run, eval, table, leaderboard, data synth|prepare|check.
+"""`mincd-bench`: run, eval, rescore, figure, table, leaderboard, pretrain, data synth|prepare|check.
 
 Each command group lives in ``mincd_bench/commands/``; this file only assembles them and turns an
 InputError, a usage error or an OSError on a named path into one line on stderr with exit code 2

@@ -30,7 +30,8 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
             record = read_record(folder / "record.json")
             corr = RunCorrespondences.load(correspondences_path(folder))
             method = record.spec.method
-            label = f"{PAPER_NAMES.get(method, method)} · train {'+'.join(record.spec.train) or '-'}"
+            label = PAPER_NAMES.get(method, method) + (f" · trained on {'+'.join(record.spec.train)}"
+                                                       if record.spec.train else "")
             columns.append(FigureRun(label, record.run_id, corr))
         ids = [p.strip() for p in pairs.split(",") if p.strip()] if pairs is not None else default_pairs(columns)
         path, _ = draw_figure(columns, ids, out or default_path(results_dir(), columns, ids))

@@ -7,8 +7,9 @@ the test scored them in (float32 when that is lossless, else float64), the depth
 pixel (IR), the fragment's mean and covariance (RMSE, :class:`~mincd_bench.metrics.registration.
 FragmentMoments`), intrinsics, GT pose, PIR and, when the method predicts one itself, its pose. For
 pictures (``mincd-bench figure``) each pair also keeps its grey image (at most ``THUMBNAIL_PX`` on
-its long side), the fine matching scores (float16) and an evenly strided sample of the fragment
-(float16, ``PREVIEW_POINTS``) to project; the test-time pose is kept too (NaN where it failed).
+its long side, stored as a JPEG), the fine matching scores (float16) and an evenly strided sample
+of the fragment (float16, ``PREVIEW_POINTS``) to project; the test-time pose is kept too (NaN where
+it failed). On the ``cpu`` profile a pair takes about 12 kB.
 
 The file is one ``np.savez_compressed`` of ragged arrays (one concatenation per field plus
 offsets) and a JSON ``meta`` string; it loads with ``allow_pickle=False``.
@@ -30,7 +31,8 @@ from mincd_bench.metrics.registration import FragmentMoments, PairMetrics, _np, 
 FILE_NAME = "correspondences.npz"
 FORMAT = 1
 THUMBNAIL_PX = 160
-PREVIEW_POINTS = 2048
+PREVIEW_POINTS = 1024
+JPEG_QUALITY = 90  # the thumbnail is stored as a JPEG: for looking at, not for measuring
 
 
 def compact(x) -> np.ndarray:
@@ -50,6 +52,26 @@ def thumbnail(image_u8) -> np.ndarray:
     if scale >= 1:
         return img.copy()
     return cv2.resize(img, (max(1, round(w * scale)), max(1, round(h * scale))), interpolation=cv2.INTER_AREA)
+
+
+def encode_image(image: np.ndarray) -> np.ndarray:
+    """A grey uint8 image as JPEG bytes (``JPEG_QUALITY``), a uint8 array."""
+    import cv2
+
+    ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(image, dtype=np.uint8), [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+    if not ok:
+        raise ValueError("the thumbnail could not be encoded")
+    return buf.reshape(-1)
+
+
+def decode_image(buf: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """:func:`encode_image` undone; ValueError when the bytes are not a grey image of ``shape``."""
+    import cv2
+
+    image = cv2.imdecode(np.ascontiguousarray(buf, dtype=np.uint8), cv2.IMREAD_GRAYSCALE)
+    if image is None or image.shape != tuple(int(v) for v in shape):
+        raise ValueError(f"a thumbnail is not a {shape[0]}x{shape[1]} JPEG")
+    return image
 
 
 def preview(fragment) -> np.ndarray:
@@ -179,6 +201,7 @@ class RunCorrespondences:
             return np.float64 if any(getattr(p, name).dtype == np.float64 for p in ps) else np.float32
 
         counts = [len(p.points) for p in ps]
+        jpegs = [encode_image(p.image) for p in ps]
         own = np.array([p.own_pose is not None for p in ps], dtype=bool)
         return {
             "meta": np.array(json.dumps({**self.meta, "format": FORMAT}, sort_keys=True)),
@@ -198,7 +221,8 @@ class RunCorrespondences:
             "estimate": np.array([p.estimate for p in ps], dtype=np.float64).reshape(-1, 4, 4),
             "image_size": np.array([p.image_size for p in ps], dtype=np.int64).reshape(-1, 2),
             "image_shape": np.array([p.image.shape for p in ps], dtype=np.int64).reshape(-1, 2),
-            "images": np.concatenate([p.image.reshape(-1) for p in ps]) if ps else np.zeros(0, np.uint8),
+            "image_offsets": np.concatenate([[0], np.cumsum([len(j) for j in jpegs])]).astype(np.int64),
+            "images": np.concatenate(jpegs) if ps else np.zeros(0, np.uint8),
             "preview_offsets": np.concatenate([[0], np.cumsum([len(p.preview) for p in ps])]).astype(np.int64),
             "preview": cat("preview", (3,), np.float16),
         }
@@ -218,7 +242,7 @@ class RunCorrespondences:
                 raise ValueError(f"format {meta.get('format')}, this version reads {FORMAT}")
             pairs = []
             off, poff = a["corr_offsets"], a["preview_offsets"]
-            img_off = np.concatenate([[0], np.cumsum(np.prod(a["image_shape"], axis=1))]).astype(np.int64)
+            img_off = a["image_offsets"]
             for i in range(len(a["pair_id"])):
                 c = slice(off[i], off[i + 1])
                 pairs.append(PairCorrespondences(
@@ -227,7 +251,7 @@ class RunCorrespondences:
                     intrinsics=a["intrinsics"][i], cloud_to_camera=a["cloud_to_camera"][i],
                     moments=FragmentMoments(a["fragment_mean"][i], a["fragment_cov"][i]), pir=float(a["pir"][i]),
                     own_pose=a["own_pose"][i] if a["has_own_pose"][i] else None, estimate=a["estimate"][i],
-                    image=a["images"][img_off[i]:img_off[i + 1]].reshape(a["image_shape"][i]),
+                    image=decode_image(a["images"][img_off[i]:img_off[i + 1]], tuple(a["image_shape"][i])),
                     image_size=(int(a["image_size"][i][0]), int(a["image_size"][i][1])),
                     preview=a["preview"][poff[i]:poff[i + 1]]))
         except (OSError, KeyError, ValueError, IndexError, json.JSONDecodeError) as err:

@@ -1,6 +1,7 @@
 """DDP on CPU (gloo, Lightning's `ddp` script launcher: rank 1 re-runs the command): the smoke
 profile trains and tests on two processes, and the test metrics equal a single-process
-evaluation of the same checkpoint, each test pair counted once."""
+evaluation of the same checkpoint, each test pair counted once; rank 0 saves every rank's
+correspondences, each pair once, and rescoring them gives the record."""
 
 from __future__ import annotations
 
@@ -11,8 +12,10 @@ import sys
 from pathlib import Path
 
 from mincd_bench.bench.records import read_record
+from mincd_bench.bench.rescore import rescore_run
 from mincd_bench.config import ROOT
 from mincd_bench.methods.train import evaluate_checkpoint
+from mincd_bench.metrics.correspondences import RunCorrespondences
 from tests.methods.test_trainer_settings import CPU_ONE
 
 DDP_TWO = {**CPU_ONE, "strategy": "ddp", "devices": 2, "world_size": 2}
@@ -34,6 +37,10 @@ def test_smoke_run_on_two_cpu_processes_matches_one_process(tiny_prepared, resul
     assert record.trainer == {"fit": DDP_TWO, "test": DDP_TWO}
     assert record.metrics["chess"]["pairs"] == 3.0 and record.mean["pairs"] == 3.0  # each pair once
     assert record.timings["train_steps"] == 2.0  # 2 steps per rank (smoke: max_steps_per_epoch 2)
+    corr = RunCorrespondences.load(records[0].parent / "correspondences.npz")  # rank 0 wrote every rank's pairs
+    assert sorted(p.pair_id for p in corr.pairs) == sorted({p.pair_id for p in corr.pairs}) and len(corr.pairs) == 3
+    rescored, _ = rescore_run(records[0].parent)  # in the order the synced test metric counted them: exact
+    assert json.dumps(rescored.metrics, sort_keys=True) == json.dumps(record.metrics, sort_keys=True)
     train_dir = Path(record.checkpoint).parent.parent
     assert sorted(p.name for p in (train_dir / "checkpoints").iterdir()) == ["best.ckpt", "last.ckpt"]
     assert sorted(p.name for p in (train_dir / "logs").iterdir()) == ["version_0"]  # one logger: rank 0's

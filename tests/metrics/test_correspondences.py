@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from mincd_bench.errors import InputError
-from mincd_bench.metrics.correspondences import (FORMAT, PairCorrespondences, RunCorrespondences, compact, first_seen,
-                                                 preview, thumbnail)
+from mincd_bench.metrics.correspondences import (FORMAT, PairCorrespondences, RunCorrespondences, compact, decode_image,
+                                                 encode_image, first_seen, preview, thumbnail)
 from mincd_bench.metrics.registration import FragmentMoments, pose_errors
 from tests.metrics.test_registration import K, rot_z
 from mincd_bench.geometry.camera import apply_transform, make_transform
@@ -60,8 +60,8 @@ def test_round_trip_is_exact(tmp_path):
     assert [p.pair_id for p in back.pairs] == ["a/1", "b/1", "b/2"]
     for a, b in zip(pairs, back.pairs):
         assert (a.pair_id, a.scene, a.dataset, a.pir, a.image_size) == (b.pair_id, b.scene, b.dataset, b.pir, b.image_size)
-        for name in ("points", "pixels", "pixel_z", "scores", "intrinsics", "cloud_to_camera", "estimate", "image",
-                     "preview"):
+        assert np.array_equal(b.image, decode_image(encode_image(a.image), a.image.shape))  # a JPEG thumbnail
+        for name in ("points", "pixels", "pixel_z", "scores", "intrinsics", "cloud_to_camera", "estimate", "preview"):
             x, y = getattr(a, name), getattr(b, name)
             assert np.array_equal(np.asarray(x, np.float64), np.asarray(y, np.float64), equal_nan=True), name
         assert np.array_equal(a.moments.mean, b.moments.mean) and np.array_equal(a.moments.cov, b.moments.cov)
@@ -89,7 +89,7 @@ def test_pixel_depth_is_read_at_the_nearest_pixel():
 def test_thumbnail_and_preview_sizes():
     assert thumbnail(np.zeros((480, 640), np.uint8)).shape == (120, 160)
     assert thumbnail(np.zeros((48, 64), np.uint8)).shape == (48, 64)
-    assert preview(np.zeros((30000, 3))).shape == (2000, 3)  # every 15th point
+    assert preview(np.zeros((30000, 3))).shape == (1000, 3)  # every 30th point
     assert preview(np.zeros((100, 3))).shape == (100, 3)
 
 

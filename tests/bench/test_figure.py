@@ -1,0 +1,67 @@
+"""End to end on the smoke profile: a learned run's and the oracle's tests save their correspondences,
+`rescore` with the record's settings gives the record's metrics exactly, and `figure` draws every
+correspondence at its pixel in its inlier / outlier colour."""
+
+import json
+
+import numpy as np
+from PIL import Image
+
+from mincd_bench.bench.execute import execute_oracle
+from mincd_bench.bench.figure import (INLIER, NO_DEPTH, OUTLIER, FigureRun, MARKER_RADIUS, default_pairs, draw_figure,
+                                      match_classes, panel_pixel, scale_of)
+from mincd_bench.bench.records import RunSpec, correspondences_path, read_record, record_path, training_dir, write_record
+from mincd_bench.bench.rescore import rescore_run
+from mincd_bench.cli import main
+from mincd_bench.methods.train import train_and_test
+from mincd_bench.metrics.correspondences import RunCorrespondences
+
+COLOURS = {0: INLIER, 1: OUTLIER, 2: NO_DEPTH}
+
+
+def isolated(xy: np.ndarray) -> np.ndarray:
+    """Markers no other marker can cover the centre of (drawn discs reach MARKER_RADIUS px)."""
+    d = np.abs(xy[:, None, :] - xy[None, :, :]).max(axis=2)
+    np.fill_diagonal(d, 10 ** 6)
+    return d.min(axis=1, initial=10 ** 6) > MARKER_RADIUS
+
+
+def test_saved_correspondences_rescore_exactly_and_draw(tiny_prepared, results_dir, tmp_path):
+    matr = RunSpec("matr", ("chess",), (), data=str(tiny_prepared), profile="smoke", overrides=("train.epochs=1",))
+    learned = train_and_test(matr, training_dir(matr), progress=False)
+    oracle = execute_oracle(RunSpec("oracle", (), (), data=str(tiny_prepared), profile="smoke",
+                                    overrides=("oracle.noise_px=0.0", "oracle.outliers=0.5")), progress=False)
+    for record in (learned, oracle):
+        write_record(record)
+        corr = RunCorrespondences.load(correspondences_path(record.spec))
+        assert corr.meta["run_id"] == record.run_id and corr.meta["eval"]["ransac_iterations"] == 500  # smoke
+        assert len(corr.pairs) == record.mean["pairs"] == 4  # smoke: 2 test pairs per scene, 2 scenes
+        assert [p.scene for p in corr.pairs] == ["chess", "chess", "office", "office"]
+        assert json.loads(record_path(record.spec).read_text()).get("correspondences") is None  # not in the JSON
+        result, path = rescore_run(record_path(record.spec).parent)
+        assert path.name == "rescored-ransac500-px2-seed0.json"
+        assert json.dumps(result.metrics, sort_keys=True) == json.dumps(record.metrics, sort_keys=True)
+        assert json.dumps(result.mean, sort_keys=True) == json.dumps(read_record(record_path(record.spec)).mean,
+                                                                     sort_keys=True)
+
+    runs = [FigureRun(r.spec.method, r.run_id, RunCorrespondences.load(correspondences_path(r.spec)))
+            for r in (learned, oracle)]
+    pairs = default_pairs(runs, 2)
+    assert pairs == ["chess/seq-02/000000", "office/seq-02/000000"]  # one scene after another
+    out = tmp_path / "fig.png"
+    assert main(["figure", learned.run_id, oracle.run_id, "--pairs", ",".join(pairs), "--out", str(out)]) == 0
+    _, layout = draw_figure(runs, pairs, tmp_path / "again.png")
+    png = np.asarray(Image.open(out).convert("RGB"))
+    assert png.shape[1::-1] == layout.size
+    seen = {0: 0, 1: 0, 2: 0}
+    for row, pid in enumerate(pairs):
+        for col, run in enumerate(runs):
+            pair = run.correspondences.pair(pid)
+            assert scale_of(pair) == 5  # 64 px wide thumbnails at 320 px
+            classes = match_classes(pair, run.ir_threshold)
+            xy = panel_pixel(layout, row, col, pair, pair.pixels)
+            keep = isolated(xy)
+            for (x, y), c in zip(xy[keep], classes[keep]):
+                assert tuple(png[y, x]) == COLOURS[c]
+                seen[c] += 1
+    assert seen[0] > 0 and seen[1] > 0  # the oracle's half of outliers: both colours were checked
