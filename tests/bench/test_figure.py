@@ -65,3 +65,27 @@ def test_saved_correspondences_rescore_exactly_and_draw(tiny_prepared, results_d
                 assert tuple(png[y, x]) == COLOURS[c]
                 seen[c] += 1
     assert seen[0] > 0 and seen[1] > 0  # the oracle's half of outliers: both colours were checked
+
+
+def test_unknown_pairs_are_input_errors_and_a_missing_pair_is_a_blank_panel(tmp_path):
+    import pytest
+
+    from mincd_bench.errors import InputError
+    from tests.bench.test_rescore import run_of_four_pairs
+
+    full = run_of_four_pairs().correspondences
+    part = RunCorrespondences([p for p in full.pairs if p.scene == "a"], dict(full.meta))
+    runs = [FigureRun("all", "r1", full), FigureRun("part", "r2", part)]
+    with pytest.raises(InputError, match="--pairs zz: expected a test pair of the runs"):
+        draw_figure(runs, ["zz"], tmp_path / "x.png")
+    assert default_pairs(runs) == ["a/0", "a/1"]  # only the pairs both runs have
+    path, layout = draw_figure(runs, ["a/0", "b/0"], tmp_path / "f.png")
+    png = np.asarray(Image.open(path).convert("RGB"))
+    x0, y0 = layout.origin(1, 1)  # b/0 is not a test pair of `part`: its cell stays white
+    assert (png[y0 + 20:y0 + layout.cell_h, x0:x0 + layout.cell_w] == 255).all()
+    clean = full.pair("b/0")
+    xy = panel_pixel(layout, 1, 0, clean, clean.pixels)
+    inside = (xy[:, 0] >= x0 - layout.cell_w - 12) & (xy[:, 1] >= y0) & (xy[:, 1] < y0 + layout.cell_h) & \
+        (xy[:, 0] < layout.origin(1, 0)[0] + layout.cell_w) & (xy[:, 0] >= layout.origin(1, 0)[0])
+    keep = isolated(xy) & inside
+    assert keep.any() and all(tuple(png[y, x]) == INLIER for x, y in xy[keep])  # exact matches: all inliers
