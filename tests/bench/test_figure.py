@@ -85,7 +85,7 @@ def test_unknown_pairs_are_input_errors_and_a_missing_pair_is_a_blank_panel(tmp_
     assert (png[y0 + 20:y0 + layout.cell_h, x0:x0 + layout.cell_w] == 255).all()
     clean = full.pair("b/0")
     xy = panel_pixel(layout, 1, 0, clean, clean.pixels)
-    inside = (xy[:, 0] >= x0 - layout.cell_w - 12) & (xy[:, 1] >= y0) & (xy[:, 1] < y0 + layout.cell_h) & \
-        (xy[:, 0] < layout.origin(1, 0)[0] + layout.cell_w) & (xy[:, 0] >= layout.origin(1, 0)[0])
+    left, top = layout.origin(1, 0)
+    inside = (xy[:, 0] >= left) & (xy[:, 0] < left + layout.cell_w) & (xy[:, 1] >= top) & (xy[:, 1] < top + layout.cell_h)
     keep = isolated(xy) & inside
     assert keep.any() and all(tuple(png[y, x]) == INLIER for x, y in xy[keep])  # exact matches: all inliers
