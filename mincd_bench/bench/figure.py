@@ -215,3 +215,24 @@ def draw_figure(runs: list[FigureRun], pair_ids: list[str], path: Path) -> tuple
         fig.savefig(tmp, format="png", dpi=100, metadata={"Software": None, "Title": "pairs " + ", ".join(pair_ids),
                                                           "Description": "runs " + ", ".join(r.run_id for r in runs)})
     return path, layout
+
+
+def table_setting_runs(table: int, setting: str, env) -> list[tuple[str, str]]:
+    """``(run id, variant)`` of every run of ``setting`` in table ``table`` (the first seed of ``env``)
+    that has a record, in the table's layout order: e.g. Table 1's ``chess`` setting gives its four
+    methods and the oracle. An InputError for an unknown setting or when none has a record."""
+    from mincd_bench.bench.runner import plan_table
+    from mincd_bench.bench.specs import load_table
+
+    spec = load_table(table)
+    if setting not in spec.settings:
+        raise InputError(f"--setting {setting}", f"expected a setting of table {table}: {', '.join(spec.settings)}")
+    out: list[tuple[str, str]] = []
+    for key, run in plan_table(spec, env).runs.items():
+        if key.setting == setting and key.seed == env.seeds[0] and run.status == "done" \
+                and run.spec.run_id not in [i for i, _ in out]:
+            out.append((run.spec.run_id, key.variant))
+    if not out:
+        raise InputError(f"--table {table} --setting {setting}", f"expected runs with records (profile {env.profile}); "
+                                                                 f"none has one yet (`mincd-bench table {table}`)")
+    return out

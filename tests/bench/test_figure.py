@@ -89,3 +89,28 @@ def test_unknown_pairs_are_input_errors_and_a_missing_pair_is_a_blank_panel(tmp_
     inside = (xy[:, 0] >= left) & (xy[:, 0] < left + layout.cell_w) & (xy[:, 1] >= top) & (xy[:, 1] < top + layout.cell_h)
     keep = isolated(xy) & inside
     assert keep.any() and all(tuple(png[y, x]) == INLIER for x, y in xy[keep])  # exact matches: all inliers
+
+
+def test_a_table_setting_names_its_runs(results_dir, capsys, tmp_path):
+    from dataclasses import replace
+
+    from mincd_bench.bench.figure import table_setting_runs
+    from mincd_bench.bench.runner import Environment, RunKey, plan_table
+    from mincd_bench.bench.specs import load_table
+    from tests.bench.test_rescore import run_of_four_pairs
+
+    env = Environment(profile="smoke", seeds=(0,))
+    plan = plan_table(load_table(1), env)
+    matr = plan.runs[RunKey("matr", "chess", "", 0)].spec
+    oracle = plan.runs[RunKey("oracle", "chess", "gt_1px", 0)].spec
+    for spec in (oracle, matr):  # written in any order: the figure keeps the table's
+        write_record(replace(run_of_four_pairs(), spec=spec))
+    assert table_setting_runs(1, "chess", env) == [(matr.run_id, ""), (oracle.run_id, "gt_1px")]
+    out = tmp_path / "t1.png"
+    assert main(["figure", "--table", "1", "--setting", "chess", "--profile", "smoke", "--out", str(out)]) == 0
+    assert capsys.readouterr().out == f"wrote {out} (3 pairs x 2 runs)\n"
+    assert main(["figure", "--table", "1", "--setting", "nowhere", "--profile", "smoke"]) == 2
+    assert capsys.readouterr().err.startswith("error: --setting nowhere: expected a setting of table 1: chess, ")
+    assert main(["figure", "--table", "1"]) == 2
+    assert main(["figure"]) == 2
+    assert capsys.readouterr().err.splitlines()[-1] == "error: RUN: expected run ids (or --table N --setting S)"
