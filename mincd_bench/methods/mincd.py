@@ -12,6 +12,9 @@ Per sample, on MATR's unit fine features (``img_feats_f``, ``pcd_feats_f``):
    K_P -> T; L_Chamfer (Eq. 11) between K_I and pi(T K_P), :mod:`mincd_bench.losses.chamfer`.
 5. total (Eq. 16): ``L_corr + lambda_1 L_key + lambda_2 L_Chamfer``, the lambdas 0 during the
    warm-up (the first ``warmup_share`` of ``epochs_factor x train.epochs`` epochs).
+   ``chamfer_reduction: mean`` (not the paper's) divides each direction's sum by its keypoint count:
+   Eq. 11's sum grows with |K_I| + |K_P| and the squared pixel scale, so that lambda_2 L_Chamfer
+   reads ~10^2 x L_corr (results/bench/loss_scale.md); the paper's ``sum`` stays the default.
 
 The losses do not use MATR's predicted correspondences, so zero fine matches change nothing;
 with no 2D keypoint, or no 3D keypoint passing ``s_th``, a term is exactly 0 with a graph.
@@ -22,7 +25,7 @@ pose head's T instead. Per test pair it adds Table 5's ``key_precision``, ``key_
 Config ``mincd`` (experiments/profiles/paper.yaml); the official-demo switches:
 ``official_score_thresholds`` (0.40 on the score for K_P and L_key, 0.35 for the metrics),
 ``official_weights`` (lambda_1 = 1.0, lambda_2 = 1e-2; a lambda of 0 stays 0),
-``official_chamfer`` (mean of unsquared distances), ``official_key_loss`` (MSE of the scores to
+``official_chamfer`` (mean of unsquared distances; overrides ``chamfer_reduction``), ``official_key_loss`` (MSE of the scores to
 the disk masks ``official_key_disks_px``), ``pose_head.bearings_only``.
 """
 
@@ -49,6 +52,7 @@ OFFICIAL_KEYPOINT_THRESHOLD = 0.40  # official demo: score threshold selecting K
 OFFICIAL_METRIC_THRESHOLD = 0.35    # official demo: score threshold of its precision/recall report
 OFFICIAL_LAMBDA_KEY, OFFICIAL_LAMBDA_CHAMFER = 1.0, 1.0e-2
 TEST_POSES = ("ransac", "head")
+CHAMFER_REDUCTIONS = ("sum", "mean")  # Eq. 11 | each direction's mean (independent of the keypoint counts)
 
 
 @dataclass
@@ -76,6 +80,9 @@ class MinCDMethod(MatrMethod):
     def __init__(self, cfg: dict, neighbor_limits: list[int] | None = None, train_scenes: tuple[str, ...] = ()):
         super().__init__(cfg, neighbor_limits, train_scenes)
         m = self.cfg.mincd
+        if str(m.chamfer_reduction) not in CHAMFER_REDUCTIONS:
+            raise InputError("mincd.chamfer_reduction", f"expected one of {', '.join(CHAMFER_REDUCTIONS)}, "
+                                                        f"got {m.chamfer_reduction!r}")
         if str(m.test_pose) not in TEST_POSES:
             raise InputError("mincd.test_pose", f"expected one of {', '.join(TEST_POSES)}, got {m.test_pose!r}")
         for key in ("epochs_factor",):
@@ -187,7 +194,8 @@ class MinCDMethod(MatrMethod):
         else:
             official = bool(m.official_chamfer)
             l_cd = projected_chamfer_loss(st.pixels, points[st.selected], st.pose, k, squared=not official,
-                                          reduction="mean" if official else "sum", min_depth=float(m.min_depth))
+                                          reduction="mean" if official else str(m.chamfer_reduction),
+                                          min_depth=float(m.min_depth))
             l_cd = l_cd + zero
         return l_key, l_cd, st
 

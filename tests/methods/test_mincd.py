@@ -130,6 +130,24 @@ def test_losses_with_matching_features(official):
             assert head_grad is None  # L_key does not depend on the head
 
 
+def test_chamfer_reduction_sum_is_eq11_and_mean_divides_each_direction_by_its_count():
+    from mincd_bench.geometry.camera import apply_transform, project
+
+    batch = _method()[1]
+    outputs = [_matching(o, batch, i) for i, o in enumerate(_outputs())]
+    values = {}
+    for reduction in ("sum", "mean"):
+        m, _ = _method("mincd.warmup_share=0.0", f"mincd.chamfer_reduction={reduction}")
+        _, cd, st = m.sample_losses(outputs[0], batch, 0)
+        values[reduction] = float(cd.detach())
+    cam = apply_transform(batch.points[0][st.selected].double(), st.pose.detach().double())
+    pix, _ = project(cam[cam[:, 2] > 1e-3], batch.intrinsics[0].double())
+    d2 = torch.cdist(st.pixels.double(), pix) ** 2
+    assert st.selected.numel() > 0 and st.pixels.shape[0] > 0
+    assert values["sum"] == pytest.approx(float(d2.min(1).values.sum() + d2.min(0).values.sum()), rel=1e-5)
+    assert values["mean"] == pytest.approx(float(d2.min(1).values.mean() + d2.min(0).values.mean()), rel=1e-5)
+
+
 def test_warmup_switches_the_terms_off_in_the_total_loss(monkeypatch):
     """The warm-up acts on the loss that is optimised, not only on loss_weights(): smoke train.epochs=2
     -> 4 epochs, the first 2 without L_key / L_Chamfer."""
@@ -178,6 +196,8 @@ def test_bad_configuration_is_an_input_error():
         _method("mincd.detector=orb")
     with pytest.raises(InputError, match="test_pose"):
         _method("mincd.test_pose=epnp")
+    with pytest.raises(InputError, match="mincd.chamfer_reduction"):
+        _method("mincd.chamfer_reduction=median")
 
 
 def test_evaluate_merges_table5_metrics_into_the_test_results():
