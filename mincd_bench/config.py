@@ -145,6 +145,67 @@ def _typed(where: str, reference: Any, value: Any, nullable: bool) -> Any:
     raise InputError(where, f"expected {name}{null}{has}, found {json.dumps(value)}")
 
 
+# Ranges of the numeric settings a typo or a sign could break far from the command line (RANSAC with
+# -5 iterations, a negative learning rate): (low, high, low inclusive, high inclusive). A list value
+# is checked element-wise; null passes (a nullable key's "off").
+_POSITIVE_INT, _COUNT = (1, None, True, True), (0, None, True, True)
+_POSITIVE, _NONNEGATIVE = (0.0, None, False, True), (0.0, None, True, True)
+_SHARE, _UNIT, _OPEN_UNIT = (0.0, 1.0, True, True), (0.0, 1.0, False, True), (0.0, 1.0, True, False)
+RANGES: dict[str, tuple] = {
+    **dict.fromkeys(("data.max_points", "train.epochs", "train.batch_size", "pretrain.epoch_steps",
+                     "pretrain.val_pairs_per_room", "eval.ransac_iterations", "model.matching.max_patch_points",
+                     "model.matching.coarse_topk", "model.matching.fine_topk", "model.matching.patch_pixel_stride",
+                     "loss.fine.max_correspondences", "diffpnp.epro_samples", "diffpnp.max_iterations",
+                     "mincd.num_keypoints", "mincd.pose_head.neighbors", "bpnp.max_keypoints",
+                     "bpnp.sinkhorn_iterations", "bpnp.ransac_iterations", "bpnp.max_iterations",
+                     "trainer.num_nodes", "train.max_steps_per_epoch", "mincd.max_keypoints_3d"), _POSITIVE_INT),
+    **dict.fromkeys(("data.num_workers", "eval.ransac_seed", "bpnp.ransac_seed", "diffpnp.start_epoch",
+                     "model.matching.coarse_min_pairs", "model.matching.min_patch_points"), _COUNT),
+    **dict.fromkeys(("diffpnp.min_correspondences", "bpnp.min_keypoints"), (4, None, True, True)),  # a PnP needs 4
+    **dict.fromkeys(("data.matching_radius_3d", "data.matching_radius_2d", "train.lr", "eval.ir_threshold",
+                     "eval.ransac_reprojection_px", "eval.rr_thresholds", "model.point.voxel_size",
+                     "loss.fine.positive_radius_3d", "loss.fine.positive_radius_2d", "loss.fine.negative_radius_3d",
+                     "loss.fine.negative_radius_2d", "bpnp.temperature", "bpnp.ransac_threshold", "mincd.epochs_factor",
+                     "mincd.tau_px2", "mincd.metric_radius_px", "mincd.min_distance_px"), _POSITIVE),
+    **dict.fromkeys(("data.augment.rotation", "data.augment.translation_std", "data.augment.jitter",
+                     "train.weight_decay", "oracle.noise_px", "mincd.lambda_key", "mincd.lambda_chamfer",
+                     "mincd.visibility_tolerance", "mincd.min_depth", "eval.fmr_threshold"), _NONNEGATIVE),
+    **dict.fromkeys(("eval.pir_acceptance_overlap", "oracle.outliers", "model.matching.fine_threshold"), _SHARE),
+    **dict.fromkeys(("model.point.neighbor_percentile", "train.lr_gamma", "pretrain.lr_gamma",
+                     "mincd.score_threshold"), _UNIT),
+    **dict.fromkeys(("mincd.warmup_share", "bpnp.warmup_share"), _OPEN_UNIT),
+}
+
+
+def _range_text(bounds: tuple) -> str:
+    lo, hi, lo_in, hi_in = bounds
+    whole = isinstance(lo, int) and not isinstance(lo, bool)
+    low = f"{'>=' if lo_in else '>'} {lo}"
+    text = f"a whole number {low}" if whole else f"a number {low}"
+    return text + (f" and {'<=' if hi_in else '<'} {hi}" if hi is not None else "")
+
+
+def check_range(where: str, dotted: str, value: Any) -> None:
+    """InputError when ``value`` of the dotted key is outside :data:`RANGES` (NaN included)."""
+    bounds = RANGES.get(dotted)
+    if bounds is None or value is None:
+        return
+    lo, hi, lo_in, hi_in = bounds
+    for v in value if isinstance(value, list) else [value]:
+        ok = isinstance(v, (int, float)) and not isinstance(v, bool) and (v >= lo if lo_in else v > lo) and (
+            hi is None or (v <= hi if hi_in else v < hi))
+        if not ok:
+            raise InputError(where, f"expected {_range_text(bounds)}, found {json.dumps(value)}")
+
+
+def _check_ranges(cfg: dict, where: str) -> None:
+    for dotted in RANGES:
+        node: Any = cfg
+        for part in dotted.split("."):
+            node = node.get(part) if isinstance(node, dict) else None
+        check_range(f"{where}: {dotted}", dotted, node)
+
+
 def _nullable() -> set[tuple[str, ...]]:
     """Dotted keys that are null in some built-in profile (``train.max_steps_per_epoch``: null =
     the whole split): ``--set KEY=null`` is a valid value there."""
@@ -179,11 +240,14 @@ def apply_overrides(cfg: dict, overrides: Iterable[str]) -> dict:
         if value is None and nullable is None:
             nullable = _nullable()
         node[keys[-1]] = _typed(f"--set {text}", node[keys[-1]], value, tuple(keys) in (nullable or ()))
+        check_range(f"--set {text}", ".".join(keys), node[keys[-1]])
     return out
 
 
 def load_config(profile: str = "cpu", overrides: Iterable[str] = ()) -> Config:
     """The merged config of a profile (name or YAML path) with dotted overrides applied."""
-    cfg = apply_overrides(_load_raw(profile), overrides)
+    raw = _load_raw(profile)
+    _check_ranges(raw, f"profile {profile}")
+    cfg = apply_overrides(raw, overrides)
     cfg["profile"] = profile if not Path(profile).suffix else Path(profile).stem
     return _wrap(cfg)

@@ -55,3 +55,38 @@ def test_override_values_are_typed_like_the_profile():
     assert cfg.data.augment.jitter == 0.0 and isinstance(cfg.data.augment.jitter, float)
     assert cfg.train.max_steps_per_epoch is None  # null in the paper profile: the whole split
     assert cfg.train.init == "123"
+
+
+@pytest.mark.parametrize("override, message", [
+    ("eval.ransac_iterations=-5", "--set eval.ransac_iterations=-5: expected a whole number >= 1, found -5"),
+    ("eval.ransac_iterations=0", "--set eval.ransac_iterations=0: expected a whole number >= 1, found 0"),
+    ("train.lr=-1", "--set train.lr=-1: expected a number > 0.0, found -1.0"),
+    ("eval.ir_threshold=nan", "--set eval.ir_threshold=nan: expected a number > 0.0, found NaN"),
+    ("eval.rr_thresholds=[0.1,-1]", "--set eval.rr_thresholds=[0.1,-1]: expected a number > 0.0, found [0.1, -1.0]"),
+    ("mincd.warmup_share=1.0", "--set mincd.warmup_share=1.0: expected a number >= 0.0 and < 1.0, found 1.0"),
+    ("oracle.outliers=1.5", "--set oracle.outliers=1.5: expected a number >= 0.0 and <= 1.0, found 1.5"),
+    ("diffpnp.min_correspondences=3", "--set diffpnp.min_correspondences=3: expected a whole number >= 4, found 3"),
+])
+def test_override_out_of_range_is_an_input_error(override, message):
+    with pytest.raises(InputError) as err:
+        load_config("smoke", [override])
+    assert str(err.value) == message
+
+
+def test_ranges_name_real_keys_and_the_edges_pass(tmp_path):
+    from mincd_bench.config import RANGES
+
+    paper = load_config("paper").to_dict()
+    for dotted in RANGES:  # a typo in the table would never check anything
+        node = paper
+        for part in dotted.split("."):
+            assert part in node, dotted
+            node = node[part]
+    for edge in ("eval.ransac_iterations=1", "oracle.outliers=1.0", "mincd.warmup_share=0.0", "data.num_workers=0",
+                 "train.max_steps_per_epoch=null"):
+        load_config("smoke", [edge])
+    bad = tmp_path / "bad.yaml"  # a user's profile file is checked too
+    bad.write_text("base: smoke\neval:\n  ransac_iterations: -2\n")
+    with pytest.raises(InputError) as err:
+        load_config(str(bad))
+    assert str(err.value) == f"profile {bad}: eval.ransac_iterations: expected a whole number >= 1, found -2"

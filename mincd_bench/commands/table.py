@@ -19,10 +19,14 @@ def data_sources(data: str, rgbdv2: str | None, scannet: str | None, realsense: 
     paths = {"rgbdv2": rgbdv2, "scannet": scannet, "realsense": realsense}
     if data != "synthetic":
         paths["7scenes"] = data
+    from mincd_bench.data.prepared import is_prepared
+
     for key, path in paths.items():
-        if path and not Path(path).expanduser().exists():
+        if path and not is_prepared(Path(path).expanduser()):
             flag = "--data" if key == "7scenes" else f"--data-{key}"
-            raise InputError(f"{flag} {path}", "expected `synthetic` or an existing prepared dataset folder")
+            found = "nothing" if not Path(path).expanduser().exists() else "no metadata/*.pkl"
+            raise InputError(f"{flag} {path}", f"expected `synthetic` or an existing prepared dataset folder "
+                                               f"(`mincd-bench data prepare` writes one), found {found}")
     given = tuple((k, str(Path(v).expanduser().resolve())) for k, v in paths.items() if v)
     return DataSources("synthetic" if data == "synthetic" else dict(given)["7scenes"], given)
 

@@ -177,6 +177,11 @@ def test_cli_dry_run_and_bad_data(results_tmp, capsys, monkeypatch):
     assert "table 3" in out and "what each table could and could not run" in out
     assert main(["table", "1", "--data", str(results_tmp / "missing"), "--dry-run"]) == 2
     assert "expected `synthetic` or an existing prepared dataset folder" in capsys.readouterr().err
+    (results_tmp / "notes.txt").write_text("not a dataset")  # a path that exists but holds no prepared data
+    assert main(["table", "3", "--data-rgbdv2", str(results_tmp / "notes.txt"), "--dry-run"]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        f"error: --data-rgbdv2 {results_tmp / 'notes.txt'}: expected `synthetic` or an existing prepared dataset "
+        "folder (`mincd-bench data prepare` writes one), found no metadata/*.pkl"]
     assert main(["table", "12", "--dry-run"]) == 2
 
 
