@@ -40,6 +40,7 @@ from mincd_bench.atomic import atomic_path, atomic_write_text
 from mincd_bench.config import Config, load_config
 from mincd_bench.data.datamodule import I2PDataModule
 from mincd_bench.data.pairs import Collate, PairDataset
+from mincd_bench.data.registry import resolve_data
 from mincd_bench.errors import InputError
 from mincd_bench.methods.base import MatrMethod
 from mincd_bench.models.trunk import (TRUNK_FORMAT, load_trunk_into, read_trunk, record_path_of, save_trunk,
@@ -287,6 +288,7 @@ def pretrain(profile: str = "cpu", data: str | None = None, steps: int | None = 
     cfg.train.init = "scratch"  # the trunk itself starts from nothing (or from itself, below)
     cfg.train.lr_gamma = float(cfg.pretrain.lr_gamma)
     data = data or str(cfg.pretrain.data)
+    resolve_data(data, create=False)  # a bad --data is an error even when there is nothing left to train
     epoch_steps = int(cfg.pretrain.epoch_steps)
     out = Path(out) if out is not None else work_dir(profile)
     out.mkdir(parents=True, exist_ok=True)

@@ -121,3 +121,17 @@ def test_eval_of_a_trunk_tests_matr_with_its_weights(tiny_prepared, results_dir,
     assert rec.spec.method == "matr" and rec.spec.profile == "smoke"
     assert rec.spec.checkpoint == hashlib.sha256(weights.read_bytes()).hexdigest()[:16]
     assert sorted(rec.metrics) == ["chess", "office"] and rec.metrics["chess"]["pairs"] == 2
+
+
+def test_a_bad_data_path_is_an_error_even_with_nothing_left_to_train(tmp_path):
+    import shutil
+
+    from mincd_bench.models.trunk import record_path_of, trunk_path
+
+    committed = trunk_path("cpu")  # a trunk past step 1: nothing left to train for --steps 1
+    for f in (committed, record_path_of(committed)):
+        shutil.copy(f, tmp_path / f.name)
+    done = pretrain("cpu", None, steps=1, out=tmp_path, progress=False)
+    assert done["sha256"] == sha256_file(tmp_path / committed.name)
+    with pytest.raises(InputError, match="expected a prepared dataset folder or one of: synthetic"):
+        pretrain("cpu", str(tmp_path / "nope"), steps=1, out=tmp_path, progress=False)
