@@ -122,7 +122,7 @@ mincd:                          # +MinCD-Net (Eqs. 10-16, Sec. 3.3.2); each offi
   official_score_thresholds: false  # true: s_th = 0.40 on the score for K_P/L_key and 0.35 for the Table 5 metrics
   official_weights: false       # true: lambda_1 = 1.0, lambda_2 = 1e-2 (a lambda set to 0 stays 0: the ablations still work)
   official_chamfer: false       # true: mean of unsquared distances per direction (paper Eq. 11: sum of squared)
-  chamfer_reduction: sum        # sum = Eq. 11 | mean = each direction's mean of squared px (independent of the keypoint counts; results/bench/loss_scale.md)
+  chamfer_reduction: sum        # sum = Eq. 11 | mean = each direction's mean of squared px (independent of the keypoint counts; results/bench/loss_scale-*.md)
   official_key_loss: false      # true: L_key = MSE of the score to the disk masks below (paper: IoU against the tau mask)
   official_key_disks_px: [1.0, 3.0]  # disk radii (px at 640 wide) of the official MSE keypoint loss
 bpnp:                           # +BPnPNet (methods/bpnp.py): Sinkhorn + declarative RANSAC-PnP; official bpnpnet values unless noted

@@ -13,8 +13,10 @@ Per sample, on MATR's unit fine features (``img_feats_f``, ``pcd_feats_f``):
 5. total (Eq. 16): ``L_corr + lambda_1 L_key + lambda_2 L_Chamfer``, the lambdas 0 during the
    warm-up (the first ``warmup_share`` of ``epochs_factor x train.epochs`` epochs).
    ``chamfer_reduction: mean`` (not the paper's) divides each direction's sum by its keypoint count:
-   Eq. 11's sum grows with |K_I| + |K_P| and the squared pixel scale, so that lambda_2 L_Chamfer
-   reads ~10^2 x L_corr (results/bench/loss_scale.md); the paper's ``sum`` stays the default.
+   Eq. 11's sum grows with |K_I| + |K_P| and the squared pixel scale: measured at the paper profile
+   on real frames, lambda_2 L_Chamfer was ~2.4e3 x L_corr and its gradient on the shared network
+   ~31 x L_corr's (``benchmarks/loss_scale.py``, results/bench/loss_scale-*.md). The paper's ``sum``
+   stays the default.
 
 The losses do not use MATR's predicted correspondences, so zero fine matches change nothing;
 with no 2D keypoint, or no 3D keypoint passing ``s_th``, a term is exactly 0 with a graph.
