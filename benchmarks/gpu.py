@@ -22,10 +22,10 @@ import statistics
 import time
 from pathlib import Path
 
+from mincd_bench.bench.step_timing import FULL_LOSS, METHODS, build_method, train_step
+
 ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "results" / "bench"
-METHODS = ("matr", "diffpnp", "bpnp", "mincd")
-FULL_LOSS = ["bpnp.warmup_share=0.0", "mincd.warmup_share=0.0", "diffpnp.start_epoch=0", "data.num_workers=0"]
 
 
 def measure(method: str, profile: str, data: str, device: str, steps: int) -> dict:
@@ -35,15 +35,12 @@ def measure(method: str, profile: str, data: str, device: str, steps: int) -> di
 
     from mincd_bench.config import load_config
     from mincd_bench.data.datamodule import I2PDataModule
-    from mincd_bench.methods import method_class
 
-    torch.manual_seed(0)
-    cfg = load_config(profile, FULL_LOSS)
+    cfg = load_config(profile, FULL_LOSS + ["train.init=scratch"])
     dm = I2PDataModule(cfg, data, seed=0)
     dm.prepare_data()
     dm.setup("fit")
-    model = method_class(method)(cfg)
-    model.prepare(dm, cache_dir=OUT / "cache")
+    model = build_method(method, cfg, dm, OUT / "cache")
     dm.set_sample_transform(model.sample_transform())
     it = iter(dm.train_dataloader())
     batches = [next(it) for _ in range(steps + 1)]
@@ -55,16 +52,9 @@ def measure(method: str, profile: str, data: str, device: str, steps: int) -> di
         torch.cuda.reset_peak_memory_stats(dev)
     times = []
     for i, batch in enumerate(batches):
-        batch = move_data_to_device(batch, dev)
-        sync()
-        t = time.perf_counter()
-        loss = model.compute_losses(model(batch), batch)["loss"]
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        sync()
+        step = train_step(model, opt, move_data_to_device(batch, dev), sync)
         if i > 0:  # the first step warms up kernels, allocators and caches
-            times.append(time.perf_counter() - t)
+            times.append(step["step_s"])
     peak = (torch.cuda.max_memory_allocated(dev) if dev.type == "cuda"
             else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
     return {"method": method, "profile": profile, "device": str(dev), "step_s": statistics.median(times),

@@ -133,7 +133,7 @@ bpnp:                           # +BPnPNet (methods/bpnp.py): Sinkhorn + declara
   head_depth: 12                # cne only (official 12 residual blocks)
   temperature: 0.1              # Sinkhorn mu on the L2 feature distances (official)
   sinkhorn_iterations: 100      # unrolled log-domain iterations (official: to a 1e-9 tolerance, declarative backward)
-  sinkhorn_checkpoint: true     # recompute each iteration in the backward: the unrolled gradient in O(m n) memory (false: keep all, ~1 GiB per sample at m = n = 1000)
+  sinkhorn_backward: fused      # fused = the unrolled gradient by a hand-written reverse pass, O(m n) memory (issue 12: 3-4x faster than checkpoint at m = n = 60) | checkpoint = torch.utils.checkpoint per iteration (before) | autograd = keep all (~1 GiB per sample at m = n = 1000)
   correspondence_weight: 1.0    # weight of sum (1 - 2C) P (official 1)
   gamma: 1.0                    # weight of the pose terms once on (official 1)
   warmup_share: 0.5             # pose terms from epoch floor(share * epochs); the paper gives none (MinCD's 20 of 40 mirrored)

@@ -14,22 +14,31 @@ SuperGlue). Two ways to handle sets of different or variable size:
 Without a dustbin the default marginals are uniform over the valid rows / columns (each sums to 1).
 Gradients flow to ``scores``, ``dustbin`` and explicit marginals through the unrolled iterations.
 
-**Memory** (``checkpoint=True``): plain autograd keeps two ``(M, N)`` intermediates per iteration
-(100 iterations at M = N = 1000 in float32: ~1 GiB per sample). With ``checkpoint`` each iteration
-runs under :func:`torch.utils.checkpoint.checkpoint`: only the potentials ``f, g`` (vectors) are
-kept per iteration and one iteration's graph is rebuilt at a time in the backward, so the memory
-is ``O(iterations (M + N) + M N)`` for one extra forward pass. The gradient is that of the same
-unrolled iterations (not an implicit fixed-point gradient), so it is exactly the plain one.
+**Backward** (``backward``; the gradient is always that of the same unrolled iterations, not an
+implicit fixed-point gradient):
+
+- ``autograd``: plain autograd through the iterations keeps two ``(M, N)`` intermediates per
+  iteration (100 iterations at M = N = 1000 in float32: ~1 GiB per sample);
+- ``checkpoint``: each iteration runs under :func:`torch.utils.checkpoint.checkpoint`: only the
+  potentials ``f, g`` (vectors) are kept per iteration and one iteration's graph is rebuilt at a
+  time in the backward, ``O(iterations (M + N) + M N)`` memory for one extra forward pass, and
+  checkpoint's per-iteration bookkeeping (~4x the plain time at M = N = 60, 2x at 1000);
+- ``fused``: the iterations run without a graph, keeping the potentials only, and a hand-written
+  backward replays them in reverse, each log-sum-exp's derivative (a softmax) recomputed from the
+  stored potentials: checkpoint's memory, no graph bookkeeping, faster than plain autograd. The
+  gradient equals the plain one up to rounding (tests/geometry/test_sinkhorn.py).
 """
 
 from __future__ import annotations
 
 import torch
+from torch.autograd.function import once_differentiable
 from torch.utils.checkpoint import checkpoint as _checkpoint
 
 from mincd_bench.errors import InputError
 
 _WHERE = "geometry.sinkhorn.log_sinkhorn"
+BACKWARDS = ("autograd", "checkpoint", "fused")
 
 
 def log_sinkhorn(
@@ -43,6 +52,7 @@ def log_sinkhorn(
     row_mask: torch.Tensor | None = None,
     col_mask: torch.Tensor | None = None,
     checkpoint: bool = False,
+    backward: str | None = None,
 ) -> torch.Tensor:
     """Log transport plan for ``scores (B, M, N)`` (higher = more similar).
 
@@ -55,8 +65,9 @@ def log_sinkhorn(
             (BPnPNet: ``epsilon = 1 / lambda = 0.1`` on distances).
         dustbin: score of the dustbin row and column, or None for no dustbin.
         row_mask, col_mask: ``(B, M)`` / ``(B, N)`` bool, True = valid; padded entries get plan 0.
-        checkpoint: recompute each iteration in the backward instead of storing its intermediates
-            (module docstring: same gradient, ``O(M N)`` instead of ``O(iterations M N)`` memory).
+        checkpoint: shorthand for ``backward="checkpoint"`` (when ``backward`` is None).
+        backward: ``autograd`` | ``checkpoint`` | ``fused`` (module docstring); default ``autograd``,
+            or ``checkpoint`` with ``checkpoint=True``.
 
     Returns:
         ``log P`` of shape ``(B, M, N)`` or ``(B, M + 1, N + 1)`` with a dustbin (last row / column);
@@ -71,6 +82,9 @@ def log_sinkhorn(
         raise InputError(_WHERE, f"temperature must be > 0, got {temperature}")
     if iterations < 1:
         raise InputError(_WHERE, f"iterations must be >= 1, got {iterations}")
+    backward = backward or ("checkpoint" if checkpoint else "autograd")
+    if backward not in BACKWARDS:
+        raise InputError(_WHERE, f"backward must be one of {', '.join(BACKWARDS)}, got {backward!r}")
     b, m, n = scores.shape
     row_mask = _mask(row_mask, (b, m), scores, "row_mask")
     col_mask = _mask(col_mask, (b, n), scores, "col_mask")
@@ -104,7 +118,9 @@ def log_sinkhorn(
 
     f = torch.zeros_like(log_mu)
     g = torch.zeros_like(log_nu)
-    if checkpoint and torch.is_grad_enabled():
+    if backward == "fused" and torch.is_grad_enabled():
+        f, g = _FusedIterations.apply(kernel, log_mu, log_nu, iterations)
+    elif backward == "checkpoint" and torch.is_grad_enabled():
         for _ in range(iterations):
             f, g = _checkpoint(_iteration, kernel, log_mu, log_nu, g, use_reentrant=False)
     else:
@@ -119,6 +135,45 @@ def _iteration(kernel: torch.Tensor, log_mu: torch.Tensor, log_nu: torch.Tensor,
     """One (row, column) update pair of the dual potentials: ``g -> (f, g')``."""
     f = log_mu - torch.logsumexp(kernel + g[:, None, :], dim=2)
     return f, log_nu - torch.logsumexp(kernel + f[:, :, None], dim=1)
+
+
+class _FusedIterations(torch.autograd.Function):
+    """``(kernel, log_mu, log_nu, iterations) -> (f, g)``: the iterations of :func:`_iteration` from
+    ``g = 0`` without a graph; the backward replays them in reverse from the stored potentials."""
+
+    @staticmethod
+    def forward(ctx, kernel, log_mu, log_nu, iterations):
+        g = torch.zeros_like(log_nu)
+        fs, gs = [], []
+        for _ in range(iterations):
+            gs.append(g)  # the g each f is computed from
+            f, g = _iteration(kernel, log_mu, log_nu, g)
+            fs.append(f)
+        ctx.save_for_backward(kernel, torch.stack(fs), torch.stack(gs))
+        return f, g
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad_f, grad_g):
+        kernel, fs, gs = ctx.saved_tensors
+        grad_k = torch.zeros_like(kernel)
+        grad_mu = torch.zeros_like(fs[0])
+        grad_nu = torch.zeros_like(gs[0])
+        df = torch.zeros_like(fs[0]) if grad_f is None else grad_f
+        dg = torch.zeros_like(gs[0]) if grad_g is None else grad_g
+        for t in range(fs.shape[0] - 1, -1, -1):
+            # g_t = log_nu - logsumexp_rows(kernel + f_t): d/d(kernel + f_t) = -softmax over rows
+            grad_nu += dg
+            w = torch.softmax(kernel + fs[t][:, :, None], dim=1) * dg[:, None, :]
+            grad_k -= w
+            df = df - w.sum(2)
+            # f_t = log_mu - logsumexp_cols(kernel + g_{t-1})
+            grad_mu += df
+            w = torch.softmax(kernel + gs[t][:, None, :], dim=2) * df[:, :, None]
+            grad_k -= w
+            dg = -w.sum(1)
+            df = torch.zeros_like(df)  # f_{t-1} feeds g_{t-1} only
+        return grad_k, grad_mu, grad_nu, None
 
 
 def sinkhorn(scores: torch.Tensor, *args, **kwargs) -> torch.Tensor:

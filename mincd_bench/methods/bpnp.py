@@ -13,8 +13,10 @@ declarative PnP layer; this is our reading, each choice a switch in ``bpnp``):
 3. **Assignment**: ``P = Sinkhorn(-M / mu)`` on the pairwise L2 feature distances ``M (m, n)`` with
    uniform marginals ``1/m``, ``1/n`` (``P`` sums to 1), ``mu = temperature`` (official 0.1),
    ``sinkhorn_iterations`` unrolled log-domain iterations (the official code stops on a 1e-9
-   tolerance and differentiates Sinkhorn declaratively; the result is the same plan), each
-   recomputed in the backward (``sinkhorn_checkpoint``: the same gradient in O(m n + iterations (m + n)) memory).
+   tolerance and differentiates Sinkhorn declaratively; the result is the same plan), the gradient
+   that of the unrolled iterations (``sinkhorn_backward``: ``fused`` replays them in reverse from the
+   stored potentials, O(m n + iterations (m + n)) memory; ``checkpoint`` / ``autograd`` the same
+   gradient by torch.utils.checkpoint / plain autograd, :mod:`mincd_bench.geometry.sinkhorn`).
 4. **Pose**: the declarative RANSAC-PnP layer (:mod:`mincd_bench.geometry.declarative_pnp`):
    seeded RANSAC-P3P on the top-k entries of ``P`` for the start (``ransac_*``), LM on the
    P-weighted angular cost ``sum_ij P_ij (1 - b_i^T N(R p_j + t))`` (``max_iterations``), implicit
@@ -48,7 +50,7 @@ from mincd_bench.data.batch import Batch
 from mincd_bench.errors import InputError
 from mincd_bench.geometry.camera import apply_transform, backproject, project
 from mincd_bench.geometry.declarative_pnp import declarative_pnp
-from mincd_bench.geometry.sinkhorn import log_sinkhorn
+from mincd_bench.geometry.sinkhorn import BACKWARDS, log_sinkhorn
 from mincd_bench.losses.pose import bpnp_losses
 from mincd_bench.methods.base import MatrMethod
 from mincd_bench.models.matr import MatrOutput
@@ -186,6 +188,8 @@ class BPnPMethod(MatrMethod):
             raise InputError("bpnp.keypoints", f"expected one of {', '.join(KEYPOINT_SOURCES)}, got {c.keypoints!r}")
         if c.feature_head not in FEATURE_HEADS:
             raise InputError("bpnp.feature_head", f"expected one of {', '.join(FEATURE_HEADS)}, got {c.feature_head!r}")
+        if str(c.sinkhorn_backward) not in BACKWARDS:
+            raise InputError("bpnp.sinkhorn_backward", f"expected one of {', '.join(BACKWARDS)}, got {c.sinkhorn_backward!r}")
         if int(c.min_keypoints) < 4:
             raise InputError("bpnp.min_keypoints", f"PnP needs at least 4 pixels and 4 points, got {c.min_keypoints}")
         if not 0.0 <= float(c.warmup_share) <= 1.0:
@@ -223,7 +227,7 @@ class BPnPMethod(MatrMethod):
         """Joint probabilities ``P (m, n)`` (sum 1) by Sinkhorn on the feature distances."""
         dists = feature_distances(img_feats, pcd_feats)
         log_p = log_sinkhorn(-dists[None], iterations=int(self.bp.sinkhorn_iterations),
-                             temperature=float(self.bp.temperature), checkpoint=bool(self.bp.sinkhorn_checkpoint))
+                             temperature=float(self.bp.temperature), backward=str(self.bp.sinkhorn_backward))
         return log_p[0].exp()
 
     def keypoints(self, out: MatrOutput, batch: Batch, i: int) -> Keypoints:

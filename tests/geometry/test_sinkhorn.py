@@ -114,3 +114,40 @@ def test_checkpointed_backward_equals_the_unrolled_gradient(extra):
     torch.testing.assert_close(grads[1], grads[0], rtol=1e-12, atol=1e-15)
     assert grads[0].abs().max() > 1e-3
     assert gradcheck(lambda x: log_sinkhorn(x, iterations=10, temperature=0.7, checkpoint=True), (s,))
+
+
+@pytest.mark.parametrize("extra", [dict(), dict(dustbin=0.3), dict(row_mask=torch.tensor([[True] * 5 + [False] * 2])),
+                                   dict(col_mask=torch.tensor([[True] * 4 + [False] * 2]))])
+def test_fused_backward_equals_the_unrolled_gradient(extra):
+    """Issue 12 item 2: the hand-written reverse pass gives the plain unrolled plan (bit for bit) and
+    its gradient (to rounding), as the checkpointed one did."""
+    s = _scores(1, 7, 6).double().requires_grad_()
+    w = torch.randn(1, 7 + ("dustbin" in extra), 6 + ("dustbin" in extra), generator=torch.Generator().manual_seed(1),
+                    dtype=torch.float64)
+    grads, plans = [], []
+    for backward in ("autograd", "checkpoint", "fused"):
+        log_p = log_sinkhorn(s, iterations=100, temperature=0.1, backward=backward, **extra)
+        (w * log_p.exp()).sum().backward()
+        grads.append(s.grad.clone())
+        plans.append(log_p.detach())
+        s.grad = None
+    assert torch.equal(plans[0], plans[2]) and torch.equal(plans[1], plans[2])
+    torch.testing.assert_close(grads[2], grads[0], rtol=1e-12, atol=1e-15)
+    assert grads[0].abs().max() > 1e-3
+
+
+def test_fused_backward_gradcheck_scores_dustbin_and_marginals():
+    s = _scores(1, 3, 4).requires_grad_()
+    alpha = torch.tensor(0.3, dtype=torch.float64, requires_grad=True)
+    assert gradcheck(lambda s, a: log_sinkhorn(s, iterations=15, temperature=0.7, dustbin=a, backward="fused"),
+                     (s, alpha))
+    mu = torch.tensor([[0.2, 0.3, 0.5]], dtype=torch.float64, requires_grad=True)
+    nu = torch.tensor([[0.1, 0.2, 0.3, 0.4]], dtype=torch.float64, requires_grad=True)
+    assert gradcheck(lambda s, a, b: sinkhorn(s, a / a.sum(), b / b.sum(), iterations=15, backward="fused"), (s, mu, nu))
+    # explicit marginals in float32 without grad on the scores: only the marginals get one
+    s32 = _scores(1, 3, 4).float()
+    mu32 = torch.tensor([[0.2, 0.3, 0.5]], requires_grad=True)
+    sinkhorn(s32, mu32, torch.full((1, 4), 0.25), iterations=20, backward="fused").sum().backward()
+    assert mu32.grad is not None and torch.isfinite(mu32.grad).all()
+    with pytest.raises(InputError, match="backward must be one of"):
+        log_sinkhorn(s, backward="implicit")
