@@ -375,6 +375,7 @@ def lm_on_se3(
     cost_magnitude_fn=None,
     lambda_init: float = 1e-3,
     lambda_max: float = 1e10,
+    reuse_derivatives: bool = True,
 ):
     """Generic batched Levenberg-Marquardt over left perturbations ``se3_exp(delta) T`` (no gradient).
 
@@ -386,6 +387,9 @@ def lm_on_se3(
         depth_scale: ``(B,)`` typical point distance, to make the translation step relative.
         cost_magnitude_fn: ``cost -> (B,)`` size of the summed terms (default ``|cost|``), for the
             rounding-noise floor below which costs are not compared.
+        reuse_derivatives: after an iteration that accepted no step (every pose as it was), reuse
+            the derivatives instead of recomputing them (the same values; False: recompute, as before
+            issue 12).
 
     Returns:
         ``(pose, cost, iterations, status)``; see :func:`levenberg_marquardt`.
@@ -400,10 +404,12 @@ def lm_on_se3(
     depth_scale = depth_scale.clamp_min(1e-12)
     magnitude = cost_magnitude_fn or (lambda c: c.abs())
     eye6 = torch.eye(6, dtype=pose.dtype, device=dev)
+    moved = True  # a rejected step leaves every pose as it was: its derivatives are reused, not recomputed
     for _ in range(max_iterations):
         if not active.any():
             break
-        grad, hess = derivatives_fn(pose)
+        if moved:
+            grad, hess = derivatives_fn(pose)
         diag = torch.diagonal(hess, dim1=1, dim2=2).abs()
         diag = torch.maximum(diag, 1e-12 * diag.amax(1, keepdim=True)).clamp_min(1e-300)
         system = hess + lam[:, None, None] * torch.diag_embed(diag)
@@ -418,6 +424,7 @@ def lm_on_se3(
         predicted = -(grad * step).sum(1) - 0.5 * (step[:, None, :] @ hess @ step[:, :, None])[:, 0, 0]
         floor = predicted <= 16 * torch.finfo(cost.dtype).eps * magnitude(cost)
         accept = active & solvable & torch.isfinite(new_cost) & ((new_cost <= cost) | floor)
+        moved = bool(accept.any()) or not reuse_derivatives
         pose = torch.where(accept[:, None, None], candidate, pose)
         cost = torch.where(accept, new_cost, cost)
         step_norm = step[:, :3].norm(dim=1) + step[:, 3:].norm(dim=1) / depth_scale

@@ -162,3 +162,46 @@ def test_bad_input(over, message):
     args.update(over)
     with pytest.raises(InputError, match="declarative_pnp.*" + message):
         declarative_pnp(**args)
+
+
+def test_lm_reusing_derivatives_after_rejected_steps_equals_recomputing_them(monkeypatch):
+    """Issue 12 item 2: lm_on_se3 reuses the derivatives after an iteration that accepted no step;
+    the result (pose, cost, iterations, status and the implicit gradient) equals recomputing them."""
+    import mincd_bench.geometry.declarative_pnp as dp
+    import mincd_bench.geometry.epnp as ep
+
+    w, pixels, points, pose = _permuted(2, 25, seed=0, noise=3.0)
+    w = _soft(w, seed=1, spread=0.9).requires_grad_()
+    start = se3_exp(0.6 * torch.randn(2, 6, generator=torch.Generator().manual_seed(0), dtype=torch.float64)) @ pose
+    results, calls = [], []
+    for reuse in (False, True):
+        count = {"n": 0}
+
+        def lm(*args, _reuse=reuse, _count=count, **kwargs):
+            derivatives = args[2]
+
+            def counted(pose):
+                _count["n"] += 1
+                return derivatives(pose)
+
+            return ep.lm_on_se3(args[0], args[1], counted, *args[3:], reuse_derivatives=_reuse, **kwargs)
+
+        monkeypatch.setattr(dp, "lm_on_se3", lm)
+        res = declarative_pnp(w, pixels, points, K, start=start)
+        (grad,) = torch.autograd.grad((res.cloud_to_camera * torch.arange(16.0).reshape(4, 4)).sum(), w)
+        results.append((res, grad))
+        calls.append(count["n"])
+    (a, ga), (b, gb) = results
+    for x, y in ((a.cloud_to_camera, b.cloud_to_camera), (a.cost, b.cost), (a.iterations, b.iterations),
+                 (a.status, b.status), (ga, gb)):
+        assert torch.equal(x, y)
+    assert calls[1] < calls[0]  # some steps were rejected here: their derivatives were not recomputed
+    # the reprojection LM of the +Diff. PnP layer: same equality
+    pts, pix, pose, _ = random_problems(3, 15, noise=2.0, outliers=0.3, seed=9)
+    start = se3_exp(0.3 * torch.randn(3, 6, generator=torch.Generator().manual_seed(10), dtype=torch.float64)) @ pose
+    prob = ep._Problem(pts, pix, K.expand(3, 3, 3), torch.ones(3, 15), 5.0, 1e-4)
+    outs = [ep.lm_on_se3(start, prob.cost, lambda t: ep._derivatives(t, prob, exact=False),
+                         depth_scale=torch.ones(3, dtype=torch.float64), max_iterations=60, xtol=1e-10,
+                         reuse_derivatives=r) for r in (False, True)]
+    for x, y in zip(*outs):
+        assert torch.equal(x, y)
