@@ -62,6 +62,7 @@ SECTIONS = {
     "bpnp": [("mincd_bench.methods.bpnp", "select_keypoints", "keypoints"),
              ("mincd_bench.methods.bpnp", "log_sinkhorn", "Sinkhorn"),
              ("mincd_bench.geometry.sinkhorn", "_iteration", "Sinkhorn iterations"),
+             ("mincd_bench.geometry.sinkhorn._FusedIterations", "backward", "Sinkhorn reverse pass"),
              ("mincd_bench.methods.bpnp", "gt_correspondence_matrix", "GT matrix C"),
              ("mincd_bench.methods.bpnp", "declarative_pnp", "PnP layer: checks, Hessian"),
              ("mincd_bench.geometry.declarative_pnp", "_ransac_starts", "RANSAC start"),
@@ -73,8 +74,15 @@ SECTIONS = {
               ("mincd_bench.methods.mincd", "keypoint_pixel_distances", "L_key mask"),
               ("mincd_bench.methods.mincd", "projected_chamfer_loss", "L_Chamfer")],
 }
-# cuts of issue 12 item 2, each a config switch; "before" = the switch at its earlier value
-BEFORE: list[str] = []
+# the cuts of issue 12 item 2 switched off ("before"), per method they touch: config overrides, and
+# keyword arguments given to a function while that method's "before" entry steps
+BEFORE: dict[str, list[str]] = {"diffpnp": [], "bpnp": ["bpnp.sinkhorn_backward=checkpoint"]}
+BEFORE_KWARGS = [("mincd_bench.geometry.epnp", "lm_on_se3", {"reuse_derivatives": False}),
+                 ("mincd_bench.geometry.declarative_pnp", "lm_on_se3", {"reuse_derivatives": False})]
+CUTS = ["+BPnPNet: Sinkhorn's backward by a hand-written reverse pass (`bpnp.sinkhorn_backward: fused`; "
+        "before: `checkpoint`, torch.utils.checkpoint per iteration); the same gradient to rounding, the same "
+        "O(m n) memory", "+Diff. PnP and +BPnPNet: LM reuses the derivatives after an iteration that accepted "
+        "no step (`lm_on_se3(reuse_derivatives=True)`; before: recomputed); the same result bit for bit"]
 
 
 class Sections:
@@ -120,6 +128,24 @@ class Sections:
         self._saved.clear()
 
 
+class before_kwargs:
+    """While active, the functions of :data:`BEFORE_KWARGS` get their "before" keyword arguments."""
+
+    def __enter__(self):
+        import functools
+
+        self._saved = []
+        for module, attr, kwargs in BEFORE_KWARGS:
+            owner = _resolve(module)
+            self._saved.append((owner, attr, getattr(owner, attr)))
+            setattr(owner, attr, functools.partial(getattr(owner, attr), **kwargs))
+        return self
+
+    def __exit__(self, *exc):
+        for owner, attr, original in reversed(self._saved):
+            setattr(owner, attr, original)
+
+
 def _resolve(path: str):
     try:
         return importlib.import_module(path)
@@ -144,8 +170,10 @@ def gt_seeded(outputs, batch):
     return out
 
 
-def calibrate_keypoint_threshold(model, batch, hook, share: float) -> float:
-    """Sets MinCD-Net's s_th to the score quantile keeping ``share`` of ``batch``'s first cloud in K_P."""
+def calibrate_keypoints(model, batch, hook, share: float) -> tuple[float, int]:
+    """Makes MinCD-Net's K_P hold ``share`` of the cloud: s_th = the score quantile that ``2 share`` of
+    ``batch``'s first cloud passes, and K_P capped (``mincd.max_keypoints_3d``, evenly strided) at
+    ``share`` of it, so that the count stays put while training moves the scores."""
     import torch
 
     with torch.no_grad():
@@ -154,9 +182,11 @@ def calibrate_keypoint_threshold(model, batch, hook, share: float) -> float:
         model._state_cache = None
         scores = model.keypoint_state(outputs[0], batch, 0, with_pose=False).scores
         model._state_cache = None
-    threshold = float(torch.quantile(scores.double(), 1.0 - share))
+    threshold = float(torch.quantile(scores.double(), max(0.0, 1.0 - 2 * share)))
+    cap = max(1, round(share * scores.numel()))
     model.cfg.mincd.score_threshold = threshold
-    return threshold
+    model.cfg.mincd.max_keypoints_3d = cap
+    return threshold, cap
 
 
 # ----------------------------------------------------------------------------- child processes
@@ -193,7 +223,7 @@ def _setup(profile: str, data: str, entries: list[tuple[str, str, list[str]]], n
         if method != "mincd":
             continue
         m = models[name]
-        info[name]["score_threshold"] = calibrate_keypoint_threshold(m, batches[0], hook, kp_share)
+        info[name]["score_threshold"], info[name]["max_keypoints_3d"] = calibrate_keypoints(m, batches[0], hook, kp_share)
         det, t = m.detector(), time.perf_counter()
         for b in batches:  # every train image was seen in the warm-up epochs: the detector's cache has it
             for img in b.image_u8:
@@ -224,7 +254,11 @@ def timing(profile: str, data: str, entries, steps: int, corr: str, kp_share: fl
             if cuda:
                 torch.cuda.reset_peak_memory_stats()
             sections.reset()
-            r = train_step(models[name], opts[name], batch, sync, hook)
+            if name.endswith("@before"):
+                with before_kwargs():
+                    r = train_step(models[name], opts[name], batch, sync, hook)
+            else:
+                r = train_step(models[name], opts[name], batch, sync, hook)
             r["sections"] = sections.reset()
             if cuda:
                 peaks[name] = max(peaks[name], torch.cuda.max_memory_allocated())
@@ -240,10 +274,11 @@ def timing(profile: str, data: str, entries, steps: int, corr: str, kp_share: fl
 
 
 def memory(profile: str, data: str, entry, steps: int, corr: str, kp_share: float) -> dict:
-    """Peak RSS (MiB) of a process that builds one entry and trains it the timing's steps."""
+    """Peak RSS (MiB) of a process that builds one entry and trains it ``steps`` steps on the timing's
+    first batches."""
     import torch
 
-    models, batches, hook, _, _ = _setup(profile, data, [entry], steps + 1, corr, kp_share, "cpu")
+    models, batches, hook, _, _ = _setup(profile, data, [entry], steps, corr, kp_share, "cpu")
     model = models[entry[0]]
     before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     opt = torch.optim.Adam(model.parameters(), lr=1e-4)
@@ -277,7 +312,7 @@ def summarise(profile: str, timed: dict, mem: dict[str, dict], device: str) -> d
         row["ratio"] = row["train_step_ms"] / matr_ms
         row["extra_step_ms"] = row["train_step_ms"] - matr_ms
         row["extra_params"] = e["params"] - matr["params"]
-        for key in ("score_threshold", "detector_ms_uncached"):
+        for key in ("score_threshold", "max_keypoints_3d", "detector_ms_uncached"):
             if key in e:
                 row[key] = e[key]
         last = e["steps"][-1]["losses"]
@@ -316,6 +351,11 @@ PAPER = {"matr": (127, 28.2, 7532), "diffpnp": (152, 28.2, 7852), "bpnp": (141, 
 NAMES = {"matr": "MATR", "diffpnp": "+Diff. PnP", "bpnp": "+BPnPNet", "mincd": "+MinCD-Net"}
 
 
+def label(name: str) -> str:
+    method, _, tag = name.partition("@")
+    return NAMES.get(method, method) + (" (before the cuts)" if tag == "before" else "")
+
+
 def markdown(body: dict) -> str:
     meta = body["meta"]
     lines = ["# Table 8 for every method (training step)", "",
@@ -340,7 +380,7 @@ def markdown(body: dict) -> str:
             pr = f"x{paper[0] / PAPER['matr'][0]:.2f}" if paper and name == r["method"] else "-"
             mem = f"{r['peak_memory_mb']:.0f}" if r.get("peak_memory_mb") is not None else "-"
             extra_mem = f"{r['extra_peak_memory_mb']:+.0f}" if r.get("extra_peak_memory_mb") is not None else "-"
-            lines.append(f"| {NAMES.get(name, name)} | {r['train_step_ms']:.0f} | {r['step_min_ms']:.0f}-"
+            lines.append(f"| {label(name)} | {r['train_step_ms']:.0f} | {r['step_min_ms']:.0f}-"
                          f"{r['step_max_ms']:.0f} ({r['step_iqr_ms']:.0f}) | x{r['ratio']:.2f} | {pr} | "
                          f"{r['params'] / 1e6:.3f} | {r['extra_params'] / 1e6:+.3f} | {mem} | {extra_mem} | "
                          f"{r['correspondences']:.0f} |")
@@ -353,23 +393,23 @@ def markdown(body: dict) -> str:
             parts = sorted(r["split_ms"].items(), key=lambda kv: -kv[1])
             cells = ", ".join(f"{lab} {v:.1f} ({100 * v / extra:.0f} %)" if extra > 0 else f"{lab} {v:.1f}"
                               for lab, v in parts if abs(v) >= 0.05)
-            lines.append(f"- {NAMES.get(name, name)}: extra {extra:.1f} ms: {cells}.")
+            lines.append(f"- {label(name)}: extra {extra:.1f} ms: {cells}.")
         notes = []
         for name, r in prof["rows"].items():
             if r["method"] == "mincd":
-                notes.append(f"{NAMES.get(name, name)}: s_th set to {r['score_threshold']:.4f} (K_P = "
+                notes.append(f"{label(name)}: s_th set to {r['score_threshold']:.4f}, K_P capped at "
+                             f"{r['max_keypoints_3d']} (K_P = "
                              f"{r.get('keypoints_3d', 0):.0f} of {pm['points_in_batch']} points, 2D keypoints "
                              f"{r.get('keypoints_2d', 0):.0f}); detector on an unseen image "
                              f"{r['detector_ms_uncached']:.1f} ms (cached in the steps timed).")
             if r["method"] == "bpnp":
-                notes.append(f"{NAMES.get(name, name)}: {r.get('bpnp_keypoints', 0):.0f} keypoints per side, "
+                notes.append(f"{label(name)}: {r.get('bpnp_keypoints', 0):.0f} keypoints per side, "
                              f"converged share {r.get('bpnp_valid', 0):.2f}.")
             if r["method"] == "diffpnp":
-                notes.append(f"{NAMES.get(name, name)}: converged share {r.get('pnp_valid', 0):.2f}.")
-            if r["overrides"] and name != r["method"]:
-                notes.append(f"`{name}`: {' '.join(r['overrides'])} (the settings before the cuts).")
+                notes.append(f"{label(name)}: converged share {r.get('pnp_valid', 0):.2f}.")
         lines += [""] + [f"- {n}" for n in notes] + [""]
-    lines += [f"Memory: {body['meta']['memory']}", ""]
+    lines += ["Cuts (\"before the cuts\" rows: these switched off, timed in the same interleaving):", ""]
+    lines += [f"- {c}" for c in CUTS] + ["", f"Memory: {body['meta']['memory']}", ""]
     return "\n".join(lines)
 
 
@@ -385,20 +425,31 @@ def machine_load() -> str:
 
 def entries_for(profile: str, before: set[str]) -> list[tuple[str, str, list[str]]]:
     out = [(m, m, []) for m in METHODS]
-    if profile in before and BEFORE:
-        out += [(f"{m}@before", m, list(BEFORE)) for m in METHODS if m != "matr"]
+    if profile in before:
+        out += [(f"{m}@before", m, list(BEFORE[m])) for m in METHODS if m in BEFORE]
     return out
 
 
-def _child(args, *extra) -> dict:
+def _spawn(args, *extra) -> subprocess.Popen:
     cmd = [sys.executable, __file__, *extra, "--data", args.data, "--correspondences", args.correspondences,
-           "--kp-share", str(args.kp_share), "--device", args.device, "--before", args.before]
-    proc = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "WANDB_MODE": "offline"})
-    line = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
+           "--kp-share", str(args.kp_share), "--device", args.device, "--before", args.before,
+           "--steps", str(args.steps), "--paper-steps", str(args.paper_steps)]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "WANDB_MODE": "offline"})
+
+
+def _collect(proc: subprocess.Popen, what: str) -> dict:
+    out, err = proc.communicate()
+    line = [ln for ln in out.splitlines() if ln.startswith("RESULT ")]
     if proc.returncode != 0 or not line:
-        sys.stderr.write(proc.stderr[-4000:])
-        raise SystemExit(f"methods benchmark child {' '.join(extra)} failed")
+        sys.stderr.write(err[-4000:])
+        raise SystemExit(f"methods benchmark child ({what}) failed")
     return json.loads(line[0][7:])
+
+
+def memory_steps(profile: str) -> int:
+    """Steps a memory child trains (the peak is that of the first steps; the paper profile: one)."""
+    return 1 if profile == "paper" else 2
 
 
 def main() -> None:
@@ -429,7 +480,7 @@ def main() -> None:
     if args.memory:  # child: one entry's peak RSS
         profile, name = args.memory
         entry = next(e for e in entries_for(profile, before) if e[0] == name)
-        print("RESULT " + json.dumps(memory(profile, args.data, entry, steps_of(profile), args.correspondences,
+        print("RESULT " + json.dumps(memory(profile, args.data, entry, memory_steps(profile), args.correspondences,
                                             args.kp_share)))
         return
     import torch
@@ -439,14 +490,14 @@ def main() -> None:
     for profile in args.profiles.split(","):
         t0 = time.perf_counter()
         print(f"[methods] {profile}: timing {len(entries_for(profile, before))} entries interleaved ...", flush=True)
-        timed = _child(args, "--timing", profile)
+        timed = _collect(_spawn(args, "--timing", profile), f"timing {profile}")
         mem = {}
-        if not args.device.startswith("cuda"):
-            for name, _, _ in entries_for(profile, before):
-                if "@" in name:
-                    continue
-                print(f"[methods] {profile}: peak RSS of {name} alone ...", flush=True)
-                mem[name] = _child(args, "--memory", profile, name)
+        if not args.device.startswith("cuda"):  # two at a time: a process's peak RSS is its own
+            names = [name for name, _, _ in entries_for(profile, before) if "@" not in name]
+            print(f"[methods] {profile}: peak RSS of each method alone ({', '.join(names)}) ...", flush=True)
+            for k in range(0, len(names), 2):
+                procs = {name: _spawn(args, "--memory", profile, name) for name in names[k:k + 2]}
+                mem.update({name: _collect(p, f"memory {profile} {name}") for name, p in procs.items()})
         rows = summarise(profile, timed, mem, args.device)
         profiles[profile] = {"meta": {**timed["meta"], "wall_s": time.perf_counter() - t0}, "rows": rows}
         for name, r in rows.items():
@@ -455,9 +506,9 @@ def main() -> None:
             "device": args.device, "date": time.strftime("%Y-%m-%d %H:%M"), "data": args.data,
             "load": f"{load} (start); {machine_load()} (end)",
             "memory": ("torch.cuda.max_memory_allocated per method in the timing process" if args.device.startswith("cuda")
-                       else "peak RSS (ru_maxrss) of one subprocess per method that builds it and trains it the same "
-                            "steps on the same batches alone (extra = method - MATR); the timings interleave in "
-                            "another process")}
+                       else "peak RSS (ru_maxrss) of one subprocess per method that builds it alone and trains it "
+                            "on the timing's first batches (cpu: 2 steps, paper: 1; two such processes at a time); "
+                            "extra = method - MATR; the timings interleave in another process")}
     body = {"meta": meta, "methods": {m: {p: profiles[p]["rows"][m] for p in profiles} for m in METHODS},
             "profiles": profiles}
     args.out.mkdir(parents=True, exist_ok=True)

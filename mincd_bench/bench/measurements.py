@@ -13,7 +13,12 @@ shapes contribute; anything else (e.g. the PnP layer benchmarks) is ignored:
    ``parameters.total``, ``peak_memory_mb`` = ``peak_gpu_mib`` when present (GPU memory, as the
    paper reports), else ``peak_rss_mib`` (the process's peak RSS; the device says which).
 2. Already in the fields above: ``{"method": "matr", "profiles": {"cpu": {...}}}`` or
-   ``{"methods": {"matr": {"cpu": {...}}}}``.
+   ``{"methods": {"matr": {"cpu": {...}}}}`` (``benchmarks/methods.py``'s ``methods.json``: the four
+   methods measured in one process, interleaved on the same batches).
+
+Where two files have the same (method, profile), a file of shape 2 wins over one of shape 1 (so
+Table 8's rows all come from ``methods.json`` once it exists, MATR's included, and their ratios are
+those of one measurement), then the later file name.
 """
 
 from __future__ import annotations
@@ -59,7 +64,7 @@ def _from_results(body: dict, fallback_method: str) -> dict[str, dict[str, dict[
 
 def load_measurements(directory: Path | None = None) -> Measurements:
     """``(method, profile) -> fields``, from every readable ``*.json`` of the bench folder."""
-    out: Measurements = {}
+    found: list[tuple[int, str, str, str, dict]] = []  # (shape rank, file, method, profile, fields)
     folder = Path(directory or bench_dir())
     for path in sorted(folder.glob("*.json")) if folder.is_dir() else []:
         try:
@@ -69,15 +74,18 @@ def load_measurements(directory: Path | None = None) -> Measurements:
         if not isinstance(body, dict):
             continue
         if isinstance(body.get("results"), list):
-            methods = _from_results(body, path.stem)
+            methods, rank = _from_results(body, path.stem), 0
         elif isinstance(body.get("methods"), dict):
-            methods = body["methods"]
+            methods, rank = body["methods"], 1
         elif isinstance(body.get("method"), str):
-            methods = {body["method"]: body.get("profiles")}
+            methods, rank = {body["method"]: body.get("profiles")}, 1
         else:
             continue
         for method, profiles in methods.items():
             for profile, fields in (profiles or {}).items() if isinstance(profiles, dict) else []:
                 if isinstance(fields, dict):
-                    out[(str(method), str(profile))] = dict(fields, file=path.name)
+                    found.append((rank, path.name, str(method), str(profile), fields))
+    out: Measurements = {}
+    for _, name, method, profile, fields in sorted(found, key=lambda f: (f[0], f[1])):
+        out[(method, profile)] = dict(fields, file=name)
     return out
