@@ -384,6 +384,12 @@ def markdown(body: dict) -> str:
                          f"{r['step_max_ms']:.0f} ({r['step_iqr_ms']:.0f}) | x{r['ratio']:.2f} | {pr} | "
                          f"{r['params'] / 1e6:.3f} | {r['extra_params'] / 1e6:+.3f} | {mem} | {extra_mem} | "
                          f"{r['correspondences']:.0f} |")
+        pairs = [(n, n.partition("@")[0]) for n in prof["rows"] if n.endswith("@before")]
+        if pairs:
+            lines += ["", "Before / after the cuts, side by side in this run: " + "; ".join(
+                f"{label(a)} x{prof['rows'][b]['ratio']:.2f} -> x{prof['rows'][a]['ratio']:.2f} (extra "
+                f"{prof['rows'][b]['extra_step_ms']:.0f} -> {prof['rows'][a]['extra_step_ms']:.0f} ms)"
+                for b, a in pairs) + "."]
         lines += ["", "Where each variant's extra time goes (ms per step, medians; share of its extra time "
                   "over MATR):", ""]
         for name, r in prof["rows"].items():
