@@ -20,6 +20,7 @@ from mincd_bench.data.batch import Batch, PairSample, collate
 from mincd_bench.data.io import nearest_rigid, read_depth, read_gray, resize_depth
 from mincd_bench.errors import InputError
 from mincd_bench.geometry.camera import apply_transform, depth_to_points, make_transform, project, scale_intrinsics
+from mincd_bench.processes import loader_threads
 
 
 def axis_angle_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -53,10 +54,13 @@ def gt_correspondences(depth: np.ndarray, intrinsics: np.ndarray, points: np.nda
     if len(img_points) == 0 or len(points) == 0:
         return empty
     cam_points = apply_transform(points.astype(np.float64), cloud_to_camera.astype(np.float64))
-    d_pi, pix_of_point = cKDTree(img_points).query(cam_points, k=1)
-    _, point_of_pix = cKDTree(cam_points).query(img_points, k=1)
+    workers = loader_threads()
+    d_pi, pix_of_point = cKDTree(img_points).query(cam_points, k=1, workers=workers)
+    # mutual: the point nearest the pixel nearest each point is that point; only the pixels some
+    # point chose are searched (each query's answer does not depend on the others)
+    _, point_of_pix = cKDTree(cam_points).query(img_points[pix_of_point], k=1, workers=workers)
     idx = np.arange(len(points))
-    mutual = point_of_pix[pix_of_point] == idx
+    mutual = point_of_pix == idx
     keep = mutual & (d_pi < radius_3d)
     proj, z = project(cam_points[keep], intrinsics.astype(np.float64))
     d2 = np.linalg.norm(proj - img_pixels[pix_of_point[keep]], axis=1)

@@ -7,7 +7,9 @@ searches radius ``r_l = radius * 2**l`` (radius = 2.5 x voxel): ``neighbors[l]``
 level l) and ``subsampling[l]`` (level l+1 in level l) within ``r_l``, capped at
 ``neighbor_limits[l]``; ``upsampling[l]`` (level l in level l+1) within ``2 r_l``, capped at
 ``neighbor_limits[l+1]``. Rows are sorted nearest first and padded with the support size
-(the shadow index). Radius search: scipy ``cKDTree.query(k=limit, distance_upper_bound=r)``.
+(the shadow index). Radius search: scipy ``cKDTree.query(k=limit, distance_upper_bound=r)``, one
+tree per level, the queries split over threads (``workers``; each query's answer, ties included,
+does not depend on the split: the indices are those of the one-thread search).
 
 Neighbour limits are calibrated on the train set as vision3d's ``calibrate_neighbors_pack_mode``
 does (:func:`calibrate_neighbor_limits`) and cached in a JSON file.
@@ -29,6 +31,7 @@ from torch import Tensor
 
 from mincd_bench.bench.records import atomic_write_text
 from mincd_bench.errors import InputError
+from mincd_bench.processes import loader_threads
 
 CACHE_VERSION = 1
 
@@ -105,10 +108,10 @@ def grid_subsample(points: np.ndarray, voxel_size: float) -> np.ndarray:
     return (sums / counts[:, None]).astype(np.float32)
 
 
-def radius_neighbors(queries: np.ndarray, tree: cKDTree, radius: float, limit: int) -> np.ndarray:
+def radius_neighbors(queries: np.ndarray, tree: cKDTree, radius: float, limit: int, workers: int = 1) -> np.ndarray:
     """``(Nq, limit)`` int64: the ``limit`` nearest support points within ``radius`` of each query,
-    nearest first, padded with the support size ``tree.n``."""
-    _, idx = tree.query(queries, k=int(limit), distance_upper_bound=radius)
+    nearest first, padded with the support size ``tree.n``; ``workers`` threads split the queries."""
+    _, idx = tree.query(queries, k=int(limit), distance_upper_bound=radius, workers=int(workers))
     return np.asarray(idx, dtype=np.int64).reshape(len(queries), int(limit))
 
 
@@ -121,7 +124,7 @@ def level_points(points: np.ndarray, num_stages: int, voxel_size: float) -> list
 
 
 def build_pyramid(points: np.ndarray | Tensor, num_stages: int, voxel_size: float, radius: float,
-                  neighbor_limits: list[int]) -> PointPyramid:
+                  neighbor_limits: list[int], workers: int | None = None) -> PointPyramid:
     """The neighbour pyramid of one cloud (see the module docstring).
 
     Args:
@@ -130,8 +133,11 @@ def build_pyramid(points: np.ndarray | Tensor, num_stages: int, voxel_size: floa
         voxel_size: base voxel (m, 0.025 in the paper); level l uses ``voxel_size * 2**l``.
         radius: level-0 search radius (m, 2.5 x voxel); level l uses ``radius * 2**l``.
         neighbor_limits: L ints, the neighbour cap per level (from :func:`calibrate_neighbor_limits`).
+        workers: threads of the radius searches (``None``: :func:`~mincd_bench.processes.loader_threads`);
+            the result does not depend on it.
     """
     _check_params(num_stages, voxel_size, radius, "build_pyramid")
+    workers = loader_threads() if workers is None else max(1, int(workers))
     limits = [int(k) for k in neighbor_limits]
     if len(limits) != num_stages or min(limits) < 1:
         raise InputError("build_pyramid: neighbor_limits",
@@ -141,10 +147,11 @@ def build_pyramid(points: np.ndarray | Tensor, num_stages: int, voxel_size: floa
     radii = [radius * 2**level for level in range(num_stages)]
     neighbors, subsampling, upsampling = [], [], []
     for level in range(num_stages):
-        neighbors.append(radius_neighbors(levels[level], trees[level], radii[level], limits[level]))
+        neighbors.append(radius_neighbors(levels[level], trees[level], radii[level], limits[level], workers))
         if level + 1 < num_stages:
-            subsampling.append(radius_neighbors(levels[level + 1], trees[level], radii[level], limits[level]))
-            upsampling.append(radius_neighbors(levels[level], trees[level + 1], 2 * radii[level], limits[level + 1]))
+            subsampling.append(radius_neighbors(levels[level + 1], trees[level], radii[level], limits[level], workers))
+            upsampling.append(radius_neighbors(levels[level], trees[level + 1], 2 * radii[level], limits[level + 1],
+                                               workers))
     as_t = torch.from_numpy
     return PointPyramid(
         points=[as_t(p) for p in levels], neighbors=[as_t(n) for n in neighbors],

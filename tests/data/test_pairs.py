@@ -63,3 +63,41 @@ def test_nearest_rigid_projects_to_rotation():
     r = nearest_rigid(t)
     assert np.allclose(r[:3, :3].T @ r[:3, :3], np.eye(3), atol=1e-12) and np.allclose(r[:3, 3], [1, 2, 3])
     assert np.allclose(r[:3, :3], axis_angle_matrix(np.array([0, 0, 1.0]), 0.4), atol=1e-9)
+
+
+def _all_pixel_gt(depth, intrinsics, points, cloud_to_camera, radius_3d, radius_2d):
+    """The GT search as first written: every valid pixel searched for its nearest point."""
+    from scipy.spatial import cKDTree
+
+    from mincd_bench.geometry.camera import project
+
+    img_points, img_pixels = depth_to_points(depth, intrinsics)
+    cam_points = apply_transform(points.astype(np.float64), cloud_to_camera.astype(np.float64))
+    d_pi, pix_of_point = cKDTree(img_points).query(cam_points, k=1)
+    _, point_of_pix = cKDTree(cam_points).query(img_points, k=1)
+    keep = (point_of_pix[pix_of_point] == np.arange(len(points))) & (d_pi < radius_3d)
+    proj, z = project(cam_points[keep], intrinsics.astype(np.float64))
+    d2 = np.linalg.norm(proj - img_pixels[pix_of_point[keep]], axis=1)
+    sel = np.flatnonzero(keep)[(d2 < radius_2d) & (z > 0)]
+    return img_pixels[pix_of_point[sel]], sel
+
+
+@pytest.mark.parametrize("case", ["random", "ties"])
+def test_gt_correspondences_equal_the_all_pixel_search(case):
+    rng = np.random.default_rng(5)
+    depth = plane_depth() + rng.uniform(0, 0.3, (48, 64)).astype(np.float32)
+    depth[rng.random(depth.shape) < 0.2] = 0  # holes
+    cam_points, _ = depth_to_points(depth, K)
+    if case == "ties":  # each point duplicated, and points on pixels' rays: equal distances
+        depth = plane_depth()
+        cam_points, _ = depth_to_points(depth, K)
+        cloud = np.concatenate([cam_points[::3], cam_points[::3], cam_points[1::5] + [0, 0, 0.01]])
+    else:
+        cloud = cam_points[rng.choice(len(cam_points), 900, replace=False)] + rng.normal(0, 0.01, (900, 3))
+    gt = make_transform(axis_angle_matrix(np.array([0, 1.0, 0]), 0.1), np.array([0.02, 0.0, 0.05]))
+    cloud = apply_transform(cloud, inverse_transform(gt)).astype(np.float32)
+    pixels, idx = gt_correspondences(depth, K, cloud, gt, 0.0375, 8.0)
+    ref_pixels, ref_idx = _all_pixel_gt(depth, K, cloud, gt, 0.0375, 8.0)
+    assert len(idx) > 100
+    np.testing.assert_array_equal(idx, ref_idx)
+    np.testing.assert_array_equal(pixels, ref_pixels)

@@ -170,3 +170,62 @@ def test_pyramid_transform_pickles_and_sets_extras():
     ref = transform(_sample(_cloud(200)))
     for a, b in zip(pyr.neighbors, ref.extras["pyramid"].neighbors):
         assert torch.equal(a, b)
+
+
+def _one_thread_pyramid(points, num_stages, voxel, radius, limits):
+    """The pyramid as it was first built (one tree per level, one-thread ``cKDTree.query``):
+    the indices the committed trunk was trained on."""
+    from scipy.spatial import cKDTree
+
+    from mincd_bench.models.pyramid import level_points
+
+    levels = level_points(points, num_stages, voxel)
+    trees = [cKDTree(p) for p in levels]
+    out = {}
+    for level in range(num_stages):
+        r = radius * 2**level
+        out[f"neighbors{level}"] = trees[level].query(levels[level], k=limits[level], distance_upper_bound=r)[1]
+        if level + 1 < num_stages:
+            out[f"subsampling{level}"] = trees[level].query(levels[level + 1], k=limits[level],
+                                                            distance_upper_bound=r)[1]
+            out[f"upsampling{level}"] = trees[level + 1].query(levels[level], k=limits[level + 1],
+                                                               distance_upper_bound=2 * r)[1]
+    return levels, out
+
+
+def _tied_clouds():
+    """Clouds whose searches tie: a lattice at the voxel pitch (equidistant neighbours), the same
+    lattice with every point twice (zero distances), and a random cloud with 20 % duplicates."""
+    voxel = 0.025
+    grid = np.stack(np.meshgrid(*[np.arange(n) for n in (14, 11, 6)], indexing="ij"), -1).reshape(-1, 3)
+    lattice = (grid * voxel + 0.0101).astype(np.float32)
+    rng = np.random.default_rng(3)
+    rand = _cloud(3000, seed=4)
+    rand = np.concatenate([rand, rand[rng.choice(len(rand), 600, replace=False)]])
+    return [lattice, np.repeat(lattice, 2, axis=0), rng.permutation(rand)]
+
+
+@pytest.mark.parametrize("cloud", range(3))
+def test_threaded_search_gives_the_one_thread_indices(cloud):
+    pts = _tied_clouds()[cloud]
+    voxel, radius, limits = 0.025, 0.0625, [20, 14, 11, 6]
+    levels, ref = _one_thread_pyramid(pts, 4, voxel, radius, limits)
+    ties = padded = 0
+    for workers in (None, 1, 2, 3):
+        pyr = build_pyramid(pts, 4, voxel, radius, limits, workers=workers)
+        for level in range(4):
+            np.testing.assert_array_equal(pyr.points[level].numpy(), levels[level])
+            for kind in ("neighbors", "subsampling", "upsampling"):
+                if kind != "neighbors" and level == 3:
+                    continue
+                ours = getattr(pyr, kind)[level]
+                assert ours.dtype == torch.int64
+                np.testing.assert_array_equal(ours.numpy(), ref[f"{kind}{level}"], err_msg=f"{kind}[{level}]")
+    for level in range(4):  # the clouds do exercise ties and padding
+        idx = ref[f"neighbors{level}"]
+        p = levels[level].astype(np.float64)
+        valid = idx < len(p)
+        padded += int((~valid).any(1).sum())
+        d = np.linalg.norm(p[np.minimum(idx, len(p) - 1)] - p[:, None], axis=-1)
+        ties += int(((np.diff(d, axis=1) == 0) & valid[:, 1:]).sum())
+    assert ties > 0 and padded > 0
