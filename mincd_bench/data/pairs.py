@@ -76,13 +76,26 @@ class PairDataset(Dataset):
         data_cfg: the ``data`` section of the config (image_size, max_points, radii, augment).
         train: random point subset + augmentation (fresh every epoch); else a fixed subset per pair.
         seed: base seed of the fixed evaluation subsets.
+
+    The decoded, resized frames (grey image, depth, intrinsics: the same every epoch) are kept in
+    memory, up to ``frame_cache_bytes`` per dataset object (per loader worker; not pickled), so
+    later epochs skip the PNG decoding.
     """
+
+    frame_cache_bytes = 128 * 2**20  # 128 MiB: the cpu profile's frames of ~1300 pairs, the paper's of ~85
 
     def __init__(self, pairs: Sequence[Any], data_cfg, train: bool = False, seed: int = 0):
         self.pairs = list(pairs)
         self.cfg = data_cfg
         self.train = train
         self.seed = seed
+        self._frames: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._frame_bytes = 0
+
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state["_frames"], state["_frame_bytes"] = {}, 0
+        return state
 
     def __len__(self) -> int:
         return len(self.pairs)
@@ -109,21 +122,34 @@ class PairDataset(Dataset):
     def __getitem__(self, index: int) -> PairSample:
         return self.sample(index, self._rng(index))
 
+    def frames(self, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(gray (H, W) uint8, depth (H, W) float32 m, intrinsics (3, 3) float64)`` of pair
+        ``index`` at ``image_size``: read and resized once, then copies of the cached arrays."""
+        cached = self._frames.get(index)
+        if cached is None:
+            meta = self.pairs[index]
+            height, width = self.cfg.image_size
+            gray = read_gray(meta.image_file)
+            depth = read_depth(meta.depth_file, max_depth=float(self.cfg.get("max_depth", 6.0)))
+            if gray.shape != depth.shape:
+                raise InputError(meta.depth_file, f"expected the size of {meta.image_file} {gray.shape[::-1]} (w, h), "
+                                                  f"found {depth.shape[::-1]}")
+            h0, w0 = gray.shape
+            intrinsics = scale_intrinsics(np.asarray(meta.intrinsics, np.float64), width / w0, height / h0)
+            if (h0, w0) != (height, width):
+                gray = cv2.resize(gray, (width, height), interpolation=cv2.INTER_AREA)
+                depth = resize_depth(depth, (height, width))
+            cached = (gray, depth, intrinsics)
+            nbytes = sum(a.nbytes for a in cached)
+            if self._frame_bytes + nbytes <= self.frame_cache_bytes:
+                self._frames[index] = cached
+                self._frame_bytes += nbytes
+        return tuple(a.copy() for a in cached)
+
     def sample(self, index: int, rng: np.random.Generator) -> PairSample:
         """Pair ``index`` with its random point subset (and, for train, augmentation) drawn from ``rng``."""
         meta = self.pairs[index]
-        height, width = self.cfg.image_size
-        gray = read_gray(meta.image_file)
-        depth = read_depth(meta.depth_file, max_depth=float(self.cfg.get("max_depth", 6.0)))
-        if gray.shape != depth.shape:
-            raise InputError(meta.depth_file, f"expected the size of {meta.image_file} {gray.shape[::-1]} (w, h), "
-                                              f"found {depth.shape[::-1]}")
-        h0, w0 = gray.shape
-        intrinsics = scale_intrinsics(np.asarray(meta.intrinsics, np.float64), width / w0, height / h0)
-        if (h0, w0) != (height, width):
-            gray = cv2.resize(gray, (width, height), interpolation=cv2.INTER_AREA)
-            depth = resize_depth(depth, (height, width))
-
+        gray, depth, intrinsics = self.frames(index)
         points = self.load_cloud(index)
         if self.cfg.max_points and len(points) > self.cfg.max_points:
             points = points[rng.choice(len(points), self.cfg.max_points, replace=False)]

@@ -101,3 +101,40 @@ def test_gt_correspondences_equal_the_all_pixel_search(case):
     assert len(idx) > 100
     np.testing.assert_array_equal(idx, ref_idx)
     np.testing.assert_array_equal(pixels, ref_pixels)
+
+
+def _fields(sample):
+    return {k: v for k, v in vars(sample).items() if k != "extras"}
+
+
+def test_frame_cache_gives_the_samples_of_fresh_reads(tiny_prepared):
+    import pickle
+
+    import torch
+
+    from mincd_bench.config import load_config
+    from mincd_bench.data.pairs import PairDataset
+    from mincd_bench.data.prepared import load_pairs
+
+    cfg = load_config("smoke", ["data.image_size=[24, 32]"])  # resized from 48x64
+    pairs = load_pairs(tiny_prepared, "train", None)
+    cached = PairDataset(pairs, cfg.data, train=True)
+    fresh = PairDataset(pairs, cfg.data, train=True)
+    fresh.frame_cache_bytes = 0
+    for epoch in range(2):
+        for i in range(len(pairs)):
+            a = cached.sample(i, np.random.default_rng([epoch, i]))
+            b = fresh.sample(i, np.random.default_rng([epoch, i]))
+            assert a.image.shape[-2:] == (24, 32)
+            for key, value in _fields(a).items():
+                other = _fields(b)[key]
+                assert torch.equal(value, other) if isinstance(value, torch.Tensor) else value == other, key
+            a.image_u8.zero_()  # a caller writing into its sample leaves the cache as it was
+            a.depth.zero_()
+    assert len(cached._frames) == len(pairs) and not fresh._frames
+    assert pickle.loads(pickle.dumps(cached))._frames == {}  # workers start with an empty cache
+    small = PairDataset(pairs, cfg.data)
+    small.frame_cache_bytes = 2 * sum(x.nbytes for x in cached.frames(0))
+    for i in range(len(pairs)):
+        small.frames(i)
+    assert len(small._frames) == 2 and small._frame_bytes <= small.frame_cache_bytes
