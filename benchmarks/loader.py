@@ -16,7 +16,7 @@ script also measures an older checkout (``PYTHONPATH=<checkout>``) for a before/
 ``other_busy_cores`` (before and after) is the CPU time other processes used, in cores, over 2 s.
 
 Usage: python benchmarks/loader.py [--data synthetic] [--train office] [--profiles paper,cpu]
-       [--workers 0,1,2,4] [--pairs 12] [--samples 5] [--out results/bench] [--label after]
+       [--workers 0,1,2,4] [--pairs 12] [--samples 5] [--out results/bench] [--label after] [--threads N]
 """
 
 from __future__ import annotations
@@ -67,12 +67,12 @@ def loader_for(profile: str, data: str, train: str, workers: int, transform=None
     return cfg, dm
 
 
-def pyramid_transform(profile: str, data: str, train: str):
+def pyramid_transform(profile: str, data: str, train: str, cache_dir: Path):
     from mincd_bench.methods.base import MatrMethod
 
     cfg, dm = loader_for(profile, data, train, 0)
     method = MatrMethod(cfg)
-    method.prepare(dm, cache_dir=OUT / "cache")
+    method.prepare(dm, cache_dir=cache_dir)
     return method.sample_transform()
 
 
@@ -160,40 +160,50 @@ def assign_searches(calls: list, sizes: list[int]) -> dict:
 
 
 def cost_split(profile: str, data: str, train: str, samples: int, transform) -> dict:
-    """Median seconds per stage over ``samples`` train samples (the first warms up), in this process."""
+    """Median seconds per stage over ``samples`` train samples, in this process: a first pass
+    (``cold``: frames read from disk; its first sample warms up) and a second over the same pairs
+    (``warm``: the frames cached, as from the second epoch on)."""
     import torch
 
-    from mincd_bench.processes import loader_threads
+    try:
+        from mincd_bench.processes import loader_threads
+    except ImportError:  # a checkout from before the threaded searches: one thread
+        def loader_threads():
+            return 1
 
     torch.manual_seed(0)
     _, dm = loader_for(profile, data, train, 0)
     ds = dm.datasets["train"]
-    rows, sizes = [], None
-    for i in range(min(samples, len(ds)) + 1):
-        record, calls = {}, []
-        with timed_functions(record, calls):
-            t = time.perf_counter()
-            sample = ds[i % len(ds)]
-            record["sample"] = time.perf_counter() - t
-            t = time.perf_counter()
-            pyr = transform(sample).extras["pyramid"]
-            record["pyramid"] = time.perf_counter() - t
-        sizes = [int(p.shape[0]) for p in pyr.points]
-        record.update(assign_searches(calls, sizes))
-        if i:
-            rows.append(record)
-    med = {k: statistics.median(r.get(k, 0.0) for r in rows) for k in rows[0]}
-    searches = {k: v for k, v in med.items() if k[:-1] in KINDS}
-    stages = {"read": med.get("read", 0.0), "resize": med.get("resize", 0.0), "GT pairs": med["GT pairs"]}
-    stages["sampling/augmentation"] = max(0.0, med["sample"] - sum(stages.values()))
-    stages["pyramid: voxel levels"] = med["pyramid: voxel levels"]
-    stages["pyramid: KD-tree builds"] = med["pyramid: KD-tree builds"]
-    stages["pyramid: radius searches"] = sum(searches.values())
-    stages["pyramid: rest"] = max(0.0, med["pyramid"] - stages["pyramid: voxel levels"]
-                                  - stages["pyramid: KD-tree builds"] - stages["pyramid: radius searches"])
-    return {"samples": len(rows), "threads": loader_threads(), "level_points": sizes,
-            "points": int(sample.points.shape[0]), "image": list(sample.image.shape[-2:]),
-            "total_s": med["sample"] + med["pyramid"], "stages_s": stages, "searches_s": searches}
+    n = min(samples, len(ds) - 1)
+    rows = {"cold": [], "warm": []}
+    for phase, indices in (("cold", range(n + 1)), ("warm", range(1, n + 1))):
+        for i in indices:
+            record, calls = {}, []
+            with timed_functions(record, calls):
+                t = time.perf_counter()
+                sample = ds[i]
+                record["sample"] = time.perf_counter() - t
+                t = time.perf_counter()
+                pyr = transform(sample).extras["pyramid"]
+                record["pyramid"] = time.perf_counter() - t
+            sizes = [int(p.shape[0]) for p in pyr.points]
+            record.update(assign_searches(calls, sizes))
+            if i:
+                rows[phase].append(record)
+    out = {"samples": n, "threads": loader_threads(), "level_points": sizes,
+           "points": int(sample.points.shape[0]), "image": list(sample.image.shape[-2:])}
+    for phase, recs in rows.items():
+        med = {k: statistics.median(r.get(k, 0.0) for r in recs) for k in set().union(*recs)}
+        searches = {k: v for k, v in med.items() if k[:-1] in KINDS}
+        stages = {"read": med.get("read", 0.0), "resize": med.get("resize", 0.0), "GT pairs": med["GT pairs"]}
+        stages["sampling/augmentation"] = max(0.0, med["sample"] - sum(stages.values()))
+        stages["pyramid: voxel levels"] = med["pyramid: voxel levels"]
+        stages["pyramid: KD-tree builds"] = med["pyramid: KD-tree builds"]
+        stages["pyramid: radius searches"] = sum(searches.values())
+        stages["pyramid: rest"] = max(0.0, med["pyramid"] - stages["pyramid: voxel levels"]
+                                      - stages["pyramid: KD-tree builds"] - stages["pyramid: radius searches"])
+        out[phase] = {"total_s": med["sample"] + med["pyramid"], "stages_s": stages, "searches_s": searches}
+    return out
 
 
 def markdown(res: dict) -> str:
@@ -204,37 +214,40 @@ def markdown(res: dict) -> str:
              f"{meta['date']}; code {meta['commit']}{' (' + meta['label'] + ')' if meta['label'] else ''}. "
              f"Data {meta['data']}, train scene {meta['train']}. Idle: {idle} (other processes used "
              f"{meta['other_busy_cores_before']:.2f} cores before, {meta['other_busy_cores_after']:.2f} after).", "",
-             "Train loader as `run` builds it (MATR's pyramid in the collate), batch 1; steady pairs/s "
-             "after each worker's first batch:", "",
-             "| profile | image | points | " + " | ".join(f"{w} workers" for w in meta["workers"])
-             + " | in-process s/pair (split below) |",
+             "Train loader as `run` builds it (MATR's pyramid in the collate), batch 1, first epoch (frames "
+             "read from disk); steady pairs/s after each worker's first batch:", "",
+             "| profile | image | points | " + " | ".join(f"workers {w}" for w in meta["workers"])
+             + " | in-process s/pair (cold, split below) |",
              "|---|---|---|" + "---|" * len(meta["workers"]) + "---|"]
     for prof, r in res["profiles"].items():
         rates = {t["workers"]: t["pairs_per_s"] for t in r["throughput"]}
         lines.append(f"| {prof} | {r['split']['image'][0]}x{r['split']['image'][1]} | {r['split']['points']} | "
                      + " | ".join(f"{rates[w]:.2f}" for w in meta["workers"])
-                     + f" | {r['split']['total_s']:.3f} |")
-    lines += ["", "Cost split per sample in the main process (`num_workers: 0`), median ms:", "",
-              "| stage | " + " | ".join(f"{p} (ms) | share" for p in res["profiles"]) + " |",
-              "|---|" + "---|---|" * len(res["profiles"])]
+                     + f" | {r['split']['cold']['total_s']:.3f} |")
+    lines += ["", "Cost split per sample in the main process (`num_workers: 0`), median ms; cold: the first "
+              "epoch (frames read from disk), warm: the same pairs again (frames cached, as from the second epoch):",
+              "", "| stage | " + " | ".join(f"{p} cold | {p} warm | share (cold)" for p in res["profiles"]) + " |",
+              "|---|" + "---|---|---|" * len(res["profiles"])]
     first = next(iter(res["profiles"].values()))["split"]
-    for stage in first["stages_s"]:
+    for stage in first["cold"]["stages_s"]:
         cells = []
         for r in res["profiles"].values():
-            s = r["split"]
-            cells.append(f"{1000 * s['stages_s'][stage]:.1f} | {100 * s['stages_s'][stage] / s['total_s']:.0f} %")
+            cold, warm = r["split"]["cold"], r["split"]["warm"]
+            cells.append(f"{1000 * cold['stages_s'][stage]:.1f} | {1000 * warm['stages_s'][stage]:.1f} | "
+                         f"{100 * cold['stages_s'][stage] / cold['total_s']:.0f} %")
         lines.append(f"| {stage} | " + " | ".join(cells) + " |")
-    lines.append("| **total** | " + " | ".join(f"**{1000 * r['split']['total_s']:.1f}** | 100 %"
+    lines.append("| **total** | " + " | ".join(f"**{1000 * r['split']['cold']['total_s']:.1f}** | "
+                                              f"**{1000 * r['split']['warm']['total_s']:.1f}** | 100 %"
                                               for r in res["profiles"].values()) + " |")
-    lines += ["", "The pyramid's radius searches per level, ms (level l: its points; neighbours in l, "
-              "level l+1 in l, l in l+1):", "",
+    lines += ["", "The pyramid's radius searches per level, ms (cold pass; level l: its points; neighbours "
+              "in l, level l+1 in l, l in l+1):", "",
               "| profile | threads | level | points | neighbours | subsampling | upsampling |",
               "|---|---|---|---|---|---|---|"]
     for prof, r in res["profiles"].items():
         s = r["split"]
         for level, n in enumerate(s["level_points"]):
-            cells = [f"{1000 * s['searches_s'][f'{k}{level}']:.1f}" if f"{k}{level}" in s["searches_s"] else "-"
-                     for k in KINDS]
+            cells = [f"{1000 * s['cold']['searches_s'][f'{k}{level}']:.1f}"
+                     if f"{k}{level}" in s["cold"]["searches_s"] else "-" for k in KINDS]
             lines.append(f"| {prof} | {s['threads']} | {level} | {n} | " + " | ".join(cells) + " |")
     lines += ["", "Workers on this machine share its CPUs with the main process; with cores to spare "
               "the rate grows about as workers / (per-pair seconds of one worker).", ""]
@@ -251,17 +264,21 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=5, help="samples of the cost split (after one warm-up)")
     ap.add_argument("--out", default=str(OUT))
     ap.add_argument("--label", default="", help="a note for the table (e.g. before / after)")
+    ap.add_argument("--threads", type=int, help="torch threads of this process (the in-process split's searches)")
     args = ap.parse_args()
     import scipy
     import torch
 
-    workers = [int(w) for w in args.workers.split(",")]
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    workers = [int(w) for w in args.workers.split(",") if w.strip()]
     busy_before = other_busy_cores()
     results = {}
     for prof in args.profiles.split(","):
-        transform = pyramid_transform(prof, args.data, args.train)
+        transform = pyramid_transform(prof, args.data, args.train, Path(args.out) / "cache")
         split = cost_split(prof, args.data, args.train, args.samples, transform)
-        print(f"[bench] loader {prof}: {1000 * split['total_s']:.0f} ms per pair in-process", flush=True)
+        print(f"[bench] loader {prof}: {1000 * split['cold']['total_s']:.0f} ms per pair in-process "
+              f"({1000 * split['warm']['total_s']:.0f} ms with the frames cached)", flush=True)
         rates = []
         for w in workers:
             pairs = args.pairs * (1 if prof == "paper" else 2)
