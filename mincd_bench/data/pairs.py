@@ -41,6 +41,21 @@ def random_small_transform(rng: np.random.Generator, center: np.ndarray, max_ang
     return make_transform(rot, trans)
 
 
+def nearest_neighbor(data: np.ndarray, queries: np.ndarray, workers: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """``cKDTree(data).query(queries, k=1)``: distances ``(Nq,)`` and indices ``(Nq,)``, ties
+    included, for about half its build time. An unbalanced tree (sliding midpoint) answers every
+    query whose nearest point is unique (any exact search finds that one, at the same computed
+    distance); the queries with two points at exactly the nearest distance, whose answer depends
+    on the tree's layout, are answered by the balanced tree, as before."""
+    dist, idx = cKDTree(data, balanced_tree=False).query(queries, k=2, workers=workers)
+    dist, idx = dist.reshape(-1, 2), idx.reshape(-1, 2)
+    nearest_d, nearest_i = dist[:, 0].copy(), idx[:, 0].copy()
+    tied = np.flatnonzero(dist[:, 0] == dist[:, 1])
+    if len(tied):
+        nearest_d[tied], nearest_i[tied] = cKDTree(data).query(queries[tied], k=1, workers=workers)
+    return nearest_d, nearest_i
+
+
 def gt_correspondences(depth: np.ndarray, intrinsics: np.ndarray, points: np.ndarray, cloud_to_camera: np.ndarray,
                        radius_3d: float, radius_2d: float) -> tuple[np.ndarray, np.ndarray]:
     """Mutual 3D nearest neighbours between back-projected pixels and GT-transformed points.
@@ -55,7 +70,7 @@ def gt_correspondences(depth: np.ndarray, intrinsics: np.ndarray, points: np.nda
         return empty
     cam_points = apply_transform(points.astype(np.float64), cloud_to_camera.astype(np.float64))
     workers = loader_threads()
-    d_pi, pix_of_point = cKDTree(img_points).query(cam_points, k=1, workers=workers)
+    d_pi, pix_of_point = nearest_neighbor(img_points, cam_points, workers)
     # mutual: the point nearest the pixel nearest each point is that point; only the pixels some
     # point chose are searched (each query's answer does not depend on the others)
     _, point_of_pix = cKDTree(cam_points).query(img_points[pix_of_point], k=1, workers=workers)

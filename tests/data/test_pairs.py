@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from mincd_bench.data.pairs import axis_angle_matrix, gt_correspondences, random_small_transform
+from mincd_bench.data.pairs import axis_angle_matrix, gt_correspondences, nearest_neighbor, random_small_transform
 from mincd_bench.geometry.camera import apply_transform, depth_to_points, inverse_transform, make_transform
 
 K = np.array([[60.0, 0, 31.5], [0, 60.0, 23.5], [0, 0, 1]])
@@ -91,7 +91,8 @@ def test_gt_correspondences_equal_the_all_pixel_search(case):
     if case == "ties":  # each point duplicated, and points on pixels' rays: equal distances
         depth = plane_depth()
         cam_points, _ = depth_to_points(depth, K)
-        cloud = np.concatenate([cam_points[::3], cam_points[::3], cam_points[1::5] + [0, 0, 0.01]])
+        mid = 0.5 * (cam_points[:-1] + cam_points[1:])  # halfway between neighbouring pixels' points
+        cloud = np.concatenate([cam_points[::3], cam_points[::3], cam_points[1::5] + [0, 0, 0.01], mid[::4]])
     else:
         cloud = cam_points[rng.choice(len(cam_points), 900, replace=False)] + rng.normal(0, 0.01, (900, 3))
     gt = make_transform(axis_angle_matrix(np.array([0, 1.0, 0]), 0.1), np.array([0.02, 0.0, 0.05]))
@@ -138,3 +139,23 @@ def test_frame_cache_gives_the_samples_of_fresh_reads(tiny_prepared):
     for i in range(len(pairs)):
         small.frames(i)
     assert len(small._frames) == 2 and small._frame_bytes <= small.frame_cache_bytes
+
+
+def test_nearest_neighbor_equals_the_balanced_tree_query():
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(7)
+    grid = np.stack(np.meshgrid(np.arange(30), np.arange(20), [0.0], indexing="ij"), -1).reshape(-1, 3) * 0.01
+    cases = {"random": (rng.random((5000, 3)), rng.random((3000, 3))),
+             "lattice midpoints": (grid, 0.5 * (grid[:-1] + grid[1:])),  # two nearest at the same distance
+             "duplicates": (np.concatenate([grid, grid]), grid + 0.001),
+             "one point": (grid[:1], grid[:5])}
+    for name, (data, queries) in cases.items():
+        dist, idx = nearest_neighbor(data, queries, workers=2)
+        ref_d, ref_i = cKDTree(data).query(queries, k=1)
+        np.testing.assert_array_equal(idx, ref_i, err_msg=name)
+        np.testing.assert_array_equal(dist, ref_d, err_msg=name)
+        assert idx.dtype == ref_i.dtype and dist.dtype == ref_d.dtype
+        if name != "random" and name != "one point":  # the cases do tie
+            two = cKDTree(data).query(queries, k=2)[0]
+            assert (two[:, 0] == two[:, 1]).sum() > 10, name
