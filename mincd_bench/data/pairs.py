@@ -20,6 +20,7 @@ from mincd_bench.data.batch import Batch, PairSample, collate
 from mincd_bench.data.io import nearest_rigid, read_depth, read_gray, resize_depth
 from mincd_bench.errors import InputError
 from mincd_bench.geometry.camera import apply_transform, depth_to_points, make_transform, project, scale_intrinsics
+from mincd_bench.processes import loader_threads
 
 
 def axis_angle_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -40,6 +41,21 @@ def random_small_transform(rng: np.random.Generator, center: np.ndarray, max_ang
     return make_transform(rot, trans)
 
 
+def nearest_neighbor(data: np.ndarray, queries: np.ndarray, workers: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """``cKDTree(data).query(queries, k=1)``: distances ``(Nq,)`` and indices ``(Nq,)``, ties
+    included, for about half its build time. An unbalanced tree (sliding midpoint) answers every
+    query whose nearest point is unique (any exact search finds that one, at the same computed
+    distance); the queries with two points at exactly the nearest distance, whose answer depends
+    on the tree's layout, are answered by the balanced tree, as before."""
+    dist, idx = cKDTree(data, balanced_tree=False).query(queries, k=2, workers=workers)
+    dist, idx = dist.reshape(-1, 2), idx.reshape(-1, 2)
+    nearest_d, nearest_i = dist[:, 0].copy(), idx[:, 0].copy()
+    tied = np.flatnonzero(dist[:, 0] == dist[:, 1])
+    if len(tied):
+        nearest_d[tied], nearest_i[tied] = cKDTree(data).query(queries[tied], k=1, workers=workers)
+    return nearest_d, nearest_i
+
+
 def gt_correspondences(depth: np.ndarray, intrinsics: np.ndarray, points: np.ndarray, cloud_to_camera: np.ndarray,
                        radius_3d: float, radius_2d: float) -> tuple[np.ndarray, np.ndarray]:
     """Mutual 3D nearest neighbours between back-projected pixels and GT-transformed points.
@@ -53,10 +69,13 @@ def gt_correspondences(depth: np.ndarray, intrinsics: np.ndarray, points: np.nda
     if len(img_points) == 0 or len(points) == 0:
         return empty
     cam_points = apply_transform(points.astype(np.float64), cloud_to_camera.astype(np.float64))
-    d_pi, pix_of_point = cKDTree(img_points).query(cam_points, k=1)
-    _, point_of_pix = cKDTree(cam_points).query(img_points, k=1)
+    workers = loader_threads()
+    d_pi, pix_of_point = nearest_neighbor(img_points, cam_points, workers)
+    # mutual: the point nearest the pixel nearest each point is that point; only the pixels some
+    # point chose are searched (each query's answer does not depend on the others)
+    _, point_of_pix = cKDTree(cam_points).query(img_points[pix_of_point], k=1, workers=workers)
     idx = np.arange(len(points))
-    mutual = point_of_pix[pix_of_point] == idx
+    mutual = point_of_pix == idx
     keep = mutual & (d_pi < radius_3d)
     proj, z = project(cam_points[keep], intrinsics.astype(np.float64))
     d2 = np.linalg.norm(proj - img_pixels[pix_of_point[keep]], axis=1)
@@ -72,13 +91,26 @@ class PairDataset(Dataset):
         data_cfg: the ``data`` section of the config (image_size, max_points, radii, augment).
         train: random point subset + augmentation (fresh every epoch); else a fixed subset per pair.
         seed: base seed of the fixed evaluation subsets.
+
+    The decoded, resized frames (grey image, depth, intrinsics: the same every epoch) are kept in
+    memory, up to ``frame_cache_bytes`` per dataset object (per loader worker; not pickled), so
+    later epochs skip the PNG decoding.
     """
+
+    frame_cache_bytes = 128 * 2**20  # 128 MiB: the cpu profile's frames of ~1300 pairs, the paper's of ~85
 
     def __init__(self, pairs: Sequence[Any], data_cfg, train: bool = False, seed: int = 0):
         self.pairs = list(pairs)
         self.cfg = data_cfg
         self.train = train
         self.seed = seed
+        self._frames: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._frame_bytes = 0
+
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state["_frames"], state["_frame_bytes"] = {}, 0
+        return state
 
     def __len__(self) -> int:
         return len(self.pairs)
@@ -105,21 +137,34 @@ class PairDataset(Dataset):
     def __getitem__(self, index: int) -> PairSample:
         return self.sample(index, self._rng(index))
 
+    def frames(self, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(gray (H, W) uint8, depth (H, W) float32 m, intrinsics (3, 3) float64)`` of pair
+        ``index`` at ``image_size``: read and resized once, then copies of the cached arrays."""
+        cached = self._frames.get(index)
+        if cached is None:
+            meta = self.pairs[index]
+            height, width = self.cfg.image_size
+            gray = read_gray(meta.image_file)
+            depth = read_depth(meta.depth_file, max_depth=float(self.cfg.get("max_depth", 6.0)))
+            if gray.shape != depth.shape:
+                raise InputError(meta.depth_file, f"expected the size of {meta.image_file} {gray.shape[::-1]} (w, h), "
+                                                  f"found {depth.shape[::-1]}")
+            h0, w0 = gray.shape
+            intrinsics = scale_intrinsics(np.asarray(meta.intrinsics, np.float64), width / w0, height / h0)
+            if (h0, w0) != (height, width):
+                gray = cv2.resize(gray, (width, height), interpolation=cv2.INTER_AREA)
+                depth = resize_depth(depth, (height, width))
+            cached = (gray, depth, intrinsics)
+            nbytes = sum(a.nbytes for a in cached)
+            if self._frame_bytes + nbytes <= self.frame_cache_bytes:
+                self._frames[index] = cached
+                self._frame_bytes += nbytes
+        return tuple(a.copy() for a in cached)
+
     def sample(self, index: int, rng: np.random.Generator) -> PairSample:
         """Pair ``index`` with its random point subset (and, for train, augmentation) drawn from ``rng``."""
         meta = self.pairs[index]
-        height, width = self.cfg.image_size
-        gray = read_gray(meta.image_file)
-        depth = read_depth(meta.depth_file, max_depth=float(self.cfg.get("max_depth", 6.0)))
-        if gray.shape != depth.shape:
-            raise InputError(meta.depth_file, f"expected the size of {meta.image_file} {gray.shape[::-1]} (w, h), "
-                                              f"found {depth.shape[::-1]}")
-        h0, w0 = gray.shape
-        intrinsics = scale_intrinsics(np.asarray(meta.intrinsics, np.float64), width / w0, height / h0)
-        if (h0, w0) != (height, width):
-            gray = cv2.resize(gray, (width, height), interpolation=cv2.INTER_AREA)
-            depth = resize_depth(depth, (height, width))
-
+        gray, depth, intrinsics = self.frames(index)
         points = self.load_cloud(index)
         if self.cfg.max_points and len(points) > self.cfg.max_points:
             points = points[rng.choice(len(points), self.cfg.max_points, replace=False)]
