@@ -39,14 +39,9 @@ def _register() -> None:
 def _quiet_libraries() -> None:
     """Lightning's per-Trainer banners and tips, and a torch deprecation it triggers, drown the
     progress display of a table run; keep warnings that are about our data or config."""
-    import logging
-    import warnings
+    from mincd_bench.quiet import quiet_libraries
 
-    for name in ("lightning.pytorch.utilities.rank_zero", "lightning.fabric.utilities.rank_zero"):
-        logging.getLogger(name).setLevel(logging.WARNING)
-    warnings.filterwarnings("ignore", message=r".*isinstance\(treespec, LeafSpec\).*")
-    warnings.filterwarnings("ignore", message=r".*does not have many workers.*")
-    warnings.filterwarnings("ignore", message=r".*was configured so 100% of the batches.*")
+    quiet_libraries()
 
 
 def _usage_errors() -> tuple[type, ...]:

@@ -28,7 +28,8 @@ def execute_oracle(spec: RunSpec, progress: bool = True) -> RunRecord:
     from mincd_bench.methods.oracle import Oracle
 
     cfg = load_config(spec.profile, spec.overrides)
-    dm = I2PDataModule(cfg, spec.test_data or spec.data, test_scenes=list(spec.test) or None, seed=spec.seed)
+    dm = I2PDataModule(cfg, spec.test_data or spec.data, test_scenes=list(spec.test) or None, seed=spec.seed,
+                       splits=("test",))
     dm.prepare_data()
     dm.setup("test")
     start = time.perf_counter()
@@ -40,9 +41,44 @@ def execute_oracle(spec: RunSpec, progress: bool = True) -> RunRecord:
                      data=data_provenance(dm.resolved), timings={"test_s": time.perf_counter() - start})
 
 
+def data_needs(specs) -> dict[str, dict]:
+    """Synthetic stand-in name -> what the runs ``specs`` read of it (split -> scenes, None = all),
+    the union over the runs; datasets given by path are not listed (nothing to render)."""
+    from mincd_bench.data.registry import ALIASES, SYNTHETIC
+
+    out: dict[str, dict] = {}
+
+    def add(data: str, split: str, scenes) -> None:
+        name = ALIASES.get(data, data)
+        if name not in SYNTHETIC:
+            return
+        need = out.setdefault(name, {})
+        if not scenes or (split in need and need[split] is None):
+            need[split] = None  # every scene
+        else:
+            need[split] = tuple(sorted(set(need.get(split) or ()) | set(scenes)))
+
+    for spec in specs:
+        if spec.method != "oracle" and not spec.checkpoint:
+            add(spec.data, "train", spec.train)
+        add(spec.test_data or spec.data, "test", spec.test)
+    return out
+
+
+def ensure_run_data(specs, progress: bool = True) -> None:
+    """Renders and prepares, before any training, what of the synthetic stand-ins the runs read
+    (announced first; see :func:`~mincd_bench.data.registry.ensure_synthetic`)."""
+    from mincd_bench.data.registry import ensure_synthetic
+
+    for name, need in data_needs(specs).items():
+        ensure_synthetic(name, progress, need=need)
+
+
 def execute(spec: RunSpec, progress: bool = True, resume: bool = True) -> RunRecord:
     """Runs ``spec`` to completion. A learned method's training goes to ``results/trainings/<train_id>``
-    and is shared by runs that only test elsewhere (``resume``: continue an interrupted training)."""
+    and is shared by runs that only test elsewhere (``resume``: continue an interrupted training).
+    The synthetic data the run reads (train and test) is rendered first, in one go."""
+    ensure_run_data([spec], progress)
     if spec.method == "oracle":
         return execute_oracle(spec, progress)
     from mincd_bench.methods.train import train_and_test

@@ -28,7 +28,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any, Callable
 
-from mincd_bench.bench.placement import (SlurmOptions, describe_local, describe_submitit, gpu_slots, pin_worker,
+from mincd_bench.bench.placement import (SlurmOptions, describe_local, describe_submitit, gpu_slots,
                                          submitit_parameters, visible_gpus)
 from mincd_bench.bench.lock import run_lock
 from mincd_bench.bench.records import (RunRecord, RunSpec, atomic_write_text, find_record, record_path, results_dir,
@@ -262,26 +262,36 @@ def run_dir_of(run_id: str) -> Path:
 
 
 def _execute_serial(todo, executor, console, progress, outcome: Outcome) -> None:
+    from rich.markup import escape
+
     for k, run in enumerate(todo, start=1):
-        console.rule(f"[{k}/{len(todo)}] {run.describe()}")
+        console.rule(escape(f"[{k}/{len(todo)}] {run.describe()}"))
         start = time.perf_counter()
         run_id, record, error = run_one(executor, run.spec, progress)
-        console.print(f"  {run.spec.run_id}: {outcome.add(run_id, record, error, time.perf_counter() - start)}")
+        console.print(f"  {run.spec.run_id}: {outcome.add(run_id, record, error, time.perf_counter() - start)}",
+                      markup=False, highlight=False)
 
 
 def _execute_pool(todo, executor, jobs, console, progress, outcome: Outcome) -> None:
+    """``jobs`` spawned worker processes, quiet (no Lightning banners, tips or deprecation warnings:
+    :func:`mincd_bench.bench.progress.init_worker`); their steps and validation lines come back on a
+    queue to one rich display here: a bar for the runs, one per run in flight with its steps."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+    from mincd_bench.bench.progress import PoolDisplay, init_worker, run_in_worker
+
     ctx = multiprocessing.get_context("spawn")  # no fork of a process that may hold torch threads
-    slots = ctx.Queue()
+    slots, events = ctx.Queue(), ctx.Queue()
     for gpu in gpu_slots(jobs, visible_gpus()):
         slots.put(gpu)
     start = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=pin_worker, initargs=(slots,)) as pool, \
+    labels = {run.spec.run_id: run.describe() for run in todo}
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=init_worker,
+                             initargs=(slots, events)) as pool, \
             Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                     console=console, disable=not progress) as bar:
+                     console=console, disable=not progress) as bar, PoolDisplay(bar, events, labels) as display:
         task = bar.add_task(f"runs ({jobs} processes)", total=len(todo))
-        futures = {pool.submit(run_one, executor, run.spec, False): run for run in todo}
+        futures = {pool.submit(run_in_worker, executor, run.spec): run for run in todo}
         try:
             for fut in as_completed(futures):
                 run = futures[fut]
@@ -289,7 +299,9 @@ def _execute_pool(todo, executor, jobs, console, progress, outcome: Outcome) -> 
                     run_id, record, error = fut.result()
                 except Exception as err:  # noqa: BLE001 - a worker died (killed, out of memory)
                     run_id, record, error = run.spec.run_id, None, f"{type(err).__name__}: {err}"
-                bar.console.print(f"  {run.describe()}: {outcome.add(run_id, record, error, time.perf_counter() - start)}")
+                display.finished(run.spec.run_id)
+                bar.console.print(f"  {run.describe()}: {outcome.add(run_id, record, error, time.perf_counter() - start)}",
+                                  markup=False, highlight=False, soft_wrap=True)
                 bar.advance(task)
         except KeyboardInterrupt:
             pool.shutdown(wait=False, cancel_futures=True)
@@ -322,15 +334,27 @@ def _execute_submitit(todo, executor, jobs, cluster, console, progress, outcome:
                     run_id, record, error = job.results()[0]  # task 0 = rank 0 of a multi-GPU job
                 except Exception as err:  # noqa: BLE001 - the job itself failed (timeout, node failure)
                     run_id, record, error = specs[i].run_id, None, f"{type(err).__name__}: {str(err).splitlines()[0]}"
-                bar.console.print(f"  {todo[i].describe()}: {outcome.add(run_id, record, error, time.perf_counter() - start)}")
+                bar.console.print(f"  {todo[i].describe()}: {outcome.add(run_id, record, error, time.perf_counter() - start)}",
+                                  markup=False, highlight=False, soft_wrap=True)
                 bar.advance(task)
             if pending:
                 time.sleep(float(slurm.poll_s))
 
 
+def default_data_step() -> Callable[..., None]:
+    from mincd_bench.bench.execute import ensure_run_data
+
+    return ensure_run_data
+
+
 def execute_runs(todo: list[PlannedRun], executor: Executor | None = None, jobs: int = 1, launcher: str = "local",
-                 console=None, progress: bool = True, slurm: SlurmOptions | None = None) -> Outcome:
-    """Executes the ``todo`` runs (distinct run ids); returns their records and failures."""
+                 console=None, progress: bool = True, slurm: SlurmOptions | None = None,
+                 data_step: Callable[..., None] | None = None) -> Outcome:
+    """Executes the ``todo`` runs (distinct run ids); returns their records and failures.
+
+    First, here, ``data_step(specs, progress)`` renders and prepares the synthetic data all of them
+    read (announced; default with the default executor: ``execute.ensure_run_data``; an injected
+    executor gets none unless given), so local workers never render the same data side by side."""
     from rich.console import Console
 
     if launcher not in LAUNCHERS:
@@ -338,10 +362,14 @@ def execute_runs(todo: list[PlannedRun], executor: Executor | None = None, jobs:
     if jobs < 1:
         raise InputError(f"--jobs {jobs}", "expected at least 1")
     console = console or Console()
+    if data_step is None and executor is None:
+        data_step = default_data_step()
     executor = executor or default_executor()
     outcome = Outcome()
     if not todo:
         return outcome
+    if data_step is not None and launcher == "local":  # a cluster job renders where it runs (one at a time)
+        data_step([run.spec for run in todo], progress)
     if launcher == "local" and jobs == 1:
         _execute_serial(todo, executor, console, progress, outcome)
     elif launcher == "local":
@@ -423,6 +451,15 @@ def print_plan(plans: list[TablePlan], env: Environment, console) -> None:
             console.print(f"  {labels[run.status]} {escape(run.describe())}{tail}", soft_wrap=True)
 
 
+def data_plan(specs) -> list[str]:
+    """The dry run's data lines: for each synthetic stand-in the runs read, what a real run would
+    render and prepare first, where, and about how long (``registry.DataPlan.describe``)."""
+    from mincd_bench.bench.execute import data_needs
+    from mincd_bench.data.registry import plan_synthetic
+
+    return [f"data first · {plan_synthetic(name, need).describe()}" for name, need in data_needs(specs).items()]
+
+
 def run_tables(tables: list[TableSpec], env: Environment, jobs: int = 1, launcher: str = "local",
                dry_run: bool = False, executor: Executor | None = None, console=None, progress: bool = True,
                slurm: SlurmOptions | None = None, out_dir: Path | None = None, render: bool = True) -> Report:
@@ -444,6 +481,8 @@ def run_tables(tables: list[TableSpec], env: Environment, jobs: int = 1, launche
     todo = [r for r in runs.values() if r.status == "todo"]
     if dry_run:
         print_plan(plans, env, console)
+        for line in data_plan([run.spec for run in todo]):
+            console.print(line, markup=False, highlight=False, soft_wrap=True)
         where = (describe_local(jobs, visible_gpus()) if launcher == "local" else
                  describe_submitit("slurm" if launcher == "slurm" else "local", len(todo), jobs,
                                    slurm or SlurmOptions(), submitit_folder()))

@@ -25,11 +25,14 @@ class I2PDataModule(L.LightningDataModule):
             ``val_scenes=None`` uses the train scenes' validation pairs.
         sample_transform: the model's per-sample preprocessing, run in the collate (in workers).
         seed: seed of the fixed evaluation point subsets.
+        splits: the splits this module will load (``("train",)``: train and val; ``("test",)``);
+            of a synthetic stand-in only their sequences are rendered. ``None``: every split.
     """
 
     def __init__(self, cfg, data: str | Path = "synthetic", train_scenes: Sequence[str] | None = None,
                  val_scenes: Sequence[str] | None = None, test_scenes: Sequence[str] | None = None,
-                 sample_transform: Callable[[PairSample], PairSample] | None = None, seed: int = 0):
+                 sample_transform: Callable[[PairSample], PairSample] | None = None, seed: int = 0,
+                 splits: Sequence[str] | None = None):
         super().__init__()
         self.cfg = cfg
         self.data = str(data)
@@ -38,11 +41,20 @@ class I2PDataModule(L.LightningDataModule):
         self.test_scenes = list(test_scenes) if test_scenes is not None else None
         self.sample_transform = sample_transform
         self.seed = seed
+        self.splits = tuple(splits) if splits is not None else None
         self.resolved: ResolvedData | None = None
         self.datasets: dict[str, PairDataset] = {}
 
+    def need(self) -> dict | None:
+        """What of a synthetic stand-in this module reads (split -> scenes, None = all; see
+        :func:`~mincd_bench.data.registry.ensure_synthetic`)."""
+        if self.splits is None:
+            return None
+        scenes = {"train": self.train_scenes, "test": self.test_scenes}
+        return {split: tuple(scenes[split]) if scenes[split] is not None else None for split in self.splits}
+
     def prepare_data(self) -> None:
-        self.resolved = resolve_data(self.data, create=True)
+        self.resolved = resolve_data(self.data, create=True, need=self.need())
 
     def _pairs(self, split: str, scenes, strict: bool = True):
         """Pairs of ``split`` for ``scenes``; not ``strict``: scenes (or a split file) the dataset
@@ -50,7 +62,7 @@ class I2PDataModule(L.LightningDataModule):
         from mincd_bench.data.prepared import available_scenes, load_pairs
 
         if self.resolved is None:
-            self.resolved = resolve_data(self.data, create=True)
+            self.resolved = resolve_data(self.data, create=True, need=self.need())
         if not strict:
             present = available_scenes(self.resolved.root).get(split, [])
             scenes = [s for s in (scenes if scenes is not None else present) if s in present]

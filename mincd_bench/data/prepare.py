@@ -448,7 +448,8 @@ def _check_params(dst: Path, params: dict) -> None:
 
 def prepare_dataset(src: str | Path, dst: str | Path, opts: PrepareOptions = PrepareOptions(),
                     scenes: list[str] | None = None, progress: bool = False,
-                    reader_options: dict | None = None, on_summary: Callable[[dict], None] | None = None) -> dict:
+                    reader_options: dict | None = None, on_summary: Callable[[dict], None] | None = None,
+                    sequences: list[str] | None = None) -> dict:
     """Prepares pairs from the raw dataset ``src`` into ``dst`` (see the module docstring).
 
     ``DST/summary.json`` has top-level ``dataset`` and ``synthetic`` (from ``SRC/dataset.json``),
@@ -459,6 +460,8 @@ def prepare_dataset(src: str | Path, dst: str | Path, opts: PrepareOptions = Pre
         scenes: only these scenes (unknown -> InputError listing the present ones).
         progress: show a rich progress bar.
         reader_options: format-specific reader keywords (passed when the reader takes them).
+        sequences: only these ``scene/seq-XX`` (7-Scenes layout; the metadata holds every pair
+            prepared so far into DST, so preparing the rest later completes it).
     Returns:
         the summary (also written to ``DST/summary.json``), written even when an error stops the
         run (``"complete": false``) before the error is re-raised.
@@ -467,8 +470,11 @@ def prepare_dataset(src: str | Path, dst: str | Path, opts: PrepareOptions = Pre
 
     opts = opts.validated()
     src, dst = Path(src), Path(dst)
+    only = {} if sequences is None else {"sequences": sorted(sequences)}
     fmt, sequences = read_raw(src, opts.format, scenes=scenes, split_by_index_fraction=opts.split_by_index,
-                              **(reader_options or {}))
+                              **(reader_options or {}), **only)
+    if only and not fmt.accepts("sequences"):
+        raise InputError(src, f"expected a format that can read a subset of sequences (7scenes), found {fmt.name}")
     if not sequences:
         raise InputError(src, "expected at least one sequence with frames, found none")
     info = dataset_info(src) if (src / "dataset.json").is_file() else {}

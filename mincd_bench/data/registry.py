@@ -71,43 +71,252 @@ def synthetic_spec(data: str) -> dict[str, Any] | None:
     return {**SYNTHETIC[name], "seed": SYNTHETIC[name].get("seed", SYNTH_SEED), "renderer_version": VERSION}
 
 
-def ensure_synthetic(name: str, progress: bool = True) -> Path:
-    """Renders and prepares a synthetic stand-in unless it is already there; returns the prepared root.
+# What a first use costs, measured on this project's machine (2-core AMD EPYC, 2026-12-16, CPU time
+# of one process with one thread: benchmarks/first_use.py prints them): render one 640x480 frame
+# (ray casting, shading, PNG writing), build one scene (meshes, textures) per process, prepare one
+# fragment (fuse 25 depth frames at 2 cm, overlap, write). Used only for the announcement's estimate.
+RENDER_S_PER_FRAME = 0.30
+BUILD_S_PER_SCENE = 1.5
+PREPARE_S_PER_FRAGMENT = 0.62
+START_S = 8.0  # spawning the worker processes and importing open3d / torch in them, both passes
 
-    The prepared folder records the spec it was built from (``synthetic-spec.json``); when the spec
-    changes (a release that renders more frames, say), the render is extended (frames already on
-    disk are kept) and the pairs are prepared afresh; an interrupted render or prepare resumes.
-    """
-    import shutil
+PARTS_FILE = "synthetic-parts.json"  # the sequences prepared so far (absent: all, if summary.json says complete)
 
-    from mincd_bench.data.prepare import PrepareOptions, prepare_dataset
-    from mincd_bench.data.synthetic import synthesize
+# What a caller needs of a dataset: split ("train" = its train and val pairs, "test") -> scene names
+# (None: every scene). ``None`` instead of a dict: everything.
+Need = "dict[str, tuple[str, ...] | None] | None"
+
+
+def _seq_key(scene: str, seq: int) -> str:
+    return f"{scene}/seq-{seq:02d}"
+
+
+@dataclass
+class DataPlan:
+    """What :func:`ensure_synthetic` has to do for a need: the frames still to render, the
+    sequences still to prepare, and an estimate of how long that takes here."""
+
+    name: str
+    raw: Path
+    prepared: Path
+    rebuild: bool                        # the prepared pairs are of another spec: deleted first
+    sequences: list[tuple[str, int]]     # every (scene, sequence) the need covers
+    render: dict[tuple[str, int], int]   # (scene, sequence) -> frames missing
+    prepare: dict[tuple[str, int], int]  # (scene, sequence) -> fragments to prepare
+    total_frames: int                    # of the whole default (every scene and sequence)
+    full: bool                           # the need covers every sequence
+    workers: int
+    parts: set[str] | None = None        # the sequences prepared before (None: all)
+
+    @property
+    def frames(self) -> int:
+        return sum(self.render.values())
+
+    @property
+    def fragments(self) -> int:
+        return sum(self.prepare.values())
+
+    @property
+    def done(self) -> bool:
+        return not self.render and not self.prepare and not self.rebuild
+
+    def estimate_s(self) -> float:
+        """Seconds to render and prepare on this machine, from the constants measured above."""
+        if self.done:
+            return 0.0
+        scenes = len({scene for scene, _ in self.render})
+        render = (self.frames * RENDER_S_PER_FRAME + (scenes + self.workers - 1) * BUILD_S_PER_SCENE) / self.workers
+        prepare = self.fragments * PREPARE_S_PER_FRAGMENT / max(1, min(self.workers, len(self.prepare)))
+        return START_S + render + prepare
+
+    def describe(self) -> str:
+        """The announcement: what will be rendered and prepared, where, roughly how long, and that
+        it may be interrupted."""
+        if self.done:
+            return f"{self.name}: rendered and prepared ({_where(self.prepared)})"
+        which = ("every sequence" if self.full else
+                 f"the {len(self.sequences)} sequences asked for ({_covered(self.sequences)})")
+        lines = []
+        if self.frames:
+            lines.append(f"{self.name}: rendering {self.frames} of its {self.total_frames} frames, {which}, at "
+                         f"640x480 in {self.workers} processes into {_where(self.raw)}")
+            lines.append(f"then preparing {self.fragments} fragments ({len(self.prepare)} sequences) into "
+                         f"{_where(self.prepared)}")
+        else:
+            lines.append(f"{self.name}: preparing {self.fragments} fragments ({len(self.prepare)} sequences, "
+                         f"{which}) into {_where(self.prepared)}")
+        lines.append(f"about {max(1, round(self.estimate_s() / 60))} min here (estimated from rates measured on "
+                     f"a 2-core CPU: {RENDER_S_PER_FRAME:.2f} s per frame, {PREPARE_S_PER_FRAGMENT:.2f} s per "
+                     f"fragment, per process); safe to interrupt: a rerun continues where it stopped")
+        return "\n  ".join(lines)
+
+
+def _where(path: Path) -> str:
+    try:
+        return str(path.relative_to(Path.cwd()))
+    except ValueError:
+        return str(path)
+
+
+def _span(numbers: list[int]) -> str:
+    """``[1, 2, 3, 5]`` -> ``1-3,5``."""
+    out, run = [], [numbers[0]]
+    for n in numbers[1:]:
+        if n == run[-1] + 1:
+            run.append(n)
+        else:
+            out.append(run)
+            run = [n]
+    out.append(run)
+    return ",".join(f"{r[0]}-{r[-1]}" if len(r) > 2 else ",".join(map(str, r)) for r in out)
+
+
+def _covered(sequences: list[tuple[str, int]]) -> str:
+    """``office 1-5; chess, fire 5``: scenes with the same sequence numbers together, in layout order."""
+    by_scene: dict[str, list[int]] = {}
+    for scene, seq in sequences:
+        by_scene.setdefault(scene, []).append(seq)
+    groups: dict[str, list[str]] = {}
+    for scene, seqs in by_scene.items():
+        groups.setdefault(_span(sorted(seqs)), []).append(scene)
+    order = sorted(groups.items(), key=lambda kv: -len(kv[0]))
+    return "; ".join(f"{', '.join(scenes)} {span}" for span, scenes in order)
+
+
+def _layout(name: str) -> tuple[str, list[str], int, list[int], dict[str, tuple[list[int], list[int]]]]:
+    """``(dataset, scenes, sequences per scene, frames per sequence, scene -> (train, test) numbers)``."""
+    from mincd_bench.data import synthetic
 
     spec = SYNTHETIC[name]
-    record = synthetic_spec(name)
+    dataset, frames = spec["dataset"], int(spec["frames"])
+    n_seq = int(spec.get("sequences") or (min(3, frames) if dataset == "7scenes" else 1))
+    scenes = list(synthetic.scene_names(dataset))
+    return dataset, scenes, n_seq, synthetic.sequence_sizes(frames, n_seq), \
+        {scene: synthetic.splits(dataset, n_seq, scene) for scene in scenes}
+
+
+def _needed(name: str, need) -> list[tuple[str, int]]:
+    """The (scene, sequence) a need covers, in layout order; an unknown scene is an InputError."""
+    _, scenes, n_seq, _, splits = _layout(name)
+    if need is None:
+        return [(scene, seq) for scene in scenes for seq in range(1, n_seq + 1)]
+    wanted: set[tuple[str, int]] = set()
+    for split, names in need.items():
+        if split not in ("train", "test"):
+            raise ValueError(f"need: expected the splits train or test, found {split!r}")
+        names = scenes if names is None else list(names)
+        unknown = [n for n in names if n not in scenes]
+        if unknown:
+            raise InputError(unknown[0], f"expected a scene of {name} ({', '.join(scenes)})")
+        for scene in names:
+            wanted.update((scene, seq) for seq in splits[scene][0 if split == "train" else 1])
+    return [(scene, seq) for scene in scenes for seq in range(1, n_seq + 1) if (scene, seq) in wanted]
+
+
+def _prepared_parts(prepared: Path, current_spec_ok: bool) -> set[str] | None:
+    """The sequences prepared so far; None = all of them (a folder a full prepare completed)."""
+    if not current_spec_ok or not is_prepared(prepared):
+        return set()
+    path = prepared / PARTS_FILE
+    if path.is_file():
+        return set(json.loads(path.read_text()).get("sequences", []))
+    return None if _summary(prepared).get("complete") else set()
+
+
+def plan_synthetic(name: str, need=None) -> DataPlan:
+    """What :func:`ensure_synthetic` would render and prepare for ``need`` (nothing is written)."""
+    from mincd_bench.data.prepare import fragment_starts
+    from mincd_bench.data.synthetic import _frame_done
+
+    name = ALIASES.get(name, name)
+    spec, record = SYNTHETIC[name], synthetic_spec(name)
     raw, prepared = data_home() / name, data_home() / f"{name}-prepared"
     spec_path = prepared / SPEC_FILE
     current = json.loads(spec_path.read_text()) if spec_path.is_file() else None
-    if current == record and is_prepared(prepared) and _summary(prepared).get("complete"):
-        return prepared
-    if prepared.exists() and current != record:
-        shutil.rmtree(prepared)  # pairs of another spec (or of a release before spec files)
-    synthesize(raw, dataset=spec["dataset"], frames=spec["frames"], sequences=spec.get("sequences"),
-               seed=record["seed"], progress=progress)  # resumable: frames already written are skipped
-    prepared.mkdir(parents=True, exist_ok=True)
-    spec_path.write_text(json.dumps(record, indent=2))  # before preparing: an interrupted prepare resumes
-    opts = PrepareOptions(fragment_stride=spec["fragment_stride"], val_every=spec["val_every"],
-                          voxel=spec.get("voxel", PrepareOptions.voxel), overlap_threshold=spec.get("overlap_threshold"))
-    prepare_dataset(raw, prepared, opts, progress=progress)
+    _, scenes, n_seq, sizes, _ = _layout(name)
+    sequences = _needed(name, need)
+    parts = _prepared_parts(prepared, current == record)
+    render, todo = {}, {}
+    for scene, seq in sequences:
+        if parts is None or _seq_key(scene, seq) in parts:  # None: a complete folder
+            continue
+        n = sizes[seq - 1]
+        seq_dir = raw / scene / f"seq-{seq:02d}"
+        missing = n if not seq_dir.is_dir() else sum(not _frame_done(seq_dir, f) for f in range(n))
+        if missing:
+            render[(scene, seq)] = missing
+        todo[(scene, seq)] = len(fragment_starts(n, 25, int(spec["fragment_stride"])))
+    return DataPlan(name, raw, prepared, prepared.exists() and current != record, sequences, render, todo,
+                    total_frames=len(scenes) * sum(sizes), full=len(sequences) == len(scenes) * n_seq,
+                    workers=max(1, min(2, os.cpu_count() or 1)), parts=parts)
+
+
+def ensure_synthetic(name: str, progress: bool = True, need=None, announce: bool | None = None) -> Path:
+    """Renders and prepares what ``need`` asks of a synthetic stand-in unless it is there; returns
+    the prepared root.
+
+    ``need`` (split -> scenes, see :data:`Need`; None = everything) lets a run render only the
+    sequences it reads: its train scenes' train sequences and its test scenes' test sequence. The
+    rest is rendered when a later run asks for it; pairs are the same either way (every sequence is
+    rendered and prepared on its own) and the metadata holds every pair prepared so far.
+
+    The prepared folder records the spec it was built from (``synthetic-spec.json``) and the
+    sequences prepared so far (``synthetic-parts.json``); when the spec changes (a release that
+    renders more frames, say), the render is extended (frames already on disk are kept) and the
+    pairs are prepared afresh; an interrupted render or prepare resumes. Before any work it prints
+    :meth:`DataPlan.describe` (``announce``, default: with ``progress``). One process at a time
+    (a file lock beside the data); one that finds the work done returns without locking.
+    """
+    import shutil
+
+    from mincd_bench.bench.lock import file_lock
+    from mincd_bench.data.prepare import PrepareOptions, prepare_dataset
+    from mincd_bench.data.synthetic import synthesize
+
+    name = ALIASES.get(name, name)
+    plan = plan_synthetic(name, need)
+    if plan.done:
+        return plan.prepared
+    with file_lock(data_home() / ".locks" / f"{name}.lock", f"the render of {name}"):
+        plan = plan_synthetic(name, need)  # another process may have done it meanwhile
+        if plan.done:
+            return plan.prepared
+        if progress if announce is None else announce:
+            print(plan.describe(), flush=True)
+        spec, record = SYNTHETIC[name], synthetic_spec(name)
+        prepared = plan.prepared
+        if plan.rebuild:
+            shutil.rmtree(prepared)  # pairs of another spec (or of a release before spec files)
+        synthesize(plan.raw, dataset=spec["dataset"], frames=spec["frames"], sequences=spec.get("sequences"),
+                   seed=record["seed"], progress=progress,  # resumable: frames already written are skipped
+                   only=None if plan.full else set(plan.sequences))
+        prepared.mkdir(parents=True, exist_ok=True)
+        (prepared / SPEC_FILE).write_text(json.dumps(record, indent=2))  # before preparing: a prepare resumes
+        opts = PrepareOptions(fragment_stride=spec["fragment_stride"], val_every=spec["val_every"],
+                              voxel=spec.get("voxel", PrepareOptions.voxel),
+                              overlap_threshold=spec.get("overlap_threshold"))
+        keys = [_seq_key(scene, seq) for scene, seq in plan.prepare]
+        prepare_dataset(plan.raw, prepared, opts, progress=progress,
+                        **({} if plan.full else {"sequences": keys}))
+        parts = sorted(set(plan.parts or ()) | set(keys))  # plan.parts is empty after a rebuild
+        every = len(_needed(name, None))
+        if not plan.full and len(parts) < every:
+            (prepared / PARTS_FILE).write_text(json.dumps({"sequences": parts}, indent=2))
+            summary = _summary(prepared)  # prepare called it complete: complete for what was asked
+            summary.update(complete=False, sequences_prepared=len(parts), sequences=every)
+            (prepared / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True))
+        else:
+            (prepared / PARTS_FILE).unlink(missing_ok=True)  # every sequence: summary.json says complete
     return prepared
 
 
-def resolve_data(data: str | Path, create: bool = True, progress: bool = True) -> ResolvedData:
-    """``synthetic`` / a stand-in name / a prepared folder -> :class:`ResolvedData`."""
+def resolve_data(data: str | Path, create: bool = True, progress: bool = True, need=None) -> ResolvedData:
+    """``synthetic`` / a stand-in name / a prepared folder -> :class:`ResolvedData`; ``need``: what
+    of a synthetic stand-in to render and prepare (see :func:`ensure_synthetic`)."""
     text = str(data)
     name = ALIASES.get(text, text)
     if name in SYNTHETIC:
-        root = ensure_synthetic(name, progress) if create else data_home() / f"{name}-prepared"
+        root = ensure_synthetic(name, progress, need=need) if create else data_home() / f"{name}-prepared"
         return ResolvedData(name, root, True, _summary(root))
     root = Path(text).expanduser()
     if not root.exists():

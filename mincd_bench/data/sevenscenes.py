@@ -91,8 +91,9 @@ def _read_split_file(path: Path) -> list[str]:
     return names
 
 
-def _splits(scene: Path, problems: list | None) -> dict[str, str] | None:
-    """seq name -> split from the scene's split files, ``None`` when there are none."""
+def _splits(scene: Path, problems: list | None, wanted=None) -> dict[str, str] | None:
+    """seq name -> split from the scene's split files, ``None`` when there are none; a listed
+    sequence outside ``wanted`` (a set of ``scene/seq-XX``; None = all) need not exist."""
     files = {"train": scene / "TrainSplit.txt", "test": scene / "TestSplit.txt"}
     if not any(f.is_file() for f in files.values()):
         return None
@@ -100,6 +101,8 @@ def _splits(scene: Path, problems: list | None) -> dict[str, str] | None:
     for split, path in files.items():
         if path.is_file():
             for name in _read_split_file(path):
+                if wanted is not None and f"{scene.name}/{name}" not in wanted:
+                    continue
                 if not (scene / name).is_dir():
                     _fail(InputError(scene / name, f"expected the sequence folder listed in {path.name}, found nothing"),
                           problems)
@@ -152,7 +155,7 @@ def read_sequence(seq_dir: Path, dataset: str, scene: str, split: str, intrinsic
 
 
 def read_7scenes(root: str | Path, split_by_index: float | None = None, scenes: list[str] | None = None,
-                 problems: list | None = None) -> list[RawSequence]:
+                 problems: list | None = None, sequences: list[str] | None = None) -> list[RawSequence]:
     """All sequences of a raw 7-Scenes(-layout) folder.
 
     Args:
@@ -162,11 +165,14 @@ def read_7scenes(root: str | Path, split_by_index: float | None = None, scenes: 
         scenes: read only these scene folders (unknown -> InputError listing the present ones).
         problems: when a list, per-frame problems (missing file, bad pose) are appended and the
             frame skipped instead of raising (``data check --all``).
+        sequences: read only these ``scene/seq-XX`` (the embedded synthetic default, rendered
+            sequence by sequence as runs need them); None = all.
     Returns:
         sequences in (scene, sequence) order; dataset name from ``ROOT/dataset.json`` (``name``,
         else ``dataset``), else ``7scenes``.
     """
     root = require_dir(root, "a 7-Scenes dataset folder")
+    wanted = None if sequences is None else set(sequences)
     present = scene_dirs(root)
     if not present:
         raise InputError(root, f"expected a 7-Scenes folder ({_LAYOUT}), found no seq-XX folders")
@@ -182,8 +188,10 @@ def read_7scenes(root: str | Path, split_by_index: float | None = None, scenes: 
     sequences = []
     for scene in present:
         k = read_intrinsics(scene / "camera-intrinsics.txt", default=root_k)
-        splits = _splits(scene, problems)
+        splits = _splits(scene, problems, wanted)
         for seq_dir in _seq_dirs(scene):
+            if wanted is not None and f"{scene.name}/{seq_dir.name}" not in wanted:
+                continue
             split = "train" if splits is None else splits.get(seq_dir.name)
             if split is None:
                 continue

@@ -840,7 +840,16 @@ def _prune(scene_dir: Path, sizes: list[int]) -> None:
             seq_dir.rmdir()
 
 
-def _synthesize_one(root: Path, dataset: str, scenes, frames, sequences, seed, progress, image_size, workers) -> dict:
+def _chunks(frames: list[int], size: int) -> list[tuple[int, ...]]:
+    """Consecutive runs of at most ``size`` frames: one sequence is shared by both workers."""
+    return [tuple(frames[i:i + size]) for i in range(0, len(frames), size)]
+
+
+JOB_FRAMES = 25  # frames per render job: a single sequence still keeps two workers busy
+
+
+def _synthesize_one(root: Path, dataset: str, scenes, frames, sequences, seed, progress, image_size, workers,
+                    only=None) -> dict:
     start = time.time()
     scenes, frames, n_seq = _check_args(dataset, scenes, frames, sequences)
     root = Path(root)
@@ -867,11 +876,13 @@ def _synthesize_one(root: Path, dataset: str, scenes, frames, sequences, seed, p
                              "train": [f"sequence{i}" for i in train], "test": [f"sequence{i}" for i in test],
                              "intrinsics": k.tolist(), "depth_invalid": sensor.invalid, "max_depth": sensor.max_depth}
         for seq, n in enumerate(sizes, start=1):
+            if only is not None and (scene, seq) not in only:
+                continue
             seq_dir = scene_dir / f"seq-{seq:02d}"
             todo = [f for f in range(n) if not _frame_done(seq_dir, f)]
             skipped += n - len(todo)
-            if todo:
-                jobs.append(_Job(str(root), dataset, scene, seed, tuple(image_size), seq, tuple(todo)))
+            jobs += [_Job(str(root), dataset, scene, seed, tuple(image_size), seq, chunk)
+                     for chunk in _chunks(todo, JOB_FRAMES)]
     manifest = {
         "generator": GENERATOR, "version": VERSION, "dataset": dataset_name(dataset), "name": dataset_name(dataset),
         "synthetic": True, "overlap_threshold": 0.3 if dataset == "rgbdv2-like" else 0.5,
@@ -898,7 +909,7 @@ def _synthesize_one(root: Path, dataset: str, scenes, frames, sequences, seed, p
                 written += _run_job(job, lambda wrote: bar.advance(task, 1))
         else:
             written = _run_parallel(jobs, n_workers, lambda wrote: bar.advance(task, 1))
-    manifest["complete"] = True
+    manifest["complete"] = only is None  # a subset of the sequences: a later call renders the rest
     atomic_write_bytes(root / "dataset.json", json.dumps(manifest, indent=2).encode())
     return {"dataset": dataset_name(dataset), "root": str(root), "frames": {s: frames for s in scenes},
             "sequences": sizes, "rendered": written, "skipped": skipped, "wall_s": round(time.time() - start, 2)}
@@ -906,6 +917,7 @@ def _synthesize_one(root: Path, dataset: str, scenes, frames, sequences, seed, p
 
 def synthesize(out: Path, dataset: str = "7scenes", scenes: list[str] | None = None, frames: int = 100,
                sequences: int | None = None, seed: int = 0, progress: bool = True, *,
+               only: set[tuple[str, int]] | None = None,
                _image_size: tuple[int, int] = IMAGE_SIZE, _workers: int | None = None) -> dict:
     """Renders a synthetic dataset in the 7-Scenes raw layout under ``out``; resumable.
 
@@ -919,6 +931,8 @@ def synthesize(out: Path, dataset: str = "7scenes", scenes: list[str] | None = N
         sequences: sequences per scene (default 3 for 7scenes: 2 train + 1 test; 1 for stand-ins).
         seed: everything (scenes, trajectories, noise) is a function of it; same seed, same bytes.
         progress: show a progress bar.
+        only: render only these ``(scene, sequence number)`` (1-based) of the layout; the layout
+            (split files, ``dataset.json``) is written whole, ``"complete": false``.
         _image_size: ``(W, H)``; tests only (the 7-Scenes layout is 640x480).
         _workers: processes (default 2; 1 renders in this process).
 
@@ -934,4 +948,5 @@ def synthesize(out: Path, dataset: str = "7scenes", scenes: list[str] | None = N
         parts = {d: _synthesize_one(Path(out) / dataset_name(d), d, None, frames, sequences, seed, progress,
                                     _image_size, _workers) for d in DATASETS}
         return {"datasets": parts, "wall_s": round(time.time() - start, 2)}
-    return _synthesize_one(Path(out), dataset, scenes, frames, sequences, seed, progress, _image_size, _workers)
+    return _synthesize_one(Path(out), dataset, scenes, frames, sequences, seed, progress, _image_size, _workers,
+                           None if only is None else set(only))

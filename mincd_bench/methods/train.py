@@ -32,6 +32,51 @@ from mincd_bench.methods.trainer_settings import build_loggers, is_rank_zero, ne
 from mincd_bench.models.trunk import init_digest, init_path, load_trunk_into
 
 
+class ReportProgress(Callback):
+    """In a table's worker process: sends the training's and the test's steps to the parent
+    (:mod:`mincd_bench.bench.progress`), which shows them in its one progress display."""
+
+    def __init__(self, target):
+        self.target = target
+
+    def _train(self, trainer: L.Trainer, force: bool = False) -> None:
+        total = trainer.estimated_stepping_batches
+        total = int(total) if total != float("inf") else 0
+        epoch = min(trainer.current_epoch + 1, trainer.max_epochs)  # at the end Lightning counts one further
+        self.target.progress(f"train epoch {epoch}/{trainer.max_epochs}", trainer.global_step, total, force)
+
+    def on_train_start(self, trainer, pl_module) -> None:
+        self._train(trainer, force=True)
+
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
+        self._train(trainer)
+
+    def on_train_end(self, trainer, pl_module) -> None:
+        self._train(trainer, force=True)
+
+    @staticmethod
+    def _test_total(trainer: L.Trainer) -> int:
+        return int(sum(b for b in trainer.num_test_batches if b != float("inf")))
+
+    def on_test_start(self, trainer, pl_module) -> None:
+        self.target.progress("test", 0, self._test_total(trainer), force=True)
+
+    def on_test_batch_end(self, trainer, pl_module, outputs, batch, batch_idx, dataloader_idx=0) -> None:
+        self.target.progress("test", batch_idx + 1, self._test_total(trainer))
+
+    def on_test_end(self, trainer, pl_module) -> None:
+        total = self._test_total(trainer)
+        self.target.progress("test", total, total, force=True)
+
+
+def _reporting() -> list[Callback]:
+    """``[ReportProgress]`` in a table's worker process (``table --jobs N``), else ``[]``."""
+    from mincd_bench.bench.progress import reporter
+
+    target = reporter()
+    return [ReportProgress(target)] if target is not None else []
+
+
 class ValidationLine(Callback):
     """Prints one line per validation epoch: the metrics that pick the best checkpoint (validation
     RR, then IR, then PIR) and whether this epoch is the new best (before ModelCheckpoint, which
@@ -50,8 +95,15 @@ class ValidationLine(Callback):
         selection = metrics.get("val/selection")
         best = getattr(trainer.checkpoint_callback, "best_model_score", None)
         new_best = selection is not None and (best is None or float(selection) > float(best))
-        print(f"epoch {trainer.current_epoch + 1}/{trainer.max_epochs}: validation {rr} {value(rr)}, IR {value('IR')}, "
-              f"PIR {value('PIR')}" + (" (new best)" if new_best else ""), flush=True)
+        line = (f"epoch {trainer.current_epoch + 1}/{trainer.max_epochs}: validation {rr} {value(rr)}, "
+                f"IR {value('IR')}, PIR {value('PIR')}" + (" (new best)" if new_best else ""))
+        from mincd_bench.bench.progress import reporter
+
+        target = reporter()
+        if target is not None:  # a table's worker: the parent prints it with the run's name
+            target.line(line)
+        else:
+            print(line, flush=True)
 
 
 def build_trainer(cfg: Config, log_dir: Path, progress: bool = True, epochs: int | None = None,
@@ -63,6 +115,7 @@ def build_trainer(cfg: Config, log_dir: Path, progress: bool = True, epochs: int
     callbacks = [ModelCheckpoint(dirpath=str(log_dir / "checkpoints"), filename="best", monitor="val/selection",
                                  mode="max", save_last=True, save_top_k=1, auto_insert_metric_name=False)]
     callbacks.append(ValidationLine())
+    callbacks += _reporting()
     if progress:
         callbacks.append(RichProgressBar(leave=False))
     steps = cfg.train.get("max_steps_per_epoch")
@@ -99,7 +152,7 @@ def train(spec: RunSpec, train_dir: Path, progress: bool = True, resume: bool = 
         return model, {**info, "reused": True}
     cfg = load_config(spec.profile, spec.overrides)
     L.seed_everything(spec.seed, workers=True, verbose=False)
-    dm = I2PDataModule(cfg, spec.data, train_scenes=list(spec.train) or None, seed=spec.seed)
+    dm = I2PDataModule(cfg, spec.data, train_scenes=list(spec.train) or None, seed=spec.seed, splits=("train",))
     dm.prepare_data()
     dm.setup("fit")
     start = time.perf_counter()
@@ -159,14 +212,15 @@ def evaluate_on(model, data: str, scenes: Sequence[str] = (), progress: bool = T
 
     Under DDP each rank tests its share of the pairs (the distributed sampler pads the last share
     with repeats); the test metric syncs and counts each pair once (its pair key)."""
-    dm = I2PDataModule(model.cfg, data, test_scenes=list(scenes) or None)
+    dm = I2PDataModule(model.cfg, data, test_scenes=list(scenes) or None, splits=("test",))
     dm.prepare_data()
     dm.setup("test")
     dm.set_sample_transform(model.sample_transform())
     model.set_test_scenes(dm.test_scene_names())
     s = settings(trainer if trainer is not None else model.cfg.get("trainer"))
     tester = new_trainer(s, logger=False, enable_checkpointing=False,
-                       enable_progress_bar=progress, callbacks=[RichProgressBar(leave=False)] if progress else [],
+                       enable_progress_bar=progress,
+                       callbacks=([RichProgressBar(leave=False)] if progress else []) + _reporting(),
                        enable_model_summary=False, default_root_dir=str(log_dir) if log_dir else None)
     start = time.perf_counter()
     with ctrl_c_propagates(tester):

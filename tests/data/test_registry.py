@@ -17,11 +17,13 @@ def fake_build(tmp_path, monkeypatch):
     monkeypatch.setenv("MINCD_DATA", str(tmp_path))
     calls = {"synth": [], "prepare": []}
 
-    def synthesize(out, dataset, frames, sequences=None, seed=0, progress=True):
+    def synthesize(out, dataset, frames, sequences=None, seed=0, progress=True, only=None):
         calls["synth"].append((frames, sequences))
+        calls.setdefault("only", []).append(only)
 
-    def prepare_dataset(src, dst, opts, progress=True):
+    def prepare_dataset(src, dst, opts, progress=True, sequences=None):
         calls["prepare"].append(opts.fragment_stride)
+        calls.setdefault("sequences", []).append(sequences)
         (dst / "metadata").mkdir(parents=True, exist_ok=True)
         (dst / "metadata" / "train.pkl").write_bytes(b"")
         (dst / "summary.json").write_text(json.dumps({"complete": calls.get("complete", True)}))
@@ -85,3 +87,102 @@ def test_data_default_command(fake_build, capsys):
     assert str(home / "synthetic-7scenes-prepared") in capsys.readouterr().out
     assert main(["data", "default", "bogus"]) == 2
     assert "expected all, synthetic or one of" in capsys.readouterr().err
+
+
+# ----------------------------------------------------------------------------- only what a run reads
+
+OFFICE_RUN = {"train": ("office",), "test": None}  # `run --method matr --train office` (tests every scene)
+
+
+def test_plan_of_a_first_office_run(tmp_path, monkeypatch):
+    """From nothing, `run --method matr --train office` reads office's 5 sequences and the test
+    sequence of the six other scenes: 1100 of the 3500 frames, 11 x 16 fragments."""
+    monkeypatch.setenv("MINCD_DATA", str(tmp_path))
+    plan = registry.plan_synthetic("synthetic", OFFICE_RUN)
+    assert (plan.frames, plan.total_frames, plan.fragments, len(plan.prepare), plan.full) == (1100, 3500, 176, 11, False)
+    assert registry.plan_synthetic("synthetic", None).frames == 3500
+    assert registry.plan_synthetic("synthetic", {"test": ("office",)}).render == {("office", 5): 100}
+    assert plan.describe().splitlines() == [
+        f"synthetic-7scenes: rendering 1100 of its 3500 frames, the 11 sequences asked for (office 1-5; chess, "
+        f"fire, heads, pumpkin, kitchen, stairs 5), at 640x480 in 2 processes into {tmp_path}/synthetic-7scenes",
+        f"  then preparing 176 fragments (11 sequences) into {tmp_path}/synthetic-7scenes-prepared",
+        "  about 4 min here (estimated from rates measured on a 2-core CPU: 0.30 s per frame, 0.62 s per fragment, "
+        "per process); safe to interrupt: a rerun continues where it stopped"]
+
+
+def test_unknown_scene_is_an_error_before_anything_is_rendered(tmp_path, monkeypatch):
+    from mincd_bench.errors import InputError
+
+    monkeypatch.setenv("MINCD_DATA", str(tmp_path))
+    with pytest.raises(InputError, match="expected a scene of synthetic-7scenes"):
+        registry.plan_synthetic("synthetic", {"train": ("bogus",)})
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_announced_before_rendering_then_only_the_asked_sequences(fake_build, capsys, monkeypatch):
+    home, calls = fake_build
+    seen = []
+    fake = synthetic_mod.synthesize
+    monkeypatch.setattr(synthetic_mod, "synthesize", lambda *a, **k: (seen.append(capsys.readouterr().out), fake(*a, **k)))
+    root = registry.ensure_synthetic("synthetic", progress=True, need=OFFICE_RUN)
+    assert seen[0].startswith("synthetic-7scenes: rendering 1100 of its 3500 frames")
+    assert "safe to interrupt: a rerun continues where it stopped" in seen[0]
+    office = {("office", k) for k in range(1, 6)}
+    assert calls["only"] == [office | {(s, 5) for s in ("chess", "fire", "heads", "pumpkin", "kitchen", "stairs")}]
+    assert len(calls["sequences"][0]) == 11 and "office/seq-01" in calls["sequences"][0]
+    assert json.loads((root / registry.PARTS_FILE).read_text())["sequences"] == sorted(calls["sequences"][0])
+    summary = json.loads((root / "summary.json").read_text())
+    assert (summary["complete"], summary["sequences_prepared"], summary["sequences"]) == (False, 11, 35)
+    # what is there is not asked again; a run on chess renders chess's four train sequences only
+    registry.ensure_synthetic("synthetic", progress=False, need={"test": ("office",)})
+    assert len(calls["synth"]) == 1
+    registry.ensure_synthetic("synthetic", progress=False, need={"train": ("chess",)})
+    assert calls["only"][1] == {("chess", k) for k in range(1, 5)}
+    assert calls["sequences"][1] == [f"chess/seq-0{k}" for k in range(1, 5)]
+    # everything: one full render and prepare, after which the folder is complete
+    registry.ensure_synthetic("synthetic", progress=False)
+    assert (calls["only"][2], calls["sequences"][2]) == (None, None)
+    assert not (root / registry.PARTS_FILE).exists() and registry.plan_synthetic("synthetic", None).done
+
+
+def test_a_complete_folder_from_before_is_not_touched(fake_build):
+    """The folders the full prepare wrote (no parts file, summary complete) count as complete."""
+    home, calls = fake_build
+    root = registry.ensure_synthetic("synthetic-7scenes", progress=False)
+    assert registry.plan_synthetic("synthetic", OFFICE_RUN).done
+    registry.ensure_synthetic("synthetic", progress=False, need=OFFICE_RUN)
+    assert len(calls["synth"]) == 1 and not (root / registry.PARTS_FILE).exists()
+
+
+def test_sequence_by_sequence_gives_the_pairs_of_one_full_prepare(tmp_path, monkeypatch):
+    """Real rendering (tiny frames) and preparing: office's run, then chess's, give the same pairs
+    as one prepare of the same frames."""
+    import functools
+    import pickle
+
+    import numpy as np
+
+    from mincd_bench.data.prepare import PrepareOptions, prepare_dataset
+    from mincd_bench.data.prepared import available_scenes
+
+    monkeypatch.setenv("MINCD_DATA", str(tmp_path))
+    monkeypatch.setitem(registry.SYNTHETIC, "synthetic-7scenes", {"dataset": "7scenes", "frames": 15, "sequences": 3,
+                                                                  "fragment_stride": 5, "val_every": 0, "voxel": 0.05})
+    monkeypatch.setattr(synthetic_mod, "synthesize", functools.partial(synthetic_mod.synthesize, _image_size=(64, 48),
+                                                                       _workers=1))
+    root = registry.ensure_synthetic("synthetic", progress=False, need={"train": ("office",), "test": ("office", "chess")})
+    raw = tmp_path / "synthetic-7scenes"
+    assert sorted(str(p.relative_to(raw)) for p in raw.glob("*/seq-*")) == [
+        "chess/seq-03", "office/seq-01", "office/seq-02", "office/seq-03"]
+    assert available_scenes(root) == {"train": ["office"], "val": [], "test": ["chess", "office"]}
+    registry.ensure_synthetic("synthetic", progress=False, need={"train": ("chess",)})
+    assert available_scenes(root) == {"train": ["chess", "office"], "val": [], "test": ["chess", "office"]}
+    whole = prepare_dataset(raw, tmp_path / "whole", PrepareOptions(fragment_stride=5, val_every=0, voxel=0.05))
+    assert whole["pairs"] == json.loads((root / "summary.json").read_text())["pairs"]
+    for split in ("train", "test"):
+        ours = pickle.loads((root / "metadata" / f"{split}.pkl").read_bytes())
+        theirs = pickle.loads((tmp_path / "whole" / "metadata" / f"{split}.pkl").read_bytes())
+        assert [e["cloud_file"] for e in ours] == [e["cloud_file"] for e in theirs] and ours
+        for a, b in zip(ours, theirs):
+            assert np.array_equal(a["cloud_to_image"], b["cloud_to_image"]) and a["overlap"] == b["overlap"]
+            assert (root / "data" / a["cloud_file"]).read_bytes() == (tmp_path / "whole" / "data" / b["cloud_file"]).read_bytes()
