@@ -13,10 +13,13 @@ DATA ?= synthetic
 JOBS ?= 1
 
 .DEFAULT_GOAL := help
-.PHONY: help trunk install test test-slow lint smoke bench gpu-check data table1 table2 table3 table4 table5 table6 table7 table8 tables leaderboard clean
+.PHONY: help quickstart trunk install test test-slow lint smoke bench gpu-check data table1 table2 table3 table4 table5 table6 table7 table8 tables leaderboard clean
 
 help: ## list the targets
 	@grep -hE '^[a-z0-9_ -]+:.*## ' $(MAKEFILE_LIST) | awk -F ':.*## ' '{printf "  \033[36m%-12s\033[0m %s\n", $$1, $$2}'
+
+quickstart: install ## a first result in minutes: the committed MATR trunk on the 7 synthetic test trajectories
+	$(CLI) eval --checkpoint results/trunk/matr-cpu.pt
 
 install: ## create .venv and install the suite (CPU torch on machines without a GPU)
 	@bash scripts/bootstrap.sh

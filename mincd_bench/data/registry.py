@@ -296,6 +296,8 @@ def ensure_synthetic(name: str, progress: bool = True, need=None, announce: bool
                               voxel=spec.get("voxel", PrepareOptions.voxel),
                               overlap_threshold=spec.get("overlap_threshold"))
         keys = [_seq_key(scene, seq) for scene, seq in plan.prepare]
+        if not plan.full:  # first, so that a prepare cut short is never taken for a complete folder
+            (prepared / PARTS_FILE).write_text(json.dumps({"sequences": sorted(plan.parts or ())}, indent=2))
         prepare_dataset(plan.raw, prepared, opts, progress=progress,
                         **({} if plan.full else {"sequences": keys}))
         parts = sorted(set(plan.parts or ()) | set(keys))  # plan.parts is empty after a rebuild

@@ -99,6 +99,7 @@ def test_plan_of_a_first_office_run(tmp_path, monkeypatch):
     sequence of the six other scenes: 1100 of the 3500 frames, 11 x 16 fragments."""
     monkeypatch.setenv("MINCD_DATA", str(tmp_path))
     plan = registry.plan_synthetic("synthetic", OFFICE_RUN)
+    minutes = round(plan.estimate_s() / 60)
     assert (plan.frames, plan.total_frames, plan.fragments, len(plan.prepare), plan.full) == (1100, 3500, 176, 11, False)
     assert registry.plan_synthetic("synthetic", None).frames == 3500
     assert registry.plan_synthetic("synthetic", {"test": ("office",)}).render == {("office", 5): 100}
@@ -106,8 +107,13 @@ def test_plan_of_a_first_office_run(tmp_path, monkeypatch):
         f"synthetic-7scenes: rendering 1100 of its 3500 frames, the 11 sequences asked for (office 1-5; chess, "
         f"fire, heads, pumpkin, kitchen, stairs 5), at 640x480 in 2 processes into {tmp_path}/synthetic-7scenes",
         f"  then preparing 176 fragments (11 sequences) into {tmp_path}/synthetic-7scenes-prepared",
-        "  about 4 min here (estimated from rates measured on a 2-core CPU: 0.30 s per frame, 0.62 s per fragment, "
-        "per process); safe to interrupt: a rerun continues where it stopped"]
+        f"  about {minutes} min here (estimated from rates measured on a 2-core CPU: {registry.RENDER_S_PER_FRAME:.2f} s "
+        f"per frame, {registry.PREPARE_S_PER_FRAGMENT:.2f} s per fragment, per process); safe to interrupt: a rerun "
+        "continues where it stopped"]
+    # 1100 frames and 176 fragments on 2 processes, 7 scenes built, the processes started
+    r, b, p, s = (registry.RENDER_S_PER_FRAME, registry.BUILD_S_PER_SCENE, registry.PREPARE_S_PER_FRAGMENT,
+                  registry.START_S)
+    assert plan.estimate_s() == s + (1100 * r + 8 * b) / 2 + 176 * p / 2
 
 
 def test_unknown_scene_is_an_error_before_anything_is_rendered(tmp_path, monkeypatch):
@@ -186,3 +192,21 @@ def test_sequence_by_sequence_gives_the_pairs_of_one_full_prepare(tmp_path, monk
         for a, b in zip(ours, theirs):
             assert np.array_equal(a["cloud_to_image"], b["cloud_to_image"]) and a["overlap"] == b["overlap"]
             assert (root / "data" / a["cloud_file"]).read_bytes() == (tmp_path / "whole" / "data" / b["cloud_file"]).read_bytes()
+
+
+def test_an_interrupted_partial_prepare_is_prepared_again(fake_build, monkeypatch):
+    home, calls = fake_build
+    fake = prepare_mod.prepare_dataset
+
+    def cut_short(*a, **k):
+        fake(*a, **k)  # writes the pairs and a summary that says complete, then Ctrl-C
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(prepare_mod, "prepare_dataset", cut_short)
+    with pytest.raises(KeyboardInterrupt):
+        registry.ensure_synthetic("synthetic", progress=False, need=OFFICE_RUN)
+    assert not registry.plan_synthetic("synthetic", OFFICE_RUN).done
+    monkeypatch.setattr(prepare_mod, "prepare_dataset", fake)
+    registry.ensure_synthetic("synthetic", progress=False, need=OFFICE_RUN)
+    assert len(calls["prepare"]) == 2 and calls["sequences"][0] == calls["sequences"][1]
+    assert registry.plan_synthetic("synthetic", OFFICE_RUN).done

@@ -1,0 +1,45 @@
+"""A first run or table on the synthetic default: what it renders, said before it starts."""
+
+from __future__ import annotations
+
+from mincd_bench.bench import execute as execute_mod
+from mincd_bench.bench.records import RunSpec
+from mincd_bench.cli import main
+
+
+def test_a_run_reads_its_train_scenes_train_sequences_and_its_test_scenes_tests():
+    runs = [RunSpec("matr", ("office",), (), "synthetic", "cpu", 0), RunSpec("mincd", ("chess",), (), "synthetic", "cpu", 0),
+            RunSpec("oracle", (), (), "synthetic", "cpu", 0),
+            RunSpec("mincd", ("kitchen",), (), "synthetic", "cpu", 0, test_data="synthetic-scannet-like")]
+    assert execute_mod.data_needs(runs[:1]) == {"synthetic-7scenes": {"train": ("office",), "test": None}}
+    assert execute_mod.data_needs(runs) == {"synthetic-7scenes": {"train": ("chess", "kitchen", "office"), "test": None},
+                                            "synthetic-scannet-like": {"test": None}}
+    assert execute_mod.data_needs([RunSpec("oracle", (), ("fire",), "synthetic", "cpu", 0)]) == \
+        {"synthetic-7scenes": {"test": ("fire",)}}
+    assert execute_mod.data_needs([RunSpec("matr", ("office",), (), "/data/7scenes", "cpu", 0)]) == {}
+
+
+def test_a_run_renders_what_it_reads_before_training(monkeypatch):
+    order = []
+    monkeypatch.setattr("mincd_bench.data.registry.ensure_synthetic",
+                        lambda name, progress=True, need=None: order.append(("data", name, need)))
+    monkeypatch.setattr("mincd_bench.methods.train.train_and_test", lambda spec, *a, **k: order.append(("train",)))
+    execute_mod.execute(RunSpec("matr", ("office",), (), "synthetic", "cpu", 0))
+    assert order == [("data", "synthetic-7scenes", {"train": ("office",), "test": None}), ("train",)]
+
+
+def test_dry_run_announces_the_render(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("MINCD_DATA", str(tmp_path / "data"))
+    monkeypatch.setenv("MINCD_RESULTS", str(tmp_path / "results"))
+    assert main(["table", "1", "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    line = next(x for x in out.splitlines() if x.startswith("data first · "))
+    assert line == (f"data first · synthetic-7scenes: rendering 1900 of its 3500 frames, the 19 sequences asked for "
+                    f"(chess, office, kitchen 1-5; fire, heads, pumpkin, stairs 5), at 640x480 in 2 processes into "
+                    f"{tmp_path}/data/synthetic-7scenes")
+    from mincd_bench.data.registry import plan_synthetic
+
+    minutes = round(plan_synthetic("synthetic", {"train": ("chess", "kitchen", "office"), "test": None}).estimate_s() / 60)
+    assert f"  about {minutes} min here (estimated from rates measured on a 2-core CPU" in out
+    assert "safe to interrupt: a rerun continues where it stopped" in out
+    assert not (tmp_path / "data").exists()  # a dry run renders nothing
