@@ -84,3 +84,6 @@ def execute(spec: RunSpec, progress: bool = True, resume: bool = True) -> RunRec
     from mincd_bench.methods.train import train_and_test
 
     return train_and_test(spec, training_dir(spec), progress=progress, resume=resume)
+
+
+execute.data_step = ensure_run_data  # what the table runner calls first, in its own process (runner.execute_runs)

@@ -341,20 +341,15 @@ def _execute_submitit(todo, executor, jobs, cluster, console, progress, outcome:
                 time.sleep(float(slurm.poll_s))
 
 
-def default_data_step() -> Callable[..., None]:
-    from mincd_bench.bench.execute import ensure_run_data
-
-    return ensure_run_data
-
-
 def execute_runs(todo: list[PlannedRun], executor: Executor | None = None, jobs: int = 1, launcher: str = "local",
                  console=None, progress: bool = True, slurm: SlurmOptions | None = None,
                  data_step: Callable[..., None] | None = None) -> Outcome:
     """Executes the ``todo`` runs (distinct run ids); returns their records and failures.
 
     First, here, ``data_step(specs, progress)`` renders and prepares the synthetic data all of them
-    read (announced; default with the default executor: ``execute.ensure_run_data``; an injected
-    executor gets none unless given), so local workers never render the same data side by side."""
+    read (announced), so local workers never render the same data side by side; by default the
+    executor's own ``data_step`` attribute (the default executor's: ``execute.ensure_run_data``),
+    none for an executor without one."""
     from rich.console import Console
 
     if launcher not in LAUNCHERS:
@@ -362,9 +357,8 @@ def execute_runs(todo: list[PlannedRun], executor: Executor | None = None, jobs:
     if jobs < 1:
         raise InputError(f"--jobs {jobs}", "expected at least 1")
     console = console or Console()
-    if data_step is None and executor is None:
-        data_step = default_data_step()
     executor = executor or default_executor()
+    data_step = data_step or getattr(executor, "data_step", None)
     outcome = Outcome()
     if not todo:
         return outcome

@@ -289,7 +289,7 @@ def ensure_synthetic(name: str, progress: bool = True, need=None, announce: bool
             shutil.rmtree(prepared)  # pairs of another spec (or of a release before spec files)
         synthesize(plan.raw, dataset=spec["dataset"], frames=spec["frames"], sequences=spec.get("sequences"),
                    seed=record["seed"], progress=progress,  # resumable: frames already written are skipped
-                   only=None if plan.full else set(plan.sequences))
+                   only=None if plan.full else set(plan.prepare))  # what is prepared needs no frames
         prepared.mkdir(parents=True, exist_ok=True)
         (prepared / SPEC_FILE).write_text(json.dumps(record, indent=2))  # before preparing: a prepare resumes
         opts = PrepareOptions(fragment_stride=spec["fragment_stride"], val_every=spec["val_every"],

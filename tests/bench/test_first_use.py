@@ -43,3 +43,23 @@ def test_dry_run_announces_the_render(tmp_path, monkeypatch, capsys):
     assert f"  about {minutes} min here (estimated from rates measured on a 2-core CPU" in out
     assert "safe to interrupt: a rerun continues where it stopped" in out
     assert not (tmp_path / "data").exists()  # a dry run renders nothing
+
+
+def test_the_table_runner_renders_first_only_for_an_executor_that_asks(monkeypatch, tmp_path):
+    from mincd_bench.bench.runner import PlannedRun, RunKey, execute_runs
+    from tests.bench.fakes import fake_execute
+
+    monkeypatch.setenv("MINCD_RESULTS", str(tmp_path / "results"))
+    spec = RunSpec("matr", ("office",), (), "synthetic", "smoke", 0)
+    todo = [PlannedRun(RunKey("matr", "office", "", 0), spec, "todo")]
+    calls = []
+
+    def executor(spec, progress=True):
+        calls.append("run")
+        return fake_execute(spec, progress)
+
+    executor.data_step = lambda specs, progress: calls.append(("data", [s.run_id for s in specs]))
+    execute_runs(todo, executor, progress=False)
+    assert calls == [("data", [spec.run_id]), "run"]
+    assert execute_mod.execute.data_step is execute_mod.ensure_run_data  # the default executor asks
+    assert not hasattr(fake_execute, "data_step")  # the runner tests' fake renders nothing
