@@ -32,10 +32,19 @@ def execute_oracle(spec: RunSpec, progress: bool = True) -> RunRecord:
                        splits=("test",))
     dm.prepare_data()
     dm.setup("test")
+    from mincd_bench.bench.progress import reporter
+
+    target = reporter()  # a table's worker: the steps go to the parent's display
+
+    def step(i: int, n: int) -> None:
+        bar.update(task, completed=i)
+        if target is not None:
+            target.progress("oracle", i, n, force=i == n)
+
     start = time.perf_counter()
     with Progress(disable=not progress, transient=True) as bar:
         task = bar.add_task(f"oracle on {len(dm.datasets['test'])} pairs", total=len(dm.datasets["test"]))
-        pairs = Oracle(cfg, spec.seed).evaluate(dm.datasets["test"], progress=lambda i, n: bar.update(task, completed=i))
+        pairs = Oracle(cfg, spec.seed).evaluate(dm.datasets["test"], progress=step)
     per_scene, mean = aggregate(pairs, cfg.eval.fmr_threshold, tuple(cfg.eval.rr_thresholds))
     return RunRecord(spec=spec, metrics=per_scene, mean=mean, config=cfg.to_dict(),
                      data=data_provenance(dm.resolved), timings={"test_s": time.perf_counter() - start})
