@@ -74,10 +74,11 @@ def synthetic_spec(data: str) -> dict[str, Any] | None:
 # What a first use costs, measured on this project's machine (2-core AMD EPYC, 2026-12-16, CPU time
 # of one process with one thread: benchmarks/first_use.py prints them): render one 640x480 frame
 # (ray casting, shading, PNG writing), build one scene (meshes, textures) per process, prepare one
-# fragment (fuse 25 depth frames at 2 cm, overlap, write). Used only for the announcement's estimate.
-RENDER_S_PER_FRAME = 0.30
+# fragment (fuse 25 depth frames at 2 cm, overlap, write). Used only for the announcement's estimate;
+# for office's first run it gives 180 s, measured (machine otherwise idle): render 107 s + prepare 66 s.
+RENDER_S_PER_FRAME = 0.19
 BUILD_S_PER_SCENE = 1.5
-PREPARE_S_PER_FRAGMENT = 0.62
+PREPARE_S_PER_FRAGMENT = 0.70
 START_S = 8.0  # spawning the worker processes and importing open3d / torch in them, both passes
 
 PARTS_FILE = "synthetic-parts.json"  # the sequences prepared so far (absent: all, if summary.json says complete)
