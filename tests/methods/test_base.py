@@ -108,6 +108,26 @@ def test_non_finite_loss_or_gradient_skips_the_step(tiny_prepared, results_dir):
     assert info["train_steps"] >= 3
 
 
+@pytest.mark.parametrize("poison, skipped", [(None, 0), (float("inf"), 1), (float("-inf"), 1), (float("nan"), 1)])
+def test_one_non_finite_gradient_entry_zeroes_the_step(poison, skipped):
+    import torch
+
+    from mincd_bench.config import load_config
+    from mincd_bench.methods.base import MatrMethod
+
+    m = MatrMethod(load_config("smoke").to_dict())
+    m.log = lambda *a, **k: None  # no Trainer attached
+    params = list(m.parameters())
+    for i, p in enumerate(params):
+        p.grad = torch.full_like(p, 0.5 + i)
+    if poison is not None:
+        params[7].grad.view(-1)[-1] = poison  # a single entry of one tensor among ~hundreds
+    m.on_before_optimizer_step(None)
+    assert m._skipped_steps == skipped
+    expected = [torch.zeros_like(p) if skipped else torch.full_like(p, 0.5 + i) for i, p in enumerate(params)]
+    assert all(torch.equal(p.grad, e) for p, e in zip(params, expected))
+
+
 def test_selection_score_breaks_rr_ties_by_ir_then_pir():
     from mincd_bench.methods.base import selection_score
 
