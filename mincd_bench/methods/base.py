@@ -167,9 +167,11 @@ class MatrMethod(L.LightningModule):
         degenerate optimum): then this step's gradients are zeroed (Adam's moments still move the
         weights a little) and the step is counted as skipped."""
         grads = [p.grad for p in self.parameters() if p.grad is not None]
-        # max |g| per tensor in one fused call (NaN propagates, inf stays inf): finite iff every
-        # entry is; one isfinite per parameter tensor cost ~24 ms a step on the cpu profile
-        if grads and not bool(torch.isfinite(torch.stack(torch._foreach_norm(grads, float("inf")))).all()):
+        # a finite L2 norm (one fused call) proves every entry finite; only a non-finite norm, which
+        # an overflowing sum of squares can also give, is checked entry by entry (cpu profile: ~2 ms
+        # a step instead of ~11-13 ms for one isfinite per parameter tensor, measured idle)
+        if grads and not bool(torch.isfinite(torch.stack(torch._foreach_norm(grads))).all()) \
+                and not all(torch.isfinite(g).all() for g in grads):
             for g in grads:
                 g.zero_()
             self._skipped_steps += 1

@@ -108,7 +108,8 @@ def test_non_finite_loss_or_gradient_skips_the_step(tiny_prepared, results_dir):
     assert info["train_steps"] >= 3
 
 
-@pytest.mark.parametrize("poison, skipped", [(None, 0), (float("inf"), 1), (float("-inf"), 1), (float("nan"), 1)])
+@pytest.mark.parametrize("poison, skipped", [(None, 0), (float("inf"), 1), (float("-inf"), 1), (float("nan"), 1),
+                                             (3.0e38, 0)])  # finite, but its square overflows the norm
 def test_one_non_finite_gradient_entry_zeroes_the_step(poison, skipped):
     import torch
 
@@ -122,9 +123,10 @@ def test_one_non_finite_gradient_entry_zeroes_the_step(poison, skipped):
         p.grad = torch.full_like(p, 0.5 + i)
     if poison is not None:
         params[7].grad.view(-1)[-1] = poison  # a single entry of one tensor among ~hundreds
+    before = [p.grad.clone() for p in params]
     m.on_before_optimizer_step(None)
     assert m._skipped_steps == skipped
-    expected = [torch.zeros_like(p) if skipped else torch.full_like(p, 0.5 + i) for i, p in enumerate(params)]
+    expected = [torch.zeros_like(g) if skipped else g for g in before]
     assert all(torch.equal(p.grad, e) for p, e in zip(params, expected))
 
 
