@@ -29,7 +29,7 @@ import torch
 from scipy.spatial import cKDTree
 from torch import Tensor
 
-from mincd_bench.bench.records import atomic_write_text
+from mincd_bench.atomic import atomic_write_text
 from mincd_bench.errors import InputError
 from mincd_bench.processes import loader_threads
 
