@@ -41,8 +41,16 @@ def test_unknown_profile():
     ("data.image_size=[48, x]", 'expected an integer (the profile has 48), found "x"'),
     ("model=3", "expected a config section, found 3"),
     ("data.image_size=[[6", "expected a YAML value after '=' (ParserError)"),
+    ("eval.ransac_iterations=-5", "expected a whole number >= 1, found -5"),
+    ("eval.ransac_iterations=0", "expected a whole number >= 1, found 0"),
+    ("train.lr=-1", "expected a number > 0.0, found -1.0"),
+    ("eval.ir_threshold=nan", "expected a number > 0.0, found NaN"),
+    ("eval.rr_thresholds=[0.1,-1]", "expected a number > 0.0, found [0.1, -1.0]"),
+    ("mincd.warmup_share=1.0", "expected a number >= 0.0 and < 1.0, found 1.0"),
+    ("oracle.outliers=1.5", "expected a number >= 0.0 and <= 1.0, found 1.5"),
+    ("diffpnp.min_correspondences=3", "expected a whole number >= 4, found 3"),
 ])
-def test_override_of_another_type_than_the_profile_is_an_input_error(override, message):
+def test_override_of_another_type_or_out_of_range_is_an_input_error(override, message):
     with pytest.raises(InputError) as err:
         load_config("smoke", [override])
     assert str(err.value) == f"--set {override}: {message}"
@@ -55,22 +63,6 @@ def test_override_values_are_typed_like_the_profile():
     assert cfg.data.augment.jitter == 0.0 and isinstance(cfg.data.augment.jitter, float)
     assert cfg.train.max_steps_per_epoch is None  # null in the paper profile: the whole split
     assert cfg.train.init == "123"
-
-
-@pytest.mark.parametrize("override, message", [
-    ("eval.ransac_iterations=-5", "--set eval.ransac_iterations=-5: expected a whole number >= 1, found -5"),
-    ("eval.ransac_iterations=0", "--set eval.ransac_iterations=0: expected a whole number >= 1, found 0"),
-    ("train.lr=-1", "--set train.lr=-1: expected a number > 0.0, found -1.0"),
-    ("eval.ir_threshold=nan", "--set eval.ir_threshold=nan: expected a number > 0.0, found NaN"),
-    ("eval.rr_thresholds=[0.1,-1]", "--set eval.rr_thresholds=[0.1,-1]: expected a number > 0.0, found [0.1, -1.0]"),
-    ("mincd.warmup_share=1.0", "--set mincd.warmup_share=1.0: expected a number >= 0.0 and < 1.0, found 1.0"),
-    ("oracle.outliers=1.5", "--set oracle.outliers=1.5: expected a number >= 0.0 and <= 1.0, found 1.5"),
-    ("diffpnp.min_correspondences=3", "--set diffpnp.min_correspondences=3: expected a whole number >= 4, found 3"),
-])
-def test_override_out_of_range_is_an_input_error(override, message):
-    with pytest.raises(InputError) as err:
-        load_config("smoke", [override])
-    assert str(err.value) == message
 
 
 def test_ranges_name_real_keys_and_the_edges_pass(tmp_path):

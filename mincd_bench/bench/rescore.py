@@ -69,8 +69,7 @@ def rescore(record: RunRecord, corr: RunCorrespondences, iterations: int | None 
     new = ScoreSettings(own.ir_threshold, own.ransac_iterations if iterations is None else int(iterations),
                         own.ransac_reprojection_px if reprojection_px is None else float(reprojection_px),
                         own.ransac_seed if seed is None else int(seed), own.fmr_threshold, own.rr_thresholds)
-    pairs = [p.score(new.ir_threshold, new.ransac_iterations, new.ransac_reprojection_px, new.ransac_seed)[0]
-             for p in corr.pairs]
+    pairs = [p.score(new) for p in corr.pairs]
     per_scene, mean = aggregate(pairs, new.fmr_threshold, new.rr_thresholds)
     computed = set(PROTOCOL_KEYS) | {k for k in mean if k.startswith("RR@")}
     carried = sorted({k for m in record.metrics.values() for k in m if k not in computed})

@@ -226,7 +226,7 @@ def _prepared_parts(prepared: Path, current_spec_ok: bool) -> set[str] | None:
 
 def plan_synthetic(name: str, need=None) -> DataPlan:
     """What :func:`ensure_synthetic` would render and prepare for ``need`` (nothing is written)."""
-    from mincd_bench.data.prepare import fragment_starts
+    from mincd_bench.data.prepare import PrepareOptions, fragment_starts
     from mincd_bench.data.synthetic import _frame_done
 
     name = ALIASES.get(name, name)
@@ -246,7 +246,7 @@ def plan_synthetic(name: str, need=None) -> DataPlan:
         missing = n if not seq_dir.is_dir() else sum(not _frame_done(seq_dir, f) for f in range(n))
         if missing:
             render[(scene, seq)] = missing
-        todo[(scene, seq)] = len(fragment_starts(n, 25, int(spec["fragment_stride"])))
+        todo[(scene, seq)] = len(fragment_starts(n, PrepareOptions.fragment_frames, int(spec["fragment_stride"])))
     return DataPlan(name, raw, prepared, prepared.exists() and current != record, sequences, render, todo,
                     total_frames=len(scenes) * sum(sizes), full=len(sequences) == len(scenes) * n_seq,
                     workers=max(1, min(2, os.cpu_count() or 1)), parts=parts)

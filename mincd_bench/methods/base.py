@@ -21,7 +21,8 @@ from torch import Tensor
 from mincd_bench.config import Config, _wrap
 from mincd_bench.data.batch import Batch
 from mincd_bench.losses.circle import MatrLoss
-from mincd_bench.metrics.correspondences import PairCorrespondences, RunCorrespondences, eval_settings, gather
+from mincd_bench.metrics.correspondences import (PairCorrespondences, RunCorrespondences, ScoreSettings, eval_settings,
+                                                  gather)
 from mincd_bench.metrics.extra import ExtraPairMetrics
 from mincd_bench.metrics.protocol import RegistrationMetrics
 from mincd_bench.metrics.registration import PairMetrics
@@ -182,6 +183,7 @@ class MatrMethod(L.LightningModule):
         """Scores every pair of the batch (protocol, DESIGN 7) into ``metric``; ``keep`` gets what
         each pair was scored from (the test saves it beside the record, for ``rescore``)."""
         ev = self.cfg.eval
+        settings = ScoreSettings.from_eval(ev)
         outputs = self(batch)
         results = []
         for i, out in enumerate(outputs):
@@ -190,10 +192,8 @@ class MatrMethod(L.LightningModule):
                 batch.image_u8[i], batch.intrinsics[i], batch.cloud_to_camera[i], pair_id=batch.pair_id[i],
                 scene=batch.scene[i], dataset=batch.dataset[i], pir=patch_inlier_ratio(out, ev.pir_acceptance_overlap),
                 own_pose=self.estimate_pose(out, batch, i))
-            pm, estimate = pair.score(float(ev.ir_threshold), int(ev.ransac_iterations),
-                                      float(ev.ransac_reprojection_px), int(ev.ransac_seed))
+            pm = pair.score(settings)
             if keep is not None:
-                pair.estimate = estimate if estimate is not None else np.full((4, 4), np.nan)
                 keep.append(pair)
             metric.update(pm)
             values = self.pair_metrics(out, batch, i)

@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 from mincd_bench.data.batch import PairSample
-from mincd_bench.metrics.correspondences import PairCorrespondences
+from mincd_bench.metrics.correspondences import PairCorrespondences, ScoreSettings
 from mincd_bench.metrics.registration import PairMetrics
 
 
@@ -43,7 +43,7 @@ class Oracle:
     def evaluate(self, dataset, progress=None, keep: list[PairCorrespondences] | None = None) -> list[PairMetrics]:
         """Per-pair metrics over a :class:`~mincd_bench.data.pairs.PairDataset`; ``keep`` gets what
         each pair was scored from (saved beside the record, as a learned method's test)."""
-        ev = self.cfg.eval
+        settings = ScoreSettings.from_eval(self.cfg.eval)
         results = []
         for i in range(len(dataset)):
             sample = dataset[i]
@@ -51,10 +51,8 @@ class Oracle:
             pair = PairCorrespondences.capture(points, pixels, None, sample.points, sample.depth, sample.image_u8,
                                                sample.intrinsics, sample.cloud_to_camera, pair_id=sample.pair_id,
                                                scene=sample.scene, dataset=sample.dataset)
-            pm, estimate = pair.score(float(ev.ir_threshold), int(ev.ransac_iterations),
-                                      float(ev.ransac_reprojection_px), int(ev.ransac_seed))
+            pm = pair.score(settings)
             if keep is not None:
-                pair.estimate = estimate if estimate is not None else np.full((4, 4), np.nan)
                 keep.append(pair)
             results.append(pm)
             if progress is not None:

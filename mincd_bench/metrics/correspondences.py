@@ -129,14 +129,15 @@ class PairCorrespondences:
                    estimate=np.full((4, 4), np.nan), image=thumbnail(image_u8),
                    image_size=(int(depth_np.shape[0]), int(depth_np.shape[1])), preview=preview(fragment))
 
-    def score(self, ir_threshold: float, ransac_iterations: int, ransac_reprojection_px: float,
-              ransac_seed: int) -> tuple[PairMetrics, np.ndarray | None]:
-        """The pair's metrics (:func:`~mincd_bench.metrics.registration.score_correspondences`) and pose."""
-        return score_correspondences(self.points, self.pixels, self.pixel_z, self.moments, self.intrinsics,
-                                     self.cloud_to_camera, scene=self.scene, pair_id=self.pair_id,
-                                     ir_threshold=ir_threshold, ransac_iterations=ransac_iterations,
-                                     ransac_reprojection_px=ransac_reprojection_px, ransac_seed=ransac_seed,
-                                     pir=self.pir, estimate=self.own_pose)
+    def score(self, settings: "ScoreSettings") -> PairMetrics:
+        """The pair's metrics (:func:`~mincd_bench.metrics.registration.score_correspondences`);
+        ``estimate`` becomes the pose they were scored with (NaN when none was found)."""
+        pm, estimate = score_correspondences(self.points, self.pixels, self.pixel_z, self.moments, self.intrinsics,
+                                             self.cloud_to_camera, scene=self.scene, pair_id=self.pair_id,
+                                             ir_threshold=settings.ir_threshold, pir=self.pir, estimate=self.own_pose,
+                                             **settings.ransac())
+        self.estimate = estimate if estimate is not None else np.full((4, 4), np.nan)
+        return pm
 
 
 EVAL_KEYS = ("ir_threshold", "ransac_iterations", "ransac_reprojection_px", "ransac_seed", "fmr_threshold",

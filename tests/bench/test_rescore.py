@@ -12,7 +12,7 @@ from mincd_bench.bench.rescore import rescore, rescore_path
 from mincd_bench.cli import main
 from mincd_bench.errors import InputError
 from mincd_bench.geometry.camera import apply_transform, make_transform, project
-from mincd_bench.metrics.correspondences import PairCorrespondences, RunCorrespondences
+from mincd_bench.metrics.correspondences import PairCorrespondences, RunCorrespondences, ScoreSettings
 from mincd_bench.metrics.protocol import aggregate
 from mincd_bench.metrics.registration import FragmentMoments
 from tests.bench.fakes import fake_record
@@ -41,9 +41,7 @@ def run_of_four_pairs(method="matr"):
     pairs = [pair("a/0", "a", 0.0, 0), pair("a/1", "a", 0.7, 1), pair("b/0", "b", 0.0, 2), pair("b/1", "b", 0.7, 3)]
     scored = []
     for p in pairs:
-        pm, p.estimate = p.score(EVAL["ir_threshold"], EVAL["ransac_iterations"], EVAL["ransac_reprojection_px"],
-                                 EVAL["ransac_seed"])
-        scored.append(pm)
+        scored.append(p.score(ScoreSettings.from_eval(EVAL)))
     per_scene, mean = aggregate(scored, EVAL["fmr_threshold"], tuple(EVAL["rr_thresholds"]))
     spec = RunSpec(method, ("a",), (), data="synthetic", profile="smoke")
     corr = RunCorrespondences(pairs, {"method": method, "eval": dict(EVAL)})
