@@ -62,17 +62,17 @@ sys.exit(main(["run", "--method", "matr", "--train", "office"]))
 def rates(frames: int) -> dict:
     import cv2
 
-    from mincd_bench.data import synthetic as S
     from mincd_bench.data.prepare import PrepareOptions, prepare_dataset
+    from mincd_bench.data.synthetic import IMAGE_SIZE, jobs
 
-    S._THREADS = 1
+    jobs._THREADS = 1
     cv2.setNumThreads(1)
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp) / "raw"
         c0 = time.process_time()
-        S._runtime("7scenes", "office", 0, S.IMAGE_SIZE)
+        jobs.scene_runtime("7scenes", "office", 0, IMAGE_SIZE)
         c1 = time.process_time()
-        S._run_job(S._Job(str(root), "7scenes", "office", 0, tuple(S.IMAGE_SIZE), 1, tuple(range(frames))))
+        jobs.run_job(jobs.RenderJob(str(root), "7scenes", "office", 0, IMAGE_SIZE, 1, tuple(range(frames))))
         c2 = time.process_time()
         (root / "office" / "TrainSplit.txt").write_text("sequence1\n")
         summary = prepare_dataset(root, Path(tmp) / "prepared", PrepareOptions(fragment_stride=5, val_every=0,

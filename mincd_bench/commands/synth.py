@@ -20,19 +20,22 @@ def montage(path: Path, seed: int = 0, frame: int = 0) -> Path:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from mincd_bench.data import synthetic as syn
-    from mincd_bench.data.synthetic_styles import STYLES, build_scene
+    from mincd_bench.data.synthetic import IMAGE_SIZE, intrinsics, scene_names, scene_style
+    from mincd_bench.data.synthetic.render import render
+    from mincd_bench.data.synthetic.runtime import SceneRuntime
+    from mincd_bench.data.synthetic.seeds import frame_rng
+    from mincd_bench.data.synthetic.styles import STAND_INS, STYLES, build_scene
+    from mincd_bench.data.synthetic.trajectory import trajectory
 
-    items = [("7scenes", s) for s in syn.scene_names("7scenes")] + [(d, "S1") for d in syn.STAND_INS]
+    items = [("7scenes", s) for s in scene_names("7scenes")] + [(d, "S1") for d in STAND_INS]
     cols = 5
     fig, axes = plt.subplots(4, cols, figsize=(cols * 3.2, 4 * 2.55), dpi=100)
     for i, (dataset, scene) in enumerate(items):
-        style, index = syn._scene_style(dataset, scene)
+        style, index = scene_style(dataset, scene)
         spec = build_scene(style, seed, scene, index)
-        rt = syn.SceneRuntime(spec, syn.IMAGE_SIZE, syn.intrinsics(dataset, scene))
-        pose = syn.trajectory(spec, seed, 1).pose(frame)
-        rng = np.random.default_rng([seed, syn._crc(dataset), syn._crc(scene), 1, frame])
-        rgb, depth = syn.render(rt, pose, rng)
+        rt = SceneRuntime(spec, IMAGE_SIZE, intrinsics(dataset, scene))
+        pose = trajectory(spec, seed, 1).pose(frame)
+        rgb, depth = render(rt, pose, frame_rng(seed, dataset, scene, 1, frame))
         sensor = STYLES[style].sensor
         metres = np.where(depth == sensor.invalid, np.nan, depth / 1000.0)
         row, col = 2 * (i // cols), i % cols

@@ -29,7 +29,7 @@ SYNTHETIC = {
     "synthetic-scannet-like": {"dataset": "scannet-like", "frames": 50, "fragment_stride": 5, "val_every": 0, "voxel": 0.02},
     "synthetic-realsense-like": {"dataset": "realsense-like", "frames": 50, "fragment_stride": 5, "val_every": 0, "voxel": 0.02},
     # The MATR trunk's pretraining set: 5 rooms of each of the 10 styles from another seed and scene
-    # indices (data/synthetic.py), 2 sequences of 60 frames per room; the last room of each style is
+    # indices (data/synthetic/catalogue.py), 2 sequences of 60 frames per room; the last room of each style is
     # validation (its test split). Prepared at 2 cm voxels (the cpu profile keeps 4096 points of a
     # fragment) and pairs kept from overlap 0.4 (7-Scenes: 0.5; at 0.5 only ~45 % of these fragments are kept).
     "synthetic-pretrain": {"dataset": "pretrain", "frames": 120, "sequences": 2, "fragment_stride": 5,
@@ -227,7 +227,7 @@ def _prepared_parts(prepared: Path, current_spec_ok: bool) -> set[str] | None:
 def plan_synthetic(name: str, need=None) -> DataPlan:
     """What :func:`ensure_synthetic` would render and prepare for ``need`` (nothing is written)."""
     from mincd_bench.data.prepare import PrepareOptions, fragment_starts
-    from mincd_bench.data.synthetic import _frame_done
+    from mincd_bench.data.synthetic import frame_done
 
     name = ALIASES.get(name, name)
     spec, record = SYNTHETIC[name], synthetic_spec(name)
@@ -243,7 +243,7 @@ def plan_synthetic(name: str, need=None) -> DataPlan:
             continue
         n = sizes[seq - 1]
         seq_dir = raw / scene / f"seq-{seq:02d}"
-        missing = n if not seq_dir.is_dir() else sum(not _frame_done(seq_dir, f) for f in range(n))
+        missing = n if not seq_dir.is_dir() else sum(not frame_done(seq_dir, f) for f in range(n))
         if missing:
             render[(scene, seq)] = missing
         todo[(scene, seq)] = len(fragment_starts(n, PrepareOptions.fragment_frames, int(spec["fragment_stride"])))

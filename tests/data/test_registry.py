@@ -174,7 +174,7 @@ def test_sequence_by_sequence_gives_the_pairs_of_one_full_prepare(tmp_path, monk
     monkeypatch.setenv("MINCD_DATA", str(tmp_path))
     monkeypatch.setitem(registry.SYNTHETIC, "synthetic-7scenes", {"dataset": "7scenes", "frames": 15, "sequences": 3,
                                                                   "fragment_stride": 5, "val_every": 0, "voxel": 0.05})
-    monkeypatch.setattr(synthetic_mod, "synthesize", functools.partial(synthetic_mod.synthesize, _image_size=(64, 48),
+    monkeypatch.setattr(synthetic_mod, "synthesize", functools.partial(synthetic_mod.synthesize, _image_size=(48, 64),
                                                                        _workers=1))
     root = registry.ensure_synthetic("synthetic", progress=False, need={"train": ("office",), "test": ("office", "chess")})
     raw = tmp_path / "synthetic-7scenes"

@@ -12,11 +12,15 @@ import typer
 from mincd_bench.commands.synth import register
 from mincd_bench.data import synthetic as synth
 from mincd_bench.data.io import read_color, read_depth, read_intrinsics, read_pose
-from mincd_bench.data.synthetic_styles import SEVEN_SCENES, STYLES, build_scene
+from mincd_bench.data.synthetic import catalogue, jobs
+from mincd_bench.data.synthetic.render import render
+from mincd_bench.data.synthetic.runtime import SceneRuntime
+from mincd_bench.data.synthetic.styles import SEVEN_SCENES, STYLES, build_scene
+from mincd_bench.data.synthetic.trajectory import trajectory
 from mincd_bench.errors import InputError
 from mincd_bench.geometry.camera import apply_transform, backproject, inverse_transform, project
 
-SIZE = (160, 120)
+SIZE = (120, 160)  # (H, W)
 
 
 def _files(root: Path) -> dict[str, bytes]:
@@ -45,7 +49,7 @@ def test_layout_matches_7scenes_raw_release(chess):
         pose = read_pose(scene / seq / "frame-000000.pose.txt")  # checks 4x4 and rigid
         color = read_color(scene / seq / "frame-000000.color.png")
         depth = read_depth(scene / seq / "frame-000000.depth.png")
-        assert color.shape == (SIZE[1], SIZE[0], 3) and depth.shape == (SIZE[1], SIZE[0])
+        assert color.shape == (*SIZE, 3) and depth.shape == SIZE
         assert (depth > 0).mean() > 0.5 and depth.max() < 6.0
         assert np.all(pose[:3, 3] > 0) and np.all(pose[:3, 3] < STYLES["chess"].room[0][1] + 0.1)
         assert color.std() > 10  # not a flat image
@@ -59,7 +63,7 @@ def test_layout_matches_7scenes_raw_release(chess):
 def test_same_seed_same_bytes_other_seed_other_bytes(chess, tmp_path):
     root, _ = chess
     again = tmp_path / "again"
-    synth._RUNTIMES.clear()  # rebuild the scene from the seed, not from the cache
+    jobs._RUNTIMES.clear()  # rebuild the scene from the seed, not from the cache
     synth.synthesize(again, scenes=["chess"], frames=6, sequences=3, seed=3, progress=False, _image_size=SIZE, _workers=1)
     assert _files(again) == _files(root)
     other = tmp_path / "other"
@@ -164,7 +168,7 @@ def test_intrinsics_of_every_dataset():
 @pytest.mark.parametrize("style", SEVEN_SCENES + ("rgbdv2-like",))
 def test_camera_paths_are_smooth_and_inside_the_room(style):
     spec = build_scene(style, 0, "S1" if style.endswith("-like") else style, 0)
-    traj = synth.trajectory(spec, 0, 1)
+    traj = trajectory(spec, 0, 1)
     poses = np.array([traj.pose(i) for i in range(60)])
     rot = poses[:, :3, :3]
     assert np.allclose(rot @ rot.transpose(0, 2, 1), np.eye(3), atol=1e-9) and np.allclose(np.linalg.det(rot), 1)
@@ -176,8 +180,6 @@ def test_camera_paths_are_smooth_and_inside_the_room(style):
 
 def test_styles_differ():
     """Each style builds its own furniture in a room of its own size range (not just other random draws)."""
-    from mincd_bench.data.synthetic_styles import STYLES
-
     specs = {s: build_scene(s, 0, s, 0) for s in ("chess", "office")}
     materials = {s: {p.material for p in spec.parts} for s, spec in specs.items()}
     assert {"board", "boardframe"} <= materials["chess"] and "board" not in materials["office"]
@@ -235,28 +237,28 @@ def test_pretraining_rooms_are_no_evaluation_room():
 
     evaluation = set()
     for name, spec in SYNTHETIC.items():
-        if spec["dataset"] == synth.PRETRAIN:
+        if spec["dataset"] == catalogue.PRETRAIN:
             continue
         for scene in synth.scene_names(spec["dataset"]):
-            evaluation.add((synthetic_spec(name)["seed"], *synth._scene_style(spec["dataset"], scene)))
+            evaluation.add((synthetic_spec(name)["seed"], *synth.scene_style(spec["dataset"], scene)))
     seed = synthetic_spec("synthetic-pretrain")["seed"]
-    pretraining = {(seed, *synth._scene_style(synth.PRETRAIN, s)) for s in synth.PRETRAIN_SCENES}
-    assert len(pretraining) == len(synth.PRETRAIN_SCENES) == 50 and not pretraining & evaluation
+    pretraining = {(seed, *synth.scene_style(catalogue.PRETRAIN, s)) for s in catalogue.PRETRAIN_SCENES}
+    assert len(pretraining) == len(catalogue.PRETRAIN_SCENES) == 50 and not pretraining & evaluation
     assert {style for _, style, _ in pretraining} == {style for _, style, _ in evaluation}  # every style
     # held-out rooms: the last of each style, all their sequences in the test split
-    assert [s for s in synth.PRETRAIN_SCENES if synth.is_pretrain_validation(s)] == \
-        [f"{style}-r4" for style in synth.PRETRAIN_STYLES]
-    assert synth.splits(synth.PRETRAIN, 2, "office-r4") == ([], [1, 2])
-    assert synth.splits(synth.PRETRAIN, 2, "office-r0") == ([1, 2], [])
+    assert [s for s in catalogue.PRETRAIN_SCENES if catalogue.is_pretrain_validation(s)] == \
+        [f"{style}-r4" for style in catalogue.PRETRAIN_STYLES]
+    assert synth.splits(catalogue.PRETRAIN, 2, "office-r4") == ([], [1, 2])
+    assert synth.splits(catalogue.PRETRAIN, 2, "office-r0") == ([1, 2], [])
     # the rooms differ: sizes of the room box, and the first rendered frame
     for style in ("office", "scannet-like"):
         room = build_scene(style, 0, style, 0)  # office / S1 of the stand-in
-        others = [build_scene(style, seed, f"{style}-r{k}", synth.PRETRAIN_INDEX_BASE + k) for k in range(5)]
+        others = [build_scene(style, seed, f"{style}-r{k}", catalogue.PRETRAIN_INDEX_BASE + k) for k in range(5)]
         assert all(not np.allclose(o.room, room.room) for o in others)
-        size = (64, 48)
+        size = (48, 64)
         frames = []
         for spec, s in [(room, 0), (others[0], seed)]:
-            rt = synth.SceneRuntime(spec, size, synth.intrinsics("7scenes", "office", size))
-            rgb, _ = synth.render(rt, synth.trajectory(spec, s, 1).pose(0), np.random.default_rng(0))
+            rt = SceneRuntime(spec, size, synth.intrinsics("7scenes", "office", size))
+            rgb, _ = render(rt, trajectory(spec, s, 1).pose(0), np.random.default_rng(0))
             frames.append(rgb)
         assert not np.array_equal(frames[0], frames[1])

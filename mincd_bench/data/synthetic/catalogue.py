@@ -1,0 +1,92 @@
+"""What the synthetic datasets hold: their names, scenes, splits, sequence sizes and cameras.
+
+Datasets: ``7scenes`` (the seven 7-Scenes styles, one room each), the stand-ins ``rgbdv2-like``,
+``scannet-like``, ``realsense-like`` (scenes ``S1``..``S7`` of their style) and ``pretrain``.
+
+Sequences: ``frames`` frames per scene are split over ``sequences`` sequences as evenly as
+possible, earlier sequences taking the remainder (100 frames / 3 sequences = 34, 33, 33, so every
+sequence holds a full 25-frame fragment). 7-Scenes styles: the last ``max(1, n // 3)`` sequences
+are the test split (3 sequences: sequence1-2 train, sequence3 test); stand-ins are test-only.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mincd_bench.data.synthetic.styles import SEVEN_SCENES, STAND_INS, STYLES
+from mincd_bench.errors import InputError
+
+GENERATOR = "mincd-bench synthetic renderer (mincd_bench.data.synthetic)"
+VERSION = "1.0"  # bump whenever the same seed would render different pixels
+IMAGE_SIZE = (480, 640)  # (H, W) of the 7-Scenes release
+DATASETS = ("7scenes",) + STAND_INS
+STAND_IN_SCENES = tuple(f"S{k}" for k in range(1, 8))
+# The pretraining set (`--dataset pretrain`): PRETRAIN_ROOMS rooms of every style (the seven 7-Scenes
+# styles and the three stand-ins), scene "<style>-rK". Its rooms are built with scene indices from
+# PRETRAIN_INDEX_BASE on (evaluation rooms use 0, stand-ins 0..6) and, through the registry, another
+# seed, so no pretraining room is an evaluation room. The last room of each style is the validation
+# split (written as that room's test split): the trunk is validated on rooms it never saw.
+PRETRAIN = "pretrain"
+PRETRAIN_STYLES = SEVEN_SCENES + STAND_INS
+PRETRAIN_ROOMS = 5
+PRETRAIN_INDEX_BASE = 100
+PRETRAIN_SCENES = tuple(f"{style}-r{k}" for style in PRETRAIN_STYLES for k in range(PRETRAIN_ROOMS))
+SYNTH_DATASETS = DATASETS + (PRETRAIN,)  # what `data synth --dataset` accepts; `all` = DATASETS
+
+
+def dataset_name(dataset: str) -> str:
+    """Name written into ``dataset.json`` and every prepared pair (``synthetic-7scenes``, ...)."""
+    return f"synthetic-{dataset}"
+
+
+def scene_names(dataset: str) -> tuple[str, ...]:
+    """Scene names of ``dataset``: the seven 7-Scenes styles, or ``S1``..``S7`` for a stand-in."""
+    if dataset == "7scenes":
+        return SEVEN_SCENES
+    if dataset in STAND_INS:
+        return STAND_IN_SCENES
+    if dataset == PRETRAIN:
+        return PRETRAIN_SCENES
+    raise InputError("--dataset", f"expected one of {', '.join(SYNTH_DATASETS + ('all',))}, found {dataset!r}")
+
+
+def scene_style(dataset: str, scene: str) -> tuple[str, int]:
+    """``(style, scene_index)`` of a scene of a dataset."""
+    if dataset == "7scenes":
+        return scene, 0
+    if dataset == PRETRAIN:
+        style, room = scene.rsplit("-r", 1)
+        return style, PRETRAIN_INDEX_BASE + int(room)
+    return dataset, STAND_IN_SCENES.index(scene)
+
+
+def intrinsics(dataset: str, scene: str, image_size=IMAGE_SIZE) -> np.ndarray:
+    """``(3, 3)`` K of the scene at ``image_size = (H, W)`` (pixel-centre scaling from 480x640)."""
+    s = STYLES[scene_style(dataset, scene)[0]].sensor
+    k = np.array([[s.fx, 0, s.cx], [0, s.fy, s.cy], [0, 0, 1]], np.float64)
+    if tuple(image_size) != IMAGE_SIZE:
+        from mincd_bench.geometry.camera import scale_intrinsics
+
+        k = scale_intrinsics(k, image_size[1] / IMAGE_SIZE[1], image_size[0] / IMAGE_SIZE[0])
+    return k
+
+
+def sequence_sizes(frames: int, sequences: int) -> list[int]:
+    """Frames per sequence: as even as possible, earlier sequences take the remainder."""
+    return [frames // sequences + (1 if k < frames % sequences else 0) for k in range(sequences)]
+
+
+def is_pretrain_validation(scene: str) -> bool:
+    """The pretraining set's held-out rooms: the last room of each style."""
+    return scene.endswith(f"-r{PRETRAIN_ROOMS - 1}")
+
+
+def splits(dataset: str, sequences: int, scene: str | None = None) -> tuple[list[int], list[int]]:
+    """``(train, test)`` 1-based sequence numbers (pretraining set: of ``scene``)."""
+    if dataset == PRETRAIN:
+        every = list(range(1, sequences + 1))
+        return ([], every) if is_pretrain_validation(scene or "") else (every, [])
+    if dataset != "7scenes":
+        return [], list(range(1, sequences + 1))
+    n_test = max(1, sequences // 3)
+    return list(range(1, sequences - n_test + 1)), list(range(sequences - n_test + 1, sequences + 1))
