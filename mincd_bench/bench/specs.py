@@ -73,14 +73,24 @@ DATASETS = {
 }
 STANDINS = {d.standin: d.key for d in DATASETS.values()} | {"synthetic-7scenes": "7scenes"}
 
-# name -> (scale from the record's unit to the printed one, decimals, suffix); a gain prints an arrow.
+
+@dataclass(frozen=True)
+class ValueFormat:
+    """How a cell prints a value: ``scale`` from the record's unit to the printed one, ``decimals``,
+    and the ``suffix`` after the number (a gain also prints an arrow before it)."""
+
+    scale: float
+    decimals: int
+    suffix: str = ""
+
+
 FORMATS = {
-    "fraction3": (1.0, 3, ""),      # 0.516, as the paper prints IR and RR
-    "percent1": (100.0, 1, "%"),    # 51.0% (Table 8's RR)
-    "int": (1.0, 0, ""),            # 127 (ms, MB)
-    "million1": (1e-6, 1, ""),      # 28.2 (parameters, from a count)
-    "thousand1": (1e-3, 1, "K"),    # 8.4K (keypoints, from a count)
-    "gain_pp1": (100.0, 1, "%"),    # ↑ 9.4% (percentage points, from a difference of fractions)
+    "fraction3": ValueFormat(1.0, 3),         # 0.516, as the paper prints IR and RR
+    "percent1": ValueFormat(100.0, 1, "%"),   # 51.0% (Table 8's RR)
+    "int": ValueFormat(1.0, 0),               # 127 (ms, MB)
+    "million1": ValueFormat(1e-6, 1),         # 28.2 (parameters, from a count)
+    "thousand1": ValueFormat(1e-3, 1, "K"),   # 8.4K (keypoints, from a count)
+    "gain_pp1": ValueFormat(100.0, 1, "%"),   # ↑ 9.4% (percentage points, from a difference of fractions)
 }
 LOWER_IS_BETTER = ("RRE", "RTE", "train_step_ms", "params_m", "gpu_memory_mb")
 NO_BEST = ("key_count", "pairs")
@@ -111,7 +121,7 @@ def format_value(value: float | None, fmt: str, signed: bool = False) -> str:
     """A value already in printed units -> text with the format's decimals (no suffix)."""
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return "—"
-    decimals = FORMATS[fmt][1]
+    decimals = FORMATS[fmt].decimals
     return f"{value:+.{decimals}f}" if signed else f"{value:.{decimals}f}"
 
 

@@ -171,7 +171,7 @@ def _num(v: float | None) -> str:
 def _text(value: float | None, fmt: str) -> str:
     if fmt == "gain_pp1" and value is not None:
         return f"{'↑' if value >= 0 else '↓'} {format_value(abs(value), fmt)}%"
-    return format_value(value, fmt) + FORMATS[fmt][2]
+    return format_value(value, fmt) + FORMATS[fmt].suffix
 
 
 def record_value(record: RunRecord, cell: Cell) -> tuple[float | None, str]:
@@ -218,7 +218,7 @@ def _seed_values(plan: TablePlan, env: Environment, cell: Cell, records, failure
 def _fill_run(rc: RenderedCell, plan, env, records, failures) -> None:
     values, reasons = _seed_values(plan, env, rc.cell, records, failures)
     reasons.sort(key=lambda r: {"failed": 0, "n/a": 1}.get(r.split(":", 1)[0], 2))  # the most telling first
-    scale = FORMATS[rc.cell.format][0]
+    scale = FORMATS[rc.cell.format].scale
     if values:
         rc.status, rc.n = "ok", len(values)
         rc.raw = sum(values) / len(values)
@@ -249,7 +249,7 @@ def _fill_bench(rc: RenderedCell, env: Environment, measurements: Measurements) 
         return
     rc.status, rc.n = "ok", 1
     rc.raw = float(value)
-    rc.ours = rc.raw * FORMATS[rc.cell.format][0]
+    rc.ours = rc.raw * FORMATS[rc.cell.format].scale
 
 
 def _fill_gain(rc: RenderedCell, row_cells: list[RenderedCell]) -> None:
@@ -258,7 +258,7 @@ def _fill_gain(rc: RenderedCell, row_cells: list[RenderedCell]) -> None:
     if a.status == "ok" and b.status == "ok":
         rc.status, rc.n = "ok", min(a.n, b.n)
         rc.raw = a.raw - b.raw
-        rc.ours = rc.raw * FORMATS[rc.cell.format][0]
+        rc.ours = rc.raw * FORMATS[rc.cell.format].scale
     else:
         missing = a if a.status != "ok" else b
         rc.status, rc.note = missing.status, missing.note

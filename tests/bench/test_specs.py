@@ -3,7 +3,8 @@
 import pytest
 
 from mincd_bench.bench.baselines import read_baselines
-from mincd_bench.bench.specs import (TABLES, DataSources, load_table, load_tables, scene_matches)
+from mincd_bench.bench.specs import (FORMATS, TABLES, DataSources, ValueFormat, format_value, load_table, load_tables,
+                                      scene_matches)
 from mincd_bench.errors import InputError
 
 SUITE_ONLY = {"Oracle (GT + 1 px noise)"}  # our upper-bound row/column: not in the paper
@@ -75,3 +76,15 @@ def test_data_sources():
 def test_scene_names_match_the_releases():
     assert scene_matches("kitchen", "redkitchen") and scene_matches("chess", "7-scenes-chess")
     assert not scene_matches("chess", "office") and scene_matches("S1", "S1")
+
+
+def test_value_formats_print_with_their_decimals_and_suffix():
+    """A format's fields by name: the scale applied by the table, the decimals of format_value, the suffix."""
+    assert FORMATS["percent1"] == ValueFormat(scale=100.0, decimals=1, suffix="%")
+    assert FORMATS["thousand1"] == ValueFormat(scale=1e-3, decimals=1, suffix="K")
+    assert FORMATS["fraction3"] == ValueFormat(scale=1.0, decimals=3, suffix="")
+    assert format_value(0.5164, "fraction3") == "0.516"
+    assert format_value(51.04, "percent1") == "51.0"
+    assert format_value(9.44, "gain_pp1", signed=True) == "+9.4"
+    assert format_value(127.4, "int") == "127"
+    assert format_value(float("nan"), "million1") == "—"
