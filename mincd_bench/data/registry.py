@@ -16,7 +16,42 @@ from mincd_bench.config import ROOT
 from mincd_bench.data.prepared import is_prepared
 from mincd_bench.errors import InputError
 
-# How the embedded defaults are rendered and prepared (the same for every profile, so one render serves all).
+SYNTH_SEED = 0
+
+
+@dataclass(frozen=True)
+class SyntheticDefault:
+    """How one embedded default is rendered (:func:`~mincd_bench.data.synthetic.synthesize`) and
+    prepared (:class:`~mincd_bench.data.prepare.PrepareOptions`).
+
+    Attributes:
+        dataset: the renderer's layout (``7scenes``, ``rgbdv2-like``, ..., ``pretrain``).
+        frames: frames per scene, over all its sequences.
+        fragment_stride, val_every, voxel: the prepare options of the same names.
+        sequences: per scene; None = the renderer's default (7scenes: min(3, frames), else 1).
+        seed: the renderer's seed.
+        overlap_threshold: pairs kept from this overlap; None = the render's manifest's.
+    """
+
+    dataset: str
+    frames: int
+    fragment_stride: int
+    val_every: int
+    voxel: float
+    sequences: int | None = None
+    seed: int = SYNTH_SEED
+    overlap_threshold: float | None = None
+
+    def spec(self) -> dict[str, Any]:
+        """The spec recorded beside the prepared data and in run ids: every field that is set, and
+        the renderer's version (a new renderer is a new experiment)."""
+        from mincd_bench.data.synthetic import VERSION
+
+        fields = ("dataset", "frames", "sequences", "fragment_stride", "val_every", "seed", "voxel", "overlap_threshold")
+        return {**{k: getattr(self, k) for k in fields if getattr(self, k) is not None}, "renderer_version": VERSION}
+
+
+# The embedded defaults (the same for every profile, so one render serves all).
 # 7-Scenes stand-in: 5 sequences of 100 frames per scene (4 train, 1 test), each a stretch of its own
 # random loop through the room, so the test stretch sees what some train stretch saw (with the former
 # 3 x 50 frames, office's test cameras were 3.4-3.8 m from every train camera); fragments of 25 frames
@@ -24,19 +59,20 @@ from mincd_bench.errors import InputError
 # prepared at 2 cm voxels: `data prepare`'s 1 cm default wrote 3.2 GB and took ~30 min here for clouds
 # that the cpu profile cuts to 4096 points (the paper profile: 30 000 of the ~190k left at 2 cm).
 SYNTHETIC = {
-    "synthetic-7scenes": {"dataset": "7scenes", "frames": 500, "sequences": 5, "fragment_stride": 5, "val_every": 6, "voxel": 0.02},
-    "synthetic-rgbdv2-like": {"dataset": "rgbdv2-like", "frames": 50, "fragment_stride": 5, "val_every": 0, "voxel": 0.02},
-    "synthetic-scannet-like": {"dataset": "scannet-like", "frames": 50, "fragment_stride": 5, "val_every": 0, "voxel": 0.02},
-    "synthetic-realsense-like": {"dataset": "realsense-like", "frames": 50, "fragment_stride": 5, "val_every": 0, "voxel": 0.02},
+    "synthetic-7scenes": SyntheticDefault("7scenes", frames=500, sequences=5, fragment_stride=5, val_every=6,
+                                          voxel=0.02),
+    "synthetic-rgbdv2-like": SyntheticDefault("rgbdv2-like", frames=50, fragment_stride=5, val_every=0, voxel=0.02),
+    "synthetic-scannet-like": SyntheticDefault("scannet-like", frames=50, fragment_stride=5, val_every=0, voxel=0.02),
+    "synthetic-realsense-like": SyntheticDefault("realsense-like", frames=50, fragment_stride=5, val_every=0,
+                                                 voxel=0.02),
     # The MATR trunk's pretraining set: 5 rooms of each of the 10 styles from another seed and scene
     # indices (data/synthetic.py), 2 sequences of 60 frames per room; the last room of each style is
     # validation (its test split). Prepared at 2 cm voxels (the cpu profile keeps 4096 points of a
     # fragment) and pairs kept from overlap 0.4 (7-Scenes: 0.5; at 0.5 only ~45 % of these fragments are kept).
-    "synthetic-pretrain": {"dataset": "pretrain", "frames": 120, "sequences": 2, "fragment_stride": 5,
-                           "val_every": 0, "seed": 1, "voxel": 0.02, "overlap_threshold": 0.4},
+    "synthetic-pretrain": SyntheticDefault("pretrain", frames=120, sequences=2, fragment_stride=5, val_every=0,
+                                           seed=1, voxel=0.02, overlap_threshold=0.4),
 }
 ALIASES = {"synthetic": "synthetic-7scenes"}
-SYNTH_SEED = 0
 
 
 def data_home() -> Path:
@@ -63,12 +99,8 @@ SPEC_FILE = "synthetic-spec.json"
 
 def synthetic_spec(data: str) -> dict[str, Any] | None:
     """The render + prepare spec behind an embedded dataset name (``synthetic``, a stand-in), else None."""
-    from mincd_bench.data.synthetic import VERSION
-
     name = ALIASES.get(str(data), str(data))
-    if name not in SYNTHETIC:
-        return None
-    return {**SYNTHETIC[name], "seed": SYNTHETIC[name].get("seed", SYNTH_SEED), "renderer_version": VERSION}
+    return SYNTHETIC[name].spec() if name in SYNTHETIC else None
 
 
 # What a first use costs, measured on this project's machine (2-core AMD EPYC, 2026-12-16, CPU time
@@ -188,9 +220,9 @@ def _layout(name: str) -> tuple[str, list[str], int, list[int], dict[str, tuple[
     """``(dataset, scenes, sequences per scene, frames per sequence, scene -> (train, test) numbers)``."""
     from mincd_bench.data import synthetic
 
-    spec = SYNTHETIC[name]
-    dataset, frames = spec["dataset"], int(spec["frames"])
-    n_seq = int(spec.get("sequences") or (min(3, frames) if dataset == "7scenes" else 1))
+    default = SYNTHETIC[name]
+    dataset, frames = default.dataset, default.frames
+    n_seq = default.sequences or (min(3, frames) if dataset == "7scenes" else 1)
     scenes = list(synthetic.scene_names(dataset))
     return dataset, scenes, n_seq, synthetic.sequence_sizes(frames, n_seq), \
         {scene: synthetic.splits(dataset, n_seq, scene) for scene in scenes}
@@ -230,7 +262,8 @@ def plan_synthetic(name: str, need=None) -> DataPlan:
     from mincd_bench.data.synthetic import _frame_done
 
     name = ALIASES.get(name, name)
-    spec, record = SYNTHETIC[name], synthetic_spec(name)
+    default = SYNTHETIC[name]
+    record = default.spec()
     raw, prepared = data_home() / name, data_home() / f"{name}-prepared"
     spec_path = prepared / SPEC_FILE
     current = json.loads(spec_path.read_text()) if spec_path.is_file() else None
@@ -246,7 +279,7 @@ def plan_synthetic(name: str, need=None) -> DataPlan:
         missing = n if not seq_dir.is_dir() else sum(not _frame_done(seq_dir, f) for f in range(n))
         if missing:
             render[(scene, seq)] = missing
-        todo[(scene, seq)] = len(fragment_starts(n, PrepareOptions.fragment_frames, int(spec["fragment_stride"])))
+        todo[(scene, seq)] = len(fragment_starts(n, PrepareOptions.fragment_frames, default.fragment_stride))
     return DataPlan(name, raw, prepared, prepared.exists() and current != record, sequences, render, todo,
                     total_frames=len(scenes) * sum(sizes), full=len(sequences) == len(scenes) * n_seq,
                     workers=max(1, min(2, os.cpu_count() or 1)), parts=parts)
@@ -284,18 +317,17 @@ def ensure_synthetic(name: str, progress: bool = True, need=None, announce: bool
             return plan.prepared
         if progress if announce is None else announce:
             print(plan.describe(), flush=True)
-        spec, record = SYNTHETIC[name], synthetic_spec(name)
+        default = SYNTHETIC[name]
         prepared = plan.prepared
         if plan.rebuild:
             shutil.rmtree(prepared)  # pairs of another spec (or of a release before spec files)
-        synthesize(plan.raw, dataset=spec["dataset"], frames=spec["frames"], sequences=spec.get("sequences"),
-                   seed=record["seed"], progress=progress,  # resumable: frames already written are skipped
+        synthesize(plan.raw, dataset=default.dataset, frames=default.frames, sequences=default.sequences,
+                   seed=default.seed, progress=progress,  # resumable: frames already written are skipped
                    only=None if plan.full else set(plan.prepare))  # what is prepared needs no frames
         prepared.mkdir(parents=True, exist_ok=True)
-        (prepared / SPEC_FILE).write_text(json.dumps(record, indent=2))  # before preparing: a prepare resumes
-        opts = PrepareOptions(fragment_stride=spec["fragment_stride"], val_every=spec["val_every"],
-                              voxel=spec.get("voxel", PrepareOptions.voxel),
-                              overlap_threshold=spec.get("overlap_threshold"))
+        (prepared / SPEC_FILE).write_text(json.dumps(default.spec(), indent=2))  # before preparing: a prepare resumes
+        opts = PrepareOptions(fragment_stride=default.fragment_stride, val_every=default.val_every,
+                              voxel=default.voxel, overlap_threshold=default.overlap_threshold)
         keys = [_seq_key(scene, seq) for scene, seq in plan.prepare]
         if not plan.full:  # first, so that a prepare cut short is never taken for a complete folder
             (prepared / PARTS_FILE).write_text(json.dumps({"sequences": sorted(plan.parts or ())}, indent=2))

@@ -1,3 +1,4 @@
+import dataclasses
 import json
 
 import pytest
@@ -36,7 +37,7 @@ def test_ids_follow_the_profile_content_and_the_synthetic_spec(tmp_path, monkeyp
     synth, real = RunSpec("matr", ("chess",), ()), RunSpec("matr", ("chess",), (), data=str(tmp_path))
     ids = synth.run_id, synth.train_id, real.run_id
     monkeypatch.setitem(registry.SYNTHETIC, "synthetic-7scenes",
-                        {**registry.SYNTHETIC["synthetic-7scenes"], "frames": 600})
+                        dataclasses.replace(registry.SYNTHETIC["synthetic-7scenes"], frames=600))
     assert synth.run_id != ids[0] and synth.train_id != ids[1]  # a new synthetic default is new data
     assert real.run_id == ids[2]
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import pytest
@@ -33,13 +34,39 @@ def fake_build(tmp_path, monkeypatch):
     return tmp_path, calls
 
 
+# Every embedded default's spec as the code before typed entries (dicts) gave it: it enters run ids
+# and `synthetic-spec.json`, so a changed value here is a new experiment and a rebuilt folder.
+SPECS_BEFORE = {
+    "synthetic-7scenes": {"dataset": "7scenes", "frames": 500, "sequences": 5, "fragment_stride": 5, "val_every": 6,
+                          "voxel": 0.02, "seed": 0, "renderer_version": "1.0"},
+    "synthetic-rgbdv2-like": {"dataset": "rgbdv2-like", "frames": 50, "fragment_stride": 5, "val_every": 0,
+                              "voxel": 0.02, "seed": 0, "renderer_version": "1.0"},
+    "synthetic-scannet-like": {"dataset": "scannet-like", "frames": 50, "fragment_stride": 5, "val_every": 0,
+                               "voxel": 0.02, "seed": 0, "renderer_version": "1.0"},
+    "synthetic-realsense-like": {"dataset": "realsense-like", "frames": 50, "fragment_stride": 5, "val_every": 0,
+                                 "voxel": 0.02, "seed": 0, "renderer_version": "1.0"},
+    "synthetic-pretrain": {"dataset": "pretrain", "frames": 120, "sequences": 2, "fragment_stride": 5, "val_every": 0,
+                           "seed": 1, "voxel": 0.02, "overlap_threshold": 0.4, "renderer_version": "1.0"},
+}
+
+
+def test_specs_are_those_of_before():
+    """The same value, and the same text where run ids hash it (sorted keys: 5 and 5.0 would differ)."""
+    assert set(registry.SYNTHETIC) == set(SPECS_BEFORE)
+    for name, before in SPECS_BEFORE.items():
+        assert registry.synthetic_spec(name) == before
+        assert json.dumps(registry.synthetic_spec(name), sort_keys=True) == json.dumps(before, sort_keys=True)
+    assert registry.synthetic_spec("synthetic") == SPECS_BEFORE["synthetic-7scenes"]
+    assert registry.synthetic_spec("/data/7scenes-prepared") is None
+
+
 def test_built_once_then_reused(fake_build):
     home, calls = fake_build
     root = registry.ensure_synthetic("synthetic-7scenes", progress=False)
     assert root == home / "synthetic-7scenes-prepared"
-    spec = registry.SYNTHETIC["synthetic-7scenes"]
-    assert calls["synth"] == [(spec["frames"], spec["sequences"])]
-    assert json.loads((root / registry.SPEC_FILE).read_text())["frames"] == spec["frames"]
+    default = registry.SYNTHETIC["synthetic-7scenes"]
+    assert calls["synth"] == [(default.frames, default.sequences)]
+    assert json.loads((root / registry.SPEC_FILE).read_text())["frames"] == default.frames
     registry.ensure_synthetic("synthetic-7scenes", progress=False)
     assert len(calls["synth"]) == 1 and len(calls["prepare"]) == 1
 
@@ -51,7 +78,7 @@ def test_changed_spec_rebuilds_pairs(fake_build, monkeypatch):
     stale.parent.mkdir(parents=True)
     stale.write_bytes(b"x")
     monkeypatch.setitem(registry.SYNTHETIC, "synthetic-7scenes",
-                        {**registry.SYNTHETIC["synthetic-7scenes"], "frames": 600})
+                        dataclasses.replace(registry.SYNTHETIC["synthetic-7scenes"], frames=600))
     registry.ensure_synthetic("synthetic-7scenes", progress=False)
     assert calls["synth"][-1][0] == 600 and len(calls["prepare"]) == 2
     assert not stale.exists()  # pairs of the old spec are gone, not mixed with the new ones
@@ -172,8 +199,8 @@ def test_sequence_by_sequence_gives_the_pairs_of_one_full_prepare(tmp_path, monk
     from mincd_bench.data.prepared import available_scenes
 
     monkeypatch.setenv("MINCD_DATA", str(tmp_path))
-    monkeypatch.setitem(registry.SYNTHETIC, "synthetic-7scenes", {"dataset": "7scenes", "frames": 15, "sequences": 3,
-                                                                  "fragment_stride": 5, "val_every": 0, "voxel": 0.05})
+    monkeypatch.setitem(registry.SYNTHETIC, "synthetic-7scenes", registry.SyntheticDefault(
+        "7scenes", frames=15, sequences=3, fragment_stride=5, val_every=0, voxel=0.05))
     monkeypatch.setattr(synthetic_mod, "synthesize", functools.partial(synthetic_mod.synthesize, _image_size=(64, 48),
                                                                        _workers=1))
     root = registry.ensure_synthetic("synthetic", progress=False, need={"train": ("office",), "test": ("office", "chess")})

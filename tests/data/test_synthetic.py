@@ -231,15 +231,15 @@ def test_two_worker_processes_write_the_same_bytes(chess, tmp_path):
 def test_pretraining_rooms_are_no_evaluation_room():
     """No pretraining room shares its build key (seed, style, scene index) with a room of an
     evaluation dataset, and what they render differs."""
-    from mincd_bench.data.registry import SYNTHETIC, synthetic_spec
+    from mincd_bench.data.registry import SYNTHETIC
 
     evaluation = set()
-    for name, spec in SYNTHETIC.items():
-        if spec["dataset"] == synth.PRETRAIN:
+    for default in SYNTHETIC.values():
+        if default.dataset == synth.PRETRAIN:
             continue
-        for scene in synth.scene_names(spec["dataset"]):
-            evaluation.add((synthetic_spec(name)["seed"], *synth._scene_style(spec["dataset"], scene)))
-    seed = synthetic_spec("synthetic-pretrain")["seed"]
+        for scene in synth.scene_names(default.dataset):
+            evaluation.add((default.seed, *synth._scene_style(default.dataset, scene)))
+    seed = SYNTHETIC["synthetic-pretrain"].seed
     pretraining = {(seed, *synth._scene_style(synth.PRETRAIN, s)) for s in synth.PRETRAIN_SCENES}
     assert len(pretraining) == len(synth.PRETRAIN_SCENES) == 50 and not pretraining & evaluation
     assert {style for _, style, _ in pretraining} == {style for _, style, _ in evaluation}  # every style
