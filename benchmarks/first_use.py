@@ -78,7 +78,7 @@ def rates(frames: int) -> dict:
         summary = prepare_dataset(root, Path(tmp) / "prepared", PrepareOptions(fragment_stride=5, val_every=0,
                                                                                voxel=0.02))
         c3 = time.process_time()
-    fragments = sum(summary["fragments"].values())
+    fragments = sum(summary.fragments.values())
     return {"build_s_per_scene": round(c1 - c0, 3), "render_s_per_frame": round((c2 - c1) / frames, 4),
             "prepare_s_per_fragment": round((c3 - c2) / fragments, 4), "frames": frames, "fragments": fragments}
 

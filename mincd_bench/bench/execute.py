@@ -16,10 +16,11 @@ from mincd_bench.metrics.protocol import aggregate
 
 def data_provenance(resolved) -> dict:
     """What a record says about its data: name, path, synthetic or real, preparation summary."""
-    summary = resolved.provenance or {}
+    summary = resolved.summary
     return {"name": resolved.name, "root": str(resolved.root), "synthetic": resolved.synthetic,
-            "source": summary.get("source"), "parameters": summary.get("parameters"),
-            "pairs": summary.get("pairs")}
+            "source": summary.provenance.source if summary else None,
+            "parameters": summary.provenance.parameters if summary else None,
+            "pairs": summary.pairs if summary else None}
 
 
 def execute_oracle(spec: RunSpec, progress: bool = True) -> RunRecord:

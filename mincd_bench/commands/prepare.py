@@ -9,10 +9,11 @@ from typing import Optional
 import typer
 
 from mincd_bench.commands import scene_list
+from mincd_bench.data.summary import PrepareSummary
 from mincd_bench.errors import InputError
 
 
-def print_prepare_summary(summary: dict) -> None:
+def print_prepare_summary(summary: PrepareSummary) -> None:
     """The summary as a rich table: pairs (fragments) per scene and split, overlap, provenance."""
     from rich.console import Console
     from rich.table import Table
@@ -22,21 +23,21 @@ def print_prepare_summary(summary: dict) -> None:
     table.add_column("scene")
     for split in splits:
         table.add_column(split, justify="right")
-    for scene, cells in sorted(summary["scenes"].items()):
+    for scene, cells in sorted(summary.scenes.items()):
         table.add_row(scene, *[f"{cells.get(s, {}).get('pairs', 0)} ({cells.get(s, {}).get('fragments', 0)})"
                                for s in splits])
-    table.add_row("[bold]all[/]", *[f"{summary['pairs'][s]} ({summary['fragments'][s]})" for s in splits])
+    table.add_row("[bold]all[/]", *[f"{summary.pairs[s]} ({summary.fragments[s]})" for s in splits])
     console = Console()
     console.print(table)
-    ov = summary["overlap_kept"]
-    if ov.get("count"):
-        console.print(f"overlap of kept pairs: min {ov['min']:.3f}, median {ov['median']:.3f}, max {ov['max']:.3f}")
-    prov = summary["provenance"]
-    params = prov["parameters"]
-    console.print(f"dataset {prov['dataset']} (format {prov['format']}, synthetic: {prov['synthetic']}); "
+    ov = summary.overlap_kept
+    if ov.count:
+        console.print(f"overlap of kept pairs: min {ov.min:.3f}, median {ov.median:.3f}, max {ov.max:.3f}")
+    prov = summary.provenance
+    params = prov.parameters
+    console.print(f"dataset {prov.dataset} (format {prov.format}, synthetic: {prov.synthetic}); "
                   f"fragments of {params['fragment_frames']} frames every {params['fragment_stride']}, "
                   f"image {params['image_offset']}, overlap >= {params['overlap_threshold']}, voxel {params['voxel']} m")
-    if not summary["complete"]:
+    if not summary.complete:
         console.print("[yellow]incomplete: the pairs written so far are kept; rerun to continue[/]")
 
 

@@ -61,6 +61,7 @@ from mincd_bench.data.check import check_frame
 from mincd_bench.data.frames import Frame, RawSequence
 from mincd_bench.data.io import nearest_rigid, read_color
 from mincd_bench.data.readers import Format, read_raw
+from mincd_bench.data.summary import PrepareProvenance, PrepareSummary, Stats
 from mincd_bench.errors import InputError
 from mincd_bench.geometry.camera import apply_transform, depth_to_points, inverse_transform
 from mincd_bench.geometry.visibility import visible_mask
@@ -389,15 +390,14 @@ def write_metadata(dst: str | Path) -> dict[str, int]:
     return {s: len(v) for s, v in by_split.items()}
 
 
-def _stats(values: list[float]) -> dict[str, float]:
+def _stats(values: list[float]) -> Stats:
     if not values:
-        return {"count": 0}
+        return Stats(0)
     a = np.asarray(values, np.float64)
-    return {"count": int(a.size), "min": float(a.min()), "median": float(np.median(a)), "mean": float(a.mean()),
-            "max": float(a.max())}
+    return Stats(int(a.size), float(a.min()), float(np.median(a)), float(a.mean()), float(a.max()))
 
 
-def build_summary(dst: Path, provenance: dict, complete: bool) -> dict:
+def build_summary(dst: Path, provenance: PrepareProvenance, complete: bool) -> PrepareSummary:
     """Summary of everything recorded in DST: pairs per scene and split, overlap stats, provenance."""
     records = _records(dst)
     scenes: dict[str, dict[str, dict[str, int]]] = {}
@@ -406,19 +406,13 @@ def build_summary(dst: Path, provenance: dict, complete: bool) -> dict:
         cell["fragments"] += 1
         cell["pairs"] += int(bool(rec.get("kept")))
     kept = [r["overlap"] for r in records if r.get("kept")]
-    return {
-        "dataset": provenance.get("dataset"),
-        "synthetic": provenance.get("synthetic"),
-        "complete": complete,
-        "pairs": {s: sum(c.get(s, {}).get("pairs", 0) for c in scenes.values()) for s in SPLITS},
-        "fragments": {s: sum(c.get(s, {}).get("fragments", 0) for c in scenes.values()) for s in SPLITS},
-        "scenes": scenes,
-        "overlap_kept": _stats(kept),
-        "overlap_all": _stats([r["overlap"] for r in records]),
-        "points_kept": _stats([r["num_points"] for r in records if r.get("kept")]),
-        "provenance": provenance,
-        "written": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-    }
+    return PrepareSummary(
+        dataset=provenance.dataset, synthetic=provenance.synthetic, complete=complete,
+        pairs={s: sum(c.get(s, {}).get("pairs", 0) for c in scenes.values()) for s in SPLITS},
+        fragments={s: sum(c.get(s, {}).get("fragments", 0) for c in scenes.values()) for s in SPLITS},
+        scenes=scenes, overlap_kept=_stats(kept), overlap_all=_stats([r["overlap"] for r in records]),
+        points_kept=_stats([r["num_points"] for r in records if r.get("kept")]), provenance=provenance,
+        written=datetime.now(timezone.utc).isoformat(timespec="seconds"))
 
 
 def _params(src: Path, fmt: Format, opts: PrepareOptions, threshold: float, stride: int) -> dict:
@@ -448,13 +442,13 @@ def _check_params(dst: Path, params: dict) -> None:
 
 def prepare_dataset(src: str | Path, dst: str | Path, opts: PrepareOptions = PrepareOptions(),
                     scenes: list[str] | None = None, progress: bool = False,
-                    reader_options: dict | None = None, on_summary: Callable[[dict], None] | None = None,
-                    sequences: list[str] | None = None) -> dict:
+                    reader_options: dict | None = None, on_summary: Callable[[PrepareSummary], None] | None = None,
+                    sequences: list[str] | None = None) -> PrepareSummary:
     """Prepares pairs from the raw dataset ``src`` into ``dst`` (see the module docstring).
 
-    ``DST/summary.json`` has top-level ``dataset`` and ``synthetic`` (from ``SRC/dataset.json``),
-    ``complete``, ``pairs`` / ``fragments`` per split, ``scenes`` (per scene and split), overlap
-    and point-count stats, and ``provenance`` (source, format, parameters).
+    ``DST/summary.json`` is a :class:`~mincd_bench.data.summary.PrepareSummary`: ``dataset`` and
+    ``synthetic`` (from ``SRC/dataset.json``), ``complete``, pairs / fragments per split and per
+    scene, overlap and point-count stats, and the provenance (source, format, parameters).
 
     Args:
         scenes: only these scenes (unknown -> InputError listing the present ones).
@@ -482,9 +476,9 @@ def prepare_dataset(src: str | Path, dst: str | Path, opts: PrepareOptions = Pre
                                         fmt.defaults.get("overlap_threshold"), 0.5) if t is not None)
     stride = opts.fragment_stride or opts.fragment_frames
     params = _params(src, fmt, opts, threshold, stride)
-    provenance = {"source": str(src.resolve()), "format": fmt.name,
-                  "dataset": ",".join(sorted({s.dataset for s in sequences})),
-                  "synthetic": bool(info.get("synthetic", False)), "source_info": info, "parameters": params}
+    provenance = PrepareProvenance(source=str(src.resolve()), format=fmt.name,
+                                   dataset=",".join(sorted({s.dataset for s in sequences})),
+                                   synthetic=bool(info.get("synthetic", False)), source_info=info, parameters=params)
     dst.mkdir(parents=True, exist_ok=True)
     _check_params(dst, params)
 
@@ -506,7 +500,7 @@ def prepare_dataset(src: str | Path, dst: str | Path, opts: PrepareOptions = Pre
     finally:
         write_metadata(dst)
         summary = build_summary(dst, provenance, complete)
-        atomic_write_bytes(dst / "summary.json", json.dumps(summary, indent=2, sort_keys=True).encode())
+        summary.write(dst)
         if on_summary is not None:
             on_summary(summary)
     return summary

@@ -16,7 +16,6 @@ folder name; without ``pair_id`` it is the cloud file's path without suffix.
 
 from __future__ import annotations
 
-import json
 import pickle
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from mincd_bench.data.io import check_intrinsics, check_rigid, read_intrinsics, require_dir
+from mincd_bench.data.summary import PrepareSummary
 from mincd_bench.errors import InputError
 
 SPLITS = ("train", "val", "test")
@@ -98,16 +98,8 @@ def read_entries(root: str | Path, split: str, check_keys: bool = True) -> list[
 
 
 def _default_dataset(root: Path) -> str:
-    summary = root / "summary.json"
-    if summary.is_file():
-        try:
-            body = json.loads(summary.read_text())
-            name = body.get("dataset") or body.get("provenance", {}).get("dataset")
-            if name:
-                return str(name)
-        except (OSError, ValueError, AttributeError):
-            pass
-    return root.resolve().name
+    summary = PrepareSummary.read(root)
+    return summary.dataset if summary is not None else root.resolve().name
 
 
 def available_scenes(root: str | Path) -> dict[str, list[str]]:

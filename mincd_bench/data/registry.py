@@ -6,14 +6,16 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from mincd_bench.config import ROOT
 from mincd_bench.data.prepared import is_prepared
+from mincd_bench.data.summary import PrepareSummary
 from mincd_bench.errors import InputError
 
 SYNTH_SEED = 0
@@ -81,17 +83,13 @@ def data_home() -> Path:
 
 @dataclass
 class ResolvedData:
-    """A prepared dataset folder and where it came from."""
+    """A prepared dataset folder and where it came from (``summary``: None for a folder that
+    ``data prepare`` did not write, or a stand-in not prepared yet)."""
 
     name: str
     root: Path
     synthetic: bool
-    provenance: dict[str, Any] = field(default_factory=dict)
-
-
-def _summary(root: Path) -> dict[str, Any]:
-    path = root / "summary.json"
-    return json.loads(path.read_text()) if path.is_file() else {}
+    summary: PrepareSummary | None = None
 
 
 SPEC_FILE = "synthetic-spec.json"
@@ -253,7 +251,8 @@ def _prepared_parts(prepared: Path, current_spec_ok: bool) -> set[str] | None:
     path = prepared / PARTS_FILE
     if path.is_file():
         return set(json.loads(path.read_text()).get("sequences", []))
-    return None if _summary(prepared).get("complete") else set()
+    summary = PrepareSummary.read(prepared)
+    return None if summary is not None and summary.complete else set()
 
 
 def plan_synthetic(name: str, need=None) -> DataPlan:
@@ -337,9 +336,8 @@ def ensure_synthetic(name: str, progress: bool = True, need=None, announce: bool
         every = len(_needed(name, None))
         if not plan.full and len(parts) < every:
             (prepared / PARTS_FILE).write_text(json.dumps({"sequences": parts}, indent=2))
-            summary = _summary(prepared)  # prepare called it complete: complete for what was asked
-            summary.update(complete=False, sequences_prepared=len(parts), sequences=every)
-            (prepared / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True))
+            summary = PrepareSummary.read(prepared)  # prepare called it complete: complete for what was asked
+            dataclasses.replace(summary, complete=False, sequences_prepared=len(parts), sequences=every).write(prepared)
         else:
             (prepared / PARTS_FILE).unlink(missing_ok=True)  # every sequence: summary.json says complete
     return prepared
@@ -352,7 +350,7 @@ def resolve_data(data: str | Path, create: bool = True, progress: bool = True, n
     name = ALIASES.get(text, text)
     if name in SYNTHETIC:
         root = ensure_synthetic(name, progress, need=need) if create else data_home() / f"{name}-prepared"
-        return ResolvedData(name, root, True, _summary(root))
+        return ResolvedData(name, root, True, PrepareSummary.read(root))
     root = Path(text).expanduser()
     if not root.exists():
         names = ", ".join(["synthetic", *SYNTHETIC])
@@ -360,5 +358,7 @@ def resolve_data(data: str | Path, create: bool = True, progress: bool = True, n
     if not is_prepared(root):
         raise InputError(root, "expected a prepared dataset (metadata/*.pkl); for a raw release run "
                                f"`mincd-bench data prepare {root} --out {root}-prepared` first")
-    summary = _summary(root)
-    return ResolvedData(summary.get("dataset", root.name), root.resolve(), bool(summary.get("synthetic", False)), summary)
+    summary = PrepareSummary.read(root)
+    if summary is None:
+        return ResolvedData(root.name, root.resolve(), False)
+    return ResolvedData(summary.dataset, root.resolve(), summary.synthetic, summary)

@@ -112,13 +112,13 @@ def test_pairs_geometry_against_known_poses(raw, out):
 def test_first_image_offset_stride_and_threshold(raw, tmp_path):
     opts = replace(SMALL, image_offset="first", fragment_stride=2, val_every=0)
     summary = prepare.prepare_dataset(raw, tmp_path / "first", opts, scenes=["chess"])
-    assert summary["fragments"] == {"train": 5, "val": 0, "test": 5}
+    assert summary.fragments == {"train": 5, "val": 0, "test": 5}
     for pair in load_pairs(tmp_path / "first", "train"):
         np.testing.assert_allclose(pair.cloud_to_camera, np.eye(4), atol=1e-12)
     strict = prepare.prepare_dataset(raw, tmp_path / "strict", replace(SMALL, overlap_threshold=0.95), scenes=["chess"])
-    assert strict["fragments"]["train"] + strict["fragments"]["val"] == 3
-    assert 0 < sum(strict["pairs"].values()) < sum(strict["fragments"].values())
-    assert strict["overlap_kept"]["min"] >= 0.95
+    assert strict.fragments["train"] + strict.fragments["val"] == 3
+    assert 0 < sum(strict.pairs.values()) < sum(strict.fragments.values())
+    assert strict.overlap_kept.min >= 0.95
 
 
 def test_rerun_skips_written_pairs_and_refuses_other_parameters(raw, out, monkeypatch):
@@ -127,7 +127,7 @@ def test_rerun_skips_written_pairs_and_refuses_other_parameters(raw, out, monkey
 
     monkeypatch.setattr(prepare, "_prepare_fragment", boom)
     summary = prepare.prepare_dataset(raw, out, SMALL)
-    assert summary["complete"] and sum(summary["pairs"].values()) == 12
+    assert summary.complete and sum(summary.pairs.values()) == 12
     with pytest.raises(InputError, match=r"prepare\.json: .*voxel 0\.0 -> 0\.02"):
         prepare.prepare_dataset(raw, out, replace(SMALL, voxel=0.02))
 
@@ -233,8 +233,8 @@ def test_registered_format_plugs_in_and_nonrelease_depth_is_rewritten(raw, tmp_p
     monkeypatch.setattr(readers, "_REGISTRY", dict(readers.formats()))
     readers.register_format("short-range", read_short_range, lambda root: False, {"overlap_threshold": 0.2})
     summary = prepare.prepare_dataset(raw, tmp_path / "sr", replace(SMALL, format="short-range"), scenes=["chess"])
-    assert summary["provenance"]["parameters"]["overlap_threshold"] == 0.2
-    assert summary["provenance"]["dataset"] == "short-range"
+    assert summary.provenance.parameters["overlap_threshold"] == 0.2
+    assert summary.provenance.dataset == "short-range"
     pair = load_pairs(tmp_path / "sr", "test")[0]
     assert pair.dataset == "short-range"
     depth = read_depth(pair.depth_file)
@@ -253,7 +253,7 @@ def test_real_mini_data_one_fragment(tmp_path):
         for kind in ("color.jpg", "depth.png", "pose.txt"):
             os.symlink(MINI / "redkitchen" / "seq-01" / f"frame-{i:06d}.{kind}", seq / f"frame-{i:06d}.{kind}")
     summary = prepare.prepare_dataset(tmp_path / "mini", tmp_path / "out", prepare.PrepareOptions(voxel=0.02))
-    assert summary["pairs"]["train"] == 1
+    assert summary.pairs["train"] == 1
     (pair,) = load_pairs(tmp_path / "out", "train")
     assert pair.overlap >= 0.5 and pair.image_file.name == "frame-000024.color.jpg"
     cloud = np.load(pair.cloud_file)
@@ -270,11 +270,11 @@ def test_synthetic_manifest_sets_provenance_and_threshold(tmp_path):
     (raw / "dataset.json").write_text(json.dumps({"dataset": "synthetic-rgbdv2-like", "synthetic": True,
                                                   "overlap_threshold": 0.3}))
     summary = prepare.prepare_dataset(raw, tmp_path / "out", SMALL)
-    assert summary["dataset"] == "synthetic-rgbdv2-like" and summary["synthetic"] is True
-    assert summary["provenance"]["parameters"]["overlap_threshold"] == 0.3
+    assert summary.dataset == "synthetic-rgbdv2-like" and summary.synthetic is True
+    assert summary.provenance.parameters["overlap_threshold"] == 0.3
     assert load_pairs(tmp_path / "out", "train")[0].dataset == "synthetic-rgbdv2-like"
     summary = prepare.prepare_dataset(raw, tmp_path / "out2", replace(SMALL, overlap_threshold=0.6))
-    assert summary["provenance"]["parameters"]["overlap_threshold"] == 0.6
+    assert summary.provenance.parameters["overlap_threshold"] == 0.6
 
 
 def test_reader_option_parsing():
@@ -330,7 +330,7 @@ def test_real_poses_off_so3_pass_check_and_the_oracle(tmp_path, results_dir, cap
         np.savetxt(seq / f"frame-{i:06d}.pose.txt", pose)
     summary = prepare.prepare_dataset(tmp_path / "mini", tmp_path / "out",
                                       prepare.PrepareOptions(voxel=0.02, split_by_index=0.5))
-    assert summary["pairs"] == {"train": 1, "val": 0, "test": 1}
+    assert summary.pairs == {"train": 1, "val": 0, "test": 1}
     assert main(["data", "check", str(tmp_path / "out")]) == 0
     assert "ok" in capsys.readouterr().out
     record = execute(RunSpec("oracle", (), (), data=str(tmp_path / "out"), profile="smoke", seed=0,

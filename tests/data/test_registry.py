@@ -4,12 +4,19 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from pathlib import Path
 
 import pytest
 
 import mincd_bench.data.prepare as prepare_mod
 import mincd_bench.data.synthetic as synthetic_mod
 from mincd_bench.data import registry
+
+
+def summary_json(complete: bool) -> str:
+    """A summary as `data prepare` writes it (that of the box room), saying complete or not."""
+    body = json.loads((Path(__file__).parent / "fixtures" / "prepare-summary.json").read_text())
+    return json.dumps({**body, "complete": complete})
 
 
 @pytest.fixture()
@@ -27,7 +34,7 @@ def fake_build(tmp_path, monkeypatch):
         calls.setdefault("sequences", []).append(sequences)
         (dst / "metadata").mkdir(parents=True, exist_ok=True)
         (dst / "metadata" / "train.pkl").write_bytes(b"")
-        (dst / "summary.json").write_text(json.dumps({"complete": calls.get("complete", True)}))
+        (dst / "summary.json").write_text(summary_json(calls.get("complete", True)))
 
     monkeypatch.setattr(synthetic_mod, "synthesize", synthesize)
     monkeypatch.setattr(prepare_mod, "prepare_dataset", prepare_dataset)
@@ -89,7 +96,7 @@ def test_legacy_folder_without_spec_is_rebuilt(fake_build):
     legacy = home / "synthetic-7scenes-prepared"
     (legacy / "metadata").mkdir(parents=True)
     (legacy / "metadata" / "train.pkl").write_bytes(b"")
-    (legacy / "summary.json").write_text(json.dumps({"complete": True}))
+    (legacy / "summary.json").write_text(summary_json(True))
     registry.ensure_synthetic("synthetic-7scenes", progress=False)
     assert len(calls["prepare"]) == 1 and (legacy / registry.SPEC_FILE).is_file()
 
@@ -211,7 +218,7 @@ def test_sequence_by_sequence_gives_the_pairs_of_one_full_prepare(tmp_path, monk
     registry.ensure_synthetic("synthetic", progress=False, need={"train": ("chess",)})
     assert available_scenes(root) == {"train": ["chess", "office"], "val": [], "test": ["chess", "office"]}
     whole = prepare_dataset(raw, tmp_path / "whole", PrepareOptions(fragment_stride=5, val_every=0, voxel=0.05))
-    assert whole["pairs"] == json.loads((root / "summary.json").read_text())["pairs"]
+    assert whole.pairs == json.loads((root / "summary.json").read_text())["pairs"]
     for split in ("train", "test"):
         ours = pickle.loads((root / "metadata" / f"{split}.pkl").read_bytes())
         theirs = pickle.loads((tmp_path / "whole" / "metadata" / f"{split}.pkl").read_bytes())

@@ -201,7 +201,7 @@ def test_end_to_end_prepare_without_poses_gives_single_frame_pairs(tmp_path):
 
     make_folder(tmp_path / "src", posed=False)
     summary = prepare_dataset(tmp_path / "src", tmp_path / "out", PrepareOptions())  # default 25-frame fragments
-    assert summary["provenance"]["format"] == "rgbd-folder"
+    assert summary.provenance.format == "rgbd-folder"
     pairs = load_pairs(tmp_path / "out", "test")
     assert sorted(p.frame_ids for p in pairs) == [("f1",), ("f10",), ("f2",)]
     for pair in pairs:

@@ -188,8 +188,8 @@ def test_end_to_end_prepare(tmp_path):
 
     make_release(tmp_path / "src", {11: 4})
     summary = prepare_dataset(tmp_path / "src", tmp_path / "out", PrepareOptions(fragment_frames=2))
-    assert summary["provenance"]["format"] == "rgbdv2"
-    assert summary["provenance"]["parameters"]["overlap_threshold"] == 0.3
+    assert summary.provenance.format == "rgbdv2"
+    assert summary.provenance.parameters["overlap_threshold"] == 0.3
     pairs = load_pairs(tmp_path / "out", "test")
     assert [p.pair_id for p in pairs] == ["scene_11/scene_11/00000", "scene_11/scene_11/00002"]
     for pair in pairs:
