@@ -1,6 +1,7 @@
 """The MATR LightningModule: shared training/validation/test steps that the variants extend.
 
-A variant overrides :meth:`MatrMethod.extra_losses` (its own loss terms, added to MATR's),
+A variant overrides :meth:`MatrMethod.extra_losses` (its own loss terms, added to MATR's, and
+values it only logs: :class:`ExtraLosses`),
 if it predicts a pose itself :meth:`MatrMethod.estimate_pose`, and for metrics of its own
 :meth:`MatrMethod.pair_metrics` (averaged per scene, then over scenes, into the test results);
 everything else is shared.
@@ -10,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -44,6 +46,15 @@ def patch_inlier_ratio(out: MatrOutput, acceptance_overlap: float = 0.3) -> floa
     gt_keys = gt.img_indices[accepted] * n_pcd + gt.pcd_indices[accepted]
     keys = out.patch_corr_img * n_pcd + out.patch_corr_pcd
     return float(torch.isin(keys, gt_keys).float().mean())
+
+
+@dataclass
+class ExtraLosses:
+    """A variant's own terms (:meth:`MatrMethod.extra_losses`): ``added`` to MATR's training loss, in
+    this order, each already weighted; ``logged`` beside them (``train/<name>``), never optimised."""
+
+    added: dict[str, Tensor] = field(default_factory=dict)
+    logged: dict[str, Tensor] = field(default_factory=dict)
 
 
 INELIGIBLE_OFFSET = 10.0  # subtracted from the selection score of an epoch before the method's own losses are on
@@ -128,9 +139,9 @@ class MatrMethod(L.LightningModule):
         """What :meth:`own_losses_from` waits for, in words (for the run record)."""
         return "MATR's circle losses"
 
-    def extra_losses(self, outputs: list[MatrOutput], batch: Batch) -> dict[str, Tensor]:
-        """A variant's own loss terms (added to ``loss``); MATR has none."""
-        return {}
+    def extra_losses(self, outputs: list[MatrOutput], batch: Batch) -> ExtraLosses:
+        """A variant's own loss terms and logged values; MATR has none."""
+        return ExtraLosses()
 
     def estimate_pose(self, out: MatrOutput, batch: Batch, i: int) -> np.ndarray | None:
         """A pose ``(4, 4)`` predicted by the method itself; None = RANSAC-PnP (the protocol)."""
@@ -145,12 +156,12 @@ class MatrMethod(L.LightningModule):
         return self.model(batch)
 
     def compute_losses(self, outputs: list[MatrOutput], batch: Batch) -> dict[str, Tensor]:
+        """MATR's ``loss`` (+ the variant's added terms), each term, and the variant's logged values, by name."""
         losses = self.matr_loss(outputs, batch)
         extra = self.extra_losses(outputs, batch)
-        if extra:
-            losses["loss"] = losses["loss"] + sum(v for k, v in extra.items() if k.endswith("_loss"))
-            losses.update(extra)
-        return losses
+        if extra.added:
+            losses["loss"] = losses["loss"] + sum(extra.added.values())
+        return {**losses, **extra.added, **extra.logged}
 
     def training_step(self, batch: Batch, batch_idx: int) -> Tensor | None:
         losses = self.compute_losses(self(batch), batch)

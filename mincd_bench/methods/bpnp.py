@@ -52,7 +52,7 @@ from mincd_bench.geometry.camera import apply_transform, backproject, project
 from mincd_bench.geometry.declarative_pnp import declarative_pnp
 from mincd_bench.geometry.sinkhorn import BACKWARDS, log_sinkhorn
 from mincd_bench.losses.pose import bpnp_losses
-from mincd_bench.methods.base import MatrMethod
+from mincd_bench.methods.base import ExtraLosses, MatrMethod
 from mincd_bench.models.matr import MatrOutput
 
 KEYPOINT_SOURCES = ("matches", "patches")
@@ -248,7 +248,7 @@ class BPnPMethod(MatrMethod):
         return result.cloud_to_camera[0], bool(result.converged[0])
 
     # ------------------------------------------------------------ loss
-    def extra_losses(self, outputs: list[MatrOutput], batch: Batch) -> dict[str, Tensor]:
+    def extra_losses(self, outputs: list[MatrOutput], batch: Batch) -> ExtraLosses:
         c = self.bp
         zero = sum(out.img_feats_f.sum() * 0 + out.pcd_feats_f.sum() * 0 for out in outputs)
         pose_on = self.pose_loss_active()
@@ -280,13 +280,14 @@ class BPnPMethod(MatrMethod):
             valid.append(bool(ok))
         b = len(outputs)
         corr = zero + (torch.stack(corr_terms).sum() / b if corr_terms else 0)
-        losses = {"bpnp_corr_loss": float(c.correspondence_weight) * corr}
+        losses = ExtraLosses(added={"bpnp_corr_loss": float(c.correspondence_weight) * corr})
         if pose_on:
             rot = zero + (torch.stack(rot_terms).sum() / b if rot_terms else 0)
             trans = zero + (torch.stack(trans_terms).sum() / b if trans_terms else 0)
-            losses["bpnp_pose_loss"] = float(c.gamma) * (rot + trans)
-            losses["bpnp_rotation"] = rot.detach()
-            losses["bpnp_translation"] = trans.detach()
-            losses["bpnp_valid"] = torch.tensor(sum(valid) / b, dtype=zero.dtype, device=zero.device)
-        losses["bpnp_keypoints"] = torch.tensor(sum(min(s) for s in sizes) / b, dtype=zero.dtype, device=zero.device)
+            losses.added["bpnp_pose_loss"] = float(c.gamma) * (rot + trans)
+            losses.logged["bpnp_rotation"] = rot.detach()
+            losses.logged["bpnp_translation"] = trans.detach()
+            losses.logged["bpnp_valid"] = torch.tensor(sum(valid) / b, dtype=zero.dtype, device=zero.device)
+        losses.logged["bpnp_keypoints"] = torch.tensor(sum(min(s) for s in sizes) / b, dtype=zero.dtype,
+                                                       device=zero.device)
         return losses

@@ -39,7 +39,7 @@ from mincd_bench.errors import InputError
 from mincd_bench.geometry.epnp import solve_pnp
 from mincd_bench.losses.epro import epro_kl_loss
 from mincd_bench.losses.pose import diffpnp_pose_loss
-from mincd_bench.methods.base import MatrMethod
+from mincd_bench.methods.base import ExtraLosses, MatrMethod
 from mincd_bench.models.matr import MatrOutput
 
 LOSSES = ("pnp", "epro")
@@ -105,12 +105,14 @@ class DiffPnPMethod(MatrMethod):
     def own_losses_name(self) -> str:
         return "the pose loss of Eq. (4) (from diffpnp.start_epoch)"
 
-    def extra_losses(self, outputs: list[MatrOutput], batch: Batch) -> dict[str, Tensor]:
+    def extra_losses(self, outputs: list[MatrOutput], batch: Batch) -> ExtraLosses:
+        """``pose_loss`` (Eq. 4, or EPro-PnP's KL); logged: the share of samples whose PnP converged
+        and the mean number of correspondences it was given."""
         c = self.pnp_cfg
         # zero attached to the graph of every sample (a loss that is always backward-able)
         zero = sum(out.corr_scores.sum() * 0 for out in outputs) + outputs[0].img_feats_f.sum() * 0
         if self.current_epoch < self.own_losses_from():
-            return {"pose_loss": zero}
+            return ExtraLosses(added={"pose_loss": zero})
         poses, valid, counts = [], [], []
         for i, out in enumerate(outputs):
             result, k = self.solve(out, batch.intrinsics[i])
@@ -129,6 +131,7 @@ class DiffPnPMethod(MatrMethod):
             loss = loss + diffpnp_pose_loss(torch.stack(poses), batch.cloud_to_camera.to(zero.dtype), valid_t,
                                             alpha=float(c["alpha"]), form=str(c["pose_form"]),
                                             max_error=c["max_error"])
-        return {"pose_loss": loss,
-                "pnp_valid": valid_t.to(zero.dtype).mean(),
-                "pnp_correspondences": torch.tensor(counts, dtype=zero.dtype, device=zero.device).mean()}
+        return ExtraLosses(added={"pose_loss": loss},
+                           logged={"pnp_valid": valid_t.to(zero.dtype).mean(),
+                                   "pnp_correspondences": torch.tensor(counts, dtype=zero.dtype,
+                                                                       device=zero.device).mean()})

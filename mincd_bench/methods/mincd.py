@@ -44,7 +44,7 @@ from mincd_bench.errors import InputError
 from mincd_bench.losses.chamfer import projected_chamfer_loss
 from mincd_bench.losses.keypoint import (keypoint_iou_loss, keypoint_mse_loss, keypoint_pixel_distances,
                                          keypoint_scores)
-from mincd_bench.methods.base import MatrMethod
+from mincd_bench.methods.base import ExtraLosses, MatrMethod
 from mincd_bench.metrics.keypoints import keypoint_quality
 from mincd_bench.models.keypoints import KeypointDetector
 from mincd_bench.models.matr import MatrOutput
@@ -201,7 +201,7 @@ class MinCDMethod(MatrMethod):
             l_cd = l_cd + zero
         return l_key, l_cd, st
 
-    def extra_losses(self, outputs: list[MatrOutput], batch: Batch) -> dict[str, Tensor]:
+    def extra_losses(self, outputs: list[MatrOutput], batch: Batch) -> ExtraLosses:
         """``key_loss = lambda_1 L_key``, ``chamfer_loss = lambda_2 L_Chamfer`` (means over the batch), and
         logged only: the unweighted terms, the numbers of 2D and 3D keypoints."""
         lk, lc = self.loss_weights()
@@ -215,9 +215,10 @@ class MinCDMethod(MatrMethod):
         self._state_cache = None
         l_key, l_cd = torch.stack(keys).mean(), torch.stack(cds).mean()
         device = l_key.device
-        return {"key_loss": lk * l_key, "chamfer_loss": lc * l_cd, "key": l_key.detach(), "chamfer": l_cd.detach(),
-                "keypoints_2d": torch.tensor(float(np.mean(n2)), device=device),
-                "keypoints_3d": torch.tensor(float(np.mean(n3)), device=device)}
+        return ExtraLosses(added={"key_loss": lk * l_key, "chamfer_loss": lc * l_cd},
+                           logged={"key": l_key.detach(), "chamfer": l_cd.detach(),
+                                   "keypoints_2d": torch.tensor(float(np.mean(n2)), device=device),
+                                   "keypoints_3d": torch.tensor(float(np.mean(n3)), device=device)})
 
     # ------------------------------------------------------------ evaluation
     def estimate_pose(self, out: MatrOutput, batch: Batch, i: int) -> np.ndarray | None:

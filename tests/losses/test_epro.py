@@ -79,8 +79,8 @@ def test_diffpnp_with_the_epro_loss_reaches_the_scores():
     sample = synthetic_pair(cfg)
     out, img, pcd = correspondences_output(sample, 40, noise_px=1.0)
     losses = method.extra_losses([out], collate([sample]))
-    assert losses["pnp_valid"].item() == 1.0 and torch.isfinite(losses["pose_loss"])
-    losses["pose_loss"].backward()
+    assert losses.logged["pnp_valid"].item() == 1.0 and torch.isfinite(losses.added["pose_loss"])
+    losses.added["pose_loss"].backward()
     assert img.grad.abs().sum() > 0 and pcd.grad.abs().sum() > 0
     # the default is Eq. (4); another value is refused
     assert str(load_config("smoke").diffpnp.loss) == "pnp"

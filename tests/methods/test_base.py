@@ -80,7 +80,7 @@ def test_matr_smoke_train_test_deterministic_resume_and_eval(tiny_prepared, resu
 def test_non_finite_loss_or_gradient_skips_the_step(tiny_prepared, results_dir):
     import torch
 
-    from mincd_bench.methods.base import MatrMethod
+    from mincd_bench.methods.base import ExtraLosses, MatrMethod
 
     class Poisoned(MatrMethod):
         """NaN loss on the first step, NaN gradient (finite loss) on the second."""
@@ -88,10 +88,10 @@ def test_non_finite_loss_or_gradient_skips_the_step(tiny_prepared, results_dir):
         def extra_losses(self, outputs, batch):
             feats = outputs[0].pcd_feats_f
             if self.global_step == 0:
-                return {"poison_loss": feats.sum() * float("nan")}
+                return ExtraLosses(added={"poison_loss": feats.sum() * float("nan")})
             if self.global_step == 1:
-                return {"poison_loss": torch.sqrt(feats.sum() * 0)}  # d sqrt(x)/dx at 0 = inf
-            return {}
+                return ExtraLosses(added={"poison_loss": torch.sqrt(feats.sum() * 0)})  # d sqrt(x)/dx at 0 = inf
+            return ExtraLosses()
 
     import mincd_bench.methods as methods
     from mincd_bench.methods.train import train

@@ -148,15 +148,15 @@ def test_pose_terms_recover_the_pose_and_send_gradients_to_the_features(cfg):
     sample = synthetic_pair(cfg)
     out, img, pcd = blind_output(sample, 40, shared=5.0)
     _, losses = _extra(cfg, out, sample, bpnp__warmup_share=0.0)
-    assert losses["bpnp_valid"].item() == 1.0 and losses["bpnp_keypoints"].item() == 40
+    assert losses.logged["bpnp_valid"].item() == 1.0 and losses.logged["bpnp_keypoints"].item() == 40
     # P puts > 99 % of its mass on GT pairs here: the RANSAC start + LM find the pose
-    assert losses["bpnp_rotation"].item() < math.radians(0.5)
-    assert losses["bpnp_translation"].item() < 0.01
-    assert -1.0 <= losses["bpnp_corr_loss"].item() < -0.95
-    pose_grads = torch.autograd.grad(losses["bpnp_pose_loss"], (img, pcd), retain_graph=True)
+    assert losses.logged["bpnp_rotation"].item() < math.radians(0.5)
+    assert losses.logged["bpnp_translation"].item() < 0.01
+    assert -1.0 <= losses.added["bpnp_corr_loss"].item() < -0.95
+    pose_grads = torch.autograd.grad(losses.added["bpnp_pose_loss"], (img, pcd), retain_graph=True)
     for g in pose_grads:  # the implicit gradient of the declarative layer reaches MATR's features
         assert torch.isfinite(g).all() and g.abs().sum() > 0
-    (losses["bpnp_corr_loss"] + losses["bpnp_pose_loss"]).backward()
+    (losses.added["bpnp_corr_loss"] + losses.added["bpnp_pose_loss"]).backward()
     assert torch.isfinite(img.grad).all() and torch.isfinite(pcd.grad).all()
 
 
@@ -165,8 +165,8 @@ def test_implicit_gradient_matches_finite_differences(cfg):
     out, img, pcd = blind_output(sample, 30, shared=2.0, seed=1)
     # no Jacobian clip, so that the layer's gradient is the exact implicit one
     method, losses = _extra(cfg, out, sample, bpnp__warmup_share=0.0, bpnp__max_jacobian_norm=None)
-    assert losses["bpnp_valid"].item() == 1.0 and losses["bpnp_rotation"].item() > 1e-4
-    (grad,) = torch.autograd.grad(losses["bpnp_pose_loss"], pcd)
+    assert losses.logged["bpnp_valid"].item() == 1.0 and losses.logged["bpnp_rotation"].item() > 1e-4
+    (grad,) = torch.autograd.grad(losses.added["bpnp_pose_loss"], pcd)
     direction = grad / grad.norm()
     batch = collate([sample])
     values = []
@@ -174,7 +174,7 @@ def test_implicit_gradient_matches_finite_differences(cfg):
         shifted = copy.copy(out)
         with torch.no_grad():
             shifted.pcd_feats_f = torch.nn.functional.normalize(pcd + sign * 1e-3 * direction, dim=1)
-        values.append(method.extra_losses([shifted], batch)["bpnp_pose_loss"].item())
+        values.append(method.extra_losses([shifted], batch).added["bpnp_pose_loss"].item())
     numeric = (values[0] - values[1]) / 2e-3
     assert numeric == pytest.approx(grad.norm().item(), rel=0.05)
 
@@ -185,10 +185,10 @@ def test_unmatched_keypoints_bias_the_layer_but_stay_finite(cfg):
     sample = synthetic_pair(cfg)
     out, img, _ = blind_output(sample, 40, outliers=10, shared=5.0)
     _, losses = _extra(cfg, out, sample, bpnp__warmup_share=0.0)
-    assert losses["bpnp_valid"].item() == 1.0 and losses["bpnp_keypoints"].item() == 50
-    assert losses["bpnp_corr_loss"].item() > -0.8
-    assert math.radians(1.0) < losses["bpnp_rotation"].item() <= math.pi / 2
-    losses["bpnp_pose_loss"].backward()
+    assert losses.logged["bpnp_valid"].item() == 1.0 and losses.logged["bpnp_keypoints"].item() == 50
+    assert losses.added["bpnp_corr_loss"].item() > -0.8
+    assert math.radians(1.0) < losses.logged["bpnp_rotation"].item() <= math.pi / 2
+    losses.added["bpnp_pose_loss"].backward()
     assert torch.isfinite(img.grad).all() and img.grad.abs().sum() > 0
 
 
@@ -200,7 +200,7 @@ def test_warmup_keeps_the_correspondence_term_only(cfg):
     method = BPnPMethod(longer)
     assert not method.pose_loss_active()
     losses = method.extra_losses([out], collate([sample]))
-    assert "bpnp_pose_loss" not in losses and losses["bpnp_corr_loss"].requires_grad
+    assert "bpnp_pose_loss" not in losses.added and losses.added["bpnp_corr_loss"].requires_grad
 
 
 @pytest.mark.parametrize("count", [0, 3])
@@ -209,9 +209,9 @@ def test_too_few_keypoints_give_zero_with_graph(cfg, count):
     out, img, _ = blind_output(sample, count)
     _, losses = _extra(cfg, out, sample, bpnp__warmup_share=0.0)
     for key in ("bpnp_corr_loss", "bpnp_pose_loss"):
-        assert losses[key].item() == 0.0 and losses[key].requires_grad
-    assert losses["bpnp_valid"].item() == 0.0
-    (losses["bpnp_corr_loss"] + losses["bpnp_pose_loss"]).backward()
+        assert losses.added[key].item() == 0.0 and losses.added[key].requires_grad
+    assert losses.logged["bpnp_valid"].item() == 0.0
+    (losses.added["bpnp_corr_loss"] + losses.added["bpnp_pose_loss"]).backward()
     assert torch.isfinite(img.grad).all() and img.grad.abs().sum() == 0
 
 
@@ -219,9 +219,9 @@ def test_non_converged_pose_adds_zero_but_keeps_the_correspondence_term(cfg):
     sample = synthetic_pair(cfg)
     out, img, _ = blind_output(sample, 30, outliers=10)
     _, losses = _extra(cfg, out, sample, bpnp__warmup_share=0.0, bpnp__max_iterations=0)
-    assert losses["bpnp_valid"].item() == 0.0 and losses["bpnp_pose_loss"].item() == 0.0
-    assert losses["bpnp_corr_loss"].item() != 0.0
-    (losses["bpnp_corr_loss"] + losses["bpnp_pose_loss"]).backward()
+    assert losses.logged["bpnp_valid"].item() == 0.0 and losses.added["bpnp_pose_loss"].item() == 0.0
+    assert losses.added["bpnp_corr_loss"].item() != 0.0
+    (losses.added["bpnp_corr_loss"] + losses.added["bpnp_pose_loss"]).backward()
     assert torch.isfinite(img.grad).all() and img.grad.abs().sum() > 0
 
 
@@ -230,7 +230,7 @@ def test_cne_head_trains_with_the_features(cfg):
     out, img, _ = blind_output(sample, 30, outliers=5, channels=int(cfg.model.image.fine_channels))
     method, losses = _extra(cfg, out, sample, bpnp__warmup_share=0.0, bpnp__feature_head="cne",
                             bpnp__head_width=16, bpnp__head_depth=2)
-    (losses["bpnp_corr_loss"] + losses["bpnp_pose_loss"]).backward()
+    (losses.added["bpnp_corr_loss"] + losses.added["bpnp_pose_loss"]).backward()
     head = [p.grad for p in method.head_2d.parameters()] + [p.grad for p in method.head_3d.parameters()]
     assert all(g is not None and torch.isfinite(g).all() for g in head)
     assert torch.isfinite(img.grad).all() and img.grad.abs().sum() > 0
@@ -253,7 +253,7 @@ def test_patch_keypoints_from_a_real_forward(cfg):
     nodes = out.pcd_patch_indices[out.patch_corr_pcd][out.pcd_patch_point_masks[out.patch_corr_pcd]]
     assert set(kp.point_indices.tolist()) <= set(nodes.tolist())  # points of matched point patches
     losses = method.extra_losses([out], batch)
-    (losses["bpnp_corr_loss"] + losses["bpnp_pose_loss"]).backward()
+    (losses.added["bpnp_corr_loss"] + losses.added["bpnp_pose_loss"]).backward()
     grads = [p.grad for p in method.model.image_backbone.parameters() if p.grad is not None]
     assert grads and all(torch.isfinite(g).all() for g in grads)
 

@@ -56,13 +56,13 @@ def test_pose_loss_zero_at_gt_positive_with_noise_and_gradient_to_scores(cfg):
     batch = collate([sample])
     exact, _, _ = correspondences_output(sample, 40)
     losses = method.extra_losses([exact], batch)
-    assert losses["pnp_valid"].item() == 1.0 and losses["pnp_correspondences"].item() == 40
-    assert losses["pose_loss"].item() < 1e-8  # exact correspondences: T_hat = T
+    assert losses.logged["pnp_valid"].item() == 1.0 and losses.logged["pnp_correspondences"].item() == 40
+    assert losses.added["pose_loss"].item() < 1e-8  # exact correspondences: T_hat = T
 
     noisy, img, pcd = correspondences_output(sample, 40, noise_px=1.0)
     losses = method.extra_losses([noisy], batch)
-    assert losses["pose_loss"].item() > 1e-8
-    losses["pose_loss"].backward()
+    assert losses.added["pose_loss"].item() > 1e-8
+    losses.added["pose_loss"].backward()
     for leaf in (img, pcd):
         assert torch.isfinite(leaf.grad).all() and leaf.grad.abs().sum() > 0
     # the implicit gradient matches a finite difference of the loss along the gradient direction
@@ -76,7 +76,7 @@ def test_pose_loss_zero_at_gt_positive_with_noise_and_gradient_to_scores(cfg):
             feats = (img + sign * eps * direction)
             shifted.corr_scores = 0.5 * ((torch.nn.functional.normalize(feats, dim=1)
                                           * torch.nn.functional.normalize(pcd, dim=1)).sum(1) + 1)
-        values.append(method.extra_losses([shifted], batch)["pose_loss"].item())
+        values.append(method.extra_losses([shifted], batch).added["pose_loss"].item())
     numeric = (values[0] - values[1]) / (2 * eps)
     assert numeric == pytest.approx(img.grad.norm().item(), rel=0.05)
 
@@ -87,9 +87,9 @@ def test_too_few_correspondences_give_zero_with_graph(cfg, count):
     sample = synthetic_pair(cfg)
     out, img, pcd = correspondences_output(sample, count)
     losses = method.extra_losses([out], collate([sample]))
-    assert losses["pose_loss"].item() == 0.0 and losses["pose_loss"].requires_grad
-    assert losses["pnp_valid"].item() == 0.0
-    losses["pose_loss"].backward()
+    assert losses.added["pose_loss"].item() == 0.0 and losses.added["pose_loss"].requires_grad
+    assert losses.logged["pnp_valid"].item() == 0.0
+    losses.added["pose_loss"].backward()
     assert img.grad is not None and torch.isfinite(img.grad).all() and img.grad.abs().sum() == 0
 
 
@@ -103,12 +103,13 @@ def test_non_converged_and_degenerate_samples_add_zero(cfg):
     collinear, _, _ = correspondences_output(sample, 30)
     collinear.corr_points = torch.linspace(0, 1, 30)[:, None] * torch.tensor([[0.1, 0.2, 0.3]]) + 1.0
     losses = method.extra_losses([noisy, collinear], batch)
-    assert losses["pose_loss"].item() == 0.0 and losses["pnp_valid"].item() == 0.0
-    losses["pose_loss"].backward()
+    assert losses.added["pose_loss"].item() == 0.0 and losses.logged["pnp_valid"].item() == 0.0
+    losses.added["pose_loss"].backward()
     assert torch.isfinite(img.grad).all()
     # with the default cap the noisy sample converges; the collinear one still adds nothing
     losses = DiffPnPMethod(cfg).extra_losses([noisy, collinear], batch)
-    assert losses["pnp_valid"].item() == 0.5 and torch.isfinite(losses["pose_loss"]) and losses["pose_loss"].item() > 0
+    assert losses.logged["pnp_valid"].item() == 0.5
+    assert torch.isfinite(losses.added["pose_loss"]) and losses.added["pose_loss"].item() > 0
 
 
 def test_max_correspondences_and_start_epoch(cfg):
@@ -117,11 +118,11 @@ def test_max_correspondences_and_start_epoch(cfg):
     out, _, _ = correspondences_output(sample, 40, noise_px=1.0)
     small = copy.deepcopy(cfg)
     small.diffpnp.max_correspondences = 10
-    assert DiffPnPMethod(small).extra_losses([out], batch)["pnp_correspondences"].item() == 10
+    assert DiffPnPMethod(small).extra_losses([out], batch).logged["pnp_correspondences"].item() == 10
     late = copy.deepcopy(cfg)
     late.diffpnp.start_epoch = 1
     losses = DiffPnPMethod(late).extra_losses([out], batch)  # epoch 0 < start_epoch
-    assert losses["pose_loss"].item() == 0.0 and set(losses) == {"pose_loss"}
+    assert losses.added["pose_loss"].item() == 0.0 and set(losses.added) == {"pose_loss"} and not losses.logged
 
 
 def test_diffpnp_smoke_train_and_test(tiny_prepared, results_dir):

@@ -81,18 +81,18 @@ def test_untrained_and_no_matches_give_zero_losses_with_a_graph():
                                    corr_points=torch.zeros(0, 3), corr_pixel_indices=empty, corr_point_indices=empty,
                                    corr_scores=torch.zeros(0)) for o in _outputs()]
     extra = m.extra_losses(outputs, batch)
-    assert extra["keypoints_2d"] > 0
-    assert extra["keypoints_3d"] == 0  # random features: no score reaches e^-0.4
+    assert extra.logged["keypoints_2d"] > 0
+    assert extra.logged["keypoints_3d"] == 0  # random features: no score reaches e^-0.4
     for key in ("key_loss", "chamfer_loss"):
-        assert float(extra[key].detach()) == 0.0 and extra[key].requires_grad
-    (extra["key_loss"] + extra["chamfer_loss"]).backward()
+        assert float(extra.added[key].detach()) == 0.0 and extra.added[key].requires_grad
+    (extra.added["key_loss"] + extra.added["chamfer_loss"]).backward()
     for o in outputs:
         assert torch.isfinite(o.img_feats_f.grad).all() and torch.isfinite(o.pcd_feats_f.grad).all()
     # no 2D keypoint at all (a flat image): zeros too
     flat = dataclasses.replace(batch, image_u8=torch.full_like(batch.image_u8, 128))
     extra = m.extra_losses(outputs, flat)
-    assert extra["keypoints_2d"] == 0 and float(extra["key_loss"].detach()) == 0.0
-    assert float(extra["chamfer_loss"].detach()) == 0.0 and extra["chamfer_loss"].requires_grad
+    assert extra.logged["keypoints_2d"] == 0 and float(extra.added["key_loss"].detach()) == 0.0
+    assert float(extra.added["chamfer_loss"].detach()) == 0.0 and extra.added["chamfer_loss"].requires_grad
 
 
 @pytest.mark.parametrize("official", [False, True])
@@ -101,15 +101,15 @@ def test_losses_with_matching_features(official):
     m, batch = _method("mincd.warmup_share=0.0", *flags)
     outputs = [_matching(o, batch, i) for i, o in enumerate(_outputs())]
     extra = m.extra_losses(outputs, batch)
-    assert extra["keypoints_3d"] > 0
-    assert extra["chamfer"] > 0 and torch.isfinite(extra["chamfer"])
+    assert extra.logged["keypoints_3d"] > 0
+    assert extra.logged["chamfer"] > 0 and torch.isfinite(extra.logged["chamfer"])
     if official:
-        assert extra["key"] > 0  # an MSE
+        assert extra.logged["key"] > 0  # an MSE
     else:
-        assert -1 < extra["key"] < 0  # a negative IoU: some learned keypoints lie in the mask
+        assert -1 < extra.logged["key"] < 0  # a negative IoU: some learned keypoints lie in the mask
     lk, lc = m.loss_weights()
-    torch.testing.assert_close(extra["key_loss"].detach(), lk * extra["key"])
-    torch.testing.assert_close(extra["chamfer_loss"].detach(), lc * extra["chamfer"])
+    torch.testing.assert_close(extra.added["key_loss"].detach(), lk * extra.logged["key"])
+    torch.testing.assert_close(extra.added["chamfer_loss"].detach(), lc * extra.logged["chamfer"])
     # each term on its own reaches both feature maps; L_Chamfer also the pose head, L_key does not.
     # The head's last layer starts at zero (T = I), which blocks L_Chamfer's gradient to the features
     # until a first step has moved it: give it the small weights one step would.
@@ -120,7 +120,7 @@ def test_losses_with_matching_features(official):
         for o in outputs:
             o.img_feats_f.grad = o.pcd_feats_f.grad = None
         m.pose_head.zero_grad(set_to_none=True)
-        extra[term].backward(retain_graph=True)
+        extra.added[term].backward(retain_graph=True)
         for o in outputs:
             assert o.img_feats_f.grad.abs().sum() > 0 and o.pcd_feats_f.grad.abs().sum() > 0, term
         head_grad = m.pose_head.mlp[-1].weight.grad
