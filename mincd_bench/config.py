@@ -3,6 +3,9 @@
 A profile is a YAML file under ``experiments/profiles/``; ``base: NAME`` inherits another
 profile and deep-merges on top of it. ``paper`` holds the paper's values; every deviation in
 ``cpu``/``smoke`` is a size or schedule change of the same code, never a different algorithm.
+Every key a run reads is in ``paper.yaml`` (code reads the config directly, no defaults of its
+own). Pixel radii and thresholds are stated at the paper's 640-wide scale and derived for
+``data.image_size`` at load (:mod:`mincd_bench.pixel_scale`); a ``--set`` value is the value in use.
 """
 
 from __future__ import annotations
@@ -16,10 +19,17 @@ from typing import Any, Iterable
 import yaml
 
 from mincd_bench.errors import InputError
+from mincd_bench.pixel_scale import PIXEL_KEYS, SET_NOTE, scale_pixels
 
 ROOT = Path(__file__).resolve().parent.parent
 PROFILE_DIR = ROOT / "experiments" / "profiles"
 PROFILES = ("smoke", "cpu", "paper")
+
+# Keys the profiles gained after runs were recorded (until then defaults in code), at the value
+# every earlier run used. At that value a key stays out of the run identity (:func:`identity`),
+# so those runs keep their ids; a config saved before the key existed (a checkpoint's) gets it
+# (:func:`completed`).
+LATER_KEYS: dict[str, Any] = {"data.max_depth": 6.0, "model.transformer.dropout": 0.0}
 
 
 class Config(dict):
@@ -166,14 +176,16 @@ RANGES: dict[str, tuple] = {
                      "eval.ransac_reprojection_px", "eval.rr_thresholds", "model.point.voxel_size",
                      "loss.fine.positive_radius_3d", "loss.fine.positive_radius_2d", "loss.fine.negative_radius_3d",
                      "loss.fine.negative_radius_2d", "bpnp.temperature", "bpnp.ransac_threshold", "mincd.epochs_factor",
-                     "mincd.tau_px2", "mincd.metric_radius_px", "mincd.min_distance_px"), _POSITIVE),
+                     "mincd.tau_px2", "mincd.metric_radius_px", "mincd.min_distance_px", "data.max_depth"),
+                    _POSITIVE),
     **dict.fromkeys(("data.augment.rotation", "data.augment.translation_std", "data.augment.jitter",
                      "train.weight_decay", "oracle.noise_px", "mincd.lambda_key", "mincd.lambda_chamfer",
-                     "mincd.visibility_tolerance", "mincd.min_depth", "eval.fmr_threshold"), _NONNEGATIVE),
+                     "mincd.visibility_tolerance", "mincd.min_depth", "eval.fmr_threshold",
+                     "mincd.official_key_disks_px"), _NONNEGATIVE),
     **dict.fromkeys(("eval.pir_acceptance_overlap", "oracle.outliers", "model.matching.fine_threshold"), _SHARE),
     **dict.fromkeys(("model.point.neighbor_percentile", "train.lr_gamma", "pretrain.lr_gamma",
                      "mincd.score_threshold"), _UNIT),
-    **dict.fromkeys(("mincd.warmup_share", "bpnp.warmup_share"), _OPEN_UNIT),
+    **dict.fromkeys(("mincd.warmup_share", "bpnp.warmup_share", "model.transformer.dropout"), _OPEN_UNIT),
 }
 
 
@@ -200,10 +212,8 @@ def check_range(where: str, dotted: str, value: Any) -> None:
 
 def _check_ranges(cfg: dict, where: str) -> None:
     for dotted in RANGES:
-        node: Any = cfg
-        for part in dotted.split("."):
-            node = node.get(part) if isinstance(node, dict) else None
-        check_range(f"{where}: {dotted}", dotted, node)
+        node, key = _parent(cfg, dotted)
+        check_range(f"{where}: {dotted}", dotted, None if node is None else node.get(key))
 
 
 def _nullable() -> set[tuple[str, ...]]:
@@ -239,15 +249,55 @@ def apply_overrides(cfg: dict, overrides: Iterable[str]) -> dict:
             raise InputError(f"--set {text}", f"no config key {'.'.join(keys)!r}")
         if value is None and nullable is None:
             nullable = _nullable()
-        node[keys[-1]] = _typed(f"--set {text}", node[keys[-1]], value, tuple(keys) in (nullable or ()))
-        check_range(f"--set {text}", ".".join(keys), node[keys[-1]])
+        try:
+            node[keys[-1]] = _typed(f"--set {text}", node[keys[-1]], value, tuple(keys) in (nullable or ()))
+            check_range(f"--set {text}", ".".join(keys), node[keys[-1]])
+        except InputError as err:
+            if ".".join(keys) in PIXEL_KEYS:  # which scale the value is at, in the one line the user reads
+                raise InputError(err.where, f"{err.expected} ({SET_NOTE})") from err
+            raise
     return out
 
 
 def load_config(profile: str = "cpu", overrides: Iterable[str] = ()) -> Config:
-    """The merged config of a profile (name or YAML path) with dotted overrides applied."""
+    """The merged config of a profile (name or YAML path) with dotted overrides applied and the
+    pixel quantities at ``data.image_size`` (:func:`~mincd_bench.pixel_scale.scale_pixels`; the
+    overridden ones as given)."""
+    overrides = list(overrides)
     raw = _load_raw(profile)
     _check_ranges(raw, f"profile {profile}")
     cfg = apply_overrides(raw, overrides)
+    cfg = scale_pixels(cfg, (".".join(parse_override(o)[0]) for o in overrides), f"profile {profile}")
     cfg["profile"] = profile if not Path(profile).suffix else Path(profile).stem
     return _wrap(cfg)
+
+
+def _parent(cfg: dict, dotted: str) -> tuple[dict | None, str]:
+    """``(the section holding dotted's last key or None, that key)``."""
+    *path, key = dotted.split(".")
+    node: Any = cfg
+    for part in path:
+        node = node.get(part) if isinstance(node, dict) else None
+    return (node if isinstance(node, dict) else None), key
+
+
+def identity(cfg: dict) -> dict:
+    """``cfg`` (a copy) without the :data:`LATER_KEYS` that hold their earlier value: the part of a
+    resolved config that names a run."""
+    out = copy.deepcopy(dict(cfg))
+    for dotted, earlier in LATER_KEYS.items():
+        node, key = _parent(out, dotted)
+        if node is not None and key in node and json.dumps(node[key]) == json.dumps(earlier):
+            del node[key]
+    return out
+
+
+def completed(cfg: dict) -> dict:
+    """A saved resolved config (a checkpoint's) with each :data:`LATER_KEYS` key it lacks, at the
+    value it ran with; a config without the key's section is returned as it is."""
+    out = copy.deepcopy(dict(cfg))
+    for dotted, earlier in LATER_KEYS.items():
+        node, key = _parent(out, dotted)
+        if node is not None and key not in node:
+            node[key] = earlier
+    return out

@@ -82,3 +82,51 @@ def test_ranges_name_real_keys_and_the_edges_pass(tmp_path):
     with pytest.raises(InputError) as err:
         load_config(str(bad))
     assert str(err.value) == f"profile {bad}: eval.ransac_iterations: expected a whole number >= 1, found -2"
+
+
+# RunSpec._config_digest of these specs before data.max_depth and model.transformer.dropout moved from
+# code into paper.yaml: the runs recorded before keep their ids
+DIGESTS_BEFORE = [("cpu", (), "a5bf686594435d80"), ("paper", (), "968bb41bf6e33305"),
+                  ("cpu", ("mincd.tau_px2=1.0", "data.max_points=100"), "92b15851667a72b8"),
+                  ("paper", ("mincd.tau_px2=1.0", "data.max_points=100"), "e116769524bb3eba")]
+
+
+@pytest.mark.parametrize("profile, overrides, digest", DIGESTS_BEFORE)
+def test_keys_moved_from_code_into_the_profile_keep_the_run_ids(profile, overrides, digest):
+    from mincd_bench.bench.records import RunSpec
+
+    spec = RunSpec("matr", ("chess",), ("fire",), profile=profile, overrides=overrides)
+    assert spec._config_digest == digest
+
+
+def test_a_later_key_at_another_value_is_another_config():
+    from mincd_bench.bench.records import RunSpec
+
+    def digest(*overrides):
+        return RunSpec("matr", ("chess",), (), profile="cpu", overrides=overrides)._config_digest
+
+    assert digest("data.max_depth=6.0") == digest() != digest("data.max_depth=5.0") != digest("model.transformer.dropout=0.1")
+
+
+def test_identity_and_completed():
+    from mincd_bench.config import LATER_KEYS, completed, identity
+
+    assert LATER_KEYS == {"data.max_depth": 6.0, "model.transformer.dropout": 0.0}
+    cfg = load_config("smoke", ["data.max_depth=4.5"])
+    named = identity(cfg)
+    assert named["data"]["max_depth"] == 4.5 and "dropout" not in named["model"]["transformer"]
+    assert cfg.model.transformer.dropout == 0.0  # the caller's config is left whole
+    saved = identity(load_config("smoke"))  # as a checkpoint from before the keys were in the profile holds it
+    assert "max_depth" not in saved["data"]
+    assert completed(saved) == load_config("smoke").to_dict()
+    assert completed({"train": {"epochs": 1}}) == {"train": {"epochs": 1}}  # no section: nothing to fill
+
+
+def test_max_depth_and_dropout_are_settable_and_checked():
+    cfg = load_config("smoke", ["data.max_depth=3", "model.transformer.dropout=0.1"])
+    assert cfg.data.max_depth == 3.0 and cfg.model.transformer.dropout == 0.1
+    for bad, message in (("data.max_depth=0", "expected a number > 0.0, found 0.0"),
+                         ("model.transformer.dropout=1", "expected a number >= 0.0 and < 1.0, found 1.0")):
+        with pytest.raises(InputError) as err:
+            load_config("smoke", [bad])
+        assert str(err.value) == f"--set {bad}: {message}"

@@ -1,16 +1,14 @@
 # Default: the same architecture at laptop-CPU size (smaller image, point budget, schedule).
 base: paper
 data:
-  image_size: [120, 160]        # 1/4 of the paper's 480x640: every pixel radius below is scaled by 1/4
+  image_size: [120, 160]        # 1/4 of the paper's 480x640: the loader scales every pixel radius by 1/4, tau by 1/16
   max_points: 4096
-  matching_radius_2d: 2.0       # paper 8 px at 640 wide
   num_workers: 0                # in-process loading: on 2 cores a loader process steals from the step (0.74 vs 0.61 s per step measured)
 train:
   epochs: 8                      # 400 steps on a synthetic scene's ~50 train pairs: <= 5 min on 2 cores
   init: results/trunk/matr-cpu.pt  # the MATR trunk `mincd-bench pretrain` trained (train.init=scratch: from scratch)
 eval:
   ransac_iterations: 5000
-  ransac_reprojection_px: 2.0   # paper 8 px at 640 wide
 model:
   point:                        # widths / 4 of the paper's: stages 32, 64, 128, 256 (fine 128 = image fine)
     init_channels: 16
@@ -25,12 +23,7 @@ model:
   matching:
     patch_scales: [[12, 16], [6, 8], [3, 4]]     # 252 image patches on 120x160
     coarse_min_pairs: 32
-loss:
-  fine: {positive_radius_2d: 2.0, negative_radius_2d: 3.0}   # paper 8 / 12 px at 640 wide
-mincd:                          # 1/4 image size: pixel radii x 1/4, tau (px^2) x 1/16 (Eq. 17 scales with f^2)
+mincd:
   num_keypoints: 256            # paper 1024 on 480x640
-  tau_px2: 0.3125               # paper 5 px^2 at 640 wide
-  metric_radius_px: 0.75        # paper 3 px at 640 wide
-  official_key_disks_px: [0.25, 0.75]  # paper 1 and 3 px at 640 wide
 bpnp:
   max_keypoints: 256            # per side (paper profile 1000): Sinkhorn and the layer's backward are O(m n)

@@ -1,9 +1,13 @@
 # The paper's sizes and schedule (2D3D-MATR / MinCD-PnP, 7-Scenes). Other profiles inherit this.
+# Every key a run reads is here. Pixel radii and thresholds ("px at 640 wide") are stated at this
+# 640-wide scale in every profile file; the loader derives the value in use from data.image_size
+# (mincd_bench/pixel_scale.py: x W/640, tau x (W/640)^2). A --set value is the value in use.
 data:
   image_size: [480, 640]        # H, W fed to the network
   max_points: 30000             # fragment points kept (random subset when larger)
   matching_radius_3d: 0.0375    # GT pair: 3D distance < this (m)
-  matching_radius_2d: 8.0       # GT pair: 2D distance < this (px)
+  matching_radius_2d: 8.0       # GT pair: 2D distance < this (px at 640 wide)
+  max_depth: 6.0                # m: depth beyond this reads as no depth when a pair is loaded
   augment:
     rotation: 0.18137993642     # max angle (rad) = 0.1 * pi / sqrt(3), random axis through centroid
     translation_std: 0.05773502692  # N(0, (0.1/sqrt3)^2) per axis (m)
@@ -30,7 +34,7 @@ eval:
   fmr_threshold: 0.1
   rr_thresholds: [0.05, 0.1]    # RMSE thresholds (m)
   ransac_iterations: 50000
-  ransac_reprojection_px: 8.0
+  ransac_reprojection_px: 8.0   # px at 640 wide
   ransac_seed: 0
   test_max_pairs: null          # null = every test pair
 model:
@@ -61,6 +65,7 @@ model:
     image_tokens: [24, 32]      # 1/8 map resized to this (H, W)
     output_dim: 256             # token width after the transformer (= patch feature width)
     fourier_length: 10          # Fourier embedding: [x, sin(2^k x), cos(2^k x)], k < 10 (no pi), official
+    dropout: 0.0                # inside the transformer layers (official: none)
   fine_centering: false         # true: subtract each modality's mean fine feature before normalising (a switch
                                 # against the early collapse onto one direction; official: false)
   matching:
@@ -78,9 +83,10 @@ loss:
   coarse: {positive_margin: 0.1, negative_margin: 1.4, positive_optimal: 0.1, negative_optimal: 1.4, log_scale: 40, positive_overlap: 0.3, negative_overlap: 0.2, weight: 1.0}
   fine: {positive_margin: 0.1, negative_margin: 1.4, positive_optimal: 0.1, negative_optimal: 1.4, log_scale: 24, max_correspondences: 256, positive_radius_3d: 0.0375, positive_radius_2d: 8.0, negative_radius_3d: 0.1, negative_radius_2d: 12.0, weight: 1.0, squared_distance: true}
   # fine.squared_distance: true = squared L2 (2 - 2 cos) of unit features, as official; false = L2
+  # fine.positive_radius_2d / negative_radius_2d: px at 640 wide
   official_negative_mask: false # true = build the coarse negative mask from the min-overlap array as the official code does
 oracle:                         # the `oracle` method: GT correspondences, perturbed
-  noise_px: 0.0                 # Gaussian pixel noise sigma (px at the evaluated resolution)
+  noise_px: 0.0                 # Gaussian pixel noise sigma (px at 640 wide; the tables' --set gives it at the run's size)
   outliers: 0.0                 # share of correspondences replaced by uniform random pixels
 diffpnp:                        # +Diff. PnP (methods/diffpnp.py): Eq. (4) through weighted EPnP + LM (implicit gradient)
   loss: pnp                     # pnp = Eq. (4) through the solver | epro = EPro-PnP's Monte-Carlo KL pose loss over the same solver
@@ -106,7 +112,7 @@ mincd:                          # +MinCD-Net (Eqs. 10-16, Sec. 3.3.2); each offi
   detector: shi-tomasi          # shi-tomasi | fast | sift | superpoint | uniform (Table 7)
   num_keypoints: 1024           # M_0: "2D and 3D keypoints number is nearly 10^3" (Sec. 3.2.2)
   quality_level: 0.001          # Shi-Tomasi qualityLevel (the official demo's); the paper gives none
-  min_distance_px: null         # keypoint spacing; null = 0.5 * sqrt(H * W / num_keypoints) ("uniformly distributed")
+  min_distance_px: null         # keypoint spacing (px at 640 wide); null = 0.5 * sqrt(H * W / num_keypoints) ("uniformly distributed")
   fast_threshold: 10            # FAST intensity threshold (Table 7 only)
   superpoint_weights: null      # path to SuperPoint weights (.pth, public release layout); none are downloadable here
   superpoint_threshold: 0.015   # SuperPoint heatmap threshold (the public release's default)

@@ -1,7 +1,9 @@
 # For tests: tiny and fast; numbers from it mean nothing.
 base: cpu
 data:
-  image_size: [48, 64]
+  image_size: [48, 64]          # the loader scales the paper's pixel radii by 64/640, tau by (64/640)^2
+  matching_radius_2d: 20.0      # px at 640 wide = 2 px at 64 (the paper's 8 would be 0.8 px, under a pixel:
+                                # no image patch would reach a coarse positive's 0.3 overlap, the coarse loss 0)
   max_points: 512
   num_workers: 0
 train:

@@ -351,7 +351,7 @@ def pretrain(profile: str = "cpu", data: str | None = None, steps: int | None = 
     trainer = L.Trainer(
         max_epochs=remaining, accelerator="auto", devices=1, logger=CSVLogger(str(out), name="logs"),
         callbacks=callbacks, enable_progress_bar=progress, enable_checkpointing=False, num_sanity_val_steps=0,
-        gradient_clip_val=cfg.train.get("grad_clip"), log_every_n_steps=min(50, epoch_steps),
+        gradient_clip_val=cfg.train.grad_clip, log_every_n_steps=min(50, epoch_steps),
         enable_model_summary=False, use_distributed_sampler=False,
     )
     from mincd_bench.methods.train import ctrl_c_propagates

@@ -70,14 +70,15 @@ class RunSpec:
 
     @cached_property
     def _config_digest(self) -> str | None:
-        """Digest of the resolved config (profile files + overrides), read once per spec; None for an
-        unknown profile or key (the run itself reports that when it starts)."""
-        from mincd_bench.config import load_config
+        """Digest of the resolved config (profile files + overrides; keys added to the profiles later
+        left out at their earlier value, :func:`~mincd_bench.config.identity`), read once per spec;
+        None for an unknown profile or key (the run itself reports that when it starts)."""
+        from mincd_bench.config import identity, load_config
 
         from mincd_bench.methods.trainer_settings import run_identity
 
         try:
-            cfg = load_config(self.profile, self.overrides)
+            cfg = identity(load_config(self.profile, self.overrides))
             trainer = run_identity(cfg.pop("trainer", None))
         except InputError:
             return None

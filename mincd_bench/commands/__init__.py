@@ -5,6 +5,7 @@ from __future__ import annotations
 import typer
 
 from mincd_bench.errors import InputError
+from mincd_bench.pixel_scale import SET_NOTE
 
 
 def scene_list(text: str | None, option: str = "--scenes") -> list[str] | None:
@@ -24,6 +25,8 @@ NUM_NODES = typer.Option(None, "--num-nodes", help="machines for one run (profil
 STRATEGY = typer.Option(None, "--strategy", help="auto | ddp | ddp_find_unused_parameters_true | ... (trainer.strategy)")
 PRECISION = typer.Option(None, "--precision", help="32 | 16-mixed | bf16-mixed (profile: trainer.precision)")
 LOGGER = typer.Option([], "--logger", help="csv | tensorboard | wandb (repeatable; csv is always on; wandb offline)")
+# The config overrides of `run`, `eval` and `pretrain`.
+SET = typer.Option([], "--set", help=f"config override KEY.PATH=VALUE (repeatable; {SET_NOTE})")
 
 
 def trainer_options(accelerator: str | None = None, devices: str | None = None, num_nodes: int | None = None,

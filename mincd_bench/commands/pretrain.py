@@ -7,6 +7,8 @@ from typing import Optional
 
 import typer
 
+from mincd_bench.commands import SET
+
 
 def register(app: typer.Typer, data_app: typer.Typer) -> None:
     @app.command("pretrain")
@@ -19,7 +21,7 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         data: Optional[str] = typer.Option(None, help="default pretrain.data (synthetic-pretrain); or a prepared "
                                            "folder whose train split trains and whose test split validates"),
         seed: int = typer.Option(0, min=0),
-        set_: list[str] = typer.Option([], "--set", help="config override KEY.PATH=VALUE (repeatable)"),
+        set_: list[str] = SET,
         out: Optional[Path] = typer.Option(None, help="working folder (default results/pretrain/<profile>, "
                                            "exporting to results/trunk/); elsewhere the trunk goes into it"),
         fresh: bool = typer.Option(False, help="start from scratch: ignore the checkpoint and the trunk"),

@@ -7,8 +7,8 @@ from typing import Optional
 
 import typer
 
-from mincd_bench.commands import (ACCELERATOR, DEVICES, LOGGER, NUM_NODES, PRECISION, STRATEGY, scene_list,
-                                   trainer_options, trainer_overrides)
+from mincd_bench.commands import (ACCELERATOR, DEVICES, LOGGER, NUM_NODES, PRECISION, SET, STRATEGY,
+                                   scene_list, trainer_options, trainer_overrides)
 from mincd_bench.errors import InputError
 
 
@@ -90,7 +90,7 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         profile: str = typer.Option("cpu", help="smoke | cpu | paper | a YAML path"),
         seed: int = typer.Option(0, min=0),
         epochs: Optional[int] = typer.Option(None, min=1, help="override train.epochs"),
-        set_: list[str] = typer.Option([], "--set", help="config override KEY.PATH=VALUE (repeatable)"),
+        set_: list[str] = SET,
         force: bool = typer.Option(False, help="run again from scratch even if a record or checkpoint exists"),
         resume: bool = typer.Option(True, help="continue an interrupted run from its last checkpoint"),
         accelerator: Optional[str] = ACCELERATOR, devices: Optional[str] = DEVICES,
@@ -123,7 +123,7 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         seed: int = typer.Option(0, min=0),
         noise_px: float = typer.Option(0.0, min=0.0, help="oracle: Gaussian pixel noise sigma"),
         outliers: float = typer.Option(0.0, min=0.0, max=1.0, help="oracle: share of correspondences replaced by random pixels"),
-        set_: list[str] = typer.Option([], "--set", help="config override KEY.PATH=VALUE (repeatable)"),
+        set_: list[str] = SET,
         force: bool = typer.Option(False),
         accelerator: Optional[str] = ACCELERATOR, devices: Optional[str] = DEVICES,
         num_nodes: Optional[int] = NUM_NODES, strategy: Optional[str] = STRATEGY,

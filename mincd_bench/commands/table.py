@@ -68,7 +68,7 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
 
         overrides = tuple(trainer_overrides(trainer_options(accelerator, devices, num_nodes, strategy, precision,
                                                             logger)))
-        trainer = settings(load_config(profile, overrides).get("trainer"))  # a bad option fails here, once
+        trainer = settings(load_config(profile, overrides).trainer)  # a bad option fails here, once
         if launcher == "local":  # a cluster job's placement is checked where it runs
             check_placement(trainer)
         if not dry_run:

@@ -73,9 +73,9 @@ class I2PDataModule(L.LightningDataModule):
     def setup(self, stage: str | None = None) -> None:
         if stage in (None, "fit"):
             self.datasets["train"] = PairDataset(self._pairs("train", self.train_scenes), self.cfg.data, True, self.seed)
-            self.datasets["val"] = self._limited("val", self.val_scenes, self.cfg.train.get("val_max_pairs"), strict=False)
+            self.datasets["val"] = self._limited("val", self.val_scenes, self.cfg.train.val_max_pairs, strict=False)
         if stage in (None, "test", "validate"):
-            self.datasets["test"] = self._limited("test", self.test_scenes, self.cfg.eval.get("test_max_pairs"))
+            self.datasets["test"] = self._limited("test", self.test_scenes, self.cfg.eval.test_max_pairs)
 
     def _limited(self, split: str, scenes, limit, strict: bool = True) -> PairDataset:
         pairs = self._pairs(split, scenes, strict)

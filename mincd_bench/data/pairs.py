@@ -145,7 +145,7 @@ class PairDataset(Dataset):
             meta = self.pairs[index]
             height, width = self.cfg.image_size
             gray = read_gray(meta.image_file)
-            depth = read_depth(meta.depth_file, max_depth=float(self.cfg.get("max_depth", 6.0)))
+            depth = read_depth(meta.depth_file, max_depth=float(self.cfg.max_depth))
             if gray.shape != depth.shape:
                 raise InputError(meta.depth_file, f"expected the size of {meta.image_file} {gray.shape[::-1]} (w, h), "
                                                   f"found {depth.shape[::-1]}")

@@ -54,8 +54,7 @@ def circle_loss(dists: Tensor, pos_masks: Tensor, neg_masks: Tensor, pos_margin:
 def _section(cfg, name):
     sec = cfg.loss[name]
     return dict(pos_margin=sec.positive_margin, neg_margin=sec.negative_margin,
-                pos_optimal=sec.get("positive_optimal", sec.positive_margin),
-                neg_optimal=sec.get("negative_optimal", sec.negative_margin), log_scale=sec.log_scale)
+                pos_optimal=sec.positive_optimal, neg_optimal=sec.negative_optimal, log_scale=sec.log_scale)
 
 
 class CoarseCircleLoss(nn.Module):
@@ -74,7 +73,7 @@ class CoarseCircleLoss(nn.Module):
         self.kw = _section(cfg, "coarse")
         self.pos_overlap = cfg.loss.coarse.positive_overlap
         self.neg_overlap = cfg.loss.coarse.negative_overlap
-        self.official_negative_mask = bool(cfg.loss.get("official_negative_mask", False))
+        self.official_negative_mask = bool(cfg.loss.official_negative_mask)
 
     def forward(self, img_feats: Tensor, pcd_feats: Tensor, overlaps) -> Tensor:
         """``img_feats (P, C)``, ``pcd_feats (M, C)`` unit; ``overlaps``: a PatchOverlaps with global indices."""
@@ -105,7 +104,7 @@ class FineCircleLoss(nn.Module):
         self.max_corr = int(f.max_correspondences)
         self.pos3, self.pos2 = f.positive_radius_3d, f.positive_radius_2d
         self.neg3, self.neg2 = f.negative_radius_3d, f.negative_radius_2d
-        self.squared = bool(f.get("squared_distance", True))
+        self.squared = bool(f.squared_distance)
 
     def forward(self, img_feats_f: Tensor, pcd_feats_f: Tensor, corr_pixels: Tensor, corr_indices: Tensor,
                 depth: Tensor, intrinsics: Tensor, points: Tensor, cloud_to_camera: Tensor) -> Tensor:
@@ -147,8 +146,8 @@ class MatrLoss(nn.Module):
         super().__init__()
         self.coarse = CoarseCircleLoss(cfg)
         self.fine = FineCircleLoss(cfg)
-        self.w_c = float(cfg.loss.coarse.get("weight", 1.0))
-        self.w_f = float(cfg.loss.fine.get("weight", 1.0))
+        self.w_c = float(cfg.loss.coarse.weight)
+        self.w_f = float(cfg.loss.fine.weight)
 
     def forward(self, outputs, batch: Batch) -> dict[str, Tensor]:
         outputs = outputs if isinstance(outputs, (list, tuple)) else [outputs]

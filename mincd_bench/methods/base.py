@@ -18,7 +18,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from mincd_bench.config import Config, _wrap
+from mincd_bench.config import Config, _wrap, completed
 from mincd_bench.data.batch import Batch
 from mincd_bench.losses.circle import MatrLoss
 from mincd_bench.metrics.correspondences import (PairCorrespondences, RunCorrespondences, ScoreSettings, eval_settings,
@@ -80,7 +80,7 @@ class MatrMethod(L.LightningModule):
 
     def __init__(self, cfg: dict, neighbor_limits: list[int] | None = None, train_scenes: tuple[str, ...] = ()):
         super().__init__()
-        plain = json.loads(json.dumps(cfg))  # plain types: checkpoints load with weights_only=True
+        plain = completed(json.loads(json.dumps(cfg)))  # plain types: checkpoints load with weights_only=True
         self.save_hyperparameters({"cfg": plain, "neighbor_limits": neighbor_limits,
                                    "train_scenes": list(train_scenes), "method_key": self.method_key})
         self.cfg: Config = _wrap(plain)

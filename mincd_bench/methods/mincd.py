@@ -135,7 +135,7 @@ class MinCDMethod(MatrMethod):
 
     def detector(self) -> KeypointDetector:
         m = self.cfg.mincd
-        key = tuple(str(m.get(k)) for k in ("detector", "num_keypoints", "quality_level", "min_distance_px",
+        key = tuple(str(m[k]) for k in ("detector", "num_keypoints", "quality_level", "min_distance_px",
                                             "fast_threshold", "superpoint_weights", "superpoint_threshold"))
         if self._detector is None or key != self._detector_key:
             self._detector, self._detector_key = KeypointDetector.from_config(m), key
@@ -164,7 +164,7 @@ class MinCDMethod(MatrMethod):
         scores, _ = keypoint_scores(feats_2d, out.pcd_feats_f)
         threshold, _ = self.score_thresholds()
         selected = torch.nonzero(scores.detach() >= threshold).flatten()
-        cap = self.cfg.mincd.get("max_keypoints_3d")
+        cap = self.cfg.mincd.max_keypoints_3d
         if cap and selected.numel() > int(cap):
             pick = torch.linspace(0, selected.numel() - 1, int(cap), device=selected.device).round().long()
             selected = selected[pick]

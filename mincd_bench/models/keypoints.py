@@ -182,8 +182,8 @@ class KeypointDetector:
     def from_config(cls, m) -> "KeypointDetector":
         """From the ``mincd`` config section."""
         return cls(str(m.detector), int(m.num_keypoints), quality_level=float(m.quality_level),
-                   min_distance=m.get("min_distance_px"), fast_threshold=int(m.fast_threshold),
-                   superpoint_weights=m.get("superpoint_weights"),
+                   min_distance=m.min_distance_px, fast_threshold=int(m.fast_threshold),
+                   superpoint_weights=m.superpoint_weights,
                    superpoint_threshold=float(m.superpoint_threshold))
 
     def __call__(self, image: np.ndarray) -> np.ndarray:

@@ -94,13 +94,13 @@ class Matr(nn.Module):
             raise InputError("model.image.fine_channels / model.point.fine_channels",
                              f"fine matching needs equal widths, got {m.image.fine_channels} and {m.point.fine_channels}")
         mt = m.matching
-        self.stride = int(mt.get("patch_pixel_stride", 2))
+        self.stride = int(mt.patch_pixel_stride)
         self.scales = check_patch_config(cfg.data.image_size, m.transformer.image_tokens, mt.patch_scales, self.stride)
         self.tokens = tuple(int(x) for x in m.transformer.image_tokens)
         self.image_size = tuple(int(x) for x in cfg.data.image_size)
         self.max_patch_points = int(mt.max_patch_points)
-        self.min_patch_points = int(mt.get("min_patch_points", 5))
-        self.depth_mask = bool(mt.get("mask_image_patches_by_depth", True))
+        self.min_patch_points = int(mt.min_patch_points)
+        self.depth_mask = bool(mt.mask_image_patches_by_depth)
         self.coarse_k, self.coarse_thr, self.coarse_min = int(mt.coarse_topk), mt.coarse_threshold, int(mt.coarse_min_pairs)
         self.fine_k, self.fine_thr = int(mt.fine_topk), float(mt.fine_threshold)
         self.fine_centering = bool(m.fine_centering)
@@ -110,8 +110,7 @@ class Matr(nn.Module):
         self.image_backbone = ImageBackbone.from_config(m.image)
         self.point_backbone = PointBackbone(m.point)
         self.transformer = CoarseTransformer.from_config(cfg)
-        self.patch_pyramid = PatchFeaturePyramid(m.transformer.get("output_dim", m.transformer.hidden_dim),
-                                                 len(self.scales))
+        self.patch_pyramid = PatchFeaturePyramid(int(m.transformer.output_dim), len(self.scales))
         self._grids: dict = {}
 
     # ---------------------------------------------------------------- helpers

@@ -186,10 +186,10 @@ class PointBackbone(nn.Module):
         init = int(_require(cfg_point, "init_channels"))
         self.coarse_channels = int(_require(cfg_point, "coarse_channels"))
         self.fine_channels = int(_require(cfg_point, "fine_channels"))
-        slope = float(cfg_point.get("leaky_slope", 0.2))
-        self.upsampling = str(cfg_point.get("upsampling", "interpolate"))
-        jitter = bool(cfg_point.get("kernel_jitter", True))
-        norm = str(cfg_point.get("kpconv_normalization", "positive"))
+        slope = float(_require(cfg_point, "leaky_slope"))
+        self.upsampling = str(_require(cfg_point, "upsampling"))
+        jitter = bool(_require(cfg_point, "kernel_jitter"))
+        norm = str(_require(cfg_point, "kpconv_normalization"))
         if stages < 1:
             raise InputError("config model.point.num_stages", f"expected >= 1, found {stages}")
         if self.upsampling not in UPSAMPLINGS:

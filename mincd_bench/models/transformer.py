@@ -119,8 +119,7 @@ class CoarseTransformer(nn.Module):
         """From the full config (``cfg.model.transformer``, image/point coarse widths)."""
         t = cfg.model.transformer
         return cls(cfg.model.image.coarse_channels, cfg.model.point.coarse_channels, t.hidden_dim,
-                   t.get("output_dim", t.hidden_dim), t.num_heads, t.blocks,
-                   t.get("fourier_length", 10), t.get("dropout", 0.0) or 0.0)
+                   t.output_dim, t.num_heads, t.blocks, t.fourier_length, float(t.dropout))
 
     def forward(self, img_feats: Tensor, img_pixels: Tensor, pcd_feats: Tensor, pcd_points: Tensor,
                 img_mask: Tensor | None = None, pcd_mask: Tensor | None = None) -> tuple[Tensor, Tensor]:

@@ -39,7 +39,7 @@ def test_saved_correspondences_rescore_exactly_and_draw(tiny_prepared, results_d
         assert [p.scene for p in corr.pairs] == ["chess", "chess", "office", "office"]
         assert json.loads(record_path(record.spec).read_text()).get("correspondences") is None  # not in the JSON
         result, path = rescore_run(record_path(record.spec).parent)
-        assert path.name == "rescored-ransac500-px2-seed0.json"
+        assert path.name == "rescored-ransac500-px0.8-seed0.json"  # smoke: the paper's 8 px at 64 wide
         assert json.dumps(result.metrics, sort_keys=True) == json.dumps(record.metrics, sort_keys=True)
         assert json.dumps(result.mean, sort_keys=True) == json.dumps(read_record(record_path(record.spec)).mean,
                                                                      sort_keys=True)

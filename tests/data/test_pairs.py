@@ -159,3 +159,19 @@ def test_nearest_neighbor_equals_the_balanced_tree_query():
         if name != "random" and name != "one point":  # the cases do tie
             two = cKDTree(data).query(queries, k=2)[0]
             assert (two[:, 0] == two[:, 1]).sum() > 10, name
+
+
+def test_max_depth_is_a_config_key_the_pair_builder_reads(tiny_prepared):
+    from mincd_bench.config import load_config
+    from mincd_bench.data.pairs import PairDataset
+    from mincd_bench.data.prepared import load_pairs
+
+    pairs = load_pairs(tiny_prepared, "train", None)
+    full = PairDataset(pairs, load_config("smoke").data).frames(0)[1]  # 48x64 as prepared: no resizing
+    limit = float(np.median(full[full > 0]))
+    near = PairDataset(pairs, load_config("smoke", [f"data.max_depth={limit}"]).data)
+    assert near.cfg.max_depth == limit
+    depth = near.frames(0)[1]
+    assert 0 < int((full > limit).sum()) < int((full > 0).sum())
+    np.testing.assert_array_equal(depth, np.where(full > limit, 0.0, full))
+    np.testing.assert_array_equal(near.sample(0, np.random.default_rng(0)).depth.numpy(), depth)

@@ -103,14 +103,14 @@ def _fine_scene():
 
 
 def test_fine_loss_masks_from_3d_and_2d_radii():
-    cfg = load_config("smoke")
+    cfg = load_config("smoke", ["loss.fine.positive_radius_2d=2.0", "loss.fine.negative_radius_2d=3.0"])
     k, depth, uv, points, c2c = _fine_scene()
     torch.manual_seed(0)
     feats_img = F.normalize(torch.randn(8, 24, 32), dim=0)
     feats_pcd = F.normalize(torch.randn(4, 8), dim=1)
     loss = FineCircleLoss(cfg)(feats_img, feats_pcd, uv, torch.arange(4), depth, k, points, c2c)
     # GT pair i<->i: 0 m / 0 px (positive). Pixels (4,4),(5,4): 1 px = 2 cm apart -> also positive
-    # across (3D 0.02 < 0.0375, 2D 1 < 8); all other pairs are >= 15 px apart -> negative.
+    # across (3D 0.02 < 0.0375, 2D 1 < 2); all other pairs are >= 15 px apart -> negative.
     pos = torch.eye(4, dtype=torch.bool)
     pos[0, 1] = pos[1, 0] = True
     neg = ~pos
@@ -120,6 +120,12 @@ def test_fine_loss_masks_from_3d_and_2d_radii():
     cfg.loss.fine.squared_distance = False
     l2 = FineCircleLoss(cfg)(feats_img, feats_pcd, uv, torch.arange(4), depth, k, points, c2c)
     torch.testing.assert_close(l2, circle_loss(torch.sqrt(sq + 1e-8), pos, neg, log_scale=24, **KW))
+    # smoke's own radii (the paper's 8 / 12 px at 64 wide: 0.8 / 1.2 px): the pair 1 px apart is neither
+    smoke = load_config("smoke")
+    assert (smoke.loss.fine.positive_radius_2d, smoke.loss.fine.negative_radius_2d) == (0.8, 1.2)
+    band = FineCircleLoss(smoke)(feats_img, feats_pcd, uv, torch.arange(4), depth, k, points, c2c)
+    neg[0, 1] = neg[1, 0] = False
+    torch.testing.assert_close(band, circle_loss(sq, torch.eye(4, dtype=torch.bool), neg, log_scale=24, **KW))
 
 
 def test_fine_loss_samples_at_most_max_correspondences():

@@ -130,6 +130,17 @@ def test_one_non_finite_gradient_entry_zeroes_the_step(poison, skipped):
     assert all(torch.equal(p.grad, e) for p, e in zip(params, expected))
 
 
+def test_a_config_saved_before_the_later_keys_builds_the_same_model():
+    from mincd_bench.config import identity, load_config
+    from mincd_bench.methods.base import MatrMethod
+
+    old = identity(load_config("smoke"))  # a checkpoint's config from before data.max_depth / dropout were in paper.yaml
+    assert "max_depth" not in old["data"] and "dropout" not in old["model"]["transformer"]
+    m = MatrMethod(old)
+    assert m.cfg.data.max_depth == 6.0 and m.cfg.model.transformer.dropout == 0.0
+    assert m.hparams.cfg == load_config("smoke").to_dict()  # what its own checkpoint saves
+
+
 def test_selection_score_breaks_rr_ties_by_ir_then_pir():
     from mincd_bench.methods.base import selection_score
 

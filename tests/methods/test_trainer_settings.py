@@ -10,7 +10,7 @@ import pytest
 
 from mincd_bench.bench.records import RunSpec
 from mincd_bench.commands import trainer_options, trainer_overrides
-from mincd_bench.config import load_config
+from mincd_bench.config import identity, load_config
 from mincd_bench.errors import InputError
 from mincd_bench.methods.train import build_trainer
 from mincd_bench.cli import main
@@ -73,7 +73,7 @@ def test_loggers_do_not_change_the_run_id_but_placement_and_precision_do():
     assert logged.run_id == base.run_id and logged.train_id == base.train_id and auto.run_id == base.run_id
     assert len({base.run_id, two.run_id, half.run_id}) == 3
     # the defaults leave the config digest as it was before the section existed (old records are reused)
-    cfg = load_config("smoke")
+    cfg = identity(load_config("smoke"))
     del cfg["trainer"]
     assert base._config_digest == hashlib.sha256(json.dumps(cfg, sort_keys=True, default=str).encode()).hexdigest()[:16]
     assert run_identity({"devices": "2", "precision": 32, "loggers": ["wandb"]}) == {"devices": 2}
