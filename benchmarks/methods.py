@@ -58,7 +58,7 @@ KP_SHARE = 0.28  # paper Table 5: ~8.4K learned 3D keypoints at s_th = e^-0.4 of
 SECTIONS = {
     "diffpnp": [("mincd_bench.methods.diffpnp", "solve_pnp", "PnP layer: checks, implicit Newton step"),
                 ("mincd_bench.geometry.epnp", "_epnp_best", "EPnP start"),
-                ("mincd_bench.geometry.epnp", "_lm_reprojection", "LM")],
+                ("mincd_bench.geometry.reprojection.ReprojectionProblem", "refine", "LM")],
     "bpnp": [("mincd_bench.methods.bpnp", "select_keypoints", "keypoints"),
              ("mincd_bench.methods.bpnp", "log_sinkhorn", "Sinkhorn"),
              ("mincd_bench.geometry.sinkhorn", "_iteration", "Sinkhorn iterations"),
@@ -77,7 +77,7 @@ SECTIONS = {
 # the cuts of issue 12 item 2 switched off ("before"), per method they touch: config overrides, and
 # keyword arguments given to a function while that method's "before" entry steps
 BEFORE: dict[str, list[str]] = {"diffpnp": [], "bpnp": ["bpnp.sinkhorn_backward=checkpoint"]}
-BEFORE_KWARGS = [("mincd_bench.geometry.epnp", "lm_on_se3", {"reuse_derivatives": False}),
+BEFORE_KWARGS = [("mincd_bench.geometry.reprojection", "lm_on_se3", {"reuse_derivatives": False}),
                  ("mincd_bench.geometry.declarative_pnp", "lm_on_se3", {"reuse_derivatives": False})]
 CUTS = ["+BPnPNet: Sinkhorn's backward by a hand-written reverse pass (`bpnp.sinkhorn_backward: fused`; "
         "before: `checkpoint`, torch.utils.checkpoint per iteration); the same gradient to rounding, the same "

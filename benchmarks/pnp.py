@@ -163,7 +163,8 @@ def gradients():
 
     from mincd_bench.geometry.chamfer import chamfer_distance
     from mincd_bench.geometry.declarative_pnp import declarative_pnp
-    from mincd_bench.geometry.epnp import reprojection_derivatives, solve_pnp
+    from mincd_bench.geometry.epnp import solve_pnp
+    from mincd_bench.geometry.reprojection import reprojection_derivatives
     from mincd_bench.geometry.se3 import se3_exp, so3_log
     from mincd_bench.geometry.sinkhorn import log_sinkhorn
 

@@ -21,7 +21,7 @@ product is the outer product ``dL/dw_ij = b_i . (G_j H^-1 dL/ddelta)``: O(M N) t
 ``max_jacobian_norm`` (100) and non-finite entries are zeroed. Gradients flow to W only (pixels,
 points and K are treated as constants, as in BPnPNet).
 
-Fallbacks and flags are those of :mod:`mincd_bench.geometry.epnp` (``PnPResult`` / ``PnPStatus``).
+LM, fallbacks and flags are those of :mod:`mincd_bench.geometry.lm` (``lm_on_se3``, ``PnPResult`` / ``PnPStatus``).
 """
 
 from __future__ import annotations
@@ -31,7 +31,9 @@ import numpy as np
 import torch
 
 from mincd_bench.errors import InputError
-from mincd_bench.geometry.epnp import PnPResult, PnPStatus, check_intrinsics, factor_hessian, lm_on_se3, weighted_epnp
+from mincd_bench.geometry.epnp import weighted_epnp
+from mincd_bench.geometry.lm import (PnPResult, PnPStatus, check_finite, check_intrinsics, check_nonnegative, check_tensors,
+                                     factor_hessian, lm_on_se3)
 from mincd_bench.geometry.se3 import hat, rotvec_translation_to_transform, se3_exp
 
 _WHERE = "geometry.declarative_pnp.declarative_pnp"
@@ -52,13 +54,6 @@ def angular_cost(cloud_to_camera: torch.Tensor, weights: torch.Tensor, bearings:
     return (weights * (1 - cos)).sum((1, 2))
 
 
-def angular_derivatives(cloud_to_camera: torch.Tensor, weights: torch.Tensor, bearings: torch.Tensor, points: torch.Tensor):
-    """Gradient ``(B, 6)`` and exact Hessian ``(B, 6, 6)`` of :func:`angular_cost` w.r.t. ``delta`` of
-    ``se3_exp(delta) T`` at 0 (closed form, via ``A = W^T B``)."""
-    problem = _Angular(weights, bearings, points)
-    return problem.derivatives(cloud_to_camera)
-
-
 class DeclarativePnPFunction(torch.autograd.Function):
     """``(weights, bearings, points, start, options) -> (pose, cost, iterations, status)``, float64.
 
@@ -67,7 +62,7 @@ class DeclarativePnPFunction(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, weights, bearings, points, start, active, max_iterations, xtol, max_jacobian_norm):
-        problem = _Angular(weights, bearings, points)
+        problem = AngularProblem(weights, bearings, points)
         pose, cost, iters, status = lm_on_se3(
             start,
             problem.cost,
@@ -140,12 +135,12 @@ def declarative_pnp(
         ransac_threshold: RANSAC inlier threshold in normalised image coordinates (BPnPNet: 0.01).
         ransac_iterations, ransac_confidence: ``cv2.solvePnPRansac`` settings (P3P).
         seed: ``cv2.setRNGSeed`` before each sample's RANSAC (deterministic starts).
-        max_iterations, xtol: LM settings (see :func:`mincd_bench.geometry.epnp.levenberg_marquardt`).
+        max_iterations, xtol: LM settings (see :func:`mincd_bench.geometry.lm.lm_on_se3`).
         max_jacobian_norm: clip of each ``Dy_ij`` column in the backward (official code: 100;
             None disables it).
 
     Returns:
-        :class:`~mincd_bench.geometry.epnp.PnPResult` (caller's dtype); ``cloud_to_camera`` is
+        :class:`~mincd_bench.geometry.lm.PnPResult` (caller's dtype); ``cloud_to_camera`` is
         differentiable w.r.t. ``weights``. Samples with fewer than 4 positive weights get status
         TOO_FEW_POINTS; samples without any start (RANSAC and EPnP failed) DEGENERATE; both return
         the identity with zero gradient.
@@ -172,11 +167,13 @@ def declarative_pnp(
 
 
 # --------------------------------------------------------------------------------------------
-# internals
+# the angular cost
 
 
-class _Angular:
-    """The angular cost through ``A = W^T B``: ``f = sum W - sum_j a_j . N(x_j)``."""
+class AngularProblem:
+    """The angular cost through ``A = W^T B``: ``f = sum W - sum_j a_j . N(x_j)``; :meth:`derivatives`
+    gives its gradient ``(B, 6)`` and exact Hessian ``(B, 6, 6)`` w.r.t. ``delta`` of ``se3_exp(delta) T``
+    at 0 (closed form, differentiable in ``weights``)."""
 
     def __init__(self, weights, bearings, points):
         self.a = bearings.transpose(1, 2) @ weights  # (B, 3, N)
@@ -275,9 +272,7 @@ def _ransac_starts(w, bearings, points, pixels, k, topk, threshold, iterations, 
 
 
 def _validate(weights, pixels, points, intrinsics):
-    for name, t in (("weights", weights), ("pixels", pixels), ("points", points)):
-        if not isinstance(t, torch.Tensor):
-            raise InputError(_WHERE, f"{name} must be a torch.Tensor, got {type(t).__name__}")
+    check_tensors(_WHERE, weights=weights, pixels=pixels, points=points)
     if weights.ndim != 3:
         raise InputError(_WHERE, f"weights must be (B, M, N), got shape {tuple(weights.shape)}")
     b, m, n = weights.shape
@@ -287,10 +282,7 @@ def _validate(weights, pixels, points, intrinsics):
         raise InputError(_WHERE, f"points must be ({b}, {n}, 3) to match weights, got {tuple(points.shape)}")
     if m < 4 or n < 4:
         raise InputError(_WHERE, f"need at least 4 pixels and 4 points, got M = {m}, N = {n}")
-    for name, t in (("weights", weights), ("pixels", pixels), ("points", points)):
-        if not torch.isfinite(t).all():
-            raise InputError(_WHERE, f"{name} contain NaN or inf")
-    if (weights < 0).any():
-        raise InputError(_WHERE, "weights must be non-negative")
+    check_finite(_WHERE, weights=weights, pixels=pixels, points=points)
+    check_nonnegative(_WHERE, weights)
     k = check_intrinsics(intrinsics, b, _WHERE)
     return weights.to(torch.float64), pixels.to(torch.float64), points.to(torch.float64), k, weights.dtype

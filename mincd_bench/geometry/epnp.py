@@ -1,4 +1,4 @@
-"""Weighted EPnP + batched Levenberg-Marquardt with an implicit-function gradient.
+"""The +Diff. PnP layer: weighted EPnP, then Levenberg-Marquardt, with an implicit-function gradient.
 
 ``solve_pnp(points (B, N, 3), pixels (B, N, 2), K, weights (B, N)) -> PnPResult`` estimates
 ``cloud_to_camera`` (``x_cam = R x + t``) minimising the weighted reprojection error
@@ -6,7 +6,9 @@
     cost(T) = sum_i w_i rho(|pi(K, T p_i) - u_i|^2)        (pixels^2)
 
 with ``rho(s) = s`` or, with ``huber = k`` (pixels), ``rho(s) = s`` for ``s <= k^2`` and
-``2 k sqrt(s) - k^2`` above. Steps:
+``2 k sqrt(s) - k^2`` above (the cost, its closed-form derivatives and LM on it:
+:mod:`mincd_bench.geometry.reprojection`; the LM core, the implicit step and the result type shared
+with the declarative layer: :mod:`mincd_bench.geometry.lm`). Steps:
 
 1. **Weighted EPnP** (Lepetit et al. 2009), :func:`weighted_epnp`: control points at the weighted
    centroid and along the weighted principal axes; rows of M scaled by ``sqrt(w_i)``; kernel of
@@ -32,57 +34,22 @@ with ``rho(s) = s`` or, with ``huber = k`` (pixels), ``rho(s) = s`` for ``s <= k
 Points behind the camera are projected through the centre like any other (mirrored, as
 OpenCV's projection does), so under a robust kernel they act as bounded outliers; depths with
 ``|z| < min_depth`` are clamped to ``+-min_depth`` (no depth derivative there). Per-sample
-failures never give a NaN pose: see :class:`PnPStatus`. Solvers run in float64; the result has
+failures never give a NaN pose: see :class:`~mincd_bench.geometry.lm.PnPStatus`. Solvers run in float64; the result has
 the caller's dtype and device.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from enum import IntEnum
-
 import torch
 
 from mincd_bench.errors import InputError
-from mincd_bench.geometry.se3 import hat, se3_exp
+from mincd_bench.geometry.lm import (PnPResult, PnPStatus, check_finite, check_intrinsics, check_nonnegative,
+                                     check_tensors, implicit_newton_step)
+from mincd_bench.geometry.reprojection import ReprojectionProblem
 
 _WHERE = "geometry.epnp.solve_pnp"
 # P3P start candidates are added when some sample has at most this many positive weights
 _P3P_MAX_POINTS = 16
-
-
-class PnPStatus(IntEnum):
-    """Per-sample outcome; only OK and HESSIAN_DAMPED carry a (non-zero) gradient.
-
-    The HESSIAN_* codes are only set when a gradient is built (grad mode on, an input requiring grad).
-    """
-
-    OK = 0  # converged, gradient from the exact Hessian
-    HESSIAN_DAMPED = 1  # converged, Hessian not positive definite: gradient from the damped one
-    HESSIAN_NOT_PD = 2  # converged, damped Hessian not positive definite either: zero gradient
-    MAX_ITERATIONS = 3  # LM hit max_iterations: best iterate returned, zero gradient
-    STALLED = 4  # LM damping exceeded its maximum before converging: best iterate, zero gradient
-    TOO_FEW_POINTS = 5  # fewer than 4 points with positive weight: identity pose, zero gradient
-    DEGENERATE = 6  # collinear / coincident points or no finite EPnP solution: identity pose
-
-
-@dataclass
-class PnPResult:
-    """Output of a PnP layer.
-
-    Attributes:
-        cloud_to_camera: ``(B, 4, 4)`` caller's dtype.
-        converged: ``(B,)`` bool, the optimiser met its tolerance (status OK / HESSIAN_*).
-        cost: ``(B,)`` final value of the layer's cost (``inf`` where no pose was found).
-        iterations: ``(B,)`` int64, optimiser iterations used.
-        status: ``(B,)`` int64 :class:`PnPStatus` codes.
-    """
-
-    cloud_to_camera: torch.Tensor
-    converged: torch.Tensor
-    cost: torch.Tensor
-    iterations: torch.Tensor
-    status: torch.Tensor
 
 
 # --------------------------------------------------------------------------------------------
@@ -132,7 +99,7 @@ def solve_pnp(
             raise InputError(_WHERE, f"init must be a finite ({p.shape[0]}, 4, 4) tensor")
     b = p.shape[0]
     with torch.no_grad():
-        prob = _Problem(p.detach(), u.detach(), k.detach(), w.detach(), huber, min_depth)
+        prob = ReprojectionProblem(p.detach(), u.detach(), k.detach(), w.detach(), huber, min_depth)
         status = torch.full((b,), int(PnPStatus.OK), dtype=torch.long, device=p.device)
         few = (prob.w > 0).sum(1) < 4
         status[few] = int(PnPStatus.TOO_FEW_POINTS)
@@ -145,12 +112,12 @@ def solve_pnp(
         failed = status != int(PnPStatus.OK)
         eye = torch.eye(4, dtype=torch.float64, device=p.device).expand(b, 4, 4)
         pose0 = torch.where(failed[:, None, None], eye, pose0)
-        pose, cost, iters, lm_status = _lm_reprojection(pose0, prob, max_iterations, xtol, ~failed)
+        pose, cost, iters, lm_status = prob.refine(pose0, max_iterations, xtol, ~failed)
         status = torch.where(failed, status, lm_status)
         cost = torch.where(failed, torch.full_like(cost, float("inf")), cost)
 
     if torch.is_grad_enabled() and any(t.requires_grad for t in (p, u, k, w)):
-        grad, hess = _derivatives(pose, _Problem(p, u, k, w, huber, min_depth), exact=True)
+        grad, hess = ReprojectionProblem(p, u, k, w, huber, min_depth).derivatives(pose, exact=True)
         pose, status = implicit_newton_step(pose, status, grad, hess.detach())
     converged = status <= int(PnPStatus.HESSIAN_NOT_PD)
     return PnPResult(pose.to(dtype), converged, cost.to(dtype), iters, status)
@@ -177,315 +144,9 @@ def weighted_epnp(
     """
     with torch.no_grad():
         p, u, k, w, _ = _validate(points, pixels, intrinsics, weights, "geometry.epnp.weighted_epnp")
-        pose, _, found = _epnp_robust(_Problem(p, u, k, w, huber, min_depth), robust_iterations)
+        pose, _, found = _epnp_robust(ReprojectionProblem(p, u, k, w, huber, min_depth), robust_iterations)
         return pose, found
 
-
-def reprojection_residuals(
-    cloud_to_camera: torch.Tensor, points: torch.Tensor, pixels: torch.Tensor, intrinsics: torch.Tensor, *, min_depth: float = 1e-4
-) -> torch.Tensor:
-    """``pi(K, T p) - u`` of shape ``(B, N, 2)`` (pixels), ``|depth|`` clamped at ``min_depth``."""
-    prob = _Problem(points, pixels, intrinsics.expand(points.shape[0], 3, 3), torch.ones_like(points[..., 0]), None, min_depth)
-    proj = prob.project(cloud_to_camera)
-    return torch.stack([proj.r_u, proj.r_v], dim=-1)
-
-
-def reprojection_cost(
-    cloud_to_camera: torch.Tensor,
-    points: torch.Tensor,
-    pixels: torch.Tensor,
-    intrinsics: torch.Tensor,
-    weights: torch.Tensor,
-    *,
-    huber: float | None = None,
-    min_depth: float = 1e-4,
-) -> torch.Tensor:
-    """``sum_i w_i rho(|r_i|^2)`` of shape ``(B,)`` (pixels^2); differentiable in every argument."""
-    return _Problem(points, pixels, intrinsics.expand(points.shape[0], 3, 3), weights, huber, min_depth).cost(cloud_to_camera)
-
-
-def reprojection_derivatives(
-    cloud_to_camera: torch.Tensor,
-    points: torch.Tensor,
-    pixels: torch.Tensor,
-    intrinsics: torch.Tensor,
-    weights: torch.Tensor,
-    *,
-    huber: float | None = None,
-    min_depth: float = 1e-4,
-    exact: bool = True,
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Gradient ``(B, 6)`` and Hessian ``(B, 6, 6)`` of :func:`reprojection_cost` w.r.t. a left
-    perturbation ``se3_exp(delta) T`` at ``delta = 0``; ``exact=False`` gives the robust
-    Gauss-Newton Hessian ``2 sum w J^T (rho' I + 2 rho'' r r^T) J`` used by the LM steps. Closed form (no autograd), differentiable."""
-    prob = _Problem(points, pixels, intrinsics.expand(points.shape[0], 3, 3), weights, huber, min_depth)
-    return _derivatives(cloud_to_camera, prob, exact=exact)
-
-
-# --------------------------------------------------------------------------------------------
-# the cost, its derivatives and LM
-
-
-class _Projection:
-    """Camera-frame points ``x (..., 3, N)`` and residuals ``r_u``, ``r_v`` ``(..., N)`` of a pose."""
-
-    def __init__(self, pose, prob):
-        rot, t = pose[..., :3, :3], pose[..., :3, 3:]
-        x = rot @ prob.pt + t
-        self.x = x
-        z = x[..., 2, :]
-        self.free = z.abs() > prob.min_depth  # depth not clamped
-        z_eff = torch.where(self.free, z, prob.min_depth * torch.where(z < 0, -torch.ones_like(z), torch.ones_like(z)))
-        self.iz = 1 / z_eff
-        self.q1 = x[..., 0, :] * self.iz
-        self.q2 = x[..., 1, :] * self.iz
-        k = prob.k
-        self.fx, self.s, self.cx = k[..., 0, 0, None], k[..., 0, 1, None], k[..., 0, 2, None]
-        self.fy, self.cy = k[..., 1, 1, None], k[..., 1, 2, None]
-        self.r_u = self.fx * self.q1 + self.s * self.q2 + self.cx - prob.u
-        self.r_v = self.fy * self.q2 + self.cy - prob.v
-
-
-class _Problem:
-    """A weighted reprojection problem: ``pt (B, 3, N)``, ``u``, ``v``, ``w`` ``(B, N)``, ``k (B, 3, 3)``."""
-
-    def __init__(self, points, pixels, k, w, huber, min_depth):
-        self.points, self.pixels = points, pixels
-        self.pt = points.transpose(-1, -2)
-        self.u, self.v = pixels[..., 0], pixels[..., 1]
-        self.k, self.w, self.huber, self.min_depth = k, w, huber, min_depth
-
-    def with_weights(self, w):
-        return _Problem(self.points, self.pixels, self.k, w, self.huber, self.min_depth)
-
-    def broadcast(self):
-        """The same problem with a singleton candidate dim: poses ``(B, C, 4, 4)`` give costs ``(B, C)``."""
-        return _Problem(self.points[:, None], self.pixels[:, None], self.k[:, None], self.w[:, None], self.huber, self.min_depth)
-
-    def project(self, pose):
-        return _Projection(pose, self)
-
-    def cost(self, pose, proj=None):
-        proj = proj or self.project(pose)
-        return (self.w * _huber_rho(proj.r_u**2 + proj.r_v**2, self.huber)).sum(-1)
-
-
-def _derivatives(pose, prob, exact):
-    """Closed-form gradient / Hessian of ``prob.cost`` w.r.t. ``delta`` of ``se3_exp(delta) pose``."""
-    pj = prob.project(pose)
-    x, iz, free = pj.x, pj.iz, pj.free.to(pose.dtype)
-    zero = torch.zeros_like(iz)
-    # d pi / d X for both residual rows: (B, 3, N)
-    dq1 = torch.stack([iz, zero, -pj.q1 * iz * free], dim=1)
-    dq2 = torch.stack([zero, iz, -pj.q2 * iz * free], dim=1)
-    a_u = pj.fx[:, None] * dq1 + pj.s[:, None] * dq2
-    a_v = pj.fy[:, None] * dq2
-    j_u = torch.cat([torch.linalg.cross(x, a_u, dim=1), a_u], dim=1)  # (B, 6, N)
-    j_v = torch.cat([torch.linalg.cross(x, a_v, dim=1), a_v], dim=1)
-    s2 = pj.r_u**2 + pj.r_v**2
-    c = 2 * prob.w * _huber_weight(s2, prob.huber)  # (B, N)
-    grad = (j_u * (c * pj.r_u)[:, None]).sum(-1) + (j_v * (c * pj.r_v)[:, None]).sum(-1)
-    hess = (j_u * c[:, None]) @ j_u.transpose(1, 2) + (j_v * c[:, None]) @ j_v.transpose(1, 2)
-    if prob.huber is not None:
-        # rho'' term 4 w rho''(s) (J^T r)(J^T r)^T (linear branch only): with it the Gauss-Newton
-        # Hessian has the true (zero) radial curvature of an outlier, so IRLS converges fast
-        outer = s2 > prob.huber**2
-        s_safe = torch.where(outer, s2, torch.ones_like(s2))
-        rho2 = torch.where(outer, -prob.huber / (2 * s_safe * s_safe.sqrt()), torch.zeros_like(s2))
-        q = j_u * pj.r_u[:, None] + j_v * pj.r_v[:, None]
-        hess = hess + (q * (4 * prob.w * rho2)[:, None]) @ q.transpose(1, 2)
-    if not exact:
-        return grad, hess
-    # residual curvature: sum_k c r_k (J_X^T grad^2 pi_k J_X) with grad^2 pi_k = alpha H(q1) + beta H(q2)
-    alpha = c * pj.r_u * pj.fx
-    beta = c * (pj.r_u * pj.s + pj.r_v * pj.fy)
-    iz2 = iz * iz * free
-    m = torch.stack([alpha * iz2, beta * iz2, zero], dim=1)  # (B, 3, N)
-    gamma = 2 * (alpha * pj.q1 + beta * pj.q2) * iz2
-    e3 = torch.zeros_like(x)
-    e3[:, 2] = 1
-    l3 = torch.cat([torch.linalg.cross(x, e3, dim=1), e3], dim=1)  # J_X^T e3
-    lm = torch.cat([torch.linalg.cross(x, m, dim=1), m], dim=1)  # J_X^T m
-    cross = lm @ l3.transpose(1, 2)
-    hess = hess - cross - cross.transpose(1, 2) + (l3 * gamma[:, None]) @ l3.transpose(1, 2)
-    # second-order terms of the chart X(delta) = X + w x X + v + (w x (w x X) + w x v) / 2
-    e = a_u * (c * pj.r_u)[:, None] + a_v * (c * pj.r_v)[:, None]  # (B, 3, N): d cost / d X
-    big_e = e @ x.transpose(1, 2)  # sum_i e_i X_i^T
-    eye3 = torch.eye(3, dtype=pose.dtype, device=pose.device)
-    e_sum = e.sum(-1)
-    ww = 0.5 * (big_e + big_e.transpose(1, 2)) - torch.diagonal(big_e, dim1=1, dim2=2).sum(-1)[:, None, None] * eye3
-    wv = -0.5 * hat(e_sum)
-    chart = torch.cat([torch.cat([ww, wv], dim=2), torch.cat([wv.transpose(1, 2), torch.zeros_like(ww)], dim=2)], dim=1)
-    return grad, hess + chart
-
-
-def levenberg_marquardt(
-    pose: torch.Tensor,
-    points: torch.Tensor,
-    pixels: torch.Tensor,
-    intrinsics: torch.Tensor,
-    weights: torch.Tensor,
-    *,
-    huber: float | None = None,
-    max_iterations: int = 50,
-    xtol: float = 1e-10,
-    min_depth: float = 1e-4,
-    active: torch.Tensor | None = None,
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Batched LM on :func:`reprojection_cost` from ``pose (B, 4, 4)`` (float64, no gradient).
-
-    Normal equations ``(H + lambda diag(H)) delta = -g`` with the robust Gauss-Newton Hessian
-    ``H = 2 sum w J^T (rho' I + 2 rho'' r r^T) J`` and ``g = 2 sum w rho' J^T r``; each sample accepts a step iff its
-    cost does not increase or its predicted decrease is below 16 ulps of the cost (where a cost
-    comparison is rounding noise) (lambda / 10), else rejects it (lambda * 10). A sample stops when
-    a step proposed with lambda < 1 is below ``xtol`` (converged) or lambda exceeds 1e10.
-
-    Returns:
-        ``(pose (B, 4, 4), cost (B,), iterations (B,) int64, status (B,) int64)`` with status
-        OK, MAX_ITERATIONS or STALLED (inactive samples keep OK and their input pose).
-    """
-    with torch.no_grad():
-        prob = _Problem(points, pixels, intrinsics.expand(points.shape[0], 3, 3), weights, huber, min_depth)
-        return _lm_reprojection(pose, prob, max_iterations, xtol, active)
-
-
-def _lm_reprojection(pose, prob, max_iterations, xtol, active):
-    x0 = prob.project(pose).x
-    depth_scale = (prob.w * x0.norm(dim=1)).sum(1) / prob.w.sum(1).clamp_min(1e-300)
-    return lm_on_se3(
-        pose,
-        prob.cost,
-        lambda t: _derivatives(t, prob, exact=False),
-        depth_scale=depth_scale,
-        max_iterations=max_iterations,
-        xtol=xtol,
-        active=active,
-    )
-
-
-def lm_on_se3(
-    pose: torch.Tensor,
-    cost_fn,
-    derivatives_fn,
-    *,
-    depth_scale: torch.Tensor,
-    max_iterations: int,
-    xtol: float,
-    active: torch.Tensor | None = None,
-    cost_magnitude_fn=None,
-    lambda_init: float = 1e-3,
-    lambda_max: float = 1e10,
-    reuse_derivatives: bool = True,
-):
-    """Generic batched Levenberg-Marquardt over left perturbations ``se3_exp(delta) T`` (no gradient).
-
-    Args:
-        pose: ``(B, 4, 4)`` start.
-        cost_fn: ``pose -> (B,)``.
-        derivatives_fn: ``pose -> (grad (B, 6), hess (B, 6, 6))`` at ``delta = 0`` (any symmetric
-            model Hessian; indefinite ones are handled by rejecting non-PD damped systems).
-        depth_scale: ``(B,)`` typical point distance, to make the translation step relative.
-        cost_magnitude_fn: ``cost -> (B,)`` size of the summed terms (default ``|cost|``), for the
-            rounding-noise floor below which costs are not compared.
-        reuse_derivatives: after an iteration that accepted no step (every pose as it was), reuse
-            the derivatives instead of recomputing them (the same values; False: recompute, as before
-            issue 12).
-
-    Returns:
-        ``(pose, cost, iterations, status)``; see :func:`levenberg_marquardt`.
-    """
-    b = pose.shape[0]
-    dev = pose.device
-    active = torch.ones(b, dtype=torch.bool, device=dev) if active is None else active.clone()
-    cost = cost_fn(pose)
-    lam = torch.full((b,), lambda_init, dtype=pose.dtype, device=dev)
-    iters = torch.zeros(b, dtype=torch.long, device=dev)
-    status = torch.full((b,), int(PnPStatus.OK), dtype=torch.long, device=dev)
-    depth_scale = depth_scale.clamp_min(1e-12)
-    magnitude = cost_magnitude_fn or (lambda c: c.abs())
-    eye6 = torch.eye(6, dtype=pose.dtype, device=dev)
-    moved = True  # a rejected step leaves every pose as it was: its derivatives are reused, not recomputed
-    for _ in range(max_iterations):
-        if not active.any():
-            break
-        if moved:
-            grad, hess = derivatives_fn(pose)
-        diag = torch.diagonal(hess, dim1=1, dim2=2).abs()
-        diag = torch.maximum(diag, 1e-12 * diag.amax(1, keepdim=True)).clamp_min(1e-300)
-        system = hess + lam[:, None, None] * torch.diag_embed(diag)
-        chol, info = torch.linalg.cholesky_ex(system)
-        solvable = (info == 0) & torch.isfinite(grad).all(1)
-        chol = torch.where(solvable[:, None, None], chol, eye6)
-        step = -torch.cholesky_solve(torch.where(solvable[:, None], grad, torch.zeros_like(grad))[..., None], chol)[..., 0]
-        candidate = se3_exp(step) @ pose
-        new_cost = cost_fn(candidate)
-        # predicted decrease of the quadratic model: below the cost's rounding level a comparison
-        # of costs is only noise, so the (tiny, lightly damped) step is taken on the model's word
-        predicted = -(grad * step).sum(1) - 0.5 * (step[:, None, :] @ hess @ step[:, :, None])[:, 0, 0]
-        floor = predicted <= 16 * torch.finfo(cost.dtype).eps * magnitude(cost)
-        accept = active & solvable & torch.isfinite(new_cost) & ((new_cost <= cost) | floor)
-        moved = bool(accept.any()) or not reuse_derivatives
-        pose = torch.where(accept[:, None, None], candidate, pose)
-        cost = torch.where(accept, new_cost, cost)
-        step_norm = step[:, :3].norm(dim=1) + step[:, 3:].norm(dim=1) / depth_scale
-        done = active & solvable & (lam < 1) & (step_norm < xtol)  # tiny lightly-damped step: at the optimum
-        iters = iters + active.long()
-        lam = torch.where(accept, (lam * 0.1).clamp_min(1e-12), lam * 10)
-        stalled = active & ~done & (lam > lambda_max)
-        status = torch.where(stalled, torch.full_like(status, int(PnPStatus.STALLED)), status)
-        active = active & ~done & ~stalled
-    status = torch.where(active, torch.full_like(status, int(PnPStatus.MAX_ITERATIONS)), status)
-    return pose, cost, iters, status
-
-
-# --------------------------------------------------------------------------------------------
-# implicit gradient (shared with the declarative layer)
-
-
-def implicit_newton_step(pose: torch.Tensor, status: torch.Tensor, grad: torch.Tensor, hess: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """One Newton step at the detached optimum ``pose (B, 4, 4)`` on the autograd graph.
-
-    Args:
-        pose: optimum (detached).
-        status: ``(B,)`` :class:`PnPStatus`; only OK samples get a gradient.
-        grad: ``(B, 6)`` gradient of the cost w.r.t. ``delta`` at ``se3_exp(delta) pose``, delta = 0,
-            as a differentiable function of the layer's inputs.
-        hess: ``(B, 6, 6)`` its exact Hessian (detached).
-
-    Returns:
-        ``(se3_exp(step - step.detach()) pose, status)`` with ``step = -H^-1 g`` (value exactly
-        ``pose``; gradient the implicit one) and status updated to HESSIAN_DAMPED (Cholesky of
-        ``H + 1e-8 mean|diag H| I``) or HESSIAN_NOT_PD (zero gradient) where applicable.
-    """
-    chol, usable, status = factor_hessian(hess, status)
-    grad = torch.where(usable[:, None], grad, torch.zeros_like(grad))
-    step = -torch.cholesky_solve(grad[..., None], chol)[..., 0]
-    out = se3_exp(step - step.detach()) @ pose
-    return out, status
-
-
-def factor_hessian(hess: torch.Tensor, status: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Cholesky factor of ``hess (B, 6, 6)`` with the per-sample fallbacks of the implicit gradient.
-
-    Returns ``(chol (B, 6, 6), usable (B,) bool, status)``: plain Cholesky where ``hess`` is positive
-    definite, else of ``H + 1e-8 mean|diag H| I`` (status HESSIAN_DAMPED), else the identity with
-    ``usable`` False (status HESSIAN_NOT_PD). Only samples whose status is OK are usable.
-    """
-    hess = 0.5 * (hess + hess.transpose(1, 2))
-    ok = status == int(PnPStatus.OK)
-    finite = torch.isfinite(hess).flatten(1).all(1)
-    hess = torch.where(finite[:, None, None], hess, torch.zeros_like(hess))
-    chol, info = torch.linalg.cholesky_ex(hess)
-    plain = (info == 0) & finite
-    scale = torch.diagonal(hess, dim1=1, dim2=2).abs().mean(1).clamp_min(1e-300)
-    eye6 = torch.eye(6, dtype=hess.dtype, device=hess.device)
-    chol_d, info_d = torch.linalg.cholesky_ex(hess + 1e-8 * scale[:, None, None] * eye6)
-    damped = ~plain & (info_d == 0) & finite
-    chol = torch.where(plain[:, None, None], chol, torch.where(damped[:, None, None], chol_d, eye6))
-    usable = ok & (plain | damped)
-    status = torch.where(ok & damped, torch.full_like(status, int(PnPStatus.HESSIAN_DAMPED)), status)
-    status = torch.where(ok & ~plain & ~damped, torch.full_like(status, int(PnPStatus.HESSIAN_NOT_PD)), status)
-    return chol, usable, status
 
 
 # --------------------------------------------------------------------------------------------
@@ -496,8 +157,7 @@ def _epnp_robust(prob, robust_iterations):
     """Best EPnP start, then ``robust_iterations`` IRLS re-solves (Huber weights); ``(pose, cost, found)``."""
     pose, cost, found = _epnp_best(prob)
     for _ in range(robust_iterations):
-        pj = prob.project(pose)
-        irls = prob.w * _huber_weight(pj.r_u**2 + pj.r_v**2, prob.huber)
+        irls = prob.irls_weights(pose)
         cand, _, cand_found = _epnp_best(prob.with_weights(irls))
         cand_cost = prob.cost(cand)
         better = cand_found & (cand_cost < cost)
@@ -747,30 +407,10 @@ def _rotation_translation(cov, mu_s, mu_d):
     return out
 
 
-# --------------------------------------------------------------------------------------------
-# helpers
-
-
-def _huber_rho(r2, huber):
-    if huber is None:
-        return r2
-    r = torch.where(r2 > huber**2, r2, torch.ones_like(r2)).sqrt()
-    return torch.where(r2 <= huber**2, r2, 2 * huber * r - huber**2)
-
-
-def _huber_weight(r2, huber):
-    """``rho'(s)`` at ``s = r2``."""
-    if huber is None:
-        return torch.ones_like(r2)
-    r = torch.where(r2 > huber**2, r2, torch.ones_like(r2)).sqrt()
-    return torch.where(r2 <= huber**2, torch.ones_like(r2), huber / r)
-
 
 def _validate(points, pixels, intrinsics, weights, where):
     """Check shapes / values; return float64 ``(points, pixels, K (B, 3, 3), weights, dtype)``."""
-    for name, t in (("points", points), ("pixels", pixels), ("intrinsics", intrinsics)):
-        if not isinstance(t, torch.Tensor):
-            raise InputError(where, f"{name} must be a torch.Tensor, got {type(t).__name__}")
+    check_tensors(where, points=points, pixels=pixels, intrinsics=intrinsics)
     if points.ndim != 3 or points.shape[-1] != 3:
         raise InputError(where, f"points must be (B, N, 3), got shape {tuple(points.shape)}")
     b, n = points.shape[:2]
@@ -782,27 +422,7 @@ def _validate(points, pixels, intrinsics, weights, where):
         weights = torch.ones(b, n, dtype=points.dtype, device=points.device)
     elif tuple(weights.shape) != (b, n):
         raise InputError(where, f"weights must be ({b}, {n}), got {tuple(weights.shape)}")
-    for name, t in (("points", points), ("pixels", pixels), ("weights", weights)):
-        if not torch.isfinite(t).all():
-            raise InputError(where, f"{name} contain NaN or inf")
-    if (weights < 0).any():
-        raise InputError(where, "weights must be non-negative")
+    check_finite(where, points=points, pixels=pixels, weights=weights)
+    check_nonnegative(where, weights)
     k = check_intrinsics(intrinsics, b, where)
     return points.to(torch.float64), pixels.to(torch.float64), k, weights.to(torch.float64), points.dtype
-
-
-def check_intrinsics(intrinsics: torch.Tensor, b: int, where: str) -> torch.Tensor:
-    """Validate a pinhole K ``(3, 3)`` or ``(b, 3, 3)``; return it as float64 ``(b, 3, 3)`` (InputError otherwise)."""
-    if not isinstance(intrinsics, torch.Tensor):
-        raise InputError(where, f"intrinsics must be a torch.Tensor, got {type(intrinsics).__name__}")
-    if intrinsics.shape not in ((3, 3), (b, 3, 3)):
-        raise InputError(where, f"intrinsics must be (3, 3) or ({b}, 3, 3), got {tuple(intrinsics.shape)}")
-    if not torch.isfinite(intrinsics).all():
-        raise InputError(where, "intrinsics contain NaN or inf")
-    k = intrinsics.to(torch.float64).expand(b, 3, 3)
-    if not ((k[:, 0, 0] > 0).all() and (k[:, 1, 1] > 0).all()):
-        raise InputError(where, "intrinsics must have fx > 0 and fy > 0")
-    bottom = torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64, device=k.device)
-    if (k[:, 2] - bottom).abs().max() > 1e-9 or k[:, 1, 0].abs().max() > 1e-9:
-        raise InputError(where, "intrinsics must be upper triangular with last row (0, 0, 1)")
-    return k

@@ -10,7 +10,7 @@ the first term pulling the GT pose's cost down, the second pushing every other p
 ``log Z`` is a Monte-Carlo importance-sampling estimate (EPro-PnP's, without its AMIS refinement):
 twists ``xi_k ~ q = N(0, Sigma)`` of a left perturbation ``T_k = se3_exp(xi_k) T_hat`` around the
 solver's pose ``T_hat``, ``Sigma`` the Laplace approximation ``(H / 2)^-1`` (``H`` the Gauss-Newton
-Hessian of ``c`` at ``T_hat``, :func:`~mincd_bench.geometry.epnp.reprojection_derivatives`),
+Hessian of ``c`` at ``T_hat``, :func:`~mincd_bench.geometry.reprojection.reprojection_derivatives`),
 scaled by ``proposal_scale^2``, and
 
     log Z ~ logsumexp_k(-c(T_k) / 2 - log q(xi_k)) - log S.
@@ -28,7 +28,7 @@ import torch
 from torch import Tensor
 
 from mincd_bench.errors import InputError
-from mincd_bench.geometry.epnp import reprojection_cost, reprojection_derivatives
+from mincd_bench.geometry.reprojection import reprojection_cost, reprojection_derivatives
 from mincd_bench.geometry.se3 import se3_exp
 
 

@@ -6,8 +6,9 @@ import torch
 from torch.autograd import gradcheck
 
 from mincd_bench.errors import InputError
-from mincd_bench.geometry.declarative_pnp import angular_cost, angular_derivatives, declarative_pnp, pixels_to_bearings
-from mincd_bench.geometry.epnp import PnPStatus
+from mincd_bench.geometry.declarative_pnp import AngularProblem, angular_cost, declarative_pnp, pixels_to_bearings
+from mincd_bench.geometry.lm import PnPStatus, lm_on_se3
+from mincd_bench.geometry.reprojection import ReprojectionProblem
 from mincd_bench.geometry.se3 import se3_exp
 from mincd_bench.geometry.sinkhorn import sinkhorn
 
@@ -39,7 +40,7 @@ def test_shortcut_cost_and_closed_form_derivatives_match_autograd():
     cost = angular_cost(se3_exp(delta) @ near, w, bearings, points)
     (grad,) = torch.autograd.grad(cost.sum(), delta, create_graph=True)
     hess = torch.stack([torch.autograd.grad(grad[:, i].sum(), delta, retain_graph=True)[0] for i in range(6)], 1)
-    g, h = angular_derivatives(near, w, bearings, points)
+    g, h = AngularProblem(w, bearings, points).derivatives(near)
     assert torch.allclose(g, grad, atol=1e-13) and torch.allclose(h, hess, atol=1e-12)
 
 
@@ -58,7 +59,7 @@ def test_soft_weights_reach_a_stationary_point_better_than_the_start():
     start = se3_exp(0.02 * torch.ones(2, 6)) @ pose
     res = declarative_pnp(w, pixels, points, K, start=start)
     bearings = pixels_to_bearings(pixels, K)
-    g, h = angular_derivatives(res.cloud_to_camera, w, bearings, points)
+    g, h = AngularProblem(w, bearings, points).derivatives(res.cloud_to_camera)
     assert res.converged.all() and g.abs().max() < 1e-12
     assert (torch.linalg.eigvalsh(h) > 0).all()
     assert (res.cost < angular_cost(start, w, bearings, points)).all()
@@ -98,7 +99,7 @@ def test_implicit_gradient_matches_autograd_through_unrolled_newton():
     bearings = pixels_to_bearings(pixels, K)
     t = se3_exp(0.02 * torch.ones(1, 6)) @ res.cloud_to_camera.detach()
     for _ in range(25):
-        g, h = angular_derivatives(t, w, bearings, points)
+        g, h = AngularProblem(w, bearings, points).derivatives(t)
         t = se3_exp(-torch.linalg.solve(h, g)) @ t
     assert torch.allclose(t, res.cloud_to_camera, atol=1e-12)
     (unrolled,) = torch.autograd.grad((t * target).sum(), w)
@@ -168,7 +169,6 @@ def test_lm_reusing_derivatives_after_rejected_steps_equals_recomputing_them(mon
     """Issue 12 item 2: lm_on_se3 reuses the derivatives after an iteration that accepted no step;
     the result (pose, cost, iterations, status and the implicit gradient) equals recomputing them."""
     import mincd_bench.geometry.declarative_pnp as dp
-    import mincd_bench.geometry.epnp as ep
 
     w, pixels, points, pose = _permuted(2, 25, seed=0, noise=3.0)
     w = _soft(w, seed=1, spread=0.9).requires_grad_()
@@ -184,7 +184,7 @@ def test_lm_reusing_derivatives_after_rejected_steps_equals_recomputing_them(mon
                 _count["n"] += 1
                 return derivatives(pose)
 
-            return ep.lm_on_se3(args[0], args[1], counted, *args[3:], reuse_derivatives=_reuse, **kwargs)
+            return lm_on_se3(args[0], args[1], counted, *args[3:], reuse_derivatives=_reuse, **kwargs)
 
         monkeypatch.setattr(dp, "lm_on_se3", lm)
         res = declarative_pnp(w, pixels, points, K, start=start)
@@ -199,8 +199,8 @@ def test_lm_reusing_derivatives_after_rejected_steps_equals_recomputing_them(mon
     # the reprojection LM of the +Diff. PnP layer: same equality
     pts, pix, pose, _ = random_problems(3, 15, noise=2.0, outliers=0.3, seed=9)
     start = se3_exp(0.3 * torch.randn(3, 6, generator=torch.Generator().manual_seed(10), dtype=torch.float64)) @ pose
-    prob = ep._Problem(pts, pix, K.expand(3, 3, 3), torch.ones(3, 15), 5.0, 1e-4)
-    outs = [ep.lm_on_se3(start, prob.cost, lambda t: ep._derivatives(t, prob, exact=False),
+    prob = ReprojectionProblem(pts, pix, K.expand(3, 3, 3), torch.ones(3, 15), 5.0, 1e-4)
+    outs = [lm_on_se3(start, prob.cost, lambda t: prob.derivatives(t, exact=False),
                          depth_scale=torch.ones(3, dtype=torch.float64), max_iterations=60, xtol=1e-10,
                          reuse_derivatives=r) for r in (False, True)]
     for x, y in zip(*outs):

@@ -1,4 +1,4 @@
-"""Weighted EPnP + LM layer: exact recovery, robustness, implicit gradients, bad input."""
+"""The +Diff. PnP layer (weighted EPnP + LM): exact recovery, robustness, implicit gradients, bad input."""
 
 import cv2
 import pytest
@@ -6,9 +6,10 @@ import torch
 from torch.autograd import gradcheck
 
 from mincd_bench.errors import InputError
-from mincd_bench.geometry import epnp
-from mincd_bench.geometry.epnp import PnPStatus, implicit_newton_step, reprojection_cost, reprojection_derivatives, reprojection_residuals, solve_pnp, weighted_epnp
-from mincd_bench.geometry.se3 import se3_exp, so3_log
+from mincd_bench.geometry.epnp import solve_pnp, weighted_epnp
+from mincd_bench.geometry.lm import PnPStatus
+from mincd_bench.geometry.reprojection import reprojection_derivatives, reprojection_residuals
+from mincd_bench.geometry.se3 import se3_exp
 
 from .pnp_problems import K, pose_errors, random_problems
 
@@ -79,20 +80,6 @@ def test_huber_handles_outliers():
     robust = pose_errors(res.cloud_to_camera, pose)
     assert res.converged.all()
     assert robust[0].median() < 2e-3 and robust[0].median() < 0.1 * plain[0].median()
-
-
-def test_closed_form_derivatives_match_autograd():
-    points, pixels, pose, _ = random_problems(3, 12, noise=3.0, outliers=0.3, seed=7)
-    weights = torch.rand(3, 12, generator=torch.Generator().manual_seed(8))
-    near = se3_exp(0.02 * torch.randn(3, 6, generator=torch.Generator().manual_seed(9))) @ pose
-    for huber in (None, 2.0):
-        delta = torch.zeros(3, 6, requires_grad=True)
-        cost = reprojection_cost(se3_exp(delta) @ near, points, pixels, K, weights, huber=huber)
-        (grad,) = torch.autograd.grad(cost.sum(), delta, create_graph=True)
-        hess = torch.stack([torch.autograd.grad(grad[:, i].sum(), delta, retain_graph=True)[0] for i in range(6)], 1)
-        g, h = reprojection_derivatives(near, points, pixels, K, weights, huber=huber)
-        assert torch.allclose(g, grad, rtol=1e-9, atol=1e-9 * grad.abs().max().item())
-        assert torch.allclose(h, hess, rtol=1e-9, atol=1e-10 * hess.abs().max().item())
 
 
 def _small_problem(seed=10):
@@ -173,21 +160,6 @@ def test_not_converged_gives_zero_gradient():
     assert torch.equal(pts.grad, torch.zeros_like(pts))
 
 
-def test_hessian_fallbacks():
-    pose = torch.eye(4).repeat(3, 1, 1)
-    status = torch.zeros(3, dtype=torch.long)
-    x = torch.ones(3, 6, requires_grad=True)
-    hess = torch.eye(6).repeat(3, 1, 1)
-    hess[1, 0, 0] = 0  # PSD but singular: damped Cholesky
-    hess[2, 0, 0] = -1  # indefinite: zero gradient
-    out, new_status = implicit_newton_step(pose, status, 2 * x, hess)
-    assert new_status.tolist() == [PnPStatus.OK, PnPStatus.HESSIAN_DAMPED, PnPStatus.HESSIAN_NOT_PD]
-    assert torch.equal(out.detach(), pose)
-    (grad,) = torch.autograd.grad(so3_log(out[:, :3, :3]).sum() + out[:, :3, 3].sum(), x)
-    assert torch.allclose(grad[0], -2 * torch.ones(6)) and torch.isfinite(grad[1]).all() and grad[1].abs().max() > 1e6
-    assert torch.equal(grad[2], torch.zeros(6))
-
-
 def test_float32_in_float32_out_with_batched_intrinsics():
     points, pixels, pose, _ = random_problems(3, 20, noise=0.5, seed=17)
     k = K.expand(3, 3, 3).clone()
@@ -198,14 +170,6 @@ def test_float32_in_float32_out_with_batched_intrinsics():
     assert pts.grad.dtype == torch.float32 and torch.isfinite(pts.grad).all()
     ref = solve_pnp(points, pixels, k).cloud_to_camera
     assert torch.allclose(res.cloud_to_camera.double(), ref, atol=1e-5)
-
-
-def test_lm_public_entry_refines_a_perturbed_pose():
-    points, pixels, pose, _ = random_problems(2, 15, seed=18)
-    start = se3_exp(0.05 * torch.ones(2, 6)) @ pose
-    out, cost, iters, status = epnp.levenberg_marquardt(start, points, pixels, K, torch.ones(2, 15))
-    assert (status == PnPStatus.OK).all() and (iters > 1).all() and cost.max() < 1e-15
-    assert pose_errors(out, pose)[0].max() < 1e-9
 
 
 def _bad(**over):

@@ -10,7 +10,8 @@ import pytest
 import torch
 
 from mincd_bench.errors import InputError
-from mincd_bench.geometry.epnp import reprojection_cost, reprojection_derivatives, solve_pnp
+from mincd_bench.geometry.epnp import solve_pnp
+from mincd_bench.geometry.reprojection import reprojection_cost, reprojection_derivatives
 from mincd_bench.losses.epro import epro_kl_loss
 from tests.geometry.pnp_problems import K, random_problems
 
