@@ -164,24 +164,9 @@ def se3_log(transform: torch.Tensor) -> torch.Tensor:
     return torch.cat([omega, v], dim=-1)
 
 
-def rotvec_to_matrix(rotvec: torch.Tensor) -> torch.Tensor:
-    """Rotation vector ``(..., 3)`` -> rotation matrix ``(..., 3, 3)`` (same as :func:`so3_exp`)."""
-    return so3_exp(rotvec)
-
-
-def matrix_to_rotvec(rotation: torch.Tensor) -> torch.Tensor:
-    """Rotation matrix ``(..., 3, 3)`` -> rotation vector ``(..., 3)`` (same as :func:`so3_log`)."""
-    return so3_log(rotation)
-
-
 def rotvec_translation_to_transform(params: torch.Tensor) -> torch.Tensor:
     """``(..., 6) = (rvec, tvec)`` (OpenCV convention: ``x_cam = R(rvec) x + tvec``) -> ``(..., 4, 4)``."""
     return _assemble(so3_exp(params[..., :3]), params[..., 3:])
-
-
-def transform_to_rotvec_translation(transform: torch.Tensor) -> torch.Tensor:
-    """``(..., 4, 4)`` -> ``(..., 6) = (rvec, tvec)``; inverse of :func:`rotvec_translation_to_transform`."""
-    return torch.cat([so3_log(transform[..., :3, :3]), transform[..., :3, 3]], dim=-1)
 
 
 def rotation_angle(rotation: torch.Tensor) -> torch.Tensor:

@@ -14,7 +14,7 @@ pixel / a cloud point, ``d`` their L2 distance (in [0, 2]).
   p is visible in the image under T_gt by the depth-consistent rule of ``data prepare``'s overlap
   (:mod:`mincd_bench.geometry.visibility`: in front, on a valid depth pixel, ``|z - depth| <``
   ``mincd.visibility_tolerance``; occluded points are not in the overlap) and
-  ``min_q ||q - pi(T_gt p)||^2 <= tau`` (tau in px^2).
+  ``min_q ||q - pi(T_gt p)||^2 <= tau`` (tau in px^2): ``keypoint_pixel_distances(...) <= tau``.
 - **L_key** (Eq. 14 as an IoU of two sets): with ``a_p = s_p * 1[s_p >= s_th]``,
   ``L_key = - sum_p a_p b_p / sum_p (a_p + b_p - a_p b_p)``, a negative soft IoU in [-1, 0]:
   the indicators of Eq. 14 have no gradient, so the learned set enters through its scores
@@ -30,7 +30,6 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from mincd_bench.errors import InputError
 from mincd_bench.geometry.camera import apply_transform, project
 from mincd_bench.geometry.chamfer import nearest_neighbours
 from mincd_bench.geometry.visibility import visible_mask
@@ -79,15 +78,6 @@ def keypoint_pixel_distances(keypoints: Tensor, points: Tensor, cloud_to_camera:
         idx = nearest_neighbours(src[None], kp[None])[0]
         out[seen] = ((src - kp[idx]) ** 2).sum(-1)
         return out
-
-
-def overlap_mask(keypoints: Tensor, points: Tensor, cloud_to_camera: Tensor, intrinsics: Tensor, depth: Tensor,
-                 tolerance: float, tau: float) -> Tensor:
-    """``(N,)`` bool: p visible (depth-consistent, ``tolerance`` m) and ``min_q ||q - pi(T p)||^2 <= tau``
-    (px^2) — Eq. 14's mask in P."""
-    if not tau >= 0:
-        raise InputError("mincd.tau_px2", f"expected >= 0, got {tau}")
-    return keypoint_pixel_distances(keypoints, points, cloud_to_camera, intrinsics, depth, tolerance) <= tau
 
 
 def keypoint_iou_loss(scores: Tensor, mask: Tensor, score_threshold: float) -> Tensor:

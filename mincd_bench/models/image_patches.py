@@ -60,14 +60,6 @@ def patch_pixel_indices(height: int, width: int, scale, stride: int = 1, device=
     return idx[..., ::stride, ::stride].reshape(h * w, -1)
 
 
-def pixel_to_patch(height: int, width: int, scale, device=None) -> Tensor:
-    """Patch index (row-major, within its level) of every pixel: ``(height*width,)`` long."""
-    h, w = scale
-    v = torch.arange(height, device=device) // (height // h)
-    u = torch.arange(width, device=device) // (width // w)
-    return (v[:, None] * w + u[None, :]).reshape(-1)
-
-
 def flat_to_pixels(flat: Tensor, width: int) -> Tensor:
     """Flat pixel indices ``(...)`` -> ``(u, v)`` ``(..., 2)`` long."""
     return torch.stack([flat % width, torch.div(flat, width, rounding_mode="floor")], dim=-1)

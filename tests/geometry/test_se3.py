@@ -116,10 +116,10 @@ def test_rotvec_translation_round_trip_and_float32():
     params = torch.cat([_axes(4) * 0.7, torch.randn(4, 3, generator=g)], -1)
     t = se3.rotvec_translation_to_transform(params)
     assert torch.allclose(t[:, :3, 3], params[:, 3:])
-    assert torch.allclose(se3.transform_to_rotvec_translation(t), params, atol=1e-12)
+    assert torch.allclose(torch.cat([se3.so3_log(t[:, :3, :3]), t[:, :3, 3]], -1), params, atol=1e-12)
     p32 = params.float()
     t32 = se3.rotvec_translation_to_transform(p32)
     assert t32.dtype == torch.float32
-    assert torch.allclose(se3.matrix_to_rotvec(se3.rotvec_to_matrix(p32[:, :3])), p32[:, :3], atol=1e-5)
+    assert torch.allclose(se3.so3_log(se3.so3_exp(p32[:, :3])), p32[:, :3], atol=1e-5)
     assert torch.allclose(se3.hat(params[:, :3]) @ params[:, 3:, None], torch.linalg.cross(params[:, :3], params[:, 3:])[..., None])
     assert torch.allclose(se3.vee(se3.hat(params[:, :3])), params[:, :3])

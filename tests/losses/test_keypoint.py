@@ -1,4 +1,5 @@
-"""L_key (Eq. 14) pieces: per-point scores (Eq. 15), the overlap mask in P, the soft IoU, the official MSE."""
+"""L_key (Eq. 14) pieces: per-point scores (Eq. 15), the keypoint distances of the overlap mask in P, the soft IoU,
+the official MSE."""
 
 from __future__ import annotations
 
@@ -8,10 +9,8 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from mincd_bench.errors import InputError
 from mincd_bench.geometry.camera import apply_transform, backproject, inverse_transform, make_transform
-from mincd_bench.losses.keypoint import (keypoint_iou_loss, keypoint_mse_loss, keypoint_pixel_distances,
-                                         keypoint_scores, overlap_mask)
+from mincd_bench.losses.keypoint import keypoint_iou_loss, keypoint_mse_loss, keypoint_pixel_distances, keypoint_scores
 from mincd_bench.metrics.keypoints import keypoint_quality
 
 K = torch.tensor([[50.0, 0, 31.5], [0, 50.0, 23.5], [0, 0, 1]], dtype=torch.float64)
@@ -46,7 +45,7 @@ def test_identical_features_score_one_without_nan_gradient():
     assert torch.isfinite(f.grad).all()
 
 
-def test_overlap_mask_against_known_projections():
+def test_keypoint_pixel_distances_against_known_projections():
     t = _pose()
     kp = torch.tensor([[10.0, 10.0], [40.0, 30.0]], dtype=torch.float64)
     depth = torch.full((48, 64), 2.0, dtype=torch.float64)  # a wall at 2 m
@@ -58,11 +57,7 @@ def test_overlap_mask_against_known_projections():
     d2 = keypoint_pixel_distances(kp, points, t, K, depth, 0.05)
     torch.testing.assert_close(d2[:5], torch.tensor([0.0, 2.0, 4.0, 6.25, 325.0], dtype=torch.float64))
     assert math.isinf(d2[5])
-    mask = overlap_mask(kp, points, t, K, depth, 0.05, tau=5.0)
-    assert mask.tolist() == [True, True, True, False, False, False]
-    assert not overlap_mask(kp[:0], points, t, K, depth, 0.05, tau=5.0).any()
-    with pytest.raises(InputError, match="tau"):
-        overlap_mask(kp, points, t, K, depth, 0.05, tau=-1.0)
+    assert torch.isinf(keypoint_pixel_distances(kp[:0], points, t, K, depth, 0.05)).all()  # no keypoint
 
 
 def test_occluded_and_depth_hole_points_are_not_in_the_overlap_nor_in_table5_gt():
@@ -79,7 +74,6 @@ def test_occluded_and_depth_hole_points_are_not_in_the_overlap_nor_in_table5_gt(
     d2 = keypoint_pixel_distances(kp, points, t, K, depth, 0.05)
     inf = math.inf
     torch.testing.assert_close(d2, torch.tensor([0.0, inf, inf, 1.0], dtype=torch.float64), rtol=0, atol=1e-12)
-    assert overlap_mask(kp, points, t, K, depth, 0.05, tau=5.0).tolist() == [True, False, False, True]
     # every point scores as learned: precision 2/4, recall 2/2 (the occluded and hole points are not GT)
     q = keypoint_quality(torch.ones(4, dtype=torch.float64), d2, score_threshold=0.5, radius_px=3.0)
     assert q == {"key_precision": 0.5, "key_recall": 1.0, "key_count": 4.0}

@@ -1,4 +1,4 @@
-"""Image patches: config validation, partition layout, pixel->patch map, GT patch overlaps."""
+"""Image patches: config validation, partition layout, GT patch overlaps."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from mincd_bench.config import load_config
 from mincd_bench.errors import InputError
 from mincd_bench.geometry.camera import backproject, project
 from mincd_bench.models.image_patches import (ImagePatchGrid, check_patch_config, flat_to_pixels, patch_overlaps,
-                                              patch_pixel_indices, pixel_to_patch)
+                                              patch_pixel_indices)
 
 
 @pytest.mark.parametrize("profile", ["smoke", "cpu", "paper"])
@@ -53,13 +53,8 @@ def test_patch_pixel_indices_layout():
     assert idx[:, 0].tolist() == [0, 2, 4, 12, 14, 16] and idx.shape == (6, 1)
     uv = flat_to_pixels(torch.tensor([0, 7, 23]), 6)
     assert uv.tolist() == [[0, 0], [1, 1], [5, 3]]
-
-
-def test_pixel_to_patch_agrees_with_partition():
-    for scale in [(6, 8), (3, 4)]:
-        owner = pixel_to_patch(48, 64, scale)
+    for scale in [(6, 8), (3, 4)]:  # stride 1: the blocks partition the image
         idx = patch_pixel_indices(48, 64, scale, stride=1)
-        assert torch.equal(owner[idx], torch.arange(idx.shape[0])[:, None].expand_as(idx))
         assert torch.equal(torch.sort(idx.flatten()).values, torch.arange(48 * 64))
 
 
