@@ -19,7 +19,7 @@ from torch import Tensor, nn
 from mincd_bench.data.batch import Batch
 from mincd_bench.errors import InputError
 from mincd_bench.geometry.camera import apply_transform, backproject, project
-from mincd_bench.models.matching import feature_distances
+from mincd_bench.geometry.feature_distance import unit_feature_distances
 
 BIG = 1e5
 
@@ -78,7 +78,7 @@ class CoarseCircleLoss(nn.Module):
 
     def forward(self, img_feats: Tensor, pcd_feats: Tensor, overlaps) -> Tensor:
         """``img_feats (P, C)``, ``pcd_feats (M, C)`` unit; ``overlaps``: a PatchOverlaps with global indices."""
-        dists = feature_distances(img_feats, pcd_feats)
+        dists = unit_feature_distances(img_feats, pcd_feats)
         p, m = dists.shape
         min_ov = overlaps.dense(p, m, "min").to(dists.dtype)
         neg_ov = min_ov if self.official_negative_mask else overlaps.dense(p, m, "max").to(dists.dtype)
@@ -130,8 +130,7 @@ class FineCircleLoss(nn.Module):
         neg = (d3 > self.neg3) | (d2 > self.neg2)
         fi = img_feats_f[:, v, u].t()  # (S, C)
         fp = pcd_feats_f[corr_indices]
-        sq = (2.0 - 2.0 * fi @ fp.t()).clamp(min=0)
-        dists = sq if self.squared else torch.sqrt(sq + 1e-8)
+        dists = unit_feature_distances(fi, fp, squared=self.squared)
         return circle_loss(dists, pos, neg, **self.kw)
 
 

@@ -50,6 +50,7 @@ from mincd_bench.data.batch import Batch
 from mincd_bench.errors import InputError
 from mincd_bench.geometry.camera import apply_transform, backproject, project
 from mincd_bench.geometry.declarative_pnp import declarative_pnp
+from mincd_bench.geometry.feature_distance import unit_feature_distances
 from mincd_bench.geometry.sinkhorn import BACKWARDS, log_sinkhorn
 from mincd_bench.losses.pose import bpnp_losses
 from mincd_bench.methods.base import MatrMethod
@@ -142,11 +143,6 @@ def gt_correspondence_matrix(pixels: Tensor, points: Tensor, depth: Tensor, intr
     return (d3 < radius_3d) & (d2 < radius_2d) & (z > 0)[:, None] & (cam[:, 2] > 0)[None, :]
 
 
-def feature_distances(img_feats: Tensor, pcd_feats: Tensor) -> Tensor:
-    """Pairwise L2 distances ``(m, n)`` of unit features, ``sqrt(max(2 - 2 cos, 1e-12))``."""
-    return (2.0 - 2.0 * img_feats @ pcd_feats.t()).clamp_min(1e-12).sqrt()
-
-
 class ContextNormNet(nn.Module):
     """BPnPNet's per-keypoint feature network (the context-normalised residual MLP of Yi et al. 2018).
 
@@ -225,7 +221,7 @@ class BPnPMethod(MatrMethod):
 
     def assignment(self, img_feats: Tensor, pcd_feats: Tensor) -> Tensor:
         """Joint probabilities ``P (m, n)`` (sum 1) by Sinkhorn on the feature distances."""
-        dists = feature_distances(img_feats, pcd_feats)
+        dists = unit_feature_distances(img_feats, pcd_feats, eps=0.0, floor=1e-12)  # sqrt(max(2 - 2 cos, 1e-12))
         log_p = log_sinkhorn(-dists[None], iterations=int(self.bp.sinkhorn_iterations),
                              temperature=float(self.bp.temperature), backward=str(self.bp.sinkhorn_backward))
         return log_p[0].exp()

@@ -7,6 +7,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from mincd_bench.geometry.feature_distance import unit_feature_distances
+
 
 def mutual_topk_mask(scores: Tensor, k: int, largest: bool = True, row_masks: Tensor | None = None,
                      col_masks: Tensor | None = None, threshold: float | None = None) -> Tensor:
@@ -45,15 +47,11 @@ def mutual_topk_mask(scores: Tensor, k: int, largest: bool = True, row_masks: Te
     return out
 
 
-def feature_distances(x: Tensor, y: Tensor, eps: float = 1e-8) -> Tensor:
-    """``sqrt(2 - 2 x.y + eps)`` for unit rows ``x (N, C)``, ``y (M, C)``: ``(N, M)`` L2 distances."""
-    return torch.sqrt((2.0 - 2.0 * x @ y.transpose(-1, -2)).clamp(min=0) + eps)
-
-
 @torch.no_grad()
 def coarse_matching(img_feats: Tensor, pcd_feats: Tensor, img_masks: Tensor | None, pcd_masks: Tensor | None,
                     k: int, threshold: float | None, min_pairs: int) -> tuple[Tensor, Tensor, Tensor]:
-    """Mutual top-k patch matching on feature distance, with the fallback to the best ``min_pairs``.
+    """Mutual top-k patch matching on feature distance (``sqrt(2 - 2 cos + 1e-8)``), with the fallback to
+    the best ``min_pairs``.
 
     Args:
         img_feats ``(P, C)``, pcd_feats ``(M, C)``: unit coarse features.
@@ -66,7 +64,7 @@ def coarse_matching(img_feats: Tensor, pcd_feats: Tensor, img_masks: Tensor | No
 
     Returns: ``(img_indices (Q,), pcd_indices (Q,), distances (Q,))`` sorted as selected.
     """
-    dist = feature_distances(img_feats, pcd_feats)
+    dist = unit_feature_distances(img_feats, pcd_feats)
     mask = mutual_topk_mask(dist, k, largest=False, row_masks=img_masks, col_masks=pcd_masks)
     ii, pp = torch.nonzero(mask, as_tuple=True)
     d = dist[ii, pp]

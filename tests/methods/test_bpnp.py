@@ -13,8 +13,8 @@ from mincd_bench.config import load_config
 from mincd_bench.data.batch import collate
 from mincd_bench.errors import InputError
 from mincd_bench.methods import method_class
-from mincd_bench.methods.bpnp import (BPnPMethod, ContextNormNet, feature_distances, gt_correspondence_matrix,
-                                      select_keypoints)
+from mincd_bench.geometry.feature_distance import unit_feature_distances
+from mincd_bench.methods.bpnp import BPnPMethod, ContextNormNet, gt_correspondence_matrix, select_keypoints
 from mincd_bench.methods.train import train_and_test
 from mincd_bench.models.matr import MatrOutput
 from tests.methods.logs import logged_values
@@ -120,7 +120,7 @@ def test_assignment_is_a_joint_distribution_and_concentrates_on_matches(cfg):
     on = sum(float(prob[i, j].detach()) for i, a in enumerate(kp.pixel_indices.tolist())
              for j, b in enumerate(kp.point_indices.tolist()) if (a, b) in pairs)
     assert on > 0.5
-    d = feature_distances(kp.img_feats, kp.pcd_feats)
+    d = unit_feature_distances(kp.img_feats, kp.pcd_feats, eps=0.0, floor=1e-12)
     assert (d >= 0).all() and (d <= 2 + 1e-5).all()
 
 

@@ -8,7 +8,8 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from mincd_bench.models.matching import coarse_matching, feature_distances, fine_matching, mutual_topk_mask
+from mincd_bench.geometry.feature_distance import unit_feature_distances
+from mincd_bench.models.matching import coarse_matching, fine_matching, mutual_topk_mask
 
 
 def _brute_mutual(s, k, largest, rows=None, cols=None, thr=None):
@@ -58,7 +59,7 @@ def test_coarse_matching_threshold_and_fallback():
     img, pcd = _unit(g, 12, 4), _unit(g, 9, 4)
     img_m = torch.rand(12, generator=g) > 0.2
     pcd_m = torch.rand(9, generator=g) > 0.2
-    dist = feature_distances(img, pcd)
+    dist = unit_feature_distances(img, pcd)
     mutual = _brute_mutual(dist, 3, False, img_m, pcd_m)
     ii, pp = torch.nonzero(mutual, as_tuple=True)
     d = dist[ii, pp]
