@@ -63,7 +63,7 @@ SECTIONS = {
              ("mincd_bench.methods.bpnp", "log_sinkhorn", "Sinkhorn"),
              ("mincd_bench.geometry.sinkhorn", "_iteration", "Sinkhorn iterations"),
              ("mincd_bench.geometry.sinkhorn._FusedIterations", "backward", "Sinkhorn reverse pass"),
-             ("mincd_bench.methods.bpnp", "gt_correspondence_matrix", "GT matrix C"),
+             ("mincd_bench.methods.bpnp", "pixel_point_distances", "GT matrix C"),
              ("mincd_bench.methods.bpnp", "declarative_pnp", "PnP layer: checks, Hessian"),
              ("mincd_bench.geometry.declarative_pnp", "_ransac_starts", "RANSAC start"),
              ("mincd_bench.geometry.declarative_pnp", "lm_on_se3", "LM"),

@@ -20,6 +20,7 @@ from mincd_bench.data.batch import Batch, PairSample, collate
 from mincd_bench.data.io import nearest_rigid, read_depth, read_gray, resize_depth
 from mincd_bench.errors import InputError
 from mincd_bench.geometry.camera import apply_transform, depth_to_points, make_transform, project, scale_intrinsics
+from mincd_bench.geometry.pixel_point_pairs import is_gt_pair
 from mincd_bench.processes import loader_threads
 
 
@@ -61,8 +62,9 @@ def gt_correspondences(depth: np.ndarray, intrinsics: np.ndarray, points: np.nda
     """Mutual 3D nearest neighbours between back-projected pixels and GT-transformed points.
 
     Args: depth ``(H, W)`` m; intrinsics ``(3, 3)``; points ``(N, 3)`` cloud frame; cloud_to_camera ``(4, 4)``.
-    Returns ``(pixels (M, 2) int64 (u, v), point_indices (M,) int64)``, kept if 3D distance <
-    ``radius_3d`` and the point's projection lies within ``radius_2d`` px of the pixel.
+    Returns ``(pixels (M, 2) int64 (u, v), point_indices (M,) int64)``: the mutual pairs that pass the
+    GT pair rule (:func:`mincd_bench.geometry.pixel_point_pairs.is_gt_pair`: 3D distance < ``radius_3d``,
+    the point's projection within ``radius_2d`` px of the pixel, both depths positive).
     """
     img_points, img_pixels = depth_to_points(depth, intrinsics)
     empty = (np.zeros((0, 2), np.int64), np.zeros((0,), np.int64))
@@ -76,10 +78,10 @@ def gt_correspondences(depth: np.ndarray, intrinsics: np.ndarray, points: np.nda
     _, point_of_pix = cKDTree(cam_points).query(img_points[pix_of_point], k=1, workers=workers)
     idx = np.arange(len(points))
     mutual = point_of_pix == idx
-    keep = mutual & (d_pi < radius_3d)
-    proj, z = project(cam_points[keep], intrinsics.astype(np.float64))
-    d2 = np.linalg.norm(proj - img_pixels[pix_of_point[keep]], axis=1)
-    sel = np.flatnonzero(keep)[(d2 < radius_2d) & (z > 0)]
+    cand = np.flatnonzero(mutual & (d_pi < radius_3d))  # the rule's 3D test first: only these are projected
+    proj, z = project(cam_points[cand], intrinsics.astype(np.float64))
+    d2 = np.linalg.norm(proj - img_pixels[pix_of_point[cand]], axis=1)
+    sel = cand[is_gt_pair(d_pi[cand], d2, radius_3d, radius_2d, img_points[pix_of_point[cand], 2], z)]
     return img_pixels[pix_of_point[sel]].astype(np.int64), sel.astype(np.int64)
 
 

@@ -18,8 +18,8 @@ from torch import Tensor, nn
 
 from mincd_bench.data.batch import Batch
 from mincd_bench.errors import InputError
-from mincd_bench.geometry.camera import apply_transform, backproject, project
 from mincd_bench.geometry.feature_distance import unit_feature_distances
+from mincd_bench.geometry.pixel_point_pairs import is_gt_pair, pixel_point_distances
 
 BIG = 1e5
 
@@ -90,10 +90,11 @@ class CoarseCircleLoss(nn.Module):
 class FineCircleLoss(nn.Module):
     """Circle loss on up to ``max_correspondences`` sampled GT pixel-point pairs.
 
-    The sampled pixels and points form an ``S x S`` problem: (i, j) is positive if the 3D distance
-    between pixel i's back-projection and point j (camera frame) < ``positive_radius_3d`` AND the
-    2D distance between pixel i and point j's projection < ``positive_radius_2d``; negative if the
-    3D distance > ``negative_radius_3d`` OR the 2D distance > ``negative_radius_2d``.
+    The sampled pixels and points form an ``S x S`` problem: (i, j) is positive if it passes the GT
+    pair rule (:mod:`mincd_bench.geometry.pixel_point_pairs`: the 3D distance between pixel i's
+    back-projection and point j (camera frame) < ``positive_radius_3d`` AND the 2D distance between
+    pixel i and point j's projection < ``positive_radius_2d``); negative if the 3D distance >
+    ``negative_radius_3d`` OR the 2D distance > ``negative_radius_2d``.
     Feature distances are squared L2 of the unit fine features (``2 - 2 cos``), as the official
     code (vision3d ``pairwise_distance`` default); ``loss.fine.squared_distance: false`` uses L2.
     """
@@ -119,15 +120,9 @@ class FineCircleLoss(nn.Module):
             sel = torch.randperm(g, device=corr_indices.device)[: self.max_corr]
             corr_pixels, corr_indices = corr_pixels[sel], corr_indices[sel]
         u, v = corr_pixels[:, 0].long(), corr_pixels[:, 1].long()
-        dtype = points.dtype
-        pix = corr_pixels.to(dtype)
-        img_pts = backproject(pix, depth[v, u].to(dtype), intrinsics.to(dtype))
-        pcd_pts = apply_transform(points[corr_indices], cloud_to_camera.to(dtype))
-        pcd_pix, _ = project(pcd_pts, intrinsics.to(dtype))
-        d3 = torch.cdist(img_pts, pcd_pts, compute_mode="donot_use_mm_for_euclid_dist")
-        d2 = torch.cdist(pix, pcd_pix, compute_mode="donot_use_mm_for_euclid_dist")
-        pos = (d3 < self.pos3) & (d2 < self.pos2)
-        neg = (d3 > self.neg3) | (d2 > self.neg2)
+        dist = pixel_point_distances(corr_pixels, depth, points[corr_indices], cloud_to_camera, intrinsics)
+        pos = is_gt_pair(dist.dist_3d, dist.dist_2d, self.pos3, self.pos2)  # GT pairs: both depths positive
+        neg = (dist.dist_3d > self.neg3) | (dist.dist_2d > self.neg2)
         fi = img_feats_f[:, v, u].t()  # (S, C)
         fp = pcd_feats_f[corr_indices]
         dists = unit_feature_distances(fi, fp, squared=self.squared)

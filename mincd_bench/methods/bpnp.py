@@ -7,9 +7,11 @@ declarative PnP layer; this is our reading, each choice a switch in ``bpnp``):
    points (``n``) of MATR's fine correspondences, i.e. MATR's matcher acts as the 2D and 3D keypoint
    detector and BPnPNet re-assigns them blindly; ``patches`` = pixels and points sampled uniformly
    from the matched patch pairs' members (available even when no fine match passes the threshold).
-   Each side is capped at ``max_keypoints`` (``matches``: highest best-match score first).
+   Each side is capped at ``max_keypoints`` (``matches``: highest best-match score first);
+   :mod:`mincd_bench.models.bpnp_keypoints`.
 2. **Features**: the unit fine features of MATR at those pixels / points (``feature_head: none``), or
-   BPnPNet's context-normalised residual network on ``[feature, coordinates]`` (``cne``).
+   BPnPNet's context-normalised residual network on ``[feature, coordinates]`` (``cne``,
+   :mod:`mincd_bench.models.context_norm`).
 3. **Assignment**: ``P = Sinkhorn(-M / mu)`` on the pairwise L2 feature distances ``M (m, n)`` with
    uniform marginals ``1/m``, ``1/n`` (``P`` sums to 1), ``mu = temperature`` (official 0.1),
    ``sinkhorn_iterations`` unrolled log-domain iterations (the official code stops on a 1e-9
@@ -28,8 +30,8 @@ declarative PnP layer; this is our reading, each choice a switch in ``bpnp``):
 5. **Loss** (official ``TotalLoss``): ``L = L_MATR + w_c sum_ij (1 - 2 C_ij) P_ij +
    gamma (min(angle, pi/2) + min(||dt||, 1 m))``; ``C`` = the GT pairs among the keypoints (3D
    distance between the pixel's back-projection and the GT-transformed point below
-   ``data.matching_radius_3d`` and 2D distance below ``data.matching_radius_2d``, the DataModule's
-   GT rule). The pose terms start after the first ``warmup_share`` of the epochs (official: pose
+   ``data.matching_radius_3d`` and 2D distance below ``data.matching_radius_2d``: the DataModule's
+   GT rule, :mod:`mincd_bench.geometry.pixel_point_pairs`). The pose terms start after the first ``warmup_share`` of the epochs (official: pose
    loss from a chosen epoch on; the paper gives no value).
 
 A sample with fewer than ``min_keypoints`` on a side adds an attached 0; one without a RANSAC start
@@ -40,134 +42,23 @@ or whose LM did not converge adds 0 to the pose terms. Logged: ``bpnp_keypoints`
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import torch
 import torch.nn.functional as F
-from torch import Tensor, nn
+from torch import Tensor
 
 from mincd_bench.data.batch import Batch
 from mincd_bench.errors import InputError
-from mincd_bench.geometry.camera import apply_transform, backproject, project
 from mincd_bench.geometry.declarative_pnp import declarative_pnp
 from mincd_bench.geometry.feature_distance import unit_feature_distances
+from mincd_bench.geometry.pixel_point_pairs import pixel_point_distances
 from mincd_bench.geometry.sinkhorn import BACKWARDS, log_sinkhorn
 from mincd_bench.losses.pose import bpnp_losses
 from mincd_bench.methods.base import MatrMethod
+from mincd_bench.models.bpnp_keypoints import KEYPOINT_SOURCES, Keypoints, select_keypoints
+from mincd_bench.models.context_norm import ContextNormNet
 from mincd_bench.models.matr import MatrOutput
 
-KEYPOINT_SOURCES = ("matches", "patches")
 FEATURE_HEADS = ("none", "cne")
-
-
-@dataclass
-class Keypoints:
-    """One sample's blind-PnP input: ``m`` pixels and ``n`` points (no correspondence between them).
-
-    Attributes:
-        pixel_indices: ``(m,)`` flat ``v * W + u``; pixels ``(m, 2)`` float (u, v).
-        point_indices: ``(n,)`` into the cloud; points ``(n, 3)`` cloud frame (m).
-        img_feats: ``(m, C)``, pcd_feats ``(n, C)`` unit features (differentiable).
-    """
-
-    pixel_indices: Tensor
-    pixels: Tensor
-    point_indices: Tensor
-    points: Tensor
-    img_feats: Tensor
-    pcd_feats: Tensor
-
-    @property
-    def sizes(self) -> tuple[int, int]:
-        return self.pixel_indices.numel(), self.point_indices.numel()
-
-
-def _best_first(indices: Tensor, scores: Tensor, limit: int | None) -> Tensor:
-    """Distinct ``indices``, ordered by their best score (highest first), at most ``limit``."""
-    uniq, inverse = torch.unique(indices, return_inverse=True)
-    best = torch.full((uniq.numel(),), -float("inf"), dtype=scores.dtype, device=scores.device)
-    best = best.scatter_reduce(0, inverse, scores, reduce="amax")
-    order = torch.argsort(best, descending=True, stable=True)
-    if limit is not None:
-        order = order[:limit]
-    return uniq[order]
-
-
-def _uniform_subset(indices: Tensor, limit: int | None) -> Tensor:
-    uniq = torch.unique(indices)
-    if limit is not None and uniq.numel() > limit:
-        uniq = uniq[torch.randperm(uniq.numel(), device=uniq.device)[:limit]]
-    return uniq
-
-
-def select_keypoints(out: MatrOutput, cloud: Tensor, source: str = "matches", max_keypoints: int | None = None) -> Keypoints:
-    """The pixels and points of one sample fed to the blind-PnP layer (see the module docstring);
-    ``cloud (N, 3)`` is the sample's level-0 cloud (cloud frame)."""
-    c, _, width = out.img_feats_f.shape
-    if source == "matches":
-        scores = out.corr_scores.detach()
-        pix = _best_first(out.corr_pixel_indices, scores, max_keypoints)
-        pts = _best_first(out.corr_point_indices, scores, max_keypoints)
-    elif source == "patches":
-        grid = out.patch_grid
-        members = [grid.pixel_indices[level][local].reshape(-1) for level, _, local in grid.split(out.patch_corr_img)]
-        empty = torch.zeros(0, dtype=torch.long, device=out.img_feats_f.device)
-        pix = _uniform_subset(torch.cat(members) if members else empty, max_keypoints)
-        knn = out.pcd_patch_indices[out.patch_corr_pcd]
-        pts = _uniform_subset(knn[out.pcd_patch_point_masks[out.patch_corr_pcd]], max_keypoints)
-    else:
-        raise InputError("bpnp.keypoints", f"expected one of {', '.join(KEYPOINT_SOURCES)}, got {source!r}")
-    pixels = torch.stack([pix % width, torch.div(pix, width, rounding_mode="floor")], dim=-1)
-    dtype = out.pcd_feats_f.dtype
-    return Keypoints(pixel_indices=pix, pixels=pixels.to(dtype), point_indices=pts,
-                     points=cloud[pts].to(dtype), img_feats=out.img_feats_f.reshape(c, -1)[:, pix].t(),
-                     pcd_feats=out.pcd_feats_f[pts])
-
-
-def gt_correspondence_matrix(pixels: Tensor, points: Tensor, depth: Tensor, intrinsics: Tensor,
-                             cloud_to_camera: Tensor, radius_3d: float, radius_2d: float) -> Tensor:
-    """Binary ``C (m, n)``: pixel i and point j are a GT pair (see the module docstring).
-
-    Args: ``pixels (m, 2)`` (u, v) integer-valued; ``points (n, 3)`` cloud frame; ``depth (H, W)`` m
-    (0 = none: such a pixel has no GT pair); ``intrinsics (3, 3)``; ``cloud_to_camera (4, 4)`` GT.
-    """
-    dtype = points.dtype
-    u, v = pixels[:, 0].long(), pixels[:, 1].long()
-    z = depth[v, u].to(dtype)
-    k = intrinsics.to(dtype)
-    img_pts = backproject(pixels.to(dtype), z, k)
-    cam = apply_transform(points, cloud_to_camera.to(dtype))
-    proj, _ = project(cam, k)
-    d3 = torch.cdist(img_pts, cam, compute_mode="donot_use_mm_for_euclid_dist")
-    d2 = torch.cdist(pixels.to(dtype), proj, compute_mode="donot_use_mm_for_euclid_dist")
-    return (d3 < radius_3d) & (d2 < radius_2d) & (z > 0)[:, None] & (cam[:, 2] > 0)[None, :]
-
-
-class ContextNormNet(nn.Module):
-    """BPnPNet's per-keypoint feature network (the context-normalised residual MLP of Yi et al. 2018).
-
-    ``(B, C_in, K) -> (B, width, K)``: a 1x1 convolution, then ``depth`` residual blocks
-    ``x + relu(CN(conv(CN(conv(conv(x))))))`` of 1x1 convolutions, where CN is context
-    normalisation (per-channel mean / variance over the K keypoints, eps 1e-3). Official sizes:
-    width 128, depth 12.
-    """
-
-    def __init__(self, in_channels: int, width: int = 128, depth: int = 12):
-        super().__init__()
-        self.inp = nn.Conv1d(in_channels, width, 1)
-        self.blocks = nn.ModuleList(nn.ModuleList([nn.Conv1d(width, width, 1) for _ in range(3)]) for _ in range(depth))
-
-    @staticmethod
-    def _context_norm(x: Tensor) -> Tensor:
-        return (x - x.mean(2, keepdim=True)) / torch.sqrt(x.var(2, keepdim=True, unbiased=False) + 1e-3)
-
-    def forward(self, x: Tensor) -> Tensor:
-        x = self.inp(x)
-        for pre, conv1, conv2 in self.blocks:
-            y = self._context_norm(conv1(pre(x)))
-            y = self._context_norm(conv2(y))
-            x = x + F.relu(y)
-        return x
 
 
 class BPnPMethod(MatrMethod):
@@ -258,9 +149,9 @@ class BPnPMethod(MatrMethod):
                 continue
             f2, f3 = self.keypoint_features(kp, batch.intrinsics[i])
             prob = self.assignment(f2, f3)
-            gt_c = gt_correspondence_matrix(kp.pixels, kp.points, batch.depth[i], batch.intrinsics[i],
-                                            batch.cloud_to_camera[i], float(self.cfg.data.matching_radius_3d),
-                                            float(self.cfg.data.matching_radius_2d))
+            gt_c = pixel_point_distances(kp.pixels, batch.depth[i], kp.points, batch.cloud_to_camera[i],
+                                         batch.intrinsics[i]).gt_pairs(float(self.cfg.data.matching_radius_3d),
+                                                                       float(self.cfg.data.matching_radius_2d))
             pose, ok = None, False
             if pose_on:
                 pose, ok = self.solve_pose(prob, kp, batch.intrinsics[i])

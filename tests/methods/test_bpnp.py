@@ -1,4 +1,4 @@
-"""+BPnPNet: keypoints from MATR's output, GT correspondence matrix, Sinkhorn assignment, losses, end to end."""
+"""+BPnPNet: config checks, Sinkhorn assignment, losses, end to end."""
 
 from __future__ import annotations
 
@@ -14,10 +14,10 @@ from mincd_bench.data.batch import collate
 from mincd_bench.errors import InputError
 from mincd_bench.methods import method_class
 from mincd_bench.geometry.feature_distance import unit_feature_distances
-from mincd_bench.methods.bpnp import BPnPMethod, ContextNormNet, gt_correspondence_matrix, select_keypoints
+from mincd_bench.methods.bpnp import BPnPMethod
 from mincd_bench.methods.train import train_and_test
-from mincd_bench.models.matr import MatrOutput
 from tests.methods.logs import logged_values
+from tests.models.test_bpnp_keypoints import blind_output
 from tests.models.test_matr import _batch as _model_batch
 from tests.models.test_matr import synthetic_pair
 
@@ -27,36 +27,6 @@ def cfg():
     return load_config("smoke")
 
 
-def blind_output(sample, count: int, outliers: int = 0, seed: int = 0, channels: int = 16, shared: float = 3.0):
-    """A MatrOutput whose fine correspondences are ``count`` GT pairs of ``sample`` (+ ``outliers``
-    wrong ones). Features are learnable leaves: GT pairs share a random direction (scaled by
-    ``shared``) plus noise, so the Sinkhorn plan concentrates on them. Returns ``(out, img, pcd)``."""
-    g = torch.Generator().manual_seed(seed)
-    h, w = sample.depth.shape
-    sel = torch.randperm(sample.corr_indices.numel(), generator=g)[:count + outliers]
-    pix = sample.corr_pixels[sel]
-    pt_idx = sample.corr_indices[sel].clone()
-    pt_idx[count:] = pt_idx[count:].roll(1)  # outliers: wrong points
-    flat_pix = pix[:, 1] * w + pix[:, 0]
-    common = shared * torch.randn(count + outliers, channels, generator=g)
-    img = torch.zeros(channels, h * w)
-    img[:, flat_pix] = (common + torch.randn(count + outliers, channels, generator=g)).t()
-    pcd = torch.randn(sample.points.shape[0], channels, generator=g)
-    pcd[pt_idx[:count]] = common[:count] + torch.randn(count, channels, generator=g)
-    img = img.reshape(channels, h, w).requires_grad_()
-    pcd = pcd.requires_grad_()
-    img_u = torch.nn.functional.normalize(img, dim=0)
-    pcd_u = torch.nn.functional.normalize(pcd, dim=1)
-    scores = 0.5 * ((img_u.flatten(1)[:, flat_pix].t() * pcd_u[pt_idx]).sum(1) + 1)
-    empty = torch.zeros(0)
-    out = MatrOutput(img_feats_c=empty, img_patch_masks=empty, patch_grid=None, pcd_feats_c=empty, pcd_points_c=empty,
-                     pcd_patch_indices=empty, pcd_patch_point_masks=empty, pcd_patch_masks=empty,
-                     img_feats_f=img_u, pcd_feats_f=pcd_u, patch_corr_img=empty, patch_corr_pcd=empty,
-                     patch_corr_distances=empty, corr_pixels=pix.float(), corr_points=sample.points[pt_idx],
-                     corr_pixel_indices=flat_pix, corr_point_indices=pt_idx, corr_scores=scores)
-    return out, img, pcd
-
-
 def test_registry_and_config_errors(cfg):
     assert method_class("bpnp") is BPnPMethod
     for key, value in (("keypoints", "corners"), ("feature_head", "mlp"), ("warmup_share", 1.5), ("min_keypoints", 3)):
@@ -64,46 +34,6 @@ def test_registry_and_config_errors(cfg):
         bad.bpnp[key] = value
         with pytest.raises(InputError, match=f"bpnp.{key}"):
             BPnPMethod(bad)
-
-
-def test_select_keypoints_distinct_best_first_and_capped(cfg):
-    sample = synthetic_pair(cfg)
-    out, _, _ = blind_output(sample, 20, outliers=5)
-    # a second match of one pixel and of one point, with a lower score: still one keypoint each
-    out.corr_pixel_indices = torch.cat([out.corr_pixel_indices, out.corr_pixel_indices[:1]])
-    out.corr_point_indices = torch.cat([out.corr_point_indices, out.corr_point_indices[1:2]])
-    out.corr_scores = torch.cat([out.corr_scores, torch.tensor([-1.0])])
-    kp = select_keypoints(out, sample.points, "matches")
-    assert kp.sizes == (25, 25)
-    assert len(set(kp.pixel_indices.tolist())) == 25 and len(set(kp.point_indices.tolist())) == 25
-    _, w = sample.depth.shape
-    assert torch.equal(kp.pixels[:, 1].long() * w + kp.pixels[:, 0].long(), kp.pixel_indices)
-    torch.testing.assert_close(kp.img_feats, out.img_feats_f.flatten(1)[:, kp.pixel_indices].t())
-    torch.testing.assert_close(kp.pcd_feats, out.pcd_feats_f[kp.point_indices])
-    torch.testing.assert_close(kp.points, sample.points[kp.point_indices])
-    capped = select_keypoints(out, sample.points, "matches", max_keypoints=5)
-    top = torch.topk(out.corr_scores[:25].detach(), 5).indices
-    assert set(capped.pixel_indices.tolist()) == set(out.corr_pixel_indices[top].tolist())
-    empty = copy.copy(out)
-    empty.corr_pixel_indices = empty.corr_point_indices = torch.zeros(0, dtype=torch.long)
-    empty.corr_scores = torch.zeros(0)
-    assert select_keypoints(empty, sample.points, "matches").sizes == (0, 0)
-
-
-def test_gt_correspondence_matrix_on_known_pose(cfg):
-    sample = synthetic_pair(cfg)
-    pix, idx = sample.corr_pixels[:30].float(), sample.corr_indices[:30]
-    c = gt_correspondence_matrix(pix, sample.points[idx], sample.depth, sample.intrinsics, sample.cloud_to_camera,
-                                 0.0375, 2.0)
-    assert c.shape == (30, 30) and c.diagonal().all()  # every GT pair is found
-    # a wrong pose or a pixel without depth gives no pair
-    shifted = sample.cloud_to_camera.clone()
-    shifted[:3, 3] += 0.5
-    assert not gt_correspondence_matrix(pix, sample.points[idx], sample.depth, sample.intrinsics, shifted,
-                                        0.0375, 2.0).any()
-    no_depth = torch.zeros_like(sample.depth)
-    assert not gt_correspondence_matrix(pix, sample.points[idx], no_depth, sample.intrinsics, sample.cloud_to_camera,
-                                        0.0375, 2.0).any()
 
 
 def test_assignment_is_a_joint_distribution_and_concentrates_on_matches(cfg):
@@ -122,17 +52,6 @@ def test_assignment_is_a_joint_distribution_and_concentrates_on_matches(cfg):
     assert on > 0.5
     d = unit_feature_distances(kp.img_feats, kp.pcd_feats, eps=0.0, floor=1e-12)
     assert (d >= 0).all() and (d <= 2 + 1e-5).all()
-
-
-def test_context_norm_net_shapes_and_permutation_equivariance():
-    torch.manual_seed(0)
-    net = ContextNormNet(5, width=16, depth=2)
-    x = torch.randn(1, 5, 12)
-    y = net(x)
-    perm = torch.randperm(12)
-    assert y.shape == (1, 16, 12)
-    torch.testing.assert_close(net(x[:, :, perm]), y[:, :, perm])
-    assert sum(p.numel() for p in ContextNormNet(128 + 2).parameters()) == (130 + 1) * 128 + 12 * 3 * (128 + 1) * 128  # conv_in + 36 convs, with biases
 
 
 def _extra(cfg, out, sample, **changes):
