@@ -27,7 +27,7 @@ def execute_oracle(spec: RunSpec, progress: bool = True) -> RunRecord:
 
     from mincd_bench.bench.progress import reporter
     from mincd_bench.data.datamodule import I2PDataModule
-    from mincd_bench.methods.oracle import Oracle
+    from mincd_bench.metrics.oracle import Oracle
 
     cfg = load_config(spec.profile, spec.overrides)
     dm = I2PDataModule(cfg, spec.test_data or spec.data, test_scenes=list(spec.test) or None, seed=spec.seed,

@@ -8,7 +8,7 @@ from __future__ import annotations
 import importlib
 
 METHODS = {
-    "oracle": "mincd_bench.methods.oracle:Oracle",
+    "oracle": "mincd_bench.metrics.oracle:Oracle",
     "matr": "mincd_bench.methods.base:MatrMethod",
     "diffpnp": "mincd_bench.methods.diffpnp:DiffPnPMethod",
     "bpnp": "mincd_bench.methods.bpnp:BPnPMethod",

@@ -1,7 +1,8 @@
-"""The `oracle` method: GT correspondences with controlled pixel noise and outliers.
+"""The oracle evaluator (``--method oracle``): GT correspondences with controlled pixel noise and outliers.
 
-It proves the metric protocol (exact GT correspondences must give IR = 1 and RR = 1) and is the
-leaderboard's upper bound. The correspondences are the GT pixel-point pairs of the DataModule
+No model and no training (not a MATR variant): the protocol scores perturbed GT. It proves
+the metric protocol (exact GT correspondences must give IR = 1 and RR = 1) and is the leaderboard's
+upper bound. The correspondences are the GT pixel-point pairs of the DataModule
 (mutual nearest neighbours, DESIGN 4), pixels plus ``N(0, noise_px^2)`` noise; a share ``outliers``
 of them get a uniform random pixel instead.
 """
