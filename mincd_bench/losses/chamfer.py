@@ -20,6 +20,7 @@ from torch import Tensor
 from mincd_bench.errors import InputError
 from mincd_bench.geometry.camera import apply_transform, project
 from mincd_bench.geometry.chamfer import chamfer_distance
+from mincd_bench.losses.zero import attached_zero
 
 
 def projected_chamfer_loss(keypoints_2d: Tensor, keypoints_3d: Tensor, cloud_to_camera: Tensor,
@@ -38,7 +39,7 @@ def projected_chamfer_loss(keypoints_2d: Tensor, keypoints_3d: Tensor, cloud_to_
         raise InputError("losses.chamfer.projected_chamfer_loss",
                          f"expected (M, 2) and (N, 3), got {tuple(keypoints_2d.shape)} and {tuple(keypoints_3d.shape)}")
     dtype = cloud_to_camera.dtype
-    zero = cloud_to_camera.sum() * 0
+    zero = attached_zero(cloud_to_camera)
     if keypoints_2d.shape[0] == 0 or keypoints_3d.shape[0] == 0:
         return zero
     cam = apply_transform(keypoints_3d.to(dtype), cloud_to_camera)

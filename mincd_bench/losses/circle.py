@@ -20,6 +20,7 @@ from mincd_bench.data.batch import Batch
 from mincd_bench.errors import InputError
 from mincd_bench.geometry.feature_distance import unit_feature_distances
 from mincd_bench.geometry.pixel_point_pairs import is_gt_pair, pixel_point_distances
+from mincd_bench.losses.zero import attached_zero
 
 BIG = 1e5
 
@@ -47,7 +48,7 @@ def circle_loss(dists: Tensor, pos_masks: Tensor, neg_masks: Tensor, pos_margin:
             per = F.softplus(torch.logsumexp(pos_logits, dim) + torch.logsumexp(neg_logits, dim)) / log_scale
             terms.append(per[anchors].mean())
         else:
-            terms.append(dists.sum() * 0)
+            terms.append(attached_zero(dists))
     return (terms[0] + terms[1]) / 2
 
 
@@ -115,7 +116,7 @@ class FineCircleLoss(nn.Module):
         ``cloud_to_camera (4, 4)``."""
         g = corr_indices.numel()
         if g == 0:
-            return img_feats_f.sum() * 0 + pcd_feats_f.sum() * 0
+            return attached_zero(img_feats_f, pcd_feats_f)
         if g > self.max_corr:
             sel = torch.randperm(g, device=corr_indices.device)[: self.max_corr]
             corr_pixels, corr_indices = corr_pixels[sel], corr_indices[sel]

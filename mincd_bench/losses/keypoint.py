@@ -33,6 +33,7 @@ from torch import Tensor
 from mincd_bench.geometry.camera import apply_transform, project
 from mincd_bench.geometry.chamfer import nearest_neighbours
 from mincd_bench.geometry.visibility import visible_mask
+from mincd_bench.losses.zero import attached_zero
 
 
 def _safe_norm(x: Tensor) -> Tensor:
@@ -50,7 +51,7 @@ def keypoint_scores(kp_feats: Tensor, pcd_feats: Tensor, chunk_size: int = 4096)
     """
     n = pcd_feats.shape[0]
     if kp_feats.shape[0] == 0:
-        zero = pcd_feats.sum(-1) * 0
+        zero = attached_zero(pcd_feats, dim=-1)
         return zero, torch.zeros(n, dtype=torch.long, device=pcd_feats.device)
     with torch.no_grad():
         # unit features: argmin |f_q - f_p| = argmax f_q . f_p
@@ -87,13 +88,13 @@ def keypoint_iou_loss(scores: Tensor, mask: Tensor, score_threshold: float) -> T
     inter = (a * b).sum()
     union = (a + b - a * b).sum()
     if union.detach() <= 0:
-        return scores.sum() * 0
+        return attached_zero(scores)
     return -inter / union
 
 
 def keypoint_mse_loss(scores: Tensor, masks: list[Tensor]) -> Tensor:
     """Official demo variant: ``sum_r mean_p (s_p - m_r(p))^2`` over the given disk masks ``(N,)``."""
-    total = scores.sum() * 0
+    total = attached_zero(scores)
     if scores.shape[0] == 0:
         return total
     for m in masks:

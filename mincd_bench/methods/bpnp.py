@@ -53,6 +53,7 @@ from mincd_bench.geometry.feature_distance import unit_feature_distances
 from mincd_bench.geometry.pixel_point_pairs import pixel_point_distances
 from mincd_bench.geometry.sinkhorn import BACKWARDS, log_sinkhorn
 from mincd_bench.losses.pose import bpnp_losses
+from mincd_bench.losses.zero import attached_zero
 from mincd_bench.methods.base import MatrMethod
 from mincd_bench.models.bpnp_keypoints import KEYPOINT_SOURCES, Keypoints, select_keypoints
 from mincd_bench.models.context_norm import ContextNormNet
@@ -137,7 +138,7 @@ class BPnPMethod(MatrMethod):
     # ------------------------------------------------------------ loss
     def extra_losses(self, outputs: list[MatrOutput], batch: Batch) -> dict[str, Tensor]:
         c = self.bp
-        zero = sum(out.img_feats_f.sum() * 0 + out.pcd_feats_f.sum() * 0 for out in outputs)
+        zero = sum(attached_zero(out.img_feats_f, out.pcd_feats_f) for out in outputs)
         pose_on = self.pose_loss_active()
         corr_terms, rot_terms, trans_terms, valid, sizes = [], [], [], [], []
         for i, out in enumerate(outputs):

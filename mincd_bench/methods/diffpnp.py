@@ -39,6 +39,7 @@ from mincd_bench.errors import InputError
 from mincd_bench.geometry.epnp import solve_pnp
 from mincd_bench.losses.epro import epro_kl_loss
 from mincd_bench.losses.pose import diffpnp_pose_loss
+from mincd_bench.losses.zero import attached_zero
 from mincd_bench.methods.base import MatrMethod
 from mincd_bench.models.matr import MatrOutput
 
@@ -87,7 +88,7 @@ class DiffPnPMethod(MatrMethod):
         valid samples (invalid ones add 0); the proposal is centred on the solver's pose. The Monte-Carlo
         draws are seeded by ``(global_step, sample)``, so a rerun of a step draws the same poses."""
         c = self.pnp_cfg
-        total = outputs[0].corr_scores.sum() * 0
+        total = attached_zero(outputs[0].corr_scores)
         for i, (out, pose, ok) in enumerate(zip(outputs, poses, valid)):
             if not ok:
                 continue
@@ -108,7 +109,7 @@ class DiffPnPMethod(MatrMethod):
     def extra_losses(self, outputs: list[MatrOutput], batch: Batch) -> dict[str, Tensor]:
         c = self.pnp_cfg
         # zero attached to the graph of every sample (a loss that is always backward-able)
-        zero = sum(out.corr_scores.sum() * 0 for out in outputs) + outputs[0].img_feats_f.sum() * 0
+        zero = sum(attached_zero(out.corr_scores) for out in outputs) + attached_zero(outputs[0].img_feats_f)
         if self.current_epoch < self.own_losses_from():
             return {"pose_loss": zero}
         poses, valid, counts = [], [], []

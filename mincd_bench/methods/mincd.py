@@ -44,6 +44,7 @@ from mincd_bench.errors import InputError
 from mincd_bench.losses.chamfer import projected_chamfer_loss
 from mincd_bench.losses.keypoint import (keypoint_iou_loss, keypoint_mse_loss, keypoint_pixel_distances,
                                          keypoint_scores)
+from mincd_bench.losses.zero import attached_zero
 from mincd_bench.methods.base import MatrMethod
 from mincd_bench.metrics.keypoints import keypoint_quality
 from mincd_bench.models.keypoints import KeypointDetector
@@ -182,7 +183,7 @@ class MinCDMethod(MatrMethod):
         m = self.cfg.mincd
         self._state_cache = None  # a fresh forward per training step
         st = self.keypoint_state(out, batch, i)
-        zero = out.img_feats_f.sum() * 0 + out.pcd_feats_f.sum() * 0
+        zero = attached_zero(out.img_feats_f, out.pcd_feats_f)
         points, k, gt = batch.points[i], batch.intrinsics[i], batch.cloud_to_camera[i]
         dist2 = keypoint_pixel_distances(st.pixels, points, gt, k, batch.depth[i], float(m.visibility_tolerance))
         if bool(m.official_key_loss):
