@@ -18,8 +18,9 @@ from torch import Tensor, nn
 
 from mincd_bench.data.batch import Batch
 from mincd_bench.errors import InputError
-from mincd_bench.geometry.camera import apply_transform, backproject, project
-from mincd_bench.models.matching import feature_distances
+from mincd_bench.geometry.feature_distance import unit_feature_distances
+from mincd_bench.geometry.pixel_point_pairs import is_gt_pair, pixel_point_distances
+from mincd_bench.losses.zero import attached_zero
 
 BIG = 1e5
 
@@ -47,7 +48,7 @@ def circle_loss(dists: Tensor, pos_masks: Tensor, neg_masks: Tensor, pos_margin:
             per = F.softplus(torch.logsumexp(pos_logits, dim) + torch.logsumexp(neg_logits, dim)) / log_scale
             terms.append(per[anchors].mean())
         else:
-            terms.append(dists.sum() * 0)
+            terms.append(attached_zero(dists))
     return (terms[0] + terms[1]) / 2
 
 
@@ -77,7 +78,7 @@ class CoarseCircleLoss(nn.Module):
 
     def forward(self, img_feats: Tensor, pcd_feats: Tensor, overlaps) -> Tensor:
         """``img_feats (P, C)``, ``pcd_feats (M, C)`` unit; ``overlaps``: a PatchOverlaps with global indices."""
-        dists = feature_distances(img_feats, pcd_feats)
+        dists = unit_feature_distances(img_feats, pcd_feats)
         p, m = dists.shape
         min_ov = overlaps.dense(p, m, "min").to(dists.dtype)
         neg_ov = min_ov if self.official_negative_mask else overlaps.dense(p, m, "max").to(dists.dtype)
@@ -89,10 +90,11 @@ class CoarseCircleLoss(nn.Module):
 class FineCircleLoss(nn.Module):
     """Circle loss on up to ``max_correspondences`` sampled GT pixel-point pairs.
 
-    The sampled pixels and points form an ``S x S`` problem: (i, j) is positive if the 3D distance
-    between pixel i's back-projection and point j (camera frame) < ``positive_radius_3d`` AND the
-    2D distance between pixel i and point j's projection < ``positive_radius_2d``; negative if the
-    3D distance > ``negative_radius_3d`` OR the 2D distance > ``negative_radius_2d``.
+    The sampled pixels and points form an ``S x S`` problem: (i, j) is positive if it passes the GT
+    pair rule (:mod:`mincd_bench.geometry.pixel_point_pairs`: the 3D distance between pixel i's
+    back-projection and point j (camera frame) < ``positive_radius_3d`` AND the 2D distance between
+    pixel i and point j's projection < ``positive_radius_2d``); negative if the 3D distance >
+    ``negative_radius_3d`` OR the 2D distance > ``negative_radius_2d``.
     Feature distances are squared L2 of the unit fine features (``2 - 2 cos``), as the official
     code (vision3d ``pairwise_distance`` default); ``loss.fine.squared_distance: false`` uses L2.
     """
@@ -113,24 +115,17 @@ class FineCircleLoss(nn.Module):
         ``cloud_to_camera (4, 4)``."""
         g = corr_indices.numel()
         if g == 0:
-            return img_feats_f.sum() * 0 + pcd_feats_f.sum() * 0
+            return attached_zero(img_feats_f, pcd_feats_f)
         if g > self.max_corr:
             sel = torch.randperm(g, device=corr_indices.device)[: self.max_corr]
             corr_pixels, corr_indices = corr_pixels[sel], corr_indices[sel]
         u, v = corr_pixels[:, 0].long(), corr_pixels[:, 1].long()
-        dtype = points.dtype
-        pix = corr_pixels.to(dtype)
-        img_pts = backproject(pix, depth[v, u].to(dtype), intrinsics.to(dtype))
-        pcd_pts = apply_transform(points[corr_indices], cloud_to_camera.to(dtype))
-        pcd_pix, _ = project(pcd_pts, intrinsics.to(dtype))
-        d3 = torch.cdist(img_pts, pcd_pts, compute_mode="donot_use_mm_for_euclid_dist")
-        d2 = torch.cdist(pix, pcd_pix, compute_mode="donot_use_mm_for_euclid_dist")
-        pos = (d3 < self.pos3) & (d2 < self.pos2)
-        neg = (d3 > self.neg3) | (d2 > self.neg2)
+        dist = pixel_point_distances(corr_pixels, depth, points[corr_indices], cloud_to_camera, intrinsics)
+        pos = is_gt_pair(dist.dist_3d, dist.dist_2d, self.pos3, self.pos2)  # GT pairs: both depths positive
+        neg = (dist.dist_3d > self.neg3) | (dist.dist_2d > self.neg2)
         fi = img_feats_f[:, v, u].t()  # (S, C)
         fp = pcd_feats_f[corr_indices]
-        sq = (2.0 - 2.0 * fi @ fp.t()).clamp(min=0)
-        dists = sq if self.squared else torch.sqrt(sq + 1e-8)
+        dists = unit_feature_distances(fi, fp, squared=self.squared)
         return circle_loss(dists, pos, neg, **self.kw)
 
 

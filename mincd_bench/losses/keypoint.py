@@ -14,7 +14,7 @@ pixel / a cloud point, ``d`` their L2 distance (in [0, 2]).
   p is visible in the image under T_gt by the depth-consistent rule of ``data prepare``'s overlap
   (:mod:`mincd_bench.geometry.visibility`: in front, on a valid depth pixel, ``|z - depth| <``
   ``mincd.visibility_tolerance``; occluded points are not in the overlap) and
-  ``min_q ||q - pi(T_gt p)||^2 <= tau`` (tau in px^2).
+  ``min_q ||q - pi(T_gt p)||^2 <= tau`` (tau in px^2): ``keypoint_pixel_distances(...) <= tau``.
 - **L_key** (Eq. 14 as an IoU of two sets): with ``a_p = s_p * 1[s_p >= s_th]``,
   ``L_key = - sum_p a_p b_p / sum_p (a_p + b_p - a_p b_p)``, a negative soft IoU in [-1, 0]:
   the indicators of Eq. 14 have no gradient, so the learned set enters through its scores
@@ -30,10 +30,10 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from mincd_bench.errors import InputError
 from mincd_bench.geometry.camera import apply_transform, project
 from mincd_bench.geometry.chamfer import nearest_neighbours
 from mincd_bench.geometry.visibility import visible_mask
+from mincd_bench.losses.zero import attached_zero
 
 
 def _safe_norm(x: Tensor) -> Tensor:
@@ -51,7 +51,7 @@ def keypoint_scores(kp_feats: Tensor, pcd_feats: Tensor, chunk_size: int = 4096)
     """
     n = pcd_feats.shape[0]
     if kp_feats.shape[0] == 0:
-        zero = pcd_feats.sum(-1) * 0
+        zero = attached_zero(pcd_feats, dim=-1)
         return zero, torch.zeros(n, dtype=torch.long, device=pcd_feats.device)
     with torch.no_grad():
         # unit features: argmin |f_q - f_p| = argmax f_q . f_p
@@ -81,15 +81,6 @@ def keypoint_pixel_distances(keypoints: Tensor, points: Tensor, cloud_to_camera:
         return out
 
 
-def overlap_mask(keypoints: Tensor, points: Tensor, cloud_to_camera: Tensor, intrinsics: Tensor, depth: Tensor,
-                 tolerance: float, tau: float) -> Tensor:
-    """``(N,)`` bool: p visible (depth-consistent, ``tolerance`` m) and ``min_q ||q - pi(T p)||^2 <= tau``
-    (px^2) — Eq. 14's mask in P."""
-    if not tau >= 0:
-        raise InputError("mincd.tau_px2", f"expected >= 0, got {tau}")
-    return keypoint_pixel_distances(keypoints, points, cloud_to_camera, intrinsics, depth, tolerance) <= tau
-
-
 def keypoint_iou_loss(scores: Tensor, mask: Tensor, score_threshold: float) -> Tensor:
     """Eq. 14 as a negative soft IoU (module docstring): ``scores (N,)`` in (0, 1], ``mask (N,)`` bool."""
     a = scores * (scores.detach() >= score_threshold).to(scores.dtype)
@@ -97,13 +88,13 @@ def keypoint_iou_loss(scores: Tensor, mask: Tensor, score_threshold: float) -> T
     inter = (a * b).sum()
     union = (a + b - a * b).sum()
     if union.detach() <= 0:
-        return scores.sum() * 0
+        return attached_zero(scores)
     return -inter / union
 
 
 def keypoint_mse_loss(scores: Tensor, masks: list[Tensor]) -> Tensor:
     """Official demo variant: ``sum_r mean_p (s_p - m_r(p))^2`` over the given disk masks ``(N,)``."""
-    total = scores.sum() * 0
+    total = attached_zero(scores)
     if scores.shape[0] == 0:
         return total
     for m in masks:
