@@ -94,3 +94,41 @@ def test_a_dataset_path_is_keyed_on_its_resolved_path_and_metadata(tmp_path, mon
     again = RunSpec("matr", ("chess",), (), data="./prepared")
     assert again.run_id != absolute.run_id and again.train_id != absolute.train_id
     assert RunSpec("matr", ("chess",), ()).data == "synthetic"
+
+
+PINNED_PROFILE = """\
+train: {init: scratch, epochs: 3, lr: 0.0001}
+oracle: {noise_px: 0.0, outliers: 0.0}
+trainer: {accelerator: auto, devices: auto, num_nodes: 1, strategy: auto, precision: "32", loggers: [csv]}
+"""
+
+
+def test_run_ids_of_fixed_specs_are_pinned(tmp_path, monkeypatch):
+    """The identity computation, pinned on a self-contained profile (no built-in profile, no
+    synthetic spec, no trunk): ids computed before issue 14's redesign of the run path."""
+    from mincd_bench import config
+
+    (tmp_path / "pinned.yaml").write_text(PINNED_PROFILE)
+    monkeypatch.setattr(config, "PROFILE_DIR", tmp_path)
+    trained = RunSpec("matr", ("b", "a"), ("c",), "/nonexistent/pinned-data", "pinned", 2,
+                      overrides=("train.epochs=5", 'trainer.precision="bf16-mixed"'))
+    oracle = RunSpec("oracle", (), (), "/nonexistent/pinned-data", "pinned", 0, overrides=("oracle.outliers=0.5",),
+                     checkpoint="0123456789abcdef")
+    assert (trained.run_id, trained.train_id, trained._config_digest) == (
+        "matr-a+b-pinned-s2-efb95b2aa25f", "matr-a+b-pinned-s2-a7e8ac3333c0", "39de19b92b134e52")
+    assert (oracle.run_id, oracle.train_id, oracle._config_digest) == (
+        "oracle-none-pinned-s0-85d822444ca3", "oracle-all-pinned-s0-400b55d9e75f", "69de82d60e2de2b5")
+
+
+def test_run_ids_on_the_built_in_profiles_are_pinned():
+    """Ids of table runs on the built-in profiles, computed before issue 14's redesign of the run
+    path. They move when a profile, the synthetic spec or the committed trunk changes (then say so
+    and pin the new ids), never with a refactoring of the code that computes them."""
+    specs = [RunSpec("matr", ("office",), (), "synthetic", "cpu", 0),
+             RunSpec("oracle", (), ("chess",), "synthetic", "smoke", 0, overrides=("oracle.noise_px=1.0",)),
+             RunSpec("mincd", ("kitchen",), (), "synthetic", "smoke", 1, test_data="synthetic-scannet-like",
+                     overrides=("trainer.devices=2",))]
+    assert [(s.run_id, s.train_id) for s in specs] == [
+        ("matr-office-cpu-s0-61cc9135a322", "matr-office-cpu-s0-916748a302a2"),
+        ("oracle-none-smoke-s0-42f376b5d114", "oracle-all-smoke-s0-1afb94c560e6"),
+        ("mincd-kitchen-smoke-s1-0ebe64bafd2c", "mincd-kitchen-smoke-s1-9bf559e50deb")]
