@@ -35,7 +35,7 @@ FIRST_STEP = r"""
 import sys, time
 t0 = time.time()
 import lightning as L
-import mincd_bench.methods.train as train_mod
+import mincd_bench.bench.harness as train_mod
 import mincd_bench.data.synthetic as synth_mod
 import mincd_bench.data.prepare as prep_mod
 marks = {}

@@ -22,6 +22,7 @@ import statistics
 import time
 from pathlib import Path
 
+from mincd_bench.bench.records import read_record
 from mincd_bench.bench.step_timing import FULL_LOSS, METHODS, build_method, train_step
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -124,9 +125,9 @@ def main() -> None:
             "date": time.strftime("%Y-%m-%d %H:%M"), "data": args.data, "profile": args.profile, "steps": args.steps,
             "cpu_comparison": add_ratios(results, OUT / "matr.json")}
     if args.smoke_record:
-        rec = json.loads(args.smoke_record.read_text())
-        meta["smoke_run"] = {"record": str(args.smoke_record), "trainer": rec.get("trainer"),
-                             "train_steps": rec["timings"]["train_steps"], "train_s": rec["timings"]["train_s"]}
+        rec = read_record(args.smoke_record)
+        meta["smoke_run"] = {"record": str(args.smoke_record), "trainer": rec.trainer,
+                             "train_steps": rec.counts.train_steps, "train_s": rec.timings.train_s}
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "gpu.json").write_text(json.dumps({"meta": meta, "results": results}, indent=2) + "\n")
     (args.out / "gpu.md").write_text(markdown(results, meta))

@@ -34,7 +34,7 @@ def measure(args) -> dict:
     from mincd_bench.config import load_config
     from mincd_bench.data.datamodule import I2PDataModule
     from mincd_bench.methods.base import MatrMethod
-    from mincd_bench.methods.train import build_trainer
+    from mincd_bench.bench.harness import build_trainer
     from mincd_bench.models.trunk import init_path, load_trunk_into
 
     cfg = load_config(args.profile, [f"train.epochs={args.epochs}"])

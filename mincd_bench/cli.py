@@ -25,14 +25,12 @@ app.add_typer(data_app, name="data")
 
 
 def _register() -> None:
-    """Imports the command modules; each one adds its commands to ``app`` or ``data_app``."""
-    import importlib
-    import pkgutil
+    """Each command module adds its commands to ``app`` or ``data_app`` (the modules import only
+    typer at the top: what a command needs, torch included, loads when it runs, so ``--help`` stays
+    fast)."""
+    from mincd_bench.commands import convert_weights, figure, prepare, pretrain, rescore, run, synth, table
 
-    import mincd_bench.commands as commands
-
-    for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):
-        module = importlib.import_module(f"mincd_bench.commands.{info.name}")
+    for module in (convert_weights, figure, prepare, pretrain, rescore, run, synth, table):
         module.register(app, data_app)
 
 

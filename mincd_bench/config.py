@@ -8,7 +8,6 @@ profile and deep-merges on top of it. ``paper`` holds the paper's values; every 
 from __future__ import annotations
 
 import copy
-import hashlib
 import json
 from pathlib import Path
 from typing import Any, Iterable
@@ -45,10 +44,6 @@ class Config(dict):
 
     def to_dict(self) -> dict:
         return json.loads(json.dumps(self))
-
-    def digest(self) -> str:
-        """Stable 16-hex hash of the whole config (sorted keys)."""
-        return hashlib.sha256(json.dumps(self, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def _wrap(obj: Any) -> Any:

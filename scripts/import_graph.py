@@ -10,7 +10,7 @@ anything outside the package are ignored, and so is ``importlib.import_module`` 
 
 Layer order, low to high (a module may import its own layer and the ones below, never above)::
 
-    floor     mincd_bench/__init__, atomic, errors, quiet, processes, config
+    floor     mincd_bench/__init__, atomic, errors, quiet, processes, rank, file_lock, config
     geometry  pure tensor functions: SE(3), cameras, PnP solvers, Chamfer, Sinkhorn
     data      formats, preparation, the renderer, the typed batch, the DataModule
     models    networks; they read batches (data) and call geometry
@@ -22,11 +22,11 @@ Layer order, low to high (a module may import its own layer and the ones below, 
     cli       the entry point that assembles the commands
 
 Why this order: each layer is what the next one is made of. The floor holds what every part needs
-and that needs nothing (an atomic file write, the error type, the config loader); geometry is
-pure maths; data produces what models consume; losses and metrics judge model outputs (losses
-while training, metrics while testing, so metrics may reuse a loss's GT test but not the other
-way round); a method combines the three; the bench runs methods and records what they did; the
-commands and the CLI are the user's door to the bench.
+and that needs nothing (an atomic file write, a file lock, the error type, the process's rank,
+the config loader); geometry is pure maths; data produces what models consume; losses and
+metrics judge model outputs (losses while training, metrics while testing, so metrics may reuse
+a loss's GT test but not the other way round); a method combines the three; the bench runs
+methods and records what they did; the commands and the CLI are the user's door to the bench.
 
 Usage: python scripts/import_graph.py [PACKAGE_DIR]   (default: mincd_bench/ beside this script)
 """
@@ -40,7 +40,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("", "atomic", "errors", "quiet", "processes", "config"),
+    ("", "atomic", "errors", "quiet", "processes", "rank", "file_lock", "config"),
     ("geometry",), ("data",), ("models",), ("losses",), ("metrics",), ("methods",), ("bench",),
     ("commands",), ("cli",),
 )

@@ -14,10 +14,12 @@ def test_profiles_inherit_paper_values():
 
 
 def test_overrides_and_digest():
+    from mincd_bench.bench.records import config_digest
+
     a = load_config("smoke", ["train.epochs=3", "data.augment.jitter=0.001"])
     assert a.train.epochs == 3 and a.data.augment.jitter == 0.001
-    assert a.digest() != load_config("smoke").digest()
-    assert load_config("smoke").digest() == load_config("smoke").digest()
+    assert config_digest(a) != config_digest(load_config("smoke"))
+    assert config_digest(load_config("smoke")) == config_digest(load_config("smoke"))
 
 
 @pytest.mark.parametrize("bad", ["train.epoch=3", "nosuch.key=1", "train.epochs"])

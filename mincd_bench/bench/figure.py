@@ -221,7 +221,7 @@ def table_setting_runs(table: int, setting: str, env) -> list[tuple[str, str]]:
     """``(run id, variant)`` of every run of ``setting`` in table ``table`` (the first seed of ``env``)
     that has a record, in the table's layout order: e.g. Table 1's ``chess`` setting gives its four
     methods and the oracle. An InputError for an unknown setting or when none has a record."""
-    from mincd_bench.bench.runner import plan_table
+    from mincd_bench.bench.plan import plan_table
     from mincd_bench.bench.specs import load_table
 
     spec = load_table(table)

@@ -23,6 +23,7 @@ from pathlib import Path
 from mincd_bench.bench.baselines import load_baselines, paper_value
 from mincd_bench.bench.records import RunRecord, all_records, atomic_write_text, results_dir
 from mincd_bench.bench.specs import DATASETS, STANDINS, load_table, scene_matches
+from mincd_bench.methods import PAPER_NAMES
 
 REFERENCE_TABLES = (1, 2, 3, 4)  # the method comparisons; the ablations (5-7) are MinCD-Net variants
 KIND_HINTS = {"rgbdv2": ("rgbd-scenes", "rgbdv2", "rgbd_v2", "rgbd-v2"), "scannet": ("scannet",),
@@ -69,10 +70,6 @@ def record_data(record: RunRecord) -> str:
 
 
 def method_label(method: str) -> str:
-    try:
-        from mincd_bench.methods import PAPER_NAMES
-    except ImportError:
-        PAPER_NAMES = {}
     return PAPER_NAMES.get(method, method)
 
 

@@ -230,18 +230,17 @@ class PretrainCallback(Callback):
 def export_trunk(plan: PretrainPlan, cfg: Config, model: MatrMethod, state: dict[str, Any],
                  dm: PretrainDataModule) -> Path:
     """Writes the trunk (fp16 weights) and its record beside it."""
-    from mincd_bench.bench.execute import data_provenance
-    from mincd_bench.bench.records import git_commit, hardware
+    from mincd_bench.bench.records import config_digest, data_provenance, git_commit, hardware
     from mincd_bench.data.registry import synthetic_spec
 
     weights = trunk_path(plan.profile) if plan.out == work_dir(plan.profile) else plan.out / f"matr-{plan.profile}.pt"
-    meta = {"profile": plan.profile, "steps": state["steps"], "epochs": state["epochs"], "config_digest": cfg.digest()}
+    meta = {"profile": plan.profile, "steps": state["steps"], "epochs": state["epochs"], "config_digest": config_digest(cfg)}
     sha = save_trunk(weights, model, meta)
     sessions = list(state.get("sessions", []))
     record = {
         "format": TRUNK_FORMAT, "weights": weights.name, "sha256": sha, "dtype": "float16",
         "parameters": int(sum(p.numel() for p in model.model.parameters())),
-        "profile": plan.profile, "config_digest": cfg.digest(), "overrides": list(plan.overrides),
+        "profile": plan.profile, "config_digest": config_digest(cfg), "overrides": list(plan.overrides),
         "seed": plan.seed, "data": {"name": plan.data, "spec": synthetic_spec(plan.data),
                                     **data_provenance(dm.resolved)},
         "train_pairs": len(dm.datasets["train"]), "val_pairs": len(dm.datasets["val"]),
@@ -354,7 +353,7 @@ def pretrain(profile: str = "cpu", data: str | None = None, steps: int | None = 
         gradient_clip_val=cfg.train.get("grad_clip"), log_every_n_steps=min(50, epoch_steps),
         enable_model_summary=False, use_distributed_sampler=False,
     )
-    from mincd_bench.methods.train import ctrl_c_propagates
+    from mincd_bench.bench.harness import ctrl_c_propagates
 
     with ctrl_c_propagates(trainer):  # Ctrl-C: exit 130; the last epoch's checkpoint and trunk stay
         trainer.fit(model, datamodule=dm, ckpt_path=str(ckpt) if ckpt else None)

@@ -9,7 +9,8 @@ initialiser, :func:`init_worker`) that sends small events on a queue:
   every :data:`EVERY_S` seconds and at each phase's end;
 - ``("line", run_id, text)``: one validation line (``epoch E/N: validation ...``).
 
-The callback is ``methods.train.ReportProgress``. The parent's :class:`PoolDisplay` drains the queue in a thread and keeps one rich progress display:
+The callback is ``bench.harness.ReportProgress``; a worker runs ``bench.launchers.run_in_worker``.
+The parent's :class:`PoolDisplay` drains the queue in a thread and keeps one rich progress display:
 one bar for the table's runs and one per run in flight, its steps inside the run.
 """
 
@@ -59,15 +60,6 @@ def init_worker(slots, events) -> None:
     pin_worker(slots)
     quiet_libraries(worker=True)
     _REPORTER = Reporter(events)
-
-
-def run_in_worker(executor, spec) -> tuple[str, Any, str | None]:
-    """What a pool worker runs: ``runner.run_one`` with the reporter naming ``spec``'s run."""
-    from mincd_bench.bench.runner import run_one
-
-    if _REPORTER is not None:
-        _REPORTER.run_id = spec.run_id
-    return run_one(executor, spec, False)
 
 
 class PoolDisplay:

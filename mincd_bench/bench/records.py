@@ -14,17 +14,17 @@ import json
 import os
 import platform
 import subprocess
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from datetime import datetime, timezone
 from functools import cached_property, lru_cache
 from pathlib import Path
 from typing import Any
 
 from mincd_bench.atomic import atomic_write_text  # noqa: F401  (re-exported for the bench modules)
-from mincd_bench.config import ROOT
+from mincd_bench.config import ROOT, Config
 from mincd_bench.errors import InputError
 
-SCHEMA = 1
+SCHEMA = 2  # 1: ``timings`` held seconds, counts and the reuse flag in one dict of floats
 RESULTS = ROOT / "results"  # default; $MINCD_RESULTS overrides it at every call
 
 
@@ -69,34 +69,33 @@ class RunSpec:
         return out
 
     @cached_property
-    def _config_digest(self) -> str | None:
-        """Digest of the resolved config (profile files + overrides), read once per spec; None for an
-        unknown profile or key (the run itself reports that when it starts)."""
+    def config(self) -> Config:
+        """The resolved config of the run (profile files + overrides), read once per spec and passed
+        on to whatever executes it (an unknown profile or key: InputError). Shared: not to be edited
+        (a method copies what it keeps)."""
         from mincd_bench.config import load_config
 
-        from mincd_bench.methods.trainer_settings import run_identity
+        return load_config(self.profile, self.overrides)
 
+    @cached_property
+    def _config_digest(self) -> str | None:
+        """:func:`config_digest` of :attr:`config`; None for an unknown profile or key (the run
+        itself reports that when it starts)."""
         try:
-            cfg = load_config(self.profile, self.overrides)
-            trainer = run_identity(cfg.pop("trainer", None))
+            return config_digest(self.config)
         except InputError:
             return None
-        if trainer:  # only what differs from the defaults: the ids of runs made before the section stay
-            cfg["trainer"] = trainer
-        resolved = json.dumps(cfg, sort_keys=True, default=str)
-        return hashlib.sha256(resolved.encode()).hexdigest()[:16]
 
     @cached_property
     def _init_digest(self) -> str | None:
         """sha256 of the trunk a learned method starts from (``train.init``); None for scratch, the
         oracle, or an unknown profile / missing trunk (the run reports those when it starts)."""
-        from mincd_bench.config import load_config
         from mincd_bench.models.trunk import init_digest
 
         if self.method == "oracle":
             return None
         try:
-            return init_digest(load_config(self.profile, self.overrides))
+            return init_digest(self.config)
         except InputError:
             return None
 
@@ -130,7 +129,6 @@ class RunSpec:
         train = "+".join(self.train) or "none"
         return f"{self.method}-{train}-{self.profile}-s{self.seed}-{digest}"
 
-
     @property
     def train_id(self) -> str:
         """Identifies the training alone (no test sets): runs that differ only in what they test
@@ -138,6 +136,19 @@ class RunSpec:
         body = self._identity(drop=("test", "test_data") + (() if self.checkpoint else ("checkpoint",)))
         digest = hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()[:12]
         return f"{self.method}-{'+'.join(self.train) or 'all'}-{self.profile}-s{self.seed}-{digest}"
+
+
+def config_digest(cfg: dict) -> str:
+    """16-hex sha256 of a resolved config (sorted keys), the one config digest of the suite (run ids,
+    the trunk's record): of its ``trainer`` section only the values that differ from the defaults,
+    never the loggers (what is logged does not change the run; ids from before the section stay)."""
+    from mincd_bench.bench.trainer_settings import run_identity
+
+    body = {k: v for k, v in cfg.items() if k != "trainer"}
+    trainer = run_identity(cfg.get("trainer"))
+    if trainer:
+        body["trainer"] = trainer
+    return hashlib.sha256(json.dumps(body, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
 def synthetic_name(data: str) -> str | None:
@@ -168,6 +179,15 @@ def _digest_files(stamp: tuple[tuple[str, int, int], ...]) -> str:
     for name, _, _ in stamp:
         digest.update(Path(name).name.encode() + b"\0" + Path(name).read_bytes())
     return digest.hexdigest()[:16]
+
+
+def data_provenance(resolved) -> dict:
+    """What a record says about its data (a resolved dataset, ``data.registry``): name, path,
+    synthetic or real, preparation summary."""
+    summary = resolved.provenance or {}
+    return {"name": resolved.name, "root": str(resolved.root), "synthetic": resolved.synthetic,
+            "source": summary.get("source"), "parameters": summary.get("parameters"),
+            "pairs": summary.get("pairs")}
 
 
 def results_dir() -> Path:
@@ -222,14 +242,48 @@ def hardware() -> dict[str, Any]:
     return info
 
 
+@dataclass(frozen=True)
+class Timings:
+    """Seconds a run spent: testing; for a learned method also preparing its training (data,
+    neighbour limits) and training (those of the training it reused, see ``training_reused``)."""
+
+    test_s: float = 0.0
+    prepare_s: float | None = None
+    train_s: float | None = None
+
+
+@dataclass(frozen=True)
+class Counts:
+    """What a learned method's run went through: its test pairs, and its training's optimizer steps,
+    epochs, train and validation pairs (None for the oracle and a tested checkpoint)."""
+
+    test_pairs: int | None = None
+    train_steps: int | None = None
+    epochs: int | None = None
+    train_pairs: int | None = None
+    val_pairs: int | None = None
+
+
+def _split_timings(body: dict[str, Any]) -> None:
+    """A schema-1 record's ``timings`` (seconds, counts and the 0/1 ``training_reused`` in one dict
+    of floats) as this schema's ``timings``, ``counts`` and ``training_reused``, in place."""
+    mixed = dict(body.get("timings") or {})
+    count_keys = [f.name for f in fields(Counts)]
+    body["counts"] = {k: int(mixed.pop(k)) for k in count_keys if k in mixed}
+    body["training_reused"] = bool(mixed.pop("training_reused", 0.0))
+    body["timings"] = mixed
+
+
 @dataclass
 class RunRecord:
     """Everything a table needs from one run.
 
     ``metrics`` maps test scene -> metric name -> value (IR, FMR, PIR, RR@0.05, RR@0.1, RRE, RTE,
     pairs); ``mean`` is the mean over test scenes (per-scene first, as the protocol says).
-    ``correspondences``: what the test scored, per pair (not part of the JSON: :func:`write_record`
-    saves it beside, as ``correspondences.npz``, for ``mincd-bench rescore`` and ``figure``).
+    ``training_reused``: the run tested a training another run had finished (its ``train_s`` and
+    ``prepare_s`` were spent there). ``correspondences``: what the test scored, per pair (not part
+    of the JSON: :func:`write_record` saves it beside, as ``correspondences.npz``, for
+    ``mincd-bench rescore`` and ``figure``).
     """
 
     spec: RunSpec
@@ -237,9 +291,11 @@ class RunRecord:
     mean: dict[str, float]
     config: dict[str, Any] = field(default_factory=dict)
     data: dict[str, Any] = field(default_factory=dict)
-    timings: dict[str, float] = field(default_factory=dict)
+    timings: Timings = field(default_factory=Timings)
+    counts: Counts = field(default_factory=Counts)
+    training_reused: bool = False
     checkpoint: str | None = None
-    selection: dict[str, Any] = field(default_factory=dict)  # the trained checkpoint's epoch and why (methods/train.py)
+    selection: dict[str, Any] = field(default_factory=dict)  # the trained checkpoint's epoch and why (bench/harness.py)
     trainer: dict[str, Any] = field(default_factory=dict)
     git_commit: str = field(default_factory=git_commit)
     hardware: dict[str, Any] = field(default_factory=hardware)
@@ -259,11 +315,16 @@ class RunRecord:
 
     @classmethod
     def from_dict(cls, body: dict[str, Any]) -> "RunRecord":
+        """A record from its JSON body; one of schema 1 (``timings`` mixed) reads as this schema."""
         body = dict(body)
         body.pop("run_id", None)
+        if body.get("schema", 1) == 1:
+            _split_timings(body)
+            body["schema"] = SCHEMA
         spec = body.pop("spec")
         spec = RunSpec(**{k: tuple(v) if isinstance(v, list) else v for k, v in spec.items()})
-        return cls(spec=spec, **body)
+        timings, counts = Timings(**body.pop("timings")), Counts(**body.pop("counts"))
+        return cls(spec=spec, timings=timings, counts=counts, **body)
 
 
 def correspondences_path(spec_or_dir: RunSpec | Path) -> Path:
@@ -278,7 +339,7 @@ def write_record(record: RunRecord) -> Path:
     """Writes the record atomically and returns its path, its correspondences (if any) first, beside
     it (a record on disk means both are complete); a process of rank > 0 of a distributed run (which
     computes the same record) returns the path without writing."""
-    from mincd_bench.methods.trainer_settings import is_rank_zero
+    from mincd_bench.rank import is_rank_zero
 
     path = record_path(record.spec)
     if is_rank_zero():

@@ -44,6 +44,7 @@ import yaml
 
 from mincd_bench.config import ROOT
 from mincd_bench.errors import InputError
+from mincd_bench.methods import PAPER_NAMES
 
 SPEC_DIR = ROOT / "experiments"
 BASELINE_DIR = ROOT / "baselines"
@@ -140,9 +141,6 @@ class DataSources:
         if self.data == "synthetic":
             return DATASETS[dataset].standin
         return self.data if dataset == "7scenes" else None
-
-    def is_synthetic(self, dataset: str) -> bool:
-        return self.source(dataset) in STANDINS
 
     def missing(self, dataset: str) -> str:
         d = DATASETS[dataset]
@@ -346,6 +344,8 @@ def _check_cells(spec: TableSpec, path: Path) -> None:
         where = f"block {block.id}, row {row.label!r}, column {col.label!r}"
         _expect(cell.format in FORMATS, path, f"{where}: format {cell.format!r} is not one of {', '.join(FORMATS)}")
         _expect(cell.source in ("run", "bench", "gain"), path, f"{where}: source must be run, bench or gain")
+        _expect(cell.method is None or cell.method in PAPER_NAMES, path,
+                f"{where}: method {cell.method!r} is not one of {', '.join(PAPER_NAMES)}")
         if cell.source == "gain":
             labels = [c.label for c in block.columns]
             _expect(bool(cell.of) and all(o in labels for o in cell.of), path,

@@ -23,7 +23,7 @@ from pathlib import Path
 from mincd_bench.bench.baselines import Baselines, PaperValue, load_baselines, paper_value
 from mincd_bench.bench.measurements import Measurements, load_measurements
 from mincd_bench.bench.records import RunRecord, atomic_write_text, results_dir
-from mincd_bench.bench.runner import Environment, RunKey, TablePlan
+from mincd_bench.bench.plan import Environment, RunKey, TablePlan
 from mincd_bench.bench.specs import DATASETS, FORMATS, Block, Cell, Item, TableSpec, format_value, higher_is_better, scene_matches
 
 CSV_FIELDS = ("table", "block", "row", "column", "row_index", "column_index", "method", "variant", "setting",
@@ -235,9 +235,6 @@ def _fill_run(rc: RenderedCell, plan, env, records, failures) -> None:
 
 def _fill_bench(rc: RenderedCell, env: Environment, measurements: Measurements) -> None:
     method = rc.cell.method
-    if method not in env.methods():
-        rc.status, rc.note = "not run", f"not run: method `{method}` not implemented yet"
-        return
     entry = measurements.get((method, env.profile))
     if entry is None:
         rc.status = "not run"

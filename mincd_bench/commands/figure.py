@@ -34,7 +34,7 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
             raise InputError("--table/--setting", "expected both (e.g. --table 1 --setting chess), or RUN ids")
         if table is not None:
             from mincd_bench.bench.figure import table_setting_runs
-            from mincd_bench.bench.runner import Environment
+            from mincd_bench.bench.plan import Environment
             from mincd_bench.commands.table import data_sources
 
             if runs:

@@ -44,40 +44,29 @@ def print_record(record) -> None:
     Console().print("IR/FMR/PIR/RR in %, RRE in deg, RTE in m; mean = mean of scene means.")
 
 
-def run_spec(spec, force: bool = False, progress: bool = True, resume: bool = True):
-    """Reuses the spec's record if it exists (unless ``force``, which also drops its checkpoints),
-    else executes it (continuing from its last checkpoint when ``resume``) and writes the record;
-    all under the run's lock. Prints the record's path and the checkpoint's (learned methods).
-    Under DDP every rank runs this (Lightning re-runs the command); rank 0 alone deletes, writes
-    and prints (a later rank starts while rank 0 trains: its ``--force`` must not delete)."""
-    import shutil
+def run_spec(spec, force: bool = False, progress: bool = True, resume: bool = True, executor=None):
+    """Makes the spec's run through the one execute-and-write path
+    (:func:`~mincd_bench.bench.execute.run_and_write`: its record reused unless ``force``, which
+    also drops its checkpoints; else executed, continuing from its last checkpoint when ``resume``,
+    and written) and says which; returns the record. ``executor``: what makes the record (default:
+    :func:`~mincd_bench.bench.execute.execute`). Rank 0 alone prints where it wrote."""
+    from functools import partial
 
-    from mincd_bench.bench.execute import execute
-    from mincd_bench.bench.lock import run_lock
-    from mincd_bench.bench.records import (find_record, record_path, run_dir, training_dir, writable_results_dir,
-                                           write_record)
-    from mincd_bench.methods.trainer_settings import is_rank_zero, wandb_sync_hint
+    from mincd_bench.bench.execute import execute, run_and_write
+    from mincd_bench.bench.records import record_path, training_dir, writable_results_dir
+    from mincd_bench.bench.trainer_settings import wandb_sync_hint
+    from mincd_bench.rank import is_rank_zero
 
     writable_results_dir()
-    with run_lock(spec.run_id):  # another process running the same spec: wait, then reuse its record
-        if force and is_rank_zero():
-            shutil.rmtree(run_dir(spec), ignore_errors=True)
-            shutil.rmtree(training_dir(spec), ignore_errors=True)
-        existing = find_record(spec)
-        if existing is not None:
-            typer.echo(f"reusing {record_path(spec)} (use --force to run again)")
-            record = existing
-        else:
-            record = execute(spec, progress=progress, resume=resume)
-            path = write_record(record)
-            if is_rank_zero():
-                typer.echo(f"record: {path}")
-                hint = wandb_sync_hint(training_dir(spec))
-                if hint:
-                    typer.echo(f"wandb logged offline; to upload: {hint}")
-    if record.checkpoint and is_rank_zero():
-        typer.echo(f"checkpoint: {record.checkpoint} (mincd-bench eval --checkpoint PATH tests it elsewhere)")
-    return record
+    written = run_and_write(spec, executor or partial(execute, resume=resume), force=force, progress=progress)
+    if written.reused:
+        typer.echo(f"reusing {record_path(spec)} (use --force to run again)")
+    elif is_rank_zero():
+        typer.echo(f"record: {record_path(spec)}")
+        hint = wandb_sync_hint(training_dir(spec))
+        if hint:
+            typer.echo(f"wandb logged offline; to upload: {hint}")
+    return written.record
 
 
 def register(app: typer.Typer, data_app: typer.Typer) -> None:
@@ -99,16 +88,18 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
     ):
         """Train METHOD on the train scenes, test on every test scene, write a run record."""
         from mincd_bench.bench.records import RunSpec
-        from mincd_bench.config import load_config
-        from mincd_bench.methods.trainer_settings import check_placement, is_rank_zero, settings
+        from mincd_bench.bench.trainer_settings import check_placement, settings
+        from mincd_bench.rank import is_rank_zero
 
         overrides = list(set_) + ([f"train.epochs={epochs}"] if epochs is not None else [])
         overrides += trainer_overrides(trainer_options(accelerator, devices, num_nodes, strategy, precision, logger))
-        check_placement(settings(load_config(profile, overrides).get("trainer")))  # fail fast on a bad option
         scenes = scene_list(train, "--train")
         spec = RunSpec(method=method, train=tuple(scenes or ()), test=tuple(scene_list(test, "--test") or ()), data=data, profile=profile,
                        seed=seed, overrides=tuple(overrides))
+        check_placement(settings(spec.config.get("trainer")))  # fail fast on a bad option (the config, resolved once)
         record = run_spec(spec, force, resume=resume)
+        if record.checkpoint and is_rank_zero():
+            typer.echo(f"checkpoint: {record.checkpoint} (mincd-bench eval --checkpoint PATH tests it elsewhere)")
         if is_rank_zero():
             print_record(record)
 
@@ -133,25 +124,24 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         (a checkpoint is tested with the Trainer options and --profile's trainer section, not those it
         trained with)."""
         from mincd_bench.bench.records import RunSpec
+        from mincd_bench.bench.trainer_settings import check_placement, settings
         from mincd_bench.config import load_config
-        from mincd_bench.methods.trainer_settings import check_placement, is_rank_zero, settings
+        from mincd_bench.rank import is_rank_zero
 
         given = trainer_options(accelerator, devices, num_nodes, strategy, precision)
         if checkpoint is not None:
-            from mincd_bench.methods.train import evaluate_checkpoint
-
-            from mincd_bench.bench.records import writable_results_dir, write_record
+            from mincd_bench.bench.execute import checkpoint_record, load_checkpoint_run
+            from mincd_bench.bench.records import writable_results_dir
 
             if not checkpoint.is_file():
                 raise InputError(checkpoint, "expected a checkpoint file (.ckpt)")
-            writable_results_dir()
+            writable_results_dir()  # before the model loads
             section = settings({**(load_config(profile).get("trainer") or {}), **given})
             check_placement(section)
-            record = evaluate_checkpoint(checkpoint, data=data, test_scenes=tuple(scene_list(test, "--test") or ()),
-                                         overrides=list(set_), trainer=section, profile=profile)
-            path = write_record(record)
+            run = load_checkpoint_run(checkpoint, data=data, test_scenes=tuple(scene_list(test, "--test") or ()),
+                                      overrides=list(set_), profile=profile)
+            record = run_spec(run.spec, force, executor=lambda spec, progress: checkpoint_record(run, progress, section))
             if is_rank_zero():
-                typer.echo(f"record: {path}")
                 print_record(record)
             return
         if given:

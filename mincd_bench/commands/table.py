@@ -60,11 +60,12 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         from rich.console import Console
 
         from mincd_bench.bench.placement import SlurmOptions
+        from mincd_bench.bench.plan import Environment
         from mincd_bench.bench.records import writable_results_dir
-        from mincd_bench.bench.runner import Environment, run_tables
+        from mincd_bench.bench.runner import run_tables
         from mincd_bench.bench.specs import load_tables
+        from mincd_bench.bench.trainer_settings import check_placement, settings
         from mincd_bench.config import load_config
-        from mincd_bench.methods.trainer_settings import check_placement, settings
 
         overrides = tuple(trainer_overrides(trainer_options(accelerator, devices, num_nodes, strategy, precision,
                                                             logger)))

@@ -1,4 +1,5 @@
-"""What every raw RGB-D reader returns: sequences of posed frames, ready for `data prepare`."""
+"""What every raw RGB-D reader returns: sequences of posed frames, ready for `data prepare`; and the
+split of such sequences by frame index (``--split-by-index``)."""
 
 from __future__ import annotations
 
@@ -6,6 +7,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from mincd_bench.errors import InputError
 
 
 @dataclass(frozen=True)
@@ -55,3 +58,21 @@ class RawSequence:
     name: str
     split: str
     frames: list[Frame] = field(default_factory=list)
+
+
+def split_by_index(sequences: list[RawSequence], fraction: float) -> list[RawSequence]:
+    """Each sequence -> first ``round(fraction * len)`` frames as ``train``, the rest as ``test``.
+
+    Both parts keep the sequence's name, so a fragment (built per RawSequence) never straddles
+    the cut. Any split the reader gave is overridden.
+    """
+    if not 0.0 < float(fraction) < 1.0:
+        raise InputError("--split-by-index", f"expected a fraction in (0, 1), found {fraction}")
+    out = []
+    for seq in sequences:
+        cut = int(round(float(fraction) * len(seq.frames)))
+        for split, frames in (("train", seq.frames[:cut]), ("test", seq.frames[cut:])):
+            if frames:
+                out.append(RawSequence(dataset=seq.dataset, scene=seq.scene, name=seq.name, split=split,
+                                       frames=list(frames)))
+    return out

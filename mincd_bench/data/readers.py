@@ -1,23 +1,22 @@
-"""Registry of raw dataset formats: format name -> reader, detection, and prepare defaults.
+"""The raw dataset formats: format name -> reader, detection, and prepare defaults.
 
 A format module exposes ``read_<name>(root, **kw) -> list[RawSequence]`` and
 ``detect(root) -> bool``; it joins ``data prepare`` / ``data check`` with one line in
-:data:`BUILTIN` (imported lazily, so a missing optional module only removes its format) or, from
-outside this package, with one call to :func:`register_format`.
+:data:`FORMATS`.
 
-Auto-detection tries formats in registration order (the most specific layouts first, the plain
+Auto-detection tries formats in :data:`FORMATS` order (the most specific layouts first, the plain
 RGB-D folder last) and picks the first whose ``detect`` says yes.
 """
 
 from __future__ import annotations
 
-import importlib
 import inspect
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from mincd_bench.data.frames import RawSequence
+from mincd_bench.data import rgbd_folder, rgbdv2, scannet, sevenscenes
+from mincd_bench.data.frames import RawSequence, split_by_index
 from mincd_bench.errors import InputError
 
 
@@ -44,60 +43,20 @@ class Format:
         return keyword in params or any(p.kind is p.VAR_KEYWORD for p in params.values())
 
 
-# name -> (module, reader function, prepare defaults); order = auto-detection order.
-BUILTIN: dict[str, tuple[str, str, dict[str, Any]]] = {
-    "7scenes": ("mincd_bench.data.sevenscenes", "read_7scenes", {"overlap_threshold": 0.5}),
-    "rgbdv2": ("mincd_bench.data.rgbdv2", "read_rgbdv2", {"overlap_threshold": 0.3}),
-    "scannet": ("mincd_bench.data.scannet", "read_scannet", {"overlap_threshold": 0.5}),
-    "rgbd-folder": ("mincd_bench.data.rgbd_folder", "read_rgbd_folder", {"overlap_threshold": 0.5}),
+# name -> format; order = auto-detection order.
+FORMATS: dict[str, Format] = {
+    "7scenes": Format("7scenes", sevenscenes.read_7scenes, sevenscenes.detect, {"overlap_threshold": 0.5}),
+    "rgbdv2": Format("rgbdv2", rgbdv2.read_rgbdv2, rgbdv2.detect, {"overlap_threshold": 0.3}),
+    "scannet": Format("scannet", scannet.read_scannet, scannet.detect, {"overlap_threshold": 0.5}),
+    "rgbd-folder": Format("rgbd-folder", rgbd_folder.read_rgbd_folder, rgbd_folder.detect, {"overlap_threshold": 0.5}),
 }
-
-_REGISTRY: dict[str, Format] = {}
-_LOADED = False
-
-
-def register_format(name: str, read: Callable[..., list[RawSequence]], detect: Callable[[Path], bool],
-                    defaults: dict[str, Any] | None = None) -> Format:
-    """Adds (or replaces) a format; later registrations are detected after the built-in ones."""
-    fmt = Format(name=name, read=read, detect=detect, defaults=dict(defaults or {}))
-    _REGISTRY[name] = fmt
-    return fmt
-
-
-def _load_builtin() -> None:
-    global _LOADED
-    if _LOADED:
-        return
-    _LOADED = True
-    for name, (module_name, reader, defaults) in BUILTIN.items():
-        if name in _REGISTRY:
-            continue
-        try:
-            module = importlib.import_module(module_name)
-        except ModuleNotFoundError as err:
-            if err.name == module_name:  # the optional module is not there: no such format
-                continue
-            raise
-        register_format(name, getattr(module, reader), module.detect, defaults)
-    # built-ins first, in BUILTIN order, then anything registered from outside
-    order = [n for n in BUILTIN if n in _REGISTRY] + [n for n in _REGISTRY if n not in BUILTIN]
-    items = {n: _REGISTRY[n] for n in order}
-    _REGISTRY.clear()
-    _REGISTRY.update(items)
-
-
-def formats() -> dict[str, Format]:
-    """Every available format, in detection order."""
-    _load_builtin()
-    return dict(_REGISTRY)
 
 
 def get_format(name: str) -> Format:
     """The format called ``name``; unknown -> InputError listing the known ones."""
-    known = formats()
-    if name not in known:
-        raise InputError("--format", f"expected one of auto, {', '.join(known)}, found {name!r}")
-    return known[name]
+    if name not in FORMATS:
+        raise InputError("--format", f"expected one of auto, {', '.join(FORMATS)}, found {name!r}")
+    return FORMATS[name]
 
 
 def detect_format(root: str | Path) -> Format:
@@ -105,34 +64,16 @@ def detect_format(root: str | Path) -> Format:
     root = Path(root)
     if not root.is_dir():
         raise InputError(root, "expected a dataset folder, found " + ("a file" if root.exists() else "nothing"))
-    for fmt in formats().values():
+    for fmt in FORMATS.values():
         if fmt.detect(root):
             return fmt
-    raise InputError(root, f"expected a raw dataset folder in one of the formats {', '.join(formats())} "
+    raise InputError(root, f"expected a raw dataset folder in one of the formats {', '.join(FORMATS)} "
                            f"(or a prepared one with metadata/*.pkl), recognised none")
 
 
 def resolve_format(root: str | Path, name: str = "auto") -> Format:
     """``name`` -> its Format; ``"auto"`` detects it from ``root``."""
     return detect_format(root) if name == "auto" else get_format(name)
-
-
-def split_by_index(sequences: list[RawSequence], fraction: float) -> list[RawSequence]:
-    """Each sequence -> first ``round(fraction * len)`` frames as ``train``, the rest as ``test``.
-
-    Both parts keep the sequence's name, so a fragment (built per RawSequence) never straddles
-    the cut. Any split the reader gave is overridden.
-    """
-    if not 0.0 < float(fraction) < 1.0:
-        raise InputError("--split-by-index", f"expected a fraction in (0, 1), found {fraction}")
-    out = []
-    for seq in sequences:
-        cut = int(round(float(fraction) * len(seq.frames)))
-        for split, frames in (("train", seq.frames[:cut]), ("test", seq.frames[cut:])):
-            if frames:
-                out.append(RawSequence(dataset=seq.dataset, scene=seq.scene, name=seq.name, split=split,
-                                       frames=list(frames)))
-    return out
 
 
 def read_raw(root: str | Path, name: str = "auto", scenes: list[str] | None = None,
@@ -142,7 +83,8 @@ def read_raw(root: str | Path, name: str = "auto", scenes: list[str] | None = No
     Args:
         scenes: keep only these scenes (passed to the reader when it takes ``scenes``); a name
             that is not there -> InputError listing the scenes present.
-        split_by_index_fraction: see :func:`split_by_index` (applied after reading, any format).
+        split_by_index_fraction: see :func:`~mincd_bench.data.frames.split_by_index` (applied after
+            reading, any format).
         kw: format-specific options, passed on only when the reader takes them.
     Returns:
         ``(format, sequences)``.

@@ -270,7 +270,7 @@ def ensure_synthetic(name: str, progress: bool = True, need=None, announce: bool
     """
     import shutil
 
-    from mincd_bench.bench.lock import file_lock
+    from mincd_bench.file_lock import file_lock
     from mincd_bench.data.prepare import PrepareOptions, prepare_dataset
     from mincd_bench.data.synthetic import synthesize
 

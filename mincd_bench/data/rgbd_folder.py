@@ -67,12 +67,6 @@ def detect(root: str | Path) -> bool:
     return False
 
 
-def has_poses(root: str | Path) -> bool:
-    """True if every scene under ``root`` has a ``poses/`` folder (fragments can fuse several frames)."""
-    scenes = _scene_dirs(Path(root))
-    return bool(scenes) and all((s / "poses").is_dir() for s in scenes)
-
-
 def read_intrinsics_file(path: str | Path) -> np.ndarray:
     """``intrinsics.txt``: 9 numbers (3x3 K, row-major) or 4 numbers ``fx fy cx cy`` -> ``(3, 3)`` float64."""
     path = require_file(path, "intrinsics (3x3 matrix, or one line 'fx fy cx cy'); see " + LAYOUT_DOC)

@@ -25,9 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from mincd_bench.data.frames import Frame, RawSequence
+from mincd_bench.data.frames import Frame, RawSequence, split_by_index as split_frames_by_index
 from mincd_bench.data.io import read_intrinsics, read_pose, require_dir
-from mincd_bench.data import readers
 from mincd_bench.errors import InputError
 
 NAME = "7scenes"
@@ -200,5 +199,5 @@ def read_7scenes(root: str | Path, split_by_index: float | None = None, scenes: 
             except InputError as err:
                 _fail(err, problems)
     if split_by_index is not None:
-        sequences = readers.split_by_index(sequences, split_by_index)
+        sequences = split_frames_by_index(sequences, split_by_index)
     return sequences

@@ -140,7 +140,7 @@ class MatrLoss(nn.Module):
 
     ``forward(outputs (MatrOutput or list of them, one per sample), batch) -> {"loss", "coarse_loss",
     "fine_loss"}``, each the mean over the batch's samples. Needs the GT patch overlaps in the
-    outputs (``Matr.forward`` computes them; ``predict_correspondences`` does not).
+    outputs (``Matr.forward`` computes them).
     """
 
     def __init__(self, cfg):
@@ -157,7 +157,7 @@ class MatrLoss(nn.Module):
         coarse, fine = [], []
         for i, out in enumerate(outputs):
             if out.gt_overlaps is None:
-                raise InputError("MatrLoss", "the output has no GT patch overlaps (use Matr.forward, not predict)")
+                raise InputError("MatrLoss", "the output has no GT patch overlaps (use Matr.forward)")
             coarse.append(self.coarse(out.img_feats_c, out.pcd_feats_c, out.gt_overlaps))
             fine.append(self.fine(out.img_feats_f, out.pcd_feats_f, batch.corr_pixels[i], batch.corr_indices[i],
                                   batch.depth[i], batch.intrinsics[i], batch.points[i], batch.cloud_to_camera[i]))

@@ -12,7 +12,7 @@ Per sample (clouds have different sizes; the image backbone runs on the whole ba
    one of their strided pixels has depth (``mask_image_patches_by_depth``, official).
 4. mutual top-k patch matching; inside each matched pair, mutual top-k pixel-point matching on
    0.5 (cos + 1) of the unit fine features; duplicates removed.
-5. with GT (``forward``): the GT patch overlaps (for the coarse loss and PIR).
+5. the GT patch overlaps (for the coarse loss and PIR).
 
 Config: ``model.image``, ``model.point``, ``model.transformer``, ``model.matching``,
 ``data.matching_radius_3d/2d`` (radii of the GT patch overlaps), ``data.image_size``.
@@ -55,7 +55,7 @@ class MatrOutput:
         corr_pixels: ``(K, 2)`` float (u, v) px; corr_points ``(K, 3)`` cloud frame (m);
             corr_pixel_indices ``(K,)`` flat ``v * W + u``; corr_point_indices ``(K,)``;
             corr_scores ``(K,)`` 0.5 (cos + 1) of the fine features, differentiable.
-        gt_overlaps: the GT patch pairs (global indices), None from ``predict_correspondences``.
+        gt_overlaps: the GT patch pairs (global indices); None only in an output built by hand.
     """
 
     img_feats_c: Tensor
@@ -82,8 +82,7 @@ class MatrOutput:
 class Matr(nn.Module):
     """2D3D-MATR. ``Matr(cfg)`` with the full config; see the module docstring.
 
-    ``forward(batch) -> list[MatrOutput]`` (one per sample, GT patch overlaps included);
-    ``predict_correspondences(batch)`` the same without GT and without autograd.
+    ``forward(batch) -> list[MatrOutput]`` (one per sample, GT patch overlaps included).
     The batch's ``extras["pyramid"]`` must hold each cloud's PointPyramid.
     """
 
@@ -142,7 +141,7 @@ class Matr(nn.Module):
                               self.radius_3d, self.radius_2d)
 
     # ---------------------------------------------------------------- forward
-    def _sample(self, batch: Batch, i: int, coarse_map: Tensor, fine_map: Tensor, with_gt: bool) -> MatrOutput:
+    def _sample(self, batch: Batch, i: int, coarse_map: Tensor, fine_map: Tensor) -> MatrOutput:
         if "pyramid" not in batch.extras:
             raise InputError("batch.extras['pyramid']", "missing: the DataModule must run PyramidTransform in collate")
         device = fine_map.device
@@ -191,10 +190,8 @@ class Matr(nn.Module):
             pix_idx = pt_idx = torch.zeros(0, dtype=torch.long, device=device)
         scores = 0.5 * ((flat_f[pix_idx] * pcd_feats_f[pt_idx]).sum(-1) + 1.0)
 
-        gt = None
-        if with_gt:
-            gt = self._gt_overlaps(grid, img_patch_masks, depth, batch.intrinsics[i], points,
-                                   batch.cloud_to_camera[i], knn, knn_masks, node_masks)
+        gt = self._gt_overlaps(grid, img_patch_masks, depth, batch.intrinsics[i], points,
+                               batch.cloud_to_camera[i], knn, knn_masks, node_masks)
         return MatrOutput(
             img_feats_c=img_feats_c, img_patch_masks=img_patch_masks, patch_grid=grid,
             pcd_feats_c=pcd_feats_c, pcd_points_c=nodes, pcd_patch_indices=knn, pcd_patch_point_masks=knn_masks,
@@ -204,17 +201,9 @@ class Matr(nn.Module):
             corr_pixel_indices=pix_idx, corr_point_indices=pt_idx, corr_scores=scores, gt_overlaps=gt,
         )
 
-    def _run(self, batch: Batch, with_gt: bool) -> list[MatrOutput]:
+    def forward(self, batch: Batch) -> list[MatrOutput]:
         image = batch.image
         if image.dim() != 4:
             raise InputError("batch.image", f"expected (B, 1, H, W), got {tuple(image.shape)}")
         coarse, fine = self.image_backbone(image)
-        return [self._sample(batch, i, coarse[i:i + 1], fine[i], with_gt) for i in range(batch.size)]
-
-    def forward(self, batch: Batch) -> list[MatrOutput]:
-        return self._run(batch, with_gt=True)
-
-    @torch.no_grad()
-    def predict_correspondences(self, batch: Batch) -> list[MatrOutput]:
-        """Test-time path: no GT overlaps computed, no autograd (the batch's pose is not read)."""
-        return self._run(batch, with_gt=False)
+        return [self._sample(batch, i, coarse[i:i + 1], fine[i]) for i in range(batch.size)]

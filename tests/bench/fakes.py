@@ -12,7 +12,7 @@ import hashlib
 import os
 from pathlib import Path
 
-from mincd_bench.bench.records import RunRecord, RunSpec
+from mincd_bench.bench.records import RunRecord, RunSpec, Timings
 
 SCENES = {
     "synthetic": ("chess", "fire", "heads", "office", "pumpkin", "kitchen", "stairs"),
@@ -47,7 +47,7 @@ def fake_record(spec: RunSpec, metrics=None) -> RunRecord:
     keys = next(iter(metrics.values())).keys() if metrics else ()
     mean = {k: sum(m[k] for m in metrics.values()) / len(metrics) for k in keys}
     return RunRecord(spec=spec, metrics=metrics, mean=mean, config={"fake": True}, data={"name": spec.data},
-                     timings={"train_s": 0.0, "test_s": 0.0}, git_commit="0123456789abcdef", hardware=dict(HARDWARE),
+                     timings=Timings(test_s=0.0, train_s=0.0), git_commit="0123456789abcdef", hardware=dict(HARDWARE),
                      created="2000-01-01T00:00:00+00:00")
 
 

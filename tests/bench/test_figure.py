@@ -7,13 +7,12 @@ import json
 import numpy as np
 from PIL import Image
 
-from mincd_bench.bench.execute import execute_oracle
+from mincd_bench.bench.execute import execute_oracle, train_and_test
 from mincd_bench.bench.figure import (INLIER, NO_DEPTH, OUTLIER, FigureRun, MARKER_RADIUS, default_pairs, draw_figure,
                                       match_classes, panel_pixel, scale_of)
 from mincd_bench.bench.records import RunSpec, correspondences_path, read_record, record_path, training_dir, write_record
 from mincd_bench.bench.rescore import rescore_run
 from mincd_bench.cli import main
-from mincd_bench.methods.train import train_and_test
 from mincd_bench.metrics.correspondences import RunCorrespondences
 
 COLOURS = {0: INLIER, 1: OUTLIER, 2: NO_DEPTH}
@@ -95,7 +94,7 @@ def test_a_table_setting_names_its_runs(results_dir, capsys, tmp_path):
     from dataclasses import replace
 
     from mincd_bench.bench.figure import table_setting_runs
-    from mincd_bench.bench.runner import Environment, RunKey, plan_table
+    from mincd_bench.bench.plan import Environment, RunKey, plan_table
     from mincd_bench.bench.specs import load_table
     from tests.bench.test_rescore import run_of_four_pairs
 

@@ -23,7 +23,7 @@ def test_a_run_renders_what_it_reads_before_training(monkeypatch):
     order = []
     monkeypatch.setattr("mincd_bench.data.registry.ensure_synthetic",
                         lambda name, progress=True, need=None: order.append(("data", name, need)))
-    monkeypatch.setattr("mincd_bench.methods.train.train_and_test", lambda spec, *a, **k: order.append(("train",)))
+    monkeypatch.setattr(execute_mod, "train_and_test", lambda spec, *a, **k: order.append(("train",)))
     execute_mod.execute(RunSpec("matr", ("office",), (), "synthetic", "cpu", 0))
     assert order == [("data", "synthetic-7scenes", {"train": ("office",), "test": None}), ("train",)]
 
@@ -46,7 +46,8 @@ def test_dry_run_announces_the_render(tmp_path, monkeypatch, capsys):
 
 
 def test_the_table_runner_renders_first_only_for_an_executor_that_asks(monkeypatch, tmp_path):
-    from mincd_bench.bench.runner import PlannedRun, RunKey, execute_runs
+    from mincd_bench.bench.launchers import execute_runs
+    from mincd_bench.bench.plan import PlannedRun, RunKey
     from tests.bench.fakes import fake_execute
 
     monkeypatch.setenv("MINCD_RESULTS", str(tmp_path / "results"))

@@ -1,4 +1,4 @@
-"""bench/lock.py: two runners on the same run execute it once; a killed holder leaves no stuck lock."""
+"""bench/lock.py and file_lock.py: two runners on the same run execute it once; a killed holder leaves no stuck lock."""
 
 from __future__ import annotations
 
@@ -9,9 +9,10 @@ import threading
 import time
 from pathlib import Path
 
-from mincd_bench.bench.lock import file_lock, run_lock
+from mincd_bench.bench.launchers import run_one
+from mincd_bench.bench.lock import run_lock
 from mincd_bench.bench.records import RunSpec, find_record
-from mincd_bench.bench.runner import run_one
+from mincd_bench.file_lock import file_lock
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -87,7 +87,7 @@ def test_table8_reads_all_four_rows_from_methods_json(tmp_path):
     assert {measurements[(m, "smoke")]["file"] for m in METHODS4} == {"methods.json"}
     from mincd_bench.bench.tables import render_table
 
-    plan, env = setup_table(8, set(METHODS4), (0,))
+    plan, env = setup_table(8, (0,))
     rt = render_table(plan, {}, {}, env, measurements=measurements)
     for label, m in (("Baseline", "matr"), ("+Diff. PnP", "diffpnp"), ("+BPnPNet", "bpnp"), ("+MinCD-Net", "mincd")):
         runtime, params, memory = (cell(rt, "efficiency", label, c) for c in ("Runtime/ms", "Param/M", "GPU memory/MB"))

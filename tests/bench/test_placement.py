@@ -6,7 +6,7 @@ import queue
 
 import pytest
 
-from mincd_bench.bench import runner
+from mincd_bench.bench import launchers, runner
 from mincd_bench.bench.placement import (SlurmOptions, describe_local, describe_submitit, gpu_slots, pin_worker,
                                          submitit_parameters, visible_gpus)
 from mincd_bench.bench.specs import load_tables
@@ -41,7 +41,7 @@ def test_a_worker_sees_only_its_gpu(monkeypatch):
 
 
 def test_table_jobs_run_each_on_one_gpu(results_tmp, monkeypatch):  # noqa: F811
-    monkeypatch.setattr(runner, "visible_gpus", lambda: ["5", "7"])  # the parent plans; spawned workers pin
+    monkeypatch.setattr(launchers, "visible_gpus", lambda: ["5", "7"])  # the parent plans; spawned workers pin
     report = runner.run_tables(load_tables("6"), env(), executor=gpu_echo_execute, jobs=2, progress=False,
                                render=False)
     seen = [r.hardware["CUDA_VISIBLE_DEVICES"] for r in report.outcome.records.values()]

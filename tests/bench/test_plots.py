@@ -11,7 +11,7 @@ from tests.bench.test_tables import S17, metrics, rec, setup_table
 
 def table4(matr_metrics):
     """Table 4 with the oracle's record, and MATR's with ``matr_metrics`` (None: MATR not run)."""
-    plan, env = setup_table(4, {"matr", "oracle"}, (0,))
+    plan, env = setup_table(4, (0,))
     records = dict([rec(plan, "oracle", "std", "gt_1px", 0, metrics(S17, 0.90, 0.95, step=0.0))])
     if matr_metrics is not None:
         records.update([rec(plan, "matr", "std", "", 0, matr_metrics)])

@@ -9,7 +9,8 @@ from rich.console import Console
 from rich.progress import Progress, TextColumn
 
 from mincd_bench.bench.progress import PoolDisplay
-from mincd_bench.bench.runner import Environment, run_tables
+from mincd_bench.bench.plan import Environment
+from mincd_bench.bench.runner import run_tables
 from mincd_bench.bench.specs import DataSources, load_tables
 
 BANNERS = ("GPU available", "TPU available", "💡 Tip", "LeafSpec", "Trainer.fit` stopped", "Warning")

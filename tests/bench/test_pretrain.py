@@ -111,7 +111,7 @@ def test_spread_takes_evenly_spaced_pairs_per_scene():
 def test_eval_of_a_trunk_tests_matr_with_its_weights(tiny_prepared, results_dir, tmp_path):
     import hashlib
 
-    from mincd_bench.methods.train import evaluate_checkpoint
+    from mincd_bench.bench.execute import evaluate_checkpoint
     from mincd_bench.models.trunk import is_trunk
 
     record = _run(tiny_prepared, tmp_path / "e", 2)

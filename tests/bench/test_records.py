@@ -132,3 +132,42 @@ def test_run_ids_on_the_built_in_profiles_are_pinned():
         ("matr-office-cpu-s0-61cc9135a322", "matr-office-cpu-s0-916748a302a2"),
         ("oracle-none-smoke-s0-42f376b5d114", "oracle-all-smoke-s0-1afb94c560e6"),
         ("mincd-kitchen-smoke-s1-0ebe64bafd2c", "mincd-kitchen-smoke-s1-9bf559e50deb")]
+
+
+def test_a_schema_1_record_loads_with_its_timings_split(results_tmp):
+    """Records written before the timings were split (``results/runs/*/record.json`` on disk) still
+    load: seconds, counts and the 0/1 reuse flag of the one ``timings`` dict go to their fields."""
+    spec = RunSpec("matr", ("office",), (), profile="smoke")
+    body = {"spec": {"method": "matr", "train": ["office"], "test": [], "data": "synthetic", "profile": "smoke",
+                     "seed": 0, "overrides": [], "test_data": "", "checkpoint": ""},
+            "metrics": {"office": {"IR": 0.5}}, "mean": {"IR": 0.5}, "config": {}, "data": {"name": "synthetic"},
+            "timings": {"epochs": 8.0, "prepare_s": 0.98, "test_pairs": 107.0, "test_s": 30.1, "train_pairs": 30.0,
+                        "train_s": 133.5, "train_steps": 240.0, "training_reused": 1.0, "val_pairs": 4.0},
+            "checkpoint": "/x/best.ckpt", "selection": {}, "trainer": {}, "git_commit": "abc", "hardware": {},
+            "created": "2026-12-16T00:00:00+00:00", "schema": 1, "run_id": spec.run_id}
+    path = results_tmp / "runs" / spec.run_id / "record.json"
+    path.parent.mkdir(parents=True)
+    path.write_text(json.dumps(body))
+    old = find_record(spec)
+    assert old.timings == records.Timings(test_s=30.1, prepare_s=0.98, train_s=133.5)
+    assert old.counts == records.Counts(test_pairs=107, train_steps=240, epochs=8, train_pairs=30, val_pairs=4)
+    assert old.training_reused is True and old.schema == records.SCHEMA == 2
+    oracle = dict(body, timings={"test_s": 2.5}, checkpoint=None)  # an oracle's: seconds only
+    assert RunRecord.from_dict(oracle).timings == records.Timings(test_s=2.5)
+    assert RunRecord.from_dict(oracle).counts == records.Counts() and not RunRecord.from_dict(oracle).training_reused
+    # written again, it is this schema's layout, and reads back the same
+    write_record(old)
+    again = json.loads(path.read_text())
+    assert again["timings"] == {"test_s": 30.1, "prepare_s": 0.98, "train_s": 133.5}
+    assert again["counts"] == {"test_pairs": 107, "train_steps": 240, "epochs": 8, "train_pairs": 30, "val_pairs": 4}
+    assert again["training_reused"] is True and again["schema"] == 2
+    assert read_record(path) == old
+
+
+def test_the_trunk_record_and_the_run_ids_share_one_config_digest():
+    from mincd_bench.config import load_config
+
+    cfg = load_config("smoke")
+    spec = RunSpec("matr", ("chess",), (), profile="smoke")
+    assert records.config_digest(cfg) == spec._config_digest
+    assert spec.config == cfg and spec.config is spec.config  # resolved once per spec

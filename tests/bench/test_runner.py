@@ -7,11 +7,10 @@ import pytest
 
 from mincd_bench.bench.placement import SlurmOptions
 from mincd_bench.bench.records import RunSpec, find_record, record_path
-from mincd_bench.bench.runner import Environment, RunKey, config_problem, plan_table, run_tables
+from mincd_bench.bench.plan import Environment, RunKey, config_problem, plan_table
+from mincd_bench.bench.runner import run_tables
 from mincd_bench.bench.specs import DataSources, load_table, load_tables
 from tests.bench.fakes import executed, fake_execute
-
-ALL = frozenset({"matr", "diffpnp", "bpnp", "mincd", "oracle"})
 
 
 def permissive(profile, overrides, needs):
@@ -29,7 +28,7 @@ def results_tmp(tmp_path, monkeypatch):
 
 
 def env(**kw):
-    base = dict(profile="smoke", available=ALL, check_config=permissive)
+    base = dict(profile="smoke", check_config=permissive)
     return Environment(**{**base, **kw})
 
 
@@ -57,10 +56,9 @@ def test_cross_dataset_runs_name_their_test_data():
 
 
 def test_blocked_reasons():
-    plan = plan_table(load_table(2), env(available=frozenset({"oracle", "matr"}),
-                                         sources=DataSources("/data/7scenes", (("7scenes", "/data/7scenes"),)),
+    plan = plan_table(load_table(2), env(sources=DataSources("/data/7scenes", (("7scenes", "/data/7scenes"),)),
                                          scene_lister=lambda src: {"train": ["redkitchen"], "test": ["redkitchen"]}))
-    assert plan.runs[RunKey("bpnp", "rgbd", "", 0)].reason == "method `bpnp` not implemented yet"
+    assert plan.runs[RunKey("bpnp", "rgbd", "", 0)].reason == "needs the RGB-D Scenes V2 path (--data-rgbdv2 PATH)"
     assert plan.runs[RunKey("matr", "scan", "", 0)].reason == "needs the ScanNet path (--data-scannet PATH)"
     assert plan.runs[RunKey("oracle", "self", "gt_1px", 0)].reason == \
         "needs the self-collected (RealSense) path (--data-realsense PATH)"
@@ -148,7 +146,7 @@ def test_parallel_local_processes(results_tmp):
 
 def test_submitit_local_executor(results_tmp):
     pytest.importorskip("submitit")
-    report = run_tables(load_tables("7"), env(available=frozenset({"mincd"})), executor=fake_execute, jobs=2,
+    report = run_tables(load_tables("7"), env(), executor=fake_execute, jobs=2,
                         launcher="submitit-local", progress=False, slurm=SlurmOptions(poll_s=0.2, timeout_min=5))
     assert not report.outcome.failures, report.outcome.failures
     assert len(report.outcome.records) == 5
@@ -159,18 +157,15 @@ def test_dry_run_executes_nothing(results_tmp, capsys):
     from rich.console import Console
 
     run_tables(load_tables("1"), env(), executor=fake_execute, progress=False)  # records exist now
-    report = run_tables(load_tables("all"), env(available=frozenset({"oracle", "matr"})), dry_run=True,
+    report = run_tables(load_tables("all"), env(check_config=config_problem), dry_run=True,
                         executor=never, console=Console(width=200))
     out = capsys.readouterr().out
-    assert "exists" in out and "would run" in out and "method `bpnp` not implemented yet" in out
+    assert "exists" in out and "would run" in out and "needs config `mincd.superpoint_weights`" in out
     assert not report.outcome.records and len(report.summary()) == 8
 
 
 def test_cli_dry_run_and_bad_data(results_tmp, capsys, monkeypatch):
-    from mincd_bench.bench import runner
     from mincd_bench.cli import main
-
-    monkeypatch.setattr(runner, "methods_available", lambda: frozenset({"oracle"}))  # importing torch is slow
 
     assert main(["table", "3", "--dry-run", "--profile", "smoke"]) == 0
     out = capsys.readouterr().out
@@ -186,13 +181,12 @@ def test_cli_dry_run_and_bad_data(results_tmp, capsys, monkeypatch):
 
 
 def test_cli_runs_and_exits_non_zero_on_a_failed_run(results_tmp, capsys, monkeypatch):
-    from mincd_bench.bench import runner
+    from mincd_bench.bench import launchers
     from mincd_bench.cli import main
 
-    monkeypatch.setattr(runner, "methods_available", lambda: frozenset({"oracle", "matr"}))
-    monkeypatch.setattr(runner, "default_executor", lambda: fake_execute)
+    monkeypatch.setattr(launchers, "execute", fake_execute)
     monkeypatch.setenv("MINCD_FAKE_FAIL", "matr")
     assert main(["table", "4", "--profile", "smoke"]) == 1
     out = capsys.readouterr().out
-    assert "1/3 runs have records (1 run now), 1 failed" in out and "executed 2 runs" in out
+    assert "2/3 runs have records (2 run now), 1 failed" in out and "executed 3 runs" in out
     assert (results_tmp / "results" / "tables" / "table4.md").is_file()

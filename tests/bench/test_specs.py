@@ -62,7 +62,7 @@ def test_bad_spec_names_file_and_key(tmp_path):
 def test_data_sources():
     syn = DataSources()
     assert syn.source("7scenes") == "synthetic" and syn.source("scannet") == "synthetic-scannet-like"
-    assert syn.is_synthetic("rgbdv2") and "stand-in" in syn.describe("realsense")
+    assert syn.source("rgbdv2") == "synthetic-rgbdv2-like" and "stand-in" in syn.describe("realsense")
     real = DataSources("/data/7scenes", (("7scenes", "/data/7scenes"),))
     assert real.source("7scenes") == "/data/7scenes" and real.source("scannet") is None
     assert real.missing("scannet") == "needs the ScanNet path (--data-scannet PATH)"

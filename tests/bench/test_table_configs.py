@@ -9,18 +9,17 @@ see the table's overrides too.
 
 import pytest
 
-from mincd_bench.bench.runner import Environment, plan_table
+from mincd_bench.bench.plan import Environment, plan_table
 from mincd_bench.bench.specs import load_tables
 from mincd_bench.config import load_config, parse_override
-from mincd_bench.methods import method_class
+from mincd_bench.methods import PAPER_NAMES, method_class
 
-ALL = frozenset({"matr", "diffpnp", "bpnp", "mincd", "oracle"})
 NEEDS_WEIGHTS = "needs config `mincd.superpoint_weights` (set it in the profile)"
 
 
 def planned(profile):
     for table in load_tables("all"):
-        for key, run in plan_table(table, Environment(profile=profile, available=ALL)).runs.items():
+        for key, run in plan_table(table, Environment(profile=profile)).runs.items():
             yield table.number, key, run
 
 
@@ -56,4 +55,4 @@ def test_every_table_run_builds_its_method_on_the_smoke_profile():
         cfg = load_config("smoke", list(run.spec.overrides))
         method_class(key.method)(cfg if key.method == "oracle" else cfg.to_dict())  # the oracle is no LightningModule
         built.add((key.method, run.spec.overrides))
-    assert {m for m, _ in built} == ALL
+    assert {m for m, _ in built} == set(PAPER_NAMES)

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from mincd_bench.bench.runner import Environment, RunKey, plan_table
+from mincd_bench.bench.plan import Environment, RunKey, plan_table
 from mincd_bench.bench.specs import load_table
 from mincd_bench.bench.tables import render_table, write_table
 from tests.bench.fakes import fake_record
@@ -42,9 +42,8 @@ def permissive(profile, overrides, needs):
     return None
 
 
-def setup_table(number, available, seeds, check=None):
-    env = Environment(profile="smoke", seeds=seeds, available=frozenset(available),
-                      check_config=check or permissive)
+def setup_table(number, seeds, check=None):
+    env = Environment(profile="smoke", seeds=seeds, check_config=check or permissive)
     return plan_table(load_table(number), env), env
 
 
@@ -54,7 +53,7 @@ def rec(plan, method, setting, variant, seed, m):
 
 
 def table1():
-    plan, env = setup_table(1, {"matr", "oracle"}, (0, 1))
+    plan, env = setup_table(1, (0, 1))
     records = dict([
         rec(plan, "matr", "chess", "", 0, metrics(SEVEN, 0.40, 0.50)),
         rec(plan, "matr", "chess", "", 1, metrics(SEVEN, 0.42, 0.54)),
@@ -67,14 +66,14 @@ def table1():
 
 
 def table4():
-    plan, env = setup_table(4, {"matr", "oracle"}, (0,))
+    plan, env = setup_table(4, (0,))
     records = dict([rec(plan, "matr", "std", "", 0, metrics(S17, 0.30, 0.40)),
                     rec(plan, "oracle", "std", "gt_1px", 0, metrics(S17, 0.90, 0.95, step=0.0))])
     return render_table(plan, records, {}, env, measurements={})
 
 
 def table6():
-    plan, env = setup_table(6, {"mincd"}, (0,))
+    plan, env = setup_table(6, (0,))
     others = ("chess", "fire", "heads", "pumpkin", "kitchen", "stairs")
     records = dict([rec(plan, "mincd", "office", "lcorr", 0, metrics(SEVEN, 0.45, 0.50)),
                     rec(plan, "mincd", "office", "lcorr_key", 0, metrics(SEVEN, 0.47, 0.52)),
@@ -84,7 +83,7 @@ def table6():
 
 
 def table8():
-    plan, env = setup_table(8, {"matr", "mincd"}, (0,))
+    plan, env = setup_table(8, (0,))
     records = dict([rec(plan, "matr", "office", "", 0, metrics(SEVEN, 0.45, 0.50)),
                     rec(plan, "mincd", "office", "", 0, metrics(SEVEN, 0.55, 0.66))])
     return render_table(plan, records, {}, env, measurements=BENCH)
@@ -122,7 +121,7 @@ def test_table1_semantics():
     assert single.n == 1 and single.note.startswith("1 of 2 seeds; not run: no record yet")
     kitchen = cell(rt, "kitchen-IR", "MATR", "Kitchen→Fire")
     assert kitchen.status == "failed" and kitchen.note == "failed: RuntimeError: boom"
-    assert cell(rt, "chess-IR", "+BPnPNet", "Chess→Fire").note == "not run: method `bpnp` not implemented yet"
+    assert cell(rt, "chess-IR", "+BPnPNet", "Chess→Fire").note == "not run: no record yet (`mincd-bench table 1` runs it)"
     assert cell(rt, "chess-IR", "P2-Net", "Chess→Fire").status == "none"
     oracle = cell(rt, "chess-IR", "Oracle (GT + 1 px noise)", "Chess→Fire")
     assert oracle.status == "ok" and not oracle.best and oracle.paper is None
@@ -145,7 +144,7 @@ def test_best_is_marked_along_the_method_axis():
 
 
 def test_no_best_when_every_method_ties():
-    plan, env = setup_table(1, {"matr", "mincd"}, (0,))
+    plan, env = setup_table(1, (0,))
     records = dict([rec(plan, "matr", "chess", "", 0, metrics(SEVEN, 0.40, 0.0, step=0.0)),
                     rec(plan, "mincd", "chess", "", 0, metrics(SEVEN, 0.50, 0.0, step=0.0))])
     rt = render_table(plan, records, {}, env, measurements={})
@@ -162,7 +161,7 @@ def test_table8_units_and_bench():
     rr = cell(rt, "efficiency", "+MinCD-Net", "RR")  # mean of k = 0,1,2,4,5,6 -> 0.66 + 0.03 (k avg 3)
     assert rr.ours == pytest.approx(69.0) and rr.diff == pytest.approx(69.0 - 64.7)
     assert cell(rt, "efficiency", "+MinCD-Net", "Runtime/ms").note.startswith("not run: run `make bench`")
-    assert cell(rt, "efficiency", "+BPnPNet", "RR").note == "not run: method `bpnp` not implemented yet"
+    assert cell(rt, "efficiency", "+BPnPNet", "RR").note == "not run: no record yet (`mincd-bench table 8` runs it)"
     assert "CPU x2 (matr.json)" in rt.to_markdown()
 
 
@@ -193,7 +192,7 @@ def test_measurements_read_the_matr_benchmark_and_the_plain_shape(tmp_path):
 
 
 def test_caption_says_where_the_learned_weights_started():
-    plan, env = setup_table(1, {"matr", "mincd"}, (0,))
+    plan, env = setup_table(1, (0,))
     trunk = {"from": "results/trunk/matr-cpu.pt", "sha256": "ab" * 32}
     pairs = [rec(plan, "matr", "chess", "", 0, metrics(SEVEN, 0.40, 0.5)),
              rec(plan, "mincd", "chess", "", 0, metrics(SEVEN, 0.50, 0.5))]

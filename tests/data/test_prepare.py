@@ -222,7 +222,7 @@ def test_a_depth_of_another_size_than_its_colour_is_never_fused(tmp_path, capsys
     assert not (tmp_path / "out" / "data" / "chess" / "seq-01" / "cloud-000000.npy").exists()
 
 
-def test_registered_format_plugs_in_and_nonrelease_depth_is_rewritten(raw, tmp_path, monkeypatch):
+def test_a_format_added_to_formats_plugs_in_and_nonrelease_depth_is_rewritten(raw, tmp_path, monkeypatch):
     def read_short_range(root):
         seqs = sevenscenes.read_7scenes(root)
         for seq in seqs:
@@ -230,8 +230,8 @@ def test_registered_format_plugs_in_and_nonrelease_depth_is_rewritten(raw, tmp_p
             seq.frames = [replace(f, max_depth=2.0, depth_invalid=(0,)) for f in seq.frames]
         return seqs
 
-    monkeypatch.setattr(readers, "_REGISTRY", dict(readers.formats()))
-    readers.register_format("short-range", read_short_range, lambda root: False, {"overlap_threshold": 0.2})
+    monkeypatch.setitem(readers.FORMATS, "short-range",
+                        readers.Format("short-range", read_short_range, lambda root: False, {"overlap_threshold": 0.2}))
     summary = prepare.prepare_dataset(raw, tmp_path / "sr", replace(SMALL, format="short-range"), scenes=["chess"])
     assert summary["provenance"]["parameters"]["overlap_threshold"] == 0.2
     assert summary["provenance"]["dataset"] == "short-range"

@@ -36,7 +36,7 @@ def make_folder(scene: Path, posed: bool = True, scale: float = 4000.0, k_line: 
 def test_posed_scene(tmp_path):
     poses = make_folder(tmp_path)
     (tmp_path / "config.yaml").write_text("depth_scale: 4000\ndataset: my-realsense\n")
-    assert rgbd_folder.detect(tmp_path) and rgbd_folder.has_poses(tmp_path)
+    assert rgbd_folder.detect(tmp_path)
     (seq,) = rgbd_folder.read_rgbd_folder(tmp_path)
     assert (seq.dataset, seq.scene, seq.name, seq.split) == ("my-realsense", tmp_path.name, tmp_path.name, "test")
     assert [f.frame_id for f in seq.frames] == ["f1", "f2", "f10"]
@@ -62,7 +62,7 @@ def test_options_override_config_and_3x3_intrinsics(tmp_path):
 
 def test_without_poses_every_frame_is_its_own_sequence(tmp_path):
     make_folder(tmp_path, posed=False)
-    assert rgbd_folder.detect(tmp_path) and not rgbd_folder.has_poses(tmp_path)
+    assert rgbd_folder.detect(tmp_path)
     seqs = rgbd_folder.read_rgbd_folder(tmp_path)
     assert [(s.scene, s.name, len(s.frames)) for s in seqs] == [(tmp_path.name, n, 1) for n in ("f1", "f2", "f10")]
     for seq in seqs:

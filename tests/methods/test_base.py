@@ -7,8 +7,8 @@ import math
 import pytest
 
 from mincd_bench.bench.records import RunSpec, find_record, training_dir
-from mincd_bench.methods.train import evaluate_checkpoint, train_and_test
-from tests.methods.test_trainer_settings import CPU_ONE
+from mincd_bench.bench.execute import evaluate_checkpoint, train_and_test
+from tests.bench.test_trainer_settings import CPU_ONE
 
 
 def _spec(data, seed=0, epochs=1):
@@ -23,7 +23,7 @@ def test_matr_smoke_train_test_deterministic_resume_and_eval(tiny_prepared, resu
     for scene in rec.metrics.values():
         assert scene["pairs"] == 2  # smoke: test_max_pairs per scene
         assert 0.0 <= scene["IR"] <= 1.0 and 0.0 <= scene["RR@0.05"] <= 1.0
-    assert rec.timings["train_steps"] == 2  # smoke: 2 steps per epoch, 1 epoch
+    assert rec.counts.train_steps == 2  # smoke: 2 steps per epoch, 1 epoch
     ckpts = training_dir(spec) / "checkpoints"
     assert (ckpts / "last.ckpt").is_file() and (ckpts / "best.ckpt").is_file()
     assert json.loads(json.dumps(rec.config))["data"]["image_size"] == [48, 64]
@@ -38,14 +38,14 @@ def test_matr_smoke_train_test_deterministic_resume_and_eval(tiny_prepared, resu
                     overrides=("train.epochs=1",))
     assert other.train_id == spec.train_id and other.run_id != spec.run_id
     reused = train_and_test(other, training_dir(other), progress=False)
-    assert reused.timings["training_reused"] == 1.0 and sorted(reused.metrics) == ["office"]
+    assert reused.training_reused and sorted(reused.metrics) == ["office"]
     assert json.dumps(reused.metrics["office"]) == json.dumps(rec.metrics["office"])  # NaN-aware
 
     # resume: an interrupted training (no trained.json) continues from last.ckpt: 2 more steps, not 4
     (training_dir(spec) / "trained.json").unlink()
     longer = _spec(tiny_prepared, epochs=2)
     resumed = train_and_test(longer, training_dir(spec), progress=False)
-    assert resumed.timings["train_steps"] == 4 and resumed.timings["training_reused"] == 0.0
+    assert resumed.counts.train_steps == 4 and not resumed.training_reused
 
     # a saved checkpoint tests to the same metrics as its run
     evaluated = evaluate_checkpoint(ckpts / "last.ckpt", data=str(tiny_prepared), progress=False)
@@ -57,10 +57,10 @@ def test_matr_smoke_train_test_deterministic_resume_and_eval(tiny_prepared, resu
             assert (math.isnan(a) and math.isnan(b)) or a == pytest.approx(b)
 
     # test-time overrides reach the modules built from the config (they were applied after building)
-    import mincd_bench.methods.train as train_module
+    import mincd_bench.bench.harness as harness
 
-    built, evaluate_on = [], train_module.evaluate_on
-    monkeypatch.setattr(train_module, "evaluate_on", lambda model, *a, **k: (built.append(model), evaluate_on(model, *a, **k))[1])
+    built, evaluate_on = [], harness.evaluate_on
+    monkeypatch.setattr(harness, "evaluate_on", lambda model, *a, **k: (built.append(model), evaluate_on(model, *a, **k))[1])
     evaluate_checkpoint(ckpts / "last.ckpt", data=str(tiny_prepared), progress=False,
                         overrides=["model.matching.fine_threshold=0.625", "model.matching.coarse_topk=2"])
     assert (built[0].model.fine_thr, built[0].model.coarse_k) == (0.625, 2)
@@ -77,7 +77,7 @@ def test_matr_smoke_train_test_deterministic_resume_and_eval(tiny_prepared, resu
     assert json.dumps(written.metrics, sort_keys=True) == json.dumps(evaluated.metrics, sort_keys=True)
 
 
-def test_non_finite_loss_or_gradient_skips_the_step(tiny_prepared, results_dir):
+def test_non_finite_loss_or_gradient_skips_the_step(tiny_prepared, results_dir, monkeypatch):
     import torch
 
     from mincd_bench.methods.base import MatrMethod
@@ -93,19 +93,13 @@ def test_non_finite_loss_or_gradient_skips_the_step(tiny_prepared, results_dir):
                 return {"poison_loss": torch.sqrt(feats.sum() * 0)}  # d sqrt(x)/dx at 0 = inf
             return {}
 
-    import mincd_bench.methods as methods
-    from mincd_bench.methods.train import train
+    from mincd_bench.bench import harness
 
-    methods.METHODS["poisoned"] = "tests.methods.test_base:_Poisoned"
-    globals()["_Poisoned"] = Poisoned
-    try:
-        spec = RunSpec("poisoned", ("chess",), (), data=str(tiny_prepared), profile="smoke",
-                       overrides=("train.epochs=2",))
-        model, info = train(spec, training_dir(spec), progress=False)
-    finally:
-        del methods.METHODS["poisoned"]
-    assert all(torch.isfinite(p).all() for p in model.parameters())
-    assert info["train_steps"] >= 3
+    monkeypatch.setattr(harness, "method_class", lambda key: Poisoned)
+    spec = RunSpec("matr", ("chess",), (), data=str(tiny_prepared), profile="smoke", overrides=("train.epochs=2",))
+    trained = harness.train(spec, spec.config, training_dir(spec), progress=False)
+    assert all(torch.isfinite(p).all() for p in trained.model.parameters())
+    assert trained.info.train_steps >= 3
 
 
 @pytest.mark.parametrize("poison, skipped", [(None, 0), (float("inf"), 1), (float("-inf"), 1), (float("nan"), 1),

@@ -15,7 +15,7 @@ from mincd_bench.errors import InputError
 from mincd_bench.methods import method_class
 from mincd_bench.methods.bpnp import (BPnPMethod, ContextNormNet, feature_distances, gt_correspondence_matrix,
                                       select_keypoints)
-from mincd_bench.methods.train import train_and_test
+from mincd_bench.bench.execute import train_and_test
 from mincd_bench.models.matr import MatrOutput
 from tests.methods.logs import logged_values
 from tests.models.test_matr import _batch as _model_batch
@@ -263,7 +263,7 @@ def test_bpnp_smoke_train_and_test(tiny_prepared, results_dir):
     spec = RunSpec("bpnp", ("chess",), (), data=str(tiny_prepared), profile="smoke", seed=0,
                    overrides=("train.epochs=2", "model.matching.fine_threshold=0.0"))
     rec = train_and_test(spec, training_dir(spec), progress=False)
-    assert rec.spec.method == "bpnp" and rec.timings["train_steps"] == 4
+    assert rec.spec.method == "bpnp" and rec.counts.train_steps == 4
     for scene in rec.metrics.values():
         assert scene["pairs"] == 2 and 0.0 <= scene["IR"] <= 1.0
     # the pose terms are on from epoch floor(0.5 x 2) = 1: the best checkpoint is epoch 1's

@@ -14,9 +14,9 @@ from pathlib import Path
 from mincd_bench.bench.records import read_record
 from mincd_bench.bench.rescore import rescore_run
 from mincd_bench.config import ROOT
-from mincd_bench.methods.train import evaluate_checkpoint
+from mincd_bench.bench.execute import evaluate_checkpoint
 from mincd_bench.metrics.correspondences import RunCorrespondences
-from tests.methods.test_trainer_settings import CPU_ONE
+from tests.bench.test_trainer_settings import CPU_ONE
 
 DDP_TWO = {**CPU_ONE, "strategy": "ddp", "devices": 2, "world_size": 2}
 
@@ -36,7 +36,7 @@ def test_smoke_run_on_two_cpu_processes_matches_one_process(tiny_prepared, resul
     record = read_record(records[0])
     assert record.trainer == {"fit": DDP_TWO, "test": DDP_TWO}
     assert record.metrics["chess"]["pairs"] == 3.0 and record.mean["pairs"] == 3.0  # each pair once
-    assert record.timings["train_steps"] == 2.0  # 2 steps per rank (smoke: max_steps_per_epoch 2)
+    assert record.counts.train_steps == 2  # 2 steps per rank (smoke: max_steps_per_epoch 2)
     corr = RunCorrespondences.load(records[0].parent / "correspondences.npz")  # rank 0 wrote every rank's pairs
     assert sorted(p.pair_id for p in corr.pairs) == sorted({p.pair_id for p in corr.pairs}) and len(corr.pairs) == 3
     rescored, _ = rescore_run(records[0].parent)  # in the order the synced test metric counted them: exact

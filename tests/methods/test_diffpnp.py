@@ -13,7 +13,7 @@ from mincd_bench.data.batch import collate
 from mincd_bench.errors import InputError
 from mincd_bench.methods import method_class
 from mincd_bench.methods.diffpnp import DiffPnPMethod
-from mincd_bench.methods.train import train_and_test
+from mincd_bench.bench.execute import train_and_test
 from mincd_bench.models.matr import MatrOutput
 from tests.methods.logs import logged_values
 from tests.models.test_matr import synthetic_pair
@@ -129,7 +129,7 @@ def test_diffpnp_smoke_train_and_test(tiny_prepared, results_dir):
     spec = RunSpec("diffpnp", ("chess",), (), data=str(tiny_prepared), profile="smoke", seed=0,
                    overrides=("train.epochs=2", "diffpnp.start_epoch=1", "model.matching.fine_threshold=0.0"))
     rec = train_and_test(spec, training_dir(spec), progress=False)
-    assert rec.spec.method == "diffpnp" and rec.timings["train_steps"] == 4
+    assert rec.spec.method == "diffpnp" and rec.counts.train_steps == 4
     for scene in rec.metrics.values():
         assert scene["pairs"] == 2 and 0.0 <= scene["IR"] <= 1.0
     # the pose loss is on from epoch 1 only: the best checkpoint is epoch 1's

@@ -18,7 +18,7 @@ from mincd_bench.config import load_config
 from mincd_bench.data.batch import collate
 from mincd_bench.errors import InputError
 from mincd_bench.methods.mincd import MinCDMethod
-from mincd_bench.methods.train import train_and_test
+from mincd_bench.bench.execute import train_and_test
 from mincd_bench.metrics.extra import ExtraPairMetrics
 from mincd_bench.metrics.protocol import RegistrationMetrics
 from mincd_bench.models.pyramid import PyramidTransform, calibrate_neighbor_limits, pyramid_params
@@ -219,7 +219,7 @@ def test_mincd_smoke_train_and_test(tiny_prepared, results_dir):
     spec = RunSpec("mincd", ("chess",), (), data=str(tiny_prepared), profile="smoke", seed=0,
                    overrides=("train.epochs=1", "mincd.score_threshold=0.2"))  # 0.2: keypoints pass untrained
     rec = train_and_test(spec, training_dir(spec), progress=False)
-    assert rec.timings["epochs"] == 2 and rec.timings["train_steps"] == 4  # warm-up epoch + MinCD epoch, 2 steps each
+    assert rec.counts.epochs == 2 and rec.counts.train_steps == 4  # warm-up epoch + MinCD epoch, 2 steps each
     # the best checkpoint is the one epoch with L_key / L_Chamfer on, never the warm-up (issue 12 item 3)
     assert rec.selection == {"epoch": 1, "eligible_from": 1, "epochs": 2,
                              "why": "best by validation RR@0.05 (ties: IR, then PIR) among epochs 1..1, the ones with "

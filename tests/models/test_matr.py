@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+from dataclasses import replace
 import math
 
 import pytest
@@ -135,20 +136,19 @@ def test_forward_backward_end_to_end(cfg):
         assert sum(float(g.abs().sum()) for g in grads) > 0, part
 
 
-def test_predict_without_gt_and_batch_of_two(cfg):
+def test_batch_of_two_and_a_loss_without_gt(cfg):
     torch.manual_seed(0)
-    model = Matr(cfg)
+    model = Matr(cfg).eval()
     batch = _batch(cfg, [1, 2])
-    outs = model.predict_correspondences(batch)
-    assert len(outs) == 2 and all(o.gt_overlaps is None for o in outs)
-    assert not outs[0].corr_scores.requires_grad
-    # the second sample alone gives the same predictions as inside the batch
-    single = _batch(cfg, [2])
-    alone = model.predict_correspondences(single)[0]
+    with torch.no_grad():
+        outs = model(batch)
+        # the second sample alone gives the same predictions as inside the batch
+        alone = model(_batch(cfg, [2]))[0]
+    assert len(outs) == 2 and all(o.gt_overlaps is not None for o in outs)
     torch.testing.assert_close(alone.img_feats_c, outs[1].img_feats_c, atol=1e-5, rtol=1e-4)
     assert torch.equal(alone.patch_corr_img, outs[1].patch_corr_img)
-    with pytest.raises(InputError, match="GT patch overlaps"):
-        MatrLoss(cfg)(outs, batch)
+    with pytest.raises(InputError, match="GT patch overlaps"):  # an output built without them
+        MatrLoss(cfg)([replace(o, gt_overlaps=None) for o in outs], batch)
 
 
 def test_config_errors(cfg):

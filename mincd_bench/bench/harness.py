@@ -1,13 +1,14 @@
-"""Training and testing one learned method through Lightning; builds its run record.
+"""The Lightning harness: trains one learned method and tests a model through Lightning Trainers.
 
 A training lives in ``results/trainings/<train_id>``: checkpoints ``last`` and ``best`` (by
 validation RR, ties broken by IR then PIR, among the epochs with the method's own losses on), CSV
 logs and any other logger of ``trainer.loggers``, neighbour limits, and ``trained.json`` once
-finished (with the chosen epoch and why, also the run record's ``selection``). Runs that differ
-only in their test sets share it: the model is trained once and tested on each set. Placement,
-precision and loggers come from the config's ``trainer`` section
-(:mod:`mincd_bench.methods.trainer_settings`); under DDP every rank runs these functions, rank 0
-alone writes ``trained.json`` (Lightning writes the checkpoints there).
+finished (:class:`TrainedInfo`: with the chosen epoch and why, also the run record's
+``selection``). Runs that differ only in their test sets share it: the model is trained once and
+tested on each set. Placement, precision and loggers come from the config's ``trainer`` section
+(:mod:`mincd_bench.bench.trainer_settings`); under DDP every rank runs these functions, rank 0
+alone writes ``trained.json`` (Lightning writes the checkpoints there). :mod:`mincd_bench.bench.execute`
+builds the run records from what these functions return.
 """
 
 from __future__ import annotations
@@ -15,21 +16,23 @@ from __future__ import annotations
 import json
 import time
 from contextlib import contextmanager
+from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Iterator, Sequence
+from typing import Any, Iterator, Sequence
 
 import lightning as L
 import torch
 from lightning.pytorch.callbacks import Callback, ModelCheckpoint, RichProgressBar
 
-from mincd_bench.bench.lock import training_lock
-from mincd_bench.bench.records import RunRecord, RunSpec, atomic_write_text
-from mincd_bench.config import Config, apply_overrides, load_config
+from mincd_bench.atomic import atomic_write_text
+from mincd_bench.bench.progress import reporter
+from mincd_bench.bench.records import RunSpec, data_provenance
+from mincd_bench.bench.trainer_settings import build_loggers, new_trainer, resolved, settings
+from mincd_bench.config import Config
 from mincd_bench.data.datamodule import I2PDataModule
-from mincd_bench.errors import InputError
 from mincd_bench.methods import method_class
-from mincd_bench.methods.trainer_settings import build_loggers, is_rank_zero, new_trainer, resolved, settings
 from mincd_bench.models.trunk import init_digest, init_path, load_trunk_into
+from mincd_bench.rank import is_rank_zero
 
 
 class ReportProgress(Callback):
@@ -71,8 +74,6 @@ class ReportProgress(Callback):
 
 def _reporting() -> list[Callback]:
     """``[ReportProgress]`` in a table's worker process (``table --jobs N``), else ``[]``."""
-    from mincd_bench.bench.progress import reporter
-
     target = reporter()
     return [ReportProgress(target)] if target is not None else []
 
@@ -97,8 +98,6 @@ class ValidationLine(Callback):
         new_best = selection is not None and (best is None or float(selection) > float(best))
         line = (f"epoch {trainer.current_epoch + 1}/{trainer.max_epochs}: validation {rr} {value(rr)}, "
                 f"IR {value('IR')}, PIR {value('PIR')}" + (" (new best)" if new_best else ""))
-        from mincd_bench.bench.progress import reporter
-
         target = reporter()
         if target is not None:  # a table's worker: the parent prints it with the run's name
             target.line(line)
@@ -141,16 +140,51 @@ def ctrl_c_propagates(trainer: L.Trainer) -> Iterator[None]:
         raise KeyboardInterrupt from None
 
 
-def train(spec: RunSpec, train_dir: Path, progress: bool = True, resume: bool = True):
-    """Trains ``spec.method`` on ``spec.train`` (``()`` = every train scene) unless ``train_dir``
-    already holds a finished training; returns ``(model, info)`` with the best checkpoint loaded."""
+@dataclass(frozen=True)
+class TrainedInfo:
+    """A finished training, as its ``trained.json`` holds it: read back by every run that tests it."""
+
+    checkpoint: str                 # the chosen checkpoint: best by validation, else last
+    train_s: float                  # seconds in ``fit``
+    prepare_s: float                # seconds of data setup and neighbour-limit calibration
+    init: str                       # ``train.init``: scratch or the trunk it started from
+    init_sha256: str | None         # that trunk's sha256
+    train_steps: int                # optimizer steps
+    epochs: int
+    train_pairs: int
+    val_pairs: int
+    train_scenes: list[str]
+    train_data: dict[str, Any]      # the train data's provenance (records.data_provenance)
+    selection: dict[str, Any]       # which epoch the checkpoint holds, and why (checkpoint_selection)
+    trainer: dict[str, Any]         # what the fit's Trainer resolved to (trainer_settings.resolved)
+
+    def write(self, path: Path) -> None:
+        atomic_write_text(path, json.dumps(asdict(self), indent=2, sort_keys=True))
+
+    @classmethod
+    def read(cls, path: Path) -> "TrainedInfo":
+        return cls(**json.loads(Path(path).read_text()))
+
+
+@dataclass
+class Trained:
+    """What :func:`train` hands over: the best checkpoint's model, its training, and whether that
+    training was finished before (by a run that tested it elsewhere)."""
+
+    model: Any
+    info: TrainedInfo
+    reused: bool
+
+
+def train(spec: RunSpec, cfg: Config, train_dir: Path, progress: bool = True, resume: bool = True) -> Trained:
+    """Trains ``spec.method`` (with ``cfg``, the spec's resolved config) on ``spec.train`` (``()`` =
+    every train scene) unless ``train_dir`` already holds a finished training; the best checkpoint
+    is loaded."""
     done = train_dir / "trained.json"
     cls = method_class(spec.method)
     if done.is_file():
-        info = json.loads(done.read_text())
-        model = cls.load_from_checkpoint(info["checkpoint"], map_location="cpu")
-        return model, {**info, "reused": True}
-    cfg = load_config(spec.profile, spec.overrides)
+        info = TrainedInfo.read(done)
+        return Trained(cls.load_from_checkpoint(info.checkpoint, map_location="cpu"), info, reused=True)
     L.seed_everything(spec.seed, workers=True, verbose=False)
     dm = I2PDataModule(cfg, spec.data, train_scenes=list(spec.train) or None, seed=spec.seed, splits=("train",))
     dm.prepare_data()
@@ -170,20 +204,15 @@ def train(spec: RunSpec, train_dir: Path, progress: bool = True, resume: bool = 
         trainer.fit(model, datamodule=dm, ckpt_path=str(last) if resume and last.is_file() else None)
     best = trainer.checkpoint_callback.best_model_path
     best = best if best and Path(best).is_file() else str(last)
-    from mincd_bench.bench.execute import data_provenance
-
-    selection = checkpoint_selection(model, best, f"RR@{cfg.eval.rr_thresholds[0]:g}")
-
-    info = {"checkpoint": best, "train_s": time.perf_counter() - start, "prepare_s": prepare_s,
-            "init": str(cfg.train.init), "init_sha256": init_digest(cfg),
-            "train_steps": trainer.global_step, "epochs": model.num_epochs(),
-            "train_pairs": len(dm.datasets["train"]), "val_pairs": len(dm.datasets["val"]),
-            "train_scenes": sorted({p.scene for p in dm.datasets["train"].pairs}),
-            "train_data": data_provenance(dm.resolved), "selection": selection, "trainer": resolved(trainer)}
+    info = TrainedInfo(
+        checkpoint=best, train_s=time.perf_counter() - start, prepare_s=prepare_s, init=str(cfg.train.init),
+        init_sha256=init_digest(cfg), train_steps=trainer.global_step, epochs=model.num_epochs(),
+        train_pairs=len(dm.datasets["train"]), val_pairs=len(dm.datasets["val"]),
+        train_scenes=sorted({p.scene for p in dm.datasets["train"].pairs}), train_data=data_provenance(dm.resolved),
+        selection=checkpoint_selection(model, best, f"RR@{cfg.eval.rr_thresholds[0]:g}"), trainer=resolved(trainer))
     if is_rank_zero():
-        atomic_write_text(done, json.dumps(info, indent=2, sort_keys=True))
-    model = cls.load_from_checkpoint(best, map_location="cpu")
-    return model, {**info, "reused": False}
+        info.write(done)
+    return Trained(cls.load_from_checkpoint(best, map_location="cpu"), info, reused=False)
 
 
 def checkpoint_selection(model, checkpoint: str, rr_key: str) -> dict:
@@ -219,92 +248,10 @@ def evaluate_on(model, data: str, scenes: Sequence[str] = (), progress: bool = T
     model.set_test_scenes(dm.test_scene_names())
     s = settings(trainer if trainer is not None else model.cfg.get("trainer"))
     tester = new_trainer(s, logger=False, enable_checkpointing=False,
-                       enable_progress_bar=progress,
-                       callbacks=([RichProgressBar(leave=False)] if progress else []) + _reporting(),
-                       enable_model_summary=False, default_root_dir=str(log_dir) if log_dir else None)
+                         enable_progress_bar=progress,
+                         callbacks=([RichProgressBar(leave=False)] if progress else []) + _reporting(),
+                         enable_model_summary=False, default_root_dir=str(log_dir) if log_dir else None)
     start = time.perf_counter()
     with ctrl_c_propagates(tester):
         tester.test(model, datamodule=dm, verbose=False)
     return dm, time.perf_counter() - start, resolved(tester)
-
-
-def _record(model, spec: RunSpec, dm, timings: dict, checkpoint, trainer: dict,
-            train_info: dict | None = None) -> RunRecord:
-    from mincd_bench.bench.execute import data_provenance
-
-    per_scene, mean = model.test_results()
-    correspondences = model.test_correspondences()  # every rank: under DDP it gathers (rank 0 writes)
-    data = data_provenance(dm.resolved)
-    if train_info is not None:
-        data["train"] = train_info.get("train_data")
-        data["train_scenes"] = train_info.get("train_scenes")
-        data["init"] = {"from": train_info.get("init", "scratch"), "sha256": train_info.get("init_sha256")}
-    return RunRecord(spec=spec, metrics=per_scene, mean=mean, config=model.cfg.to_dict(), data=data,
-                     timings=timings, checkpoint=str(checkpoint) if checkpoint else None, trainer=trainer,
-                     selection=dict((train_info or {}).get("selection") or {}), correspondences=correspondences)
-
-
-def train_and_test(spec: RunSpec, train_dir: Path, progress: bool = True, resume: bool = True) -> RunRecord:
-    """Trains (or reuses the finished training in ``train_dir``), then tests on ``spec.test`` of
-    ``spec.test_data`` (or ``spec.data``), both with the spec's ``trainer`` settings; the record's
-    ``trainer`` holds what each resolved to (``fit``: the training's, also when reused; ``test``)."""
-    with training_lock(spec.train_id):  # a run testing the same training elsewhere waits, then reuses it
-        model, info = train(spec, train_dir, progress, resume)
-    section = load_config(spec.profile, spec.overrides).get("trainer")
-    dm, test_s, tested = evaluate_on(model, spec.test_data or spec.data, spec.test, progress, train_dir, section)
-    timings = {k: float(info[k]) for k in ("train_s", "prepare_s", "train_steps", "epochs", "train_pairs", "val_pairs")}
-    timings.update({"test_s": test_s, "test_pairs": float(len(dm.datasets["test"])),
-                    "training_reused": float(info["reused"])})
-    return _record(model, spec, dm, timings, info["checkpoint"], {"fit": info.get("trainer"), "test": tested}, info)
-
-
-def read_checkpoint(path: Path) -> dict:
-    """The checkpoint's contents (read once, tensors only); an empty, truncated or foreign file is
-    an InputError, not a pickle traceback."""
-    where = f"--checkpoint {path}"
-    if Path(path).stat().st_size == 0:
-        raise InputError(where, "expected a Lightning checkpoint (.ckpt), found an empty file")
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:  # noqa: BLE001 - unpickling foreign bytes raises anything (KeyError, EOFError, ...)
-        raise InputError(where, f"expected a Lightning checkpoint (.ckpt), found an unreadable file "
-                                f"({type(err).__name__})") from err
-    if not isinstance(blob, dict) or "state_dict" not in blob or "cfg" not in blob.get("hyper_parameters", {}):
-        raise InputError(where, "expected a mincd-bench checkpoint (.ckpt), found no state_dict and config in it")
-    return blob
-
-
-def evaluate_checkpoint(checkpoint: Path, data: str = "synthetic", test_scenes: Sequence[str] = (),
-                        overrides: Sequence[str] = (), progress: bool = True, trainer: dict | None = None,
-                        profile: str = "cpu") -> RunRecord:
-    """Tests a saved model on ``test_scenes`` of ``data``; the record (its spec names the
-    checkpoint by sha256) is returned, not written. ``trainer``: where to test (a ``trainer``
-    section; None: the defaults). A trunk file (``mincd-bench pretrain``) is tested as MATR of
-    ``profile`` with the trunk's weights and neighbour limits, without fine-tuning."""
-    import hashlib
-
-    from mincd_bench.models.trunk import is_trunk, load_trunk_into
-
-    if is_trunk(checkpoint):
-        from mincd_bench.methods.base import MatrMethod
-
-        method, hparams = "matr", {}
-        model = MatrMethod(load_config(profile, ["train.init=scratch", *overrides]))
-        model.hparams.neighbor_limits = load_trunk_into(model, checkpoint)["neighbor_limits"]
-    else:
-        blob = read_checkpoint(checkpoint)
-        hparams = blob.get("hyper_parameters", {})
-        method = hparams.pop("method_key", "matr")
-        if overrides:  # before the model is built: its modules read their settings when constructed
-            hparams["cfg"] = apply_overrides(hparams["cfg"], overrides)
-        model = method_class(method)(**hparams)
-        try:
-            model.load_state_dict(blob["state_dict"])
-        except RuntimeError as err:
-            raise InputError(f"--checkpoint {checkpoint}", f"expected the weights of a {method} model: "
-                                                           f"{str(err).splitlines()[0]}") from err
-    dm, test_s, tested = evaluate_on(model, data, test_scenes, progress, trainer=trainer or {})
-    spec = RunSpec(method=method, train=tuple(hparams.get("train_scenes", ())), test=tuple(test_scenes), data=data,
-                   profile=str(model.cfg.get("profile", "cpu")), overrides=tuple(overrides),
-                   checkpoint=hashlib.sha256(Path(checkpoint).read_bytes()).hexdigest()[:16])
-    return _record(model, spec, dm, {"test_s": test_s}, checkpoint, {"test": tested})

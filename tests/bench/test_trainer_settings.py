@@ -12,9 +12,9 @@ from mincd_bench.bench.records import RunSpec
 from mincd_bench.commands import trainer_options, trainer_overrides
 from mincd_bench.config import load_config
 from mincd_bench.errors import InputError
-from mincd_bench.methods.train import build_trainer
+from mincd_bench.bench.harness import build_trainer
+from mincd_bench.bench.trainer_settings import DEFAULTS, check_placement, resolved, run_identity, settings
 from mincd_bench.cli import main
-from mincd_bench.methods.trainer_settings import DEFAULTS, check_placement, resolved, run_identity, settings
 
 # what today's CPU machine gets by default (one process, one CPU device, full precision)
 CPU_ONE = {"accelerator": "cpu", "strategy": "single_device", "devices": 1, "num_nodes": 1, "world_size": 1,

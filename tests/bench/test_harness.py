@@ -1,4 +1,4 @@
-"""methods/train.py: Ctrl-C inside Lightning reaches the CLI as a KeyboardInterrupt."""
+"""bench/harness.py: Ctrl-C inside Lightning reaches the CLI as a KeyboardInterrupt; one line per validation."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import lightning as L
 import pytest
 import torch
 
-from mincd_bench.methods.train import ctrl_c_propagates
+from mincd_bench.bench.harness import ctrl_c_propagates
 
 
 class _Interrupted(L.LightningModule):
@@ -37,7 +37,7 @@ def test_one_line_per_validation_epoch(capsys):
     from types import SimpleNamespace
 
     from mincd_bench.config import load_config
-    from mincd_bench.methods.train import ValidationLine
+    from mincd_bench.bench.harness import ValidationLine
 
     module = SimpleNamespace(cfg=load_config("smoke"))
     checkpoint = SimpleNamespace(best_model_score=torch.tensor(0.25))

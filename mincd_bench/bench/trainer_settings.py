@@ -1,5 +1,5 @@
 """Where and how a Lightning Trainer runs: the config's ``trainer`` section, checked, as Trainer
-arguments; the loggers; the settings a Trainer resolved (for the run record); the process's rank.
+arguments; the loggers; the settings a Trainer resolved (for the run record).
 
 The section (``experiments/profiles/paper.yaml``; ``--accelerator``, ``--devices``, ``--num-nodes``,
 ``--strategy``, ``--precision`` and ``--logger`` set it from the command line)::
@@ -14,7 +14,7 @@ The section (``experiments/profiles/paper.yaml``; ``--accelerator``, ``--devices
 Multi-process strategies must launch by re-running the command (Lightning's ``ddp`` script
 launcher, or one task per device under SLURM): a spawned strategy (``ddp_spawn``) would keep the
 test results in its worker processes. Lightning does everything distributed; the suite only
-keeps writes on rank 0 (:func:`is_rank_zero`) and syncs its metrics through torchmetrics.
+keeps writes on rank 0 (:func:`mincd_bench.rank.is_rank_zero`) and syncs its metrics through torchmetrics.
 """
 
 from __future__ import annotations
@@ -146,11 +146,3 @@ def resolved(trainer) -> dict[str, Any]:
 
         out["device_name"] = torch.cuda.get_device_name(root)
     return out
-
-
-def is_rank_zero() -> bool:
-    """True in the process that writes (rank 0; the only one without distributed training). Set
-    from the environment (``RANK``/``LOCAL_RANK``/``SLURM_PROCID``) at import and by every Trainer."""
-    from lightning.pytorch.utilities.rank_zero import rank_zero_only
-
-    return getattr(rank_zero_only, "rank", 0) == 0
