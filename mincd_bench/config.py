@@ -11,7 +11,6 @@ own). Pixel radii and thresholds are stated at the paper's 640-wide scale and de
 from __future__ import annotations
 
 import copy
-import hashlib
 import json
 from pathlib import Path
 from typing import Any, Iterable
@@ -55,10 +54,6 @@ class Config(dict):
 
     def to_dict(self) -> dict:
         return json.loads(json.dumps(self))
-
-    def digest(self) -> str:
-        """Stable 16-hex hash of the whole config (sorted keys)."""
-        return hashlib.sha256(json.dumps(self, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def _wrap(obj: Any) -> Any:
