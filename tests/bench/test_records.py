@@ -98,6 +98,7 @@ def test_a_dataset_path_is_keyed_on_its_resolved_path_and_metadata(tmp_path, mon
 
 
 PINNED_PROFILE = """\
+data: {image_size: [480, 640]}
 train: {init: scratch, epochs: 3, lr: 0.0001}
 oracle: {noise_px: 0.0, outliers: 0.0}
 trainer: {accelerator: auto, devices: auto, num_nodes: 1, strategy: auto, precision: "32", loggers: [csv]}
@@ -106,7 +107,8 @@ trainer: {accelerator: auto, devices: auto, num_nodes: 1, strategy: auto, precis
 
 def test_run_ids_of_fixed_specs_are_pinned(tmp_path, monkeypatch):
     """The identity computation, pinned on a self-contained profile (no built-in profile, no
-    synthetic spec, no trunk): ids computed before issue 14's redesign of the run path."""
+    synthetic spec, no trunk): ids computed before issue 14's redesign (at 6bf7e08). The profile
+    states the image size (pixel quantities are scaled from it; 640 wide leaves them as stated)."""
     from mincd_bench import config
 
     (tmp_path / "pinned.yaml").write_text(PINNED_PROFILE)
@@ -116,9 +118,9 @@ def test_run_ids_of_fixed_specs_are_pinned(tmp_path, monkeypatch):
     oracle = RunSpec("oracle", (), (), "/nonexistent/pinned-data", "pinned", 0, overrides=("oracle.outliers=0.5",),
                      checkpoint="0123456789abcdef")
     assert (trained.run_id, trained.train_id, trained._config_digest) == (
-        "matr-a+b-pinned-s2-efb95b2aa25f", "matr-a+b-pinned-s2-a7e8ac3333c0", "39de19b92b134e52")
+        "matr-a+b-pinned-s2-25a50174affb", "matr-a+b-pinned-s2-22830ca8cf10", "c72cca11d5518e8f")
     assert (oracle.run_id, oracle.train_id, oracle._config_digest) == (
-        "oracle-none-pinned-s0-85d822444ca3", "oracle-all-pinned-s0-400b55d9e75f", "69de82d60e2de2b5")
+        "oracle-none-pinned-s0-ad7fde31021a", "oracle-all-pinned-s0-4582ff823f83", "81e295126506abbe")
 
 
 def test_run_ids_on_the_built_in_profiles_are_pinned():
@@ -131,8 +133,11 @@ def test_run_ids_on_the_built_in_profiles_are_pinned():
                      overrides=("trainer.devices=2",))]
     assert [(s.run_id, s.train_id) for s in specs] == [
         ("matr-office-cpu-s0-61cc9135a322", "matr-office-cpu-s0-916748a302a2"),
-        ("oracle-none-smoke-s0-42f376b5d114", "oracle-all-smoke-s0-1afb94c560e6"),
-        ("mincd-kitchen-smoke-s1-0ebe64bafd2c", "mincd-kitchen-smoke-s1-9bf559e50deb")]
+        # smoke's pixel radii are derived from its 64-wide image since issue 14.2 (before: cpu's,
+        # inherited), so its ids moved: were oracle ...-42f376b5d114 / ...-1afb94c560e6 and
+        # mincd ...-0ebe64bafd2c / ...-9bf559e50deb; the cpu id did not move
+        ("oracle-none-smoke-s0-daa547b510c7", "oracle-all-smoke-s0-0e075d5d8e5c"),
+        ("mincd-kitchen-smoke-s1-965a4ea1503f", "mincd-kitchen-smoke-s1-aa49a98a9bc9")]
 
 
 def test_a_schema_1_record_loads_with_its_timings_split(results_tmp):
