@@ -10,7 +10,7 @@ anything outside the package are ignored, and so is ``importlib.import_module`` 
 
 Layer order, low to high (a module may import its own layer and the ones below, never above)::
 
-    floor     mincd_bench/__init__, atomic, errors, quiet, processes, rank, file_lock, config
+    floor     mincd_bench/__init__, atomic, errors, quiet, processes, rank, file_lock, pixel_scale, config
     geometry  pure tensor functions: SE(3), cameras, PnP solvers, Chamfer, Sinkhorn
     data      formats, preparation, the renderer, the typed batch, the DataModule
     models    networks; they read batches (data) and call geometry
@@ -23,7 +23,7 @@ Layer order, low to high (a module may import its own layer and the ones below, 
 
 Why this order: each layer is what the next one is made of. The floor holds what every part needs
 and that needs nothing (an atomic file write, a file lock, the error type, the process's rank,
-the config loader); geometry is pure maths; data produces what models consume; losses and
+the config loader and its pixel scaling); geometry is pure maths; data produces what models consume; losses and
 metrics judge model outputs (losses while training, metrics while testing, so metrics may reuse
 a loss's GT test but not the other way round); a method combines the three; the bench runs
 methods and records what they did; the commands and the CLI are the user's door to the bench.
@@ -40,7 +40,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("", "atomic", "errors", "quiet", "processes", "rank", "file_lock", "config"),
+    ("", "atomic", "errors", "quiet", "processes", "rank", "file_lock", "pixel_scale", "config"),
     ("geometry",), ("data",), ("models",), ("losses",), ("metrics",), ("methods",), ("bench",),
     ("commands",), ("cli",),
 )

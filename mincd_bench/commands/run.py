@@ -115,7 +115,7 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         noise_px: float = typer.Option(0.0, min=0.0, help="oracle: Gaussian pixel noise sigma"),
         outliers: float = typer.Option(0.0, min=0.0, max=1.0, help="oracle: share of correspondences replaced by random pixels"),
         set_: list[str] = SET,
-        force: bool = typer.Option(False),
+        force: bool = typer.Option(False, help="test again even if a record of this checkpoint and test set exists"),
         accelerator: Optional[str] = ACCELERATOR, devices: Optional[str] = DEVICES,
         num_nodes: Optional[int] = NUM_NODES, strategy: Optional[str] = STRATEGY,
         precision: Optional[str] = PRECISION,

@@ -22,7 +22,7 @@ import mincd_bench
 from mincd_bench.methods import method_class
 from mincd_bench.metrics.extra import ExtraPairMetrics
 from mincd_bench.metrics.protocol import RegistrationMetrics
-from tests.methods.test_mincd import _batch
+from tests.methods.batches import smoke_batch
 
 FACTORIES = set(_device_constructors())
 SUITE = str(Path(mincd_bench.__file__).parent)
@@ -77,7 +77,7 @@ def test_the_audit_sees_a_factory_without_device():
 def test_forward_loss_and_metrics_create_no_tensor_without_a_device(method):
     from mincd_bench.config import load_config
 
-    batch, limits = _batch()
+    batch, limits = smoke_batch()
     overrides = {"diffpnp": ["diffpnp.start_epoch=0"], "bpnp": ["bpnp.warmup_share=0.0"],
                  "mincd": ["mincd.warmup_share=0.0"]}.get(method, [])
     torch.manual_seed(0)

@@ -15,29 +15,18 @@ import torch.nn.functional as F
 
 from mincd_bench.bench.records import RunSpec, training_dir
 from mincd_bench.config import load_config
-from mincd_bench.data.batch import collate
 from mincd_bench.errors import InputError
 from mincd_bench.methods.mincd import MinCDMethod
 from mincd_bench.bench.execute import train_and_test
 from mincd_bench.metrics.extra import ExtraPairMetrics
 from mincd_bench.metrics.protocol import RegistrationMetrics
-from mincd_bench.models.pyramid import PyramidTransform, calibrate_neighbor_limits, pyramid_params
 from tests.methods.logs import logged_values
-from tests.models.test_matr import synthetic_pair
-
-
-@functools.lru_cache(maxsize=1)
-def _batch():
-    cfg = load_config("smoke")
-    samples = [synthetic_pair(cfg, s) for s in (0, 1)]
-    stages, voxel, radius = pyramid_params(cfg.model.point)
-    limits = calibrate_neighbor_limits([s.points for s in samples], stages, voxel, radius)
-    return collate([PyramidTransform.from_config(cfg.model.point, limits)(s) for s in samples]), limits
+from tests.methods.batches import smoke_batch
 
 
 def _method(*overrides):
     """A MinCDMethod on the smoke profile (the same MATR weights for every config) and a 2-pair batch."""
-    batch, limits = _batch()
+    batch, limits = smoke_batch()
     torch.manual_seed(0)
     return MinCDMethod(load_config("smoke", list(overrides)).to_dict(), neighbor_limits=limits), batch
 

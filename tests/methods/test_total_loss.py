@@ -5,18 +5,15 @@ returned key ending in ``_loss``), so the loss optimised is the one before ``Ext
 from __future__ import annotations
 
 import dataclasses
-import functools
 
 import pytest
 import torch
 import torch.nn.functional as F
 
 from mincd_bench.config import load_config
-from mincd_bench.data.batch import collate
 from mincd_bench.methods import method_class
 from mincd_bench.methods.base import ExtraLosses
-from mincd_bench.models.pyramid import PyramidTransform, calibrate_neighbor_limits, pyramid_params
-from tests.models.test_matr import synthetic_pair
+from tests.methods.batches import smoke_batch
 
 # method -> (overrides that switch its own terms on at epoch 0, the terms added, the values only logged)
 METHODS = {
@@ -26,15 +23,6 @@ METHODS = {
              ("bpnp_rotation", "bpnp_translation", "bpnp_valid", "bpnp_keypoints")),
     "mincd": (("mincd.warmup_share=0.0",), ("key_loss", "chamfer_loss"), ("key", "chamfer", "keypoints_2d", "keypoints_3d")),
 }
-
-
-@functools.lru_cache(maxsize=1)
-def _batch():
-    cfg = load_config("smoke")
-    samples = [synthetic_pair(cfg, s) for s in (0, 1)]
-    stages, voxel, radius = pyramid_params(cfg.model.point)
-    limits = calibrate_neighbor_limits([s.points for s in samples], stages, voxel, radius)
-    return collate([PyramidTransform.from_config(cfg.model.point, limits)(s) for s in samples]), limits
 
 
 def _matching(out, batch, i, count=60):
@@ -56,7 +44,7 @@ def _matching(out, batch, i, count=60):
 @pytest.mark.parametrize("key", list(METHODS))
 def test_the_loss_is_matr_plus_the_added_terms(key):
     overrides, added, logged = METHODS[key]
-    batch, limits = _batch()
+    batch, limits = smoke_batch()
     torch.manual_seed(0)
     method = method_class(key)(load_config("smoke", list(overrides)).to_dict(), neighbor_limits=limits)
     with torch.no_grad():
