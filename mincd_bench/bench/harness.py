@@ -110,19 +110,19 @@ def build_trainer(cfg: Config, log_dir: Path, progress: bool = True, epochs: int
     """The training Trainer: placement, precision and loggers from ``cfg.trainer``, checkpoints
     ``best`` (monitor ``val/selection``) and ``last`` in ``log_dir/checkpoints``; ``profiler`` for
     benchmarks/loop.py."""
-    s = settings(cfg.get("trainer"))
+    s = settings(cfg.trainer)
     callbacks = [ModelCheckpoint(dirpath=str(log_dir / "checkpoints"), filename="best", monitor="val/selection",
                                  mode="max", save_last=True, save_top_k=1, auto_insert_metric_name=False)]
     callbacks.append(ValidationLine())
     callbacks += _reporting()
     if progress:
         callbacks.append(RichProgressBar(leave=False))
-    steps = cfg.train.get("max_steps_per_epoch")
+    steps = cfg.train.max_steps_per_epoch
     return new_trainer(
         s, max_epochs=int(epochs if epochs is not None else cfg.train.epochs),
         logger=build_loggers(s, log_dir), callbacks=callbacks, enable_progress_bar=progress,
         limit_train_batches=int(steps) if steps else 1.0, num_sanity_val_steps=0,
-        gradient_clip_val=cfg.train.get("grad_clip"), log_every_n_steps=min(10, int(steps)) if steps else 10,
+        gradient_clip_val=cfg.train.grad_clip, log_every_n_steps=min(10, int(steps)) if steps else 10,
         enable_model_summary=False, profiler=profiler,
     )
 
