@@ -21,9 +21,6 @@ Usage: python benchmarks/border.py [--data synthetic-pretrain] [--data synthetic
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import platform
 import time
 from pathlib import Path
 
@@ -210,12 +207,10 @@ def main() -> None:
 
     torch.set_num_threads(1)
     results = [measure(args.profile, d, args.overrides) for d in (args.data or ["synthetic-pretrain"])]
-    meta = {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(), "torch": torch.__version__,
-            "date": time.strftime("%Y-%m-%d %H:%M")}
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.with_suffix(".json").write_text(json.dumps({"meta": meta, "results": results}, indent=2) + "\n")
-    args.out.with_suffix(".md").write_text(markdown(results, meta))
-    print(f"[border] wrote {args.out.with_suffix('.json')} and {args.out.with_suffix('.md')}")
+    from mincd_bench.bench.measurements import bench_meta, write_bench
+
+    meta = bench_meta()
+    write_bench(args.out, {"meta": meta, "results": results}, markdown(results, meta), "border")
 
 
 if __name__ == "__main__":

@@ -18,9 +18,6 @@ Usage: python benchmarks/loss_scale.py --data PATH [--profile paper] [--steps 4]
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import platform
 import statistics
 import time
 from pathlib import Path
@@ -145,15 +142,12 @@ def main() -> None:
     ap.add_argument("--set", dest="overrides", action="append", default=[], help="a config override (repeatable)")
     ap.add_argument("--out", type=Path, default=OUT / "loss_scale")
     args = ap.parse_args()
-    import torch
 
     result = measure(args.profile, args.data, args.steps, args.overrides, args.seed)
-    meta = {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(), "torch": torch.__version__,
-            "date": time.strftime("%Y-%m-%d %H:%M")}
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.with_suffix(".json").write_text(json.dumps({"meta": meta, "result": result}, indent=2) + "\n")
-    args.out.with_suffix(".md").write_text(markdown(result, meta))
-    print(f"[loss-scale] wrote {args.out.with_suffix('.json')} and {args.out.with_suffix('.md')}")
+    from mincd_bench.bench.measurements import bench_meta, write_bench
+
+    meta = bench_meta()
+    write_bench(args.out, {"meta": meta, "result": result}, markdown(result, meta), "loss-scale")
 
 
 if __name__ == "__main__":

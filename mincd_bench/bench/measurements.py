@@ -1,4 +1,5 @@
-"""Benchmark measurements (``results/bench/*.json``, written by ``make bench``) for Table 8.
+"""Benchmark measurements (``results/bench/*.json``, written by ``make bench``) for Table 8, and the
+writer some benchmarks share (:func:`write_bench`).
 
 Read into ``(method, profile) -> {train_step_ms, params, peak_memory_mb, device, file}``. Two file
 shapes contribute; anything else (e.g. the PnP layer benchmarks) is ignored:
@@ -24,6 +25,7 @@ those of one measurement), then the later file name.
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Any
 
@@ -89,3 +91,22 @@ def load_measurements(directory: Path | None = None) -> Measurements:
     for _, name, method, profile, fields in sorted(found, key=lambda f: (f[0], f[1])):
         out[(method, profile)] = dict(fields, file=name)
     return out
+
+
+def bench_meta() -> dict[str, Any]:
+    """Where and when a benchmark ran: the ``meta`` of its JSON (machine, CPUs, torch, date)."""
+    import platform
+    import time
+
+    import torch
+
+    return {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(), "torch": torch.__version__,
+            "date": time.strftime("%Y-%m-%d %H:%M")}
+
+
+def write_bench(out: Path, body: dict[str, Any], markdown: str, tag: str) -> None:
+    """``out``.json (``body``) and ``out``.md (``markdown``) side by side, and one line saying so."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.with_suffix(".json").write_text(json.dumps(body, indent=2) + "\n")
+    out.with_suffix(".md").write_text(markdown)
+    print(f"[{tag}] wrote {out.with_suffix('.json')} and {out.with_suffix('.md')}")
