@@ -1,13 +1,17 @@
 """Training-loop rate benchmark -> results/bench/loop.json and loop.md.
 
 How much of the model's own step rate the `run` training loop keeps: in one process, on the same
-train pairs, (a) the plain step (forward + losses + backward + Adam) on batches collated beforehand,
-median of ``--steps``; (b) the Lightning loop exactly as `run` builds it (``build_trainer``: the
-profile's loader workers, validation every epoch with RANSAC, checkpointing, logging) for
-``--epochs`` epochs, with Lightning's SimpleProfiler splitting its wall time. The ratio (a) / (b per
-step) is the share of the model's rate the loop keeps (target >= 0.85).
+train pairs, (a) the plain step (forward + losses + backward + the profile's gradient clipping +
+Adam) on batches collated beforehand: one epoch of the loop (every train pair once, or
+``train.max_steps_per_epoch`` of them, or ``--steps``), timed one by one; (b) the Lightning loop
+exactly as `run` builds it (``build_trainer``: the profile's loader workers, validation every
+epoch with RANSAC, checkpointing, logging) for the profile's ``train.epochs`` (or ``--epochs``),
+with Lightning's SimpleProfiler splitting its wall time. The ratio of the mean plain step to the
+loop's wall time per step is the share of the model's rate the loop keeps (target >= 0.85). Both
+are means: a rate is steps over time, and the steps' times are skewed (the median plain step,
+reported beside, is ~6 % below the mean on cpu).
 
-Usage: python benchmarks/loop.py [--data synthetic] [--train office] [--profile cpu] [--epochs 2]
+Usage: python benchmarks/loop.py [--data synthetic] [--train office] [--profile cpu] [--epochs N] [--set K=V]
 """
 
 from __future__ import annotations
@@ -37,7 +41,8 @@ def measure(args) -> dict:
     from mincd_bench.bench.harness import build_trainer
     from mincd_bench.models.trunk import init_path, load_trunk_into
 
-    cfg = load_config(args.profile, [f"train.epochs={args.epochs}"])
+    cfg = load_config(args.profile, list(args.set) + ([f"train.epochs={args.epochs}"] if args.epochs else []))
+    args.epochs = int(cfg.train.epochs)
     dm = I2PDataModule(cfg, args.data, train_scenes=[args.train], seed=0)
     dm.prepare_data()
     dm.setup("fit")
@@ -54,18 +59,22 @@ def measure(args) -> dict:
     torch.manual_seed(0)
     model = fresh()
     loader = dm.train_dataloader()
-    batches = [b for _, b in zip(range(args.steps + 1), loader)]
-    opt = torch.optim.Adam(model.parameters(), lr=1e-4)
+    epoch = min(len(loader), int(cfg.train.max_steps_per_epoch or len(loader)))  # the loop's steps per epoch
+    batches = [b for _, b in zip(range(args.steps or epoch), loader)]
+    opt = torch.optim.Adam(model.parameters(), lr=float(cfg.train.lr), weight_decay=float(cfg.train.weight_decay))
+    clip = float(cfg.train.grad_clip or 0.0)
     times = []
-    for i, batch in enumerate(batches):
+    for i, batch in enumerate([batches[0]] + batches):  # the first warms up, untimed
         t = time.perf_counter()
         loss = model.compute_losses(model(batch), batch)["loss"]
         opt.zero_grad()
         loss.backward()
+        if clip > 0:
+            torch.nn.utils.clip_grad_norm_(model.parameters(), clip)
         opt.step()
-        if i:  # the first warms up
+        if i:
             times.append(time.perf_counter() - t)
-    plain = statistics.median(times)
+    plain = statistics.fmean(times)
 
     model = fresh()
     profiler = SimpleProfiler(dirpath=str(work), filename="profile")
@@ -81,10 +90,10 @@ def measure(args) -> dict:
         elif action.startswith("[Callback]ModelCheckpoint") and action.endswith("on_validation_end"):
             split["checkpoint save"] = float(sum(durations))
     loop = wall / steps
-    return {"profile": args.profile, "data": args.data, "train": args.train, "epochs": args.epochs,
+    return {"profile": args.profile, "data": args.data, "train": args.train, "epochs": args.epochs, "overrides": args.set,
             "train_pairs": len(dm.datasets["train"]), "val_pairs": len(dm.datasets["val"]),
             "num_workers": int(cfg.data.num_workers), "threads": torch.get_num_threads(),
-            "plain_step_s": plain, "plain_steps_timed": len(times), "loop_wall_s": wall, "loop_steps": steps,
+            "plain_step_s": plain, "plain_step_median_s": statistics.median(times), "plain_steps_timed": len(times), "loop_wall_s": wall, "loop_steps": steps,
             "loop_step_s": loop, "ratio": plain / loop, "split_s": split}
 
 
@@ -93,14 +102,15 @@ def markdown(r: dict, meta: dict) -> str:
              f"Machine: {meta['cpus']} CPUs, torch {meta['torch']}, {meta['date']}. Profile `{r['profile']}`, data "
              f"{r['data']}, train {r['train']} ({r['train_pairs']} pairs, {r['val_pairs']} validation pairs), "
              f"{r['epochs']} epochs, {r['num_workers']} loader workers, {r['threads']} torch threads.", "",
-             "| plain step (s) | loop per step (s) | loop wall (s) | steps | kept |",
-             "|---|---|---|---|---|",
-             f"| {r['plain_step_s']:.3f} | {r['loop_step_s']:.3f} | {r['loop_wall_s']:.1f} | {r['loop_steps']} | "
-             f"{100 * r['ratio']:.0f} % |", "", "Where the loop's wall time goes (Lightning SimpleProfiler, s):", "",
+             "| plain step, mean (s) | median (s) | loop per step (s) | loop wall (s) | steps | kept |",
+             "|---|---|---|---|---|---|",
+             f"| {r['plain_step_s']:.3f} | {r['plain_step_median_s']:.3f} | {r['loop_step_s']:.3f} | "
+             f"{r['loop_wall_s']:.1f} | {r['loop_steps']} | {100 * r['ratio']:.0f} % |", "", "Where the loop's wall time goes (Lightning SimpleProfiler, s):", "",
              "| action | s | share |", "|---|---|---|"]
     for action, s in sorted(r["split_s"].items(), key=lambda kv: -kv[1]):
         lines.append(f"| {action} | {s:.1f} | {100 * s / r['loop_wall_s']:.0f} % |")
-    lines += ["", "plain step = forward + losses + backward + Adam on batches collated beforehand (median); "
+    lines += ["", f"plain step = forward + losses + backward + clipping + Adam on batches collated beforehand "
+              f"({r['plain_steps_timed']} steps, each timed; kept = mean plain step / loop per step); "
               "the loop = `run`'s Trainer (build_trainer) with its loader, validation, logging and checkpoints.", ""]
     return "\n".join(lines)
 
@@ -110,8 +120,11 @@ def main() -> None:
     ap.add_argument("--data", default="synthetic")
     ap.add_argument("--train", default="office")
     ap.add_argument("--profile", default="cpu")
-    ap.add_argument("--epochs", type=int, default=2)
-    ap.add_argument("--steps", type=int, default=10, help="timed plain steps")
+    ap.add_argument("--epochs", type=int, default=0, help="loop epochs (default: the profile's train.epochs)")
+    ap.add_argument("--steps", type=int, default=0, help="timed plain steps (default: one epoch of the loader)")
+    ap.add_argument("--out", type=Path, default=OUT, help="folder of loop.json and loop.md")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="config override, e.g. data.num_workers=1 (repeatable)")
     args = ap.parse_args()
     import platform
 
@@ -121,11 +134,11 @@ def main() -> None:
     r = measure(args)
     meta = {"machine": platform.machine(), "cpus": os.cpu_count(), "torch": torch.__version__,
             "date": time.strftime("%Y-%m-%d %H:%M")}
-    OUT.mkdir(parents=True, exist_ok=True)
-    (OUT / "loop.json").write_text(json.dumps({"meta": meta, "result": r}, indent=2) + "\n")
-    (OUT / "loop.md").write_text(markdown(r, meta))
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "loop.json").write_text(json.dumps({"meta": meta, "result": r}, indent=2) + "\n")
+    (args.out / "loop.md").write_text(markdown(r, meta))
     print(f"[bench] loop keeps {100 * r['ratio']:.0f} % of the plain step rate "
-          f"({r['plain_step_s']:.3f} vs {r['loop_step_s']:.3f} s); wrote {OUT / 'loop.md'}", file=sys.stderr)
+          f"({r['plain_step_s']:.3f} vs {r['loop_step_s']:.3f} s); wrote {args.out / 'loop.md'}", file=sys.stderr)
 
 
 if __name__ == "__main__":
