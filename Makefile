@@ -45,8 +45,8 @@ data: install ## render and prepare the embedded synthetic defaults (7-Scenes st
 trunk: install ## continue the cpu-profile MATR trunk for HOURS (default 2) from results/trunk/ (docs/trunk.md)
 	$(CLI) pretrain --hours $(or $(HOURS),2)
 
-bench: install ## speed/memory benchmarks -> results/bench/*.json and *.md (by hand: gpu.py via make gpu-check, loss_scale.py, border.py)
-	@for b in $(filter-out benchmarks/gpu.py benchmarks/loss_scale.py benchmarks/border.py,$(wildcard benchmarks/*.py)); do echo "== $$b"; $(PY) $$b || exit 1; done
+bench: install ## speed/memory benchmarks -> results/bench/*.json and *.md (by hand: gpu.py via make gpu-check, loss_scale.py, border.py, trunk_gap.py)
+	@for b in $(filter-out benchmarks/gpu.py benchmarks/loss_scale.py benchmarks/border.py benchmarks/trunk_gap.py,$(wildcard benchmarks/*.py)); do echo "== $$b"; $(PY) $$b || exit 1; done
 
 gpu-check: ## on a CUDA machine: smoke training + the four methods' paper step on the GPU -> results/bench/gpu.{json,md}
 	scripts/gpu_check.sh

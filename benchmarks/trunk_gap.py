@@ -1,0 +1,111 @@
+"""The trunk on the rooms it trained on vs the rooms held out -> results/bench/trunk_gap.json and .md.
+
+Issue 11: the trunk's validation IR (held-out pretraining rooms) rose to ~0.06 and then stayed
+there while its train loss kept falling. Is that too few steps or too few rooms? This scores a
+trunk (``results/trunk/matr-<profile>.pt`` or ``--trunk`` files, no fine-tuning) the way the
+pretraining validates (DESIGN 7's protocol, RANSAC included) on two sets of the pretraining data:
+
+- *train rooms*: ``--per-room`` pairs of each training room (evenly spread; no augmentation,
+  the fixed point subset of a test pair), views the trunk has trained on;
+- *held-out rooms*: the validation pairs (``pretrain.val_pairs_per_room`` of each held-out room).
+
+A wide gap says the trunk fits its training rooms and more rooms, not more steps, would lift the
+held-out figures. Nothing is trained; ~1 min for one trunk at the cpu profile on 2 cores.
+
+Usage: python benchmarks/trunk_gap.py [--trunk FILE ...] [--data synthetic-pretrain] [--profile cpu]
+       [--per-room 1] [--set k=v ...] [--out results/bench/trunk_gap]
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+OUT = ROOT / "results" / "bench"
+KEYS = ("IR", "PIR", "FMR", "RR@0.1")
+
+
+def score(method, dataset, cfg) -> dict:
+    """Mean metrics of ``method`` over ``dataset`` (per scene first, then across scenes: DESIGN 7)."""
+    import torch
+    from torch.utils.data import DataLoader
+
+    from mincd_bench.data.pairs import Collate
+    from mincd_bench.metrics.protocol import RegistrationMetrics
+
+    metric = RegistrationMetrics(sorted({p.scene for p in dataset.pairs}), cfg.eval.fmr_threshold,
+                                 tuple(cfg.eval.rr_thresholds))
+    with torch.no_grad():
+        for batch in DataLoader(dataset, batch_size=1, collate_fn=Collate(method.sample_transform())):
+            method._evaluate(batch, metric)
+    mean = metric.compute()[1]
+    return {"pairs": len(dataset), "rooms": len({p.scene for p in dataset.pairs}),
+            **{k: float(mean[k]) for k in KEYS if k in mean}}
+
+
+def measure(trunks: list[Path], profile: str, data: str, per_room: int, overrides: tuple[str, ...] = (),
+            seed: int = 0) -> list[dict]:
+    from mincd_bench.bench.pretrain import PretrainDataModule, spread
+    from mincd_bench.config import load_config
+    from mincd_bench.data.pairs import PairDataset
+    from mincd_bench.methods.base import MatrMethod
+    from mincd_bench.models.trunk import load_trunk_into, read_trunk, sha256_file
+
+    cfg = load_config(profile, list(overrides))
+    cfg.train.init = "scratch"  # the weights come from each trunk below
+    dm = PretrainDataModule(cfg, data, seed=seed)
+    dm.prepare_data()
+    dm.setup("fit")
+    sets = {"train rooms": PairDataset(spread(dm.datasets["train"].pairs, per_room), cfg.data, False, seed),
+            "held-out rooms": dm.datasets["val"]}
+    out = []
+    for trunk in trunks:
+        blob = read_trunk(trunk)
+        method = MatrMethod(cfg, neighbor_limits=blob["neighbor_limits"])
+        load_trunk_into(method, trunk)
+        method.eval()
+        row = {"trunk": str(trunk), "sha256": sha256_file(trunk)[:12], "steps": blob.get("steps"),
+               "profile": profile, "data": data, "overrides": list(overrides), **{name: score(method, ds, cfg) for name, ds in sets.items()}}
+        out.append(row)
+        print(f"[trunk_gap] step {row['steps']}: IR train rooms {row['train rooms']['IR']:.3f}, "
+              f"held-out rooms {row['held-out rooms']['IR']:.3f}", flush=True)
+    return out
+
+
+def markdown(rows: list[dict], meta: dict) -> str:
+    lines = ["# The trunk on its training rooms vs the held-out rooms", "",
+             f"Machine: {meta['cpus']} CPUs, torch {meta['torch']}, {meta['date']}. Data `{rows[0]['data']}`, "
+             f"profile `{rows[0]['profile']}`; the trunk alone (no fine-tuning), scored as the pretraining "
+             "validates. Train rooms: evenly spread pairs of the training sequences, without augmentation.", "",
+             "| trunk step | sha256 | set | rooms | pairs | " + " | ".join(KEYS) + " |",
+             "|---|---|---|---|---|" + "---|" * len(KEYS)]
+    for r in rows:
+        for name in ("train rooms", "held-out rooms"):
+            s = r[name]
+            lines.append(f"| {r['steps']} | {r['sha256']} | {name} | {s['rooms']} | {s['pairs']} | "
+                         + " | ".join(f"{s[k]:.3f}" for k in KEYS) + " |")
+    return "\n".join(lines + [""])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--trunk", type=Path, action="append", default=None,
+                    help="trunk file (repeatable; default results/trunk/matr-<profile>.pt)")
+    ap.add_argument("--data", default="synthetic-pretrain")
+    ap.add_argument("--profile", default="cpu")
+    ap.add_argument("--per-room", type=int, default=1, help="pairs of each training room")
+    ap.add_argument("--set", dest="overrides", action="append", default=[], help="a config override (repeatable)")
+    ap.add_argument("--out", type=Path, default=OUT / "trunk_gap")
+    args = ap.parse_args()
+    from mincd_bench.bench.measurements import bench_meta, write_bench
+    from mincd_bench.models.trunk import trunk_path
+
+    rows = measure(args.trunk or [trunk_path(args.profile)], args.profile, args.data, args.per_room,
+                   tuple(args.overrides))
+    meta = bench_meta()
+    write_bench(args.out, {"meta": meta, "results": rows}, markdown(rows, meta), "trunk_gap")
+
+
+if __name__ == "__main__":
+    main()

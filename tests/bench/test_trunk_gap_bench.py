@@ -1,0 +1,55 @@
+"""benchmarks/trunk_gap.py on a smoke trunk: its held-out rows are the pretraining's own validation,
+its train rows the training rooms' pairs without augmentation."""
+
+from __future__ import annotations
+
+import importlib.util
+
+import lightning as L
+import pytest
+
+from mincd_bench.config import ROOT
+
+
+def _gap():
+    spec = importlib.util.spec_from_file_location("trunk_gap_bench", ROOT / "benchmarks" / "trunk_gap.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_held_out_rows_equal_the_pretraining_validation_of_the_same_trunk(tiny_prepared, results_dir, tmp_path):
+    from mincd_bench.bench.measurements import bench_meta
+    from mincd_bench.bench.pretrain import PretrainDataModule, pretrain
+    from mincd_bench.config import load_config
+    from mincd_bench.methods.base import MatrMethod
+    from mincd_bench.models.trunk import load_trunk_into, read_trunk
+
+    record = pretrain("smoke", str(tiny_prepared), steps=2, out=tmp_path, progress=False)
+    trunk = tmp_path / record["weights"]
+    gap = _gap()
+    # a 2-step trunk has no patch pair at the protocol's overlap 0.3 (PIR 0): at overlap 0 its PIR
+    # is 0.0625 on the held-out pairs, 0.167 on the train pairs (IR stays 0), values worth comparing
+    loose = ("eval.ir_threshold=0.5", "eval.pir_acceptance_overlap=0.0")
+    rows = gap.measure([trunk], "smoke", str(tiny_prepared), per_room=1, overrides=loose)
+    two = gap.measure([trunk], "smoke", str(tiny_prepared), per_room=2, overrides=loose)[0]
+    row = rows[0]
+    assert (row["steps"], row["sha256"]) == (2, record["sha256"][:12])
+    assert (row["train rooms"]["rooms"], row["train rooms"]["pairs"]) == (2, 2)  # chess and office, 1 pair each
+    assert (two["train rooms"]["rooms"], two["train rooms"]["pairs"]) == (2, 4)
+    assert row["held-out rooms"]["pairs"] == record["val_pairs"]
+    assert row["held-out rooms"]["PIR"] > 0 and row["train rooms"]["PIR"] > 0
+
+    cfg = load_config("smoke", list(loose))
+    cfg.train.init = "scratch"
+    dm = PretrainDataModule(cfg, str(tiny_prepared))
+    method = MatrMethod(cfg, neighbor_limits=read_trunk(trunk)["neighbor_limits"])
+    load_trunk_into(method, trunk)
+    dm.set_sample_transform(method.sample_transform())
+    trainer = L.Trainer(logger=False, enable_checkpointing=False, enable_progress_bar=False,
+                        enable_model_summary=False)
+    trainer.validate(method, datamodule=dm, verbose=False)
+    for key in ("IR", "PIR", "FMR"):
+        assert row["held-out rooms"][key] == pytest.approx(float(trainer.callback_metrics[f"val/{key}"]), abs=1e-7)
+    md = gap.markdown(rows, bench_meta())
+    assert f"| 2 | {record['sha256'][:12]} | held-out rooms | " in md
