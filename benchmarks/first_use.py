@@ -60,13 +60,10 @@ sys.exit(main(["run", "--method", "matr", "--train", "office"]))
 
 
 def rates(frames: int) -> dict:
-    import cv2
-
     from mincd_bench.data.prepare import PrepareOptions, prepare_dataset
     from mincd_bench.data.synthetic import IMAGE_SIZE, jobs
 
-    jobs._THREADS = 1
-    cv2.setNumThreads(1)
+    jobs.single_threaded()
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp) / "raw"
         c0 = time.process_time()

@@ -262,3 +262,27 @@ def test_pretraining_rooms_are_no_evaluation_room():
             rgb, _ = render(rt, trajectory(spec, s, 1).pose(0), np.random.default_rng(0))
             frames.append(rgb)
         assert not np.array_equal(frames[0], frames[1])
+
+
+def test_single_threaded_builds_scenes_on_one_thread(monkeypatch):
+    """What a render worker does first and ``benchmarks/first_use.py`` calls to time one core: scenes
+    built afterwards get one open3d thread (before: the process's default, 0 = all), OpenCV one."""
+    import cv2
+
+    built = []
+
+    class Runtime:
+        def __init__(self, spec, image_size, k, threads):
+            built.append(threads)
+
+    monkeypatch.setattr(jobs, "SceneRuntime", Runtime)
+    monkeypatch.setattr(jobs, "_RUNTIMES", type(jobs._RUNTIMES)())
+    monkeypatch.setattr(jobs, "_THREADS", 0)
+    before = cv2.getNumThreads()
+    jobs.scene_runtime("7scenes", "office", 0, (48, 64))
+    try:
+        jobs.single_threaded()
+        jobs.scene_runtime("7scenes", "chess", 0, (48, 64))
+        assert (built, cv2.getNumThreads()) == ([0, 1], 1)
+    finally:
+        cv2.setNumThreads(before)

@@ -98,14 +98,20 @@ def run_job(job: RenderJob, on_frame=None) -> int:
     return done
 
 
+def single_threaded() -> None:
+    """This process renders on one thread: the open3d scenes it builds from now on, and OpenCV
+    (what a render worker does; a benchmark calls it to time one core)."""
+    global _THREADS
+    _THREADS = 1
+    cv2.setNumThreads(1)
+
+
 def _worker_main(jobs, cursor, queue, from_back: bool) -> None:
     """Worker process: takes jobs from one end of the list (the other worker takes the other
     end), so each worker stays on few scenes and builds each of them once."""
     import traceback
 
-    global _THREADS
-    _THREADS = 1
-    cv2.setNumThreads(1)
+    single_threaded()
     try:
         while True:
             with cursor.get_lock():
