@@ -23,7 +23,7 @@ from typing import Any, Callable, Sequence
 from mincd_bench.bench.lock import run_lock, training_lock
 from mincd_bench.bench.records import (Counts, RunRecord, RunSpec, Timings, data_provenance, find_record, run_dir,
                                        training_dir, write_record)
-from mincd_bench.config import apply_overrides, load_config
+from mincd_bench.config import apply_overrides, completed, load_config
 from mincd_bench.errors import InputError
 from mincd_bench.rank import is_rank_zero
 
@@ -185,8 +185,9 @@ def load_checkpoint_run(checkpoint: Path, data: str = "synthetic", test_scenes: 
         blob = read_checkpoint(checkpoint)
         hparams = blob.get("hyper_parameters", {})
         method = hparams.pop("method_key", "matr")
-        if overrides:  # before the model is built: its modules read their settings when constructed
-            hparams["cfg"] = apply_overrides(hparams["cfg"], overrides)
+        if overrides:  # before the model is built: its modules read their settings when constructed;
+            # a checkpoint saved before a key existed gets it first (config.LATER_KEYS), so --set reaches it
+            hparams["cfg"] = apply_overrides(completed(hparams["cfg"]), overrides)
         model = method_class(method)(**hparams)
         try:
             model.load_state_dict(blob["state_dict"])

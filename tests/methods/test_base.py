@@ -177,3 +177,26 @@ def test_pir_counts_only_gt_patch_pairs_with_min_overlap_above_acceptance():
     # pairs 0 and 2 are accepted (min overlap 0.5, 0.31 > 0.3); pair 1 (min 0.2) is not; (0, 2) is no GT pair
     assert patch_inlier_ratio(out, 0.3) == pytest.approx(0.5)
     assert patch_inlier_ratio(out, 0.0) == pytest.approx(0.75)  # every pair with some overlap (the old rule)
+
+
+def test_set_reaches_a_key_the_checkpoint_was_saved_without(tmp_path):
+    """A checkpoint saved before ``data.max_depth`` was a config key (its config lacks it): before,
+    ``eval --checkpoint ... --set data.max_depth=4`` was "no config key"; now the key is filled in
+    at the value the checkpoint ran with and the override applies."""
+    import json
+
+    import torch
+
+    from mincd_bench.bench.execute import load_checkpoint_run
+    from mincd_bench.config import identity, load_config
+    from mincd_bench.methods.base import MatrMethod
+
+    cfg = load_config("smoke")
+    saved = json.loads(json.dumps(identity(cfg)))  # plain types, as a checkpoint holds them
+    assert "max_depth" not in saved["data"]
+    model = MatrMethod(cfg, neighbor_limits=[4, 4, 4, 4])
+    ckpt = tmp_path / "old.ckpt"
+    torch.save({"state_dict": model.state_dict(),
+                "hyper_parameters": {"cfg": saved, "neighbor_limits": [4, 4, 4, 4], "method_key": "matr"}}, ckpt)
+    assert load_checkpoint_run(ckpt, overrides=("data.max_depth=4.0",)).model.cfg.data.max_depth == 4.0
+    assert load_checkpoint_run(ckpt).model.cfg.data.max_depth == 6.0
