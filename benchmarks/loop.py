@@ -9,7 +9,7 @@ epoch with RANSAC, checkpointing, logging) for the profile's ``train.epochs`` (o
 with Lightning's SimpleProfiler splitting its wall time. The ratio of the mean plain step to the
 loop's wall time per step is the share of the model's rate the loop keeps (target >= 0.85). Both
 are means: a rate is steps over time, and the steps' times are skewed (the median plain step,
-reported beside, is ~6 % below the mean on cpu).
+reported beside, is 3-6 % below the mean on cpu).
 
 Usage: python benchmarks/loop.py [--data synthetic] [--train office] [--profile cpu] [--epochs N] [--set K=V]
 """
@@ -90,10 +90,12 @@ def measure(args) -> dict:
         elif action.startswith("[Callback]ModelCheckpoint") and action.endswith("on_validation_end"):
             split["checkpoint save"] = float(sum(durations))
     loop = wall / steps
-    return {"profile": args.profile, "data": args.data, "train": args.train, "epochs": args.epochs, "overrides": args.set,
+    return {"profile": args.profile, "data": args.data, "train": args.train, "epochs": args.epochs,
+            "overrides": args.set,
             "train_pairs": len(dm.datasets["train"]), "val_pairs": len(dm.datasets["val"]),
             "num_workers": int(cfg.data.num_workers), "threads": torch.get_num_threads(),
-            "plain_step_s": plain, "plain_step_median_s": statistics.median(times), "plain_steps_timed": len(times), "loop_wall_s": wall, "loop_steps": steps,
+            "plain_step_s": plain, "plain_step_median_s": statistics.median(times), "plain_steps_timed": len(times),
+            "loop_wall_s": wall, "loop_steps": steps,
             "loop_step_s": loop, "ratio": plain / loop, "split_s": split}
 
 
@@ -105,7 +107,8 @@ def markdown(r: dict, meta: dict) -> str:
              "| plain step, mean (s) | median (s) | loop per step (s) | loop wall (s) | steps | kept |",
              "|---|---|---|---|---|---|",
              f"| {r['plain_step_s']:.3f} | {r['plain_step_median_s']:.3f} | {r['loop_step_s']:.3f} | "
-             f"{r['loop_wall_s']:.1f} | {r['loop_steps']} | {100 * r['ratio']:.0f} % |", "", "Where the loop's wall time goes (Lightning SimpleProfiler, s):", "",
+             f"{r['loop_wall_s']:.1f} | {r['loop_steps']} | {100 * r['ratio']:.0f} % |", "",
+             "Where the loop's wall time goes (Lightning SimpleProfiler, s):", "",
              "| action | s | share |", "|---|---|---|"]
     for action, s in sorted(r["split_s"].items(), key=lambda kv: -kv[1]):
         lines.append(f"| {action} | {s:.1f} | {100 * s / r['loop_wall_s']:.0f} % |")
@@ -121,7 +124,7 @@ def main() -> None:
     ap.add_argument("--train", default="office")
     ap.add_argument("--profile", default="cpu")
     ap.add_argument("--epochs", type=int, default=0, help="loop epochs (default: the profile's train.epochs)")
-    ap.add_argument("--steps", type=int, default=0, help="timed plain steps (default: one epoch of the loader)")
+    ap.add_argument("--steps", type=int, default=0, help="timed plain steps (default: one epoch of the loop)")
     ap.add_argument("--out", type=Path, default=OUT, help="folder of loop.json and loop.md")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="config override, e.g. data.num_workers=1 (repeatable)")

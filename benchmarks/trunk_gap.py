@@ -71,7 +71,8 @@ def measure(trunks: list[Path], profile: str, data: str, per_room: int, override
         load_trunk_into(method, trunk)
         method.eval()
         row = {"trunk": str(trunk), "sha256": sha256_file(trunk)[:12], "steps": blob.get("steps"),
-               "profile": profile, "data": data, "overrides": list(overrides), **{name: score(method, ds, cfg) for name, ds in sets.items()}}
+               "profile": profile, "data": data, "overrides": list(overrides),
+               **{name: score(method, ds, cfg) for name, ds in sets.items()}}
         out.append(row)
         print(f"[trunk_gap] step {row['steps']}: IR train rooms {row['train rooms']['IR']:.3f}, "
               f"held-out rooms {row['held-out rooms']['IR']:.3f}", flush=True)
