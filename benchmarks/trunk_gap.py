@@ -7,14 +7,14 @@ pretraining validates (DESIGN 7's protocol, RANSAC included) on two sets of the 
 
 - *train rooms*: ``--per-room`` pairs of each training room (evenly spread; no augmentation,
   the fixed point subset of a test pair), views the trunk has trained on;
-- *held-out rooms*: the validation pairs (``pretrain.val_pairs_per_room`` of each held-out room),
-  or ``--held-out-per-room`` of them (0: every pair of the held-out rooms, 152 at the default).
+- *held-out rooms*: the validation pairs, ``pretrain.val_pairs_per_room`` of each held-out room
+  (``--set pretrain.val_pairs_per_room=1000``: every pair of the held-out rooms, 152 at the default).
 
 A wide gap says the trunk fits its training rooms and more rooms, not more steps, would lift the
 held-out figures. Nothing is trained; ~1 min for one trunk at the cpu profile on 2 cores.
 
 Usage: python benchmarks/trunk_gap.py [--trunk FILE ...] [--data synthetic-pretrain] [--profile cpu]
-       [--per-room 1] [--held-out-per-room N] [--set k=v ...] [--out results/bench/trunk_gap]
+       [--per-room 1] [--set k=v ...] [--out results/bench/trunk_gap]
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ def score(method, dataset, cfg) -> dict:
 
 
 def measure(trunks: list[Path], profile: str, data: str, per_room: int, overrides: tuple[str, ...] = (),
-            held_out_per_room: int | None = None, seed: int = 0) -> list[dict]:
+            seed: int = 0) -> list[dict]:
     from mincd_bench.bench.pretrain import PretrainDataModule, spread
     from mincd_bench.config import load_config
     from mincd_bench.data.pairs import PairDataset
@@ -58,12 +58,8 @@ def measure(trunks: list[Path], profile: str, data: str, per_room: int, override
     dm = PretrainDataModule(cfg, data, seed=seed)
     dm.prepare_data()
     dm.setup("fit")
-    held_out = dm.datasets["val"]  # as the pretraining validates
-    if held_out_per_room is not None:
-        pairs = dm._pairs("test", None, strict=False)
-        held_out = PairDataset(spread(pairs, held_out_per_room) if held_out_per_room else pairs, cfg.data, False, seed)
     sets = {"train rooms": PairDataset(spread(dm.datasets["train"].pairs, per_room), cfg.data, False, seed),
-            "held-out rooms": held_out}
+            "held-out rooms": dm.datasets["val"]}  # as the pretraining validates
     out = []
     for trunk in trunks:
         blob = read_trunk(trunk)
@@ -82,8 +78,9 @@ def measure(trunks: list[Path], profile: str, data: str, per_room: int, override
 def markdown(rows: list[dict], meta: dict) -> str:
     lines = ["# The trunk on its training rooms vs the held-out rooms", "",
              f"Machine: {meta['cpus']} CPUs, torch {meta['torch']}, {meta['date']}. Data `{rows[0]['data']}`, "
-             f"profile `{rows[0]['profile']}`; the trunk alone (no fine-tuning), scored as the pretraining "
-             "validates. Train rooms: evenly spread pairs of the training sequences, without augmentation.", "",
+             f"profile `{rows[0]['profile']}`, overrides {rows[0]['overrides']}; the trunk alone (no fine-tuning), "
+             "scored as the pretraining validates. Train rooms: evenly spread pairs of the training rooms, without "
+             "augmentation.", "",
              "| trunk step | sha256 | set | rooms | pairs | " + " | ".join(KEYS) + " |",
              "|---|---|---|---|---|" + "---|" * len(KEYS)]
     for r in rows:
@@ -101,8 +98,6 @@ def main() -> None:
     ap.add_argument("--data", default="synthetic-pretrain")
     ap.add_argument("--profile", default="cpu")
     ap.add_argument("--per-room", type=int, default=1, help="pairs of each training room")
-    ap.add_argument("--held-out-per-room", type=int, default=None,
-                    help="pairs of each held-out room (default: the validation's pretrain.val_pairs_per_room; 0: all)")
     ap.add_argument("--set", dest="overrides", action="append", default=[], help="a config override (repeatable)")
     ap.add_argument("--out", type=Path, default=OUT / "trunk_gap")
     args = ap.parse_args()
@@ -110,7 +105,7 @@ def main() -> None:
     from mincd_bench.models.trunk import trunk_path
 
     rows = measure(args.trunk or [trunk_path(args.profile)], args.profile, args.data, args.per_room,
-                   tuple(args.overrides), args.held_out_per_room)
+                   tuple(args.overrides))
     meta = bench_meta()
     write_bench(args.out, {"meta": meta, "results": rows}, markdown(rows, meta), "trunk_gap")
 

@@ -38,7 +38,8 @@ def test_held_out_rows_equal_the_pretraining_validation_of_the_same_trunk(tiny_p
     assert (row["train rooms"]["rooms"], row["train rooms"]["pairs"]) == (2, 2)  # chess and office, 1 pair each
     assert (two["train rooms"]["rooms"], two["train rooms"]["pairs"]) == (2, 4)
     assert row["held-out rooms"]["pairs"] == record["val_pairs"] == 2  # smoke validates 1 pair of each room
-    every = gap.measure([trunk], "smoke", str(tiny_prepared), per_room=1, overrides=loose, held_out_per_room=0)[0]
+    every = gap.measure([trunk], "smoke", str(tiny_prepared), per_room=1,
+                        overrides=loose + ("pretrain.val_pairs_per_room=1000",))[0]
     assert every["held-out rooms"]["pairs"] == record["data"]["pairs"]["test"] > 2  # every pair of the held-out rooms
     assert row["held-out rooms"]["PIR"] > 0 and row["train rooms"]["PIR"] > 0
 
