@@ -259,12 +259,16 @@ def export_trunk(plan: PretrainPlan, cfg: Config, model: MatrMethod, state: dict
 
 
 def _session(plan: PretrainPlan, resumed_from: str, start_epoch: int) -> dict[str, Any]:
+    """One sitting's entry in the record, with the data spec it trained on (the set may grow between
+    sittings; the record's top-level ``data`` is the last sitting's)."""
     from mincd_bench.bench.records import git_commit, hardware
+    from mincd_bench.data.registry import synthetic_spec
 
     hw = hardware()
     return {"command": plan.command, "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
             "resumed_from": resumed_from, "start_epoch": start_epoch, "git_commit": git_commit(),
-            "where": hw.get("gpu") or f"cpu x{hw['cpu_count']}", "torch": hw["torch"]}
+            "where": hw.get("gpu") or f"cpu x{hw['cpu_count']}", "torch": hw["torch"],
+            "data_spec": synthetic_spec(plan.data)}
 
 
 def pretrain(profile: str = "cpu", data: str | None = None, steps: int | None = None, hours: float | None = None,
@@ -331,6 +335,7 @@ def pretrain(profile: str = "cpu", data: str | None = None, steps: int | None = 
     dm = PretrainDataModule(cfg, data, seed=seed, offset_epochs=int(state["offset_epochs"]))
     dm.prepare_data()
     dm.setup("fit")
+    state["sessions"][-1]["train_pairs"] = len(dm.datasets["train"])
     model = MatrMethod(cfg, neighbor_limits=trunk_blob["neighbor_limits"] if trunk_blob else None)
     if ckpt is None:
         model.prepare(dm, cache_dir=out)

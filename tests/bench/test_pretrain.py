@@ -33,6 +33,8 @@ def test_resume_from_the_checkpoint_is_exact(tiny_prepared, results_dir, tmp_pat
     assert straight["steps"] == resumed["steps"] == 6 and straight["epochs"] == 3
     assert _strip(straight["curve"]) == _strip(resumed["curve"])
     assert [s["resumed_from"].split()[0] for s in resumed["sessions"]] == ["scratch", "checkpoint"]
+    # each sitting says what it trained on (a prepared folder: no synthetic spec)
+    assert [(s["data_spec"], s["train_pairs"]) for s in resumed["sessions"]] == [(None, resumed["train_pairs"])] * 2
     assert set(straight["curve"][-1]) >= {"val_IR", "val_PIR", "val_FMR", "val_RR@0.05", "train_loss",
                                            "train_fine_loss"}
 

@@ -243,13 +243,15 @@ def test_pretraining_rooms_are_no_evaluation_room():
             evaluation.add((default.seed, *synth.scene_style(default.dataset, scene)))
     seed = SYNTHETIC["synthetic-pretrain"].seed
     pretraining = {(seed, *synth.scene_style(catalogue.PRETRAIN, s)) for s in catalogue.PRETRAIN_SCENES}
-    assert len(pretraining) == len(catalogue.PRETRAIN_SCENES) == 50 and not pretraining & evaluation
+    assert len(pretraining) == len(catalogue.PRETRAIN_SCENES) == 150 and not pretraining & evaluation
     assert {style for _, style, _ in pretraining} == {style for _, style, _ in evaluation}  # every style
-    # held-out rooms: the last of each style, all their sequences in the test split
+    # held-out rooms: r4 of each style (the last one while there were 5 rooms a style, so the trunk's
+    # validation set stayed when the set grew), all their sequences in the test split
     assert [s for s in catalogue.PRETRAIN_SCENES if catalogue.is_pretrain_validation(s)] == \
         [f"{style}-r4" for style in catalogue.PRETRAIN_STYLES]
     assert synth.splits(catalogue.PRETRAIN, 2, "office-r4") == ([], [1, 2])
     assert synth.splits(catalogue.PRETRAIN, 2, "office-r0") == ([1, 2], [])
+    assert synth.splits(catalogue.PRETRAIN, 2, "office-r14") == ([1, 2], [])
     # the rooms differ: sizes of the room box, and the first rendered frame
     for style in ("office", "scannet-like"):
         room = build_scene(style, 0, style, 0)  # office / S1 of the stand-in

@@ -24,11 +24,14 @@ STAND_IN_SCENES = tuple(f"S{k}" for k in range(1, 8))
 # The pretraining set (`--dataset pretrain`): PRETRAIN_ROOMS rooms of every style (the seven 7-Scenes
 # styles and the three stand-ins), scene "<style>-rK". Its rooms are built with scene indices from
 # PRETRAIN_INDEX_BASE on (evaluation rooms use 0, stand-ins 0..6) and, through the registry, another
-# seed, so no pretraining room is an evaluation room. The last room of each style is the validation
-# split (written as that room's test split): the trunk is validated on rooms it never saw.
+# seed, so no pretraining room is an evaluation room. Room r4 of each style (PRETRAIN_VALIDATION_ROOM)
+# is the validation split (written as that room's test split): the trunk is validated on rooms it
+# never saw. The set had 5 rooms a style (r0-r4) until the trunk's step 24000; it grew to 15 then
+# (rooms r5-r14 train; docs/trunk.md), and rooms r0-r4 render as before, so the held-out set stayed.
 PRETRAIN = "pretrain"
 PRETRAIN_STYLES = SEVEN_SCENES + STAND_INS
-PRETRAIN_ROOMS = 5
+PRETRAIN_ROOMS = 15
+PRETRAIN_VALIDATION_ROOM = 4
 PRETRAIN_INDEX_BASE = 100
 PRETRAIN_SCENES = tuple(f"{style}-r{k}" for style in PRETRAIN_STYLES for k in range(PRETRAIN_ROOMS))
 SYNTH_DATASETS = DATASETS + (PRETRAIN,)  # what `data synth --dataset` accepts; `all` = DATASETS
@@ -77,8 +80,8 @@ def sequence_sizes(frames: int, sequences: int) -> list[int]:
 
 
 def is_pretrain_validation(scene: str) -> bool:
-    """The pretraining set's held-out rooms: the last room of each style."""
-    return scene.endswith(f"-r{PRETRAIN_ROOMS - 1}")
+    """The pretraining set's held-out rooms: room r4 of each style."""
+    return scene.endswith(f"-r{PRETRAIN_VALIDATION_ROOM}")
 
 
 def splits(dataset: str, sequences: int, scene: str | None = None) -> tuple[list[int], list[int]]:
