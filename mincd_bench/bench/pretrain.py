@@ -216,7 +216,7 @@ class PretrainCallback(Callback):
         # The checkpoint holds this epoch as finished (Lightning resumes at the next one) and this
         # callback's state; written beside last.ckpt and renamed over it.
         with atomic_path(self.plan.out / "last.ckpt") as tmp:
-            trainer.save_checkpoint(tmp)
+            trainer.save_checkpoint(tmp, weights_only=False)  # the full state; says so (no log line an epoch)
         export_trunk(self.plan, self.cfg, pl_module, self.state, self.dm)
         print(f"[pretrain] epoch {done} step {point['step']} | " + " ".join(
             f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in point.items()

@@ -137,3 +137,27 @@ def test_a_bad_data_path_is_an_error_even_with_nothing_left_to_train(tmp_path):
     assert done["sha256"] == sha256_file(tmp_path / committed.name)
     with pytest.raises(InputError, match="expected a prepared dataset folder or one of: synthetic"):
         pretrain("cpu", str(tmp_path / "nope"), steps=1, out=tmp_path, progress=False)
+
+
+def test_an_epoch_checkpoint_logs_no_default_notice(tiny_prepared, results_dir, tmp_path):
+    """The epoch checkpoint is a full one and says so: before, Lightning logged "`weights_only` was
+    not set, defaulting to `False`" at every pretraining epoch."""
+    import logging
+
+    seen = []
+
+    class Grab(logging.Handler):
+        def emit(self, record):
+            seen.append(record.getMessage())
+
+    logger = logging.getLogger("lightning.pytorch.trainer.connectors.checkpoint_connector")
+    grab, level = Grab(), logger.level
+    logger.addHandler(grab)
+    logger.setLevel(logging.INFO)
+    try:
+        _run(tiny_prepared, tmp_path / "w", 4)
+    finally:
+        logger.removeHandler(grab)
+        logger.setLevel(level)
+    assert [m for m in seen if "weights_only" in m] == []
+    assert "optimizer_states" in torch.load(tmp_path / "w" / "last.ckpt", map_location="cpu", weights_only=True)
