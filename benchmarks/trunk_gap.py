@@ -6,7 +6,10 @@ trunk (``results/trunk/matr-<profile>.pt`` or ``--trunk`` files, no fine-tuning)
 pretraining validates (DESIGN 7's protocol, RANSAC included) on two sets of the pretraining data:
 
 - *train rooms*: ``--per-room`` pairs of each training room (evenly spread; no augmentation,
-  the fixed point subset of a test pair), views the trunk has trained on;
+  the fixed point subset of a test pair), views the trunk has trained on; with ``--train-group
+  NAME=REGEX`` (repeatable) one set per group instead, the training rooms whose scene name matches
+  REGEX (the pretraining set grew from rooms r0-r4 to r0-r14 at step 24000: ``r0-r3='-r[0-3]$'``
+  and ``r5-r14='-r([5-9]|1[0-4])$'`` score an older trunk on training rooms it never saw);
 - *held-out rooms*: the validation pairs, ``pretrain.val_pairs_per_room`` of each held-out room
   (``--set pretrain.val_pairs_per_room=1000``: every pair of the held-out rooms, 152 at the default).
 
@@ -14,12 +17,13 @@ A wide gap says the trunk fits its training rooms and more rooms, not more steps
 held-out figures. Nothing is trained; ~1 min for one trunk at the cpu profile on 2 cores.
 
 Usage: python benchmarks/trunk_gap.py [--trunk FILE ...] [--data synthetic-pretrain] [--profile cpu]
-       [--per-room 1] [--set k=v ...] [--out results/bench/trunk_gap]
+       [--per-room 1] [--train-group NAME=REGEX ...] [--set k=v ...] [--out results/bench/trunk_gap]
 """
 
 from __future__ import annotations
 
 import argparse
+import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -46,10 +50,13 @@ def score(method, dataset, cfg) -> dict:
 
 
 def measure(trunks: list[Path], profile: str, data: str, per_room: int, overrides: tuple[str, ...] = (),
-            seed: int = 0) -> list[dict]:
+            seed: int = 0, groups: dict[str, str] | None = None) -> list[dict]:
+    """One row per trunk: its scores on each set (``row["sets"]`` names them in order). ``groups``:
+    name -> regex on the scene name, one train set per group (default: every training room)."""
     from mincd_bench.bench.pretrain import PretrainDataModule, spread
     from mincd_bench.config import load_config
     from mincd_bench.data.pairs import PairDataset
+    from mincd_bench.errors import InputError
     from mincd_bench.methods.base import MatrMethod
     from mincd_bench.models.trunk import load_trunk_into, read_trunk, sha256_file
 
@@ -58,7 +65,14 @@ def measure(trunks: list[Path], profile: str, data: str, per_room: int, override
     dm = PretrainDataModule(cfg, data, seed=seed)
     dm.prepare_data()
     dm.setup("fit")
-    sets = {"train rooms": PairDataset(spread(dm.datasets["train"].pairs, per_room), cfg.data, False, seed),
+    train = dm.datasets["train"].pairs
+    chosen = {"train rooms": train}
+    if groups:
+        chosen = {f"train rooms {name}": [p for p in train if re.search(rx, p.scene)] for name, rx in groups.items()}
+        for (name, rx), pairs in zip(groups.items(), chosen.values()):
+            if not pairs:
+                raise InputError("--train-group", f"expected training rooms matching {name!r} ({rx}), found none")
+    sets = {**{name: PairDataset(spread(pairs, per_room), cfg.data, False, seed) for name, pairs in chosen.items()},
             "held-out rooms": dm.datasets["val"]}  # as the pretraining validates
     out = []
     for trunk in trunks:
@@ -67,11 +81,11 @@ def measure(trunks: list[Path], profile: str, data: str, per_room: int, override
         load_trunk_into(method, trunk)
         method.eval()
         row = {"trunk": str(trunk), "sha256": sha256_file(trunk)[:12], "steps": blob.get("steps"),
-               "profile": profile, "data": data, "overrides": list(overrides),
+               "profile": profile, "data": data, "overrides": list(overrides), "sets": list(sets),
                **{name: score(method, ds, cfg) for name, ds in sets.items()}}
         out.append(row)
-        print(f"[trunk_gap] step {row['steps']}: IR train rooms {row['train rooms']['IR']:.3f}, "
-              f"held-out rooms {row['held-out rooms']['IR']:.3f}", flush=True)
+        print(f"[trunk_gap] step {row['steps']}: IR " + ", ".join(f"{n} {row[n]['IR']:.3f}" for n in sets),
+              flush=True)
     return out
 
 
@@ -84,7 +98,7 @@ def markdown(rows: list[dict], meta: dict) -> str:
              "| trunk step | sha256 | set | rooms | pairs | " + " | ".join(KEYS) + " |",
              "|---|---|---|---|---|" + "---|" * len(KEYS)]
     for r in rows:
-        for name in ("train rooms", "held-out rooms"):
+        for name in r["sets"]:
             s = r[name]
             lines.append(f"| {r['steps']} | {r['sha256']} | {name} | {s['rooms']} | {s['pairs']} | "
                          + " | ".join(f"{s[k]:.3f}" for k in KEYS) + " |")
@@ -98,14 +112,27 @@ def main() -> None:
     ap.add_argument("--data", default="synthetic-pretrain")
     ap.add_argument("--profile", default="cpu")
     ap.add_argument("--per-room", type=int, default=1, help="pairs of each training room")
+    ap.add_argument("--train-group", action="append", default=[], metavar="NAME=REGEX",
+                    help="a train set of the rooms whose scene name matches REGEX (repeatable)")
     ap.add_argument("--set", dest="overrides", action="append", default=[], help="a config override (repeatable)")
     ap.add_argument("--out", type=Path, default=OUT / "trunk_gap")
     args = ap.parse_args()
     from mincd_bench.bench.measurements import bench_meta, write_bench
     from mincd_bench.models.trunk import trunk_path
 
-    rows = measure(args.trunk or [trunk_path(args.profile)], args.profile, args.data, args.per_room,
-                   tuple(args.overrides))
+    from mincd_bench.errors import InputError
+
+    groups = {}
+    for g in args.train_group:
+        name, sep, rx = g.partition("=")
+        if not (sep and name and rx):
+            raise SystemExit(f"error: --train-group: expected NAME=REGEX, found {g!r}")
+        groups[name] = rx
+    try:
+        rows = measure(args.trunk or [trunk_path(args.profile)], args.profile, args.data, args.per_room,
+                       tuple(args.overrides), groups=groups)
+    except InputError as e:
+        raise SystemExit(f"error: {e}")
     meta = bench_meta()
     write_bench(args.out, {"meta": meta, "results": rows}, markdown(rows, meta), "trunk_gap")
 

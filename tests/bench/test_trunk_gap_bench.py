@@ -9,6 +9,7 @@ import lightning as L
 import pytest
 
 from mincd_bench.config import ROOT
+from mincd_bench.errors import InputError
 
 
 def _gap():
@@ -42,6 +43,16 @@ def test_held_out_rows_equal_the_pretraining_validation_of_the_same_trunk(tiny_p
                         overrides=loose + ("pretrain.val_pairs_per_room=1000",))[0]
     assert every["held-out rooms"]["pairs"] == record["data"]["pairs"]["test"] > 2  # every pair of the held-out rooms
     assert row["held-out rooms"]["PIR"] > 0 and row["train rooms"]["PIR"] > 0
+    # train groups by scene name: the same pairs, one set per group; the all-rooms mean is theirs
+    split = gap.measure([trunk], "smoke", str(tiny_prepared), per_room=1, overrides=loose,
+                        groups={"c": "^chess$", "o": "^office$"})[0]
+    assert split["sets"] == ["train rooms c", "train rooms o", "held-out rooms"]
+    assert [(split[n]["rooms"], split[n]["pairs"]) for n in split["sets"][:2]] == [(1, 1), (1, 1)]
+    assert (split["train rooms c"]["PIR"] + split["train rooms o"]["PIR"]) / 2 == \
+        pytest.approx(row["train rooms"]["PIR"], abs=1e-7)
+    assert split["held-out rooms"] == row["held-out rooms"]
+    with pytest.raises(InputError, match=r"--train-group: expected training rooms matching 'x' \(-r9\$\), found none"):
+        gap.measure([trunk], "smoke", str(tiny_prepared), per_room=1, groups={"x": "-r9$"})
 
     cfg = load_config("smoke", list(loose))
     cfg.train.init = "scratch"
