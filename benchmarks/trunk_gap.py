@@ -14,7 +14,8 @@ pretraining validates (DESIGN 7's protocol, RANSAC included) on two sets of the 
   (``--set pretrain.val_pairs_per_room=1000``: every pair of the held-out rooms, 152 at the default).
 
 A wide gap says the trunk fits its training rooms and more rooms, not more steps, would lift the
-held-out figures. Nothing is trained; ~1 min for one trunk at the cpu profile on 2 cores.
+held-out figures. Nothing is trained; 2.8 min for two trunks on the 150-room set at the cpu profile on
+2 cores (the data set up once).
 
 Usage: python benchmarks/trunk_gap.py [--trunk FILE ...] [--data synthetic-pretrain] [--profile cpu]
        [--per-room 1] [--train-group NAME=REGEX ...] [--set k=v ...] [--out results/bench/trunk_gap]
@@ -47,6 +48,24 @@ def score(method, dataset, cfg) -> dict:
     mean = metric.compute()[1]
     return {"pairs": len(dataset), "rooms": len({p.scene for p in dataset.pairs}),
             **{k: float(mean[k]) for k in KEYS if k in mean}}
+
+
+def parse_groups(specs: list[str]) -> dict[str, str]:
+    """``--train-group`` values ``NAME=REGEX`` -> {name: regex}; a malformed one or a REGEX that does
+    not compile is an InputError (one error line, before anything is loaded)."""
+    from mincd_bench.errors import InputError
+
+    groups = {}
+    for spec in specs:
+        name, sep, rx = spec.partition("=")
+        if not (sep and name and rx):
+            raise InputError("--train-group", f"expected NAME=REGEX, found {spec!r}")
+        try:
+            re.compile(rx)
+        except re.error as err:
+            raise InputError("--train-group", f"expected a regular expression after {name}=, found {rx!r} ({err})")
+        groups[name] = rx
+    return groups
 
 
 def measure(trunks: list[Path], profile: str, data: str, per_room: int, overrides: tuple[str, ...] = (),
@@ -118,19 +137,12 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=OUT / "trunk_gap")
     args = ap.parse_args()
     from mincd_bench.bench.measurements import bench_meta, write_bench
+    from mincd_bench.errors import InputError
     from mincd_bench.models.trunk import trunk_path
 
-    from mincd_bench.errors import InputError
-
-    groups = {}
-    for g in args.train_group:
-        name, sep, rx = g.partition("=")
-        if not (sep and name and rx):
-            raise SystemExit(f"error: --train-group: expected NAME=REGEX, found {g!r}")
-        groups[name] = rx
     try:
         rows = measure(args.trunk or [trunk_path(args.profile)], args.profile, args.data, args.per_room,
-                       tuple(args.overrides), groups=groups)
+                       tuple(args.overrides), groups=parse_groups(args.train_group))
     except InputError as e:
         raise SystemExit(f"error: {e}")
     meta = bench_meta()

@@ -67,3 +67,17 @@ def test_held_out_rows_equal_the_pretraining_validation_of_the_same_trunk(tiny_p
         assert row["held-out rooms"][key] == pytest.approx(float(trainer.callback_metrics[f"val/{key}"]), abs=1e-7)
     md = gap.markdown(rows, bench_meta())
     assert f"| 2 | {record['sha256'][:12]} | held-out rooms | " in md
+
+
+def test_train_group_values_are_parsed_or_refused_in_one_line(monkeypatch, capsys):
+    gap = _gap()
+    assert gap.parse_groups(["a=-r[0-3]$", "b=x=y"]) == {"a": "-r[0-3]$", "b": "x=y"}
+    with pytest.raises(InputError, match=r"^--train-group: expected NAME=REGEX, found 'bad'$"):
+        gap.parse_groups(["bad"])
+    with pytest.raises(InputError, match=r"^--train-group: expected a regular expression after a=, found '\(' "):
+        gap.parse_groups(["a=("])
+    # through main: one error line, nothing loaded or written
+    monkeypatch.setattr("sys.argv", ["trunk_gap.py", "--train-group", "=x"])
+    with pytest.raises(SystemExit) as exit_info:
+        gap.main()
+    assert exit_info.value.code == "error: --train-group: expected NAME=REGEX, found '=x'"
