@@ -185,6 +185,7 @@ class PretrainCallback(Callback):
 
     def on_train_epoch_start(self, trainer, pl_module) -> None:
         self._sums, self._count, self._t_epoch = {}, 0, time.time()
+        self._lr = float(trainer.optimizers[0].param_groups[0]["lr"])  # the epoch's (its lr step comes before its end)
 
     def on_train_batch_start(self, trainer, pl_module, batch, batch_idx: int) -> None:
         step = self.epochs_done(trainer) * int(self.cfg.pretrain.epoch_steps) + batch_idx
@@ -204,7 +205,8 @@ class PretrainCallback(Callback):
         self.state["wall_s"] = float(self.state.get("wall_s", 0.0)) + epoch_s
         done = self.epochs_done(trainer) + 1
         point: dict[str, Any] = {"epoch": done, "step": done * int(self.cfg.pretrain.epoch_steps),
-                                 "hours": round(self.state["wall_s"] / 3600, 4), "epoch_s": round(epoch_s, 1)}
+                                 "hours": round(self.state["wall_s"] / 3600, 4), "epoch_s": round(epoch_s, 1),
+                                 "lr": self._lr}
         point.update({f"train_{k}": round(v / max(1, self._count), 5) for k, v in self._sums.items()})
         for key in ("IR", "PIR", "FMR", "RR@0.05", "RR@0.1"):
             value = trainer.callback_metrics.get(f"val/{key}")
@@ -269,6 +271,14 @@ def _session(plan: PretrainPlan, resumed_from: str, start_epoch: int) -> dict[st
             "resumed_from": resumed_from, "start_epoch": start_epoch, "git_commit": git_commit(),
             "where": hw.get("gpu") or f"cpu x{hw['cpu_count']}", "torch": hw["torch"],
             "data_spec": synthetic_spec(plan.data)}
+
+
+def next_lr(curve: list[dict[str, Any]], lr: float, gamma: float, epochs: int) -> float:
+    """The lr a training continued from a trunk starts at: one step of ``gamma`` past the lr of the
+    trunk's last epoch (its curve says it, whatever gammas its sittings used); for a record from
+    before the curve held the lr, ``lr * gamma ** epochs`` (one gamma throughout)."""
+    last = curve[-1].get("lr") if curve else None
+    return float(last) * gamma if last is not None else lr * gamma ** epochs
 
 
 def pretrain(profile: str = "cpu", data: str | None = None, steps: int | None = None, hours: float | None = None,
@@ -341,8 +351,8 @@ def pretrain(profile: str = "cpu", data: str | None = None, steps: int | None = 
         model.prepare(dm, cache_dir=out)
         if trunk_blob is not None:
             load_trunk_into(model, trunk_file)
-            # the lr where the trunk's schedule stopped
-            cfg.train.lr = float(cfg.train.lr) * float(cfg.pretrain.lr_gamma) ** int(state["offset_epochs"])
+            cfg.train.lr = next_lr(state["curve"], float(cfg.train.lr), float(cfg.pretrain.lr_gamma),
+                                   int(state["offset_epochs"]))
             model.cfg.train.lr = cfg.train.lr
     else:
         model.hparams.neighbor_limits = saved["hyper_parameters"]["neighbor_limits"]  # read once, above

@@ -5,7 +5,7 @@ import json
 import pytest
 import torch
 
-from mincd_bench.bench.pretrain import EpochSampler, StepDataset, pretrain, spread
+from mincd_bench.bench.pretrain import EpochSampler, StepDataset, next_lr, pretrain, spread
 from mincd_bench.config import load_config
 from mincd_bench.errors import InputError
 from mincd_bench.methods.base import MatrMethod
@@ -51,6 +51,24 @@ def test_continues_from_the_trunk_without_a_checkpoint(tiny_prepared, results_di
     assert any(not torch.equal(before[k], after[k]) for k in before)
     # asking for fewer steps than done trains nothing and returns the record
     assert _run(tiny_prepared, out, 4)["steps"] == 6
+
+
+def test_a_continuation_from_the_trunk_takes_up_the_lr_where_the_curve_left_it(tiny_prepared, results_dir,
+                                                                                tmp_path):
+    out = tmp_path / "g"
+    cfg = load_config("smoke")
+    lr0, gamma = float(cfg.train.lr), float(cfg.pretrain.lr_gamma)
+    first = _run(tiny_prepared, out, 4)  # 2 epochs at the profile's gamma
+    assert [p["lr"] for p in first["curve"]] == [lr0, lr0 * gamma]
+    (out / "last.ckpt").unlink()  # continued from the trunk, with another gamma: one step of it past the last lr
+    more = pretrain("smoke", str(tiny_prepared), steps=8, out=out, progress=False, overrides=("pretrain.lr_gamma=0.5",))
+    assert [p["lr"] for p in more["curve"]] == [lr0, lr0 * gamma, lr0 * gamma * 0.5, lr0 * gamma * 0.5 * 0.5]
+
+
+def test_next_lr_of_a_record_without_the_lr_in_its_curve_assumes_one_gamma():
+    assert next_lr([{"step": 800}], 1e-4, 0.98, 2) == 1e-4 * 0.98 ** 2
+    assert next_lr([], 1e-4, 0.98, 0) == 1e-4
+    assert next_lr([{"step": 800, "lr": 3e-5}], 1e-4, 0.5, 2) == 1.5e-5
 
 
 def test_trunk_matches_its_record_and_loads_strictly(tiny_prepared, results_dir, tmp_path):
