@@ -2,15 +2,16 @@
 # Trains (continues) the cpu-profile MATR trunk on a machine with a GPU, in minutes rather than hours:
 # the same `mincd-bench pretrain` as on a laptop, Lightning picks the GPU (accelerator auto).
 #   bash scripts/train_trunk.sh [STEPS] [HOURS]
-# STEPS: total steps to reach over every session (default 20000); HOURS: this call's budget (default 0.2).
+# STEPS: total steps to reach over every session (default: the committed trunk's steps + 20000);
+# HOURS: this call's budget (default 0.2).
 # It renders and prepares the pretraining rooms first when they are not there (data/synthetic-pretrain*),
 # continues from results/pretrain/cpu/last.ckpt or else from the committed results/trunk/matr-cpu.pt,
 # and leaves the new trunk and its record in results/trunk/ (commit both).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-STEPS=${1:-20000}
 HOURS=${2:-0.2}
 bash scripts/bootstrap.sh
+STEPS=${1:-$(.venv/bin/python -c 'import json; print(json.load(open("results/trunk/matr-cpu.json"))["steps"] + 20000)')}
 CLI=.venv/bin/mincd-bench
 export WANDB_MODE=offline
 nproc_=$(nproc)
