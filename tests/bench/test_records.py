@@ -132,10 +132,11 @@ def test_run_ids_on_the_built_in_profiles_are_pinned():
              RunSpec("mincd", ("kitchen",), (), "synthetic", "smoke", 1, test_data="synthetic-scannet-like",
                      overrides=("trainer.devices=2",))]
     assert [(s.run_id, s.train_id) for s in specs] == [
-        # the trunk's 30400-step export moved the cpu ids (its sha256 is part of them): were
+        # the trunk's 42400-step export moved the cpu ids (its sha256 is part of them): were
+        # ...-ad4cab11b201 / ...-7849abf3cf15 with the 30400-step trunk (sha256 25c18eb5ace5),
         # ...-ebd5a6297cc8 / ...-906e4bab5515 with the 24000-step trunk (sha256 62871326aa1d) and
         # ...-61cc9135a322 / ...-916748a302a2 with the 12400-step trunk (sha256 de404d269556)
-        ("matr-office-cpu-s0-ad4cab11b201", "matr-office-cpu-s0-7849abf3cf15"),
+        ("matr-office-cpu-s0-7a6c4679c494", "matr-office-cpu-s0-de7319d45426"),
         # smoke's pixel radii are derived from its 64-wide image since issue 14.2 (before: cpu's,
         # inherited), so its ids moved: were oracle ...-42f376b5d114 / ...-1afb94c560e6 and
         # mincd ...-0ebe64bafd2c / ...-9bf559e50deb; the cpu id did not move
