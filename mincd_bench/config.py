@@ -28,7 +28,7 @@ PROFILES = ("smoke", "cpu", "paper")
 # every earlier run used. At that value a key stays out of the run identity (:func:`identity`),
 # so those runs keep their ids; a config saved before the key existed (a checkpoint's) gets it
 # (:func:`completed`).
-LATER_KEYS: dict[str, Any] = {"data.max_depth": 6.0, "model.transformer.dropout": 0.0}
+LATER_KEYS: dict[str, Any] = {"data.max_depth": 6.0, "model.transformer.dropout": 0.0, "train.trunk_lr": None}
 
 
 class Config(dict):
@@ -167,7 +167,7 @@ RANGES: dict[str, tuple] = {
     **dict.fromkeys(("data.num_workers", "eval.ransac_seed", "bpnp.ransac_seed", "diffpnp.start_epoch",
                      "model.matching.coarse_min_pairs", "model.matching.min_patch_points"), _COUNT),
     **dict.fromkeys(("diffpnp.min_correspondences", "bpnp.min_keypoints"), (4, None, True, True)),  # a PnP needs 4
-    **dict.fromkeys(("data.matching_radius_3d", "data.matching_radius_2d", "train.lr", "eval.ir_threshold",
+    **dict.fromkeys(("data.matching_radius_3d", "data.matching_radius_2d", "train.lr", "train.trunk_lr", "eval.ir_threshold",
                      "eval.ransac_reprojection_px", "eval.rr_thresholds", "model.point.voxel_size",
                      "loss.fine.positive_radius_3d", "loss.fine.positive_radius_2d", "loss.fine.negative_radius_3d",
                      "loss.fine.negative_radius_2d", "bpnp.temperature", "bpnp.ransac_threshold", "mincd.epochs_factor",

@@ -105,7 +105,10 @@ def test_sigint_during_a_table_exits_130_and_keeps_the_records(tiny_prepared, tm
     env = {**os.environ, "MINCD_RESULTS": str(tmp_path / "results"), "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
     argv = [sys.executable, "-m", "mincd_bench.cli", "table", "1", "--profile", "smoke", "--data", str(tiny_prepared)]
     root = Path(__file__).resolve().parents[1]
-    table = subprocess.Popen(argv, cwd=root, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # SIGINT at its default in the child: a test process started in the background (`cmd &` in a
+    # script) ignores SIGINT, the child would inherit that and Python install no Ctrl-C handler
+    table = subprocess.Popen(argv, cwd=root, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     done = next((line for line in iter(table.stdout.readline, "") if ": done in " in line), "")
     table.send_signal(signal.SIGINT)
     out, err = table.communicate(timeout=300)

@@ -87,9 +87,11 @@ def test_ranges_name_real_keys_and_the_edges_pass(tmp_path):
 
 
 # RunSpec._config_digest of these specs before data.max_depth and model.transformer.dropout moved from
-# code into paper.yaml: the runs recorded before keep their ids
-DIGESTS_BEFORE = [("cpu", (), "a5bf686594435d80"), ("paper", (), "968bb41bf6e33305"),
-                  ("cpu", ("mincd.tau_px2=1.0", "data.max_points=100"), "92b15851667a72b8"),
+# code into paper.yaml: the runs recorded before keep their ids. train.trunk_lr (null = train.lr, what
+# every earlier run trained at) came later the same way; cpu sets it to 1e-5, so cpu runs at null
+# keep the ids of before (tests/bench/test_records.py pins the cpu ids of now)
+DIGESTS_BEFORE = [("cpu", ("train.trunk_lr=null",), "a5bf686594435d80"), ("paper", (), "968bb41bf6e33305"),
+                  ("cpu", ("mincd.tau_px2=1.0", "data.max_points=100", "train.trunk_lr=null"), "92b15851667a72b8"),
                   ("paper", ("mincd.tau_px2=1.0", "data.max_points=100"), "e116769524bb3eba")]
 
 
@@ -113,7 +115,9 @@ def test_a_later_key_at_another_value_is_another_config():
 def test_identity_and_completed():
     from mincd_bench.config import LATER_KEYS, completed, identity
 
-    assert LATER_KEYS == {"data.max_depth": 6.0, "model.transformer.dropout": 0.0}
+    assert LATER_KEYS == {"data.max_depth": 6.0, "model.transformer.dropout": 0.0, "train.trunk_lr": None}
+    assert "trunk_lr" not in identity(load_config("paper"))["train"]
+    assert identity(load_config("cpu"))["train"]["trunk_lr"] == 1e-5
     cfg = load_config("smoke", ["data.max_depth=4.5"])
     named = identity(cfg)
     assert named["data"]["max_depth"] == 4.5 and "dropout" not in named["model"]["transformer"]
@@ -121,7 +125,8 @@ def test_identity_and_completed():
     saved = identity(load_config("smoke"))  # as a checkpoint from before the keys were in the profile holds it
     assert "max_depth" not in saved["data"]
     assert completed(saved) == load_config("smoke").to_dict()
-    assert completed({"train": {"epochs": 1}}) == {"train": {"epochs": 1}}  # no section: nothing to fill
+    assert completed({"eval": {"ransac_seed": 1}}) == {"eval": {"ransac_seed": 1}}  # no section: nothing to fill
+    assert completed({"train": {"epochs": 1}}) == {"train": {"epochs": 1, "trunk_lr": None}}  # trains at train.lr
 
 
 def test_max_depth_and_dropout_are_settable_and_checked():
@@ -132,3 +137,16 @@ def test_max_depth_and_dropout_are_settable_and_checked():
         with pytest.raises(InputError) as err:
             load_config("smoke", [bad])
         assert str(err.value) == f"--set {bad}: {message}"
+
+
+def test_a_training_from_a_trunk_starts_at_trunk_lr():
+    """cpu fine-tunes the trunk at train.trunk_lr (1e-5: at lr 1e-4 the fine-tuning undoes what the
+    trunk learned, docs/trunk.md); from scratch, or with trunk_lr null (paper), at train.lr."""
+    from mincd_bench.models.trunk import lr_key, training_lr
+
+    cases = {("cpu", ()): ("trunk_lr", 1e-5), ("cpu", ("train.init=scratch",)): ("lr", 1e-4),
+             ("cpu", ("train.trunk_lr=null",)): ("lr", 1e-4), ("paper", ()): ("lr", 1e-4),
+             ("paper", ("train.init=results/trunk/matr-cpu.pt",)): ("lr", 1e-4),
+             ("smoke", ()): ("lr", 1e-4), ("smoke", ("train.init=any.pt", "train.trunk_lr=3e-5")): ("trunk_lr", 3e-5)}
+    assert {case: (lr_key(load_config(*case)), training_lr(load_config(*case))) for case in cases} == cases
+

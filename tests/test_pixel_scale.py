@@ -4,6 +4,7 @@ tests/config/<profile>.json are the resolved configs from before the derivation 
 stated its own radii then): the cpu and paper profiles must resolve to them key for key (their run
 ids hash them), smoke to them with its radii now derived from its 64-px width instead of inherited
 from cpu's 160 (all but data.matching_radius_2d, which smoke states: 20 at 640 wide, 2 px at 64).
+cpu's and smoke's hold train.trunk_lr 1e-5 since cpu.yaml set it (a deliberate change of their ids).
 """
 
 import json
@@ -46,13 +47,14 @@ def test_cpu_and_paper_resolve_to_their_snapshots(profile):
     cfg = load_config(profile)
     assert _text(json.loads(_text(identity(cfg)))) == _text(snapshot)  # what names a run: unchanged
     # the resolved dict itself: the snapshot plus the keys that were defaults in code, at those defaults
-    assert _text(_flat(cfg.to_dict())) == _text({**_flat(snapshot), **LATER_KEYS})
+    # where the snapshot does not state them
+    assert _text(_flat(cfg.to_dict())) == _text({**LATER_KEYS, **_flat(snapshot)})
 
 
 def test_smoke_derives_its_radii_from_its_own_width():
     snapshot = _flat(json.loads((SNAPSHOTS / "smoke.json").read_text()))
     assert {k: snapshot[k] for k in SMOKE_BEFORE} == SMOKE_BEFORE
-    assert _text(_flat(load_config("smoke").to_dict())) == _text({**snapshot, **SMOKE_NOW, **LATER_KEYS})
+    assert _text(_flat(load_config("smoke").to_dict())) == _text({**LATER_KEYS, **snapshot, **SMOKE_NOW})
 
 
 def test_profile_files_state_pixels_once_at_640_wide():

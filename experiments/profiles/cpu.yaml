@@ -7,6 +7,7 @@ data:
 train:
   epochs: 8                      # 400 steps on a synthetic scene's ~50 train pairs: <= 5 min on 2 cores
   init: results/trunk/matr-cpu.pt  # the MATR trunk `mincd-bench pretrain` trained (train.init=scratch: from scratch)
+  trunk_lr: 1.0e-5               # from the trunk: lr 1e-4 undoes what the trunk learned (docs/trunk.md); scratch trains at lr
 eval:
   ransac_iterations: 5000
 model:

@@ -17,6 +17,7 @@ train:
   epochs: 20
   batch_size: 1
   lr: 1.0e-4
+  trunk_lr: null                # lr of a training that starts from a trunk (train.init not scratch); null = lr
   weight_decay: 1.0e-6
   lr_gamma: 0.95                # StepLR per epoch
   max_steps_per_epoch: null     # null = the whole train split

@@ -110,6 +110,7 @@ def train_and_test(spec: RunSpec, train_dir: Path, progress: bool = True, resume
     ``spec.test_data`` (or ``spec.data``), both with the spec's ``trainer`` settings; the record's
     ``trainer`` holds what each resolved to (``fit``: the training's, also when reused; ``test``)."""
     from mincd_bench.bench.harness import evaluate_on, train
+    from mincd_bench.models.trunk import training_lr
 
     cfg = spec.config
     with training_lock(spec.train_id):  # a run testing the same training elsewhere waits, then reuses it
@@ -118,7 +119,7 @@ def train_and_test(spec: RunSpec, train_dir: Path, progress: bool = True, resume
     dm, test_s, tested = evaluate_on(trained.model, spec.test_data or spec.data, spec.test, progress, train_dir,
                                      cfg.get("trainer"))
     data = {**data_provenance(dm.resolved), "train": info.train_data, "train_scenes": info.train_scenes,
-            "init": {"from": info.init, "sha256": info.init_sha256}}
+            "init": {"from": info.init, "sha256": info.init_sha256, "lr": training_lr(cfg)}}
     return _record(trained.model, spec, data, Timings(test_s=test_s, prepare_s=info.prepare_s, train_s=info.train_s),
                    info.checkpoint, {"fit": info.trainer, "test": tested}, selection=info.selection,
                    counts=Counts(test_pairs=len(dm.datasets["test"]), train_steps=info.train_steps, epochs=info.epochs,

@@ -31,7 +31,7 @@ from mincd_bench.bench.trainer_settings import build_loggers, new_trainer, resol
 from mincd_bench.config import Config
 from mincd_bench.data.datamodule import I2PDataModule
 from mincd_bench.methods import method_class
-from mincd_bench.models.trunk import init_digest, init_path, load_trunk_into
+from mincd_bench.models.trunk import init_digest, init_path, load_trunk_into, lr_key, training_lr
 from mincd_bench.rank import is_rank_zero
 
 
@@ -96,13 +96,29 @@ class ValidationLine(Callback):
         selection = metrics.get("val/selection")
         best = getattr(trainer.checkpoint_callback, "best_model_score", None)
         new_best = selection is not None and (best is None or float(selection) > float(best))
-        line = (f"epoch {trainer.current_epoch + 1}/{trainer.max_epochs}: validation {rr} {value(rr)}, "
-                f"IR {value('IR')}, PIR {value('PIR')}" + (" (new best)" if new_best else ""))
-        target = reporter()
-        if target is not None:  # a table's worker: the parent prints it with the run's name
-            target.line(line)
-        else:
-            print(line, flush=True)
+        say(f"epoch {trainer.current_epoch + 1}/{trainer.max_epochs}: validation {rr} {value(rr)}, "
+            f"IR {value('IR')}, PIR {value('PIR')}" + (" (new best)" if new_best else ""))
+
+
+def say(line: str) -> None:
+    """One line of a training's report: printed, or in a table's worker handed to the parent,
+    which prints it with the run's name."""
+    target = reporter()
+    if target is not None:
+        target.line(line)
+    else:
+        print(line, flush=True)
+
+
+def start_line(cfg: Config, own_modules: bool = False) -> str:
+    """What a training starts from and at which lr (``train.trunk_lr`` from a trunk when set; a
+    variant's own modules, ``own_modules``, start fresh at ``train.lr``)."""
+    sha = (init_digest(cfg) or "?")[:12]
+    start = "scratch" if init_path(cfg) is None else f"the trunk {cfg.train.init} (sha256 {sha})"
+    line = f"training from {start} at lr {training_lr(cfg):g} (train.{lr_key(cfg)})"
+    if own_modules and lr_key(cfg) != "lr":
+        line += f", the method's own modules from scratch at lr {float(cfg.train.lr):g} (train.lr)"
+    return line
 
 
 def build_trainer(cfg: Config, log_dir: Path, progress: bool = True, epochs: int | None = None,
@@ -194,6 +210,7 @@ def train(spec: RunSpec, cfg: Config, train_dir: Path, progress: bool = True, re
     trunk = init_path(cfg)
     if trunk is not None:  # every method of a table starts from the same MATR weights
         load_trunk_into(model, trunk)
+    say(start_line(cfg, own_modules=bool(model.own_parameters())))
     model.prepare(dm, cache_dir=train_dir)
     dm.set_sample_transform(model.sample_transform())
     prepare_s = time.perf_counter() - start

@@ -311,9 +311,10 @@ def caption(plan: TablePlan, env: Environment, used: list[RunRecord], measuremen
 
 
 def _init(init: dict) -> str:
+    lr = f" at lr {init['lr']:g}" if init.get("lr") is not None else ""  # records from before it was kept: none
     if init.get("from", "scratch") == "scratch":
-        return "from scratch"
-    return f"MATR weights from the trunk `{init['from']}` (sha256 {str(init.get('sha256'))[:12]}), then fine-tuned"
+        return f"from scratch{lr}"
+    return f"MATR weights from the trunk `{init['from']}` (sha256 {str(init.get('sha256'))[:12]}), then fine-tuned{lr}"
 
 
 def render_table(plan: TablePlan, records: dict[str, RunRecord], failures: dict[str, str], env: Environment,

@@ -30,6 +30,7 @@ from mincd_bench.metrics.protocol import RegistrationMetrics
 from mincd_bench.metrics.registration import PairMetrics
 from mincd_bench.models.matr import Matr, MatrOutput
 from mincd_bench.models.pyramid import PyramidTransform, calibrate_neighbor_limits, pyramid_params
+from mincd_bench.models.trunk import training_lr
 
 
 def patch_inlier_ratio(out: MatrOutput, acceptance_overlap: float = 0.3) -> float:
@@ -266,8 +267,20 @@ class MatrMethod(L.LightningModule):
             mean.update(extra_mean)
         return per_scene, mean
 
+    def own_parameters(self) -> list[torch.nn.Parameter]:
+        """The parameters of a variant's own modules (outside MATR: a trunk never holds them)."""
+        matr = {id(p) for p in self.model.parameters()}
+        return [p for p in self.parameters() if id(p) not in matr]
+
     def configure_optimizers(self) -> Any:
+        """Adam on MATR's weights at :func:`training_lr` (``train.trunk_lr`` when they come from a
+        trunk) and on a variant's own modules, which start fresh, at ``train.lr``; one group when
+        the two lrs are the same (every training from scratch)."""
         t = self.cfg.train
-        opt = torch.optim.Adam(self.parameters(), lr=float(t.lr), weight_decay=float(t.weight_decay))
+        own = self.own_parameters()
+        lr, own_lr = training_lr(self.cfg), float(t.lr)
+        groups = [{"params": list(self.parameters()), "lr": lr}] if lr == own_lr or not own else [
+            {"params": list(self.model.parameters()), "lr": lr}, {"params": own, "lr": own_lr}]
+        opt = torch.optim.Adam(groups, lr=lr, weight_decay=float(t.weight_decay))
         sched = torch.optim.lr_scheduler.StepLR(opt, step_size=1, gamma=float(t.lr_gamma))
         return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "epoch"}}

@@ -87,6 +87,18 @@ def init_path(cfg: Config) -> Path | None:
     return path if path.is_absolute() else ROOT / path
 
 
+def lr_key(cfg: Config) -> str:
+    """The ``train`` key of the lr a training starts at: ``trunk_lr`` when it starts from a trunk
+    and the key is set (a fine-tuning of the trunk), else ``lr`` (from scratch, or a config
+    without ``trunk_lr``)."""
+    return "trunk_lr" if cfg.train.get("trunk_lr") is not None and init_path(cfg) is not None else "lr"
+
+
+def training_lr(cfg: Config) -> float:
+    """The lr a training starts at (:func:`lr_key`)."""
+    return float(cfg.train[lr_key(cfg)])
+
+
 def load_trunk_into(model, path: str | Path) -> dict[str, Any]:
     """Loads a trunk's weights into ``model.model`` (a MATR LightningModule or a variant: strict,
     every tensor, every shape); returns the trunk file's contents."""

@@ -50,3 +50,24 @@ def test_one_line_per_validation_epoch(capsys):
     ValidationLine().on_validation_end(trainer, module)
     assert capsys.readouterr().out.splitlines() == ["epoch 3/20: validation RR@0.05 0.500, IR 0.312, PIR — (new best)",
                                                     "epoch 4/20: validation RR@0.05 0.500, IR 0.312, PIR —"]
+
+
+def test_the_start_line_names_the_init_and_the_lr_in_use(tmp_path):
+    from mincd_bench.bench.harness import start_line
+    from mincd_bench.config import load_config
+    from mincd_bench.models.trunk import sha256_file
+
+    trunk = tmp_path / "t.pt"
+    trunk.write_bytes(b"not read here")
+    sha = sha256_file(trunk)[:12]
+    assert start_line(load_config("cpu", [f"train.init={trunk}"])) == (
+        f"training from the trunk {trunk} (sha256 {sha}) at lr 1e-05 (train.trunk_lr)")
+    assert start_line(load_config("cpu", [f"train.init={trunk}", "train.trunk_lr=null"])) == (
+        f"training from the trunk {trunk} (sha256 {sha}) at lr 0.0001 (train.lr)")
+    assert start_line(load_config("cpu", ["train.init=scratch"])) == "training from scratch at lr 0.0001 (train.lr)"
+    assert start_line(load_config("cpu", [f"train.init={trunk}"]), own_modules=True) == (
+        f"training from the trunk {trunk} (sha256 {sha}) at lr 1e-05 (train.trunk_lr), the method's own modules "
+        "from scratch at lr 0.0001 (train.lr)")
+    assert start_line(load_config("cpu", ["train.init=scratch"]), own_modules=True) == (
+        "training from scratch at lr 0.0001 (train.lr)")
+

@@ -205,3 +205,8 @@ def test_caption_says_where_the_learned_weights_started():
     text = render_table(plan, dict(pairs), {}, env, measurements={}).to_markdown()
     assert "**Initialisation** — MATR weights from the trunk `results/trunk/matr-cpu.pt` (sha256 abababababab), " \
            "then fine-tuned; from scratch." in text
+    for (_, r), lr in zip(pairs, (1e-5, 1e-4)):  # records since the lr is kept say it
+        r.data["init"] = {**r.data["init"], "lr": lr}
+    text = render_table(plan, dict(pairs), {}, env, measurements={}).to_markdown()
+    assert "**Initialisation** — MATR weights from the trunk `results/trunk/matr-cpu.pt` (sha256 abababababab), " \
+           "then fine-tuned at lr 1e-05; from scratch at lr 0.0001." in text

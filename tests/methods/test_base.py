@@ -28,6 +28,7 @@ def test_matr_smoke_train_test_deterministic_resume_and_eval(tiny_prepared, resu
     assert (ckpts / "last.ckpt").is_file() and (ckpts / "best.ckpt").is_file()
     assert json.loads(json.dumps(rec.config))["data"]["image_size"] == [48, 64]
     assert rec.trainer == {"fit": CPU_ONE, "test": CPU_ONE}  # the resolved settings of each stage
+    assert rec.data["init"] == {"from": "scratch", "sha256": None, "lr": 1e-4}  # smoke: from scratch at train.lr
 
     # same seed, another folder: the same numbers
     again = train_and_test(spec, tmp_path / "again", progress=False)
@@ -200,3 +201,28 @@ def test_set_reaches_a_key_the_checkpoint_was_saved_without(tmp_path):
                 "hyper_parameters": {"cfg": saved, "neighbor_limits": [4, 4, 4, 4], "method_key": "matr"}}, ckpt)
     assert load_checkpoint_run(ckpt, overrides=("data.max_depth=4.0",)).model.cfg.data.max_depth == 4.0
     assert load_checkpoint_run(ckpt).model.cfg.data.max_depth == 6.0
+
+
+@pytest.mark.parametrize("method", ["matr", "mincd"])
+def test_the_optimiser_trains_the_trunk_at_trunk_lr_and_own_modules_at_lr(method):
+    """From a trunk (train.init not scratch), MATR's weights start at train.trunk_lr and a variant's
+    own modules (MinCD-Net's pose head: no trunk holds it) at train.lr; from scratch one group."""
+    from mincd_bench.config import load_config
+    from mincd_bench.methods import method_class
+
+    cls = method_class(method)
+    model = cls(load_config("smoke", ["train.init=any.pt", "train.trunk_lr=3e-5"]))
+    groups = model.configure_optimizers()["optimizer"].param_groups
+    matr = [id(p) for p in model.model.parameters()]
+    if method == "matr":
+        assert [(g["lr"], g["initial_lr"]) for g in groups] == [(3e-5, 3e-5)]
+        assert [id(p) for p in groups[0]["params"]] == matr
+    else:
+        assert [(g["lr"], g["initial_lr"]) for g in groups] == [(3e-5, 3e-5), (1e-4, 1e-4)]
+        assert [id(p) for p in groups[0]["params"]] == matr
+        assert [id(p) for p in groups[1]["params"]] == [id(p) for p in model.pose_head.parameters()]
+    scratch = cls(load_config("smoke", ["train.trunk_lr=3e-5"]))  # smoke: train.init scratch
+    groups = scratch.configure_optimizers()["optimizer"].param_groups
+    assert [g["lr"] for g in groups] == [1e-4]
+    assert [id(p) for p in groups[0]["params"]] == [id(p) for p in scratch.parameters()]
+
