@@ -110,11 +110,11 @@ def say(line: str) -> None:
         print(line, flush=True)
 
 
-def start_line(cfg: Config, own_modules: bool = False) -> str:
-    """What a training starts from and at which lr (``train.trunk_lr`` from a trunk when set; a
-    variant's own modules, ``own_modules``, start fresh at ``train.lr``)."""
-    sha = (init_digest(cfg) or "?")[:12]
-    start = "scratch" if init_path(cfg) is None else f"the trunk {cfg.train.init} (sha256 {sha})"
+def start_line(cfg: Config, sha256: str | None = None, own_modules: bool = False) -> str:
+    """What a training starts from (``sha256``: the trunk file's, :func:`init_digest`) and at which
+    lr (``train.trunk_lr`` from a trunk when set; a variant's own modules, ``own_modules``, start
+    fresh at ``train.lr``)."""
+    start = "scratch" if init_path(cfg) is None else f"the trunk {cfg.train.init} (sha256 {(sha256 or '?')[:12]})"
     line = f"training from {start} at lr {training_lr(cfg):g} (train.{lr_key(cfg)})"
     if own_modules and lr_key(cfg) != "lr":
         line += f", the method's own modules from scratch at lr {float(cfg.train.lr):g} (train.lr)"
@@ -207,10 +207,10 @@ def train(spec: RunSpec, cfg: Config, train_dir: Path, progress: bool = True, re
     dm.setup("fit")
     start = time.perf_counter()
     model = cls(cfg)
-    trunk = init_path(cfg)
+    trunk, trunk_sha256 = init_path(cfg), init_digest(cfg)  # the file hashed once
     if trunk is not None:  # every method of a table starts from the same MATR weights
         load_trunk_into(model, trunk)
-    say(start_line(cfg, own_modules=bool(model.own_parameters())))
+    say(start_line(cfg, trunk_sha256, own_modules=bool(model.own_parameters())))
     model.prepare(dm, cache_dir=train_dir)
     dm.set_sample_transform(model.sample_transform())
     prepare_s = time.perf_counter() - start
@@ -223,7 +223,7 @@ def train(spec: RunSpec, cfg: Config, train_dir: Path, progress: bool = True, re
     best = best if best and Path(best).is_file() else str(last)
     info = TrainedInfo(
         checkpoint=best, train_s=time.perf_counter() - start, prepare_s=prepare_s, init=str(cfg.train.init),
-        init_sha256=init_digest(cfg), train_steps=trainer.global_step, epochs=model.num_epochs(),
+        init_sha256=trunk_sha256, train_steps=trainer.global_step, epochs=model.num_epochs(),
         train_pairs=len(dm.datasets["train"]), val_pairs=len(dm.datasets["val"]),
         train_scenes=sorted({p.scene for p in dm.datasets["train"].pairs}), train_data=data_provenance(dm.resolved),
         selection=checkpoint_selection(model, best, f"RR@{cfg.eval.rr_thresholds[0]:g}"), trainer=resolved(trainer))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import hashlib
+
 import lightning as L
 import pytest
 import torch
@@ -55,18 +57,16 @@ def test_one_line_per_validation_epoch(capsys):
 def test_the_start_line_names_the_init_and_the_lr_in_use(tmp_path):
     from mincd_bench.bench.harness import start_line
     from mincd_bench.config import load_config
-    from mincd_bench.models.trunk import sha256_file
-
     trunk = tmp_path / "t.pt"
     trunk.write_bytes(b"not read here")
-    sha = sha256_file(trunk)[:12]
-    assert start_line(load_config("cpu", [f"train.init={trunk}"])) == (
-        f"training from the trunk {trunk} (sha256 {sha}) at lr 1e-05 (train.trunk_lr)")
-    assert start_line(load_config("cpu", [f"train.init={trunk}", "train.trunk_lr=null"])) == (
-        f"training from the trunk {trunk} (sha256 {sha}) at lr 0.0001 (train.lr)")
+    sha = hashlib.sha256(b"not read here").hexdigest()
+    assert start_line(load_config("cpu", [f"train.init={trunk}"]), sha) == (
+        f"training from the trunk {trunk} (sha256 {sha[:12]}) at lr 1e-05 (train.trunk_lr)")
+    assert start_line(load_config("cpu", [f"train.init={trunk}", "train.trunk_lr=null"]), sha) == (
+        f"training from the trunk {trunk} (sha256 {sha[:12]}) at lr 0.0001 (train.lr)")
     assert start_line(load_config("cpu", ["train.init=scratch"])) == "training from scratch at lr 0.0001 (train.lr)"
-    assert start_line(load_config("cpu", [f"train.init={trunk}"]), own_modules=True) == (
-        f"training from the trunk {trunk} (sha256 {sha}) at lr 1e-05 (train.trunk_lr), the method's own modules "
+    assert start_line(load_config("cpu", [f"train.init={trunk}"]), sha, own_modules=True) == (
+        f"training from the trunk {trunk} (sha256 {sha[:12]}) at lr 1e-05 (train.trunk_lr), the method's own modules "
         "from scratch at lr 0.0001 (train.lr)")
     assert start_line(load_config("cpu", ["train.init=scratch"]), own_modules=True) == (
         "training from scratch at lr 0.0001 (train.lr)")
