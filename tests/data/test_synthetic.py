@@ -243,7 +243,7 @@ def test_pretraining_rooms_are_no_evaluation_room():
             evaluation.add((default.seed, *synth.scene_style(default.dataset, scene)))
     seed = SYNTHETIC["synthetic-pretrain"].seed
     pretraining = {(seed, *synth.scene_style(catalogue.PRETRAIN, s)) for s in catalogue.PRETRAIN_SCENES}
-    assert len(pretraining) == len(catalogue.PRETRAIN_SCENES) == 150 and not pretraining & evaluation
+    assert len(pretraining) == len(catalogue.PRETRAIN_SCENES) == 300 and not pretraining & evaluation
     assert {style for _, style, _ in pretraining} == {style for _, style, _ in evaluation}  # every style
     # held-out rooms: r4 of each style (the last one while there were 5 rooms a style, so the trunk's
     # validation set stayed when the set grew), all their sequences in the test split

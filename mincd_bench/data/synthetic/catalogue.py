@@ -26,11 +26,12 @@ STAND_IN_SCENES = tuple(f"S{k}" for k in range(1, 8))
 # PRETRAIN_INDEX_BASE on (evaluation rooms use 0, stand-ins 0..6) and, through the registry, another
 # seed, so no pretraining room is an evaluation room. Room r4 of each style (PRETRAIN_VALIDATION_ROOM)
 # is the validation split (written as that room's test split): the trunk is validated on rooms it
-# never saw. The set had 5 rooms a style (r0-r4) until the trunk's step 24000; it grew to 15 then
-# (rooms r5-r14 train; docs/trunk.md), and rooms r0-r4 render as before, so the held-out set stayed.
+# never saw. The set had 5 rooms a style (r0-r4) until the trunk's step 24000, 15 (r5-r14 added) until
+# its step 46800, and 30 (r15-r29 added) from there (docs/trunk.md). A room's seed and scene index do
+# not depend on the room count, so earlier rooms render as before and the held-out set stays.
 PRETRAIN = "pretrain"
 PRETRAIN_STYLES = SEVEN_SCENES + STAND_INS
-PRETRAIN_ROOMS = 15
+PRETRAIN_ROOMS = 30
 PRETRAIN_VALIDATION_ROOM = 4
 PRETRAIN_INDEX_BASE = 100
 PRETRAIN_SCENES = tuple(f"{style}-r{k}" for style in PRETRAIN_STYLES for k in range(PRETRAIN_ROOMS))
