@@ -8,14 +8,15 @@ pretraining validates (DESIGN 7's protocol, RANSAC included) on two sets of the 
 - *train rooms*: ``--per-room`` pairs of each training room (evenly spread; no augmentation,
   the fixed point subset of a test pair), views the trunk has trained on; with ``--train-group
   NAME=REGEX`` (repeatable) one set per group instead, the training rooms whose scene name matches
-  REGEX (the pretraining set grew from rooms r0-r4 to r0-r14 at step 24000: ``r0-r3='-r[0-3]$'``
-  and ``r5-r14='-r([5-9]|1[0-4])$'`` score an older trunk on training rooms it never saw);
+  REGEX (the pretraining set grew from rooms r0-r4 to r0-r14 at step 24000 and to r0-r29 at step
+  46800: ``r0-r3='-r[0-3]$'``, ``r5-r14='-r([5-9]|1[0-4])$'`` and ``r15-r29='-r(1[5-9]|2[0-9])$'``
+  score an older trunk on training rooms it never saw);
 - *held-out rooms*: the validation pairs, ``pretrain.val_pairs_per_room`` of each held-out room
   (``--set pretrain.val_pairs_per_room=1000``: every pair of the held-out rooms, 152 at the default).
 
 A wide gap says the trunk fits its training rooms and more rooms, not more steps, would lift the
-held-out figures. Nothing is trained; 2.8 min for two trunks on the 150-room set at the cpu profile on
-2 cores (the data set up once).
+held-out figures. Nothing is trained; 2.8 min for two trunks and two groups on the 150-room set, 4.9 min
+for two trunks and three groups on the 300-room one, at the cpu profile on 2 cores (the data set up once).
 
 Usage: python benchmarks/trunk_gap.py [--trunk FILE ...] [--data synthetic-pretrain] [--profile cpu]
        [--per-room 1] [--train-group NAME=REGEX ...] [--set k=v ...] [--out results/bench/trunk_gap]

@@ -158,6 +158,18 @@ class PretrainPlan:
     out: Path
     command: str
 
+    @property
+    def trunk_file(self) -> Path:
+        """Where the trunk is exported (``results/trunk/`` for the default ``out``; its record beside it)."""
+        return trunk_path(self.profile) if self.out == work_dir(self.profile) else self.out / f"matr-{self.profile}.pt"
+
+    def code_commit(self) -> str:
+        """The checkout's commit, "+dirty" when a tracked file other than the trunk and its record
+        differs (the export rewrites those two, which are tracked, so they say nothing of the code)."""
+        from mincd_bench.bench.records import git_commit
+
+        return git_commit(exclude=(self.trunk_file, record_path_of(self.trunk_file)))
+
 
 class PretrainCallback(Callback):
     """Per-step seeding, the curve, the atomic epoch checkpoint and the trunk export."""
@@ -232,10 +244,10 @@ class PretrainCallback(Callback):
 def export_trunk(plan: PretrainPlan, cfg: Config, model: MatrMethod, state: dict[str, Any],
                  dm: PretrainDataModule) -> Path:
     """Writes the trunk (fp16 weights) and its record beside it."""
-    from mincd_bench.bench.records import config_digest, data_provenance, git_commit, hardware
+    from mincd_bench.bench.records import config_digest, data_provenance, hardware
     from mincd_bench.data.registry import synthetic_spec
 
-    weights = trunk_path(plan.profile) if plan.out == work_dir(plan.profile) else plan.out / f"matr-{plan.profile}.pt"
+    weights = plan.trunk_file
     meta = {"profile": plan.profile, "steps": state["steps"], "epochs": state["epochs"], "config_digest": config_digest(cfg)}
     sha = save_trunk(weights, model, meta)
     sessions = list(state.get("sessions", []))
@@ -250,7 +262,7 @@ def export_trunk(plan: PretrainPlan, cfg: Config, model: MatrMethod, state: dict
         "neighbor_limits": list(model.hparams.neighbor_limits or []),
         "steps": state["steps"], "epochs": state["epochs"], "epoch_steps": int(cfg.pretrain.epoch_steps),
         "wall_hours": round(float(state.get("wall_s", 0.0)) / 3600, 4),
-        "sessions": sessions, "git_commit": git_commit(), "hardware": hardware(),
+        "sessions": sessions, "git_commit": plan.code_commit(), "hardware": hardware(),
         "curve": state["curve"],
     }
     atomic_write_text(record_path_of(weights), json.dumps(record, indent=1))
@@ -263,12 +275,12 @@ def export_trunk(plan: PretrainPlan, cfg: Config, model: MatrMethod, state: dict
 def _session(plan: PretrainPlan, resumed_from: str, start_epoch: int) -> dict[str, Any]:
     """One sitting's entry in the record, with the data spec it trained on (the set may grow between
     sittings; the record's top-level ``data`` is the last sitting's)."""
-    from mincd_bench.bench.records import git_commit, hardware
+    from mincd_bench.bench.records import hardware
     from mincd_bench.data.registry import synthetic_spec
 
     hw = hardware()
     return {"command": plan.command, "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-            "resumed_from": resumed_from, "start_epoch": start_epoch, "git_commit": git_commit(),
+            "resumed_from": resumed_from, "start_epoch": start_epoch, "git_commit": plan.code_commit(),
             "where": hw.get("gpu") or f"cpu x{hw['cpu_count']}", "torch": hw["torch"],
             "data_spec": synthetic_spec(plan.data)}
 
@@ -310,7 +322,7 @@ def pretrain(profile: str = "cpu", data: str | None = None, steps: int | None = 
                         tuple(overrides), out, command)
 
     last = out / "last.ckpt"
-    trunk_file = trunk_path(profile) if out == work_dir(profile) else out / f"matr-{profile}.pt"
+    trunk_file = plan.trunk_file
     state: dict[str, Any] = {"offset_epochs": 0, "wall_s": 0.0, "curve": [], "steps": 0, "epochs": 0, "sessions": []}
     ckpt = None
     saved: dict[str, Any] = {}

@@ -225,10 +225,14 @@ def record_path(spec: RunSpec) -> Path:
     return run_dir(spec) / "record.json"
 
 
-def git_commit() -> str:
+def git_commit(exclude=()) -> str:
+    """HEAD of the checkout, "+dirty" when a tracked file differs; ``exclude``: files (paths inside
+    the checkout; others are ignored) whose changes do not count."""
+    root = ROOT.resolve()
+    skip = [f":(exclude){Path(p).resolve().relative_to(root)}" for p in exclude if Path(p).resolve().is_relative_to(root)]
     try:
         out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True, timeout=5)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".", *skip], cwd=ROOT,
                                capture_output=True, text=True, timeout=5).stdout.strip()
         return out.stdout.strip() + ("+dirty" if dirty else "") if out.returncode == 0 else "unknown"
     except (OSError, subprocess.SubprocessError):

@@ -179,3 +179,17 @@ def test_an_epoch_checkpoint_logs_no_default_notice(tiny_prepared, results_dir, 
         logger.setLevel(level)
     assert [m for m in seen if "weights_only" in m] == []
     assert "optimizer_states" in torch.load(tmp_path / "w" / "last.ckpt", map_location="cpu", weights_only=True)
+
+
+def test_the_plan_counts_its_own_trunk_export_as_no_change_to_the_code(tmp_path, monkeypatch):
+    """The record's git_commit (and each sitting's) leaves out the trunk files the export rewrites."""
+    from mincd_bench.bench import pretrain as pt
+    from mincd_bench.bench import records
+
+    seen = []
+    monkeypatch.setattr(records, "git_commit", lambda exclude=(): seen.append(tuple(exclude)) or "abc")
+    plan = pt.PretrainPlan("cpu", "synthetic-pretrain", 0, None, 1.0, (), tmp_path, "pretrain()")
+    assert plan.trunk_file == tmp_path / "matr-cpu.pt" and plan.code_commit() == "abc"
+    assert seen == [(tmp_path / "matr-cpu.pt", tmp_path / "matr-cpu.json")]
+    default = pt.PretrainPlan("cpu", "synthetic-pretrain", 0, None, 1.0, (), pt.work_dir("cpu"), "pretrain()")
+    assert default.trunk_file == pt.trunk_path("cpu")

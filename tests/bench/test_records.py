@@ -133,13 +133,14 @@ def test_run_ids_on_the_built_in_profiles_are_pinned():
                      overrides=("trainer.devices=2",))]
     assert [(s.run_id, s.train_id) for s in specs] == [
         # each trunk export moves the cpu ids (its sha256 is part of them), and cpu's
-        # train.trunk_lr (1e-5, inherited by smoke) moved every id here. With the 46800-step trunk
-        # (sha256 ad8e228e3600); were ...-fbf72077be0f / ...-5ef12982c5da with the 42400-step one
+        # train.trunk_lr (1e-5, inherited by smoke) moved every id here. With the 52400-step trunk
+        # (sha256 299360d5b38d); were ...-16b2643ed1b9 / ...-de1750c06ac7 with the 46800-step one
+        # (ad8e228e3600), ...-fbf72077be0f / ...-5ef12982c5da with the 42400-step one
         # (b1cd22822ef2) and trunk_lr, ...-7a6c4679c494 / ...-de7319d45426 with it before trunk_lr;
         # ...-ad4cab11b201 / ...-7849abf3cf15 with the 30400-step trunk (25c18eb5ace5),
         # ...-ebd5a6297cc8 / ...-906e4bab5515 with the 24000-step one (62871326aa1d),
         # ...-61cc9135a322 / ...-916748a302a2 with the 12400-step one (de404d269556)
-        ("matr-office-cpu-s0-16b2643ed1b9", "matr-office-cpu-s0-de1750c06ac7"),
+        ("matr-office-cpu-s0-bd8467bf9a68", "matr-office-cpu-s0-f003dcba28cd"),
         # smoke's: were oracle ...-daa547b510c7 / ...-0e075d5d8e5c and mincd ...-965a4ea1503f /
         # ...-aa49a98a9bc9 before train.trunk_lr; ...-42f376b5d114 / ...-1afb94c560e6 and
         # ...-0ebe64bafd2c / ...-9bf559e50deb before issue 14.2 derived smoke's pixel radii from its
@@ -185,3 +186,28 @@ def test_the_trunk_record_and_the_run_ids_share_one_config_digest():
     spec = RunSpec("matr", ("chess",), (), profile="smoke")
     assert records.config_digest(cfg) == spec._config_digest
     assert spec.config == cfg and spec.config is spec.config  # resolved once per spec
+
+
+def test_git_commit_is_dirty_for_changed_tracked_files_except_the_excluded(tmp_path, monkeypatch):
+    """A trunk's record used to read "+dirty" whenever its sitting had exported an epoch: the export
+    rewrites the tracked trunk file, and git_commit counted it as a change to the code."""
+    import subprocess
+
+    def git(*args):
+        subprocess.run(["git", "-c", "user.name=t", "-c", "user.email=t@t", *args], cwd=tmp_path, check=True,
+                       capture_output=True)
+
+    git("init", "-q")
+    (tmp_path / "code.py").write_text("a = 1\n")
+    (tmp_path / "trunk.pt").write_bytes(b"w0")
+    git("add", ".")
+    git("commit", "-qm", "c")
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=tmp_path, capture_output=True, text=True).stdout.strip()
+    monkeypatch.setattr(records, "ROOT", tmp_path)
+    (tmp_path / "untracked.txt").write_text("x")
+    assert records.git_commit() == head  # untracked files do not count
+    (tmp_path / "trunk.pt").write_bytes(b"w1")
+    assert records.git_commit() == head + "+dirty"
+    assert records.git_commit(exclude=(tmp_path / "trunk.pt", tmp_path / "missing.json", "/elsewhere/x.pt")) == head
+    (tmp_path / "code.py").write_text("a = 2\n")
+    assert records.git_commit(exclude=(tmp_path / "trunk.pt",)) == head + "+dirty"
