@@ -28,7 +28,8 @@ PROFILES = ("smoke", "cpu", "paper")
 # every earlier run used. At that value a key stays out of the run identity (:func:`identity`),
 # so those runs keep their ids; a config saved before the key existed (a checkpoint's) gets it
 # (:func:`completed`).
-LATER_KEYS: dict[str, Any] = {"data.max_depth": 6.0, "model.transformer.dropout": 0.0, "train.trunk_lr": None}
+LATER_KEYS: dict[str, Any] = {"data.max_depth": 6.0, "model.transformer.dropout": 0.0, "train.trunk_lr": None,
+                             "pretrain.rooms": None}
 
 
 class Config(dict):

@@ -115,8 +115,11 @@ def test_a_later_key_at_another_value_is_another_config():
 def test_identity_and_completed():
     from mincd_bench.config import LATER_KEYS, completed, identity
 
-    assert LATER_KEYS == {"data.max_depth": 6.0, "model.transformer.dropout": 0.0, "train.trunk_lr": None}
+    assert LATER_KEYS == {"data.max_depth": 6.0, "model.transformer.dropout": 0.0, "train.trunk_lr": None,
+                          "pretrain.rooms": None}
     assert "trunk_lr" not in identity(load_config("paper"))["train"]
+    assert "rooms" not in identity(load_config("cpu"))["pretrain"]  # the trunk's digest of before stays
+    assert identity(load_config("cpu", ["pretrain.rooms=30-44"]))["pretrain"]["rooms"] == "30-44"
     assert identity(load_config("cpu"))["train"]["trunk_lr"] == 1e-5
     cfg = load_config("smoke", ["data.max_depth=4.5"])
     named = identity(cfg)

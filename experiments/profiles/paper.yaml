@@ -29,6 +29,8 @@ pretrain:                       # `mincd-bench pretrain` (bench/pretrain.py): th
   epoch_steps: 400              # a pretraining epoch: validation, checkpoint and one lr step at its end
   lr_gamma: 0.98                # StepLR per pretraining epoch
   val_pairs_per_room: 3         # validation pairs per held-out room, evenly spread over its fragments
+  rooms: null                   # A-B: train on rooms A..B of each style of synthetic-pretrain only (only they and
+                                # the held-out rooms are rendered); null = every room (a prepared folder: every scene)
 eval:
   ir_threshold: 0.05            # m; IR counts only matches whose pixel has depth (official)
   pir_acceptance_overlap: 0.3   # PIR: a GT patch pair has min overlap > this (official acceptance_overlap)

@@ -41,6 +41,7 @@ from mincd_bench.config import Config, load_config
 from mincd_bench.data.datamodule import I2PDataModule
 from mincd_bench.data.pairs import Collate, PairDataset
 from mincd_bench.data.registry import resolve_data
+from mincd_bench.data.synthetic.catalogue import pretrain_rooms, pretrain_train_scenes, pretrain_validation_scenes
 from mincd_bench.errors import InputError
 from mincd_bench.methods.base import MatrMethod
 from mincd_bench.models.trunk import (TRUNK_FORMAT, load_trunk_into, read_trunk, record_path_of, save_trunk,
@@ -113,19 +114,34 @@ def spread(pairs: list, k: int) -> list:
     return out
 
 
+def train_rooms(cfg) -> str | None:
+    """``pretrain.rooms`` as the record writes it ("A-B"; None = every room); bad values are an InputError."""
+    if cfg.pretrain.rooms is None:
+        return None
+    rooms = pretrain_rooms(cfg.pretrain.rooms)
+    return f"{rooms.start}-{rooms.stop - 1}"
+
+
 class PretrainDataModule(I2PDataModule):
     """Train split in step order; validation = ``val_pairs_per_room`` pairs of each held-out room
-    (the dataset's test split)."""
+    (the dataset's test split). With ``pretrain.rooms`` set, only that block of rooms trains (and
+    only it and the held-out rooms are rendered)."""
 
     def __init__(self, cfg, data, seed: int = 0, offset_epochs: int = 0):
-        super().__init__(cfg, data, seed=seed)
+        if cfg.pretrain.rooms is None:
+            super().__init__(cfg, data, seed=seed)
+        else:
+            super().__init__(cfg, data, train_scenes=pretrain_train_scenes(pretrain_rooms(cfg.pretrain.rooms)),
+                             test_scenes=pretrain_validation_scenes(), seed=seed, splits=("train", "test"))
         self.offset_epochs = int(offset_epochs)
 
     def setup(self, stage: str | None = None) -> None:
-        train = self._pairs("train", None)
-        val = self._pairs("test", None, strict=False)
+        # a block of rooms: the scenes of it that the data has (the synthetic set renders all of them)
+        train = self._pairs("train", self.train_scenes, strict=self.train_scenes is None)
+        val = self._pairs("test", self.test_scenes, strict=False)
         if not train:
-            raise InputError(self.data, "expected train pairs for pretraining, found none")
+            rooms = f" of rooms {train_rooms(self.cfg)}" if self.train_scenes is not None else ""
+            raise InputError(self.data, f"expected train pairs{rooms} for pretraining, found none")
         if not val:
             raise InputError(self.data, "expected held-out rooms (a test split) to validate the trunk, found none")
         self.datasets["train"] = PairDataset(train, self.cfg.data, True, self.seed)
@@ -256,6 +272,7 @@ def export_trunk(plan: PretrainPlan, cfg: Config, model: MatrMethod, state: dict
         "parameters": int(sum(p.numel() for p in model.model.parameters())),
         "profile": plan.profile, "config_digest": config_digest(cfg), "overrides": list(plan.overrides),
         "seed": plan.seed, "data": {"name": plan.data, "spec": synthetic_spec(plan.data),
+                                    "train_rooms": train_rooms(cfg),
                                     **data_provenance(dm.resolved)},
         "train_pairs": len(dm.datasets["train"]), "val_pairs": len(dm.datasets["val"]),
         "val_scenes": sorted({p.scene for p in dm.datasets["val"].pairs}),
@@ -272,9 +289,9 @@ def export_trunk(plan: PretrainPlan, cfg: Config, model: MatrMethod, state: dict
 # ----------------------------------------------------------------------------- the command's work
 
 
-def _session(plan: PretrainPlan, resumed_from: str, start_epoch: int) -> dict[str, Any]:
-    """One sitting's entry in the record, with the data spec it trained on (the set may grow between
-    sittings; the record's top-level ``data`` is the last sitting's)."""
+def _session(plan: PretrainPlan, cfg: Config, resumed_from: str, start_epoch: int) -> dict[str, Any]:
+    """One sitting's entry in the record, with the data spec and the block of rooms it trained on
+    (the set may grow between sittings; the record's top-level ``data`` is the last sitting's)."""
     from mincd_bench.bench.records import hardware
     from mincd_bench.data.registry import synthetic_spec
 
@@ -282,7 +299,7 @@ def _session(plan: PretrainPlan, resumed_from: str, start_epoch: int) -> dict[st
     return {"command": plan.command, "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
             "resumed_from": resumed_from, "start_epoch": start_epoch, "git_commit": plan.code_commit(),
             "where": hw.get("gpu") or f"cpu x{hw['cpu_count']}", "torch": hw["torch"],
-            "data_spec": synthetic_spec(plan.data)}
+            "data_spec": synthetic_spec(plan.data), "train_rooms": train_rooms(cfg)}
 
 
 def next_lr(curve: list[dict[str, Any]], lr: float, gamma: float, epochs: int) -> float:
@@ -313,6 +330,7 @@ def pretrain(profile: str = "cpu", data: str | None = None, steps: int | None = 
     cfg.train.init = "scratch"  # the trunk itself starts from nothing (or from itself, below)
     cfg.train.lr_gamma = float(cfg.pretrain.lr_gamma)
     data = data or str(cfg.pretrain.data)
+    train_rooms(cfg)  # a bad pretrain.rooms too
     resolve_data(data, create=False)  # a bad --data is an error even when there is nothing left to train
     epoch_steps = int(cfg.pretrain.epoch_steps)
     out = Path(out) if out is not None else work_dir(profile)
@@ -350,7 +368,7 @@ def pretrain(profile: str = "cpu", data: str | None = None, steps: int | None = 
     if plan.target_epochs is not None and start_epoch >= plan.target_epochs:
         print(f"[pretrain] already at epoch {start_epoch} (step {state['steps']}) >= the {steps} steps asked")
         return json.loads(record_path_of(trunk_file).read_text())
-    state["sessions"] = list(state.get("sessions", [])) + [_session(plan, resumed_from, start_epoch)]
+    state["sessions"] = list(state.get("sessions", [])) + [_session(plan, cfg, resumed_from, start_epoch)]
     print(f"[pretrain] {profile} on {data}: from {resumed_from}; epochs of {epoch_steps} steps", flush=True)
 
     L.seed_everything(seed, workers=True, verbose=False)

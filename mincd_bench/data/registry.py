@@ -47,7 +47,7 @@ class SyntheticDefault:
     def spec(self) -> dict[str, Any]:
         """The spec recorded beside the prepared data and in run ids: every field that is set, and
         the renderer's version (a new renderer is a new experiment); the pretraining set's also its
-        rooms per style (the catalogue's, which grew twice: 5 -> 15 -> 30)."""
+        rooms per style (the catalogue's, which grew three times: 5 -> 15 -> 30 -> 60)."""
         from mincd_bench.data.synthetic import VERSION
         from mincd_bench.data.synthetic.catalogue import PRETRAIN, PRETRAIN_ROOMS
 
@@ -71,7 +71,7 @@ SYNTHETIC = {
     "synthetic-scannet-like": SyntheticDefault("scannet-like", frames=50, fragment_stride=5, val_every=0, voxel=0.02),
     "synthetic-realsense-like": SyntheticDefault("realsense-like", frames=50, fragment_stride=5, val_every=0,
                                                  voxel=0.02),
-    # The MATR trunk's pretraining set: 30 rooms of each of the 10 styles from another seed and scene
+    # The MATR trunk's pretraining set: 60 rooms of each of the 10 styles from another seed and scene
     # indices (data/synthetic/catalogue.py), 2 sequences of 60 frames per room; room r4 of each style is
     # validation (its test split). Prepared at 2 cm voxels (the cpu profile keeps 4096 points of a
     # fragment) and pairs kept from overlap 0.4 (7-Scenes: 0.5; at 0.5 only ~45 % of these fragments are kept).

@@ -193,3 +193,26 @@ def test_the_plan_counts_its_own_trunk_export_as_no_change_to_the_code(tmp_path,
     assert seen == [(tmp_path / "matr-cpu.pt", tmp_path / "matr-cpu.json")]
     default = pt.PretrainPlan("cpu", "synthetic-pretrain", 0, None, 1.0, (), pt.work_dir("cpu"), "pretrain()")
     assert default.trunk_file == pt.trunk_path("cpu")
+
+
+def test_a_block_of_rooms_trains_only_on_it_and_validates_on_the_held_out_rooms(results_dir, tmp_path):
+    from mincd_bench.data.prepare import PrepareOptions, prepare_dataset
+    from mincd_bench.data.prepared import load_pairs
+    from tests.data.box_room import make_dataset
+
+    raw = make_dataset(tmp_path / "raw", scenes=("office-r0", "office-r4", "office-r30"), frames=16, name="rooms")
+    data = tmp_path / "prepared"
+    prepare_dataset(raw, data, PrepareOptions(fragment_frames=6, fragment_stride=3, voxel=0.02, val_every=0,
+                                              overlap_threshold=0.3))
+    block = pretrain("smoke", str(data), steps=2, out=tmp_path / "b", progress=False,
+                     overrides=("pretrain.rooms=30-31",))
+    assert block["train_pairs"] == len(load_pairs(data, "train", ["office-r30"]))
+    assert block["val_scenes"] == ["office-r4"]
+    assert block["data"]["train_rooms"] == block["sessions"][-1]["train_rooms"] == "30-31"
+    every = pretrain("smoke", str(data), steps=2, out=tmp_path / "e", progress=False)
+    assert every["train_pairs"] == len(load_pairs(data, "train", ["office-r0", "office-r4", "office-r30"]))
+    assert every["val_scenes"] == ["office-r0", "office-r30", "office-r4"] and every["data"]["train_rooms"] is None
+    with pytest.raises(InputError, match="expected train pairs of rooms 40-41"):
+        pretrain("smoke", str(data), steps=2, out=tmp_path / "n", progress=False, overrides=("pretrain.rooms=40-41",))
+    with pytest.raises(InputError, match="pretrain.rooms"):
+        pretrain("smoke", str(data), steps=2, out=tmp_path / "x", progress=False, overrides=("pretrain.rooms=9-3",))

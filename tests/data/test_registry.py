@@ -53,7 +53,7 @@ SPECS_BEFORE = {
     "synthetic-realsense-like": {"dataset": "realsense-like", "frames": 50, "fragment_stride": 5, "val_every": 0,
                                  "voxel": 0.02, "seed": 0, "renderer_version": "1.0"},
     "synthetic-pretrain": {"dataset": "pretrain", "frames": 120, "sequences": 2, "fragment_stride": 5, "val_every": 0,
-                           "seed": 1, "voxel": 0.02, "overlap_threshold": 0.4, "rooms": 30,
+                           "seed": 1, "voxel": 0.02, "overlap_threshold": 0.4, "rooms": 60,
                            "renderer_version": "1.0"},
 }
 

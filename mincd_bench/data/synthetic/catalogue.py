@@ -11,6 +11,9 @@ are the test split (3 sequences: sequence1-2 train, sequence3 test); stand-ins a
 
 from __future__ import annotations
 
+import json
+import re
+
 import numpy as np
 
 from mincd_bench.data.synthetic.styles import SEVEN_SCENES, STAND_INS, STYLES
@@ -27,11 +30,14 @@ STAND_IN_SCENES = tuple(f"S{k}" for k in range(1, 8))
 # seed, so no pretraining room is an evaluation room. Room r4 of each style (PRETRAIN_VALIDATION_ROOM)
 # is the validation split (written as that room's test split): the trunk is validated on rooms it
 # never saw. The set had 5 rooms a style (r0-r4) until the trunk's step 24000, 15 (r5-r14 added) until
-# its step 46800, and 30 (r15-r29 added) from there (docs/trunk.md). A room's seed and scene index do
-# not depend on the room count, so earlier rooms render as before and the held-out set stays.
+# its step 46800, 30 (r15-r29 added) until its step 61600, and 60 (r30-r59 added) from there
+# (docs/trunk.md). A room's seed and scene index do not depend on the room count, so earlier rooms
+# render as before and the held-out set stays. `pretrain.rooms` (A-B) trains on a block of the rooms
+# only, and only that block and the held-out rooms are rendered: a 2-core sitting on a fresh machine
+# renders a block it can afford (300 rooms ~1.5 h) instead of the whole set.
 PRETRAIN = "pretrain"
 PRETRAIN_STYLES = SEVEN_SCENES + STAND_INS
-PRETRAIN_ROOMS = 30
+PRETRAIN_ROOMS = 60
 PRETRAIN_VALIDATION_ROOM = 4
 PRETRAIN_INDEX_BASE = 100
 PRETRAIN_SCENES = tuple(f"{style}-r{k}" for style in PRETRAIN_STYLES for k in range(PRETRAIN_ROOMS))
@@ -83,6 +89,30 @@ def sequence_sizes(frames: int, sequences: int) -> list[int]:
 def is_pretrain_validation(scene: str) -> bool:
     """The pretraining set's held-out rooms: room r4 of each style."""
     return scene.endswith(f"-r{PRETRAIN_VALIDATION_ROOM}")
+
+
+def pretrain_rooms(value) -> range:
+    """The rooms ``pretrain.rooms`` selects: null = every room, ``"A-B"`` = rooms A to B (both
+    included), a whole number = that room."""
+    if value is None:
+        return range(PRETRAIN_ROOMS)
+    text = str(value).strip()
+    match = re.fullmatch(r"(\d+)(?:-(\d+))?", text) if not isinstance(value, bool) else None
+    if match:
+        first, last = int(match[1]), int(match[2] if match[2] is not None else match[1])
+        if first <= last < PRETRAIN_ROOMS:
+            return range(first, last + 1)
+    raise InputError("pretrain.rooms", f"expected null or a room range A-B with 0 <= A <= B <= "
+                                       f"{PRETRAIN_ROOMS - 1} (e.g. 30-44), found {json.dumps(value)}")
+
+
+def pretrain_train_scenes(rooms: range) -> tuple[str, ...]:
+    """The training scenes of the rooms ``rooms`` of every style (the held-out room left out)."""
+    return tuple(s for s in PRETRAIN_SCENES if int(s.rsplit("-r", 1)[1]) in rooms and not is_pretrain_validation(s))
+
+
+def pretrain_validation_scenes() -> tuple[str, ...]:
+    return tuple(s for s in PRETRAIN_SCENES if is_pretrain_validation(s))
 
 
 def splits(dataset: str, sequences: int, scene: str | None = None) -> tuple[list[int], list[int]]:
