@@ -10,7 +10,8 @@ pretraining validates (DESIGN 7's protocol, RANSAC included) on two sets of the 
   NAME=REGEX`` (repeatable) one set per group instead, the training rooms whose scene name matches
   REGEX (the pretraining set grew from rooms r0-r4 to r0-r14 at step 24000 and to r0-r29 at step
   46800: ``r0-r3='-r[0-3]$'``, ``r5-r14='-r([5-9]|1[0-4])$'`` and ``r15-r29='-r(1[5-9]|2[0-9])$'``
-  score an older trunk on training rooms it never saw);
+  score an older trunk on training rooms it never saw; with ``--set pretrain.rooms=A-B`` only that
+  block's rooms are train rooms, and only they and the held-out rooms are rendered);
 - *held-out rooms*: the validation pairs, ``pretrain.val_pairs_per_room`` of each held-out room
   (``--set pretrain.val_pairs_per_room=1000``: every pair of the held-out rooms, 152 at the default).
 
