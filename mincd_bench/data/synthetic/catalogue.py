@@ -34,7 +34,7 @@ STAND_IN_SCENES = tuple(f"S{k}" for k in range(1, 8))
 # (docs/trunk.md). A room's seed and scene index do not depend on the room count, so earlier rooms
 # render as before and the held-out set stays. `pretrain.rooms` (A-B) trains on a block of the rooms
 # only, and only that block and the held-out rooms are rendered: a 2-core sitting on a fresh machine
-# renders a block it can afford (300 rooms ~1.5 h) instead of the whole set.
+# renders a block it can afford (300 rooms ~1.5 h, estimated) instead of the whole set.
 PRETRAIN = "pretrain"
 PRETRAIN_STYLES = SEVEN_SCENES + STAND_INS
 PRETRAIN_ROOMS = 60
@@ -112,6 +112,7 @@ def pretrain_train_scenes(rooms: range) -> tuple[str, ...]:
 
 
 def pretrain_validation_scenes() -> tuple[str, ...]:
+    """The held-out rooms' scenes (room r4 of every style), whatever block trains."""
     return tuple(s for s in PRETRAIN_SCENES if is_pretrain_validation(s))
 
 
