@@ -96,8 +96,7 @@ def pretrain_rooms(value) -> range:
     included), a whole number = that room."""
     if value is None:
         return range(PRETRAIN_ROOMS)
-    text = str(value).strip()
-    match = re.fullmatch(r"(\d+)(?:-(\d+))?", text) if not isinstance(value, bool) else None
+    match = re.fullmatch(r"(\d+)(?:-(\d+))?", str(value).strip())  # str(True) = "True" does not match
     if match:
         first, last = int(match[1]), int(match[2] if match[2] is not None else match[1])
         if first <= last < PRETRAIN_ROOMS:
