@@ -29,7 +29,7 @@ PROFILES = ("smoke", "cpu", "paper")
 # so those runs keep their ids; a config saved before the key existed (a checkpoint's) gets it
 # (:func:`completed`).
 LATER_KEYS: dict[str, Any] = {"data.max_depth": 6.0, "model.transformer.dropout": 0.0, "train.trunk_lr": None,
-                             "pretrain.rooms": None}
+                             "pretrain.rooms": None, "pretrain.lr": None}
 
 
 class Config(dict):
@@ -168,7 +168,8 @@ RANGES: dict[str, tuple] = {
     **dict.fromkeys(("data.num_workers", "eval.ransac_seed", "bpnp.ransac_seed", "diffpnp.start_epoch",
                      "model.matching.coarse_min_pairs", "model.matching.min_patch_points"), _COUNT),
     **dict.fromkeys(("diffpnp.min_correspondences", "bpnp.min_keypoints"), (4, None, True, True)),  # a PnP needs 4
-    **dict.fromkeys(("data.matching_radius_3d", "data.matching_radius_2d", "train.lr", "train.trunk_lr", "eval.ir_threshold",
+    **dict.fromkeys(("data.matching_radius_3d", "data.matching_radius_2d", "train.lr", "train.trunk_lr", "pretrain.lr",
+                     "eval.ir_threshold",
                      "eval.ransac_reprojection_px", "eval.rr_thresholds", "model.point.voxel_size",
                      "loss.fine.positive_radius_3d", "loss.fine.positive_radius_2d", "loss.fine.negative_radius_3d",
                      "loss.fine.negative_radius_2d", "bpnp.temperature", "bpnp.ransac_threshold", "mincd.epochs_factor",
@@ -245,6 +246,11 @@ def apply_overrides(cfg: dict, overrides: Iterable[str]) -> dict:
             raise InputError(f"--set {text}", f"no config key {'.'.join(keys)!r}")
         if value is None and nullable is None:
             nullable = _nullable()
+        if node[keys[-1]] is None and ".".join(keys) in RANGES and isinstance(value, str):
+            try:  # a numeric key that is null in the profile: 1e-4 is a string in YAML 1.1
+                value = float(value)
+            except ValueError:
+                pass  # check_range says what it expected
         try:
             node[keys[-1]] = _typed(f"--set {text}", node[keys[-1]], value, tuple(keys) in (nullable or ()))
             check_range(f"--set {text}", ".".join(keys), node[keys[-1]])

@@ -112,13 +112,21 @@ def test_a_later_key_at_another_value_is_another_config():
     assert digest("data.max_depth=6.0") == digest() != digest("data.max_depth=5.0") != digest("model.transformer.dropout=0.1")
 
 
+def test_a_numeric_key_that_is_null_in_the_profile_takes_a_number_in_exponent_form():
+    # YAML 1.1 reads 3e-5 as a string; it was kept as one, and then refused by the range check
+    assert load_config("paper", ["train.trunk_lr=3e-5"]).train.trunk_lr == 3e-5
+    assert load_config("cpu", ["pretrain.lr=6e-5"]).pretrain.lr == 6e-5
+    with pytest.raises(InputError, match=r'--set pretrain.lr=fast: expected a number > 0.0, found "fast"'):
+        load_config("cpu", ["pretrain.lr=fast"])
+
+
 def test_identity_and_completed():
     from mincd_bench.config import LATER_KEYS, completed, identity
 
     assert LATER_KEYS == {"data.max_depth": 6.0, "model.transformer.dropout": 0.0, "train.trunk_lr": None,
-                          "pretrain.rooms": None}
+                          "pretrain.rooms": None, "pretrain.lr": None}
     assert "trunk_lr" not in identity(load_config("paper"))["train"]
-    assert "rooms" not in identity(load_config("cpu"))["pretrain"]  # the trunk's digest of before stays
+    assert {"rooms", "lr"}.isdisjoint(identity(load_config("cpu"))["pretrain"])  # the trunk's digest of before stays
     assert identity(load_config("cpu", ["pretrain.rooms=30-44"]))["pretrain"]["rooms"] == "30-44"
     assert identity(load_config("cpu"))["train"]["trunk_lr"] == 1e-5
     cfg = load_config("smoke", ["data.max_depth=4.5"])

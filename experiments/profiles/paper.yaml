@@ -28,6 +28,8 @@ pretrain:                       # `mincd-bench pretrain` (bench/pretrain.py): th
   data: synthetic-pretrain      # or a prepared folder (its train split trains, its test split validates)
   epoch_steps: 400              # a pretraining epoch: validation, checkpoint and one lr step at its end
   lr_gamma: 0.98                # StepLR per pretraining epoch
+  lr: null                      # the lr a sitting from the trunk file starts at (a warm restart); null = one
+                                # lr_gamma step past the trunk's last lr (scratch: train.lr); last.ckpt keeps its own
   val_pairs_per_room: 3         # validation pairs per held-out room, evenly spread over its fragments
   rooms: null                   # A-B: train on rooms A..B of each style of synthetic-pretrain only (only they and
                                 # the held-out rooms are rendered); null = every room (a prepared folder: every scene)

@@ -310,6 +310,13 @@ def next_lr(curve: list[dict[str, Any]], lr: float, gamma: float, epochs: int) -
     return float(last) * gamma if last is not None else lr * gamma ** epochs
 
 
+def sitting_lr(cfg: Config) -> float | None:
+    """``pretrain.lr``: the lr a sitting from the trunk file (or from scratch) starts at, in place of
+    :func:`next_lr` (a warm restart); None = go on with the trunk's schedule. A resumed ``last.ckpt``
+    keeps its own schedule whatever it says (load_config checks the value: a positive number)."""
+    return None if cfg.pretrain.lr is None else float(cfg.pretrain.lr)
+
+
 def pretrain(profile: str = "cpu", data: str | None = None, steps: int | None = None, hours: float | None = None,
              seed: int = 0, overrides: tuple[str, ...] = (), out: Path | None = None, progress: bool = True,
              fresh: bool = False) -> dict[str, Any]:
@@ -331,6 +338,7 @@ def pretrain(profile: str = "cpu", data: str | None = None, steps: int | None = 
     cfg.train.lr_gamma = float(cfg.pretrain.lr_gamma)
     data = data or str(cfg.pretrain.data)
     train_rooms(cfg)  # a bad pretrain.rooms too
+    restart_lr = sitting_lr(cfg)
     resolve_data(data, create=False)  # a bad --data is an error even when there is nothing left to train
     epoch_steps = int(cfg.pretrain.epoch_steps)
     out = Path(out) if out is not None else work_dir(profile)
@@ -364,6 +372,12 @@ def pretrain(profile: str = "cpu", data: str | None = None, steps: int | None = 
         resumed_from = f"trunk {trunk_file} (epoch {state['epochs']}; fresh optimiser moments)"
     else:
         resumed_from = "scratch"
+    if restart_lr is not None:
+        if ckpt is not None:
+            print(f"[pretrain] pretrain.lr={restart_lr:g} left alone: the resumed {last.name} keeps its lr schedule",
+                  flush=True)
+        else:
+            resumed_from += f", lr restarted at {restart_lr:g} (pretrain.lr)"
     start_epoch = int(state["epochs"])
     if plan.target_epochs is not None and start_epoch >= plan.target_epochs:
         print(f"[pretrain] already at epoch {start_epoch} (step {state['steps']}) >= the {steps} steps asked")
@@ -383,7 +397,9 @@ def pretrain(profile: str = "cpu", data: str | None = None, steps: int | None = 
             load_trunk_into(model, trunk_file)
             cfg.train.lr = next_lr(state["curve"], float(cfg.train.lr), float(cfg.pretrain.lr_gamma),
                                    int(state["offset_epochs"]))
-            model.cfg.train.lr = cfg.train.lr
+        if restart_lr is not None:
+            cfg.train.lr = restart_lr
+        model.cfg.train.lr = cfg.train.lr
     else:
         model.hparams.neighbor_limits = saved["hyper_parameters"]["neighbor_limits"]  # read once, above
     dm.set_sample_transform(model.sample_transform())

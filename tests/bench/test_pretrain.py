@@ -65,6 +65,28 @@ def test_a_continuation_from_the_trunk_takes_up_the_lr_where_the_curve_left_it(t
     assert [p["lr"] for p in more["curve"]] == [lr0, lr0 * gamma, lr0 * gamma * 0.5, lr0 * gamma * 0.5 * 0.5]
 
 
+def test_pretrain_lr_restarts_the_lr_of_a_sitting_from_the_trunk_and_leaves_a_resumed_checkpoint_alone(
+        tiny_prepared, results_dir, tmp_path):
+    out = tmp_path / "w"
+    lr0, gamma = float(load_config("smoke").train.lr), float(load_config("smoke").pretrain.lr_gamma)
+    first = pretrain("smoke", str(tiny_prepared), steps=4, out=out, progress=False, overrides=("pretrain.lr=3e-3",))
+    assert [p["lr"] for p in first["curve"]] == [3e-3, 3e-3 * gamma]  # from scratch, too
+    assert first["sessions"][0]["resumed_from"] == "scratch, lr restarted at 0.003 (pretrain.lr)"
+    (out / "last.ckpt").unlink()  # a new sitting from the trunk file: warm restart at 2e-3, gamma 0.5
+    more = pretrain("smoke", str(tiny_prepared), steps=6, out=out, progress=False,
+                    overrides=("pretrain.lr=2e-3", "pretrain.lr_gamma=0.5"))
+    assert [p["lr"] for p in more["curve"]] == [3e-3, 3e-3 * gamma, 2e-3]
+    # stopped and resumed from last.ckpt with the same command: its schedule goes on, not a second restart
+    resumed = pretrain("smoke", str(tiny_prepared), steps=8, out=out, progress=False,
+                       overrides=("pretrain.lr=2e-3", "pretrain.lr_gamma=0.5"))
+    assert [p["lr"] for p in resumed["curve"]] == [3e-3, 3e-3 * gamma, 2e-3, 1e-3]
+    assert resumed["sessions"][-1]["resumed_from"].startswith("checkpoint")
+    assert lr0 not in [p["lr"] for p in resumed["curve"]]
+    for bad in ("pretrain.lr=0", "pretrain.lr=-1e-4", "pretrain.lr=fast"):
+        with pytest.raises(InputError, match=f"--set {bad}: expected a number > 0.0, found"):
+            pretrain("smoke", str(tiny_prepared), steps=2, out=tmp_path / "bad", progress=False, overrides=(bad,))
+
+
 def test_next_lr_of_a_record_without_the_lr_in_its_curve_assumes_one_gamma():
     assert next_lr([{"step": 800}], 1e-4, 0.98, 2) == 1e-4 * 0.98 ** 2
     assert next_lr([], 1e-4, 0.98, 0) == 1e-4
