@@ -310,13 +310,6 @@ def next_lr(curve: list[dict[str, Any]], lr: float, gamma: float, epochs: int) -
     return float(last) * gamma if last is not None else lr * gamma ** epochs
 
 
-def sitting_lr(cfg: Config) -> float | None:
-    """``pretrain.lr``: the lr a sitting from the trunk file (or from scratch) starts at, in place of
-    :func:`next_lr` (a warm restart); None = go on with the trunk's schedule. A resumed ``last.ckpt``
-    keeps its own schedule whatever it says (load_config checks the value: a positive number)."""
-    return None if cfg.pretrain.lr is None else float(cfg.pretrain.lr)
-
-
 def pretrain(profile: str = "cpu", data: str | None = None, steps: int | None = None, hours: float | None = None,
              seed: int = 0, overrides: tuple[str, ...] = (), out: Path | None = None, progress: bool = True,
              fresh: bool = False) -> dict[str, Any]:
@@ -338,7 +331,9 @@ def pretrain(profile: str = "cpu", data: str | None = None, steps: int | None = 
     cfg.train.lr_gamma = float(cfg.pretrain.lr_gamma)
     data = data or str(cfg.pretrain.data)
     train_rooms(cfg)  # a bad pretrain.rooms too
-    restart_lr = sitting_lr(cfg)
+    # pretrain.lr (load_config checked it: positive): a sitting from the trunk file or from scratch starts
+    # there instead of at next_lr (a warm restart); a resumed last.ckpt keeps its own schedule
+    restart_lr = None if cfg.pretrain.lr is None else float(cfg.pretrain.lr)
     resolve_data(data, create=False)  # a bad --data is an error even when there is nothing left to train
     epoch_steps = int(cfg.pretrain.epoch_steps)
     out = Path(out) if out is not None else work_dir(profile)
