@@ -229,6 +229,35 @@ def test_sequence_by_sequence_gives_the_pairs_of_one_full_prepare(tmp_path, monk
             assert (root / "data" / a["cloud_file"]).read_bytes() == (tmp_path / "whole" / "data" / b["cloud_file"]).read_bytes()
 
 
+def test_a_prepared_sequence_needs_no_frames(tmp_path, monkeypatch):
+    """Real rendering (tiny frames): once office's sequences are prepared, its rendered frames can
+    go (the pretraining set keeps ~13 GB of frames a block beside ~2.5 GB prepared). A rerun asks
+    nothing of them, and a later run that adds chess renders and prepares chess alone and keeps
+    office's pairs, every file they name still there."""
+    import functools
+    import shutil
+
+    from mincd_bench.data.prepared import available_scenes, load_pairs
+
+    monkeypatch.setenv("MINCD_DATA", str(tmp_path))
+    monkeypatch.setitem(registry.SYNTHETIC, "synthetic-7scenes", registry.SyntheticDefault(
+        "7scenes", frames=15, sequences=3, fragment_stride=5, val_every=0, voxel=0.05))
+    monkeypatch.setattr(synthetic_mod, "synthesize", functools.partial(synthetic_mod.synthesize, _image_size=(48, 64),
+                                                                       _workers=1))
+    office = {"train": ("office",), "test": ("office",)}
+    root = registry.ensure_synthetic("synthetic", progress=False, need=office)
+    before = [(p.pair_id, p.image_file.read_bytes(), p.cloud_file.read_bytes()) for p in load_pairs(root, "train")]
+    raw = tmp_path / "synthetic-7scenes"
+    shutil.rmtree(raw / "office")
+    assert registry.plan_synthetic("synthetic", office).done
+    registry.ensure_synthetic("synthetic", progress=False, need={"train": ("office", "chess")})
+    assert sorted(str(p.relative_to(raw)) for p in raw.glob("*/seq-*")) == ["chess/seq-01", "chess/seq-02"]
+    assert available_scenes(root) == {"train": ["chess", "office"], "val": [], "test": ["office"]}
+    after = [(p.pair_id, p.image_file.read_bytes(), p.cloud_file.read_bytes())
+             for p in load_pairs(root, "train", ["office"])]
+    assert after == before and before
+
+
 def test_an_interrupted_partial_prepare_is_prepared_again(fake_build, monkeypatch):
     home, calls = fake_build
     fake = prepare_mod.prepare_dataset
