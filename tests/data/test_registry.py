@@ -195,10 +195,23 @@ def test_a_complete_folder_from_before_is_not_touched(fake_build):
     assert len(calls["synth"]) == 1 and not (root / registry.PARTS_FILE).exists()
 
 
-def test_sequence_by_sequence_gives_the_pairs_of_one_full_prepare(tmp_path, monkeypatch):
+@pytest.fixture()
+def tiny_render(tmp_path, monkeypatch):
+    """The 7-Scenes stand-in shrunk to 15 tiny frames a sequence, so that a test renders and prepares
+    it for real under ``tmp_path``; returns the folder its frames are rendered into."""
+    import functools
+
+    monkeypatch.setenv("MINCD_DATA", str(tmp_path))
+    monkeypatch.setitem(registry.SYNTHETIC, "synthetic-7scenes", registry.SyntheticDefault(
+        "7scenes", frames=15, sequences=3, fragment_stride=5, val_every=0, voxel=0.05))
+    monkeypatch.setattr(synthetic_mod, "synthesize", functools.partial(synthetic_mod.synthesize, _image_size=(48, 64),
+                                                                       _workers=1))
+    return tmp_path / "synthetic-7scenes"
+
+
+def test_sequence_by_sequence_gives_the_pairs_of_one_full_prepare(tiny_render, tmp_path):
     """Real rendering (tiny frames) and preparing: office's run, then chess's, give the same pairs
     as one prepare of the same frames."""
-    import functools
     import pickle
 
     import numpy as np
@@ -206,13 +219,8 @@ def test_sequence_by_sequence_gives_the_pairs_of_one_full_prepare(tmp_path, monk
     from mincd_bench.data.prepare import PrepareOptions, prepare_dataset
     from mincd_bench.data.prepared import available_scenes
 
-    monkeypatch.setenv("MINCD_DATA", str(tmp_path))
-    monkeypatch.setitem(registry.SYNTHETIC, "synthetic-7scenes", registry.SyntheticDefault(
-        "7scenes", frames=15, sequences=3, fragment_stride=5, val_every=0, voxel=0.05))
-    monkeypatch.setattr(synthetic_mod, "synthesize", functools.partial(synthetic_mod.synthesize, _image_size=(48, 64),
-                                                                       _workers=1))
     root = registry.ensure_synthetic("synthetic", progress=False, need={"train": ("office",), "test": ("office", "chess")})
-    raw = tmp_path / "synthetic-7scenes"
+    raw = tiny_render
     assert sorted(str(p.relative_to(raw)) for p in raw.glob("*/seq-*")) == [
         "chess/seq-03", "office/seq-01", "office/seq-02", "office/seq-03"]
     assert available_scenes(root) == {"train": ["office"], "val": [], "test": ["chess", "office"]}
@@ -229,33 +237,28 @@ def test_sequence_by_sequence_gives_the_pairs_of_one_full_prepare(tmp_path, monk
             assert (root / "data" / a["cloud_file"]).read_bytes() == (tmp_path / "whole" / "data" / b["cloud_file"]).read_bytes()
 
 
-def test_a_prepared_sequence_needs_no_frames(tmp_path, monkeypatch):
+def test_a_prepared_sequence_needs_no_frames(tiny_render):
     """Real rendering (tiny frames): once office's sequences are prepared, its rendered frames can
-    go (the pretraining set keeps ~13 GB of frames a block beside ~2.5 GB prepared). A rerun asks
-    nothing of them, and a later run that adds chess renders and prepares chess alone and keeps
-    office's pairs, every file they name still there."""
-    import functools
+    go (the pretraining set's frames take several times the disk of its prepared pairs). A rerun
+    asks nothing of them, and a later run that adds chess renders and prepares chess alone and
+    keeps office's pairs, every file they name still there."""
     import shutil
 
     from mincd_bench.data.prepared import available_scenes, load_pairs
 
-    monkeypatch.setenv("MINCD_DATA", str(tmp_path))
-    monkeypatch.setitem(registry.SYNTHETIC, "synthetic-7scenes", registry.SyntheticDefault(
-        "7scenes", frames=15, sequences=3, fragment_stride=5, val_every=0, voxel=0.05))
-    monkeypatch.setattr(synthetic_mod, "synthesize", functools.partial(synthetic_mod.synthesize, _image_size=(48, 64),
-                                                                       _workers=1))
-    office = {"train": ("office",), "test": ("office",)}
+    def contents(pairs):
+        return [(p.pair_id, p.image_file.read_bytes(), p.depth_file.read_bytes(), p.cloud_file.read_bytes())
+                for p in pairs]
+
+    office, raw = {"train": ("office",), "test": ("office",)}, tiny_render
     root = registry.ensure_synthetic("synthetic", progress=False, need=office)
-    before = [(p.pair_id, p.image_file.read_bytes(), p.cloud_file.read_bytes()) for p in load_pairs(root, "train")]
-    raw = tmp_path / "synthetic-7scenes"
+    before = contents(load_pairs(root, "train"))
     shutil.rmtree(raw / "office")
     assert registry.plan_synthetic("synthetic", office).done
     registry.ensure_synthetic("synthetic", progress=False, need={"train": ("office", "chess")})
     assert sorted(str(p.relative_to(raw)) for p in raw.glob("*/seq-*")) == ["chess/seq-01", "chess/seq-02"]
     assert available_scenes(root) == {"train": ["chess", "office"], "val": [], "test": ["office"]}
-    after = [(p.pair_id, p.image_file.read_bytes(), p.cloud_file.read_bytes())
-             for p in load_pairs(root, "train", ["office"])]
-    assert after == before and before
+    assert contents(load_pairs(root, "train", ["office"])) == before and before
 
 
 def test_an_interrupted_partial_prepare_is_prepared_again(fake_build, monkeypatch):
