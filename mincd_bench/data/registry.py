@@ -71,7 +71,7 @@ SYNTHETIC = {
     "synthetic-scannet-like": SyntheticDefault("scannet-like", frames=50, fragment_stride=5, val_every=0, voxel=0.02),
     "synthetic-realsense-like": SyntheticDefault("realsense-like", frames=50, fragment_stride=5, val_every=0,
                                                  voxel=0.02),
-    # The MATR trunk's pretraining set: 60 rooms of each of the 10 styles from another seed and scene
+    # The MATR trunk's pretraining set: 75 rooms of each of the 10 styles from another seed and scene
     # indices (data/synthetic/catalogue.py), 2 sequences of 60 frames per room; room r4 of each style is
     # validation (its test split). Prepared at 2 cm voxels (the cpu profile keeps 4096 points of a
     # fragment) and pairs kept from overlap 0.4 (7-Scenes: 0.5; at 0.5 only ~45 % of these fragments are kept).
@@ -150,6 +150,12 @@ class DataPlan:
     @property
     def fragments(self) -> int:
         return sum(self.prepare.values())
+
+    @property
+    def whole(self) -> bool:
+        """Every sequence, none prepared before: one render and one prepare of the whole default
+        (otherwise only the sequences still to prepare, so that no prepared one needs its frames)."""
+        return self.full and self.parts == set()
 
     @property
     def done(self) -> bool:
@@ -248,15 +254,34 @@ def _needed(name: str, need) -> list[tuple[str, int]]:
     return [(scene, seq) for scene in scenes for seq in range(1, n_seq + 1) if (scene, seq) in wanted]
 
 
-def _prepared_parts(prepared: Path, current_spec_ok: bool) -> set[str] | None:
+def _grown(current: dict[str, Any] | None, record: dict[str, Any]) -> bool:
+    """Whether ``current`` is ``record`` with fewer pretraining rooms a style: a set that grew keeps
+    its rooms (a room's seed and scene index do not depend on the room count), so what is prepared
+    of them stays and only the new rooms are rendered and prepared."""
+    if current is None or "rooms" not in record or not isinstance(current.get("rooms"), int):
+        return False
+    rest = {k: v for k, v in current.items() if k != "rooms"}
+    return rest == {k: v for k, v in record.items() if k != "rooms"} and current["rooms"] < record["rooms"]
+
+
+def _prepared_parts(name: str, prepared: Path, current: dict[str, Any] | None,
+                    record: dict[str, Any]) -> set[str] | None:
     """The sequences prepared so far; None = all of them (a folder a full prepare completed)."""
-    if not current_spec_ok or not is_prepared(prepared):
+    grown = _grown(current, record)
+    if not (current == record or grown) or not is_prepared(prepared):
         return set()
     path = prepared / PARTS_FILE
     if path.is_file():
         return set(json.loads(path.read_text()).get("sequences", []))
     summary = PrepareSummary.read(prepared)
-    return None if summary is not None and summary.complete else set()
+    if summary is None or not summary.complete:
+        return set()
+    if not grown:
+        return None
+    from mincd_bench.data.synthetic.catalogue import pretrain_room
+
+    # complete for the rooms it had: every sequence of those
+    return {_seq_key(scene, seq) for scene, seq in _needed(name, None) if pretrain_room(scene) < current["rooms"]}
 
 
 def plan_synthetic(name: str, need=None) -> DataPlan:
@@ -272,7 +297,7 @@ def plan_synthetic(name: str, need=None) -> DataPlan:
     current = json.loads(spec_path.read_text()) if spec_path.is_file() else None
     _, scenes, n_seq, sizes, _ = _layout(name)
     sequences = _needed(name, need)
-    parts = _prepared_parts(prepared, current == record)
+    parts = _prepared_parts(name, prepared, current, record)
     render, todo = {}, {}
     for scene, seq in sequences:
         if parts is None or _seq_key(scene, seq) in parts:  # None: a complete folder
@@ -283,8 +308,9 @@ def plan_synthetic(name: str, need=None) -> DataPlan:
         if missing:
             render[(scene, seq)] = missing
         todo[(scene, seq)] = len(fragment_starts(n, PrepareOptions.fragment_frames, default.fragment_stride))
-    return DataPlan(name, raw, prepared, prepared.exists() and current != record, sequences, render, todo,
-                    total_frames=len(scenes) * sum(sizes), full=len(sequences) == len(scenes) * n_seq,
+    rebuild = prepared.exists() and current != record and not _grown(current, record)
+    return DataPlan(name, raw, prepared, rebuild, sequences, render, todo, total_frames=len(scenes) * sum(sizes),
+                    full=len(sequences) == len(scenes) * n_seq,
                     workers=max(1, min(2, os.cpu_count() or 1)), parts=parts)
 
 
@@ -326,19 +352,19 @@ def ensure_synthetic(name: str, progress: bool = True, need=None, announce: bool
             shutil.rmtree(prepared)  # pairs of another spec (or of a release before spec files)
         synthesize(plan.raw, dataset=default.dataset, frames=default.frames, sequences=default.sequences,
                    seed=default.seed, progress=progress,  # resumable: frames already written are skipped
-                   only=None if plan.full else set(plan.prepare))  # what is prepared needs no frames
+                   only=None if plan.whole else set(plan.prepare))  # what is prepared needs no frames
         prepared.mkdir(parents=True, exist_ok=True)
         (prepared / SPEC_FILE).write_text(json.dumps(default.spec(), indent=2))  # before preparing: a prepare resumes
         opts = PrepareOptions(fragment_stride=default.fragment_stride, val_every=default.val_every,
                               voxel=default.voxel, overlap_threshold=default.overlap_threshold)
         keys = [_seq_key(scene, seq) for scene, seq in plan.prepare]
-        if not plan.full:  # first, so that a prepare cut short is never taken for a complete folder
+        if not plan.whole:  # first, so that a prepare cut short is never taken for a complete folder
             (prepared / PARTS_FILE).write_text(json.dumps({"sequences": sorted(plan.parts or ())}, indent=2))
         prepare_dataset(plan.raw, prepared, opts, progress=progress,
-                        **({} if plan.full else {"sequences": keys}))
+                        **({} if plan.whole else {"sequences": keys}))
         parts = sorted(set(plan.parts or ()) | set(keys))  # plan.parts is empty after a rebuild
         every = len(_needed(name, None))
-        if not plan.full and len(parts) < every:
+        if not plan.whole and len(parts) < every:
             (prepared / PARTS_FILE).write_text(json.dumps({"sequences": parts}, indent=2))
             summary = PrepareSummary.read(prepared)  # prepare called it complete: complete for what was asked
             dataclasses.replace(summary, complete=False, sequences_prepared=len(parts), sequences=every).write(prepared)

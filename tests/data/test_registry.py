@@ -42,7 +42,8 @@ def fake_build(tmp_path, monkeypatch):
 
 
 # Every embedded default's spec as the code before typed entries (dicts) gave it: it enters run ids
-# and `synthetic-spec.json`, so a changed value here is a new experiment and a rebuilt folder.
+# and `synthetic-spec.json`, so a changed value here is a new experiment and a rebuilt folder (but
+# for the pretraining set's rooms, which only grow: 60 -> 75 at the trunk's step 109200, below).
 SPECS_BEFORE = {
     "synthetic-7scenes": {"dataset": "7scenes", "frames": 500, "sequences": 5, "fragment_stride": 5, "val_every": 6,
                           "voxel": 0.02, "seed": 0, "renderer_version": "1.0"},
@@ -53,7 +54,7 @@ SPECS_BEFORE = {
     "synthetic-realsense-like": {"dataset": "realsense-like", "frames": 50, "fragment_stride": 5, "val_every": 0,
                                  "voxel": 0.02, "seed": 0, "renderer_version": "1.0"},
     "synthetic-pretrain": {"dataset": "pretrain", "frames": 120, "sequences": 2, "fragment_stride": 5, "val_every": 0,
-                           "seed": 1, "voxel": 0.02, "overlap_threshold": 0.4, "rooms": 60,
+                           "seed": 1, "voxel": 0.02, "overlap_threshold": 0.4, "rooms": 75,
                            "renderer_version": "1.0"},
 }
 
@@ -180,10 +181,54 @@ def test_announced_before_rendering_then_only_the_asked_sequences(fake_build, ca
     registry.ensure_synthetic("synthetic", progress=False, need={"train": ("chess",)})
     assert calls["only"][1] == {("chess", k) for k in range(1, 5)}
     assert calls["sequences"][1] == [f"chess/seq-0{k}" for k in range(1, 5)]
-    # everything: one full render and prepare, after which the folder is complete
+    # everything: the 20 sequences not prepared yet, and nothing of the 15 that are (their frames
+    # may be gone), after which the folder is complete
     registry.ensure_synthetic("synthetic", progress=False)
-    assert (calls["only"][2], calls["sequences"][2]) == (None, None)
+    rest = {(s, k) for s in ("chess", "fire", "heads", "pumpkin", "kitchen", "stairs") for k in range(1, 5)} \
+        - {("chess", k) for k in range(1, 5)}
+    assert calls["only"][2] == rest and len(rest) == 20
+    assert sorted(calls["sequences"][2]) == sorted(f"{s}/seq-0{k}" for s, k in rest)
     assert not (root / registry.PARTS_FILE).exists() and registry.plan_synthetic("synthetic", None).done
+
+
+@pytest.fixture()
+def pretrain_rooms(monkeypatch):
+    """Sets the pretraining set's rooms per style (its spec and its scenes) to what it is given."""
+    from mincd_bench.data.synthetic import catalogue
+
+    def rooms(n: int):
+        monkeypatch.setattr(catalogue, "PRETRAIN_ROOMS", n)
+        monkeypatch.setattr(catalogue, "PRETRAIN_SCENES",
+                            tuple(f"{style}-r{k}" for style in catalogue.PRETRAIN_STYLES for k in range(n)))
+    return rooms
+
+
+def test_a_grown_pretraining_set_prepares_only_its_new_rooms(fake_build, pretrain_rooms):
+    """More rooms a style is the same set grown (a room renders the same whatever the count): the
+    rooms prepared stay, whose frames may be gone, and only the new ones are rendered and prepared.
+    Fewer rooms, or any other change of the spec, is another set: rebuilt."""
+    home, calls = fake_build
+    pretrain_rooms(5)
+    root = registry.ensure_synthetic("synthetic-pretrain", progress=False)
+    assert (calls["only"], calls["sequences"]) == ([None], [None])
+    pretrain_rooms(6)
+    plan = registry.plan_synthetic("synthetic-pretrain")
+    new = {(f"{style}-r5", k) for style in ("chess", "fire", "heads", "office", "pumpkin", "kitchen", "stairs",
+                                            "rgbdv2-like", "scannet-like", "realsense-like") for k in (1, 2)}
+    assert not plan.rebuild and set(plan.prepare) == set(plan.render) == new and len(plan.parts) == 100
+    stale = root / "data" / "kept-pair.npy"
+    stale.parent.mkdir(parents=True)
+    stale.write_bytes(b"x")
+    registry.ensure_synthetic("synthetic-pretrain", progress=False)
+    assert calls["only"][1] == new and sorted(calls["sequences"][1]) == sorted(f"{s}/seq-0{k}" for s, k in new)
+    assert stale.exists() and json.loads((root / registry.SPEC_FILE).read_text())["rooms"] == 6
+    assert not (root / registry.PARTS_FILE).exists() and registry.plan_synthetic("synthetic-pretrain").done
+    pretrain_rooms(5)
+    assert registry.plan_synthetic("synthetic-pretrain").rebuild
+    pretrain_rooms(7)
+    spec = json.loads((root / registry.SPEC_FILE).read_text())
+    (root / registry.SPEC_FILE).write_text(json.dumps({**spec, "voxel": 0.01}))
+    assert registry.plan_synthetic("synthetic-pretrain").rebuild
 
 
 def test_a_complete_folder_from_before_is_not_touched(fake_build):

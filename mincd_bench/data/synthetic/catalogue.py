@@ -30,14 +30,15 @@ STAND_IN_SCENES = tuple(f"S{k}" for k in range(1, 8))
 # seed, so no pretraining room is an evaluation room. Room r4 of each style (PRETRAIN_VALIDATION_ROOM)
 # is the validation split (written as that room's test split): the trunk is validated on rooms it
 # never saw. The set had 5 rooms a style (r0-r4) until the trunk's step 24000, 15 (r5-r14 added) until
-# its step 46800, 30 (r15-r29 added) until its step 61600, and 60 (r30-r59 added) from there
-# (docs/trunk.md). A room's seed and scene index do not depend on the room count, so earlier rooms
-# render as before and the held-out set stays. `pretrain.rooms` (A-B) trains on a block of the rooms
+# its step 46800, 30 (r15-r29 added) until its step 61600, 60 (r30-r59 added) until its step 109200,
+# and 75 (r60-r74 added) from there (docs/trunk.md). A room's seed and scene index do not depend on
+# the room count, so earlier rooms render as before, the held-out set stays, and a prepared set that
+# grows keeps what it has prepared (data/registry.py). `pretrain.rooms` (A-B) trains on a block of the rooms
 # only, and only that block and the held-out rooms are rendered: a 2-core sitting on a fresh machine
 # renders a block it can afford (300 rooms ~1.5 h, estimated) instead of the whole set.
 PRETRAIN = "pretrain"
 PRETRAIN_STYLES = SEVEN_SCENES + STAND_INS
-PRETRAIN_ROOMS = 60
+PRETRAIN_ROOMS = 75
 PRETRAIN_VALIDATION_ROOM = 4
 PRETRAIN_INDEX_BASE = 100
 PRETRAIN_SCENES = tuple(f"{style}-r{k}" for style in PRETRAIN_STYLES for k in range(PRETRAIN_ROOMS))
@@ -91,6 +92,11 @@ def is_pretrain_validation(scene: str) -> bool:
     return scene.endswith(f"-r{PRETRAIN_VALIDATION_ROOM}")
 
 
+def pretrain_room(scene: str) -> int:
+    """The room number K of the pretraining scene ``<style>-rK``."""
+    return int(scene.rsplit("-r", 1)[1])
+
+
 def pretrain_rooms(value) -> range:
     """The rooms ``pretrain.rooms`` selects: null = every room, ``"A-B"`` = rooms A to B (both
     included), a whole number = that room."""
@@ -107,7 +113,7 @@ def pretrain_rooms(value) -> range:
 
 def pretrain_train_scenes(rooms: range) -> tuple[str, ...]:
     """The training scenes of the rooms ``rooms`` of every style (the held-out room left out)."""
-    return tuple(s for s in PRETRAIN_SCENES if int(s.rsplit("-r", 1)[1]) in rooms and not is_pretrain_validation(s))
+    return tuple(s for s in PRETRAIN_SCENES if pretrain_room(s) in rooms and not is_pretrain_validation(s))
 
 
 def pretrain_validation_scenes() -> tuple[str, ...]:
