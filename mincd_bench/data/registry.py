@@ -264,11 +264,11 @@ def _grown(current: dict[str, Any] | None, record: dict[str, Any]) -> bool:
     return rest == {k: v for k, v in record.items() if k != "rooms"} and current["rooms"] < record["rooms"]
 
 
-def _prepared_parts(name: str, prepared: Path, current: dict[str, Any] | None,
-                    record: dict[str, Any]) -> set[str] | None:
-    """The sequences prepared so far; None = all of them (a folder a full prepare completed)."""
-    grown = _grown(current, record)
-    if not (current == record or grown) or not is_prepared(prepared):
+def _prepared_parts(name: str, prepared: Path, rooms_before: int | None) -> set[str] | None:
+    """The sequences prepared so far into a folder of the current spec, or of the same set with
+    ``rooms_before`` rooms a style (it grew since); None = all of them (a folder a full prepare
+    completed)."""
+    if not is_prepared(prepared):
         return set()
     path = prepared / PARTS_FILE
     if path.is_file():
@@ -276,12 +276,12 @@ def _prepared_parts(name: str, prepared: Path, current: dict[str, Any] | None,
     summary = PrepareSummary.read(prepared)
     if summary is None or not summary.complete:
         return set()
-    if not grown:
+    if rooms_before is None:
         return None
     from mincd_bench.data.synthetic.catalogue import pretrain_room
 
     # complete for the rooms it had: every sequence of those
-    return {_seq_key(scene, seq) for scene, seq in _needed(name, None) if pretrain_room(scene) < current["rooms"]}
+    return {_seq_key(scene, seq) for scene, seq in _needed(name, None) if pretrain_room(scene) < rooms_before}
 
 
 def plan_synthetic(name: str, need=None) -> DataPlan:
@@ -297,7 +297,9 @@ def plan_synthetic(name: str, need=None) -> DataPlan:
     current = json.loads(spec_path.read_text()) if spec_path.is_file() else None
     _, scenes, n_seq, sizes, _ = _layout(name)
     sequences = _needed(name, need)
-    parts = _prepared_parts(name, prepared, current, record)
+    grown = _grown(current, record)
+    kept = current == record or grown
+    parts = _prepared_parts(name, prepared, current["rooms"] if grown else None) if kept else set()
     render, todo = {}, {}
     for scene, seq in sequences:
         if parts is None or _seq_key(scene, seq) in parts:  # None: a complete folder
@@ -308,9 +310,8 @@ def plan_synthetic(name: str, need=None) -> DataPlan:
         if missing:
             render[(scene, seq)] = missing
         todo[(scene, seq)] = len(fragment_starts(n, PrepareOptions.fragment_frames, default.fragment_stride))
-    rebuild = prepared.exists() and current != record and not _grown(current, record)
-    return DataPlan(name, raw, prepared, rebuild, sequences, render, todo, total_frames=len(scenes) * sum(sizes),
-                    full=len(sequences) == len(scenes) * n_seq,
+    return DataPlan(name, raw, prepared, prepared.exists() and not kept, sequences, render, todo,
+                    total_frames=len(scenes) * sum(sizes), full=len(sequences) == len(scenes) * n_seq,
                     workers=max(1, min(2, os.cpu_count() or 1)), parts=parts)
 
 

@@ -216,12 +216,12 @@ def test_a_grown_pretraining_set_prepares_only_its_new_rooms(fake_build, pretrai
     new = {(f"{style}-r5", k) for style in ("chess", "fire", "heads", "office", "pumpkin", "kitchen", "stairs",
                                             "rgbdv2-like", "scannet-like", "realsense-like") for k in (1, 2)}
     assert not plan.rebuild and set(plan.prepare) == set(plan.render) == new and len(plan.parts) == 100
-    stale = root / "data" / "kept-pair.npy"
-    stale.parent.mkdir(parents=True)
-    stale.write_bytes(b"x")
+    kept = root / "data" / "kept-pair.npy"
+    kept.parent.mkdir(parents=True)
+    kept.write_bytes(b"x")
     registry.ensure_synthetic("synthetic-pretrain", progress=False)
     assert calls["only"][1] == new and sorted(calls["sequences"][1]) == sorted(f"{s}/seq-0{k}" for s, k in new)
-    assert stale.exists() and json.loads((root / registry.SPEC_FILE).read_text())["rooms"] == 6
+    assert kept.exists() and json.loads((root / registry.SPEC_FILE).read_text())["rooms"] == 6
     assert not (root / registry.PARTS_FILE).exists() and registry.plan_synthetic("synthetic-pretrain").done
     pretrain_rooms(5)
     assert registry.plan_synthetic("synthetic-pretrain").rebuild
