@@ -243,7 +243,7 @@ def test_pretraining_rooms_are_no_evaluation_room():
             evaluation.add((default.seed, *synth.scene_style(default.dataset, scene)))
     seed = SYNTHETIC["synthetic-pretrain"].seed
     pretraining = {(seed, *synth.scene_style(catalogue.PRETRAIN, s)) for s in catalogue.PRETRAIN_SCENES}
-    assert len(pretraining) == len(catalogue.PRETRAIN_SCENES) == 750 and not pretraining & evaluation
+    assert len(pretraining) == len(catalogue.PRETRAIN_SCENES) == 900 and not pretraining & evaluation
     assert {style for _, style, _ in pretraining} == {style for _, style, _ in evaluation}  # every style
     # held-out rooms: r4 of each style (the last one while there were 5 rooms a style, so the trunk's
     # validation set stayed when the set grew), all their sequences in the test split
@@ -254,6 +254,7 @@ def test_pretraining_rooms_are_no_evaluation_room():
     assert synth.splits(catalogue.PRETRAIN, 2, "office-r14") == ([1, 2], [])
     assert synth.splits(catalogue.PRETRAIN, 2, "office-r59") == ([1, 2], [])
     assert synth.splits(catalogue.PRETRAIN, 2, "office-r74") == ([1, 2], [])
+    assert synth.splits(catalogue.PRETRAIN, 2, "office-r89") == ([1, 2], [])
     # the rooms differ: sizes of the room box, and the first rendered frame
     for style in ("office", "scannet-like"):
         room = build_scene(style, 0, style, 0)  # office / S1 of the stand-in
@@ -269,14 +270,14 @@ def test_pretraining_rooms_are_no_evaluation_room():
 
 
 def test_pretrain_rooms_selects_a_block_of_every_style_without_the_held_out_room():
-    assert catalogue.pretrain_rooms(None) == range(75)
+    assert catalogue.pretrain_rooms(None) == range(90)
     assert catalogue.pretrain_rooms("30-44") == range(30, 45) and catalogue.pretrain_rooms(7) == range(7, 8)
-    assert catalogue.pretrain_rooms("60-74") == range(60, 75)
+    assert catalogue.pretrain_rooms("60-74") == range(60, 75) and catalogue.pretrain_rooms("75-89") == range(75, 90)
     block = catalogue.pretrain_train_scenes(catalogue.pretrain_rooms("3-5"))
     assert block == tuple(f"{style}-r{k}" for style in catalogue.PRETRAIN_STYLES for k in (3, 5))
     assert catalogue.pretrain_validation_scenes() == tuple(f"{s}-r4" for s in catalogue.PRETRAIN_STYLES)
-    for bad in ("5-3", "0-75", "a-b", "30-", True, -1):
-        with pytest.raises(InputError, match=r"pretrain.rooms.*0 <= A <= B <= 74"):
+    for bad in ("5-3", "0-90", "a-b", "30-", True, -1):
+        with pytest.raises(InputError, match=r"pretrain.rooms.*0 <= A <= B <= 89"):
             catalogue.pretrain_rooms(bad)
 
 
