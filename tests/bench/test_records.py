@@ -133,8 +133,9 @@ def test_run_ids_on_the_built_in_profiles_are_pinned():
                      overrides=("trainer.devices=2",))]
     assert [(s.run_id, s.train_id) for s in specs] == [
         # each trunk export moves the cpu ids (its sha256 is part of them), and cpu's
-        # train.trunk_lr (1e-5, inherited by smoke) moved every id here. With the 114800-step trunk
-        # (sha256 fe33e66cc9e4); were ...-2888659ac090 / ...-d23fdeb9eef7 with the 109200-step one
+        # train.trunk_lr (1e-5, inherited by smoke) moved every id here. With the 120400-step trunk
+        # (sha256 a29dcc707b1a); were ...-1f897c624241 / ...-e80890236428 with the 114800-step one
+        # (fe33e66cc9e4), ...-2888659ac090 / ...-d23fdeb9eef7 with the 109200-step one
         # (139b44091731), ...-127ccb7b7cda / ...-57b740084b7a with the 102800-step one
         # (fb64e4fc9d0f), ...-70fd1dfca773 / ...-03351e0054b7 with the 94400-step one
         # (663d41df5cee), ...-e9c17594dfcf / ...-aacbd0f7452d with the 86800-step one
@@ -148,7 +149,7 @@ def test_run_ids_on_the_built_in_profiles_are_pinned():
         # ...-ad4cab11b201 / ...-7849abf3cf15 with the 30400-step trunk (25c18eb5ace5),
         # ...-ebd5a6297cc8 / ...-906e4bab5515 with the 24000-step one (62871326aa1d),
         # ...-61cc9135a322 / ...-916748a302a2 with the 12400-step one (de404d269556)
-        ("matr-office-cpu-s0-1f897c624241", "matr-office-cpu-s0-e80890236428"),
+        ("matr-office-cpu-s0-d01a71167843", "matr-office-cpu-s0-5226d184409e"),
         # smoke's: were oracle ...-daa547b510c7 / ...-0e075d5d8e5c and mincd ...-965a4ea1503f /
         # ...-aa49a98a9bc9 before train.trunk_lr; ...-42f376b5d114 / ...-1afb94c560e6 and
         # ...-0ebe64bafd2c / ...-9bf559e50deb before issue 14.2 derived smoke's pixel radii from its
