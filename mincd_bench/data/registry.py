@@ -71,8 +71,8 @@ SYNTHETIC = {
     "synthetic-scannet-like": SyntheticDefault("scannet-like", frames=50, fragment_stride=5, val_every=0, voxel=0.02),
     "synthetic-realsense-like": SyntheticDefault("realsense-like", frames=50, fragment_stride=5, val_every=0,
                                                  voxel=0.02),
-    # The MATR trunk's pretraining set: PRETRAIN_ROOMS (90) rooms of each of the 10 styles from another seed and scene
-    # indices (data/synthetic/catalogue.py), 2 sequences of 60 frames per room; room r4 of each style is
+    # The MATR trunk's pretraining set: PRETRAIN_ROOMS rooms of each of the 10 styles from another seed
+    # and scene indices (data/synthetic/catalogue.py), 2 sequences of 60 frames per room; room r4 of each style is
     # validation (its test split). Prepared at 2 cm voxels (the cpu profile keeps 4096 points of a
     # fragment) and pairs kept from overlap 0.4 (7-Scenes: 0.5; at 0.5 only ~45 % of these fragments are kept).
     "synthetic-pretrain": SyntheticDefault("pretrain", frames=120, sequences=2, fragment_stride=5, val_every=0,

@@ -43,7 +43,8 @@ def fake_build(tmp_path, monkeypatch):
 
 # Every embedded default's spec as the code before typed entries (dicts) gave it: it enters run ids
 # and `synthetic-spec.json`, so a changed value here is a new experiment and a rebuilt folder (but
-# for the pretraining set's rooms, which only grow: 60 -> 75 at the trunk's step 109200, 75 -> 90 at its step 114800, below).
+# for the pretraining set's rooms, which only grow: 60 -> 75 at the trunk's step 109200, 75 -> 90 at
+# its step 114800, below).
 SPECS_BEFORE = {
     "synthetic-7scenes": {"dataset": "7scenes", "frames": 500, "sequences": 5, "fragment_stride": 5, "val_every": 6,
                           "voxel": 0.02, "seed": 0, "renderer_version": "1.0"},
