@@ -71,6 +71,8 @@ def synth(
                                             "2 train + 1 test; 1 for stand-ins)"),
     seed: int = typer.Option(0, "--seed", min=0, help="same seed, same bytes"),
     workers: int = typer.Option(2, "--workers", min=1, help="render processes"),
+    normals: bool = typer.Option(False, "--normals", help="also write each frame's exact normal map "
+                                 "(frame-XXXXXX.normal.png), for data.image_normals=rendered"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
     montage_png: Optional[Path] = typer.Option(None, "--montage", help="instead: save a labelled montage of one "
                                                "frame per style to this PNG (e.g. docs/synthetic-montage.png)"),
@@ -87,7 +89,7 @@ def synth(
     if out is None:
         out = Path("data") if dataset == "all" else Path("data") / dataset_name(dataset)
     summary = synthesize(out, dataset=dataset, scenes=scene_list(scenes), frames=frames, sequences=sequences,
-                         seed=seed, progress=not quiet, _workers=workers)
+                         seed=seed, progress=not quiet, normals=normals, _workers=workers)
     parts = summary["datasets"].values() if "datasets" in summary else [summary]
     for part in parts:
         typer.echo(f"{part['dataset']}: {len(part['frames'])} scenes x {frames} frames (sequences {part['sequences']}) "

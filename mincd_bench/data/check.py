@@ -2,11 +2,13 @@
 
 Prepared (``metadata/*.pkl``): every entry's keys, files present and readable, image and depth of
 the same size, cloud ``(N, 3)`` finite and non-empty, ``cloud_to_image`` rigid, intrinsics sane
-(fx, fy > 0, principal point inside the image), overlap in [0, 1]; plus the GT-alignment
+(fx, fy > 0, principal point inside the image), the image's normal map (if any) of its size, unit
+length and facing the camera, overlap in [0, 1]; plus the GT-alignment
 residual of a sample of pairs (:func:`alignment_residual`).
 Raw (any registered format): the reader's own checks (layout, poses rigid), then per frame the
 colour and depth readable, of the same size (unless the colour is a separate camera), intrinsics
-sane for the depth size (:func:`check_frame`, which ``data prepare`` applies too), and per sequence
+sane for the depth size, a normal map beside the colour frame likewise (:func:`check_frame`, which
+``data prepare`` applies too), and per sequence
 some valid depth.
 
 The first problem raises InputError; ``collect=True`` lists every problem instead.
@@ -83,6 +85,14 @@ def _check_intrinsics_for(k: np.ndarray, size: tuple[int, int], where) -> None:
                                 f"cx = {k[0, 2]:.4g}, cy = {k[1, 2]:.4g}")
 
 
+def check_normal_map_file(path: Path, size: tuple[int, int], intrinsics: np.ndarray) -> None:
+    """InputError unless the image normal map ``path`` (:mod:`mincd_bench.data.normals`) reads as a
+    16-bit map of the image's ``size`` (H, W), unit length where set and facing the camera."""
+    from mincd_bench.data.normals import check_normal_map, read_normal_map
+
+    check_normal_map(read_normal_map(path), size, intrinsics, path)
+
+
 def _check_pair(pair: prepared.PairMeta) -> tuple[np.ndarray, np.ndarray]:
     require_file(pair.image_file, "the pair's image")
     require_file(pair.depth_file, "the pair's depth PNG")
@@ -103,6 +113,8 @@ def _check_pair(pair: prepared.PairMeta) -> tuple[np.ndarray, np.ndarray]:
     if not np.isfinite(cloud).all():
         raise InputError(pair.cloud_file, "expected finite points, found inf/NaN")
     _check_intrinsics_for(pair.intrinsics, size, f"{pair.image_file} intrinsics")
+    if pair.image_normal_file is not None:
+        check_normal_map_file(pair.image_normal_file, size, pair.intrinsics)
     if not 0.0 <= pair.overlap <= 1.0:
         raise InputError(pair.cloud_file, f"expected an overlap in [0, 1], found {pair.overlap}")
     return cloud, depth
@@ -111,7 +123,8 @@ def _check_pair(pair: prepared.PairMeta) -> tuple[np.ndarray, np.ndarray]:
 def check_frame(frame: Frame) -> np.ndarray:
     """The per-frame checks that ``data check`` and ``data prepare`` both apply: pose rigid, depth
     readable, colour readable and of the depth's size (unless the colour is a separate camera),
-    intrinsics sane for the depth size. Returns the depth map (metres, 0 = none)."""
+    intrinsics sane for the depth size, a normal map beside the colour frame (if any) sane for the
+    colour image (:func:`check_normal_map_file`). Returns the depth map (metres, 0 = none)."""
     check_rigid(frame.camera_to_world, f"{frame.depth_file} pose")
     depth = read_depth(frame.depth_file, frame.depth_scale, tuple(frame.depth_invalid), frame.max_depth)
     size = image_size(frame.color_file)
@@ -119,6 +132,12 @@ def check_frame(frame: Frame) -> np.ndarray:
         raise InputError(frame.color_file, f"expected the size of its depth {frame.depth_file.name} "
                                            f"({depth.shape[1]}x{depth.shape[0]}), found {size[1]}x{size[0]}")
     _check_intrinsics_for(frame.intrinsics, depth.shape, f"{frame.depth_file} intrinsics")
+    from mincd_bench.data.normals import normal_map_path
+
+    normal_map = normal_map_path(frame.color_file)
+    if normal_map.is_file():
+        k = frame.intrinsics if frame.color_intrinsics is None else frame.color_intrinsics
+        check_normal_map_file(normal_map, size, k)
     return depth
 
 

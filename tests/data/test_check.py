@@ -91,3 +91,36 @@ def test_not_a_dataset(tmp_path, capsys):
 def test_real_mini_raw_folder_is_clean():
     report = check_dataset(MINI)
     assert report.format == "7scenes" and not report.problems and report.counts["frames"] == {"train": 200}
+
+
+def test_normal_maps_are_checked_raw_and_prepared(raw, tmp_path, capsys):
+    from mincd_bench.data.io import read_depth, read_intrinsics
+    from mincd_bench.data.normals import depth_normals, normal_map_path, read_normal_map, write_normal_map
+
+    k = read_intrinsics(raw / "chess" / "camera-intrinsics.txt")
+    colors = sorted(raw.glob("chess/seq-*/frame-*.color.png"))
+    for color in colors:
+        write_normal_map(normal_map_path(color), depth_normals(read_depth(color.with_name(
+            color.name.replace("color", "depth"))), k))
+    assert not check_dataset(raw).problems
+    out = tmp_path / "out"
+    prepare.prepare_dataset(raw, out, prepare.PrepareOptions(fragment_frames=4, voxel=0.0))
+    report = check_dataset(out, residual_pairs=1)
+    assert not report.problems and report.counts["pairs"] == {"train": 2, "val": 0, "test": 2}
+    # raw: a map of the wrong size, and one turned away from the camera
+    small = normal_map_path(colors[1])
+    write_normal_map(small, np.zeros((10, 12, 3), np.float32) + np.float32([0, 0, -1]))
+    away = normal_map_path(colors[2])
+    write_normal_map(away, -read_normal_map(away))
+    report = check_dataset(raw, collect=True)
+    assert sorted(report.problems) == sorted([
+        f"{small}: expected a normal map of the image's size (64, 48) (w, h), found (12, 10)",
+        next(p for p in report.problems if p.startswith(f"{away}: expected normals facing the camera"))])
+    # prepared: the pair's linked map not unit length
+    entries = pickle.loads((out / "metadata" / "test.pkl").read_bytes())
+    linked = out / "data" / entries[0]["image_normal_file"]
+    linked.unlink()  # a hard link: replace it, the raw map stays
+    cv2.imwrite(str(linked), np.full((48, 64, 3), 40000, np.uint16))
+    assert main(["data", "check", str(out)]) == 2
+    assert capsys.readouterr().err.strip() == (f"error: {linked}: expected unit normals (|length - 1| <= 0.002), "
+                                               "found one off by 0.618")  # 1 - sqrt(3) * (40000 / 65535 * 2 - 1)

@@ -303,3 +303,57 @@ def test_single_threaded_builds_scenes_on_one_thread(monkeypatch):
         assert (built, cv2.getNumThreads()) == ([0, 1], 1)
     finally:
         cv2.setNumThreads(before)
+
+
+def _angles_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.degrees(np.arccos(np.clip((a * b).sum(-1), -1.0, 1.0)))
+
+
+def test_normal_maps_are_exact_camera_frame_normals_and_leave_the_images_alone(chess, tmp_path):
+    from mincd_bench.data.normals import check_normal_map, depth_normals, normal_map_path, read_normal_map
+
+    root, _ = chess
+    later = tmp_path / "later"  # rendered first without, then given normal maps alone
+    synth.synthesize(later, scenes=["chess"], frames=6, sequences=3, seed=3, progress=False, _image_size=SIZE, _workers=1)
+    summary = synth.synthesize(later, scenes=["chess"], frames=6, sequences=3, seed=3, progress=False, normals=True,
+                               _image_size=SIZE, _workers=1)
+    assert summary["rendered"] == 0
+    at_once = tmp_path / "at_once"
+    synth.synthesize(at_once, scenes=["chess"], frames=6, sequences=3, seed=3, progress=False, normals=True,
+                     _image_size=SIZE, _workers=1)
+    files, later_files = _files(at_once), _files(later)
+    maps = sorted(k for k in files if k.endswith(".normal.png"))
+    assert len(maps) == 6 and later_files == files
+    assert {k: v for k, v in files.items() if not k.endswith(".normal.png")} == _files(root)
+    k = read_intrinsics(at_once / "chess" / "camera-intrinsics.txt")
+    color = at_once / "chess" / "seq-01" / "frame-000000.color.png"
+    normals = read_normal_map(normal_map_path(color))
+    stats = check_normal_map(normals, SIZE, k, color)
+    assert stats["pixels"] == SIZE[0] * SIZE[1]  # a closed room: every ray hits a surface
+    # the same normals as the cross product of the back-projected exact (noise-free) depth, to the
+    # 16-bit quantisation, wherever a pixel and its 4 neighbours lie on one surface
+    from mincd_bench.data.synthetic.render import cast
+
+    rt, _ = jobs.scene_runtime("7scenes", "chess", 3, SIZE)
+    exact_depth = cast(rt, read_pose(color.with_name("frame-000000.pose.txt"))).z.reshape(SIZE)
+    from_depth = depth_normals(exact_depth, k)
+    both = np.linalg.norm(from_depth, axis=-1) > 0
+    angles = _angles_deg(normals[both], from_depth[both])
+    assert both.sum() > 0.9 * SIZE[0] * SIZE[1] and np.median(angles) < 0.01 and np.mean(angles < 1.0) > 0.85
+    # a control the check can fail: the same map turned away from the camera
+    with pytest.raises(InputError, match="facing"):
+        check_normal_map(-normals, SIZE, k, color)
+    # prepared, data.image_normals=rendered reads them as the image's normal channels
+    from mincd_bench.config import load_config
+    from mincd_bench.data import prepare
+    from mincd_bench.data.normals import resize_normals
+    from mincd_bench.data.pairs import PairDataset
+    from mincd_bench.data.prepared import load_pairs
+
+    prepare.prepare_dataset(at_once, tmp_path / "prepared", prepare.PrepareOptions(fragment_frames=1, voxel=0.0))
+    pairs = load_pairs(tmp_path / "prepared", "test")
+    assert [p.image_normal_file.name for p in pairs] == ["frame-000000.normal.png", "frame-000001.normal.png"]
+    cfg = load_config("smoke", ["data.image_normals=rendered"]).data
+    sample = PairDataset(pairs, cfg, inputs="paper")[0]
+    want = resize_normals(read_normal_map(pairs[0].image_normal_file), tuple(cfg.image_size))
+    np.testing.assert_array_equal(sample.image[3:].numpy(), want.transpose(2, 0, 1))

@@ -17,7 +17,8 @@ import numpy as np
 
 from mincd_bench.atomic import atomic_write_bytes
 from mincd_bench.data.synthetic.catalogue import intrinsics, scene_style
-from mincd_bench.data.synthetic.render import render
+from mincd_bench.data.normals import normal_map_path, write_normal_map
+from mincd_bench.data.synthetic.render import render, render_normals
 from mincd_bench.data.synthetic.runtime import SceneRuntime
 from mincd_bench.data.synthetic.seeds import frame_rng
 from mincd_bench.data.synthetic.styles import build_scene
@@ -37,15 +38,18 @@ def frame_paths(seq_dir: Path, frame: int) -> tuple[Path, Path, Path]:
     return Path(f"{stem}.color.png"), Path(f"{stem}.depth.png"), Path(f"{stem}.pose.txt")
 
 
-def frame_done(seq_dir: Path, frame: int) -> bool:
-    """Whether frame ``frame`` of a sequence folder is complete (its three files are there)."""
-    return all(p.is_file() for p in frame_paths(seq_dir, frame))
+def frame_done(seq_dir: Path, frame: int, normals: bool = False) -> bool:
+    """Whether frame ``frame`` of a sequence folder is complete (its three files are there, and its
+    normal map when ``normals``)."""
+    paths = frame_paths(seq_dir, frame)
+    return all(p.is_file() for p in paths) and (not normals or normal_map_path(paths[0]).is_file())
 
 
 @dataclass(frozen=True)
 class RenderJob:
     """Frames ``frames`` of sequence ``sequence`` of a scene, rendered at ``image_size = (H, W)``
-    into the dataset root ``root``."""
+    into the dataset root ``root``; ``normals``: with each frame's exact normal map
+    (``frame-XXXXXX.normal.png``, :mod:`mincd_bench.data.normals`)."""
 
     root: str
     dataset: str
@@ -54,6 +58,7 @@ class RenderJob:
     image_size: tuple[int, int]
     sequence: int
     frames: tuple[int, ...]
+    normals: bool = False
 
 
 _RUNTIMES: OrderedDict = OrderedDict()
@@ -74,7 +79,9 @@ def scene_runtime(dataset, scene, seed, image_size) -> tuple[SceneRuntime, dict]
 
 
 def run_job(job: RenderJob, on_frame=None) -> int:
-    """Renders and writes the missing frames of a job; ``on_frame(wrote)`` after each frame."""
+    """Renders and writes the missing frames of a job; ``on_frame(wrote)`` after each frame. A frame
+    whose images are there and only its normal map is missing gets the normal map alone (the rays are
+    cast again; the images' bytes stay)."""
     rt, paths = scene_runtime(job.dataset, job.scene, job.seed, job.image_size)
     if job.sequence not in paths:
         paths[job.sequence] = trajectory(rt.spec, job.seed, job.sequence)
@@ -83,8 +90,10 @@ def run_job(job: RenderJob, on_frame=None) -> int:
     seq_dir.mkdir(parents=True, exist_ok=True)
     done = 0
     for frame in job.frames:
-        wrote = not frame_done(seq_dir, frame)
-        if wrote:
+        wrote = not frame_done(seq_dir, frame, job.normals)
+        if wrote and job.normals:
+            write_normal_map(normal_map_path(frame_paths(seq_dir, frame)[0]), render_normals(rt, traj.pose(frame)))
+        if wrote and not frame_done(seq_dir, frame):
             pose = traj.pose(frame)
             rgb, depth = render(rt, pose, frame_rng(job.seed, job.dataset, job.scene, job.sequence, frame))
             color_path, depth_path, pose_path = frame_paths(seq_dir, frame)

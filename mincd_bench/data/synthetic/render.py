@@ -185,9 +185,25 @@ def depth_image(rt: SceneRuntime, hits: Hits, surface_colour: np.ndarray, rng: n
     return np.where(valid, mm, np.uint16(sensor.invalid)).astype(np.uint16)
 
 
+def camera_normals(rt: SceneRuntime, hits: Hits, camera_to_world: np.ndarray) -> np.ndarray:
+    """The exact surface normal of each pixel's hit in the camera frame (x right, y down, z forward),
+    ``(H, W, 3)`` float32 unit vectors facing the camera; 0 where the ray hit nothing. Geometry only:
+    the sensor's depth noise and dropouts do not touch it (``data.image_normals=rendered``)."""
+    rot = camera_to_world[:3, :3].astype(np.float64)
+    n = rot.T @ hits.normal.astype(np.float64)  # (3, N) world -> camera
+    norm = np.linalg.norm(n, axis=0)
+    n = np.where(hits.good & (norm > 0), n / np.where(norm > 0, norm, 1.0), 0.0)
+    return n.T.reshape(rt.h, rt.w, 3).astype(np.float32)
+
+
 def render(rt: SceneRuntime, camera_to_world: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Renders one frame -> ``(rgb (H, W, 3) uint8, depth (H, W) uint16 mm, invalid = sensor.invalid)``;
     ``rng`` draws the frame's sensor noise (colour first, then depth)."""
     hits = cast(rt, camera_to_world)
     surface_colour = albedo(rt, hits)
     return colour_image(rt, hits, surface_colour, rng), depth_image(rt, hits, surface_colour, rng)
+
+
+def render_normals(rt: SceneRuntime, camera_to_world: np.ndarray) -> np.ndarray:
+    """One frame's exact camera-frame normal map (:func:`camera_normals`), from the rays alone."""
+    return camera_normals(rt, cast(rt, camera_to_world), camera_to_world)

@@ -138,7 +138,7 @@ def _render(jobs: list[RenderJob], dataset: str, progress: bool, workers: int | 
 
 
 def _synthesize_one(root: Path, dataset: str, scenes, frames, sequences, seed, progress, image_size, workers,
-                    only=None, layout=None) -> dict:
+                    only=None, layout=None, normals=False) -> dict:
     start = time.time()
     scenes, frames, n_seq = _check_args(dataset, scenes, frames, sequences)
     root = Path(root)
@@ -156,9 +156,9 @@ def _synthesize_one(root: Path, dataset: str, scenes, frames, sequences, seed, p
             if only is not None and (scene, seq) not in only:
                 continue
             seq_dir = root / scene / f"seq-{seq:02d}"
-            todo = [f for f in range(n) if not frame_done(seq_dir, f)]
+            todo = [f for f in range(n) if not frame_done(seq_dir, f, normals)]
             skipped += n - len(todo)
-            jobs += [RenderJob(str(root), dataset, scene, seed, tuple(image_size), seq, chunk)
+            jobs += [RenderJob(str(root), dataset, scene, seed, tuple(image_size), seq, chunk, normals)
                      for chunk in _chunks(todo, JOB_FRAMES)]
     manifest = {
         "generator": GENERATOR, "version": VERSION, "dataset": dataset_name(dataset), "name": dataset_name(dataset),
@@ -181,7 +181,7 @@ def _synthesize_one(root: Path, dataset: str, scenes, frames, sequences, seed, p
 def synthesize(out: Path, dataset: str = "7scenes", scenes: list[str] | None = None, frames: int = 100,
                sequences: int | None = None, seed: int = 0, progress: bool = True, *,
                only: set[tuple[str, int]] | None = None,
-               layout: dict[str, tuple[list[int], list[int], list[int]]] | None = None,
+               layout: dict[str, tuple[list[int], list[int], list[int]]] | None = None, normals: bool = False,
                _image_size: tuple[int, int] = IMAGE_SIZE, _workers: int | None = None) -> dict:
     """Renders a synthetic dataset in the 7-Scenes raw layout under ``out``; resumable.
 
@@ -200,6 +200,9 @@ def synthesize(out: Path, dataset: str = "7scenes", scenes: list[str] | None = N
         layout: scene -> ``(frames per sequence, train, test sequence numbers)``, for the scenes
             whose sequences are not ``frames`` over ``sequences`` split by the catalogue's rule
             (a grown default, :func:`~mincd_bench.data.synthetic.catalogue.grown_layout`).
+        normals: also write each frame's exact camera-frame normal map (``frame-XXXXXX.normal.png``,
+            :mod:`mincd_bench.data.normals`), read by ``data.image_normals=rendered``; frames
+            already rendered without one get it alone, their images unchanged.
         _image_size: ``(H, W)``; tests only (the 7-Scenes layout is 480x640).
         _workers: processes (default 2; 1 renders in this process).
 
@@ -213,7 +216,7 @@ def synthesize(out: Path, dataset: str = "7scenes", scenes: list[str] | None = N
             raise InputError("--scenes", "expected no scene list with --dataset all (scene names differ per dataset)")
         start = time.time()
         parts = {d: _synthesize_one(Path(out) / dataset_name(d), d, None, frames, sequences, seed, progress,
-                                    _image_size, _workers) for d in DATASETS}
+                                    _image_size, _workers, normals=normals) for d in DATASETS}
         return {"datasets": parts, "wall_s": round(time.time() - start, 2)}
     return _synthesize_one(Path(out), dataset, scenes, frames, sequences, seed, progress, _image_size, _workers,
-                           None if only is None else set(only), layout)
+                           None if only is None else set(only), layout, normals)
