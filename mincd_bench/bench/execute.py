@@ -118,9 +118,11 @@ def train_and_test(spec: RunSpec, train_dir: Path, progress: bool = True, resume
     each resolved to (``fit``: the training's, also when reused; ``test``)."""
     from mincd_bench.bench.harness import evaluate_on, say, train
     from mincd_bench.bench.stage2 import find_committed
+    from mincd_bench.data.inputs import describe, inputs_record
     from mincd_bench.models.trunk import training_lr
 
     cfg = spec.config
+    say(describe(cfg))
     committed, why_not = (None, None) if retrain else find_committed(spec)
     if committed is not None:
         say(f"using the committed stage-2 weights {committed.relative()} (sha256 {committed.record['sha256'][:12]}, "
@@ -135,7 +137,7 @@ def train_and_test(spec: RunSpec, train_dir: Path, progress: bool = True, resume
     dm, test_s, tested = evaluate_on(trained.model, spec.test_data or spec.data, spec.test, progress, train_dir,
                                      cfg.get("trainer"))
     data = {**data_provenance(dm.resolved), "train": info.train_data, "train_scenes": info.train_scenes,
-            "init": {"from": info.init, "sha256": info.init_sha256, "lr": training_lr(cfg)}}
+            "init": {"from": info.init, "sha256": info.init_sha256, "lr": training_lr(cfg)}, "inputs": inputs_record(cfg)}
     if committed is not None:
         data["weights"] = {"committed": committed.relative(), "sha256": committed.record["sha256"],
                            "dtype": committed.record["dtype"]}

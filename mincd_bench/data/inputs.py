@@ -79,6 +79,12 @@ def normals_source(cfg) -> str:
     return str((cfg.get("data") or {}).get("image_normals") or PAPER_NORMALS)
 
 
+def inputs_record(cfg) -> dict[str, str]:
+    """What a run record keeps of its inputs: ``{"model": matr | paper, "image_normals": source, "line":
+    :func:`describe`}``."""
+    return {"model": inputs_of(cfg), "image_normals": normals_source(cfg), "line": describe(cfg)}
+
+
 def describe(cfg) -> str:
     """One line for a run's start and record: the inputs and where their normals come from."""
     if inputs_of(cfg) != "paper":

@@ -29,6 +29,8 @@ def test_matr_smoke_train_test_deterministic_resume_and_eval(tiny_prepared, resu
     assert json.loads(json.dumps(rec.config))["data"]["image_size"] == [48, 64]
     assert rec.trainer == {"fit": CPU_ONE, "test": CPU_ONE}  # the resolved settings of each stage
     assert rec.data["init"] == {"from": "scratch", "sha256": None, "lr": 1e-4}  # smoke: from scratch at train.lr
+    assert rec.data["inputs"] == {"model": "matr", "image_normals": "none",
+                                  "line": "inputs matr (grey image minus its mean, constant-one point features)"}
 
     # same seed, another folder: the same numbers
     again = train_and_test(spec, tmp_path / "again", progress=False)

@@ -11,7 +11,7 @@ import torch
 
 from mincd_bench.config import identity, load_config
 from mincd_bench.data.batch import collate
-from mincd_bench.data.inputs import LUMINANCE, paper_image, resolve_inputs
+from mincd_bench.data.inputs import LUMINANCE, inputs_record, paper_image, resolve_inputs
 from mincd_bench.errors import InputError
 from mincd_bench.methods.base import MatrMethod
 from mincd_bench.methods.matr_sn import MatrSNMethod
@@ -97,6 +97,13 @@ def test_inputs_resolve_per_method_and_an_old_config_reads_matrs():
     mincd = MinCDMethod(cfg).cfg
     assert (mincd.model.inputs, mincd.model.image.in_channels, mincd.model.point.in_channels) == ("paper", 6, 7)
     assert mincd.data.image_normals == "depth"
+    assert inputs_record(mincd) == {"model": "paper", "image_normals": "depth",
+                                    "line": "inputs paper (RGB + image normals from depth; points RGB + normals "
+                                            "estimated by data prepare, after MATR's constant one)"}
+    rendered = MinCDMethod(load_config("smoke", ["data.image_normals=rendered"]).to_dict()).cfg
+    assert inputs_record(rendered)["image_normals"] == "rendered"
+    assert inputs_record(MatrMethod(load_config("smoke", ["data.image_normals=rendered"]).to_dict()).cfg)[
+        "image_normals"] == "none"  # MATR's inputs read no normals, whatever the data section says
     matr_inputs = MinCDMethod(load_config("smoke", ["model.inputs=matr"]).to_dict()).cfg
     assert (matr_inputs.model.inputs, matr_inputs.model.image.in_channels) == ("matr", 1)
     # a config saved before model.inputs existed (no key): +MinCD-Net read MATR's inputs then
