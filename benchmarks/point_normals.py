@@ -175,10 +175,12 @@ def main(argv: list[str] | None = None) -> int:
               "max_distance_m": args.max_distance, "radius_m": NORMAL_RADIUS_VOXELS * voxel,
               "prepared_max_nn": NORMAL_MAX_NN, "pooled": summary, "rows": rows}
     args.out.parent.mkdir(parents=True, exist_ok=True)
+    out_name = args.out.resolve().relative_to(ROOT) if args.out.resolve().is_relative_to(ROOT) else args.out.name
+    limit = f" --splits {args.splits} --limit {args.limit}" if args.limit else ""
     args.out.with_suffix(".json").write_text(json.dumps(record, indent=2) + "\n")
     md = [f"# Prepared point normals against a depth mesh's normals ({data.name}, {len(rows)} pairs)", "",
           f"`python benchmarks/point_normals.py --data <{data.name}> --mesh-stride {args.mesh_stride} --max-distance "
-          f"{args.max_distance}` (method in its docstring): the angle, as lines, between each fragment point's normal "
+          f"{args.max_distance}{limit} --out {out_name}` (method in its docstring): the angle, as lines, between each fragment point's normal "
           f"and the vertex normal of the nearest vertex of a grid mesh of the pair's own depth frame (blocks of "
           f"{args.mesh_stride}x{args.mesh_stride} pixels), within {args.max_distance} m. PCA radius "
           f"{NORMAL_RADIUS_VOXELS * voxel:.3f} m; `data prepare` caps it at {NORMAL_MAX_NN} neighbours (`stored`). "

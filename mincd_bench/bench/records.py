@@ -104,8 +104,9 @@ class RunSpec:
     def _identity(self, drop: tuple[str, ...] = ()) -> dict[str, Any]:
         """The fields that identify the run, plus the config digest, the digest of the prepared
         metadata of every dataset path and the render spec of every embedded synthetic dataset it
-        reads: an edited profile, re-prepared data or a new synthetic default is a new experiment,
-        so old records are not reused."""
+        reads, and for a model that reads the point colours and normals the prepared format (their
+        estimator): an edited profile, re-prepared data, a new synthetic default or new point normals
+        is a new experiment, so old records are not reused."""
         from mincd_bench.data.registry import synthetic_spec
 
         body = {k: v for k, v in asdict(self).items() if k not in drop}
@@ -121,7 +122,22 @@ class RunSpec:
                  and (spec := synthetic_spec(name)) is not None}
         if specs:
             body["synthetic_specs"] = dict(sorted(specs.items()))
+        if self._reads_point_attributes:  # the prepared files it reads beyond the points
+            from mincd_bench.data.prepare import PREPARED_FORMAT
+
+            body["prepared_format"] = PREPARED_FORMAT
         return body
+
+    @cached_property
+    def _reads_point_attributes(self) -> bool:
+        """Whether the run's model reads the point colours and normals (``model.inputs=paper``), whose
+        estimator the prepared format names (False for an unknown profile or key)."""
+        from mincd_bench.data.inputs import inputs_of
+
+        try:
+            return inputs_of(self.config) == "paper"
+        except InputError:
+            return False
 
     @property
     def run_id(self) -> str:

@@ -149,7 +149,7 @@ class PairDataset(Dataset):
         out = []
         for path, what in ((meta.cloud_color_file, "uint8 RGB"), (meta.cloud_normal_file, "float unit normals")):
             if path is None:
-                raise InputError(meta.cloud_file, f"expected point colours and normals beside it (prepared format 2) "
+                raise InputError(meta.cloud_file, f"expected point colours and normals beside it (prepared format 2+) "
                                                   f"for model.inputs=paper, found a pair of format {meta.format_version}; "
                                                   "rerun `mincd-bench data prepare` into its folder")
             try:

@@ -49,10 +49,12 @@ Protocol (2D3D-MATR, DESIGN section 4), with the choices this implementation mak
   rebuilt from the records at the end, and also when an error stops the run, so every finished
   pair stays usable. ``DST/prepare.json`` holds the parameters; a rerun with other parameters
   into the same DST is refused.
-- **Format**: ``PREPARED_FORMAT`` (2: point colours and normals) is in ``DST/prepare.json``
-  (``format_version``) and in every metadata entry; a folder of an older format (1: points only) is
-  read by MATR's inputs alone, and a rerun of ``data prepare`` into it upgrades it in place (every
-  fragment again, the same points, now with colours and normals).
+- **Format**: ``PREPARED_FORMAT`` (3: point colours and normals, the normals from up to 128
+  neighbours) is in ``DST/prepare.json`` (``format_version``) and in every metadata entry; a folder
+  of an older format is read by MATR's inputs alone, and a rerun of ``data prepare`` into it
+  upgrades it in place: format 1 (points only) prepares every fragment again (the same points, now
+  with colours and normals); format 2 (normals from 16 neighbours) estimates the normals again from
+  each stored cloud (:func:`_upgrade_normals`), points and colours untouched.
 """
 
 from __future__ import annotations
@@ -80,9 +82,10 @@ from mincd_bench.geometry.camera import apply_transform, depth_to_points, invers
 from mincd_bench.geometry.visibility import visible_mask
 
 SPLITS = ("train", "val", "test")
-PREPARED_FORMAT = 2  # 1: points only; 2: + point colours and normals (cloud-*.color.npy, cloud-*.normal.npy)
+PREPARED_FORMAT = 3  # 1: points only; 2: + point colours and normals (cloud-*.color.npy, cloud-*.normal.npy);
+#                      3: the normals with up to NORMAL_MAX_NN = 128 neighbours (2 had 16)
 NORMAL_RADIUS_VOXELS = 2.5  # normal estimation radius in voxels (as KPConv's 2.5; 2 cm voxels: 5 cm, ~20 cells of a plane)
-NORMAL_MAX_NN = 16          # at most this many neighbours within the radius (30: ~1.6x the time, results in docs/inputs.md)
+NORMAL_MAX_NN = 128         # at most this many neighbours within the radius (accuracy against 16 and 64: docs/inputs.md)
 NORMAL_VOXEL_FALLBACK = 0.01  # m: the nominal voxel of a cloud kept unreduced (voxel 0)
 CLOUD_FILES = ("cloud_file", "cloud_color_file", "cloud_normal_file")
 RELEASE_DEPTH_INVALID = {0, 65535}
@@ -452,9 +455,28 @@ def _done(dst: Path, record_path: Path) -> bool:
         return False
     entry = record.get("entry") or {}
     if record.get("kept") and entry.get("format_version", 1) < PREPARED_FORMAT:
-        return False  # an older format: prepared again, with colours and normals
+        return False  # an older format: upgraded (_upgrade_normals) or prepared again
     return not record.get("kept") or all((dst / "data" / entry.get(k, "")).is_file()
                                          for k in ("image_file", "depth_file", *CLOUD_FILES))
+
+
+def _upgrade_normals(dst: Path, record_path: Path, voxel: float) -> bool:
+    """A kept fragment of format 2 whose files are all there: its normals estimated again from its
+    stored cloud (:func:`estimate_normals`), its record moved to ``PREPARED_FORMAT``; True if done
+    (False: not such a fragment, to be prepared in full)."""
+    try:
+        record = json.loads(record_path.read_text())
+    except (OSError, ValueError):
+        return False
+    entry = record.get("entry") or {}
+    if not record.get("kept") or entry.get("format_version", 1) != 2 or PREPARED_FORMAT != 3 or \
+            not all((dst / "data" / entry.get(k, "")).is_file() for k in ("image_file", "depth_file", *CLOUD_FILES)):
+        return False
+    cloud = np.load(dst / "data" / entry["cloud_file"])
+    atomic_write_bytes(dst / "data" / entry["cloud_normal_file"], _npy_bytes(estimate_normals(cloud, voxel)))
+    record["entry"] = {**entry, "format_version": PREPARED_FORMAT}
+    atomic_write_bytes(record_path, json.dumps(record, sort_keys=True).encode())
+    return True
 
 
 def _records(dst: Path) -> list[dict]:
@@ -624,7 +646,7 @@ def _prepare_sequence(dst: Path, jobs: list, opts: PrepareOptions, threshold: fl
     for seq, start, size, img_idx, split in jobs:
         frames = seq.frames[start:start + size]
         path = _record_path(dst, seq, frames[0])
-        if not _done(dst, path):
+        if not _done(dst, path) and not _upgrade_normals(dst, path, opts.voxel):
             depths.keep(frames)
             record = _prepare_fragment(dst, seq, frames, img_idx, split, start, opts, threshold, depths)
             atomic_write_bytes(path, json.dumps(record, sort_keys=True).encode())

@@ -9,7 +9,7 @@ Layout::
 Required keys of each dict (2D3D-MATR): ``image_file``, ``depth_file``, ``cloud_file`` (paths
 relative to ``ROOT/data``), ``cloud_to_image`` (4x4: cloud frame -> camera frame, our
 ``cloud_to_camera``), ``overlap``, ``scene_name``. Optional keys written by ``data prepare`` and
-used when present: ``intrinsics`` (3x3), ``dataset``, ``pair_id``, ``frame_ids``, ``seq_name``, and (format 2,
+used when present: ``intrinsics`` (3x3), ``dataset``, ``pair_id``, ``frame_ids``, ``seq_name``, and (format 2 and up,
 ``data prepare``'s ``PREPARED_FORMAT``) ``format_version``, ``cloud_color_file`` (uint8 (N, 3) RGB),
 ``cloud_normal_file`` (float32 (N, 3) unit normals, cloud frame), ``image_normal_file`` (a normal map,
 :mod:`mincd_bench.data.normals`). An entry without ``format_version`` is format 1 (points only).
@@ -47,7 +47,8 @@ class PairMeta:
         overlap: share of fragment points visible in the image (as prepared).
         scene, dataset, pair_id: names; ``pair_id`` is unique within the dataset.
         split: the metadata file it came from; seq_name, frame_ids: provenance when known.
-        format_version: of the prepared entry (1: points only; 2: with the two files below).
+        format_version: of the prepared entry (1: points only; 2: with the two files below; 3: the
+            normals from up to 128 neighbours).
         cloud_color_file, cloud_normal_file: the cloud's per-point RGB and normals (format 2), else None.
         image_normal_file: a precomputed normal map of the image, else None.
     """
@@ -71,20 +72,24 @@ class PairMeta:
 
 
 def require_point_attributes(pairs: list[PairMeta], root: str | Path, why: str) -> None:
-    """InputError (one line: what to rerun) unless every pair has point colours and normals
-    (prepared format 2); ``why`` names what needs them (``model.inputs=paper``)."""
+    """InputError (one line: what to rerun) unless every pair has point colours and normals of the
+    current prepared format (``PREPARED_FORMAT``: format 2's normals, from 16 neighbours, are
+    estimated again by a rerun); ``why`` names what needs them (``model.inputs=paper``)."""
     from mincd_bench.data.prepare import PREPARED_FORMAT
 
-    old = [p for p in pairs if p.cloud_color_file is None or p.cloud_normal_file is None]
+    old = [p for p in pairs if p.cloud_color_file is None or p.cloud_normal_file is None
+           or p.format_version < PREPARED_FORMAT]
     if not old:
         return
     root = Path(root)
     summary = PrepareSummary.read(root)
     source = summary.provenance.source if summary is not None else "SRC"
+    found = "points only" if old[0].format_version < 2 else "normals from 16 neighbours"
+    does = "it adds them in place" if old[0].format_version < 2 else "it estimates the normals again in place"
     raise InputError(root, f"expected prepared pairs with point colours and normals (prepared format {PREPARED_FORMAT}) "
                            f"for {why}, found {len(old)} of {len(pairs)} pairs of format {old[0].format_version} "
-                           f"(points only); rerun `mincd-bench data prepare {source} --out {root}` (it adds them "
-                           f"in place) or use model.inputs=matr")
+                           f"({found}); rerun `mincd-bench data prepare {source} --out {root}` ({does}) "
+                           f"or use model.inputs=matr")
 
 
 def prepare_source(root: str | Path) -> str:

@@ -291,12 +291,22 @@ def _grown(current: dict[str, Any] | None, record: dict[str, Any]) -> bool:
     return rest == {k: v for k, v in record.items() if k != "rooms"} and current["rooms"] < record["rooms"]
 
 
+def _older_format(prepared: Path) -> bool:
+    """Whether ``prepared/prepare.json`` names a prepared format older than ``PREPARED_FORMAT``."""
+    from mincd_bench.data.prepare import PREPARED_FORMAT
+
+    try:
+        return int(json.loads((prepared / "prepare.json").read_text()).get("format_version", 1)) < PREPARED_FORMAT
+    except (OSError, ValueError):
+        return False
+
+
 def _prepared_parts(name: str, prepared: Path, rooms_before: int | None) -> set[str] | None:
     """The sequences prepared so far into a folder of the current spec, or of the same set with
     ``rooms_before`` rooms a style (it grew since); None = all of them (a folder a full prepare
-    completed)."""
-    if not is_prepared(prepared):
-        return set()
+    completed); none of a folder of an older prepared format."""
+    if not is_prepared(prepared) or _older_format(prepared):
+        return set()  # an older prepared format: a prepare into it upgrades what is there in place
     path = prepared / PARTS_FILE
     if path.is_file():
         return set(json.loads(path.read_text()).get("sequences", []))

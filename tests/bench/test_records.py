@@ -125,8 +125,9 @@ def test_run_ids_of_fixed_specs_are_pinned(tmp_path, monkeypatch):
 
 def test_run_ids_on_the_built_in_profiles_are_pinned():
     """Ids of table runs on the built-in profiles. They move when a profile, the synthetic spec (its
-    version included) or the committed trunk (its sha256 is part of a cpu id) changes: then say so
-    in CHANGELOG.md and pin the new ids; never with a refactoring of the code that computes them."""
+    version included), the committed trunk (its sha256 is part of a cpu id) or, for a model that
+    reads point colours and normals, the prepared format changes: then say so in CHANGELOG.md and
+    pin the new ids; never with a refactoring of the code that computes them."""
     specs = [RunSpec("matr", ("office",), (), "synthetic", "cpu", 0),
              RunSpec("oracle", (), ("chess",), "synthetic", "smoke", 0, overrides=("oracle.noise_px=1.0",)),
              RunSpec("mincd", ("kitchen",), (), "synthetic", "smoke", 1, test_data="synthetic-scannet-like",
@@ -134,7 +135,9 @@ def test_run_ids_on_the_built_in_profiles_are_pinned():
     assert [(s.run_id, s.train_id) for s in specs] == [
         ("matr-office-cpu-s0-ab93b0656051", "matr-office-cpu-s0-fd0775a52501"),  # cpu: tau 21 px^2, stage 2 on
         ("oracle-none-smoke-s0-98bfb7d6304f", "oracle-all-smoke-s0-0554d3fb3ad5"),
-        ("mincd-kitchen-smoke-s1-aa0cf886fe16", "mincd-kitchen-smoke-s1-bab6a2a87aa8")]
+        ("mincd-kitchen-smoke-s1-c5843e03bbfd", "mincd-kitchen-smoke-s1-293acebca56b")]  # prepared format 3
+    # MATR's inputs read no point normals: the prepared format is not part of its id
+    assert "prepared_format" not in specs[0]._identity() and specs[2]._identity()["prepared_format"] == 3
 
 
 def test_a_schema_1_record_loads_with_its_timings_split(results_tmp):

@@ -1,10 +1,12 @@
-"""Prepared format 2: every pair's cloud has its colours (the frames' own, fused with the depth's
+"""Prepared format 3: every pair's cloud has its colours (the frames' own, fused with the depth's
 validity mask) and unit normals facing the first camera, row for row; a format-1 set read with the
-paper's inputs is one error line that names the prepare to rerun. (The normals' accuracy on dense
+paper's inputs is one error line that names the prepare to rerun; a format-2 set (normals from 16
+neighbours) is upgraded in place by that rerun, its normals estimated again and nothing else redone. (The normals' accuracy on dense
 clouds: tests/data/test_normals.py; this 64 x 48 room is ~4 cm per pixel, coarser than their radius.)"""
 
 from __future__ import annotations
 
+import json
 import pickle
 import shutil
 from pathlib import Path
@@ -34,10 +36,10 @@ def test_format_2_clouds_carry_the_frames_colours_and_normals(prepared):
     raw, dst = prepared
     pairs = load_pairs(dst, "train") + load_pairs(dst, "test")
     entries = pickle.loads((dst / "metadata" / "train.pkl").read_bytes())
-    assert entries[0]["format_version"] == prepare.PREPARED_FORMAT == 2
+    assert entries[0]["format_version"] == prepare.PREPARED_FORMAT == 3
     assert len(pairs) == 4
     for pair in pairs:
-        assert pair.format_version == 2 and pair.image_normal_file is None  # the box room has no normal maps
+        assert pair.format_version == 3 and pair.image_normal_file is None  # the box room has no normal maps
         cloud, colors, normals = (np.load(p) for p in (pair.cloud_file, pair.cloud_color_file, pair.cloud_normal_file))
         assert pair.cloud_color_file.name == pair.cloud_file.name.replace(".npy", ".color.npy")
         assert pair.cloud_normal_file.name == pair.cloud_file.name.replace(".npy", ".normal.npy")
@@ -83,7 +85,56 @@ def test_a_format_1_set_read_with_the_papers_inputs_is_one_error_naming_the_prep
                  "--profile", "smoke", "--accelerator", "cpu"]) == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "Traceback" not in err
-    assert err.startswith(f"error: {old}: expected prepared pairs with point colours and normals (prepared format 2) "
+    assert err.startswith(f"error: {old}: expected prepared pairs with point colours and normals (prepared format 3) "
                           f"for model.inputs=paper, found 2 of 2 pairs of format 1 (points only); rerun "
                           f"`mincd-bench data prepare ")
     assert err.endswith(f" --out {old}` (it adds them in place) or use model.inputs=matr")
+
+
+def _as_format_2(dst: Path) -> None:
+    """``dst`` made to look prepared at format 2: every record, entry and prepare.json says 2, and
+    each normal file holds zeros (so that an upgrade that skipped one shows)."""
+    for record_path in (dst / "index").rglob("*.json"):
+        record = json.loads(record_path.read_text())
+        if record.get("entry"):
+            record["entry"]["format_version"] = 2
+            np.save(dst / "data" / record["entry"]["cloud_normal_file"],
+                    np.zeros_like(np.load(dst / "data" / record["entry"]["cloud_normal_file"])))
+        record_path.write_text(json.dumps(record, sort_keys=True))
+    for split in ("train", "val", "test"):
+        path = dst / "metadata" / f"{split}.pkl"
+        entries = pickle.loads(path.read_bytes())
+        for e in entries:
+            e["format_version"] = 2
+        path.write_bytes(pickle.dumps(entries))
+    params = json.loads((dst / "prepare.json").read_text())
+    (dst / "prepare.json").write_text(json.dumps({**params, "format_version": 2}))
+
+
+def test_a_format_2_set_is_refused_for_the_papers_inputs_then_upgraded_in_place_normals_only(
+        prepared, tmp_path, results_dir, capsys):
+    raw, dst = prepared
+    old = tmp_path / "old"
+    shutil.copytree(dst, old)
+    _as_format_2(old)
+    assert main(["run", "--method", "mincd", "--train", "chess", "--test", "chess", "--data", str(old),
+                 "--profile", "smoke", "--accelerator", "cpu"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and err.startswith(
+        f"error: {old}: expected prepared pairs with point colours and normals (prepared format 3) for "
+        "model.inputs=paper, found 2 of 2 pairs of format 2 (normals from 16 neighbours); rerun `mincd-bench data "
+        "prepare ")
+    assert err.endswith(f" --out {old}` (it estimates the normals again in place) or use model.inputs=matr")
+    clouds = sorted((old / "data").rglob("cloud-*[0-9].npy"))
+    kept = {p: (p.stat().st_mtime_ns, p.read_bytes(), p.with_suffix(".color.npy").read_bytes()) for p in clouds}
+    prepare.prepare_dataset(raw, old, SMALL)
+    pairs = load_pairs(old, "train") + load_pairs(old, "test")
+    assert {p.format_version for p in pairs} == {3}
+    assert json.loads((old / "prepare.json").read_text())["format_version"] == 3
+    for p, (mtime, cloud, colors) in kept.items():  # the points and colours were not fused again
+        assert (p.stat().st_mtime_ns, p.read_bytes(), p.with_suffix(".color.npy").read_bytes()) == (mtime, cloud, colors)
+    for pair in pairs:  # the normals: those of a fresh format-3 prepare, bit for bit
+        fresh = dst / "data" / pair.cloud_normal_file.relative_to(old / "data")
+        assert np.load(pair.cloud_normal_file).tobytes() == np.load(fresh).tobytes()
+        np.testing.assert_array_equal(np.load(pair.cloud_normal_file),
+                                      prepare.estimate_normals(np.load(pair.cloud_file), SMALL.voxel))

@@ -335,3 +335,14 @@ def test_an_interrupted_partial_prepare_is_prepared_again(fake_build, monkeypatc
     registry.ensure_synthetic("synthetic", progress=False, need=OFFICE_RUN)
     assert len(calls["prepare"]) == 2 and calls["sequences"][0] == calls["sequences"][1]
     assert registry.plan_synthetic("synthetic", OFFICE_RUN).done
+
+
+def test_a_folder_of_an_older_prepared_format_counts_as_unprepared_so_a_run_upgrades_it(tmp_path):
+    folder = tmp_path / "synthetic-7scenes-prepared"
+    (folder / "metadata").mkdir(parents=True)
+    (folder / "metadata" / "train.pkl").write_bytes(b"")
+    (folder / registry.PARTS_FILE).write_text(json.dumps({"sequences": ["office/seq-01"]}))
+    (folder / "prepare.json").write_text(json.dumps({"format_version": prepare_mod.PREPARED_FORMAT}))
+    assert registry._prepared_parts("synthetic-7scenes", folder, None) == {"office/seq-01"}
+    (folder / "prepare.json").write_text(json.dumps({"format_version": prepare_mod.PREPARED_FORMAT - 1}))
+    assert registry._prepared_parts("synthetic-7scenes", folder, None) == set()
