@@ -552,7 +552,10 @@ def _params(src: Path, fmt: Format, opts: PrepareOptions, threshold: float, stri
     return params
 
 
-def _check_params(dst: Path, params: dict) -> None:
+def _check_params(dst: Path, params: dict) -> bool:
+    """Refuses a rerun into ``dst`` with other parameters; writes ``prepare.json`` for a new folder.
+    True: ``dst`` is of an older prepared format, upgraded by this run (its ``prepare.json`` is
+    rewritten once the run completes, so that a run cut short leaves it naming the older format)."""
     path = dst / "prepare.json"
     if path.is_file():
         try:
@@ -562,16 +565,16 @@ def _check_params(dst: Path, params: dict) -> None:
         older = old.get("format_version", 1) < PREPARED_FORMAT  # upgraded in place: same pairs, more per point
         diff = [f"{k} {old.get(k)!r} -> {v!r}" for k, v in params.items()
                 if old.get(k) != v and not (older and k == "format_version")]
-        if not diff and older:
-            atomic_write_bytes(path, json.dumps(params, indent=2, sort_keys=True).encode())
         if diff:
             raise InputError(path, f"expected the parameters of the earlier run into this folder, found "
                                    f"{'; '.join(diff)} (use another --out or delete it)")
+        return older
     elif (dst / "metadata").exists() and not (dst / "index").exists():
         raise InputError(dst, "expected an empty folder or one written by data prepare, found prepared data "
                               "from elsewhere (e.g. the 2D3D-MATR release); use another --out")
     else:
         atomic_write_bytes(path, json.dumps(params, indent=2, sort_keys=True).encode())
+    return False
 
 
 def prepare_dataset(src: str | Path, dst: str | Path, opts: PrepareOptions = PrepareOptions(),
@@ -614,7 +617,7 @@ def prepare_dataset(src: str | Path, dst: str | Path, opts: PrepareOptions = Pre
                                    dataset=",".join(sorted({s.dataset for s in sequences})),
                                    synthetic=bool(info.get("synthetic", False)), source_info=info, parameters=params)
     dst.mkdir(parents=True, exist_ok=True)
-    _check_params(dst, params)
+    upgrade = _check_params(dst, params)
 
     jobs = []
     for seq in sequences:
@@ -631,6 +634,8 @@ def prepare_dataset(src: str | Path, dst: str | Path, opts: PrepareOptions = Pre
     try:
         _run_jobs(dst, jobs, opts, threshold, progress)
         complete = True
+        if upgrade:
+            atomic_write_bytes(dst / "prepare.json", json.dumps(params, indent=2, sort_keys=True).encode())
     finally:
         write_metadata(dst)
         summary = build_summary(dst, provenance, complete)

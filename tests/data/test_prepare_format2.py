@@ -125,6 +125,10 @@ def test_a_format_2_set_is_refused_for_the_papers_inputs_then_upgraded_in_place_
         "model.inputs=paper, found 2 of 2 pairs of format 2 (normals from 16 neighbours); rerun `mincd-bench data "
         "prepare ")
     assert err.endswith(f" --out {old}` (it estimates the normals again in place) or use model.inputs=matr")
+    # the parameter check of a rerun: an upgrade, prepare.json left naming format 2 until the run completes
+    params = json.loads((old / "prepare.json").read_text())
+    assert prepare._check_params(old, {**params, "format_version": 3}) is True
+    assert json.loads((old / "prepare.json").read_text())["format_version"] == 2
     clouds = sorted((old / "data").rglob("cloud-*[0-9].npy"))
     kept = {p: (p.stat().st_mtime_ns, p.read_bytes(), p.with_suffix(".color.npy").read_bytes()) for p in clouds}
     prepare.prepare_dataset(raw, old, SMALL)
