@@ -72,8 +72,18 @@ def measure(profile: str, data: str, overrides: list[str], seed: int = 0) -> dic
     height, width = (int(x) for x in cfg.data.image_size)
     acceptance = float(cfg.eval.pir_acceptance_overlap)
     m: dict[str, list] = {k: [] for k in ("d", "cls", "outside", "du", "dv", "gt_d", "valid_d")}
-    c: dict[str, list] = {k: [] for k in ("pred_border", "pred_ok", "gt_border", "valid_border", "pred_l0", "gt_l0",
-                                          "valid_l0")}
+    c: dict[str, list] = {
+        k: []
+        for k in (
+            "pred_border",
+            "pred_ok",
+            "gt_border",
+            "valid_border",
+            "pred_l0",
+            "gt_l0",
+            "valid_l0",
+        )
+    }
     irs = []
     t0 = time.perf_counter()
     with torch.no_grad():
@@ -82,15 +92,23 @@ def measure(profile: str, data: str, overrides: list[str], seed: int = 0) -> dic
                 pix = out.corr_pixels.numpy().astype(np.int64)
                 pts = out.corr_points.numpy().astype(np.float64)
                 depth = batch.depth[i].numpy()
-                k, t = batch.intrinsics[i].numpy().astype(np.float64), batch.cloud_to_camera[i].numpy().astype(np.float64)
+                k, t = (
+                    batch.intrinsics[i].numpy().astype(np.float64),
+                    batch.cloud_to_camera[i].numpy().astype(np.float64),
+                )
                 z = depth[pix[:, 1], pix[:, 0]]
                 inlier = inlier_mask_at(pts, pix, z, k, t, float(cfg.eval.ir_threshold))
                 cls = np.where(z > 0, np.where(inlier, 0, 1), 2)
                 cam = apply_transform(pts, t)
                 with np.errstate(divide="ignore", invalid="ignore"):
                     proj = cam[:, :2] / cam[:, 2:3] * np.diag(k)[:2] + k[:2, 2]
-                inside = (cam[:, 2] > 0) & (proj[:, 0] >= -0.5) & (proj[:, 0] < width - 0.5) \
-                    & (proj[:, 1] >= -0.5) & (proj[:, 1] < height - 0.5)
+                inside = (
+                    (cam[:, 2] > 0)
+                    & (proj[:, 0] >= -0.5)
+                    & (proj[:, 0] < width - 0.5)
+                    & (proj[:, 1] >= -0.5)
+                    & (proj[:, 1] < height - 0.5)
+                )
                 grid = out.patch_grid
                 # the level-0 block a pixel lies in (matches of coarser patches are counted by level)
                 bh, bw = height // grid.scales[0][0], width // grid.scales[0][1]
@@ -129,27 +147,50 @@ def measure(profile: str, data: str, overrides: list[str], seed: int = 0) -> dic
     uniform = 1.0 - (height - 2 * NEAR_PX) * (width - 2 * NEAR_PX) / (height * width)
     l0 = c["pred_l0"]
     result = {
-        "profile": profile, "data": data, "overrides": overrides, "trunk": str(trunk.relative_to(ROOT)),
-        "image_size": [height, width], "pairs": len(irs), "matches": int(len(d)), "seconds": time.perf_counter() - t0,
+        "profile": profile,
+        "data": data,
+        "overrides": overrides,
+        "trunk": str(trunk.relative_to(ROOT)),
+        "image_size": [height, width],
+        "pairs": len(irs),
+        "matches": int(len(d)),
+        "seconds": time.perf_counter() - t0,
         "IR": float(np.mean(irs)),
         "near": {
-            "matches": share(near), "uniform": uniform, "gt_pairs": share(m["gt_d"] < NEAR_PX),
+            "matches": share(near),
+            "uniform": uniform,
+            "gt_pairs": share(m["gt_d"] < NEAR_PX),
             "valid_pixels": share(m["valid_d"] < NEAR_PX),
-            "inliers": share(near[cls == 0]), "outliers": share(near[cls == 1]),
+            "inliers": share(near[cls == 0]),
+            "outliers": share(near[cls == 1]),
         },
-        "ir_near": share(cls[near & with_depth] == 0), "ir_far": share(cls[~near & with_depth] == 0),
-        "outliers_point_outside_image": {"near": share(outside[near & (cls == 1)]),
-                                         "far": share(outside[~near & (cls == 1)])},
-        "by_border_distance": {"matches": np.bincount(d.astype(np.int64), minlength=8)[:8].tolist(),
-                               "gt_pairs": np.bincount(m["gt_d"].astype(np.int64), minlength=8)[:8].tolist()},
-        "by_block_offset": {"block": [height // int(cfg.model.matching.patch_scales[0][0]),
-                                      width // int(cfg.model.matching.patch_scales[0][1])],
-                            "u": np.bincount(m["du"], minlength=1).tolist(),
-                            "v": np.bincount(m["dv"], minlength=1).tolist(),
-                            "ir_u": [share(cls[(m["du"] == k) & with_depth] == 0) for k in range(int(m["du"].max()) + 1)],
-                            "ir_v": [share(cls[(m["dv"] == k) & with_depth] == 0) for k in range(int(m["dv"].max()) + 1)]},
+        "ir_near": share(cls[near & with_depth] == 0),
+        "ir_far": share(cls[~near & with_depth] == 0),
+        "outliers_point_outside_image": {
+            "near": share(outside[near & (cls == 1)]),
+            "far": share(outside[~near & (cls == 1)]),
+        },
+        "by_border_distance": {
+            "matches": np.bincount(d.astype(np.int64), minlength=8)[:8].tolist(),
+            "gt_pairs": np.bincount(m["gt_d"].astype(np.int64), minlength=8)[:8].tolist(),
+        },
+        "by_block_offset": {
+            "block": [
+                height // int(cfg.model.matching.patch_scales[0][0]),
+                width // int(cfg.model.matching.patch_scales[0][1]),
+            ],
+            "u": np.bincount(m["du"], minlength=1).tolist(),
+            "v": np.bincount(m["dv"], minlength=1).tolist(),
+            "ir_u": [
+                share(cls[(m["du"] == k) & with_depth] == 0) for k in range(int(m["du"].max()) + 1)
+            ],
+            "ir_v": [
+                share(cls[(m["dv"] == k) & with_depth] == 0) for k in range(int(m["dv"].max()) + 1)
+            ],
+        },
         "coarse_level0": {
-            "border_share_matched": share(c["pred_border"][l0]), "border_share_gt": share(c["gt_border"][c["gt_l0"]]),
+            "border_share_matched": share(c["pred_border"][l0]),
+            "border_share_gt": share(c["gt_border"][c["gt_l0"]]),
             "border_share_valid": share(c["valid_border"][c["valid_l0"]]),
             "pir_border": share(c["pred_ok"][l0 & c["pred_border"]]),
             "pir_interior": share(c["pred_ok"][l0 & ~c["pred_border"]]),
@@ -163,50 +204,86 @@ def pct(x: float) -> str:
 
 
 def markdown(results: list[dict], meta: dict) -> str:
-    lines = ["# Fine matches at the image border (issue 11)", "",
-             f"Machine: {meta['machine']}, {meta['cpus']} CPUs, torch {meta['torch']}, {meta['date']}. The committed "
-             "trunk alone (no fine-tuning) on held-out pairs (the pretraining's validation choice: "
-             "`pretrain.val_pairs_per_room` pairs of each held-out room). Near = within "
-             f"{NEAR_PX} px of the image border (distance 0-{NEAR_PX - 1}).", "",
-             "| data | pairs | matches | IR | near: matches | uniform | GT pairs | valid pixels | IR near | IR far | "
-             "near outliers with the point outside the image | far ones |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "# Fine matches at the image border (issue 11)",
+        "",
+        f"Machine: {meta['machine']}, {meta['cpus']} CPUs, torch {meta['torch']}, {meta['date']}. The committed "
+        "trunk alone (no fine-tuning) on held-out pairs (the pretraining's validation choice: "
+        "`pretrain.val_pairs_per_room` pairs of each held-out room). Near = within "
+        f"{NEAR_PX} px of the image border (distance 0-{NEAR_PX - 1}).",
+        "",
+        "| data | pairs | matches | IR | near: matches | uniform | GT pairs | valid pixels | IR near | IR far | "
+        "near outliers with the point outside the image | far ones |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in results:
         n = r["near"]
         o = r["outliers_point_outside_image"]
-        lines.append(f"| {r['data']} | {r['pairs']} | {r['matches']} | {r['IR']:.3f} | {pct(n['matches'])} | "
-                     f"{pct(n['uniform'])} | {pct(n['gt_pairs'])} | {pct(n['valid_pixels'])} | {r['ir_near']:.3f} | "
-                     f"{r['ir_far']:.3f} | {pct(o['near'])} | {pct(o['far'])} |")
-    lines += ["", "Coarse level (level-0 image patches): share touching the image border among the matched patches, "
-              "the GT patch pairs and the valid patches; PIR of the matched border / interior patches.", "",
-              "| data | matched | GT | valid | PIR border | PIR interior |", "|---|---|---|---|---|---|"]
+        lines.append(
+            f"| {r['data']} | {r['pairs']} | {r['matches']} | {r['IR']:.3f} | {pct(n['matches'])} | "
+            f"{pct(n['uniform'])} | {pct(n['gt_pairs'])} | {pct(n['valid_pixels'])} | {r['ir_near']:.3f} | "
+            f"{r['ir_far']:.3f} | {pct(o['near'])} | {pct(o['far'])} |"
+        )
+    lines += [
+        "",
+        "Coarse level (level-0 image patches): share touching the image border among the matched patches, "
+        "the GT patch pairs and the valid patches; PIR of the matched border / interior patches.",
+        "",
+        "| data | matched | GT | valid | PIR border | PIR interior |",
+        "|---|---|---|---|---|---|",
+    ]
     for r in results:
         cl = r["coarse_level0"]
-        lines.append(f"| {r['data']} | {pct(cl['border_share_matched'])} | {pct(cl['border_share_gt'])} | "
-                     f"{pct(cl['border_share_valid'])} | {cl['pir_border']:.3f} | {cl['pir_interior']:.3f} |")
-    lines += ["", "Matches by their pixel's offset inside its level-0 block (members: every 2nd row and column, "
-              "from the block's top-left pixel), and IR there:", ""]
+        lines.append(
+            f"| {r['data']} | {pct(cl['border_share_matched'])} | {pct(cl['border_share_gt'])} | "
+            f"{pct(cl['border_share_valid'])} | {cl['pir_border']:.3f} | {cl['pir_interior']:.3f} |"
+        )
+    lines += [
+        "",
+        "Matches by their pixel's offset inside its level-0 block (members: every 2nd row and column, "
+        "from the block's top-left pixel), and IR there:",
+        "",
+    ]
     for r in results:
         b = r["by_block_offset"]
         cols = [f"{k}: {n} (IR {b['ir_u'][k]:.3f})" for k, n in enumerate(b["u"]) if n]
         rows = [f"{k}: {n} (IR {b['ir_v'][k]:.3f})" for k, n in enumerate(b["v"]) if n]
-        lines += [f"- {r['data']}, block {b['block'][0]}x{b['block'][1]} px: column offset " + ", ".join(cols)
-                  + "; row offset " + ", ".join(rows)]
+        lines += [
+            f"- {r['data']}, block {b['block'][0]}x{b['block'][1]} px: column offset "
+            + ", ".join(cols)
+            + "; row offset "
+            + ", ".join(rows)
+        ]
     lines.append("")
     return "\n".join(lines)
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--data", action="append", default=None, help="a prepared dataset or synthetic name (repeatable)")
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument(
+        "--data",
+        action="append",
+        default=None,
+        help="a prepared dataset or synthetic name (repeatable)",
+    )
     ap.add_argument("--profile", default="cpu")
-    ap.add_argument("--set", dest="overrides", action="append", default=[], help="a config override (repeatable)")
+    ap.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        help="a config override (repeatable)",
+    )
     ap.add_argument("--out", type=Path, default=OUT / "border")
     args = ap.parse_args()
     import torch
 
     torch.set_num_threads(1)
-    results = [measure(args.profile, d, args.overrides) for d in (args.data or ["synthetic-pretrain"])]
+    results = [
+        measure(args.profile, d, args.overrides) for d in (args.data or ["synthetic-pretrain"])
+    ]
     from mincd_bench.bench.measurements import bench_meta, write_bench
 
     meta = bench_meta()

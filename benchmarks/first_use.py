@@ -69,26 +69,43 @@ def rates(frames: int) -> dict:
         c0 = time.process_time()
         jobs.scene_runtime("7scenes", "office", 0, IMAGE_SIZE)
         c1 = time.process_time()
-        jobs.run_job(jobs.RenderJob(str(root), "7scenes", "office", 0, IMAGE_SIZE, 1, tuple(range(frames))))
+        jobs.run_job(
+            jobs.RenderJob(str(root), "7scenes", "office", 0, IMAGE_SIZE, 1, tuple(range(frames)))
+        )
         c2 = time.process_time()
         (root / "office" / "TrainSplit.txt").write_text("sequence1\n")
-        summary = prepare_dataset(root, Path(tmp) / "prepared", PrepareOptions(fragment_stride=5, val_every=0,
-                                                                               voxel=0.02))
+        summary = prepare_dataset(
+            root, Path(tmp) / "prepared", PrepareOptions(fragment_stride=5, val_every=0, voxel=0.02)
+        )
         c3 = time.process_time()
     fragments = sum(summary.fragments.values())
-    return {"build_s_per_scene": round(c1 - c0, 3), "render_s_per_frame": round((c2 - c1) / frames, 4),
-            "prepare_s_per_fragment": round((c3 - c2) / fragments, 4), "frames": frames, "fragments": fragments}
+    return {
+        "build_s_per_scene": round(c1 - c0, 3),
+        "render_s_per_frame": round((c2 - c1) / frames, 4),
+        "prepare_s_per_fragment": round((c3 - c2) / fragments, 4),
+        "frames": frames,
+        "fragments": fragments,
+    }
 
 
 def first_step() -> dict:
     with tempfile.TemporaryDirectory() as tmp:
-        env = {**os.environ, "MINCD_DATA": f"{tmp}/data", "MINCD_RESULTS": f"{tmp}/results", "PYTHONPATH": str(ROOT)}
+        env = {
+            **os.environ,
+            "MINCD_DATA": f"{tmp}/data",
+            "MINCD_RESULTS": f"{tmp}/results",
+            "PYTHONPATH": str(ROOT),
+        }
         start = time.time()
-        proc = subprocess.run([sys.executable, "-c", FIRST_STEP], cwd=ROOT, env=env, capture_output=True, text=True)
+        proc = subprocess.run(
+            [sys.executable, "-c", FIRST_STEP], cwd=ROOT, env=env, capture_output=True, text=True
+        )
         wall = time.time() - start
     line = next((x for x in proc.stdout.splitlines() if x.startswith("MARKS ")), None)
     if line is None:
-        raise SystemExit(f"the run did not reach a training step:\n{proc.stdout[-2000:]}\n{proc.stderr[-2000:]}")
+        raise SystemExit(
+            f"the run did not reach a training step:\n{proc.stdout[-2000:]}\n{proc.stderr[-2000:]}"
+        )
     marks = eval(line[6:])  # noqa: S307 - our own repr of a dict of floats
     return {**{k: round(v, 1) for k, v in marks.items()}, "wall_s": round(wall, 1)}
 
@@ -98,21 +115,37 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=50)
     parser.add_argument("--first-step", action="store_true")
     args = parser.parse_args()
-    out = {"rates": rates(args.frames), "cpu_count": os.cpu_count(), "platform": platform.platform(),
-           "processor": platform.processor(), "measured": time.strftime("%Y-%m-%d %H:%M")}
+    out = {
+        "rates": rates(args.frames),
+        "cpu_count": os.cpu_count(),
+        "platform": platform.platform(),
+        "processor": platform.processor(),
+        "measured": time.strftime("%Y-%m-%d %H:%M"),
+    }
     if args.first_step:
         out["first_step"] = first_step()
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "first_use.json").write_text(json.dumps(out, indent=2) + "\n")
     r = out["rates"]
-    lines = ["# First use", "", f"Measured {out['measured']}, {out['cpu_count']} CPUs, one thread per process "
-             "(CPU seconds).", "", "| what | value |", "|---|---|",
-             f"| build a scene | {r['build_s_per_scene']} s |", f"| render a 640x480 frame | {r['render_s_per_frame']} s |",
-             f"| prepare a fragment (2 cm) | {r['prepare_s_per_fragment']} s |"]
+    lines = [
+        "# First use",
+        "",
+        f"Measured {out['measured']}, {out['cpu_count']} CPUs, one thread per process "
+        "(CPU seconds).",
+        "",
+        "| what | value |",
+        "|---|---|",
+        f"| build a scene | {r['build_s_per_scene']} s |",
+        f"| render a 640x480 frame | {r['render_s_per_frame']} s |",
+        f"| prepare a fragment (2 cm) | {r['prepare_s_per_fragment']} s |",
+    ]
     if "first_step" in out:
         f = out["first_step"]
-        lines += [f"| `run --method matr --train office` from nothing: render | {f.get('render_s')} s wall |",
-                  f"| ... prepare | {f.get('prepare_s')} s wall |", f"| ... first training step | {f['first_step_s']} s wall |"]
+        lines += [
+            f"| `run --method matr --train office` from nothing: render | {f.get('render_s')} s wall |",
+            f"| ... prepare | {f.get('prepare_s')} s wall |",
+            f"| ... first training step | {f['first_step_s']} s wall |",
+        ]
     (OUT / "first_use.md").write_text("\n".join(lines) + "\n")
     print(json.dumps(out, indent=2))
 

@@ -31,7 +31,9 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before torch: idle OpenMP threads sleep (as `make`)
+os.environ.setdefault(
+    "OMP_WAIT_POLICY", "PASSIVE"
+)  # before torch: idle OpenMP threads sleep (as `make`)
 
 ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "results" / "bench"
@@ -40,10 +42,12 @@ KINDS = ("neighbors", "subsampling", "upsampling")
 
 def other_busy_cores(seconds: float = 2.0) -> float:
     """Cores' worth of CPU time used by every process but this one over ``seconds`` (Linux)."""
+
     def snap():
         with open("/proc/stat") as f:
             fields = [float(x) for x in f.readline().split()[1:]]
         return sum(fields) - fields[3] - fields[4], sum(fields), time.process_time()
+
     try:
         busy0, total0, own0 = snap()
         time.sleep(seconds)
@@ -97,8 +101,14 @@ def throughput(profile: str, data: str, train: str, workers: int, pairs: int, tr
             count += batch.size
     wall = time.perf_counter() - t0
     del it
-    return {"workers": workers, "pairs_timed": count, "wall_s": wall, "pairs_per_s": count / wall,
-            "first_batches_s": first, "batch_size": int(cfg.train.batch_size)}
+    return {
+        "workers": workers,
+        "pairs_timed": count,
+        "wall_s": wall,
+        "pairs_per_s": count / wall,
+        "first_batches_s": first,
+        "batch_size": int(cfg.train.batch_size),
+    }
 
 
 @contextmanager
@@ -117,6 +127,7 @@ def timed_functions(record: dict, calls: list):
                 return fn(*args, **kwargs)
             finally:
                 record[stage] = record.get(stage, 0.0) + time.perf_counter() - t
+
         return wrapper
 
     def search(queries, tree, *args, **kwargs):
@@ -126,15 +137,17 @@ def timed_functions(record: dict, calls: list):
         return out
 
     original_search = pyramid.radius_neighbors
-    patches = [(pairs, "read_gray", timed("read", pairs.read_gray)),
-               (pairs, "read_depth", timed("read", pairs.read_depth)),
-               (pairs.PairDataset, "load_cloud", timed("read", pairs.PairDataset.load_cloud)),
-               (cv2, "resize", timed("resize", cv2.resize)),
-               (pairs, "resize_depth", timed("resize", pairs.resize_depth)),
-               (pairs, "gt_correspondences", timed("GT pairs", pairs.gt_correspondences)),
-               (pyramid, "level_points", timed("pyramid: voxel levels", pyramid.level_points)),
-               (pyramid, "cKDTree", timed("pyramid: KD-tree builds", pyramid.cKDTree)),
-               (pyramid, "radius_neighbors", search)]
+    patches = [
+        (pairs, "read_gray", timed("read", pairs.read_gray)),
+        (pairs, "read_depth", timed("read", pairs.read_depth)),
+        (pairs.PairDataset, "load_cloud", timed("read", pairs.PairDataset.load_cloud)),
+        (cv2, "resize", timed("resize", cv2.resize)),
+        (pairs, "resize_depth", timed("resize", pairs.resize_depth)),
+        (pairs, "gt_correspondences", timed("GT pairs", pairs.gt_correspondences)),
+        (pyramid, "level_points", timed("pyramid: voxel levels", pyramid.level_points)),
+        (pyramid, "cKDTree", timed("pyramid: KD-tree builds", pyramid.cKDTree)),
+        (pyramid, "radius_neighbors", search),
+    ]
     saved = [(obj, name, getattr(obj, name)) for obj, name, _ in patches]
     for obj, name, fn in patches:
         setattr(obj, name, fn)
@@ -155,8 +168,13 @@ def assign_searches(calls: list, sizes: list[int]) -> dict:
             order.append(("subsampling", level, sizes[level + 1], sizes[level]))
             order.append(("upsampling", level, sizes[level], sizes[level + 1]))
     if [(q, s) for _, _, q, s in order] != [(q, s) for q, s, _ in calls]:
-        raise SystemExit(f"unexpected pyramid searches {[(q, s) for q, s, _ in calls]} for levels {sizes}")
-    return {f"{kind}{level}": sec for (kind, level, _, _), (_, _, sec) in zip(order, calls)}
+        raise SystemExit(
+            f"unexpected pyramid searches {[(q, s) for q, s, _ in calls]} for levels {sizes}"
+        )
+    return {
+        f"{kind}{level}": sec
+        for (kind, level, _, _), (_, _, sec) in zip(order, calls, strict=False)
+    }
 
 
 def cost_split(profile: str, data: str, train: str, samples: int, transform) -> dict:
@@ -168,6 +186,7 @@ def cost_split(profile: str, data: str, train: str, samples: int, transform) -> 
     try:
         from mincd_bench.processes import loader_threads
     except ImportError:  # a checkout from before the threaded searches: one thread
+
         def loader_threads():
             return 1
 
@@ -190,81 +209,143 @@ def cost_split(profile: str, data: str, train: str, samples: int, transform) -> 
             record.update(assign_searches(calls, sizes))
             if i:
                 rows[phase].append(record)
-    out = {"samples": n, "threads": loader_threads(), "level_points": sizes,
-           "points": int(sample.points.shape[0]), "image": list(sample.image.shape[-2:])}
+    out = {
+        "samples": n,
+        "threads": loader_threads(),
+        "level_points": sizes,
+        "points": int(sample.points.shape[0]),
+        "image": list(sample.image.shape[-2:]),
+    }
     for phase, recs in rows.items():
         med = {k: statistics.median(r.get(k, 0.0) for r in recs) for k in set().union(*recs)}
         searches = {k: v for k, v in med.items() if k[:-1] in KINDS}
-        stages = {"read": med.get("read", 0.0), "resize": med.get("resize", 0.0), "GT pairs": med["GT pairs"]}
+        stages = {
+            "read": med.get("read", 0.0),
+            "resize": med.get("resize", 0.0),
+            "GT pairs": med["GT pairs"],
+        }
         stages["sampling/augmentation"] = max(0.0, med["sample"] - sum(stages.values()))
         stages["pyramid: voxel levels"] = med["pyramid: voxel levels"]
         stages["pyramid: KD-tree builds"] = med["pyramid: KD-tree builds"]
         stages["pyramid: radius searches"] = sum(searches.values())
-        stages["pyramid: rest"] = max(0.0, med["pyramid"] - stages["pyramid: voxel levels"]
-                                      - stages["pyramid: KD-tree builds"] - stages["pyramid: radius searches"])
-        out[phase] = {"total_s": med["sample"] + med["pyramid"], "stages_s": stages, "searches_s": searches}
+        stages["pyramid: rest"] = max(
+            0.0,
+            med["pyramid"]
+            - stages["pyramid: voxel levels"]
+            - stages["pyramid: KD-tree builds"]
+            - stages["pyramid: radius searches"],
+        )
+        out[phase] = {
+            "total_s": med["sample"] + med["pyramid"],
+            "stages_s": stages,
+            "searches_s": searches,
+        }
     return out
 
 
 def markdown(res: dict) -> str:
     meta = res["meta"]
     idle = "yes" if meta["idle"] else "no"
-    lines = ["# Data loading", "",
-             f"Machine: {meta['machine']}, {meta['cpus']} CPUs, torch {meta['torch']}, scipy {meta['scipy']}, "
-             f"{meta['date']}; code {meta['commit']}{' (' + meta['label'] + ')' if meta['label'] else ''}. "
-             f"Data {meta['data']}, train scene {meta['train']}. Idle: {idle} (other processes used "
-             f"{meta['other_busy_cores_before']:.2f} cores before, {meta['other_busy_cores_after']:.2f} after).", "",
-             "Train loader as `run` builds it (MATR's pyramid in the collate), batch 1, first epoch (frames "
-             "read from disk); steady pairs/s after each worker's first batch:", "",
-             "| profile | image | points | " + " | ".join(f"workers {w}" for w in meta["workers"])
-             + " | in-process s/pair (cold, split below) |",
-             "|---|---|---|" + "---|" * len(meta["workers"]) + "---|"]
+    lines = [
+        "# Data loading",
+        "",
+        f"Machine: {meta['machine']}, {meta['cpus']} CPUs, torch {meta['torch']}, scipy {meta['scipy']}, "
+        f"{meta['date']}; code {meta['commit']}{' (' + meta['label'] + ')' if meta['label'] else ''}. "
+        f"Data {meta['data']}, train scene {meta['train']}. Idle: {idle} (other processes used "
+        f"{meta['other_busy_cores_before']:.2f} cores before, {meta['other_busy_cores_after']:.2f} after).",
+        "",
+        "Train loader as `run` builds it (MATR's pyramid in the collate), batch 1, first epoch (frames "
+        "read from disk); steady pairs/s after each worker's first batch:",
+        "",
+        "| profile | image | points | "
+        + " | ".join(f"workers {w}" for w in meta["workers"])
+        + " | in-process s/pair (cold, split below) |",
+        "|---|---|---|" + "---|" * len(meta["workers"]) + "---|",
+    ]
     for prof, r in res["profiles"].items():
         rates = {t["workers"]: t["pairs_per_s"] for t in r["throughput"]}
-        lines.append(f"| {prof} | {r['split']['image'][0]}x{r['split']['image'][1]} | {r['split']['points']} | "
-                     + " | ".join(f"{rates[w]:.2f}" for w in meta["workers"])
-                     + f" | {r['split']['cold']['total_s']:.3f} |")
-    lines += ["", "Cost split per sample in the main process (`num_workers: 0`), median ms; cold: the first "
-              "epoch (frames read from disk), warm: the same pairs again (frames cached, as from the second epoch):",
-              "", "| stage | " + " | ".join(f"{p} cold | {p} warm | share (cold)" for p in res["profiles"]) + " |",
-              "|---|" + "---|---|---|" * len(res["profiles"])]
+        lines.append(
+            f"| {prof} | {r['split']['image'][0]}x{r['split']['image'][1]} | {r['split']['points']} | "
+            + " | ".join(f"{rates[w]:.2f}" for w in meta["workers"])
+            + f" | {r['split']['cold']['total_s']:.3f} |"
+        )
+    lines += [
+        "",
+        "Cost split per sample in the main process (`num_workers: 0`), median ms; cold: the first "
+        "epoch (frames read from disk), warm: the same pairs again (frames cached, as from the second epoch):",
+        "",
+        "| stage | "
+        + " | ".join(f"{p} cold | {p} warm | share (cold)" for p in res["profiles"])
+        + " |",
+        "|---|" + "---|---|---|" * len(res["profiles"]),
+    ]
     first = next(iter(res["profiles"].values()))["split"]
     for stage in first["cold"]["stages_s"]:
         cells = []
         for r in res["profiles"].values():
             cold, warm = r["split"]["cold"], r["split"]["warm"]
-            cells.append(f"{1000 * cold['stages_s'][stage]:.1f} | {1000 * warm['stages_s'][stage]:.1f} | "
-                         f"{100 * cold['stages_s'][stage] / cold['total_s']:.0f} %")
+            cells.append(
+                f"{1000 * cold['stages_s'][stage]:.1f} | {1000 * warm['stages_s'][stage]:.1f} | "
+                f"{100 * cold['stages_s'][stage] / cold['total_s']:.0f} %"
+            )
         lines.append(f"| {stage} | " + " | ".join(cells) + " |")
-    lines.append("| **total** | " + " | ".join(f"**{1000 * r['split']['cold']['total_s']:.1f}** | "
-                                              f"**{1000 * r['split']['warm']['total_s']:.1f}** | 100 %"
-                                              for r in res["profiles"].values()) + " |")
-    lines += ["", "The pyramid's radius searches per level, ms (cold pass; level l: its points; neighbours "
-              "in l, level l+1 in l, l in l+1):", "",
-              "| profile | threads | level | points | neighbours | subsampling | upsampling |",
-              "|---|---|---|---|---|---|---|"]
+    lines.append(
+        "| **total** | "
+        + " | ".join(
+            f"**{1000 * r['split']['cold']['total_s']:.1f}** | "
+            f"**{1000 * r['split']['warm']['total_s']:.1f}** | 100 %"
+            for r in res["profiles"].values()
+        )
+        + " |"
+    )
+    lines += [
+        "",
+        "The pyramid's radius searches per level, ms (cold pass; level l: its points; neighbours "
+        "in l, level l+1 in l, l in l+1):",
+        "",
+        "| profile | threads | level | points | neighbours | subsampling | upsampling |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for prof, r in res["profiles"].items():
         s = r["split"]
         for level, n in enumerate(s["level_points"]):
-            cells = [f"{1000 * s['cold']['searches_s'][f'{k}{level}']:.1f}"
-                     if f"{k}{level}" in s["cold"]["searches_s"] else "-" for k in KINDS]
+            cells = [
+                f"{1000 * s['cold']['searches_s'][f'{k}{level}']:.1f}"
+                if f"{k}{level}" in s["cold"]["searches_s"]
+                else "-"
+                for k in KINDS
+            ]
             lines.append(f"| {prof} | {s['threads']} | {level} | {n} | " + " | ".join(cells) + " |")
-    lines += ["", "Workers on this machine share its CPUs with the main process; with cores to spare "
-              "the rate grows about as workers / (per-pair seconds of one worker).", ""]
+    lines += [
+        "",
+        "Workers on this machine share its CPUs with the main process; with cores to spare "
+        "the rate grows about as workers / (per-pair seconds of one worker).",
+        "",
+    ]
     return "\n".join(lines)
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--data", default="synthetic")
     ap.add_argument("--train", default="office")
     ap.add_argument("--profiles", default="paper,cpu")
     ap.add_argument("--workers", default="0,1,2,4")
-    ap.add_argument("--pairs", type=int, default=12, help="timed pairs per worker count (paper); cpu: 2x")
-    ap.add_argument("--samples", type=int, default=5, help="samples of the cost split (after one warm-up)")
+    ap.add_argument(
+        "--pairs", type=int, default=12, help="timed pairs per worker count (paper); cpu: 2x"
+    )
+    ap.add_argument(
+        "--samples", type=int, default=5, help="samples of the cost split (after one warm-up)"
+    )
     ap.add_argument("--out", default=str(OUT))
     ap.add_argument("--label", default="", help="a note for the table (e.g. before / after)")
-    ap.add_argument("--threads", type=int, help="torch threads of this process (the in-process split's searches)")
+    ap.add_argument(
+        "--threads",
+        type=int,
+        help="torch threads of this process (the in-process split's searches)",
+    )
     args = ap.parse_args()
     import scipy
     import torch
@@ -277,25 +358,43 @@ def main() -> None:
     for prof in args.profiles.split(","):
         transform = pyramid_transform(prof, args.data, args.train, Path(args.out) / "cache")
         split = cost_split(prof, args.data, args.train, args.samples, transform)
-        print(f"[bench] loader {prof}: {1000 * split['cold']['total_s']:.0f} ms per pair in-process "
-              f"({1000 * split['warm']['total_s']:.0f} ms with the frames cached)", flush=True)
+        print(
+            f"[bench] loader {prof}: {1000 * split['cold']['total_s']:.0f} ms per pair in-process "
+            f"({1000 * split['warm']['total_s']:.0f} ms with the frames cached)",
+            flush=True,
+        )
         rates = []
         for w in workers:
             pairs = args.pairs * (1 if prof == "paper" else 2)
             rates.append(throughput(prof, args.data, args.train, w, pairs, transform))
             print(f"[bench]   {w} workers: {rates[-1]['pairs_per_s']:.2f} pairs/s", flush=True)
-        results[prof] = {"neighbor_limits": transform.neighbor_limits, "split": split, "throughput": rates}
+        results[prof] = {
+            "neighbor_limits": transform.neighbor_limits,
+            "split": split,
+            "throughput": rates,
+        }
     busy_after = other_busy_cores()
     try:
         from mincd_bench.bench.records import git_commit
+
         commit = git_commit()
     except ImportError:
         commit = "?"
-    meta = {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(), "torch": torch.__version__,
-            "scipy": scipy.__version__, "date": time.strftime("%Y-%m-%d %H:%M"), "data": args.data,
-            "train": args.train, "workers": workers, "commit": commit, "label": args.label,
-            "other_busy_cores_before": busy_before, "other_busy_cores_after": busy_after,
-            "idle": bool(max(busy_before, busy_after) < 0.2)}
+    meta = {
+        "machine": platform.processor() or platform.machine(),
+        "cpus": os.cpu_count(),
+        "torch": torch.__version__,
+        "scipy": scipy.__version__,
+        "date": time.strftime("%Y-%m-%d %H:%M"),
+        "data": args.data,
+        "train": args.train,
+        "workers": workers,
+        "commit": commit,
+        "label": args.label,
+        "other_busy_cores_before": busy_before,
+        "other_busy_cores_after": busy_after,
+        "idle": bool(max(busy_before, busy_after) < 0.2),
+    }
     res = {"meta": meta, "profiles": results}
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -27,24 +27,32 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "results" / "bench"
-ACTIONS = ("run_training_batch", "[_TrainingEpochLoop].train_dataloader_next", "[_EvaluationLoop].val_next",
-           "[Strategy]SingleDeviceStrategy.validation_step")  # + ModelCheckpoint's save (its key names its arguments)
+ACTIONS = (
+    "run_training_batch",
+    "[_TrainingEpochLoop].train_dataloader_next",
+    "[_EvaluationLoop].val_next",
+    "[Strategy]SingleDeviceStrategy.validation_step",
+)  # + ModelCheckpoint's save (its key names its arguments)
 
 
 def measure(args) -> dict:
     import torch
     from lightning.pytorch.profilers import SimpleProfiler
 
+    from mincd_bench.bench.harness import build_trainer
     from mincd_bench.config import load_config
     from mincd_bench.data.datamodule import I2PDataModule
     from mincd_bench.methods.base import MatrMethod
-    from mincd_bench.bench.harness import build_trainer
     from mincd_bench.models.trunk import init_path, load_trunk_into
     from mincd_bench.optim import adam
 
-    cfg = load_config(args.profile, list(args.set) + ([f"train.epochs={args.epochs}"] if args.epochs else []))
+    cfg = load_config(
+        args.profile, list(args.set) + ([f"train.epochs={args.epochs}"] if args.epochs else [])
+    )
     args.epochs = int(cfg.train.epochs)
-    dm = I2PDataModule(cfg, args.data, train_scenes=[args.train], seed=0, splits=("train",))  # renders train/val only
+    dm = I2PDataModule(
+        cfg, args.data, train_scenes=[args.train], seed=0, splits=("train",)
+    )  # renders train/val only
     dm.prepare_data()
     dm.setup("fit")
     work = Path(tempfile.mkdtemp(prefix="loop-bench-"))
@@ -60,9 +68,13 @@ def measure(args) -> dict:
     torch.manual_seed(0)
     model = fresh()
     loader = dm.train_dataloader()
-    epoch = min(len(loader), int(cfg.train.max_steps_per_epoch or len(loader)))  # the loop's steps per epoch
-    batches = [b for _, b in zip(range(args.steps or epoch), loader)]
-    opt = adam(model.parameters(), lr=float(cfg.train.lr), weight_decay=float(cfg.train.weight_decay))
+    epoch = min(
+        len(loader), int(cfg.train.max_steps_per_epoch or len(loader))
+    )  # the loop's steps per epoch
+    batches = [b for _, b in zip(range(args.steps or epoch), loader, strict=False)]
+    opt = adam(
+        model.parameters(), lr=float(cfg.train.lr), weight_decay=float(cfg.train.weight_decay)
+    )
     clip = float(cfg.train.grad_clip or 0.0)
     times = []
     for i, batch in enumerate([batches[0]] + batches):  # the first warms up, untimed
@@ -88,34 +100,59 @@ def measure(args) -> dict:
     for action, durations in profiler.recorded_durations.items():
         if action in ACTIONS:
             split[action] = float(sum(durations))
-        elif action.startswith("[Callback]ModelCheckpoint") and action.endswith("on_validation_end"):
+        elif action.startswith("[Callback]ModelCheckpoint") and action.endswith(
+            "on_validation_end"
+        ):
             split["checkpoint save"] = float(sum(durations))
     loop = wall / steps
-    return {"profile": args.profile, "data": args.data, "train": args.train, "epochs": args.epochs,
-            "overrides": args.set,
-            "train_pairs": len(dm.datasets["train"]), "val_pairs": len(dm.datasets["val"]),
-            "num_workers": int(cfg.data.num_workers), "threads": torch.get_num_threads(),
-            "plain_step_s": plain, "plain_step_median_s": statistics.median(times), "plain_steps_timed": len(times),
-            "loop_wall_s": wall, "loop_steps": steps,
-            "loop_step_s": loop, "ratio": plain / loop, "split_s": split}
+    return {
+        "profile": args.profile,
+        "data": args.data,
+        "train": args.train,
+        "epochs": args.epochs,
+        "overrides": args.set,
+        "train_pairs": len(dm.datasets["train"]),
+        "val_pairs": len(dm.datasets["val"]),
+        "num_workers": int(cfg.data.num_workers),
+        "threads": torch.get_num_threads(),
+        "plain_step_s": plain,
+        "plain_step_median_s": statistics.median(times),
+        "plain_steps_timed": len(times),
+        "loop_wall_s": wall,
+        "loop_steps": steps,
+        "loop_step_s": loop,
+        "ratio": plain / loop,
+        "split_s": split,
+    }
 
 
 def markdown(r: dict, meta: dict) -> str:
-    lines = ["# Training-loop rate", "",
-             f"Machine: {meta['cpus']} CPUs, torch {meta['torch']}, {meta['date']}. Profile `{r['profile']}`, data "
-             f"{r['data']}, train {r['train']} ({r['train_pairs']} pairs, {r['val_pairs']} validation pairs), "
-             f"{r['epochs']} epochs, {r['num_workers']} loader workers, {r['threads']} torch threads.", "",
-             "| plain step, mean (s) | median (s) | loop per step (s) | loop wall (s) | steps | kept |",
-             "|---|---|---|---|---|---|",
-             f"| {r['plain_step_s']:.3f} | {r['plain_step_median_s']:.3f} | {r['loop_step_s']:.3f} | "
-             f"{r['loop_wall_s']:.1f} | {r['loop_steps']} | {100 * r['ratio']:.0f} % |", "",
-             "Where the loop's wall time goes (Lightning SimpleProfiler, s):", "",
-             "| action | s | share |", "|---|---|---|"]
+    lines = [
+        "# Training-loop rate",
+        "",
+        f"Machine: {meta['cpus']} CPUs, torch {meta['torch']}, {meta['date']}. Profile `{r['profile']}`, data "
+        f"{r['data']}, train {r['train']} ({r['train_pairs']} pairs, {r['val_pairs']} validation pairs), "
+        f"{r['epochs']} epochs, {r['num_workers']} loader workers, {r['threads']} torch threads.",
+        "",
+        "| plain step, mean (s) | median (s) | loop per step (s) | loop wall (s) | steps | kept |",
+        "|---|---|---|---|---|---|",
+        f"| {r['plain_step_s']:.3f} | {r['plain_step_median_s']:.3f} | {r['loop_step_s']:.3f} | "
+        f"{r['loop_wall_s']:.1f} | {r['loop_steps']} | {100 * r['ratio']:.0f} % |",
+        "",
+        "Where the loop's wall time goes (Lightning SimpleProfiler, s):",
+        "",
+        "| action | s | share |",
+        "|---|---|---|",
+    ]
     for action, s in sorted(r["split_s"].items(), key=lambda kv: -kv[1]):
         lines.append(f"| {action} | {s:.1f} | {100 * s / r['loop_wall_s']:.0f} % |")
-    lines += ["", f"plain step = forward + losses + backward + clipping + Adam on batches collated beforehand "
-              f"({r['plain_steps_timed']} steps, each timed; kept = mean plain step / loop per step); "
-              "the loop = `run`'s Trainer (build_trainer) with its loader, validation, logging and checkpoints.", ""]
+    lines += [
+        "",
+        f"plain step = forward + losses + backward + clipping + Adam on batches collated beforehand "
+        f"({r['plain_steps_timed']} steps, each timed; kept = mean plain step / loop per step); "
+        "the loop = `run`'s Trainer (build_trainer) with its loader, validation, logging and checkpoints.",
+        "",
+    ]
     return "\n".join(lines)
 
 
@@ -124,11 +161,20 @@ def main() -> None:
     ap.add_argument("--data", default="synthetic")
     ap.add_argument("--train", default="office")
     ap.add_argument("--profile", default="cpu")
-    ap.add_argument("--epochs", type=int, default=0, help="loop epochs (default: the profile's train.epochs)")
-    ap.add_argument("--steps", type=int, default=0, help="timed plain steps (default: one epoch of the loop)")
+    ap.add_argument(
+        "--epochs", type=int, default=0, help="loop epochs (default: the profile's train.epochs)"
+    )
+    ap.add_argument(
+        "--steps", type=int, default=0, help="timed plain steps (default: one epoch of the loop)"
+    )
     ap.add_argument("--out", type=Path, default=OUT, help="folder of loop.json and loop.md")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="config override, e.g. data.num_workers=1 (repeatable)")
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="config override, e.g. data.num_workers=1 (repeatable)",
+    )
     args = ap.parse_args()
     import platform
 
@@ -136,13 +182,20 @@ def main() -> None:
 
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     r = measure(args)
-    meta = {"machine": platform.machine(), "cpus": os.cpu_count(), "torch": torch.__version__,
-            "date": time.strftime("%Y-%m-%d %H:%M")}
+    meta = {
+        "machine": platform.machine(),
+        "cpus": os.cpu_count(),
+        "torch": torch.__version__,
+        "date": time.strftime("%Y-%m-%d %H:%M"),
+    }
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "loop.json").write_text(json.dumps({"meta": meta, "result": r}, indent=2) + "\n")
     (args.out / "loop.md").write_text(markdown(r, meta))
-    print(f"[bench] loop keeps {100 * r['ratio']:.0f} % of the plain step rate "
-          f"({r['plain_step_s']:.3f} vs {r['loop_step_s']:.3f} s); wrote {args.out / 'loop.md'}", file=sys.stderr)
+    print(
+        f"[bench] loop keeps {100 * r['ratio']:.0f} % of the plain step rate "
+        f"({r['plain_step_s']:.3f} vs {r['loop_step_s']:.3f} s); wrote {args.out / 'loop.md'}",
+        file=sys.stderr,
+    )
 
 
 if __name__ == "__main__":

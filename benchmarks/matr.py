@@ -44,7 +44,10 @@ def measure(profile: str, data: str, steps: int) -> dict:
     calib_s = time.perf_counter() - t0
     dm.set_sample_transform(method.sample_transform())
     loader = dm.train_dataloader()
-    params = {name: sum(p.numel() for p in mod.parameters()) for name, mod in method.model.named_children()}
+    params = {
+        name: sum(p.numel() for p in mod.parameters())
+        for name, mod in method.model.named_children()
+    }
     params["total"] = sum(p.numel() for p in method.model.parameters())
 
     n_load = max(steps + 1, 3)
@@ -72,35 +75,63 @@ def measure(profile: str, data: str, steps: int) -> dict:
     step = statistics.median(step_times)
     load = statistics.median(load_times)
     return {
-        "profile": profile, "image_size": cfg.data.image_size, "max_points": cfg.data.max_points,
-        "points_in_batch": int(batches[0].points[0].shape[0]), "parameters": params,
-        "step_s": step, "forward_s": statistics.median(fwd_times), "steps_timed": len(step_times),
-        "peak_rss_mib": rss, "load_s_per_pair": load, "load_pairs_per_s": 1.0 / load, "train_steps_per_s": 1.0 / step,
-        "loader_bound": load > step, "neighbor_calibration_s": calib_s,
-        "neighbor_limits": method.hparams.neighbor_limits, "threads": torch.get_num_threads(),
+        "profile": profile,
+        "image_size": cfg.data.image_size,
+        "max_points": cfg.data.max_points,
+        "points_in_batch": int(batches[0].points[0].shape[0]),
+        "parameters": params,
+        "step_s": step,
+        "forward_s": statistics.median(fwd_times),
+        "steps_timed": len(step_times),
+        "peak_rss_mib": rss,
+        "load_s_per_pair": load,
+        "load_pairs_per_s": 1.0 / load,
+        "train_steps_per_s": 1.0 / step,
+        "loader_bound": load > step,
+        "neighbor_calibration_s": calib_s,
+        "neighbor_limits": method.hparams.neighbor_limits,
+        "threads": torch.get_num_threads(),
     }
 
 
 def markdown(results: list[dict], meta: dict) -> str:
-    lines = ["# MATR benchmark", "",
-             f"Machine: {meta['machine']}, {meta['cpus']} CPUs, torch {meta['torch']}, {meta['date']}. "
-             f"Data: {meta['data']}. One process per profile; peak RSS of that process.", "",
-             "| profile | image | points | params (M) | step fwd+bwd (s) | forward (s) | peak RSS (GiB) | "
-             "loading (pairs/s) | training (steps/s) | loader-bound |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "# MATR benchmark",
+        "",
+        f"Machine: {meta['machine']}, {meta['cpus']} CPUs, torch {meta['torch']}, {meta['date']}. "
+        f"Data: {meta['data']}. One process per profile; peak RSS of that process.",
+        "",
+        "| profile | image | points | params (M) | step fwd+bwd (s) | forward (s) | peak RSS (GiB) | "
+        "loading (pairs/s) | training (steps/s) | loader-bound |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in results:
-        lines.append(f"| {r['profile']} | {r['image_size'][0]}x{r['image_size'][1]} | {r['points_in_batch']} | "
-                     f"{r['parameters']['total'] / 1e6:.2f} | {r['step_s']:.3f} | {r['forward_s']:.3f} | "
-                     f"{r['peak_rss_mib'] / 1024:.2f} | {r['load_pairs_per_s']:.2f} | {r['train_steps_per_s']:.2f} | "
-                     f"{'yes' if r['loader_bound'] else 'no'} |")
-    lines += ["", "Parameters per module (paper Table 8: MATR 28.2 M):", "",
-              "| profile | " + " | ".join(results[0]["parameters"]) + " |",
-              "|---" * (len(results[0]["parameters"]) + 1) + "|"]
+        lines.append(
+            f"| {r['profile']} | {r['image_size'][0]}x{r['image_size'][1]} | {r['points_in_batch']} | "
+            f"{r['parameters']['total'] / 1e6:.2f} | {r['step_s']:.3f} | {r['forward_s']:.3f} | "
+            f"{r['peak_rss_mib'] / 1024:.2f} | {r['load_pairs_per_s']:.2f} | {r['train_steps_per_s']:.2f} | "
+            f"{'yes' if r['loader_bound'] else 'no'} |"
+        )
+    lines += [
+        "",
+        "Parameters per module (paper Table 8: MATR 28.2 M):",
+        "",
+        "| profile | " + " | ".join(results[0]["parameters"]) + " |",
+        "|---" * (len(results[0]["parameters"]) + 1) + "|",
+    ]
     for r in results:
-        lines.append(f"| {r['profile']} | " + " | ".join(f"{v / 1e6:.3f} M" for v in r["parameters"].values()) + " |")
-    lines += ["", "Loading runs in the main process here (num_workers=0); training uses "
-              "`data.num_workers` worker processes, so the loader is not the bottleneck when "
-              "loading pairs/s exceeds training steps/s.", ""]
+        lines.append(
+            f"| {r['profile']} | "
+            + " | ".join(f"{v / 1e6:.3f} M" for v in r["parameters"].values())
+            + " |"
+        )
+    lines += [
+        "",
+        "Loading runs in the main process here (num_workers=0); training uses "
+        "`data.num_workers` worker processes, so the loader is not the bottleneck when "
+        "loading pairs/s exceeds training steps/s.",
+        "",
+    ]
     return "\n".join(lines)
 
 
@@ -120,18 +151,40 @@ def main() -> None:
     results = []
     for profile in args.profiles.split(","):
         print(f"[bench] MATR {profile} ...", flush=True)
-        proc = subprocess.run([sys.executable, __file__, "--one", profile, "--data", args.data, "--steps", str(args.steps)],
-                              capture_output=True, text=True, env={**os.environ, "WANDB_MODE": "offline"})
+        proc = subprocess.run(
+            [
+                sys.executable,
+                __file__,
+                "--one",
+                profile,
+                "--data",
+                args.data,
+                "--steps",
+                str(args.steps),
+            ],
+            capture_output=True,
+            text=True,
+            env={**os.environ, "WANDB_MODE": "offline"},
+        )
         line = [l for l in proc.stdout.splitlines() if l.startswith("RESULT ")]
         if proc.returncode != 0 or not line:
             sys.stderr.write(proc.stderr[-4000:])
             raise SystemExit(f"benchmark of profile {profile} failed")
         results.append(json.loads(line[0][7:]))
         r = results[-1]
-        print(f"[bench]   step {r['step_s']:.3f} s, peak RSS {r['peak_rss_mib'] / 1024:.2f} GiB, "
-              f"{r['parameters']['total'] / 1e6:.2f} M params", flush=True)
-    meta = {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(), "torch": torch.__version__,
-            "date": time.strftime("%Y-%m-%d %H:%M"), "data": args.data, "cuda": torch.cuda.is_available()}
+        print(
+            f"[bench]   step {r['step_s']:.3f} s, peak RSS {r['peak_rss_mib'] / 1024:.2f} GiB, "
+            f"{r['parameters']['total'] / 1e6:.2f} M params",
+            flush=True,
+        )
+    meta = {
+        "machine": platform.processor() or platform.machine(),
+        "cpus": os.cpu_count(),
+        "torch": torch.__version__,
+        "date": time.strftime("%Y-%m-%d %H:%M"),
+        "data": args.data,
+        "cuda": torch.cuda.is_available(),
+    }
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "matr.json").write_text(json.dumps({"meta": meta, "results": results}, indent=2) + "\n")
     (OUT / "matr.md").write_text(markdown(results, meta))

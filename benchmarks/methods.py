@@ -62,33 +62,52 @@ KP_SHARE = 0.28  # paper Table 5: ~8.4K learned 3D keypoints at s_th = e^-0.4 of
 
 # (module, attribute, label) per method: the functions whose own time makes up its split
 SECTIONS = {
-    "diffpnp": [("mincd_bench.methods.diffpnp", "solve_pnp", "PnP layer: checks, implicit Newton step"),
-                ("mincd_bench.geometry.epnp", "_epnp_best", "EPnP start"),
-                ("mincd_bench.geometry.reprojection.ReprojectionProblem", "refine", "LM")],
-    "bpnp": [("mincd_bench.methods.bpnp", "select_keypoints", "keypoints"),
-             ("mincd_bench.methods.bpnp", "log_sinkhorn", "Sinkhorn"),
-             ("mincd_bench.geometry.sinkhorn", "_iteration", "Sinkhorn iterations"),
-             ("mincd_bench.geometry.sinkhorn._FusedIterations", "backward", "Sinkhorn reverse pass"),
-             ("mincd_bench.methods.bpnp", "pixel_point_distances", "GT matrix C"),
-             ("mincd_bench.methods.bpnp", "declarative_pnp", "PnP layer: checks, Hessian"),
-             ("mincd_bench.geometry.declarative_pnp", "_ransac_starts", "RANSAC start"),
-             ("mincd_bench.geometry.declarative_pnp", "lm_on_se3", "LM"),
-             ("mincd_bench.geometry.declarative_pnp.DeclarativePnPFunction", "backward", "implicit gradient")],
-    "mincd": [("mincd_bench.methods.mincd.MinCDMethod", "keypoint_pixels", "2D keypoints (cached detector)"),
-              ("mincd_bench.methods.mincd", "keypoint_scores", "scores s_p"),
-              ("mincd_bench.models.pose_head.PoseHead", "forward", "pose head"),
-              ("mincd_bench.methods.mincd", "keypoint_pixel_distances", "L_key mask"),
-              ("mincd_bench.methods.mincd", "projected_chamfer_loss", "L_Chamfer")],
+    "diffpnp": [
+        ("mincd_bench.methods.diffpnp", "solve_pnp", "PnP layer: checks, implicit Newton step"),
+        ("mincd_bench.geometry.epnp", "_epnp_best", "EPnP start"),
+        ("mincd_bench.geometry.reprojection.ReprojectionProblem", "refine", "LM"),
+    ],
+    "bpnp": [
+        ("mincd_bench.methods.bpnp", "select_keypoints", "keypoints"),
+        ("mincd_bench.methods.bpnp", "log_sinkhorn", "Sinkhorn"),
+        ("mincd_bench.geometry.sinkhorn", "_iteration", "Sinkhorn iterations"),
+        ("mincd_bench.geometry.sinkhorn._FusedIterations", "backward", "Sinkhorn reverse pass"),
+        ("mincd_bench.methods.bpnp", "pixel_point_distances", "GT matrix C"),
+        ("mincd_bench.methods.bpnp", "declarative_pnp", "PnP layer: checks, Hessian"),
+        ("mincd_bench.geometry.declarative_pnp", "_ransac_starts", "RANSAC start"),
+        ("mincd_bench.geometry.declarative_pnp", "lm_on_se3", "LM"),
+        (
+            "mincd_bench.geometry.declarative_pnp.DeclarativePnPFunction",
+            "backward",
+            "implicit gradient",
+        ),
+    ],
+    "mincd": [
+        (
+            "mincd_bench.methods.mincd.MinCDMethod",
+            "keypoint_pixels",
+            "2D keypoints (cached detector)",
+        ),
+        ("mincd_bench.methods.mincd", "keypoint_scores", "scores s_p"),
+        ("mincd_bench.models.pose_head.PoseHead", "forward", "pose head"),
+        ("mincd_bench.methods.mincd", "keypoint_pixel_distances", "L_key mask"),
+        ("mincd_bench.methods.mincd", "projected_chamfer_loss", "L_Chamfer"),
+    ],
 }
 # the cuts of issue 12 item 2 switched off ("before"), per method they touch: config overrides, and
 # keyword arguments given to a function while that method's "before" entry steps
 BEFORE: dict[str, list[str]] = {"diffpnp": [], "bpnp": ["bpnp.sinkhorn_backward=checkpoint"]}
-BEFORE_KWARGS = [("mincd_bench.geometry.reprojection", "lm_on_se3", {"reuse_derivatives": False}),
-                 ("mincd_bench.geometry.declarative_pnp", "lm_on_se3", {"reuse_derivatives": False})]
-CUTS = ["+BPnPNet: Sinkhorn's backward by a hand-written reverse pass (`bpnp.sinkhorn_backward: fused`; "
-        "before: `checkpoint`, torch.utils.checkpoint per iteration); the same gradient to rounding, the same "
-        "O(m n) memory", "+Diff. PnP and +BPnPNet: LM reuses the derivatives after an iteration that accepted "
-        "no step (`lm_on_se3(reuse_derivatives=True)`; before: recomputed); the same result bit for bit"]
+BEFORE_KWARGS = [
+    ("mincd_bench.geometry.reprojection", "lm_on_se3", {"reuse_derivatives": False}),
+    ("mincd_bench.geometry.declarative_pnp", "lm_on_se3", {"reuse_derivatives": False}),
+]
+CUTS = [
+    "+BPnPNet: Sinkhorn's backward by a hand-written reverse pass (`bpnp.sinkhorn_backward: fused`; "
+    "before: `checkpoint`, torch.utils.checkpoint per iteration); the same gradient to rounding, the same "
+    "O(m n) memory",
+    "+Diff. PnP and +BPnPNet: LM reuses the derivatives after an iteration that accepted "
+    "no step (`lm_on_se3(reuse_derivatives=True)`; before: recomputed); the same result bit for bit",
+]
 
 
 class Sections:
@@ -125,7 +144,9 @@ class Sections:
                     if self._stack:
                         self._stack[-1] += dt
 
-            setattr(owner, attr, staticmethod(timed) if isinstance(original, staticmethod) else timed)
+            setattr(
+                owner, attr, staticmethod(timed) if isinstance(original, staticmethod) else timed
+            )
             self._saved.append((owner, attr, original))
 
     def uninstall(self) -> None:
@@ -169,10 +190,20 @@ def gt_seeded(outputs, batch):
         pt_idx = batch.corr_indices[i].to(o.img_feats_f.device)
         c, _, width = o.img_feats_f.shape
         pix_idx = pixels[:, 1] * width + pixels[:, 0]
-        scores = 0.5 * ((o.img_feats_f.reshape(c, -1)[:, pix_idx].t() * o.pcd_feats_f[pt_idx]).sum(-1) + 1.0)
+        scores = 0.5 * (
+            (o.img_feats_f.reshape(c, -1)[:, pix_idx].t() * o.pcd_feats_f[pt_idx]).sum(-1) + 1.0
+        )
         points = batch.points[i]
-        out.append(dataclasses.replace(o, corr_pixels=pixels.to(points.dtype), corr_points=points[pt_idx],
-                                       corr_pixel_indices=pix_idx, corr_point_indices=pt_idx, corr_scores=scores))
+        out.append(
+            dataclasses.replace(
+                o,
+                corr_pixels=pixels.to(points.dtype),
+                corr_points=points[pt_idx],
+                corr_pixel_indices=pix_idx,
+                corr_point_indices=pt_idx,
+                corr_scores=scores,
+            )
+        )
     return out
 
 
@@ -198,8 +229,15 @@ def calibrate_keypoints(model, batch, hook, share: float) -> tuple[float, int]:
 # ----------------------------------------------------------------------------- child processes
 
 
-def _setup(profile: str, data: str, entries: list[tuple[str, str, list[str]]], n_batches: int, corr: str,
-           kp_share: float, device: str):
+def _setup(
+    profile: str,
+    data: str,
+    entries: list[tuple[str, str, list[str]]],
+    n_batches: int,
+    corr: str,
+    kp_share: float,
+    device: str,
+):
     """Data, models (one per entry) and the collated batches; the models are in their post-warm-up state."""
     import torch
     from lightning.fabric.utilities.apply_func import move_data_to_device
@@ -219,8 +257,11 @@ def _setup(profile: str, data: str, entries: list[tuple[str, str, list[str]]], n
     for name, method, overrides in entries:
         cfg = load_config(profile, FULL_LOSS + overrides)
         models[name] = build_method(method, cfg, dm, OUT / "cache").to(dev).train()
-        info[name] = {"method": method, "overrides": overrides,
-                      "params": sum(p.numel() for p in models[name].parameters())}
+        info[name] = {
+            "method": method,
+            "overrides": overrides,
+            "params": sum(p.numel() for p in models[name].parameters()),
+        }
     dm.set_sample_transform(models[entries[0][0]].sample_transform())
     torch.manual_seed(0)
     it = iter(dm.train_dataloader())
@@ -229,23 +270,38 @@ def _setup(profile: str, data: str, entries: list[tuple[str, str, list[str]]], n
         if method != "mincd":
             continue
         m = models[name]
-        info[name]["score_threshold"], info[name]["max_keypoints_3d"] = calibrate_keypoints(m, batches[0], hook, kp_share)
+        info[name]["score_threshold"], info[name]["max_keypoints_3d"] = calibrate_keypoints(
+            m, batches[0], hook, kp_share
+        )
         det, t = m.detector(), time.perf_counter()
-        for b in batches:  # every train image was seen in the warm-up epochs: the detector's cache has it
+        for b in (
+            batches
+        ):  # every train image was seen in the warm-up epochs: the detector's cache has it
             for img in b.image_u8:
                 det(img.cpu().numpy())
-        info[name]["detector_ms_uncached"] = 1000 * (time.perf_counter() - t) / sum(b.size for b in batches)
-    meta = {"gt_seeded": seeded, "train_init": str(base.train.init), "points_in_batch": int(batches[0].points[0].shape[0]),
-            "image_size": list(base.data.image_size), "gt_pairs": [int(b.corr_indices[0].numel()) for b in batches],
-            "threads": torch.get_num_threads()}
+        info[name]["detector_ms_uncached"] = (
+            1000 * (time.perf_counter() - t) / sum(b.size for b in batches)
+        )
+    meta = {
+        "gt_seeded": seeded,
+        "train_init": str(base.train.init),
+        "points_in_batch": int(batches[0].points[0].shape[0]),
+        "image_size": list(base.data.image_size),
+        "gt_pairs": [int(b.corr_indices[0].numel()) for b in batches],
+        "threads": torch.get_num_threads(),
+    }
     return models, batches, hook, info, meta
 
 
-def timing(profile: str, data: str, entries, steps: int, corr: str, kp_share: float, device: str) -> dict:
+def timing(
+    profile: str, data: str, entries, steps: int, corr: str, kp_share: float, device: str
+) -> dict:
     """Interleaved timing of every entry on the same batches (1 warm-up step + ``steps``)."""
     import torch
 
-    models, batches, hook, info, meta = _setup(profile, data, entries, steps + 1, corr, kp_share, device)
+    models, batches, hook, info, meta = _setup(
+        profile, data, entries, steps + 1, corr, kp_share, device
+    )
     opts = {name: adam(m.parameters(), lr=1e-4) for name, m in models.items()}
     cuda = torch.device(device).type == "cuda"
     sync = torch.cuda.synchronize if cuda else (lambda: None)
@@ -255,7 +311,9 @@ def timing(profile: str, data: str, entries, steps: int, corr: str, kp_share: fl
     runs = {name: [] for name in names}
     peaks = {name: 0 for name in names}
     for k, batch in enumerate(batches):
-        order = names[k % len(names):] + names[:k % len(names)]  # rotate: no method always runs first
+        order = (
+            names[k % len(names) :] + names[: k % len(names)]
+        )  # rotate: no method always runs first
         for name in order:
             if cuda:
                 torch.cuda.reset_peak_memory_stats()
@@ -275,7 +333,7 @@ def timing(profile: str, data: str, entries, steps: int, corr: str, kp_share: fl
     for name in names:
         out[name] = {**info[name], "steps": runs[name]}
         if cuda:
-            out[name]["peak_memory_mb"] = peaks[name] / 2 ** 20
+            out[name]["peak_memory_mb"] = peaks[name] / 2**20
     return {"meta": meta, "entries": out}
 
 
@@ -288,7 +346,10 @@ def memory(profile: str, data: str, entry, steps: int, corr: str, kp_share: floa
     opt = adam(model.parameters(), lr=1e-4)
     for batch in batches:
         train_step(model, opt, batch, outputs_hook=hook)
-    return {"peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "setup_rss_mib": before}
+    return {
+        "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        "setup_rss_mib": before,
+    }
 
 
 # ----------------------------------------------------------------------------- summary
@@ -307,12 +368,23 @@ def summarise(profile: str, timed: dict, mem: dict[str, dict], device: str) -> d
     for name, e in entries.items():
         steps = [1000 * r["step_s"] for r in e["steps"]]
         q = statistics.quantiles(steps, n=4) if len(steps) > 1 else [steps[0]] * 3
-        row = {"train_step_ms": statistics.median(steps), "step_min_ms": min(steps), "step_max_ms": max(steps),
-               "step_iqr_ms": q[2] - q[0], "steps_timed": len(steps), "step_all_ms": steps,
-               "forward_ms": med(e["steps"], "forward_s"), "losses_ms": med(e["steps"], "losses_s"),
-               "backward_ms": med(e["steps"], "backward_s"), "params": e["params"],
-               "correspondences": statistics.median(c for r in e["steps"] for c in r["correspondences"]),
-               "method": e["method"], "overrides": e["overrides"]}
+        row = {
+            "train_step_ms": statistics.median(steps),
+            "step_min_ms": min(steps),
+            "step_max_ms": max(steps),
+            "step_iqr_ms": q[2] - q[0],
+            "steps_timed": len(steps),
+            "step_all_ms": steps,
+            "forward_ms": med(e["steps"], "forward_s"),
+            "losses_ms": med(e["steps"], "losses_s"),
+            "backward_ms": med(e["steps"], "backward_s"),
+            "params": e["params"],
+            "correspondences": statistics.median(
+                c for r in e["steps"] for c in r["correspondences"]
+            ),
+            "method": e["method"],
+            "overrides": e["overrides"],
+        }
         row["ratio"] = row["train_step_ms"] / matr_ms
         # paired by step: the same batch, run back to back (a "before" entry is also paired with its "after")
         paired = paired_ratio(steps, [1000 * r["step_s"] for r in matr["steps"]])
@@ -322,7 +394,9 @@ def summarise(profile: str, timed: dict, mem: dict[str, dict], device: str) -> d
             row["target_ratio"], row["verdict"] = target, paired.verdict(target)
         if name.endswith("@before"):
             after = entries[name.partition("@")[0]]
-            row["after_over_before"] = paired_ratio([1000 * r["step_s"] for r in after["steps"]], steps).to_dict()
+            row["after_over_before"] = paired_ratio(
+                [1000 * r["step_s"] for r in after["steps"]], steps
+            ).to_dict()
         row["extra_step_ms"] = row["train_step_ms"] - matr_ms
         row["extra_params"] = e["params"] - matr["params"]
         for key in ("score_threshold", "max_keypoints_3d", "detector_ms_uncached"):
@@ -333,25 +407,39 @@ def summarise(profile: str, timed: dict, mem: dict[str, dict], device: str) -> d
             if key in last:
                 row[key] = statistics.median(r["losses"][key] for r in e["steps"])
         labels = sorted({lab for r in e["steps"] for lab in r["sections"]})
-        split = {lab: 1000 * statistics.median(r["sections"].get(lab, 0.0) for r in e["steps"]) for lab in labels}
+        split = {
+            lab: 1000 * statistics.median(r["sections"].get(lab, 0.0) for r in e["steps"])
+            for lab in labels
+        }
         if e["method"] != "matr":
             # the rest of the extra: the forward / losses / backward phases minus the timed sections
-            fwd_bwd = {"forward": row["forward_ms"] - med(matr["steps"], "forward_s"),
-                       "losses": row["losses_ms"] - med(matr["steps"], "losses_s"),
-                       "backward": row["backward_ms"] - med(matr["steps"], "backward_s")}
+            fwd_bwd = {
+                "forward": row["forward_ms"] - med(matr["steps"], "forward_s"),
+                "losses": row["losses_ms"] - med(matr["steps"], "losses_s"),
+                "backward": row["backward_ms"] - med(matr["steps"], "backward_s"),
+            }
             in_bwd = sum(v for k, v in split.items() if k.endswith("(backward)"))
             in_fwd = sum(v for k, v in split.items() if not k.endswith("(backward)"))
-            split["other, losses phase (by difference)"] = fwd_bwd["losses"] + fwd_bwd["forward"] - in_fwd
+            split["other, losses phase (by difference)"] = (
+                fwd_bwd["losses"] + fwd_bwd["forward"] - in_fwd
+            )
             split["other, backward + Adam (by difference)"] = fwd_bwd["backward"] - in_bwd
             row["split_ms"] = split
         if name in mem:
             row.update(mem[name])
         if "peak_memory_mb" in e:
-            row["peak_memory_mb"], row["memory_kind"] = e["peak_memory_mb"], "cuda max_memory_allocated"
+            row["peak_memory_mb"], row["memory_kind"] = (
+                e["peak_memory_mb"],
+                "cuda max_memory_allocated",
+            )
         elif "peak_rss_mib" in row:
-            row["peak_memory_mb"], row["memory_kind"] = row["peak_rss_mib"], "peak RSS of a process running it alone"
+            row["peak_memory_mb"], row["memory_kind"] = (
+                row["peak_rss_mib"],
+                "peak RSS of a process running it alone",
+            )
         row["device"] = f"{'CUDA' if device.startswith('cuda') else 'CPU'} x{os.cpu_count()}, " + (
-            "GPU memory" if device.startswith("cuda") else "peak RSS")
+            "GPU memory" if device.startswith("cuda") else "peak RSS"
+        )
         out[name] = row
     mm = out["matr"].get("peak_memory_mb")
     for row in out.values():
@@ -360,7 +448,12 @@ def summarise(profile: str, timed: dict, mem: dict[str, dict], device: str) -> d
     return out
 
 
-PAPER = {"matr": (127, 28.2, 7532), "diffpnp": (152, 28.2, 7852), "bpnp": (141, 30.8, 8242), "mincd": (148, 31.4, 8353)}
+PAPER = {
+    "matr": (127, 28.2, 7532),
+    "diffpnp": (152, 28.2, 7852),
+    "bpnp": (141, 30.8, 8242),
+    "mincd": (148, 31.4, 8353),
+}
 # the paper's ratios to MATR (Table 8), the targets of the cpu profile: x1.20 / x1.11 / x1.17
 TARGETS = {m: round(PAPER[m][0] / PAPER["matr"][0], 2) for m in ("diffpnp", "bpnp", "mincd")}
 NAMES = {"matr": "MATR", "diffpnp": "+Diff. PnP", "bpnp": "+BPnPNet", "mincd": "+MinCD-Net"}
@@ -373,67 +466,106 @@ def label(name: str) -> str:
 
 def markdown(body: dict) -> str:
     meta = body["meta"]
-    lines = ["# Table 8 for every method (training step)", "",
-             f"Machine: {meta['machine']}, {meta['cpus']} CPUs, torch {meta['torch']}, device {meta['device']}, "
-             f"{meta['date']}. Data: {meta['data']}. Load while measuring: {meta['load']}.", "",
-             "Each profile: the four methods in one process, trained on the same batches, interleaved "
-             "(order rotated per step), own losses on (post-warm-up); median of the timed steps after one "
-             "warm-up step. ratio = step / MATR's step, [95 % bootstrap interval over the paired steps]; "
-             "target: at most the paper's ratio, met only where the whole interval is at or below it "
-             "(met / met within noise / missed within noise / not met). Paper (RTX 3080): 127 / 152 / 141 / "
-             "148 ms = x1.00 / x1.20 / x1.11 / x1.17.", ""]
+    lines = [
+        "# Table 8 for every method (training step)",
+        "",
+        f"Machine: {meta['machine']}, {meta['cpus']} CPUs, torch {meta['torch']}, device {meta['device']}, "
+        f"{meta['date']}. Data: {meta['data']}. Load while measuring: {meta['load']}.",
+        "",
+        "Each profile: the four methods in one process, trained on the same batches, interleaved "
+        "(order rotated per step), own losses on (post-warm-up); median of the timed steps after one "
+        "warm-up step. ratio = step / MATR's step, [95 % bootstrap interval over the paired steps]; "
+        "target: at most the paper's ratio, met only where the whole interval is at or below it "
+        "(met / met within noise / missed within noise / not met). Paper (RTX 3080): 127 / 152 / 141 / "
+        "148 ms = x1.00 / x1.20 / x1.11 / x1.17.",
+        "",
+    ]
     for profile, prof in body["profiles"].items():
         pm = prof["meta"]
-        lines += [f"## Profile `{profile}`", "",
-                  f"Image {pm['image_size'][0]}x{pm['image_size'][1]}, {pm['points_in_batch']} points, "
-                  f"train.init `{pm['train_init']}`, correspondences: "
-                  + ("GT-seeded (the batch's GT pairs scored by the model's features)" if pm["gt_seeded"]
-                     else "the model's own fine matches") + f"; {pm['threads']} torch threads.", "",
-                  "| method | step (ms) median | min-max (IQR) | steps | ratio to MATR [95 %] | paper ratio | "
-                  "target | params (M) | extra params (M) | peak memory (MiB) | extra peak (MiB) | corr. |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        lines += [
+            f"## Profile `{profile}`",
+            "",
+            f"Image {pm['image_size'][0]}x{pm['image_size'][1]}, {pm['points_in_batch']} points, "
+            f"train.init `{pm['train_init']}`, correspondences: "
+            + (
+                "GT-seeded (the batch's GT pairs scored by the model's features)"
+                if pm["gt_seeded"]
+                else "the model's own fine matches"
+            )
+            + f"; {pm['threads']} torch threads.",
+            "",
+            "| method | step (ms) median | min-max (IQR) | steps | ratio to MATR [95 %] | paper ratio | "
+            "target | params (M) | extra params (M) | peak memory (MiB) | extra peak (MiB) | corr. |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        ]
         for name, r in prof["rows"].items():
             paper = PAPER.get(r["method"])
             pr = f"x{paper[0] / PAPER['matr'][0]:.2f}" if paper and name == r["method"] else "-"
             mem = f"{r['peak_memory_mb']:.0f}" if r.get("peak_memory_mb") is not None else "-"
-            extra_mem = f"{r['extra_peak_memory_mb']:+.0f}" if r.get("extra_peak_memory_mb") is not None else "-"
+            extra_mem = (
+                f"{r['extra_peak_memory_mb']:+.0f}"
+                if r.get("extra_peak_memory_mb") is not None
+                else "-"
+            )
             ratio = _interval_text(r["ratio_interval"]) if name != "matr" else "x1.00"
-            lines.append(f"| {label(name)} | {r['train_step_ms']:.0f} | {r['step_min_ms']:.0f}-"
-                         f"{r['step_max_ms']:.0f} ({r['step_iqr_ms']:.0f}) | {r['steps_timed']} | {ratio} | {pr} | "
-                         f"{r.get('verdict', '-')} | {r['params'] / 1e6:.3f} | {r['extra_params'] / 1e6:+.3f} | {mem} | {extra_mem} | "
-                         f"{r['correspondences']:.0f} |")
+            lines.append(
+                f"| {label(name)} | {r['train_step_ms']:.0f} | {r['step_min_ms']:.0f}-"
+                f"{r['step_max_ms']:.0f} ({r['step_iqr_ms']:.0f}) | {r['steps_timed']} | {ratio} | {pr} | "
+                f"{r.get('verdict', '-')} | {r['params'] / 1e6:.3f} | {r['extra_params'] / 1e6:+.3f} | {mem} | {extra_mem} | "
+                f"{r['correspondences']:.0f} |"
+            )
         pairs = [(n, n.partition("@")[0]) for n in prof["rows"] if n.endswith("@before")]
         if pairs:
-            lines += ["", "Before / after the cuts, side by side in this run: " + "; ".join(
-                f"{label(a)} x{prof['rows'][b]['ratio']:.2f} -> x{prof['rows'][a]['ratio']:.2f} (extra "
-                f"{prof['rows'][b]['extra_step_ms']:.0f} -> {prof['rows'][a]['extra_step_ms']:.0f} ms; after / before "
-                f"{_interval_text(prof['rows'][b]['after_over_before'])})"
-                for b, a in pairs) + "."]
-        lines += ["", "Where each variant's extra time goes (ms per step, medians; share of its extra time "
-                  "over MATR):", ""]
+            lines += [
+                "",
+                "Before / after the cuts, side by side in this run: "
+                + "; ".join(
+                    f"{label(a)} x{prof['rows'][b]['ratio']:.2f} -> x{prof['rows'][a]['ratio']:.2f} (extra "
+                    f"{prof['rows'][b]['extra_step_ms']:.0f} -> {prof['rows'][a]['extra_step_ms']:.0f} ms; after / before "
+                    f"{_interval_text(prof['rows'][b]['after_over_before'])})"
+                    for b, a in pairs
+                )
+                + ".",
+            ]
+        lines += [
+            "",
+            "Where each variant's extra time goes (ms per step, medians; share of its extra time "
+            "over MATR):",
+            "",
+        ]
         for name, r in prof["rows"].items():
             if "split_ms" not in r:
                 continue
             extra = r["extra_step_ms"]
             parts = sorted(r["split_ms"].items(), key=lambda kv: -kv[1])
-            cells = ", ".join(f"{lab} {v:.1f} ({100 * v / extra:.0f} %)" if extra > 0 else f"{lab} {v:.1f}"
-                              for lab, v in parts if abs(v) >= 0.05)
+            cells = ", ".join(
+                f"{lab} {v:.1f} ({100 * v / extra:.0f} %)" if extra > 0 else f"{lab} {v:.1f}"
+                for lab, v in parts
+                if abs(v) >= 0.05
+            )
             lines.append(f"- {label(name)}: extra {extra:.1f} ms: {cells}.")
         notes = []
         for name, r in prof["rows"].items():
             if r["method"] == "mincd":
-                notes.append(f"{label(name)}: s_th set to {r['score_threshold']:.4f}, K_P capped at "
-                             f"{r['max_keypoints_3d']} (K_P = "
-                             f"{r.get('keypoints_3d', 0):.0f} of {pm['points_in_batch']} points, 2D keypoints "
-                             f"{r.get('keypoints_2d', 0):.0f}); detector on an unseen image "
-                             f"{r['detector_ms_uncached']:.1f} ms (cached in the steps timed).")
+                notes.append(
+                    f"{label(name)}: s_th set to {r['score_threshold']:.4f}, K_P capped at "
+                    f"{r['max_keypoints_3d']} (K_P = "
+                    f"{r.get('keypoints_3d', 0):.0f} of {pm['points_in_batch']} points, 2D keypoints "
+                    f"{r.get('keypoints_2d', 0):.0f}); detector on an unseen image "
+                    f"{r['detector_ms_uncached']:.1f} ms (cached in the steps timed)."
+                )
             if r["method"] == "bpnp":
-                notes.append(f"{label(name)}: {r.get('bpnp_keypoints', 0):.0f} keypoints per side, "
-                             f"converged share {r.get('bpnp_valid', 0):.2f}.")
+                notes.append(
+                    f"{label(name)}: {r.get('bpnp_keypoints', 0):.0f} keypoints per side, "
+                    f"converged share {r.get('bpnp_valid', 0):.2f}."
+                )
             if r["method"] == "diffpnp":
                 notes.append(f"{label(name)}: converged share {r.get('pnp_valid', 0):.2f}.")
         lines += [""] + [f"- {n}" for n in notes] + [""]
-    lines += ["Cuts (\"before the cuts\" rows: these switched off, timed in the same interleaving):", ""]
+    lines += [
+        'Cuts ("before the cuts" rows: these switched off, timed in the same interleaving):',
+        "",
+    ]
     lines += [f"- {c}" for c in CUTS] + ["", f"Memory: {body['meta']['memory']}", ""]
     return "\n".join(lines)
 
@@ -450,9 +582,14 @@ def machine_load() -> str:
         load = os.getloadavg()
     except OSError:
         return "unknown"
-    busy = subprocess.run(["pgrep", "-f", "mincd-bench pretrain"], capture_output=True, text=True).stdout.split()
+    busy = subprocess.run(
+        ["pgrep", "-f", "mincd-bench pretrain"], capture_output=True, text=True
+    ).stdout.split()
     return f"load average {load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f}" + (
-        f"; a `mincd-bench pretrain` was running (pids {', '.join(busy)})" if busy else "; no pretraining running")
+        f"; a `mincd-bench pretrain` was running (pids {', '.join(busy)})"
+        if busy
+        else "; no pretraining running"
+    )
 
 
 def entries_for(profile: str, before: set[str]) -> list[tuple[str, str, list[str]]]:
@@ -463,11 +600,32 @@ def entries_for(profile: str, before: set[str]) -> list[tuple[str, str, list[str
 
 
 def _spawn(args, *extra) -> subprocess.Popen:
-    cmd = [sys.executable, __file__, *extra, "--data", args.data, "--correspondences", args.correspondences,
-           "--kp-share", str(args.kp_share), "--device", args.device, "--before", args.before,
-           "--steps", str(args.steps), "--paper-steps", str(args.paper_steps)]
-    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, "WANDB_MODE": "offline"})
+    cmd = [
+        sys.executable,
+        __file__,
+        *extra,
+        "--data",
+        args.data,
+        "--correspondences",
+        args.correspondences,
+        "--kp-share",
+        str(args.kp_share),
+        "--device",
+        args.device,
+        "--before",
+        args.before,
+        "--steps",
+        str(args.steps),
+        "--paper-steps",
+        str(args.paper_steps),
+    ]
+    return subprocess.Popen(
+        cmd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "WANDB_MODE": "offline"},
+    )
 
 
 def _collect(proc: subprocess.Popen, what: str) -> dict:
@@ -485,15 +643,29 @@ def memory_steps(profile: str) -> int:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--data", default="synthetic")
     ap.add_argument("--profiles", default="cpu,paper")
-    ap.add_argument("--steps", type=int, default=30, help="timed steps per method (after one warm-up step)")
+    ap.add_argument(
+        "--steps", type=int, default=30, help="timed steps per method (after one warm-up step)"
+    )
     ap.add_argument("--paper-steps", type=int, default=2, help="timed steps in the paper profile")
-    ap.add_argument("--correspondences", default="auto", choices=("auto", "model", "gt"),
-                    help="auto: the model's own where train.init is a trunk, GT-seeded otherwise")
-    ap.add_argument("--kp-share", type=float, default=KP_SHARE, help="share of the cloud MinCD-Net's K_P keeps")
-    ap.add_argument("--before", default="cpu", help="profiles that also time the settings before the cuts ('' = none)")
+    ap.add_argument(
+        "--correspondences",
+        default="auto",
+        choices=("auto", "model", "gt"),
+        help="auto: the model's own where train.init is a trunk, GT-seeded otherwise",
+    )
+    ap.add_argument(
+        "--kp-share", type=float, default=KP_SHARE, help="share of the cloud MinCD-Net's K_P keeps"
+    )
+    ap.add_argument(
+        "--before",
+        default="cpu",
+        help="profiles that also time the settings before the cuts ('' = none)",
+    )
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--timing", help=argparse.SUPPRESS)
@@ -505,15 +677,33 @@ def main() -> None:
         return args.paper_steps if profile == "paper" else args.steps
 
     if args.timing:  # child: interleaved timing of one profile
-        res = timing(args.timing, args.data, entries_for(args.timing, before), steps_of(args.timing),
-                     args.correspondences, args.kp_share, args.device)
+        res = timing(
+            args.timing,
+            args.data,
+            entries_for(args.timing, before),
+            steps_of(args.timing),
+            args.correspondences,
+            args.kp_share,
+            args.device,
+        )
         print("RESULT " + json.dumps(res))
         return
     if args.memory:  # child: one entry's peak RSS
         profile, name = args.memory
         entry = next(e for e in entries_for(profile, before) if e[0] == name)
-        print("RESULT " + json.dumps(memory(profile, args.data, entry, memory_steps(profile), args.correspondences,
-                                            args.kp_share)))
+        print(
+            "RESULT "
+            + json.dumps(
+                memory(
+                    profile,
+                    args.data,
+                    entry,
+                    memory_steps(profile),
+                    args.correspondences,
+                    args.kp_share,
+                )
+            )
+        )
         return
     import torch
 
@@ -521,29 +711,55 @@ def main() -> None:
     profiles = {}
     for profile in args.profiles.split(","):
         t0 = time.perf_counter()
-        print(f"[methods] {profile}: timing {len(entries_for(profile, before))} entries interleaved ...", flush=True)
+        print(
+            f"[methods] {profile}: timing {len(entries_for(profile, before))} entries interleaved ...",
+            flush=True,
+        )
         timed = _collect(_spawn(args, "--timing", profile), f"timing {profile}")
         mem = {}
         if not args.device.startswith("cuda"):  # two at a time: a process's peak RSS is its own
             names = [name for name, _, _ in entries_for(profile, before) if "@" not in name]
-            print(f"[methods] {profile}: peak RSS of each method alone ({', '.join(names)}) ...", flush=True)
+            print(
+                f"[methods] {profile}: peak RSS of each method alone ({', '.join(names)}) ...",
+                flush=True,
+            )
             for k in range(0, len(names), 2):
-                procs = {name: _spawn(args, "--memory", profile, name) for name in names[k:k + 2]}
-                mem.update({name: _collect(p, f"memory {profile} {name}") for name, p in procs.items()})
+                procs = {name: _spawn(args, "--memory", profile, name) for name in names[k : k + 2]}
+                mem.update(
+                    {name: _collect(p, f"memory {profile} {name}") for name, p in procs.items()}
+                )
         rows = summarise(profile, timed, mem, args.device)
-        profiles[profile] = {"meta": {**timed["meta"], "wall_s": time.perf_counter() - t0}, "rows": rows}
+        profiles[profile] = {
+            "meta": {**timed["meta"], "wall_s": time.perf_counter() - t0},
+            "rows": rows,
+        }
         for name, r in rows.items():
-            print(f"[methods]   {name}: {r['train_step_ms']:.0f} ms ({_interval_text(r['ratio_interval'])}"
-                  f"{', ' + r['verdict'] if 'verdict' in r else ''})", flush=True)
-    meta = {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(), "torch": torch.__version__,
-            "device": args.device, "date": time.strftime("%Y-%m-%d %H:%M"), "data": args.data,
-            "load": f"{load} (start); {machine_load()} (end)",
-            "memory": ("torch.cuda.max_memory_allocated per method in the timing process" if args.device.startswith("cuda")
-                       else "peak RSS (ru_maxrss) of one subprocess per method that builds it alone and trains it "
-                            "on the timing's first batches (cpu: 2 steps, paper: 1; two such processes at a time); "
-                            "extra = method - MATR; the timings interleave in another process")}
-    body = {"meta": meta, "methods": {m: {p: profiles[p]["rows"][m] for p in profiles} for m in METHODS},
-            "profiles": profiles}
+            print(
+                f"[methods]   {name}: {r['train_step_ms']:.0f} ms ({_interval_text(r['ratio_interval'])}"
+                f"{', ' + r['verdict'] if 'verdict' in r else ''})",
+                flush=True,
+            )
+    meta = {
+        "machine": platform.processor() or platform.machine(),
+        "cpus": os.cpu_count(),
+        "torch": torch.__version__,
+        "device": args.device,
+        "date": time.strftime("%Y-%m-%d %H:%M"),
+        "data": args.data,
+        "load": f"{load} (start); {machine_load()} (end)",
+        "memory": (
+            "torch.cuda.max_memory_allocated per method in the timing process"
+            if args.device.startswith("cuda")
+            else "peak RSS (ru_maxrss) of one subprocess per method that builds it alone and trains it "
+            "on the timing's first batches (cpu: 2 steps, paper: 1; two such processes at a time); "
+            "extra = method - MATR; the timings interleave in another process"
+        ),
+    }
+    body = {
+        "meta": meta,
+        "methods": {m: {p: profiles[p]["rows"][m] for p in profiles} for m in METHODS},
+        "profiles": profiles,
+    }
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "methods.json").write_text(json.dumps(body, indent=1) + "\n")
     (args.out / "methods.md").write_text(markdown(body))

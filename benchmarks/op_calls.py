@@ -45,8 +45,11 @@ def _count(prof) -> dict:
     from collections import Counter
 
     events = list(prof.events())
-    ranges = [(e.name[len("phase:"):], e.time_range.start, e.time_range.end)
-              for e in events if e.name.startswith("phase:")]
+    ranges = [
+        (e.name[len("phase:") :], e.time_range.start, e.time_range.end)
+        for e in events
+        if e.name.startswith("phase:")
+    ]
     counts = {p: {"all": 0, "top": 0} for p in PHASES}
     top_ops = Counter()
     for e in events:
@@ -73,8 +76,12 @@ def measure(profile: str, data: str, steps: int) -> dict:
     """In this process's ``mincd_bench``: the MATR step as the methods benchmark builds it, one
     warm-up step, one profiled step, then ``steps`` timed steps (one batch each)."""
     # only the tree on PYTHONPATH: the editable install's finder would fill in the modules it lacks
-    sys.meta_path[:] = [f for f in sys.meta_path if "editable" not in type(f).__module__.lower()
-                        and "editable" not in getattr(f, "__name__", "").lower()]
+    sys.meta_path[:] = [
+        f
+        for f in sys.meta_path
+        if "editable" not in type(f).__module__.lower()
+        and "editable" not in getattr(f, "__name__", "").lower()
+    ]
     import torch
     from torch.profiler import ProfilerActivity, record_function
     from torch.profiler import profile as torch_profile
@@ -87,6 +94,7 @@ def measure(profile: str, data: str, steps: int) -> dict:
     try:
         from mincd_bench.optim import adam
     except ImportError:  # code before the fused Adam: the plain Adam the benchmarks used
+
         def adam(params, lr):
             return torch.optim.Adam(params, lr=lr)
 
@@ -121,9 +129,13 @@ def measure(profile: str, data: str, steps: int) -> dict:
         step(batches[1], True)
     counted = _count(prof)
     times = [step(b, False) for b in batches[2:]]
-    return {**counted, "step_s": times, "code": str(Path(mincd_bench.__file__).resolve().parent.parent),
-            "threads": torch.get_num_threads(),
-            "points_in_batch": int(batches[1].points[0].shape[0])}
+    return {
+        **counted,
+        "step_s": times,
+        "code": str(Path(mincd_bench.__file__).resolve().parent.parent),
+        "threads": torch.get_num_threads(),
+        "points_in_batch": int(batches[1].points[0].shape[0]),
+    }
 
 
 class _Null:
@@ -136,8 +148,9 @@ class _Null:
 
 def unpack(rev: str, into: Path) -> Path:
     """The tree of git revision ``rev`` unpacked into ``into`` (read-only use of the repository)."""
-    archive = subprocess.run(["git", "-C", str(ROOT), "archive", "--format=tar", rev],
-                             capture_output=True, check=True).stdout
+    archive = subprocess.run(
+        ["git", "-C", str(ROOT), "archive", "--format=tar", rev], capture_output=True, check=True
+    ).stdout
     tar = into / "tree.tar"
     tar.write_bytes(archive)
     with tarfile.open(tar) as t:
@@ -149,15 +162,34 @@ def unpack(rev: str, into: Path) -> Path:
 def child(tree: Path, args) -> dict:
     from mincd_bench.data.registry import data_home
 
-    env = {**os.environ, "PYTHONPATH": str(tree), "WANDB_MODE": "offline", "MINCD_DATA": str(data_home())}
-    proc = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--one", "--profile", args.profile,
-                           "--data", args.data, "--steps", str(args.steps)],
-                          cwd=tree, capture_output=True, text=True, env=env)
+    env = {
+        **os.environ,
+        "PYTHONPATH": str(tree),
+        "WANDB_MODE": "offline",
+        "MINCD_DATA": str(data_home()),
+    }
+    proc = subprocess.run(
+        [
+            sys.executable,
+            str(Path(__file__).resolve()),
+            "--one",
+            "--profile",
+            args.profile,
+            "--data",
+            args.data,
+            "--steps",
+            str(args.steps),
+        ],
+        cwd=tree,
+        capture_output=True,
+        text=True,
+        env=env,
+    )
     line = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
     if proc.returncode != 0 or not line:
         sys.stderr.write(proc.stderr[-4000:])
         raise SystemExit(f"error: op_calls: the step of {tree} failed")
-    return json.loads(line[0][len("RESULT "):])
+    return json.loads(line[0][len("RESULT ") :])
 
 
 def summarise(runs: dict[str, list[dict]], meta: dict) -> dict:
@@ -166,38 +198,59 @@ def summarise(runs: dict[str, list[dict]], meta: dict) -> dict:
         calls = rs[0]["calls"]
         if any(r["calls"] != calls for r in rs):
             meta.setdefault("notes", []).append(f"{name}: the call counts differ between rounds")
-        out[name] = {"calls": calls, "top_ops": rs[0]["top_ops"],
-                     "step_s_median": statistics.median(t for r in rs for t in r["step_s"]),
-                     "step_s": [r["step_s"] for r in rs], "points_in_batch": rs[0]["points_in_batch"]}
+        out[name] = {
+            "calls": calls,
+            "top_ops": rs[0]["top_ops"],
+            "step_s_median": statistics.median(t for r in rs for t in r["step_s"]),
+            "step_s": [r["step_s"] for r in rs],
+            "points_in_batch": rs[0]["points_in_batch"],
+        }
     b, a = out["before"], out["after"]
     out["ratio"] = {
         "calls_all": a["calls"]["step"]["all"] / b["calls"]["step"]["all"],
         "calls_top": a["calls"]["step"]["top"] / b["calls"]["step"]["top"],
         "step_s": a["step_s_median"] / b["step_s_median"],
-        "step_s_per_round": [statistics.median(x) / statistics.median(y) for x, y in zip(a["step_s"], b["step_s"], strict=True)],
+        "step_s_per_round": [
+            statistics.median(x) / statistics.median(y)
+            for x, y in zip(a["step_s"], b["step_s"], strict=True)
+        ],
     }
     return out
 
 
 def markdown(out: dict) -> str:
     m, b, a, r = out["meta"], out["before"], out["after"], out["ratio"]
-    lines = ["# ATen calls per MATR training step", "",
-             f"Profile {m['profile']}, data {m['data']}, {m['cpus']} CPUs, torch {m['torch']}, "
-             f"{m['threads']} torch threads, load average {m['load_before']} before / {m['load_after']} after. "
-             f"before = revision {m['before']}, after = this checkout; {m['rounds']} alternating rounds of "
-             f"{m['steps']} timed steps each.", "",
-             "| phase | before: all | after: all | after/before | before: top | after: top | after/before |",
-             "|---|---|---|---|---|---|---|"]
+    lines = [
+        "# ATen calls per MATR training step",
+        "",
+        f"Profile {m['profile']}, data {m['data']}, {m['cpus']} CPUs, torch {m['torch']}, "
+        f"{m['threads']} torch threads, load average {m['load_before']} before / {m['load_after']} after. "
+        f"before = revision {m['before']}, after = this checkout; {m['rounds']} alternating rounds of "
+        f"{m['steps']} timed steps each.",
+        "",
+        "| phase | before: all | after: all | after/before | before: top | after: top | after/before |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for p in (*PHASES, "step"):
         cb, ca = b["calls"][p], a["calls"][p]
-        lines.append(f"| {p} | {cb['all']} | {ca['all']} | {ca['all'] / max(cb['all'], 1):.2f} | "
-                     f"{cb['top']} | {ca['top']} | {ca['top'] / max(cb['top'], 1):.2f} |")
-    lines += ["", f"Step time (median over every timed step): before {b['step_s_median'] * 1000:.0f} ms, "
-              f"after {a['step_s_median'] * 1000:.0f} ms, after/before {r['step_s']:.2f} "
-              f"(per round: {', '.join(f'{x:.2f}' for x in r['step_s_per_round'])}).", "",
-              f"Target: ATen calls per step at most 60 % of before; all: {r['calls_all']:.0%}, top: {r['calls_top']:.0%}.",
-              "", "`all`: every `aten::` event (an op and the ATen ops it calls); `top`: those not inside another "
-              "ATen op. The most frequent top-level ops after:", "", "| op | calls |", "|---|---|"]
+        lines.append(
+            f"| {p} | {cb['all']} | {ca['all']} | {ca['all'] / max(cb['all'], 1):.2f} | "
+            f"{cb['top']} | {ca['top']} | {ca['top'] / max(cb['top'], 1):.2f} |"
+        )
+    lines += [
+        "",
+        f"Step time (median over every timed step): before {b['step_s_median'] * 1000:.0f} ms, "
+        f"after {a['step_s_median'] * 1000:.0f} ms, after/before {r['step_s']:.2f} "
+        f"(per round: {', '.join(f'{x:.2f}' for x in r['step_s_per_round'])}).",
+        "",
+        f"Target: ATen calls per step at most 60 % of before; all: {r['calls_all']:.0%}, top: {r['calls_top']:.0%}.",
+        "",
+        "`all`: every `aten::` event (an op and the ATen ops it calls); `top`: those not inside another "
+        "ATen op. The most frequent top-level ops after:",
+        "",
+        "| op | calls |",
+        "|---|---|",
+    ]
     lines += [f"| `{name}` | {n} |" for name, n in a["top_ops"][:15]]
     return "\n".join(lines) + "\n"
 
@@ -208,7 +261,9 @@ def main() -> None:
     ap.add_argument("--data", default="synthetic")
     ap.add_argument("--before", default=BEFORE, help="git revision of the code to compare with")
     ap.add_argument("--steps", type=int, default=3, help="timed steps per round")
-    ap.add_argument("--rounds", type=int, default=3, help="alternating before/after subprocess pairs")
+    ap.add_argument(
+        "--rounds", type=int, default=3, help="alternating before/after subprocess pairs"
+    )
     ap.add_argument("--one", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.one:  # child: the mincd_bench on PYTHONPATH
@@ -223,21 +278,32 @@ def main() -> None:
         load_before = os.getloadavg()[0]
         runs = {"before": [], "after": []}
         for k in range(args.rounds):
-            for name in (("before", "after") if k % 2 == 0 else ("after", "before")):
+            for name in ("before", "after") if k % 2 == 0 else ("after", "before"):
                 print(f"[bench] op calls: round {k + 1}/{args.rounds}, {name} ...", flush=True)
                 runs[name].append(child(trees[name], args))
-    meta = {"profile": args.profile, "data": args.data, "before": args.before, "steps": args.steps,
-            "rounds": args.rounds, "cpus": os.cpu_count(), "torch": torch.__version__,
-            "threads": runs["after"][0]["threads"], "machine": platform.processor() or platform.machine(),
-            "load_before": round(load_before, 2), "load_after": round(os.getloadavg()[0], 2),
-            "date": time.strftime("%Y-%m-%d %H:%M")}
+    meta = {
+        "profile": args.profile,
+        "data": args.data,
+        "before": args.before,
+        "steps": args.steps,
+        "rounds": args.rounds,
+        "cpus": os.cpu_count(),
+        "torch": torch.__version__,
+        "threads": runs["after"][0]["threads"],
+        "machine": platform.processor() or platform.machine(),
+        "load_before": round(load_before, 2),
+        "load_after": round(os.getloadavg()[0], 2),
+        "date": time.strftime("%Y-%m-%d %H:%M"),
+    }
     out = summarise(runs, meta)
     folder = results_dir() / "bench"
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "op_calls.json").write_text(json.dumps(out, indent=2) + "\n")
     (folder / "op_calls.md").write_text(markdown(out))
-    print(f"[bench] calls per step {out['before']['calls']['step']['all']} -> {out['after']['calls']['step']['all']} "
-          f"({out['ratio']['calls_all']:.0%}); step {out['ratio']['step_s']:.2f}x; wrote {folder / 'op_calls.md'}")
+    print(
+        f"[bench] calls per step {out['before']['calls']['step']['all']} -> {out['after']['calls']['step']['all']} "
+        f"({out['ratio']['calls_all']:.0%}); step {out['ratio']['step_s']:.2f}x; wrote {folder / 'op_calls.md'}"
+    )
 
 
 if __name__ == "__main__":

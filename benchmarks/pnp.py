@@ -51,18 +51,31 @@ def problems(b, n, *, noise=0.0, outliers=0.0, planar=False, seed=0):
     g = torch.Generator().manual_seed(seed)
     uv = torch.rand(b, n, 2, generator=g, dtype=torch.float64) * SIZE
     if planar:
-        normal = torch.nn.functional.normalize(torch.randn(b, 3, generator=g, dtype=torch.float64) * 0.3 + torch.tensor([0, 0, 1.0], dtype=torch.float64), dim=-1)
-        depth = 3.0 / (backproject(uv, torch.ones(b, n, dtype=torch.float64), K) @ normal[..., None])[..., 0]
+        normal = torch.nn.functional.normalize(
+            torch.randn(b, 3, generator=g, dtype=torch.float64) * 0.3
+            + torch.tensor([0, 0, 1.0], dtype=torch.float64),
+            dim=-1,
+        )
+        depth = (
+            3.0
+            / (backproject(uv, torch.ones(b, n, dtype=torch.float64), K) @ normal[..., None])[
+                ..., 0
+            ]
+        )
     else:
         depth = 1 + 4 * torch.rand(b, n, generator=g, dtype=torch.float64)
     cam = backproject(uv, depth, K)
-    axis = torch.nn.functional.normalize(torch.randn(b, 3, generator=g, dtype=torch.float64), dim=-1)
+    axis = torch.nn.functional.normalize(
+        torch.randn(b, 3, generator=g, dtype=torch.float64), dim=-1
+    )
     pose = torch.eye(4, dtype=torch.float64).repeat(b, 1, 1)
     pose[:, :3, :3] = so3_exp(axis * math.pi * torch.rand(b, 1, generator=g, dtype=torch.float64))
     pose[:, :3, 3] = torch.randn(b, 3, generator=g, dtype=torch.float64)
     pixels = project(cam, K)[0] + noise * torch.randn(b, n, 2, generator=g, dtype=torch.float64)
     mask = torch.rand(b, n, generator=g, dtype=torch.float64) < outliers
-    pixels = torch.where(mask[..., None], torch.rand(b, n, 2, generator=g, dtype=torch.float64) * SIZE, pixels)
+    pixels = torch.where(
+        mask[..., None], torch.rand(b, n, 2, generator=g, dtype=torch.float64) * SIZE, pixels
+    )
     return apply_transform(cam, inverse_transform(pose)), pixels, pose
 
 
@@ -94,7 +107,11 @@ def timed(fn, repeats):
         fn()
         wall.append(time.perf_counter() - w)
         cpu.append(time.process_time() - c)
-    return {"wall_ms": 1e3 * statistics.median(wall), "cpu_ms": 1e3 * statistics.median(cpu), "repeats": repeats}
+    return {
+        "wall_ms": 1e3 * statistics.median(wall),
+        "cpu_ms": 1e3 * statistics.median(cpu),
+        "repeats": repeats,
+    }
 
 
 # ----------------------------------------------------------------------------------------------
@@ -110,15 +127,32 @@ def accuracy(count):
         res = solve_pnp(p, u, K, huber=huber)
         closed, _ = weighted_epnp(p, u, K, huber=huber, robust_iterations=3 if huber else 0)
         kernel = f"Huber {huber:g} px" if huber else "none"
-        cands = [(f"ours EPnP{' + IRLS' if huber else ''}", kernel, closed), ("ours EPnP + LM", kernel, res.cloud_to_camera)]
+        cands = [
+            (f"ours EPnP{' + IRLS' if huber else ''}", kernel, closed),
+            ("ours EPnP + LM", kernel, res.cloud_to_camera),
+        ]
         if huber is None:
-            cands += [("cv2 EPNP", "none", opencv_loop(p, u, cv2.SOLVEPNP_EPNP)), ("cv2 ITERATIVE", "none", opencv_loop(p, u, cv2.SOLVEPNP_ITERATIVE))]
+            cands += [
+                ("cv2 EPNP", "none", opencv_loop(p, u, cv2.SOLVEPNP_EPNP)),
+                ("cv2 ITERATIVE", "none", opencv_loop(p, u, cv2.SOLVEPNP_ITERATIVE)),
+            ]
         for name, kern, est in cands:
             rot, trans = errors(est, gt)
-            rows.append({"method": name, "outliers": outliers, "kernel": kern, "problems": count,
-                         "median_rot_deg": rot.median().item(), "median_trans_cm": 100 * trans.median().item(),
-                         "p90_rot_deg": rot.quantile(0.9).item(), "p90_trans_cm": 100 * trans.quantile(0.9).item(),
-                         "converged_share": res.converged.double().mean().item() if "LM" in name else None})
+            rows.append(
+                {
+                    "method": name,
+                    "outliers": outliers,
+                    "kernel": kern,
+                    "problems": count,
+                    "median_rot_deg": rot.median().item(),
+                    "median_trans_cm": 100 * trans.median().item(),
+                    "p90_rot_deg": rot.quantile(0.9).item(),
+                    "p90_trans_cm": 100 * trans.quantile(0.9).item(),
+                    "converged_share": res.converged.double().mean().item()
+                    if "LM" in name
+                    else None,
+                }
+            )
     return rows
 
 
@@ -131,8 +165,16 @@ def recovery(count):
             p, u, gt = problems(count, n, planar=planar, seed=10 + n)
             res = solve_pnp(p, u, K)
             rot, trans = errors(res.cloud_to_camera, gt)
-            rows.append({"n": n, "planar": planar, "problems": count, "max_rot_rad": (rot.max() * math.pi / 180).item(),
-                         "max_trans_m": trans.max().item(), "converged_share": res.converged.double().mean().item()})
+            rows.append(
+                {
+                    "n": n,
+                    "planar": planar,
+                    "problems": count,
+                    "max_rot_rad": (rot.max() * math.pi / 180).item(),
+                    "max_trans_m": trans.max().item(),
+                    "converged_share": res.converged.double().mean().item(),
+                }
+            )
     return rows
 
 
@@ -142,7 +184,12 @@ def _fd_error(fn, inputs, eps=1e-6):
     out = fn(*inputs).flatten()
     worst, scale = 0.0, 0.0
     for idx, x in enumerate(inputs):
-        ana = torch.stack([torch.autograd.grad(out[i], x, retain_graph=True)[0].flatten() for i in range(out.numel())])
+        ana = torch.stack(
+            [
+                torch.autograd.grad(out[i], x, retain_graph=True)[0].flatten()
+                for i in range(out.numel())
+            ]
+        )
         num = torch.zeros_like(ana)
         base = [t.detach() for t in inputs]
         flat = x.detach().flatten()
@@ -173,35 +220,96 @@ def gradients():
     def record(name, wrt, fn, inputs, **kw):
         ok = gradcheck(fn, tuple(t.detach().clone().requires_grad_() for t in inputs), **kw)
         err, scale = _fd_error(fn, inputs)
-        rows.append({"layer": name, "wrt": wrt, "gradcheck": bool(ok), "max_abs_error": err, "max_abs_jacobian": scale})
+        rows.append(
+            {
+                "layer": name,
+                "wrt": wrt,
+                "gradcheck": bool(ok),
+                "max_abs_error": err,
+                "max_abs_jacobian": scale,
+            }
+        )
 
     p, u, _ = problems(2, 7, noise=2.0, seed=20)
     w = 0.5 + torch.rand(2, 7, generator=torch.Generator().manual_seed(21), dtype=torch.float64)
     tol = dict(eps=1e-6, atol=1e-6, rtol=1e-5)
-    record("EPnP+LM", "points, pixels, weights", lambda a, b, c: solve_pnp(a, b, K, c, xtol=1e-13).cloud_to_camera, (p, u, w), **tol)
-    record("EPnP+LM, Huber 3 px", "points, pixels, weights", lambda a, b, c: solve_pnp(a, b, K, c, huber=3.0, xtol=1e-13).cloud_to_camera, (p, u, w), **tol)
+    record(
+        "EPnP+LM",
+        "points, pixels, weights",
+        lambda a, b, c: solve_pnp(a, b, K, c, xtol=1e-13).cloud_to_camera,
+        (p, u, w),
+        **tol,
+    )
+    record(
+        "EPnP+LM, Huber 3 px",
+        "points, pixels, weights",
+        lambda a, b, c: solve_pnp(a, b, K, c, huber=3.0, xtol=1e-13).cloud_to_camera,
+        (p, u, w),
+        **tol,
+    )
 
     pp, uu, gt = problems(2, 6, noise=2.0, seed=22)
     perm = torch.randperm(6, generator=torch.Generator().manual_seed(23))
     wm = torch.zeros(2, 6, 6, dtype=torch.float64)
     wm[:, torch.arange(6), perm] = 0.8 / 6
-    wm = wm + 0.2 * torch.rand(2, 6, 6, generator=torch.Generator().manual_seed(24), dtype=torch.float64) / 36
+    wm = (
+        wm
+        + 0.2
+        * torch.rand(2, 6, 6, generator=torch.Generator().manual_seed(24), dtype=torch.float64)
+        / 36
+    )
     start = se3_exp(torch.full((2, 6), 0.01, dtype=torch.float64)) @ gt
-    record("declarative PnP", "weights", lambda a: declarative_pnp(a, uu[:, perm], pp, K, start=start, max_jacobian_norm=None, xtol=1e-13).cloud_to_camera, (wm,), **tol)
+    record(
+        "declarative PnP",
+        "weights",
+        lambda a: (
+            declarative_pnp(
+                a, uu[:, perm], pp, K, start=start, max_jacobian_norm=None, xtol=1e-13
+            ).cloud_to_camera
+        ),
+        (wm,),
+        **tol,
+    )
 
     scores = torch.randn(1, 3, 4, generator=torch.Generator().manual_seed(25), dtype=torch.float64)
-    record("Sinkhorn (dustbin)", "scores, dustbin", lambda s, a: log_sinkhorn(s, iterations=15, temperature=0.7, dustbin=a), (scores, torch.tensor(0.3, dtype=torch.float64)))
+    record(
+        "Sinkhorn (dustbin)",
+        "scores, dustbin",
+        lambda s, a: log_sinkhorn(s, iterations=15, temperature=0.7, dustbin=a),
+        (scores, torch.tensor(0.3, dtype=torch.float64)),
+    )
     x = torch.randn(2, 6, 3, generator=torch.Generator().manual_seed(26), dtype=torch.float64)
     y = torch.randn(2, 7, 3, generator=torch.Generator().manual_seed(27), dtype=torch.float64)
-    record("Chamfer (squared, mean)", "x, y", lambda a, b: chamfer_distance(a, b, chunk_size=2), (x, y))
-    record("Chamfer (unsquared, sum, truncated)", "x, y", lambda a, b: chamfer_distance(a, b, squared=False, reduction="sum", truncation=1.2, chunk_size=3), (x, y))
+    record(
+        "Chamfer (squared, mean)", "x, y", lambda a, b: chamfer_distance(a, b, chunk_size=2), (x, y)
+    )
+    record(
+        "Chamfer (unsquared, sum, truncated)",
+        "x, y",
+        lambda a, b: chamfer_distance(
+            a, b, squared=False, reduction="sum", truncation=1.2, chunk_size=3
+        ),
+        (x, y),
+    )
     omega = torch.tensor([[1e-7, 0.0, 0.0], [0.0, 0.0, math.pi - 1e-3]], dtype=torch.float64)
-    record("se3_exp (at ~0 and ~pi)", "twist", lambda xi: se3_exp(xi), (torch.cat([omega, torch.ones(2, 3, dtype=torch.float64)], -1),))
-    record("so3_log (at ~0 and ~pi)", "rotation", lambda r: so3_log(r), (se3_exp(torch.cat([omega, torch.zeros(2, 3, dtype=torch.float64)], -1))[:, :3, :3],))
+    record(
+        "se3_exp (at ~0 and ~pi)",
+        "twist",
+        lambda xi: se3_exp(xi),
+        (torch.cat([omega, torch.ones(2, 3, dtype=torch.float64)], -1),),
+    )
+    record(
+        "so3_log (at ~0 and ~pi)",
+        "rotation",
+        lambda r: so3_log(r),
+        (se3_exp(torch.cat([omega, torch.zeros(2, 3, dtype=torch.float64)], -1))[:, :3, :3],),
+    )
 
     # implicit gradient vs autograd through 40 unrolled Gauss-Newton steps
     p1, u1, _ = problems(1, 10, noise=2.0, seed=28)
-    w1 = (0.5 + torch.rand(1, 10, generator=torch.Generator().manual_seed(29), dtype=torch.float64)).requires_grad_()
+    w1 = (
+        0.5 + torch.rand(1, 10, generator=torch.Generator().manual_seed(29), dtype=torch.float64)
+    ).requires_grad_()
     p1 = p1.requires_grad_()
     target = torch.randn(4, 4, generator=torch.Generator().manual_seed(30), dtype=torch.float64)
     res = solve_pnp(p1, u1, K, w1, xtol=1e-13)
@@ -211,9 +319,16 @@ def gradients():
         g, h = reprojection_derivatives(t, p1, u1, K, w1, exact=False)
         t = se3_exp(-torch.linalg.solve(h, g)) @ t
     unrolled = torch.autograd.grad((t * target).sum(), (p1, w1))
-    diff = max((a - b).abs().max().item() for a, b in zip(implicit, unrolled))
-    rows.append({"layer": "EPnP+LM implicit vs 40 unrolled GN steps", "wrt": "points, weights", "gradcheck": None,
-                 "max_abs_error": diff, "max_abs_jacobian": max(b.abs().max().item() for b in unrolled)})
+    diff = max((a - b).abs().max().item() for a, b in zip(implicit, unrolled, strict=False))
+    rows.append(
+        {
+            "layer": "EPnP+LM implicit vs 40 unrolled GN steps",
+            "wrt": "points, weights",
+            "gradcheck": None,
+            "max_abs_error": diff,
+            "max_abs_jacobian": max(b.abs().max().item() for b in unrolled),
+        }
+    )
     return rows
 
 
@@ -235,7 +350,9 @@ def speed_epnp(repeats):
 
     res = solve_pnp(p32, u32, k32, w32)
     return {
-        "case": "EPnP+LM layer, B = 16, N = 1000 (float32 in)", "forward": timed(fwd, repeats), "forward_backward": timed(fwd_bwd, repeats),
+        "case": "EPnP+LM layer, B = 16, N = 1000 (float32 in)",
+        "forward": timed(fwd, repeats),
+        "forward_backward": timed(fwd_bwd, repeats),
         "opencv_epnp_loop": timed(lambda: opencv_loop(p, u, cv2.SOLVEPNP_EPNP), repeats),
         "opencv_iterative_loop": timed(lambda: opencv_loop(p, u, cv2.SOLVEPNP_ITERATIVE), repeats),
         "lm_iterations_mean": res.iterations.double().mean().item(),
@@ -272,16 +389,32 @@ def speed_declarative(repeats, b=4, n=500):
             rows, cols = flat[i] // n, flat[i] % n
             img = (bearings[i, rows, :2] / bearings[i, rows, 2:]).numpy()
             cv2.setRNGSeed(0)
-            cv2.solvePnPRansac(p[i, cols].numpy(), img, np.eye(3), None, iterationsCount=1000, reprojectionError=0.01, confidence=0.99, flags=cv2.SOLVEPNP_P3P)
+            cv2.solvePnPRansac(
+                p[i, cols].numpy(),
+                img,
+                np.eye(3),
+                None,
+                iterationsCount=1000,
+                reprojectionError=0.01,
+                confidence=0.99,
+                flags=cv2.SOLVEPNP_P3P,
+            )
 
     res = declarative_pnp(w, u32, p32, k32)
     rot, trans = errors(res.cloud_to_camera.double(), gt)
-    start_rot, start_trans = errors(declarative_pnp(w, u32, p32, k32, max_iterations=0).cloud_to_camera.double(), gt)
+    start_rot, start_trans = errors(
+        declarative_pnp(w, u32, p32, k32, max_iterations=0).cloud_to_camera.double(), gt
+    )
     return {
-        "case": f"declarative layer, B = {b}, m = n = {n} (float32 in)", "forward": timed(fwd, repeats), "forward_backward": timed(fwd_bwd, repeats),
-        "opencv_ransac_loop": timed(opencv, repeats), "lm_iterations_mean": res.iterations.double().mean().item(),
-        "median_rot_deg": rot.median().item(), "median_trans_cm": 100 * trans.median().item(),
-        "start_median_rot_deg": start_rot.median().item(), "start_median_trans_cm": 100 * start_trans.median().item(),
+        "case": f"declarative layer, B = {b}, m = n = {n} (float32 in)",
+        "forward": timed(fwd, repeats),
+        "forward_backward": timed(fwd_bwd, repeats),
+        "opencv_ransac_loop": timed(opencv, repeats),
+        "lm_iterations_mean": res.iterations.double().mean().item(),
+        "median_rot_deg": rot.median().item(),
+        "median_trans_cm": 100 * trans.median().item(),
+        "start_median_rot_deg": start_rot.median().item(),
+        "start_median_trans_cm": 100 * start_trans.median().item(),
     }
 
 
@@ -311,7 +444,9 @@ def _chamfer_child(chunk: int, repeats: int) -> dict:
     if _reset_peak():
         fwd_bwd()
         out["peak_rss_increase_mib"] = (_peak_kib() - rss) / 1024
-        out["peak_method"] = "VmHWM after resetting it (/proc/self/clear_refs) minus VmRSS before, glibc mmap threshold 64 KiB"
+        out["peak_method"] = (
+            "VmHWM after resetting it (/proc/self/clear_refs) minus VmRSS before, glibc mmap threshold 64 KiB"
+        )
     out["forward"] = timed(fwd, repeats)
     out["forward_backward"] = timed(fwd_bwd, repeats)
     return out
@@ -323,7 +458,13 @@ def speed_chamfer(repeats):
     rows = []
     for chunk in (256, 1024, 2048):
         env = {**os.environ, "MALLOC_MMAP_THRESHOLD_": "65536"}
-        proc = subprocess.run([sys.executable, __file__, "--chamfer-child", str(chunk), "--repeats", str(repeats)], capture_output=True, text=True, cwd=ROOT, env=env)
+        proc = subprocess.run(
+            [sys.executable, __file__, "--chamfer-child", str(chunk), "--repeats", str(repeats)],
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+            env=env,
+        )
         line = [line for line in proc.stdout.splitlines() if line.startswith("RESULT ")]
         if proc.returncode != 0 or not line:
             sys.stderr.write(proc.stderr[-3000:])
@@ -338,8 +479,12 @@ def speed_chamfer(repeats):
         d2, _ = cKDTree(x).query(y)
         return (d1**2).mean() + (d2**2).mean()
 
-    return {"case": "Chamfer 2048 x 2048, 3D, float32", "ours": rows, "scipy_kdtree_forward": timed(kdtree, repeats),
-            "dense_matrix_mib": 2048 * 2048 * 4 / 2**20}
+    return {
+        "case": "Chamfer 2048 x 2048, 3D, float32",
+        "ours": rows,
+        "scipy_kdtree_forward": timed(kdtree, repeats),
+        "dense_matrix_mib": 2048 * 2048 * 4 / 2**20,
+    }
 
 
 def _rss_kib():
@@ -370,46 +515,87 @@ def _reset_peak() -> bool:
 
 def markdown(res: dict) -> str:
     m = res["meta"]
-    lines = ["# PnP layers benchmark", "",
-             f"Machine: {m['machine']}, {m['cpus']} CPUs (shared; load average {m['load_average']:.1f} at start), torch {m['torch']} "
-             f"with {m['threads']} thread, OpenCV {m['opencv']}, {m['date']}. Synthetic problems: K = 585/585/320/240, "
-             "640x480, points 1-5 m in front, random rotation (up to pi) and translation.", "",
-             "## Accuracy (N = 100, 1 px noise)", "",
-             "| method | outliers | robust kernel | median rot (deg) | median trans (cm) | p90 rot (deg) | p90 trans (cm) |",
-             "|---|---|---|---|---|---|---|"]
+    lines = [
+        "# PnP layers benchmark",
+        "",
+        f"Machine: {m['machine']}, {m['cpus']} CPUs (shared; load average {m['load_average']:.1f} at start), torch {m['torch']} "
+        f"with {m['threads']} thread, OpenCV {m['opencv']}, {m['date']}. Synthetic problems: K = 585/585/320/240, "
+        "640x480, points 1-5 m in front, random rotation (up to pi) and translation.",
+        "",
+        "## Accuracy (N = 100, 1 px noise)",
+        "",
+        "| method | outliers | robust kernel | median rot (deg) | median trans (cm) | p90 rot (deg) | p90 trans (cm) |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for r in res["accuracy"]:
-        lines.append(f"| {r['method']} | {100 * r['outliers']:.0f} % | {r['kernel']} | {r['median_rot_deg']:.4f} | {r['median_trans_cm']:.3f} | "
-                     f"{r['p90_rot_deg']:.4f} | {r['p90_trans_cm']:.3f} |")
-    lines += ["", f"{res['accuracy'][0]['problems']} problems per row; OpenCV's solvePnP has no robust kernel, so its outlier rows use none.", "",
-              "## Noise-free recovery (solve_pnp, uniform weights)", "",
-              "| N | planar | problems | max rot error (rad) | max trans error (m) | converged |", "|---|---|---|---|---|---|"]
+        lines.append(
+            f"| {r['method']} | {100 * r['outliers']:.0f} % | {r['kernel']} | {r['median_rot_deg']:.4f} | {r['median_trans_cm']:.3f} | "
+            f"{r['p90_rot_deg']:.4f} | {r['p90_trans_cm']:.3f} |"
+        )
+    lines += [
+        "",
+        f"{res['accuracy'][0]['problems']} problems per row; OpenCV's solvePnP has no robust kernel, so its outlier rows use none.",
+        "",
+        "## Noise-free recovery (solve_pnp, uniform weights)",
+        "",
+        "| N | planar | problems | max rot error (rad) | max trans error (m) | converged |",
+        "|---|---|---|---|---|---|",
+    ]
     for r in res["recovery"]:
-        lines.append(f"| {r['n']} | {'yes' if r['planar'] else 'no'} | {r['problems']} | {r['max_rot_rad']:.1e} | {r['max_trans_m']:.1e} | {100 * r['converged_share']:.0f} % |")
-    lines += ["", "## Gradients (float64; analytic vs central differences, eps = 1e-6)", "",
-              "| layer | w.r.t. | torch gradcheck | max abs error | max abs Jacobian entry |", "|---|---|---|---|---|"]
+        lines.append(
+            f"| {r['n']} | {'yes' if r['planar'] else 'no'} | {r['problems']} | {r['max_rot_rad']:.1e} | {r['max_trans_m']:.1e} | {100 * r['converged_share']:.0f} % |"
+        )
+    lines += [
+        "",
+        "## Gradients (float64; analytic vs central differences, eps = 1e-6)",
+        "",
+        "| layer | w.r.t. | torch gradcheck | max abs error | max abs Jacobian entry |",
+        "|---|---|---|---|---|",
+    ]
     for r in res["gradients"]:
         gc = "-" if r["gradcheck"] is None else ("pass" if r["gradcheck"] else "FAIL")
-        lines.append(f"| {r['layer']} | {r['wrt']} | {gc} | {r['max_abs_error']:.1e} | {r['max_abs_jacobian']:.2e} |")
-    lines += ["", "## Speed (median; wall-clock and process CPU time, ms)", "",
-              "| case | ours forward | ours forward+backward | OpenCV / SciPy per-sample loop (forward) |", "|---|---|---|---|"]
+        lines.append(
+            f"| {r['layer']} | {r['wrt']} | {gc} | {r['max_abs_error']:.1e} | {r['max_abs_jacobian']:.2e} |"
+        )
+    lines += [
+        "",
+        "## Speed (median; wall-clock and process CPU time, ms)",
+        "",
+        "| case | ours forward | ours forward+backward | OpenCV / SciPy per-sample loop (forward) |",
+        "|---|---|---|---|",
+    ]
     e = res["speed"]["epnp"]
-    lines.append(f"| {e['case']}, {e['lm_iterations_mean']:.1f} LM iterations | {_t(e['forward'])} | {_t(e['forward_backward'])} | "
-                 f"EPNP {_t(e['opencv_epnp_loop'])}; ITERATIVE {_t(e['opencv_iterative_loop'])} |")
+    lines.append(
+        f"| {e['case']}, {e['lm_iterations_mean']:.1f} LM iterations | {_t(e['forward'])} | {_t(e['forward_backward'])} | "
+        f"EPNP {_t(e['opencv_epnp_loop'])}; ITERATIVE {_t(e['opencv_iterative_loop'])} |"
+    )
     d = res["speed"]["declarative"]
-    lines.append(f"| {d['case']}, {d['lm_iterations_mean']:.1f} LM iterations | {_t(d['forward'])} | {_t(d['forward_backward'])} | "
-                 f"solvePnPRansac (P3P, 1000 it.) {_t(d['opencv_ransac_loop'])} |")
+    lines.append(
+        f"| {d['case']}, {d['lm_iterations_mean']:.1f} LM iterations | {_t(d['forward'])} | {_t(d['forward_backward'])} | "
+        f"solvePnPRansac (P3P, 1000 it.) {_t(d['opencv_ransac_loop'])} |"
+    )
     c = res["speed"]["chamfer"]
     for r in c["ours"]:
-        peak = f", peak RSS +{r['peak_rss_increase_mib']:.1f} MiB" if "peak_rss_increase_mib" in r else ""
-        lines.append(f"| {c['case']}, chunk {r['chunk_size']}{peak} | {_t(r['forward'])} | {_t(r['forward_backward'])} | "
-                     f"SciPy cKDTree {_t(c['scipy_kdtree_forward'])} |")
-    lines += ["", f"Target for the EPnP layer: forward+backward under 100 ms. The dense 2048 x 2048 float32 distance matrix alone is "
-              f"{c['dense_matrix_mib']:.0f} MiB; chunk 2048 is the unchunked case. Peak memory: "
-              f"{c['ours'][0].get('peak_method', 'not available')}.",
-              f"Declarative layer on Sinkhorn matches (about 78 % of each row's mass on the true match): median error "
-              f"{d['median_rot_deg']:.3f} deg / {d['median_trans_cm']:.2f} cm at the optimum of the soft angular cost, "
-              f"{d['start_median_rot_deg']:.3f} deg / {d['start_median_trans_cm']:.2f} cm at its RANSAC start: the spread-out "
-              "mass pulls all bearings toward the image centre, which the cost trades against depth.", ""]
+        peak = (
+            f", peak RSS +{r['peak_rss_increase_mib']:.1f} MiB"
+            if "peak_rss_increase_mib" in r
+            else ""
+        )
+        lines.append(
+            f"| {c['case']}, chunk {r['chunk_size']}{peak} | {_t(r['forward'])} | {_t(r['forward_backward'])} | "
+            f"SciPy cKDTree {_t(c['scipy_kdtree_forward'])} |"
+        )
+    lines += [
+        "",
+        f"Target for the EPnP layer: forward+backward under 100 ms. The dense 2048 x 2048 float32 distance matrix alone is "
+        f"{c['dense_matrix_mib']:.0f} MiB; chunk 2048 is the unchunked case. Peak memory: "
+        f"{c['ours'][0].get('peak_method', 'not available')}.",
+        f"Declarative layer on Sinkhorn matches (about 78 % of each row's mass on the true match): median error "
+        f"{d['median_rot_deg']:.3f} deg / {d['median_trans_cm']:.2f} cm at the optimum of the soft angular cost, "
+        f"{d['start_median_rot_deg']:.3f} deg / {d['start_median_trans_cm']:.2f} cm at its RANSAC start: the spread-out "
+        "mass pulls all bearings toward the image centre, which the cost trades against depth.",
+        "",
+    ]
     return "\n".join(lines)
 
 
@@ -431,16 +617,30 @@ def main() -> None:
     torch.set_num_threads(1)
     repeats = 3 if args.quick else args.repeats
     count = 50 if args.quick else 200
-    meta = {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(), "torch": torch.__version__,
-            "opencv": cv2.__version__, "threads": torch.get_num_threads(), "date": time.strftime("%Y-%m-%d %H:%M"),
-            "load_average": os.getloadavg()[0]}
+    meta = {
+        "machine": platform.processor() or platform.machine(),
+        "cpus": os.cpu_count(),
+        "torch": torch.__version__,
+        "opencv": cv2.__version__,
+        "threads": torch.get_num_threads(),
+        "date": time.strftime("%Y-%m-%d %H:%M"),
+        "load_average": os.getloadavg()[0],
+    }
     out = {"meta": meta}
     t0 = time.perf_counter()
-    for key, fn in (("accuracy", lambda: accuracy(count)), ("recovery", lambda: recovery(100)), ("gradients", gradients)):
+    for key, fn in (
+        ("accuracy", lambda: accuracy(count)),
+        ("recovery", lambda: recovery(100)),
+        ("gradients", gradients),
+    ):
         print(f"[bench] pnp {key} ...", flush=True)
         out[key] = fn()
     out["speed"] = {}
-    for key, fn in (("epnp", speed_epnp), ("declarative", speed_declarative), ("chamfer", speed_chamfer)):
+    for key, fn in (
+        ("epnp", speed_epnp),
+        ("declarative", speed_declarative),
+        ("chamfer", speed_chamfer),
+    ):
         print(f"[bench] pnp speed {key} ...", flush=True)
         out["speed"][key] = fn(repeats)
     meta["total_s"] = time.perf_counter() - t0

@@ -40,7 +40,9 @@ ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "results" / "bench" / "point_normals"
 
 
-def block_depth(depth: np.ndarray, intrinsics: np.ndarray, stride: int) -> tuple[np.ndarray, np.ndarray]:
+def block_depth(
+    depth: np.ndarray, intrinsics: np.ndarray, stride: int
+) -> tuple[np.ndarray, np.ndarray]:
     """``(depth (H // s, W // s), its intrinsics)``: the mean of each ``stride``-square block, 0 where a
     block holds an invalid pixel."""
     import cv2
@@ -67,7 +69,12 @@ def depth_mesh_normals(depth: np.ndarray, intrinsics: np.ndarray) -> tuple[np.nd
     h, w = depth.shape
     points = (pixel_rays(depth.shape, intrinsics) * depth[..., None]).reshape(-1, 3)
     index = np.arange(h * w).reshape(h, w)
-    a, b, c, d = index[:-1, :-1], index[:-1, 1:], index[1:, :-1], index[1:, 1:]  # 2x2 block: a b / c d
+    a, b, c, d = (
+        index[:-1, :-1],
+        index[:-1, 1:],
+        index[1:, :-1],
+        index[1:, 1:],
+    )  # 2x2 block: a b / c d
     z = depth.ravel()
     tris = []
     for tri in ((a, c, b), (b, c, d)):
@@ -79,8 +86,10 @@ def depth_mesh_normals(depth: np.ndarray, intrinsics: np.ndarray) -> tuple[np.nd
     used = np.unique(tris)
     remap = np.full(h * w, -1, np.int64)
     remap[used] = np.arange(len(used))
-    mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(points[used]),
-                                     o3d.utility.Vector3iVector(remap[tris].astype(np.int32)))
+    mesh = o3d.geometry.TriangleMesh(
+        o3d.utility.Vector3dVector(points[used]),
+        o3d.utility.Vector3iVector(remap[tris].astype(np.int32)),
+    )
     mesh.compute_vertex_normals()
     vertices = np.asarray(mesh.vertices)
     normals = np.asarray(mesh.vertex_normals)
@@ -95,7 +104,9 @@ def line_angles(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.degrees(np.arccos(np.clip(np.abs(cos), 0.0, 1.0))), cos < 0
 
 
-def pair_angles(pair, max_distance: float, stride: int, voxel: float, max_nn: list[int]) -> dict[str, tuple]:
+def pair_angles(
+    pair, max_distance: float, stride: int, voxel: float, max_nn: list[int]
+) -> dict[str, tuple]:
     """``{"stored" | "reference_self" | "max_nn <k>": (line angles, opposite sides)}`` of one pair: of
     its fragment points within ``max_distance`` of a vertex of its depth mesh (``reference_self``:
     of the mesh vertices)."""
@@ -108,41 +119,71 @@ def pair_angles(pair, max_distance: float, stride: int, voxel: float, max_nn: li
     cloud = np.load(pair.cloud_file).astype(np.float64)
     rot, t = pair.cloud_to_camera[:3, :3], pair.cloud_to_camera[:3, 3]
     points = cloud @ rot.T + t
-    vertices, mesh_normals = depth_mesh_normals(*block_depth(read_depth(pair.depth_file).astype(np.float64),
-                                                             pair.intrinsics, stride))
+    vertices, mesh_normals = depth_mesh_normals(
+        *block_depth(read_depth(pair.depth_file).astype(np.float64), pair.intrinsics, stride)
+    )
     dist, nearest = cKDTree(vertices).query(points, distance_upper_bound=max_distance)
     keep = np.isfinite(dist)
     reference = mesh_normals[nearest[keep]]
-    out = {"stored": line_angles(np.load(pair.cloud_normal_file).astype(np.float64)[keep] @ rot.T, reference)}
+    out = {
+        "stored": line_angles(
+            np.load(pair.cloud_normal_file).astype(np.float64)[keep] @ rot.T, reference
+        )
+    }
     self_pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(vertices))
-    self_pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=NORMAL_RADIUS_VOXELS * voxel,
-                                                                   max_nn=NORMAL_MAX_NN))
+    self_pcd.estimate_normals(
+        o3d.geometry.KDTreeSearchParamHybrid(
+            radius=NORMAL_RADIUS_VOXELS * voxel, max_nn=NORMAL_MAX_NN
+        )
+    )
     self_pcd.orient_normals_towards_camera_location(np.zeros(3))  # the mesh's camera
     out["reference_self"] = line_angles(np.asarray(self_pcd.normals), mesh_normals)
     for k in max_nn:
         pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cloud))
-        pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=NORMAL_RADIUS_VOXELS * voxel, max_nn=k))
-        pcd.orient_normals_towards_camera_location(np.zeros(3))  # as data prepare: the fragment's first camera
+        pcd.estimate_normals(
+            o3d.geometry.KDTreeSearchParamHybrid(radius=NORMAL_RADIUS_VOXELS * voxel, max_nn=k)
+        )
+        pcd.orient_normals_towards_camera_location(
+            np.zeros(3)
+        )  # as data prepare: the fragment's first camera
         out[f"max_nn {k}"] = line_angles(np.asarray(pcd.normals)[keep] @ rot.T, reference)
     return out
 
 
 def summarise(angles: np.ndarray, opposite: np.ndarray) -> dict:
-    return {"points": int(len(angles)), "mean_deg": round(float(angles.mean()), 2),
-            "median_deg": round(float(np.median(angles)), 2),
-            "q90_deg": round(float(np.quantile(angles, 0.9)), 2),
-            "within_10deg": round(float((angles <= 10.0).mean()), 4),
-            "opposite_share": round(float(opposite.mean()), 4)}
+    return {
+        "points": int(len(angles)),
+        "mean_deg": round(float(angles.mean()), 2),
+        "median_deg": round(float(np.median(angles)), 2),
+        "q90_deg": round(float(np.quantile(angles, 0.9)), 2),
+        "within_10deg": round(float((angles <= 10.0).mean()), 4),
+        "opposite_share": round(float(opposite.mean()), 4),
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--data", required=True, help="a prepared folder (format 2), e.g. the real mini set prepared")
+    parser.add_argument(
+        "--data",
+        required=True,
+        help="a prepared folder (format 2), e.g. the real mini set prepared",
+    )
     parser.add_argument("--splits", default="train,val,test")
-    parser.add_argument("--limit", type=int, default=0, help="at most this many pairs per split, evenly spread (0: all)")
-    parser.add_argument("--mesh-stride", type=int, default=4, help="depth pixels per mesh vertex, each way")
-    parser.add_argument("--max-distance", type=float, default=0.01, help="m from the nearest mesh vertex")
-    parser.add_argument("--max-nn", default="64,128", help="neighbour caps to estimate again with (comma list)")
+    parser.add_argument(
+        "--limit",
+        type=int,
+        default=0,
+        help="at most this many pairs per split, evenly spread (0: all)",
+    )
+    parser.add_argument(
+        "--mesh-stride", type=int, default=4, help="depth pixels per mesh vertex, each way"
+    )
+    parser.add_argument(
+        "--max-distance", type=float, default=0.01, help="m from the nearest mesh vertex"
+    )
+    parser.add_argument(
+        "--max-nn", default="64,128", help="neighbour caps to estimate again with (comma list)"
+    )
     parser.add_argument("--out", type=Path, default=OUT)
     args = parser.parse_args(argv)
 
@@ -166,30 +207,52 @@ def main(argv: list[str] | None = None) -> int:
         for key, value in got.items():
             pooled.setdefault(key, []).append(value)
         rows.append({"pair": pair.pair_id, **{k: summarise(*v) for k, v in got.items()}})
-        print(f"[point-normals] {pair.pair_id}: {rows[-1]['stored']['points']} points, stored mean "
-              f"{rows[-1]['stored']['mean_deg']} deg, reference self {rows[-1]['reference_self']['mean_deg']} deg",
-              flush=True)
-    summary = {k: summarise(np.concatenate([a for a, _ in v]), np.concatenate([o for _, o in v]))
-               for k, v in pooled.items()}
-    record = {"data": data.name, "pairs": len(rows), "voxel_m": voxel, "mesh_stride": args.mesh_stride,
-              "max_distance_m": args.max_distance, "radius_m": NORMAL_RADIUS_VOXELS * voxel,
-              "prepared_max_nn": NORMAL_MAX_NN, "pooled": summary, "rows": rows}
+        print(
+            f"[point-normals] {pair.pair_id}: {rows[-1]['stored']['points']} points, stored mean "
+            f"{rows[-1]['stored']['mean_deg']} deg, reference self {rows[-1]['reference_self']['mean_deg']} deg",
+            flush=True,
+        )
+    summary = {
+        k: summarise(np.concatenate([a for a, _ in v]), np.concatenate([o for _, o in v]))
+        for k, v in pooled.items()
+    }
+    record = {
+        "data": data.name,
+        "pairs": len(rows),
+        "voxel_m": voxel,
+        "mesh_stride": args.mesh_stride,
+        "max_distance_m": args.max_distance,
+        "radius_m": NORMAL_RADIUS_VOXELS * voxel,
+        "prepared_max_nn": NORMAL_MAX_NN,
+        "pooled": summary,
+        "rows": rows,
+    }
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    out_name = args.out.resolve().relative_to(ROOT) if args.out.resolve().is_relative_to(ROOT) else args.out.name
+    out_name = (
+        args.out.resolve().relative_to(ROOT)
+        if args.out.resolve().is_relative_to(ROOT)
+        else args.out.name
+    )
     limit = f" --splits {args.splits} --limit {args.limit}" if args.limit else ""
     args.out.with_suffix(".json").write_text(json.dumps(record, indent=2) + "\n")
-    md = [f"# Prepared point normals against a depth mesh's normals ({data.name}, {len(rows)} pairs)", "",
-          f"`python benchmarks/point_normals.py --data <{data.name}> --mesh-stride {args.mesh_stride} --max-distance "
-          f"{args.max_distance}{limit} --out {out_name}` (method in its docstring): the angle, as lines, between each fragment point's normal "
-          f"and the vertex normal of the nearest vertex of a grid mesh of the pair's own depth frame (blocks of "
-          f"{args.mesh_stride}x{args.mesh_stride} pixels), within {args.max_distance} m. PCA radius "
-          f"{NORMAL_RADIUS_VOXELS * voxel:.3f} m; `data prepare` caps it at {NORMAL_MAX_NN} neighbours (`stored`). "
-          "`opposite`: share of points whose two normals face opposite sides.", "",
-          "| normals | points | mean deg | median deg | q90 deg | within 10 deg | opposite |",
-          "|---|---|---|---|---|---|---|"]
+    md = [
+        f"# Prepared point normals against a depth mesh's normals ({data.name}, {len(rows)} pairs)",
+        "",
+        f"`python benchmarks/point_normals.py --data <{data.name}> --mesh-stride {args.mesh_stride} --max-distance "
+        f"{args.max_distance}{limit} --out {out_name}` (method in its docstring): the angle, as lines, between each fragment point's normal "
+        f"and the vertex normal of the nearest vertex of a grid mesh of the pair's own depth frame (blocks of "
+        f"{args.mesh_stride}x{args.mesh_stride} pixels), within {args.max_distance} m. PCA radius "
+        f"{NORMAL_RADIUS_VOXELS * voxel:.3f} m; `data prepare` caps it at {NORMAL_MAX_NN} neighbours (`stored`). "
+        "`opposite`: share of points whose two normals face opposite sides.",
+        "",
+        "| normals | points | mean deg | median deg | q90 deg | within 10 deg | opposite |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for key, row in summary.items():
-        md.append(f"| {key} | {row['points']} | {row['mean_deg']} | {row['median_deg']} | {row['q90_deg']} | "
-                  f"{row['within_10deg']} | {row['opposite_share']} |")
+        md.append(
+            f"| {key} | {row['points']} | {row['mean_deg']} | {row['median_deg']} | {row['q90_deg']} | "
+            f"{row['within_10deg']} | {row['opposite_share']} |"
+        )
     args.out.with_suffix(".md").write_text("\n".join(md) + "\n")
     print(f"[point-normals] wrote {args.out.with_suffix('.json')} and .md")
     return 0

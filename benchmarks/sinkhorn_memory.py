@@ -32,24 +32,39 @@ MODES = ("autograd", "checkpoint", "fused")
 
 def child(size: int, mode: str) -> dict:
     import torch
-
     from pnp import _peak_kib, _reset_peak  # the PnP benchmark's peak-RSS readers
+
     from mincd_bench.geometry.sinkhorn import log_sinkhorn
 
     torch.set_num_threads(1)
     g = torch.Generator().manual_seed(0)
     dists = torch.rand(1, size, size, generator=g).requires_grad_()
     weights = torch.randn(1, size, size, generator=g)
-    log_sinkhorn(-dists[:, :8, :8], iterations=2, temperature=0.1, backward=mode).exp().sum().backward()
+    log_sinkhorn(
+        -dists[:, :8, :8], iterations=2, temperature=0.1, backward=mode
+    ).exp().sum().backward()
     dists.grad = None
-    rss = next(int(x.split()[1]) for x in Path("/proc/self/status").read_text().splitlines() if x.startswith("VmRSS:"))
+    rss = next(
+        int(x.split()[1])
+        for x in Path("/proc/self/status").read_text().splitlines()
+        if x.startswith("VmRSS:")
+    )
     if not _reset_peak():
         raise SystemExit("cannot reset the peak RSS (/proc/self/clear_refs)")
     start = time.perf_counter()
-    (weights * log_sinkhorn(-dists, iterations=100, temperature=0.1, backward=mode).exp()).sum().backward()
+    (
+        weights * log_sinkhorn(-dists, iterations=100, temperature=0.1, backward=mode).exp()
+    ).sum().backward()
     seconds = time.perf_counter() - start
-    return {"m": size, "n": size, "backward": mode, "checkpoint": mode != "autograd", "peak_rss_increase_mib": (_peak_kib() - rss) / 1024,
-            "seconds": seconds, "plan_mib": size * size * 4 / 2**20}
+    return {
+        "m": size,
+        "n": size,
+        "backward": mode,
+        "checkpoint": mode != "autograd",
+        "peak_rss_increase_mib": (_peak_kib() - rss) / 1024,
+        "seconds": seconds,
+        "plan_mib": size * size * 4 / 2**20,
+    }
 
 
 def main() -> None:
@@ -60,18 +75,35 @@ def main() -> None:
     rows = []
     for size in (500, 1000):
         for mode in MODES:
-            proc = subprocess.run([sys.executable, __file__, "--child", str(size), mode],
-                                  capture_output=True, text=True, cwd=ROOT, env=env, check=True)
+            proc = subprocess.run(
+                [sys.executable, __file__, "--child", str(size), mode],
+                capture_output=True,
+                text=True,
+                cwd=ROOT,
+                env=env,
+                check=True,
+            )
             rows.append(json.loads(proc.stdout.strip().splitlines()[-1]))
             print(rows[-1])
     OUT.mkdir(parents=True, exist_ok=True)
-    (OUT / "sinkhorn_memory.json").write_text(json.dumps({"rows": rows, "iterations": 100, "dtype": "float32"}, indent=2))
-    lines = ["# Sinkhorn backward memory (100 iterations, float32, one sample, fwd + bwd)", "",
-             "| m = n | backward | peak RSS increase (MiB) | one (M, N) plan (MiB) | time (s) |", "|---|---|---|---|---|"]
+    (OUT / "sinkhorn_memory.json").write_text(
+        json.dumps({"rows": rows, "iterations": 100, "dtype": "float32"}, indent=2)
+    )
+    lines = [
+        "# Sinkhorn backward memory (100 iterations, float32, one sample, fwd + bwd)",
+        "",
+        "| m = n | backward | peak RSS increase (MiB) | one (M, N) plan (MiB) | time (s) |",
+        "|---|---|---|---|---|",
+    ]
     for r in rows:
-        mode = {"autograd": "unrolled autograd", "checkpoint": "torch.utils.checkpoint per iteration",
-                "fused": "fused reverse pass (default)"}[r["backward"]]
-        lines.append(f"| {r['m']} | {mode} | {r['peak_rss_increase_mib']:.0f} | {r['plan_mib']:.1f} | {r['seconds']:.2f} |")
+        mode = {
+            "autograd": "unrolled autograd",
+            "checkpoint": "torch.utils.checkpoint per iteration",
+            "fused": "fused reverse pass (default)",
+        }[r["backward"]]
+        lines.append(
+            f"| {r['m']} | {mode} | {r['peak_rss_increase_mib']:.0f} | {r['plan_mib']:.1f} | {r['seconds']:.2f} |"
+        )
     (OUT / "sinkhorn_memory.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

@@ -39,13 +39,18 @@ def validation_rows(training: Path) -> list[dict]:
     version (a resume writes a new one); a step validated twice (a resume repeated it) keeps the
     last version's row."""
     by_step: dict[int, dict] = {}
-    for path in sorted((training / "logs").glob("version_*/metrics.csv"), key=lambda p: int(p.parent.name[8:])):
+    for path in sorted(
+        (training / "logs").glob("version_*/metrics.csv"), key=lambda p: int(p.parent.name[8:])
+    ):
         with path.open() as f:
             for row in csv.DictReader(f):
                 if not row.get("val/IR"):
                     continue
-                by_step[int(row["step"])] = {"step": int(row["step"]), "epoch": int(row["epoch"]),
-                                             **{k: float(row[f"val/{k}"]) for k in VAL_KEYS if row.get(f"val/{k}")}}
+                by_step[int(row["step"])] = {
+                    "step": int(row["step"]),
+                    "epoch": int(row["epoch"]),
+                    **{k: float(row[f"val/{k}"]) for k in VAL_KEYS if row.get(f"val/{k}")},
+                }
     return [by_step[s] for s in sorted(by_step)]
 
 
@@ -69,17 +74,35 @@ def collect(spec, flat: float) -> dict:
 
     folder = training_dir(spec)
     done = folder / "trained.json"
-    trained = json.loads(done.read_text()) if done.is_file() else {}  # --collect-only of a training under way
+    trained = (
+        json.loads(done.read_text()) if done.is_file() else {}
+    )  # --collect-only of a training under way
     stats = trained.get("training_stats", {})
     curves = stats.get("curves", {})
     rows = validation_rows(folder)
-    out = {"method": spec.method, "train_id": spec.train_id, "finished": done.is_file(),
-           "train_pairs": trained.get("train_pairs"), "val_pairs": trained.get("val_pairs"),
-           "steps": trained.get("train_steps", rows[-1]["step"] if rows else 0), "train_s": trained.get("train_s"),
-           "selection": trained.get("selection", {}), "validation": rows, "flattens_at_step": flattens_at(rows, flat),
-           "loss_curves": dict(curves)}
-    for k in ("mincd_losses_nonzero_share", "key_nonzero_share", "chamfer_nonzero_share", "keypoint_share_per_pair",
-              "gt_mask_share_per_pair", "keypoints_3d_per_pair", "keypoint_rule", "tau_px2"):
+    out = {
+        "method": spec.method,
+        "train_id": spec.train_id,
+        "finished": done.is_file(),
+        "train_pairs": trained.get("train_pairs"),
+        "val_pairs": trained.get("val_pairs"),
+        "steps": trained.get("train_steps", rows[-1]["step"] if rows else 0),
+        "train_s": trained.get("train_s"),
+        "selection": trained.get("selection", {}),
+        "validation": rows,
+        "flattens_at_step": flattens_at(rows, flat),
+        "loss_curves": dict(curves),
+    }
+    for k in (
+        "mincd_losses_nonzero_share",
+        "key_nonzero_share",
+        "chamfer_nonzero_share",
+        "keypoint_share_per_pair",
+        "gt_mask_share_per_pair",
+        "keypoints_3d_per_pair",
+        "keypoint_rule",
+        "tau_px2",
+    ):
         if k in stats:
             out[k] = stats[k]
     return out
@@ -91,45 +114,76 @@ def fmt(v) -> str:
 
 def markdown(body: dict) -> str:
     meta, a = body["meta"], body["args"]
-    lines = [f"# Stage-2 validation curve, train {a['train']} (benchmarks/stage2_curve.py)", "",
-             f"Machine: {meta['machine']}, {meta['cpus']} CPUs, torch {meta['torch']}, {meta['date']}. Profile "
-             f"`{a['profile']}`, seed {a['seed']}, data `{a['data']}`, overrides {a['set'] or 'none'}. Each method from the "
-             "committed trunk with its own losses on from step 0; validation means after every interval.", ""]
+    lines = [
+        f"# Stage-2 validation curve, train {a['train']} (benchmarks/stage2_curve.py)",
+        "",
+        f"Machine: {meta['machine']}, {meta['cpus']} CPUs, torch {meta['torch']}, {meta['date']}. Profile "
+        f"`{a['profile']}`, seed {a['seed']}, data `{a['data']}`, overrides {a['set'] or 'none'}. Each method from the "
+        "committed trunk with its own losses on from step 0; validation means after every interval.",
+        "",
+    ]
     for m in body["methods"]:
-        lines += [(f"## {m['method']}: {m['steps']} steps on {m['train_pairs']} train pairs, {m['val_pairs']} "
-                   f"validation pairs, {m['train_s'] / 60:.1f} min of training" if m["finished"] else
-                   f"## {m['method']}: under way, validated up to step {m['steps']} (no trained.json yet)"), "",
-                  "| step | val IR | val FMR | val RR@0.1 |", "|---|---|---|---|"]
-        lines += [f"| {r['step']} | {fmt(r.get('IR'))} | {fmt(r.get('FMR'))} | {fmt(r.get('RR@0.1'))} |"
-                  for r in m["validation"]]
+        lines += [
+            (
+                f"## {m['method']}: {m['steps']} steps on {m['train_pairs']} train pairs, {m['val_pairs']} "
+                f"validation pairs, {m['train_s'] / 60:.1f} min of training"
+                if m["finished"]
+                else f"## {m['method']}: under way, validated up to step {m['steps']} (no trained.json yet)"
+            ),
+            "",
+            "| step | val IR | val FMR | val RR@0.1 |",
+            "|---|---|---|---|",
+        ]
+        lines += [
+            f"| {r['step']} | {fmt(r.get('IR'))} | {fmt(r.get('FMR'))} | {fmt(r.get('RR@0.1'))} |"
+            for r in m["validation"]
+        ]
         ir = [r.get("IR", math.nan) for r in m["validation"]]
         gain = ir[-1] - ir[-2] if len(ir) > 1 else None
-        best = max((r for r in m["validation"] if r.get("IR", math.nan) == r.get("IR", math.nan)),
-                   key=lambda r: r["IR"], default=None)
-        lines += ["", f"Best val IR {fmt(best and best['IR'])} at step {best and best['step']}. Flattens (every "
-                  f"later val IR within {a['flat']} of the best) at step **{m['flattens_at_step']}**; last "
-                  f"interval's IR gain {fmt(gain)}. Checkpoint chosen: "
-                  f"epoch {m['selection'].get('epoch')} ({m['selection'].get('why')}).", ""]
+        best = max(
+            (r for r in m["validation"] if r.get("IR", math.nan) == r.get("IR", math.nan)),
+            key=lambda r: r["IR"],
+            default=None,
+        )
+        lines += [
+            "",
+            f"Best val IR {fmt(best and best['IR'])} at step {best and best['step']}. Flattens (every "
+            f"later val IR within {a['flat']} of the best) at step **{m['flattens_at_step']}**; last "
+            f"interval's IR gain {fmt(gain)}. Checkpoint chosen: "
+            f"epoch {m['selection'].get('epoch')} ({m['selection'].get('why')}).",
+            "",
+        ]
         if "mincd_losses_nonzero_share" in m:
             kp = m.get("keypoint_share_per_pair", {})
             gt = m.get("gt_mask_share_per_pair", {})
-            lines += [f"L_key non-zero on {fmt(m['key_nonzero_share'])} of the steps, L_Chamfer on "
-                      f"{fmt(m['chamfer_nonzero_share'])}; K_P share of the cloud per pair median {fmt(kp.get('q50'))} "
-                      f"(q05 {fmt(kp.get('q05'))}, q95 {fmt(kp.get('q95'))}); GT mask share median "
-                      f"{fmt(gt.get('q50'))} (q05 {fmt(gt.get('q05'))}, q95 {fmt(gt.get('q95'))}); tau "
-                      f"{m.get('tau_px2')} px^2 at the run's size.", ""]
+            lines += [
+                f"L_key non-zero on {fmt(m['key_nonzero_share'])} of the steps, L_Chamfer on "
+                f"{fmt(m['chamfer_nonzero_share'])}; K_P share of the cloud per pair median {fmt(kp.get('q50'))} "
+                f"(q05 {fmt(kp.get('q05'))}, q95 {fmt(kp.get('q95'))}); GT mask share median "
+                f"{fmt(gt.get('q50'))} (q05 {fmt(gt.get('q05'))}, q95 {fmt(gt.get('q95'))}); tau "
+                f"{m.get('tau_px2')} px^2 at the run's size.",
+                "",
+            ]
         terms = [k for k in sorted(m["loss_curves"]) if k != "epoch"]
         if terms:
-            lines += ["Per-interval means of the training terms:", "",
-                      "| interval | " + " | ".join(terms) + " |", "|" + "---|" * (len(terms) + 1)]
+            lines += [
+                "Per-interval means of the training terms:",
+                "",
+                "| interval | " + " | ".join(terms) + " |",
+                "|" + "---|" * (len(terms) + 1),
+            ]
             for i, e in enumerate(m["loss_curves"]["epoch"]):
-                lines.append(f"| {e} | " + " | ".join(fmt(m["loss_curves"][k][i]) for k in terms) + " |")
+                lines.append(
+                    f"| {e} | " + " | ".join(fmt(m["loss_curves"][k][i]) for k in terms) + " |"
+                )
             lines.append("")
     return "\n".join(lines)
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--methods", default="matr,mincd")
     ap.add_argument("--train", default="office")
     ap.add_argument("--test", default="office")
@@ -137,28 +191,51 @@ def main() -> None:
     ap.add_argument("--profile", default="cpu")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--set", dest="set_", action="append", default=[])
-    ap.add_argument("--flat", type=float, default=0.005, help="IR within this of the best counts as flat")
-    ap.add_argument("--collect-only", action="store_true", help="read finished trainings, run nothing")
+    ap.add_argument(
+        "--flat", type=float, default=0.005, help="IR within this of the best counts as flat"
+    )
+    ap.add_argument(
+        "--collect-only", action="store_true", help="read finished trainings, run nothing"
+    )
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
 
     from mincd_bench.bench.execute import run_and_write
     from mincd_bench.bench.measurements import bench_meta, write_bench
     from mincd_bench.bench.records import RunSpec
-
     from mincd_bench.commands.run import stage2_on
 
-    overrides = tuple(args.set_) + tuple(stage2_on(args.profile, list(args.set_)))  # as `run --stage2` adds it
-    specs = [RunSpec(method=m, train=tuple(sorted(args.train.split(","))), test=tuple(sorted(args.test.split(","))),
-                     data=args.data, profile=args.profile, seed=args.seed, overrides=overrides)
-             for m in args.methods.split(",")]
+    overrides = tuple(args.set_) + tuple(
+        stage2_on(args.profile, list(args.set_))
+    )  # as `run --stage2` adds it
+    specs = [
+        RunSpec(
+            method=m,
+            train=tuple(sorted(args.train.split(","))),
+            test=tuple(sorted(args.test.split(","))),
+            data=args.data,
+            profile=args.profile,
+            seed=args.seed,
+            overrides=overrides,
+        )
+        for m in args.methods.split(",")
+    ]
     for spec in specs:
         if not args.collect_only:
             run_and_write(spec)
-    body = {"meta": bench_meta(), "args": {"train": args.train, "test": args.test, "data": args.data,
-                                           "profile": args.profile, "seed": args.seed, "set": list(args.set_),
-                                           "flat": args.flat},
-            "methods": [collect(s, args.flat) for s in specs]}
+    body = {
+        "meta": bench_meta(),
+        "args": {
+            "train": args.train,
+            "test": args.test,
+            "data": args.data,
+            "profile": args.profile,
+            "seed": args.seed,
+            "set": list(args.set_),
+            "flat": args.flat,
+        },
+        "methods": [collect(s, args.flat) for s in specs],
+    }
     out = args.out or OUT / "+".join(sorted(args.train.split(",")))
     write_bench(out, body, markdown(body), "stage2-curve")
 

@@ -42,14 +42,22 @@ def score(method, dataset, cfg) -> dict:
     from mincd_bench.data.pairs import Collate
     from mincd_bench.metrics.protocol import RegistrationMetrics
 
-    metric = RegistrationMetrics(sorted({p.scene for p in dataset.pairs}), cfg.eval.fmr_threshold,
-                                 tuple(cfg.eval.rr_thresholds))
+    metric = RegistrationMetrics(
+        sorted({p.scene for p in dataset.pairs}),
+        cfg.eval.fmr_threshold,
+        tuple(cfg.eval.rr_thresholds),
+    )
     with torch.no_grad():
-        for batch in DataLoader(dataset, batch_size=1, collate_fn=Collate(method.sample_transform())):
+        for batch in DataLoader(
+            dataset, batch_size=1, collate_fn=Collate(method.sample_transform())
+        ):
             method._evaluate(batch, metric)
     mean = metric.compute()[1]
-    return {"pairs": len(dataset), "rooms": len({p.scene for p in dataset.pairs}),
-            **{k: float(mean[k]) for k in KEYS if k in mean}}
+    return {
+        "pairs": len(dataset),
+        "rooms": len({p.scene for p in dataset.pairs}),
+        **{k: float(mean[k]) for k in KEYS if k in mean},
+    }
 
 
 def parse_groups(specs: list[str]) -> dict[str, str]:
@@ -65,13 +73,23 @@ def parse_groups(specs: list[str]) -> dict[str, str]:
         try:
             re.compile(rx)
         except re.error as err:
-            raise InputError("--train-group", f"expected a regular expression after {name}=, found {rx!r} ({err})")
+            raise InputError(
+                "--train-group",
+                f"expected a regular expression after {name}=, found {rx!r} ({err})",
+            )
         groups[name] = rx
     return groups
 
 
-def measure(trunks: list[Path], profile: str, data: str, per_room: int, overrides: tuple[str, ...] = (),
-            seed: int = 0, groups: dict[str, str] | None = None) -> list[dict]:
+def measure(
+    trunks: list[Path],
+    profile: str,
+    data: str,
+    per_room: int,
+    overrides: tuple[str, ...] = (),
+    seed: int = 0,
+    groups: dict[str, str] | None = None,
+) -> list[dict]:
     """One row per trunk: its scores on each set (``row["sets"]`` names them in order). ``groups``:
     name -> regex on the scene name, one train set per group (default: every training room)."""
     from mincd_bench.bench.pretrain import PretrainDataModule, spread
@@ -89,53 +107,98 @@ def measure(trunks: list[Path], profile: str, data: str, per_room: int, override
     train = dm.datasets["train"].pairs
     chosen = {"train rooms": train}
     if groups:
-        chosen = {f"train rooms {name}": [p for p in train if re.search(rx, p.scene)] for name, rx in groups.items()}
-        for (name, rx), pairs in zip(groups.items(), chosen.values()):
+        chosen = {
+            f"train rooms {name}": [p for p in train if re.search(rx, p.scene)]
+            for name, rx in groups.items()
+        }
+        for (name, rx), pairs in zip(groups.items(), chosen.values(), strict=False):
             if not pairs:
-                raise InputError("--train-group", f"expected training rooms matching {name!r} ({rx}), found none")
-    sets = {**{name: PairDataset(spread(pairs, per_room), cfg.data, False, seed) for name, pairs in chosen.items()},
-            "held-out rooms": dm.datasets["val"]}  # as the pretraining validates
+                raise InputError(
+                    "--train-group", f"expected training rooms matching {name!r} ({rx}), found none"
+                )
+    sets = {
+        **{
+            name: PairDataset(spread(pairs, per_room), cfg.data, False, seed)
+            for name, pairs in chosen.items()
+        },
+        "held-out rooms": dm.datasets["val"],
+    }  # as the pretraining validates
     out = []
     for trunk in trunks:
         blob = read_trunk(trunk)
         method = MatrMethod(cfg, neighbor_limits=blob["neighbor_limits"])
         load_trunk_into(method, trunk)
         method.eval()
-        row = {"trunk": str(trunk), "sha256": sha256_file(trunk)[:12], "steps": blob.get("steps"),
-               "profile": profile, "data": data, "overrides": list(overrides), "sets": list(sets),
-               **{name: score(method, ds, cfg) for name, ds in sets.items()}}
+        row = {
+            "trunk": str(trunk),
+            "sha256": sha256_file(trunk)[:12],
+            "steps": blob.get("steps"),
+            "profile": profile,
+            "data": data,
+            "overrides": list(overrides),
+            "sets": list(sets),
+            **{name: score(method, ds, cfg) for name, ds in sets.items()},
+        }
         out.append(row)
-        print(f"[trunk_gap] step {row['steps']}: IR " + ", ".join(f"{n} {row[n]['IR']:.3f}" for n in sets),
-              flush=True)
+        print(
+            f"[trunk_gap] step {row['steps']}: IR "
+            + ", ".join(f"{n} {row[n]['IR']:.3f}" for n in sets),
+            flush=True,
+        )
     return out
 
 
 def markdown(rows: list[dict], meta: dict) -> str:
-    lines = ["# The trunk on its training rooms vs the held-out rooms", "",
-             f"Machine: {meta['cpus']} CPUs, torch {meta['torch']}, {meta['date']}. Data `{rows[0]['data']}`, "
-             f"profile `{rows[0]['profile']}`, overrides {rows[0]['overrides']}; the trunk alone (no fine-tuning), "
-             "scored as the pretraining validates. Train rooms: evenly spread pairs of the training rooms, without "
-             "augmentation.", "",
-             "| trunk step | sha256 | set | rooms | pairs | " + " | ".join(KEYS) + " |",
-             "|---|---|---|---|---|" + "---|" * len(KEYS)]
+    lines = [
+        "# The trunk on its training rooms vs the held-out rooms",
+        "",
+        f"Machine: {meta['cpus']} CPUs, torch {meta['torch']}, {meta['date']}. Data `{rows[0]['data']}`, "
+        f"profile `{rows[0]['profile']}`, overrides {rows[0]['overrides']}; the trunk alone (no fine-tuning), "
+        "scored as the pretraining validates. Train rooms: evenly spread pairs of the training rooms, without "
+        "augmentation.",
+        "",
+        "| trunk step | sha256 | set | rooms | pairs | " + " | ".join(KEYS) + " |",
+        "|---|---|---|---|---|" + "---|" * len(KEYS),
+    ]
     for r in rows:
         for name in r["sets"]:
             s = r[name]
-            lines.append(f"| {r['steps']} | {r['sha256']} | {name} | {s['rooms']} | {s['pairs']} | "
-                         + " | ".join(f"{s[k]:.3f}" for k in KEYS) + " |")
+            lines.append(
+                f"| {r['steps']} | {r['sha256']} | {name} | {s['rooms']} | {s['pairs']} | "
+                + " | ".join(f"{s[k]:.3f}" for k in KEYS)
+                + " |"
+            )
     return "\n".join(lines + [""])
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--trunk", type=Path, action="append", default=None,
-                    help="trunk file (repeatable; default results/trunk/matr-<profile>.pt)")
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument(
+        "--trunk",
+        type=Path,
+        action="append",
+        default=None,
+        help="trunk file (repeatable; default results/trunk/matr-<profile>.pt)",
+    )
     ap.add_argument("--data", default="synthetic-pretrain")
     ap.add_argument("--profile", default="cpu")
     ap.add_argument("--per-room", type=int, default=1, help="pairs of each training room")
-    ap.add_argument("--train-group", action="append", default=[], metavar="NAME=REGEX",
-                    help="a train set of the rooms whose scene name matches REGEX (repeatable)")
-    ap.add_argument("--set", dest="overrides", action="append", default=[], help="a config override (repeatable)")
+    ap.add_argument(
+        "--train-group",
+        action="append",
+        default=[],
+        metavar="NAME=REGEX",
+        help="a train set of the rooms whose scene name matches REGEX (repeatable)",
+    )
+    ap.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        help="a config override (repeatable)",
+    )
     ap.add_argument("--out", type=Path, default=OUT / "trunk_gap")
     args = ap.parse_args()
     from mincd_bench.bench.measurements import bench_meta, write_bench
@@ -143,8 +206,14 @@ def main() -> None:
     from mincd_bench.models.trunk import trunk_path
 
     try:
-        rows = measure(args.trunk or [trunk_path(args.profile)], args.profile, args.data, args.per_room,
-                       tuple(args.overrides), groups=parse_groups(args.train_group))
+        rows = measure(
+            args.trunk or [trunk_path(args.profile)],
+            args.profile,
+            args.data,
+            args.per_room,
+            tuple(args.overrides),
+            groups=parse_groups(args.train_group),
+        )
     except InputError as e:
         raise SystemExit(f"error: {e}")
     meta = bench_meta()

@@ -18,8 +18,12 @@ import typer  # noqa: E402
 
 from mincd_bench.errors import InputError  # noqa: E402
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
-                  help="Experiment suite and leaderboard for image-to-point-cloud registration.")
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    help="Experiment suite and leaderboard for image-to-point-cloud registration.",
+)
 data_app = typer.Typer(no_args_is_help=True, help="Render, prepare and check datasets.")
 app.add_typer(data_app, name="data")
 
@@ -33,8 +37,11 @@ def _version(value: bool) -> None:
 
 
 @app.callback()
-def _options(version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
-                                          help="print the version and exit")) -> None:
+def _options(
+    version: bool = typer.Option(
+        False, "--version", callback=_version, is_eager=True, help="print the version and exit"
+    ),
+) -> None:
     """Experiment suite and leaderboard for image-to-point-cloud registration."""
 
 
@@ -42,7 +49,17 @@ def _register() -> None:
     """Each command module adds its commands to ``app`` or ``data_app`` (the modules import only
     typer at the top: what a command needs, torch included, loads when it runs, so ``--help`` stays
     fast)."""
-    from mincd_bench.commands import compare, convert_weights, figure, prepare, pretrain, rescore, run, synth, table
+    from mincd_bench.commands import (
+        compare,
+        convert_weights,
+        figure,
+        prepare,
+        pretrain,
+        rescore,
+        run,
+        synth,
+        table,
+    )
 
     for module in (compare, convert_weights, figure, prepare, pretrain, rescore, run, synth, table):
         module.register(app, data_app)
@@ -87,16 +104,22 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as err:
-        note = getattr(err, "note", None)  # a training's TrainingInterrupted: what it saved, at which step
+        note = getattr(
+            err, "note", None
+        )  # a training's TrainingInterrupted: what it saved, at which step
         print(note() if note else _interrupt_line(), file=sys.stderr)
         return 130
     except SystemExit as err:
         return int(err.code or 0)
-    except OSError as err:  # a path the user gave (or $MINCD_RESULTS) that cannot be read or written
+    except (
+        OSError
+    ) as err:  # a path the user gave (or $MINCD_RESULTS) that cannot be read or written
         if err.filename is None:
             raise
-        print(f"error: {err.filename}: expected a path that can be read or written, found: {err.strerror}",
-              file=sys.stderr)
+        print(
+            f"error: {err.filename}: expected a path that can be read or written, found: {err.strerror}",
+            file=sys.stderr,
+        )
         return 2
     except _usage_errors() as err:
         if type(err).__name__ == "NoArgsIsHelpError":  # a bare group: its help is the message
@@ -106,9 +129,14 @@ def main(argv: list[str] | None = None) -> int:
         return int(getattr(err, "exit_code", 2) or 2)
     except typer.Abort as err:  # typer turns an EOFError (end of input) into Abort
         cause = err.__cause__ or err.__context__
-        print("error: aborted" + (f": {type(cause).__name__} {cause}".rstrip() if cause else ""), file=sys.stderr)
+        print(
+            "error: aborted" + (f": {type(cause).__name__} {cause}".rstrip() if cause else ""),
+            file=sys.stderr,
+        )
         return 1
-    if code == 130:  # typer turns Ctrl-C inside a command into Exit(130), returned without standalone mode
+    if (
+        code == 130
+    ):  # typer turns Ctrl-C inside a command into Exit(130), returned without standalone mode
         print(_interrupt_line(), file=sys.stderr)
     return code if isinstance(code, int) else 0
 

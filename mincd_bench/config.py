@@ -13,8 +13,9 @@ from __future__ import annotations
 import copy
 import json
 import math
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 import yaml
 
@@ -29,10 +30,16 @@ PROFILES = ("smoke", "cpu", "paper")
 # every earlier run used. At that value a key stays out of the run identity (:func:`identity`),
 # so those runs keep their ids; a config saved before the key existed (a checkpoint's) gets it
 # (:func:`completed`).
-LATER_KEYS: dict[str, Any] = {"data.max_depth": 6.0, "model.transformer.dropout": 0.0, "train.trunk_lr": None,
-                             "pretrain.rooms": None, "pretrain.lr": None,
-                             "model.inputs": None, "data.image_normals": None,
-                             "mincd.keypoint_share": None}
+LATER_KEYS: dict[str, Any] = {
+    "data.max_depth": 6.0,
+    "model.transformer.dropout": 0.0,
+    "train.trunk_lr": None,
+    "pretrain.rooms": None,
+    "pretrain.lr": None,
+    "model.inputs": None,
+    "data.image_normals": None,
+    "mincd.keypoint_share": None,
+}
 
 
 class Config(dict):
@@ -100,7 +107,9 @@ def _load_raw(name_or_path: str, seen: tuple[str, ...] = (), check: bool = True)
     path = Path(name_or_path)
     if not path.suffix:
         if name_or_path not in PROFILES and not (PROFILE_DIR / f"{name_or_path}.yaml").is_file():
-            raise InputError(f"--profile {name_or_path}", f"expected one of {', '.join(PROFILES)} or a YAML path")
+            raise InputError(
+                f"--profile {name_or_path}", f"expected one of {', '.join(PROFILES)} or a YAML path"
+            )
         path = PROFILE_DIR / f"{name_or_path}.yaml"
     data = _read_yaml(path)
     base = data.pop("base", None)
@@ -109,14 +118,21 @@ def _load_raw(name_or_path: str, seen: tuple[str, ...] = (), check: bool = True)
     if base is None:
         return data
     if not isinstance(base, str):
-        raise InputError(f"{path}: base", f"expected a profile name or YAML path, found {json.dumps(base)}")
+        raise InputError(
+            f"{path}: base", f"expected a profile name or YAML path, found {json.dumps(base)}"
+        )
     if base in seen:
         raise InputError(path, f"profile inheritance loops through {base!r}")
     return deep_merge(_load_raw(base, seen + (base,), check), data)
 
 
-def check_profile_file(path: Path, data: dict, reference: dict, nullable: set[tuple[str, ...]],
-                       prefix: tuple[str, ...] = ()) -> None:
+def check_profile_file(
+    path: Path,
+    data: dict,
+    reference: dict,
+    nullable: set[tuple[str, ...]],
+    prefix: tuple[str, ...] = (),
+) -> None:
     """InputError naming ``path`` and the dotted key for a key the reference profile lacks, a
     section that is not a mapping, or a value of another type (the checks of ``--set``)."""
     for key, value in data.items():
@@ -127,7 +143,9 @@ def check_profile_file(path: Path, data: dict, reference: dict, nullable: set[tu
         ref = reference[key]
         if isinstance(ref, dict):
             if not isinstance(value, dict):
-                raise InputError(f"{path}: {dotted}", f"expected a config section, found {json.dumps(value)}")
+                raise InputError(
+                    f"{path}: {dotted}", f"expected a config section, found {json.dumps(value)}"
+                )
             check_profile_file(path, value, ref, nullable, prefix + (key,))
             continue
         _typed(f"{path}: {dotted}", ref, value, prefix + (key,) in nullable)
@@ -141,11 +159,19 @@ def parse_override(text: str) -> tuple[list[str], Any]:
     try:
         return key.strip().split("."), yaml.safe_load(value)
     except yaml.YAMLError as err:
-        raise InputError(f"--set {text}", f"expected a YAML value after '=' ({err.__class__.__name__})") from err
+        raise InputError(
+            f"--set {text}", f"expected a YAML value after '=' ({err.__class__.__name__})"
+        ) from err
 
 
-_KINDS = ((bool, "true or false"), (int, "an integer"), (float, "a number"), (str, "a string"),
-          (list, "a list"), (dict, "a config section"))
+_KINDS = (
+    (bool, "true or false"),
+    (int, "an integer"),
+    (float, "a number"),
+    (str, "a string"),
+    (list, "a list"),
+    (dict, "a config section"),
+)
 
 
 def _kind(value: Any) -> tuple[type, str] | None:
@@ -197,34 +223,103 @@ _RANSAC_ITERATIONS, _RANSAC_SEED = (1, INT32_MAX, True, True), (0, INT32_MAX, Tr
 # Lists a run indexes into (RR at the first threshold decides "registered"): empty is an error.
 NONEMPTY: set[str] = {"eval.rr_thresholds"}
 RANGES: dict[str, tuple] = {
-    **dict.fromkeys(("data.max_points", "train.epochs", "train.batch_size", "pretrain.epoch_steps",
-                     "pretrain.val_pairs_per_room", "model.matching.max_patch_points",
-                     "model.matching.coarse_topk", "model.matching.fine_topk", "model.matching.patch_pixel_stride",
-                     "loss.fine.max_correspondences", "diffpnp.epro_samples", "diffpnp.max_iterations",
-                     "mincd.num_keypoints", "mincd.pose_head.neighbors", "bpnp.max_keypoints",
-                     "bpnp.sinkhorn_iterations", "bpnp.max_iterations",
-                     "trainer.num_nodes", "train.max_steps_per_epoch", "mincd.max_keypoints_3d",
-                     "train.checkpoint_every_steps"), _POSITIVE_INT),
+    **dict.fromkeys(
+        (
+            "data.max_points",
+            "train.epochs",
+            "train.batch_size",
+            "pretrain.epoch_steps",
+            "pretrain.val_pairs_per_room",
+            "model.matching.max_patch_points",
+            "model.matching.coarse_topk",
+            "model.matching.fine_topk",
+            "model.matching.patch_pixel_stride",
+            "loss.fine.max_correspondences",
+            "diffpnp.epro_samples",
+            "diffpnp.max_iterations",
+            "mincd.num_keypoints",
+            "mincd.pose_head.neighbors",
+            "bpnp.max_keypoints",
+            "bpnp.sinkhorn_iterations",
+            "bpnp.max_iterations",
+            "trainer.num_nodes",
+            "train.max_steps_per_epoch",
+            "mincd.max_keypoints_3d",
+            "train.checkpoint_every_steps",
+        ),
+        _POSITIVE_INT,
+    ),
     **dict.fromkeys(("eval.ransac_iterations", "bpnp.ransac_iterations"), _RANSAC_ITERATIONS),
     **dict.fromkeys(("eval.ransac_seed", "bpnp.ransac_seed"), _RANSAC_SEED),
-    **dict.fromkeys(("data.num_workers", "diffpnp.start_epoch",
-                     "model.matching.coarse_min_pairs", "model.matching.min_patch_points"), _COUNT),
-    **dict.fromkeys(("diffpnp.min_correspondences", "bpnp.min_keypoints"), (4, None, True, True)),  # a PnP needs 4
-    **dict.fromkeys(("data.matching_radius_3d", "data.matching_radius_2d", "train.lr", "train.trunk_lr", "pretrain.lr",
-                     "eval.ir_threshold",
-                     "eval.ransac_reprojection_px", "eval.rr_thresholds", "model.point.voxel_size",
-                     "loss.fine.positive_radius_3d", "loss.fine.positive_radius_2d", "loss.fine.negative_radius_3d",
-                     "loss.fine.negative_radius_2d", "bpnp.temperature", "bpnp.ransac_threshold", "mincd.epochs_factor",
-                     "mincd.tau_px2", "mincd.metric_radius_px", "mincd.min_distance_px", "data.max_depth"),
-                    _POSITIVE),
-    **dict.fromkeys(("data.augment.rotation", "data.augment.translation_std", "data.augment.jitter",
-                     "train.weight_decay", "oracle.noise_px", "mincd.lambda_key", "mincd.lambda_chamfer",
-                     "mincd.visibility_tolerance", "mincd.min_depth", "eval.fmr_threshold",
-                     "mincd.official_key_disks_px"), _NONNEGATIVE),
-    **dict.fromkeys(("eval.pir_acceptance_overlap", "oracle.outliers", "model.matching.fine_threshold"), _SHARE),
-    **dict.fromkeys(("model.point.neighbor_percentile", "train.lr_gamma", "pretrain.lr_gamma",
-                     "mincd.score_threshold", "mincd.keypoint_share"), _UNIT),
-    **dict.fromkeys(("mincd.warmup_share", "bpnp.warmup_share", "model.transformer.dropout"), _OPEN_UNIT),
+    **dict.fromkeys(
+        (
+            "data.num_workers",
+            "diffpnp.start_epoch",
+            "model.matching.coarse_min_pairs",
+            "model.matching.min_patch_points",
+        ),
+        _COUNT,
+    ),
+    **dict.fromkeys(
+        ("diffpnp.min_correspondences", "bpnp.min_keypoints"), (4, None, True, True)
+    ),  # a PnP needs 4
+    **dict.fromkeys(
+        (
+            "data.matching_radius_3d",
+            "data.matching_radius_2d",
+            "train.lr",
+            "train.trunk_lr",
+            "pretrain.lr",
+            "eval.ir_threshold",
+            "eval.ransac_reprojection_px",
+            "eval.rr_thresholds",
+            "model.point.voxel_size",
+            "loss.fine.positive_radius_3d",
+            "loss.fine.positive_radius_2d",
+            "loss.fine.negative_radius_3d",
+            "loss.fine.negative_radius_2d",
+            "bpnp.temperature",
+            "bpnp.ransac_threshold",
+            "mincd.epochs_factor",
+            "mincd.tau_px2",
+            "mincd.metric_radius_px",
+            "mincd.min_distance_px",
+            "data.max_depth",
+        ),
+        _POSITIVE,
+    ),
+    **dict.fromkeys(
+        (
+            "data.augment.rotation",
+            "data.augment.translation_std",
+            "data.augment.jitter",
+            "train.weight_decay",
+            "oracle.noise_px",
+            "mincd.lambda_key",
+            "mincd.lambda_chamfer",
+            "mincd.visibility_tolerance",
+            "mincd.min_depth",
+            "eval.fmr_threshold",
+            "mincd.official_key_disks_px",
+        ),
+        _NONNEGATIVE,
+    ),
+    **dict.fromkeys(
+        ("eval.pir_acceptance_overlap", "oracle.outliers", "model.matching.fine_threshold"), _SHARE
+    ),
+    **dict.fromkeys(
+        (
+            "model.point.neighbor_percentile",
+            "train.lr_gamma",
+            "pretrain.lr_gamma",
+            "mincd.score_threshold",
+            "mincd.keypoint_share",
+        ),
+        _UNIT,
+    ),
+    **dict.fromkeys(
+        ("mincd.warmup_share", "bpnp.warmup_share", "model.transformer.dropout"), _OPEN_UNIT
+    ),
     **dict.fromkeys(("stage2.steps", "stage2.val_every"), _POSITIVE_INT),
     **dict.fromkeys(("stage2.lr", "stage2.own_lr"), _POSITIVE),
     "stage2.lr_gamma": _UNIT,
@@ -246,11 +341,18 @@ def check_range(where: str, dotted: str, value: Any) -> None:
     if bounds is None or value is None:
         return
     if dotted in NONEMPTY and value == []:
-        raise InputError(where, f"expected a non-empty list of numbers ({_range_text(bounds)}), found []")
+        raise InputError(
+            where, f"expected a non-empty list of numbers ({_range_text(bounds)}), found []"
+        )
     lo, hi, lo_in, hi_in = bounds
     for v in value if isinstance(value, list) else [value]:
-        ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and (
-            v >= lo if lo_in else v > lo) and (hi is None or (v <= hi if hi_in else v < hi))
+        ok = (
+            isinstance(v, (int, float))
+            and not isinstance(v, bool)
+            and math.isfinite(v)
+            and (v >= lo if lo_in else v > lo)
+            and (hi is None or (v <= hi if hi_in else v < hi))
+        )
         if not ok:
             raise InputError(where, f"expected {_range_text(bounds)}, found {json.dumps(value)}")
 
@@ -273,7 +375,9 @@ def _nullable() -> set[tuple[str, ...]]:
             elif value is None:
                 found.add(prefix + (key,))
 
-    for name in PROFILES:  # each built-in file as written (a null in any file is one in the profiles built on it)
+    for name in (
+        PROFILES
+    ):  # each built-in file as written (a null in any file is one in the profiles built on it)
         walk(_read_yaml(REFERENCE.parent / f"{name}.yaml"), ())
     return found
 
@@ -300,10 +404,14 @@ def apply_overrides(cfg: dict, overrides: Iterable[str]) -> dict:
             except ValueError:
                 pass  # check_range says what it expected
         try:
-            node[keys[-1]] = _typed(f"--set {text}", node[keys[-1]], value, tuple(keys) in (nullable or ()))
+            node[keys[-1]] = _typed(
+                f"--set {text}", node[keys[-1]], value, tuple(keys) in (nullable or ())
+            )
             check_range(f"--set {text}", ".".join(keys), node[keys[-1]])
         except InputError as err:
-            if ".".join(keys) in PIXEL_KEYS:  # which scale the value is at, in the one line the user reads
+            if (
+                ".".join(keys) in PIXEL_KEYS
+            ):  # which scale the value is at, in the one line the user reads
                 raise InputError(err.where, f"{err.expected} ({SET_NOTE})") from err
             raise
     return out
@@ -317,14 +425,25 @@ def load_config(profile: str = "cpu", overrides: Iterable[str] = ()) -> Config:
     raw = _load_raw(profile)
     _check_ranges(raw, f"profile {profile}")
     cfg = apply_overrides(raw, overrides)
-    cfg = scale_pixels(cfg, (".".join(parse_override(o)[0]) for o in overrides), f"profile {profile}")
+    cfg = scale_pixels(
+        cfg, (".".join(parse_override(o)[0]) for o in overrides), f"profile {profile}"
+    )
     cfg = stage2_schedule(cfg, f"profile {profile}")
     cfg["profile"] = profile if not Path(profile).suffix else Path(profile).stem
     return _wrap(cfg)
 
 
-STAGE2_REPLACES = ("train.epochs", "train.max_steps_per_epoch", "train.lr", "train.trunk_lr", "train.lr_gamma",
-                   "mincd.epochs_factor", "mincd.warmup_share", "bpnp.warmup_share", "diffpnp.start_epoch")
+STAGE2_REPLACES = (
+    "train.epochs",
+    "train.max_steps_per_epoch",
+    "train.lr",
+    "train.trunk_lr",
+    "train.lr_gamma",
+    "mincd.epochs_factor",
+    "mincd.warmup_share",
+    "bpnp.warmup_share",
+    "diffpnp.start_epoch",
+)
 
 
 def stage2_schedule(cfg: dict, where: str = "config") -> dict:
@@ -345,12 +464,16 @@ def stage2_schedule(cfg: dict, where: str = "config") -> dict:
         s["lr"] = float(train["lr"]) * float(train["lr_gamma"]) ** int(train["epochs"])
     steps, every = s.get("steps"), s.get("val_every")
     if steps is None and every is not None:
-        raise InputError(f"{where}: stage2.val_every", "expected null when stage2.steps is null (one epoch)")
+        raise InputError(
+            f"{where}: stage2.val_every", "expected null when stage2.steps is null (one epoch)"
+        )
     if steps is not None:
         every = int(every) if every is not None else int(steps)
         if int(steps) % every:
-            raise InputError(f"{where}: stage2.steps", f"expected a multiple of stage2.val_every ({every}), "
-                                                       f"found {steps}")
+            raise InputError(
+                f"{where}: stage2.steps",
+                f"expected a multiple of stage2.val_every ({every}), found {steps}",
+            )
         s["val_every"] = every
         train["epochs"] = int(steps) // every
         train["max_steps_per_epoch"] = every
@@ -358,7 +481,11 @@ def stage2_schedule(cfg: dict, where: str = "config") -> dict:
         s["own_lr"] = float(s["lr"])
     if s.get("lr_gamma") is None:
         s["lr_gamma"] = float(train["lr_gamma"])
-    train["trunk_lr"], train["lr"], train["lr_gamma"] = float(s["lr"]), float(s["own_lr"]), float(s["lr_gamma"])
+    train["trunk_lr"], train["lr"], train["lr_gamma"] = (
+        float(s["lr"]),
+        float(s["own_lr"]),
+        float(s["lr_gamma"]),
+    )
     if "mincd" in out:
         out["mincd"]["epochs_factor"], out["mincd"]["warmup_share"] = 1.0, 0.0
     if "bpnp" in out:
@@ -394,7 +521,9 @@ def identity(cfg: dict) -> dict:
         node, key = _parent(out, dotted)
         if node is not None and key in node and json.dumps(node[key]) == json.dumps(earlier):
             del node[key]
-    if not (out.get("stage2") or {}).get("enabled"):  # a stage2 section that is off changes nothing a run does
+    if not (out.get("stage2") or {}).get(
+        "enabled"
+    ):  # a stage2 section that is off changes nothing a run does
         out.pop("stage2", None)
     return out
 

@@ -18,5 +18,7 @@ class InputError(Exception):
         self.expected = expected
         super().__init__(f"{self.where}: {expected}")
 
-    def __reduce__(self):  # picklable with both arguments: raised in a worker process, shown by the parent
+    def __reduce__(
+        self,
+    ):  # picklable with both arguments: raised in a worker process, shown by the parent
         return (type(self), (self.where, self.expected))

@@ -11,9 +11,9 @@ from __future__ import annotations
 import fcntl
 import os
 import sys
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterator
 
 from mincd_bench.rank import is_rank_zero
 
@@ -34,7 +34,11 @@ def file_lock(path: Path, what: str) -> Iterator[None]:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            print(f"waiting: another process is running {what} (lock {path})", file=sys.stderr, flush=True)
+            print(
+                f"waiting: another process is running {what} (lock {path})",
+                file=sys.stderr,
+                flush=True,
+            )
             fcntl.flock(fd, fcntl.LOCK_EX)
         yield
     finally:

@@ -13,7 +13,9 @@ from collections.abc import Iterable
 import torch
 
 
-def adam(params: Iterable, lr: float, weight_decay: float = 0.0, fused: bool = True) -> torch.optim.Adam:
+def adam(
+    params: Iterable, lr: float, weight_decay: float = 0.0, fused: bool = True
+) -> torch.optim.Adam:
     """``torch.optim.Adam(params, lr, weight_decay=..., fused=True)``, or unfused where the fused
     kernel does not exist for the parameters' device (or ``fused=False``)."""
     params = list(params)

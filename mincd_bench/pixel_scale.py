@@ -37,12 +37,15 @@ from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Iterable
 from fractions import Fraction
-from typing import Any, Iterable
+from typing import Any
 
 from mincd_bench.errors import InputError
 
-REFERENCE_WIDTH = 640  # the paper's input width (480x640): the scale every profile file states pixels at
+REFERENCE_WIDTH = (
+    640  # the paper's input width (480x640): the scale every profile file states pixels at
+)
 
 # dotted key -> the power of W / 640 its value scales with (1: a distance in px; 2: a squared one).
 PIXEL_KEYS: dict[str, int] = {
@@ -63,7 +66,9 @@ SET_NOTE = f"a pixel key's --set value is px at the run's data.image_size; profi
 def _scaled(value: Any, factor: Fraction) -> Any:
     if isinstance(value, list):
         return [_scaled(v, factor) for v in value]
-    if value is None or not math.isfinite(value):  # null = derived elsewhere; inf: no limit at any size
+    if value is None or not math.isfinite(
+        value
+    ):  # null = derived elsewhere; inf: no limit at any size
         return value
     return float(Fraction(value) * factor)
 
@@ -79,10 +84,15 @@ def scale_pixels(cfg: dict, given: Iterable[str], where: str) -> dict:
     config lacks are left alone. ``where`` names the profile in the error of a bad image size."""
     given = tuple(given)
     size = cfg.get("data", {}).get("image_size") if isinstance(cfg.get("data"), dict) else None
-    if not (isinstance(size, list) and len(size) == 2
-            and all(isinstance(x, int) and not isinstance(x, bool) and x > 0 for x in size)):
-        raise InputError(f"{where}: data.image_size",
-                         f"expected [H, W], two whole numbers > 0 (the pixel radii scale with W), found {size}")
+    if not (
+        isinstance(size, list)
+        and len(size) == 2
+        and all(isinstance(x, int) and not isinstance(x, bool) and x > 0 for x in size)
+    ):
+        raise InputError(
+            f"{where}: data.image_size",
+            f"expected [H, W], two whole numbers > 0 (the pixel radii scale with W), found {size}",
+        )
     ratio = Fraction(size[1], REFERENCE_WIDTH)
     out = copy.deepcopy(cfg)
     for dotted, power in PIXEL_KEYS.items():

@@ -13,8 +13,11 @@ import warnings
 # Lightning's rank-zero info channel: "GPU available: ...", "TPU available: ...", "💡 Tip: ...",
 # "`Trainer.fit` stopped: `max_epochs=N` reached."
 LIGHTNING_INFO = ("lightning.pytorch.utilities.rank_zero", "lightning.fabric.utilities.rank_zero")
-WARNINGS = (r".*isinstance\(treespec, LeafSpec\).*", r".*does not have many workers.*",
-            r".*was configured so 100% of the batches.*")
+WARNINGS = (
+    r".*isinstance\(treespec, LeafSpec\).*",
+    r".*does not have many workers.*",
+    r".*was configured so 100% of the batches.*",
+)
 
 
 def quiet_libraries(worker: bool = False) -> None:

@@ -36,7 +36,12 @@ class Case:
 
 def cases(w: Path, data: Path) -> list[Case]:
     """The bad inputs; ``w`` is a scratch folder with the files they need, ``data`` a prepared set."""
-    d, ckpt0, ckptx, txt = str(data), str(w / "empty.ckpt"), str(w / "junk.ckpt"), str(w / "notes.txt")
+    d, ckpt0, ckptx, txt = (
+        str(data),
+        str(w / "empty.ckpt"),
+        str(w / "junk.ckpt"),
+        str(w / "notes.txt"),
+    )
     run = ["run", "--method", "matr", "--train", "chess", "--data", d, "--profile", "smoke"]
     under_file = {"MINCD_RESULTS": str(w / "notes.txt" / "results")}
     return [
@@ -47,18 +52,50 @@ def cases(w: Path, data: Path) -> list[Case]:
         Case("option without its value", ["run", "--method", "matr", "--train"]),
         Case("unknown data subcommand", ["data", "frobnicate"]),
         Case("unknown method", ["run", "--method", "nope", "--train", "chess", "--data", d]),
-        Case("oracle has no training to run", ["run", "--method", "oracle", "--train", "chess", "--data", d,
-                                               "--profile", "smoke", "--epochs", "0"]),
-        Case("unknown train scene", ["run", "--method", "matr", "--train", "atlantis", "--data", d, "--profile", "smoke"]),
+        Case(
+            "oracle has no training to run",
+            [
+                "run",
+                "--method",
+                "oracle",
+                "--train",
+                "chess",
+                "--data",
+                d,
+                "--profile",
+                "smoke",
+                "--epochs",
+                "0",
+            ],
+        ),
+        Case(
+            "unknown train scene",
+            ["run", "--method", "matr", "--train", "atlantis", "--data", d, "--profile", "smoke"],
+        ),
         Case("unknown test scene", run + ["--test", "atlantis"]),
         Case("empty scene list", ["run", "--method", "matr", "--train", ",", "--data", d]),
-        Case("unknown profile", ["run", "--method", "matr", "--train", "chess", "--data", d, "--profile", "laptop"]),
+        Case(
+            "unknown profile",
+            ["run", "--method", "matr", "--train", "chess", "--data", d, "--profile", "laptop"],
+        ),
         Case("profile YAML that does not exist", run[:-1] + [str(w / "nope.yaml")]),
         Case("profile YAML that is not YAML", run[:-1] + [txt]),
-        Case("data path that does not exist", ["run", "--method", "matr", "--train", "chess", "--data", str(w / "nope")]),
-        Case("data path that is a file", ["run", "--method", "matr", "--train", "chess", "--data", txt]),
-        Case("data folder that is not prepared", ["run", "--method", "matr", "--train", "chess", "--data", str(w)]),
-        Case("unknown stand-in name", ["run", "--method", "matr", "--train", "chess", "--data", "synthetic-mars"]),
+        Case(
+            "data path that does not exist",
+            ["run", "--method", "matr", "--train", "chess", "--data", str(w / "nope")],
+        ),
+        Case(
+            "data path that is a file",
+            ["run", "--method", "matr", "--train", "chess", "--data", txt],
+        ),
+        Case(
+            "data folder that is not prepared",
+            ["run", "--method", "matr", "--train", "chess", "--data", str(w)],
+        ),
+        Case(
+            "unknown stand-in name",
+            ["run", "--method", "matr", "--train", "chess", "--data", "synthetic-mars"],
+        ),
         # numbers
         Case("--epochs -1", run + ["--epochs", "-1"]),
         Case("--epochs 0", run + ["--epochs", "0"]),
@@ -79,22 +116,54 @@ def cases(w: Path, data: Path) -> list[Case]:
         Case("--set list key given a scalar", run + ["--set", "data.image_size=64"]),
         Case("--set a section as a value", run + ["--set", "eval=3"]),
         Case("--set negative RANSAC iterations", run + ["--set", "eval.ransac_iterations=-5"]),
-        Case("--set train.init to a missing trunk", run + ["--set", "train.init=" + str(w / "no-trunk.pt")]),
+        Case(
+            "--set train.init to a missing trunk",
+            run + ["--set", "train.init=" + str(w / "no-trunk.pt")],
+        ),
         Case("--set train.init to a foreign file", run + ["--set", "train.init=" + txt]),
-        Case("--set unknown mincd detector", ["run", "--method", "mincd", "--train", "chess", "--data", d,
-                                              "--profile", "smoke", "--set", "mincd.detector=orb"]),
+        Case(
+            "--set unknown mincd detector",
+            [
+                "run",
+                "--method",
+                "mincd",
+                "--train",
+                "chess",
+                "--data",
+                d,
+                "--profile",
+                "smoke",
+                "--set",
+                "mincd.detector=orb",
+            ],
+        ),
         # checkpoints
-        Case("eval --checkpoint that does not exist", ["eval", "--checkpoint", str(w / "nope.ckpt"), "--data", d]),
+        Case(
+            "eval --checkpoint that does not exist",
+            ["eval", "--checkpoint", str(w / "nope.ckpt"), "--data", d],
+        ),
         Case("eval --checkpoint of 0 bytes", ["eval", "--checkpoint", ckpt0, "--data", d]),
         Case("eval --checkpoint of random bytes", ["eval", "--checkpoint", ckptx, "--data", d]),
         Case("eval --checkpoint that is a folder", ["eval", "--checkpoint", str(w), "--data", d]),
-        Case("eval --outliers 1.5", ["eval", "--data", d, "--profile", "smoke", "--outliers", "1.5"]),
+        Case(
+            "eval --outliers 1.5", ["eval", "--data", d, "--profile", "smoke", "--outliers", "1.5"]
+        ),
         Case("eval --noise-px -1", ["eval", "--data", d, "--profile", "smoke", "--noise-px", "-1"]),
-        Case("eval a learned method without a checkpoint", ["eval", "--method", "matr", "--data", d]),
+        Case(
+            "eval a learned method without a checkpoint", ["eval", "--method", "matr", "--data", d]
+        ),
         # results folder
         Case("results folder under a file: run", run, env=under_file),
-        Case("results folder under a file: eval", ["eval", "--data", d, "--profile", "smoke"], env=under_file),
-        Case("results folder under a file: table", ["table", "1", "--data", d, "--profile", "smoke"], env=under_file),
+        Case(
+            "results folder under a file: eval",
+            ["eval", "--data", d, "--profile", "smoke"],
+            env=under_file,
+        ),
+        Case(
+            "results folder under a file: table",
+            ["table", "1", "--data", d, "--profile", "smoke"],
+            env=under_file,
+        ),
         Case("results folder under a file: leaderboard", ["leaderboard"], env=under_file),
         # tables
         Case("table 9", ["table", "9"]),
@@ -103,36 +172,94 @@ def cases(w: Path, data: Path) -> list[Case]:
         Case("table --jobs 0", ["table", "1", "--jobs", "0"]),
         Case("table --launcher bogus", ["table", "1", "--launcher", "bogus", "--dry-run"]),
         Case("table --data that does not exist", ["table", "1", "--data", str(w / "nope")]),
-        Case("table --data-rgbdv2 that is a file", ["table", "3", "--data-rgbdv2", txt, "--dry-run"]),
-        Case("table --gpus-per-job 0", ["table", "1", "--gpus-per-job", "0", "--launcher", "slurm", "--dry-run"]),
+        Case(
+            "table --data-rgbdv2 that is a file", ["table", "3", "--data-rgbdv2", txt, "--dry-run"]
+        ),
+        Case(
+            "table --gpus-per-job 0",
+            ["table", "1", "--gpus-per-job", "0", "--launcher", "slurm", "--dry-run"],
+        ),
         # data commands
-        Case("data synth unknown dataset", ["data", "synth", "--dataset", "mars", "--out", str(w / "s1")]),
-        Case("data synth unknown scene", ["data", "synth", "--scenes", "atlantis", "--out", str(w / "s2")]),
+        Case(
+            "data synth unknown dataset",
+            ["data", "synth", "--dataset", "mars", "--out", str(w / "s1")],
+        ),
+        Case(
+            "data synth unknown scene",
+            ["data", "synth", "--scenes", "atlantis", "--out", str(w / "s2")],
+        ),
         Case("data synth --frames 0", ["data", "synth", "--frames", "0", "--out", str(w / "s3")]),
         Case("data synth --workers 0", ["data", "synth", "--workers", "0", "--out", str(w / "s4")]),
-        Case("data synth --out under a file", ["data", "synth", "--scenes", "chess", "--frames", "2",
-                                               "--out", str(w / "notes.txt" / "x")]),
-        Case("data prepare missing source", ["data", "prepare", str(w / "nope"), "--out", str(w / "p1")]),
-        Case("data prepare source of unknown layout", ["data", "prepare", str(w / "empty-dir"), "--out", str(w / "p2")]),
-        Case("data prepare --voxel -1", ["data", "prepare", d, "--out", str(w / "p3"), "--voxel", "-1"]),
-        Case("data prepare --split-by-index 2", ["data", "prepare", d, "--out", str(w / "p4"), "--split-by-index", "2"]),
-        Case("data prepare --fragment-frames 0", ["data", "prepare", d, "--out", str(w / "p5"), "--fragment-frames", "0"]),
-        Case("data prepare --overlap-threshold 3", ["data", "prepare", d, "--out", str(w / "p6"), "--overlap-threshold", "3"]),
-        Case("data prepare --image-offset sideways", ["data", "prepare", d, "--out", str(w / "p7"), "--image-offset", "sideways"]),
-        Case("data prepare --format bogus", ["data", "prepare", d, "--out", str(w / "p8"), "--format", "bogus"]),
-        Case("data prepare --reader-option without =", ["data", "prepare", d, "--out", str(w / "p9"),
-                                                         "--reader-option", "split"]),
+        Case(
+            "data synth --out under a file",
+            [
+                "data",
+                "synth",
+                "--scenes",
+                "chess",
+                "--frames",
+                "2",
+                "--out",
+                str(w / "notes.txt" / "x"),
+            ],
+        ),
+        Case(
+            "data prepare missing source",
+            ["data", "prepare", str(w / "nope"), "--out", str(w / "p1")],
+        ),
+        Case(
+            "data prepare source of unknown layout",
+            ["data", "prepare", str(w / "empty-dir"), "--out", str(w / "p2")],
+        ),
+        Case(
+            "data prepare --voxel -1",
+            ["data", "prepare", d, "--out", str(w / "p3"), "--voxel", "-1"],
+        ),
+        Case(
+            "data prepare --split-by-index 2",
+            ["data", "prepare", d, "--out", str(w / "p4"), "--split-by-index", "2"],
+        ),
+        Case(
+            "data prepare --fragment-frames 0",
+            ["data", "prepare", d, "--out", str(w / "p5"), "--fragment-frames", "0"],
+        ),
+        Case(
+            "data prepare --overlap-threshold 3",
+            ["data", "prepare", d, "--out", str(w / "p6"), "--overlap-threshold", "3"],
+        ),
+        Case(
+            "data prepare --image-offset sideways",
+            ["data", "prepare", d, "--out", str(w / "p7"), "--image-offset", "sideways"],
+        ),
+        Case(
+            "data prepare --format bogus",
+            ["data", "prepare", d, "--out", str(w / "p8"), "--format", "bogus"],
+        ),
+        Case(
+            "data prepare --reader-option without =",
+            ["data", "prepare", d, "--out", str(w / "p9"), "--reader-option", "split"],
+        ),
         Case("data check missing folder", ["data", "check", str(w / "nope")]),
         Case("data check empty folder", ["data", "check", str(w / "empty-dir")]),
         Case("data default unknown name", ["data", "default", "mars"]),
         # the others
         Case("pretrain --hours -1", ["pretrain", "--hours", "-1"]),
         Case("pretrain --steps 0", ["pretrain", "--steps", "0"]),
-        Case("pretrain --data that does not exist", ["pretrain", "--data", str(w / "nope"), "--steps", "1"]),
-        Case("convert-weights of random bytes", ["convert-weights", ckptx, "--out", str(w / "t.pt")]),
-        Case("convert-weights missing file", ["convert-weights", str(w / "nope.pth.tar"), "--out", str(w / "t.pt")]),
+        Case(
+            "pretrain --data that does not exist",
+            ["pretrain", "--data", str(w / "nope"), "--steps", "1"],
+        ),
+        Case(
+            "convert-weights of random bytes", ["convert-weights", ckptx, "--out", str(w / "t.pt")]
+        ),
+        Case(
+            "convert-weights missing file",
+            ["convert-weights", str(w / "nope.pth.tar"), "--out", str(w / "t.pt")],
+        ),
         Case("rescore unknown run", ["rescore", "no-such-run"]),
-        Case("rescore --ransac-iterations 0", ["rescore", "no-such-run", "--ransac-iterations", "0"]),
+        Case(
+            "rescore --ransac-iterations 0", ["rescore", "no-such-run", "--ransac-iterations", "0"]
+        ),
         Case("figure without runs", ["figure"]),
         Case("figure unknown run", ["figure", "no-such-run"]),
     ]
@@ -146,28 +273,47 @@ def setup(w: Path) -> Path:
     (w / "empty-dir").mkdir()
     raw, prepared = w / "tiny", w / "tiny-prepared"
     env = {**os.environ, "MINCD_RESULTS": str(w / "results"), "MINCD_DATA": str(w / "data")}
-    for argv in (["data", "synth", "--scenes", "chess", "--frames", "30", "--out", str(raw), "--quiet"],
-                 ["data", "prepare", str(raw), "--out", str(prepared), "--fragment-frames", "5"]):
+    for argv in (
+        ["data", "synth", "--scenes", "chess", "--frames", "30", "--out", str(raw), "--quiet"],
+        ["data", "prepare", str(raw), "--out", str(prepared), "--fragment-frames", "5"],
+    ):
         subprocess.run(CLI + argv, env=env, check=True, capture_output=True, cwd=ROOT)
     return prepared
 
 
 def run_case(case: Case, w: Path, timeout: float) -> dict:
-    env = {**os.environ, "MINCD_RESULTS": str(w / "results"), "MINCD_DATA": str(w / "data"), "COLUMNS": "120",
-           **(case.env or {})}
+    env = {
+        **os.environ,
+        "MINCD_RESULTS": str(w / "results"),
+        "MINCD_DATA": str(w / "data"),
+        "COLUMNS": "120",
+        **(case.env or {}),
+    }
     t = time.perf_counter()
     try:
-        proc = subprocess.run(CLI + case.argv, env=env, capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+        proc = subprocess.run(
+            CLI + case.argv, env=env, capture_output=True, text=True, timeout=timeout, cwd=ROOT
+        )
         code, err = proc.returncode, proc.stderr
     except subprocess.TimeoutExpired as exc:
-        code, err = None, (exc.stderr or b"").decode() if isinstance(exc.stderr, bytes) else (exc.stderr or "")
+        code, err = (
+            None,
+            (exc.stderr or b"").decode() if isinstance(exc.stderr, bytes) else (exc.stderr or ""),
+        )
     lines = [line for line in err.splitlines() if line.strip()]
     errors = [line for line in lines if line.startswith("error: ")]
     traceback = any("Traceback (most recent call last)" in line for line in lines)
     clean = code == case.expect and not traceback and len(errors) == 1
     first = errors[0] if errors else (lines[0] if lines else "")
-    return {"what": case.what, "argv": case.argv, "exit": code, "first": first, "traceback": traceback,
-            "clean": bool(clean), "seconds": time.perf_counter() - t}
+    return {
+        "what": case.what,
+        "argv": case.argv,
+        "exit": code,
+        "first": first,
+        "traceback": traceback,
+        "clean": bool(clean),
+        "seconds": time.perf_counter() - t,
+    }
 
 
 def markdown(rows: list[dict], w: Path, data: Path) -> str:
@@ -176,21 +322,30 @@ def markdown(rows: list[dict], w: Path, data: Path) -> str:
         return text.replace("|", "\\|")
 
     bad = [r for r in rows if not r["clean"]]
-    out = ["# Bad inputs against the CLI", "",
-           f"`python scripts/bad_inputs.py`, {time.strftime('%Y-%m-%d %H:%M')}: {len(rows)} cases, "
-           f"{len(rows) - len(bad)} clean (the expected exit code, one `error:` line, no traceback), "
-           f"{sum(r['traceback'] for r in rows)} tracebacks, {sum(r['exit'] is None for r in rows)} timeouts. "
-           "W = a scratch folder, TINY = a tiny prepared set.", "",
-           "| case | command | exit | first line on stderr | clean |", "|---|---|---|---|---|"]
+    out = [
+        "# Bad inputs against the CLI",
+        "",
+        f"`python scripts/bad_inputs.py`, {time.strftime('%Y-%m-%d %H:%M')}: {len(rows)} cases, "
+        f"{len(rows) - len(bad)} clean (the expected exit code, one `error:` line, no traceback), "
+        f"{sum(r['traceback'] for r in rows)} tracebacks, {sum(r['exit'] is None for r in rows)} timeouts. "
+        "W = a scratch folder, TINY = a tiny prepared set.",
+        "",
+        "| case | command | exit | first line on stderr | clean |",
+        "|---|---|---|---|---|",
+    ]
     for r in rows:
         first = r["first"].replace(str(data), "TINY").replace(str(w), "W").replace("|", "\\|")
-        out.append(f"| {r['what']} | `mincd-bench {shown(r['argv'])}` | {'timeout' if r['exit'] is None else r['exit']} "
-                   f"| {first[:160]} | {'yes' if r['clean'] else '**no**'} |")
+        out.append(
+            f"| {r['what']} | `mincd-bench {shown(r['argv'])}` | {'timeout' if r['exit'] is None else r['exit']} "
+            f"| {first[:160]} | {'yes' if r['clean'] else '**no**'} |"
+        )
     return "\n".join(out) + "\n"
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "bad-inputs.md")
     ap.add_argument("--only", help="run only the cases whose description contains this")
     ap.add_argument("--timeout", type=float, default=90.0)
@@ -203,8 +358,10 @@ def main() -> int:
         for i, case in enumerate(todo):
             rows.append(run_case(case, w, args.timeout))
             r = rows[-1]
-            print(f"[{i + 1}/{len(todo)}] {'ok ' if r['clean'] else 'BAD'} exit {r['exit']} {r['what']}: {r['first'][:100]}",
-                  flush=True)
+            print(
+                f"[{i + 1}/{len(todo)}] {'ok ' if r['clean'] else 'BAD'} exit {r['exit']} {r['what']}: {r['first'][:100]}",
+                flush=True,
+            )
         if not args.only:
             args.out.write_text(markdown(rows, w, data))
             print(f"wrote {args.out}")

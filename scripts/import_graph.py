@@ -40,9 +40,27 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("", "atomic", "errors", "quiet", "processes", "rank", "file_lock", "pixel_scale", "config", "optim"),
-    ("geometry",), ("data",), ("models",), ("losses",), ("metrics",), ("methods",), ("bench",),
-    ("commands",), ("cli",),
+    (
+        "",
+        "atomic",
+        "errors",
+        "quiet",
+        "processes",
+        "rank",
+        "file_lock",
+        "pixel_scale",
+        "config",
+        "optim",
+    ),
+    ("geometry",),
+    ("data",),
+    ("models",),
+    ("losses",),
+    ("metrics",),
+    ("methods",),
+    ("bench",),
+    ("commands",),
+    ("cli",),
 )
 
 
@@ -74,8 +92,9 @@ def load_modules(package_dir: Path) -> dict[str, Module]:
         if parts[-1] == "__init__":
             parts = parts[:-1]
         text = path.read_text()
-        out[".".join(parts)] = Module(".".join(parts), path, ast.parse(text, filename=str(path)),
-                                      len(text.splitlines()))
+        out[".".join(parts)] = Module(
+            ".".join(parts), path, ast.parse(text, filename=str(path)), len(text.splitlines())
+        )
     return out
 
 
@@ -92,10 +111,15 @@ def imports_of(module: Module, known: set[str]) -> set[str]:
         elif isinstance(node, ast.ImportFrom):
             base = node.module or ""
             if node.level:  # relative: from the module's package, one level up per extra dot
-                package = module.name.split(".") if _is_package(module) else module.name.split(".")[:-1]
-                package = package[:len(package) - (node.level - 1)]
+                package = (
+                    module.name.split(".") if _is_package(module) else module.name.split(".")[:-1]
+                )
+                package = package[: len(package) - (node.level - 1)]
                 base = ".".join(package + ([base] if base else []))
-            targets = [f"{base}.{alias.name}" if f"{base}.{alias.name}" in known else base for alias in node.names]
+            targets = [
+                f"{base}.{alias.name}" if f"{base}.{alias.name}" in known else base
+                for alias in node.names
+            ]
         else:
             continue
         for target in targets:
@@ -195,19 +219,26 @@ def layer_name(name: str) -> str:
 
 def render(report: Report) -> list[str]:
     n_edges = sum(len(v) for v in report.edges.values())
-    out = [f"{len(report.modules)} modules, {n_edges} import edges (function-level imports included)",
-           f"cycles (strongly connected components of more than one module): {len(report.cycles)}"]
+    out = [
+        f"{len(report.modules)} modules, {n_edges} import edges (function-level imports included)",
+        f"cycles (strongly connected components of more than one module): {len(report.cycles)}",
+    ]
     for component in report.cycles:
         out.append("  " + " <-> ".join(component))
     pairs = sorted({(layer_name(src), layer_name(dst)) for src, dst in report.upward})
-    out.append(f"upward imports (against the layer order): {len(report.upward)} module edges, "
-               f"{len(pairs)} layer pairs" + (f" ({', '.join(f'{a} -> {b}' for a, b in pairs)})" if pairs else ""))
+    out.append(
+        f"upward imports (against the layer order): {len(report.upward)} module edges, "
+        f"{len(pairs)} layer pairs"
+        + (f" ({', '.join(f'{a} -> {b}' for a, b in pairs)})" if pairs else "")
+    )
     for src, dst in report.upward:
         out.append(f"  {src} ({layer_name(src)}) -> {dst} ({layer_name(dst)})")
     if report.unlayered:
         out.append(f"modules outside every layer: {', '.join(report.unlayered)}")
     out.append(f"largest file: {report.largest_file[0]} ({report.largest_file[1]} lines)")
-    out.append(f"longest function: {report.longest_function[0]} ({report.longest_function[1]} lines)")
+    out.append(
+        f"longest function: {report.longest_function[0]} ({report.longest_function[1]} lines)"
+    )
     return out
 
 

@@ -26,8 +26,11 @@ VALIDATION = (("val_IR", "IR"), ("val_PIR", "PIR"), ("val_RR@0.1", "RR@0.1"))
 def restart_steps(record: dict) -> list[int]:
     """The steps at which a session restarted the lr (its ``resumed_from`` says so)."""
     epoch_steps = int(record["epoch_steps"])
-    return [int(s["start_epoch"]) * epoch_steps for s in record.get("sessions", [])
-            if "lr restarted" in str(s.get("resumed_from", ""))]
+    return [
+        int(s["start_epoch"]) * epoch_steps
+        for s in record.get("sessions", [])
+        if "lr restarted" in str(s.get("resumed_from", ""))
+    ]
 
 
 def room_change_steps(record: dict) -> list[int]:
@@ -59,25 +62,47 @@ def plot_trunk(record: dict, out: Path) -> Path:
         top.plot(steps, [p.get(key, float("nan")) for p in curve], lw=1.0, label=label)
     top.set_ylabel(f"validation ({record['val_pairs']} held-out pairs)")
     top.legend(loc="upper left", fontsize=8)
-    bottom.plot(steps, [p.get("train_loss", float("nan")) for p in curve], lw=1.0, color="C3", label="loss")
-    bottom.plot(steps, [p.get("train_fine_loss", float("nan")) for p in curve], lw=1.0, color="C4",
-                label="fine loss")
+    bottom.plot(
+        steps, [p.get("train_loss", float("nan")) for p in curve], lw=1.0, color="C3", label="loss"
+    )
+    bottom.plot(
+        steps,
+        [p.get("train_fine_loss", float("nan")) for p in curve],
+        lw=1.0,
+        color="C4",
+        label="fine loss",
+    )
     bottom.set_ylabel("training loss (epoch mean)")
     bottom.set_xlabel("step")
     for ax in (top, bottom):
         ax.grid(alpha=0.3)
         for k, step in enumerate(restart_steps(record)):
-            ax.axvline(step, color="0.5", lw=0.7, ls="--", label="lr restart" if k == 0 and ax is bottom else None)
+            ax.axvline(
+                step,
+                color="0.5",
+                lw=0.7,
+                ls="--",
+                label="lr restart" if k == 0 and ax is bottom else None,
+            )
         for k, step in enumerate(room_change_steps(record)):
-            ax.axvline(step, color="C2", lw=0.7, ls=":",
-                       label="other training rooms" if k == 0 and ax is bottom else None)
+            ax.axvline(
+                step,
+                color="C2",
+                lw=0.7,
+                ls=":",
+                label="other training rooms" if k == 0 and ax is bottom else None,
+            )
     bottom.legend(loc="upper right", fontsize=8, ncol=2)
-    fig.suptitle(f"MATR trunk, {record['profile']} profile on {record['data']['name']}: {record['steps']} steps "
-                 f"({record['epochs']} epochs of {record['epoch_steps']}), sha256 {record['sha256'][:12]}",
-                 fontsize=10)
+    fig.suptitle(
+        f"MATR trunk, {record['profile']} profile on {record['data']['name']}: {record['steps']} steps "
+        f"({record['epochs']} epochs of {record['epoch_steps']}), sha256 {record['sha256'][:12]}",
+        fontsize=10,
+    )
     fig.tight_layout()
     with atomic_path(out) as tmp:
-        fig.savefig(tmp, format="png", dpi=110, metadata={"Description": f"from {record['weights']} record"})
+        fig.savefig(
+            tmp, format="png", dpi=110, metadata={"Description": f"from {record['weights']} record"}
+        )
     return out
 
 

@@ -19,8 +19,13 @@ def tiny_prepared(tmp_path_factory) -> Path:
 
     raw = make_dataset(tmp_path_factory.mktemp("raw") / "boxroom", frames=16, name="boxroom-test")
     out = tmp_path_factory.mktemp("prepared") / "boxroom"
-    prepare_dataset(raw, out, PrepareOptions(fragment_frames=6, fragment_stride=3, voxel=0.02, val_every=3,
-                                             overlap_threshold=0.3))
+    prepare_dataset(
+        raw,
+        out,
+        PrepareOptions(
+            fragment_frames=6, fragment_stride=3, voxel=0.02, val_every=3, overlap_threshold=0.3
+        ),
+    )
     return out
 
 

@@ -7,17 +7,33 @@ import pytest
 from mincd_bench.cli import main
 
 
-@pytest.mark.parametrize("argv, line", [
-    (["run", "--method", "matr", "--train", "office", "--bogus"],
-     "error: mincd-bench run: No such option: --bogus (see 'mincd-bench run --help')"),
-    (["bogus"], "error: mincd-bench: No such command 'bogus'. (see 'mincd-bench --help')"),
-    (["data", "bogus"], "error: mincd-bench data: No such command 'bogus'. (see 'mincd-bench data --help')"),
-    (["run", "--train", "office"], "error: mincd-bench run: Missing option '--method'. (see 'mincd-bench run --help')"),
-    (["table"], "error: mincd-bench table: Missing argument 'which'. (see 'mincd-bench table --help')"),
-    (["run", "--method", "matr", "--train", "office", "--seed", "x"],
-     "error: mincd-bench run: Invalid value for '--seed': Input should be a valid integer, unable to parse "
-     "string as an integer (see 'mincd-bench run --help')"),
-])
+@pytest.mark.parametrize(
+    "argv, line",
+    [
+        (
+            ["run", "--method", "matr", "--train", "office", "--bogus"],
+            "error: mincd-bench run: No such option: --bogus (see 'mincd-bench run --help')",
+        ),
+        (["bogus"], "error: mincd-bench: No such command 'bogus'. (see 'mincd-bench --help')"),
+        (
+            ["data", "bogus"],
+            "error: mincd-bench data: No such command 'bogus'. (see 'mincd-bench data --help')",
+        ),
+        (
+            ["run", "--train", "office"],
+            "error: mincd-bench run: Missing option '--method'. (see 'mincd-bench run --help')",
+        ),
+        (
+            ["table"],
+            "error: mincd-bench table: Missing argument 'which'. (see 'mincd-bench table --help')",
+        ),
+        (
+            ["run", "--method", "matr", "--train", "office", "--seed", "x"],
+            "error: mincd-bench run: Invalid value for '--seed': Input should be a valid integer, unable to parse "
+            "string as an integer (see 'mincd-bench run --help')",
+        ),
+    ],
+)
 def test_usage_errors_are_one_line_and_exit_2(argv, line, capsys):
     assert main(argv) == 2
     captured = capsys.readouterr()
@@ -25,24 +41,44 @@ def test_usage_errors_are_one_line_and_exit_2(argv, line, capsys):
     assert captured.out == ""
 
 
-@pytest.mark.parametrize("argv, option, bound", [
-    (["run", "--method", "matr", "--train", "office", "--epochs", "-1"], "--epochs", "greater than or equal to 1"),
-    (["run", "--method", "matr", "--train", "office", "--epochs", "0"], "--epochs", "greater than or equal to 1"),
-    (["run", "--method", "matr", "--train", "office", "--seed", "-3"], "--seed", "greater than or equal to 0"),
-    (["eval", "--noise-px", "-1"], "--noise-px", "greater than or equal to 0"),
-    (["eval", "--noise-px", "nan"], "--noise-px", "greater than or equal to 0"),
-    (["eval", "--outliers", "2"], "--outliers", "less than or equal to 1"),
-    (["table", "1", "--jobs", "0"], "--jobs", "greater than or equal to 1"),
-    (["table", "1", "--seeds", "0"], "--seeds", "greater than or equal to 1"),
-    (["data", "synth", "--frames", "0"], "--frames", "greater than or equal to 1"),
-    (["data", "synth", "--workers", "0"], "--workers", "greater than or equal to 1"),
-    (["data", "check", ".", "--residual-pairs", "-1"], "--residual-pairs", "greater than or equal to 0"),
-])
+@pytest.mark.parametrize(
+    "argv, option, bound",
+    [
+        (
+            ["run", "--method", "matr", "--train", "office", "--epochs", "-1"],
+            "--epochs",
+            "greater than or equal to 1",
+        ),
+        (
+            ["run", "--method", "matr", "--train", "office", "--epochs", "0"],
+            "--epochs",
+            "greater than or equal to 1",
+        ),
+        (
+            ["run", "--method", "matr", "--train", "office", "--seed", "-3"],
+            "--seed",
+            "greater than or equal to 0",
+        ),
+        (["eval", "--noise-px", "-1"], "--noise-px", "greater than or equal to 0"),
+        (["eval", "--noise-px", "nan"], "--noise-px", "greater than or equal to 0"),
+        (["eval", "--outliers", "2"], "--outliers", "less than or equal to 1"),
+        (["table", "1", "--jobs", "0"], "--jobs", "greater than or equal to 1"),
+        (["table", "1", "--seeds", "0"], "--seeds", "greater than or equal to 1"),
+        (["data", "synth", "--frames", "0"], "--frames", "greater than or equal to 1"),
+        (["data", "synth", "--workers", "0"], "--workers", "greater than or equal to 1"),
+        (
+            ["data", "check", ".", "--residual-pairs", "-1"],
+            "--residual-pairs",
+            "greater than or equal to 0",
+        ),
+    ],
+)
 def test_numeric_options_out_of_range_are_usage_errors(argv, option, bound, capsys):
     assert main(argv) == 2
     where = "mincd-bench " + " ".join(argv[:2] if argv[0] == "data" else argv[:1])
     assert capsys.readouterr().err.splitlines() == [
-        f"error: {where}: Invalid value for '{option}': Input should be {bound} (see '{where} --help')"]
+        f"error: {where}: Invalid value for '{option}': Input should be {bound} (see '{where} --help')"
+    ]
 
 
 def test_a_bare_group_prints_its_help_and_exits_2(capsys):
@@ -60,35 +96,45 @@ def test_ctrl_c_inside_a_command_exits_130_with_the_message(monkeypatch, capsys,
 
     monkeypatch.setattr(runner, "run_tables", interrupted)
     assert main(["table", "1", "--profile", "smoke"]) == 130
-    assert capsys.readouterr().err.splitlines() == ["interrupted: every record and file finished so far is kept"]
+    assert capsys.readouterr().err.splitlines() == [
+        "interrupted: every record and file finished so far is kept"
+    ]
 
 
-@pytest.mark.parametrize("content, found", [
-    (b"", "found an empty file"),
-    (b"\x80\x02garbage, not a checkpoint" * 8, "found an unreadable file (UnpicklingError)"),
-    (b"hello world garbage", "found an unreadable file (KeyError)"),
-])
+@pytest.mark.parametrize(
+    "content, found",
+    [
+        (b"", "found an empty file"),
+        (b"\x80\x02garbage, not a checkpoint" * 8, "found an unreadable file (UnpicklingError)"),
+        (b"hello world garbage", "found an unreadable file (KeyError)"),
+    ],
+)
 def test_eval_of_an_unreadable_checkpoint_is_one_line(content, found, tmp_path, capsys):
     bad = tmp_path / "best.ckpt"
     bad.write_bytes(content)
     assert main(["eval", "--checkpoint", str(bad), "--profile", "smoke"]) == 2
-    assert capsys.readouterr().err.splitlines() == [f"error: --checkpoint {bad}: expected a Lightning checkpoint "
-                                                    f"(.ckpt), {found}"]
+    assert capsys.readouterr().err.splitlines() == [
+        f"error: --checkpoint {bad}: expected a Lightning checkpoint (.ckpt), {found}"
+    ]
 
 
-@pytest.mark.parametrize("argv", [
-    ["run", "--method", "oracle", "--train", "office", "--profile", "smoke"],
-    ["eval", "--profile", "smoke"],
-    ["table", "1", "--profile", "smoke"],
-    ["leaderboard"],
-])
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["run", "--method", "oracle", "--train", "office", "--profile", "smoke"],
+        ["eval", "--profile", "smoke"],
+        ["table", "1", "--profile", "smoke"],
+        ["leaderboard"],
+    ],
+)
 def test_a_results_folder_that_cannot_be_written_is_one_line(argv, tmp_path, monkeypatch, capsys):
     (tmp_path / "file").write_text("")
     monkeypatch.setenv("MINCD_RESULTS", str(tmp_path / "file" / "results"))
     assert main(argv) == 2
     assert capsys.readouterr().err.splitlines() == [
         f"error: results folder {tmp_path}/file/results: expected a writable folder ($MINCD_RESULTS moves it), "
-        "found: Not a directory"]
+        "found: Not a directory"
+    ]
 
 
 def test_sigint_during_a_table_exits_130_and_keeps_the_records(tiny_prepared, tmp_path):
@@ -102,13 +148,35 @@ def test_sigint_during_a_table_exits_130_and_keeps_the_records(tiny_prepared, tm
 
     from mincd_bench.bench.records import read_record
 
-    env = {**os.environ, "MINCD_RESULTS": str(tmp_path / "results"), "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
-    argv = [sys.executable, "-m", "mincd_bench.cli", "table", "1", "--profile", "smoke", "--data", str(tiny_prepared)]
+    env = {
+        **os.environ,
+        "MINCD_RESULTS": str(tmp_path / "results"),
+        "OMP_NUM_THREADS": "1",
+        "PYTHONUNBUFFERED": "1",
+    }
+    argv = [
+        sys.executable,
+        "-m",
+        "mincd_bench.cli",
+        "table",
+        "1",
+        "--profile",
+        "smoke",
+        "--data",
+        str(tiny_prepared),
+    ]
     root = Path(__file__).resolve().parents[1]
     # SIGINT at its default in the child: a test process started in the background (`cmd &` in a
     # script) ignores SIGINT, the child would inherit that and Python install no Ctrl-C handler
-    table = subprocess.Popen(argv, cwd=root, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    table = subprocess.Popen(
+        argv,
+        cwd=root,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     done = next((line for line in iter(table.stdout.readline, "") if ": done in " in line), "")
     table.send_signal(signal.SIGINT)
     out, err = table.communicate(timeout=300)
@@ -126,7 +194,8 @@ def test_an_output_path_under_a_file_is_one_line(tmp_path, capsys):
     raw = make_dataset(tmp_path / "raw", scenes=("chess",), seqs=1, frames=4)
     assert main(["data", "prepare", str(raw), "--out", str(tmp_path / "file" / "out")]) == 2
     assert capsys.readouterr().err.splitlines() == [
-        f"error: {tmp_path / 'file' / 'out'}: expected a path that can be read or written, found: Not a directory"]
+        f"error: {tmp_path / 'file' / 'out'}: expected a path that can be read or written, found: Not a directory"
+    ]
 
 
 def test_version_prints_the_package_version_and_exits_0(capsys):

@@ -20,10 +20,11 @@ def _package(tmp_path: Path) -> Path:
         "errors.py": "class InputError(Exception):\n    pass\n",
         "geometry/__init__.py": "",
         "geometry/se3.py": "import numpy\nfrom pkg.errors import InputError\n\n\ndef long():\n"
-                           + "    x = 1\n" * 9 + "    return x\n",
+        + "    x = 1\n" * 9
+        + "    return x\n",
         "data/__init__.py": "",
         "data/reader.py": "import os.path\n\n\ndef read():\n    from pkg.bench.lock import lock  # upward\n"
-                          "    from ..geometry import se3\n    return lock, se3\n",
+        "    from ..geometry import se3\n    return lock, se3\n",
         "bench/__init__.py": "",
         "bench/lock.py": "from pkg.bench import runner\n\n\ndef lock():\n    pass\n",
         "bench/runner.py": "from . import lock\nimport pkg.errors\n",
@@ -40,9 +41,15 @@ def test_edges_cycles_and_upward_imports(tmp_path):
     graph = _script()
     report = graph.analyse(_package(tmp_path))
     assert report.edges == {
-        "pkg": set(), "pkg.errors": set(), "pkg.geometry": set(), "pkg.geometry.se3": {"pkg.errors"},
-        "pkg.data": set(), "pkg.data.reader": {"pkg.bench.lock", "pkg.geometry.se3"}, "pkg.bench": set(),
-        "pkg.bench.lock": {"pkg.bench.runner"}, "pkg.bench.runner": {"pkg.bench.lock", "pkg.errors"},
+        "pkg": set(),
+        "pkg.errors": set(),
+        "pkg.geometry": set(),
+        "pkg.geometry.se3": {"pkg.errors"},
+        "pkg.data": set(),
+        "pkg.data.reader": {"pkg.bench.lock", "pkg.geometry.se3"},
+        "pkg.bench": set(),
+        "pkg.bench.lock": {"pkg.bench.runner"},
+        "pkg.bench.runner": {"pkg.bench.lock", "pkg.errors"},
         "pkg.cli": {"pkg.bench.runner"},
     }
     assert report.cycles == [["pkg.bench.lock", "pkg.bench.runner"]]

@@ -30,13 +30,17 @@ def test_the_block_reads_the_committed_trunk_record():
     assert f"sha256 {record['sha256'][:12]}" in text
     assert f"{record['steps']} steps" in text
     last = record["curve"][-1]
-    assert f"| validation, last epoch | {record['val_pairs']} | {100 * last['val_IR']:.1f} |" in text
+    assert (
+        f"| validation, last epoch | {record['val_pairs']} | {100 * last['val_IR']:.1f} |" in text
+    )
 
 
 def test_replace_block_keeps_the_text_around_it():
     script = _script()
     text = f"before\n{script.BEGIN}\nold\n{script.END}\nafter\n"
-    assert script.replace_block(text, f"{script.BEGIN}\nnew\n{script.END}\n") == \
-        f"before\n{script.BEGIN}\nnew\n{script.END}\nafter\n"
+    assert (
+        script.replace_block(text, f"{script.BEGIN}\nnew\n{script.END}\n")
+        == f"before\n{script.BEGIN}\nnew\n{script.END}\nafter\n"
+    )
     with pytest.raises(ValueError):
         script.replace_block("no markers\n", "x")

@@ -15,8 +15,23 @@ from pathlib import Path
 from mincd_bench.bench.specs import BASELINE_DIR
 from mincd_bench.errors import InputError
 
-FIELDS = ("table", "label", "block", "row", "column", "metric", "threshold_m", "train", "test", "value", "unit",
-          "printed", "bold", "note", "seed_line")
+FIELDS = (
+    "table",
+    "label",
+    "block",
+    "row",
+    "column",
+    "metric",
+    "threshold_m",
+    "train",
+    "test",
+    "value",
+    "unit",
+    "printed",
+    "bold",
+    "note",
+    "seed_line",
+)
 
 
 @dataclass(frozen=True)
@@ -53,12 +68,30 @@ def read_baselines(number: int, directory: Path | None = None) -> list[PaperValu
             raise InputError(path, f"expected the header {','.join(FIELDS)}")
         for line, r in enumerate(reader, start=2):
             try:
-                out.append(PaperValue(int(r["table"]), r["label"], r["block"], r["row"], r["column"], r["metric"],
-                                      float(r["threshold_m"]) if r["threshold_m"] else None, r["train"], r["test"],
-                                      float(r["value"]) if r["value"] else None, r["unit"], r["printed"],
-                                      r["bold"] == "1", r["note"], int(r["seed_line"])))
+                out.append(
+                    PaperValue(
+                        int(r["table"]),
+                        r["label"],
+                        r["block"],
+                        r["row"],
+                        r["column"],
+                        r["metric"],
+                        float(r["threshold_m"]) if r["threshold_m"] else None,
+                        r["train"],
+                        r["test"],
+                        float(r["value"]) if r["value"] else None,
+                        r["unit"],
+                        r["printed"],
+                        r["bold"] == "1",
+                        r["note"],
+                        int(r["seed_line"]),
+                    )
+                )
             except ValueError as err:
-                raise InputError(f"{path}:{line}", f"expected numbers in table/threshold_m/value/seed_line ({err})") from err
+                raise InputError(
+                    f"{path}:{line}",
+                    f"expected numbers in table/threshold_m/value/seed_line ({err})",
+                ) from err
     return out
 
 
@@ -70,7 +103,9 @@ def load_baselines(number: int, directory: Path | None = None) -> Baselines:
     return out
 
 
-def paper_value(baselines: Baselines, block: str, row: str, column: str, metric: str | None) -> PaperValue | None:
+def paper_value(
+    baselines: Baselines, block: str, row: str, column: str, metric: str | None
+) -> PaperValue | None:
     """The paper's number at a cell: the one of ``metric`` if several, else the cell's main number."""
     found = baselines.get((block, row, column), [])
     for v in found:

@@ -45,14 +45,18 @@ class TrainingInterrupted(KeyboardInterrupt):
 
     def __init__(self, signum: int, path: str, step: int):
         self.signum, self.path, self.step = int(signum), str(path), int(step)
-        super().__init__(f"{signal.Signals(self.signum).name}: kept {self.path} at step {self.step}")
+        super().__init__(
+            f"{signal.Signals(self.signum).name}: kept {self.path} at step {self.step}"
+        )
 
     def __reduce__(self):
         return (type(self), (self.signum, self.path, self.step))
 
     def note(self) -> str:
-        return (f"interrupted ({signal.Signals(self.signum).name}): kept {self.path} at step {self.step}; "
-                "the same command resumes from it")
+        return (
+            f"interrupted ({signal.Signals(self.signum).name}): kept {self.path} at step {self.step}; "
+            "the same command resumes from it"
+        )
 
 
 # What the last interruption of a training in this process kept, for the CLI's exit-130 line
@@ -61,7 +65,11 @@ interrupt_note: str | None = None
 
 
 def _previous(path: Path) -> str:
-    return f"kept the previous {path.name} unchanged" if path.is_file() else "nothing was written (no previous file)"
+    return (
+        f"kept the previous {path.name} unchanged"
+        if path.is_file()
+        else "nothing was written (no previous file)"
+    )
 
 
 def write_checkpoint_file(checkpoint: dict[str, Any], path: str | Path) -> None:
@@ -73,14 +81,17 @@ def write_checkpoint_file(checkpoint: dict[str, Any], path: str | Path) -> None:
             fh.flush()
             os.fsync(fh.fileno())
     except OSError as err:
-        raise CheckpointWriteError(path, f"could not save the checkpoint ({err.strerror or err}); "
-                                         f"{_previous(path)}") from None
+        raise CheckpointWriteError(
+            path, f"could not save the checkpoint ({err.strerror or err}); {_previous(path)}"
+        ) from None
 
 
 class AtomicCheckpointIO(TorchCheckpointIO):
     """Lightning's torch checkpoint IO with :func:`write_checkpoint_file` as its save."""
 
-    def save_checkpoint(self, checkpoint: dict[str, Any], path, storage_options: Any | None = None) -> None:
+    def save_checkpoint(
+        self, checkpoint: dict[str, Any], path, storage_options: Any | None = None
+    ) -> None:
         if storage_options is not None:
             raise TypeError(f"{type(self).__name__} takes no storage_options")
         write_checkpoint_file(checkpoint, path)
@@ -92,10 +103,15 @@ def checkpoint_step(path: str | Path) -> tuple[int, str]:
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True, mmap=True)
         step = int(ckpt["global_step"])
-    except Exception as err:  # a truncated or foreign file: PytorchStreamReader, pickle, KeyError...
-        raise InputError(path, f"expected a Lightning checkpoint torch can read, found: {type(err).__name__} "
-                               f"{str(err).splitlines()[0] if str(err) else ''}".rstrip()
-                         + "; delete it to start the training over") from None
+    except (
+        Exception
+    ) as err:  # a truncated or foreign file: PytorchStreamReader, pickle, KeyError...
+        raise InputError(
+            path,
+            f"expected a Lightning checkpoint torch can read, found: {type(err).__name__} "
+            f"{str(err).splitlines()[0] if str(err) else ''}".rstrip()
+            + "; delete it to start the training over",
+        ) from None
     try:
         loader = ckpt["loops"]["fit_loop"]["state_dict"]["combined_loader"][0]
         where = f"epoch {int(loader['epoch']) + 1}, after {int(loader['batches'])} of its batches"
@@ -111,11 +127,20 @@ def rng_states() -> dict[str, Any]:
     """The global RNG states of torch (and CUDA), numpy and Python, as tensors and ints."""
     kind, keys, pos, has_gauss, gauss = np.random.get_state()
     version, state, py_gauss = random.getstate()
-    out = {"torch": torch.get_rng_state(),
-           "numpy": {"keys": torch.from_numpy(np.asarray(keys, np.int64)), "pos": int(pos),
-                     "has_gauss": int(has_gauss), "gauss": float(gauss)},
-           "python": {"version": int(version), "state": torch.tensor(state, dtype=torch.int64),
-                      "gauss": py_gauss}}
+    out = {
+        "torch": torch.get_rng_state(),
+        "numpy": {
+            "keys": torch.from_numpy(np.asarray(keys, np.int64)),
+            "pos": int(pos),
+            "has_gauss": int(has_gauss),
+            "gauss": float(gauss),
+        },
+        "python": {
+            "version": int(version),
+            "state": torch.tensor(state, dtype=torch.int64),
+            "gauss": py_gauss,
+        },
+    }
     if torch.cuda.is_available():
         out["cuda"] = torch.cuda.get_rng_state_all()
     return out
@@ -124,7 +149,9 @@ def rng_states() -> dict[str, Any]:
 def set_rng_states(states: dict[str, Any]) -> None:
     torch.set_rng_state(states["torch"])
     n = states["numpy"]
-    np.random.set_state(("MT19937", n["keys"].numpy().astype(np.uint32), n["pos"], n["has_gauss"], n["gauss"]))
+    np.random.set_state(
+        ("MT19937", n["keys"].numpy().astype(np.uint32), n["pos"], n["has_gauss"], n["gauss"])
+    )
     p = states["python"]
     random.setstate((p["version"], tuple(int(v) for v in p["state"].tolist()), p["gauss"]))
     if "cuda" in states and torch.cuda.is_available():
@@ -142,7 +169,7 @@ class LastCheckpoint(Callback):
     def __init__(self, dirpath: str | Path, every_steps: int | None):
         self.path = Path(dirpath) / LAST
         self.every = int(every_steps) if every_steps else None
-        self.saved_step: int | None = None   # step of the last save by this process
+        self.saved_step: int | None = None  # step of the last save by this process
         self.signal: int | None = None
         self._restore: dict[str, Any] | None = None
         self._handlers: dict[int, Any] = {}
@@ -165,9 +192,18 @@ class LastCheckpoint(Callback):
 
     def on_train_start(self, trainer, pl_module) -> None:
         global interrupt_note
-        resumed = trainer.ckpt_path is not None and Path(trainer.ckpt_path).resolve() == self.path.resolve()
-        interrupt_note = (f"interrupted: kept {self.path} at step {trainer.global_step} (the save resumed from); "
-                          "the same command resumes from it") if resumed else ""
+        resumed = (
+            trainer.ckpt_path is not None
+            and Path(trainer.ckpt_path).resolve() == self.path.resolve()
+        )
+        interrupt_note = (
+            (
+                f"interrupted: kept {self.path} at step {trainer.global_step} (the save resumed from); "
+                "the same command resumes from it"
+            )
+            if resumed
+            else ""
+        )
         import threading
 
         if threading.current_thread() is threading.main_thread():
@@ -182,7 +218,9 @@ class LastCheckpoint(Callback):
 
     def on_train_end(self, trainer, pl_module) -> None:
         global interrupt_note
-        interrupt_note = None  # finished: what follows (the test, the record) is not this callback's
+        interrupt_note = (
+            None  # finished: what follows (the test, the record) is not this callback's
+        )
         self._restore_handlers()
 
     def on_exception(self, trainer, pl_module, exception) -> None:
@@ -203,10 +241,14 @@ class LastCheckpoint(Callback):
     # --- saves
     def save(self, trainer) -> None:
         global interrupt_note
-        trainer.save_checkpoint(str(self.path), weights_only=False)  # the full state (and no log line a save)
+        trainer.save_checkpoint(
+            str(self.path), weights_only=False
+        )  # the full state (and no log line a save)
         self.saved_step = int(trainer.global_step)
-        interrupt_note = (f"interrupted: kept {self.path} at step {self.saved_step} (the last save); "
-                          "the same command resumes from it")
+        interrupt_note = (
+            f"interrupted: kept {self.path} at step {self.saved_step} (the last save); "
+            "the same command resumes from it"
+        )
 
     def _stop_if_asked(self, trainer) -> None:
         if self.signal is not None:
@@ -216,7 +258,10 @@ class LastCheckpoint(Callback):
 
     def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
         step = int(trainer.global_step)
-        epoch_done = trainer.fit_loop.epoch_loop.batch_progress.current.processed >= trainer.num_training_batches
+        epoch_done = (
+            trainer.fit_loop.epoch_loop.batch_progress.current.processed
+            >= trainer.num_training_batches
+        )
         if epoch_done:  # the epoch-end save follows (after this epoch's validation)
             return
         if self.every and step % self.every == 0 and step != self.saved_step:

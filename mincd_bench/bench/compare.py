@@ -33,11 +33,20 @@ from typing import Any
 import numpy as np
 
 from mincd_bench.errors import InputError
-from mincd_bench.metrics.paired import (BOOTSTRAP_SEED, CONFIDENCE, N_RESAMPLES, PairedDifference,
-                                        paired_difference)
+from mincd_bench.metrics.paired import (
+    BOOTSTRAP_SEED,
+    CONFIDENCE,
+    N_RESAMPLES,
+    PairedDifference,
+    paired_difference,
+)
 
 CONTROL = "matr"
-VARIANTS = ("diffpnp", "bpnp", "mincd")  # Table 1's variants (--methods may name any other method, matr_sn)
+VARIANTS = (
+    "diffpnp",
+    "bpnp",
+    "mincd",
+)  # Table 1's variants (--methods may name any other method, matr_sn)
 RR_THRESHOLDS = (0.05, 0.1)
 RR_METRICS = tuple(f"RR@{t:g}" for t in RR_THRESHOLDS)
 METRICS = ("IR",) + RR_METRICS
@@ -76,7 +85,10 @@ def pair_rows(run_folder: Path) -> list[PairRow]:
     not reproduce the record."""
     folder = Path(run_folder)
     files = [folder / "record.json", folder / "correspondences.npz"]
-    stamp = tuple((str(f), f.stat().st_mtime_ns, f.stat().st_size) if f.is_file() else (str(f), 0, 0) for f in files)
+    stamp = tuple(
+        (str(f), f.stat().st_mtime_ns, f.stat().st_size) if f.is_file() else (str(f), 0, 0)
+        for f in files
+    )
     return list(_pair_rows(stamp))
 
 
@@ -91,21 +103,38 @@ def _pair_rows(stamp: tuple[tuple[str, int, int], ...]) -> tuple[PairRow, ...]:
     record_file, corr_file = Path(stamp[0][0]), Path(stamp[1][0])
     record = read_record(record_file)
     if not corr_file.is_file():
-        raise InputError(corr_file, f"expected the saved correspondences of run {record.run_id} (a run tested "
-                                    "before they were saved has none: run it again with --force)")
+        raise InputError(
+            corr_file,
+            f"expected the saved correspondences of run {record.run_id} (a run tested "
+            "before they were saved has none: run it again with --force)",
+        )
     corr = RunCorrespondences.load(corr_file)
     if corr.meta.get("run_id") not in (None, record.run_id):
-        raise InputError(corr_file, f"expected the correspondences of run {record.run_id}, found those of "
-                                    f"{corr.meta.get('run_id')}")
+        raise InputError(
+            corr_file,
+            f"expected the correspondences of run {record.run_id}, found those of "
+            f"{corr.meta.get('run_id')}",
+        )
     threshold = float(corr.meta["eval"]["ir_threshold"])
     rows = []
     for p in corr.pairs:
         pts, pix, z = (np.asarray(a, dtype=np.float64) for a in (p.points, p.pixels, p.pixel_z))
         depth = z > 0
-        ir = float(inlier_mask_at(pts[depth], pix[depth], z[depth], p.intrinsics, p.cloud_to_camera,
-                                  threshold).mean()) if depth.any() else 0.0
+        ir = (
+            float(
+                inlier_mask_at(
+                    pts[depth], pix[depth], z[depth], p.intrinsics, p.cloud_to_camera, threshold
+                ).mean()
+            )
+            if depth.any()
+            else 0.0
+        )
         estimate = np.asarray(p.estimate, dtype=np.float64)
-        rmse = pose_errors(estimate, p.cloud_to_camera, p.moments)[0] if np.all(np.isfinite(estimate)) else math.inf
+        rmse = (
+            pose_errors(estimate, p.cloud_to_camera, p.moments)[0]
+            if np.all(np.isfinite(estimate))
+            else math.inf
+        )
         rows.append(PairRow(p.scene, p.pair_id, ir, float(rmse)))
     if len({(r.scene, r.pair) for r in rows}) != len(rows):
         raise InputError(corr_file, "expected each test pair once")
@@ -119,8 +148,11 @@ def _check_against_record(rows: list[PairRow], record, where: Path) -> None:
     for r in rows:
         by_scene.setdefault(r.scene, []).append(r)
     if set(by_scene) != set(record.metrics):
-        raise InputError(where, f"expected pairs of the record's test scenes ({', '.join(sorted(record.metrics))}), "
-                                f"found {', '.join(sorted(by_scene)) or 'none'}")
+        raise InputError(
+            where,
+            f"expected pairs of the record's test scenes ({', '.join(sorted(record.metrics))}), "
+            f"found {', '.join(sorted(by_scene)) or 'none'}",
+        )
     for scene, scene_rows in by_scene.items():
         for metric in METRICS:
             want = record.metrics[scene].get(metric)
@@ -128,11 +160,16 @@ def _check_against_record(rows: list[PairRow], record, where: Path) -> None:
                 continue
             got = float(np.mean([r.value(metric) for r in scene_rows]))
             if not abs(got - float(want)) <= CHECK_TOL:
-                raise InputError(where, f"expected the saved correspondences to reproduce the record's {metric} of "
-                                        f"{scene} ({float(want):.6g}), found {got:.6g}: run it again with --force")
+                raise InputError(
+                    where,
+                    f"expected the saved correspondences to reproduce the record's {metric} of "
+                    f"{scene} ({float(want):.6g}), found {got:.6g}: run it again with --force",
+                )
 
 
-def seed_values(rows: dict[int, list[PairRow]], metric: str) -> dict[int, dict[tuple[str, str], float]]:
+def seed_values(
+    rows: dict[int, list[PairRow]], metric: str
+) -> dict[int, dict[tuple[str, str], float]]:
     return {seed: {(r.scene, r.pair): r.value(metric) for r in rs} for seed, rs in rows.items()}
 
 
@@ -143,7 +180,9 @@ class Versus:
     method: str
     control: str
     diffs: dict[str, PairedDifference] = field(hash=False, compare=False)
-    means: dict[str, float] = field(hash=False, compare=False)  # the method's pair means (seeds averaged)
+    means: dict[str, float] = field(
+        hash=False, compare=False
+    )  # the method's pair means (seeds averaged)
 
     def get(self, metric: str) -> PairedDifference:
         return self.diffs[metric]
@@ -162,11 +201,22 @@ class Versus:
             if metric != RR_METRICS[-1]:
                 out[f"resolved_{metric}"] = d.resolved
         out["ci_method"] = {m: d.ci.method for m, d in self.diffs.items()}
-        out["discordant"] = {m: {"method_only": d.mcnemar.method_only, "control_only": d.mcnemar.control_only}
-                             for m, d in self.diffs.items() if d.mcnemar is not None}
-        out["per_seed"] = {str(s): {m: dict(d.per_seed)[s] for m, d in self.diffs.items()} for s in rr.seeds}
-        out["per_seed_mcnemar_p"] = {str(s): {m: dict(d.per_seed_mcnemar_p)[s] for m, d in self.diffs.items()
-                                              if d.mcnemar is not None} for s in rr.seeds}
+        out["discordant"] = {
+            m: {"method_only": d.mcnemar.method_only, "control_only": d.mcnemar.control_only}
+            for m, d in self.diffs.items()
+            if d.mcnemar is not None
+        }
+        out["per_seed"] = {
+            str(s): {m: dict(d.per_seed)[s] for m, d in self.diffs.items()} for s in rr.seeds
+        }
+        out["per_seed_mcnemar_p"] = {
+            str(s): {
+                m: dict(d.per_seed_mcnemar_p)[s]
+                for m, d in self.diffs.items()
+                if d.mcnemar is not None
+            }
+            for s in rr.seeds
+        }
         out["seed_range"] = {m: d.seed_range for m, d in self.diffs.items()}
         out["mean"] = dict(self.means)
         return out
@@ -174,21 +224,37 @@ class Versus:
 
 def means(rows: dict[int, list[PairRow]]) -> dict[str, float]:
     """Each metric's mean over the pairs of every seed (seeds averaged per pair first)."""
-    return {m: float(np.mean([np.mean(list(v.values())) for v in seed_values(rows, m).values()])) for m in METRICS}
+    return {
+        m: float(np.mean([np.mean(list(v.values())) for v in seed_values(rows, m).values()]))
+        for m in METRICS
+    }
 
 
-def versus(method: str, rows: dict[int, list[PairRow]], control_rows: dict[int, list[PairRow]],
-           control: str = CONTROL) -> Versus:
+def versus(
+    method: str,
+    rows: dict[int, list[PairRow]],
+    control_rows: dict[int, list[PairRow]],
+    control: str = CONTROL,
+) -> Versus:
     """``method`` minus the control on every metric (same seeds, same test pairs, else InputError)."""
-    diffs = {m: paired_difference(seed_values(rows, m), seed_values(control_rows, m), f"{m} of {method} vs {control}",
-                                  binary=m != "IR") for m in METRICS}
+    diffs = {
+        m: paired_difference(
+            seed_values(rows, m),
+            seed_values(control_rows, m),
+            f"{m} of {method} vs {control}",
+            binary=m != "IR",
+        )
+        for m in METRICS
+    }
     return Versus(method, control, diffs, means(rows))
 
 
 def paired_text(d: PairedDifference, scale: float = 100.0, decimals: int = 1) -> tuple[str, str]:
     """``("+1.2", "[-0.3, +2.7]")`` in percentage points (``scale`` 100)."""
     f = f"{{:+.{decimals}f}}"
-    return f.format(d.delta * scale), f"[{f.format(d.ci.low * scale)}, {f.format(d.ci.high * scale)}]"
+    return f.format(
+        d.delta * scale
+    ), f"[{f.format(d.ci.low * scale)}, {f.format(d.ci.high * scale)}]"
 
 
 def _num(v: float) -> str:
@@ -250,24 +316,39 @@ class Comparison:
         for method in (self.control,) + self.methods:
             for seed in self.seeds:
                 for r in self.rows[method][seed]:
-                    w.writerow([method, seed, r.scene, r.pair, _num(r.ir), _num(r.rmse)]
-                               + [int(r.value(m)) for m in RR_METRICS])
+                    w.writerow(
+                        [method, seed, r.scene, r.pair, _num(r.ir), _num(r.rmse)]
+                        + [int(r.value(m)) for m in RR_METRICS]
+                    )
         return buf.getvalue()
 
     def to_json(self) -> str:
-        body = {"train": self.train, "profile": self.profile, "data": self.data, "control": self.control,
-                "test_pairs": self.test_pairs, "test_pairs_per_scene": self.per_scene(), "seeds": list(self.seeds),
-                "methods": {m: self.results[m].to_json() for m in self.methods},
-                "control_mean": means(self.rows[self.control]),
-                "mincd_losses_nonzero_share": self.nonzero_share(),
-                "mincd_losses_nonzero_share_per_seed": {str(s): v for s, v in sorted(self.nonzero.items())},
-                "runs": {m: {str(s): i for s, i in sorted(ids.items())} for m, ids in self.runs.items()},
-                "statistics": {"difference": "method - control, mean over test pairs of the seed-averaged per-pair "
-                                             "difference",
-                               "interval": f"{CONFIDENCE:.0%} paired bootstrap (scipy.stats.bootstrap, BCa, "
-                                           f"{N_RESAMPLES} resamples, seed {BOOTSTRAP_SEED})",
-                               "mcnemar": "exact, scipy.stats.binomtest on the discordant pairs (two-sided)",
-                               "resolved": "the interval excludes 0"}}
+        body = {
+            "train": self.train,
+            "profile": self.profile,
+            "data": self.data,
+            "control": self.control,
+            "test_pairs": self.test_pairs,
+            "test_pairs_per_scene": self.per_scene(),
+            "seeds": list(self.seeds),
+            "methods": {m: self.results[m].to_json() for m in self.methods},
+            "control_mean": means(self.rows[self.control]),
+            "mincd_losses_nonzero_share": self.nonzero_share(),
+            "mincd_losses_nonzero_share_per_seed": {
+                str(s): v for s, v in sorted(self.nonzero.items())
+            },
+            "runs": {
+                m: {str(s): i for s, i in sorted(ids.items())} for m, ids in self.runs.items()
+            },
+            "statistics": {
+                "difference": "method - control, mean over test pairs of the seed-averaged per-pair "
+                "difference",
+                "interval": f"{CONFIDENCE:.0%} paired bootstrap (scipy.stats.bootstrap, BCa, "
+                f"{N_RESAMPLES} resamples, seed {BOOTSTRAP_SEED})",
+                "mcnemar": "exact, scipy.stats.binomtest on the discordant pairs (two-sided)",
+                "resolved": "the interval excludes 0",
+            },
+        }
         return json.dumps(body, indent=2, sort_keys=True) + "\n"
 
     def print_rich(self, console) -> None:
@@ -278,8 +359,11 @@ class Comparison:
         from mincd_bench.methods import PAPER_NAMES
 
         seeds = ", ".join(map(str, self.seeds))
-        table = Table(title=f"vs {PAPER_NAMES.get(self.control, self.control)} · train {self.train} · "
-                            f"{self.test_pairs} test pairs · seeds {seeds}", title_justify="left")
+        table = Table(
+            title=f"vs {PAPER_NAMES.get(self.control, self.control)} · train {self.train} · "
+            f"{self.test_pairs} test pairs · seeds {seeds}",
+            title_justify="left",
+        )
         table.add_column("method")
         for m in METRICS:
             table.add_column(f"Δ{m}", justify="right")
@@ -291,7 +375,9 @@ class Comparison:
                 d = v.get(m)
                 delta, ci = paired_text(d)
                 lo, hi = min(s for _, s in d.per_seed), max(s for _, s in d.per_seed)
-                text = Text(delta + (" ✓" if d.resolved else ""), style="bold" if d.resolved else None)
+                text = Text(
+                    delta + (" ✓" if d.resolved else ""), style="bold" if d.resolved else None
+                )
                 text.append(f"\n{ci}")
                 if len(d.per_seed) > 1:
                     text.append(f"\n({100 * lo:+.1f}…{100 * hi:+.1f})", style="dim")
@@ -300,16 +386,30 @@ class Comparison:
             table.add_row(PAPER_NAMES.get(method, method), *cells, ps)
         console.print(table)
         control = means(self.rows[self.control])
-        console.print(Text(f"{PAPER_NAMES.get(self.control, self.control)} (control): " + ", ".join(
-            f"{m} {100 * control[m]:.1f} %" for m in METRICS) + f" · profile {self.profile} · data {self.data}"))
-        console.print(Text("Δ = method − control in percentage points, seeds averaged per pair; [95 % paired bootstrap "
-                           "interval]; (…) range of the per-seed Δ; ✓ resolved: the interval excludes 0; McNemar: "
-                           "exact test of the RR successes."))
+        console.print(
+            Text(
+                f"{PAPER_NAMES.get(self.control, self.control)} (control): "
+                + ", ".join(f"{m} {100 * control[m]:.1f} %" for m in METRICS)
+                + f" · profile {self.profile} · data {self.data}"
+            )
+        )
+        console.print(
+            Text(
+                "Δ = method − control in percentage points, seeds averaged per pair; [95 % paired bootstrap "
+                "interval]; (…) range of the per-seed Δ; ✓ resolved: the interval excludes 0; McNemar: "
+                "exact test of the RR successes."
+            )
+        )
         share = self.nonzero_share()
         if self.nonzero:
-            console.print(Text(f"MinCD-Net's L_key and L_Chamfer non-zero on {100 * share:.1f} % of stage-2 steps"
-                               if isinstance(share, (int, float)) else "MinCD-Net's non-zero share of L_key and "
-                               "L_Chamfer: not in its run records (training_stats)"))
+            console.print(
+                Text(
+                    f"MinCD-Net's L_key and L_Chamfer non-zero on {100 * share:.1f} % of stage-2 steps"
+                    if isinstance(share, (int, float))
+                    else "MinCD-Net's non-zero share of L_key and "
+                    "L_Chamfer: not in its run records (training_stats)"
+                )
+            )
 
 
 def comparison_dir() -> Path:
@@ -335,15 +435,24 @@ def run_command(method: str, train: str, seed: int, profile: str, data: str) -> 
     return f"`mincd-bench run --method {method} --train {train} --seed {seed}{extra}`"
 
 
-def plan_runs(train: str, methods: tuple[str, ...], seeds: tuple[int, ...], env) -> dict[tuple[str, int], Any]:
+def plan_runs(
+    train: str, methods: tuple[str, ...], seeds: tuple[int, ...], env
+) -> dict[tuple[str, int], Any]:
     """``(method, seed) -> PlannedRun`` of Table 1's setting ``train`` (control first)."""
     from mincd_bench.bench.plan import RunKey, plan_run
     from mincd_bench.bench.specs import load_table
 
     table = load_table(TABLE)
     if train not in table.settings:
-        raise InputError(f"--train {train}", f"expected a train scene of Table {TABLE}: {', '.join(table.settings)}")
-    return {(m, s): plan_run(table, RunKey(m, train, "", s), env) for m in (CONTROL,) + methods for s in seeds}
+        raise InputError(
+            f"--train {train}",
+            f"expected a train scene of Table {TABLE}: {', '.join(table.settings)}",
+        )
+    return {
+        (m, s): plan_run(table, RunKey(m, train, "", s), env)
+        for m in (CONTROL,) + methods
+        for s in seeds
+    }
 
 
 def check_methods(methods: tuple[str, ...]) -> tuple[str, ...]:
@@ -352,15 +461,27 @@ def check_methods(methods: tuple[str, ...]) -> tuple[str, ...]:
     allowed = [m for m in PAPER_NAMES if m not in (CONTROL, "oracle")]
     for m in methods:
         if m not in allowed:
-            raise InputError(f"--methods {','.join(methods)}", f"expected methods to compare with the {CONTROL} "
-                                                               f"control, from {', '.join(allowed)}")
+            raise InputError(
+                f"--methods {','.join(methods)}",
+                f"expected methods to compare with the {CONTROL} "
+                f"control, from {', '.join(allowed)}",
+            )
     if len(set(methods)) != len(methods) or not methods:
-        raise InputError(f"--methods {','.join(methods)}", "expected each method once, at least one")
+        raise InputError(
+            f"--methods {','.join(methods)}", "expected each method once, at least one"
+        )
     return methods
 
 
-def compare(train: str, methods: tuple[str, ...] | None = None, seeds: tuple[int, ...] = (0, 1), env=None,
-            run_missing: bool = False, console=None, executor=None) -> Comparison:
+def compare(
+    train: str,
+    methods: tuple[str, ...] | None = None,
+    seeds: tuple[int, ...] = (0, 1),
+    env=None,
+    run_missing: bool = False,
+    console=None,
+    executor=None,
+) -> Comparison:
     """The comparison of Table 1's runs of ``train`` (``env``: profile and data, as ``table``'s). A
     missing run is an InputError naming the ``mincd-bench run`` that makes it, unless
     ``run_missing``, which executes it the way ``table`` does (reusing every finished run)."""
@@ -372,8 +493,10 @@ def compare(train: str, methods: tuple[str, ...] | None = None, seeds: tuple[int
     planned = plan_runs(train, methods, tuple(seeds), env)
     blocked = [r for r in planned.values() if r.status == "blocked"]
     if blocked:
-        raise InputError(f"compare --train {train}", f"expected runs that can be made here; "
-                                                     f"{blocked[0].describe()}: {blocked[0].reason}")
+        raise InputError(
+            f"compare --train {train}",
+            f"expected runs that can be made here; {blocked[0].describe()}: {blocked[0].reason}",
+        )
     todo = [r for r in planned.values() if r.status == "todo"]
     if todo and run_missing:
         from mincd_bench.bench.launchers import execute_runs
@@ -381,26 +504,40 @@ def compare(train: str, methods: tuple[str, ...] | None = None, seeds: tuple[int
         outcome = execute_runs(todo, executor, console=console)
         if outcome.failures:
             run_id, error = next(iter(outcome.failures.items()))
-            raise InputError(f"compare --train {train}", f"expected every run to finish; {run_id} failed: {error}")
+            raise InputError(
+                f"compare --train {train}",
+                f"expected every run to finish; {run_id} failed: {error}",
+            )
     elif todo:
         data = env.sources.data
-        commands = "; ".join(run_command(r.key.method, train, r.key.seed, env.profile, data) for r in todo)
-        raise InputError(f"compare --train {train}", f"expected a run record of every method and seed; "
-                                                     f"{len(todo)} missing, make them with {commands} "
-                                                     f"(or pass --run-missing)")
+        commands = "; ".join(
+            run_command(r.key.method, train, r.key.seed, env.profile, data) for r in todo
+        )
+        raise InputError(
+            f"compare --train {train}",
+            f"expected a run record of every method and seed; "
+            f"{len(todo)} missing, make them with {commands} "
+            f"(or pass --run-missing)",
+        )
     runs: dict[str, dict[int, str]] = {}
     rows: dict[str, dict[int, list[PairRow]]] = {}
     for (method, seed), run in planned.items():
         runs.setdefault(method, {})[seed] = run.spec.run_id
         rows.setdefault(method, {})[seed] = pair_rows(run_dir(run.spec))
     results = {m: versus(m, rows[m], rows[CONTROL]) for m in methods}
-    nonzero = {s: nonzero_share(run_dir(planned[("mincd", s)].spec) / "record.json") for s in seeds} \
-        if "mincd" in methods else {}
-    return Comparison(train, env.profile, env.sources.data, tuple(seeds), methods, runs, rows, results, nonzero)
+    nonzero = (
+        {s: nonzero_share(run_dir(planned[("mincd", s)].spec) / "record.json") for s in seeds}
+        if "mincd" in methods
+        else {}
+    )
+    return Comparison(
+        train, env.profile, env.sources.data, tuple(seeds), methods, runs, rows, results, nonzero
+    )
 
 
-def versus_of_specs(method: str, method_specs: dict[int, Any], control_specs: dict[int, Any],
-                    control: str = CONTROL) -> tuple[Versus | None, str]:
+def versus_of_specs(
+    method: str, method_specs: dict[int, Any], control_specs: dict[int, Any], control: str = CONTROL
+) -> tuple[Versus | None, str]:
     """:func:`versus` of two sets of runs (seed -> RunSpec) on the seeds both have, or ``(None, why
     not)``: no common seed, a run without saved correspondences, other test pairs. For Table 1, the
     leaderboard and the figure, which print the reason instead of a number."""

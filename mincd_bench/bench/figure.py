@@ -29,8 +29,8 @@ INLIER = (0, 200, 0)
 OUTLIER = (235, 30, 30)
 NO_DEPTH = (255, 180, 0)
 FRAGMENT = (40, 120, 255)
-PANEL_WIDTH = 320   # px: a thumbnail is enlarged by the integer factor that comes closest
-MARKER_RADIUS = 2   # px, in the panel
+PANEL_WIDTH = 320  # px: a thumbnail is enlarged by the integer factor that comes closest
+MARKER_RADIUS = 2  # px, in the panel
 FRAGMENT_ALPHA = 0.55
 GAP, MARGIN, ROW_LABEL, PANEL_TITLE, MIN_WIDTH = 12, 12, 24, 34, 520  # px
 DEFAULT_PAIRS = 3
@@ -65,7 +65,9 @@ def display_xy(pixels: np.ndarray, pair: PairCorrespondences) -> np.ndarray:
 
 def match_classes(pair: PairCorrespondences, ir_threshold: float) -> np.ndarray:
     """``(K,)`` 0 = inlier, 1 = outlier, 2 = no depth at the pixel (as the IR of the protocol counts them)."""
-    pts, pix, z = (np.asarray(a, dtype=np.float64) for a in (pair.points, pair.pixels, pair.pixel_z))
+    pts, pix, z = (
+        np.asarray(a, dtype=np.float64) for a in (pair.points, pair.pixels, pair.pixel_z)
+    )
     inlier = inlier_mask_at(pts, pix, z, pair.intrinsics, pair.cloud_to_camera, ir_threshold)
     return np.where(z > 0, np.where(inlier, 0, 1), 2)
 
@@ -108,7 +110,9 @@ def draw_panel(pair: PairCorrespondences, ir_threshold: float) -> np.ndarray:
     xy = np.rint(display_xy(pair.pixels, pair)).astype(np.int64)
     for cls, color in ((2, NO_DEPTH), (1, OUTLIER), (0, INLIER)):  # inliers on top
         for x, y in xy[classes == cls]:
-            cv2.circle(panel, (int(x), int(y)), MARKER_RADIUS, color, thickness=-1, lineType=cv2.LINE_8)
+            cv2.circle(
+                panel, (int(x), int(y)), MARKER_RADIUS, color, thickness=-1, lineType=cv2.LINE_8
+            )
     return panel
 
 
@@ -126,7 +130,9 @@ class Layout:
     def size(self) -> tuple[int, int]:
         """``(width, height)`` of the PNG (at least ``MIN_WIDTH`` wide, for the title and legend)."""
         width = max(MIN_WIDTH, 2 * MARGIN + self.cols * self.cell_w + (self.cols - 1) * GAP)
-        return width, self.header + self.rows * (ROW_LABEL + PANEL_TITLE + self.cell_h + GAP) + MARGIN - GAP
+        return width, self.header + self.rows * (
+            ROW_LABEL + PANEL_TITLE + self.cell_h + GAP
+        ) + MARGIN - GAP
 
     def row_top(self, row: int) -> int:
         return self.header + row * (ROW_LABEL + PANEL_TITLE + self.cell_h + GAP)
@@ -136,7 +142,9 @@ class Layout:
         return MARGIN + col * (self.cell_w + GAP), self.row_top(row) + ROW_LABEL + PANEL_TITLE
 
 
-def panel_pixel(layout: Layout, row: int, col: int, pair: PairCorrespondences, pixels: np.ndarray) -> np.ndarray:
+def panel_pixel(
+    layout: Layout, row: int, col: int, pair: PairCorrespondences, pixels: np.ndarray
+) -> np.ndarray:
     """``(K, 2)`` integer (x, y) PNG pixels of image pixels ``(u, v)`` of ``pair`` in panel (row, col)."""
     x0, y0 = layout.origin(row, col)
     return np.rint(display_xy(pixels, pair)).astype(np.int64) + np.array([x0, y0])
@@ -145,7 +153,9 @@ def panel_pixel(layout: Layout, row: int, col: int, pair: PairCorrespondences, p
 def default_pairs(runs: list[FigureRun], count: int = DEFAULT_PAIRS) -> list[str]:
     """``count`` pairs every run has (the first run's if none is common), one scene after another."""
     first = runs[0].correspondences.pairs
-    common = [p for p in first if all(r.correspondences.pair(p.pair_id) is not None for r in runs[1:])] or first
+    common = [
+        p for p in first if all(r.correspondences.pair(p.pair_id) is not None for r in runs[1:])
+    ] or first
     by_scene: dict[str, list[str]] = {}
     for p in common:
         by_scene.setdefault(p.scene, []).append(p.pair_id)
@@ -174,15 +184,26 @@ def draw_figure(runs: list[FigureRun], pair_ids: list[str], path: Path) -> tuple
     for pid in pair_ids:
         if all(r.correspondences.pair(pid) is None for r in runs):
             known = ", ".join(p.pair_id for p in runs[0].correspondences.pairs[:5])
-            raise InputError(f"--pairs {pid}", f"expected a test pair of the runs (e.g. {known}), found none of that id")
+            raise InputError(
+                f"--pairs {pid}",
+                f"expected a test pair of the runs (e.g. {known}), found none of that id",
+            )
     grid = [[(r.correspondences.pair(pid), r) for r in runs] for pid in pair_ids]
-    panels = [[draw_panel(p, r.ir_threshold) if p is not None else None for p, r in row] for row in grid]
+    panels = [
+        [draw_panel(p, r.ir_threshold) if p is not None else None for p, r in row] for row in grid
+    ]
     drawn = [a for row in panels for a in row if a is not None]
-    layout = Layout(len(pair_ids), len(runs), max(a.shape[1] for a in drawn), max(a.shape[0] for a in drawn))
+    layout = Layout(
+        len(pair_ids), len(runs), max(a.shape[1] for a in drawn), max(a.shape[0] for a in drawn)
+    )
     threshold = ", ".join(sorted({f"{100 * r.ir_threshold:g} cm" for r in runs}))
     legend, x, y = [], MARGIN, 26
-    for label, color in ((f"■ inlier (< {threshold})", INLIER), ("■ outlier", OUTLIER),
-                         ("■ no depth (not in IR)", NO_DEPTH), ("■ fragment under the estimated pose", FRAGMENT)):
+    for label, color in (
+        (f"■ inlier (< {threshold})", INLIER),
+        ("■ outlier", OUTLIER),
+        ("■ no depth (not in IR)", NO_DEPTH),
+        ("■ fragment under the estimated pose", FRAGMENT),
+    ):
         step = 12 + 6 * len(label)  # about 6 px a character at 8 pt
         if x > MARGIN and x + step > layout.size[0] - MARGIN:
             x, y = MARGIN, y + 15
@@ -199,10 +220,12 @@ def draw_figure(runs: list[FigureRun], pair_ids: list[str], path: Path) -> tuple
     text(MARGIN, 6, "Correspondences per run on the same test pairs", fontsize=10, weight="bold")
     for x, y, label, color in legend:
         text(x, y, label, fontsize=8, color=np.array(color) / 255)
-    for i, (pid, row) in enumerate(zip(pair_ids, grid)):
+    for i, (pid, row) in enumerate(zip(pair_ids, grid, strict=False)):
         scene = next(p.scene for p, _ in row if p is not None)
-        text(MARGIN, layout.row_top(i) + 4, f"pair {pid} · scene {scene}", fontsize=9, weight="bold")
-        for j, ((pair, run), panel) in enumerate(zip(row, panels[i])):
+        text(
+            MARGIN, layout.row_top(i) + 4, f"pair {pid} · scene {scene}", fontsize=9, weight="bold"
+        )
+        for j, ((pair, run), panel) in enumerate(zip(row, panels[i], strict=False)):
             x0, y0 = layout.origin(i, j)
             text(x0, y0 - PANEL_TITLE + 2, run.label, fontsize=8, weight="bold")
             if panel is None:
@@ -212,8 +235,16 @@ def draw_figure(runs: list[FigureRun], pair_ids: list[str], path: Path) -> tuple
             fig.figimage(panel, xo=x0, yo=height - y0 - panel.shape[0], origin="upper")
     path = Path(path)
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=100, metadata={"Software": None, "Title": "pairs " + ", ".join(pair_ids),
-                                                          "Description": "runs " + ", ".join(r.run_id for r in runs)})
+        fig.savefig(
+            tmp,
+            format="png",
+            dpi=100,
+            metadata={
+                "Software": None,
+                "Title": "pairs " + ", ".join(pair_ids),
+                "Description": "runs " + ", ".join(r.run_id for r in runs),
+            },
+        )
     return path, layout
 
 
@@ -226,13 +257,23 @@ def table_setting_runs(table: int, setting: str, env) -> list[tuple[str, str]]:
 
     spec = load_table(table)
     if setting not in spec.settings:
-        raise InputError(f"--setting {setting}", f"expected a setting of table {table}: {', '.join(spec.settings)}")
+        raise InputError(
+            f"--setting {setting}",
+            f"expected a setting of table {table}: {', '.join(spec.settings)}",
+        )
     out: list[tuple[str, str]] = []
     for key, run in plan_table(spec, env).runs.items():
-        if key.setting == setting and key.seed == env.seeds[0] and run.status == "done" \
-                and run.spec.run_id not in [i for i, _ in out]:
+        if (
+            key.setting == setting
+            and key.seed == env.seeds[0]
+            and run.status == "done"
+            and run.spec.run_id not in [i for i, _ in out]
+        ):
             out.append((run.spec.run_id, key.variant))
     if not out:
-        raise InputError(f"--table {table} --setting {setting}", f"expected runs with records (profile {env.profile}); "
-                                                                 f"none has one yet (`mincd-bench table {table}`)")
+        raise InputError(
+            f"--table {table} --setting {setting}",
+            f"expected runs with records (profile {env.profile}); "
+            f"none has one yet (`mincd-bench table {table}`)",
+        )
     return out

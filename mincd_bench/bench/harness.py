@@ -15,17 +15,23 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any, Iterator, Sequence
+from typing import Any
 
 import lightning as L
 import torch
 from lightning.pytorch.callbacks import Callback, ModelCheckpoint, RichProgressBar
 
 from mincd_bench.atomic import atomic_write_text
-from mincd_bench.bench.checkpoints import AtomicCheckpointIO, LastCheckpoint, TrainingInterrupted, checkpoint_step
+from mincd_bench.bench.checkpoints import (
+    AtomicCheckpointIO,
+    LastCheckpoint,
+    TrainingInterrupted,
+    checkpoint_step,
+)
 from mincd_bench.bench.progress import reporter
 from mincd_bench.bench.records import RunSpec, data_provenance, from_root, root_relative
 from mincd_bench.bench.trainer_settings import build_loggers, new_trainer, resolved, settings
@@ -48,8 +54,12 @@ class ReportProgress(Callback):
     def _train(self, trainer: L.Trainer, force: bool = False) -> None:
         total = trainer.estimated_stepping_batches
         total = int(total) if total != float("inf") else 0
-        epoch = min(trainer.current_epoch + 1, trainer.max_epochs)  # at the end Lightning counts one further
-        self.target.progress(f"train epoch {epoch}/{trainer.max_epochs}", trainer.global_step, total, force)
+        epoch = min(
+            trainer.current_epoch + 1, trainer.max_epochs
+        )  # at the end Lightning counts one further
+        self.target.progress(
+            f"train epoch {epoch}/{trainer.max_epochs}", trainer.global_step, total, force
+        )
 
     def on_train_start(self, trainer, pl_module) -> None:
         self._train(trainer, force=True)
@@ -67,7 +77,9 @@ class ReportProgress(Callback):
     def on_test_start(self, trainer, pl_module) -> None:
         self.target.progress("test", 0, self._test_total(trainer), force=True)
 
-    def on_test_batch_end(self, trainer, pl_module, outputs, batch, batch_idx, dataloader_idx=0) -> None:
+    def on_test_batch_end(
+        self, trainer, pl_module, outputs, batch, batch_idx, dataloader_idx=0
+    ) -> None:
         self.target.progress("test", batch_idx + 1, self._test_total(trainer))
 
     def on_test_end(self, trainer, pl_module) -> None:
@@ -96,12 +108,18 @@ class FiniteTraining(Callback):
         loss = outputs.get("loss") if isinstance(outputs, dict) else outputs
         step = trainer.global_step
         if isinstance(loss, torch.Tensor) and not bool(torch.isfinite(loss.detach()).all()):
-            raise TrainingDiverged(self.where, f"expected a finite loss, found {float(loss.detach().float().mean())} "
-                                               f"in step {step} (no record written; try a lower train.lr)")
+            raise TrainingDiverged(
+                self.where,
+                f"expected a finite loss, found {float(loss.detach().float().mean())} "
+                f"in step {step} (no record written; try a lower train.lr)",
+            )
         for name, param in pl_module.named_parameters():
             if not bool(torch.isfinite(param.detach()).all()):
-                raise TrainingDiverged(self.where, f"expected finite weights, found NaN or infinite values in {name} "
-                                                   f"after step {step} (no record written; try a lower train.lr)")
+                raise TrainingDiverged(
+                    self.where,
+                    f"expected finite weights, found NaN or infinite values in {name} "
+                    f"after step {step} (no record written; try a lower train.lr)",
+                )
 
 
 class ValidationLine(Callback):
@@ -122,8 +140,10 @@ class ValidationLine(Callback):
         selection = metrics.get("val/selection")
         best = getattr(trainer.checkpoint_callback, "best_model_score", None)
         new_best = selection is not None and (best is None or float(selection) > float(best))
-        say(f"epoch {trainer.current_epoch + 1}/{trainer.max_epochs}: validation {rr} {value(rr)}, "
-            f"IR {value('IR')}, PIR {value('PIR')}" + (" (new best)" if new_best else ""))
+        say(
+            f"epoch {trainer.current_epoch + 1}/{trainer.max_epochs}: validation {rr} {value(rr)}, "
+            f"IR {value('IR')}, PIR {value('PIR')}" + (" (new best)" if new_best else "")
+        )
 
 
 def say(line: str) -> None:
@@ -140,34 +160,56 @@ def start_line(cfg: Config, sha256: str | None = None, own_modules: bool = False
     """What a training starts from (``sha256``: the trunk file's, :func:`init_digest`) and at which
     lr (``train.trunk_lr`` from a trunk when set; a variant's own modules, ``own_modules``, start
     fresh at ``train.lr``)."""
-    start = "scratch" if init_path(cfg) is None else f"the trunk {cfg.train.init} (sha256 {(sha256 or '?')[:12]})"
+    start = (
+        "scratch"
+        if init_path(cfg) is None
+        else f"the trunk {cfg.train.init} (sha256 {(sha256 or '?')[:12]})"
+    )
     line = f"training from {start} at lr {training_lr(cfg):g} (train.{lr_key(cfg)})"
     if own_modules and lr_key(cfg) != "lr":
         line += f", the method's own modules from scratch at lr {float(cfg.train.lr):g} (train.lr)"
     return line
 
 
-def build_trainer(cfg: Config, log_dir: Path, progress: bool = True, epochs: int | None = None,
-                  profiler=None) -> L.Trainer:
+def build_trainer(
+    cfg: Config, log_dir: Path, progress: bool = True, epochs: int | None = None, profiler=None
+) -> L.Trainer:
     """The training Trainer: placement, precision and loggers from ``cfg.trainer``, checkpoints
     ``best`` (monitor ``val/selection``) and ``last`` (every ``train.checkpoint_every_steps`` steps,
     every epoch end and on SIGINT/SIGTERM: :mod:`mincd_bench.bench.checkpoints`) in
     ``log_dir/checkpoints``, all written atomically; ``profiler`` for benchmarks/loop.py."""
     s = settings(cfg.trainer)
-    callbacks = [FiniteTraining(f"training {log_dir}"), ModelCheckpoint(dirpath=str(log_dir / "checkpoints"), filename="best", monitor="val/selection",
-                                 mode="max", save_last=False, save_top_k=1, auto_insert_metric_name=False),
-                 LastCheckpoint(log_dir / "checkpoints", cfg.train.get("checkpoint_every_steps"))]
+    callbacks = [
+        FiniteTraining(f"training {log_dir}"),
+        ModelCheckpoint(
+            dirpath=str(log_dir / "checkpoints"),
+            filename="best",
+            monitor="val/selection",
+            mode="max",
+            save_last=False,
+            save_top_k=1,
+            auto_insert_metric_name=False,
+        ),
+        LastCheckpoint(log_dir / "checkpoints", cfg.train.get("checkpoint_every_steps")),
+    ]
     callbacks.append(ValidationLine())
     callbacks += _reporting()
     if progress:
         callbacks.append(RichProgressBar(leave=False))
     steps = cfg.train.max_steps_per_epoch
     return new_trainer(
-        s, max_epochs=int(epochs if epochs is not None else cfg.train.epochs),
-        logger=build_loggers(s, log_dir), callbacks=callbacks, enable_progress_bar=progress,
-        limit_train_batches=int(steps) if steps else 1.0, num_sanity_val_steps=0,
-        gradient_clip_val=cfg.train.grad_clip, log_every_n_steps=min(10, int(steps)) if steps else 10,
-        enable_model_summary=False, profiler=profiler, plugins=[AtomicCheckpointIO()],
+        s,
+        max_epochs=int(epochs if epochs is not None else cfg.train.epochs),
+        logger=build_loggers(s, log_dir),
+        callbacks=callbacks,
+        enable_progress_bar=progress,
+        limit_train_batches=int(steps) if steps else 1.0,
+        num_sanity_val_steps=0,
+        gradient_clip_val=cfg.train.grad_clip,
+        log_every_n_steps=min(10, int(steps)) if steps else 10,
+        enable_model_summary=False,
+        profiler=profiler,
+        plugins=[AtomicCheckpointIO()],
     )
 
 
@@ -181,7 +223,9 @@ def ctrl_c_propagates(trainer: L.Trainer) -> Iterator[None]:
     except SystemExit as err:
         if not trainer.interrupted:
             raise
-        if isinstance(err.__context__, TrainingInterrupted):  # last.ckpt was saved: say at which step
+        if isinstance(
+            err.__context__, TrainingInterrupted
+        ):  # last.ckpt was saved: say at which step
             raise err.__context__ from None
         raise KeyboardInterrupt from None
 
@@ -190,20 +234,22 @@ def ctrl_c_propagates(trainer: L.Trainer) -> Iterator[None]:
 class TrainedInfo:
     """A finished training, as its ``trained.json`` holds it: read back by every run that tests it."""
 
-    checkpoint: str                 # the chosen checkpoint: best by validation, else last
-    train_s: float                  # seconds in ``fit``
-    prepare_s: float                # seconds of data setup and neighbour-limit calibration
-    init: str                       # ``train.init``: scratch or the trunk it started from
-    init_sha256: str | None         # that trunk's sha256
-    train_steps: int                # optimizer steps
+    checkpoint: str  # the chosen checkpoint: best by validation, else last
+    train_s: float  # seconds in ``fit``
+    prepare_s: float  # seconds of data setup and neighbour-limit calibration
+    init: str  # ``train.init``: scratch or the trunk it started from
+    init_sha256: str | None  # that trunk's sha256
+    train_steps: int  # optimizer steps
     epochs: int
     train_pairs: int
     val_pairs: int
     train_scenes: list[str]
-    train_data: dict[str, Any]      # the train data's provenance (records.data_provenance)
-    selection: dict[str, Any]       # which epoch the checkpoint holds, and why (checkpoint_selection)
-    trainer: dict[str, Any]         # what the fit's Trainer resolved to (trainer_settings.resolved)
-    training_stats: dict[str, Any] = field(default_factory=dict)  # the method's training_summary of its steps
+    train_data: dict[str, Any]  # the train data's provenance (records.data_provenance)
+    selection: dict[str, Any]  # which epoch the checkpoint holds, and why (checkpoint_selection)
+    trainer: dict[str, Any]  # what the fit's Trainer resolved to (trainer_settings.resolved)
+    training_stats: dict[str, Any] = field(
+        default_factory=dict
+    )  # the method's training_summary of its steps
 
     def write(self, path: Path) -> None:
         """``path`` (atomic), the checkpoint relative to the results root (a root moved or named
@@ -212,17 +258,26 @@ class TrainedInfo:
         atomic_write_text(path, json.dumps(body, indent=2, sort_keys=True))
 
     @classmethod
-    def read(cls, path: Path) -> "TrainedInfo":
+    def read(cls, path: Path) -> TrainedInfo:
         """The training of ``path``, its checkpoint as an absolute path; InputError for a file that
         is not such a record."""
         try:
             info = cls(**json.loads(Path(path).read_text(encoding="utf-8")))
-        except (ValueError, TypeError) as err:  # not JSON, not UTF-8, not an object, keys missing or unknown
-            raise InputError(path, f"expected the record of a finished training ({type(err).__name__}); delete it "
-                                   "to train again") from None
+        except (
+            ValueError,
+            TypeError,
+        ) as err:  # not JSON, not UTF-8, not an object, keys missing or unknown
+            raise InputError(
+                path,
+                f"expected the record of a finished training ({type(err).__name__}); delete it "
+                "to train again",
+            ) from None
         if not isinstance(info.checkpoint, str):
-            raise InputError(path, "expected the record of a finished training (a checkpoint path); delete it "
-                                   "to train again")
+            raise InputError(
+                path,
+                "expected the record of a finished training (a checkpoint path); delete it "
+                "to train again",
+            )
         return replace(info, checkpoint=str(from_root(info.checkpoint)))
 
 
@@ -236,7 +291,9 @@ class Trained:
     reused: bool
 
 
-def train(spec: RunSpec, cfg: Config, train_dir: Path, progress: bool = True, resume: bool = True) -> Trained:
+def train(
+    spec: RunSpec, cfg: Config, train_dir: Path, progress: bool = True, resume: bool = True
+) -> Trained:
     """Trains ``spec.method`` (with ``cfg``, the spec's resolved config) on ``spec.train`` (``()`` =
     every train scene) unless ``train_dir`` already holds a finished training; the best checkpoint
     is loaded."""
@@ -244,9 +301,13 @@ def train(spec: RunSpec, cfg: Config, train_dir: Path, progress: bool = True, re
     cls = method_class(spec.method)
     if done.is_file():
         info = TrainedInfo.read(done)
-        return Trained(cls.load_from_checkpoint(info.checkpoint, map_location="cpu"), info, reused=True)
+        return Trained(
+            cls.load_from_checkpoint(info.checkpoint, map_location="cpu"), info, reused=True
+        )
     L.seed_everything(spec.seed, workers=True, verbose=False)
-    dm = I2PDataModule(cfg, spec.data, train_scenes=list(spec.train) or None, seed=spec.seed, splits=("train",))
+    dm = I2PDataModule(
+        cfg, spec.data, train_scenes=list(spec.train) or None, seed=spec.seed, splits=("train",)
+    )
     dm.prepare_data()
     dm.setup("fit")
     start = time.perf_counter()
@@ -262,21 +323,36 @@ def train(spec: RunSpec, cfg: Config, train_dir: Path, progress: bool = True, re
     last = train_dir / "checkpoints" / "last.ckpt"
     resume_from = last if resume and last.is_file() else None
     if resume_from is not None:
-        step, where = checkpoint_step(resume_from)  # a checkpoint torch cannot read: one line, before the fit
+        step, where = checkpoint_step(
+            resume_from
+        )  # a checkpoint torch cannot read: one line, before the fit
         say(f"resuming from {resume_from} at step {step} ({where})")
     start = time.perf_counter()
     with ctrl_c_propagates(trainer):
-        trainer.fit(model, datamodule=dm, ckpt_path=str(resume_from) if resume_from is not None else None)
+        trainer.fit(
+            model, datamodule=dm, ckpt_path=str(resume_from) if resume_from is not None else None
+        )
     best = trainer.checkpoint_callback.best_model_path
     best = best if best and Path(best).is_file() else str(last)
-    rows = next((c.rows for c in trainer.callbacks if isinstance(c, TrainingStats)), [])  # resumed: with the rows before
+    rows = next(
+        (c.rows for c in trainer.callbacks if isinstance(c, TrainingStats)), []
+    )  # resumed: with the rows before
     info = TrainedInfo(
-        checkpoint=best, train_s=time.perf_counter() - start, prepare_s=prepare_s, init=str(cfg.train.init),
-        init_sha256=trunk_sha256, train_steps=trainer.global_step, epochs=model.num_epochs(),
-        train_pairs=len(dm.datasets["train"]), val_pairs=len(dm.datasets["val"]),
-        train_scenes=sorted({p.scene for p in dm.datasets["train"].pairs}), train_data=data_provenance(dm.resolved),
-        selection=checkpoint_selection(model, best, f"RR@{cfg.eval.rr_thresholds[0]:g}"), trainer=resolved(trainer),
-        training_stats=model.training_summary(rows))
+        checkpoint=best,
+        train_s=time.perf_counter() - start,
+        prepare_s=prepare_s,
+        init=str(cfg.train.init),
+        init_sha256=trunk_sha256,
+        train_steps=trainer.global_step,
+        epochs=model.num_epochs(),
+        train_pairs=len(dm.datasets["train"]),
+        val_pairs=len(dm.datasets["val"]),
+        train_scenes=sorted({p.scene for p in dm.datasets["train"].pairs}),
+        train_data=data_provenance(dm.resolved),
+        selection=checkpoint_selection(model, best, f"RR@{cfg.eval.rr_thresholds[0]:g}"),
+        trainer=resolved(trainer),
+        training_stats=model.training_summary(rows),
+    )
     if is_rank_zero():
         info.write(done)
     return Trained(cls.load_from_checkpoint(best, map_location="cpu"), info, reused=False)
@@ -296,13 +372,21 @@ def checkpoint_selection(model, checkpoint: str, rr_key: str) -> dict:
     elif start >= epochs:
         why = f"best by validation {rr_key} (ties: IR, then PIR) of all epochs: none had {name} on (from epoch {start})"
     else:
-        why = (f"best by validation {rr_key} (ties: IR, then PIR) among epochs {start}..{epochs - 1}, the ones with "
-               f"{name} on" + (f"; epochs 0..{start - 1} were not eligible" if start else ""))
+        why = (
+            f"best by validation {rr_key} (ties: IR, then PIR) among epochs {start}..{epochs - 1}, the ones with "
+            f"{name} on" + (f"; epochs 0..{start - 1} were not eligible" if start else "")
+        )
     return {"epoch": epoch, "eligible_from": start, "epochs": epochs, "why": why}
 
 
-def evaluate_on(model, data: str, scenes: Sequence[str] = (), progress: bool = True, log_dir: Path | None = None,
-                trainer: dict | None = None):
+def evaluate_on(
+    model,
+    data: str,
+    scenes: Sequence[str] = (),
+    progress: bool = True,
+    log_dir: Path | None = None,
+    trainer: dict | None = None,
+):
     """Tests ``model`` on ``scenes`` (``()`` = all) of the test split of ``data``; ``(dm, seconds,
     resolved trainer settings)``. ``trainer``: a ``trainer`` section (None: the model config's).
 
@@ -314,10 +398,15 @@ def evaluate_on(model, data: str, scenes: Sequence[str] = (), progress: bool = T
     dm.set_sample_transform(model.sample_transform())
     model.set_test_scenes(dm.test_scene_names())
     s = settings(trainer if trainer is not None else model.cfg.get("trainer"))
-    tester = new_trainer(s, logger=False, enable_checkpointing=False,
-                         enable_progress_bar=progress,
-                         callbacks=([RichProgressBar(leave=False)] if progress else []) + _reporting(),
-                         enable_model_summary=False, default_root_dir=str(log_dir) if log_dir else None)
+    tester = new_trainer(
+        s,
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=progress,
+        callbacks=([RichProgressBar(leave=False)] if progress else []) + _reporting(),
+        enable_model_summary=False,
+        default_root_dir=str(log_dir) if log_dir else None,
+    )
     start = time.perf_counter()
     with ctrl_c_propagates(tester):
         tester.test(model, datamodule=dm, verbose=False)

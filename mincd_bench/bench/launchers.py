@@ -18,10 +18,10 @@ from __future__ import annotations
 import multiprocessing
 import time
 import traceback
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Callable
 
 from mincd_bench.bench.execute import Executor, execute, run_and_write
 from mincd_bench.bench.placement import SlurmOptions, gpu_slots, submitit_parameters, visible_gpus
@@ -35,7 +35,9 @@ LAUNCHERS = ("local", "slurm", "submitit-local")
 
 def _summary(record: RunRecord) -> str:
     m = record.mean
-    parts = [f"{k} {m[k]:.3f}" for k in ("IR", "RR@0.05", "RR@0.1") if isinstance(m.get(k), (int, float))]
+    parts = [
+        f"{k} {m[k]:.3f}" for k in ("IR", "RR@0.05", "RR@0.1") if isinstance(m.get(k), (int, float))
+    ]
     return ", ".join(parts) + f" (mean of {len(record.metrics)} scenes)"
 
 
@@ -64,7 +66,9 @@ def run_dir_of(run_id: str) -> Path:
     return results_dir() / "runs" / run_id
 
 
-def run_one(executor: Executor, spec: RunSpec, progress: bool = False) -> tuple[str, RunRecord | None, str | None]:
+def run_one(
+    executor: Executor, spec: RunSpec, progress: bool = False
+) -> tuple[str, RunRecord | None, str | None]:
     """One run of a table through :func:`~mincd_bench.bench.execute.run_and_write` (reused, or
     executed and written); ``(run_id, record, None)`` or ``(run_id, None, error)``.
 
@@ -96,8 +100,11 @@ def _execute_serial(todo, executor, console, progress, outcome: Outcome) -> None
         console.rule(escape(f"[{k}/{len(todo)}] {run.describe()}"))
         start = time.perf_counter()
         run_id, record, error = run_one(executor, run.spec, progress)
-        console.print(f"  {run.spec.run_id}: {outcome.add(run_id, record, error, time.perf_counter() - start)}",
-                      markup=False, highlight=False)
+        console.print(
+            f"  {run.spec.run_id}: {outcome.add(run_id, record, error, time.perf_counter() - start)}",
+            markup=False,
+            highlight=False,
+        )
 
 
 def _execute_pool(todo, executor, jobs, console, progress, outcome: Outcome) -> None:
@@ -114,10 +121,20 @@ def _execute_pool(todo, executor, jobs, console, progress, outcome: Outcome) -> 
         slots.put(gpu)
     start = time.perf_counter()
     labels = {run.spec.run_id: run.describe() for run in todo}
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=init_worker,
-                             initargs=(slots, events)) as pool, \
-            Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                     console=console, disable=not progress) as bar, PoolDisplay(bar, events, labels) as display:
+    with (
+        ProcessPoolExecutor(
+            max_workers=jobs, mp_context=ctx, initializer=init_worker, initargs=(slots, events)
+        ) as pool,
+        Progress(
+            TextColumn("{task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeElapsedColumn(),
+            console=console,
+            disable=not progress,
+        ) as bar,
+        PoolDisplay(bar, events, labels) as display,
+    ):
         task = bar.add_task(f"runs ({jobs} processes)", total=len(todo))
         futures = {pool.submit(run_in_worker, executor, run.spec): run for run in todo}
         try:
@@ -128,8 +145,12 @@ def _execute_pool(todo, executor, jobs, console, progress, outcome: Outcome) -> 
                 except Exception as err:  # noqa: BLE001 - a worker died (killed, out of memory)
                     run_id, record, error = run.spec.run_id, None, f"{type(err).__name__}: {err}"
                 display.finished(run.spec.run_id)
-                bar.console.print(f"  {run.describe()}: {outcome.add(run_id, record, error, time.perf_counter() - start)}",
-                                  markup=False, highlight=False, soft_wrap=True)
+                bar.console.print(
+                    f"  {run.describe()}: {outcome.add(run_id, record, error, time.perf_counter() - start)}",
+                    markup=False,
+                    highlight=False,
+                    soft_wrap=True,
+                )
                 bar.advance(task)
         except KeyboardInterrupt:
             pool.shutdown(wait=False, cancel_futures=True)
@@ -140,7 +161,9 @@ def submitit_folder() -> Path:
     return results_dir() / "runs" / ".submitit" / "%j"
 
 
-def _execute_submitit(todo, executor, jobs, cluster, console, progress, outcome: Outcome, slurm: SlurmOptions) -> None:
+def _execute_submitit(
+    todo, executor, jobs, cluster, console, progress, outcome: Outcome, slurm: SlurmOptions
+) -> None:
     import submitit
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -151,9 +174,15 @@ def _execute_submitit(todo, executor, jobs, cluster, console, progress, outcome:
     jobs_ = ex.map_array(run_one, [executor] * len(specs), specs, [False] * len(specs))
     console.print(f"submitted {len(jobs_)} {cluster} jobs (logs: {folder.parent})")
     start = time.perf_counter()
-    pending = dict(zip(range(len(jobs_)), jobs_))
-    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                  console=console, disable=not progress) as bar:
+    pending = dict(zip(range(len(jobs_)), jobs_, strict=False))
+    with Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=console,
+        disable=not progress,
+    ) as bar:
         task = bar.add_task(f"{cluster} jobs", total=len(jobs_))
         while pending:
             for i in [i for i, job in pending.items() if job.done()]:
@@ -161,17 +190,32 @@ def _execute_submitit(todo, executor, jobs, cluster, console, progress, outcome:
                 try:
                     run_id, record, error = job.results()[0]  # task 0 = rank 0 of a multi-GPU job
                 except Exception as err:  # noqa: BLE001 - the job itself failed (timeout, node failure)
-                    run_id, record, error = specs[i].run_id, None, f"{type(err).__name__}: {str(err).splitlines()[0]}"
-                bar.console.print(f"  {todo[i].describe()}: {outcome.add(run_id, record, error, time.perf_counter() - start)}",
-                                  markup=False, highlight=False, soft_wrap=True)
+                    run_id, record, error = (
+                        specs[i].run_id,
+                        None,
+                        f"{type(err).__name__}: {str(err).splitlines()[0]}",
+                    )
+                bar.console.print(
+                    f"  {todo[i].describe()}: {outcome.add(run_id, record, error, time.perf_counter() - start)}",
+                    markup=False,
+                    highlight=False,
+                    soft_wrap=True,
+                )
                 bar.advance(task)
             if pending:
                 time.sleep(float(slurm.poll_s))
 
 
-def execute_runs(todo: list[PlannedRun], executor: Executor | None = None, jobs: int = 1, launcher: str = "local",
-                 console=None, progress: bool = True, slurm: SlurmOptions | None = None,
-                 data_step: Callable[..., None] | None = None) -> Outcome:
+def execute_runs(
+    todo: list[PlannedRun],
+    executor: Executor | None = None,
+    jobs: int = 1,
+    launcher: str = "local",
+    console=None,
+    progress: bool = True,
+    slurm: SlurmOptions | None = None,
+    data_step: Callable[..., None] | None = None,
+) -> Outcome:
     """Executes the ``todo`` runs (distinct run ids); returns their records and failures.
 
     First, here, ``data_step(specs, progress)`` renders and prepares the synthetic data all of them
@@ -190,13 +234,23 @@ def execute_runs(todo: list[PlannedRun], executor: Executor | None = None, jobs:
     outcome = Outcome()
     if not todo:
         return outcome
-    if data_step is not None and launcher == "local":  # a cluster job renders where it runs (one at a time)
+    if (
+        data_step is not None and launcher == "local"
+    ):  # a cluster job renders where it runs (one at a time)
         data_step([run.spec for run in todo], progress)
     if launcher == "local" and jobs == 1:
         _execute_serial(todo, executor, console, progress, outcome)
     elif launcher == "local":
         _execute_pool(todo, executor, jobs, console, progress, outcome)
     else:
-        _execute_submitit(todo, executor, jobs, "slurm" if launcher == "slurm" else "local", console, progress,
-                          outcome, slurm or SlurmOptions())
+        _execute_submitit(
+            todo,
+            executor,
+            jobs,
+            "slurm" if launcher == "slurm" else "local",
+            console,
+            progress,
+            outcome,
+            slurm or SlurmOptions(),
+        )
     return outcome

@@ -21,4 +21,6 @@ def run_lock(run_id: str) -> ContextManager[None]:
 
 def training_lock(train_id: str) -> ContextManager[None]:
     """The lock of one training, shared by the runs that test it on different sets."""
-    return file_lock(results_dir() / "trainings" / ".locks" / f"{train_id}.lock", f"training {train_id}")
+    return file_lock(
+        results_dir() / "trainings" / ".locks" / f"{train_id}.lock", f"training {train_id}"
+    )

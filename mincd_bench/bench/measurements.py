@@ -100,8 +100,12 @@ def bench_meta() -> dict[str, Any]:
 
     import torch
 
-    return {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(), "torch": torch.__version__,
-            "date": time.strftime("%Y-%m-%d %H:%M")}
+    return {
+        "machine": platform.processor() or platform.machine(),
+        "cpus": os.cpu_count(),
+        "torch": torch.__version__,
+        "date": time.strftime("%Y-%m-%d %H:%M"),
+    }
 
 
 def write_bench(out: Path, body: dict[str, Any], markdown: str, tag: str) -> None:

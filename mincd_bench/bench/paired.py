@@ -59,7 +59,10 @@ def paired_ratio(a, b, *, level: float = 0.95, resamples: int = 4000, seed: int 
     a = np.asarray(a, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
     if a.ndim != 1 or a.shape != b.shape or a.size == 0:
-        raise InputError("bench.paired.paired_ratio", f"two 1-D samples of one length, got {a.shape} and {b.shape}")
+        raise InputError(
+            "bench.paired.paired_ratio",
+            f"two 1-D samples of one length, got {a.shape} and {b.shape}",
+        )
     if not (np.all(a > 0) and np.all(b > 0) and np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
         raise InputError("bench.paired.paired_ratio", "positive finite timings")
     if not 0 < level < 1:

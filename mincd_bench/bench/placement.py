@@ -57,18 +57,28 @@ class SlurmOptions:
         for name in ("gpus_per_job", "cpus_per_task", "timeout_min", "nodes"):
             low = 0 if name == "gpus_per_job" else 1
             if int(getattr(self, name)) < low:
-                flag = {"gpus_per_job": "--gpus-per-job", "cpus_per_task": "--slurm-cpus",
-                        "timeout_min": "--slurm-timeout-min", "nodes": "--num-nodes"}[name]
-                raise InputError(f"{flag} {getattr(self, name)}", f"expected a whole number >= {low}")
+                flag = {
+                    "gpus_per_job": "--gpus-per-job",
+                    "cpus_per_task": "--slurm-cpus",
+                    "timeout_min": "--slurm-timeout-min",
+                    "nodes": "--num-nodes",
+                }[name]
+                raise InputError(
+                    f"{flag} {getattr(self, name)}", f"expected a whole number >= {low}"
+                )
 
 
 def submitit_parameters(cluster: str, jobs: int, opts: SlurmOptions) -> dict[str, Any]:
     """``AutoExecutor.update_parameters`` of a table's runs; ``cluster`` slurm | local."""
     params: dict[str, Any] = {"timeout_min": int(opts.timeout_min), "name": "mincd-bench"}
     if cluster == "slurm":
-        params.update(nodes=int(opts.nodes), gpus_per_node=int(opts.gpus_per_job),
-                      tasks_per_node=max(1, int(opts.gpus_per_job)),  # one task = one DDP rank per GPU
-                      cpus_per_task=int(opts.cpus_per_task), slurm_array_parallelism=int(jobs))
+        params.update(
+            nodes=int(opts.nodes),
+            gpus_per_node=int(opts.gpus_per_job),
+            tasks_per_node=max(1, int(opts.gpus_per_job)),  # one task = one DDP rank per GPU
+            cpus_per_task=int(opts.cpus_per_task),
+            slurm_array_parallelism=int(jobs),
+        )
         if opts.partition:
             params["slurm_partition"] = opts.partition
         if opts.account:
@@ -76,10 +86,14 @@ def submitit_parameters(cluster: str, jobs: int, opts: SlurmOptions) -> dict[str
     return params
 
 
-def describe_submitit(cluster: str, runs: int, jobs: int, opts: SlurmOptions, folder: Path) -> list[str]:
+def describe_submitit(
+    cluster: str, runs: int, jobs: int, opts: SlurmOptions, folder: Path
+) -> list[str]:
     """The dry-run's submitit plan: what would be submitted, with which parameters, logs where."""
     params = submitit_parameters(cluster, jobs, opts)
-    lines = [f"submitit plan: {runs} {cluster} array jobs (at most {jobs} at once), logs in {folder}"]
+    lines = [
+        f"submitit plan: {runs} {cluster} array jobs (at most {jobs} at once), logs in {folder}"
+    ]
     lines += [f"  {k} = {v}" for k, v in sorted(params.items())]
     return lines
 
@@ -87,6 +101,11 @@ def describe_submitit(cluster: str, runs: int, jobs: int, opts: SlurmOptions, fo
 def describe_local(jobs: int, gpus: list[str]) -> list[str]:
     """The dry-run's local plan: the worker processes and the GPU each one sees."""
     if jobs == 1:
-        return [f"local plan: runs one after another in this process on {'GPUs ' + ','.join(gpus) if gpus else 'the CPU'}"]
-    where = ", ".join(f"job {i}: {'GPU ' + g if g is not None else 'CPU'}" for i, g in enumerate(gpu_slots(jobs, gpus)))
+        return [
+            f"local plan: runs one after another in this process on {'GPUs ' + ','.join(gpus) if gpus else 'the CPU'}"
+        ]
+    where = ", ".join(
+        f"job {i}: {'GPU ' + g if g is not None else 'CPU'}"
+        for i, g in enumerate(gpu_slots(jobs, gpus))
+    )
     return [f"local plan: {jobs} processes; {where}"]

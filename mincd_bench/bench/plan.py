@@ -10,9 +10,10 @@ renders it.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import lru_cache
-from typing import Any, Callable
+from typing import Any
 
 from mincd_bench.bench.records import RunSpec, record_path
 from mincd_bench.bench.specs import STANDINS, DataSources, TableSpec, Variant, scene_matches
@@ -61,7 +62,9 @@ class TablePlan:
 
 
 @lru_cache(maxsize=256)
-def config_problem(profile: str, overrides: tuple[str, ...], needs: tuple[str, ...] = ()) -> str | None:
+def config_problem(
+    profile: str, overrides: tuple[str, ...], needs: tuple[str, ...] = ()
+) -> str | None:
     """Why ``overrides`` cannot apply to ``profile`` (an unknown key), or a ``needs`` key that is null."""
     from mincd_bench.config import load_config
 
@@ -97,7 +100,9 @@ class Environment:
     scene_lister: Callable[[str], dict[str, list[str]]] = list_scenes
 
 
-def _resolve_scenes(env: Environment, source: str, split: str, wanted: tuple[str, ...]) -> tuple[tuple[str, ...], str]:
+def _resolve_scenes(
+    env: Environment, source: str, split: str, wanted: tuple[str, ...]
+) -> tuple[tuple[str, ...], str]:
     """Table scene names -> the data's names (``kitchen`` -> ``redkitchen``) for a real path; or a reason."""
     if not wanted or source in STANDINS:
         return wanted, ""
@@ -109,7 +114,10 @@ def _resolve_scenes(env: Environment, source: str, split: str, wanted: tuple[str
     for s in wanted:
         hit = next((p for p in present if scene_matches(s, p)), None)
         if hit is None:
-            return (), f"scene `{s}` is not in the {split} split of {source} (it has {', '.join(present) or 'none'})"
+            return (
+                (),
+                f"scene `{s}` is not in the {split} split of {source} (it has {', '.join(present) or 'none'})",
+            )
         out.append(hit)
     return tuple(out), ""
 
@@ -119,8 +127,11 @@ def plan_run(table: TableSpec, key: RunKey, env: Environment) -> PlannedRun:
     setting = table.settings[key.setting]
     variant = table.variants.get(key.variant) or Variant("")
     oracle = key.method == "oracle"
-    what = (f"test {setting.test.describe()}" if oracle else
-            f"train {setting.train.describe()} → test {setting.test.describe()}")
+    what = (
+        f"test {setting.test.describe()}"
+        if oracle
+        else f"train {setting.train.describe()} → test {setting.test.describe()}"
+    )
 
     def blocked(reason: str, spec: RunSpec | None = None) -> PlannedRun:
         return PlannedRun(key, spec, "blocked", reason, what)
@@ -140,8 +151,16 @@ def plan_run(table: TableSpec, key: RunKey, env: Environment) -> PlannedRun:
     if why:
         return blocked(why)
     data = test_src if oracle else train_src
-    spec = RunSpec(method=key.method, train=train, test=test, data=data, profile=env.profile, seed=key.seed,
-                   overrides=tuple(variant.overrides) + tuple(env.overrides), test_data="" if test_src == data else test_src)
+    spec = RunSpec(
+        method=key.method,
+        train=train,
+        test=test,
+        data=data,
+        profile=env.profile,
+        seed=key.seed,
+        overrides=tuple(variant.overrides) + tuple(env.overrides),
+        test_data="" if test_src == data else test_src,
+    )
     problem = env.check_config(env.profile, spec.overrides, variant.needs)
     if problem:
         return blocked(problem, spec)

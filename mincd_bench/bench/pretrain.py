@@ -42,11 +42,21 @@ from mincd_bench.config import Config, load_config
 from mincd_bench.data.datamodule import I2PDataModule
 from mincd_bench.data.pairs import Collate, PairDataset
 from mincd_bench.data.registry import resolve_data
-from mincd_bench.data.synthetic.catalogue import pretrain_rooms, pretrain_train_scenes, pretrain_validation_scenes
+from mincd_bench.data.synthetic.catalogue import (
+    pretrain_rooms,
+    pretrain_train_scenes,
+    pretrain_validation_scenes,
+)
 from mincd_bench.errors import InputError
 from mincd_bench.methods.base import MatrMethod
-from mincd_bench.models.trunk import (TRUNK_FORMAT, load_trunk_into, read_trunk, record_path_of, save_trunk,
-                                      trunk_path)
+from mincd_bench.models.trunk import (
+    TRUNK_FORMAT,
+    load_trunk_into,
+    read_trunk,
+    record_path_of,
+    save_trunk,
+    trunk_path,
+)
 
 CURVE_KEYS = ("IR", "PIR", "FMR", "RR@0.05", "RR@0.1", "loss", "coarse_loss", "fine_loss")
 
@@ -56,7 +66,6 @@ def work_dir(profile: str) -> Path:
     from mincd_bench.bench.records import results_dir
 
     return results_dir() / "pretrain" / profile
-
 
 
 # ----------------------------------------------------------------------------- data in step order
@@ -76,7 +85,10 @@ class StepDataset(Dataset):
     def pair_index(self, g: int) -> int:
         cycle, k = divmod(int(g), len(self.pairs))
         if self._perm is None or self._perm[0] != cycle:
-            self._perm = (cycle, np.random.default_rng([self.seed, cycle, 4099]).permutation(len(self.pairs)))
+            self._perm = (
+                cycle,
+                np.random.default_rng([self.seed, cycle, 4099]).permutation(len(self.pairs)),
+            )
         return int(self._perm[1][k])
 
     def __getitem__(self, g: int):
@@ -132,8 +144,14 @@ class PretrainDataModule(I2PDataModule):
         if cfg.pretrain.rooms is None:
             super().__init__(cfg, data, seed=seed)
         else:
-            super().__init__(cfg, data, train_scenes=pretrain_train_scenes(pretrain_rooms(cfg.pretrain.rooms)),
-                             test_scenes=pretrain_validation_scenes(), seed=seed, splits=("train", "test"))
+            super().__init__(
+                cfg,
+                data,
+                train_scenes=pretrain_train_scenes(pretrain_rooms(cfg.pretrain.rooms)),
+                test_scenes=pretrain_validation_scenes(),
+                seed=seed,
+                splits=("train", "test"),
+            )
         self.offset_epochs = int(offset_epochs)
 
     def setup(self, stage: str | None = None) -> None:
@@ -144,18 +162,27 @@ class PretrainDataModule(I2PDataModule):
             rooms = f" of rooms {train_rooms(self.cfg)}" if self.train_scenes is not None else ""
             raise InputError(self.data, f"expected train pairs{rooms} for pretraining, found none")
         if not val:
-            raise InputError(self.data, "expected held-out rooms (a test split) to validate the trunk, found none")
+            raise InputError(
+                self.data,
+                "expected held-out rooms (a test split) to validate the trunk, found none",
+            )
         self.datasets["train"] = PairDataset(train, self.cfg.data, True, self.seed)
-        self.datasets["val"] = PairDataset(spread(val, int(self.cfg.pretrain.val_pairs_per_room)), self.cfg.data,
-                                           False, self.seed)
+        self.datasets["val"] = PairDataset(
+            spread(val, int(self.cfg.pretrain.val_pairs_per_room)), self.cfg.data, False, self.seed
+        )
 
     def train_dataloader(self) -> DataLoader:
         workers = int(self.cfg.data.num_workers)
         batch = int(self.cfg.train.batch_size)
         sampler = EpochSampler(int(self.cfg.pretrain.epoch_steps) * batch, self.offset_epochs)
-        return DataLoader(StepDataset(self.datasets["train"], self.seed), batch_size=batch, sampler=sampler,
-                          num_workers=workers, collate_fn=Collate(self.sample_transform),
-                          persistent_workers=workers > 0)
+        return DataLoader(
+            StepDataset(self.datasets["train"], self.seed),
+            batch_size=batch,
+            sampler=sampler,
+            num_workers=workers,
+            collate_fn=Collate(self.sample_transform),
+            persistent_workers=workers > 0,
+        )
 
 
 # ----------------------------------------------------------------------------- the loop's callback
@@ -196,7 +223,9 @@ class PretrainPlan:
 class PretrainCallback(Callback):
     """Per-step seeding, the curve, the atomic epoch checkpoint and the trunk export."""
 
-    def __init__(self, plan: PretrainPlan, cfg: Config, dm: PretrainDataModule, state: dict[str, Any]):
+    def __init__(
+        self, plan: PretrainPlan, cfg: Config, dm: PretrainDataModule, state: dict[str, Any]
+    ):
         self.plan, self.cfg, self.dm = plan, cfg, dm
         self.state = state  # offset_epochs, wall_s, curve, resumed_from
         self._sums: dict[str, float] = {}
@@ -210,7 +239,9 @@ class PretrainCallback(Callback):
         return json.loads(json.dumps(self.state))
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
-        sessions = self.state.get("sessions", [])  # this call's list already holds the saved ones + this one
+        sessions = self.state.get(
+            "sessions", []
+        )  # this call's list already holds the saved ones + this one
         self.state.update(state_dict)
         self.state["sessions"] = sessions
 
@@ -219,7 +250,9 @@ class PretrainCallback(Callback):
 
     def on_train_epoch_start(self, trainer, pl_module) -> None:
         self._sums, self._count, self._t_epoch = {}, 0, time.time()
-        self._lr = float(trainer.optimizers[0].param_groups[0]["lr"])  # the epoch's (its lr step comes before its end)
+        self._lr = float(
+            trainer.optimizers[0].param_groups[0]["lr"]
+        )  # the epoch's (its lr step comes before its end)
 
     def on_train_batch_start(self, trainer, pl_module, batch, batch_idx: int) -> None:
         step = self.epochs_done(trainer) * int(self.cfg.pretrain.epoch_steps) + batch_idx
@@ -238,10 +271,16 @@ class PretrainCallback(Callback):
         self._epoch_s.append(epoch_s)
         self.state["wall_s"] = float(self.state.get("wall_s", 0.0)) + epoch_s
         done = self.epochs_done(trainer) + 1
-        point: dict[str, Any] = {"epoch": done, "step": done * int(self.cfg.pretrain.epoch_steps),
-                                 "hours": round(self.state["wall_s"] / 3600, 4), "epoch_s": round(epoch_s, 1),
-                                 "lr": self._lr}
-        point.update({f"train_{k}": round(v / max(1, self._count), 5) for k, v in self._sums.items()})
+        point: dict[str, Any] = {
+            "epoch": done,
+            "step": done * int(self.cfg.pretrain.epoch_steps),
+            "hours": round(self.state["wall_s"] / 3600, 4),
+            "epoch_s": round(epoch_s, 1),
+            "lr": self._lr,
+        }
+        point.update(
+            {f"train_{k}": round(v / max(1, self._count), 5) for k, v in self._sums.items()}
+        )
         for key in ("IR", "PIR", "FMR", "RR@0.05", "RR@0.1"):
             value = trainer.callback_metrics.get(f"val/{key}")
             if value is not None:
@@ -252,40 +291,72 @@ class PretrainCallback(Callback):
         # The checkpoint holds this epoch as finished (Lightning resumes at the next one) and this
         # callback's state; written beside last.ckpt and renamed over it.
         with atomic_path(self.plan.out / "last.ckpt") as tmp:
-            trainer.save_checkpoint(tmp, weights_only=False)  # the full state; says so (no log line an epoch)
+            trainer.save_checkpoint(
+                tmp, weights_only=False
+            )  # the full state; says so (no log line an epoch)
         export_trunk(self.plan, self.cfg, pl_module, self.state, self.dm)
-        print(f"[pretrain] epoch {done} step {point['step']} | " + " ".join(
-            f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in point.items()
-            if k not in ("epoch", "step")), flush=True)
+        print(
+            f"[pretrain] epoch {done} step {point['step']} | "
+            + " ".join(
+                f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}"
+                for k, v in point.items()
+                if k not in ("epoch", "step")
+            ),
+            flush=True,
+        )
         if self.plan.hours is not None:
             spent = time.time() - self._t_call
             if spent + float(np.mean(self._epoch_s)) > self.plan.hours * 3600:
                 trainer.should_stop = True
 
 
-def export_trunk(plan: PretrainPlan, cfg: Config, model: MatrMethod, state: dict[str, Any],
-                 dm: PretrainDataModule) -> Path:
+def export_trunk(
+    plan: PretrainPlan,
+    cfg: Config,
+    model: MatrMethod,
+    state: dict[str, Any],
+    dm: PretrainDataModule,
+) -> Path:
     """Writes the trunk (fp16 weights) and its record beside it."""
     from mincd_bench.bench.records import config_digest, data_provenance, hardware
     from mincd_bench.data.registry import synthetic_spec
 
     weights = plan.trunk_file
-    meta = {"profile": plan.profile, "steps": state["steps"], "epochs": state["epochs"], "config_digest": config_digest(cfg)}
+    meta = {
+        "profile": plan.profile,
+        "steps": state["steps"],
+        "epochs": state["epochs"],
+        "config_digest": config_digest(cfg),
+    }
     sha = save_trunk(weights, model, meta)
     sessions = list(state.get("sessions", []))
     record = {
-        "format": TRUNK_FORMAT, "weights": weights.name, "sha256": sha, "dtype": "float16",
+        "format": TRUNK_FORMAT,
+        "weights": weights.name,
+        "sha256": sha,
+        "dtype": "float16",
         "parameters": int(sum(p.numel() for p in model.model.parameters())),
-        "profile": plan.profile, "config_digest": config_digest(cfg), "overrides": list(plan.overrides),
-        "seed": plan.seed, "data": {"name": plan.data, "spec": synthetic_spec(plan.data),
-                                    "train_rooms": train_rooms(cfg),
-                                    **portable_paths(data_provenance(dm.resolved))},
-        "train_pairs": len(dm.datasets["train"]), "val_pairs": len(dm.datasets["val"]),
+        "profile": plan.profile,
+        "config_digest": config_digest(cfg),
+        "overrides": list(plan.overrides),
+        "seed": plan.seed,
+        "data": {
+            "name": plan.data,
+            "spec": synthetic_spec(plan.data),
+            "train_rooms": train_rooms(cfg),
+            **portable_paths(data_provenance(dm.resolved)),
+        },
+        "train_pairs": len(dm.datasets["train"]),
+        "val_pairs": len(dm.datasets["val"]),
         "val_scenes": sorted({p.scene for p in dm.datasets["val"].pairs}),
         "neighbor_limits": list(model.hparams.neighbor_limits or []),
-        "steps": state["steps"], "epochs": state["epochs"], "epoch_steps": int(cfg.pretrain.epoch_steps),
+        "steps": state["steps"],
+        "epochs": state["epochs"],
+        "epoch_steps": int(cfg.pretrain.epoch_steps),
         "wall_hours": round(float(state.get("wall_s", 0.0)) / 3600, 4),
-        "sessions": sessions, "git_commit": plan.code_commit(), "hardware": hardware(),
+        "sessions": sessions,
+        "git_commit": plan.code_commit(),
+        "hardware": hardware(),
         "curve": state["curve"],
     }
     atomic_write_text(record_path_of(weights), json.dumps(record, indent=1))
@@ -309,7 +380,9 @@ def portable_paths(data: dict[str, Any]) -> dict[str, Any]:
 
     out = {k: rel(v) for k, v in data.items()}
     if isinstance(out.get("parameters"), dict):
-        out["parameters"] = {k: rel(v) if k == "source" else v for k, v in out["parameters"].items()}
+        out["parameters"] = {
+            k: rel(v) if k == "source" else v for k, v in out["parameters"].items()
+        }
     return out
 
 
@@ -324,27 +397,41 @@ def read_trunk_record(path: Path) -> dict[str, Any]:
     try:
         body = json.loads(Path(path).read_text(encoding="utf-8"))
     except (ValueError, OSError) as err:
-        raise InputError(path, f"expected the trunk's record (JSON), could not read it ({type(err).__name__}); "
-                               "restore it or pass --fresh") from None
+        raise InputError(
+            path,
+            f"expected the trunk's record (JSON), could not read it ({type(err).__name__}); "
+            "restore it or pass --fresh",
+        ) from None
     if not isinstance(body, dict):
-        raise InputError(path, f"expected the trunk's record (a JSON object), found {type(body).__name__}")
+        raise InputError(
+            path, f"expected the trunk's record (a JSON object), found {type(body).__name__}"
+        )
     return body
 
 
 # ----------------------------------------------------------------------------- the command's work
 
 
-def _session(plan: PretrainPlan, cfg: Config, resumed_from: str, start_epoch: int) -> dict[str, Any]:
+def _session(
+    plan: PretrainPlan, cfg: Config, resumed_from: str, start_epoch: int
+) -> dict[str, Any]:
     """One session's entry in the record, with the data spec and the block of rooms it trained on
     (the set may grow between sessions; the record's top-level ``data`` is the last session's)."""
     from mincd_bench.bench.records import hardware
     from mincd_bench.data.registry import synthetic_spec
 
     hw = hardware()
-    return {"command": plan.command, "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-            "resumed_from": resumed_from, "start_epoch": start_epoch, "git_commit": plan.code_commit(),
-            "where": hw.get("gpu") or f"cpu x{hw['cpu_count']}", "torch": hw["torch"],
-            "data_spec": synthetic_spec(plan.data), "train_rooms": train_rooms(cfg)}
+    return {
+        "command": plan.command,
+        "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "resumed_from": resumed_from,
+        "start_epoch": start_epoch,
+        "git_commit": plan.code_commit(),
+        "where": hw.get("gpu") or f"cpu x{hw['cpu_count']}",
+        "torch": hw["torch"],
+        "data_spec": synthetic_spec(plan.data),
+        "train_rooms": train_rooms(cfg),
+    }
 
 
 def next_lr(curve: list[dict[str, Any]], lr: float, gamma: float, epochs: int) -> float:
@@ -352,12 +439,20 @@ def next_lr(curve: list[dict[str, Any]], lr: float, gamma: float, epochs: int) -
     trunk's last epoch (its curve says it, whatever gammas its sessions used); for a record from
     before the curve held the lr, ``lr * gamma ** epochs`` (one gamma throughout)."""
     last = curve[-1].get("lr") if curve else None
-    return float(last) * gamma if last is not None else lr * gamma ** epochs
+    return float(last) * gamma if last is not None else lr * gamma**epochs
 
 
-def pretrain(profile: str = "cpu", data: str | None = None, steps: int | None = None, hours: float | None = None,
-             seed: int = 0, overrides: tuple[str, ...] = (), out: Path | None = None, progress: bool = True,
-             fresh: bool = False) -> dict[str, Any]:
+def pretrain(
+    profile: str = "cpu",
+    data: str | None = None,
+    steps: int | None = None,
+    hours: float | None = None,
+    seed: int = 0,
+    overrides: tuple[str, ...] = (),
+    out: Path | None = None,
+    progress: bool = True,
+    fresh: bool = False,
+) -> dict[str, Any]:
     """Trains (or continues) the MATR trunk of ``profile``; returns its record.
 
     ``steps``: the total number of steps (over every session) to reach, rounded up to whole
@@ -379,17 +474,38 @@ def pretrain(profile: str = "cpu", data: str | None = None, steps: int | None = 
     # pretrain.lr (load_config checked it: positive): a session from the trunk file or from scratch starts
     # there instead of at next_lr (a warm restart); a resumed last.ckpt keeps its own schedule
     restart_lr = None if cfg.pretrain.lr is None else float(cfg.pretrain.lr)
-    resolve_data(data, create=False)  # a bad --data is an error even when there is nothing left to train
+    resolve_data(
+        data, create=False
+    )  # a bad --data is an error even when there is nothing left to train
     epoch_steps = int(cfg.pretrain.epoch_steps)
     out = Path(out) if out is not None else work_dir(profile)
     out.mkdir(parents=True, exist_ok=True)
-    command = "mincd-bench " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:] else "pretrain()"
-    plan = PretrainPlan(profile, data, seed, math.ceil(steps / epoch_steps) if steps else None, hours,
-                        tuple(overrides), out, command)
+    command = (
+        "mincd-bench " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+        if sys.argv[1:]
+        else "pretrain()"
+    )
+    plan = PretrainPlan(
+        profile,
+        data,
+        seed,
+        math.ceil(steps / epoch_steps) if steps else None,
+        hours,
+        tuple(overrides),
+        out,
+        command,
+    )
 
     last = out / "last.ckpt"
     trunk_file = plan.trunk_file
-    state: dict[str, Any] = {"offset_epochs": 0, "wall_s": 0.0, "curve": [], "steps": 0, "epochs": 0, "sessions": []}
+    state: dict[str, Any] = {
+        "offset_epochs": 0,
+        "wall_s": 0.0,
+        "curve": [],
+        "steps": 0,
+        "epochs": 0,
+        "sessions": [],
+    }
     ckpt = None
     saved: dict[str, Any] = {}
     trunk_blob = None
@@ -401,33 +517,56 @@ def pretrain(profile: str = "cpu", data: str | None = None, steps: int | None = 
         try:
             saved = torch.load(last, map_location="cpu", weights_only=True)
         except Exception as err:  # noqa: BLE001 - truncated, empty or foreign: the same fault
-            raise InputError(last, f"expected a pretraining checkpoint torch can read ({type(err).__name__}); "
-                                   "delete it to resume from the trunk, or pass --fresh") from None
+            raise InputError(
+                last,
+                f"expected a pretraining checkpoint torch can read ({type(err).__name__}); "
+                "delete it to resume from the trunk, or pass --fresh",
+            ) from None
         for key, value in saved.get("callbacks", {}).items():
             if key.startswith("PretrainCallback"):
                 state.update(value)
         resumed_from = f"checkpoint {_rel(last)} (epoch {state['epochs']})"
     elif trunk_file.is_file():
         trunk_blob = read_trunk(trunk_file)
-        old = read_trunk_record(record_path_of(trunk_file)) if record_path_of(trunk_file).is_file() else {}
-        state.update(offset_epochs=int(trunk_blob.get("epochs", 0)), steps=int(trunk_blob.get("steps", 0)),
-                     epochs=int(trunk_blob.get("epochs", 0)), curve=list(old.get("curve", [])),
-                     wall_s=float(old.get("wall_hours", 0.0)) * 3600, sessions=list(old.get("sessions", [])))
-        resumed_from = f"trunk {_rel(trunk_file)} (epoch {state['epochs']}; fresh optimiser moments)"
+        old = (
+            read_trunk_record(record_path_of(trunk_file))
+            if record_path_of(trunk_file).is_file()
+            else {}
+        )
+        state.update(
+            offset_epochs=int(trunk_blob.get("epochs", 0)),
+            steps=int(trunk_blob.get("steps", 0)),
+            epochs=int(trunk_blob.get("epochs", 0)),
+            curve=list(old.get("curve", [])),
+            wall_s=float(old.get("wall_hours", 0.0)) * 3600,
+            sessions=list(old.get("sessions", [])),
+        )
+        resumed_from = (
+            f"trunk {_rel(trunk_file)} (epoch {state['epochs']}; fresh optimiser moments)"
+        )
     else:
         resumed_from = "scratch"
     if restart_lr is not None:
         if ckpt is not None:
-            print(f"[pretrain] pretrain.lr={restart_lr:g} left alone: the resumed {last.name} keeps its lr schedule",
-                  flush=True)
+            print(
+                f"[pretrain] pretrain.lr={restart_lr:g} left alone: the resumed {last.name} keeps its lr schedule",
+                flush=True,
+            )
         else:
             resumed_from += f", lr restarted at {restart_lr:g} (pretrain.lr)"
     start_epoch = int(state["epochs"])
     if plan.target_epochs is not None and start_epoch >= plan.target_epochs:
-        print(f"[pretrain] already at epoch {start_epoch} (step {state['steps']}) >= the {steps} steps asked")
+        print(
+            f"[pretrain] already at epoch {start_epoch} (step {state['steps']}) >= the {steps} steps asked"
+        )
         return read_trunk_record(record_path_of(trunk_file))
-    state["sessions"] = list(state.get("sessions", [])) + [_session(plan, cfg, resumed_from, start_epoch)]
-    print(f"[pretrain] {profile} on {data}: from {resumed_from}; epochs of {epoch_steps} steps", flush=True)
+    state["sessions"] = list(state.get("sessions", [])) + [
+        _session(plan, cfg, resumed_from, start_epoch)
+    ]
+    print(
+        f"[pretrain] {profile} on {data}: from {resumed_from}; epochs of {epoch_steps} steps",
+        flush=True,
+    )
 
     L.seed_everything(seed, workers=True, verbose=False)
     dm = PretrainDataModule(cfg, data, seed=seed, offset_epochs=int(state["offset_epochs"]))
@@ -439,24 +578,42 @@ def pretrain(profile: str = "cpu", data: str | None = None, steps: int | None = 
         model.prepare(dm, cache_dir=out)
         if trunk_blob is not None:
             load_trunk_into(model, trunk_file)
-            cfg.train.lr = next_lr(state["curve"], float(cfg.train.lr), float(cfg.pretrain.lr_gamma),
-                                   int(state["offset_epochs"]))
+            cfg.train.lr = next_lr(
+                state["curve"],
+                float(cfg.train.lr),
+                float(cfg.pretrain.lr_gamma),
+                int(state["offset_epochs"]),
+            )
         if restart_lr is not None:
             cfg.train.lr = restart_lr
         model.cfg.train.lr = cfg.train.lr
     else:
-        model.hparams.neighbor_limits = saved["hyper_parameters"]["neighbor_limits"]  # read once, above
+        model.hparams.neighbor_limits = saved["hyper_parameters"][
+            "neighbor_limits"
+        ]  # read once, above
     dm.set_sample_transform(model.sample_transform())
     callback = PretrainCallback(plan, cfg, dm, state)
-    remaining = (plan.target_epochs - int(state["offset_epochs"])) if plan.target_epochs is not None else 10**9
+    remaining = (
+        (plan.target_epochs - int(state["offset_epochs"]))
+        if plan.target_epochs is not None
+        else 10**9
+    )
     callbacks: list[Callback] = [callback]
     if progress:
         callbacks.append(RichProgressBar(leave=False))
     trainer = L.Trainer(
-        max_epochs=remaining, accelerator="auto", devices=1, logger=CSVLogger(str(out), name="logs"),
-        callbacks=callbacks, enable_progress_bar=progress, enable_checkpointing=False, num_sanity_val_steps=0,
-        gradient_clip_val=cfg.train.grad_clip, log_every_n_steps=min(50, epoch_steps),
-        enable_model_summary=False, use_distributed_sampler=False,
+        max_epochs=remaining,
+        accelerator="auto",
+        devices=1,
+        logger=CSVLogger(str(out), name="logs"),
+        callbacks=callbacks,
+        enable_progress_bar=progress,
+        enable_checkpointing=False,
+        num_sanity_val_steps=0,
+        gradient_clip_val=cfg.train.grad_clip,
+        log_every_n_steps=min(50, epoch_steps),
+        enable_model_summary=False,
+        use_distributed_sampler=False,
     )
     from mincd_bench.bench.harness import ctrl_c_propagates
 

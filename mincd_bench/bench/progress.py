@@ -24,7 +24,7 @@ from typing import Any
 from rich.markup import escape
 
 EVERY_S = 1.0
-_REPORTER: "Reporter | None" = None
+_REPORTER: Reporter | None = None
 
 
 class Reporter:
@@ -75,7 +75,7 @@ class PoolDisplay:
         self._lock = threading.Lock()
         self._thread = threading.Thread(target=self._drain, name="pool-progress", daemon=True)
 
-    def __enter__(self) -> "PoolDisplay":
+    def __enter__(self) -> PoolDisplay:
         self._thread.start()
         return self
 
@@ -98,7 +98,9 @@ class PoolDisplay:
         label = self.labels.get(run_id, run_id)
         with self._lock:
             if kind == "line":
-                self.bar.console.print(f"  {label}: {event[2]}", markup=False, highlight=False, soft_wrap=True)
+                self.bar.console.print(
+                    f"  {label}: {event[2]}", markup=False, highlight=False, soft_wrap=True
+                )
                 return
             if kind != "progress" or run_id in self.done:
                 return
@@ -106,7 +108,9 @@ class PoolDisplay:
             description = escape(f"  {label} · {phase}")  # a variant's [name] is not markup
             if run_id not in self.tasks:
                 self.tasks[run_id] = self.bar.add_task(description, total=total or None)
-            self.bar.update(self.tasks[run_id], description=description, completed=done, total=total or None)
+            self.bar.update(
+                self.tasks[run_id], description=description, completed=done, total=total or None
+            )
 
     def finished(self, run_id: str) -> None:
         """The run is over: its bar goes (its result line is printed by the caller)."""

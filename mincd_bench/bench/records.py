@@ -53,7 +53,10 @@ class RunSpec:
         object.__setattr__(self, "train", tuple(sorted(self.train)))
         object.__setattr__(self, "test", tuple(sorted(self.test)))
         object.__setattr__(self, "overrides", tuple(sorted(self.overrides)))
-        for name in ("data", "test_data"):  # a dataset path: absolute, so relative and absolute are one run
+        for name in (
+            "data",
+            "test_data",
+        ):  # a dataset path: absolute, so relative and absolute are one run
             object.__setattr__(self, name, _resolved(getattr(self, name)))
 
     @cached_property
@@ -110,7 +113,9 @@ class RunSpec:
         from mincd_bench.data.registry import synthetic_spec
 
         body = {k: v for k, v in asdict(self).items() if k not in drop}
-        body["overrides"] = [o for o in self.overrides if not o.startswith("trainer.")]  # in the config digest
+        body["overrides"] = [
+            o for o in self.overrides if not o.startswith("trainer.")
+        ]  # in the config digest
         if self._config_digest is not None:
             body["config_digest"] = self._config_digest
         if self._init_digest is not None:
@@ -118,8 +123,11 @@ class RunSpec:
         digests = {k: v for k, v in self._data_digests.items() if k in body}
         if digests:
             body["metadata_sha256"] = digests
-        specs = {name: spec for name in {body.get("data"), body.get("test_data")} if name
-                 and (spec := synthetic_spec(name)) is not None}
+        specs = {
+            name: spec
+            for name in {body.get("data"), body.get("test_data")}
+            if name and (spec := synthetic_spec(name)) is not None
+        }
         if specs:
             body["synthetic_specs"] = dict(sorted(specs.items()))
         if self._reads_point_attributes:  # the prepared files it reads beyond the points
@@ -141,7 +149,9 @@ class RunSpec:
 
     @property
     def run_id(self) -> str:
-        body = self._identity(drop=tuple(k for k in ("test_data", "checkpoint") if not getattr(self, k)))
+        body = self._identity(
+            drop=tuple(k for k in ("test_data", "checkpoint") if not getattr(self, k))
+        )
         text = json.dumps(body, sort_keys=True)
         digest = hashlib.sha256(text.encode()).hexdigest()[:12]
         train = "+".join(self.train) or "none"
@@ -151,7 +161,9 @@ class RunSpec:
     def train_id(self) -> str:
         """Identifies the training alone (no test sets): runs that differ only in what they test
         on share one trained model (``results/trainings/<train_id>``)."""
-        body = self._identity(drop=("test", "test_data") + (() if self.checkpoint else ("checkpoint",)))
+        body = self._identity(
+            drop=("test", "test_data") + (() if self.checkpoint else ("checkpoint",))
+        )
         digest = hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()[:12]
         return f"{self.method}-{'+'.join(self.train) or 'all'}-{self.profile}-s{self.seed}-{digest}"
 
@@ -205,10 +217,14 @@ def data_provenance(resolved) -> dict:
     """What a record says about its data (a resolved dataset, ``data.registry``): name, path,
     synthetic or real, preparation summary."""
     summary = resolved.summary
-    return {"name": resolved.name, "root": str(resolved.root), "synthetic": resolved.synthetic,
-            "source": summary.provenance.source if summary else None,
-            "parameters": summary.provenance.parameters if summary else None,
-            "pairs": summary.pairs if summary else None}
+    return {
+        "name": resolved.name,
+        "root": str(resolved.root),
+        "synthetic": resolved.synthetic,
+        "source": summary.provenance.source if summary else None,
+        "parameters": summary.provenance.parameters if summary else None,
+        "pairs": summary.pairs if summary else None,
+    }
 
 
 _RESOLVED: dict[str, Path] = {}  # $MINCD_RESULTS -> its absolute path, resolved at its first use
@@ -250,8 +266,10 @@ def writable_results_dir() -> Path:
         with tempfile.TemporaryFile(dir=folder):
             pass
     except OSError as err:
-        raise InputError(f"results folder {folder}", f"expected a writable folder ($MINCD_RESULTS moves it), "
-                                                     f"found: {err.strerror or err}") from err
+        raise InputError(
+            f"results folder {folder}",
+            f"expected a writable folder ($MINCD_RESULTS moves it), found: {err.strerror or err}",
+        ) from err
     return folder
 
 
@@ -271,12 +289,25 @@ def git_commit(exclude=()) -> str:
     """HEAD of the checkout, "+dirty" when a tracked file differs; ``exclude``: files (paths inside
     the checkout; others are ignored) whose changes do not count."""
     root = ROOT.resolve()
-    skip = [f":(exclude){Path(p).resolve().relative_to(root)}" for p in exclude if Path(p).resolve().is_relative_to(root)]
+    skip = [
+        f":(exclude){Path(p).resolve().relative_to(root)}"
+        for p in exclude
+        if Path(p).resolve().is_relative_to(root)
+    ]
     try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True, timeout=5)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".", *skip], cwd=ROOT,
-                               capture_output=True, text=True, timeout=5).stdout.strip()
-        return out.stdout.strip() + ("+dirty" if dirty else "") if out.returncode == 0 else "unknown"
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True, timeout=5
+        )
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no", "--", ".", *skip],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=5,
+        ).stdout.strip()
+        return (
+            out.stdout.strip() + ("+dirty" if dirty else "") if out.returncode == 0 else "unknown"
+        )
     except (OSError, subprocess.SubprocessError):
         return "unknown"
 
@@ -284,8 +315,13 @@ def git_commit(exclude=()) -> str:
 def hardware() -> dict[str, Any]:
     import torch
 
-    info = {"platform": platform.platform(), "python": platform.python_version(), "torch": torch.__version__,
-            "cpu_count": os.cpu_count(), "cuda": torch.cuda.is_available()}
+    info = {
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "cpu_count": os.cpu_count(),
+        "cuda": torch.cuda.is_available(),
+    }
     if torch.cuda.is_available():
         info["gpu"] = torch.cuda.get_device_name(0)
     return info
@@ -344,14 +380,22 @@ class RunRecord:
     counts: Counts = field(default_factory=Counts)
     training_reused: bool = False
     checkpoint: str | None = None
-    selection: dict[str, Any] = field(default_factory=dict)  # the trained checkpoint's epoch and why (bench/harness.py)
-    training_stats: dict[str, Any] = field(default_factory=dict)  # the method's training_summary (methods/base.py)
+    selection: dict[str, Any] = field(
+        default_factory=dict
+    )  # the trained checkpoint's epoch and why (bench/harness.py)
+    training_stats: dict[str, Any] = field(
+        default_factory=dict
+    )  # the method's training_summary (methods/base.py)
     trainer: dict[str, Any] = field(default_factory=dict)
     git_commit: str = field(default_factory=git_commit)
     hardware: dict[str, Any] = field(default_factory=hardware)
-    created: str = field(default_factory=lambda: datetime.now(timezone.utc).isoformat(timespec="seconds"))
+    created: str = field(
+        default_factory=lambda: datetime.now(timezone.utc).isoformat(timespec="seconds")
+    )
     schema: int = SCHEMA
-    correspondences: Any = field(default=None, repr=False, compare=False)  # a RunCorrespondences, or None
+    correspondences: Any = field(
+        default=None, repr=False, compare=False
+    )  # a RunCorrespondences, or None
 
     @property
     def run_id(self) -> str:
@@ -364,7 +408,7 @@ class RunRecord:
         return json.dumps(body, indent=2, sort_keys=True)
 
     @classmethod
-    def from_dict(cls, body: dict[str, Any]) -> "RunRecord":
+    def from_dict(cls, body: dict[str, Any]) -> RunRecord:
         """A record from its JSON body; one of schema 1 (``timings`` mixed) reads as this schema."""
         body = dict(body)
         body.pop("run_id", None)
@@ -421,8 +465,13 @@ def resolve_run(text: str) -> Path:
     """The run folder named by ``text``: a run id under ``results/runs``, a run folder, or its
     ``record.json``; an InputError when none holds a record."""
     given = Path(text).expanduser()
-    for folder in ([given.parent] if given.is_file() else [given]) + [results_dir() / "runs" / text]:
+    for folder in ([given.parent] if given.is_file() else [given]) + [
+        results_dir() / "runs" / text
+    ]:
         if (folder / "record.json").is_file():
             return folder
-    raise InputError(text, f"expected a run id (a folder of {results_dir() / 'runs'}), a run folder or its "
-                           "record.json; found no record there")
+    raise InputError(
+        text,
+        f"expected a run id (a folder of {results_dir() / 'runs'}), a run folder or its "
+        "record.json; found no record there",
+    )

@@ -18,7 +18,12 @@ from pathlib import Path
 
 from mincd_bench.bench.execute import Executor, data_needs
 from mincd_bench.bench.launchers import LAUNCHERS, Outcome, _duration, execute_runs, submitit_folder
-from mincd_bench.bench.placement import SlurmOptions, describe_local, describe_submitit, visible_gpus
+from mincd_bench.bench.placement import (
+    SlurmOptions,
+    describe_local,
+    describe_submitit,
+    visible_gpus,
+)
 from mincd_bench.bench.plan import Environment, TablePlan, plan_table
 from mincd_bench.bench.records import find_record, results_dir
 from mincd_bench.bench.specs import DATASETS, TableSpec
@@ -54,15 +59,21 @@ class Report:
             failed = [i for i in ids if i in self.outcome.failures]
             todo = [i for i in ids if i not in have and i not in failed]
             blocked = Counter(r.reason for r in runs if r.status == "blocked")
-            parts = [f"{len(have)}/{len(runs)} runs have records" + ("" if self.dry_run else f" ({len(ran)} run now)")]
+            parts = [
+                f"{len(have)}/{len(runs)} runs have records"
+                + ("" if self.dry_run else f" ({len(ran)} run now)")
+            ]
             if todo:
-                parts.append(f"{len(todo)} would run" if self.dry_run else f"{len(todo)} not run yet")
+                parts.append(
+                    f"{len(todo)} would run" if self.dry_run else f"{len(todo)} not run yet"
+                )
             if failed:
                 parts.append(f"{len(failed)} failed")
             line = f"table {plan.table.number}: " + ", ".join(parts)
             if blocked:
                 line += f"; cannot run {sum(blocked.values())}: " + "; ".join(
-                    f"{reason} ({n})" for reason, n in blocked.items())
+                    f"{reason} ({n})" for reason, n in blocked.items()
+                )
             out.append(line)
         return out
 
@@ -72,29 +83,44 @@ class Report:
             return None
         sums: dict[str, float] = {}
         for record in self.outcome.records.values():
-            for k, v in asdict(record.timings).items():  # a reused training's seconds were spent by another run
+            for k, v in asdict(
+                record.timings
+            ).items():  # a reused training's seconds were spent by another run
                 if v is not None and not (record.training_reused and k in ("train_s", "prepare_s")):
                     sums[k] = sums.get(k, 0.0) + float(v)
         parts = ", ".join(f"{k} {_duration(v)}" for k, v in sorted(sums.items()))
-        return (f"executed {len(self.outcome.seconds)} runs in {_duration(self.wall_s)} wall"
-                + (f"; records' timings summed: {parts}" if parts else ""))
+        return f"executed {len(self.outcome.seconds)} runs in {_duration(self.wall_s)} wall" + (
+            f"; records' timings summed: {parts}" if parts else ""
+        )
 
 
 def print_plan(plans: list[TablePlan], env: Environment, console) -> None:
     """The dry-run listing: per table, each run that exists, would execute, or cannot run and why."""
     from rich.markup import escape
 
-    labels = {"done": "[green]exists     [/]", "todo": "[yellow]would run  [/]", "blocked": "[red]cannot run [/]"}
+    labels = {
+        "done": "[green]exists     [/]",
+        "todo": "[yellow]would run  [/]",
+        "blocked": "[red]cannot run [/]",
+    }
     datasets = [d for d in DATASETS if any(d in p.table.datasets() for p in plans)]
-    console.print(f"plan · profile {env.profile} · seeds {', '.join(map(str, env.seeds))} · results "
-                  f"{results_dir()}", soft_wrap=True, markup=False)
+    console.print(
+        f"plan · profile {env.profile} · seeds {', '.join(map(str, env.seeds))} · results "
+        f"{results_dir()}",
+        soft_wrap=True,
+        markup=False,
+    )
     for d in datasets:
         console.print(f"  data · {env.sources.describe(d)}", soft_wrap=True, markup=False)
     for plan in plans:
         t = plan.table
         console.print(f"[bold]table {t.number}[/] ({t.label}): {escape(t.title)}", soft_wrap=True)
         for run in plan.distinct():
-            tail = f"  -> {escape(run.reason)}" if run.status == "blocked" else f"  ({run.spec.run_id})"
+            tail = (
+                f"  -> {escape(run.reason)}"
+                if run.status == "blocked"
+                else f"  ({run.spec.run_id})"
+            )
             console.print(f"  {labels[run.status]} {escape(run.describe())}{tail}", soft_wrap=True)
 
 
@@ -103,12 +129,25 @@ def data_plan(specs) -> list[str]:
     render and prepare first, where, and about how long (``registry.DataPlan.describe``)."""
     from mincd_bench.data.registry import plan_synthetic
 
-    return [f"data first · {plan_synthetic(name, need).describe()}" for name, need in data_needs(specs).items()]
+    return [
+        f"data first · {plan_synthetic(name, need).describe()}"
+        for name, need in data_needs(specs).items()
+    ]
 
 
-def run_tables(tables: list[TableSpec], env: Environment, jobs: int = 1, launcher: str = "local",
-               dry_run: bool = False, executor: Executor | None = None, console=None, progress: bool = True,
-               slurm: SlurmOptions | None = None, out_dir: Path | None = None, render: bool = True) -> Report:
+def run_tables(
+    tables: list[TableSpec],
+    env: Environment,
+    jobs: int = 1,
+    launcher: str = "local",
+    dry_run: bool = False,
+    executor: Executor | None = None,
+    console=None,
+    progress: bool = True,
+    slurm: SlurmOptions | None = None,
+    out_dir: Path | None = None,
+    render: bool = True,
+) -> Report:
     """Plans, executes what is missing (each distinct run once) and renders every table.
 
     Returns the :class:`Report`; tables go to ``out_dir`` (default ``results/tables``).
@@ -127,13 +166,23 @@ def run_tables(tables: list[TableSpec], env: Environment, jobs: int = 1, launche
         print_plan(plans, env, console)
         for line in data_plan([run.spec for run in todo]):
             console.print(line, markup=False, highlight=False, soft_wrap=True)
-        where = (describe_local(jobs, visible_gpus()) if launcher == "local" else
-                 describe_submitit("slurm" if launcher == "slurm" else "local", len(todo), jobs,
-                                   slurm or SlurmOptions(), submitit_folder()))
+        where = (
+            describe_local(jobs, visible_gpus())
+            if launcher == "local"
+            else describe_submitit(
+                "slurm" if launcher == "slurm" else "local",
+                len(todo),
+                jobs,
+                slurm or SlurmOptions(),
+                submitit_folder(),
+            )
+        )
         for line in where:
             console.print(line, markup=False, highlight=False, soft_wrap=True)
         return Report(plans, Outcome(), reused, dry_run=True)
-    console.print(f"{len(runs)} distinct runs: {len(reused)} have records (reused), {len(todo)} to execute")
+    console.print(
+        f"{len(runs)} distinct runs: {len(reused)} have records (reused), {len(todo)} to execute"
+    )
     start = time.perf_counter()
     outcome = execute_runs(todo, executor, jobs, launcher, console, progress, slurm)
     report = Report(plans, outcome, reused, wall_s=time.perf_counter() - start)
@@ -144,6 +193,7 @@ def run_tables(tables: list[TableSpec], env: Environment, jobs: int = 1, launche
             if record is not None:
                 records[run_id] = record
         for plan in plans:
-            report.outputs[plan.table.number] = render_and_write(plan, records, outcome.failures, env, console,
-                                                                 out_dir=out_dir)
+            report.outputs[plan.table.number] = render_and_write(
+                plan, records, outcome.failures, env, console, out_dir=out_dir
+            )
     return report

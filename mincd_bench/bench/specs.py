@@ -69,10 +69,13 @@ class Dataset:
 # runs are the same runs (same id) as `mincd-bench run --data synthetic`.
 DATASETS = {
     "7scenes": Dataset("7scenes", "7-Scenes", "synthetic", "--data"),
-    "rgbdv2": Dataset("rgbdv2", "RGB-D Scenes V2", "synthetic-rgbdv2-like", "--data-rgbdv2", "RR@0.1"),
+    "rgbdv2": Dataset(
+        "rgbdv2", "RGB-D Scenes V2", "synthetic-rgbdv2-like", "--data-rgbdv2", "RR@0.1"
+    ),
     "scannet": Dataset("scannet", "ScanNet", "synthetic-scannet-like", "--data-scannet"),
-    "realsense": Dataset("realsense", "self-collected (RealSense)", "synthetic-realsense-like",
-                         "--data-realsense"),
+    "realsense": Dataset(
+        "realsense", "self-collected (RealSense)", "synthetic-realsense-like", "--data-realsense"
+    ),
 }
 STANDINS = {d.standin: d.key for d in DATASETS.values()} | {"synthetic-7scenes": "7scenes"}
 
@@ -88,19 +91,32 @@ class ValueFormat:
 
 
 FORMATS = {
-    "fraction3": ValueFormat(1.0, 3),         # 0.516, as the paper prints IR and RR
-    "percent1": ValueFormat(100.0, 1, "%"),   # 51.0% (Table 8's RR)
-    "int": ValueFormat(1.0, 0),               # 127 (ms, MB)
-    "million1": ValueFormat(1e-6, 1),         # 28.2 (parameters, from a count)
-    "thousand1": ValueFormat(1e-3, 1, "K"),   # 8.4K (keypoints, from a count)
-    "gain_pp1": ValueFormat(100.0, 1, "%"),   # ↑ 9.4% (percentage points, from a difference of fractions)
+    "fraction3": ValueFormat(1.0, 3),  # 0.516, as the paper prints IR and RR
+    "percent1": ValueFormat(100.0, 1, "%"),  # 51.0% (Table 8's RR)
+    "int": ValueFormat(1.0, 0),  # 127 (ms, MB)
+    "million1": ValueFormat(1e-6, 1),  # 28.2 (parameters, from a count)
+    "thousand1": ValueFormat(1e-3, 1, "K"),  # 8.4K (keypoints, from a count)
+    "gain_pp1": ValueFormat(
+        100.0, 1, "%"
+    ),  # ↑ 9.4% (percentage points, from a difference of fractions)
 }
 LOWER_IS_BETTER = ("RRE", "RTE", "train_step_ms", "params_m", "gpu_memory_mb")
 NO_BEST = ("key_count", "pairs")
 SCENE_ALIASES = {"kitchen": ("redkitchen",)}  # the 7-Scenes release calls its kitchen `redkitchen`
 SCENE_PREFIXES = ("7-scenes-", "7scenes-")
-CELL_KEYS = {"method", "variant", "setting", "metric", "scene", "scenes", "source", "bench", "of", "format",
-             "reference"}
+CELL_KEYS = {
+    "method",
+    "variant",
+    "setting",
+    "metric",
+    "scene",
+    "scenes",
+    "source",
+    "bench",
+    "of",
+    "format",
+    "reference",
+}
 
 
 def scene_matches(wanted: str, present: str) -> bool:
@@ -108,7 +124,7 @@ def scene_matches(wanted: str, present: str) -> bool:
     p = present.lower()
     for prefix in SCENE_PREFIXES:
         if p.startswith(prefix):
-            p = p[len(prefix):]
+            p = p[len(prefix) :]
     w = wanted.lower()
     return p == w or p in SCENE_ALIASES.get(w, ())
 
@@ -176,7 +192,11 @@ class Side:
 
     def describe(self) -> str:
         name = DATASETS[self.dataset].name
-        return f"{name} {'+'.join(self.scenes)}" if self.scenes else f"{name} (all scenes of the split)"
+        return (
+            f"{name} {'+'.join(self.scenes)}"
+            if self.scenes
+            else f"{name} (all scenes of the split)"
+        )
 
 
 @dataclass(frozen=True)
@@ -246,7 +266,9 @@ class Block:
     @property
     def method_axis(self) -> str:
         """``rows`` if the rows name the methods/variants (Table 1), else ``columns`` (Table 4)."""
-        return "rows" if any({"method", "variant"} & set(r.fields) for r in self.rows) else "columns"
+        return (
+            "rows" if any({"method", "variant"} & set(r.fields) for r in self.rows) else "columns"
+        )
 
 
 @dataclass(frozen=True)
@@ -260,7 +282,9 @@ class TableSpec:
     variants: dict[str, Variant] = field(hash=False, compare=False)
     blocks: tuple[Block, ...] = ()
     path: Path | None = None
-    paired: str | None = None  # the control method of the paired differences (``paired: {control: ...}``)
+    paired: str | None = (
+        None  # the control method of the paired differences (``paired: {control: ...}``)
+    )
 
     def cells(self):
         """``(block, row_index, row, column_index, column, cell)`` in layout order."""
@@ -271,7 +295,9 @@ class TableSpec:
 
     def datasets(self) -> list[str]:
         """Dataset keys the table's runs use, in a stable order."""
-        used = {s.train.dataset for s in self.settings.values()} | {s.test.dataset for s in self.settings.values()}
+        used = {s.train.dataset for s in self.settings.values()} | {
+            s.test.dataset for s in self.settings.values()
+        }
         return [k for k in DATASETS if k in used]
 
 
@@ -285,26 +311,46 @@ def _expect(cond: bool, path: Path, what: str) -> None:
 
 
 def _side(body: Any, path: Path, where: str) -> Side:
-    _expect(isinstance(body, dict) and set(body) <= {"dataset", "scenes"} and "dataset" in body, path,
-            f"{where}: expected {{dataset: KEY, scenes: [..] | all}}")
-    _expect(body["dataset"] in DATASETS, path, f"{where}: dataset {body['dataset']!r} is not one of "
-                                                f"{', '.join(DATASETS)}")
+    _expect(
+        isinstance(body, dict) and set(body) <= {"dataset", "scenes"} and "dataset" in body,
+        path,
+        f"{where}: expected {{dataset: KEY, scenes: [..] | all}}",
+    )
+    _expect(
+        body["dataset"] in DATASETS,
+        path,
+        f"{where}: dataset {body['dataset']!r} is not one of {', '.join(DATASETS)}",
+    )
     scenes = body.get("scenes", "all")
-    _expect(scenes == "all" or (isinstance(scenes, list) and all(isinstance(s, str) for s in scenes)), path,
-            f"{where}: scenes must be a list of names or `all`")
+    _expect(
+        scenes == "all" or (isinstance(scenes, list) and all(isinstance(s, str) for s in scenes)),
+        path,
+        f"{where}: scenes must be a list of names or `all`",
+    )
     return Side(body["dataset"], () if scenes == "all" else tuple(scenes))
 
 
 def _items(body: Any, path: Path, where: str) -> tuple[Item, ...]:
-    _expect(isinstance(body, list) and body, path, f"{where}: expected a non-empty list of {{label: ..., ...}}")
+    _expect(
+        isinstance(body, list) and body,
+        path,
+        f"{where}: expected a non-empty list of {{label: ..., ...}}",
+    )
     out = []
     for k, item in enumerate(body):
-        _expect(isinstance(item, dict) and isinstance(item.get("label"), str), path,
-                f"{where}[{k}]: expected a mapping with a string `label`")
+        _expect(
+            isinstance(item, dict) and isinstance(item.get("label"), str),
+            path,
+            f"{where}[{k}]: expected a mapping with a string `label`",
+        )
         fields = {key: v for key, v in item.items() if key != "label"}
         bad = set(fields) - CELL_KEYS
-        _expect(not bad, path, f"{where}[{k}] ({item['label']}): unknown key {_first(bad)!r}; "
-                               f"cell keys are {', '.join(sorted(CELL_KEYS))}")
+        _expect(
+            not bad,
+            path,
+            f"{where}[{k}] ({item['label']}): unknown key {_first(bad)!r}; "
+            f"cell keys are {', '.join(sorted(CELL_KEYS))}",
+        )
         out.append(Item(item["label"], fields))
     return tuple(out)
 
@@ -313,46 +359,99 @@ def load_table(number: int | str, spec_dir: Path | None = None) -> TableSpec:
     """Reads and checks ``experiments/table<number>.yaml``; errors name the file and the key."""
     path = Path(spec_dir or SPEC_DIR) / f"table{number}.yaml"
     if not path.is_file():
-        raise InputError(path, f"expected the spec of table {number} (tables are {TABLES[0]}..{TABLES[-1]})")
+        raise InputError(
+            path, f"expected the spec of table {number} (tables are {TABLES[0]}..{TABLES[-1]})"
+        )
     try:
         body = yaml.safe_load(path.read_text())
     except yaml.YAMLError as err:
         raise InputError(path, f"not valid YAML ({err.__class__.__name__})") from err
-    known = {"table", "label", "title", "paper_caption", "format", "settings", "variants", "rows", "blocks", "paired"}
+    known = {
+        "table",
+        "label",
+        "title",
+        "paper_caption",
+        "format",
+        "settings",
+        "variants",
+        "rows",
+        "blocks",
+        "paired",
+    }
     _expect(isinstance(body, dict), path, "expected a mapping at the top level")
     _expect(not set(body) - known, path, f"unknown top-level key {_first(set(body) - known)!r}")
     _expect(body.get("table") == int(number), path, f"expected `table: {number}`")
     fmt = body.get("format", "fraction3")
     settings = {}
     for name, s in (body.get("settings") or {}).items():
-        _expect(isinstance(s, dict) and set(s) == {"train", "test"}, path, f"settings.{name}: expected train and test")
-        settings[name] = Setting(name, _side(s["train"], path, f"settings.{name}.train"),
-                                 _side(s["test"], path, f"settings.{name}.test"))
+        _expect(
+            isinstance(s, dict) and set(s) == {"train", "test"},
+            path,
+            f"settings.{name}: expected train and test",
+        )
+        settings[name] = Setting(
+            name,
+            _side(s["train"], path, f"settings.{name}.train"),
+            _side(s["test"], path, f"settings.{name}.test"),
+        )
     variants = {}
     for name, v in (body.get("variants") or {}).items():
-        _expect(isinstance(v, dict) and set(v) <= {"overrides", "needs"}, path,
-                f"variants.{name}: expected {{overrides: [KEY=VALUE], needs: [KEY]}}")
+        _expect(
+            isinstance(v, dict) and set(v) <= {"overrides", "needs"},
+            path,
+            f"variants.{name}: expected {{overrides: [KEY=VALUE], needs: [KEY]}}",
+        )
         variants[name] = Variant(name, tuple(v.get("overrides") or ()), tuple(v.get("needs") or ()))
     default_rows = body.get("rows")
     blocks = []
     for k, b in enumerate(body.get("blocks") or []):
         where = f"blocks[{k}]"
-        _expect(isinstance(b, dict) and isinstance(b.get("id"), str), path, f"{where}: expected a mapping with an `id`")
+        _expect(
+            isinstance(b, dict) and isinstance(b.get("id"), str),
+            path,
+            f"{where}: expected a mapping with an `id`",
+        )
         bad = set(b) - {"id", "corner", "cell", "rows", "columns"}
         _expect(not bad, path, f"{where}: unknown key {_first(bad)!r}")
         cell = b.get("cell") or {}
-        _expect(isinstance(cell, dict) and not set(cell) - CELL_KEYS, path, f"{where}.cell: unknown cell key")
-        blocks.append(Block(b["id"], str(b.get("corner", "")), cell,
-                            _items(b.get("rows", default_rows), path, f"{where}.rows"),
-                            _items(b.get("columns"), path, f"{where}.columns")))
+        _expect(
+            isinstance(cell, dict) and not set(cell) - CELL_KEYS,
+            path,
+            f"{where}.cell: unknown cell key",
+        )
+        blocks.append(
+            Block(
+                b["id"],
+                str(b.get("corner", "")),
+                cell,
+                _items(b.get("rows", default_rows), path, f"{where}.rows"),
+                _items(b.get("columns"), path, f"{where}.columns"),
+            )
+        )
     _expect(bool(blocks), path, "expected at least one block")
     paired = body.get("paired")
-    _expect(paired is None or (isinstance(paired, dict) and set(paired) == {"control"}
-                               and paired["control"] in PAPER_NAMES), path,
-            f"paired: expected {{control: METHOD}}, METHOD one of {', '.join(PAPER_NAMES)}")
-    spec = TableSpec(int(number), str(body.get("label", "")), str(body.get("title", "")),
-                     " ".join(str(body.get("paper_caption", "")).split()), fmt, settings, variants, tuple(blocks), path,
-                     paired=paired["control"] if paired else None)
+    _expect(
+        paired is None
+        or (
+            isinstance(paired, dict)
+            and set(paired) == {"control"}
+            and paired["control"] in PAPER_NAMES
+        ),
+        path,
+        f"paired: expected {{control: METHOD}}, METHOD one of {', '.join(PAPER_NAMES)}",
+    )
+    spec = TableSpec(
+        int(number),
+        str(body.get("label", "")),
+        str(body.get("title", "")),
+        " ".join(str(body.get("paper_caption", "")).split()),
+        fmt,
+        settings,
+        variants,
+        tuple(blocks),
+        path,
+        paired=paired["control"] if paired else None,
+    )
     _check_cells(spec, path)
     return spec
 
@@ -360,20 +459,45 @@ def load_table(number: int | str, spec_dir: Path | None = None) -> TableSpec:
 def _check_cells(spec: TableSpec, path: Path) -> None:
     for block, _, row, _, col, cell in spec.cells():
         where = f"block {block.id}, row {row.label!r}, column {col.label!r}"
-        _expect(cell.format in FORMATS, path, f"{where}: format {cell.format!r} is not one of {', '.join(FORMATS)}")
-        _expect(cell.source in ("run", "bench", "gain"), path, f"{where}: source must be run, bench or gain")
-        _expect(cell.method is None or cell.method in PAPER_NAMES, path,
-                f"{where}: method {cell.method!r} is not one of {', '.join(PAPER_NAMES)}")
+        _expect(
+            cell.format in FORMATS,
+            path,
+            f"{where}: format {cell.format!r} is not one of {', '.join(FORMATS)}",
+        )
+        _expect(
+            cell.source in ("run", "bench", "gain"),
+            path,
+            f"{where}: source must be run, bench or gain",
+        )
+        _expect(
+            cell.method is None or cell.method in PAPER_NAMES,
+            path,
+            f"{where}: method {cell.method!r} is not one of {', '.join(PAPER_NAMES)}",
+        )
         if cell.source == "gain":
             labels = [c.label for c in block.columns]
-            _expect(bool(cell.of) and all(o in labels for o in cell.of), path,
-                    f"{where}: a gain needs `of: [COLUMN, COLUMN]` naming columns of the block")
+            _expect(
+                bool(cell.of) and all(o in labels for o in cell.of),
+                path,
+                f"{where}: a gain needs `of: [COLUMN, COLUMN]` naming columns of the block",
+            )
         if cell.source == "bench":
-            _expect(bool(cell.bench) and cell.method is not None, path, f"{where}: a bench cell needs `bench` and a method")
+            _expect(
+                bool(cell.bench) and cell.method is not None,
+                path,
+                f"{where}: a bench cell needs `bench` and a method",
+            )
         if cell.source == "run" and cell.method is not None:
-            _expect(cell.setting in spec.settings, path, f"{where}: setting {cell.setting!r} is not in settings")
-            _expect(cell.variant is None or cell.variant in spec.variants, path,
-                    f"{where}: variant {cell.variant!r} is not in variants")
+            _expect(
+                cell.setting in spec.settings,
+                path,
+                f"{where}: setting {cell.setting!r} is not in settings",
+            )
+            _expect(
+                cell.variant is None or cell.variant in spec.variants,
+                path,
+                f"{where}: variant {cell.variant!r} is not in variants",
+            )
             _expect(bool(cell.metric), path, f"{where}: no metric")
 
 
@@ -383,5 +507,7 @@ def load_tables(which: str | int) -> list[TableSpec]:
     if text == "all":
         return [load_table(n) for n in TABLES]
     if not text.isdigit() or int(text) not in TABLES:
-        raise InputError(f"table {which}", f"expected a table number {TABLES[0]}..{TABLES[-1]} or `all`")
+        raise InputError(
+            f"table {which}", f"expected a table number {TABLES[0]}..{TABLES[-1]} or `all`"
+        )
     return [load_table(int(text))]

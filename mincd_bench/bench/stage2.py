@@ -56,11 +56,22 @@ def weight_key(spec) -> dict[str, Any]:
     from mincd_bench.data.registry import synthetic_spec
 
     named = synthetic_name(spec.data)
-    return json.loads(json.dumps({
-        "method": spec.method, "train": list(spec.train), "seed": int(spec.seed), "profile": spec.profile,
-        "config_digest": spec._config_digest, "init_sha256": spec._init_digest,
-        "data": named, "data_spec": synthetic_spec(named) if named else None,
-        "metadata_sha256": None if named else spec._data_digests.get("data")}, default=str))
+    return json.loads(
+        json.dumps(
+            {
+                "method": spec.method,
+                "train": list(spec.train),
+                "seed": int(spec.seed),
+                "profile": spec.profile,
+                "config_digest": spec._config_digest,
+                "init_sha256": spec._init_digest,
+                "data": named,
+                "data_spec": synthetic_spec(named) if named else None,
+                "metadata_sha256": None if named else spec._data_digests.get("data"),
+            },
+            default=str,
+        )
+    )
 
 
 def key_mismatch(a: dict, b: dict) -> list[str]:
@@ -97,12 +108,19 @@ def save_weights(path: Path, model, dtype: str) -> str:
     from mincd_bench.models.trunk import sha256_file
 
     cast = torch.float16 if dtype == "float16" else torch.float32
-    state = {k: (v.detach().cpu().to(cast) if v.is_floating_point() else v.detach().cpu())
-             for k, v in model.state_dict().items()}
+    state = {
+        k: (v.detach().cpu().to(cast) if v.is_floating_point() else v.detach().cpu())
+        for k, v in model.state_dict().items()
+    }
     hparams = json.loads(json.dumps(dict(model.hparams)))
     hparams.pop("method_key", None)
-    blob = {"format": FORMAT, "method": model.method_key, "hyper_parameters": hparams, "state_dict": state,
-            "dtype": dtype}
+    blob = {
+        "format": FORMAT,
+        "method": model.method_key,
+        "hyper_parameters": hparams,
+        "state_dict": state,
+        "dtype": dtype,
+    }
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(path) as tmp:
         torch.save(blob, tmp)
@@ -117,14 +135,18 @@ def load_weights(path: Path):
     try:
         blob = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # noqa: BLE001 - any unreadable file is the same user error
-        raise InputError(path, f"expected stage-2 weights ({FORMAT}), found an unreadable file "
-                               f"({type(err).__name__})") from None
+        raise InputError(
+            path,
+            f"expected stage-2 weights ({FORMAT}), found an unreadable file ({type(err).__name__})",
+        ) from None
     if not isinstance(blob, dict) or blob.get("format") != FORMAT:
         raise InputError(path, f"expected stage-2 weights of format {FORMAT}")
     model = method_class(blob["method"])(**blob["hyper_parameters"])
     own = model.state_dict()
-    model.load_state_dict({k: v.to(own[k].dtype) if k in own else v for k, v in blob["state_dict"].items()},
-                          strict=True)
+    model.load_state_dict(
+        {k: v.to(own[k].dtype) if k in own else v for k, v in blob["state_dict"].items()},
+        strict=True,
+    )
     return model
 
 
@@ -148,9 +170,18 @@ def _test_summary(model) -> dict[str, Any]:
     """The last test of ``model``: its means and, per pair, IR, RMSE and each RR outcome."""
     _, mean = model.test_results()
     thresholds = tuple(float(t) for t in model.cfg.eval.rr_thresholds)
-    pairs = {p.pair_id: {"IR": float(p.ir), "RMSE": float(p.rmse),
-                         **{f"RR@{t:g}": int(p.rmse < t) for t in thresholds}} for p in model.test_metric.pairs()}
-    return {"mean": {k: float(v) for k, v in mean.items() if isinstance(v, (int, float))}, "pairs": pairs}
+    pairs = {
+        p.pair_id: {
+            "IR": float(p.ir),
+            "RMSE": float(p.rmse),
+            **{f"RR@{t:g}": int(p.rmse < t) for t in thresholds},
+        }
+        for p in model.test_metric.pairs()
+    }
+    return {
+        "mean": {k: float(v) for k, v in mean.items() if isinstance(v, (int, float))},
+        "pairs": pairs,
+    }
 
 
 def compare_tests(a: dict[str, Any], b: dict[str, Any], decimals: int = 3) -> dict[str, Any]:
@@ -160,7 +191,9 @@ def compare_tests(a: dict[str, Any], b: dict[str, Any], decimals: int = 3) -> di
     outcome changed."""
     rr = sorted({k for p in a["pairs"].values() for k in p if k.startswith("RR@")})
     common = sorted(set(a["pairs"]) & set(b["pairs"]))
-    changed = sorted(pid for pid in common if any(a["pairs"][pid][k] != b["pairs"][pid][k] for k in rr))
+    changed = sorted(
+        pid for pid in common if any(a["pairs"][pid][k] != b["pairs"][pid][k] for k in rr)
+    )
     ir = [abs(a["pairs"][pid]["IR"] - b["pairs"][pid]["IR"]) for pid in common]
     keys = [k for k in (*MEANS_COMPARED, *rr) if k in a["mean"] or k in b["mean"]]
 
@@ -172,9 +205,17 @@ def compare_tests(a: dict[str, Any], b: dict[str, Any], decimals: int = 3) -> di
 
     means = {k: {"float32": a["mean"].get(k), "float16": b["mean"].get(k)} for k in keys}
     differ = [k for k in keys if not same(k)]
-    return {"pairs": len(common), "rr_changed_pairs": changed, "max_abs_pair_IR_diff": max(ir) if ir else None,
-            "means": means, "means_differing": differ, "decimals": decimals,
-            "unchanged": len(common) == len(a["pairs"]) == len(b["pairs"]) and not changed and not differ}
+    return {
+        "pairs": len(common),
+        "rr_changed_pairs": changed,
+        "max_abs_pair_IR_diff": max(ir) if ir else None,
+        "means": means,
+        "means_differing": differ,
+        "decimals": decimals,
+        "unchanged": len(common) == len(a["pairs"]) == len(b["pairs"])
+        and not changed
+        and not differ,
+    }
 
 
 # ----------------------------------------------------------------------------- finding and committing
@@ -216,14 +257,21 @@ def find_committed(spec) -> tuple[Committed | None, str | None]:
 
     path = weights_path(spec)
     record_file = path.with_suffix(".json")
-    if spec.method == "oracle" or spec.checkpoint or not path.is_file() or not record_file.is_file():
+    if (
+        spec.method == "oracle"
+        or spec.checkpoint
+        or not path.is_file()
+        or not record_file.is_file()
+    ):
         return None, None
     record = json.loads(record_file.read_text())
     differ = key_mismatch(record.get("key", {}), weight_key(spec))
     if differ:
         return None, f"{_relative(path)} was trained with another {', '.join(differ)}"
     if sha256_file(path) != record.get("sha256"):
-        raise InputError(path, f"expected sha256 {record.get('sha256')} (its record {record_file.name})")
+        raise InputError(
+            path, f"expected sha256 {record.get('sha256')} (its record {record_file.name})"
+        )
     return Committed(path, record), None
 
 
@@ -239,11 +287,16 @@ def commit(spec, dtype: str = "auto", progress: bool = True) -> dict[str, Any]:
     if dtype not in DTYPES:
         raise InputError("--dtype", f"expected one of {', '.join(DTYPES)}, got {dtype!r}")
     if not (spec.config.get("stage2") or {}).get("enabled"):
-        raise InputError("stage2.enabled", "expected a stage-2 run (--stage2 or stage2.enabled=true)")
+        raise InputError(
+            "stage2.enabled", "expected a stage-2 run (--stage2 or stage2.enabled=true)"
+        )
     done = training_dir(spec) / "trained.json"
     if not done.is_file():
-        raise InputError(f"training {spec.train_id}", "expected a finished training: run it first "
-                                                     f"(mincd-bench run --method {spec.method} --stage2 ...)")
+        raise InputError(
+            f"training {spec.train_id}",
+            "expected a finished training: run it first "
+            f"(mincd-bench run --method {spec.method} --stage2 ...)",
+        )
     info = TrainedInfo.read(done)
     model = method_class(spec.method).load_from_checkpoint(info.checkpoint, map_location="cpu")
     data, scenes = spec.test_data or spec.data, spec.test
@@ -257,14 +310,31 @@ def commit(spec, dtype: str = "auto", progress: bool = True) -> dict[str, Any]:
     sha256 = save_weights(path, model, chosen)
     training = portable({**asdict(info), "checkpoint": Path(info.checkpoint).name})
     record = {
-        "format": FORMAT, "weights": path.name, "sha256": sha256, "dtype": chosen,
-        "parameters": int(sum(p.numel() for p in model.parameters())), "key": weight_key(spec),
-        "method": spec.method, "train": list(spec.train), "seed": int(spec.seed), "profile": spec.profile,
-        "overrides": list(spec.overrides), "stage2": dict(spec.config.stage2), "git_commit": git_commit(),
+        "format": FORMAT,
+        "weights": path.name,
+        "sha256": sha256,
+        "dtype": chosen,
+        "parameters": int(sum(p.numel() for p in model.parameters())),
+        "key": weight_key(spec),
+        "method": spec.method,
+        "train": list(spec.train),
+        "seed": int(spec.seed),
+        "profile": spec.profile,
+        "overrides": list(spec.overrides),
+        "stage2": dict(spec.config.stage2),
+        "git_commit": git_commit(),
         "training": training,
-        "test": {"data": spec.test_data or spec.data if not str(data).startswith("/") else portable(str(data)),
-                 "scenes": list(scenes) or "all", "pairs": check["pairs"], "mean_float32": full["mean"]},
+        "test": {
+            "data": spec.test_data or spec.data
+            if not str(data).startswith("/")
+            else portable(str(data)),
+            "scenes": list(scenes) or "all",
+            "pairs": check["pairs"],
+            "mean_float32": full["mean"],
+        },
         "fp16_check": check,
     }
-    atomic_write_text(path.with_suffix(".json"), json.dumps(record, indent=1, sort_keys=False) + "\n")
+    atomic_write_text(
+        path.with_suffix(".json"), json.dumps(record, indent=1, sort_keys=False) + "\n"
+    )
     return record

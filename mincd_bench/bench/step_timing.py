@@ -16,7 +16,12 @@ from pathlib import Path
 import torch
 
 METHODS = ("matr", "diffpnp", "bpnp", "mincd")
-FULL_LOSS = ["bpnp.warmup_share=0.0", "mincd.warmup_share=0.0", "diffpnp.start_epoch=0", "data.num_workers=0"]
+FULL_LOSS = [
+    "bpnp.warmup_share=0.0",
+    "mincd.warmup_share=0.0",
+    "diffpnp.start_epoch=0",
+    "data.num_workers=0",
+]
 
 
 def build_method(method: str, cfg, dm, cache_dir: Path, seed: int = 0):
@@ -34,8 +39,9 @@ def build_method(method: str, cfg, dm, cache_dir: Path, seed: int = 0):
     return model
 
 
-def train_step(model, opt, batch, sync: Callable[[], None] = lambda: None,
-               outputs_hook: Callable | None = None) -> dict:
+def train_step(
+    model, opt, batch, sync: Callable[[], None] = lambda: None, outputs_hook: Callable | None = None
+) -> dict:
     """One timed training step; ``outputs_hook(outputs, batch) -> outputs`` may replace the model's
     outputs before the losses (e.g. GT-seeded correspondences). Returns the phase times (s), the
     scalar losses and the outputs' correspondence counts."""
@@ -55,5 +61,11 @@ def train_step(model, opt, batch, sync: Callable[[], None] = lambda: None,
     sync()
     t3 = time.perf_counter()
     scalars = {k: float(v.detach()) for k, v in losses.items() if v.numel() == 1}
-    return {"step_s": t3 - t0, "forward_s": t1 - t0, "losses_s": t2 - t1, "backward_s": t3 - t2,
-            "losses": scalars, "correspondences": [int(o.corr_scores.numel()) for o in outputs]}
+    return {
+        "step_s": t3 - t0,
+        "forward_s": t1 - t0,
+        "losses_s": t2 - t1,
+        "backward_s": t3 - t2,
+        "losses": scalars,
+        "correspondences": [int(o.corr_scores.numel()) for o in outputs],
+    }

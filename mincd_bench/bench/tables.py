@@ -28,14 +28,50 @@ from pathlib import Path
 from mincd_bench.bench.baselines import Baselines, PaperValue, load_baselines, paper_value
 from mincd_bench.bench.compare import PAIRED_METRICS, paired_text
 from mincd_bench.bench.measurements import Measurements, load_measurements
-from mincd_bench.bench.records import RunRecord, atomic_write_text, results_dir
 from mincd_bench.bench.plan import Environment, RunKey, TablePlan
-from mincd_bench.bench.specs import DATASETS, FORMATS, Block, Cell, Item, TableSpec, format_value, higher_is_better, scene_matches
+from mincd_bench.bench.records import RunRecord, atomic_write_text, results_dir
+from mincd_bench.bench.specs import (
+    DATASETS,
+    FORMATS,
+    Block,
+    Cell,
+    Item,
+    TableSpec,
+    format_value,
+    higher_is_better,
+    scene_matches,
+)
 
-CSV_FIELDS = ("table", "block", "row", "column", "row_index", "column_index", "method", "variant", "setting",
-              "train", "test", "metric", "format", "ours", "ours_std", "ours_n", "paper", "paper_printed",
-              "paper_metric", "diff", "ours_best", "paper_best", "status", "note", "ci_low", "ci_high", "mcnemar_p",
-              "resolved")
+CSV_FIELDS = (
+    "table",
+    "block",
+    "row",
+    "column",
+    "row_index",
+    "column_index",
+    "method",
+    "variant",
+    "setting",
+    "train",
+    "test",
+    "metric",
+    "format",
+    "ours",
+    "ours_std",
+    "ours_n",
+    "paper",
+    "paper_printed",
+    "paper_metric",
+    "diff",
+    "ours_best",
+    "paper_best",
+    "status",
+    "note",
+    "ci_low",
+    "ci_high",
+    "mcnemar_p",
+    "resolved",
+)
 
 
 @dataclass
@@ -46,14 +82,14 @@ class RenderedCell:
     column_index: int
     column: Item
     cell: Cell
-    status: str = "none"          # ok | not run | n/a | failed | none (not filled by this suite)
-    raw: float | None = None      # ours in the record's unit (mean over seeds)
-    ours: float | None = None     # ours in the paper's printed unit
-    std: float | None = None      # printed unit; None for one seed
-    n: int = 0                    # seeds with a value
+    status: str = "none"  # ok | not run | n/a | failed | none (not filled by this suite)
+    raw: float | None = None  # ours in the record's unit (mean over seeds)
+    ours: float | None = None  # ours in the paper's printed unit
+    std: float | None = None  # printed unit; None for one seed
+    n: int = 0  # seeds with a value
     note: str = ""
     paper: PaperValue | None = None
-    diff: float | None = None     # ours - paper, printed unit
+    diff: float | None = None  # ours - paper, printed unit
     best: bool = False
 
 
@@ -94,25 +130,76 @@ class RenderedTable:
         for c in self.cells:
             setting = t.settings.get(c.cell.setting) if c.cell.setting else None
             scenes = "+".join(c.cell.scenes) if c.cell.scenes else "all"
-            w.writerow([t.number, c.block.id, c.row.label, c.column.label, c.row_index, c.column_index,
-                        c.cell.method or "", c.cell.variant or "", c.cell.setting or "",
-                        setting.train.describe() if setting and c.cell.method != "oracle" else "",
-                        f"{DATASETS[setting.test.dataset].name} {scenes}" if setting else "",
-                        c.cell.metric or "", c.cell.format, _num(c.ours), _num(c.std), c.n if c.cell.ours else "",
-                        "" if c.paper is None or c.paper.value is None else _num(c.paper.value),
-                        c.paper.printed if c.paper else "", c.paper.metric if c.paper else "", _num(c.diff),
-                        int(c.best), int(bool(c.paper and c.paper.bold)), c.status, c.note, "", "", "", ""])
+            w.writerow(
+                [
+                    t.number,
+                    c.block.id,
+                    c.row.label,
+                    c.column.label,
+                    c.row_index,
+                    c.column_index,
+                    c.cell.method or "",
+                    c.cell.variant or "",
+                    c.cell.setting or "",
+                    setting.train.describe() if setting and c.cell.method != "oracle" else "",
+                    f"{DATASETS[setting.test.dataset].name} {scenes}" if setting else "",
+                    c.cell.metric or "",
+                    c.cell.format,
+                    _num(c.ours),
+                    _num(c.std),
+                    c.n if c.cell.ours else "",
+                    "" if c.paper is None or c.paper.value is None else _num(c.paper.value),
+                    c.paper.printed if c.paper else "",
+                    c.paper.metric if c.paper else "",
+                    _num(c.diff),
+                    int(c.best),
+                    int(bool(c.paper and c.paper.bold)),
+                    c.status,
+                    c.note,
+                    "",
+                    "",
+                    "",
+                    "",
+                ]
+            )
         for i, line in enumerate(self.paired):
             setting = t.settings[line.setting]
             for j, metric in enumerate(PAIRED_METRICS):
                 d = line.versus.get(metric) if line.versus is not None else None
-                w.writerow([t.number, f"{line.setting}-paired", line.label, f"Δ{metric}", i, j, line.method, "",
-                            line.setting, setting.train.describe(), f"{DATASETS[setting.test.dataset].name} all",
-                            metric, "fraction3", _num(d.delta if d else None), "", len(line.seeds) if d else "", "",
-                            "", "", "", 0, 0, "ok" if d else "n/a", line.note if not d else
-                            f"vs {t.paired}, seeds {' '.join(map(str, line.seeds))}; {d.pairs} test pairs",
-                            _num(d.ci.low if d else None), _num(d.ci.high if d else None),
-                            _num(d.mcnemar.p if d and d.mcnemar else None), "" if not d else int(d.resolved)])
+                w.writerow(
+                    [
+                        t.number,
+                        f"{line.setting}-paired",
+                        line.label,
+                        f"Δ{metric}",
+                        i,
+                        j,
+                        line.method,
+                        "",
+                        line.setting,
+                        setting.train.describe(),
+                        f"{DATASETS[setting.test.dataset].name} all",
+                        metric,
+                        "fraction3",
+                        _num(d.delta if d else None),
+                        "",
+                        len(line.seeds) if d else "",
+                        "",
+                        "",
+                        "",
+                        "",
+                        0,
+                        0,
+                        "ok" if d else "n/a",
+                        line.note
+                        if not d
+                        else f"vs {t.paired}, seeds {' '.join(map(str, line.seeds))}; {d.pairs} test pairs",
+                        _num(d.ci.low if d else None),
+                        _num(d.ci.high if d else None),
+                        _num(d.mcnemar.p if d and d.mcnemar else None),
+                        "" if not d else int(d.resolved),
+                    ]
+                )
         return buf.getvalue()
 
     def paired_rows(self) -> list[list[str]]:
@@ -120,29 +207,42 @@ class RenderedTable:
         out = []
         for line in self.paired:
             if line.versus is None:
-                out.append([line.setting, line.label] + ["—"] * (len(PAIRED_METRICS) + 2)
-                           + [f"n/a [{self.footnote(line.note)}]"])
+                out.append(
+                    [line.setting, line.label]
+                    + ["—"] * (len(PAIRED_METRICS) + 2)
+                    + [f"n/a [{self.footnote(line.note)}]"]
+                )
                 continue
             v = line.versus
             cells = [" ".join(paired_text(v.get(m), scale=1.0, decimals=3)) for m in PAIRED_METRICS]
-            ps = " / ".join(f"{v.get(m).mcnemar.p:.3f}" for m in PAIRED_METRICS if v.get(m).mcnemar is not None)
+            ps = " / ".join(
+                f"{v.get(m).mcnemar.p:.3f}" for m in PAIRED_METRICS if v.get(m).mcnemar is not None
+            )
             resolved = ", ".join(f"Δ{m}" for m in PAIRED_METRICS if v.get(m).resolved) or "none"
             per_seed = " / ".join(f"{d:+.3f}" for _, d in v.get(PAIRED_METRICS[-1]).per_seed)
-            out.append([line.setting, line.label] + cells + [ps, resolved,
-                                                             f"{', '.join(map(str, line.seeds))} ({per_seed})"])
+            out.append(
+                [line.setting, line.label]
+                + cells
+                + [ps, resolved, f"{', '.join(map(str, line.seeds))} ({per_seed})"]
+            )
         return out
 
     def paired_header(self) -> list[str]:
         rr = " / ".join(m[2:] for m in PAIRED_METRICS if m != "IR")
-        return (["setting", "method"] + [f"Δ{m} [95 % CI]" for m in PAIRED_METRICS]
-                + [f"McNemar p {rr}", "resolved", f"seeds (Δ{PAIRED_METRICS[-1]} per seed)"])
+        return (
+            ["setting", "method"]
+            + [f"Δ{m} [95 % CI]" for m in PAIRED_METRICS]
+            + [f"McNemar p {rr}", "resolved", f"seeds (Δ{PAIRED_METRICS[-1]} per seed)"]
+        )
 
     def paired_title(self) -> str:
         from mincd_bench.methods import PAPER_NAMES
 
-        return (f"Paired differences vs {PAPER_NAMES.get(self.table.paired, self.table.paired)} on the same test pairs "
-                "(every test scene; seeds averaged per pair; 95 % paired bootstrap interval; exact McNemar p; "
-                "resolved = the interval excludes 0)")
+        return (
+            f"Paired differences vs {PAPER_NAMES.get(self.table.paired, self.table.paired)} on the same test pairs "
+            "(every test scene; seeds averaged per pair; 95 % paired bootstrap interval; exact McNemar p; "
+            "resolved = the interval excludes 0)"
+        )
 
     def lines(self, block: Block) -> list[tuple[str, list[RenderedCell], str]]:
         """``(label, cells, kind)`` per printed line of a block: the paper's line, then ours, per row."""
@@ -174,8 +274,16 @@ class RenderedTable:
         return [(f"{c.status} [{self.footnote(c.note)}]", False)]
 
     def heading(self, block: Block) -> str:
-        setting = self.table.settings.get(block.cell.get("setting")) if block.cell.get("setting") else None
-        where = f" — train {setting.train.describe()} → test {setting.test.describe()}" if setting else ""
+        setting = (
+            self.table.settings.get(block.cell.get("setting"))
+            if block.cell.get("setting")
+            else None
+        )
+        where = (
+            f" — train {setting.train.describe()} → test {setting.test.describe()}"
+            if setting
+            else ""
+        )
         return f"{block.id}{where}"
 
     def to_markdown(self) -> str:
@@ -186,20 +294,35 @@ class RenderedTable:
             out += [f"> Paper ({t.label}): {t.paper_caption}", ""]
         for block in t.blocks:
             out += [f"### {self.heading(block)}", ""]
-            out.append("| " + " | ".join([block.corner or " "] + [c.label for c in block.columns]) + " |")
+            out.append(
+                "| " + " | ".join([block.corner or " "] + [c.label for c in block.columns]) + " |"
+            )
             out.append("|" + "|".join([":---"] + ["---:"] * len(block.columns)) + "|")
             for label, cells, kind in self.lines(block):
-                texts = ["".join(f"**{s}**" if b and s not in ("", "—") else s for s, b in self.segments(c, kind))
-                         for c in cells]
+                texts = [
+                    "".join(
+                        f"**{s}**" if b and s not in ("", "—") else s
+                        for s, b in self.segments(c, kind)
+                    )
+                    for c in cells
+                ]
                 out.append("| " + " | ".join([label] + texts) + " |")
             out.append("")
         if self.paired:
             header = self.paired_header()
-            out += [f"### {self.paired_title()}", "", "| " + " | ".join(header) + " |",
-                    "|" + "|".join([":---", ":---"] + ["---:"] * (len(header) - 2)) + "|"]
+            out += [
+                f"### {self.paired_title()}",
+                "",
+                "| " + " | ".join(header) + " |",
+                "|" + "|".join([":---", ":---"] + ["---:"] * (len(header) - 2)) + "|",
+            ]
             out += ["| " + " | ".join(row) + " |" for row in self.paired_rows()] + [""]
         if self.footnotes:
-            out += ["Notes:", ""] + [f"[{k}] {note}  " for k, note in enumerate(self.footnotes, start=1)] + [""]
+            out += (
+                ["Notes:", ""]
+                + [f"[{k}] {note}  " for k, note in enumerate(self.footnotes, start=1)]
+                + [""]
+            )
         return "\n".join(out)
 
     def print_rich(self, console) -> None:
@@ -256,7 +379,10 @@ def record_value(record: RunRecord, cell: Cell) -> tuple[float | None, str]:
     for s in cell.scenes or tuple(metrics):
         key = s if s in metrics else next((k for k in metrics if scene_matches(s, k)), None)
         if key is None:
-            return None, f"n/a: scene `{s}` is not in the record (it has {', '.join(sorted(metrics))})"
+            return (
+                None,
+                f"n/a: scene `{s}` is not in the record (it has {', '.join(sorted(metrics))})",
+            )
         if cell.metric not in metrics[key]:
             return None, f"n/a: the record has no `{cell.metric}`"
         v = metrics[key][cell.metric]
@@ -267,7 +393,9 @@ def record_value(record: RunRecord, cell: Cell) -> tuple[float | None, str]:
     return sum(values) / len(values), ""
 
 
-def _seed_values(plan: TablePlan, env: Environment, cell: Cell, records, failures) -> tuple[list[float], list[str]]:
+def _seed_values(
+    plan: TablePlan, env: Environment, cell: Cell, records, failures
+) -> tuple[list[float], list[str]]:
     values, reasons = [], []
     for seed in env.seeds:
         run = plan.runs[RunKey(cell.method, cell.setting, cell.variant or "", seed)]
@@ -284,13 +412,17 @@ def _seed_values(plan: TablePlan, env: Environment, cell: Cell, records, failure
         elif run.spec.run_id in failures:
             reasons.append(f"failed: {failures[run.spec.run_id]}")
         else:
-            reasons.append(f"not run: no record yet (`mincd-bench table {plan.table.number}` runs it)")
+            reasons.append(
+                f"not run: no record yet (`mincd-bench table {plan.table.number}` runs it)"
+            )
     return values, reasons
 
 
 def _fill_run(rc: RenderedCell, plan, env, records, failures) -> None:
     values, reasons = _seed_values(plan, env, rc.cell, records, failures)
-    reasons.sort(key=lambda r: {"failed": 0, "n/a": 1}.get(r.split(":", 1)[0], 2))  # the most telling first
+    reasons.sort(
+        key=lambda r: {"failed": 0, "n/a": 1}.get(r.split(":", 1)[0], 2)
+    )  # the most telling first
     scale = FORMATS[rc.cell.format].scale
     if values:
         rc.status, rc.n = "ok", len(values)
@@ -315,7 +447,10 @@ def _fill_bench(rc: RenderedCell, env: Environment, measurements: Measurements) 
         return
     value = entry.get(rc.cell.bench)
     if not isinstance(value, (int, float)):
-        rc.status, rc.note = "n/a", f"n/a: results/bench/{entry['file']} has no `{rc.cell.bench}` for `{method}`"
+        rc.status, rc.note = (
+            "n/a",
+            f"n/a: results/bench/{entry['file']} has no `{rc.cell.bench}` for `{method}`",
+        )
         return
     rc.status, rc.n = "ok", 1
     rc.raw = float(value)
@@ -337,14 +472,25 @@ def _fill_gain(rc: RenderedCell, row_cells: list[RenderedCell]) -> None:
 def _mark_best(rt: RenderedTable) -> None:
     for block in rt.table.blocks:
         cells = rt.block_cells(block)
-        axis = (lambda c: c.column_index) if block.method_axis == "rows" else (lambda c: c.row_index)
+        axis = (
+            (lambda c: c.column_index) if block.method_axis == "rows" else (lambda c: c.row_index)
+        )
         for line in sorted({axis(c) for c in cells}):
-            group = [c for c in cells if axis(c) == line and c.status == "ok" and c.ours is not None
-                     and not c.cell.reference and c.cell.source != "gain"]
+            group = [
+                c
+                for c in cells
+                if axis(c) == line
+                and c.status == "ok"
+                and c.ours is not None
+                and not c.cell.reference
+                and c.cell.source != "gain"
+            ]
             if len(group) < 2:
                 continue
             direction = higher_is_better(group[0].cell.metric or "")
-            if direction is None or any(higher_is_better(c.cell.metric or "") != direction for c in group):
+            if direction is None or any(
+                higher_is_better(c.cell.metric or "") != direction for c in group
+            ):
                 continue
             values = [c.ours for c in group]
             best = max(values) if direction else min(values)
@@ -360,22 +506,31 @@ def _hardware(h: dict) -> str:
     return f"{device}, torch {h.get('torch', '?')}"
 
 
-def caption(plan: TablePlan, env: Environment, used: list[RunRecord], measurements_used: list[dict]) -> list[str]:
+def caption(
+    plan: TablePlan, env: Environment, used: list[RunRecord], measurements_used: list[dict]
+) -> list[str]:
     """The caption: data, profile, seeds, hardware and commits of ours, where the paper's numbers come from."""
     t = plan.table
     data = "; ".join(env.sources.describe(d) for d in t.datasets())
     seeds = ", ".join(str(s) for s in env.seeds)
-    seeds_text = f"seed {seeds}" if len(env.seeds) == 1 else f"seeds {seeds} (mean ± std over seeds)"
+    seeds_text = (
+        f"seed {seeds}" if len(env.seeds) == 1 else f"seeds {seeds} (mean ± std over seeds)"
+    )
     hardware = sorted({_hardware(r.hardware) for r in used})
-    commits = sorted({r.git_commit[:12] + ("+dirty" if r.git_commit.endswith("+dirty") else "") for r in used})
+    commits = sorted(
+        {r.git_commit[:12] + ("+dirty" if r.git_commit.endswith("+dirty") else "") for r in used}
+    )
     bench = sorted({f"{m.get('device', '?')} ({m['file']})" for m in measurements_used})
-    lines = [f"**Ours** — data: {data} · profile `{env.profile}` · {seeds_text} · "
-             f"hardware: {'; '.join(hardware) or 'no runs yet'} · git: {', '.join(commits) or '—'}"
-             + (f" · benchmarks: {'; '.join(bench)}" if bench else "") + ".",
-             f"**Paper** — the seed's Table {t.number} ({t.label}), transcribed in `baselines/table{t.number}.csv`.",
-             "Each paper line is followed by ours: value (Δ = ours − paper, same unit); **bold** = best of ours per "
-             "column (per row where the methods are the columns; none where all of ours tie), and the paper's own "
-             "bold on its lines. Values in the paper's units (IR, RR as fractions unless the paper prints %)."]
+    lines = [
+        f"**Ours** — data: {data} · profile `{env.profile}` · {seeds_text} · "
+        f"hardware: {'; '.join(hardware) or 'no runs yet'} · git: {', '.join(commits) or '—'}"
+        + (f" · benchmarks: {'; '.join(bench)}" if bench else "")
+        + ".",
+        f"**Paper** — the seed's Table {t.number} ({t.label}), transcribed in `baselines/table{t.number}.csv`.",
+        "Each paper line is followed by ours: value (Δ = ours − paper, same unit); **bold** = best of ours per "
+        "column (per row where the methods are the columns; none where all of ours tie), and the paper's own "
+        "bold on its lines. Values in the paper's units (IR, RR as fractions unless the paper prints %).",
+    ]
     inits = sorted({_init(r.data["init"]) for r in used if r.data.get("init")})
     if inits:
         same = " (the same for every learned method)" if len(inits) == 1 else ""
@@ -384,13 +539,17 @@ def caption(plan: TablePlan, env: Environment, used: list[RunRecord], measuremen
 
 
 def _init(init: dict) -> str:
-    lr = f" at lr {init['lr']:g}" if init.get("lr") is not None else ""  # records from before it was kept: none
+    lr = (
+        f" at lr {init['lr']:g}" if init.get("lr") is not None else ""
+    )  # records from before it was kept: none
     if init.get("from", "scratch") == "scratch":
         return f"from scratch{lr}"
     return f"MATR weights from the trunk `{init['from']}` (sha256 {str(init.get('sha256'))[:12]}), then fine-tuned{lr}"
 
 
-def paired_lines(plan: TablePlan, env: Environment, records: dict[str, RunRecord]) -> list[PairedLine]:
+def paired_lines(
+    plan: TablePlan, env: Environment, records: dict[str, RunRecord]
+) -> list[PairedLine]:
     """Each method of the table's rows (but the control and the oracle) against the control, per
     setting, on the seeds both have records of (their saved correspondences beside them)."""
     from mincd_bench.bench.compare import versus_of_specs
@@ -401,10 +560,16 @@ def paired_lines(plan: TablePlan, env: Environment, records: dict[str, RunRecord
     for block in t.blocks:
         for row in block.rows:
             m = row.fields.get("method")
-            if m and m not in (control, "oracle") and not row.fields.get("variant") and m not in [x for x, _ in methods]:
+            if (
+                m
+                and m not in (control, "oracle")
+                and not row.fields.get("variant")
+                and m not in [x for x, _ in methods]
+            ):
                 methods.append((m, row.label))
     out = []
     for setting in t.settings:
+
         def specs(method):
             found = {}
             for seed in env.seeds:
@@ -418,14 +583,28 @@ def paired_lines(plan: TablePlan, env: Environment, records: dict[str, RunRecord
             method_specs = specs(method)
             v, why = versus_of_specs(method, method_specs, control_specs, control)
             seeds = tuple(sorted(set(method_specs) & set(control_specs)))
-            out.append(PairedLine(setting, label, method, v, seeds if v is not None else (),
-                                  "" if v is not None else f"{setting}, {label}: {why}"))
+            out.append(
+                PairedLine(
+                    setting,
+                    label,
+                    method,
+                    v,
+                    seeds if v is not None else (),
+                    "" if v is not None else f"{setting}, {label}: {why}",
+                )
+            )
     return out
 
 
-def render_table(plan: TablePlan, records: dict[str, RunRecord], failures: dict[str, str], env: Environment,
-                 baselines: Baselines | None = None, measurements: Measurements | None = None,
-                 paired: list[PairedLine] | None = None) -> RenderedTable:
+def render_table(
+    plan: TablePlan,
+    records: dict[str, RunRecord],
+    failures: dict[str, str],
+    env: Environment,
+    baselines: Baselines | None = None,
+    measurements: Measurements | None = None,
+    paired: list[PairedLine] | None = None,
+) -> RenderedTable:
     """Every cell of the table from the given records (by run id); nothing is read but the inputs and,
     for the paired section (``paired`` None: computed), the records' saved correspondences."""
     t = plan.table
@@ -442,14 +621,19 @@ def render_table(plan: TablePlan, records: dict[str, RunRecord], failures: dict[
         cells.append(rc)
     for rc in cells:
         if rc.cell.source == "gain":
-            _fill_gain(rc, [c for c in cells if c.block is rc.block and c.row_index == rc.row_index])
+            _fill_gain(
+                rc, [c for c in cells if c.block is rc.block and c.row_index == rc.row_index]
+            )
     for rc in cells:
         if rc.ours is not None and rc.paper is not None and rc.paper.value is not None:
             rc.diff = rc.ours - rc.paper.value
     used_ids = {run.spec.run_id for run in plan.runs.values() if run.spec is not None}
     used = [records[i] for i in sorted(used_ids) if i in records]
-    bench_used = [measurements[(c.cell.method, env.profile)] for c in cells
-                  if c.cell.source == "bench" and (c.cell.method, env.profile) in measurements]
+    bench_used = [
+        measurements[(c.cell.method, env.profile)]
+        for c in cells
+        if c.cell.source == "bench" and (c.cell.method, env.profile) in measurements
+    ]
     rt = RenderedTable(t, cells, caption(plan, env, used, bench_used))
     if t.paired:
         rt.paired = paired_lines(plan, env, records) if paired is None else paired
@@ -479,8 +663,9 @@ def write_table(rt: RenderedTable, out_dir: Path | None = None) -> list[Path]:
     return paths
 
 
-def render_and_write(plan: TablePlan, records, failures, env: Environment, console=None,
-                     out_dir: Path | None = None) -> list[Path]:
+def render_and_write(
+    plan: TablePlan, records, failures, env: Environment, console=None, out_dir: Path | None = None
+) -> list[Path]:
     """Renders, writes the files and prints the rich table; returns the written paths."""
     rt = render_table(plan, records, failures, env)
     paths = write_table(rt, out_dir)

@@ -26,8 +26,14 @@ from typing import Any
 
 from mincd_bench.errors import InputError
 
-DEFAULTS: dict[str, Any] = {"accelerator": "auto", "devices": "auto", "num_nodes": 1, "strategy": "auto",
-                            "precision": "32", "loggers": ["csv"]}
+DEFAULTS: dict[str, Any] = {
+    "accelerator": "auto",
+    "devices": "auto",
+    "num_nodes": 1,
+    "strategy": "auto",
+    "precision": "32",
+    "loggers": ["csv"],
+}
 ACCELERATORS = ("auto", "cpu", "gpu", "cuda", "mps")
 PRECISIONS = ("32", "32-true", "16-mixed", "bf16-mixed")
 LOGGERS = ("csv", "tensorboard", "wandb")
@@ -42,14 +48,18 @@ def settings(section: dict | None) -> dict[str, Any]:
     if unknown:
         raise InputError(f"trainer.{unknown[0]}", f"expected one of {', '.join(DEFAULTS)}")
     if str(s["accelerator"]) not in ACCELERATORS:
-        raise InputError(f"trainer.accelerator {s['accelerator']}", f"expected one of {', '.join(ACCELERATORS)}")
+        raise InputError(
+            f"trainer.accelerator {s['accelerator']}", f"expected one of {', '.join(ACCELERATORS)}"
+        )
     s["devices"] = _devices(s["devices"])
     if not isinstance(s["num_nodes"], int) or s["num_nodes"] < 1:
         raise InputError(f"trainer.num_nodes {s['num_nodes']}", "expected a whole number >= 1")
     s["strategy"] = _strategy(str(s["strategy"]))
     s["precision"] = str(s["precision"])
     if s["precision"] not in PRECISIONS:
-        raise InputError(f"trainer.precision {s['precision']}", f"expected one of {', '.join(PRECISIONS)}")
+        raise InputError(
+            f"trainer.precision {s['precision']}", f"expected one of {', '.join(PRECISIONS)}"
+        )
     names = [s["loggers"]] if isinstance(s["loggers"], str) else list(s["loggers"] or [])
     bad = [n for n in names if n not in LOGGERS]
     if bad:
@@ -64,17 +74,24 @@ def _devices(value: Any) -> int | str:
         return int(text)
     if text == "auto" or ("," in text and all(p.strip().isdigit() for p in text.split(","))):
         return text
-    raise InputError(f"trainer.devices {value}", "expected auto, a number of devices >= 1, or device indices like 0,2")
+    raise InputError(
+        f"trainer.devices {value}",
+        "expected auto, a number of devices >= 1, or device indices like 0,2",
+    )
 
 
 def _strategy(name: str) -> str:
     from lightning.pytorch.strategies import StrategyRegistry
 
     if name != "auto" and name not in StrategyRegistry.available_strategies():
-        raise InputError(f"trainer.strategy {name}", "expected auto or a Lightning strategy name (ddp, ...)")
+        raise InputError(
+            f"trainer.strategy {name}", "expected auto or a Lightning strategy name (ddp, ...)"
+        )
     if any(word in name for word in UNSUPPORTED_STRATEGY):
-        raise InputError(f"trainer.strategy {name}",
-                         "expected auto or a script-launched strategy (ddp, ...): a spawned one keeps the results")
+        raise InputError(
+            f"trainer.strategy {name}",
+            "expected auto or a script-launched strategy (ddp, ...): a spawned one keeps the results",
+        )
     return name
 
 
@@ -101,12 +118,20 @@ def new_trainer(s: dict[str, Any], **kwargs):
         return L.Trainer(**placement, **kwargs)
     except (MisconfigurationException, ValueError, TypeError) as err:
         given = ", ".join(f"{k} {v}" for k, v in placement.items())
-        raise InputError(f"trainer ({given})", f"a placement Lightning can use here: {str(err).splitlines()[0]}") from err
+        raise InputError(
+            f"trainer ({given})", f"a placement Lightning can use here: {str(err).splitlines()[0]}"
+        ) from err
 
 
 def check_placement(s: dict[str, Any]) -> None:
     """Fails fast (InputError) on a placement :func:`new_trainer` would refuse; builds nothing else."""
-    new_trainer(s, logger=False, enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False)
+    new_trainer(
+        s,
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+    )
 
 
 def build_loggers(s: dict[str, Any], log_dir: Path) -> list:
@@ -114,7 +139,9 @@ def build_loggers(s: dict[str, Any], log_dir: Path) -> list:
     TensorBoard in ``tensorboard/``, wandb in ``wandb/`` (offline unless ``WANDB_MODE`` says otherwise)."""
     from lightning.pytorch.loggers import CSVLogger
 
-    loggers: list = [CSVLogger(str(log_dir), name="logs")]  # a new version_N per (re)start: a resume keeps old logs
+    loggers: list = [
+        CSVLogger(str(log_dir), name="logs")
+    ]  # a new version_N per (re)start: a resume keeps old logs
     if "tensorboard" in s["loggers"]:
         from lightning.pytorch.loggers import TensorBoardLogger
 
@@ -123,7 +150,9 @@ def build_loggers(s: dict[str, Any], log_dir: Path) -> list:
         from lightning.pytorch.loggers import WandbLogger
 
         os.environ.setdefault("WANDB_MODE", "offline")
-        loggers.append(WandbLogger(project="mincd-bench", save_dir=str(log_dir), name=Path(log_dir).name))
+        loggers.append(
+            WandbLogger(project="mincd-bench", save_dir=str(log_dir), name=Path(log_dir).name)
+        )
     return loggers
 
 
@@ -136,11 +165,19 @@ def wandb_sync_hint(log_dir: Path) -> str | None:
 def resolved(trainer) -> dict[str, Any]:
     """What a Trainer actually runs on (``auto`` resolved): recorded in every run record."""
     accel = type(trainer.accelerator).__name__.removesuffix("Accelerator").lower()
-    strategy = re.sub(r"(?<=[a-z])(?=[A-Z])", "_", type(trainer.strategy).__name__.removesuffix("Strategy")).lower()
+    strategy = re.sub(
+        r"(?<=[a-z])(?=[A-Z])", "_", type(trainer.strategy).__name__.removesuffix("Strategy")
+    ).lower()
     root = trainer.strategy.root_device
-    out = {"accelerator": accel, "strategy": strategy,  # DDPStrategy -> ddp, SingleDeviceStrategy -> single_device
-           "devices": int(trainer.num_devices), "num_nodes": int(trainer.num_nodes),
-           "world_size": int(trainer.world_size), "precision": str(trainer.precision), "root_device": str(root)}
+    out = {
+        "accelerator": accel,
+        "strategy": strategy,  # DDPStrategy -> ddp, SingleDeviceStrategy -> single_device
+        "devices": int(trainer.num_devices),
+        "num_nodes": int(trainer.num_nodes),
+        "world_size": int(trainer.world_size),
+        "precision": str(trainer.precision),
+        "root_device": str(root),
+    }
     if root.type == "cuda":
         import torch
 

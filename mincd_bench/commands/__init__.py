@@ -19,24 +19,47 @@ def scene_list(text: str | None, option: str = "--scenes") -> list[str] | None:
 
 
 # The Trainer options of `run`, `eval` and `table` (one declaration, shared); None = the profile's value.
-ACCELERATOR = typer.Option(None, "--accelerator", help="auto | cpu | gpu | cuda | mps (profile: trainer.accelerator)")
-DEVICES = typer.Option(None, "--devices", help="auto | N | device indices like 0,2 (profile: trainer.devices)")
-NUM_NODES = typer.Option(None, "--num-nodes", help="machines for one run (profile: trainer.num_nodes)")
-STRATEGY = typer.Option(None, "--strategy", help="auto | ddp | ddp_find_unused_parameters_true | ... (trainer.strategy)")
-PRECISION = typer.Option(None, "--precision", help="32 | 16-mixed | bf16-mixed (profile: trainer.precision)")
-LOGGER = typer.Option([], "--logger", help="csv | tensorboard | wandb (repeatable; csv is always on; wandb offline)")
+ACCELERATOR = typer.Option(
+    None, "--accelerator", help="auto | cpu | gpu | cuda | mps (profile: trainer.accelerator)"
+)
+DEVICES = typer.Option(
+    None, "--devices", help="auto | N | device indices like 0,2 (profile: trainer.devices)"
+)
+NUM_NODES = typer.Option(
+    None, "--num-nodes", help="machines for one run (profile: trainer.num_nodes)"
+)
+STRATEGY = typer.Option(
+    None, "--strategy", help="auto | ddp | ddp_find_unused_parameters_true | ... (trainer.strategy)"
+)
+PRECISION = typer.Option(
+    None, "--precision", help="32 | 16-mixed | bf16-mixed (profile: trainer.precision)"
+)
+LOGGER = typer.Option(
+    [], "--logger", help="csv | tensorboard | wandb (repeatable; csv is always on; wandb offline)"
+)
 # The config overrides of `run`, `eval` and `pretrain`.
 SET = typer.Option([], "--set", help=f"config override KEY.PATH=VALUE (repeatable; {SET_NOTE})")
 
 
-def trainer_options(accelerator: str | None = None, devices: str | None = None, num_nodes: int | None = None,
-                    strategy: str | None = None, precision: str | None = None,
-                    loggers: list[str] | None = None) -> dict:
+def trainer_options(
+    accelerator: str | None = None,
+    devices: str | None = None,
+    num_nodes: int | None = None,
+    strategy: str | None = None,
+    precision: str | None = None,
+    loggers: list[str] | None = None,
+) -> dict:
     """The Trainer options given on the command line, as (part of) a ``trainer`` config section."""
     if devices is not None and devices.strip().isdigit():
         devices = int(devices)  # --devices 2 and --set trainer.devices=2 name the same run
-    given = {"accelerator": accelerator, "devices": devices, "num_nodes": num_nodes, "strategy": strategy,
-             "precision": precision, "loggers": list(loggers) if loggers else None}
+    given = {
+        "accelerator": accelerator,
+        "devices": devices,
+        "num_nodes": num_nodes,
+        "strategy": strategy,
+        "precision": precision,
+        "loggers": list(loggers) if loggers else None,
+    }
     return {k: v for k, v in given.items() if v is not None}
 
 

@@ -10,14 +10,22 @@ import typer
 def register(app: typer.Typer, data_app: typer.Typer) -> None:
     @app.command("convert-weights")
     def convert_weights_(
-        official: Path = typer.Argument(..., help="an official 2D3D-MATR checkpoint (.pth.tar, vision3d layout)"),
-        out: Path = typer.Option(..., "--out", help="the trunk file to write (use it as --set train.init=OUT)"),
-        profile: str = typer.Option("paper", help="the profile whose MATR the weights fill (the official sizes)"),
+        official: Path = typer.Argument(
+            ..., help="an official 2D3D-MATR checkpoint (.pth.tar, vision3d layout)"
+        ),
+        out: Path = typer.Option(
+            ..., "--out", help="the trunk file to write (use it as --set train.init=OUT)"
+        ),
+        profile: str = typer.Option(
+            "paper", help="the profile whose MATR the weights fill (the official sizes)"
+        ),
     ):
         """Rename (and check) every official tensor into our MATR; fails on any unmapped or mis-shaped one."""
         from mincd_bench.models.official_weights import convert_file
 
         summary = convert_file(official, out, profile)
-        typer.echo(f"{out}: {summary['mapped']} of {summary['official_tensors']} official tensors mapped onto all "
-                   f"{summary['model_tensors']} of the model ({summary['parameters'] / 1e6:.2f} M values); "
-                   f"use --set train.init={out}")
+        typer.echo(
+            f"{out}: {summary['mapped']} of {summary['official_tensors']} official tensors mapped onto all "
+            f"{summary['model_tensors']} of the model ({summary['parameters'] / 1e6:.2f} M values); "
+            f"use --set train.init={out}"
+        )

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -24,19 +23,28 @@ def print_prepare_summary(summary: PrepareSummary) -> None:
     for split in splits:
         table.add_column(split, justify="right")
     for scene, cells in sorted(summary.scenes.items()):
-        table.add_row(scene, *[f"{cells.get(s, {}).get('pairs', 0)} ({cells.get(s, {}).get('fragments', 0)})"
-                               for s in splits])
+        table.add_row(
+            scene,
+            *[
+                f"{cells.get(s, {}).get('pairs', 0)} ({cells.get(s, {}).get('fragments', 0)})"
+                for s in splits
+            ],
+        )
     table.add_row("[bold]all[/]", *[f"{summary.pairs[s]} ({summary.fragments[s]})" for s in splits])
     console = Console()
     console.print(table)
     ov = summary.overlap_kept
     if ov.count:
-        console.print(f"overlap of kept pairs: min {ov.min:.3f}, median {ov.median:.3f}, max {ov.max:.3f}")
+        console.print(
+            f"overlap of kept pairs: min {ov.min:.3f}, median {ov.median:.3f}, max {ov.max:.3f}"
+        )
     prov = summary.provenance
     params = prov.parameters
-    console.print(f"dataset {prov.dataset} (format {prov.format}, synthetic: {prov.synthetic}); "
-                  f"fragments of {params['fragment_frames']} frames every {params['fragment_stride']}, "
-                  f"image {params['image_offset']}, overlap >= {params['overlap_threshold']}, voxel {params['voxel']} m")
+    console.print(
+        f"dataset {prov.dataset} (format {prov.format}, synthetic: {prov.synthetic}); "
+        f"fragments of {params['fragment_frames']} frames every {params['fragment_stride']}, "
+        f"image {params['image_offset']}, overlap >= {params['overlap_threshold']}, voxel {params['voxel']} m"
+    )
     if not summary.complete:
         console.print("[yellow]incomplete: the pairs written so far are kept; rerun to continue[/]")
 
@@ -54,9 +62,16 @@ def print_check_report(report) -> None:
     finite = [r for r in report.residuals if not math.isnan(r)]
     if finite:
         finite.sort()
-        median = finite[len(finite) // 2] if len(finite) % 2 else 0.5 * (finite[len(finite) // 2 - 1] + finite[len(finite) // 2])
-        table.add_row("GT-alignment residual", f"median {median * 1000:.2f} mm over {len(finite)} sampled pairs "
-                                               f"(max {finite[-1] * 1000:.2f} mm)")
+        median = (
+            finite[len(finite) // 2]
+            if len(finite) % 2
+            else 0.5 * (finite[len(finite) // 2 - 1] + finite[len(finite) // 2])
+        )
+        table.add_row(
+            "GT-alignment residual",
+            f"median {median * 1000:.2f} mm over {len(finite)} sampled pairs "
+            f"(max {finite[-1] * 1000:.2f} mm)",
+        )
     table.add_row("problems", str(len(report.problems)))
     console.print(table)
 
@@ -77,46 +92,97 @@ def parse_reader_options(items: list[str]) -> dict:
 def register(app: typer.Typer, data_app: typer.Typer) -> None:
     @data_app.command("prepare")
     def prepare(
-        src: Path = typer.Argument(..., help="raw dataset folder (7-Scenes layout, RGB-D V2, ScanNet export, RGB-D folder)"),
-        out: Path = typer.Option(..., "--out", help="output folder (prepared layout); a rerun into it resumes"),
-        fragment_frames: int = typer.Option(25, help="consecutive depth frames fused into one fragment"),
-        fragment_stride: Optional[int] = typer.Option(None, help="frames between fragment starts (default: --fragment-frames)"),
-        image_offset: str = typer.Option("middle", help="image frame of each fragment: middle, first, or an index"),
-        overlap_threshold: Optional[float] = typer.Option(None, help="keep pairs with overlap >= this (default: 0.5; RGB-D V2 0.3)"),
-        voxel: float = typer.Option(0.01, help="voxel-centroid cell of the fused cloud in metres (0 = keep every point)"),
-        depth_tolerance: float = typer.Option(0.05, help="|z - depth| below this (m) counts a point as visible"),
-        split_by_index: Optional[float] = typer.Option(None, help="first F of every sequence -> train, the rest -> test"),
-        val_every: int = typer.Option(10, help="every K-th train fragment of a sequence -> val (0 = none)"),
-        format: str = typer.Option("auto", "--format", help="raw format: auto, 7scenes, rgbdv2, scannet, rgbd-folder"),
-        scenes: Optional[str] = typer.Option(None, help="comma-separated scene names (default: all)"),
-        reader_option: list[str] = typer.Option([], "--reader-option", help="format-specific reader option KEY=VALUE "
-                                                "(repeatable; e.g. split=all-test for RGB-D V2, depth_scale=4000)"),
+        src: Path = typer.Argument(
+            ..., help="raw dataset folder (7-Scenes layout, RGB-D V2, ScanNet export, RGB-D folder)"
+        ),
+        out: Path = typer.Option(
+            ..., "--out", help="output folder (prepared layout); a rerun into it resumes"
+        ),
+        fragment_frames: int = typer.Option(
+            25, help="consecutive depth frames fused into one fragment"
+        ),
+        fragment_stride: int | None = typer.Option(
+            None, help="frames between fragment starts (default: --fragment-frames)"
+        ),
+        image_offset: str = typer.Option(
+            "middle", help="image frame of each fragment: middle, first, or an index"
+        ),
+        overlap_threshold: float | None = typer.Option(
+            None, help="keep pairs with overlap >= this (default: 0.5; RGB-D V2 0.3)"
+        ),
+        voxel: float = typer.Option(
+            0.01, help="voxel-centroid cell of the fused cloud in metres (0 = keep every point)"
+        ),
+        depth_tolerance: float = typer.Option(
+            0.05, help="|z - depth| below this (m) counts a point as visible"
+        ),
+        split_by_index: float | None = typer.Option(
+            None, help="first F of every sequence -> train, the rest -> test"
+        ),
+        val_every: int = typer.Option(
+            10, help="every K-th train fragment of a sequence -> val (0 = none)"
+        ),
+        format: str = typer.Option(
+            "auto", "--format", help="raw format: auto, 7scenes, rgbdv2, scannet, rgbd-folder"
+        ),
+        scenes: str | None = typer.Option(None, help="comma-separated scene names (default: all)"),
+        reader_option: list[str] = typer.Option(
+            [],
+            "--reader-option",
+            help="format-specific reader option KEY=VALUE "
+            "(repeatable; e.g. split=all-test for RGB-D V2, depth_scale=4000)",
+        ),
     ) -> None:
         """Fuse raw RGB-D sequences into image/point-cloud pairs (2D3D-MATR's prepared layout)."""
         from mincd_bench.data.prepare import PrepareOptions, prepare_dataset
 
-        opts = PrepareOptions(fragment_frames=fragment_frames, fragment_stride=fragment_stride,
-                              image_offset=image_offset, overlap_threshold=overlap_threshold, voxel=voxel,
-                              depth_tolerance=depth_tolerance, split_by_index=split_by_index, val_every=val_every,
-                              format=format)
-        prepare_dataset(src, out, opts, scenes=scene_list(scenes), progress=True, on_summary=print_prepare_summary,
-                        reader_options=parse_reader_options(reader_option))
+        opts = PrepareOptions(
+            fragment_frames=fragment_frames,
+            fragment_stride=fragment_stride,
+            image_offset=image_offset,
+            overlap_threshold=overlap_threshold,
+            voxel=voxel,
+            depth_tolerance=depth_tolerance,
+            split_by_index=split_by_index,
+            val_every=val_every,
+            format=format,
+        )
+        prepare_dataset(
+            src,
+            out,
+            opts,
+            scenes=scene_list(scenes),
+            progress=True,
+            on_summary=print_prepare_summary,
+            reader_options=parse_reader_options(reader_option),
+        )
         typer.echo(f"wrote {out}/metadata/{{train,val,test}}.pkl and {out}/summary.json")
 
     @data_app.command("check")
     def check(
         folder: Path = typer.Argument(..., help="raw or prepared dataset folder"),
-        all_problems: bool = typer.Option(False, "--all", help="list every problem instead of stopping at the first"),
-        format: str = typer.Option("auto", "--format", help="raw format (auto-detected by default)"),
-        residual_pairs: int = typer.Option(10, min=0, help="prepared data: pairs per split whose GT-alignment residual is measured"),
+        all_problems: bool = typer.Option(
+            False, "--all", help="list every problem instead of stopping at the first"
+        ),
+        format: str = typer.Option(
+            "auto", "--format", help="raw format (auto-detected by default)"
+        ),
+        residual_pairs: int = typer.Option(
+            10, min=0, help="prepared data: pairs per split whose GT-alignment residual is measured"
+        ),
     ) -> None:
         """Validate a dataset folder: layout, every file readable, sizes, poses rigid, intrinsics sane."""
         from mincd_bench.data.check import check_dataset
 
-        report = check_dataset(folder, format, collect=all_problems, residual_pairs=residual_pairs, progress=True)
+        report = check_dataset(
+            folder, format, collect=all_problems, residual_pairs=residual_pairs, progress=True
+        )
         print_check_report(report)
         if report.problems:
             for line in report.problems:
                 typer.echo(line, err=True)
-            raise InputError(folder, f"expected a valid dataset, found {len(report.problems)} problem(s) (listed above)")
+            raise InputError(
+                folder,
+                f"expected a valid dataset, found {len(report.problems)} problem(s) (listed above)",
+            )
         typer.echo(f"{folder}: ok")

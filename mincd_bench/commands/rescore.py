@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import Optional
 
 import typer
 
@@ -11,10 +10,16 @@ import typer
 def register(app: typer.Typer, data_app: typer.Typer) -> None:
     @app.command("rescore")
     def rescore_(
-        run: str = typer.Argument(..., help="a run id (results/runs/<id>), a run folder or its record.json"),
-        ransac_iterations: Optional[int] = typer.Option(None, help="RANSAC-PnP iterations (default: the record's)"),
-        reprojection_px: Optional[float] = typer.Option(None, help="RANSAC inlier threshold, px (default: the record's)"),
-        seed: Optional[int] = typer.Option(None, help="RANSAC seed (default: the record's)"),
+        run: str = typer.Argument(
+            ..., help="a run id (results/runs/<id>), a run folder or its record.json"
+        ),
+        ransac_iterations: int | None = typer.Option(
+            None, help="RANSAC-PnP iterations (default: the record's)"
+        ),
+        reprojection_px: float | None = typer.Option(
+            None, help="RANSAC inlier threshold, px (default: the record's)"
+        ),
+        seed: int | None = typer.Option(None, help="RANSAC seed (default: the record's)"),
     ):
         """Recompute a run's metrics from its saved correspondences (no model run) with other RANSAC
         settings; writes rescored-ransac<N>-px<X>-seed<S>.json beside the record (never the record)."""
@@ -26,13 +31,21 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         folder = resolve_run(run)
         result, path = rescore_run(folder, ransac_iterations, reprojection_px, seed)
         s, o = result.settings, result.record_settings
-        typer.echo(f"rescored {result.run_id}: RANSAC {s['ransac_iterations']} iterations, "
-                   f"{s['ransac_reprojection_px']:g} px, seed {s['ransac_seed']} (the record's: "
-                   f"{o['ransac_iterations']}, {o['ransac_reprojection_px']:g} px, seed {o['ransac_seed']})")
+        typer.echo(
+            f"rescored {result.run_id}: RANSAC {s['ransac_iterations']} iterations, "
+            f"{s['ransac_reprojection_px']:g} px, seed {s['ransac_seed']} (the record's: "
+            f"{o['ransac_iterations']}, {o['ransac_reprojection_px']:g} px, seed {o['ransac_seed']})"
+        )
         if result.own_pose_pairs:
-            typer.echo(f"{result.own_pose_pairs} pairs are scored with the method's own pose (RANSAC settings do not "
-                       "apply to them)")
+            typer.echo(
+                f"{result.own_pose_pairs} pairs are scored with the method's own pose (RANSAC settings do not "
+                "apply to them)"
+            )
         if result.carried:
-            typer.echo(f"carried over from the record (they do not depend on RANSAC): {', '.join(result.carried)}")
-        print_record(replace(read_record(folder / "record.json"), metrics=result.metrics, mean=result.mean))
+            typer.echo(
+                f"carried over from the record (they do not depend on RANSAC): {', '.join(result.carried)}"
+            )
+        print_record(
+            replace(read_record(folder / "record.json"), metrics=result.metrics, mean=result.mean)
+        )
         typer.echo(f"wrote {path}")

@@ -4,12 +4,21 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Optional
 
 import typer
 
-from mincd_bench.commands import (ACCELERATOR, DEVICES, LOGGER, NUM_NODES, PRECISION, SET, STRATEGY,
-                                   scene_list, trainer_options, trainer_overrides)
+from mincd_bench.commands import (
+    ACCELERATOR,
+    DEVICES,
+    LOGGER,
+    NUM_NODES,
+    PRECISION,
+    SET,
+    STRATEGY,
+    scene_list,
+    trainer_options,
+    trainer_overrides,
+)
 from mincd_bench.errors import InputError
 
 
@@ -18,9 +27,13 @@ def print_record(record) -> None:
     from rich.table import Table
 
     metrics = ["IR", "FMR", "PIR", "RR@0.05", "RR@0.1", "RRE", "RTE", "pairs"]
-    metrics += sorted(k for k in record.mean if k not in metrics)  # a variant's own (e.g. key_precision)
-    table = Table(title=f"{record.spec.method} | train {'+'.join(record.spec.train) or '-'} | "
-                        f"{record.data.get('name', record.spec.data)} | profile {record.spec.profile}")
+    metrics += sorted(
+        k for k in record.mean if k not in metrics
+    )  # a variant's own (e.g. key_precision)
+    table = Table(
+        title=f"{record.spec.method} | train {'+'.join(record.spec.train) or '-'} | "
+        f"{record.data.get('name', record.spec.data)} | profile {record.spec.profile}"
+    )
     table.add_column("scene")
     for m in metrics:
         table.add_column(m, justify="right")
@@ -50,11 +63,21 @@ def stage2_on(profile: str, overrides: list[str]) -> list[str]:
     (the same run, the same id, whichever way it was asked)."""
     from mincd_bench.config import load_config
 
-    return [] if (load_config(profile, overrides).get("stage2") or {}).get("enabled") else ["stage2.enabled=true"]
+    return (
+        []
+        if (load_config(profile, overrides).get("stage2") or {}).get("enabled")
+        else ["stage2.enabled=true"]
+    )
 
 
-def run_spec(spec, force: bool = False, progress: bool = True, resume: bool = True, executor=None,
-             retrain: bool = False):
+def run_spec(
+    spec,
+    force: bool = False,
+    progress: bool = True,
+    resume: bool = True,
+    executor=None,
+    retrain: bool = False,
+):
     """Makes the spec's run through the one execute-and-write path
     (:func:`~mincd_bench.bench.execute.run_and_write`: its record reused unless ``force``, which
     also drops its checkpoints; else executed, continuing from its last checkpoint when ``resume``,
@@ -69,8 +92,12 @@ def run_spec(spec, force: bool = False, progress: bool = True, resume: bool = Tr
     from mincd_bench.rank import is_rank_zero
 
     writable_results_dir()
-    written = run_and_write(spec, executor or partial(execute, resume=resume, retrain=retrain), force=force,
-                            progress=progress)
+    written = run_and_write(
+        spec,
+        executor or partial(execute, resume=resume, retrain=retrain),
+        force=force,
+        progress=progress,
+    )
     if written.reused:
         typer.echo(f"reusing {record_path(spec)} (use --force to run again)")
     elif is_rank_zero():
@@ -81,8 +108,12 @@ def run_spec(spec, force: bool = False, progress: bool = True, resume: bool = Tr
     return written.record
 
 
-NO_VERIFY = typer.Option(False, "--no-verify", help="use a trunk (train.init, or --checkpoint) whose bytes do not "
-                         "match the sha256 of the record beside it")
+NO_VERIFY = typer.Option(
+    False,
+    "--no-verify",
+    help="use a trunk (train.init, or --checkpoint) whose bytes do not "
+    "match the sha256 of the record beside it",
+)
 
 
 def skip_verify(no_verify: bool) -> None:
@@ -99,20 +130,37 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         method: str = typer.Option(..., help="matr | diffpnp | bpnp | mincd | oracle"),
         train: str = typer.Option(..., help="train scenes, comma-separated (e.g. office), or all"),
         test: str = typer.Option("all", help="test scenes, comma-separated, or all"),
-        data: str = typer.Option("synthetic", help="synthetic | a stand-in name | a prepared dataset path"),
+        data: str = typer.Option(
+            "synthetic", help="synthetic | a stand-in name | a prepared dataset path"
+        ),
         profile: str = typer.Option("cpu", help="smoke | cpu | paper | a YAML path"),
         seed: int = typer.Option(0, min=0, max=2**31 - 1),
-        epochs: Optional[int] = typer.Option(None, min=1, help="override train.epochs"),
+        epochs: int | None = typer.Option(None, min=1, help="override train.epochs"),
         set_: list[str] = SET,
-        force: bool = typer.Option(False, help="run again from scratch even if a record or checkpoint exists"),
-        resume: bool = typer.Option(True, help="continue an interrupted run from its last checkpoint"),
-        stage2: bool = typer.Option(False, "--stage2", help="the comparison's stage 2 (stage2.enabled=true): every "
-                                    "method from the trunk, own losses on from step 0, stage2.steps steps"),
-        retrain: bool = typer.Option(False, "--retrain", help="train even when committed stage-2 weights "
-                                     "(results/stage2) match the run (implies --force)"),
-        accelerator: Optional[str] = ACCELERATOR, devices: Optional[str] = DEVICES,
-        num_nodes: Optional[int] = NUM_NODES, strategy: Optional[str] = STRATEGY,
-        precision: Optional[str] = PRECISION, logger: list[str] = LOGGER,
+        force: bool = typer.Option(
+            False, help="run again from scratch even if a record or checkpoint exists"
+        ),
+        resume: bool = typer.Option(
+            True, help="continue an interrupted run from its last checkpoint"
+        ),
+        stage2: bool = typer.Option(
+            False,
+            "--stage2",
+            help="the comparison's stage 2 (stage2.enabled=true): every "
+            "method from the trunk, own losses on from step 0, stage2.steps steps",
+        ),
+        retrain: bool = typer.Option(
+            False,
+            "--retrain",
+            help="train even when committed stage-2 weights "
+            "(results/stage2) match the run (implies --force)",
+        ),
+        accelerator: str | None = ACCELERATOR,
+        devices: str | None = DEVICES,
+        num_nodes: int | None = NUM_NODES,
+        strategy: str | None = STRATEGY,
+        precision: str | None = PRECISION,
+        logger: list[str] = LOGGER,
         no_verify: bool = NO_VERIFY,
     ):
         """Train METHOD on the train scenes, test on every test scene, write a run record; committed
@@ -124,14 +172,27 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
 
         overrides = list(set_) + ([f"train.epochs={epochs}"] if epochs is not None else [])
         overrides += stage2_on(profile, overrides) if stage2 else []
-        overrides += trainer_overrides(trainer_options(accelerator, devices, num_nodes, strategy, precision, logger))
+        overrides += trainer_overrides(
+            trainer_options(accelerator, devices, num_nodes, strategy, precision, logger)
+        )
         scenes = scene_list(train, "--train")
-        spec = RunSpec(method=method, train=tuple(scenes or ()), test=tuple(scene_list(test, "--test") or ()), data=data, profile=profile,
-                       seed=seed, overrides=tuple(overrides))
-        check_placement(settings(spec.config.get("trainer")))  # fail fast on a bad option (the config, resolved once)
+        spec = RunSpec(
+            method=method,
+            train=tuple(scenes or ()),
+            test=tuple(scene_list(test, "--test") or ()),
+            data=data,
+            profile=profile,
+            seed=seed,
+            overrides=tuple(overrides),
+        )
+        check_placement(
+            settings(spec.config.get("trainer"))
+        )  # fail fast on a bad option (the config, resolved once)
         record = run_spec(spec, force or retrain, resume=resume, retrain=retrain)
         if record.checkpoint and is_rank_zero():
-            typer.echo(f"checkpoint: {record.checkpoint} (mincd-bench eval --checkpoint PATH tests it elsewhere)")
+            typer.echo(
+                f"checkpoint: {record.checkpoint} (mincd-bench eval --checkpoint PATH tests it elsewhere)"
+            )
         if is_rank_zero():
             print_record(record)
 
@@ -139,45 +200,75 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
     def commit_stage2(
         method: str = typer.Option(..., help="matr | diffpnp | bpnp | mincd | matr_sn"),
         train: str = typer.Option(..., help="train scenes, comma-separated (e.g. office)"),
-        test: str = typer.Option("all", help="test scenes of the fp32-vs-fp16 check, comma-separated, or all"),
-        data: str = typer.Option("synthetic", help="synthetic | a stand-in name | a prepared dataset path"),
+        test: str = typer.Option(
+            "all", help="test scenes of the fp32-vs-fp16 check, comma-separated, or all"
+        ),
+        data: str = typer.Option(
+            "synthetic", help="synthetic | a stand-in name | a prepared dataset path"
+        ),
         profile: str = typer.Option("cpu", help="smoke | cpu | paper | a YAML path"),
         seed: int = typer.Option(0, min=0, max=2**31 - 1),
         set_: list[str] = SET,
-        dtype: str = typer.Option("auto", help="auto (float16 when it leaves the test unchanged) | float16 | float32"),
+        dtype: str = typer.Option(
+            "auto", help="auto (float16 when it leaves the test unchanged) | float16 | float32"
+        ),
     ):
         """Commit the finished stage-2 training of a run (`run --stage2` with the same options) as
         results/stage2/<train>/<method>-seed<k>.pt and .json (sha256, provenance, fp32-vs-fp16 check)."""
         from mincd_bench.bench.records import RunSpec
         from mincd_bench.bench.stage2 import commit, portable, weights_path
 
-        spec = RunSpec(method=method, train=tuple(scene_list(train, "--train") or ()),
-                       test=tuple(scene_list(test, "--test") or ()), data=data, profile=profile, seed=seed,
-                       overrides=tuple(list(set_) + stage2_on(profile, list(set_))))
+        spec = RunSpec(
+            method=method,
+            train=tuple(scene_list(train, "--train") or ()),
+            test=tuple(scene_list(test, "--test") or ()),
+            data=data,
+            profile=profile,
+            seed=seed,
+            overrides=tuple(list(set_) + stage2_on(profile, list(set_))),
+        )
         record = commit(spec, dtype)
         check = record["fp16_check"]
-        typer.echo(f"fp16 check on {check['pairs']} test pairs: "
-                   + ("unchanged" if check["unchanged"] else f"changed ({', '.join(check['means_differing']) or 'RR outcomes'})")
-                   + f"; max per-pair IR difference {check['max_abs_pair_IR_diff']}")
-        typer.echo(f"wrote {portable(str(weights_path(spec)))} ({record['dtype']}, sha256 {record['sha256'][:12]}) "
-                   "and its .json")
+        typer.echo(
+            f"fp16 check on {check['pairs']} test pairs: "
+            + (
+                "unchanged"
+                if check["unchanged"]
+                else f"changed ({', '.join(check['means_differing']) or 'RR outcomes'})"
+            )
+            + f"; max per-pair IR difference {check['max_abs_pair_IR_diff']}"
+        )
+        typer.echo(
+            f"wrote {portable(str(weights_path(spec)))} ({record['dtype']}, sha256 {record['sha256'][:12]}) "
+            "and its .json"
+        )
 
     @app.command("eval")
     def eval_(
         method: str = typer.Option("oracle", help="oracle (learned methods: use --checkpoint)"),
-        checkpoint: Optional[Path] = typer.Option(None, help="a Lightning checkpoint of a learned method, or a "
-                                                  "trunk (results/trunk/matr-cpu.pt: MATR of --profile, not fine-tuned)"),
+        checkpoint: Path | None = typer.Option(
+            None,
+            help="a Lightning checkpoint of a learned method, or a "
+            "trunk (results/trunk/matr-cpu.pt: MATR of --profile, not fine-tuned)",
+        ),
         data: str = typer.Option("synthetic"),
         test: str = typer.Option("all", help="test scenes, comma-separated, or all"),
         profile: str = typer.Option("cpu"),
         seed: int = typer.Option(0, min=0, max=2**31 - 1),
         noise_px: float = typer.Option(0.0, min=0.0, help="oracle: Gaussian pixel noise sigma"),
-        outliers: float = typer.Option(0.0, min=0.0, max=1.0, help="oracle: share of correspondences replaced by random pixels"),
+        outliers: float = typer.Option(
+            0.0, min=0.0, max=1.0, help="oracle: share of correspondences replaced by random pixels"
+        ),
         set_: list[str] = SET,
-        force: bool = typer.Option(False, help="test again even if a record of this checkpoint and test set exists"),
-        accelerator: Optional[str] = ACCELERATOR, devices: Optional[str] = DEVICES,
-        num_nodes: Optional[int] = NUM_NODES, strategy: Optional[str] = STRATEGY,
-        precision: Optional[str] = PRECISION, no_verify: bool = NO_VERIFY,
+        force: bool = typer.Option(
+            False, help="test again even if a record of this checkpoint and test set exists"
+        ),
+        accelerator: str | None = ACCELERATOR,
+        devices: str | None = DEVICES,
+        num_nodes: int | None = NUM_NODES,
+        strategy: str | None = STRATEGY,
+        precision: str | None = PRECISION,
+        no_verify: bool = NO_VERIFY,
     ):
         """Evaluate the oracle, or test a trained checkpoint, on the test scenes; writes a run record
         (a checkpoint is tested with the Trainer options and --profile's trainer section, not those it
@@ -198,18 +289,38 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
             writable_results_dir()  # before the model loads
             section = settings({**(load_config(profile).get("trainer") or {}), **given})
             check_placement(section)
-            run = load_checkpoint_run(checkpoint, data=data, test_scenes=tuple(scene_list(test, "--test") or ()),
-                                      overrides=list(set_), profile=profile)
-            record = run_spec(run.spec, force, executor=lambda spec, progress: checkpoint_record(run, progress, section))
+            run = load_checkpoint_run(
+                checkpoint,
+                data=data,
+                test_scenes=tuple(scene_list(test, "--test") or ()),
+                overrides=list(set_),
+                profile=profile,
+            )
+            record = run_spec(
+                run.spec,
+                force,
+                executor=lambda spec, progress: checkpoint_record(run, progress, section),
+            )
             if is_rank_zero():
                 print_record(record)
             return
         if given:
-            raise InputError("--accelerator/--devices/--num-nodes/--strategy/--precision",
-                             "expected them only with --checkpoint (the oracle runs no Trainer)")
+            raise InputError(
+                "--accelerator/--devices/--num-nodes/--strategy/--precision",
+                "expected them only with --checkpoint (the oracle runs no Trainer)",
+            )
         if method != "oracle":
-            raise InputError(f"--method {method}", "expected oracle, or pass --checkpoint for a learned method")
+            raise InputError(
+                f"--method {method}", "expected oracle, or pass --checkpoint for a learned method"
+            )
         overrides = list(set_) + [f"oracle.noise_px={noise_px}", f"oracle.outliers={outliers}"]
-        spec = RunSpec(method="oracle", train=(), test=tuple(scene_list(test, "--test") or ()), data=data, profile=profile, seed=seed,
-                       overrides=tuple(overrides))
+        spec = RunSpec(
+            method="oracle",
+            train=(),
+            test=tuple(scene_list(test, "--test") or ()),
+            data=data,
+            profile=profile,
+            seed=seed,
+            overrides=tuple(overrides),
+        )
         print_record(run_spec(spec, force))

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -49,8 +48,11 @@ def montage(path: Path, seed: int = 0, frame: int = 0) -> Path:
     for ax in axes.ravel():
         ax.set_xticks([])
         ax.set_yticks([])
-    fig.suptitle(f"mincd-bench synthetic data (seed {seed}, sequence 1, frame {frame}) - rendered, not real 7-Scenes / "
-                 "RGB-D V2 / ScanNet / RealSense data", fontsize=11)
+    fig.suptitle(
+        f"mincd-bench synthetic data (seed {seed}, sequence 1, frame {frame}) - rendered, not real 7-Scenes / "
+        "RGB-D V2 / ScanNet / RealSense data",
+        fontsize=11,
+    )
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path)
@@ -59,23 +61,45 @@ def montage(path: Path, seed: int = 0, frame: int = 0) -> Path:
 
 
 def synth(
-    out: Optional[Path] = typer.Option(None, "--out", help="dataset root (default data/synthetic-<dataset>; "
-                                       "for --dataset all: the parent folder, default data/)"),
-    dataset: str = typer.Option("7scenes", "--dataset",
-                                help="7scenes | rgbdv2-like | scannet-like | realsense-like | all | "
-                                     "pretrain (the trunk's rooms, disjoint from all the others)"),
-    scenes: Optional[str] = typer.Option(None, "--scenes",
-                                         help="comma-separated subset, e.g. chess,office (stand-ins: S1..S7)"),
-    frames: int = typer.Option(100, "--frames", min=1, help="frames per scene, split over its sequences"),
-    sequences: Optional[int] = typer.Option(None, "--sequences", min=1, help="sequences per scene (default 3 for 7scenes: "
-                                            "2 train + 1 test; 1 for stand-ins)"),
+    out: Path | None = typer.Option(
+        None,
+        "--out",
+        help="dataset root (default data/synthetic-<dataset>; "
+        "for --dataset all: the parent folder, default data/)",
+    ),
+    dataset: str = typer.Option(
+        "7scenes",
+        "--dataset",
+        help="7scenes | rgbdv2-like | scannet-like | realsense-like | all | "
+        "pretrain (the trunk's rooms, disjoint from all the others)",
+    ),
+    scenes: str | None = typer.Option(
+        None, "--scenes", help="comma-separated subset, e.g. chess,office (stand-ins: S1..S7)"
+    ),
+    frames: int = typer.Option(
+        100, "--frames", min=1, help="frames per scene, split over its sequences"
+    ),
+    sequences: int | None = typer.Option(
+        None,
+        "--sequences",
+        min=1,
+        help="sequences per scene (default 3 for 7scenes: 2 train + 1 test; 1 for stand-ins)",
+    ),
     seed: int = typer.Option(0, "--seed", min=0, help="same seed, same bytes"),
     workers: int = typer.Option(2, "--workers", min=1, help="render processes"),
-    normals: bool = typer.Option(False, "--normals", help="also write each frame's exact normal map "
-                                 "(frame-XXXXXX.normal.png), for data.image_normals=rendered"),
+    normals: bool = typer.Option(
+        False,
+        "--normals",
+        help="also write each frame's exact normal map "
+        "(frame-XXXXXX.normal.png), for data.image_normals=rendered",
+    ),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
-    montage_png: Optional[Path] = typer.Option(None, "--montage", help="instead: save a labelled montage of one "
-                                               "frame per style to this PNG (e.g. docs/synthetic-montage.png)"),
+    montage_png: Path | None = typer.Option(
+        None,
+        "--montage",
+        help="instead: save a labelled montage of one "
+        "frame per style to this PNG (e.g. docs/synthetic-montage.png)",
+    ),
 ) -> None:
     """Render synthetic RGB-D sequences offline (resumable; frames already written are kept)."""
     from mincd_bench.data.synthetic import SYNTH_DATASETS, dataset_name, synthesize
@@ -85,21 +109,37 @@ def synth(
         return
 
     if dataset not in SYNTH_DATASETS + ("all",):
-        raise InputError("--dataset", f"expected one of {', '.join(SYNTH_DATASETS + ('all',))}, found {dataset!r}")
+        raise InputError(
+            "--dataset",
+            f"expected one of {', '.join(SYNTH_DATASETS + ('all',))}, found {dataset!r}",
+        )
     if out is None:
         out = Path("data") if dataset == "all" else Path("data") / dataset_name(dataset)
-    summary = synthesize(out, dataset=dataset, scenes=scene_list(scenes), frames=frames, sequences=sequences,
-                         seed=seed, progress=not quiet, normals=normals, _workers=workers)
+    summary = synthesize(
+        out,
+        dataset=dataset,
+        scenes=scene_list(scenes),
+        frames=frames,
+        sequences=sequences,
+        seed=seed,
+        progress=not quiet,
+        normals=normals,
+        _workers=workers,
+    )
     parts = summary["datasets"].values() if "datasets" in summary else [summary]
     for part in parts:
-        typer.echo(f"{part['dataset']}: {len(part['frames'])} scenes x {frames} frames (sequences {part['sequences']}) "
-                   f"-> {part['root']}; rendered {part['rendered']}, kept {part['skipped']}, {part['wall_s']:.1f} s")
+        typer.echo(
+            f"{part['dataset']}: {len(part['frames'])} scenes x {frames} frames (sequences {part['sequences']}) "
+            f"-> {part['root']}; rendered {part['rendered']}, kept {part['skipped']}, {part['wall_s']:.1f} s"
+        )
     if "datasets" in summary:
         typer.echo(f"total {summary['wall_s']:.1f} s")
 
 
 def default(
-    name: str = typer.Argument("synthetic", help="synthetic (= synthetic-7scenes), a stand-in name, or all"),
+    name: str = typer.Argument(
+        "synthetic", help="synthetic (= synthetic-7scenes), a stand-in name, or all"
+    ),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
 ) -> None:
     """Render and prepare an embedded default dataset exactly as runs use it (what `--data synthetic` reads)."""

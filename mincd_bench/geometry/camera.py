@@ -21,10 +21,14 @@ def _check_shape(where: str, name: str, x, shape: tuple, lead: bool = True) -> N
     any leading dims (``lead=False``: none)."""
     found = tuple(np.shape(x))
     fits = (len(found) >= len(shape) if lead else len(found) == len(shape)) and all(
-        isinstance(want, str) or want == got for want, got in zip(shape, found[len(found) - len(shape):]))
+        isinstance(want, str) or want == got
+        for want, got in zip(shape, found[len(found) - len(shape) :], strict=False)
+    )
     if not fits:
         expected = ", ".join((["..."] if lead else []) + [str(s) for s in shape])
-        raise InputError(f"geometry.camera.{where}", f"{name} must be ({expected}), got shape {found}")
+        raise InputError(
+            f"geometry.camera.{where}", f"{name} must be ({expected}), got shape {found}"
+        )
 
 
 def _t(x):
@@ -103,7 +107,9 @@ def depth_to_points(depth: np.ndarray, intrinsics: np.ndarray):
     _check_shape("depth_to_points", "intrinsics", intrinsics, (3, 3), lead=False)
     v, u = np.nonzero(depth > 0)
     pixels = np.stack([u, v], axis=1)
-    points = backproject(pixels.astype(np.float64), depth[v, u].astype(np.float64), intrinsics.astype(np.float64))
+    points = backproject(
+        pixels.astype(np.float64), depth[v, u].astype(np.float64), intrinsics.astype(np.float64)
+    )
     return points, pixels
 
 
@@ -112,7 +118,11 @@ def scale_intrinsics(intrinsics, sx: float, sy: float):
 
     Uses the pixel-centre convention: u' = (u + 0.5) * sx - 0.5.
     """
-    k = intrinsics.clone() if isinstance(intrinsics, torch.Tensor) else np.array(intrinsics, dtype=np.float64)
+    k = (
+        intrinsics.clone()
+        if isinstance(intrinsics, torch.Tensor)
+        else np.array(intrinsics, dtype=np.float64)
+    )
     _check_shape("scale_intrinsics", "intrinsics", k, (3, 3))
     k[..., 0, 0] *= sx
     k[..., 0, 2] = (k[..., 0, 2] + 0.5) * sx - 0.5

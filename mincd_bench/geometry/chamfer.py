@@ -35,7 +35,9 @@ def nearest_neighbours(
     with torch.no_grad():
         target_sq = (target * target).sum(-1)  # (B, N)
         if target_mask is not None:
-            target_sq = torch.where(target_mask, target_sq, torch.full_like(target_sq, float("inf")))
+            target_sq = torch.where(
+                target_mask, target_sq, torch.full_like(target_sq, float("inf"))
+            )
         out = []
         for start in range(0, source.shape[1], chunk_size):
             chunk = source[:, start : start + chunk_size]
@@ -96,12 +98,16 @@ def _one_way(source, target, source_mask, target_mask, squared, reduction, trunc
     if truncation is not None:
         d2 = d2.clamp_max(truncation**2)
         if target_mask is not None:
-            d2 = torch.where(target_mask.any(1, keepdim=True), d2, torch.full_like(d2, truncation**2))
+            d2 = torch.where(
+                target_mask.any(1, keepdim=True), d2, torch.full_like(d2, truncation**2)
+            )
     if squared:
         d = d2
     else:
         positive = d2 > 0
-        d = torch.where(positive, torch.where(positive, d2, torch.ones_like(d2)).sqrt(), torch.zeros_like(d2))
+        d = torch.where(
+            positive, torch.where(positive, d2, torch.ones_like(d2)).sqrt(), torch.zeros_like(d2)
+        )
     if source_mask is not None:
         d = d * source_mask
         count = source_mask.sum(1).to(d.dtype)
@@ -115,20 +121,28 @@ def _one_way(source, target, source_mask, target_mask, squared, reduction, trunc
 
 def _check(x, y, x_mask, y_mask, reduction, direction, truncation, chunk_size):
     if x.ndim != 3 or y.ndim != 3 or x.shape[0] != y.shape[0] or x.shape[2] != y.shape[2]:
-        raise InputError(_WHERE, f"x and y must be (B, M, D) and (B, N, D) with the same B and D, got {tuple(x.shape)} and {tuple(y.shape)}")
+        raise InputError(
+            _WHERE,
+            f"x and y must be (B, M, D) and (B, N, D) with the same B and D, got {tuple(x.shape)} and {tuple(y.shape)}",
+        )
     if x.shape[2] not in (2, 3):
         raise InputError(_WHERE, f"points must be 2D or 3D, got D = {x.shape[2]}")
     if reduction not in ("mean", "sum"):
         raise InputError(_WHERE, f"reduction must be 'mean' or 'sum', got {reduction!r}")
     if direction not in ("both", "x_to_y", "y_to_x"):
-        raise InputError(_WHERE, f"direction must be 'both', 'x_to_y' or 'y_to_x', got {direction!r}")
+        raise InputError(
+            _WHERE, f"direction must be 'both', 'x_to_y' or 'y_to_x', got {direction!r}"
+        )
     if truncation is not None and not truncation > 0:
         raise InputError(_WHERE, f"truncation must be > 0 or None, got {truncation}")
     if chunk_size < 1:
         raise InputError(_WHERE, f"chunk_size must be >= 1, got {chunk_size}")
     for name, pts, mask in (("x", x, x_mask), ("y", y, y_mask)):
         if mask is not None and tuple(mask.shape) != tuple(pts.shape[:2]):
-            raise InputError(_WHERE, f"{name}_mask must have shape {tuple(pts.shape[:2])}, got {tuple(mask.shape)}")
+            raise InputError(
+                _WHERE,
+                f"{name}_mask must have shape {tuple(pts.shape[:2])}, got {tuple(mask.shape)}",
+            )
         if not torch.isfinite(pts).all():
             raise InputError(_WHERE, f"{name} contains NaN or inf")
     if truncation is None:
@@ -140,10 +154,15 @@ def _check(x, y, x_mask, y_mask, reduction, direction, truncation, chunk_size):
         if direction in ("both", "y_to_x"):
             bad |= y_any & ~x_any
         if bad.any():
-            raise InputError(_WHERE, "a batch item has source points but no valid target point (pass truncation to allow it)")
+            raise InputError(
+                _WHERE,
+                "a batch item has source points but no valid target point (pass truncation to allow it)",
+            )
 
 
 def _any_valid(points, mask):
     if mask is None:
-        return torch.full(points.shape[:1], points.shape[1] > 0, dtype=torch.bool, device=points.device)
+        return torch.full(
+            points.shape[:1], points.shape[1] > 0, dtype=torch.bool, device=points.device
+        )
     return mask.any(1)

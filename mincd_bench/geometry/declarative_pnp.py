@@ -32,8 +32,16 @@ import torch
 
 from mincd_bench.errors import InputError
 from mincd_bench.geometry.epnp import weighted_epnp
-from mincd_bench.geometry.lm import (PnPResult, PnPStatus, check_finite, check_intrinsics, check_nonnegative, check_tensors,
-                                     factor_hessian, lm_on_se3)
+from mincd_bench.geometry.lm import (
+    PnPResult,
+    PnPStatus,
+    check_finite,
+    check_intrinsics,
+    check_nonnegative,
+    check_tensors,
+    factor_hessian,
+    lm_on_se3,
+)
 from mincd_bench.geometry.se3 import hat, rotvec_translation_to_transform, se3_exp
 
 _WHERE = "geometry.declarative_pnp.declarative_pnp"
@@ -47,7 +55,12 @@ def pixels_to_bearings(pixels: torch.Tensor, intrinsics: torch.Tensor) -> torch.
     return torch.nn.functional.normalize(rays, dim=-1)
 
 
-def angular_cost(cloud_to_camera: torch.Tensor, weights: torch.Tensor, bearings: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
+def angular_cost(
+    cloud_to_camera: torch.Tensor,
+    weights: torch.Tensor,
+    bearings: torch.Tensor,
+    points: torch.Tensor,
+) -> torch.Tensor:
     """``f(W, T) = sum_ij w_ij (1 - b_i . N(R p_j + t))`` of shape ``(B,)``, O(M N) directly (reference)."""
     x = points @ cloud_to_camera[:, :3, :3].transpose(1, 2) + cloud_to_camera[:, None, :3, 3]
     cos = bearings @ torch.nn.functional.normalize(x, dim=-1).transpose(1, 2)
@@ -61,7 +74,9 @@ class DeclarativePnPFunction(torch.autograd.Function):
     """
 
     @staticmethod
-    def forward(ctx, weights, bearings, points, start, active, max_iterations, xtol, max_jacobian_norm):
+    def forward(
+        ctx, weights, bearings, points, start, active, max_iterations, xtol, max_jacobian_norm
+    ):
         problem = AngularProblem(weights, bearings, points)
         pose, cost, iters, status = lm_on_se3(
             start,
@@ -88,12 +103,17 @@ class DeclarativePnPFunction(torch.autograd.Function):
             return (None,) * 8
         # dL / d delta through T = se3_exp(delta) T*, at delta = 0
         with torch.enable_grad():
-            delta = torch.zeros(pose.shape[0], 6, dtype=pose.dtype, device=pose.device, requires_grad=True)
+            delta = torch.zeros(
+                pose.shape[0], 6, dtype=pose.dtype, device=pose.device, requires_grad=True
+            )
             (grad_delta,) = torch.autograd.grad(se3_exp(delta) @ pose, delta, grad_pose)
         grad_delta = torch.where(usable[:, None], grad_delta, torch.zeros_like(grad_delta))
         u = torch.cholesky_solve(grad_delta[..., None], chol)[..., 0]  # H^-1 dL/ddelta
         x, n, r = _camera_points(pose, points.transpose(1, 2))
-        g_u = _tangent(torch.linalg.cross(u[:, :3, None].expand_as(x), x, dim=1) + u[:, 3:, None], n) / r[:, None]  # G_j u (B, 3, N)
+        g_u = (
+            _tangent(torch.linalg.cross(u[:, :3, None].expand_as(x), x, dim=1) + u[:, 3:, None], n)
+            / r[:, None]
+        )  # G_j u (B, 3, N)
         grad_w = bearings @ g_u  # (B, M, N)
         if ctx.max_jacobian_norm is not None:
             # |Dy_ij| = |H^-1 G_j^T b_i|: Q_j = G_j H^-2 G_j^T, norm^2 = b_i^T Q_j b_i
@@ -153,13 +173,30 @@ def declarative_pnp(
     with torch.no_grad():
         few = (w64 > 0).flatten(1).sum(1) < 4
         if start is None:
-            start, found = _ransac_starts(w64, bearings, p64, u64, k64, topk, ransac_threshold, ransac_iterations, ransac_confidence, seed, ~few)
+            start, found = _ransac_starts(
+                w64,
+                bearings,
+                p64,
+                u64,
+                k64,
+                topk,
+                ransac_threshold,
+                ransac_iterations,
+                ransac_confidence,
+                seed,
+                ~few,
+            )
         else:
-            start, found = start.detach().to(torch.float64), torch.ones(b, dtype=torch.bool, device=w64.device)
+            start, found = (
+                start.detach().to(torch.float64),
+                torch.ones(b, dtype=torch.bool, device=w64.device),
+            )
         active = found & ~few
         eye = torch.eye(4, dtype=torch.float64, device=w64.device).expand(b, 4, 4)
         start = torch.where(active[:, None, None], start, eye)
-    pose, cost, iters, status = DeclarativePnPFunction.apply(w64, bearings.detach(), p64.detach(), start, active, max_iterations, xtol, max_jacobian_norm)
+    pose, cost, iters, status = DeclarativePnPFunction.apply(
+        w64, bearings.detach(), p64.detach(), start, active, max_iterations, xtol, max_jacobian_norm
+    )
     status = torch.where(few, torch.full_like(status, int(PnPStatus.TOO_FEW_POINTS)), status)
     cost = torch.where(active, cost, torch.full_like(cost, float("inf")))
     converged = status <= int(PnPStatus.HESSIAN_NOT_PD)
@@ -208,9 +245,15 @@ class AngularProblem:
         vv = c.sum(-1)[:, None, None] * eye3 - 3 * (n * c[:, None]) @ n.transpose(1, 2)
         # second-order terms of the chart x(delta) = x + w x x + v + (w x (w x x) + w x v) / 2
         big_e = e @ x.transpose(1, 2)
-        ww = ww + 0.5 * (big_e + big_e.transpose(1, 2)) - torch.diagonal(big_e, dim1=1, dim2=2).sum(-1)[:, None, None] * eye3
+        ww = (
+            ww
+            + 0.5 * (big_e + big_e.transpose(1, 2))
+            - torch.diagonal(big_e, dim1=1, dim2=2).sum(-1)[:, None, None] * eye3
+        )
         wv = wv - 0.5 * hat(e.sum(-1))
-        hess = torch.cat([torch.cat([ww, wv], dim=2), torch.cat([wv.transpose(1, 2), vv], dim=2)], dim=1)
+        hess = torch.cat(
+            [torch.cat([ww, wv], dim=2), torch.cat([wv.transpose(1, 2), vv], dim=2)], dim=1
+        )
         hess = hess + t1 + t1.transpose(1, 2)
         return grad, 0.5 * (hess + hess.transpose(1, 2))
 
@@ -229,12 +272,19 @@ def _tangent(v, n):
 def _g_matrices(x, n, r):
     """``G_j = (I - n n^T) / r [-hat(x_j), I]`` as ``(B, N, 3, 6)``."""
     xt, nt = x.transpose(1, 2), n.transpose(1, 2)
-    proj = (torch.eye(3, dtype=x.dtype, device=x.device) - nt[..., :, None] * nt[..., None, :]) / r[..., None, None]
-    jx = torch.cat([-hat(xt), torch.eye(3, dtype=x.dtype, device=x.device).expand(*xt.shape[:-1], 3, 3)], dim=-1)
+    proj = (torch.eye(3, dtype=x.dtype, device=x.device) - nt[..., :, None] * nt[..., None, :]) / r[
+        ..., None, None
+    ]
+    jx = torch.cat(
+        [-hat(xt), torch.eye(3, dtype=x.dtype, device=x.device).expand(*xt.shape[:-1], 3, 3)],
+        dim=-1,
+    )
     return proj @ jx
 
 
-def _ransac_starts(w, bearings, points, pixels, k, topk, threshold, iterations, confidence, seed, todo):
+def _ransac_starts(
+    w, bearings, points, pixels, k, topk, threshold, iterations, confidence, seed, todo
+):
     """Per-sample start ``(B, 4, 4)`` from seeded P3P-RANSAC on the top-k entries of W; EPnP fallback."""
     b, m, n = w.shape
     k_top = topk if topk is not None else min(1000, round(1.5 * m))
@@ -257,9 +307,20 @@ def _ransac_starts(w, bearings, points, pixels, k, topk, threshold, iterations, 
         obj = sel_p[i][keep].cpu().numpy()
         img = (sel_b[i][keep, :2] / sel_b[i][keep, 2:]).cpu().numpy()
         cv2.setRNGSeed(seed)
-        ok, rvec, tvec, _ = cv2.solvePnPRansac(obj, img, eye, None, iterationsCount=iterations, reprojectionError=threshold, confidence=confidence, flags=cv2.SOLVEPNP_P3P)
+        ok, rvec, tvec, _ = cv2.solvePnPRansac(
+            obj,
+            img,
+            eye,
+            None,
+            iterationsCount=iterations,
+            reprojectionError=threshold,
+            confidence=confidence,
+            flags=cv2.SOLVEPNP_P3P,
+        )
         if ok and rvec is not None and np.isfinite(rvec).all() and np.isfinite(tvec).all():
-            params = torch.as_tensor(np.concatenate([rvec[:, 0], tvec[:, 0]]), dtype=torch.float64, device=w.device)
+            params = torch.as_tensor(
+                np.concatenate([rvec[:, 0], tvec[:, 0]]), dtype=torch.float64, device=w.device
+            )
             starts[i] = rotvec_translation_to_transform(params)
             found[i] = True
     missing = todo & ~found
@@ -277,12 +338,22 @@ def _validate(weights, pixels, points, intrinsics):
         raise InputError(_WHERE, f"weights must be (B, M, N), got shape {tuple(weights.shape)}")
     b, m, n = weights.shape
     if tuple(pixels.shape) != (b, m, 2):
-        raise InputError(_WHERE, f"pixels must be ({b}, {m}, 2) to match weights, got {tuple(pixels.shape)}")
+        raise InputError(
+            _WHERE, f"pixels must be ({b}, {m}, 2) to match weights, got {tuple(pixels.shape)}"
+        )
     if tuple(points.shape) != (b, n, 3):
-        raise InputError(_WHERE, f"points must be ({b}, {n}, 3) to match weights, got {tuple(points.shape)}")
+        raise InputError(
+            _WHERE, f"points must be ({b}, {n}, 3) to match weights, got {tuple(points.shape)}"
+        )
     if m < 4 or n < 4:
         raise InputError(_WHERE, f"need at least 4 pixels and 4 points, got M = {m}, N = {n}")
     check_finite(_WHERE, weights=weights, pixels=pixels, points=points)
     check_nonnegative(_WHERE, weights)
     k = check_intrinsics(intrinsics, b, _WHERE)
-    return weights.to(torch.float64), pixels.to(torch.float64), points.to(torch.float64), k, weights.dtype
+    return (
+        weights.to(torch.float64),
+        pixels.to(torch.float64),
+        points.to(torch.float64),
+        k,
+        weights.dtype,
+    )

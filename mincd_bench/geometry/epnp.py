@@ -43,8 +43,15 @@ from __future__ import annotations
 import torch
 
 from mincd_bench.errors import InputError
-from mincd_bench.geometry.lm import (PnPResult, PnPStatus, check_finite, check_intrinsics, check_nonnegative,
-                                     check_tensors, implicit_newton_step)
+from mincd_bench.geometry.lm import (
+    PnPResult,
+    PnPStatus,
+    check_finite,
+    check_intrinsics,
+    check_nonnegative,
+    check_tensors,
+    implicit_newton_step,
+)
 from mincd_bench.geometry.reprojection import ReprojectionProblem
 
 _WHERE = "geometry.epnp.solve_pnp"
@@ -104,7 +111,11 @@ def solve_pnp(
         few = (prob.w > 0).sum(1) < 4
         status[few] = int(PnPStatus.TOO_FEW_POINTS)
         if init is None:
-            safe = prob if not few.any() else prob.with_weights(torch.where(few[:, None], torch.ones_like(prob.w), prob.w))
+            safe = (
+                prob
+                if not few.any()
+                else prob.with_weights(torch.where(few[:, None], torch.ones_like(prob.w), prob.w))
+            )
             pose0, _, found = _epnp_robust(safe, robust_init_iterations if huber else 0)
             status[~found & ~few] = int(PnPStatus.DEGENERATE)
         else:
@@ -143,10 +154,13 @@ def weighted_epnp(
         or coincident weighted points, or no finite candidate) the pose is the identity.
     """
     with torch.no_grad():
-        p, u, k, w, _ = _validate(points, pixels, intrinsics, weights, "geometry.epnp.weighted_epnp")
-        pose, _, found = _epnp_robust(ReprojectionProblem(p, u, k, w, huber, min_depth), robust_iterations)
+        p, u, k, w, _ = _validate(
+            points, pixels, intrinsics, weights, "geometry.epnp.weighted_epnp"
+        )
+        pose, _, found = _epnp_robust(
+            ReprojectionProblem(p, u, k, w, huber, min_depth), robust_iterations
+        )
         return pose, found
-
 
 
 # --------------------------------------------------------------------------------------------
@@ -189,26 +203,42 @@ def _epnp_best(prob):
     for nc in (4, 3):  # general: 4 control points; planar: 3 (drop the thinnest axis)
         a = coords[..., : nc - 1]
         alphas = torch.cat([1 - a.sum(-1, keepdim=True), a], dim=-1)  # (B, N, nc)
-        ctrl = torch.cat([centroid[:, None], centroid[:, None] + (scale[:, : nc - 1, None] * evecs[..., : nc - 1].transpose(1, 2))], dim=1)
+        ctrl = torch.cat(
+            [
+                centroid[:, None],
+                centroid[:, None]
+                + (scale[:, : nc - 1, None] * evecs[..., : nc - 1].transpose(1, 2)),
+            ],
+            dim=1,
+        )
         # camera points are alphas @ C, so the weighted absolute orientation only needs
         # sum_i w_i alpha_i p_i^T and sum_i w_i alpha_i: O(nc^2) per candidate instead of O(N)
         awp = (wp @ alphas).transpose(1, 2)  # (B, nc, 3)
         aw = (w[..., None] * alphas).sum(1)  # (B, nc)
         systems.append((alphas, ctrl, awp, aw))
     candidates = []
-    for (_, _, awp, aw), cam_ctrl in zip(systems, _control_points_in_camera(systems, xn, w), strict=True):
+    for (_, _, awp, aw), cam_ctrl in zip(
+        systems, _control_points_in_camera(systems, xn, w), strict=True
+    ):
         s, nc = cam_ctrl.shape[1:3]  # (B, S, nc, 3): S beta candidates
         flip = (aw[:, None, None, :] @ cam_ctrl)[..., 0, 2] < 0
         cam_ctrl = torch.where(flip[..., None, None], -cam_ctrl, cam_ctrl)
         # one weighted absolute orientation over every (sample, candidate)
-        poses = _orientation_from_control_points(cam_ctrl.reshape(b * s, nc, 3), *(
-            t[:, None].expand(b, s, *t.shape[1:]).reshape(b * s, *t.shape[1:]) for t in (awp, aw, centroid, wsum[:, 0])))
+        poses = _orientation_from_control_points(
+            cam_ctrl.reshape(b * s, nc, 3),
+            *(
+                t[:, None].expand(b, s, *t.shape[1:]).reshape(b * s, *t.shape[1:])
+                for t in (awp, aw, centroid, wsum[:, 0])
+            ),
+        )
         candidates.append(poses.view(b, s, 4, 4))
     if ((w > 0).sum(1) <= _P3P_MAX_POINTS).any():
         candidates.append(torch.stack(_p3p_candidates(p, xn, w), dim=1))
     poses = torch.cat(candidates, dim=1)  # (B, C, 4, 4)
     finite = torch.isfinite(poses).flatten(2).all(2)
-    poses = torch.where(finite[..., None, None], poses, torch.eye(4, dtype=p.dtype, device=p.device))
+    poses = torch.where(
+        finite[..., None, None], poses, torch.eye(4, dtype=p.dtype, device=p.device)
+    )
     costs = prob.broadcast().cost(poses)
     costs = torch.where(finite & torch.isfinite(costs), costs, torch.full_like(costs, float("inf")))
     best = costs.argmin(1)
@@ -248,19 +278,32 @@ def _control_points_in_camera(systems, xn, w):
         nc = alphas.shape[-1]
         # M^T M = sum_i w_i (alpha_i alpha_i^T) kron Q_i with Q_i = [[1, 0, -x], [0, 1, -y], [-x, -y, x^2 + y^2]]
         at = alphas.transpose(1, 2)
-        g1, gx, gy, gr = ((at * f[:, None, :]) @ alphas for f in (w, -w * xu, -w * xv, w * (xu * xu + xv * xv)))
+        g1, gx, gy, gr = (
+            (at * f[:, None, :]) @ alphas for f in (w, -w * xu, -w * xv, w * (xu * xu + xv * xv))
+        )
         zero = torch.zeros_like(g1)
-        q = torch.stack([torch.stack([g1, zero, gx], -1), torch.stack([zero, g1, gy], -1), torch.stack([gx, gy, gr], -1)], -2)  # (B, nc, nc, 3, 3)
+        q = torch.stack(
+            [
+                torch.stack([g1, zero, gx], -1),
+                torch.stack([zero, g1, gy], -1),
+                torch.stack([gx, gy, gr], -1),
+            ],
+            -2,
+        )  # (B, nc, nc, 3, 3)
         mtm = q.permute(0, 1, 3, 2, 4).reshape(b, 3 * nc, 3 * nc)
         _, vecs = torch.linalg.eigh(mtm)  # ascending eigenvalues
         n_kernel = 4 if nc == 4 else 2
         kernel = vecs[..., :n_kernel].transpose(1, 2).reshape(b, n_kernel, nc, 3)  # (B, K, nc, 3)
-        ia, ib = torch.triu_indices(nc, nc, 1, device=xn.device)  # control-point pairs i < j, row-major
+        ia, ib = torch.triu_indices(
+            nc, nc, 1, device=xn.device
+        )  # control-point pairs i < j, row-major
         rho = ((ctrl[:, ia] - ctrl[:, ib]) ** 2).sum(-1)  # (B, P) world control-point distances^2
         dv = kernel[:, :, ia] - kernel[:, :, ib]  # (B, K, P, 3)
         gram = torch.einsum("bkpi,blpi->bpkl", dv, dv)  # (B, P, K, K)
         pp, kk = gram.shape[1], gram.shape[2]
-        grams.append(torch.nn.functional.pad(gram, (0, 4 - kk, 0, 4 - kk, 0, 6 - pp)))  # (B, 6, 4, 4)
+        grams.append(
+            torch.nn.functional.pad(gram, (0, 4 - kk, 0, 4 - kk, 0, 6 - pp))
+        )  # (B, 6, 4, 4)
         rhos.append(torch.nn.functional.pad(rho, (0, 6 - pp)))
         kernels.append(kernel)
     system = torch.tensor([s for s, _ in _BETA_SUBSETS], device=xn.device)
@@ -274,7 +317,9 @@ def _control_points_in_camera(systems, xn, w):
             index[s, c], factor[s, c] = 4 * kk + ll, 1.0 if kk == ll else 2.0
     index, factor = index.to(xn.device), factor.to(xn.device)
     flat = gram.flatten(-2)  # (B, S, 6, 16)
-    mat = flat.gather(3, index[None, :, None, :].expand(b, -1, 6, -1)) * factor[None, :, None, :]  # (B, S, 6, 5)
+    mat = (
+        flat.gather(3, index[None, :, None, :].expand(b, -1, 6, -1)) * factor[None, :, None, :]
+    )  # (B, S, 6, 5)
     x = _damped_lstsq(mat.flatten(0, 1), rho.flatten(0, 1)).view(b, len(_BETA_SUBSETS), 5)
 
     def sqrt_pos(v):
@@ -288,7 +333,10 @@ def _control_points_in_camera(systems, xn, w):
     x1 = torch.where(neg[:, None], -x1, x1)
     b1 = sqrt_pos(x1[:, 0])
     safe = torch.where(b1 > 0, b1, torch.ones_like(b1))
-    betas.append(torch.stack([b1, x1[:, 1] / safe, x1[:, 2] / safe, x1[:, 3] / safe], dim=-1) * (b1 > 0)[:, None])
+    betas.append(
+        torch.stack([b1, x1[:, 1] / safe, x1[:, 2] / safe, x1[:, 3] / safe], dim=-1)
+        * (b1 > 0)[:, None]
+    )
     # subset 2: [B11, B12, B22]
     b1, b2 = _two_betas(x[:, 1])
     betas.append(torch.stack([b1, b2, zeros, zeros], dim=-1))
@@ -303,7 +351,9 @@ def _control_points_in_camera(systems, xn, w):
     # planar subset 2: [B11, B12, B22]
     b1, b2 = _two_betas(x[:, 4])
     betas.append(torch.stack([b1, b2, zeros, zeros], dim=-1))
-    beta = _gauss_newton_betas(torch.stack(betas, 1).flatten(0, 1), gram.flatten(0, 1), rho.flatten(0, 1))
+    beta = _gauss_newton_betas(
+        torch.stack(betas, 1).flatten(0, 1), gram.flatten(0, 1), rho.flatten(0, 1)
+    )
     beta = beta.view(b, len(_BETA_SUBSETS), 4)
     general = torch.einsum("bsk,bkci->bsci", beta[:, :3], kernels[0])
     planar = torch.einsum("bsk,bkci->bsci", beta[:, 3:, :2], kernels[1])
@@ -314,7 +364,11 @@ def _two_betas(x):
     """(beta1, beta2) from [B11, B12, B22] as in Lepetit's reference implementation."""
     neg = x[:, 0] < 0
     b1 = torch.where(neg, (-x[:, 0]).clamp_min(0).sqrt(), x[:, 0].clamp_min(0).sqrt())
-    b2 = torch.where(neg, torch.where(x[:, 2] < 0, (-x[:, 2]).clamp_min(0).sqrt(), 0 * b1), torch.where(x[:, 2] > 0, x[:, 2].clamp_min(0).sqrt(), 0 * b1))
+    b2 = torch.where(
+        neg,
+        torch.where(x[:, 2] < 0, (-x[:, 2]).clamp_min(0).sqrt(), 0 * b1),
+        torch.where(x[:, 2] > 0, x[:, 2].clamp_min(0).sqrt(), 0 * b1),
+    )
     b1 = torch.where(x[:, 1] < 0, -b1, b1)
     return b1, b2
 
@@ -325,7 +379,11 @@ def _damped_lstsq(mat, rhs):
     ridge = 1e-12 * torch.diagonal(ata, dim1=1, dim2=2).sum(-1).clamp_min(1e-300)
     ata = ata + ridge[:, None, None] * torch.eye(ata.shape[-1], dtype=ata.dtype, device=ata.device)
     chol, info = torch.linalg.cholesky_ex(ata)
-    chol = torch.where((info == 0)[:, None, None], chol, torch.eye(ata.shape[-1], dtype=ata.dtype, device=ata.device))
+    chol = torch.where(
+        (info == 0)[:, None, None],
+        chol,
+        torch.eye(ata.shape[-1], dtype=ata.dtype, device=ata.device),
+    )
     out = torch.cholesky_solve(mat.transpose(1, 2) @ rhs[..., None], chol)[..., 0]
     return torch.where((info == 0)[:, None], out, torch.full_like(out, float("nan")))
 
@@ -354,7 +412,9 @@ def _p3p_candidates(p, xn, w):
     four-dimensional and the linearised betas are poor) exact. Invalid roots give NaN poses.
     """
     order = torch.sort(-w, dim=1, stable=True).indices
-    bearings = torch.nn.functional.normalize(torch.cat([xn, torch.ones_like(xn[..., :1])], dim=-1), dim=-1)
+    bearings = torch.nn.functional.normalize(
+        torch.cat([xn, torch.ones_like(xn[..., :1])], dim=-1), dim=-1
+    )
     out = []
     for triplet in ((0, 1, 2), (1, 2, 3)):
         idx = order[:, list(triplet)]
@@ -371,7 +431,15 @@ def _p3p_candidates(p, xn, w):
             [
                 (q - 1) ** 2 - 4 * c2 / b2 * ca**2,
                 4 * (q * (1 - q) * cb - (1 - (a2 + c2) / b2) * ca * cg + 2 * c2 / b2 * ca**2 * cb),
-                2 * (q**2 - 1 + 2 * q**2 * cb**2 + 2 * (b2 - c2) / b2 * ca**2 - 4 * (a2 + c2) / b2 * ca * cb * cg + 2 * (b2 - a2) / b2 * cg**2),
+                2
+                * (
+                    q**2
+                    - 1
+                    + 2 * q**2 * cb**2
+                    + 2 * (b2 - c2) / b2 * ca**2
+                    - 4 * (a2 + c2) / b2 * ca * cb * cg
+                    + 2 * (b2 - a2) / b2 * cg**2
+                ),
                 4 * (-q * (1 + q) * cb + 2 * a2 / b2 * cg**2 * cb - (1 - (a2 + c2) / b2) * ca * cg),
                 (1 + q) ** 2 - 4 * a2 / b2 * cg**2,
             ],
@@ -395,7 +463,11 @@ def _p3p_candidates(p, xn, w):
 def _quartic_real_roots(coeffs):
     """Real parts of the 4 roots of ``coeffs (B, 5)`` (companion eigenvalues + 2 Newton polishes)."""
     lead = coeffs[:, :1]
-    lead = torch.where(lead.abs() > 1e-12 * coeffs.abs().amax(1, keepdim=True), lead, torch.full_like(lead, 1e-12) * coeffs.abs().amax(1, keepdim=True).clamp_min(1e-300))
+    lead = torch.where(
+        lead.abs() > 1e-12 * coeffs.abs().amax(1, keepdim=True),
+        lead,
+        torch.full_like(lead, 1e-12) * coeffs.abs().amax(1, keepdim=True).clamp_min(1e-300),
+    )
     monic = coeffs[:, 1:] / lead
     b = coeffs.shape[0]
     comp = torch.zeros(b, 4, 4, dtype=coeffs.dtype, device=coeffs.device)
@@ -405,8 +477,12 @@ def _quartic_real_roots(coeffs):
     roots = torch.linalg.eigvals(comp).real
     poly = torch.cat([torch.ones_like(lead), monic], dim=1)
     for _ in range(2):
-        val = ((((poly[:, :1] * roots + poly[:, 1:2]) * roots + poly[:, 2:3]) * roots + poly[:, 3:4]) * roots + poly[:, 4:5])
-        der = (((4 * poly[:, :1] * roots + 3 * poly[:, 1:2]) * roots + 2 * poly[:, 2:3]) * roots + poly[:, 3:4])
+        val = (
+            ((poly[:, :1] * roots + poly[:, 1:2]) * roots + poly[:, 2:3]) * roots + poly[:, 3:4]
+        ) * roots + poly[:, 4:5]
+        der = (
+            (4 * poly[:, :1] * roots + 3 * poly[:, 1:2]) * roots + 2 * poly[:, 2:3]
+        ) * roots + poly[:, 3:4]
         newton = roots - val / torch.where(der.abs() > 0, der, torch.ones_like(der))
         roots = torch.where(torch.isfinite(newton), newton, roots)
     return roots
@@ -419,7 +495,10 @@ def _orientation_from_control_points(cam_ctrl, awp, aw, centroid, wsum):
     cam_ctrl = torch.where(ok[:, None, None], cam_ctrl, torch.zeros_like(cam_ctrl))
     wsum = wsum.clamp_min(1e-300)
     mu_d = (aw[:, None, :] @ cam_ctrl)[:, 0] / wsum[:, None]
-    cov = cam_ctrl.transpose(1, 2) @ awp / wsum[:, None, None] - mu_d[:, :, None] * centroid[:, None, :]
+    cov = (
+        cam_ctrl.transpose(1, 2) @ awp / wsum[:, None, None]
+        - mu_d[:, :, None] * centroid[:, None, :]
+    )
     pose = _rotation_translation(cov, centroid, mu_d)
     return torch.where(ok[:, None, None], pose, torch.full_like(pose, float("nan")))
 
@@ -448,7 +527,6 @@ def _rotation_translation(cov, mu_s, mu_d):
     return out
 
 
-
 def _validate(points, pixels, intrinsics, weights, where):
     """Check shapes / values; return float64 ``(points, pixels, K (B, 3, 3), weights, dtype)``."""
     check_tensors(where, points=points, pixels=pixels, intrinsics=intrinsics)
@@ -456,7 +534,9 @@ def _validate(points, pixels, intrinsics, weights, where):
         raise InputError(where, f"points must be (B, N, 3), got shape {tuple(points.shape)}")
     b, n = points.shape[:2]
     if tuple(pixels.shape) != (b, n, 2):
-        raise InputError(where, f"pixels must be ({b}, {n}, 2) to match points, got {tuple(pixels.shape)}")
+        raise InputError(
+            where, f"pixels must be ({b}, {n}, 2) to match points, got {tuple(pixels.shape)}"
+        )
     if n < 4:
         raise InputError(where, f"need at least 4 correspondences, got N = {n}")
     if weights is None:
@@ -466,4 +546,10 @@ def _validate(points, pixels, intrinsics, weights, where):
     check_finite(where, points=points, pixels=pixels, weights=weights)
     check_nonnegative(where, weights)
     k = check_intrinsics(intrinsics, b, where)
-    return points.to(torch.float64), pixels.to(torch.float64), k, weights.to(torch.float64), points.dtype
+    return (
+        points.to(torch.float64),
+        pixels.to(torch.float64),
+        k,
+        weights.to(torch.float64),
+        points.dtype,
+    )

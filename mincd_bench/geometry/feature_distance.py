@@ -18,8 +18,9 @@ import torch
 from torch import Tensor
 
 
-def unit_feature_distances(x: Tensor, y: Tensor, *, squared: bool = False, eps: float = 1e-8,
-                           floor: float = 0.0) -> Tensor:
+def unit_feature_distances(
+    x: Tensor, y: Tensor, *, squared: bool = False, eps: float = 1e-8, floor: float = 0.0
+) -> Tensor:
     """``(..., N, M)`` distances between unit rows ``x (..., N, C)`` and ``y (..., M, C)``.
 
     ``s = max(2 - 2 x y^T, floor)``; returns ``s`` if ``squared`` else ``sqrt(s + eps)`` (``eps = 0``:

@@ -124,19 +124,25 @@ def lm_on_se3(
         chol, info = torch.linalg.cholesky_ex(system)
         solvable = (info == 0) & torch.isfinite(grad).all(1)
         chol = torch.where(solvable[:, None, None], chol, eye6)
-        step = -torch.cholesky_solve(torch.where(solvable[:, None], grad, torch.zeros_like(grad))[..., None], chol)[..., 0]
+        step = -torch.cholesky_solve(
+            torch.where(solvable[:, None], grad, torch.zeros_like(grad))[..., None], chol
+        )[..., 0]
         candidate = se3_exp(step) @ pose
         new_cost = cost_fn(candidate)
         # predicted decrease of the quadratic model: below the cost's rounding level a comparison
         # of costs is only noise, so the (tiny, lightly damped) step is taken on the model's word
-        predicted = -(grad * step).sum(1) - 0.5 * (step[:, None, :] @ hess @ step[:, :, None])[:, 0, 0]
+        predicted = (
+            -(grad * step).sum(1) - 0.5 * (step[:, None, :] @ hess @ step[:, :, None])[:, 0, 0]
+        )
         floor = predicted <= 16 * torch.finfo(cost.dtype).eps * magnitude(cost)
         accept = active & solvable & torch.isfinite(new_cost) & ((new_cost <= cost) | floor)
         moved = bool(accept.any()) or not reuse_derivatives
         pose = torch.where(accept[:, None, None], candidate, pose)
         cost = torch.where(accept, new_cost, cost)
         step_norm = step[:, :3].norm(dim=1) + step[:, 3:].norm(dim=1) / depth_scale
-        done = active & solvable & (lam < 1) & (step_norm < xtol)  # tiny lightly-damped step: at the optimum
+        done = (
+            active & solvable & (lam < 1) & (step_norm < xtol)
+        )  # tiny lightly-damped step: at the optimum
         iters = iters + active.long()
         lam = torch.where(accept, (lam * 0.1).clamp_min(1e-12), lam * 10)
         stalled = active & ~done & (lam > lambda_max)
@@ -150,7 +156,9 @@ def lm_on_se3(
 # the implicit gradient at the optimum
 
 
-def implicit_newton_step(pose: torch.Tensor, status: torch.Tensor, grad: torch.Tensor, hess: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def implicit_newton_step(
+    pose: torch.Tensor, status: torch.Tensor, grad: torch.Tensor, hess: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
     """One Newton step at the detached optimum ``pose (B, 4, 4)`` on the autograd graph.
 
     Args:
@@ -172,7 +180,9 @@ def implicit_newton_step(pose: torch.Tensor, status: torch.Tensor, grad: torch.T
     return out, status
 
 
-def factor_hessian(hess: torch.Tensor, status: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def factor_hessian(
+    hess: torch.Tensor, status: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Cholesky factor of ``hess (B, 6, 6)`` with the per-sample fallbacks of the implicit gradient.
 
     Returns ``(chol (B, 6, 6), usable (B,) bool, status)``: plain Cholesky where ``hess`` is positive
@@ -191,9 +201,14 @@ def factor_hessian(hess: torch.Tensor, status: torch.Tensor) -> tuple[torch.Tens
     damped = ~plain & (info_d == 0) & finite
     chol = torch.where(plain[:, None, None], chol, torch.where(damped[:, None, None], chol_d, eye6))
     usable = ok & (plain | damped)
-    status = torch.where(ok & damped, torch.full_like(status, int(PnPStatus.HESSIAN_DAMPED)), status)
-    status = torch.where(ok & ~plain & ~damped, torch.full_like(status, int(PnPStatus.HESSIAN_NOT_PD)), status)
+    status = torch.where(
+        ok & damped, torch.full_like(status, int(PnPStatus.HESSIAN_DAMPED)), status
+    )
+    status = torch.where(
+        ok & ~plain & ~damped, torch.full_like(status, int(PnPStatus.HESSIAN_NOT_PD)), status
+    )
     return chol, usable, status
+
 
 # --------------------------------------------------------------------------------------------
 # input checks shared by the layers
@@ -222,9 +237,13 @@ def check_nonnegative(where: str, weights: torch.Tensor) -> None:
 def check_intrinsics(intrinsics: torch.Tensor, b: int, where: str) -> torch.Tensor:
     """Validate a pinhole K ``(3, 3)`` or ``(b, 3, 3)``; return it as float64 ``(b, 3, 3)`` (InputError otherwise)."""
     if not isinstance(intrinsics, torch.Tensor):
-        raise InputError(where, f"intrinsics must be a torch.Tensor, got {type(intrinsics).__name__}")
+        raise InputError(
+            where, f"intrinsics must be a torch.Tensor, got {type(intrinsics).__name__}"
+        )
     if intrinsics.shape not in ((3, 3), (b, 3, 3)):
-        raise InputError(where, f"intrinsics must be (3, 3) or ({b}, 3, 3), got {tuple(intrinsics.shape)}")
+        raise InputError(
+            where, f"intrinsics must be (3, 3) or ({b}, 3, 3), got {tuple(intrinsics.shape)}"
+        )
     if not torch.isfinite(intrinsics).all():
         raise InputError(where, "intrinsics contain NaN or inf")
     k = intrinsics.to(torch.float64).expand(b, 3, 3)

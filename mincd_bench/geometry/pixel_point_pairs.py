@@ -24,7 +24,9 @@ from torch import Tensor
 from mincd_bench.geometry.camera import apply_transform, backproject, project
 
 
-def is_gt_pair(dist_3d, dist_2d, radius_3d: float, radius_2d: float, pixel_depth=None, point_depth=None):
+def is_gt_pair(
+    dist_3d, dist_2d, radius_3d: float, radius_2d: float, pixel_depth=None, point_depth=None
+):
     """Bool: ``dist_3d < radius_3d`` and ``dist_2d < radius_2d``, and, where given, ``pixel_depth > 0``
     (a pixel without depth has no pair) and ``point_depth > 0`` (nor a point behind the camera).
 
@@ -56,12 +58,19 @@ class PixelPointDistances:
 
     def gt_pairs(self, radius_3d: float, radius_2d: float) -> Tensor:
         """``(M, N)`` bool: the GT pair rule (module docstring) on every pixel-point pair."""
-        return is_gt_pair(self.dist_3d, self.dist_2d, radius_3d, radius_2d, self.pixel_depth[:, None],
-                          self.point_depth[None, :])
+        return is_gt_pair(
+            self.dist_3d,
+            self.dist_2d,
+            radius_3d,
+            radius_2d,
+            self.pixel_depth[:, None],
+            self.point_depth[None, :],
+        )
 
 
-def pixel_point_distances(pixels: Tensor, depth: Tensor, points: Tensor, cloud_to_camera: Tensor,
-                          intrinsics: Tensor) -> PixelPointDistances:
+def pixel_point_distances(
+    pixels: Tensor, depth: Tensor, points: Tensor, cloud_to_camera: Tensor, intrinsics: Tensor
+) -> PixelPointDistances:
     """Dense distances (exact per pair, ``torch.cdist`` without the matmul shortcut), in ``points.dtype``.
 
     Args: ``pixels (M, 2)`` (u, v) integer-valued; ``depth (H, W)`` m (0 = none); ``points (N, 3)`` cloud

@@ -28,8 +28,15 @@ class RansacPose:
         return self.cloud_to_camera is not None
 
 
-def ransac_pnp(points: np.ndarray, pixels: np.ndarray, intrinsics: np.ndarray, iterations: int = 50000,
-               reprojection_px: float = 8.0, seed: int = 0, confidence: float = 0.99) -> RansacPose:
+def ransac_pnp(
+    points: np.ndarray,
+    pixels: np.ndarray,
+    intrinsics: np.ndarray,
+    iterations: int = 50000,
+    reprojection_px: float = 8.0,
+    seed: int = 0,
+    confidence: float = 0.99,
+) -> RansacPose:
     """``cv2.solvePnPRansac`` with P3P minimal sets, as 2D3D-MATR evaluates.
 
     Args:
@@ -45,9 +52,15 @@ def ransac_pnp(points: np.ndarray, pixels: np.ndarray, intrinsics: np.ndarray, i
     cv2.setRNGSeed(int(seed))
     try:
         ok, rvec, tvec, idx = cv2.solvePnPRansac(
-            points, pixels, np.asarray(intrinsics, dtype=np.float64), None,
-            iterationsCount=int(iterations), reprojectionError=float(reprojection_px),
-            confidence=float(confidence), flags=cv2.SOLVEPNP_P3P)
+            points,
+            pixels,
+            np.asarray(intrinsics, dtype=np.float64),
+            None,
+            iterationsCount=int(iterations),
+            reprojectionError=float(reprojection_px),
+            confidence=float(confidence),
+            flags=cv2.SOLVEPNP_P3P,
+        )
     except cv2.error:
         return RansacPose(None, inliers)
     if not ok or idx is None or not np.all(np.isfinite(rvec)) or not np.all(np.isfinite(tvec)):

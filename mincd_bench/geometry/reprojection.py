@@ -24,10 +24,22 @@ from mincd_bench.geometry.se3 import hat
 
 
 def reprojection_residuals(
-    cloud_to_camera: torch.Tensor, points: torch.Tensor, pixels: torch.Tensor, intrinsics: torch.Tensor, *, min_depth: float = 1e-4
+    cloud_to_camera: torch.Tensor,
+    points: torch.Tensor,
+    pixels: torch.Tensor,
+    intrinsics: torch.Tensor,
+    *,
+    min_depth: float = 1e-4,
 ) -> torch.Tensor:
     """``pi(K, T p) - u`` of shape ``(B, N, 2)`` (pixels), ``|depth|`` clamped at ``min_depth``."""
-    prob = ReprojectionProblem(points, pixels, intrinsics.expand(points.shape[0], 3, 3), torch.ones_like(points[..., 0]), None, min_depth)
+    prob = ReprojectionProblem(
+        points,
+        pixels,
+        intrinsics.expand(points.shape[0], 3, 3),
+        torch.ones_like(points[..., 0]),
+        None,
+        min_depth,
+    )
     proj = prob.project(cloud_to_camera)
     return torch.stack([proj.r_u, proj.r_v], dim=-1)
 
@@ -43,7 +55,9 @@ def reprojection_cost(
     min_depth: float = 1e-4,
 ) -> torch.Tensor:
     """``sum_i w_i rho(|r_i|^2)`` of shape ``(B,)`` (pixels^2); differentiable in every argument."""
-    return ReprojectionProblem(points, pixels, intrinsics.expand(points.shape[0], 3, 3), weights, huber, min_depth).cost(cloud_to_camera)
+    return ReprojectionProblem(
+        points, pixels, intrinsics.expand(points.shape[0], 3, 3), weights, huber, min_depth
+    ).cost(cloud_to_camera)
 
 
 def reprojection_derivatives(
@@ -60,7 +74,9 @@ def reprojection_derivatives(
     """Gradient ``(B, 6)`` and Hessian ``(B, 6, 6)`` of :func:`reprojection_cost` w.r.t. a left
     perturbation ``se3_exp(delta) T`` at ``delta = 0``; ``exact=False`` gives the robust
     Gauss-Newton Hessian ``2 sum w J^T (rho' I + 2 rho'' r r^T) J`` used by the LM steps. Closed form (no autograd), differentiable."""
-    prob = ReprojectionProblem(points, pixels, intrinsics.expand(points.shape[0], 3, 3), weights, huber, min_depth)
+    prob = ReprojectionProblem(
+        points, pixels, intrinsics.expand(points.shape[0], 3, 3), weights, huber, min_depth
+    )
     return prob.derivatives(cloud_to_camera, exact=exact)
 
 
@@ -87,7 +103,9 @@ def levenberg_marquardt(
         ``(pose (B, 4, 4), cost (B,), iterations (B,) int64, status (B,) int64)``, as ``lm_on_se3``.
     """
     with torch.no_grad():
-        prob = ReprojectionProblem(points, pixels, intrinsics.expand(points.shape[0], 3, 3), weights, huber, min_depth)
+        prob = ReprojectionProblem(
+            points, pixels, intrinsics.expand(points.shape[0], 3, 3), weights, huber, min_depth
+        )
         return prob.refine(pose, max_iterations, xtol, active)
 
 
@@ -104,7 +122,11 @@ class _Projection:
         self.x = x
         z = x[..., 2, :]
         self.free = z.abs() > prob.min_depth  # depth not clamped
-        z_eff = torch.where(self.free, z, prob.min_depth * torch.where(z < 0, -torch.ones_like(z), torch.ones_like(z)))
+        z_eff = torch.where(
+            self.free,
+            z,
+            prob.min_depth * torch.where(z < 0, -torch.ones_like(z), torch.ones_like(z)),
+        )
         self.iz = 1 / z_eff
         self.q1 = x[..., 0, :] * self.iz
         self.q2 = x[..., 1, :] * self.iz
@@ -130,7 +152,14 @@ class ReprojectionProblem:
 
     def broadcast(self):
         """The same problem with a singleton candidate dim: poses ``(B, C, 4, 4)`` give costs ``(B, C)``."""
-        return ReprojectionProblem(self.points[:, None], self.pixels[:, None], self.k[:, None], self.w[:, None], self.huber, self.min_depth)
+        return ReprojectionProblem(
+            self.points[:, None],
+            self.pixels[:, None],
+            self.k[:, None],
+            self.w[:, None],
+            self.huber,
+            self.min_depth,
+        )
 
     def project(self, pose):
         return _Projection(pose, self)
@@ -166,7 +195,9 @@ class ReprojectionProblem:
             # Hessian has the true (zero) radial curvature of an outlier, so IRLS converges fast
             outer = s2 > self.huber**2
             s_safe = torch.where(outer, s2, torch.ones_like(s2))
-            rho2 = torch.where(outer, -self.huber / (2 * s_safe * s_safe.sqrt()), torch.zeros_like(s2))
+            rho2 = torch.where(
+                outer, -self.huber / (2 * s_safe * s_safe.sqrt()), torch.zeros_like(s2)
+            )
             q = j_u * pj.r_u[:, None] + j_v * pj.r_v[:, None]
             hess = hess + (q * (4 * self.w * rho2)[:, None]) @ q.transpose(1, 2)
         if not exact:
@@ -188,9 +219,18 @@ class ReprojectionProblem:
         big_e = e @ x.transpose(1, 2)  # sum_i e_i X_i^T
         eye3 = torch.eye(3, dtype=pose.dtype, device=pose.device)
         e_sum = e.sum(-1)
-        ww = 0.5 * (big_e + big_e.transpose(1, 2)) - torch.diagonal(big_e, dim1=1, dim2=2).sum(-1)[:, None, None] * eye3
+        ww = (
+            0.5 * (big_e + big_e.transpose(1, 2))
+            - torch.diagonal(big_e, dim1=1, dim2=2).sum(-1)[:, None, None] * eye3
+        )
         wv = -0.5 * hat(e_sum)
-        chart = torch.cat([torch.cat([ww, wv], dim=2), torch.cat([wv.transpose(1, 2), torch.zeros_like(ww)], dim=2)], dim=1)
+        chart = torch.cat(
+            [
+                torch.cat([ww, wv], dim=2),
+                torch.cat([wv.transpose(1, 2), torch.zeros_like(ww)], dim=2),
+            ],
+            dim=1,
+        )
         return grad, hess + chart
 
     def refine(self, pose, max_iterations, xtol, active):
@@ -221,4 +261,3 @@ def _huber_weight(r2, huber):
         return torch.ones_like(r2)
     r = torch.where(r2 > huber**2, r2, torch.ones_like(r2)).sqrt()
     return torch.where(r2 <= huber**2, torch.ones_like(r2), huber / r)
-

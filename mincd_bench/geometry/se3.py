@@ -57,7 +57,13 @@ def _series(x: torch.Tensor, coefficients: tuple[float, ...]) -> torch.Tensor:
 _A = (1.0, -1 / 6, 1 / 120, -1 / 5040, 1 / 362880)  # sin(t) / t
 _B = (1 / 2, -1 / 24, 1 / 720, -1 / 40320, 1 / 3628800)  # (1 - cos t) / t^2
 _C = (1 / 6, -1 / 120, 1 / 5040, -1 / 362880, 1 / 39916800)  # (t - sin t) / t^3
-_D = (1 / 12, 1 / 720, 1 / 30240, 1 / 1209600, 1 / 47900160)  # (1 - t sin t / (2 (1 - cos t))) / t^2
+_D = (
+    1 / 12,
+    1 / 720,
+    1 / 30240,
+    1 / 1209600,
+    1 / 47900160,
+)  # (1 - t sin t / (2 (1 - cos t))) / t^2
 # asin(s) / s in y = s^2
 _ASIN = (1.0, 1 / 6, 3 / 40, 5 / 112, 35 / 1152, 63 / 2816)
 
@@ -76,7 +82,10 @@ def _coefficients(theta2: torch.Tensor, which: str) -> torch.Tensor:
     else:
         half = 0.5 * t  # t sin t / (2 (1 - cos t)) = (t/2) cot(t/2)
         big = (1 - half * torch.cos(half) / torch.sin(half)) / safe2
-    series = _series(torch.where(small, theta2, torch.zeros_like(theta2)), {"A": _A, "B": _B, "C": _C, "D": _D}[which])
+    series = _series(
+        torch.where(small, theta2, torch.zeros_like(theta2)),
+        {"A": _A, "B": _B, "C": _C, "D": _D}[which],
+    )
     return torch.where(small, series, big)
 
 
@@ -87,9 +96,13 @@ def _coefficients_abc(theta2: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor,
     safe2 = torch.where(small, torch.ones_like(theta2), theta2)
     t = safe2.sqrt()
     sin = torch.sin(t)
-    big = torch.stack([sin / t, 2 * torch.sin(0.5 * t) ** 2 / safe2, (t - sin) / (safe2 * t)], dim=-1)
+    big = torch.stack(
+        [sin / t, 2 * torch.sin(0.5 * t) ** 2 / safe2, (t - sin) / (safe2 * t)], dim=-1
+    )
     x = torch.where(small, theta2, torch.zeros_like(theta2))[..., None]
-    coefficients = torch.tensor([_A, _B, _C], dtype=theta2.dtype, device=theta2.device).t()  # (5, 3)
+    coefficients = torch.tensor(
+        [_A, _B, _C], dtype=theta2.dtype, device=theta2.device
+    ).t()  # (5, 3)
     series = coefficients[-1].expand_as(big)
     for c in reversed(coefficients[:-1].unbind(0)):
         series = series * x + c

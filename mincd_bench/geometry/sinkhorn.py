@@ -84,7 +84,9 @@ def log_sinkhorn(
         raise InputError(_WHERE, f"iterations must be >= 1, got {iterations}")
     backward = backward or ("checkpoint" if checkpoint else "autograd")
     if backward not in BACKWARDS:
-        raise InputError(_WHERE, f"backward must be one of {', '.join(BACKWARDS)}, got {backward!r}")
+        raise InputError(
+            _WHERE, f"backward must be one of {', '.join(BACKWARDS)}, got {backward!r}"
+        )
     b, m, n = scores.shape
     row_mask = _mask(row_mask, (b, m), scores, "row_mask")
     col_mask = _mask(col_mask, (b, n), scores, "col_mask")
@@ -101,11 +103,17 @@ def log_sinkhorn(
         col_mask = torch.cat([col_mask, ones], dim=1)
     rows, cols = kernel.shape[1], kernel.shape[2]
 
-    mu = _marginals(row_marginals, row_mask, col_mask, rows, dustbin is not None, "row_marginals", scores.dtype)
-    nu = _marginals(col_marginals, col_mask, row_mask, cols, dustbin is not None, "col_marginals", scores.dtype)
+    mu = _marginals(
+        row_marginals, row_mask, col_mask, rows, dustbin is not None, "row_marginals", scores.dtype
+    )
+    nu = _marginals(
+        col_marginals, col_mask, row_mask, cols, dustbin is not None, "col_marginals", scores.dtype
+    )
     total_mu, total_nu = mu.sum(1), nu.sum(1)
     if ((total_mu - total_nu).abs() > 1e-6 * torch.maximum(total_mu, total_nu)).any():
-        raise InputError(_WHERE, "row_marginals and col_marginals must have the same total per batch item")
+        raise InputError(
+            _WHERE, "row_marginals and col_marginals must have the same total per batch item"
+        )
     # zero mass acts like a mask; masked entries get a large negative finite log-kernel, which
     # keeps every logsumexp and its gradient finite, and are set to -inf at the end
     row_mask = row_mask & (mu > 0)
@@ -113,8 +121,12 @@ def log_sinkhorn(
     valid = row_mask[:, :, None] & col_mask[:, None, :]
     neg = torch.finfo(scores.dtype).min / 4
     kernel = torch.where(valid, kernel, torch.full_like(kernel, neg))
-    log_mu = torch.where(row_mask, mu.clamp_min(torch.finfo(mu.dtype).tiny).log(), torch.full_like(mu, neg))
-    log_nu = torch.where(col_mask, nu.clamp_min(torch.finfo(nu.dtype).tiny).log(), torch.full_like(nu, neg))
+    log_mu = torch.where(
+        row_mask, mu.clamp_min(torch.finfo(mu.dtype).tiny).log(), torch.full_like(mu, neg)
+    )
+    log_nu = torch.where(
+        col_mask, nu.clamp_min(torch.finfo(nu.dtype).tiny).log(), torch.full_like(nu, neg)
+    )
 
     f = torch.zeros_like(log_mu)
     g = torch.zeros_like(log_nu)
@@ -130,8 +142,9 @@ def log_sinkhorn(
     return torch.where(valid, log_plan, torch.full_like(log_plan, float("-inf")))
 
 
-def _iteration(kernel: torch.Tensor, log_mu: torch.Tensor, log_nu: torch.Tensor,
-               g: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def _iteration(
+    kernel: torch.Tensor, log_mu: torch.Tensor, log_nu: torch.Tensor, g: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
     """One (row, column) update pair of the dual potentials: ``g -> (f, g')``."""
     f = log_mu - torch.logsumexp(kernel + g[:, None, :], dim=2)
     return f, log_nu - torch.logsumexp(kernel + f[:, :, None], dim=1)
@@ -193,7 +206,9 @@ def _marginals(marginals, own_mask, other_mask, size, has_dustbin, name, dtype):
     b = own_mask.shape[0]
     if marginals is not None:
         if tuple(marginals.shape) != (b, size):
-            raise InputError(_WHERE, f"{name} must have shape {(b, size)}, got {tuple(marginals.shape)}")
+            raise InputError(
+                _WHERE, f"{name} must have shape {(b, size)}, got {tuple(marginals.shape)}"
+            )
         if not torch.isfinite(marginals).all() or (marginals < 0).any():
             raise InputError(_WHERE, f"{name} must be finite and non-negative")
         return marginals.to(dtype) * own_mask

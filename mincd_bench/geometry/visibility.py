@@ -26,7 +26,9 @@ def visible_mask(points, cloud_to_camera, depth, intrinsics, tolerance: float):
     if is_torch:
         with torch.no_grad():
             dtype = points.dtype
-            pixels, z = project(apply_transform(points, cloud_to_camera.to(dtype)), intrinsics.to(dtype))
+            pixels, z = project(
+                apply_transform(points, cloud_to_camera.to(dtype)), intrinsics.to(dtype)
+            )
     else:
         pixels, z = project(apply_transform(points, cloud_to_camera), intrinsics)
     u, v = pixels[:, 0].round(), pixels[:, 1].round()

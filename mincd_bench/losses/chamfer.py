@@ -23,9 +23,16 @@ from mincd_bench.geometry.chamfer import chamfer_distance
 from mincd_bench.losses.zero import attached_zero
 
 
-def projected_chamfer_loss(keypoints_2d: Tensor, keypoints_3d: Tensor, cloud_to_camera: Tensor,
-                           intrinsics: Tensor, *, squared: bool = True, reduction: str = "sum",
-                           min_depth: float = 1e-3) -> Tensor:
+def projected_chamfer_loss(
+    keypoints_2d: Tensor,
+    keypoints_3d: Tensor,
+    cloud_to_camera: Tensor,
+    intrinsics: Tensor,
+    *,
+    squared: bool = True,
+    reduction: str = "sum",
+    min_depth: float = 1e-3,
+) -> Tensor:
     """Eq. 11 between ``keypoints_2d (M, 2)`` px (u, v) and ``pi(T keypoints_3d (N, 3))``.
 
     Args:
@@ -35,9 +42,16 @@ def projected_chamfer_loss(keypoints_2d: Tensor, keypoints_3d: Tensor, cloud_to_
 
     Returns a scalar in the dtype of ``cloud_to_camera``.
     """
-    if keypoints_2d.ndim != 2 or keypoints_2d.shape[-1] != 2 or keypoints_3d.ndim != 2 or keypoints_3d.shape[-1] != 3:
-        raise InputError("losses.chamfer.projected_chamfer_loss",
-                         f"expected (M, 2) and (N, 3), got {tuple(keypoints_2d.shape)} and {tuple(keypoints_3d.shape)}")
+    if (
+        keypoints_2d.ndim != 2
+        or keypoints_2d.shape[-1] != 2
+        or keypoints_3d.ndim != 2
+        or keypoints_3d.shape[-1] != 3
+    ):
+        raise InputError(
+            "losses.chamfer.projected_chamfer_loss",
+            f"expected (M, 2) and (N, 3), got {tuple(keypoints_2d.shape)} and {tuple(keypoints_3d.shape)}",
+        )
     dtype = cloud_to_camera.dtype
     zero = attached_zero(cloud_to_camera)
     if keypoints_2d.shape[0] == 0 or keypoints_3d.shape[0] == 0:

@@ -25,9 +25,18 @@ from mincd_bench.losses.zero import attached_zero
 BIG = 1e5
 
 
-def circle_loss(dists: Tensor, pos_masks: Tensor, neg_masks: Tensor, pos_margin: float, neg_margin: float,
-                pos_optimal: float, neg_optimal: float, log_scale: float, pos_scales: Tensor | None = None,
-                neg_scales: Tensor | None = None) -> Tensor:
+def circle_loss(
+    dists: Tensor,
+    pos_masks: Tensor,
+    neg_masks: Tensor,
+    pos_margin: float,
+    neg_margin: float,
+    pos_optimal: float,
+    neg_optimal: float,
+    log_scale: float,
+    pos_scales: Tensor | None = None,
+    neg_scales: Tensor | None = None,
+) -> Tensor:
     """Circle loss (see module docstring) of ``dists (N, M)`` with bool ``pos_masks``/``neg_masks``.
 
     Returns a scalar; exactly 0 (still attached to ``dists``) when no row or column has both a
@@ -45,7 +54,10 @@ def circle_loss(dists: Tensor, pos_masks: Tensor, neg_masks: Tensor, pos_margin:
     for dim in (-1, -2):
         anchors = (pos_masks.any(dim) & neg_masks.any(dim)).detach()
         if anchors.any():
-            per = F.softplus(torch.logsumexp(pos_logits, dim) + torch.logsumexp(neg_logits, dim)) / log_scale
+            per = (
+                F.softplus(torch.logsumexp(pos_logits, dim) + torch.logsumexp(neg_logits, dim))
+                / log_scale
+            )
             terms.append(per[anchors].mean())
         else:
             terms.append(attached_zero(dists))
@@ -54,8 +66,13 @@ def circle_loss(dists: Tensor, pos_masks: Tensor, neg_masks: Tensor, pos_margin:
 
 def _section(cfg, name):
     sec = cfg.loss[name]
-    return dict(pos_margin=sec.positive_margin, neg_margin=sec.negative_margin,
-                pos_optimal=sec.positive_optimal, neg_optimal=sec.negative_optimal, log_scale=sec.log_scale)
+    return dict(
+        pos_margin=sec.positive_margin,
+        neg_margin=sec.negative_margin,
+        pos_optimal=sec.positive_optimal,
+        neg_optimal=sec.negative_optimal,
+        log_scale=sec.log_scale,
+    )
 
 
 class CoarseCircleLoss(nn.Module):
@@ -81,7 +98,9 @@ class CoarseCircleLoss(nn.Module):
         dists = unit_feature_distances(img_feats, pcd_feats)
         p, m = dists.shape
         min_ov = overlaps.dense(p, m, "min").to(dists.dtype)
-        neg_ov = min_ov if self.official_negative_mask else overlaps.dense(p, m, "max").to(dists.dtype)
+        neg_ov = (
+            min_ov if self.official_negative_mask else overlaps.dense(p, m, "max").to(dists.dtype)
+        )
         pos = min_ov > self.pos_overlap
         neg = neg_ov < self.neg_overlap
         return circle_loss(dists, pos, neg, pos_scales=torch.sqrt(min_ov * pos), **self.kw)
@@ -108,8 +127,17 @@ class FineCircleLoss(nn.Module):
         self.neg3, self.neg2 = f.negative_radius_3d, f.negative_radius_2d
         self.squared = bool(f.squared_distance)
 
-    def forward(self, img_feats_f: Tensor, pcd_feats_f: Tensor, corr_pixels: Tensor, corr_indices: Tensor,
-                depth: Tensor, intrinsics: Tensor, points: Tensor, cloud_to_camera: Tensor) -> Tensor:
+    def forward(
+        self,
+        img_feats_f: Tensor,
+        pcd_feats_f: Tensor,
+        corr_pixels: Tensor,
+        corr_indices: Tensor,
+        depth: Tensor,
+        intrinsics: Tensor,
+        points: Tensor,
+        cloud_to_camera: Tensor,
+    ) -> Tensor:
         """``img_feats_f (C, H, W)`` / ``pcd_feats_f (N, C)`` unit; GT ``corr_pixels (G, 2)`` (u, v) and
         ``corr_indices (G,)``; ``depth (H, W)`` m; ``intrinsics (3, 3)``; ``points (N, 3)`` cloud frame;
         ``cloud_to_camera (4, 4)``."""
@@ -120,8 +148,12 @@ class FineCircleLoss(nn.Module):
             sel = torch.randperm(g, device=corr_indices.device)[: self.max_corr]
             corr_pixels, corr_indices = corr_pixels[sel], corr_indices[sel]
         u, v = corr_pixels[:, 0].long(), corr_pixels[:, 1].long()
-        dist = pixel_point_distances(corr_pixels, depth, points[corr_indices], cloud_to_camera, intrinsics)
-        pos = is_gt_pair(dist.dist_3d, dist.dist_2d, self.pos3, self.pos2)  # GT pairs: both depths positive
+        dist = pixel_point_distances(
+            corr_pixels, depth, points[corr_indices], cloud_to_camera, intrinsics
+        )
+        pos = is_gt_pair(
+            dist.dist_3d, dist.dist_2d, self.pos3, self.pos2
+        )  # GT pairs: both depths positive
         neg = (dist.dist_3d > self.neg3) | (dist.dist_2d > self.neg2)
         fi = img_feats_f[:, v, u].t()  # (S, C)
         fp = pcd_feats_f[corr_indices]
@@ -147,14 +179,28 @@ class MatrLoss(nn.Module):
     def forward(self, outputs, batch: Batch) -> dict[str, Tensor]:
         outputs = outputs if isinstance(outputs, (list, tuple)) else [outputs]
         if len(outputs) != batch.size:
-            raise InputError("MatrLoss", f"expected one output per sample ({batch.size}), got {len(outputs)}")
+            raise InputError(
+                "MatrLoss", f"expected one output per sample ({batch.size}), got {len(outputs)}"
+            )
         coarse, fine = [], []
         for i, out in enumerate(outputs):
             if out.gt_overlaps is None:
-                raise InputError("MatrLoss", "the output has no GT patch overlaps (use Matr.forward)")
+                raise InputError(
+                    "MatrLoss", "the output has no GT patch overlaps (use Matr.forward)"
+                )
             coarse.append(self.coarse(out.img_feats_c, out.pcd_feats_c, out.gt_overlaps))
-            fine.append(self.fine(out.img_feats_f, out.pcd_feats_f, batch.corr_pixels[i], batch.corr_indices[i],
-                                  batch.depth[i], batch.intrinsics[i], batch.points[i], batch.cloud_to_camera[i]))
+            fine.append(
+                self.fine(
+                    out.img_feats_f,
+                    out.pcd_feats_f,
+                    batch.corr_pixels[i],
+                    batch.corr_indices[i],
+                    batch.depth[i],
+                    batch.intrinsics[i],
+                    batch.points[i],
+                    batch.cloud_to_camera[i],
+                )
+            )
         c = torch.stack(coarse).mean() * self.w_c
         f = torch.stack(fine).mean() * self.w_f
         return {"loss": c + f, "coarse_loss": c, "fine_loss": f}

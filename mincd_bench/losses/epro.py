@@ -32,9 +32,19 @@ from mincd_bench.geometry.reprojection import reprojection_cost, reprojection_de
 from mincd_bench.geometry.se3 import se3_exp
 
 
-def epro_kl_loss(points: Tensor, pixels: Tensor, intrinsics: Tensor, weights: Tensor, center: Tensor, gt: Tensor,
-                 *, samples: int = 512, generator: torch.Generator | None = None, huber: float | None = None,
-                 proposal_scale: float = 1.0) -> Tensor:
+def epro_kl_loss(
+    points: Tensor,
+    pixels: Tensor,
+    intrinsics: Tensor,
+    weights: Tensor,
+    center: Tensor,
+    gt: Tensor,
+    *,
+    samples: int = 512,
+    generator: torch.Generator | None = None,
+    huber: float | None = None,
+    proposal_scale: float = 1.0,
+) -> Tensor:
     """The KL loss of one sample (module docstring): ``points (N, 3)``, ``pixels (N, 2)``, ``intrinsics
     (3, 3)``, ``weights (N,)`` >= 0, ``center`` the solver's ``(4, 4)`` pose (detached here), ``gt (4, 4)``."""
     if samples < 1:
@@ -45,16 +55,31 @@ def epro_kl_loss(points: Tensor, pixels: Tensor, intrinsics: Tensor, weights: Te
     p, u, k = points.to(dtype)[None], pixels.to(dtype)[None], intrinsics.to(dtype)
     center = center.detach().to(dtype)
     with torch.no_grad():
-        _, hessian = reprojection_derivatives(center[None], p, u, k, weights.detach()[None], huber=huber, exact=False)
-        precision = 0.5 * hessian[0] / proposal_scale ** 2
-        precision = 0.5 * (precision + precision.T) + 1e-9 * precision.diagonal().abs().max() * torch.eye(
-            6, dtype=dtype, device=weights.device)
+        _, hessian = reprojection_derivatives(
+            center[None], p, u, k, weights.detach()[None], huber=huber, exact=False
+        )
+        precision = 0.5 * hessian[0] / proposal_scale**2
+        precision = 0.5 * (
+            precision + precision.T
+        ) + 1e-9 * precision.diagonal().abs().max() * torch.eye(
+            6, dtype=dtype, device=weights.device
+        )
         chol = torch.linalg.cholesky(precision)  # P = L L^T; xi = L^-T z has covariance P^-1
         z = torch.randn(samples, 6, generator=generator, dtype=dtype, device=weights.device)
         xi = torch.linalg.solve_triangular(chol.T, z.T, upper=True).T
-        log_q = -0.5 * (z * z).sum(1) - 3.0 * math.log(2 * math.pi) + torch.log(chol.diagonal()).sum()
+        log_q = (
+            -0.5 * (z * z).sum(1) - 3.0 * math.log(2 * math.pi) + torch.log(chol.diagonal()).sum()
+        )
         poses = se3_exp(xi) @ center
-    costs = reprojection_cost(poses, p.expand(samples, -1, -1), u.expand(samples, -1, -1), k,
-                              weights[None].expand(samples, -1), huber=huber)
+    costs = reprojection_cost(
+        poses,
+        p.expand(samples, -1, -1),
+        u.expand(samples, -1, -1),
+        k,
+        weights[None].expand(samples, -1),
+        huber=huber,
+    )
     log_z = torch.logsumexp(-0.5 * costs - log_q, dim=0) - math.log(samples)
-    return 0.5 * reprojection_cost(gt.to(dtype)[None], p, u, k, weights[None], huber=huber)[0] + log_z
+    return (
+        0.5 * reprojection_cost(gt.to(dtype)[None], p, u, k, weights[None], huber=huber)[0] + log_z
+    )

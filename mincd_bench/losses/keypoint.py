@@ -51,7 +51,9 @@ def _safe_norm(x: Tensor) -> Tensor:
     return torch.where(pos, torch.where(pos, sq, torch.ones_like(sq)).sqrt(), torch.zeros_like(sq))
 
 
-def keypoint_scores(kp_feats: Tensor, pcd_feats: Tensor, chunk_size: int = 4096) -> tuple[Tensor, Tensor]:
+def keypoint_scores(
+    kp_feats: Tensor, pcd_feats: Tensor, chunk_size: int = 4096
+) -> tuple[Tensor, Tensor]:
     """``s_p = exp(-min_q |f_q - f_p|)`` for unit ``kp_feats (M, C)`` and ``pcd_feats (N, C)``.
 
     Returns ``(scores (N,), nearest (N,) long)``: the score (differentiable in both feature sets
@@ -63,21 +65,36 @@ def keypoint_scores(kp_feats: Tensor, pcd_feats: Tensor, chunk_size: int = 4096)
         return zero, torch.zeros(n, dtype=torch.long, device=pcd_feats.device)
     with torch.no_grad():
         # unit features: argmin |f_q - f_p| = argmax f_q . f_p
-        nearest = torch.cat([(pcd_feats[s:s + chunk_size] @ kp_feats.t()).argmax(1)
-                             for s in range(0, n, chunk_size)]) if n else torch.zeros(0, dtype=torch.long,
-                                                                                       device=pcd_feats.device)
+        nearest = (
+            torch.cat(
+                [
+                    (pcd_feats[s : s + chunk_size] @ kp_feats.t()).argmax(1)
+                    for s in range(0, n, chunk_size)
+                ]
+            )
+            if n
+            else torch.zeros(0, dtype=torch.long, device=pcd_feats.device)
+        )
     dist = _safe_norm(kp_feats[nearest] - pcd_feats)
     return torch.exp(-dist), nearest
 
 
-def keypoint_pixel_distances(keypoints: Tensor, points: Tensor, cloud_to_camera: Tensor, intrinsics: Tensor,
-                             depth: Tensor, tolerance: float) -> Tensor:
+def keypoint_pixel_distances(
+    keypoints: Tensor,
+    points: Tensor,
+    cloud_to_camera: Tensor,
+    intrinsics: Tensor,
+    depth: Tensor,
+    tolerance: float,
+) -> Tensor:
     """``(N,)`` squared px distance from ``pi(T p)`` to the nearest 2D keypoint; inf for points not
     visible in the image (:func:`mincd_bench.geometry.visibility.visible_mask` with ``depth (H, W)`` m
     and ``tolerance`` m: behind the camera, outside it, on a depth hole or occluded) or without
     keypoints. ``keypoints (M, 2)`` (u, v), ``points (N, 3)`` cloud frame."""
     with torch.no_grad():
-        pix, _ = project(apply_transform(points, cloud_to_camera.to(points.dtype)), intrinsics.to(points.dtype))
+        pix, _ = project(
+            apply_transform(points, cloud_to_camera.to(points.dtype)), intrinsics.to(points.dtype)
+        )
         out = torch.full_like(pix[:, 0], float("inf"))
         seen = visible_mask(points, cloud_to_camera, depth, intrinsics, tolerance)
         if keypoints.shape[0] == 0 or not seen.any():
@@ -89,7 +106,9 @@ def keypoint_pixel_distances(keypoints: Tensor, points: Tensor, cloud_to_camera:
         return out
 
 
-def select_keypoints(scores: Tensor, threshold: float | None = None, share: float | None = None) -> Tensor:
+def select_keypoints(
+    scores: Tensor, threshold: float | None = None, share: float | None = None
+) -> Tensor:
     """K_P as a bool mask ``(N,)`` over the cloud (no gradient): ``scores >= threshold`` (the paper's
     ``s_th``), or with ``share`` in (0, 1] the ``max(1, round(share * N))`` highest scores (a stable
     descending sort: among equal scores the lower index is kept). Exactly one of the two is given."""

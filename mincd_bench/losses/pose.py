@@ -33,8 +33,11 @@ _TINY = 1e-24
 
 def _check_poses(pred: Tensor, gt: Tensor, where: str) -> None:
     if pred.ndim != 3 or pred.shape[-2:] != (4, 4) or tuple(gt.shape) != tuple(pred.shape):
-        raise InputError(where, f"expected pred and gt of the same shape (B, 4, 4), got {tuple(pred.shape)} "
-                                f"and {tuple(gt.shape)}")
+        raise InputError(
+            where,
+            f"expected pred and gt of the same shape (B, 4, 4), got {tuple(pred.shape)} "
+            f"and {tuple(gt.shape)}",
+        )
 
 
 def pose_matrix_error(pred: Tensor, gt: Tensor) -> Tensor:
@@ -83,8 +86,15 @@ def _masked_mean(values: Tensor, valid: Tensor) -> Tensor:
     return torch.where(valid, values, torch.zeros_like(values)).sum() / values.shape[0]
 
 
-def diffpnp_pose_loss(pred: Tensor, gt: Tensor, valid: Tensor | None = None, *, alpha: float = 1.0,
-                      form: str = "matrix", max_error: float | None = None) -> Tensor:
+def diffpnp_pose_loss(
+    pred: Tensor,
+    gt: Tensor,
+    valid: Tensor | None = None,
+    *,
+    alpha: float = 1.0,
+    form: str = "matrix",
+    max_error: float | None = None,
+) -> Tensor:
     """Eq. (4): ``alpha * mean_b ||T_hat_b - T_b||^2`` (see the module docstring for ``form``).
 
     Args:
@@ -100,7 +110,9 @@ def diffpnp_pose_loss(pred: Tensor, gt: Tensor, valid: Tensor | None = None, *, 
         Scalar, finite whenever the valid samples' poses are.
     """
     if form not in POSE_FORMS:
-        raise InputError("diffpnp.pose_form", f"expected one of {', '.join(POSE_FORMS)}, got {form!r}")
+        raise InputError(
+            "diffpnp.pose_form", f"expected one of {', '.join(POSE_FORMS)}, got {form!r}"
+        )
     mask = _valid_mask(valid, pred)
     pred = _sanitised(pred, gt, mask)
     err = pose_matrix_error(pred, gt) if form == "matrix" else pose_twist_error(pred, gt)
@@ -120,16 +132,26 @@ def correspondence_probability_loss(probabilities: Tensor, correspondences: Tens
         ``(B,)`` in [-1, 1]: -1 when all mass lies on GT pairs, +1 when none does.
     """
     if probabilities.ndim != 3 or tuple(correspondences.shape) != tuple(probabilities.shape):
-        raise InputError("losses.pose.correspondence_probability_loss",
-                         f"expected P and C of the same shape (B, M, N), got {tuple(probabilities.shape)} "
-                         f"and {tuple(correspondences.shape)}")
+        raise InputError(
+            "losses.pose.correspondence_probability_loss",
+            f"expected P and C of the same shape (B, M, N), got {tuple(probabilities.shape)} "
+            f"and {tuple(correspondences.shape)}",
+        )
     c = correspondences.to(probabilities.dtype)
     return ((1.0 - 2.0 * c) * probabilities).sum((-2, -1))
 
 
-def bpnp_losses(probabilities: Tensor, correspondences: Tensor, pred: Tensor | None, gt: Tensor,
-                valid: Tensor | None = None, *, gamma: float = 1.0, max_rotation: float = math.pi / 2,
-                max_translation: float = 1.0) -> dict[str, Tensor]:
+def bpnp_losses(
+    probabilities: Tensor,
+    correspondences: Tensor,
+    pred: Tensor | None,
+    gt: Tensor,
+    valid: Tensor | None = None,
+    *,
+    gamma: float = 1.0,
+    max_rotation: float = math.pi / 2,
+    max_translation: float = 1.0,
+) -> dict[str, Tensor]:
     """BPnPNet's total loss ``L_corr + gamma (L_rot + L_trans)`` (official ``TotalLoss``).
 
     Args:

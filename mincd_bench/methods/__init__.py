@@ -7,8 +7,14 @@ e.g. a table's specs checking their method keys, stays light).
 
 from __future__ import annotations
 
-PAPER_NAMES = {"oracle": "Oracle (GT corr.)", "matr": "MATR", "diffpnp": "+Diff. PnP", "bpnp": "+BPnPNet",
-               "mincd": "+MinCD-Net", "matr_sn": "MATR+SN"}
+PAPER_NAMES = {
+    "oracle": "Oracle (GT corr.)",
+    "matr": "MATR",
+    "diffpnp": "+Diff. PnP",
+    "bpnp": "+BPnPNet",
+    "mincd": "+MinCD-Net",
+    "matr_sn": "MATR+SN",
+}
 
 
 def method_class(key: str):
@@ -21,8 +27,14 @@ def method_class(key: str):
     from mincd_bench.methods.mincd import MinCDMethod
     from mincd_bench.metrics.oracle import Oracle
 
-    classes = {"oracle": Oracle, "matr": MatrMethod, "diffpnp": DiffPnPMethod, "bpnp": BPnPMethod, "mincd": MinCDMethod,
-               "matr_sn": MatrSNMethod}
+    classes = {
+        "oracle": Oracle,
+        "matr": MatrMethod,
+        "diffpnp": DiffPnPMethod,
+        "bpnp": BPnPMethod,
+        "mincd": MinCDMethod,
+        "matr_sn": MatrSNMethod,
+    }
     if key not in classes:
         raise InputError(f"--method {key}", f"expected one of {', '.join(PAPER_NAMES)}")
     return classes[key]

@@ -23,14 +23,19 @@ from torch import Tensor
 
 from mincd_bench.config import Config, _wrap, completed
 from mincd_bench.data.batch import Batch
+from mincd_bench.data.inputs import METHOD_INPUTS, resolve_inputs
 from mincd_bench.losses.circle import MatrLoss
-from mincd_bench.metrics.correspondences import (PairCorrespondences, RunCorrespondences, ScoreSettings, eval_settings,
-                                                  gather)
+from mincd_bench.metrics.correspondences import (
+    PairCorrespondences,
+    RunCorrespondences,
+    ScoreSettings,
+    eval_settings,
+    gather,
+)
 from mincd_bench.metrics.extra import ExtraPairMetrics
 from mincd_bench.metrics.protocol import RegistrationMetrics
 from mincd_bench.metrics.registration import PairMetrics
 from mincd_bench.metrics.scoring import ScoringQueue
-from mincd_bench.data.inputs import METHOD_INPUTS, resolve_inputs
 from mincd_bench.models.matr import Matr, MatrOutput
 from mincd_bench.models.pyramid import PyramidTransform, calibrate_neighbor_limits, pyramid_params
 from mincd_bench.models.trunk import training_lr
@@ -60,10 +65,14 @@ class ExtraLosses:
 
     added: dict[str, Tensor] = field(default_factory=dict)
     logged: dict[str, Tensor] = field(default_factory=dict)
-    per_pair: dict[str, list[float]] = field(default_factory=dict)  # one value per sample, for training_summary only
+    per_pair: dict[str, list[float]] = field(
+        default_factory=dict
+    )  # one value per sample, for training_summary only
 
 
-STATS_KEY = "TrainingStats"  # the checkpoint's callbacks[...] entry holding the training's per-step rows
+STATS_KEY = (
+    "TrainingStats"  # the checkpoint's callbacks[...] entry holding the training's per-step rows
+)
 
 
 def _per_epoch(rows: list[dict], key: str) -> list[float | None]:
@@ -71,7 +80,9 @@ def _per_epoch(rows: list[dict], key: str) -> list[float | None]:
     epochs = sorted({int(r["epoch"]) for r in rows})
     out = []
     for e in epochs:
-        vals = [float(r[key]) for r in rows if int(r["epoch"]) == e and key in r and np.isfinite(r[key])]
+        vals = [
+            float(r[key]) for r in rows if int(r["epoch"]) == e and key in r and np.isfinite(r[key])
+        ]
         out.append(float(np.mean(vals)) if vals else None)
     return out
 
@@ -82,8 +93,17 @@ def distribution(values: list[float]) -> dict[str, float | int | None]:
     if v.size == 0:
         return {"n": 0, "mean": None}
     q = np.quantile(v, [0.05, 0.25, 0.5, 0.75, 0.95])
-    return {"n": int(v.size), "mean": float(v.mean()), "min": float(v.min()), "q05": float(q[0]), "q25": float(q[1]),
-            "q50": float(q[2]), "q75": float(q[3]), "q95": float(q[4]), "max": float(v.max())}
+    return {
+        "n": int(v.size),
+        "mean": float(v.mean()),
+        "min": float(v.min()),
+        "q05": float(q[0]),
+        "q25": float(q[1]),
+        "q50": float(q[2]),
+        "q75": float(q[3]),
+        "q95": float(q[4]),
+        "max": float(v.max()),
+    }
 
 
 class TrainingStats(Callback):
@@ -118,7 +138,9 @@ def training_rows(checkpoint: Path) -> list[dict]:
     return list(blob.get("callbacks", {}).get(STATS_KEY, {}).get("rows", []))
 
 
-INELIGIBLE_OFFSET = 10.0  # subtracted from the selection score of an epoch before the method's own losses are on
+INELIGIBLE_OFFSET = (
+    10.0  # subtracted from the selection score of an epoch before the method's own losses are on
+)
 
 
 def selection_score(mean: dict[str, float], rr_key: str, eligible: bool = True) -> float:
@@ -136,7 +158,12 @@ def selection_score(mean: dict[str, float], rr_key: str, eligible: bool = True) 
         v = float(mean.get(key, 0.0))
         return v if v == v else 0.0
 
-    return value(rr_key) + 1e-3 * value("IR") + 1e-6 * value("PIR") - (0.0 if eligible else INELIGIBLE_OFFSET)
+    return (
+        value(rr_key)
+        + 1e-3 * value("IR")
+        + 1e-6 * value("PIR")
+        - (0.0 if eligible else INELIGIBLE_OFFSET)
+    )
 
 
 class MatrMethod(L.LightningModule):
@@ -152,14 +179,33 @@ class MatrMethod(L.LightningModule):
     # validation/test: RANSAC-PnP scoring in a worker thread beside the next batch's forward (the same values)
     overlap_scoring = True
 
-    def __init__(self, cfg: dict, neighbor_limits: list[int] | None = None, train_scenes: tuple[str, ...] = ()):
+    def __init__(
+        self,
+        cfg: dict,
+        neighbor_limits: list[int] | None = None,
+        train_scenes: tuple[str, ...] = (),
+    ):
         super().__init__()
         plain = json.loads(json.dumps(cfg))  # plain types: checkpoints load with weights_only=True
-        if isinstance(plain.get("model"), dict) and "inputs" not in plain["model"] and self.method_key in METHOD_INPUTS:
-            plain["model"]["inputs"] = "matr"  # a config saved before model.inputs: every method read MATR's inputs
-        plain = resolve_inputs(completed(plain), self.method_key)  # model.inputs: null -> the method's
-        self.save_hyperparameters({"cfg": plain, "neighbor_limits": neighbor_limits,
-                                   "train_scenes": list(train_scenes), "method_key": self.method_key})
+        if (
+            isinstance(plain.get("model"), dict)
+            and "inputs" not in plain["model"]
+            and self.method_key in METHOD_INPUTS
+        ):
+            plain["model"]["inputs"] = (
+                "matr"  # a config saved before model.inputs: every method read MATR's inputs
+            )
+        plain = resolve_inputs(
+            completed(plain), self.method_key
+        )  # model.inputs: null -> the method's
+        self.save_hyperparameters(
+            {
+                "cfg": plain,
+                "neighbor_limits": neighbor_limits,
+                "train_scenes": list(train_scenes),
+                "method_key": self.method_key,
+            }
+        )
         self.cfg: Config = _wrap(plain)
         self.model = Matr(self.cfg)
         self.matr_loss = MatrLoss(self.cfg)
@@ -168,7 +214,9 @@ class MatrMethod(L.LightningModule):
         self.val_extra = ExtraPairMetrics([])
         self.test_extra = ExtraPairMetrics([])
         self._test_scenes: list[str] = []
-        self._test_pairs: list[PairCorrespondences] = []  # what the test scored, per pair (correspondences.npz)
+        self._test_pairs: list[
+            PairCorrespondences
+        ] = []  # what the test scored, per pair (correspondences.npz)
         self._skipped_steps = 0
 
     # ------------------------------------------------------------ data hooks
@@ -180,16 +228,24 @@ class MatrMethod(L.LightningModule):
         ids = "\n".join(sorted(p.pair_id for p in datamodule.datasets["train"].pairs))
         fingerprint = f"{datamodule.resolved.name}:{self.cfg.data.max_points}:{hashlib.sha256(ids.encode()).hexdigest()[:16]}"
         cache = Path(cache_dir) / "neighbor_limits.json" if cache_dir is not None else None
-        limits = calibrate_neighbor_limits(datamodule.iter_train_clouds(), stages, voxel, radius,
-                                           float(self.cfg.model.point.neighbor_percentile), cache,
-                                           fingerprint=fingerprint)
+        limits = calibrate_neighbor_limits(
+            datamodule.iter_train_clouds(),
+            stages,
+            voxel,
+            radius,
+            float(self.cfg.model.point.neighbor_percentile),
+            cache,
+            fingerprint=fingerprint,
+        )
         self.hparams.neighbor_limits = limits
         self.hparams.train_scenes = sorted({p.scene for p in datamodule.datasets["train"].pairs})
 
     def sample_transform(self) -> PyramidTransform:
         if not self.hparams.neighbor_limits:
             raise RuntimeError("neighbour limits not calibrated: call prepare(datamodule) first")
-        return PyramidTransform.from_config(self.cfg.model.point, list(self.hparams.neighbor_limits))
+        return PyramidTransform.from_config(
+            self.cfg.model.point, list(self.hparams.neighbor_limits)
+        )
 
     # ------------------------------------------------------------ variant hooks
     def num_epochs(self) -> int:
@@ -221,10 +277,22 @@ class MatrMethod(L.LightningModule):
         """The run record's ``training_stats`` from the per-step rows (:class:`TrainingStats`): the step
         count, the first epoch with the method's own losses on, and per-epoch means of every scalar
         term (``curves``). A variant adds its own keys (MinCD-Net: its terms' non-zero shares)."""
-        scalars = sorted({k for r in rows for k, v in r.items() if isinstance(v, float) and k not in ("epoch", "step")})
-        return {"steps": len(rows), "own_losses_from_epoch": self.own_losses_from(),
-                "curves": {"epoch": sorted({int(r["epoch"]) for r in rows}),
-                           **{k: _per_epoch(rows, k) for k in scalars}}}
+        scalars = sorted(
+            {
+                k
+                for r in rows
+                for k, v in r.items()
+                if isinstance(v, float) and k not in ("epoch", "step")
+            }
+        )
+        return {
+            "steps": len(rows),
+            "own_losses_from_epoch": self.own_losses_from(),
+            "curves": {
+                "epoch": sorted({int(r["epoch"]) for r in rows}),
+                **{k: _per_epoch(rows, k) for k in scalars},
+            },
+        }
 
     def configure_callbacks(self) -> list[Callback]:
         """:class:`TrainingStats`: the rows behind :meth:`training_summary`."""
@@ -248,11 +316,24 @@ class MatrMethod(L.LightningModule):
         self._step_row = self.step_row(losses)
         if not torch.isfinite(losses["loss"]):  # one bad sample must not poison the weights
             self._skipped_steps += 1
-            self.log("train/skipped_steps", float(self._skipped_steps), on_step=True, batch_size=batch.size)
+            self.log(
+                "train/skipped_steps",
+                float(self._skipped_steps),
+                on_step=True,
+                batch_size=batch.size,
+            )
             return None  # Lightning skips backward and the optimizer step
-        self.log_dict({f"train/{k}": v.detach() for k, v in losses.items()}, batch_size=batch.size,
-                      prog_bar=False, on_step=True, on_epoch=True, sync_dist=True)  # DDP: mean over ranks
-        self.log("loss", losses["loss"].detach(), prog_bar=True, batch_size=batch.size, logger=False)
+        self.log_dict(
+            {f"train/{k}": v.detach() for k, v in losses.items()},
+            batch_size=batch.size,
+            prog_bar=False,
+            on_step=True,
+            on_epoch=True,
+            sync_dist=True,
+        )  # DDP: mean over ranks
+        self.log(
+            "loss", losses["loss"].detach(), prog_bar=True, batch_size=batch.size, logger=False
+        )
         return losses["loss"]
 
     def step_row(self, losses: dict[str, Tensor]) -> dict:
@@ -260,7 +341,12 @@ class MatrMethod(L.LightningModule):
         the variant's per-pair values (``pair/<name>``: a list, one per sample)."""
         row: dict = {"epoch": int(self.current_epoch), "step": int(self.global_step)}
         row.update({k: float(v.detach()) for k, v in losses.items() if v.numel() == 1})
-        row.update({f"pair/{k}": [float(x) for x in v] for k, v in getattr(self, "_last_per_pair", {}).items()})
+        row.update(
+            {
+                f"pair/{k}": [float(x) for x in v]
+                for k, v in getattr(self, "_last_per_pair", {}).items()
+            }
+        )
         return row
 
     def on_before_optimizer_step(self, optimizer) -> None:
@@ -271,16 +357,24 @@ class MatrMethod(L.LightningModule):
         # a finite L2 norm (one fused call) proves every entry finite; only a non-finite norm, which
         # an overflowing sum of squares can also give, is checked entry by entry (cpu profile: ~2 ms
         # a step instead of ~11-13 ms for one isfinite per parameter tensor, measured idle)
-        if grads and not bool(torch.isfinite(torch.stack(torch._foreach_norm(grads))).all()) \
-                and not all(torch.isfinite(g).all() for g in grads):
+        if (
+            grads
+            and not bool(torch.isfinite(torch.stack(torch._foreach_norm(grads))).all())
+            and not all(torch.isfinite(g).all() for g in grads)
+        ):
             for g in grads:
                 g.zero_()
             self._skipped_steps += 1
             self.log("train/skipped_steps", float(self._skipped_steps), on_step=True)
 
-    def _evaluate(self, batch: Batch, metric: RegistrationMetrics, extra: ExtraPairMetrics | None = None,
-                  keep: list[PairCorrespondences] | None = None,
-                  queue: ScoringQueue | None = None) -> list[PairMetrics] | None:
+    def _evaluate(
+        self,
+        batch: Batch,
+        metric: RegistrationMetrics,
+        extra: ExtraPairMetrics | None = None,
+        keep: list[PairCorrespondences] | None = None,
+        queue: ScoringQueue | None = None,
+    ) -> list[PairMetrics] | None:
         """Scores every pair of the batch (protocol, DESIGN 7) into ``metric``; ``keep`` gets what
         each pair was scored from (the test saves it beside the record, for ``rescore``). With a
         ``queue`` the scoring (RANSAC-PnP) runs in its worker while the caller goes on to the next
@@ -290,15 +384,27 @@ class MatrMethod(L.LightningModule):
         outputs = self(batch)
         pairs, values = [], []
         for i, out in enumerate(outputs):
-            pairs.append(PairCorrespondences.capture(
-                out.corr_points, out.corr_pixels, out.corr_scores.detach(), batch.points[i], batch.depth[i],
-                batch.image_u8[i], batch.intrinsics[i], batch.cloud_to_camera[i], pair_id=batch.pair_id[i],
-                scene=batch.scene[i], dataset=batch.dataset[i], pir=patch_inlier_ratio(out, ev.pir_acceptance_overlap),
-                own_pose=self.estimate_pose(out, batch, i)))
+            pairs.append(
+                PairCorrespondences.capture(
+                    out.corr_points,
+                    out.corr_pixels,
+                    out.corr_scores.detach(),
+                    batch.points[i],
+                    batch.depth[i],
+                    batch.image_u8[i],
+                    batch.intrinsics[i],
+                    batch.cloud_to_camera[i],
+                    pair_id=batch.pair_id[i],
+                    scene=batch.scene[i],
+                    dataset=batch.dataset[i],
+                    pir=patch_inlier_ratio(out, ev.pir_acceptance_overlap),
+                    own_pose=self.estimate_pose(out, batch, i),
+                )
+            )
             values.append(self.pair_metrics(out, batch, i))
 
         def finish(scored: list[PairMetrics]) -> list[PairMetrics]:
-            for pair, pm, v in zip(pairs, scored, values):
+            for pair, pm, v in zip(pairs, scored, values, strict=False):
                 if keep is not None:
                     keep.append(pair)
                 metric.update(pm)
@@ -326,8 +432,9 @@ class MatrMethod(L.LightningModule):
 
     def on_validation_epoch_start(self) -> None:
         scenes = sorted({p.scene for p in self.trainer.datamodule.datasets["val"].pairs})
-        self.val_metric = RegistrationMetrics(scenes, self.cfg.eval.fmr_threshold,
-                                              tuple(self.cfg.eval.rr_thresholds)).to(self.device)
+        self.val_metric = RegistrationMetrics(
+            scenes, self.cfg.eval.fmr_threshold, tuple(self.cfg.eval.rr_thresholds)
+        ).to(self.device)
         self.val_extra = ExtraPairMetrics(scenes).to(self.device)
 
     def validation_step(self, batch: Batch, batch_idx: int) -> None:
@@ -341,25 +448,35 @@ class MatrMethod(L.LightningModule):
         rr = f"RR@{self.cfg.eval.rr_thresholds[0]:g}"
         mean.setdefault(rr, 0.0)
         eligible = self.current_epoch >= self.own_losses_from()
-        mean["selection"] = selection_score(mean, rr, eligible)  # the checkpoint monitor must always exist
+        mean["selection"] = selection_score(
+            mean, rr, eligible
+        )  # the checkpoint monitor must always exist
         mean["selection_eligible"] = float(eligible)
         if len(self.val_extra):
             mean.update(self.val_extra.compute()[1])
-        self.log_dict({f"val/{k}": float(v) for k, v in mean.items() if k != "pairs" and v == v}, prog_bar=False,
-                      sync_dist=True)  # equal on every rank already: the mean changes nothing, silences Lightning
+        self.log_dict(
+            {f"val/{k}": float(v) for k, v in mean.items() if k != "pairs" and v == v},
+            prog_bar=False,
+            sync_dist=True,
+        )  # equal on every rank already: the mean changes nothing, silences Lightning
 
     def set_test_scenes(self, scenes: list[str]) -> None:
         self._test_scenes = list(scenes)
 
     def on_test_epoch_start(self) -> None:
-        scenes = self._test_scenes or sorted({p.scene for p in self.trainer.datamodule.datasets["test"].pairs})
-        self.test_metric = RegistrationMetrics(scenes, self.cfg.eval.fmr_threshold,
-                                               tuple(self.cfg.eval.rr_thresholds)).to(self.device)
+        scenes = self._test_scenes or sorted(
+            {p.scene for p in self.trainer.datamodule.datasets["test"].pairs}
+        )
+        self.test_metric = RegistrationMetrics(
+            scenes, self.cfg.eval.fmr_threshold, tuple(self.cfg.eval.rr_thresholds)
+        ).to(self.device)
         self.test_extra = ExtraPairMetrics(scenes).to(self.device)
         self._test_pairs = []
 
     def test_step(self, batch: Batch, batch_idx: int) -> None:
-        self._evaluate(batch, self.test_metric, self.test_extra, keep=self._test_pairs, queue=self._scoring())
+        self._evaluate(
+            batch, self.test_metric, self.test_extra, keep=self._test_pairs, queue=self._scoring()
+        )
 
     def on_test_epoch_end(self) -> None:
         self._close_scoring()  # the last batch's pairs counted before test_results / test_correspondences
@@ -367,8 +484,10 @@ class MatrMethod(L.LightningModule):
     def test_correspondences(self) -> RunCorrespondences:
         """What the last test scored, per pair, each pair once in the order the test metric counted
         them (under DDP every rank's, gathered: call it on every rank, as :meth:`test_results`)."""
-        return RunCorrespondences(gather(self._test_pairs), {"method": self.method_key,
-                                                             "eval": eval_settings(self.cfg.eval)})
+        return RunCorrespondences(
+            gather(self._test_pairs),
+            {"method": self.method_key, "eval": eval_settings(self.cfg.eval)},
+        )
 
     def test_results(self) -> tuple[dict[str, dict[str, float]], dict[str, float]]:
         if self.test_metric is None:
@@ -393,8 +512,16 @@ class MatrMethod(L.LightningModule):
         t = self.cfg.train
         own = self.own_parameters()
         lr, own_lr = training_lr(self.cfg), float(t.lr)
-        groups = [{"params": list(self.parameters()), "lr": lr}] if lr == own_lr or not own else [
-            {"params": list(self.model.parameters()), "lr": lr}, {"params": own, "lr": own_lr}]
-        opt = adam(groups, lr=lr, weight_decay=float(t.weight_decay))  # fused kernel (mincd_bench.optim)
+        groups = (
+            [{"params": list(self.parameters()), "lr": lr}]
+            if lr == own_lr or not own
+            else [
+                {"params": list(self.model.parameters()), "lr": lr},
+                {"params": own, "lr": own_lr},
+            ]
+        )
+        opt = adam(
+            groups, lr=lr, weight_decay=float(t.weight_decay)
+        )  # fused kernel (mincd_bench.optim)
         sched = torch.optim.lr_scheduler.StepLR(opt, step_size=1, gamma=float(t.lr_gamma))
         return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "epoch"}}

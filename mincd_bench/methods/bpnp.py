@@ -67,26 +67,49 @@ class BPnPMethod(MatrMethod):
 
     method_key = "bpnp"
 
-    def __init__(self, cfg: dict, neighbor_limits: list[int] | None = None, train_scenes: tuple[str, ...] = ()):
+    def __init__(
+        self,
+        cfg: dict,
+        neighbor_limits: list[int] | None = None,
+        train_scenes: tuple[str, ...] = (),
+    ):
         super().__init__(cfg, neighbor_limits, train_scenes)
         if "bpnp" not in self.cfg:
-            raise InputError("config", "no `bpnp:` section (experiments/profiles/paper.yaml defines it)")
+            raise InputError(
+                "config", "no `bpnp:` section (experiments/profiles/paper.yaml defines it)"
+            )
         c = self.bp = self.cfg.bpnp
         if c.keypoints not in KEYPOINT_SOURCES:
-            raise InputError("bpnp.keypoints", f"expected one of {', '.join(KEYPOINT_SOURCES)}, got {c.keypoints!r}")
+            raise InputError(
+                "bpnp.keypoints",
+                f"expected one of {', '.join(KEYPOINT_SOURCES)}, got {c.keypoints!r}",
+            )
         if c.feature_head not in FEATURE_HEADS:
-            raise InputError("bpnp.feature_head", f"expected one of {', '.join(FEATURE_HEADS)}, got {c.feature_head!r}")
+            raise InputError(
+                "bpnp.feature_head",
+                f"expected one of {', '.join(FEATURE_HEADS)}, got {c.feature_head!r}",
+            )
         if str(c.sinkhorn_backward) not in BACKWARDS:
-            raise InputError("bpnp.sinkhorn_backward", f"expected one of {', '.join(BACKWARDS)}, got {c.sinkhorn_backward!r}")
+            raise InputError(
+                "bpnp.sinkhorn_backward",
+                f"expected one of {', '.join(BACKWARDS)}, got {c.sinkhorn_backward!r}",
+            )
         if int(c.min_keypoints) < 4:
-            raise InputError("bpnp.min_keypoints", f"PnP needs at least 4 pixels and 4 points, got {c.min_keypoints}")
+            raise InputError(
+                "bpnp.min_keypoints",
+                f"PnP needs at least 4 pixels and 4 points, got {c.min_keypoints}",
+            )
         if not 0.0 <= float(c.warmup_share) <= 1.0:
-            raise InputError("bpnp.warmup_share", f"expected a share in [0, 1], got {c.warmup_share}")
+            raise InputError(
+                "bpnp.warmup_share", f"expected a share in [0, 1], got {c.warmup_share}"
+            )
         self.head_2d = self.head_3d = None
         if c.feature_head == "cne":
             channels = int(self.cfg.model.image.fine_channels)
             width, depth = int(c.head_width), int(c.head_depth)
-            self.head_2d = ContextNormNet(channels + 2, width, depth)  # + normalised image coordinates
+            self.head_2d = ContextNormNet(
+                channels + 2, width, depth
+            )  # + normalised image coordinates
             self.head_3d = ContextNormNet(channels + 3, width, depth)  # + cloud coordinates
 
     # ------------------------------------------------------------ pieces
@@ -113,26 +136,42 @@ class BPnPMethod(MatrMethod):
 
     def assignment(self, img_feats: Tensor, pcd_feats: Tensor) -> Tensor:
         """Joint probabilities ``P (m, n)`` (sum 1) by Sinkhorn on the feature distances."""
-        dists = unit_feature_distances(img_feats, pcd_feats, eps=0.0, floor=1e-12)  # sqrt(max(2 - 2 cos, 1e-12))
-        log_p = log_sinkhorn(-dists[None], iterations=int(self.bp.sinkhorn_iterations),
-                             temperature=float(self.bp.temperature), backward=str(self.bp.sinkhorn_backward))
+        dists = unit_feature_distances(
+            img_feats, pcd_feats, eps=0.0, floor=1e-12
+        )  # sqrt(max(2 - 2 cos, 1e-12))
+        log_p = log_sinkhorn(
+            -dists[None],
+            iterations=int(self.bp.sinkhorn_iterations),
+            temperature=float(self.bp.temperature),
+            backward=str(self.bp.sinkhorn_backward),
+        )
         return log_p[0].exp()
 
     def keypoints(self, out: MatrOutput, batch: Batch, i: int) -> Keypoints:
         limit = self.bp.max_keypoints
-        return select_keypoints(out, batch.points[i], str(self.bp.keypoints), None if limit is None else int(limit))
+        return select_keypoints(
+            out, batch.points[i], str(self.bp.keypoints), None if limit is None else int(limit)
+        )
 
-    def solve_pose(self, probabilities: Tensor, kp: Keypoints, intrinsics: Tensor) -> tuple[Tensor, bool]:
+    def solve_pose(
+        self, probabilities: Tensor, kp: Keypoints, intrinsics: Tensor
+    ) -> tuple[Tensor, bool]:
         """The declarative RANSAC-PnP layer on one sample: ``(cloud_to_camera (4, 4), converged)``;
         the pose is differentiable w.r.t. ``probabilities`` where converged."""
         c = self.bp
         topk = c.ransac_topk
-        result = declarative_pnp(probabilities[None], kp.pixels[None], kp.points[None], intrinsics,
-                                 topk=None if topk is None else int(topk),
-                                 ransac_threshold=float(c.ransac_threshold),
-                                 ransac_iterations=int(c.ransac_iterations), seed=int(c.ransac_seed),
-                                 max_iterations=int(c.max_iterations),
-                                 max_jacobian_norm=None if c.max_jacobian_norm is None else float(c.max_jacobian_norm))
+        result = declarative_pnp(
+            probabilities[None],
+            kp.pixels[None],
+            kp.points[None],
+            intrinsics,
+            topk=None if topk is None else int(topk),
+            ransac_threshold=float(c.ransac_threshold),
+            ransac_iterations=int(c.ransac_iterations),
+            seed=int(c.ransac_seed),
+            max_iterations=int(c.max_iterations),
+            max_jacobian_norm=None if c.max_jacobian_norm is None else float(c.max_jacobian_norm),
+        )
         return result.cloud_to_camera[0], bool(result.converged[0])
 
     # ------------------------------------------------------------ loss
@@ -150,17 +189,24 @@ class BPnPMethod(MatrMethod):
                 continue
             f2, f3 = self.keypoint_features(kp, batch.intrinsics[i])
             prob = self.assignment(f2, f3)
-            gt_c = pixel_point_distances(kp.pixels, batch.depth[i], kp.points, batch.cloud_to_camera[i],
-                                         batch.intrinsics[i]).gt_pairs(float(self.cfg.data.matching_radius_3d),
-                                                                       float(self.cfg.data.matching_radius_2d))
+            gt_c = pixel_point_distances(
+                kp.pixels, batch.depth[i], kp.points, batch.cloud_to_camera[i], batch.intrinsics[i]
+            ).gt_pairs(
+                float(self.cfg.data.matching_radius_3d), float(self.cfg.data.matching_radius_2d)
+            )
             pose, ok = None, False
             if pose_on:
                 pose, ok = self.solve_pose(prob, kp, batch.intrinsics[i])
-            terms = bpnp_losses(prob[None], gt_c[None], None if pose is None else pose[None],
-                                batch.cloud_to_camera[i:i + 1].to(prob.dtype),
-                                None if pose is None else torch.tensor([ok], device=prob.device),
-                                gamma=float(c.gamma), max_rotation=float(c.max_rotation),
-                                max_translation=float(c.max_translation))
+            terms = bpnp_losses(
+                prob[None],
+                gt_c[None],
+                None if pose is None else pose[None],
+                batch.cloud_to_camera[i : i + 1].to(prob.dtype),
+                None if pose is None else torch.tensor([ok], device=prob.device),
+                gamma=float(c.gamma),
+                max_rotation=float(c.max_rotation),
+                max_translation=float(c.max_translation),
+            )
             corr_terms.append(terms["correspondence"])
             if pose is not None:
                 rot_terms.append(terms["rotation"])
@@ -175,7 +221,10 @@ class BPnPMethod(MatrMethod):
             losses.added["bpnp_pose_loss"] = float(c.gamma) * (rot + trans)
             losses.logged["bpnp_rotation"] = rot.detach()
             losses.logged["bpnp_translation"] = trans.detach()
-            losses.logged["bpnp_valid"] = torch.tensor(sum(valid) / b, dtype=zero.dtype, device=zero.device)
-        losses.logged["bpnp_keypoints"] = torch.tensor(sum(min(s) for s in sizes) / b, dtype=zero.dtype,
-                                                       device=zero.device)
+            losses.logged["bpnp_valid"] = torch.tensor(
+                sum(valid) / b, dtype=zero.dtype, device=zero.device
+            )
+        losses.logged["bpnp_keypoints"] = torch.tensor(
+            sum(min(s) for s in sizes) / b, dtype=zero.dtype, device=zero.device
+        )
         return losses

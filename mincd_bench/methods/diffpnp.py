@@ -51,15 +51,24 @@ class DiffPnPMethod(MatrMethod):
 
     method_key = "diffpnp"
 
-    def __init__(self, cfg: dict, neighbor_limits: list[int] | None = None, train_scenes: tuple[str, ...] = ()):
+    def __init__(
+        self,
+        cfg: dict,
+        neighbor_limits: list[int] | None = None,
+        train_scenes: tuple[str, ...] = (),
+    ):
         super().__init__(cfg, neighbor_limits, train_scenes)
         if "diffpnp" not in self.cfg:
-            raise InputError("config", "no `diffpnp:` section (experiments/profiles/paper.yaml defines it)")
+            raise InputError(
+                "config", "no `diffpnp:` section (experiments/profiles/paper.yaml defines it)"
+            )
         self.pnp_cfg = self.cfg.diffpnp
         if int(self.pnp_cfg["min_correspondences"]) < 4:
             raise InputError("diffpnp.min_correspondences", "PnP needs at least 4 correspondences")
         if str(self.pnp_cfg["loss"]) not in LOSSES:
-            raise InputError("diffpnp.loss", f"expected one of {', '.join(LOSSES)}, got {self.pnp_cfg['loss']!r}")
+            raise InputError(
+                "diffpnp.loss", f"expected one of {', '.join(LOSSES)}, got {self.pnp_cfg['loss']!r}"
+            )
 
     def correspondences(self, out: MatrOutput) -> tuple[Tensor, Tensor, Tensor]:
         """``(points, pixels, weights)`` of the fine matches the solver uses (the ``max_correspondences``
@@ -79,24 +88,41 @@ class DiffPnPMethod(MatrMethod):
         k = weights.numel()
         if k < int(c["min_correspondences"]):
             return None, k
-        result = solve_pnp(points[None], pixels[None], intrinsics, weights[None], huber=c["huber"],
-                           max_iterations=int(c["max_iterations"]))
+        result = solve_pnp(
+            points[None],
+            pixels[None],
+            intrinsics,
+            weights[None],
+            huber=c["huber"],
+            max_iterations=int(c["max_iterations"]),
+        )
         return result, k
 
-    def epro_loss(self, outputs: list[MatrOutput], batch: Batch, poses: list[Tensor], valid: list[bool]) -> Tensor:
+    def epro_loss(
+        self, outputs: list[MatrOutput], batch: Batch, poses: list[Tensor], valid: list[bool]
+    ) -> Tensor:
         """``alpha x`` the batch mean of EPro-PnP's KL loss (:mod:`mincd_bench.losses.epro`) over the
         valid samples (invalid ones add 0); the proposal is centred on the solver's pose. The Monte-Carlo
         draws are seeded by ``(global_step, sample)``, so a rerun of a step draws the same poses."""
         c = self.pnp_cfg
         total = attached_zero(outputs[0].corr_scores)
-        for i, (out, pose, ok) in enumerate(zip(outputs, poses, valid)):
+        for i, (out, pose, ok) in enumerate(zip(outputs, poses, valid, strict=False)):
             if not ok:
                 continue
             points, pixels, weights = self.correspondences(out)
             g = torch.Generator(device=weights.device).manual_seed(int(self.global_step) * 1009 + i)
-            total = total + epro_kl_loss(points, pixels, batch.intrinsics[i], weights, pose, batch.cloud_to_camera[i],
-                                         samples=int(c["epro_samples"]), generator=g, huber=c["huber"],
-                                         proposal_scale=float(c["epro_proposal_scale"]))
+            total = total + epro_kl_loss(
+                points,
+                pixels,
+                batch.intrinsics[i],
+                weights,
+                pose,
+                batch.cloud_to_camera[i],
+                samples=int(c["epro_samples"]),
+                generator=g,
+                huber=c["huber"],
+                proposal_scale=float(c["epro_proposal_scale"]),
+            )
         return float(c["alpha"]) * total / len(outputs)
 
     def own_losses_from(self) -> int:
@@ -111,7 +137,9 @@ class DiffPnPMethod(MatrMethod):
         and the mean number of correspondences it was given."""
         c = self.pnp_cfg
         # zero attached to the graph of every sample (a loss that is always backward-able)
-        zero = sum(attached_zero(out.corr_scores) for out in outputs) + attached_zero(outputs[0].img_feats_f)
+        zero = sum(attached_zero(out.corr_scores) for out in outputs) + attached_zero(
+            outputs[0].img_feats_f
+        )
         if self.current_epoch < self.own_losses_from():
             return ExtraLosses(added={"pose_loss": zero})
         poses, valid, counts = [], [], []
@@ -129,10 +157,20 @@ class DiffPnPMethod(MatrMethod):
         if valid_t.any() and str(c["loss"]) == "epro":
             loss = loss + self.epro_loss(outputs, batch, poses, valid)
         elif valid_t.any():
-            loss = loss + diffpnp_pose_loss(torch.stack(poses), batch.cloud_to_camera.to(zero.dtype), valid_t,
-                                            alpha=float(c["alpha"]), form=str(c["pose_form"]),
-                                            max_error=c["max_error"])
-        return ExtraLosses(added={"pose_loss": loss},
-                           logged={"pnp_valid": valid_t.to(zero.dtype).mean(),
-                                   "pnp_correspondences": torch.tensor(counts, dtype=zero.dtype,
-                                                                       device=zero.device).mean()})
+            loss = loss + diffpnp_pose_loss(
+                torch.stack(poses),
+                batch.cloud_to_camera.to(zero.dtype),
+                valid_t,
+                alpha=float(c["alpha"]),
+                form=str(c["pose_form"]),
+                max_error=c["max_error"],
+            )
+        return ExtraLosses(
+            added={"pose_loss": loss},
+            logged={
+                "pnp_valid": valid_t.to(zero.dtype).mean(),
+                "pnp_correspondences": torch.tensor(
+                    counts, dtype=zero.dtype, device=zero.device
+                ).mean(),
+            },
+        )

@@ -45,8 +45,14 @@ from torch import Tensor
 from mincd_bench.data.batch import Batch
 from mincd_bench.errors import InputError
 from mincd_bench.losses.chamfer import projected_chamfer_loss
-from mincd_bench.losses.keypoint import (keypoint_iou_loss, keypoint_mse_loss, keypoint_pixel_distances,
-                                         keypoint_scores, mask_share, select_keypoints)
+from mincd_bench.losses.keypoint import (
+    keypoint_iou_loss,
+    keypoint_mse_loss,
+    keypoint_pixel_distances,
+    keypoint_scores,
+    mask_share,
+    select_keypoints,
+)
 from mincd_bench.losses.zero import attached_zero
 from mincd_bench.methods.base import ExtraLosses, MatrMethod, distribution
 from mincd_bench.metrics.keypoints import keypoint_quality
@@ -55,11 +61,20 @@ from mincd_bench.models.matr import MatrOutput
 from mincd_bench.models.pose_head import PoseHead, bearing_vectors
 
 OFFICIAL_KEYPOINT_THRESHOLD = 0.40  # official demo: score threshold selecting K_P
-OFFICIAL_METRIC_THRESHOLD = 0.35    # official demo: score threshold of its precision/recall report
+OFFICIAL_METRIC_THRESHOLD = 0.35  # official demo: score threshold of its precision/recall report
 OFFICIAL_LAMBDA_KEY, OFFICIAL_LAMBDA_CHAMFER = 1.0, 1.0e-2
 TEST_POSES = ("ransac", "head")
-CHAMFER_REDUCTIONS = ("sum", "mean")  # Eq. 11 | each direction's mean (independent of the keypoint counts)
-PER_PAIR = ("kp_count", "kp_share", "gt_share", "key", "chamfer")  # extra_losses' per-pair values (training_stats)
+CHAMFER_REDUCTIONS = (
+    "sum",
+    "mean",
+)  # Eq. 11 | each direction's mean (independent of the keypoint counts)
+PER_PAIR = (
+    "kp_count",
+    "kp_share",
+    "gt_share",
+    "key",
+    "chamfer",
+)  # extra_losses' per-pair values (training_stats)
 
 
 def detect_keypoint_pixels(detector: KeypointDetector, image_u8: Tensor) -> Tensor:
@@ -99,14 +114,23 @@ class MinCDMethod(MatrMethod):
 
     method_key = "mincd"
 
-    def __init__(self, cfg: dict, neighbor_limits: list[int] | None = None, train_scenes: tuple[str, ...] = ()):
+    def __init__(
+        self,
+        cfg: dict,
+        neighbor_limits: list[int] | None = None,
+        train_scenes: tuple[str, ...] = (),
+    ):
         super().__init__(cfg, neighbor_limits, train_scenes)
         m = self.cfg.mincd
         if str(m.chamfer_reduction) not in CHAMFER_REDUCTIONS:
-            raise InputError("mincd.chamfer_reduction", f"expected one of {', '.join(CHAMFER_REDUCTIONS)}, "
-                                                        f"got {m.chamfer_reduction!r}")
+            raise InputError(
+                "mincd.chamfer_reduction",
+                f"expected one of {', '.join(CHAMFER_REDUCTIONS)}, got {m.chamfer_reduction!r}",
+            )
         if str(m.test_pose) not in TEST_POSES:
-            raise InputError("mincd.test_pose", f"expected one of {', '.join(TEST_POSES)}, got {m.test_pose!r}")
+            raise InputError(
+                "mincd.test_pose", f"expected one of {', '.join(TEST_POSES)}, got {m.test_pose!r}"
+            )
         for key in ("epochs_factor",):
             if not float(m[key]) > 0:
                 raise InputError(f"mincd.{key}", f"expected > 0, got {m[key]}")
@@ -167,8 +191,18 @@ class MinCDMethod(MatrMethod):
 
     def detector(self) -> KeypointDetector:
         m = self.cfg.mincd
-        key = tuple(str(m[k]) for k in ("detector", "num_keypoints", "quality_level", "min_distance_px",
-                                            "fast_threshold", "superpoint_weights", "superpoint_threshold"))
+        key = tuple(
+            str(m[k])
+            for k in (
+                "detector",
+                "num_keypoints",
+                "quality_level",
+                "min_distance_px",
+                "fast_threshold",
+                "superpoint_weights",
+                "superpoint_threshold",
+            )
+        )
         if self._detector is None or key != self._detector_key:
             self._detector, self._detector_key = KeypointDetector.from_config(m), key
         return self._detector
@@ -178,7 +212,9 @@ class MinCDMethod(MatrMethod):
         """K_I of sample ``i``: ``(M, 2)`` integer-valued float (u, v) on the network image, unique."""
         return detect_keypoint_pixels(self.detector(), batch.image_u8[i])
 
-    def keypoint_state(self, out: MatrOutput, batch: Batch, i: int, with_pose: bool = True) -> KeypointState:
+    def keypoint_state(
+        self, out: MatrOutput, batch: Batch, i: int, with_pose: bool = True
+    ) -> KeypointState:
         """Scores, K_P and (if ``with_pose``) the pose head's T of sample ``i`` (module docstring, steps 1-4)."""
         if self._state_cache is not None and self._state_cache[:2] == (id(out), int(with_pose)):
             return self._state_cache[2]
@@ -186,42 +222,64 @@ class MinCDMethod(MatrMethod):
         feats_2d = out.img_feats_f[:, uv[:, 1], uv[:, 0]].t()  # (M, C)
         pixels = uv.to(out.pcd_feats_f.dtype)
         scores, _ = keypoint_scores(feats_2d, out.pcd_feats_f)
-        learned = self.learned_keypoints(scores) if uv.shape[0] else torch.zeros_like(scores, dtype=torch.bool)
+        learned = (
+            self.learned_keypoints(scores)
+            if uv.shape[0]
+            else torch.zeros_like(scores, dtype=torch.bool)
+        )
         selected = torch.nonzero(learned).flatten()
         cap = self.cfg.mincd.max_keypoints_3d
         if cap and selected.numel() > int(cap):
-            pick = torch.linspace(0, selected.numel() - 1, int(cap), device=selected.device).round().long()
+            pick = (
+                torch.linspace(0, selected.numel() - 1, int(cap), device=selected.device)
+                .round()
+                .long()
+            )
             selected = selected[pick]
         pose = None
         if with_pose and uv.shape[0] > 0 and selected.numel() > 0:
             bearings = bearing_vectors(pixels, batch.intrinsics[i].to(pixels.dtype))
-            _, pose = self.pose_head(bearings, feats_2d, batch.points[i][selected], out.pcd_feats_f[selected])
+            _, pose = self.pose_head(
+                bearings, feats_2d, batch.points[i][selected], out.pcd_feats_f[selected]
+            )
         state = KeypointState(pixels, feats_2d, scores, selected, pose, learned)
         self._state_cache = (id(out), int(with_pose), state)
         return state
 
     # ------------------------------------------------------------ losses
-    def sample_losses(self, out: MatrOutput, batch: Batch, i: int) -> tuple[Tensor, Tensor, KeypointState]:
+    def sample_losses(
+        self, out: MatrOutput, batch: Batch, i: int
+    ) -> tuple[Tensor, Tensor, KeypointState]:
         """Unweighted ``(L_key, L_Chamfer, state)`` of sample ``i``."""
         m = self.cfg.mincd
         self._state_cache = None  # a fresh forward per training step
         st = self.keypoint_state(out, batch, i)
         zero = attached_zero(out.img_feats_f, out.pcd_feats_f)
         points, k, gt = batch.points[i], batch.intrinsics[i], batch.cloud_to_camera[i]
-        dist2 = keypoint_pixel_distances(st.pixels, points, gt, k, batch.depth[i], float(m.visibility_tolerance))
+        dist2 = keypoint_pixel_distances(
+            st.pixels, points, gt, k, batch.depth[i], float(m.visibility_tolerance)
+        )
         if bool(m.official_key_loss):
             radii = [float(r) for r in m.official_key_disks_px]
             l_key = keypoint_mse_loss(st.scores, [dist2 <= r * r for r in radii]) + zero
         else:
             l_key = keypoint_iou_loss(st.scores, dist2 <= float(m.tau_px2), st.learned) + zero
-        st.gt_share = mask_share(dist2 <= float(m.tau_px2))  # Eq. 14's GT mask (the official loss reads disks)
+        st.gt_share = mask_share(
+            dist2 <= float(m.tau_px2)
+        )  # Eq. 14's GT mask (the official loss reads disks)
         if st.pose is None:
             l_cd = zero
         else:
             official = bool(m.official_chamfer)
-            l_cd = projected_chamfer_loss(st.pixels, points[st.selected], st.pose, k, squared=not official,
-                                          reduction="mean" if official else str(m.chamfer_reduction),
-                                          min_depth=float(m.min_depth))
+            l_cd = projected_chamfer_loss(
+                st.pixels,
+                points[st.selected],
+                st.pose,
+                k,
+                squared=not official,
+                reduction="mean" if official else str(m.chamfer_reduction),
+                min_depth=float(m.min_depth),
+            )
             l_cd = l_cd + zero
         return l_key, l_cd, st
 
@@ -238,18 +296,36 @@ class MinCDMethod(MatrMethod):
             cds.append(l_cd)
             n2.append(float(st.pixels.shape[0]))
             n3.append(float(st.selected.numel()))
-            learned = st.learned if st.learned is not None else torch.zeros_like(st.scores, dtype=torch.bool)
-            for name, value in zip(PER_PAIR, (float(learned.sum()), mask_share(learned), st.gt_share,
-                                              float(l_key.detach()), float(l_cd.detach()))):
+            learned = (
+                st.learned
+                if st.learned is not None
+                else torch.zeros_like(st.scores, dtype=torch.bool)
+            )
+            for name, value in zip(
+                PER_PAIR,
+                (
+                    float(learned.sum()),
+                    mask_share(learned),
+                    st.gt_share,
+                    float(l_key.detach()),
+                    float(l_cd.detach()),
+                ),
+                strict=False,
+            ):
                 per_pair[name].append(value)
         self._state_cache = None
         l_key, l_cd = torch.stack(keys).mean(), torch.stack(cds).mean()
         device = l_key.device
-        return ExtraLosses(added={"key_loss": lk * l_key, "chamfer_loss": lc * l_cd},
-                           logged={"key": l_key.detach(), "chamfer": l_cd.detach(),
-                                   "keypoints_2d": torch.tensor(float(np.mean(n2)), device=device),
-                                   "keypoints_3d": torch.tensor(float(np.mean(n3)), device=device)},
-                           per_pair=per_pair)
+        return ExtraLosses(
+            added={"key_loss": lk * l_key, "chamfer_loss": lc * l_cd},
+            logged={
+                "key": l_key.detach(),
+                "chamfer": l_cd.detach(),
+                "keypoints_2d": torch.tensor(float(np.mean(n2)), device=device),
+                "keypoints_3d": torch.tensor(float(np.mean(n3)), device=device),
+            },
+            per_pair=per_pair,
+        )
 
     def training_summary(self, rows: list[dict]) -> dict[str, Any]:
         """MATR's summary (steps, per-epoch curves of every term, ``key`` and ``chamfer`` the unweighted
@@ -274,19 +350,31 @@ class MinCDMethod(MatrMethod):
         both = None if None in shares.values() else min(shares.values())
         epochs = out["curves"]["epoch"]
         for k in ("key", "chamfer"):
-            out["curves"][f"{k}_nonzero"] = [share([r for r in rows if int(r["epoch"]) == e], k) for e in epochs]
+            out["curves"][f"{k}_nonzero"] = [
+                share([r for r in rows if int(r["epoch"]) == e], k) for e in epochs
+            ]
 
         def pair(name: str) -> list[float]:
             return [x for r in rows for x in r.get(f"pair/{name}", [])]
 
-        rule = ({"keypoint_share": self.keypoint_share()} if self.keypoint_share() is not None
-                else {"score_threshold": self.score_thresholds()[0]})
-        out.update({"own_losses_steps": len(on), "key_nonzero_share": shares["key"],
-                    "chamfer_nonzero_share": shares["chamfer"], "mincd_losses_nonzero_share": both,
-                    "keypoints_3d_per_pair": distribution(pair("kp_count")),
-                    "keypoint_share_per_pair": distribution(pair("kp_share")),
-                    "gt_mask_share_per_pair": distribution(pair("gt_share")),
-                    "keypoint_rule": rule, "tau_px2": float(self.cfg.mincd.tau_px2)})
+        rule = (
+            {"keypoint_share": self.keypoint_share()}
+            if self.keypoint_share() is not None
+            else {"score_threshold": self.score_thresholds()[0]}
+        )
+        out.update(
+            {
+                "own_losses_steps": len(on),
+                "key_nonzero_share": shares["key"],
+                "chamfer_nonzero_share": shares["chamfer"],
+                "mincd_losses_nonzero_share": both,
+                "keypoints_3d_per_pair": distribution(pair("kp_count")),
+                "keypoint_share_per_pair": distribution(pair("kp_share")),
+                "gt_mask_share_per_pair": distribution(pair("gt_share")),
+                "keypoint_rule": rule,
+                "tau_px2": float(self.cfg.mincd.tau_px2),
+            }
+        )
         return out
 
     # ------------------------------------------------------------ evaluation
@@ -303,8 +391,14 @@ class MinCDMethod(MatrMethod):
     def pair_metrics(self, out: MatrOutput, batch: Batch, i: int) -> dict[str, float]:
         """Table 5 of pair ``i``: key_precision, key_recall, key_count (metrics/keypoints.py)."""
         st = self.keypoint_state(out, batch, i, with_pose=str(self.cfg.mincd.test_pose) == "head")
-        dist2 = keypoint_pixel_distances(st.pixels, batch.points[i], batch.cloud_to_camera[i], batch.intrinsics[i],
-                                         batch.depth[i], float(self.cfg.mincd.visibility_tolerance))
+        dist2 = keypoint_pixel_distances(
+            st.pixels,
+            batch.points[i],
+            batch.cloud_to_camera[i],
+            batch.intrinsics[i],
+            batch.depth[i],
+            float(self.cfg.mincd.visibility_tolerance),
+        )
         learned = st.learned if self.keypoint_share() is not None else self.score_thresholds()[1]
         values = keypoint_quality(st.scores, dist2, learned, float(self.cfg.mincd.metric_radius_px))
         self._state_cache = None

@@ -26,7 +26,13 @@ import numpy as np
 
 from mincd_bench.atomic import atomic_path
 from mincd_bench.errors import InputError
-from mincd_bench.metrics.registration import FragmentMoments, PairMetrics, _np, pixel_depth, score_correspondences
+from mincd_bench.metrics.registration import (
+    FragmentMoments,
+    PairMetrics,
+    _np,
+    pixel_depth,
+    score_correspondences,
+)
 
 FILE_NAME = "correspondences.npz"
 FORMAT = 1
@@ -46,19 +52,27 @@ def thumbnail(image_u8) -> np.ndarray:
     """The grey ``(H, W)`` uint8 image, shrunk (area) so that its long side is at most ``THUMBNAIL_PX``."""
     import cv2
 
-    img = np.asarray(image_u8.cpu().numpy() if hasattr(image_u8, "cpu") else image_u8, dtype=np.uint8)
+    img = np.asarray(
+        image_u8.cpu().numpy() if hasattr(image_u8, "cpu") else image_u8, dtype=np.uint8
+    )
     h, w = img.shape
     scale = THUMBNAIL_PX / max(h, w)
     if scale >= 1:
         return img.copy()
-    return cv2.resize(img, (max(1, round(w * scale)), max(1, round(h * scale))), interpolation=cv2.INTER_AREA)
+    return cv2.resize(
+        img, (max(1, round(w * scale)), max(1, round(h * scale))), interpolation=cv2.INTER_AREA
+    )
 
 
 def encode_image(image: np.ndarray) -> np.ndarray:
     """A grey uint8 image as JPEG bytes (``JPEG_QUALITY``), a uint8 array."""
     import cv2
 
-    ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(image, dtype=np.uint8), [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+    ok, buf = cv2.imencode(
+        ".jpg",
+        np.ascontiguousarray(image, dtype=np.uint8),
+        [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY],
+    )
     if not ok:
         raise ValueError("the thumbnail could not be encoded")
     return buf.reshape(-1)
@@ -113,35 +127,77 @@ class PairCorrespondences:
     preview: np.ndarray
 
     @classmethod
-    def capture(cls, corr_points, corr_pixels, corr_scores, fragment, depth, image_u8, intrinsics, cloud_to_camera, *,
-                pair_id: str, scene: str, dataset: str, pir: float = float("nan"), own_pose=None) -> "PairCorrespondences":
+    def capture(
+        cls,
+        corr_points,
+        corr_pixels,
+        corr_scores,
+        fragment,
+        depth,
+        image_u8,
+        intrinsics,
+        cloud_to_camera,
+        *,
+        pair_id: str,
+        scene: str,
+        dataset: str,
+        pir: float = float("nan"),
+        own_pose=None,
+    ) -> PairCorrespondences:
         """What a test step keeps of one pair (``estimate`` is filled by :meth:`score`)."""
         pixels = compact(corr_pixels).reshape(-1, 2)
         depth_np = _np(depth)
-        return cls(pair_id=str(pair_id), scene=str(scene), dataset=str(dataset),
-                   points=compact(corr_points).reshape(-1, 3), pixels=pixels,
-                   scores=(_np(corr_scores).reshape(-1) if corr_scores is not None else np.ones(len(pixels))
-                           ).astype(np.float16),
-                   pixel_z=compact(pixel_depth(pixels.astype(np.float64), depth_np)),
-                   intrinsics=_np(intrinsics).reshape(3, 3), cloud_to_camera=_np(cloud_to_camera).reshape(4, 4),
-                   moments=FragmentMoments.of(fragment), pir=float(pir),
-                   own_pose=None if own_pose is None else _np(own_pose).reshape(4, 4),
-                   estimate=np.full((4, 4), np.nan), image=thumbnail(image_u8),
-                   image_size=(int(depth_np.shape[0]), int(depth_np.shape[1])), preview=preview(fragment))
+        return cls(
+            pair_id=str(pair_id),
+            scene=str(scene),
+            dataset=str(dataset),
+            points=compact(corr_points).reshape(-1, 3),
+            pixels=pixels,
+            scores=(
+                _np(corr_scores).reshape(-1) if corr_scores is not None else np.ones(len(pixels))
+            ).astype(np.float16),
+            pixel_z=compact(pixel_depth(pixels.astype(np.float64), depth_np)),
+            intrinsics=_np(intrinsics).reshape(3, 3),
+            cloud_to_camera=_np(cloud_to_camera).reshape(4, 4),
+            moments=FragmentMoments.of(fragment),
+            pir=float(pir),
+            own_pose=None if own_pose is None else _np(own_pose).reshape(4, 4),
+            estimate=np.full((4, 4), np.nan),
+            image=thumbnail(image_u8),
+            image_size=(int(depth_np.shape[0]), int(depth_np.shape[1])),
+            preview=preview(fragment),
+        )
 
-    def score(self, settings: "ScoreSettings") -> PairMetrics:
+    def score(self, settings: ScoreSettings) -> PairMetrics:
         """The pair's metrics (:func:`~mincd_bench.metrics.registration.score_correspondences`);
         ``estimate`` becomes the pose they were scored with (NaN when none was found)."""
-        pm, estimate = score_correspondences(self.points, self.pixels, self.pixel_z, self.moments, self.intrinsics,
-                                             self.cloud_to_camera, scene=self.scene, pair_id=self.pair_id,
-                                             ir_threshold=settings.ir_threshold, pir=self.pir, estimate=self.own_pose,
-                                             **settings.ransac())
+        pm, estimate = score_correspondences(
+            self.points,
+            self.pixels,
+            self.pixel_z,
+            self.moments,
+            self.intrinsics,
+            self.cloud_to_camera,
+            scene=self.scene,
+            pair_id=self.pair_id,
+            ir_threshold=settings.ir_threshold,
+            pir=self.pir,
+            estimate=self.own_pose,
+            **settings.ransac(),
+        )
         self.estimate = estimate if estimate is not None else np.full((4, 4), np.nan)
         return pm
 
 
-EVAL_KEYS = ("ir_threshold", "ransac_iterations", "ransac_reprojection_px", "ransac_seed", "fmr_threshold",
-             "rr_thresholds", "pir_acceptance_overlap")
+EVAL_KEYS = (
+    "ir_threshold",
+    "ransac_iterations",
+    "ransac_reprojection_px",
+    "ransac_seed",
+    "fmr_threshold",
+    "rr_thresholds",
+    "pir_acceptance_overlap",
+)
 
 
 def eval_settings(ev) -> dict[str, Any]:
@@ -161,13 +217,22 @@ class ScoreSettings:
     rr_thresholds: tuple[float, ...]
 
     @classmethod
-    def from_eval(cls, ev) -> "ScoreSettings":
-        return cls(float(ev["ir_threshold"]), int(ev["ransac_iterations"]), float(ev["ransac_reprojection_px"]),
-                   int(ev["ransac_seed"]), float(ev["fmr_threshold"]), tuple(float(t) for t in ev["rr_thresholds"]))
+    def from_eval(cls, ev) -> ScoreSettings:
+        return cls(
+            float(ev["ir_threshold"]),
+            int(ev["ransac_iterations"]),
+            float(ev["ransac_reprojection_px"]),
+            int(ev["ransac_seed"]),
+            float(ev["fmr_threshold"]),
+            tuple(float(t) for t in ev["rr_thresholds"]),
+        )
 
     def ransac(self) -> dict[str, Any]:
-        return {"ransac_iterations": self.ransac_iterations, "ransac_reprojection_px": self.ransac_reprojection_px,
-                "ransac_seed": self.ransac_seed}
+        return {
+            "ransac_iterations": self.ransac_iterations,
+            "ransac_reprojection_px": self.ransac_reprojection_px,
+            "ransac_seed": self.ransac_seed,
+        }
 
 
 @dataclass
@@ -198,43 +263,65 @@ class RunCorrespondences:
             parts = [np.asarray(getattr(p, name), dtype=dtype).reshape(-1, *width) for p in ps]
             return np.concatenate(parts) if parts else np.zeros((0, *width), dtype)
 
-        def one_dtype(name):  # the widest dtype any pair used (float32 unless a pair needed float64)
-            return np.float64 if any(getattr(p, name).dtype == np.float64 for p in ps) else np.float32
+        def one_dtype(
+            name,
+        ):  # the widest dtype any pair used (float32 unless a pair needed float64)
+            return (
+                np.float64 if any(getattr(p, name).dtype == np.float64 for p in ps) else np.float32
+            )
 
         counts = [len(p.points) for p in ps]
         jpegs = [encode_image(p.image) for p in ps]
         own = np.array([p.own_pose is not None for p in ps], dtype=bool)
         return {
             "meta": np.array(json.dumps({**self.meta, "format": FORMAT}, sort_keys=True)),
-            "pair_id": np.array([p.pair_id for p in ps], dtype=str), "scene": np.array([p.scene for p in ps], dtype=str),
+            "pair_id": np.array([p.pair_id for p in ps], dtype=str),
+            "scene": np.array([p.scene for p in ps], dtype=str),
             "dataset": np.array([p.dataset for p in ps], dtype=str),
             "corr_offsets": np.concatenate([[0], np.cumsum(counts)]).astype(np.int64),
-            "points": cat("points", (3,), one_dtype("points")), "pixels": cat("pixels", (2,), one_dtype("pixels")),
-            "pixel_z": cat("pixel_z", (), one_dtype("pixel_z")), "scores": cat("scores", (), np.float16),
+            "points": cat("points", (3,), one_dtype("points")),
+            "pixels": cat("pixels", (2,), one_dtype("pixels")),
+            "pixel_z": cat("pixel_z", (), one_dtype("pixel_z")),
+            "scores": cat("scores", (), np.float16),
             "intrinsics": np.array([p.intrinsics for p in ps], dtype=np.float64).reshape(-1, 3, 3),
-            "cloud_to_camera": np.array([p.cloud_to_camera for p in ps], dtype=np.float64).reshape(-1, 4, 4),
-            "fragment_mean": np.array([p.moments.mean for p in ps], dtype=np.float64).reshape(-1, 3),
-            "fragment_cov": np.array([p.moments.cov for p in ps], dtype=np.float64).reshape(-1, 3, 3),
+            "cloud_to_camera": np.array([p.cloud_to_camera for p in ps], dtype=np.float64).reshape(
+                -1, 4, 4
+            ),
+            "fragment_mean": np.array([p.moments.mean for p in ps], dtype=np.float64).reshape(
+                -1, 3
+            ),
+            "fragment_cov": np.array([p.moments.cov for p in ps], dtype=np.float64).reshape(
+                -1, 3, 3
+            ),
             "pir": np.array([p.pir for p in ps], dtype=np.float64),
             "has_own_pose": own,
-            "own_pose": np.array([p.own_pose if p.own_pose is not None else np.full((4, 4), np.nan) for p in ps],
-                                 dtype=np.float64).reshape(-1, 4, 4),
+            "own_pose": np.array(
+                [p.own_pose if p.own_pose is not None else np.full((4, 4), np.nan) for p in ps],
+                dtype=np.float64,
+            ).reshape(-1, 4, 4),
             "estimate": np.array([p.estimate for p in ps], dtype=np.float64).reshape(-1, 4, 4),
             "image_size": np.array([p.image_size for p in ps], dtype=np.int64).reshape(-1, 2),
             "image_shape": np.array([p.image.shape for p in ps], dtype=np.int64).reshape(-1, 2),
-            "image_offsets": np.concatenate([[0], np.cumsum([len(j) for j in jpegs])]).astype(np.int64),
+            "image_offsets": np.concatenate([[0], np.cumsum([len(j) for j in jpegs])]).astype(
+                np.int64
+            ),
             "images": np.concatenate(jpegs) if ps else np.zeros(0, np.uint8),
-            "preview_offsets": np.concatenate([[0], np.cumsum([len(p.preview) for p in ps])]).astype(np.int64),
+            "preview_offsets": np.concatenate(
+                [[0], np.cumsum([len(p.preview) for p in ps])]
+            ).astype(np.int64),
             "preview": cat("preview", (3,), np.float16),
         }
 
     @classmethod
-    def load(cls, path: str | Path) -> "RunCorrespondences":
+    def load(cls, path: str | Path) -> RunCorrespondences:
         """Reads a file :meth:`save` wrote; an InputError for a missing, foreign or damaged one."""
         path = Path(path)
         if not path.is_file():
-            raise InputError(path, "expected the run's saved correspondences (a run tested before they were "
-                                   "saved has none: run it again with --force)")
+            raise InputError(
+                path,
+                "expected the run's saved correspondences (a run tested before they were "
+                "saved has none: run it again with --force)",
+            )
         try:
             with np.load(path, allow_pickle=False) as z:
                 a = {k: z[k] for k in z.files}
@@ -246,18 +333,33 @@ class RunCorrespondences:
             img_off = a["image_offsets"]
             for i in range(len(a["pair_id"])):
                 c = slice(off[i], off[i + 1])
-                pairs.append(PairCorrespondences(
-                    pair_id=str(a["pair_id"][i]), scene=str(a["scene"][i]), dataset=str(a["dataset"][i]),
-                    points=a["points"][c], pixels=a["pixels"][c], scores=a["scores"][c], pixel_z=a["pixel_z"][c],
-                    intrinsics=a["intrinsics"][i], cloud_to_camera=a["cloud_to_camera"][i],
-                    moments=FragmentMoments(a["fragment_mean"][i], a["fragment_cov"][i]), pir=float(a["pir"][i]),
-                    own_pose=a["own_pose"][i] if a["has_own_pose"][i] else None, estimate=a["estimate"][i],
-                    image=decode_image(a["images"][img_off[i]:img_off[i + 1]], tuple(a["image_shape"][i])),
-                    image_size=(int(a["image_size"][i][0]), int(a["image_size"][i][1])),
-                    preview=a["preview"][poff[i]:poff[i + 1]]))
+                pairs.append(
+                    PairCorrespondences(
+                        pair_id=str(a["pair_id"][i]),
+                        scene=str(a["scene"][i]),
+                        dataset=str(a["dataset"][i]),
+                        points=a["points"][c],
+                        pixels=a["pixels"][c],
+                        scores=a["scores"][c],
+                        pixel_z=a["pixel_z"][c],
+                        intrinsics=a["intrinsics"][i],
+                        cloud_to_camera=a["cloud_to_camera"][i],
+                        moments=FragmentMoments(a["fragment_mean"][i], a["fragment_cov"][i]),
+                        pir=float(a["pir"][i]),
+                        own_pose=a["own_pose"][i] if a["has_own_pose"][i] else None,
+                        estimate=a["estimate"][i],
+                        image=decode_image(
+                            a["images"][img_off[i] : img_off[i + 1]], tuple(a["image_shape"][i])
+                        ),
+                        image_size=(int(a["image_size"][i][0]), int(a["image_size"][i][1])),
+                        preview=a["preview"][poff[i] : poff[i + 1]],
+                    )
+                )
         except (OSError, KeyError, ValueError, IndexError, json.JSONDecodeError) as err:
-            raise InputError(path, f"expected a correspondences file of format {FORMAT}: "
-                                   f"{type(err).__name__}: {err}") from err
+            raise InputError(
+                path,
+                f"expected a correspondences file of format {FORMAT}: {type(err).__name__}: {err}",
+            ) from err
         return cls(pairs, meta)
 
 

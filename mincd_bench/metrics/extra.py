@@ -37,11 +37,20 @@ class ExtraPairMetrics(Metric):
         if self.names is None:
             self.names = sorted(values)
         if sorted(values) != self.names:
-            raise KeyError(f"pair {pair_id!r} gives metrics {sorted(values)}, the others {self.names}")
-        self.pair_key.append(torch.tensor([pair_key(pair_id)], dtype=torch.int64, device=self.device))
-        self.scene_idx.append(torch.tensor([self.scenes.index(scene)], dtype=torch.int64, device=self.device))
-        self.values.append(torch.tensor([[float(values[k]) for k in self.names]], dtype=torch.float64,
-                                        device=self.device))
+            raise KeyError(
+                f"pair {pair_id!r} gives metrics {sorted(values)}, the others {self.names}"
+            )
+        self.pair_key.append(
+            torch.tensor([pair_key(pair_id)], dtype=torch.int64, device=self.device)
+        )
+        self.scene_idx.append(
+            torch.tensor([self.scenes.index(scene)], dtype=torch.int64, device=self.device)
+        )
+        self.values.append(
+            torch.tensor(
+                [[float(values[k]) for k in self.names]], dtype=torch.float64, device=self.device
+            )
+        )
 
     def __len__(self) -> int:
         """Pairs updated in this process (repeats included)."""
@@ -56,11 +65,13 @@ class ExtraPairMetrics(Metric):
             return {}, {}
         by_scene: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
         seen = set()
-        for key, s, row in zip(keys.tolist(), scenes.tolist(), values.reshape(len(keys), -1).tolist()):
+        for key, s, row in zip(
+            keys.tolist(), scenes.tolist(), values.reshape(len(keys), -1).tolist(), strict=False
+        ):
             if key in seen:
                 continue
             seen.add(key)
-            for name, v in zip(self.names, row):
+            for name, v in zip(self.names, row, strict=False):
                 by_scene[self.scenes[int(s)]][name].append(v)
 
         def nanmean(vals):

@@ -19,17 +19,22 @@ import torch
 from torch import Tensor
 
 
-def keypoint_quality(scores: Tensor, pixel_distances_sq: Tensor, score_threshold: float | Tensor,
-                     radius_px: float) -> dict[str, float]:
+def keypoint_quality(
+    scores: Tensor, pixel_distances_sq: Tensor, score_threshold: float | Tensor, radius_px: float
+) -> dict[str, float]:
     """``scores (N,)``, ``pixel_distances_sq (N,)`` (px^2 to the nearest 2D keypoint under the GT
     pose, inf when not visible) -> ``{"key_precision", "key_recall", "key_count"}``. ``score_threshold``:
     ``s_th``, or the learned set itself as a bool mask ``(N,)`` (K_P selected by a share of the cloud,
     :func:`mincd_bench.losses.keypoint.select_keypoints`)."""
     with torch.no_grad():
-        learned = score_threshold if isinstance(score_threshold, Tensor) else scores >= score_threshold
+        learned = (
+            score_threshold if isinstance(score_threshold, Tensor) else scores >= score_threshold
+        )
         gt = pixel_distances_sq <= radius_px * radius_px
         hits = float((learned & gt).sum())
         n_learned, n_gt = float(learned.sum()), float(gt.sum())
-    return {"key_precision": hits / n_learned if n_learned else float("nan"),
-            "key_recall": hits / n_gt if n_gt else float("nan"),
-            "key_count": n_learned}
+    return {
+        "key_precision": hits / n_learned if n_learned else float("nan"),
+        "key_recall": hits / n_gt if n_gt else float("nan"),
+        "key_count": n_learned,
+    }

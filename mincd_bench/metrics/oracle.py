@@ -41,7 +41,9 @@ class Oracle:
         return points, pixels
 
     @torch.no_grad()
-    def evaluate(self, dataset, progress=None, keep: list[PairCorrespondences] | None = None) -> list[PairMetrics]:
+    def evaluate(
+        self, dataset, progress=None, keep: list[PairCorrespondences] | None = None
+    ) -> list[PairMetrics]:
         """Per-pair metrics over a :class:`~mincd_bench.data.pairs.PairDataset`; ``keep`` gets what
         each pair was scored from (saved beside the record, as a learned method's test)."""
         settings = ScoreSettings.from_eval(self.cfg.eval)
@@ -49,9 +51,19 @@ class Oracle:
         for i in range(len(dataset)):
             sample = dataset[i]
             points, pixels = self.correspondences(sample, i)
-            pair = PairCorrespondences.capture(points, pixels, None, sample.points, sample.depth, sample.image_u8,
-                                               sample.intrinsics, sample.cloud_to_camera, pair_id=sample.pair_id,
-                                               scene=sample.scene, dataset=sample.dataset)
+            pair = PairCorrespondences.capture(
+                points,
+                pixels,
+                None,
+                sample.points,
+                sample.depth,
+                sample.image_u8,
+                sample.intrinsics,
+                sample.cloud_to_camera,
+                pair_id=sample.pair_id,
+                scene=sample.scene,
+                dataset=sample.dataset,
+            )
             pm = pair.score(settings)
             if keep is not None:
                 keep.append(pair)

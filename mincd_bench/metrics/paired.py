@@ -28,8 +28,8 @@ from __future__ import annotations
 
 import math
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Mapping
 
 import numpy as np
 
@@ -100,28 +100,56 @@ def _mean_difference(x, y, axis=-1):
     return np.mean(np.asarray(x) - np.asarray(y), axis=axis)
 
 
-def bootstrap_interval(method: np.ndarray, control: np.ndarray, seed: int = BOOTSTRAP_SEED,
-                       n_resamples: int = N_RESAMPLES, confidence: float = CONFIDENCE) -> Interval:
+def bootstrap_interval(
+    method: np.ndarray,
+    control: np.ndarray,
+    seed: int = BOOTSTRAP_SEED,
+    n_resamples: int = N_RESAMPLES,
+    confidence: float = CONFIDENCE,
+) -> Interval:
     """The paired bootstrap interval of ``mean(method - control)`` (``(P,)`` each, pair-aligned)."""
     from scipy.stats import bootstrap
 
     method, control = np.asarray(method, dtype=np.float64), np.asarray(control, dtype=np.float64)
     if method.shape != control.shape or method.ndim != 1 or len(method) < 2:
-        raise InputError("paired bootstrap", f"expected two aligned vectors of at least 2 pairs, found shapes "
-                                             f"{method.shape} and {control.shape}")
+        raise InputError(
+            "paired bootstrap",
+            f"expected two aligned vectors of at least 2 pairs, found shapes "
+            f"{method.shape} and {control.shape}",
+        )
     diff = method - control
     if np.all(diff == diff[0]):
         return Interval(float(diff[0]), float(diff[0]), "degenerate")
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # scipy warns when BCa is undefined; the NaN says so, handled below
-        res = bootstrap((method, control), _mean_difference, paired=True, vectorized=True, method="BCa",
-                        n_resamples=n_resamples, confidence_level=confidence, rng=np.random.default_rng(seed))
+        warnings.simplefilter(
+            "ignore"
+        )  # scipy warns when BCa is undefined; the NaN says so, handled below
+        res = bootstrap(
+            (method, control),
+            _mean_difference,
+            paired=True,
+            vectorized=True,
+            method="BCa",
+            n_resamples=n_resamples,
+            confidence_level=confidence,
+            rng=np.random.default_rng(seed),
+        )
     low, high = float(res.confidence_interval.low), float(res.confidence_interval.high)
     if math.isfinite(low) and math.isfinite(high):
         return Interval(low, high, "BCa")
-    res = bootstrap((method, control), _mean_difference, paired=True, vectorized=True, method="percentile",
-                    n_resamples=n_resamples, confidence_level=confidence, rng=np.random.default_rng(seed))
-    return Interval(float(res.confidence_interval.low), float(res.confidence_interval.high), "percentile")
+    res = bootstrap(
+        (method, control),
+        _mean_difference,
+        paired=True,
+        vectorized=True,
+        method="percentile",
+        n_resamples=n_resamples,
+        confidence_level=confidence,
+        rng=np.random.default_rng(seed),
+    )
+    return Interval(
+        float(res.confidence_interval.low), float(res.confidence_interval.high), "percentile"
+    )
 
 
 def mcnemar_exact(method_only: int, control_only: int) -> McNemar:
@@ -135,31 +163,44 @@ def mcnemar_exact(method_only: int, control_only: int) -> McNemar:
     return McNemar(b, c, p)
 
 
-def aligned(method: SeedValues, control: SeedValues, metric: str) -> tuple[tuple[int, ...], list[PairKey]]:
+def aligned(
+    method: SeedValues, control: SeedValues, metric: str
+) -> tuple[tuple[int, ...], list[PairKey]]:
     """The seeds and the sorted pair keys both share; an InputError unless they are exactly the same."""
     where = f"paired comparison of {metric}"
     seeds = tuple(sorted(method))
     if not seeds:
         raise InputError(where, "expected at least one seed of the method, found none")
     if seeds != tuple(sorted(control)):
-        raise InputError(where, f"expected the control's seeds to be the method's ({list(seeds)}), found "
-                                f"{sorted(control)}")
+        raise InputError(
+            where,
+            f"expected the control's seeds to be the method's ({list(seeds)}), found "
+            f"{sorted(control)}",
+        )
     keys = sorted(method[seeds[0]])
     for seed in seeds:
         for side, values in (("method", method), ("control", control)):
             have = set(values[seed])
             if len(have) != len(values[seed]) or have != set(keys):
                 only = sorted(have - set(keys))[:3] or sorted(set(keys) - have)[:3]
-                raise InputError(where, f"expected the same test pairs for method and control in every seed; "
-                                        f"the {side} of seed {seed} has {len(have)} pairs, the method of seed "
-                                        f"{seeds[0]} {len(keys)} (differing, e.g.: {only})")
+                raise InputError(
+                    where,
+                    f"expected the same test pairs for method and control in every seed; "
+                    f"the {side} of seed {seed} has {len(have)} pairs, the method of seed "
+                    f"{seeds[0]} {len(keys)} (differing, e.g.: {only})",
+                )
     if len(keys) < 2:
         raise InputError(where, f"expected at least 2 test pairs, found {len(keys)}")
     return seeds, keys
 
 
-def paired_difference(method: SeedValues, control: SeedValues, metric: str, binary: bool = False,
-                      seed: int = BOOTSTRAP_SEED) -> PairedDifference:
+def paired_difference(
+    method: SeedValues,
+    control: SeedValues,
+    metric: str,
+    binary: bool = False,
+    seed: int = BOOTSTRAP_SEED,
+) -> PairedDifference:
     """Method minus control on ``metric`` (module docstring); ``binary``: 0/1 successes (adds McNemar)."""
     seeds, keys = aligned(method, control, metric)
     m = np.array([[float(method[s][k]) for k in keys] for s in seeds])  # (S, P)
@@ -174,7 +215,22 @@ def paired_difference(method: SeedValues, control: SeedValues, metric: str, bina
     test, per_seed_p = None, ()
     if binary:
         test = mcnemar_exact(int(np.sum(diff > 0)), int(np.sum(diff < 0)))
-        per_seed_p = tuple((s, mcnemar_exact(int(np.sum((m[i] == 1) & (c[i] == 0))),
-                                             int(np.sum((m[i] == 0) & (c[i] == 1)))).p) for i, s in enumerate(seeds))
-    return PairedDifference(metric, float(np.mean(diff)), bootstrap_interval(m_avg, c_avg, seed), len(keys), seeds,
-                            per_seed, test, per_seed_p)
+        per_seed_p = tuple(
+            (
+                s,
+                mcnemar_exact(
+                    int(np.sum((m[i] == 1) & (c[i] == 0))), int(np.sum((m[i] == 0) & (c[i] == 1)))
+                ).p,
+            )
+            for i, s in enumerate(seeds)
+        )
+    return PairedDifference(
+        metric,
+        float(np.mean(diff)),
+        bootstrap_interval(m_avg, c_avg, seed),
+        len(keys),
+        seeds,
+        per_seed,
+        test,
+        per_seed_p,
+    )

@@ -54,18 +54,32 @@ def valid_depth_mask(pixels: np.ndarray, depth: np.ndarray) -> np.ndarray:
     return pixel_depth(pixels, depth) > 0
 
 
-def inlier_mask(points: np.ndarray, pixels: np.ndarray, depth: np.ndarray, intrinsics: np.ndarray,
-                cloud_to_camera: np.ndarray, threshold: float) -> np.ndarray:
+def inlier_mask(
+    points: np.ndarray,
+    pixels: np.ndarray,
+    depth: np.ndarray,
+    intrinsics: np.ndarray,
+    cloud_to_camera: np.ndarray,
+    threshold: float,
+) -> np.ndarray:
     """``(K,)`` bool: ``|| T_gt p - backproject(q, depth[q]) || < threshold`` (m).
 
     points ``(K, 3)`` cloud frame; pixels ``(K, 2)`` (u, v), read at the nearest pixel of ``depth
     (H, W)`` metres; a pixel outside the image or without depth is an outlier.
     """
-    return inlier_mask_at(points, pixels, pixel_depth(pixels, depth), intrinsics, cloud_to_camera, threshold)
+    return inlier_mask_at(
+        points, pixels, pixel_depth(pixels, depth), intrinsics, cloud_to_camera, threshold
+    )
 
 
-def inlier_mask_at(points: np.ndarray, pixels: np.ndarray, pixel_z: np.ndarray, intrinsics: np.ndarray,
-                   cloud_to_camera: np.ndarray, threshold: float) -> np.ndarray:
+def inlier_mask_at(
+    points: np.ndarray,
+    pixels: np.ndarray,
+    pixel_z: np.ndarray,
+    intrinsics: np.ndarray,
+    cloud_to_camera: np.ndarray,
+    threshold: float,
+) -> np.ndarray:
     """:func:`inlier_mask` with the depth already read at each pixel (``pixel_z (K,)`` m, 0 = none)."""
     z = np.asarray(pixel_z, dtype=np.float64).reshape(-1)
     valid = z > 0
@@ -83,7 +97,9 @@ def rotation_error_deg(r_est: np.ndarray, r_gt: np.ndarray) -> float:
     deviate from SO(3) by ~3e-4, which acos turns into ~1.3 deg).
     """
     rel = r_est.T @ r_gt
-    sin = 0.5 * np.linalg.norm([rel[2, 1] - rel[1, 2], rel[0, 2] - rel[2, 0], rel[1, 0] - rel[0, 1]])
+    sin = 0.5 * np.linalg.norm(
+        [rel[2, 1] - rel[1, 2], rel[0, 2] - rel[2, 0], rel[1, 0] - rel[0, 1]]
+    )
     cos = 0.5 * (np.trace(rel) - 1.0)
     return math.degrees(math.atan2(sin, cos))
 
@@ -96,7 +112,7 @@ class FragmentMoments:
     cov: np.ndarray
 
     @classmethod
-    def of(cls, fragment) -> "FragmentMoments":
+    def of(cls, fragment) -> FragmentMoments:
         pts = _np(fragment).reshape(-1, 3)
         mu = pts.mean(axis=0)
         centred = pts - mu
@@ -107,7 +123,9 @@ class FragmentMoments:
         a = estimate[:3, :3] - gt[:3, :3]
         d = estimate[:3, 3] - gt[:3, 3]
         offset = a @ self.mean + d
-        return float(np.sqrt(max(float(np.trace(a @ self.cov @ a.T)), 0.0) + float(offset @ offset)))
+        return float(
+            np.sqrt(max(float(np.trace(a @ self.cov @ a.T)), 0.0) + float(offset @ offset))
+        )
 
 
 def pose_errors(estimate: np.ndarray, gt: np.ndarray, fragment) -> tuple[float, float, float]:
@@ -121,13 +139,30 @@ def pose_errors(estimate: np.ndarray, gt: np.ndarray, fragment) -> tuple[float, 
 
 
 def _np(x) -> np.ndarray:
-    return x.detach().cpu().double().numpy() if isinstance(x, torch.Tensor) else np.asarray(x, dtype=np.float64)
+    return (
+        x.detach().cpu().double().numpy()
+        if isinstance(x, torch.Tensor)
+        else np.asarray(x, dtype=np.float64)
+    )
 
 
-def evaluate_pair(corr_points, corr_pixels, fragment, depth, intrinsics, cloud_to_camera, *, scene: str,
-                  pair_id: str, ir_threshold: float = 0.05, ransac_iterations: int = 50000,
-                  ransac_reprojection_px: float = 8.0, ransac_seed: int = 0, pir: float = float("nan"),
-                  estimate=None) -> PairMetrics:
+def evaluate_pair(
+    corr_points,
+    corr_pixels,
+    fragment,
+    depth,
+    intrinsics,
+    cloud_to_camera,
+    *,
+    scene: str,
+    pair_id: str,
+    ir_threshold: float = 0.05,
+    ransac_iterations: int = 50000,
+    ransac_reprojection_px: float = 8.0,
+    ransac_seed: int = 0,
+    pir: float = float("nan"),
+    estimate=None,
+) -> PairMetrics:
     """All per-pair metrics from predicted correspondences.
 
     Args:
@@ -137,17 +172,41 @@ def evaluate_pair(corr_points, corr_pixels, fragment, depth, intrinsics, cloud_t
         estimate: a ``(4, 4)`` pose to score instead of running RANSAC (e.g. a pose head); None = RANSAC.
     """
     pix = _np(corr_pixels).reshape(-1, 2)
-    return score_correspondences(corr_points, pix, pixel_depth(pix, _np(depth)), FragmentMoments.of(fragment),
-                                 intrinsics, cloud_to_camera, scene=scene, pair_id=pair_id,
-                                 ir_threshold=ir_threshold, ransac_iterations=ransac_iterations,
-                                 ransac_reprojection_px=ransac_reprojection_px, ransac_seed=ransac_seed, pir=pir,
-                                 estimate=estimate)[0]
+    return score_correspondences(
+        corr_points,
+        pix,
+        pixel_depth(pix, _np(depth)),
+        FragmentMoments.of(fragment),
+        intrinsics,
+        cloud_to_camera,
+        scene=scene,
+        pair_id=pair_id,
+        ir_threshold=ir_threshold,
+        ransac_iterations=ransac_iterations,
+        ransac_reprojection_px=ransac_reprojection_px,
+        ransac_seed=ransac_seed,
+        pir=pir,
+        estimate=estimate,
+    )[0]
 
 
-def score_correspondences(corr_points, corr_pixels, pixel_z, moments: FragmentMoments, intrinsics, cloud_to_camera, *,
-                          scene: str, pair_id: str, ir_threshold: float = 0.05, ransac_iterations: int = 50000,
-                          ransac_reprojection_px: float = 8.0, ransac_seed: int = 0, pir: float = float("nan"),
-                          estimate=None) -> tuple[PairMetrics, np.ndarray | None]:
+def score_correspondences(
+    corr_points,
+    corr_pixels,
+    pixel_z,
+    moments: FragmentMoments,
+    intrinsics,
+    cloud_to_camera,
+    *,
+    scene: str,
+    pair_id: str,
+    ir_threshold: float = 0.05,
+    ransac_iterations: int = 50000,
+    ransac_reprojection_px: float = 8.0,
+    ransac_seed: int = 0,
+    pir: float = float("nan"),
+    estimate=None,
+) -> tuple[PairMetrics, np.ndarray | None]:
     """:func:`evaluate_pair` from what a run saves of a pair: ``(metrics, the scored pose)``.
 
     ``pixel_z (K,)``: the depth (m, 0 = none) at each match pixel; ``moments``: the fragment's. The
@@ -158,12 +217,23 @@ def score_correspondences(corr_points, corr_pixels, pixel_z, moments: FragmentMo
     k, gt = _np(intrinsics), _np(cloud_to_camera)
     num = len(pts)
     with_depth = z > 0  # official: IR over the matches whose pixel has depth
-    ir = float(inlier_mask_at(pts[with_depth], pix[with_depth], z[with_depth], k, gt, ir_threshold).mean()) \
-        if with_depth.any() else 0.0
+    ir = (
+        float(
+            inlier_mask_at(
+                pts[with_depth], pix[with_depth], z[with_depth], k, gt, ir_threshold
+            ).mean()
+        )
+        if with_depth.any()
+        else 0.0
+    )
     if estimate is None:
-        estimate = ransac_pnp(pts, pix, k, ransac_iterations, ransac_reprojection_px, ransac_seed).cloud_to_camera
+        estimate = ransac_pnp(
+            pts, pix, k, ransac_iterations, ransac_reprojection_px, ransac_seed
+        ).cloud_to_camera
     if estimate is None or not np.all(np.isfinite(_np(estimate))):
         rmse = rre = rte = float("inf")
     else:
         rmse, rre, rte = pose_errors(_np(estimate), gt, moments)
-    return PairMetrics(scene, pair_id, num, ir, pir, rmse, rre, rte), None if estimate is None else _np(estimate)
+    return PairMetrics(
+        scene, pair_id, num, ir, pir, rmse, rre, rte
+    ), None if estimate is None else _np(estimate)

@@ -29,7 +29,9 @@ class ScoringQueue:
         self.drain()
         if self._pool is None:
             self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="scoring")
-        self._pending.append((self._pool.submit(lambda: [p.score(settings) for p in pairs]), finish))
+        self._pending.append(
+            (self._pool.submit(lambda: [p.score(settings) for p in pairs]), finish)
+        )
 
     def drain(self) -> None:
         """Waits for every queued batch and runs its ``finish``, in order (a worker's exception is

@@ -64,7 +64,9 @@ def _uniform_subset(indices: Tensor, limit: int | None) -> Tensor:
     return uniq
 
 
-def select_keypoints(out: MatrOutput, cloud: Tensor, source: str = "matches", max_keypoints: int | None = None) -> Keypoints:
+def select_keypoints(
+    out: MatrOutput, cloud: Tensor, source: str = "matches", max_keypoints: int | None = None
+) -> Keypoints:
     """The pixels and points of one sample fed to the blind-PnP layer (``source``: see the module
     docstring); ``cloud (N, 3)`` is the sample's level-0 cloud (cloud frame)."""
     c, _, width = out.img_feats_f.shape
@@ -74,15 +76,25 @@ def select_keypoints(out: MatrOutput, cloud: Tensor, source: str = "matches", ma
         pts = _best_first(out.corr_point_indices, scores, max_keypoints)
     elif source == "patches":
         grid = out.patch_grid
-        members = [grid.pixel_indices[level][local].reshape(-1) for level, _, local in grid.split(out.patch_corr_img)]
+        members = [
+            grid.pixel_indices[level][local].reshape(-1)
+            for level, _, local in grid.split(out.patch_corr_img)
+        ]
         empty = torch.zeros(0, dtype=torch.long, device=out.img_feats_f.device)
         pix = _uniform_subset(torch.cat(members) if members else empty, max_keypoints)
         knn = out.pcd_patch_indices[out.patch_corr_pcd]
         pts = _uniform_subset(knn[out.pcd_patch_point_masks[out.patch_corr_pcd]], max_keypoints)
     else:
-        raise InputError("bpnp.keypoints", f"expected one of {', '.join(KEYPOINT_SOURCES)}, got {source!r}")
+        raise InputError(
+            "bpnp.keypoints", f"expected one of {', '.join(KEYPOINT_SOURCES)}, got {source!r}"
+        )
     pixels = torch.stack([pix % width, torch.div(pix, width, rounding_mode="floor")], dim=-1)
     dtype = out.pcd_feats_f.dtype
-    return Keypoints(pixel_indices=pix, pixels=pixels.to(dtype), point_indices=pts,
-                     points=cloud[pts].to(dtype), img_feats=out.img_feats_f.reshape(c, -1)[:, pix].t(),
-                     pcd_feats=out.pcd_feats_f[pts])
+    return Keypoints(
+        pixel_indices=pix,
+        pixels=pixels.to(dtype),
+        point_indices=pts,
+        points=cloud[pts].to(dtype),
+        img_feats=out.img_feats_f.reshape(c, -1)[:, pix].t(),
+        pcd_feats=out.pcd_feats_f[pts],
+    )

@@ -19,11 +19,15 @@ class ContextNormNet(nn.Module):
     def __init__(self, in_channels: int, width: int = 128, depth: int = 12):
         super().__init__()
         self.inp = nn.Conv1d(in_channels, width, 1)
-        self.blocks = nn.ModuleList(nn.ModuleList([nn.Conv1d(width, width, 1) for _ in range(3)]) for _ in range(depth))
+        self.blocks = nn.ModuleList(
+            nn.ModuleList([nn.Conv1d(width, width, 1) for _ in range(3)]) for _ in range(depth)
+        )
 
     @staticmethod
     def _context_norm(x: Tensor) -> Tensor:
-        return (x - x.mean(2, keepdim=True)) / torch.sqrt(x.var(2, keepdim=True, unbiased=False) + 1e-3)
+        return (x - x.mean(2, keepdim=True)) / torch.sqrt(
+            x.var(2, keepdim=True, unbiased=False) + 1e-3
+        )
 
     def forward(self, x: Tensor) -> Tensor:
         x = self.inp(x)

@@ -32,7 +32,9 @@ def group_count(channels: int) -> int:
 class ConvNormAct(nn.Sequential):
     """``Conv2d(k, stride, padding k//2)`` [+ GroupNorm] [+ LeakyReLU(0.2)]; the conv keeps its bias."""
 
-    def __init__(self, cin: int, cout: int, kernel: int, stride: int = 1, norm: bool = True, act: bool = True):
+    def __init__(
+        self, cin: int, cout: int, kernel: int, stride: int = 1, norm: bool = True, act: bool = True
+    ):
         layers: list[nn.Module] = [nn.Conv2d(cin, cout, kernel, stride=stride, padding=kernel // 2)]
         if norm:
             layers.append(nn.GroupNorm(group_count(cout), cout))
@@ -48,7 +50,11 @@ class BasicBlock(nn.Module):
         super().__init__()
         self.conv1 = ConvNormAct(cin, cout, 3, stride)
         self.conv2 = ConvNormAct(cout, cout, 3, act=False)
-        self.shortcut = nn.Identity() if stride == 1 and cin == cout else ConvNormAct(cin, cout, 3, stride, act=False)
+        self.shortcut = (
+            nn.Identity()
+            if stride == 1 and cin == cout
+            else ConvNormAct(cin, cout, 3, stride, act=False)
+        )
         self.act = nn.LeakyReLU(LEAKY_SLOPE)
 
     def forward(self, x: Tensor) -> Tensor:
@@ -73,7 +79,9 @@ class ImageBackbone(nn.Module):
     with ``H8 = ceil(ceil(ceil(H/2)/2)/2)`` (and likewise ``W8``); any H, W >= 8 works.
     """
 
-    def __init__(self, in_channels: int, base_channels: int, coarse_channels: int, fine_channels: int):
+    def __init__(
+        self, in_channels: int, base_channels: int, coarse_channels: int, fine_channels: int
+    ):
         super().__init__()
         b, c = base_channels, coarse_channels
         self.encoder1 = ConvNormAct(in_channels, b, 7, stride=2)
@@ -82,21 +90,30 @@ class ImageBackbone(nn.Module):
         self.encoder4 = nn.Sequential(BasicBlock(2 * b, 4 * b, stride=2), BasicBlock(4 * b, 4 * b))
         self.lateral4 = ConvNormAct(4 * b, c, 1, norm=False, act=False)
         self.lateral3 = ConvNormAct(2 * b, c, 1, norm=False, act=False)
-        self.decoder3 = nn.Sequential(ConvNormAct(c, c, 3), ConvNormAct(c, 2 * b, 3, norm=False, act=False))
+        self.decoder3 = nn.Sequential(
+            ConvNormAct(c, c, 3), ConvNormAct(c, 2 * b, 3, norm=False, act=False)
+        )
         self.lateral2 = ConvNormAct(b, 2 * b, 1, norm=False, act=False)
-        self.decoder2 = nn.Sequential(ConvNormAct(2 * b, 2 * b, 3), ConvNormAct(2 * b, b, 3, norm=False, act=False))
+        self.decoder2 = nn.Sequential(
+            ConvNormAct(2 * b, 2 * b, 3), ConvNormAct(2 * b, b, 3, norm=False, act=False)
+        )
         self.lateral1 = ConvNormAct(b, b, 1, norm=False, act=False)
-        self.decoder1 = nn.Sequential(ConvNormAct(b, b, 3), ConvNormAct(b, b, 3, norm=False, act=False))
+        self.decoder1 = nn.Sequential(
+            ConvNormAct(b, b, 3), ConvNormAct(b, b, 3, norm=False, act=False)
+        )
         self.out_proj = ConvNormAct(b, fine_channels, 1, norm=False, act=False)
 
     @classmethod
-    def from_config(cls, cfg) -> "ImageBackbone":
+    def from_config(cls, cfg) -> ImageBackbone:
         """From ``cfg.model.image``."""
         return cls(cfg.in_channels, cfg.base_channels, cfg.coarse_channels, cfg.fine_channels)
 
     def forward(self, image: Tensor) -> tuple[Tensor, Tensor]:
         if image.dim() != 4 or min(image.shape[-2:]) < 8:
-            raise InputError("ImageBackbone input", f"expected (B, C, H, W) with H, W >= 8, got {tuple(image.shape)}")
+            raise InputError(
+                "ImageBackbone input",
+                f"expected (B, C, H, W) with H, W >= 8, got {tuple(image.shape)}",
+            )
         s1 = self.encoder1(image)  # 1/2
         s2 = self.encoder2(s1)  # 1/2
         s3 = self.encoder3(s2)  # 1/4
@@ -123,10 +140,12 @@ class PatchFeaturePyramid(nn.Module):
         if num_levels < 1:
             raise InputError("model.matching.patch_scales", "expected at least one patch scale")
         self.latents = nn.ModuleList(nn.Conv2d(channels, channels, 1) for _ in range(num_levels))
-        self.downsample = nn.ModuleList(BasicBlock(channels, channels, stride=2) for _ in range(num_levels - 1))
+        self.downsample = nn.ModuleList(
+            BasicBlock(channels, channels, stride=2) for _ in range(num_levels - 1)
+        )
 
     def forward(self, tokens: Tensor) -> list[Tensor]:
         maps = [tokens]
         for block in self.downsample:
             maps.append(block(maps[-1]))
-        return [latent(x) for latent, x in zip(self.latents, maps)]
+        return [latent(x) for latent, x in zip(self.latents, maps, strict=False)]

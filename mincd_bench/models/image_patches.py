@@ -20,7 +20,9 @@ from mincd_bench.errors import InputError
 from mincd_bench.geometry.camera import backproject
 
 
-def check_patch_config(image_size, image_tokens, patch_scales, stride: int = 2) -> list[tuple[int, int]]:
+def check_patch_config(
+    image_size, image_tokens, patch_scales, stride: int = 2
+) -> list[tuple[int, int]]:
     """Validates the patch scales against the image and token grid; returns them as tuples.
 
     Rules: ``patch_scales[0] == image_tokens`` (level 0 is the token grid); each next scale is
@@ -32,17 +34,27 @@ def check_patch_config(image_size, image_tokens, patch_scales, stride: int = 2) 
     scales = [tuple(int(x) for x in s) for s in patch_scales]
     where = "model.matching.patch_scales"
     if not scales or any(len(s) != 2 or min(s) < 1 for s in scales):
-        raise InputError(where, f"expected a non-empty list of [h, w] with h, w >= 1, got {patch_scales}")
+        raise InputError(
+            where, f"expected a non-empty list of [h, w] with h, w >= 1, got {patch_scales}"
+        )
     if tuple(int(x) for x in image_tokens) != scales[0]:
-        raise InputError(where, f"the first scale {list(scales[0])} must equal model.transformer.image_tokens "
-                                f"{list(image_tokens)}")
-    for prev, cur in zip(scales, scales[1:]):
+        raise InputError(
+            where,
+            f"the first scale {list(scales[0])} must equal model.transformer.image_tokens "
+            f"{list(image_tokens)}",
+        )
+    for prev, cur in zip(scales, scales[1:], strict=False):
         want = (math.ceil(prev[0] / 2), math.ceil(prev[1] / 2))
         if cur != want:
-            raise InputError(where, f"scale {list(cur)} after {list(prev)} must be {list(want)} (halving)")
+            raise InputError(
+                where, f"scale {list(cur)} after {list(prev)} must be {list(want)} (halving)"
+            )
     for h, w in scales:
         if height % h or width % w:
-            raise InputError(where, f"image size {height}x{width} (data.image_size) is not divisible by scale {h}x{w}")
+            raise InputError(
+                where,
+                f"image size {height}x{width} (data.image_size) is not divisible by scale {h}x{w}",
+            )
     if stride < 1:
         raise InputError("model.matching.patch_pixel_stride", f"expected >= 1, got {stride}")
     return scales
@@ -89,12 +101,14 @@ class ImagePatchGrid:
         return int(self.levels.numel())
 
     @classmethod
-    def build(cls, height: int, width: int, scales, stride: int = 2, device=None) -> "ImagePatchGrid":
+    def build(cls, height: int, width: int, scales, stride: int = 2, device=None) -> ImagePatchGrid:
         scales = [tuple(s) for s in scales]
         indices = [patch_pixel_indices(height, width, s, stride, device) for s in scales]
         sizes = [s[0] * s[1] for s in scales]
         offsets = [sum(sizes[:i]) for i in range(len(sizes))]
-        levels = torch.cat([torch.full((n,), i, dtype=torch.long, device=device) for i, n in enumerate(sizes)])
+        levels = torch.cat(
+            [torch.full((n,), i, dtype=torch.long, device=device) for i, n in enumerate(sizes)]
+        )
         return cls(height, width, scales, indices, offsets, levels)
 
     def split(self, patch_indices: Tensor) -> list[tuple[int, Tensor, Tensor]]:
@@ -135,8 +149,12 @@ class PatchOverlaps:
 
     def dense(self, num_img: int, num_pcd: int, which: str = "min") -> Tensor:
         """``(num_img, num_pcd)`` matrix of the ``min``/``max``/``img``/``pcd`` overlaps (0 elsewhere)."""
-        values = {"min": self.min_overlaps, "max": self.max_overlaps, "img": self.img_overlaps,
-                  "pcd": self.pcd_overlaps}[which]
+        values = {
+            "min": self.min_overlaps,
+            "max": self.max_overlaps,
+            "img": self.img_overlaps,
+            "pcd": self.pcd_overlaps,
+        }[which]
         out = values.new_zeros(num_img, num_pcd)
         out[self.img_indices, self.pcd_indices] = values
         return out
@@ -164,9 +182,19 @@ def _radius_pairs(a: Tensor, b: Tensor, radius: float) -> tuple[Tensor, Tensor, 
 
 
 @torch.no_grad()
-def patch_overlaps(grid: ImagePatchGrid, depth: Tensor, intrinsics: Tensor, img_patch_masks: Tensor,
-                   pcd_points: Tensor, pcd_pixels: Tensor, patch_indices: Tensor, patch_point_masks: Tensor,
-                   pcd_patch_masks: Tensor, radius_3d: float, radius_2d: float) -> PatchOverlaps:
+def patch_overlaps(
+    grid: ImagePatchGrid,
+    depth: Tensor,
+    intrinsics: Tensor,
+    img_patch_masks: Tensor,
+    pcd_points: Tensor,
+    pcd_pixels: Tensor,
+    patch_indices: Tensor,
+    patch_point_masks: Tensor,
+    pcd_patch_masks: Tensor,
+    radius_3d: float,
+    radius_2d: float,
+) -> PatchOverlaps:
     """GT overlaps between every image patch of ``grid`` and every point patch (2D3D-MATR's rule).
 
     Args:
@@ -196,9 +224,13 @@ def patch_overlaps(grid: ImagePatchGrid, depth: Tensor, intrinsics: Tensor, img_
     flat_depth = depth.reshape(-1).to(dtype)
     members = torch.unique(torch.cat([i.reshape(-1) for i in grid.pixel_indices]))
     members = members[flat_depth[members] > 0]  # valid strided pixels (any level)
-    real = torch.nonzero(patch_point_masks & pcd_patch_masks[:, None], as_tuple=False)  # (R, 2) node, slot
-    empty = PatchOverlaps(*(torch.zeros(0, dtype=torch.long, device=device),) * 2,
-                          *(torch.zeros(0, dtype=dtype, device=device),) * 2)
+    real = torch.nonzero(
+        patch_point_masks & pcd_patch_masks[:, None], as_tuple=False
+    )  # (R, 2) node, slot
+    empty = PatchOverlaps(
+        *(torch.zeros(0, dtype=torch.long, device=device),) * 2,
+        *(torch.zeros(0, dtype=dtype, device=device),) * 2,
+    )
     if members.numel() == 0 or real.numel() == 0:
         return empty
     uv = flat_to_pixels(members, width).to(dtype)
@@ -222,20 +254,32 @@ def patch_overlaps(grid: ImagePatchGrid, depth: Tensor, intrinsics: Tensor, img_
         sel = near_img[inl[near_img] & ok2d[near_img]]
         count_i = torch.bincount(patch[sel] * m + pn[sel], minlength=p_l * m)
         cand = torch.nonzero(inl, as_tuple=True)[0]
-        near_pcd = cand[_first_per_key(pb[cand] * p_l + patch[cand])]  # each point's nearest pixel per patch
+        near_pcd = cand[
+            _first_per_key(pb[cand] * p_l + patch[cand])
+        ]  # each point's nearest pixel per patch
         sel = near_pcd[ok2d[near_pcd]]
         count_p = torch.bincount(patch[sel] * m + pn[sel], minlength=p_l * m)
         keep = (count_i > 0) & (count_p > 0)
-        keep &= (img_patch_masks[off:off + p_l][:, None] & pcd_patch_masks[None, :]).reshape(-1)
+        keep &= (img_patch_masks[off : off + p_l][:, None] & pcd_patch_masks[None, :]).reshape(-1)
         keep = torch.nonzero(keep, as_tuple=True)[0]
         ii, pp = torch.div(keep, m, rounding_mode="floor"), keep % m
         img_sizes = valid_px[idx[ii]].sum(1).to(dtype)
-        parts.append(PatchOverlaps(ii + off, pp, count_i[keep].to(dtype) / img_sizes,
-                                   count_p[keep].to(dtype) / node_sizes[pp]))
+        parts.append(
+            PatchOverlaps(
+                ii + off,
+                pp,
+                count_i[keep].to(dtype) / img_sizes,
+                count_p[keep].to(dtype) / node_sizes[pp],
+            )
+        )
     return concat_overlaps(parts)
 
 
 def concat_overlaps(parts: list[PatchOverlaps]) -> PatchOverlaps:
     """Concatenates per-level overlaps (indices must already be global)."""
-    return PatchOverlaps(*(torch.cat([getattr(p, f) for p in parts]) for f in
-                           ("img_indices", "pcd_indices", "img_overlaps", "pcd_overlaps")))
+    return PatchOverlaps(
+        *(
+            torch.cat([getattr(p, f) for p in parts])
+            for f in ("img_indices", "pcd_indices", "img_overlaps", "pcd_overlaps")
+        )
+    )

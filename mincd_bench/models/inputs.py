@@ -17,7 +17,9 @@ IMAGE_CONV = "image_backbone.encoder1.0.weight"
 POINT_STEM = "point_backbone.stem.conv.weights"
 
 
-def expand_trunk(state: dict[str, torch.Tensor], target: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+def expand_trunk(
+    state: dict[str, torch.Tensor], target: dict[str, torch.Tensor]
+) -> dict[str, torch.Tensor]:
     """A grey/ones trunk's ``state`` (MATR's tensors) -> the same for a model whose state dict is
     ``target`` (paper inputs): the first image convolution's RGB weights = grey weights x
     :data:`LUMINANCE`, its normal weights 0; the point stem's weights on the constant one = the
@@ -33,12 +35,14 @@ def expand_trunk(state: dict[str, torch.Tensor], target: dict[str, torch.Tensor]
         if src.ndim != len(want) or src.shape[:1] + src.shape[2:] != want[:1] + want[2:]:
             continue  # another model's layer (not only its input width): the strict load names the mismatch
         if src.shape[1] != 1:
-            raise InputError(f"trunk {key}", f"expected MATR's one input channel, found {src.shape[1]}")
+            raise InputError(
+                f"trunk {key}", f"expected MATR's one input channel, found {src.shape[1]}"
+            )
         grown = torch.zeros(want, dtype=torch.float32)
         if lum is None:  # points: the one first, colour and normals zero
             grown[:, :1] = src
         else:  # image: luminance through the grey weights, normals zero
             for c, w in enumerate(lum):
-                grown[:, c:c + 1] = src * w
+                grown[:, c : c + 1] = src * w
         out[key] = grown
     return out

@@ -84,7 +84,10 @@ def uniform_grid(height: int, width: int, num: int) -> np.ndarray:
 def _cv_keypoints(kps) -> tuple[np.ndarray, np.ndarray]:
     if not kps:
         return np.zeros((0, 2), np.float32), np.zeros(0)
-    return (np.array([k.pt for k in kps], dtype=np.float32), np.array([k.response for k in kps], dtype=np.float64))
+    return (
+        np.array([k.pt for k in kps], dtype=np.float32),
+        np.array([k.response for k in kps], dtype=np.float64),
+    )
 
 
 class SuperPointNet(nn.Module):
@@ -126,23 +129,29 @@ class SuperPointNet(nn.Module):
 def load_superpoint(path: str | Path | None) -> SuperPointNet:
     """SuperPoint from a user-supplied state dict (``.pth``; a raw state dict or under ``state_dict``/``model``)."""
     if not path:
-        raise InputError("mincd.superpoint_weights",
-                         "the superpoint detector needs SuperPoint weights (a .pth path); none are bundled or "
-                         "downloadable here: set mincd.superpoint_weights=PATH or pick another mincd.detector")
+        raise InputError(
+            "mincd.superpoint_weights",
+            "the superpoint detector needs SuperPoint weights (a .pth path); none are bundled or "
+            "downloadable here: set mincd.superpoint_weights=PATH or pick another mincd.detector",
+        )
     path = Path(path)
     if not path.is_file():
         raise InputError(path, "expected a SuperPoint weights file (.pth state dict)")
     try:
         blob = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # noqa: BLE001 - any unreadable file is bad user input
-        raise InputError(path, f"not a readable torch state dict ({err.__class__.__name__})") from err
+        raise InputError(
+            path, f"not a readable torch state dict ({err.__class__.__name__})"
+        ) from err
     if isinstance(blob, dict) and not any(torch.is_tensor(v) for v in blob.values()):
         blob = blob.get("state_dict", blob.get("model", blob))
     net = SuperPointNet()
     try:
         net.load_state_dict(blob)
     except (RuntimeError, TypeError, AttributeError) as err:
-        raise InputError(path, f"not SuperPoint weights (conv1a ... convDb expected): {str(err)[:200]}") from err
+        raise InputError(
+            path, f"not SuperPoint weights (conv1a ... convDb expected): {str(err)[:200]}"
+        ) from err
     return net.eval()
 
 
@@ -163,11 +172,22 @@ class KeypointDetector:
 
     CACHE_SIZE = 50_000
 
-    def __init__(self, method: str = "shi-tomasi", num: int = 1024, *, quality_level: float = 0.001,
-                 min_distance: float | None = None, fast_threshold: int = 10,
-                 superpoint_weights: str | None = None, superpoint_threshold: float = 0.015, cache: bool = True):
+    def __init__(
+        self,
+        method: str = "shi-tomasi",
+        num: int = 1024,
+        *,
+        quality_level: float = 0.001,
+        min_distance: float | None = None,
+        fast_threshold: int = 10,
+        superpoint_weights: str | None = None,
+        superpoint_threshold: float = 0.015,
+        cache: bool = True,
+    ):
         if method not in DETECTORS:
-            raise InputError("mincd.detector", f"expected one of {', '.join(DETECTORS)}, got {method!r}")
+            raise InputError(
+                "mincd.detector", f"expected one of {', '.join(DETECTORS)}, got {method!r}"
+            )
         if int(num) < 1:
             raise InputError("mincd.num_keypoints", f"expected >= 1, got {num}")
         if not 0 < float(quality_level) < 1:
@@ -179,20 +199,30 @@ class KeypointDetector:
         self._cache: dict[bytes, np.ndarray] | None = {} if cache else None
 
     @classmethod
-    def from_config(cls, m) -> "KeypointDetector":
+    def from_config(cls, m) -> KeypointDetector:
         """From the ``mincd`` config section."""
-        return cls(str(m.detector), int(m.num_keypoints), quality_level=float(m.quality_level),
-                   min_distance=m.min_distance_px, fast_threshold=int(m.fast_threshold),
-                   superpoint_weights=m.superpoint_weights,
-                   superpoint_threshold=float(m.superpoint_threshold))
+        return cls(
+            str(m.detector),
+            int(m.num_keypoints),
+            quality_level=float(m.quality_level),
+            min_distance=m.min_distance_px,
+            fast_threshold=int(m.fast_threshold),
+            superpoint_weights=m.superpoint_weights,
+            superpoint_threshold=float(m.superpoint_threshold),
+        )
 
     def __call__(self, image: np.ndarray) -> np.ndarray:
         image = np.ascontiguousarray(image)
         if image.ndim != 2 or image.dtype != np.uint8:
-            raise InputError("keypoint detector input", f"expected a (H, W) uint8 image, got {image.shape} {image.dtype}")
+            raise InputError(
+                "keypoint detector input",
+                f"expected a (H, W) uint8 image, got {image.shape} {image.dtype}",
+            )
         key = None
         if self._cache is not None:
-            key = hashlib.blake2b(image.tobytes(), digest_size=16, person=str(image.shape).encode()[:16]).digest()
+            key = hashlib.blake2b(
+                image.tobytes(), digest_size=16, person=str(image.shape).encode()[:16]
+            ).digest()
             if key in self._cache:
                 return self._cache[key].copy()
         out = self._detect(image)
@@ -204,15 +234,26 @@ class KeypointDetector:
 
     def _detect(self, image: np.ndarray) -> np.ndarray:
         h, w = image.shape
-        dist = float(self.min_distance) if self.min_distance is not None else auto_min_distance(h, w, self.num)
+        dist = (
+            float(self.min_distance)
+            if self.min_distance is not None
+            else auto_min_distance(h, w, self.num)
+        )
         if self.method == "uniform":
             pts = uniform_grid(h, w, self.num)
         elif self.method == "shi-tomasi":
-            found = cv2.goodFeaturesToTrack(image, maxCorners=self.num, qualityLevel=self.quality_level,
-                                            minDistance=dist)
-            pts = np.zeros((0, 2), np.float32) if found is None else found.reshape(-1, 2).astype(np.float32)
+            found = cv2.goodFeaturesToTrack(
+                image, maxCorners=self.num, qualityLevel=self.quality_level, minDistance=dist
+            )
+            pts = (
+                np.zeros((0, 2), np.float32)
+                if found is None
+                else found.reshape(-1, 2).astype(np.float32)
+            )
         elif self.method == "fast":
-            det = cv2.FastFeatureDetector_create(threshold=self.fast_threshold, nonmaxSuppression=True)
+            det = cv2.FastFeatureDetector_create(
+                threshold=self.fast_threshold, nonmaxSuppression=True
+            )
             pts = spread(*_cv_keypoints(det.detect(image, None)), self.num, dist)
         elif self.method == "sift":
             pts = spread(*_cv_keypoints(cv2.SIFT_create().detect(image, None)), self.num, dist)
@@ -226,7 +267,10 @@ class KeypointDetector:
     def _superpoint(self, image: np.ndarray, dist: float) -> np.ndarray:
         h, w = image.shape
         ph, pw = -h % 8, -w % 8  # pad to multiples of 8 (bottom/right)
-        x = torch.from_numpy(np.pad(image, ((0, ph), (0, pw)), mode="edge")).float()[None, None] / 255.0
+        x = (
+            torch.from_numpy(np.pad(image, ((0, ph), (0, pw)), mode="edge")).float()[None, None]
+            / 255.0
+        )
         heat = self.superpoint.heatmap(x)[0, :h, :w].numpy()
         border = 4  # the release's border removal (px)
         heat[:border], heat[-border:], heat[:, :border], heat[:, -border:] = 0, 0, 0, 0

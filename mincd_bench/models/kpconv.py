@@ -17,7 +17,7 @@ seed (``None`` = the bare disposition).
 from __future__ import annotations
 
 import math
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 import torch
@@ -28,7 +28,7 @@ from mincd_bench.errors import InputError
 NORMALIZATIONS = ("positive", "valid")
 
 
-@lru_cache(maxsize=None)
+@cache
 def _optimised_disposition(kernel_size: int, restarts: int, seed: int) -> np.ndarray:
     rng = np.random.default_rng(seed)
     chunks, have = [], 0
@@ -59,8 +59,13 @@ def _optimised_disposition(kernel_size: int, restarts: int, seed: int) -> np.nda
     return kp
 
 
-def kernel_points(kernel_size: int = 15, radius: float = 1.0, jitter_seed: int | None = None,
-                  restarts: int = 16, seed: int = 0) -> np.ndarray:
+def kernel_points(
+    kernel_size: int = 15,
+    radius: float = 1.0,
+    jitter_seed: int | None = None,
+    restarts: int = 16,
+    seed: int = 0,
+) -> np.ndarray:
     """KPConv kernel points ``(kernel_size, 3)`` float64, point 0 at the centre (before jitter).
 
     Args:
@@ -102,15 +107,34 @@ class KPConv(nn.Module):
             temporaries).
     """
 
-    def __init__(self, in_channels: int, out_channels: int, kernel_size: int, radius: float, sigma: float,
-                 bias: bool = True, jitter_seed: int | None = None, normalization: str = "positive",
-                 chunk_rows: int = 8192, count_channel: int | None = None):
+    def __init__(
+        self,
+        in_channels: int,
+        out_channels: int,
+        kernel_size: int,
+        radius: float,
+        sigma: float,
+        bias: bool = True,
+        jitter_seed: int | None = None,
+        normalization: str = "positive",
+        chunk_rows: int = 8192,
+        count_channel: int | None = None,
+    ):
         super().__init__()
         if normalization not in NORMALIZATIONS:
-            raise InputError("KPConv: normalization", f"expected one of {NORMALIZATIONS}, found {normalization!r}")
+            raise InputError(
+                "KPConv: normalization",
+                f"expected one of {NORMALIZATIONS}, found {normalization!r}",
+            )
         if radius <= 0 or sigma <= 0:
-            raise InputError("KPConv: radius/sigma", f"expected > 0, found radius={radius}, sigma={sigma}")
-        self.in_channels, self.out_channels, self.kernel_size = in_channels, out_channels, kernel_size
+            raise InputError(
+                "KPConv: radius/sigma", f"expected > 0, found radius={radius}, sigma={sigma}"
+            )
+        self.in_channels, self.out_channels, self.kernel_size = (
+            in_channels,
+            out_channels,
+            kernel_size,
+        )
         self.radius, self.sigma = float(radius), float(sigma)
         self.normalization, self.chunk_rows = normalization, int(chunk_rows)
         self.count_channel = count_channel
@@ -140,8 +164,11 @@ class KPConv(nn.Module):
         out = []
         with torch.set_grad_enabled(need_graph):
             for start in range(0, q_points.shape[0], rows):
-                idx = neighbor_indices[start:start + rows]
-                rel = pad.index_select(0, idx.reshape(-1)).view(*idx.shape, 3) - q_points[start:start + rows, None]
+                idx = neighbor_indices[start : start + rows]
+                rel = (
+                    pad.index_select(0, idx.reshape(-1)).view(*idx.shape, 3)
+                    - q_points[start : start + rows, None]
+                )
                 # |rel - k|^2 expanded (one matmul, no (c, H, K, 3) temporary); padded rows stay ~1e12
                 sq = rel.pow(2).sum(-1, keepdim=True) - 2.0 * rel @ kp.t() + kp_sq  # (c, H, K)
                 out.append(torch.clamp(1.0 - sq.clamp(min=0.0).sqrt() / self.sigma, min=0.0))
@@ -149,7 +176,9 @@ class KPConv(nn.Module):
             return q_points.new_zeros(0, neighbor_indices.shape[1], self.kernel_size)
         return torch.cat(out, 0)
 
-    def forward(self, q_points: Tensor, s_points: Tensor, s_feats: Tensor, neighbor_indices: Tensor) -> Tensor:
+    def forward(
+        self, q_points: Tensor, s_points: Tensor, s_feats: Tensor, neighbor_indices: Tensor
+    ) -> Tensor:
         """KPConv.
 
         Args:
@@ -163,17 +192,30 @@ class KPConv(nn.Module):
         """
         n = s_points.shape[0]
         if s_feats.shape != (n, self.in_channels):
-            raise InputError("KPConv: s_feats", f"expected ({n}, {self.in_channels}), found {tuple(s_feats.shape)}")
+            raise InputError(
+                "KPConv: s_feats",
+                f"expected ({n}, {self.in_channels}), found {tuple(s_feats.shape)}",
+            )
         if neighbor_indices.ndim != 2 or neighbor_indices.shape[0] != q_points.shape[0]:
-            raise InputError("KPConv: neighbor_indices",
-                             f"expected ({q_points.shape[0]}, H), found {tuple(neighbor_indices.shape)}")
+            raise InputError(
+                "KPConv: neighbor_indices",
+                f"expected ({q_points.shape[0]}, H), found {tuple(neighbor_indices.shape)}",
+            )
         infl = self.influences(q_points, s_points, neighbor_indices)  # (M, H, K)
         padded = torch.cat([s_feats, s_feats.new_zeros(1, self.in_channels)], 0)
-        nbr_feats = padded.index_select(0, neighbor_indices.reshape(-1)).view(*neighbor_indices.shape, self.in_channels)
+        nbr_feats = padded.index_select(0, neighbor_indices.reshape(-1)).view(
+            *neighbor_indices.shape, self.in_channels
+        )
         weighted = torch.bmm(infl.transpose(1, 2), nbr_feats)  # (M, K, C_in)
-        out = weighted.reshape(-1, self.kernel_size * self.in_channels) @ self.weights.reshape(-1, self.out_channels)
+        out = weighted.reshape(-1, self.kernel_size * self.in_channels) @ self.weights.reshape(
+            -1, self.out_channels
+        )
         if self.normalization == "positive":
-            counted = nbr_feats.sum(-1) if self.count_channel is None else nbr_feats[..., self.count_channel]
+            counted = (
+                nbr_feats.sum(-1)
+                if self.count_channel is None
+                else nbr_feats[..., self.count_channel]
+            )
             count = torch.gt(counted, 0.0).sum(-1)
         else:
             count = torch.lt(neighbor_indices, n).sum(-1)
@@ -183,6 +225,8 @@ class KPConv(nn.Module):
         return out
 
     def extra_repr(self) -> str:
-        return (f"kernel_size={self.kernel_size}, in_channels={self.in_channels}, out_channels={self.out_channels}, "
-                f"radius={self.radius:g}, sigma={self.sigma:g}, bias={self.bias is not None}, "
-                f"normalization={self.normalization}")
+        return (
+            f"kernel_size={self.kernel_size}, in_channels={self.in_channels}, out_channels={self.out_channels}, "
+            f"radius={self.radius:g}, sigma={self.sigma:g}, bias={self.bias is not None}, "
+            f"normalization={self.normalization}"
+        )

@@ -10,8 +10,14 @@ from torch import Tensor
 from mincd_bench.geometry.feature_distance import unit_feature_distances
 
 
-def mutual_topk_mask(scores: Tensor, k: int, largest: bool = True, row_masks: Tensor | None = None,
-                     col_masks: Tensor | None = None, threshold: float | None = None) -> Tensor:
+def mutual_topk_mask(
+    scores: Tensor,
+    k: int,
+    largest: bool = True,
+    row_masks: Tensor | None = None,
+    col_masks: Tensor | None = None,
+    threshold: float | None = None,
+) -> Tensor:
     """Entries that are among the ``k`` best of their row AND of their column.
 
     Args:
@@ -48,8 +54,15 @@ def mutual_topk_mask(scores: Tensor, k: int, largest: bool = True, row_masks: Te
 
 
 @torch.no_grad()
-def coarse_matching(img_feats: Tensor, pcd_feats: Tensor, img_masks: Tensor | None, pcd_masks: Tensor | None,
-                    k: int, threshold: float | None, min_pairs: int) -> tuple[Tensor, Tensor, Tensor]:
+def coarse_matching(
+    img_feats: Tensor,
+    pcd_feats: Tensor,
+    img_masks: Tensor | None,
+    pcd_masks: Tensor | None,
+    k: int,
+    threshold: float | None,
+    min_pairs: int,
+) -> tuple[Tensor, Tensor, Tensor]:
     """Mutual top-k patch matching on feature distance (``sqrt(2 - 2 cos + 1e-8)``), with the fallback to
     the best ``min_pairs``.
 
@@ -80,9 +93,16 @@ def coarse_matching(img_feats: Tensor, pcd_feats: Tensor, img_masks: Tensor | No
 
 
 @torch.no_grad()
-def fine_matching(img_feats: Tensor, pcd_feats: Tensor, img_patch_pixels: Tensor, pcd_patch_points: Tensor,
-                  pcd_patch_masks: Tensor, k: int, threshold: float,
-                  img_patch_masks: Tensor | None = None) -> tuple[Tensor, Tensor]:
+def fine_matching(
+    img_feats: Tensor,
+    pcd_feats: Tensor,
+    img_patch_pixels: Tensor,
+    pcd_patch_points: Tensor,
+    pcd_patch_masks: Tensor,
+    k: int,
+    threshold: float,
+    img_patch_masks: Tensor | None = None,
+) -> tuple[Tensor, Tensor]:
     """Mutual top-k pixel-point matching inside matched patch pairs, on similarity 0.5 (cos + 1).
 
     Args:
@@ -100,8 +120,14 @@ def fine_matching(img_feats: Tensor, pcd_feats: Tensor, img_patch_pixels: Tensor
     fi = img_feats[img_patch_pixels]  # (Q, Ki, C)
     fp = pcd_feats[pcd_patch_points.clamp(max=n - 1)]  # (Q, Kc, C)
     sim = 0.5 * (fi @ fp.transpose(-1, -2) + 1.0)
-    mask = mutual_topk_mask(sim, k, largest=True, row_masks=img_patch_masks, col_masks=pcd_patch_masks,
-                            threshold=threshold)
+    mask = mutual_topk_mask(
+        sim,
+        k,
+        largest=True,
+        row_masks=img_patch_masks,
+        col_masks=pcd_patch_masks,
+        threshold=threshold,
+    )
     q, r, c = torch.nonzero(mask, as_tuple=True)
     key = torch.unique(img_patch_pixels[q, r] * n + pcd_patch_points[q, c])
     return torch.div(key, n, rounding_mode="floor"), key % n

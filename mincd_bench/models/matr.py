@@ -30,8 +30,13 @@ from mincd_bench.data.batch import Batch
 from mincd_bench.errors import InputError
 from mincd_bench.geometry.camera import apply_transform, project
 from mincd_bench.models.image_backbone import ImageBackbone, PatchFeaturePyramid
-from mincd_bench.models.image_patches import (ImagePatchGrid, PatchOverlaps, check_patch_config, flat_to_pixels,
-                                              patch_overlaps)
+from mincd_bench.models.image_patches import (
+    ImagePatchGrid,
+    PatchOverlaps,
+    check_patch_config,
+    flat_to_pixels,
+    patch_overlaps,
+)
 from mincd_bench.models.matching import coarse_matching, fine_matching
 from mincd_bench.models.patches import point_to_node_partition
 from mincd_bench.models.point_backbone import PointBackbone
@@ -90,17 +95,25 @@ class Matr(nn.Module):
         super().__init__()
         m = cfg.model
         if m.image.fine_channels != m.point.fine_channels:
-            raise InputError("model.image.fine_channels / model.point.fine_channels",
-                             f"fine matching needs equal widths, got {m.image.fine_channels} and {m.point.fine_channels}")
+            raise InputError(
+                "model.image.fine_channels / model.point.fine_channels",
+                f"fine matching needs equal widths, got {m.image.fine_channels} and {m.point.fine_channels}",
+            )
         mt = m.matching
         self.stride = int(mt.patch_pixel_stride)
-        self.scales = check_patch_config(cfg.data.image_size, m.transformer.image_tokens, mt.patch_scales, self.stride)
+        self.scales = check_patch_config(
+            cfg.data.image_size, m.transformer.image_tokens, mt.patch_scales, self.stride
+        )
         self.tokens = tuple(int(x) for x in m.transformer.image_tokens)
         self.image_size = tuple(int(x) for x in cfg.data.image_size)
         self.max_patch_points = int(mt.max_patch_points)
         self.min_patch_points = int(mt.min_patch_points)
         self.depth_mask = bool(mt.mask_image_patches_by_depth)
-        self.coarse_k, self.coarse_thr, self.coarse_min = int(mt.coarse_topk), mt.coarse_threshold, int(mt.coarse_min_pairs)
+        self.coarse_k, self.coarse_thr, self.coarse_min = (
+            int(mt.coarse_topk),
+            mt.coarse_threshold,
+            int(mt.coarse_min_pairs),
+        )
         self.fine_k, self.fine_thr = int(mt.fine_topk), float(mt.fine_threshold)
         self.fine_centering = bool(m.fine_centering)
         self.radius_3d = float(cfg.data.matching_radius_3d)
@@ -121,7 +134,9 @@ class Matr(nn.Module):
             self._grids[key] = ImagePatchGrid.build(height, width, self.scales, self.stride, device)
         return self._grids[key]
 
-    def _coarse_image_feats(self, coarse_map: Tensor, pcd_feats: Tensor, nodes: Tensor) -> tuple[Tensor, Tensor]:
+    def _coarse_image_feats(
+        self, coarse_map: Tensor, pcd_feats: Tensor, nodes: Tensor
+    ) -> tuple[Tensor, Tensor]:
         h, w = self.tokens
         tokens = F.interpolate(coarse_map, size=(h, w), mode="bilinear", align_corners=True)
         tokens = tokens.flatten(2).transpose(1, 2)  # (1, h*w, C)
@@ -131,26 +146,51 @@ class Matr(nn.Module):
         img = torch.cat([x[0].flatten(1).t() for x in maps], dim=0)  # (P, D)
         return F.normalize(img, dim=1), F.normalize(pcd[0], dim=1)
 
-    def _gt_overlaps(self, grid: ImagePatchGrid, img_patch_masks: Tensor, depth: Tensor, intrinsics: Tensor,
-                     points: Tensor, cloud_to_camera: Tensor, knn: Tensor, knn_masks: Tensor,
-                     node_masks: Tensor) -> PatchOverlaps:
+    def _gt_overlaps(
+        self,
+        grid: ImagePatchGrid,
+        img_patch_masks: Tensor,
+        depth: Tensor,
+        intrinsics: Tensor,
+        points: Tensor,
+        cloud_to_camera: Tensor,
+        knn: Tensor,
+        knn_masks: Tensor,
+        node_masks: Tensor,
+    ) -> PatchOverlaps:
         cam = apply_transform(points, cloud_to_camera.to(points.dtype))
         pix, _ = project(cam, intrinsics.to(points.dtype))
-        return patch_overlaps(grid, depth, intrinsics, img_patch_masks, cam, pix, knn, knn_masks, node_masks,
-                              self.radius_3d, self.radius_2d)
+        return patch_overlaps(
+            grid,
+            depth,
+            intrinsics,
+            img_patch_masks,
+            cam,
+            pix,
+            knn,
+            knn_masks,
+            node_masks,
+            self.radius_3d,
+            self.radius_2d,
+        )
 
     # ---------------------------------------------------------------- forward
     def _sample(self, batch: Batch, i: int, coarse_map: Tensor, fine_map: Tensor) -> MatrOutput:
         if "pyramid" not in batch.extras:
-            raise InputError("batch.extras['pyramid']", "missing: the DataModule must run PyramidTransform in collate")
+            raise InputError(
+                "batch.extras['pyramid']",
+                "missing: the DataModule must run PyramidTransform in collate",
+            )
         device = fine_map.device
         pyramid = batch.extras["pyramid"][i]
         if pyramid.points[0].device != device:
             pyramid = pyramid.to(device)
         points = batch.points[i]
         if pyramid.points[0].shape[0] != points.shape[0]:
-            raise InputError("batch.extras['pyramid']", f"level 0 has {pyramid.points[0].shape[0]} points, "
-                                                        f"the cloud {points.shape[0]}")
+            raise InputError(
+                "batch.extras['pyramid']",
+                f"level 0 has {pyramid.points[0].shape[0]} points, the cloud {points.shape[0]}",
+            )
         pcd_c, pcd_f = self.point_backbone(batch.feats[i], pyramid)
         nodes = pyramid.points[-1]
         img_feats_c, pcd_feats_c = self._coarse_image_feats(coarse_map, pcd_c, nodes)
@@ -172,13 +212,27 @@ class Matr(nn.Module):
             knn, knn_masks, _ = point_to_node_partition(points, nodes, self.max_patch_points)
         node_masks = knn_masks.sum(1) > self.min_patch_points
 
-        pi, pp, pd = coarse_matching(img_feats_c.detach(), pcd_feats_c.detach(), img_patch_masks, node_masks,
-                                     self.coarse_k, self.coarse_thr, self.coarse_min)
+        pi, pp, pd = coarse_matching(
+            img_feats_c.detach(),
+            pcd_feats_c.detach(),
+            img_patch_masks,
+            node_masks,
+            self.coarse_k,
+            self.coarse_thr,
+            self.coarse_min,
+        )
         flat_f = img_feats_f.flatten(1).t()  # (H*W, C)
         pix_parts, pt_parts = [], []
         for level, pos, local in grid.split(pi):
-            a, b = fine_matching(flat_f.detach(), pcd_feats_f.detach(), grid.pixel_indices[level][local],
-                                 knn[pp[pos]], knn_masks[pp[pos]], self.fine_k, self.fine_thr)
+            a, b = fine_matching(
+                flat_f.detach(),
+                pcd_feats_f.detach(),
+                grid.pixel_indices[level][local],
+                knn[pp[pos]],
+                knn_masks[pp[pos]],
+                self.fine_k,
+                self.fine_thr,
+            )
             pix_parts.append(a)
             pt_parts.append(b)
         n = points.shape[0]
@@ -189,15 +243,37 @@ class Matr(nn.Module):
             pix_idx = pt_idx = torch.zeros(0, dtype=torch.long, device=device)
         scores = 0.5 * ((flat_f[pix_idx] * pcd_feats_f[pt_idx]).sum(-1) + 1.0)
 
-        gt = self._gt_overlaps(grid, img_patch_masks, depth, batch.intrinsics[i], points,
-                               batch.cloud_to_camera[i], knn, knn_masks, node_masks)
+        gt = self._gt_overlaps(
+            grid,
+            img_patch_masks,
+            depth,
+            batch.intrinsics[i],
+            points,
+            batch.cloud_to_camera[i],
+            knn,
+            knn_masks,
+            node_masks,
+        )
         return MatrOutput(
-            img_feats_c=img_feats_c, img_patch_masks=img_patch_masks, patch_grid=grid,
-            pcd_feats_c=pcd_feats_c, pcd_points_c=nodes, pcd_patch_indices=knn, pcd_patch_point_masks=knn_masks,
-            pcd_patch_masks=node_masks, img_feats_f=img_feats_f, pcd_feats_f=pcd_feats_f,
-            patch_corr_img=pi, patch_corr_pcd=pp, patch_corr_distances=pd,
-            corr_pixels=flat_to_pixels(pix_idx, width).to(points.dtype), corr_points=points[pt_idx],
-            corr_pixel_indices=pix_idx, corr_point_indices=pt_idx, corr_scores=scores, gt_overlaps=gt,
+            img_feats_c=img_feats_c,
+            img_patch_masks=img_patch_masks,
+            patch_grid=grid,
+            pcd_feats_c=pcd_feats_c,
+            pcd_points_c=nodes,
+            pcd_patch_indices=knn,
+            pcd_patch_point_masks=knn_masks,
+            pcd_patch_masks=node_masks,
+            img_feats_f=img_feats_f,
+            pcd_feats_f=pcd_feats_f,
+            patch_corr_img=pi,
+            patch_corr_pcd=pp,
+            patch_corr_distances=pd,
+            corr_pixels=flat_to_pixels(pix_idx, width).to(points.dtype),
+            corr_points=points[pt_idx],
+            corr_pixel_indices=pix_idx,
+            corr_point_indices=pt_idx,
+            corr_scores=scores,
+            gt_overlaps=gt,
         )
 
     def forward(self, batch: Batch) -> list[MatrOutput]:
@@ -205,4 +281,4 @@ class Matr(nn.Module):
         if image.dim() != 4:
             raise InputError("batch.image", f"expected (B, 1, H, W), got {tuple(image.shape)}")
         coarse, fine = self.image_backbone(image)
-        return [self._sample(batch, i, coarse[i:i + 1], fine[i]) for i in range(batch.size)]
+        return [self._sample(batch, i, coarse[i : i + 1], fine[i]) for i in range(batch.size)]

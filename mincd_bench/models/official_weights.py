@@ -27,8 +27,8 @@ name our model does not have, on a shape mismatch, and on any of our tensors lef
 from __future__ import annotations
 
 import re
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import torch
 from torch import Tensor
@@ -52,27 +52,59 @@ def _encoder(stage: str, block: str) -> str:
 
 # (official name regex, our name from the match); the first full match applies
 RULES: list[tuple[str, Callable[[re.Match], str]]] = [
-    (r"img_backbone\.encoder1\.(conv|norm)\.(weight|bias)",
-     lambda m: f"image_backbone.encoder1.{'0' if m[1] == 'conv' else '1'}.{m[2]}"),
-    (r"img_backbone\.(encoder[234]\.\d\..+)", lambda m: "image_backbone." + _conv_block("." + m[1])[1:]),
-    (r"img_backbone\.decoder(\d)_1\.conv\.(weight|bias)", lambda m: f"image_backbone.lateral{m[1]}.0.{m[2]}"),
-    (r"img_backbone\.decoder(\d)_2\.(\d\..+)", lambda m: f"image_backbone.decoder{m[1]}." + _conv_block("." + m[2])[1:]),
+    (
+        r"img_backbone\.encoder1\.(conv|norm)\.(weight|bias)",
+        lambda m: f"image_backbone.encoder1.{'0' if m[1] == 'conv' else '1'}.{m[2]}",
+    ),
+    (
+        r"img_backbone\.(encoder[234]\.\d\..+)",
+        lambda m: "image_backbone." + _conv_block("." + m[1])[1:],
+    ),
+    (
+        r"img_backbone\.decoder(\d)_1\.conv\.(weight|bias)",
+        lambda m: f"image_backbone.lateral{m[1]}.0.{m[2]}",
+    ),
+    (
+        r"img_backbone\.decoder(\d)_2\.(\d\..+)",
+        lambda m: f"image_backbone.decoder{m[1]}." + _conv_block("." + m[2])[1:],
+    ),
     (r"img_backbone\.out_proj\.conv\.(weight|bias)", lambda m: f"image_backbone.out_proj.0.{m[1]}"),
-    (r"img_pyramid\.latent_(\d)\.(weight|bias)", lambda m: f"patch_pyramid.latents.{int(m[1]) - 1}.{m[2]}"),
-    (r"img_pyramid\.downsample(\d)\.(.+)",
-     lambda m: f"patch_pyramid.downsample.{int(m[1]) - 1}." + _conv_block("." + m[2])[1:]),
-    (r"pcd_backbone\.encoder(\d)_(\d)\.(.+)",
-     lambda m: f"point_backbone.{_encoder(m[1], m[2])}." + m[3].replace("norm.norm.", "norm.")),
-    (r"pcd_backbone\.decoder(\d)\.(.+)",
-     lambda m: f"point_backbone.decoders.{int(m[1]) - 1}." + m[2].replace("norm.norm.", "norm.")),
+    (
+        r"img_pyramid\.latent_(\d)\.(weight|bias)",
+        lambda m: f"patch_pyramid.latents.{int(m[1]) - 1}.{m[2]}",
+    ),
+    (
+        r"img_pyramid\.downsample(\d)\.(.+)",
+        lambda m: f"patch_pyramid.downsample.{int(m[1]) - 1}." + _conv_block("." + m[2])[1:],
+    ),
+    (
+        r"pcd_backbone\.encoder(\d)_(\d)\.(.+)",
+        lambda m: f"point_backbone.{_encoder(m[1], m[2])}." + m[3].replace("norm.norm.", "norm."),
+    ),
+    (
+        r"pcd_backbone\.decoder(\d)\.(.+)",
+        lambda m: f"point_backbone.decoders.{int(m[1]) - 1}." + m[2].replace("norm.norm.", "norm."),
+    ),
     (r"pcd_backbone\.out_proj\.(weight|bias)", lambda m: f"point_backbone.out_proj.{m[1]}"),
-    (r"transformer\.transformer\.(\d+)\.attention\.attention\.([qkv])_token_layer\.(weight|bias)",
-     lambda m: f"transformer.layers.{m[1]}.attention.{m[2]}.{m[3]}"),
-    (r"transformer\.transformer\.(\d+)\.(attention\.linear|attention\.norm|output\.expand|output\.squeeze|"
-     r"output\.norm)\.(weight|bias)",
-     lambda m: f"transformer.layers.{m[1]}." + {"attention.linear": "attn_out", "attention.norm": "attn_norm",
-                                               "output.expand": "ffn.0", "output.squeeze": "ffn.2",
-                                               "output.norm": "ffn_norm"}[m[2]] + f".{m[3]}"),
+    (
+        r"transformer\.transformer\.(\d+)\.attention\.attention\.([qkv])_token_layer\.(weight|bias)",
+        lambda m: f"transformer.layers.{m[1]}.attention.{m[2]}.{m[3]}",
+    ),
+    (
+        r"transformer\.transformer\.(\d+)\.(attention\.linear|attention\.norm|output\.expand|output\.squeeze|"
+        r"output\.norm)\.(weight|bias)",
+        lambda m: (
+            f"transformer.layers.{m[1]}."
+            + {
+                "attention.linear": "attn_out",
+                "attention.norm": "attn_norm",
+                "output.expand": "ffn.0",
+                "output.squeeze": "ffn.2",
+                "output.norm": "ffn_norm",
+            }[m[2]]
+            + f".{m[3]}"
+        ),
+    ),
     (r"transformer\.(img|pcd)_emb_proj\.(weight|bias)", lambda m: f"transformer.{m[1]}_pos.{m[2]}"),
     (r"transformer\.(img|pcd)_in_proj\.(weight|bias)", lambda m: f"transformer.{m[1]}_in.{m[2]}"),
     (r"transformer\.out_proj\.(weight|bias)", lambda m: f"transformer.out.{m[1]}"),
@@ -93,7 +125,9 @@ def rename(official: str) -> str | None:
 def embedding_permutation(columns: int, dims: int) -> list[int]:
     """Our embedding feature ``c`` is the official feature ``perm[c]`` (``dims`` = 2 pixels, 3 points)."""
     if columns % dims or (columns // dims - 1) % 2:
-        raise InputError(_WHERE, f"expected a Fourier embedding of {dims} (2L + 1) features, found {columns}")
+        raise InputError(
+            _WHERE, f"expected a Fourier embedding of {dims} (2L + 1) features, found {columns}"
+        )
     length = (columns // dims - 1) // 2
     sines = [dims + 2 * dims * k + d for k in range(length) for d in range(dims)]
     return list(range(dims)) + sines + [s + dims for s in sines]
@@ -112,12 +146,20 @@ def official_state(blob) -> dict[str, Tensor]:
             if isinstance(blob.get(key), dict):
                 state = blob[key]
                 break
-    if not isinstance(state, dict) or not state or not all(isinstance(v, Tensor) for v in state.values()):
-        raise InputError(_WHERE, "expected an official 2D3D-MATR checkpoint (a dict with a 'model' state dict)")
+    if (
+        not isinstance(state, dict)
+        or not state
+        or not all(isinstance(v, Tensor) for v in state.values())
+    ):
+        raise InputError(
+            _WHERE, "expected an official 2D3D-MATR checkpoint (a dict with a 'model' state dict)"
+        )
     return {k[7:] if k.startswith("module.") else k: v for k, v in state.items()}
 
 
-def from_official(official: dict[str, Tensor], ours: dict[str, Tensor]) -> tuple[dict[str, Tensor], dict[str, str]]:
+def from_official(
+    official: dict[str, Tensor], ours: dict[str, Tensor]
+) -> tuple[dict[str, Tensor], dict[str, str]]:
     """Official tensors -> ``(state dict in our names, {official name: our name})``.
 
     ``ours`` is our model's state dict (names and shapes to fill). Raises InputError listing every
@@ -138,17 +180,27 @@ def from_official(official: dict[str, Tensor], ours: dict[str, Tensor]) -> tuple
             problems.append(f"{name} -> {target}: already filled by another official tensor")
             continue
         if tuple(tensor.shape) != tuple(ours[target].shape):
-            problems.append(f"{name} {tuple(tensor.shape)} -> {target} {tuple(ours[target].shape)}: shape differs")
+            problems.append(
+                f"{name} {tuple(tensor.shape)} -> {target} {tuple(ours[target].shape)}: shape differs"
+            )
             continue
         value = tensor.detach().clone()
         if _EMBEDDING_WEIGHTS.fullmatch(name):
             value = value[:, embedding_permutation(value.shape[1], _embedding_dims(name))]
         out[target] = value.to(ours[target].dtype)
         names[name] = target
-    problems += [f"{k} {tuple(v.shape)}: no official tensor fills it" for k, v in ours.items() if k not in out]
+    problems += [
+        f"{k} {tuple(v.shape)}: no official tensor fills it"
+        for k, v in ours.items()
+        if k not in out
+    ]
     if problems:
-        shown = "; ".join(problems[:6]) + (f"; and {len(problems) - 6} more" if len(problems) > 6 else "")
-        raise InputError(_WHERE, f"expected every tensor to map one to one ({len(problems)} problem(s)): {shown}")
+        shown = "; ".join(problems[:6]) + (
+            f"; and {len(problems) - 6} more" if len(problems) > 6 else ""
+        )
+        raise InputError(
+            _WHERE, f"expected every tensor to map one to one ({len(problems)} problem(s)): {shown}"
+        )
     return out, names
 
 
@@ -184,7 +236,20 @@ def convert_file(source: str | Path, destination: str | Path, profile: str = "pa
     state, names = from_official(official, model.state_dict())
     model.load_state_dict(state, strict=True)
     with atomic_path(destination) as tmp:
-        torch.save({"format": TRUNK_FORMAT, "state_dict": state, "neighbor_limits": [], "profile": profile,
-                    "source": str(source.resolve()), "converted_from": "official 2D3D-MATR"}, tmp)
-    return {"official_tensors": len(official), "mapped": len(names), "model_tensors": len(state),
-            "parameters": sum(v.numel() for v in state.values())}
+        torch.save(
+            {
+                "format": TRUNK_FORMAT,
+                "state_dict": state,
+                "neighbor_limits": [],
+                "profile": profile,
+                "source": str(source.resolve()),
+                "converted_from": "official 2D3D-MATR",
+            },
+            tmp,
+        )
+    return {
+        "official_tensors": len(official),
+        "mapped": len(names),
+        "model_tensors": len(state),
+        "parameters": sum(v.numel() for v in state.values()),
+    }

@@ -74,15 +74,36 @@ class Unary(nn.Module):
 class KPConvBlock(nn.Module):
     """KPConv + GroupNorm + LeakyReLU."""
 
-    def __init__(self, in_channels: int, out_channels: int, kernel_size: int, radius: float, sigma: float,
-                 slope: float, jitter_seed: int | None, normalization: str, count_channel: int | None = None):
+    def __init__(
+        self,
+        in_channels: int,
+        out_channels: int,
+        kernel_size: int,
+        radius: float,
+        sigma: float,
+        slope: float,
+        jitter_seed: int | None,
+        normalization: str,
+        count_channel: int | None = None,
+    ):
         super().__init__()
-        self.conv = KPConv(in_channels, out_channels, kernel_size, radius, sigma, bias=True,
-                           jitter_seed=jitter_seed, normalization=normalization, count_channel=count_channel)
+        self.conv = KPConv(
+            in_channels,
+            out_channels,
+            kernel_size,
+            radius,
+            sigma,
+            bias=True,
+            jitter_seed=jitter_seed,
+            normalization=normalization,
+            count_channel=count_channel,
+        )
         self.norm = PackedGroupNorm(out_channels)
         self.act = nn.LeakyReLU(slope)
 
-    def forward(self, q_points: Tensor, s_points: Tensor, s_feats: Tensor, neighbor_indices: Tensor) -> Tensor:
+    def forward(
+        self, q_points: Tensor, s_points: Tensor, s_feats: Tensor, neighbor_indices: Tensor
+    ) -> Tensor:
         return self.act(self.norm(self.conv(q_points, s_points, s_feats, neighbor_indices)))
 
 
@@ -101,34 +122,58 @@ def neighbor_maxpool(feats: Tensor, neighbor_indices: Tensor) -> Tensor:
 class KPResidualBlock(nn.Module):
     """ResNet bottleneck around a KPConv block; ``strided`` max-pools the shortcut to the queries."""
 
-    def __init__(self, in_channels: int, out_channels: int, kernel_size: int, radius: float, sigma: float,
-                 slope: float, jitter_seed: int | None, normalization: str, strided: bool = False):
+    def __init__(
+        self,
+        in_channels: int,
+        out_channels: int,
+        kernel_size: int,
+        radius: float,
+        sigma: float,
+        slope: float,
+        jitter_seed: int | None,
+        normalization: str,
+        strided: bool = False,
+    ):
         super().__init__()
         mid = out_channels // 4
         if mid < 1:
-            raise InputError("config model.point.init_channels", f"too small: a block of width {out_channels} "
-                                                                  "needs >= 4 channels")
+            raise InputError(
+                "config model.point.init_channels",
+                f"too small: a block of width {out_channels} needs >= 4 channels",
+            )
         self.strided = strided
         self.unary1 = Unary(in_channels, mid, slope)
-        self.conv = KPConvBlock(mid, mid, kernel_size, radius, sigma, slope, jitter_seed, normalization)
+        self.conv = KPConvBlock(
+            mid, mid, kernel_size, radius, sigma, slope, jitter_seed, normalization
+        )
         self.unary2 = Unary(mid, out_channels, None)
-        self.unary_shortcut = Unary(in_channels, out_channels, None) if in_channels != out_channels else nn.Identity()
+        self.unary_shortcut = (
+            Unary(in_channels, out_channels, None) if in_channels != out_channels else nn.Identity()
+        )
         self.act = nn.LeakyReLU(slope)
 
-    def forward(self, q_points: Tensor, s_points: Tensor, s_feats: Tensor, neighbor_indices: Tensor) -> Tensor:
-        residual = self.unary2(self.conv(q_points, s_points, self.unary1(s_feats), neighbor_indices))
+    def forward(
+        self, q_points: Tensor, s_points: Tensor, s_feats: Tensor, neighbor_indices: Tensor
+    ) -> Tensor:
+        residual = self.unary2(
+            self.conv(q_points, s_points, self.unary1(s_feats), neighbor_indices)
+        )
         shortcut = neighbor_maxpool(s_feats, neighbor_indices) if self.strided else s_feats
         return self.act(residual + self.unary_shortcut(shortcut))
 
 
-def upsample(q_points: Tensor, s_points: Tensor, s_feats: Tensor, upsampling: Tensor, mode: str) -> Tensor:
+def upsample(
+    q_points: Tensor, s_points: Tensor, s_feats: Tensor, upsampling: Tensor, mode: str
+) -> Tensor:
     """Features of ``s_points`` carried to ``q_points (N, 3)`` through ``upsampling (N, K)``
     (nearest first, padded with ``len(s_points)``): ``nearest`` copies column 0; ``interpolate``
     weights every valid neighbour by ``1 / (d^2 + 1e-8)``, normalised (vision3d), applied as one
     sparse ``(N, len(s_points))`` matrix product (no ``(N, K, C)`` temporary)."""
     n = s_points.shape[0]
     if mode == "nearest":
-        return gather(torch.cat([s_feats, s_feats.new_zeros(1, s_feats.shape[1])], 0), upsampling[:, 0])
+        return gather(
+            torch.cat([s_feats, s_feats.new_zeros(1, s_feats.shape[1])], 0), upsampling[:, 0]
+        )
     cols = torch.sort(upsampling, dim=1)[0]  # by support index, padding last: rows stay coalesced
     pts = torch.cat([s_points, s_points.new_zeros(1, 3)], 0)
     sq = (q_points.unsqueeze(1) - gather(pts, cols)).pow(2).sum(-1)  # (N, K)
@@ -136,9 +181,14 @@ def upsample(q_points: Tensor, s_points: Tensor, s_feats: Tensor, upsampling: Te
     weights = valid.to(s_feats.dtype) / (sq.to(s_feats.dtype) + 1e-8)
     weights = weights / (weights.sum(1, keepdim=True) + 1e-8)
     rows = torch.arange(cols.shape[0], device=cols.device).unsqueeze(1).expand_as(cols)
-    matrix = torch.sparse_coo_tensor(torch.stack([rows[valid], cols[valid]]), weights[valid],
-                                     (cols.shape[0], n), is_coalesced=True, check_invariants=False,
-                                     device=s_feats.device)
+    matrix = torch.sparse_coo_tensor(
+        torch.stack([rows[valid], cols[valid]]),
+        weights[valid],
+        (cols.shape[0], n),
+        is_coalesced=True,
+        check_invariants=False,
+        device=s_feats.device,
+    )
     return torch.sparse.mm(matrix, s_feats)
 
 
@@ -151,11 +201,18 @@ class Decoder(Unary):
         super().__init__(up_channels + skip_channels, out_channels, slope)
         self.up_channels = up_channels
 
-    def forward(self, q_points: Tensor, s_points: Tensor, x: Tensor, skip: Tensor, upsampling: Tensor,
-                mode: str) -> Tensor:
+    def forward(
+        self,
+        q_points: Tensor,
+        s_points: Tensor,
+        x: Tensor,
+        skip: Tensor,
+        upsampling: Tensor,
+        mode: str,
+    ) -> Tensor:
         w = self.mlp.weight
         y = upsample(q_points, s_points, x @ w[:, : self.up_channels].t(), upsampling, mode)
-        y = torch.addmm(y, skip, w[:, self.up_channels:].t()) + self.mlp.bias
+        y = torch.addmm(y, skip, w[:, self.up_channels :].t()) + self.mlp.bias
         return self.act(self.norm(y))
 
 
@@ -163,7 +220,9 @@ def _require(cfg, key: str):
     try:
         return cfg[key]
     except KeyError as err:
-        raise InputError(f"config model.point.{key}", "missing (needed by the point backbone)") from err
+        raise InputError(
+            f"config model.point.{key}", "missing (needed by the point backbone)"
+        ) from err
 
 
 class PointBackbone(nn.Module):
@@ -193,36 +252,61 @@ class PointBackbone(nn.Module):
         if stages < 1:
             raise InputError("config model.point.num_stages", f"expected >= 1, found {stages}")
         if self.upsampling not in UPSAMPLINGS:
-            raise InputError("config model.point.upsampling", f"expected one of {UPSAMPLINGS}, found {self.upsampling!r}")
+            raise InputError(
+                "config model.point.upsampling",
+                f"expected one of {UPSAMPLINGS}, found {self.upsampling!r}",
+            )
         widths = [2**s * init for s in range(1, stages + 1)]
         if self.coarse_channels != widths[-1]:
-            raise InputError("config model.point.coarse_channels",
-                             f"expected 2**num_stages * init_channels = {widths[-1]}, found {self.coarse_channels}")
+            raise InputError(
+                "config model.point.coarse_channels",
+                f"expected 2**num_stages * init_channels = {widths[-1]}, found {self.coarse_channels}",
+            )
         seeds = count()
 
         def kw(level: int) -> dict:
-            return dict(kernel_size=ksize, radius=radius0 * 2**level, sigma=sigma0 * 2**level, slope=slope,
-                        jitter_seed=next(seeds) if jitter else None, normalization=norm)
+            return dict(
+                kernel_size=ksize,
+                radius=radius0 * 2**level,
+                sigma=sigma0 * 2**level,
+                slope=slope,
+                jitter_seed=next(seeds) if jitter else None,
+                normalization=norm,
+            )
 
-        self.stem = KPConvBlock(in_ch, init, **kw(0), count_channel=0)  # the input's first feature is the constant one
+        self.stem = KPConvBlock(
+            in_ch, init, **kw(0), count_channel=0
+        )  # the input's first feature is the constant one
         self.encoders = nn.ModuleList([nn.ModuleList([KPResidualBlock(init, widths[0], **kw(0))])])
         for s in range(1, stages):  # stage s+1 on level s
-            self.encoders.append(nn.ModuleList([
-                KPResidualBlock(widths[s - 1], widths[s - 1], **kw(s - 1), strided=True),
-                KPResidualBlock(widths[s - 1], widths[s], **kw(s)),
-                KPResidualBlock(widths[s], widths[s], **kw(s)),
-            ]))
+            self.encoders.append(
+                nn.ModuleList(
+                    [
+                        KPResidualBlock(widths[s - 1], widths[s - 1], **kw(s - 1), strided=True),
+                        KPResidualBlock(widths[s - 1], widths[s], **kw(s)),
+                        KPResidualBlock(widths[s], widths[s], **kw(s)),
+                    ]
+                )
+            )
         # decoders[l] produces level l (l = S-2 .. 0) from level l+1
-        self.decoders = nn.ModuleList([Decoder(widths[l + 1], widths[l], widths[l], slope) for l in range(stages - 1)])
+        self.decoders = nn.ModuleList(
+            [Decoder(widths[l + 1], widths[l], widths[l], slope) for l in range(stages - 1)]
+        )
         self.out_proj = nn.Linear(widths[0], self.fine_channels)
 
     def forward(self, feats: Tensor, pyramid: PointPyramid) -> tuple[Tensor, Tensor]:
         """``feats (N0, C_in)`` on ``pyramid`` -> ``(coarse (N_last, coarse_channels), fine (N0, fine_channels))``."""
         if pyramid.num_levels != self.num_stages:
-            raise InputError("PointBackbone: pyramid", f"expected {self.num_stages} levels, found {pyramid.num_levels}")
+            raise InputError(
+                "PointBackbone: pyramid",
+                f"expected {self.num_stages} levels, found {pyramid.num_levels}",
+            )
         pts, nbrs = pyramid.points, pyramid.neighbors
         if feats.ndim != 2 or feats.shape[0] != pts[0].shape[0]:
-            raise InputError("PointBackbone: feats", f"expected ({pts[0].shape[0]}, C_in), found {tuple(feats.shape)}")
+            raise InputError(
+                "PointBackbone: feats",
+                f"expected ({pts[0].shape[0]}, C_in), found {tuple(feats.shape)}",
+            )
         x = self.stem(pts[0], pts[0], feats, nbrs[0])
         x = self.encoders[0][0](pts[0], pts[0], x, nbrs[0])
         skips = [x]
@@ -234,6 +318,12 @@ class PointBackbone(nn.Module):
             skips.append(x)
         coarse = x
         for level in range(self.num_stages - 2, -1, -1):
-            x = self.decoders[level](pts[level], pts[level + 1], x, skips[level], pyramid.upsampling[level],
-                                     self.upsampling)
+            x = self.decoders[level](
+                pts[level],
+                pts[level + 1],
+                x,
+                skips[level],
+                pyramid.upsampling[level],
+                self.upsampling,
+            )
         return coarse, self.out_proj(x)

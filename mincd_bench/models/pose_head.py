@@ -35,10 +35,12 @@ def knn_indices(positions: Tensor, k: int, chunk_size: int = 2048) -> Tensor:
         sq = (positions * positions).sum(-1)
         out = []
         for start in range(0, n, chunk_size):
-            chunk = positions[start:start + chunk_size]
+            chunk = positions[start : start + chunk_size]
             d = sq[None, :] - 2 * chunk @ positions.t()  # + |x|^2, constant per row
             out.append(d.topk(k, dim=1, largest=False).indices)
-        return torch.cat(out) if out else torch.zeros(0, k, dtype=torch.long, device=positions.device)
+        return (
+            torch.cat(out) if out else torch.zeros(0, k, dtype=torch.long, device=positions.device)
+        )
 
 
 class PointTransformerLayer(nn.Module):
@@ -52,9 +54,15 @@ class PointTransformerLayer(nn.Module):
     def __init__(self, dim: int, neighbors: int = 16):
         super().__init__()
         self.neighbors = int(neighbors)
-        self.query, self.key, self.value = nn.Linear(dim, dim), nn.Linear(dim, dim), nn.Linear(dim, dim)
+        self.query, self.key, self.value = (
+            nn.Linear(dim, dim),
+            nn.Linear(dim, dim),
+            nn.Linear(dim, dim),
+        )
         self.position = nn.Sequential(nn.Linear(3, dim), nn.ReLU(inplace=True), nn.Linear(dim, dim))
-        self.attention = nn.Sequential(nn.Linear(dim, dim), nn.ReLU(inplace=True), nn.Linear(dim, dim))
+        self.attention = nn.Sequential(
+            nn.Linear(dim, dim), nn.ReLU(inplace=True), nn.Linear(dim, dim)
+        )
 
     def forward(self, x: Tensor, positions: Tensor) -> Tensor:
         """``x (N, dim)``, ``positions (N, 3)`` -> ``(N, dim)``."""
@@ -97,24 +105,45 @@ class PoseHead(nn.Module):
     -> ``(xi (6,), cloud_to_camera (4, 4))``; M, N >= 1.
     """
 
-    def __init__(self, image_channels: int, point_channels: int, dim: int = 128, hidden: int = 128,
-                 neighbors: int = 16, pool: str = "mean", bearings_only: bool = False):
+    def __init__(
+        self,
+        image_channels: int,
+        point_channels: int,
+        dim: int = 128,
+        hidden: int = 128,
+        neighbors: int = 16,
+        pool: str = "mean",
+        bearings_only: bool = False,
+    ):
         super().__init__()
         self.bearings_only = bool(bearings_only)
-        self.encoder_2d = KeypointEncoder(3 + (0 if self.bearings_only else int(image_channels)), dim, neighbors, pool)
+        self.encoder_2d = KeypointEncoder(
+            3 + (0 if self.bearings_only else int(image_channels)), dim, neighbors, pool
+        )
         self.encoder_3d = KeypointEncoder(3 + int(point_channels), dim, neighbors, pool)
-        self.mlp = nn.Sequential(nn.Linear(2 * dim, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, 6))
+        self.mlp = nn.Sequential(
+            nn.Linear(2 * dim, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, 6)
+        )
         nn.init.zeros_(self.mlp[-1].weight)
         nn.init.zeros_(self.mlp[-1].bias)
 
     @classmethod
-    def from_config(cls, cfg) -> "PoseHead":
+    def from_config(cls, cfg) -> PoseHead:
         """From the full config (fine widths of ``model.image``/``model.point``, ``mincd.pose_head``)."""
         h = cfg.mincd.pose_head
-        return cls(int(cfg.model.image.fine_channels), int(cfg.model.point.fine_channels), int(h.dim),
-                   int(h.hidden), int(h.neighbors), str(h.pool), bool(h.bearings_only))
+        return cls(
+            int(cfg.model.image.fine_channels),
+            int(cfg.model.point.fine_channels),
+            int(h.dim),
+            int(h.hidden),
+            int(h.neighbors),
+            str(h.pool),
+            bool(h.bearings_only),
+        )
 
-    def forward(self, bearings: Tensor, img_feats: Tensor, points: Tensor, pcd_feats: Tensor) -> tuple[Tensor, Tensor]:
+    def forward(
+        self, bearings: Tensor, img_feats: Tensor, points: Tensor, pcd_feats: Tensor
+    ) -> tuple[Tensor, Tensor]:
         if bearings.shape[0] == 0 or points.shape[0] == 0:
             raise InputError("PoseHead", "needs at least one 2D and one 3D keypoint")
         inputs_2d = bearings if self.bearings_only else torch.cat([bearings, img_feats], dim=1)

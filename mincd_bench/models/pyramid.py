@@ -20,9 +20,10 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 import numpy as np
 import torch
@@ -62,14 +63,15 @@ class PointPyramid:
     def num_levels(self) -> int:
         return len(self.points)
 
-    def to(self, device) -> "PointPyramid":
+    def to(self, device) -> PointPyramid:
         """A copy with every tensor on ``device``."""
         return PointPyramid(
             points=[t.to(device) for t in self.points],
             neighbors=[t.to(device) for t in self.neighbors],
             subsampling=[t.to(device) for t in self.subsampling],
             upsampling=[t.to(device) for t in self.upsampling],
-            voxel_sizes=self.voxel_sizes, radii=self.radii,
+            voxel_sizes=self.voxel_sizes,
+            radii=self.radii,
         )
 
 
@@ -78,7 +80,9 @@ def _as_points(points: Any, where: str) -> np.ndarray:
         points = points.detach().cpu().numpy()
     points = np.asarray(points)
     if points.ndim != 2 or points.shape[1] != 3 or not np.issubdtype(points.dtype, np.number):
-        raise InputError(where, f"expected numeric points of shape (N, 3), found {points.dtype} {points.shape}")
+        raise InputError(
+            where, f"expected numeric points of shape (N, 3), found {points.dtype} {points.shape}"
+        )
     if len(points) == 0:
         raise InputError(where, "expected a non-empty cloud, found 0 points")
     points = np.ascontiguousarray(points, dtype=np.float32)
@@ -91,7 +95,9 @@ def _check_params(num_stages: int, voxel_size: float, radius: float, where: str)
     if int(num_stages) != num_stages or num_stages < 1:
         raise InputError(f"{where}: num_stages", f"expected an integer >= 1, found {num_stages}")
     if not voxel_size > 0 or not radius > 0:
-        raise InputError(f"{where}: voxel_size/radius", f"expected > 0, found {voxel_size} / {radius}")
+        raise InputError(
+            f"{where}: voxel_size/radius", f"expected > 0, found {voxel_size} / {radius}"
+        )
 
 
 def grid_subsample(points: np.ndarray, voxel_size: float) -> np.ndarray:
@@ -104,11 +110,15 @@ def grid_subsample(points: np.ndarray, voxel_size: float) -> np.ndarray:
     keys = cells[:, 0] + dims[0] * (cells[:, 1] + dims[1] * cells[:, 2])
     _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
     inverse = inverse.reshape(-1)
-    sums = np.stack([np.bincount(inverse, weights=pts[:, d], minlength=len(counts)) for d in range(3)], 1)
+    sums = np.stack(
+        [np.bincount(inverse, weights=pts[:, d], minlength=len(counts)) for d in range(3)], 1
+    )
     return (sums / counts[:, None]).astype(np.float32)
 
 
-def radius_neighbors(queries: np.ndarray, tree: cKDTree, radius: float, limit: int, workers: int = 1) -> np.ndarray:
+def radius_neighbors(
+    queries: np.ndarray, tree: cKDTree, radius: float, limit: int, workers: int = 1
+) -> np.ndarray:
     """``(Nq, limit)`` int64: the ``limit`` nearest support points within ``radius`` of each query,
     nearest first, padded with the support size ``tree.n``; ``workers`` threads split the queries."""
     _, idx = tree.query(queries, k=int(limit), distance_upper_bound=radius, workers=int(workers))
@@ -123,8 +133,14 @@ def level_points(points: np.ndarray, num_stages: int, voxel_size: float) -> list
     return levels
 
 
-def build_pyramid(points: np.ndarray | Tensor, num_stages: int, voxel_size: float, radius: float,
-                  neighbor_limits: list[int], workers: int | None = None) -> PointPyramid:
+def build_pyramid(
+    points: np.ndarray | Tensor,
+    num_stages: int,
+    voxel_size: float,
+    radius: float,
+    neighbor_limits: list[int],
+    workers: int | None = None,
+) -> PointPyramid:
     """The neighbour pyramid of one cloud (see the module docstring).
 
     Args:
@@ -140,23 +156,37 @@ def build_pyramid(points: np.ndarray | Tensor, num_stages: int, voxel_size: floa
     workers = loader_threads() if workers is None else max(1, int(workers))
     limits = [int(k) for k in neighbor_limits]
     if len(limits) != num_stages or min(limits) < 1:
-        raise InputError("build_pyramid: neighbor_limits",
-                         f"expected {num_stages} integers >= 1, found {list(neighbor_limits)}")
+        raise InputError(
+            "build_pyramid: neighbor_limits",
+            f"expected {num_stages} integers >= 1, found {list(neighbor_limits)}",
+        )
     levels = level_points(_as_points(points, "build_pyramid: points"), num_stages, voxel_size)
     trees = [cKDTree(p) for p in levels]
     radii = [radius * 2**level for level in range(num_stages)]
     neighbors, subsampling, upsampling = [], [], []
     for level in range(num_stages):
-        neighbors.append(radius_neighbors(levels[level], trees[level], radii[level], limits[level], workers))
+        neighbors.append(
+            radius_neighbors(levels[level], trees[level], radii[level], limits[level], workers)
+        )
         if level + 1 < num_stages:
-            subsampling.append(radius_neighbors(levels[level + 1], trees[level], radii[level], limits[level], workers))
-            upsampling.append(radius_neighbors(levels[level], trees[level + 1], 2 * radii[level], limits[level + 1],
-                                               workers))
+            subsampling.append(
+                radius_neighbors(
+                    levels[level + 1], trees[level], radii[level], limits[level], workers
+                )
+            )
+            upsampling.append(
+                radius_neighbors(
+                    levels[level], trees[level + 1], 2 * radii[level], limits[level + 1], workers
+                )
+            )
     as_t = torch.from_numpy
     return PointPyramid(
-        points=[as_t(p) for p in levels], neighbors=[as_t(n) for n in neighbors],
-        subsampling=[as_t(s) for s in subsampling], upsampling=[as_t(u) for u in upsampling],
-        voxel_sizes=tuple(voxel_size * 2**level for level in range(num_stages)), radii=tuple(radii),
+        points=[as_t(p) for p in levels],
+        neighbors=[as_t(n) for n in neighbors],
+        subsampling=[as_t(s) for s in subsampling],
+        upsampling=[as_t(u) for u in upsampling],
+        voxel_sizes=tuple(voxel_size * 2**level for level in range(num_stages)),
+        radii=tuple(radii),
     )
 
 
@@ -165,12 +195,15 @@ def histogram_size(voxel_size: float, radius: float) -> int:
     return int(math.ceil(4.0 / 3.0 * math.pi * (radius / voxel_size + 1) ** 3))
 
 
-def neighbor_count_histogram(points: np.ndarray | Tensor, num_stages: int, voxel_size: float,
-                             radius: float) -> np.ndarray:
+def neighbor_count_histogram(
+    points: np.ndarray | Tensor, num_stages: int, voxel_size: float, radius: float
+) -> np.ndarray:
     """``(L, hist_n)`` int64 histogram of per-point neighbour counts (self included) within ``r_l``
     on each level, counts capped at ``hist_n`` and those reaching it dropped, as vision3d does."""
     hist_n = histogram_size(voxel_size, radius)
-    levels = level_points(_as_points(points, "calibrate_neighbor_limits: point cloud"), num_stages, voxel_size)
+    levels = level_points(
+        _as_points(points, "calibrate_neighbor_limits: point cloud"), num_stages, voxel_size
+    )
     hist = np.zeros((num_stages, hist_n), dtype=np.int64)
     for level, pts in enumerate(levels):
         strict = np.nextafter(radius * 2**level, 0.0)  # d < r, as the pyramid's search
@@ -183,7 +216,9 @@ def neighbor_count_histogram(points: np.ndarray | Tensor, num_stages: int, voxel
 def limits_from_histogram(hist: np.ndarray, percentile: float) -> list[int]:
     """Per level, the smallest count c with ``cumsum[c] >= percentile * total`` (vision3d's rule)."""
     cum = np.cumsum(hist, axis=1)
-    return [max(1, int(np.sum(cum[level] < percentile * cum[level, -1]))) for level in range(len(hist))]
+    return [
+        max(1, int(np.sum(cum[level] < percentile * cum[level, -1]))) for level in range(len(hist))
+    ]
 
 
 def _fingerprint(clouds: list[np.ndarray]) -> str:
@@ -200,15 +235,27 @@ def _read_cache(path: Path) -> dict:
     try:
         data = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as err:
-        raise InputError(path, f"expected a JSON neighbour-limit cache (delete it to recompute): {err}") from err
+        raise InputError(
+            path, f"expected a JSON neighbour-limit cache (delete it to recompute): {err}"
+        ) from err
     if not isinstance(data, dict):
-        raise InputError(path, "expected a JSON object mapping keys to neighbour limits (delete it to recompute)")
+        raise InputError(
+            path, "expected a JSON object mapping keys to neighbour limits (delete it to recompute)"
+        )
     return data
 
 
-def calibrate_neighbor_limits(point_clouds: Iterable[np.ndarray | Tensor], num_stages: int, voxel_size: float,
-                              radius: float, percentile: float = 0.8, cache: Path | str | None = None, *,
-                              fingerprint: str | None = None, sample_threshold: int | None = 2000) -> list[int]:
+def calibrate_neighbor_limits(
+    point_clouds: Iterable[np.ndarray | Tensor],
+    num_stages: int,
+    voxel_size: float,
+    radius: float,
+    percentile: float = 0.8,
+    cache: Path | str | None = None,
+    *,
+    fingerprint: str | None = None,
+    sample_threshold: int | None = 2000,
+) -> list[int]:
     """Neighbour limits per level: the ``percentile`` of neighbour counts over training clouds.
 
     The rule of vision3d ``calibrate_neighbors_pack_mode``: a histogram of neighbour counts per
@@ -228,9 +275,17 @@ def calibrate_neighbor_limits(point_clouds: Iterable[np.ndarray | Tensor], num_s
     """
     _check_params(num_stages, voxel_size, radius, "calibrate_neighbor_limits")
     if not 0.0 < percentile <= 1.0:
-        raise InputError("calibrate_neighbor_limits: percentile", f"expected in (0, 1], found {percentile}")
-    params = {"version": CACHE_VERSION, "num_stages": int(num_stages), "voxel_size": float(voxel_size),
-              "radius": float(radius), "percentile": float(percentile), "sample_threshold": sample_threshold}
+        raise InputError(
+            "calibrate_neighbor_limits: percentile", f"expected in (0, 1], found {percentile}"
+        )
+    params = {
+        "version": CACHE_VERSION,
+        "num_stages": int(num_stages),
+        "voxel_size": float(voxel_size),
+        "radius": float(radius),
+        "percentile": float(percentile),
+        "sample_threshold": sample_threshold,
+    }
     clouds: Iterable = point_clouds
     key = None
     if cache is not None:
@@ -238,7 +293,9 @@ def calibrate_neighbor_limits(point_clouds: Iterable[np.ndarray | Tensor], num_s
         if fingerprint is None:
             clouds = [_as_points(c, "calibrate_neighbor_limits: point cloud") for c in point_clouds]
             fingerprint = _fingerprint(clouds)
-        key = hashlib.sha256(json.dumps({"fingerprint": fingerprint, **params}, sort_keys=True).encode()).hexdigest()[:16]
+        key = hashlib.sha256(
+            json.dumps({"fingerprint": fingerprint, **params}, sort_keys=True).encode()
+        ).hexdigest()[:16]
         entry = _read_cache(cache).get(key)
         if isinstance(entry, dict) and isinstance(entry.get("neighbor_limits"), list):
             return [int(k) for k in entry["neighbor_limits"]]
@@ -251,12 +308,20 @@ def calibrate_neighbor_limits(point_clouds: Iterable[np.ndarray | Tensor], num_s
         if sample_threshold is not None and hist.sum(1).min() > sample_threshold:
             break
     if hist is None:
-        raise InputError("calibrate_neighbor_limits: point_clouds", "expected at least one training cloud, found none")
+        raise InputError(
+            "calibrate_neighbor_limits: point_clouds",
+            "expected at least one training cloud, found none",
+        )
     limits = limits_from_histogram(hist, percentile)
 
     if cache is not None:
         data = _read_cache(cache)
-        data[key] = {"neighbor_limits": limits, "fingerprint": fingerprint, "params": params, "clouds_used": used}
+        data[key] = {
+            "neighbor_limits": limits,
+            "fingerprint": fingerprint,
+            "params": params,
+            "clouds_used": used,
+        }
         atomic_write_text(cache, json.dumps(data, indent=1, sort_keys=True) + "\n")
     return limits
 
@@ -270,33 +335,51 @@ class PyramidTransform:
         key: the extras key (``"pyramid"``).
     """
 
-    def __init__(self, num_stages: int, voxel_size: float, radius: float, neighbor_limits: list[int],
-                 key: str = "pyramid"):
+    def __init__(
+        self,
+        num_stages: int,
+        voxel_size: float,
+        radius: float,
+        neighbor_limits: list[int],
+        key: str = "pyramid",
+    ):
         _check_params(num_stages, voxel_size, radius, "PyramidTransform")
-        self.num_stages, self.voxel_size, self.radius = int(num_stages), float(voxel_size), float(radius)
+        self.num_stages, self.voxel_size, self.radius = (
+            int(num_stages),
+            float(voxel_size),
+            float(radius),
+        )
         self.neighbor_limits = [int(k) for k in neighbor_limits]
         self.key = key
 
     @classmethod
-    def from_config(cls, cfg_point, neighbor_limits: list[int]) -> "PyramidTransform":
+    def from_config(cls, cfg_point, neighbor_limits: list[int]) -> PyramidTransform:
         """From the ``model.point`` config section (radius = ``kpconv_radius`` x ``voxel_size``)."""
         num_stages, voxel_size, radius = pyramid_params(cfg_point)
         return cls(num_stages, voxel_size, radius, neighbor_limits)
 
     def __call__(self, sample):
-        sample.extras[self.key] = build_pyramid(sample.points, self.num_stages, self.voxel_size, self.radius,
-                                                self.neighbor_limits)
+        sample.extras[self.key] = build_pyramid(
+            sample.points, self.num_stages, self.voxel_size, self.radius, self.neighbor_limits
+        )
         return sample
 
     def __repr__(self) -> str:
-        return (f"PyramidTransform(num_stages={self.num_stages}, voxel_size={self.voxel_size:g}, "
-                f"radius={self.radius:g}, neighbor_limits={self.neighbor_limits})")
+        return (
+            f"PyramidTransform(num_stages={self.num_stages}, voxel_size={self.voxel_size:g}, "
+            f"radius={self.radius:g}, neighbor_limits={self.neighbor_limits})"
+        )
 
 
 def pyramid_params(cfg_point) -> tuple[int, float, float]:
     """``(num_stages, voxel_size, radius)`` from the ``model.point`` config section."""
     try:
-        return int(cfg_point["num_stages"]), float(cfg_point["voxel_size"]), \
-            float(cfg_point["voxel_size"]) * float(cfg_point["kpconv_radius"])
+        return (
+            int(cfg_point["num_stages"]),
+            float(cfg_point["voxel_size"]),
+            float(cfg_point["voxel_size"]) * float(cfg_point["kpconv_radius"]),
+        )
     except KeyError as err:
-        raise InputError(f"config model.point.{err.args[0]}", "missing (needed for the neighbour pyramid)") from err
+        raise InputError(
+            f"config model.point.{err.args[0]}", "missing (needed for the neighbour pyramid)"
+        ) from err

@@ -44,7 +44,9 @@ class MultiHeadAttention(nn.Module):
     def __init__(self, dim: int, heads: int):
         super().__init__()
         if dim % heads:
-            raise InputError("model.transformer", f"hidden_dim {dim} is not divisible by num_heads {heads}")
+            raise InputError(
+                "model.transformer", f"hidden_dim {dim} is not divisible by num_heads {heads}"
+            )
         self.heads = heads
         self.q = nn.Linear(dim, dim)
         self.k = nn.Linear(dim, dim)
@@ -96,12 +98,24 @@ class CoarseTransformer(nn.Module):
     points in metres (centred on their mean here).
     """
 
-    def __init__(self, img_in_dim: int, pcd_in_dim: int, hidden_dim: int, output_dim: int, num_heads: int,
-                 blocks: list[str], fourier_length: int | None = 10, dropout: float = 0.0):
+    def __init__(
+        self,
+        img_in_dim: int,
+        pcd_in_dim: int,
+        hidden_dim: int,
+        output_dim: int,
+        num_heads: int,
+        blocks: list[str],
+        fourier_length: int | None = 10,
+        dropout: float = 0.0,
+    ):
         super().__init__()
         bad = [b for b in blocks if b not in ("self", "cross")]
         if bad or not blocks:
-            raise InputError("model.transformer.blocks", f"expected a non-empty list of 'self'/'cross', got {blocks}")
+            raise InputError(
+                "model.transformer.blocks",
+                f"expected a non-empty list of 'self'/'cross', got {blocks}",
+            )
         self.blocks = list(blocks)
         self.img_in = nn.Linear(img_in_dim, hidden_dim)
         self.pcd_in = nn.Linear(pcd_in_dim, hidden_dim)
@@ -111,25 +125,42 @@ class CoarseTransformer(nn.Module):
             self.pcd_pos = nn.Linear(self.embedding.out_dim(3), hidden_dim)
         else:
             self.embedding = None
-        self.layers = nn.ModuleList(TransformerLayer(hidden_dim, num_heads, dropout) for _ in blocks)
+        self.layers = nn.ModuleList(
+            TransformerLayer(hidden_dim, num_heads, dropout) for _ in blocks
+        )
         self.out = nn.Linear(hidden_dim, output_dim)
 
     @classmethod
-    def from_config(cls, cfg) -> "CoarseTransformer":
+    def from_config(cls, cfg) -> CoarseTransformer:
         """From the full config (``cfg.model.transformer``, image/point coarse widths)."""
         t = cfg.model.transformer
-        return cls(cfg.model.image.coarse_channels, cfg.model.point.coarse_channels, t.hidden_dim,
-                   t.output_dim, t.num_heads, t.blocks, t.fourier_length, float(t.dropout))
+        return cls(
+            cfg.model.image.coarse_channels,
+            cfg.model.point.coarse_channels,
+            t.hidden_dim,
+            t.output_dim,
+            t.num_heads,
+            t.blocks,
+            t.fourier_length,
+            float(t.dropout),
+        )
 
-    def forward(self, img_feats: Tensor, img_pixels: Tensor, pcd_feats: Tensor, pcd_points: Tensor,
-                img_mask: Tensor | None = None, pcd_mask: Tensor | None = None) -> tuple[Tensor, Tensor]:
+    def forward(
+        self,
+        img_feats: Tensor,
+        img_pixels: Tensor,
+        pcd_feats: Tensor,
+        pcd_points: Tensor,
+        img_mask: Tensor | None = None,
+        pcd_mask: Tensor | None = None,
+    ) -> tuple[Tensor, Tensor]:
         img = self.img_in(img_feats)
         pcd = self.pcd_in(pcd_feats)
         if self.embedding is not None:
             img = img + self.img_pos(self.embedding(img_pixels))
             centred = pcd_points - pcd_points.mean(dim=1, keepdim=True)
             pcd = pcd + self.pcd_pos(self.embedding(centred))
-        for kind, layer in zip(self.blocks, self.layers):
+        for kind, layer in zip(self.blocks, self.layers, strict=False):
             if kind == "self":
                 img = layer(img, img, img_mask)
                 pcd = layer(pcd, pcd, pcd_mask)

@@ -41,7 +41,9 @@ def sha256_file(path: Path) -> str:
 
 
 # ----------------------------------------------------------------------------- the trunk file
-NO_VERIFY = "MINCD_NO_VERIFY"  # set (by --no-verify): a trunk is used whatever its record's sha256 says
+NO_VERIFY = (
+    "MINCD_NO_VERIFY"  # set (by --no-verify): a trunk is used whatever its record's sha256 says
+)
 
 
 def verify_trunk(path: str | Path) -> None:
@@ -56,23 +58,33 @@ def verify_trunk(path: str | Path) -> None:
     except (ValueError, UnicodeDecodeError, AttributeError):
         expected = None
     if not isinstance(expected, str):
-        raise InputError(record, "expected a trunk record: a JSON object with the trunk's sha256 "
-                                 "(--no-verify uses the trunk without it)")
+        raise InputError(
+            record,
+            "expected a trunk record: a JSON object with the trunk's sha256 "
+            "(--no-verify uses the trunk without it)",
+        )
     found = sha256_file(path)
     if found != expected:
-        raise InputError(path, f"expected the sha256 its record {record.name} holds ({expected[:12]}...), found "
-                               f"{found[:12]}... (a changed or damaged file; --no-verify uses it anyway)")
-
-
+        raise InputError(
+            path,
+            f"expected the sha256 its record {record.name} holds ({expected[:12]}...), found "
+            f"{found[:12]}... (a changed or damaged file; --no-verify uses it anyway)",
+        )
 
 
 def save_trunk(path: Path, model, meta: dict[str, Any]) -> str:
     """Writes ``model.model`` (a MATR LightningModule's Matr) in fp16 with its neighbour limits;
     returns the file's sha256."""
-    state = {k: (v.detach().cpu().half() if v.is_floating_point() else v.detach().cpu())
-             for k, v in model.model.state_dict().items()}
-    blob = {"format": TRUNK_FORMAT, "state_dict": state,
-            "neighbor_limits": list(model.hparams.neighbor_limits or []), **meta}
+    state = {
+        k: (v.detach().cpu().half() if v.is_floating_point() else v.detach().cpu())
+        for k, v in model.model.state_dict().items()
+    }
+    blob = {
+        "format": TRUNK_FORMAT,
+        "state_dict": state,
+        "neighbor_limits": list(model.hparams.neighbor_limits or []),
+        **meta,
+    }
     with atomic_path(path) as tmp:
         torch.save(blob, tmp)
     return sha256_file(path)
@@ -84,17 +96,26 @@ def read_trunk(path: str | Path) -> dict[str, Any]:
     if not path.is_absolute():
         path = ROOT / path
     if not path.is_file():
-        raise InputError(f"train.init {path}", "expected a trunk file (run `mincd-bench pretrain`) or scratch")
+        raise InputError(
+            f"train.init {path}", "expected a trunk file (run `mincd-bench pretrain`) or scratch"
+        )
     verify_trunk(path)
     try:
         blob = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # noqa: BLE001 - any unreadable file is the same user error
-        raise InputError(path, f"expected a trunk written by `mincd-bench pretrain` ({type(err).__name__})") from None
+        raise InputError(
+            path, f"expected a trunk written by `mincd-bench pretrain` ({type(err).__name__})"
+        ) from None
     if not isinstance(blob, dict) or blob.get("format") != TRUNK_FORMAT:
         raise InputError(path, f"expected a trunk file of format {TRUNK_FORMAT}")
-    if not isinstance(blob.get("state_dict"), dict) or not isinstance(blob.get("neighbor_limits"), list):
-        raise InputError(path, "expected a trunk with its state_dict (a mapping of tensors) and neighbor_limits "
-                               "(a list), as `mincd-bench pretrain` writes")
+    if not isinstance(blob.get("state_dict"), dict) or not isinstance(
+        blob.get("neighbor_limits"), list
+    ):
+        raise InputError(
+            path,
+            "expected a trunk with its state_dict (a mapping of tensors) and neighbor_limits "
+            "(a list), as `mincd-bench pretrain` writes",
+        )
     return blob
 
 
@@ -120,7 +141,9 @@ def lr_key(cfg: Config) -> str:
     """The ``train`` key of the lr a training starts at: ``trunk_lr`` when it starts from a trunk
     and the key is set (a fine-tuning of the trunk), else ``lr`` (from scratch, or a config
     without ``trunk_lr``)."""
-    return "trunk_lr" if cfg.train.get("trunk_lr") is not None and init_path(cfg) is not None else "lr"
+    return (
+        "trunk_lr" if cfg.train.get("trunk_lr") is not None and init_path(cfg) is not None else "lr"
+    )
 
 
 def training_lr(cfg: Config) -> float:
@@ -136,13 +159,17 @@ def load_trunk_into(model, path: str | Path) -> dict[str, Any]:
 
     blob = read_trunk(path)
     state = model.model.state_dict()
-    weights = {k: v.to(state[k].dtype) if k in state else v
-               for k, v in expand_trunk(blob["state_dict"], state).items()}
+    weights = {
+        k: v.to(state[k].dtype) if k in state else v
+        for k, v in expand_trunk(blob["state_dict"], state).items()
+    }
     try:
         model.model.load_state_dict(weights, strict=True)
     except RuntimeError as err:
         first = str(err).strip().splitlines()[0]
-        raise InputError(f"train.init {path}", f"expected a trunk of this profile's MATR ({first})") from None
+        raise InputError(
+            f"train.init {path}", f"expected a trunk of this profile's MATR ({first})"
+        ) from None
     return blob
 
 
@@ -151,5 +178,3 @@ def init_digest(cfg: Config) -> str | None:
     file is missing (the run reports that when it starts)."""
     path = init_path(cfg)
     return sha256_file(path) if path is not None and path.is_file() else None
-
-

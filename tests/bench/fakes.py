@@ -32,12 +32,22 @@ def fake_metrics(spec: RunSpec) -> dict[str, dict[str, float]]:
     out = {}
     for scene in spec.test or SCENES.get(data, ("scene_a", "scene_b")):
         u = _u(f"{spec.run_id}/{scene}")
-        m = {"IR": round(0.2 + 0.6 * u, 4), "FMR": round(0.5 + 0.5 * u, 4), "PIR": round(0.3 + 0.5 * u, 4),
-             "RR@0.05": round(0.1 + 0.8 * u, 4), "RR@0.1": round(0.2 + 0.8 * u, 4), "RRE": round(5 * (1 - u), 3),
-             "RTE": round(0.1 * (1 - u), 4), "pairs": 10.0}
+        m = {
+            "IR": round(0.2 + 0.6 * u, 4),
+            "FMR": round(0.5 + 0.5 * u, 4),
+            "PIR": round(0.3 + 0.5 * u, 4),
+            "RR@0.05": round(0.1 + 0.8 * u, 4),
+            "RR@0.1": round(0.2 + 0.8 * u, 4),
+            "RRE": round(5 * (1 - u), 3),
+            "RTE": round(0.1 * (1 - u), 4),
+            "pairs": 10.0,
+        }
         if spec.method == "mincd":
-            m.update(key_precision=round(0.3 + 0.3 * u, 4), key_recall=round(0.4 + 0.4 * u, 4),
-                     key_count=float(int(3000 + 10000 * u)))
+            m.update(
+                key_precision=round(0.3 + 0.3 * u, 4),
+                key_recall=round(0.4 + 0.4 * u, 4),
+                key_count=float(int(3000 + 10000 * u)),
+            )
         out[scene] = m
     return out
 
@@ -46,9 +56,17 @@ def fake_record(spec: RunSpec, metrics=None) -> RunRecord:
     metrics = fake_metrics(spec) if metrics is None else metrics
     keys = next(iter(metrics.values())).keys() if metrics else ()
     mean = {k: sum(m[k] for m in metrics.values()) / len(metrics) for k in keys}
-    return RunRecord(spec=spec, metrics=metrics, mean=mean, config={"fake": True}, data={"name": spec.data},
-                     timings=Timings(test_s=0.0, train_s=0.0), git_commit="0123456789abcdef", hardware=dict(HARDWARE),
-                     created="2000-01-01T00:00:00+00:00")
+    return RunRecord(
+        spec=spec,
+        metrics=metrics,
+        mean=mean,
+        config={"fake": True},
+        data={"name": spec.data},
+        timings=Timings(test_s=0.0, train_s=0.0),
+        git_commit="0123456789abcdef",
+        hardware=dict(HARDWARE),
+        created="2000-01-01T00:00:00+00:00",
+    )
 
 
 def fake_execute(spec: RunSpec, progress: bool = True) -> RunRecord:

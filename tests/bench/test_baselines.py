@@ -26,12 +26,19 @@ def latex_cells(line: str) -> list[str]:
         t = t.replace("$\\uparrow$", "↑").replace("\\%", "%").replace("$s_{\\text{th}}$", "s_th")
         t = re.sub(r"\$?L_\{\\text\{(\w+)\}\}\$?", r"L_\1", t)
         t = re.sub(r"\$e\^\{(-[\d.]+)\}\$", r"e^\1", t)
-        t = t.replace("\\textcolor{blue}", "").replace("\\textbf", "").replace("{", "").replace("}", "")
+        t = (
+            t.replace("\\textcolor{blue}", "")
+            .replace("\\textbf", "")
+            .replace("{", "")
+            .replace("}", "")
+        )
         out.append(" ".join(t.replace("$", "").split()))
     return out
 
 
-def row_of(table_label: str, block_header: str, row_label: str) -> tuple[list[str], list[str], bool]:
+def row_of(
+    table_label: str, block_header: str, row_label: str
+) -> tuple[list[str], list[str], bool]:
     """(header cells, row cells, bold flags) of a row in the tabular labelled ``table_label``.
 
     ``block_header`` is the first header cell plus the first column label (``"RR|Office→Office"``) to find a
@@ -45,7 +52,9 @@ def row_of(table_label: str, block_header: str, row_label: str) -> tuple[list[st
         if "&" not in lines[i]:
             continue
         cells = latex_cells(lines[i])
-        is_header = i > 0 and lines[i - 1].strip() == "\\hline" and lines[i + 1].strip() == "\\hline"
+        is_header = (
+            i > 0 and lines[i - 1].strip() == "\\hline" and lines[i + 1].strip() == "\\hline"
+        )
         if is_header:
             header = cells if (not block_header or "|".join(cells[:2]) == block_header) else None
             continue
@@ -117,7 +126,10 @@ def test_na_cells_have_no_value():
 def test_table8_increase_is_its_own_number():
     b = load_baselines(8)
     assert paper_value(b, "efficiency", "+Diff. PnP", "Runtime/ms", "train_step_ms").value == 152
-    assert paper_value(b, "efficiency", "+Diff. PnP", "Runtime/ms", "train_step_ms_increase").value == 25
+    assert (
+        paper_value(b, "efficiency", "+Diff. PnP", "Runtime/ms", "train_step_ms_increase").value
+        == 25
+    )
     assert paper_value(b, "efficiency", "+MinCD-Net", "GPU memory/MB", None).value == 8353
 
 

@@ -24,5 +24,21 @@ def test_border_distance_counts_pixels_to_the_nearest_edge():
 def test_border_patches_are_the_outer_ring_of_every_level():
     border = _border()
     ring = border.border_patches([(3, 4), (2, 2)])
-    assert ring.tolist() == [True, True, True, True, True, False, False, True, True, True, True, True,
-                             True, True, True, True]
+    assert ring.tolist() == [
+        True,
+        True,
+        True,
+        True,
+        True,
+        False,
+        False,
+        True,
+        True,
+        True,
+        True,
+        True,
+        True,
+        True,
+        True,
+        True,
+    ]

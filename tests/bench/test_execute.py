@@ -19,14 +19,20 @@ def test_a_record_is_written_once_then_reused_until_forced(results_dir):
         return fake_execute(spec)
 
     first = run_and_write(spec, executor, progress=False)
-    assert not first.reused and calls == [False] and find_record(spec).to_json() == first.record.to_json()
+    assert (
+        not first.reused
+        and calls == [False]
+        and find_record(spec).to_json() == first.record.to_json()
+    )
     again = run_and_write(spec, executor)
     assert again.reused and calls == [False] and again.record.to_json() == first.record.to_json()
     (training_dir(spec) / "checkpoints").mkdir(parents=True)
     (run_dir(spec) / "stale.txt").write_text("from the first run")
     forced = run_and_write(spec, executor, force=True)
     assert not forced.reused and calls == [False, True]
-    assert not training_dir(spec).exists() and not (run_dir(spec) / "stale.txt").exists()  # dropped first
+    assert (
+        not training_dir(spec).exists() and not (run_dir(spec) / "stale.txt").exists()
+    )  # dropped first
 
 
 def test_a_record_of_another_run_is_not_written(results_dir):
@@ -41,8 +47,19 @@ def test_an_oracle_run_resolves_its_config_once(tiny_prepared, results_dir, monk
     from mincd_bench import config
 
     loads, load_config = [], config.load_config
-    monkeypatch.setattr(config, "load_config", lambda *a, **k: (loads.append(a), load_config(*a, **k))[1])
-    spec = RunSpec("oracle", (), ("chess",), data=str(tiny_prepared), profile="smoke", overrides=("oracle.noise_px=1.0",))
+    monkeypatch.setattr(
+        config, "load_config", lambda *a, **k: (loads.append(a), load_config(*a, **k))[1]
+    )
+    spec = RunSpec(
+        "oracle",
+        (),
+        ("chess",),
+        data=str(tiny_prepared),
+        profile="smoke",
+        overrides=("oracle.noise_px=1.0",),
+    )
     written = run_and_write(spec, progress=False)
-    assert loads == [("smoke", ("oracle.noise_px=1.0",))]  # the id's digests and the run share one config
+    assert loads == [
+        ("smoke", ("oracle.noise_px=1.0",))
+    ]  # the id's digests and the run share one config
     assert written.record.config == spec.config.to_dict() and written.record.mean["pairs"] == 2.0

@@ -18,8 +18,24 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def _run_args(data, *extra):
-    return ["run", "--method", "matr", "--train", "chess", "--test", "chess", "--data", str(data),
-            "--profile", "smoke", "--set", "train.epochs=1", "--set", "train.max_steps_per_epoch=2", *extra]
+    return [
+        "run",
+        "--method",
+        "matr",
+        "--train",
+        "chess",
+        "--test",
+        "chess",
+        "--data",
+        str(data),
+        "--profile",
+        "smoke",
+        "--set",
+        "train.epochs=1",
+        "--set",
+        "train.max_steps_per_epoch=2",
+        *extra,
+    ]
 
 
 def _lines(capsys) -> list[str]:
@@ -28,8 +44,9 @@ def _lines(capsys) -> list[str]:
 
 # ----------------------------------------------------------------------------- training diverges
 @pytest.mark.parametrize("what", ["loss", "weights"])
-def test_a_training_that_diverges_stops_with_one_line_and_writes_no_record(tiny_prepared, results_dir, monkeypatch,
-                                                                          capsys, what):
+def test_a_training_that_diverges_stops_with_one_line_and_writes_no_record(
+    tiny_prepared, results_dir, monkeypatch, capsys, what
+):
     from mincd_bench.methods.base import MatrMethod
 
     step, update, calls = MatrMethod.training_step, MatrMethod.optimizer_step, []
@@ -37,7 +54,11 @@ def test_a_training_that_diverges_stops_with_one_line_and_writes_no_record(tiny_
     def nan_loss_in_step_2(self, batch, batch_idx):
         out = step(self, batch, batch_idx)
         if self.global_step == 1:
-            return out * float("nan") if isinstance(out, torch.Tensor) else {**out, "loss": out["loss"] * float("nan")}
+            return (
+                out * float("nan")
+                if isinstance(out, torch.Tensor)
+                else {**out, "loss": out["loss"] * float("nan")}
+            )
         return out
 
     def inf_weights_after_update_2(self, *args, **kwargs):
@@ -56,12 +77,17 @@ def test_a_training_that_diverges_stops_with_one_line_and_writes_no_record(tiny_
     train_dir = next(results_dir.glob("trainings/matr-*"))
     assert len(err) == 1 and err[0].startswith(f"error: training {train_dir}: ")
     if what == "loss":
-        assert err[0] == (f"error: training {train_dir}: expected a finite loss, found nan in step 2 "
-                          "(no record written; try a lower train.lr)")
+        assert err[0] == (
+            f"error: training {train_dir}: expected a finite loss, found nan in step 2 "
+            "(no record written; try a lower train.lr)"
+        )
     else:
         assert err[0].endswith("after step 2 (no record written; try a lower train.lr)")
         assert ": expected finite weights, found NaN or infinite values in model." in err[0]
-    assert not list(results_dir.glob("runs/*/record.json")) and not (train_dir / "trained.json").exists()
+    assert (
+        not list(results_dir.glob("runs/*/record.json"))
+        and not (train_dir / "trained.json").exists()
+    )
 
 
 def test_finite_training_names_the_first_non_finite_parameter():
@@ -77,8 +103,10 @@ def test_finite_training_names_the_first_non_finite_parameter():
         module[1].bias.fill_(float("nan"))
     with pytest.raises(TrainingDiverged) as err:
         check.on_train_batch_end(Trainer(), module, {"loss": torch.tensor(1.0)}, None, 0)
-    assert str(err.value) == ("training here: expected finite weights, found NaN or infinite values in 1.bias after "
-                              "step 7 (no record written; try a lower train.lr)")
+    assert str(err.value) == (
+        "training here: expected finite weights, found NaN or infinite values in 1.bias after "
+        "step 7 (no record written; try a lower train.lr)"
+    )
     with pytest.raises(TrainingDiverged, match="expected a finite loss, found inf in step 7"):
         check.on_train_batch_end(Trainer(), module, torch.tensor(float("inf")), None, 0)
 
@@ -97,8 +125,10 @@ def test_a_checkpoint_with_nan_weights_is_refused_before_the_test(tmp_path, resu
         tensor.view(-1)[:3] = float("nan")
     with pytest.raises(InputError) as err:
         check_finite(model, "--checkpoint x.ckpt")
-    assert str(err.value) == (f"--checkpoint x.ckpt: expected finite weights, found 3 of {tensor.numel()} values of "
-                              f"{name} NaN or infinite")
+    assert str(err.value) == (
+        f"--checkpoint x.ckpt: expected finite weights, found 3 of {tensor.numel()} values of "
+        f"{name} NaN or infinite"
+    )
 
 
 # ----------------------------------------------------------------------------- half-prepared data
@@ -110,30 +140,39 @@ def _half_prepared(tiny_prepared, tmp_path) -> Path:
     return folder
 
 
-def test_data_check_and_run_refuse_a_half_prepared_folder_naming_its_source(tiny_prepared, tmp_path, results_dir,
-                                                                           capsys):
+def test_data_check_and_run_refuse_a_half_prepared_folder_naming_its_source(
+    tiny_prepared, tmp_path, results_dir, capsys
+):
     folder = _half_prepared(tiny_prepared, tmp_path)
     source = json.loads((folder / "summary.json").read_text())["provenance"]["source"]
     pairs = sum(json.loads((folder / "summary.json").read_text())["pairs"].values())
-    line = (f"error: {folder}: expected a completely prepared dataset, found one `data prepare` did not finish "
-            f"({pairs} pairs so far); rerun `mincd-bench data prepare {source} --out {folder}` with the same options "
-            "to finish")
+    line = (
+        f"error: {folder}: expected a completely prepared dataset, found one `data prepare` did not finish "
+        f"({pairs} pairs so far); rerun `mincd-bench data prepare {source} --out {folder}` with the same options "
+        "to finish"
+    )
     assert main(["data", "check", str(folder)]) == 2
     assert _lines(capsys) == [line]
     assert main(_run_args(folder)) == 2
     assert _lines(capsys) == [line]
-    assert not (results_dir / "trainings").exists() or not list((results_dir / "trainings").glob("matr-*"))
+    assert not (results_dir / "trainings").exists() or not list(
+        (results_dir / "trainings").glob("matr-*")
+    )
 
 
-def test_a_prepare_killed_before_its_metadata_is_named_as_such(tiny_prepared, tmp_path, results_dir, capsys):
+def test_a_prepare_killed_before_its_metadata_is_named_as_such(
+    tiny_prepared, tmp_path, results_dir, capsys
+):
     folder = tmp_path / "killed"
     folder.mkdir()
     shutil.copy(tiny_prepared / "prepare.json", folder / "prepare.json")
     source = json.loads((folder / "prepare.json").read_text())["source"]
     assert main(_run_args(folder)) == 2
-    assert _lines(capsys) == [f"error: {folder}: expected a completely prepared dataset, found one `data prepare` did "
-                              f"not finish (no metadata yet); rerun `mincd-bench data prepare {source} --out {folder}` "
-                              "with the same options to finish"]
+    assert _lines(capsys) == [
+        f"error: {folder}: expected a completely prepared dataset, found one `data prepare` did "
+        f"not finish (no metadata yet); rerun `mincd-bench data prepare {source} --out {folder}` "
+        "with the same options to finish"
+    ]
 
 
 def test_a_complete_folder_and_a_stand_in_prepared_in_part_pass(tiny_prepared, tmp_path):
@@ -142,7 +181,9 @@ def test_a_complete_folder_and_a_stand_in_prepared_in_part_pass(tiny_prepared, t
     assert unfinished(tiny_prepared) is None
     folder = _half_prepared(tiny_prepared, tmp_path)
     summary = json.loads((folder / "summary.json").read_text())
-    (folder / "summary.json").write_text(json.dumps({**summary, "sequences_prepared": 1, "sequences": 4}))
+    (folder / "summary.json").write_text(
+        json.dumps({**summary, "sequences_prepared": 1, "sequences": 4})
+    )
     assert unfinished(folder) is None
 
 
@@ -153,14 +194,17 @@ def _trunk(tmp_path) -> tuple[Path, Path]:
     from mincd_bench.models.trunk import save_trunk
 
     weights = tmp_path / "matr-smoke.pt"
-    sha = save_trunk(weights, MatrMethod(load_config("smoke", ["train.init=scratch"])), {"profile": "smoke"})
+    sha = save_trunk(
+        weights, MatrMethod(load_config("smoke", ["train.init=scratch"])), {"profile": "smoke"}
+    )
     record = weights.with_suffix(".json")
     record.write_text(json.dumps({"sha256": sha}))
     return weights, record
 
 
-def test_a_trunk_whose_bytes_differ_from_its_record_is_one_line_unless_no_verify(tmp_path, results_dir, monkeypatch,
-                                                                                capsys):
+def test_a_trunk_whose_bytes_differ_from_its_record_is_one_line_unless_no_verify(
+    tmp_path, results_dir, monkeypatch, capsys
+):
     from mincd_bench.models.trunk import read_trunk
 
     monkeypatch.setenv("MINCD_NO_VERIFY", "")  # what --no-verify sets is undone after the test
@@ -168,28 +212,87 @@ def test_a_trunk_whose_bytes_differ_from_its_record_is_one_line_unless_no_verify
     read_trunk(weights)  # matches its record
     record.write_text(json.dumps({"sha256": "0" * 64}))
     found = __import__("hashlib").sha256(weights.read_bytes()).hexdigest()
-    line = (f"error: {weights}: expected the sha256 its record matr-smoke.json holds (000000000000...), found "
-            f"{found[:12]}... (a changed or damaged file; --no-verify uses it anyway)")
-    assert main(["eval", "--checkpoint", str(weights), "--profile", "smoke", "--data", str(tmp_path / "none")]) == 2
+    line = (
+        f"error: {weights}: expected the sha256 its record matr-smoke.json holds (000000000000...), found "
+        f"{found[:12]}... (a changed or damaged file; --no-verify uses it anyway)"
+    )
+    assert (
+        main(
+            [
+                "eval",
+                "--checkpoint",
+                str(weights),
+                "--profile",
+                "smoke",
+                "--data",
+                str(tmp_path / "none"),
+            ]
+        )
+        == 2
+    )
     assert _lines(capsys) == [line]
-    assert main(["run", "--method", "matr", "--train", "chess", "--data", str(tmp_path / "none"), "--profile",
-                 "smoke", "--set", f"train.init={weights}"]) == 2
+    assert (
+        main(
+            [
+                "run",
+                "--method",
+                "matr",
+                "--train",
+                "chess",
+                "--data",
+                str(tmp_path / "none"),
+                "--profile",
+                "smoke",
+                "--set",
+                f"train.init={weights}",
+            ]
+        )
+        == 2
+    )
     err = _lines(capsys)
-    assert err == [line] or "expected a prepared dataset folder" in err[0]  # the data may be checked first
-    assert main(["eval", "--checkpoint", str(weights), "--profile", "smoke", "--data", str(tmp_path / "none"),
-                 "--no-verify"]) == 2
-    assert _lines(capsys) == [f"error: {tmp_path / 'none'}: expected a prepared dataset folder or one of: "
-                              + ", ".join(["synthetic", *__import__("mincd_bench.data.registry",
-                                                                    fromlist=["SYNTHETIC"]).SYNTHETIC])]
+    assert (
+        err == [line] or "expected a prepared dataset folder" in err[0]
+    )  # the data may be checked first
+    assert (
+        main(
+            [
+                "eval",
+                "--checkpoint",
+                str(weights),
+                "--profile",
+                "smoke",
+                "--data",
+                str(tmp_path / "none"),
+                "--no-verify",
+            ]
+        )
+        == 2
+    )
+    assert _lines(capsys) == [
+        f"error: {tmp_path / 'none'}: expected a prepared dataset folder or one of: "
+        + ", ".join(
+            [
+                "synthetic",
+                *__import__("mincd_bench.data.registry", fromlist=["SYNTHETIC"]).SYNTHETIC,
+            ]
+        )
+    ]
     record.write_text("{not json")
     os.environ["MINCD_NO_VERIFY"] = ""
-    with pytest.raises(Exception, match="expected a trunk record: a JSON object with the trunk's sha256"):
+    with pytest.raises(
+        Exception, match="expected a trunk record: a JSON object with the trunk's sha256"
+    ):
         read_trunk(weights)
 
 
-@pytest.mark.parametrize("blob, missing", [({"format": "mincd-bench-trunk/1"}, "state_dict"),
-                                           ({"format": "mincd-bench-trunk/1", "state_dict": {}}, "neighbor_limits"),
-                                           ([1, 2], "format")])
+@pytest.mark.parametrize(
+    "blob, missing",
+    [
+        ({"format": "mincd-bench-trunk/1"}, "state_dict"),
+        ({"format": "mincd-bench-trunk/1", "state_dict": {}}, "neighbor_limits"),
+        ([1, 2], "format"),
+    ],
+)
 def test_a_trunk_without_its_parts_is_one_line(tmp_path, blob, missing):
     from mincd_bench.errors import InputError
     from mincd_bench.models.trunk import read_trunk
@@ -198,14 +301,19 @@ def test_a_trunk_without_its_parts_is_one_line(tmp_path, blob, missing):
     torch.save(blob, path)
     with pytest.raises(InputError) as err:
         read_trunk(path)
-    expected = ("expected a trunk file of format mincd-bench-trunk/1" if missing == "format" else
-                "expected a trunk with its state_dict (a mapping of tensors) and neighbor_limits (a list), as "
-                "`mincd-bench pretrain` writes")
+    expected = (
+        "expected a trunk file of format mincd-bench-trunk/1"
+        if missing == "format"
+        else "expected a trunk with its state_dict (a mapping of tensors) and neighbor_limits (a list), as "
+        "`mincd-bench pretrain` writes"
+    )
     assert str(err.value) == f"{path}: {expected}"
 
 
 # ----------------------------------------------------------------------------- one results root
-def test_an_empty_results_variable_is_unset_and_a_relative_one_is_resolved_once(tmp_path, monkeypatch):
+def test_an_empty_results_variable_is_unset_and_a_relative_one_is_resolved_once(
+    tmp_path, monkeypatch
+):
     from mincd_bench.bench.records import RESULTS, from_root, results_dir, root_relative
 
     monkeypatch.setenv("MINCD_RESULTS", "")
@@ -216,11 +324,16 @@ def test_an_empty_results_variable_is_unset_and_a_relative_one_is_resolved_once(
     monkeypatch.chdir(ROOT)
     assert results_dir() == tmp_path / "rel-results-h38"  # not the new working directory's
     ckpt = tmp_path / "rel-results-h38" / "trainings" / "t" / "checkpoints" / "best.ckpt"
-    assert root_relative(ckpt) == "trainings/t/checkpoints/best.ckpt" and from_root(root_relative(ckpt)) == ckpt
+    assert (
+        root_relative(ckpt) == "trainings/t/checkpoints/best.ckpt"
+        and from_root(root_relative(ckpt)) == ckpt
+    )
     assert root_relative("/elsewhere/x.ckpt") == "/elsewhere/x.ckpt"
 
 
-def test_trained_json_stores_its_checkpoint_relative_to_the_root_and_a_corrupt_one_is_one_line(results_dir):
+def test_trained_json_stores_its_checkpoint_relative_to_the_root_and_a_corrupt_one_is_one_line(
+    results_dir,
+):
     from mincd_bench.bench.harness import TrainedInfo
     from mincd_bench.errors import InputError
 
@@ -238,25 +351,33 @@ def test_trained_json_stores_its_checkpoint_relative_to_the_root_and_a_corrupt_o
         assert str(err.value).startswith(f"{path}: expected the record of a finished training")
 
 
-def test_pretrain_exports_under_the_results_root_and_refuses_a_truncated_checkpoint(results_dir, tmp_path):
+def test_pretrain_exports_under_the_results_root_and_refuses_a_truncated_checkpoint(
+    results_dir, tmp_path
+):
     from mincd_bench.bench import pretrain as pt
     from mincd_bench.errors import InputError
 
-    plan = pt.PretrainPlan("cpu", "synthetic-pretrain", 0, None, 1.0, (), pt.work_dir("cpu"), "pretrain()")
+    plan = pt.PretrainPlan(
+        "cpu", "synthetic-pretrain", 0, None, 1.0, (), pt.work_dir("cpu"), "pretrain()"
+    )
     assert plan.trunk_file == results_dir / "trunk" / "matr-cpu.pt"
     out = tmp_path / "work"
     out.mkdir()
     (out / "last.ckpt").write_bytes(b"PK\x03\x04 half a zip")
     with pytest.raises(InputError) as err:
         pt.pretrain("smoke", None, 1, None, 0, (), out, progress=False)
-    assert str(err.value).startswith(f"{out / 'last.ckpt'}: expected a pretraining checkpoint torch can read (")
+    assert str(err.value).startswith(
+        f"{out / 'last.ckpt'}: expected a pretraining checkpoint torch can read ("
+    )
     (out / "last.ckpt").unlink()
     (out / "matr-smoke.pt").write_bytes(b"x")
     (out / "matr-smoke.json").write_text("{corrupt")
     with pytest.raises(InputError) as err:
         pt.read_trunk_record(out / "matr-smoke.json")
-    assert str(err.value) == (f"{out / 'matr-smoke.json'}: expected the trunk's record (JSON), could not read it "
-                              "(JSONDecodeError); restore it or pass --fresh")
+    assert str(err.value) == (
+        f"{out / 'matr-smoke.json'}: expected the trunk's record (JSON), could not read it "
+        "(JSONDecodeError); restore it or pass --fresh"
+    )
 
 
 def test_the_committed_trunk_record_names_no_machine_path():

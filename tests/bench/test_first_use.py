@@ -8,24 +8,43 @@ from mincd_bench.cli import main
 
 
 def test_a_run_reads_its_train_scenes_train_sequences_and_its_test_scenes_tests():
-    runs = [RunSpec("matr", ("office",), (), "synthetic", "cpu", 0), RunSpec("mincd", ("chess",), (), "synthetic", "cpu", 0),
-            RunSpec("oracle", (), (), "synthetic", "cpu", 0),
-            RunSpec("mincd", ("kitchen",), (), "synthetic", "cpu", 0, test_data="synthetic-scannet-like")]
-    assert execute_mod.data_needs(runs[:1]) == {"synthetic-7scenes": {"train": ("office",), "test": None}}
-    assert execute_mod.data_needs(runs) == {"synthetic-7scenes": {"train": ("chess", "kitchen", "office"), "test": None},
-                                            "synthetic-scannet-like": {"test": None}}
-    assert execute_mod.data_needs([RunSpec("oracle", (), ("fire",), "synthetic", "cpu", 0)]) == \
-        {"synthetic-7scenes": {"test": ("fire",)}}
-    assert execute_mod.data_needs([RunSpec("matr", ("office",), (), "/data/7scenes", "cpu", 0)]) == {}
+    runs = [
+        RunSpec("matr", ("office",), (), "synthetic", "cpu", 0),
+        RunSpec("mincd", ("chess",), (), "synthetic", "cpu", 0),
+        RunSpec("oracle", (), (), "synthetic", "cpu", 0),
+        RunSpec(
+            "mincd", ("kitchen",), (), "synthetic", "cpu", 0, test_data="synthetic-scannet-like"
+        ),
+    ]
+    assert execute_mod.data_needs(runs[:1]) == {
+        "synthetic-7scenes": {"train": ("office",), "test": None}
+    }
+    assert execute_mod.data_needs(runs) == {
+        "synthetic-7scenes": {"train": ("chess", "kitchen", "office"), "test": None},
+        "synthetic-scannet-like": {"test": None},
+    }
+    assert execute_mod.data_needs([RunSpec("oracle", (), ("fire",), "synthetic", "cpu", 0)]) == {
+        "synthetic-7scenes": {"test": ("fire",)}
+    }
+    assert (
+        execute_mod.data_needs([RunSpec("matr", ("office",), (), "/data/7scenes", "cpu", 0)]) == {}
+    )
 
 
 def test_a_run_renders_what_it_reads_before_training(monkeypatch):
     order = []
-    monkeypatch.setattr("mincd_bench.data.registry.ensure_synthetic",
-                        lambda name, progress=True, need=None: order.append(("data", name, need)))
-    monkeypatch.setattr(execute_mod, "train_and_test", lambda spec, *a, **k: order.append(("train",)))
+    monkeypatch.setattr(
+        "mincd_bench.data.registry.ensure_synthetic",
+        lambda name, progress=True, need=None: order.append(("data", name, need)),
+    )
+    monkeypatch.setattr(
+        execute_mod, "train_and_test", lambda spec, *a, **k: order.append(("train",))
+    )
     execute_mod.execute(RunSpec("matr", ("office",), (), "synthetic", "cpu", 0))
-    assert order == [("data", "synthetic-7scenes", {"train": ("office",), "test": None}), ("train",)]
+    assert order == [
+        ("data", "synthetic-7scenes", {"train": ("office",), "test": None}),
+        ("train",),
+    ]
 
 
 def test_dry_run_announces_the_render(tmp_path, monkeypatch, capsys):
@@ -34,12 +53,19 @@ def test_dry_run_announces_the_render(tmp_path, monkeypatch, capsys):
     assert main(["table", "1", "--dry-run"]) == 0
     out = capsys.readouterr().out
     line = next(x for x in out.splitlines() if x.startswith("data first · "))
-    assert line == (f"data first · synthetic-7scenes: rendering 15600 of its 17200 frames, the 156 sequences asked for "
-                    f"(chess, kitchen 1-32; fire, heads, pumpkin, stairs 5-13; office 1-56), at 640x480 in 2 processes into "
-                    f"{tmp_path}/data/synthetic-7scenes")
+    assert line == (
+        f"data first · synthetic-7scenes: rendering 15600 of its 17200 frames, the 156 sequences asked for "
+        f"(chess, kitchen 1-32; fire, heads, pumpkin, stairs 5-13; office 1-56), at 640x480 in 2 processes into "
+        f"{tmp_path}/data/synthetic-7scenes"
+    )
     from mincd_bench.data.registry import plan_synthetic
 
-    minutes = round(plan_synthetic("synthetic", {"train": ("chess", "kitchen", "office"), "test": None}).estimate_s() / 60)
+    minutes = round(
+        plan_synthetic(
+            "synthetic", {"train": ("chess", "kitchen", "office"), "test": None}
+        ).estimate_s()
+        / 60
+    )
     assert f"  about {minutes} min here (estimated from rates measured on a 2-core CPU" in out
     assert "safe to interrupt: a rerun continues where it stopped" in out
     assert not (tmp_path / "data").exists()  # a dry run renders nothing

@@ -23,7 +23,10 @@ def test_counts_every_aten_call_and_the_top_level_ones_per_phase():
             z = y + 1  # one
     counted = ops._count(prof)["calls"]
     assert counted["forward"]["top"] == 2 and counted["losses"]["top"] == 1
-    assert counted["backward"] == {"all": 0, "top": 0} and counted["optimizer"] == {"all": 0, "top": 0}
+    assert counted["backward"] == {"all": 0, "top": 0} and counted["optimizer"] == {
+        "all": 0,
+        "top": 0,
+    }
     assert counted["forward"]["all"] >= counted["forward"]["top"]  # sum calls ATen ops inside it
     assert counted["step"]["top"] == 3
     assert z.item() == 7.0
@@ -36,15 +39,37 @@ def test_summary_ratios_are_after_over_before():
         calls = {p: {"all": 0, "top": 0} for p in ops.PHASES}
         calls["forward"] = {"all": total, "top": top}
         calls["step"] = {"all": total, "top": top}
-        return {"calls": calls, "top_ops": [["aten::mm", top]], "step_s": times, "points_in_batch": 10}
+        return {
+            "calls": calls,
+            "top_ops": [["aten::mm", top]],
+            "step_s": times,
+            "points_in_batch": 10,
+        }
 
-    runs = {"before": [run(1000, 400, [0.2, 0.4]), run(1000, 400, [0.3, 0.3])],
-            "after": [run(600, 300, [0.1, 0.2]), run(600, 300, [0.15, 0.15])]}
-    meta = {"profile": "smoke", "data": "x", "before": "abc", "steps": 2, "rounds": 2, "cpus": 2, "torch": "t",
-            "threads": 2, "machine": "m", "load_before": 1.0, "load_after": 1.0, "date": "d"}
+    runs = {
+        "before": [run(1000, 400, [0.2, 0.4]), run(1000, 400, [0.3, 0.3])],
+        "after": [run(600, 300, [0.1, 0.2]), run(600, 300, [0.15, 0.15])],
+    }
+    meta = {
+        "profile": "smoke",
+        "data": "x",
+        "before": "abc",
+        "steps": 2,
+        "rounds": 2,
+        "cpus": 2,
+        "torch": "t",
+        "threads": 2,
+        "machine": "m",
+        "load_before": 1.0,
+        "load_after": 1.0,
+        "date": "d",
+    }
     out = ops.summarise(runs, meta)
     assert out["ratio"]["calls_all"] == 0.6 and out["ratio"]["calls_top"] == 0.75
     assert out["before"]["step_s_median"] == 0.3 and out["after"]["step_s_median"] == 0.15
-    assert out["ratio"]["step_s"] == 0.5 and out["ratio"]["step_s_per_round"] == [0.15 / 0.3, 0.15 / 0.3]
+    assert out["ratio"]["step_s"] == 0.5 and out["ratio"]["step_s_per_round"] == [
+        0.15 / 0.3,
+        0.15 / 0.3,
+    ]
     md = ops.markdown(out)
     assert "| step | 1000 | 600 | 0.60 | 400 | 300 | 0.75 |" in md and "all: 60%, top: 75%" in md

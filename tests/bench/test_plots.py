@@ -39,7 +39,9 @@ def test_the_caption_is_in_the_png_metadata_and_plain(tmp_path):
 
 def test_not_run_is_drawn_unlike_zero(tmp_path):
     zero, not_run = table4(zeros()), table4(None)
-    assert caption_text(zero) == caption_text(not_run)  # same records' provenance: only the cells differ
+    assert caption_text(zero) == caption_text(
+        not_run
+    )  # same records' provenance: only the cells differ
     *_, ours0, _, _, missing0 = _panel_data(zero, zero.table.blocks[0])
     *_, ours1, _, _, missing1 = _panel_data(not_run, not_run.table.blocks[0])
     matr = 0  # the first series is MATR
@@ -50,5 +52,7 @@ def test_not_run_is_drawn_unlike_zero(tmp_path):
     assert a.shape == b.shape
     rows = np.nonzero((a != b).any(axis=(1, 2)))[0]
     assert rows.size > 0
-    caption_top = a.shape[0] - int(100 * (0.1 + 0.13 * len(caption_lines(zero)) + 0.1))  # the drawn caption's band
+    caption_top = a.shape[0] - int(
+        100 * (0.1 + 0.13 * len(caption_lines(zero)) + 0.1)
+    )  # the drawn caption's band
     assert rows.max() < caption_top  # the difference is in the panels, not in the caption

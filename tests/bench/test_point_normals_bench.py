@@ -11,7 +11,7 @@ K = np.array([[50.0, 0.0, 31.5], [0.0, 50.0, 23.5], [0.0, 0.0, 1.0]])
 
 def _plane_depth(normal: np.ndarray, offset: float, k: np.ndarray, size=(48, 64)) -> np.ndarray:
     """Depth of the plane ``n . x = offset`` (camera frame) along every pixel's ray."""
-    v, u = np.mgrid[0:size[0], 0:size[1]].astype(np.float64)
+    v, u = np.mgrid[0 : size[0], 0 : size[1]].astype(np.float64)
     rays = np.stack([(u - k[0, 2]) / k[0, 0], (v - k[1, 2]) / k[1, 1], np.ones_like(u)], -1)
     return offset / (rays @ normal)
 
@@ -27,20 +27,33 @@ def test_the_depth_mesh_of_a_tilted_plane_has_its_normal_at_every_vertex_and_str
         vertices, normals = bench.depth_mesh_normals(d, k)
         # on the plane: exactly at stride 1; a block's mean depth is off its centre's by a little
         # (depth is not linear in the pixel), growing with the block's area
-        tol = 1e-9 if stride == 1 else 3e-5 * stride ** 2
+        tol = 1e-9 if stride == 1 else 3e-5 * stride**2
         np.testing.assert_allclose(vertices @ normal, -1.5, atol=tol, rtol=0)
-        np.testing.assert_allclose(normals, np.broadcast_to(normal, normals.shape), atol=tol, rtol=0)
-        if stride == 1:  # every valid pixel is a vertex (coarser blocks of this steep plane cross the 5 % jump rule)
+        np.testing.assert_allclose(
+            normals, np.broadcast_to(normal, normals.shape), atol=tol, rtol=0
+        )
+        if (
+            stride == 1
+        ):  # every valid pixel is a vertex (coarser blocks of this steep plane cross the 5 % jump rule)
             assert len(vertices) == (d > 0).sum() == 48 * 64 - 40
-    assert bench.block_depth(depth, K, 4)[0].shape == (12, 16) and (bench.block_depth(depth, K, 4)[0] == 0).sum() == 6
+    assert (
+        bench.block_depth(depth, K, 4)[0].shape == (12, 16)
+        and (bench.block_depth(depth, K, 4)[0] == 0).sum() == 6
+    )
 
 
 def test_no_triangle_crosses_a_depth_jump():
     bench = load_script("benchmarks/point_normals.py", "point_normals_bench")
     depth = np.full((8, 8), 2.0)
-    depth[:, 4:] = 3.0  # a step of 50 % of the depth: the two sides are two planes facing the camera
-    vertices, normals = bench.depth_mesh_normals(depth, np.array([[8.0, 0, 3.5], [0, 8.0, 3.5], [0, 0, 1]]))
-    np.testing.assert_allclose(normals, np.broadcast_to([0.0, 0.0, -1.0], normals.shape), atol=1e-12)
+    depth[:, 4:] = (
+        3.0  # a step of 50 % of the depth: the two sides are two planes facing the camera
+    )
+    vertices, normals = bench.depth_mesh_normals(
+        depth, np.array([[8.0, 0, 3.5], [0, 8.0, 3.5], [0, 0, 1]])
+    )
+    np.testing.assert_allclose(
+        normals, np.broadcast_to([0.0, 0.0, -1.0], normals.shape), atol=1e-12
+    )
     assert len(vertices) == 64
 
 

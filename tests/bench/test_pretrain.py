@@ -26,7 +26,9 @@ def _strip(curve):  # the wall-clock fields differ between runs
 
 def test_resume_from_the_checkpoint_is_exact(tiny_prepared, results_dir, tmp_path):
     straight = _run(tiny_prepared, tmp_path / "a", 6)
-    _run(tiny_prepared, tmp_path / "b", 2)  # stopped after the first epoch (smoke: 2 steps per epoch)
+    _run(
+        tiny_prepared, tmp_path / "b", 2
+    )  # stopped after the first epoch (smoke: 2 steps per epoch)
     resumed = _run(tiny_prepared, tmp_path / "b", 6)
     a, b = _weights(tmp_path / "a" / "matr-smoke.pt"), _weights(tmp_path / "b" / "matr-smoke.pt")
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
@@ -34,9 +36,17 @@ def test_resume_from_the_checkpoint_is_exact(tiny_prepared, results_dir, tmp_pat
     assert _strip(straight["curve"]) == _strip(resumed["curve"])
     assert [s["resumed_from"].split()[0] for s in resumed["sessions"]] == ["scratch", "checkpoint"]
     # each sitting says what it trained on (a prepared folder: no synthetic spec)
-    assert [(s["data_spec"], s["train_pairs"]) for s in resumed["sessions"]] == [(None, resumed["train_pairs"])] * 2
-    assert set(straight["curve"][-1]) >= {"val_IR", "val_PIR", "val_FMR", "val_RR@0.05", "train_loss",
-                                           "train_fine_loss"}
+    assert [(s["data_spec"], s["train_pairs"]) for s in resumed["sessions"]] == [
+        (None, resumed["train_pairs"])
+    ] * 2
+    assert set(straight["curve"][-1]) >= {
+        "val_IR",
+        "val_PIR",
+        "val_FMR",
+        "val_RR@0.05",
+        "train_loss",
+        "train_fine_loss",
+    }
 
 
 def test_continues_from_the_trunk_without_a_checkpoint(tiny_prepared, results_dir, tmp_path):
@@ -46,49 +56,96 @@ def test_continues_from_the_trunk_without_a_checkpoint(tiny_prepared, results_di
     before = _weights(out / "matr-smoke.pt")
     more = _run(tiny_prepared, out, 6)
     assert more["steps"] == 6 and len(more["curve"]) == 3 and more["curve"][:2] == first["curve"]
-    assert more["sessions"][-1]["resumed_from"].startswith("trunk") and more["sessions"][-1]["start_epoch"] == 2
+    assert (
+        more["sessions"][-1]["resumed_from"].startswith("trunk")
+        and more["sessions"][-1]["start_epoch"] == 2
+    )
     after = _weights(out / "matr-smoke.pt")
     assert any(not torch.equal(before[k], after[k]) for k in before)
     # asking for fewer steps than done trains nothing and returns the record
     assert _run(tiny_prepared, out, 4)["steps"] == 6
 
 
-def test_a_continuation_from_the_trunk_takes_up_the_lr_where_the_curve_left_it(tiny_prepared, results_dir,
-                                                                                tmp_path):
+def test_a_continuation_from_the_trunk_takes_up_the_lr_where_the_curve_left_it(
+    tiny_prepared, results_dir, tmp_path
+):
     out = tmp_path / "g"
     cfg = load_config("smoke")
     lr0, gamma = float(cfg.train.lr), float(cfg.pretrain.lr_gamma)
     first = _run(tiny_prepared, out, 4)  # 2 epochs at the profile's gamma
     assert [p["lr"] for p in first["curve"]] == [lr0, lr0 * gamma]
-    (out / "last.ckpt").unlink()  # continued from the trunk, with another gamma: one step of it past the last lr
-    more = pretrain("smoke", str(tiny_prepared), steps=8, out=out, progress=False, overrides=("pretrain.lr_gamma=0.5",))
-    assert [p["lr"] for p in more["curve"]] == [lr0, lr0 * gamma, lr0 * gamma * 0.5, lr0 * gamma * 0.5 * 0.5]
+    (
+        out / "last.ckpt"
+    ).unlink()  # continued from the trunk, with another gamma: one step of it past the last lr
+    more = pretrain(
+        "smoke",
+        str(tiny_prepared),
+        steps=8,
+        out=out,
+        progress=False,
+        overrides=("pretrain.lr_gamma=0.5",),
+    )
+    assert [p["lr"] for p in more["curve"]] == [
+        lr0,
+        lr0 * gamma,
+        lr0 * gamma * 0.5,
+        lr0 * gamma * 0.5 * 0.5,
+    ]
 
 
 def test_pretrain_lr_restarts_the_lr_of_a_sitting_from_the_trunk_and_leaves_a_resumed_checkpoint_alone(
-        tiny_prepared, results_dir, tmp_path):
+    tiny_prepared, results_dir, tmp_path
+):
     out = tmp_path / "w"
     lr0, gamma = float(load_config("smoke").train.lr), float(load_config("smoke").pretrain.lr_gamma)
-    first = pretrain("smoke", str(tiny_prepared), steps=4, out=out, progress=False, overrides=("pretrain.lr=3e-3",))
+    first = pretrain(
+        "smoke",
+        str(tiny_prepared),
+        steps=4,
+        out=out,
+        progress=False,
+        overrides=("pretrain.lr=3e-3",),
+    )
     assert [p["lr"] for p in first["curve"]] == [3e-3, 3e-3 * gamma]  # from scratch, too
     assert first["sessions"][0]["resumed_from"] == "scratch, lr restarted at 0.003 (pretrain.lr)"
-    (out / "last.ckpt").unlink()  # a new sitting from the trunk file: warm restart at 2e-3, gamma 0.5
-    more = pretrain("smoke", str(tiny_prepared), steps=6, out=out, progress=False,
-                    overrides=("pretrain.lr=2e-3", "pretrain.lr_gamma=0.5"))
+    (
+        out / "last.ckpt"
+    ).unlink()  # a new sitting from the trunk file: warm restart at 2e-3, gamma 0.5
+    more = pretrain(
+        "smoke",
+        str(tiny_prepared),
+        steps=6,
+        out=out,
+        progress=False,
+        overrides=("pretrain.lr=2e-3", "pretrain.lr_gamma=0.5"),
+    )
     assert [p["lr"] for p in more["curve"]] == [3e-3, 3e-3 * gamma, 2e-3]
     # stopped and resumed from last.ckpt with the same command: its schedule goes on, not a second restart
-    resumed = pretrain("smoke", str(tiny_prepared), steps=8, out=out, progress=False,
-                       overrides=("pretrain.lr=2e-3", "pretrain.lr_gamma=0.5"))
+    resumed = pretrain(
+        "smoke",
+        str(tiny_prepared),
+        steps=8,
+        out=out,
+        progress=False,
+        overrides=("pretrain.lr=2e-3", "pretrain.lr_gamma=0.5"),
+    )
     assert [p["lr"] for p in resumed["curve"]] == [3e-3, 3e-3 * gamma, 2e-3, 1e-3]
     assert resumed["sessions"][-1]["resumed_from"].startswith("checkpoint")
     assert lr0 not in [p["lr"] for p in resumed["curve"]]
     for bad in ("pretrain.lr=0", "pretrain.lr=-1e-4", "pretrain.lr=fast"):
         with pytest.raises(InputError, match=f"--set {bad}: expected a number > 0.0, found"):
-            pretrain("smoke", str(tiny_prepared), steps=2, out=tmp_path / "bad", progress=False, overrides=(bad,))
+            pretrain(
+                "smoke",
+                str(tiny_prepared),
+                steps=2,
+                out=tmp_path / "bad",
+                progress=False,
+                overrides=(bad,),
+            )
 
 
 def test_next_lr_of_a_record_without_the_lr_in_its_curve_assumes_one_gamma():
-    assert next_lr([{"step": 800}], 1e-4, 0.98, 2) == 1e-4 * 0.98 ** 2
+    assert next_lr([{"step": 800}], 1e-4, 0.98, 2) == 1e-4 * 0.98**2
     assert next_lr([], 1e-4, 0.98, 0) == 1e-4
     assert next_lr([{"step": 800, "lr": 3e-5}], 1e-4, 0.5, 2) == 1.5e-5
 
@@ -98,13 +155,19 @@ def test_trunk_matches_its_record_and_loads_strictly(tiny_prepared, results_dir,
     weights = tmp_path / "d" / record["weights"]
     assert sha256_file(weights) == record["sha256"]
     assert record["dtype"] == "float16" and all(
-        v.dtype == torch.float16 for v in _weights(weights).values() if v.is_floating_point())
+        v.dtype == torch.float16 for v in _weights(weights).values() if v.is_floating_point()
+    )
     model = MatrMethod(load_config("smoke"))
     load_trunk_into(model, weights)
     got = model.model.state_dict()
-    assert all(torch.equal(got[k].half(), v) for k, v in _weights(weights).items() if v.is_floating_point())
+    assert all(
+        torch.equal(got[k].half(), v) for k, v in _weights(weights).items() if v.is_floating_point()
+    )
     assert record["parameters"] == sum(p.numel() for p in model.model.parameters())
-    assert record["config_digest"] == json.loads((tmp_path / "d" / "matr-smoke.json").read_text())["config_digest"]
+    assert (
+        record["config_digest"]
+        == json.loads((tmp_path / "d" / "matr-smoke.json").read_text())["config_digest"]
+    )
     # another profile's MATR has other shapes: one clear error
     with pytest.raises(InputError, match="expected a trunk of this profile's MATR"):
         load_trunk_into(MatrMethod(load_config("cpu")), weights)
@@ -135,7 +198,11 @@ def test_step_order_depends_only_on_the_sample_number():
     data = StepDataset(Fake(), seed=3)
     cycle0 = [data[g][0] for g in range(5)]
     assert sorted(cycle0) == pairs  # each cycle visits every pair once
-    assert [data[g] for g in (7, 2, 7)] == [StepDataset(Fake(), 3)[7], StepDataset(Fake(), 3)[2], data[7]]
+    assert [data[g] for g in (7, 2, 7)] == [
+        StepDataset(Fake(), 3)[7],
+        StepDataset(Fake(), 3)[2],
+        data[7],
+    ]
     sampler = EpochSampler(4, offset_epochs=2)
     sampler.set_epoch(1)
     assert list(sampler) == [12, 13, 14, 15]
@@ -147,7 +214,13 @@ def test_spread_takes_evenly_spaced_pairs_per_scene():
             self.scene, self.i = scene, i
 
     pairs = [P("a", i) for i in range(9)] + [P("b", i) for i in range(2)]
-    assert [(p.scene, p.i) for p in spread(pairs, 3)] == [("a", 0), ("a", 4), ("a", 8), ("b", 0), ("b", 1)]
+    assert [(p.scene, p.i) for p in spread(pairs, 3)] == [
+        ("a", 0),
+        ("a", 4),
+        ("a", 8),
+        ("b", 0),
+        ("b", 1),
+    ]
 
 
 def test_eval_of_a_trunk_tests_matr_with_its_weights(tiny_prepared, results_dir, tmp_path):
@@ -200,7 +273,9 @@ def test_an_epoch_checkpoint_logs_no_default_notice(tiny_prepared, results_dir, 
         logger.removeHandler(grab)
         logger.setLevel(level)
     assert [m for m in seen if "weights_only" in m] == []
-    assert "optimizer_states" in torch.load(tmp_path / "w" / "last.ckpt", map_location="cpu", weights_only=True)
+    assert "optimizer_states" in torch.load(
+        tmp_path / "w" / "last.ckpt", map_location="cpu", weights_only=True
+    )
 
 
 def test_the_plan_counts_its_own_trunk_export_as_no_change_to_the_code(tmp_path, monkeypatch):
@@ -209,32 +284,70 @@ def test_the_plan_counts_its_own_trunk_export_as_no_change_to_the_code(tmp_path,
     from mincd_bench.bench import records
 
     seen = []
-    monkeypatch.setattr(records, "git_commit", lambda exclude=(): seen.append(tuple(exclude)) or "abc")
+    monkeypatch.setattr(
+        records, "git_commit", lambda exclude=(): seen.append(tuple(exclude)) or "abc"
+    )
     plan = pt.PretrainPlan("cpu", "synthetic-pretrain", 0, None, 1.0, (), tmp_path, "pretrain()")
     assert plan.trunk_file == tmp_path / "matr-cpu.pt" and plan.code_commit() == "abc"
     assert seen == [(tmp_path / "matr-cpu.pt", tmp_path / "matr-cpu.json")]
-    default = pt.PretrainPlan("cpu", "synthetic-pretrain", 0, None, 1.0, (), pt.work_dir("cpu"), "pretrain()")
+    default = pt.PretrainPlan(
+        "cpu", "synthetic-pretrain", 0, None, 1.0, (), pt.work_dir("cpu"), "pretrain()"
+    )
     assert default.trunk_file == pt.trunk_path("cpu")
 
 
-def test_a_block_of_rooms_trains_only_on_it_and_validates_on_the_held_out_rooms(results_dir, tmp_path):
+def test_a_block_of_rooms_trains_only_on_it_and_validates_on_the_held_out_rooms(
+    results_dir, tmp_path
+):
     from mincd_bench.data.prepare import PrepareOptions, prepare_dataset
     from mincd_bench.data.prepared import load_pairs
     from tests.data.box_room import make_dataset
 
-    raw = make_dataset(tmp_path / "raw", scenes=("office-r0", "office-r4", "office-r30"), frames=16, name="rooms")
+    raw = make_dataset(
+        tmp_path / "raw", scenes=("office-r0", "office-r4", "office-r30"), frames=16, name="rooms"
+    )
     data = tmp_path / "prepared"
-    prepare_dataset(raw, data, PrepareOptions(fragment_frames=6, fragment_stride=3, voxel=0.02, val_every=0,
-                                              overlap_threshold=0.3))
-    block = pretrain("smoke", str(data), steps=2, out=tmp_path / "b", progress=False,
-                     overrides=("pretrain.rooms=30-31",))
+    prepare_dataset(
+        raw,
+        data,
+        PrepareOptions(
+            fragment_frames=6, fragment_stride=3, voxel=0.02, val_every=0, overlap_threshold=0.3
+        ),
+    )
+    block = pretrain(
+        "smoke",
+        str(data),
+        steps=2,
+        out=tmp_path / "b",
+        progress=False,
+        overrides=("pretrain.rooms=30-31",),
+    )
     assert block["train_pairs"] == len(load_pairs(data, "train", ["office-r30"]))
     assert block["val_scenes"] == ["office-r4"]
     assert block["data"]["train_rooms"] == block["sessions"][-1]["train_rooms"] == "30-31"
     every = pretrain("smoke", str(data), steps=2, out=tmp_path / "e", progress=False)
-    assert every["train_pairs"] == len(load_pairs(data, "train", ["office-r0", "office-r4", "office-r30"]))
-    assert every["val_scenes"] == ["office-r0", "office-r30", "office-r4"] and every["data"]["train_rooms"] is None
+    assert every["train_pairs"] == len(
+        load_pairs(data, "train", ["office-r0", "office-r4", "office-r30"])
+    )
+    assert (
+        every["val_scenes"] == ["office-r0", "office-r30", "office-r4"]
+        and every["data"]["train_rooms"] is None
+    )
     with pytest.raises(InputError, match="expected train pairs of rooms 40-41"):
-        pretrain("smoke", str(data), steps=2, out=tmp_path / "n", progress=False, overrides=("pretrain.rooms=40-41",))
+        pretrain(
+            "smoke",
+            str(data),
+            steps=2,
+            out=tmp_path / "n",
+            progress=False,
+            overrides=("pretrain.rooms=40-41",),
+        )
     with pytest.raises(InputError, match="pretrain.rooms"):
-        pretrain("smoke", str(data), steps=2, out=tmp_path / "x", progress=False, overrides=("pretrain.rooms=9-3",))
+        pretrain(
+            "smoke",
+            str(data),
+            steps=2,
+            out=tmp_path / "x",
+            progress=False,
+            overrides=("pretrain.rooms=9-3",),
+        )

@@ -7,19 +7,36 @@ import json
 import numpy as np
 import pytest
 
-from mincd_bench.bench.records import RunRecord, RunSpec, correspondences_path, record_path, write_record
+from mincd_bench.bench.records import (
+    RunRecord,
+    RunSpec,
+    correspondences_path,
+    record_path,
+    write_record,
+)
 from mincd_bench.bench.rescore import rescore, rescore_path
 from mincd_bench.cli import main
 from mincd_bench.errors import InputError
 from mincd_bench.geometry.camera import apply_transform, make_transform, project
-from mincd_bench.metrics.correspondences import PairCorrespondences, RunCorrespondences, ScoreSettings
+from mincd_bench.metrics.correspondences import (
+    PairCorrespondences,
+    RunCorrespondences,
+    ScoreSettings,
+)
 from mincd_bench.metrics.protocol import aggregate
 from mincd_bench.metrics.registration import FragmentMoments
 from tests.bench.fakes import fake_record
 from tests.metrics.test_registration import K, rot_z
 
-EVAL = {"ir_threshold": 0.05, "ransac_iterations": 2000, "ransac_reprojection_px": 1.0, "ransac_seed": 0,
-        "fmr_threshold": 0.1, "rr_thresholds": [0.05, 0.1], "pir_acceptance_overlap": 0.3}
+EVAL = {
+    "ir_threshold": 0.05,
+    "ransac_iterations": 2000,
+    "ransac_reprojection_px": 1.0,
+    "ransac_seed": 0,
+    "fmr_threshold": 0.1,
+    "rr_thresholds": [0.05, 0.1],
+    "pir_acceptance_overlap": 0.3,
+}
 
 
 def pair(pid, scene, outliers, seed, n=120):
@@ -31,14 +48,34 @@ def pair(pid, scene, outliers, seed, n=120):
     pixels, z = project(cam, K)
     bad = int(round(outliers * n))
     pixels[:bad] = rng.uniform([0, 0], [64, 48], (bad, 2))
-    return PairCorrespondences(pid, scene, "d", points, pixels, np.ones(n, np.float16), z, K, gt,
-                               FragmentMoments.of(points), float("nan"), None, np.full((4, 4), np.nan),
-                               np.zeros((48, 64), np.uint8), (48, 64), points[:50].astype(np.float16))
+    return PairCorrespondences(
+        pid,
+        scene,
+        "d",
+        points,
+        pixels,
+        np.ones(n, np.float16),
+        z,
+        K,
+        gt,
+        FragmentMoments.of(points),
+        float("nan"),
+        None,
+        np.full((4, 4), np.nan),
+        np.zeros((48, 64), np.uint8),
+        (48, 64),
+        points[:50].astype(np.float16),
+    )
 
 
 def run_of_four_pairs(method="matr"):
     """Four pairs in two scenes (one clean, one with 70 % outliers each) and the record their test gives."""
-    pairs = [pair("a/0", "a", 0.0, 0), pair("a/1", "a", 0.7, 1), pair("b/0", "b", 0.0, 2), pair("b/1", "b", 0.7, 3)]
+    pairs = [
+        pair("a/0", "a", 0.0, 0),
+        pair("a/1", "a", 0.7, 1),
+        pair("b/0", "b", 0.0, 2),
+        pair("b/1", "b", 0.7, 3),
+    ]
     scored = []
     for p in pairs:
         scored.append(p.score(ScoreSettings.from_eval(EVAL)))
@@ -51,18 +88,29 @@ def run_of_four_pairs(method="matr"):
 def test_the_records_settings_reproduce_it_exactly_and_one_iteration_loses_the_noisy_pairs():
     record = run_of_four_pairs()
     corr = record.correspondences
-    assert record.mean["RR@0.05"] == 1.0 and record.mean["IR"] == pytest.approx(0.65)  # (1 + 0.3) / 2
+    assert record.mean["RR@0.05"] == 1.0 and record.mean["IR"] == pytest.approx(
+        0.65
+    )  # (1 + 0.3) / 2
     same = rescore(record, corr)
     assert json.dumps(same.metrics, sort_keys=True) == json.dumps(record.metrics, sort_keys=True)
     assert json.dumps(same.mean, sort_keys=True) == json.dumps(record.mean, sort_keys=True)
     assert same.settings == same.record_settings
 
     one = rescore(record, corr, iterations=1)
-    assert one.settings["ransac_iterations"] == 1 and one.record_settings["ransac_iterations"] == 2000
-    for scene in ("a", "b"):  # the clean pair registers from any 4 of its matches, the noisy one not
+    assert (
+        one.settings["ransac_iterations"] == 1 and one.record_settings["ransac_iterations"] == 2000
+    )
+    for scene in (
+        "a",
+        "b",
+    ):  # the clean pair registers from any 4 of its matches, the noisy one not
         assert one.metrics[scene]["RR@0.05"] == 0.5 and one.metrics[scene]["RR@0.1"] == 0.5
-        assert one.metrics[scene]["IR"] == record.metrics[scene]["IR"]  # IR does not depend on RANSAC
-        assert one.metrics[scene]["RRE"] == pytest.approx(0.0, abs=1e-6)  # the registered pair: exact pose
+        assert (
+            one.metrics[scene]["IR"] == record.metrics[scene]["IR"]
+        )  # IR does not depend on RANSAC
+        assert one.metrics[scene]["RRE"] == pytest.approx(
+            0.0, abs=1e-6
+        )  # the registered pair: exact pose
     assert one.mean["RR@0.05"] == 0.5 and one.mean["pairs"] == 4.0
 
 
@@ -98,23 +146,37 @@ def test_cli_writes_beside_the_record_and_never_over_it(results_dir, capsys):
     assert main(["rescore", record.run_id, "--ransac-iterations", "1"]) == 0
     out = capsys.readouterr().out
     assert "RANSAC 1 iterations, 1 px, seed 0 (the record's: 2000, 1 px, seed 0)" in out
-    written = rescore_path(record_path(record.spec).parent, {"ransac_iterations": 1, "ransac_reprojection_px": 1.0,
-                                                             "ransac_seed": 0})
+    written = rescore_path(
+        record_path(record.spec).parent,
+        {"ransac_iterations": 1, "ransac_reprojection_px": 1.0, "ransac_seed": 0},
+    )
     assert written.name == "rescored-ransac1-px1-seed0.json" and f"wrote {written}" in out
     body = json.loads(written.read_text())
     assert body["mean"]["RR@0.05"] == 0.5 and body["run_id"] == record.run_id
     assert record_path(record.spec).read_bytes() == original
     # the run folder or its record.json name the run too
     assert main(["rescore", str(record_path(record.spec))]) == 0
-    same = json.loads(rescore_path(written.parent, {"ransac_iterations": 2000, "ransac_reprojection_px": 1.0,
-                                                    "ransac_seed": 0}).read_text())
-    assert json.dumps(same["mean"], sort_keys=True) == json.dumps(record.mean, sort_keys=True)  # NaN-aware
+    same = json.loads(
+        rescore_path(
+            written.parent,
+            {"ransac_iterations": 2000, "ransac_reprojection_px": 1.0, "ransac_seed": 0},
+        ).read_text()
+    )
+    assert json.dumps(same["mean"], sort_keys=True) == json.dumps(
+        record.mean, sort_keys=True
+    )  # NaN-aware
 
 
-@pytest.mark.parametrize("args, where", [
-    (["--ransac-iterations", "0"], "error: --ransac-iterations 0: expected an integer >= 1"),
-    (["--reprojection-px", "-1"], "error: --reprojection-px -1: expected a finite number of pixels > 0"),
-])
+@pytest.mark.parametrize(
+    "args, where",
+    [
+        (["--ransac-iterations", "0"], "error: --ransac-iterations 0: expected an integer >= 1"),
+        (
+            ["--reprojection-px", "-1"],
+            "error: --reprojection-px -1: expected a finite number of pixels > 0",
+        ),
+    ],
+)
 def test_cli_bad_values_exit_2_with_one_line(results_dir, capsys, args, where):
     record = run_of_four_pairs()
     write_record(record)
@@ -128,7 +190,9 @@ def test_cli_run_without_correspondences_or_unknown_run_exits_2(results_dir, cap
     write_record(record)  # a record of before correspondences were saved
     assert main(["rescore", record.run_id]) == 2
     err = capsys.readouterr().err
-    assert err == (f"error: {correspondences_path(record.spec)}: expected the run's saved correspondences (a run "
-                   "tested before they were saved has none: run it again with --force)\n")
+    assert err == (
+        f"error: {correspondences_path(record.spec)}: expected the run's saved correspondences (a run "
+        "tested before they were saved has none: run it again with --force)\n"
+    )
     assert main(["rescore", "no-such-run"]) == 2
     assert capsys.readouterr().err.startswith("error: no-such-run: expected a run id")

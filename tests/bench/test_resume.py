@@ -14,7 +14,11 @@ import pytest
 import torch
 
 from mincd_bench.bench import checkpoints, harness
-from mincd_bench.bench.checkpoints import CheckpointWriteError, TrainingInterrupted, write_checkpoint_file
+from mincd_bench.bench.checkpoints import (
+    CheckpointWriteError,
+    TrainingInterrupted,
+    write_checkpoint_file,
+)
 from mincd_bench.bench.records import RunSpec, training_dir
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -22,8 +26,14 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def _spec(data, *extra):
     # 2 epochs of 3 steps: step 4 is in the middle of the second epoch
-    return RunSpec("matr", ("chess",), (), data=str(data), profile="smoke",
-                   overrides=("train.epochs=2", "train.max_steps_per_epoch=3", *extra))
+    return RunSpec(
+        "matr",
+        ("chess",),
+        (),
+        data=str(data),
+        profile="smoke",
+        overrides=("train.epochs=2", "train.max_steps_per_epoch=3", *extra),
+    )
 
 
 def _weights(path: Path) -> dict:
@@ -46,22 +56,45 @@ def test_a_failed_write_keeps_the_previous_file_and_removes_the_temp_file(tmp_pa
     monkeypatch.setattr(checkpoints.torch, "save", disk_full)
     with pytest.raises(CheckpointWriteError) as err:
         write_checkpoint_file({"global_step": 4}, target)
-    assert str(err.value) == (f"{target}: could not save the checkpoint (No space left on device); "
-                              "kept the previous last.ckpt unchanged")
-    assert target.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["last.ckpt"]
+    assert str(err.value) == (
+        f"{target}: could not save the checkpoint (No space left on device); "
+        "kept the previous last.ckpt unchanged"
+    )
+    assert target.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == [
+        "last.ckpt"
+    ]
     with pytest.raises(CheckpointWriteError, match="nothing was written"):
         write_checkpoint_file({"global_step": 1}, tmp_path / "new.ckpt")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["last.ckpt"]
 
 
-def test_a_disk_full_save_during_training_is_one_line_and_keeps_last(tiny_prepared, results_dir, monkeypatch, capsys):
+def test_a_disk_full_save_during_training_is_one_line_and_keeps_last(
+    tiny_prepared, results_dir, monkeypatch, capsys
+):
     from mincd_bench.cli import main
 
-    args = ["run", "--method", "matr", "--train", "chess", "--test", "chess", "--data", str(tiny_prepared),
-            "--profile", "smoke", "--set", "train.max_steps_per_epoch=3", "--set", "train.checkpoint_every_steps=2"]
+    args = [
+        "run",
+        "--method",
+        "matr",
+        "--train",
+        "chess",
+        "--test",
+        "chess",
+        "--data",
+        str(tiny_prepared),
+        "--profile",
+        "smoke",
+        "--set",
+        "train.max_steps_per_epoch=3",
+        "--set",
+        "train.checkpoint_every_steps=2",
+    ]
     real_save, saves = torch.save, []
 
-    def full_on_second(obj, fh, *a, **k):  # step 2 saves, step 3 (the epoch's end) finds the disk full
+    def full_on_second(
+        obj, fh, *a, **k
+    ):  # step 2 saves, step 3 (the epoch's end) finds the disk full
         saves.append(obj["global_step"])
         if len(saves) == 2:
             fh.write(b"x" * 1000)
@@ -72,8 +105,10 @@ def test_a_disk_full_save_during_training_is_one_line_and_keeps_last(tiny_prepar
     assert main(args) == 2
     err = capsys.readouterr().err.strip().splitlines()
     last = next(results_dir.glob("trainings/*/checkpoints/last.ckpt"))
-    assert err == [f"error: {last}: could not save the checkpoint (No space left on device); kept the previous "
-                   "last.ckpt unchanged"]
+    assert err == [
+        f"error: {last}: could not save the checkpoint (No space left on device); kept the previous "
+        "last.ckpt unchanged"
+    ]
     assert torch.load(last, map_location="cpu", weights_only=True)["global_step"] == 2
     assert not list(last.parent.glob(".*tmp"))
 
@@ -87,11 +122,14 @@ def uninterrupted(tiny_prepared, tmp_path_factory):
     return out / "checkpoints" / "last.ckpt"
 
 
-def test_sigterm_mid_epoch_saves_then_the_rerun_resumes_to_the_same_weights(tiny_prepared, results_dir, uninterrupted,
-                                                                           monkeypatch, capsys):
+def test_sigterm_mid_epoch_saves_then_the_rerun_resumes_to_the_same_weights(
+    tiny_prepared, results_dir, uninterrupted, monkeypatch, capsys
+):
     from mincd_bench.methods.base import MatrMethod
 
-    spec = _spec(tiny_prepared, "train.checkpoint_every_steps=100")  # no interval save: only the signal's
+    spec = _spec(
+        tiny_prepared, "train.checkpoint_every_steps=100"
+    )  # no interval save: only the signal's
     step = MatrMethod.training_step
 
     def terminated_in_step_4(self, batch, batch_idx):
@@ -105,18 +143,25 @@ def test_sigterm_mid_epoch_saves_then_the_rerun_resumes_to_the_same_weights(tiny
         harness.train(spec, spec.config, training_dir(spec), progress=False)
     last = training_dir(spec) / "checkpoints" / "last.ckpt"
     assert (stop.value.step, stop.value.path) == (4, str(last))
-    assert stop.value.note() == f"interrupted (SIGTERM): kept {last} at step 4; the same command resumes from it"
+    assert (
+        stop.value.note()
+        == f"interrupted (SIGTERM): kept {last} at step 4; the same command resumes from it"
+    )
     assert signal.getsignal(signal.SIGTERM) == before  # the training's handler is gone again
     monkeypatch.setattr(MatrMethod, "training_step", step)
     capsys.readouterr()
     trained = harness.train(spec, spec.config, training_dir(spec), progress=False)
-    assert f"resuming from {last} at step 4 (epoch 2, after 1 of its batches)" in capsys.readouterr().out
+    assert (
+        f"resuming from {last} at step 4 (epoch 2, after 1 of its batches)"
+        in capsys.readouterr().out
+    )
     assert trained.info.train_steps == 6
     assert _same(_weights(last), _weights(uninterrupted))
 
 
-def test_a_killed_training_resumes_from_the_last_interval_save(tiny_prepared, results_dir, uninterrupted,
-                                                               monkeypatch, capsys):
+def test_a_killed_training_resumes_from_the_last_interval_save(
+    tiny_prepared, results_dir, uninterrupted, monkeypatch, capsys
+):
     """A crash without any cleanup (what kill -9 leaves): the rerun starts at the last interval save."""
     from mincd_bench.methods.base import MatrMethod
 
@@ -139,7 +184,10 @@ def test_a_killed_training_resumes_from_the_last_interval_save(tiny_prepared, re
     last = training_dir(spec) / "checkpoints" / "last.ckpt"
     harness.train(spec, spec.config, training_dir(spec), progress=False)
     # saves at step 2, the end of epoch 1 (step 3) and step 4: the rerun starts at 4
-    assert f"resuming from {last} at step 4 (epoch 2, after 1 of its batches)" in capsys.readouterr().out
+    assert (
+        f"resuming from {last} at step 4 (epoch 2, after 1 of its batches)"
+        in capsys.readouterr().out
+    )
     assert _same(_weights(last), _weights(uninterrupted))
 
 
@@ -150,7 +198,9 @@ def test_a_truncated_last_checkpoint_is_one_line(tiny_prepared, results_dir):
     last = training_dir(spec) / "checkpoints" / "last.ckpt"
     last.parent.mkdir(parents=True)
     last.write_bytes(b"PK\x03\x04 truncated")
-    with pytest.raises(InputError, match="expected a Lightning checkpoint torch can read.*delete it to start"):
+    with pytest.raises(
+        InputError, match="expected a Lightning checkpoint torch can read.*delete it to start"
+    ):
         harness.train(spec, spec.config, training_dir(spec), progress=False)
 
 
@@ -158,10 +208,31 @@ def test_a_truncated_last_checkpoint_is_one_line(tiny_prepared, results_dir):
 def test_kill_9_of_the_cli_resumes_from_the_last_interval_save(tiny_prepared, tmp_path):
     """The real signal, on the CLI in a child process: killed once step 2's save is on disk."""
     env = {**os.environ, "MINCD_RESULTS": str(tmp_path / "results"), "OMP_WAIT_POLICY": "PASSIVE"}
-    args = [sys.executable, "-m", "mincd_bench.cli", "run", "--method", "matr", "--train", "chess", "--test", "chess",
-            "--data", str(tiny_prepared), "--profile", "smoke", "--epochs", "4", "--set", "train.max_steps_per_epoch=3",
-            "--set", "train.checkpoint_every_steps=2"]
-    child = subprocess.Popen(args, env=env, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    args = [
+        sys.executable,
+        "-m",
+        "mincd_bench.cli",
+        "run",
+        "--method",
+        "matr",
+        "--train",
+        "chess",
+        "--test",
+        "chess",
+        "--data",
+        str(tiny_prepared),
+        "--profile",
+        "smoke",
+        "--epochs",
+        "4",
+        "--set",
+        "train.max_steps_per_epoch=3",
+        "--set",
+        "train.checkpoint_every_steps=2",
+    ]
+    child = subprocess.Popen(
+        args, env=env, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT
+    )
     import time
 
     deadline = time.time() + 120

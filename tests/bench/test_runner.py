@@ -6,8 +6,8 @@ from pathlib import Path
 import pytest
 
 from mincd_bench.bench.placement import SlurmOptions
-from mincd_bench.bench.records import RunSpec, find_record, record_path
 from mincd_bench.bench.plan import Environment, RunKey, config_problem, plan_table
+from mincd_bench.bench.records import RunSpec, find_record, record_path
 from mincd_bench.bench.runner import run_tables
 from mincd_bench.bench.specs import DataSources, load_table, load_tables
 from tests.bench.fakes import executed, fake_execute
@@ -39,7 +39,9 @@ def never(spec, progress=True):
 def test_plan_specs_match_the_run_command_and_dedupe_the_oracle():
     plan = plan_table(load_table(1), env())
     spec = plan.runs[RunKey("matr", "office", "", 0)].spec
-    assert spec == RunSpec("matr", ("office",), (), "synthetic", "smoke", 0)  # = `mincd-bench run --train office`
+    assert spec == RunSpec(
+        "matr", ("office",), (), "synthetic", "smoke", 0
+    )  # = `mincd-bench run --train office`
     oracles = {r.spec.run_id for k, r in plan.runs.items() if k.method == "oracle"}
     assert len(oracles) == 1 and len(plan.distinct()) == 13
     o = plan.runs[RunKey("oracle", "chess", "gt_1px", 0)].spec
@@ -49,38 +51,64 @@ def test_plan_specs_match_the_run_command_and_dedupe_the_oracle():
 def test_cross_dataset_runs_name_their_test_data():
     plan = plan_table(load_table(2), env())
     spec = plan.runs[RunKey("mincd", "scan", "", 0)].spec
-    assert spec.data == "synthetic" and spec.test_data == "synthetic-scannet-like" and spec.train == ("kitchen",)
+    assert (
+        spec.data == "synthetic"
+        and spec.test_data == "synthetic-scannet-like"
+        and spec.train == ("kitchen",)
+    )
     # Table 3's ScanNet runs are Table 2's (same ids, run once)
     t3 = plan_table(load_table(3), env())
     assert t3.runs[RunKey("mincd", "scan", "", 0)].spec.run_id == spec.run_id
 
 
 def test_blocked_reasons():
-    plan = plan_table(load_table(2), env(sources=DataSources("/data/7scenes", (("7scenes", "/data/7scenes"),)),
-                                         scene_lister=lambda src: {"train": ["redkitchen"], "test": ["redkitchen"]}))
-    assert plan.runs[RunKey("bpnp", "rgbd", "", 0)].reason == "needs the RGB-D Scenes V2 path (--data-rgbdv2 PATH)"
-    assert plan.runs[RunKey("matr", "scan", "", 0)].reason == "needs the ScanNet path (--data-scannet PATH)"
-    assert plan.runs[RunKey("oracle", "self", "gt_1px", 0)].reason == \
-        "needs the self-collected (RealSense) path (--data-realsense PATH)"
+    plan = plan_table(
+        load_table(2),
+        env(
+            sources=DataSources("/data/7scenes", (("7scenes", "/data/7scenes"),)),
+            scene_lister=lambda src: {"train": ["redkitchen"], "test": ["redkitchen"]},
+        ),
+    )
+    assert (
+        plan.runs[RunKey("bpnp", "rgbd", "", 0)].reason
+        == "needs the RGB-D Scenes V2 path (--data-rgbdv2 PATH)"
+    )
+    assert (
+        plan.runs[RunKey("matr", "scan", "", 0)].reason
+        == "needs the ScanNet path (--data-scannet PATH)"
+    )
+    assert (
+        plan.runs[RunKey("oracle", "self", "gt_1px", 0)].reason
+        == "needs the self-collected (RealSense) path (--data-realsense PATH)"
+    )
 
 
 def test_real_scene_names_are_resolved_or_blocked():
     lister = lambda src: {"train": ["redkitchen"], "test": ["redkitchen"]}
-    plan = plan_table(load_table(1), env(sources=DataSources("/data/7s", (("7scenes", "/data/7s"),)),
-                                         scene_lister=lister))
+    plan = plan_table(
+        load_table(1),
+        env(sources=DataSources("/data/7s", (("7scenes", "/data/7s"),)), scene_lister=lister),
+    )
     assert plan.runs[RunKey("matr", "kitchen", "", 0)].spec.train == ("redkitchen",)
     chess = plan.runs[RunKey("matr", "chess", "", 0)]
-    assert chess.status == "blocked" and "scene `chess` is not in the train split of /data/7s" in chess.reason
+    assert (
+        chess.status == "blocked"
+        and "scene `chess` is not in the train split of /data/7s" in chess.reason
+    )
 
 
 def test_config_problems_block_with_the_key():
     assert config_problem("smoke", ("oracle.noise_px=1.0",)) is None
     why = config_problem("smoke", ("oracle.no_such_key=1",))
     assert "no_such_key" in why and "profile smoke" in why
-    assert config_problem("smoke", (), ("oracle.nothing_here",)) == \
-        "needs config `oracle.nothing_here` (set it in the profile)"
+    assert (
+        config_problem("smoke", (), ("oracle.nothing_here",))
+        == "needs config `oracle.nothing_here` (set it in the profile)"
+    )
     plan = plan_table(load_table(7), env(check_config=config_problem))
-    superpoint = plan.runs[RunKey("mincd", "office", "superpoint", 0)]  # weights are null (or mincd has no config)
+    superpoint = plan.runs[
+        RunKey("mincd", "office", "superpoint", 0)
+    ]  # weights are null (or mincd has no config)
     assert superpoint.status == "blocked" and "mincd" in superpoint.reason
     assert plan.runs[RunKey("mincd", "office", "", 0)].status == "todo"
 
@@ -124,7 +152,7 @@ def test_failed_run_is_reported_and_retried(results_tmp, monkeypatch):
     monkeypatch.setenv("MINCD_FAKE_FAIL", "bpnp")
     report = run_tables(load_tables("8"), env(), executor=fake_execute, progress=False)
     assert report.exit_code == 1 and len(report.outcome.failures) == 1
-    (run_id, error), = report.outcome.failures.items()
+    ((run_id, error),) = report.outcome.failures.items()
     assert "fake failure of bpnp" in error
     assert (results_tmp / "results" / "runs" / run_id / "error.txt").is_file()
     assert "failed [" in report.outputs[8][1].read_text()
@@ -146,8 +174,15 @@ def test_parallel_local_processes(results_tmp):
 
 def test_submitit_local_executor(results_tmp):
     pytest.importorskip("submitit")
-    report = run_tables(load_tables("7"), env(), executor=fake_execute, jobs=2,
-                        launcher="submitit-local", progress=False, slurm=SlurmOptions(poll_s=0.2, timeout_min=5))
+    report = run_tables(
+        load_tables("7"),
+        env(),
+        executor=fake_execute,
+        jobs=2,
+        launcher="submitit-local",
+        progress=False,
+        slurm=SlurmOptions(poll_s=0.2, timeout_min=5),
+    )
     assert not report.outcome.failures, report.outcome.failures
     assert len(report.outcome.records) == 5
     assert all(find_record(r.spec) is not None for r in report.plans[0].distinct())
@@ -157,10 +192,17 @@ def test_dry_run_executes_nothing(results_tmp, capsys):
     from rich.console import Console
 
     run_tables(load_tables("1"), env(), executor=fake_execute, progress=False)  # records exist now
-    report = run_tables(load_tables("all"), env(check_config=config_problem), dry_run=True,
-                        executor=never, console=Console(width=200))
+    report = run_tables(
+        load_tables("all"),
+        env(check_config=config_problem),
+        dry_run=True,
+        executor=never,
+        console=Console(width=200),
+    )
     out = capsys.readouterr().out
-    assert "exists" in out and "would run" in out and "needs config `mincd.superpoint_weights`" in out
+    assert (
+        "exists" in out and "would run" in out and "needs config `mincd.superpoint_weights`" in out
+    )
     assert not report.outcome.records and len(report.summary()) == 8
 
 
@@ -172,11 +214,14 @@ def test_cli_dry_run_and_bad_data(results_tmp, capsys, monkeypatch):
     assert "table 3" in out and "what each table could and could not run" in out
     assert main(["table", "1", "--data", str(results_tmp / "missing"), "--dry-run"]) == 2
     assert "expected `synthetic` or an existing prepared dataset folder" in capsys.readouterr().err
-    (results_tmp / "notes.txt").write_text("not a dataset")  # a path that exists but holds no prepared data
+    (results_tmp / "notes.txt").write_text(
+        "not a dataset"
+    )  # a path that exists but holds no prepared data
     assert main(["table", "3", "--data-rgbdv2", str(results_tmp / "notes.txt"), "--dry-run"]) == 2
     assert capsys.readouterr().err.splitlines() == [
         f"error: --data-rgbdv2 {results_tmp / 'notes.txt'}: expected `synthetic` or an existing prepared dataset "
-        "folder (`mincd-bench data prepare` writes one), found no metadata/*.pkl"]
+        "folder (`mincd-bench data prepare` writes one), found no metadata/*.pkl"
+    ]
     assert main(["table", "12", "--dry-run"]) == 2
 
 
@@ -188,5 +233,7 @@ def test_cli_runs_and_exits_non_zero_on_a_failed_run(results_tmp, capsys, monkey
     monkeypatch.setenv("MINCD_FAKE_FAIL", "matr")
     assert main(["table", "4", "--profile", "smoke"]) == 1
     out = capsys.readouterr().out
-    assert "3/4 runs have records (3 run now), 1 failed" in out and "executed 4 runs" in out  # MATR, +SN, +Diff. PnP, +MinCD-Net
+    assert (
+        "3/4 runs have records (3 run now), 1 failed" in out and "executed 4 runs" in out
+    )  # MATR, +SN, +Diff. PnP, +MinCD-Net
     assert (results_tmp / "results" / "tables" / "table4.md").is_file()

@@ -3,8 +3,16 @@
 import pytest
 
 from mincd_bench.bench.baselines import read_baselines
-from mincd_bench.bench.specs import (FORMATS, TABLES, DataSources, ValueFormat, format_value, load_table, load_tables,
-                                      scene_matches)
+from mincd_bench.bench.specs import (
+    FORMATS,
+    TABLES,
+    DataSources,
+    ValueFormat,
+    format_value,
+    load_table,
+    load_tables,
+    scene_matches,
+)
 from mincd_bench.errors import InputError
 
 SUITE_ONLY = {"Oracle (GT + 1 px noise)"}  # our upper-bound row/column: not in the paper
@@ -31,7 +39,11 @@ def test_thresholds_follow_the_paper():
 def test_table1_columns_and_unseen_average():
     spec = load_table(1)
     kitchen = next(b for b in spec.blocks if b.id == "kitchen-RR")
-    assert [c.label for c in kitchen.columns][:3] == ["Kitchen→Kitchen", "Kitchen→Chess", "Kitchen→Fire"]
+    assert [c.label for c in kitchen.columns][:3] == [
+        "Kitchen→Kitchen",
+        "Kitchen→Chess",
+        "Kitchen→Fire",
+    ]
     avg = kitchen.merged(kitchen.rows[1], kitchen.columns[-1], spec.format)
     assert avg.method == "matr" and avg.setting == "kitchen" and avg.metric == "RR@0.05"
     assert set(avg.scenes) == {"chess", "fire", "heads", "office", "pumpkin", "stairs"}
@@ -49,10 +61,14 @@ def test_bad_spec_names_file_and_key(tmp_path):
     (tmp_path / "table6.yaml").write_text(good.replace("variant: lcorr_key", "variant: nope"))
     with pytest.raises(InputError, match=r"table6.yaml.*variant 'nope' is not in variants"):
         load_table(6, tmp_path)
-    (tmp_path / "table6.yaml").write_text(good.replace("{label: IR, metric: IR}", "{label: IR, metrik: IR}"))
+    (tmp_path / "table6.yaml").write_text(
+        good.replace("{label: IR, metric: IR}", "{label: IR, metrik: IR}")
+    )
     with pytest.raises(InputError, match="unknown key 'metrik'"):
         load_table(6, tmp_path)
-    (tmp_path / "table6.yaml").write_text(good.replace("dataset: 7scenes, scenes: [office]", "dataset: kitti"))
+    (tmp_path / "table6.yaml").write_text(
+        good.replace("dataset: 7scenes, scenes: [office]", "dataset: kitti")
+    )
     with pytest.raises(InputError, match="dataset 'kitti' is not one of"):
         load_table(6, tmp_path)
     (tmp_path / "table6.yaml").write_text("table: 6\nblocks: [\n")
@@ -62,13 +78,20 @@ def test_bad_spec_names_file_and_key(tmp_path):
 
 def test_data_sources():
     syn = DataSources()
-    assert syn.source("7scenes") == "synthetic" and syn.source("scannet") == "synthetic-scannet-like"
-    assert syn.source("rgbdv2") == "synthetic-rgbdv2-like" and "stand-in" in syn.describe("realsense")
+    assert (
+        syn.source("7scenes") == "synthetic" and syn.source("scannet") == "synthetic-scannet-like"
+    )
+    assert syn.source("rgbdv2") == "synthetic-rgbdv2-like" and "stand-in" in syn.describe(
+        "realsense"
+    )
     real = DataSources("/data/7scenes", (("7scenes", "/data/7scenes"),))
     assert real.source("7scenes") == "/data/7scenes" and real.source("scannet") is None
     assert real.missing("scannet") == "needs the ScanNet path (--data-scannet PATH)"
     mixed = DataSources("synthetic", (("scannet", "/data/scannet"),))
-    assert mixed.source("scannet") == "/data/scannet" and mixed.source("rgbdv2") == "synthetic-rgbdv2-like"
+    assert (
+        mixed.source("scannet") == "/data/scannet"
+        and mixed.source("rgbdv2") == "synthetic-rgbdv2-like"
+    )
     with pytest.raises(InputError):
         DataSources("synthetic", (("kitti", "/x"),))
 

@@ -9,22 +9,37 @@ import pytest
 import torch
 
 from mincd_bench.bench.records import RunSpec, config_digest
-from mincd_bench.bench.stage2 import (compare_tests, find_committed, load_weights, portable, save_weights,
-                                      weight_key, weights_path)
+from mincd_bench.bench.stage2 import (
+    compare_tests,
+    find_committed,
+    load_weights,
+    portable,
+    save_weights,
+    weight_key,
+    weights_path,
+)
 from mincd_bench.config import ROOT, identity, load_config
 from mincd_bench.data.datamodule import IntervalSampler
 from mincd_bench.errors import InputError
 from mincd_bench.methods import PAPER_NAMES, method_class
 
-LEARNED = [m for m in PAPER_NAMES if m != "oracle"]  # matr, diffpnp, bpnp, mincd (+ matr_sn where registered)
+LEARNED = [
+    m for m in PAPER_NAMES if m != "oracle"
+]  # matr, diffpnp, bpnp, mincd (+ matr_sn where registered)
 
 
 def test_stage2_gives_every_method_the_same_schedule_with_its_own_losses_on_from_step_0():
-    cfg = load_config("cpu", ["stage2.enabled=true", "stage2.steps=600", "stage2.val_every=150", "stage2.lr=3e-5"])
+    cfg = load_config(
+        "cpu", ["stage2.enabled=true", "stage2.steps=600", "stage2.val_every=150", "stage2.lr=3e-5"]
+    )
     assert (cfg.train.epochs, cfg.train.max_steps_per_epoch) == (4, 150)
     assert (cfg.train.trunk_lr, cfg.train.lr, cfg.train.lr_gamma) == (3e-5, 1e-4, 1.0)
-    assert (cfg.mincd.epochs_factor, cfg.mincd.warmup_share, cfg.bpnp.warmup_share, cfg.diffpnp.start_epoch) == (
-        1.0, 0.0, 0.0, 0)
+    assert (
+        cfg.mincd.epochs_factor,
+        cfg.mincd.warmup_share,
+        cfg.bpnp.warmup_share,
+        cfg.diffpnp.start_epoch,
+    ) == (1.0, 0.0, 0.0, 0)
     for key in LEARNED:
         model = method_class(key)(cfg)
         assert (key, model.num_epochs(), model.own_losses_from()) == (key, 4, 0)
@@ -40,17 +55,26 @@ def test_stage2_gives_every_method_the_same_schedule_with_its_own_losses_on_from
 def test_stage2_nulls_resolve_to_the_papers_second_half():
     cfg = load_config("paper", ["stage2.enabled=true"])
     assert cfg.train.epochs == 20 and cfg.train.max_steps_per_epoch is None
-    assert cfg.stage2.lr == pytest.approx(1e-4 * 0.95 ** 20) and cfg.train.trunk_lr == cfg.stage2.lr == cfg.train.lr
+    assert (
+        cfg.stage2.lr == pytest.approx(1e-4 * 0.95**20)
+        and cfg.train.trunk_lr == cfg.stage2.lr == cfg.train.lr
+    )
     assert cfg.train.lr_gamma == 0.95
 
 
 def test_a_disabled_stage2_leaves_run_ids_alone_and_bad_budgets_are_errors():
     off = ["stage2.enabled=false"]
     assert "stage2" not in identity(load_config("cpu", off))
-    assert config_digest(load_config("cpu", off + ["stage2.steps=400"])) == config_digest(load_config("cpu", off))
+    assert config_digest(load_config("cpu", off + ["stage2.steps=400"])) == config_digest(
+        load_config("cpu", off)
+    )
     assert config_digest(load_config("cpu")) != config_digest(load_config("cpu", off))  # cpu: on
-    assert config_digest(load_config("cpu", ["stage2.steps=400"])) != config_digest(load_config("cpu"))
-    with pytest.raises(InputError, match="expected a multiple of stage2.val_every \\(200\\), found 500"):
+    assert config_digest(load_config("cpu", ["stage2.steps=400"])) != config_digest(
+        load_config("cpu")
+    )
+    with pytest.raises(
+        InputError, match="expected a multiple of stage2.val_every \\(200\\), found 500"
+    ):
         load_config("cpu", ["stage2.steps=500"])
     with pytest.raises(InputError, match="stage2.val_every"):
         load_config("paper", ["stage2.enabled=true", "stage2.val_every=10"])
@@ -59,49 +83,102 @@ def test_a_disabled_stage2_leaves_run_ids_alone_and_bad_budgets_are_errors():
 def test_the_interval_sampler_streams_permutations_across_intervals():
     s = IntervalSampler(5, 3, seed=0)
     first_two_passes = [i for e in range(4) for i in s.indices(e)][:10]
-    assert sorted(first_two_passes[:5]) == [0, 1, 2, 3, 4] and sorted(first_two_passes[5:]) == [0, 1, 2, 3, 4]
-    assert s.indices(0) == [2, 4, 3] and s.indices(1) == [0, 1, 1]  # seeded: the same for every method
+    assert sorted(first_two_passes[:5]) == [0, 1, 2, 3, 4] and sorted(first_two_passes[5:]) == [
+        0,
+        1,
+        2,
+        3,
+        4,
+    ]
+    assert s.indices(0) == [2, 4, 3] and s.indices(1) == [
+        0,
+        1,
+        1,
+    ]  # seeded: the same for every method
     s.set_epoch(1)
     assert list(s) == [0, 1, 1] and len(s) == 3
     assert IntervalSampler(5, 3, seed=1).indices(0) != s.indices(0)
 
 
 def _summary(outcomes: dict[str, tuple[float, int]], mean_ir: float) -> dict:
-    return {"mean": {"IR": mean_ir, "RR@0.05": sum(o[1] for o in outcomes.values()) / len(outcomes)},
-            "pairs": {p: {"IR": ir, "RMSE": 0.01, "RR@0.05": ok} for p, (ir, ok) in outcomes.items()}}
+    return {
+        "mean": {"IR": mean_ir, "RR@0.05": sum(o[1] for o in outcomes.values()) / len(outcomes)},
+        "pairs": {p: {"IR": ir, "RMSE": 0.01, "RR@0.05": ok} for p, (ir, ok) in outcomes.items()},
+    }
 
 
 def test_compare_tests_unchanged_only_when_outcomes_and_printed_means_agree():
     a = _summary({"p0": (0.2, 1), "p1": (0.1, 0)}, 0.15)
     same = compare_tests(a, _summary({"p0": (0.2004, 1), "p1": (0.1, 0)}, 0.1502))
-    assert same["unchanged"] and same["max_abs_pair_IR_diff"] == pytest.approx(4e-4) and same["pairs"] == 2
+    assert (
+        same["unchanged"]
+        and same["max_abs_pair_IR_diff"] == pytest.approx(4e-4)
+        and same["pairs"] == 2
+    )
     flipped = compare_tests(a, _summary({"p0": (0.2, 1), "p1": (0.1, 1)}, 0.15))
     assert not flipped["unchanged"] and flipped["rr_changed_pairs"] == ["p1"]
     assert flipped["means_differing"] == ["RR@0.05"]
     drift = compare_tests(a, _summary({"p0": (0.2, 1), "p1": (0.1, 0)}, 0.1506))
-    assert not drift["unchanged"] and drift["means_differing"] == ["IR"] and drift["rr_changed_pairs"] == []
+    assert (
+        not drift["unchanged"]
+        and drift["means_differing"] == ["IR"]
+        and drift["rr_changed_pairs"] == []
+    )
 
 
 def test_portable_paths(monkeypatch, tmp_path):
     monkeypatch.setenv("MINCD_DATA", str(tmp_path / "data"))
-    assert portable({"a": [str(ROOT / "results" / "trunk" / "matr-cpu.pt")], "b": str(tmp_path / "data" / "x" / "y"),
-                     "c": "/elsewhere/run/best.ckpt", "d": "synthetic", "n": 3}) == {
-        "a": ["results/trunk/matr-cpu.pt"], "b": "$MINCD_DATA/x/y", "c": "best.ckpt", "d": "synthetic", "n": 3}
+    assert portable(
+        {
+            "a": [str(ROOT / "results" / "trunk" / "matr-cpu.pt")],
+            "b": str(tmp_path / "data" / "x" / "y"),
+            "c": "/elsewhere/run/best.ckpt",
+            "d": "synthetic",
+            "n": 3,
+        }
+    ) == {
+        "a": ["results/trunk/matr-cpu.pt"],
+        "b": "$MINCD_DATA/x/y",
+        "c": "best.ckpt",
+        "d": "synthetic",
+        "n": 3,
+    }
 
 
 def _fake_committed(spec, model, training: dict) -> None:
     """Weights of ``model`` committed for ``spec`` as `commit-stage2` writes them (no training)."""
     path = weights_path(spec)
     sha = save_weights(path, model, "float16")
-    path.with_suffix(".json").write_text(json.dumps({"format": "mincd-bench-stage2/1", "weights": path.name,
-                                                     "sha256": sha, "dtype": "float16", "key": weight_key(spec),
-                                                     "training": training}))
+    path.with_suffix(".json").write_text(
+        json.dumps(
+            {
+                "format": "mincd-bench-stage2/1",
+                "weights": path.name,
+                "sha256": sha,
+                "dtype": "float16",
+                "key": weight_key(spec),
+                "training": training,
+            }
+        )
+    )
 
 
 def _training_info(spec) -> dict:
-    return {"checkpoint": "best.ckpt", "train_s": 1.0, "prepare_s": 0.5, "init": "scratch", "init_sha256": None,
-            "train_steps": 4, "epochs": 2, "train_pairs": 3, "val_pairs": 1, "train_scenes": list(spec.train),
-            "train_data": {"name": "boxroom"}, "selection": {"epoch": 1}, "trainer": {}}
+    return {
+        "checkpoint": "best.ckpt",
+        "train_s": 1.0,
+        "prepare_s": 0.5,
+        "init": "scratch",
+        "init_sha256": None,
+        "train_steps": 4,
+        "epochs": 2,
+        "train_pairs": 3,
+        "val_pairs": 1,
+        "train_scenes": list(spec.train),
+        "train_data": {"name": "boxroom"},
+        "selection": {"epoch": 1},
+        "trainer": {},
+    }
 
 
 def test_fp16_weights_round_trip(tmp_path):
@@ -109,8 +186,13 @@ def test_fp16_weights_round_trip(tmp_path):
     model = method_class("mincd")(cfg, neighbor_limits=[8, 8, 8, 8], train_scenes=("office",))
     save_weights(tmp_path / "w.pt", model, "float16")
     back = load_weights(tmp_path / "w.pt")
-    assert type(back).__name__ == "MinCDMethod" and list(back.hparams.neighbor_limits) == [8, 8, 8, 8]
-    for (k, v), (k2, w) in zip(model.state_dict().items(), back.state_dict().items()):
+    assert type(back).__name__ == "MinCDMethod" and list(back.hparams.neighbor_limits) == [
+        8,
+        8,
+        8,
+        8,
+    ]
+    for (k, v), (k2, w) in zip(model.state_dict().items(), back.state_dict().items(), strict=False):
         assert k == k2 and w.dtype == v.dtype
         assert torch.equal(w, v.half().to(v.dtype) if v.is_floating_point() else v)
     with pytest.raises(InputError, match="expected stage-2 weights"):
@@ -118,32 +200,53 @@ def test_fp16_weights_round_trip(tmp_path):
         load_weights(tmp_path / "x.pt")
 
 
-def test_run_tests_matching_committed_weights_instead_of_training(tiny_prepared, results_dir, tmp_path, monkeypatch,
-                                                                   capsys):
+def test_run_tests_matching_committed_weights_instead_of_training(
+    tiny_prepared, results_dir, tmp_path, monkeypatch, capsys
+):
     from mincd_bench.commands.run import run_spec
 
     monkeypatch.setenv("MINCD_STAGE2", str(tmp_path / "stage2"))
-    spec = RunSpec("matr", ("office",), ("office",), data=str(tiny_prepared), profile="smoke",
-                   overrides=("stage2.enabled=true",))
-    model = method_class("matr")(spec.config, neighbor_limits=[8, 8, 8, 8], train_scenes=("office",))
+    spec = RunSpec(
+        "matr",
+        ("office",),
+        ("office",),
+        data=str(tiny_prepared),
+        profile="smoke",
+        overrides=("stage2.enabled=true",),
+    )
+    model = method_class("matr")(
+        spec.config, neighbor_limits=[8, 8, 8, 8], train_scenes=("office",)
+    )
     _fake_committed(spec, model, _training_info(spec))
     assert weights_path(spec) == tmp_path / "stage2" / "office" / "matr-seed0.pt"
     record = run_spec(spec, progress=False)
     out = capsys.readouterr().out
-    assert "using the committed stage-2 weights" in out and "instead of training (--retrain trains)" in out
+    assert (
+        "using the committed stage-2 weights" in out
+        and "instead of training (--retrain trains)" in out
+    )
     assert record.data["weights"]["dtype"] == "float16" and record.counts.train_steps == 4
     assert record.checkpoint.endswith("office/matr-seed0.pt") and record.training_reused
     assert not (results_dir / "trainings" / spec.train_id).exists()  # nothing trained
     # another seed does not match: it trains (and says why the file does not stand for it)
-    other = RunSpec("matr", ("office",), ("office",), data=str(tiny_prepared), profile="smoke", seed=1,
-                    overrides=("stage2.enabled=true",))
+    other = RunSpec(
+        "matr",
+        ("office",),
+        ("office",),
+        data=str(tiny_prepared),
+        profile="smoke",
+        seed=1,
+        overrides=("stage2.enabled=true",),
+    )
     assert find_committed(other) == (None, None)  # no file for seed 1 at all
     _fake_committed(other, model, _training_info(other))
     record_file = weights_path(other).with_suffix(".json")
     body = json.loads(record_file.read_text())
     body["key"]["config_digest"] = "0" * 16
     record_file.write_text(json.dumps(body))
-    assert find_committed(other)[1].endswith("office/matr-seed1.pt was trained with another config_digest")
+    assert find_committed(other)[1].endswith(
+        "office/matr-seed1.pt was trained with another config_digest"
+    )
     # an edited file is an error, not silently other weights
     body["key"] = weight_key(other)
     record_file.write_text(json.dumps(body))
@@ -153,16 +256,30 @@ def test_run_tests_matching_committed_weights_instead_of_training(tiny_prepared,
 
 
 @pytest.mark.slow
-def test_retrain_trains_and_commit_writes_a_portable_record(tiny_prepared, results_dir, tmp_path, monkeypatch, capsys):
+def test_retrain_trains_and_commit_writes_a_portable_record(
+    tiny_prepared, results_dir, tmp_path, monkeypatch, capsys
+):
     from mincd_bench.bench.stage2 import commit
     from mincd_bench.commands.run import run_spec
 
     monkeypatch.setenv("MINCD_STAGE2", str(tmp_path / "stage2"))
-    spec = RunSpec("matr", ("office",), ("office",), data=str(tiny_prepared), profile="smoke",
-                   overrides=("stage2.enabled=true",))
-    _fake_committed(spec, method_class("matr")(spec.config, neighbor_limits=[8, 8, 8, 8]), _training_info(spec))
+    spec = RunSpec(
+        "matr",
+        ("office",),
+        ("office",),
+        data=str(tiny_prepared),
+        profile="smoke",
+        overrides=("stage2.enabled=true",),
+    )
+    _fake_committed(
+        spec, method_class("matr")(spec.config, neighbor_limits=[8, 8, 8, 8]), _training_info(spec)
+    )
     trained = run_spec(spec, force=True, progress=False, retrain=True)
-    assert "weights" not in trained.data and trained.counts.train_steps == 4 and trained.counts.epochs == 2
+    assert (
+        "weights" not in trained.data
+        and trained.counts.train_steps == 4
+        and trained.counts.epochs == 2
+    )
     record = commit(spec, progress=False)
     text = weights_path(spec).with_suffix(".json").read_text()
     assert "/tmp" not in text and str(ROOT) not in text and str(tiny_prepared) not in text
@@ -173,7 +290,10 @@ def test_retrain_trains_and_commit_writes_a_portable_record(tiny_prepared, resul
     again = run_spec(spec, force=True, progress=False)
     assert "using the committed stage-2 weights" in capsys.readouterr().out
     if record["fp16_check"]["unchanged"]:
-        def printed(mean: dict) -> str:  # NaN (RRE/RTE of a test without a success) reads the same on both sides
+
+        def printed(
+            mean: dict,
+        ) -> str:  # NaN (RRE/RTE of a test without a success) reads the same on both sides
             return json.dumps({k: round(v, 3) for k, v in mean.items()}, sort_keys=True)
 
         assert printed(again.mean) == printed(trained.mean)
@@ -181,12 +301,18 @@ def test_retrain_trains_and_commit_writes_a_portable_record(tiny_prepared, resul
 
 # +BPnPNet's pose terms count only where its RANSAC-PnP solve is valid, which the 6-9 keypoints of a
 # smoke pair never give; its Sinkhorn correspondence term is its own loss on every step
-OWN_LOSSES = {"diffpnp": ("pose_loss",), "bpnp": ("bpnp_corr_loss",), "mincd": ("key_loss", "chamfer_loss")}
+OWN_LOSSES = {
+    "diffpnp": ("pose_loss",),
+    "bpnp": ("bpnp_corr_loss",),
+    "mincd": ("key_loss", "chamfer_loss"),
+}
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("method", sorted(OWN_LOSSES))
-def test_smoke_stage2_trains_each_variant_with_its_own_losses_non_zero(method, tiny_prepared, results_dir):
+def test_smoke_stage2_trains_each_variant_with_its_own_losses_non_zero(
+    method, tiny_prepared, results_dir
+):
     """Stage 2 from step 0: every logged step of the variant's own terms is finite and not 0 (a
     variant whose own loss stayed 0 would be MATR fine-tuned under another name). The cpu profile's
     trunk hands the PnP variants MATR's fine matches; a scratch smoke model matches nothing at the
@@ -199,12 +325,25 @@ def test_smoke_stage2_trains_each_variant_with_its_own_losses_non_zero(method, t
     from tests.methods.logs import logged_values
 
     matches = () if method == "mincd" else ("model.matching.fine_threshold=0.0",)
-    spec = RunSpec(method, ("chess",), (), data=str(tiny_prepared), profile="smoke", seed=0,
-                   overrides=("stage2.enabled=true",) + matches)
+    spec = RunSpec(
+        method,
+        ("chess",),
+        (),
+        data=str(tiny_prepared),
+        profile="smoke",
+        seed=0,
+        overrides=("stage2.enabled=true",) + matches,
+    )
     rec = train_and_test(spec, training_dir(spec), progress=False)
-    assert (rec.counts.train_steps, rec.counts.epochs) == (4, 2)  # smoke stage 2: 4 steps, 2 intervals
+    assert (rec.counts.train_steps, rec.counts.epochs) == (
+        4,
+        2,
+    )  # smoke stage 2: 4 steps, 2 intervals
     for name in OWN_LOSSES[method]:
         values = logged_values(training_dir(spec), f"train/{name}_step")  # logged every 2nd step
-        assert len(values) == 2 and [v != 0.0 and math.isfinite(v) for v in values] == [True, True], (name, values)
+        assert len(values) == 2 and [v != 0.0 and math.isfinite(v) for v in values] == [
+            True,
+            True,
+        ], (name, values)
     if method == "mincd":
         assert rec.training_stats["mincd_losses_nonzero_share"] == 1.0  # every one of the 4 steps

@@ -44,7 +44,9 @@ def test_every_table_run_applies_to_the_profile(profile):
         checked.add((number, key.variant))
     assert blocked == [(7, "superpoint", NEEDS_WEIGHTS)]
     declared = {(t.number, v) for t in load_tables("all") for v in t.variants}
-    assert declared - {v for v in checked if v[1]} == {(7, "superpoint")}  # every other variant was applied
+    assert declared - {v for v in checked if v[1]} == {
+        (7, "superpoint")
+    }  # every other variant was applied
 
 
 def test_every_table_run_builds_its_method_on_the_smoke_profile():
@@ -53,6 +55,8 @@ def test_every_table_run_builds_its_method_on_the_smoke_profile():
         if run.status == "blocked" or (key.method, run.spec.overrides) in built:
             continue
         cfg = load_config("smoke", list(run.spec.overrides))
-        method_class(key.method)(cfg if key.method == "oracle" else cfg.to_dict())  # the oracle is no LightningModule
+        method_class(key.method)(
+            cfg if key.method == "oracle" else cfg.to_dict()
+        )  # the oracle is no LightningModule
         built.add((key.method, run.spec.overrides))
     assert {m for m, _ in built} == set(PAPER_NAMES)

@@ -18,8 +18,15 @@ from tests.bench.fakes import fake_record
 GOLDEN = Path(__file__).parent / "golden"
 SEVEN = ("chess", "fire", "heads", "office", "pumpkin", "kitchen", "stairs")
 S17 = tuple(f"S{k}" for k in range(1, 8))
-BENCH = {("matr", "smoke"): {"train_step_ms": 812.4, "params": 1234567, "peak_memory_mb": 950.2, "device": "CPU x2",
-                             "file": "matr.json"}}
+BENCH = {
+    ("matr", "smoke"): {
+        "train_step_ms": 812.4,
+        "params": 1234567,
+        "peak_memory_mb": 950.2,
+        "device": "CPU x2",
+        "file": "matr.json",
+    }
+}
 
 
 @pytest.fixture(autouse=True)
@@ -33,8 +40,17 @@ def metrics(scenes, ir0, rr0, step=0.01, extra=None):
     out = {}
     for k, s in enumerate(scenes):
         rr = round(rr0 + k * step, 6)
-        out[s] = {"IR": round(ir0 + k * step, 6), "RR@0.05": rr, "RR@0.1": min(1.0, round(rr + 0.1, 6)), "FMR": 0.9,
-                  "PIR": 0.5, "RRE": 2.0, "RTE": 0.05, "pairs": 10.0, **(extra or {})}
+        out[s] = {
+            "IR": round(ir0 + k * step, 6),
+            "RR@0.05": rr,
+            "RR@0.1": min(1.0, round(rr + 0.1, 6)),
+            "FMR": 0.9,
+            "PIR": 0.5,
+            "RRE": 2.0,
+            "RTE": 0.05,
+            "pairs": 10.0,
+            **(extra or {}),
+        }
     return out
 
 
@@ -54,38 +70,54 @@ def rec(plan, method, setting, variant, seed, m):
 
 def table1():
     plan, env = setup_table(1, (0, 1))
-    records = dict([
-        rec(plan, "matr", "chess", "", 0, metrics(SEVEN, 0.40, 0.50)),
-        rec(plan, "matr", "chess", "", 1, metrics(SEVEN, 0.42, 0.54)),
-        rec(plan, "matr", "office", "", 0, metrics(SEVEN[:-1], 0.45, 0.60)),  # no `stairs`: n/a there
-        rec(plan, "oracle", "chess", "gt_1px", 0, metrics(SEVEN, 0.95, 0.99, step=0.001)),
-        rec(plan, "oracle", "chess", "gt_1px", 1, metrics(SEVEN, 0.96, 0.98, step=0.001)),
-    ])
+    records = dict(
+        [
+            rec(plan, "matr", "chess", "", 0, metrics(SEVEN, 0.40, 0.50)),
+            rec(plan, "matr", "chess", "", 1, metrics(SEVEN, 0.42, 0.54)),
+            rec(
+                plan, "matr", "office", "", 0, metrics(SEVEN[:-1], 0.45, 0.60)
+            ),  # no `stairs`: n/a there
+            rec(plan, "oracle", "chess", "gt_1px", 0, metrics(SEVEN, 0.95, 0.99, step=0.001)),
+            rec(plan, "oracle", "chess", "gt_1px", 1, metrics(SEVEN, 0.96, 0.98, step=0.001)),
+        ]
+    )
     failures = {plan.runs[RunKey("matr", "kitchen", "", 1)].spec.run_id: "RuntimeError: boom"}
     return render_table(plan, records, failures, env, measurements={})
 
 
 def table4():
     plan, env = setup_table(4, (0,))
-    records = dict([rec(plan, "matr", "std", "", 0, metrics(S17, 0.30, 0.40)),
-                    rec(plan, "oracle", "std", "gt_1px", 0, metrics(S17, 0.90, 0.95, step=0.0))])
+    records = dict(
+        [
+            rec(plan, "matr", "std", "", 0, metrics(S17, 0.30, 0.40)),
+            rec(plan, "oracle", "std", "gt_1px", 0, metrics(S17, 0.90, 0.95, step=0.0)),
+        ]
+    )
     return render_table(plan, records, {}, env, measurements={})
 
 
 def table6():
     plan, env = setup_table(6, (0,))
     others = ("chess", "fire", "heads", "pumpkin", "kitchen", "stairs")
-    records = dict([rec(plan, "mincd", "office", "lcorr", 0, metrics(SEVEN, 0.45, 0.50)),
-                    rec(plan, "mincd", "office", "lcorr_key", 0, metrics(SEVEN, 0.47, 0.52)),
-                    rec(plan, "mincd", "office", "", 0, metrics(SEVEN, 0.55, 0.64))])
+    records = dict(
+        [
+            rec(plan, "mincd", "office", "lcorr", 0, metrics(SEVEN, 0.45, 0.50)),
+            rec(plan, "mincd", "office", "lcorr_key", 0, metrics(SEVEN, 0.47, 0.52)),
+            rec(plan, "mincd", "office", "", 0, metrics(SEVEN, 0.55, 0.64)),
+        ]
+    )
     assert all(s in SEVEN for s in others)
     return render_table(plan, records, {}, env, measurements={})
 
 
 def table8():
     plan, env = setup_table(8, (0,))
-    records = dict([rec(plan, "matr", "office", "", 0, metrics(SEVEN, 0.45, 0.50)),
-                    rec(plan, "mincd", "office", "", 0, metrics(SEVEN, 0.55, 0.66))])
+    records = dict(
+        [
+            rec(plan, "matr", "office", "", 0, metrics(SEVEN, 0.45, 0.50)),
+            rec(plan, "mincd", "office", "", 0, metrics(SEVEN, 0.55, 0.66)),
+        ]
+    )
     return render_table(plan, records, {}, env, measurements=BENCH)
 
 
@@ -104,7 +136,11 @@ def test_golden_csv_and_markdown(number):
 
 
 def cell(rt, block, row, column):
-    return next(c for c in rt.cells if c.block.id == block and c.row.label == row and c.column.label == column)
+    return next(
+        c
+        for c in rt.cells
+        if c.block.id == block and c.row.label == row and c.column.label == column
+    )
 
 
 def test_table1_semantics():
@@ -113,15 +149,22 @@ def test_table1_semantics():
     assert c.status == "ok" and c.n == 2
     assert c.ours == pytest.approx(0.42) and c.std == pytest.approx(math.sqrt(2) * 0.01)
     assert c.diff == pytest.approx(0.42 - 0.455)
-    avg = cell(rt, "chess-RR", "MATR", "AVG†")  # unseen scenes only: k = 1..6 -> mean of (0.51..0.56, 0.55..0.60)
+    avg = cell(
+        rt, "chess-RR", "MATR", "AVG†"
+    )  # unseen scenes only: k = 1..6 -> mean of (0.51..0.56, 0.55..0.60)
     assert avg.ours == pytest.approx((0.535 + 0.575) / 2)
-    assert cell(rt, "office-IR", "MATR", "Office→Stairs").note.startswith("n/a: scene `stairs` is not in the record")
+    assert cell(rt, "office-IR", "MATR", "Office→Stairs").note.startswith(
+        "n/a: scene `stairs` is not in the record"
+    )
     assert cell(rt, "office-IR", "MATR", "AVG†").status == "n/a"
     single = cell(rt, "office-IR", "MATR", "Office→Chess")
     assert single.n == 1 and single.note.startswith("1 of 2 seeds; not run: no record yet")
     kitchen = cell(rt, "kitchen-IR", "MATR", "Kitchen→Fire")
     assert kitchen.status == "failed" and kitchen.note == "failed: RuntimeError: boom"
-    assert cell(rt, "chess-IR", "+BPnPNet", "Chess→Fire").note == "not run: no record yet (`mincd-bench table 1` runs it)"
+    assert (
+        cell(rt, "chess-IR", "+BPnPNet", "Chess→Fire").note
+        == "not run: no record yet (`mincd-bench table 1` runs it)"
+    )
     assert cell(rt, "chess-IR", "P2-Net", "Chess→Fire").status == "none"
     oracle = cell(rt, "chess-IR", "Oracle (GT + 1 px noise)", "Chess→Fire")
     assert oracle.status == "ok" and not oracle.best and oracle.paper is None
@@ -145,8 +188,12 @@ def test_best_is_marked_along_the_method_axis():
 
 def test_no_best_when_every_method_ties():
     plan, env = setup_table(1, (0,))
-    records = dict([rec(plan, "matr", "chess", "", 0, metrics(SEVEN, 0.40, 0.0, step=0.0)),
-                    rec(plan, "mincd", "chess", "", 0, metrics(SEVEN, 0.50, 0.0, step=0.0))])
+    records = dict(
+        [
+            rec(plan, "matr", "chess", "", 0, metrics(SEVEN, 0.40, 0.0, step=0.0)),
+            rec(plan, "mincd", "chess", "", 0, metrics(SEVEN, 0.50, 0.0, step=0.0)),
+        ]
+    )
     rt = render_table(plan, records, {}, env, measurements={})
     rr = [c for c in rt.cells if c.block.id == "chess-RR" and c.status == "ok"]
     assert len(rr) == 16 and not any(c.best for c in rr)  # RR 0 for both methods: no bold anywhere
@@ -158,10 +205,17 @@ def test_no_best_when_every_method_ties():
 def test_table8_units_and_bench():
     rt = table8()
     assert cell(rt, "efficiency", "Baseline", "Param/M").ours == pytest.approx(1.234567)
-    rr = cell(rt, "efficiency", "+MinCD-Net", "RR")  # mean of k = 0,1,2,4,5,6 -> 0.66 + 0.03 (k avg 3)
+    rr = cell(
+        rt, "efficiency", "+MinCD-Net", "RR"
+    )  # mean of k = 0,1,2,4,5,6 -> 0.66 + 0.03 (k avg 3)
     assert rr.ours == pytest.approx(69.0) and rr.diff == pytest.approx(69.0 - 64.7)
-    assert cell(rt, "efficiency", "+MinCD-Net", "Runtime/ms").note.startswith("not run: run `make bench`")
-    assert cell(rt, "efficiency", "+BPnPNet", "RR").note == "not run: no record yet (`mincd-bench table 8` runs it)"
+    assert cell(rt, "efficiency", "+MinCD-Net", "Runtime/ms").note.startswith(
+        "not run: run `make bench`"
+    )
+    assert (
+        cell(rt, "efficiency", "+BPnPNet", "RR").note
+        == "not run: no record yet (`mincd-bench table 8` runs it)"
+    )
     assert "CPU x2 (matr.json)" in rt.to_markdown()
 
 
@@ -177,36 +231,60 @@ def test_measurements_read_the_matr_benchmark_and_the_plain_shape(tmp_path):
 
     from mincd_bench.bench.measurements import load_measurements
 
-    (tmp_path / "matr.json").write_text(json.dumps({
-        "meta": {"cpus": 2, "cuda": False},
-        "results": [{"profile": "cpu", "step_s": 0.8124, "parameters": {"total": 1234567, "image_backbone": 5},
-                     "peak_rss_mib": 950.5}]}))
-    (tmp_path / "variants.json").write_text(json.dumps({"methods": {"mincd": {"cpu": {"train_step_ms": 900.0}}}}))
+    (tmp_path / "matr.json").write_text(
+        json.dumps(
+            {
+                "meta": {"cpus": 2, "cuda": False},
+                "results": [
+                    {
+                        "profile": "cpu",
+                        "step_s": 0.8124,
+                        "parameters": {"total": 1234567, "image_backbone": 5},
+                        "peak_rss_mib": 950.5,
+                    }
+                ],
+            }
+        )
+    )
+    (tmp_path / "variants.json").write_text(
+        json.dumps({"methods": {"mincd": {"cpu": {"train_step_ms": 900.0}}}})
+    )
     (tmp_path / "pnp.json").write_text(json.dumps({"epnp": {"forward_ms": 3.0}}))
     (tmp_path / "broken.json").write_text("{")
     m = load_measurements(tmp_path)
     assert set(m) == {("matr", "cpu"), ("mincd", "cpu")}
     assert m[("matr", "cpu")]["train_step_ms"] == pytest.approx(812.4)
     assert m[("matr", "cpu")]["params"] == 1234567 and m[("matr", "cpu")]["peak_memory_mb"] == 950.5
-    assert m[("matr", "cpu")]["device"] == "CPU x2, peak RSS" and m[("mincd", "cpu")]["file"] == "variants.json"
+    assert (
+        m[("matr", "cpu")]["device"] == "CPU x2, peak RSS"
+        and m[("mincd", "cpu")]["file"] == "variants.json"
+    )
 
 
 def test_caption_says_where_the_learned_weights_started():
     plan, env = setup_table(1, (0,))
     trunk = {"from": "results/trunk/matr-cpu.pt", "sha256": "ab" * 32}
-    pairs = [rec(plan, "matr", "chess", "", 0, metrics(SEVEN, 0.40, 0.5)),
-             rec(plan, "mincd", "chess", "", 0, metrics(SEVEN, 0.50, 0.5))]
+    pairs = [
+        rec(plan, "matr", "chess", "", 0, metrics(SEVEN, 0.40, 0.5)),
+        rec(plan, "mincd", "chess", "", 0, metrics(SEVEN, 0.50, 0.5)),
+    ]
     for _, r in pairs:
         r.data["init"] = dict(trunk)
     text = render_table(plan, dict(pairs), {}, env, measurements={}).to_markdown()
-    assert ("**Initialisation** — MATR weights from the trunk `results/trunk/matr-cpu.pt` (sha256 abababababab), "
-            "then fine-tuned (the same for every learned method).") in text
+    assert (
+        "**Initialisation** — MATR weights from the trunk `results/trunk/matr-cpu.pt` (sha256 abababababab), "
+        "then fine-tuned (the same for every learned method)."
+    ) in text
     pairs[1][1].data["init"] = {"from": "scratch", "sha256": None}
     text = render_table(plan, dict(pairs), {}, env, measurements={}).to_markdown()
-    assert "**Initialisation** — MATR weights from the trunk `results/trunk/matr-cpu.pt` (sha256 abababababab), " \
-           "then fine-tuned; from scratch." in text
-    for (_, r), lr in zip(pairs, (1e-5, 1e-4)):  # records since the lr is kept say it
+    assert (
+        "**Initialisation** — MATR weights from the trunk `results/trunk/matr-cpu.pt` (sha256 abababababab), "
+        "then fine-tuned; from scratch." in text
+    )
+    for (_, r), lr in zip(pairs, (1e-5, 1e-4), strict=False):  # records since the lr is kept say it
         r.data["init"] = {**r.data["init"], "lr": lr}
     text = render_table(plan, dict(pairs), {}, env, measurements={}).to_markdown()
-    assert "**Initialisation** — MATR weights from the trunk `results/trunk/matr-cpu.pt` (sha256 abababababab), " \
-           "then fine-tuned at lr 1e-05; from scratch at lr 0.0001." in text
+    assert (
+        "**Initialisation** — MATR weights from the trunk `results/trunk/matr-cpu.pt` (sha256 abababababab), "
+        "then fine-tuned at lr 1e-05; from scratch at lr 0.0001." in text
+    )

@@ -33,7 +33,14 @@ def _epnp_best(prob):
     for nc in (4, 3):  # general: 4 control points; planar: 3 (drop the thinnest axis)
         a = coords[..., : nc - 1]
         alphas = torch.cat([1 - a.sum(-1, keepdim=True), a], dim=-1)  # (B, N, nc)
-        ctrl = torch.cat([centroid[:, None], centroid[:, None] + (scale[:, : nc - 1, None] * evecs[..., : nc - 1].transpose(1, 2))], dim=1)
+        ctrl = torch.cat(
+            [
+                centroid[:, None],
+                centroid[:, None]
+                + (scale[:, : nc - 1, None] * evecs[..., : nc - 1].transpose(1, 2)),
+            ],
+            dim=1,
+        )
         # camera points are alphas @ C, so the weighted absolute orientation only needs
         # sum_i w_i alpha_i p_i^T and sum_i w_i alpha_i: O(nc^2) per candidate instead of O(N)
         awp = (wp @ alphas).transpose(1, 2)  # (B, nc, 3)
@@ -41,12 +48,16 @@ def _epnp_best(prob):
         for cam_ctrl in _control_points_in_camera(alphas, ctrl, xn, w):
             flip = (aw[:, None, :] @ cam_ctrl)[:, 0, 2] < 0
             cam_ctrl = torch.where(flip[:, None, None], -cam_ctrl, cam_ctrl)
-            candidates.append(_orientation_from_control_points(cam_ctrl, awp, aw, centroid, wsum[:, 0]))
+            candidates.append(
+                _orientation_from_control_points(cam_ctrl, awp, aw, centroid, wsum[:, 0])
+            )
     if ((w > 0).sum(1) <= _P3P_MAX_POINTS).any():
         candidates.extend(_p3p_candidates(p, xn, w))
     poses = torch.stack(candidates, dim=1)  # (B, C, 4, 4)
     finite = torch.isfinite(poses).flatten(2).all(2)
-    poses = torch.where(finite[..., None, None], poses, torch.eye(4, dtype=p.dtype, device=p.device))
+    poses = torch.where(
+        finite[..., None, None], poses, torch.eye(4, dtype=p.dtype, device=p.device)
+    )
     costs = prob.broadcast().cost(poses)
     costs = torch.where(finite & torch.isfinite(costs), costs, torch.full_like(costs, float("inf")))
     best = costs.argmin(1)
@@ -64,9 +75,18 @@ def _control_points_in_camera(alphas, ctrl, xn, w):
     # M^T M = sum_i w_i (alpha_i alpha_i^T) kron Q_i with Q_i = [[1, 0, -x], [0, 1, -y], [-x, -y, x^2 + y^2]]
     xu, xv = xn[..., 0], xn[..., 1]
     at = alphas.transpose(1, 2)
-    g1, gx, gy, gr = ((at * f[:, None, :]) @ alphas for f in (w, -w * xu, -w * xv, w * (xu * xu + xv * xv)))
+    g1, gx, gy, gr = (
+        (at * f[:, None, :]) @ alphas for f in (w, -w * xu, -w * xv, w * (xu * xu + xv * xv))
+    )
     zero = torch.zeros_like(g1)
-    q = torch.stack([torch.stack([g1, zero, gx], -1), torch.stack([zero, g1, gy], -1), torch.stack([gx, gy, gr], -1)], -2)  # (B, nc, nc, 3, 3)
+    q = torch.stack(
+        [
+            torch.stack([g1, zero, gx], -1),
+            torch.stack([zero, g1, gy], -1),
+            torch.stack([gx, gy, gr], -1),
+        ],
+        -2,
+    )  # (B, nc, nc, 3, 3)
     mtm = q.permute(0, 1, 3, 2, 4).reshape(b, 3 * nc, 3 * nc)
     _, vecs = torch.linalg.eigh(mtm)  # ascending eigenvalues
     n_kernel = 4 if nc == 4 else 2
@@ -79,7 +99,9 @@ def _control_points_in_camera(alphas, ctrl, xn, w):
     gram = torch.einsum("bkpi,blpi->bpkl", dv, dv)  # (B, P, K, K)
 
     def lsq(columns):  # columns: list of (k, l) products -> solve sum_c x_c coef_c = rho
-        mat = torch.stack([gram[:, :, a, c] * (1 if a == c else 2) for a, c in columns], dim=-1)  # (B, P, C)
+        mat = torch.stack(
+            [gram[:, :, a, c] * (1 if a == c else 2) for a, c in columns], dim=-1
+        )  # (B, P, C)
         return _damped_lstsq(mat, rho)
 
     def sqrt_pos(x):
@@ -94,7 +116,10 @@ def _control_points_in_camera(alphas, ctrl, xn, w):
         x = torch.where(neg[:, None], -x, x)
         b1 = sqrt_pos(x[:, 0])
         safe = torch.where(b1 > 0, b1, torch.ones_like(b1))
-        out.append(torch.stack([b1, x[:, 1] / safe, x[:, 2] / safe, x[:, 3] / safe], dim=-1) * (b1 > 0)[:, None])
+        out.append(
+            torch.stack([b1, x[:, 1] / safe, x[:, 2] / safe, x[:, 3] / safe], dim=-1)
+            * (b1 > 0)[:, None]
+        )
     else:
         # planar subset 1: [B11]
         x = lsq([(0, 0)])
@@ -110,14 +135,20 @@ def _control_points_in_camera(alphas, ctrl, xn, w):
         safe = torch.where(b1.abs() > 0, b1, torch.ones_like(b1))
         b3 = torch.where(b1.abs() > 0, x3[:, 3] / safe, zeros)
         out.append(torch.stack([b1, b2, b3, zeros], dim=-1))
-    return [torch.einsum("bk,bkci->bci", _gauss_newton_betas(beta, gram, rho), kernel) for beta in out]
+    return [
+        torch.einsum("bk,bkci->bci", _gauss_newton_betas(beta, gram, rho), kernel) for beta in out
+    ]
 
 
 def _two_betas(x):
     """(beta1, beta2) from [B11, B12, B22] as in Lepetit's reference implementation."""
     neg = x[:, 0] < 0
     b1 = torch.where(neg, (-x[:, 0]).clamp_min(0).sqrt(), x[:, 0].clamp_min(0).sqrt())
-    b2 = torch.where(neg, torch.where(x[:, 2] < 0, (-x[:, 2]).clamp_min(0).sqrt(), 0 * b1), torch.where(x[:, 2] > 0, x[:, 2].clamp_min(0).sqrt(), 0 * b1))
+    b2 = torch.where(
+        neg,
+        torch.where(x[:, 2] < 0, (-x[:, 2]).clamp_min(0).sqrt(), 0 * b1),
+        torch.where(x[:, 2] > 0, x[:, 2].clamp_min(0).sqrt(), 0 * b1),
+    )
     b1 = torch.where(x[:, 1] < 0, -b1, b1)
     return b1, b2
 
@@ -128,7 +159,11 @@ def _damped_lstsq(mat, rhs):
     ridge = 1e-12 * torch.diagonal(ata, dim1=1, dim2=2).sum(-1).clamp_min(1e-300)
     ata = ata + ridge[:, None, None] * torch.eye(ata.shape[-1], dtype=ata.dtype, device=ata.device)
     chol, info = torch.linalg.cholesky_ex(ata)
-    chol = torch.where((info == 0)[:, None, None], chol, torch.eye(ata.shape[-1], dtype=ata.dtype, device=ata.device))
+    chol = torch.where(
+        (info == 0)[:, None, None],
+        chol,
+        torch.eye(ata.shape[-1], dtype=ata.dtype, device=ata.device),
+    )
     out = torch.cholesky_solve(mat.transpose(1, 2) @ rhs[..., None], chol)[..., 0]
     return torch.where((info == 0)[:, None], out, torch.full_like(out, float("nan")))
 

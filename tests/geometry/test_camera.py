@@ -6,8 +6,15 @@ import torch
 from torch.autograd import gradcheck
 
 from mincd_bench.errors import InputError
-from mincd_bench.geometry.camera import (apply_transform, backproject, depth_to_points, inverse_transform,
-                                         make_transform, project, scale_intrinsics)
+from mincd_bench.geometry.camera import (
+    apply_transform,
+    backproject,
+    depth_to_points,
+    inverse_transform,
+    make_transform,
+    project,
+    scale_intrinsics,
+)
 
 
 def _pose(rng):
@@ -28,8 +35,10 @@ def test_transform_inverse_project_backproject_round_trip():
     assert np.allclose(backproject(pix, z, k), cam)
     # torch and batched inputs give the same numbers
     tt = torch.from_numpy(np.stack([t, t]))
-    assert torch.allclose(apply_transform(torch.from_numpy(np.stack([pts, pts])), tt)[1],
-                          torch.from_numpy(apply_transform(pts, t)))
+    assert torch.allclose(
+        apply_transform(torch.from_numpy(np.stack([pts, pts])), tt)[1],
+        torch.from_numpy(apply_transform(pts, t)),
+    )
 
 
 def test_depth_to_points_and_scaled_intrinsics():
@@ -37,10 +46,16 @@ def test_depth_to_points_and_scaled_intrinsics():
     depth = np.zeros((48, 64))
     depth[10, 20] = 2.0
     pts, pix = depth_to_points(depth, k)
-    assert pix.tolist() == [[20, 10]] and np.allclose(pts, [[(20 - 31.5) / 50, (10 - 23.5) / 50, 2.0]])
+    assert pix.tolist() == [[20, 10]] and np.allclose(
+        pts, [[(20 - 31.5) / 50, (10 - 23.5) / 50, 2.0]]
+    )
     half = scale_intrinsics(k, 0.5, 0.5)
     # pixel centres: u' = (u + 0.5) * 0.5 - 0.5 maps the image centre to the new centre
-    assert np.isclose(half[0, 2], 15.5) and np.isclose(half[1, 2], 11.5) and np.isclose(half[0, 0], 50.0)
+    assert (
+        np.isclose(half[0, 2], 15.5)
+        and np.isclose(half[1, 2], 11.5)
+        and np.isclose(half[0, 0], 50.0)
+    )
 
 
 def _inputs(seed=0):
@@ -71,22 +86,67 @@ def test_gradcheck(name):
     assert gradcheck(fn, tuple(a.detach().clone().requires_grad_() for a in args))
 
 
-@pytest.mark.parametrize("call, message", [
-    (lambda: apply_transform(torch.zeros(5, 2), torch.eye(4)), r"apply_transform: points must be \(\.\.\., N, 3\), got shape \(5, 2\)"),
-    (lambda: apply_transform(torch.zeros(5, 3), torch.eye(3)), r"apply_transform: transform must be \(\.\.\., 4, 4\), got shape \(3, 3\)"),
-    (lambda: apply_transform(np.zeros(3), np.eye(4)), r"apply_transform: points must be \(\.\.\., N, 3\), got shape \(3,\)"),
-    (lambda: inverse_transform(torch.eye(3)), r"inverse_transform: transform must be \(\.\.\., 4, 4\), got shape \(3, 3\)"),
-    (lambda: make_transform(torch.eye(4), torch.zeros(3)), r"make_transform: rotation must be \(\.\.\., 3, 3\), got shape \(4, 4\)"),
-    (lambda: make_transform(np.eye(3), np.zeros(4)), r"make_transform: translation must be \(\.\.\., 3\), got shape \(4,\)"),
-    (lambda: project(torch.zeros(5, 4), torch.eye(3)), r"project: points_cam must be \(\.\.\., N, 3\), got shape \(5, 4\)"),
-    (lambda: project(torch.zeros(5, 3), torch.eye(4)), r"project: intrinsics must be \(\.\.\., 3, 3\), got shape \(4, 4\)"),
-    (lambda: backproject(torch.zeros(5, 3), torch.ones(5), torch.eye(3)), r"backproject: pixels must be \(\.\.\., N, 2\), got shape \(5, 3\)"),
-    (lambda: backproject(torch.zeros(5, 2), torch.ones(4), torch.eye(3)), r"backproject: depth must be \(\.\.\., 5\), got shape \(4,\)"),
-    (lambda: backproject(np.zeros((5, 2)), np.ones(5), np.eye(2)), r"backproject: intrinsics must be \(\.\.\., 3, 3\), got shape \(2, 2\)"),
-    (lambda: depth_to_points(np.ones((1, 4, 4)), np.eye(3)), r"depth_to_points: depth must be \(H, W\), got shape \(1, 4, 4\)"),
-    (lambda: depth_to_points(np.ones((4, 4)), np.eye(3)[None]), r"depth_to_points: intrinsics must be \(3, 3\), got shape \(1, 3, 3\)"),
-    (lambda: scale_intrinsics(np.eye(4), 0.5, 0.5), r"scale_intrinsics: intrinsics must be \(\.\.\., 3, 3\), got shape \(4, 4\)"),
-])
+@pytest.mark.parametrize(
+    "call, message",
+    [
+        (
+            lambda: apply_transform(torch.zeros(5, 2), torch.eye(4)),
+            r"apply_transform: points must be \(\.\.\., N, 3\), got shape \(5, 2\)",
+        ),
+        (
+            lambda: apply_transform(torch.zeros(5, 3), torch.eye(3)),
+            r"apply_transform: transform must be \(\.\.\., 4, 4\), got shape \(3, 3\)",
+        ),
+        (
+            lambda: apply_transform(np.zeros(3), np.eye(4)),
+            r"apply_transform: points must be \(\.\.\., N, 3\), got shape \(3,\)",
+        ),
+        (
+            lambda: inverse_transform(torch.eye(3)),
+            r"inverse_transform: transform must be \(\.\.\., 4, 4\), got shape \(3, 3\)",
+        ),
+        (
+            lambda: make_transform(torch.eye(4), torch.zeros(3)),
+            r"make_transform: rotation must be \(\.\.\., 3, 3\), got shape \(4, 4\)",
+        ),
+        (
+            lambda: make_transform(np.eye(3), np.zeros(4)),
+            r"make_transform: translation must be \(\.\.\., 3\), got shape \(4,\)",
+        ),
+        (
+            lambda: project(torch.zeros(5, 4), torch.eye(3)),
+            r"project: points_cam must be \(\.\.\., N, 3\), got shape \(5, 4\)",
+        ),
+        (
+            lambda: project(torch.zeros(5, 3), torch.eye(4)),
+            r"project: intrinsics must be \(\.\.\., 3, 3\), got shape \(4, 4\)",
+        ),
+        (
+            lambda: backproject(torch.zeros(5, 3), torch.ones(5), torch.eye(3)),
+            r"backproject: pixels must be \(\.\.\., N, 2\), got shape \(5, 3\)",
+        ),
+        (
+            lambda: backproject(torch.zeros(5, 2), torch.ones(4), torch.eye(3)),
+            r"backproject: depth must be \(\.\.\., 5\), got shape \(4,\)",
+        ),
+        (
+            lambda: backproject(np.zeros((5, 2)), np.ones(5), np.eye(2)),
+            r"backproject: intrinsics must be \(\.\.\., 3, 3\), got shape \(2, 2\)",
+        ),
+        (
+            lambda: depth_to_points(np.ones((1, 4, 4)), np.eye(3)),
+            r"depth_to_points: depth must be \(H, W\), got shape \(1, 4, 4\)",
+        ),
+        (
+            lambda: depth_to_points(np.ones((4, 4)), np.eye(3)[None]),
+            r"depth_to_points: intrinsics must be \(3, 3\), got shape \(1, 3, 3\)",
+        ),
+        (
+            lambda: scale_intrinsics(np.eye(4), 0.5, 0.5),
+            r"scale_intrinsics: intrinsics must be \(\.\.\., 3, 3\), got shape \(4, 4\)",
+        ),
+    ],
+)
 def test_shape_errors_name_the_expected_shape(call, message):
     with pytest.raises(InputError, match=r"^geometry\.camera\." + message + "$"):
         call()

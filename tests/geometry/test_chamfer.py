@@ -8,7 +8,6 @@ from mincd_bench.errors import InputError
 from mincd_bench.geometry.chamfer import chamfer_distance, nearest_neighbours
 
 
-
 def _sets(b, m, n, d, seed=0):
     g = torch.Generator().manual_seed(seed)
     return torch.randn(b, m, d, generator=g), torch.randn(b, n, d, generator=g)
@@ -36,15 +35,24 @@ def test_matches_brute_force(dim, squared, reduction):
 
 def test_truncation_directions_unbatched_and_masks():
     x, y = _sets(2, 20, 30, 3, seed=1)
-    assert torch.allclose(chamfer_distance(x, y, truncation=0.3), _reference(x, y, True, "mean", 0.3))
+    assert torch.allclose(
+        chamfer_distance(x, y, truncation=0.3), _reference(x, y, True, "mean", 0.3)
+    )
     both = chamfer_distance(x, y, reduction="sum")
-    assert torch.allclose(both, chamfer_distance(x, y, direction="x_to_y", reduction="sum") + chamfer_distance(x, y, direction="y_to_x", reduction="sum"))
+    assert torch.allclose(
+        both,
+        chamfer_distance(x, y, direction="x_to_y", reduction="sum")
+        + chamfer_distance(x, y, direction="y_to_x", reduction="sum"),
+    )
     assert torch.allclose(chamfer_distance(x[0], y[0]), _reference(x[:1], y[:1], True, "mean")[0])
     # masked (padded) points behave as if absent
     xm = torch.cat([x, torch.full((2, 5, 3), 100.0)], 1)
     mask = torch.cat([torch.ones(2, 20, dtype=torch.bool), torch.zeros(2, 5, dtype=torch.bool)], 1)
     assert torch.allclose(chamfer_distance(xm, y, x_mask=mask), chamfer_distance(x, y))
-    assert torch.allclose(chamfer_distance(y, xm, y_mask=mask, reduction="sum"), chamfer_distance(y, x, reduction="sum"))
+    assert torch.allclose(
+        chamfer_distance(y, xm, y_mask=mask, reduction="sum"),
+        chamfer_distance(y, x, reduction="sum"),
+    )
     # identical sets: zero, with a finite (zero) gradient even for unsquared distances
     z = x.clone().requires_grad_()
     out = chamfer_distance(z, x, squared=False).sum()
@@ -58,7 +66,9 @@ def test_no_valid_target():
     with pytest.raises(InputError, match="no valid target"):
         chamfer_distance(x, y, y_mask=none)
     out = chamfer_distance(x, y, y_mask=none, truncation=0.5, reduction="sum")
-    assert torch.allclose(out, torch.tensor([4 * 0.25]))  # x->y: each point truncated; y->x: no source
+    assert torch.allclose(
+        out, torch.tensor([4 * 0.25])
+    )  # x->y: each point truncated; y->x: no source
 
 
 def test_gradcheck_both_inputs():
@@ -67,9 +77,16 @@ def test_gradcheck_both_inputs():
     y.requires_grad_()
     assert gradcheck(lambda a, b: chamfer_distance(a, b, chunk_size=2), (x, y))
     d = chamfer_distance(x, y, squared=False, reduction="sum", direction="x_to_y")
-    assert 0 < (((x[:, :, None] - y[:, None]) ** 2).sum(-1).sqrt().amin(-1) > 1.2).sum() < 12  # truncation is active for some points only
+    assert (
+        0 < (((x[:, :, None] - y[:, None]) ** 2).sum(-1).sqrt().amin(-1) > 1.2).sum() < 12
+    )  # truncation is active for some points only
     assert (d > 0).all()
-    assert gradcheck(lambda a, b: chamfer_distance(a, b, squared=False, reduction="sum", truncation=1.2, chunk_size=3), (x, y))
+    assert gradcheck(
+        lambda a, b: chamfer_distance(
+            a, b, squared=False, reduction="sum", truncation=1.2, chunk_size=3
+        ),
+        (x, y),
+    )
 
 
 def test_chunking_does_not_change_values_or_gradients():
@@ -109,7 +126,11 @@ def test_graph_holds_no_pairwise_matrix():
         ((torch.zeros(1, 3, 3), torch.zeros(1, 3, 3)), {"direction": "up"}, "direction"),
         ((torch.zeros(1, 3, 3), torch.zeros(1, 3, 3)), {"truncation": -1.0}, "truncation"),
         ((torch.full((1, 3, 3), float("inf")), torch.zeros(1, 3, 3)), {}, "NaN or inf"),
-        ((torch.zeros(1, 3, 3), torch.zeros(1, 3, 3)), {"x_mask": torch.ones(1, 4, dtype=torch.bool)}, "x_mask"),
+        (
+            (torch.zeros(1, 3, 3), torch.zeros(1, 3, 3)),
+            {"x_mask": torch.ones(1, 4, dtype=torch.bool)},
+            "x_mask",
+        ),
     ],
 )
 def test_bad_input(args, kwargs, message):

@@ -6,14 +6,18 @@ import torch
 from torch.autograd import gradcheck
 
 from mincd_bench.errors import InputError
-from mincd_bench.geometry.declarative_pnp import AngularProblem, angular_cost, declarative_pnp, pixels_to_bearings
+from mincd_bench.geometry.declarative_pnp import (
+    AngularProblem,
+    angular_cost,
+    declarative_pnp,
+    pixels_to_bearings,
+)
 from mincd_bench.geometry.lm import PnPStatus, lm_on_se3
 from mincd_bench.geometry.reprojection import ReprojectionProblem
 from mincd_bench.geometry.se3 import se3_exp
 from mincd_bench.geometry.sinkhorn import sinkhorn
 
 from .pnp_problems import K, pose_errors, random_problems
-
 
 
 def _permuted(b, n, seed, noise=0.0, planar=False):
@@ -39,7 +43,9 @@ def test_shortcut_cost_and_closed_form_derivatives_match_autograd():
     delta = torch.zeros(2, 6, requires_grad=True)
     cost = angular_cost(se3_exp(delta) @ near, w, bearings, points)
     (grad,) = torch.autograd.grad(cost.sum(), delta, create_graph=True)
-    hess = torch.stack([torch.autograd.grad(grad[:, i].sum(), delta, retain_graph=True)[0] for i in range(6)], 1)
+    hess = torch.stack(
+        [torch.autograd.grad(grad[:, i].sum(), delta, retain_graph=True)[0] for i in range(6)], 1
+    )
     g, h = AngularProblem(w, bearings, points).derivatives(near)
     assert torch.allclose(g, grad, atol=1e-13) and torch.allclose(h, hess, atol=1e-12)
 
@@ -64,7 +70,9 @@ def test_soft_weights_reach_a_stationary_point_better_than_the_start():
     assert (torch.linalg.eigvalsh(h) > 0).all()
     assert (res.cost < angular_cost(start, w, bearings, points)).all()
     # the RANSAC start reaches the same optimum
-    assert torch.allclose(declarative_pnp(w, pixels, points, K).cloud_to_camera, res.cloud_to_camera, atol=1e-9)
+    assert torch.allclose(
+        declarative_pnp(w, pixels, points, K).cloud_to_camera, res.cloud_to_camera, atol=1e-9
+    )
 
 
 def test_ransac_failure_falls_back_to_weighted_epnp_and_is_deterministic(monkeypatch):
@@ -80,12 +88,20 @@ def test_ransac_failure_falls_back_to_weighted_epnp_and_is_deterministic(monkeyp
 
 def test_gradcheck_to_weights():
     w, pixels, points, pose = _permuted(2, 6, seed=8, noise=2.0)
-    w = torch.cat([_soft(w, seed=9, spread=0.3), torch.rand(2, 6, 1, generator=torch.Generator().manual_seed(0)) / 50], 2)  # M = 6, N = 7
+    w = torch.cat(
+        [
+            _soft(w, seed=9, spread=0.3),
+            torch.rand(2, 6, 1, generator=torch.Generator().manual_seed(0)) / 50,
+        ],
+        2,
+    )  # M = 6, N = 7
     points = torch.cat([points, points[:, :1] + 0.3], 1)
     start = se3_exp(0.01 * torch.ones(2, 6)) @ pose
 
     def layer(w):
-        return declarative_pnp(w, pixels, points, K, start=start, max_jacobian_norm=None, xtol=1e-13).cloud_to_camera
+        return declarative_pnp(
+            w, pixels, points, K, start=start, max_jacobian_norm=None, xtol=1e-13
+        ).cloud_to_camera
 
     assert gradcheck(layer, (w.clone().requires_grad_(),), eps=1e-6, atol=1e-6, rtol=1e-5)
 
@@ -120,7 +136,11 @@ def test_jacobian_clipping_bounds_each_column():
 
 def test_sinkhorn_weights_end_to_end_float32():
     w, pixels, points, pose = _permuted(2, 40, seed=15, noise=1.0)
-    scores = (8.0 * w * 40 + torch.randn(w.shape, generator=torch.Generator().manual_seed(16))).float().requires_grad_()
+    scores = (
+        (8.0 * w * 40 + torch.randn(w.shape, generator=torch.Generator().manual_seed(16)))
+        .float()
+        .requires_grad_()
+    )
     plan = sinkhorn(scores, iterations=30)
     res = declarative_pnp(plan, pixels.float(), points.float(), K.float())
     assert res.cloud_to_camera.dtype == torch.float32 and res.converged.all()
@@ -172,7 +192,12 @@ def test_lm_reusing_derivatives_after_rejected_steps_equals_recomputing_them(mon
 
     w, pixels, points, pose = _permuted(2, 25, seed=0, noise=3.0)
     w = _soft(w, seed=1, spread=0.9).requires_grad_()
-    start = se3_exp(0.6 * torch.randn(2, 6, generator=torch.Generator().manual_seed(0), dtype=torch.float64)) @ pose
+    start = (
+        se3_exp(
+            0.6 * torch.randn(2, 6, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+        )
+        @ pose
+    )
     results, calls = [], []
     for reuse in (False, True):
         count = {"n": 0}
@@ -184,24 +209,50 @@ def test_lm_reusing_derivatives_after_rejected_steps_equals_recomputing_them(mon
                 _count["n"] += 1
                 return derivatives(pose)
 
-            return lm_on_se3(args[0], args[1], counted, *args[3:], reuse_derivatives=_reuse, **kwargs)
+            return lm_on_se3(
+                args[0], args[1], counted, *args[3:], reuse_derivatives=_reuse, **kwargs
+            )
 
         monkeypatch.setattr(dp, "lm_on_se3", lm)
         res = declarative_pnp(w, pixels, points, K, start=start)
-        (grad,) = torch.autograd.grad((res.cloud_to_camera * torch.arange(16.0).reshape(4, 4)).sum(), w)
+        (grad,) = torch.autograd.grad(
+            (res.cloud_to_camera * torch.arange(16.0).reshape(4, 4)).sum(), w
+        )
         results.append((res, grad))
         calls.append(count["n"])
     (a, ga), (b, gb) = results
-    for x, y in ((a.cloud_to_camera, b.cloud_to_camera), (a.cost, b.cost), (a.iterations, b.iterations),
-                 (a.status, b.status), (ga, gb)):
+    for x, y in (
+        (a.cloud_to_camera, b.cloud_to_camera),
+        (a.cost, b.cost),
+        (a.iterations, b.iterations),
+        (a.status, b.status),
+        (ga, gb),
+    ):
         assert torch.equal(x, y)
-    assert calls[1] < calls[0]  # some steps were rejected here: their derivatives were not recomputed
+    assert (
+        calls[1] < calls[0]
+    )  # some steps were rejected here: their derivatives were not recomputed
     # the reprojection LM of the +Diff. PnP layer: same equality
     pts, pix, pose, _ = random_problems(3, 15, noise=2.0, outliers=0.3, seed=9)
-    start = se3_exp(0.3 * torch.randn(3, 6, generator=torch.Generator().manual_seed(10), dtype=torch.float64)) @ pose
+    start = (
+        se3_exp(
+            0.3
+            * torch.randn(3, 6, generator=torch.Generator().manual_seed(10), dtype=torch.float64)
+        )
+        @ pose
+    )
     prob = ReprojectionProblem(pts, pix, K.expand(3, 3, 3), torch.ones(3, 15), 5.0, 1e-4)
-    outs = [lm_on_se3(start, prob.cost, lambda t: prob.derivatives(t, exact=False),
-                         depth_scale=torch.ones(3, dtype=torch.float64), max_iterations=60, xtol=1e-10,
-                         reuse_derivatives=r) for r in (False, True)]
-    for x, y in zip(*outs):
+    outs = [
+        lm_on_se3(
+            start,
+            prob.cost,
+            lambda t: prob.derivatives(t, exact=False),
+            depth_scale=torch.ones(3, dtype=torch.float64),
+            max_iterations=60,
+            xtol=1e-10,
+            reuse_derivatives=r,
+        )
+        for r in (False, True)
+    ]
+    for x, y in zip(*outs, strict=False):
         assert torch.equal(x, y)

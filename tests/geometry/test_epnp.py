@@ -14,7 +14,6 @@ from mincd_bench.geometry.se3 import se3_exp
 from .pnp_problems import K, pose_errors, random_problems
 
 
-
 @pytest.mark.parametrize("planar", [False, True])
 @pytest.mark.parametrize("n", [4, 5, 7, 60])
 def test_noise_free_recovery(planar, n):
@@ -54,7 +53,9 @@ def test_weighted_points_behind_the_camera_stay_finite_and_robust():
     rot, trans = pose_errors(res.cloud_to_camera.detach(), pose)
     assert torch.isfinite(res.cloud_to_camera).all() and torch.isfinite(pts.grad).all()
     assert res.converged.all() and rot.max() < 0.02 and trans.max() < 0.05
-    assert (reprojection_residuals(pose, points, pixels, K)[:, :4].norm(dim=-1) > 5).all()  # true outliers
+    assert (
+        reprojection_residuals(pose, points, pixels, K)[:, :4].norm(dim=-1) > 5
+    ).all()  # true outliers
 
 
 def test_no_worse_than_opencv_iterative_on_clean_data():
@@ -62,7 +63,9 @@ def test_no_worse_than_opencv_iterative_on_clean_data():
     ours = pose_errors(solve_pnp(points, pixels, K).cloud_to_camera, pose)
     cv = []
     for i in range(40):
-        _, rvec, tvec = cv2.solvePnP(points[i].numpy(), pixels[i].numpy(), K.numpy(), None, flags=cv2.SOLVEPNP_ITERATIVE)
+        _, rvec, tvec = cv2.solvePnP(
+            points[i].numpy(), pixels[i].numpy(), K.numpy(), None, flags=cv2.SOLVEPNP_ITERATIVE
+        )
         t = torch.eye(4)
         t[:3, :3] = torch.from_numpy(cv2.Rodrigues(rvec)[0])
         t[:3, 3] = torch.from_numpy(tvec[:, 0])
@@ -93,7 +96,9 @@ def test_gradcheck_points_pixels_weights(huber):
     points, pixels, weights = _small_problem()
 
     def layer(p, u, w):
-        return solve_pnp(p, u, K, w, huber=huber, xtol=1e-13, robust_init_iterations=0).cloud_to_camera
+        return solve_pnp(
+            p, u, K, w, huber=huber, xtol=1e-13, robust_init_iterations=0
+        ).cloud_to_camera
 
     inputs = tuple(t.clone().requires_grad_() for t in (points, pixels, weights))
     assert gradcheck(layer, inputs, eps=1e-6, atol=1e-6, rtol=1e-5)
@@ -103,7 +108,9 @@ def test_gradcheck_intrinsics():
     points, pixels, weights = _small_problem(seed=11)
 
     def layer(f, c):
-        k = torch.stack([torch.stack([f[0], f[0] * 0, c[0]]), torch.stack([f[0] * 0, f[1], c[1]]), K[2]])
+        k = torch.stack(
+            [torch.stack([f[0], f[0] * 0, c[0]]), torch.stack([f[0] * 0, f[1], c[1]]), K[2]]
+        )
         return solve_pnp(points, pixels, k, weights, xtol=1e-13).cloud_to_camera
 
     f = torch.tensor([585.0, 585.0], requires_grad=True)
@@ -113,7 +120,9 @@ def test_gradcheck_intrinsics():
 
 def test_implicit_gradient_matches_autograd_through_a_long_unrolled_lm():
     points, pixels, pose, _ = random_problems(1, 10, noise=2.0, seed=12)
-    weights = (0.5 + torch.rand(1, 10, generator=torch.Generator().manual_seed(13))).requires_grad_()
+    weights = (
+        0.5 + torch.rand(1, 10, generator=torch.Generator().manual_seed(13))
+    ).requires_grad_()
     pts = points.clone().requires_grad_()
     target = torch.randn(4, 4, generator=torch.Generator().manual_seed(14))
 
@@ -127,7 +136,7 @@ def test_implicit_gradient_matches_autograd_through_a_long_unrolled_lm():
         t = se3_exp(-torch.linalg.solve(h, g)) @ t
     assert torch.allclose(t, res.cloud_to_camera, atol=1e-10)
     unrolled = torch.autograd.grad((t * target).sum(), (pts, weights))
-    for a, b in zip(implicit, unrolled):
+    for a, b in zip(implicit, unrolled, strict=False):
         assert torch.allclose(a, b, rtol=1e-6, atol=1e-9 * b.abs().max().item())
 
 
@@ -139,9 +148,16 @@ def test_per_sample_failures_are_flagged_never_nan():
     pts = points.clone().requires_grad_()
     w = weights.clone().requires_grad_()
     res = solve_pnp(pts, pixels, K, w)
-    assert res.status.tolist() == [PnPStatus.OK, PnPStatus.TOO_FEW_POINTS, PnPStatus.DEGENERATE, PnPStatus.OK]
+    assert res.status.tolist() == [
+        PnPStatus.OK,
+        PnPStatus.TOO_FEW_POINTS,
+        PnPStatus.DEGENERATE,
+        PnPStatus.OK,
+    ]
     assert res.converged.tolist() == [True, False, False, True]
-    assert torch.equal(res.cloud_to_camera[1].detach(), torch.eye(4)) and torch.equal(res.cloud_to_camera[2].detach(), torch.eye(4))
+    assert torch.equal(res.cloud_to_camera[1].detach(), torch.eye(4)) and torch.equal(
+        res.cloud_to_camera[2].detach(), torch.eye(4)
+    )
     assert torch.isinf(res.cost[1]) and torch.isinf(res.cost[2])
     res.cloud_to_camera.sum().backward()
     assert torch.isfinite(pts.grad).all() and torch.isfinite(w.grad).all()
@@ -173,7 +189,9 @@ def test_float32_in_float32_out_with_batched_intrinsics():
 
 
 @pytest.mark.parametrize("planar", [False, True])
-@pytest.mark.parametrize("n, outliers, huber", [(4, 0.0, None), (7, 0.0, None), (60, 0.2, 2.0), (300, 0.0, None)])
+@pytest.mark.parametrize(
+    "n, outliers, huber", [(4, 0.0, None), (7, 0.0, None), (60, 0.2, 2.0), (300, 0.0, None)]
+)
 def test_batched_epnp_start_is_the_per_candidate_one(planar, n, outliers, huber, monkeypatch):
     """The five beta subsets in one solve and one Gauss-Newton, the candidates in one absolute
     orientation: the same start as one of each per candidate (tests/geometry/epnp_reference.py),
@@ -183,7 +201,9 @@ def test_batched_epnp_start_is_the_per_candidate_one(planar, n, outliers, huber,
 
     from .epnp_reference import _epnp_best as reference
 
-    points, pixels, _, _ = random_problems(16, n, noise=1.0, outliers=outliers, planar=planar, seed=30 + n)
+    points, pixels, _, _ = random_problems(
+        16, n, noise=1.0, outliers=outliers, planar=planar, seed=30 + n
+    )
     weights = torch.rand(16, n, generator=torch.Generator().manual_seed(31), dtype=torch.float64)
     weights[0, 2:] = 0  # two positive weights (collinear): no start found
     prob = ReprojectionProblem(points, pixels, K.expand(16, 3, 3), weights, huber, 1e-4)
@@ -216,7 +236,12 @@ def _bad(**over):
         (dict(pixels=torch.zeros(2, 5, 2)), "pixels must be"),
         (dict(weights=torch.ones(2, 5)), "weights must be"),
         (dict(intrinsics=torch.eye(4)), "intrinsics must be"),
-        (dict(points=torch.zeros(2, 3, 3), pixels=torch.zeros(2, 3, 2), weights=torch.ones(2, 3)), "at least 4 correspondences"),
+        (
+            dict(
+                points=torch.zeros(2, 3, 3), pixels=torch.zeros(2, 3, 2), weights=torch.ones(2, 3)
+            ),
+            "at least 4 correspondences",
+        ),
         (dict(points=torch.full((2, 6, 3), float("nan"))), "points contain NaN"),
         (dict(pixels=torch.full((2, 6, 2), float("inf"))), "pixels contain NaN"),
         (dict(weights=torch.full((2, 6), float("nan"))), "weights contain NaN"),

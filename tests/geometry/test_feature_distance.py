@@ -20,11 +20,22 @@ def _features(seed=0):
 
 # the formulas the sites wrote before they shared the helper, with the arguments that keep them
 OLD = {
-    "matching, coarse circle loss": (lambda x, y: torch.sqrt((2.0 - 2.0 * x @ y.transpose(-1, -2)).clamp(min=0) + 1e-8),
-                                     {}),
-    "fine circle loss, squared": (lambda x, y: (2.0 - 2.0 * x @ y.t()).clamp(min=0), {"squared": True}),
-    "fine circle loss, L2": (lambda x, y: torch.sqrt((2.0 - 2.0 * x @ y.t()).clamp(min=0) + 1e-8), {"squared": False}),
-    "bpnp": (lambda x, y: (2.0 - 2.0 * x @ y.t()).clamp_min(1e-12).sqrt(), {"eps": 0.0, "floor": 1e-12}),
+    "matching, coarse circle loss": (
+        lambda x, y: torch.sqrt((2.0 - 2.0 * x @ y.transpose(-1, -2)).clamp(min=0) + 1e-8),
+        {},
+    ),
+    "fine circle loss, squared": (
+        lambda x, y: (2.0 - 2.0 * x @ y.t()).clamp(min=0),
+        {"squared": True},
+    ),
+    "fine circle loss, L2": (
+        lambda x, y: torch.sqrt((2.0 - 2.0 * x @ y.t()).clamp(min=0) + 1e-8),
+        {"squared": False},
+    ),
+    "bpnp": (
+        lambda x, y: (2.0 - 2.0 * x @ y.t()).clamp_min(1e-12).sqrt(),
+        {"eps": 0.0, "floor": 1e-12},
+    ),
 }
 
 
@@ -38,7 +49,7 @@ def test_equals_each_sites_former_formula_with_its_gradient(site):
         a, b = x.clone().requires_grad_(), y.clone().requires_grad_()
         d = fn(a, b)
         results.append((d.detach(), *torch.autograd.grad((d * target).sum(), (a, b))))
-    for before, after in zip(*results):
+    for before, after in zip(*results, strict=False):
         assert torch.equal(before, after)
 
 

@@ -17,5 +17,9 @@ def test_hessian_fallbacks():
     assert new_status.tolist() == [PnPStatus.OK, PnPStatus.HESSIAN_DAMPED, PnPStatus.HESSIAN_NOT_PD]
     assert torch.equal(out.detach(), pose)
     (grad,) = torch.autograd.grad(so3_log(out[:, :3, :3]).sum() + out[:, :3, 3].sum(), x)
-    assert torch.allclose(grad[0], -2 * torch.ones(6)) and torch.isfinite(grad[1]).all() and grad[1].abs().max() > 1e6
+    assert (
+        torch.allclose(grad[0], -2 * torch.ones(6))
+        and torch.isfinite(grad[1]).all()
+        and grad[1].abs().max() > 1e6
+    )
     assert torch.equal(grad[2], torch.zeros(6))

@@ -23,12 +23,21 @@ def _mixed(sample, seed=0):
     with holes; a pose 1 cm off the GT."""
     g = torch.Generator().manual_seed(seed)
     h, w = sample.depth.shape
-    random_pixels = torch.stack([torch.randint(0, w, (20,), generator=g), torch.randint(0, h, (20,), generator=g)], 1)
+    random_pixels = torch.stack(
+        [torch.randint(0, w, (20,), generator=g), torch.randint(0, h, (20,), generator=g)], 1
+    )
     pixels = torch.cat([sample.corr_pixels[:40], random_pixels]).double()
-    behind = apply_transform(torch.tensor([[0.1, 0.0, -1.0]]).expand(5, 3) * torch.arange(1.0, 6.0)[:, None],
-                             torch.linalg.inv(sample.cloud_to_camera))
-    points = torch.cat([sample.points[sample.corr_indices[:50]], sample.points[torch.randint(0, 400, (10,), generator=g)],
-                        behind])
+    behind = apply_transform(
+        torch.tensor([[0.1, 0.0, -1.0]]).expand(5, 3) * torch.arange(1.0, 6.0)[:, None],
+        torch.linalg.inv(sample.cloud_to_camera),
+    )
+    points = torch.cat(
+        [
+            sample.points[sample.corr_indices[:50]],
+            sample.points[torch.randint(0, 400, (10,), generator=g)],
+            behind,
+        ]
+    )
     depth = sample.depth.clone()
     depth[::3] = 0
     pose = sample.cloud_to_camera.clone()
@@ -38,17 +47,27 @@ def _mixed(sample, seed=0):
 
 def test_gt_pairs_on_known_pose(sample):
     pix, idx = sample.corr_pixels[:30].double(), sample.corr_indices[:30]
-    pairs = pixel_point_distances(pix, sample.depth, sample.points[idx], sample.cloud_to_camera, sample.intrinsics)
+    pairs = pixel_point_distances(
+        pix, sample.depth, sample.points[idx], sample.cloud_to_camera, sample.intrinsics
+    )
     c = pairs.gt_pairs(0.0375, 2.0)
     assert c.shape == (30, 30) and c.diagonal().all()  # every GT pair is found
     # a wrong pose or a pixel without depth gives no pair
     shifted = sample.cloud_to_camera.clone()
     shifted[:3, 3] += 0.5
-    assert not pixel_point_distances(pix, sample.depth, sample.points[idx], shifted,
-                                     sample.intrinsics).gt_pairs(0.0375, 2.0).any()
+    assert (
+        not pixel_point_distances(pix, sample.depth, sample.points[idx], shifted, sample.intrinsics)
+        .gt_pairs(0.0375, 2.0)
+        .any()
+    )
     no_depth = torch.zeros_like(sample.depth)
-    assert not pixel_point_distances(pix, no_depth, sample.points[idx], sample.cloud_to_camera,
-                                     sample.intrinsics).gt_pairs(0.0375, 2.0).any()
+    assert (
+        not pixel_point_distances(
+            pix, no_depth, sample.points[idx], sample.cloud_to_camera, sample.intrinsics
+        )
+        .gt_pairs(0.0375, 2.0)
+        .any()
+    )
 
 
 @pytest.mark.parametrize("lib", [np, torch])
@@ -58,7 +77,13 @@ def test_rule_is_strict_and_needs_both_depths(lib):
     pixel_z = lib.asarray([2.0, 2.0, 2.0, 0.0, 2.0])
     point_z = lib.asarray([2.0, 2.0, 2.0, 2.0, -0.5])
     assert is_gt_pair(d3, d2, 0.0375, 8.0).tolist() == [True, False, False, True, True]
-    assert is_gt_pair(d3, d2, 0.0375, 8.0, pixel_z, point_z).tolist() == [True, False, False, False, False]
+    assert is_gt_pair(d3, d2, 0.0375, 8.0, pixel_z, point_z).tolist() == [
+        True,
+        False,
+        False,
+        False,
+        False,
+    ]
 
 
 def _old_bpnp_matrix(pixels, points, depth, intrinsics, cloud_to_camera, radius_3d, radius_2d):
@@ -75,7 +100,9 @@ def _old_bpnp_matrix(pixels, points, depth, intrinsics, cloud_to_camera, radius_
     return (d3 < radius_3d) & (d2 < radius_2d) & (z > 0)[:, None] & (cam[:, 2] > 0)[None, :]
 
 
-def _old_circle_masks(corr_pixels, points, depth, intrinsics, cloud_to_camera, pos3, pos2, neg3, neg2):
+def _old_circle_masks(
+    corr_pixels, points, depth, intrinsics, cloud_to_camera, pos3, pos2, neg3, neg2
+):
     """losses/circle.py's FineCircleLoss masks before the rule moved here: ``(d3, d2, pos, neg)``."""
     u, v = corr_pixels[:, 0].long(), corr_pixels[:, 1].long()
     dtype = points.dtype
@@ -130,7 +157,7 @@ def test_dataset_gt_pairs_equal_the_former_selection(sample, radii):
     args = (depth.numpy(), k.numpy(), points, pose.numpy(), *radii)
     old, new = _old_gt_correspondences(*args), gt_correspondences(*args)
     assert len(old[1]) > 0
-    for a, b in zip(old, new):
+    for a, b in zip(old, new, strict=False):
         assert a.dtype == b.dtype and np.array_equal(a, b)
 
 
@@ -138,7 +165,9 @@ def test_gradcheck_distances():
     k = torch.tensor([[50.0, 0, 16], [0, 50.0, 12], [0, 0, 1]])
     depth = 1.0 + torch.rand(24, 32, generator=torch.Generator().manual_seed(3))
     pixels = torch.tensor([[4.0, 4.0], [20.0, 10.0], [28.0, 20.0]])
-    points = (torch.rand(4, 3, generator=torch.Generator().manual_seed(4)) - 0.5) * 0.4 + torch.tensor([0.0, 0.0, 1.5])
+    points = (
+        torch.rand(4, 3, generator=torch.Generator().manual_seed(4)) - 0.5
+    ) * 0.4 + torch.tensor([0.0, 0.0, 1.5])
     pose = torch.eye(4)
     pose[:3, 3] = torch.tensor([0.02, -0.01, 0.05])
 
@@ -146,4 +175,6 @@ def test_gradcheck_distances():
         d = pixel_point_distances(pixels, depth, p, t, kk)
         return d.dist_3d, d.dist_2d, d.point_depth
 
-    assert gradcheck(distances, (points.requires_grad_(), pose.requires_grad_(), k.requires_grad_()))
+    assert gradcheck(
+        distances, (points.requires_grad_(), pose.requires_grad_(), k.requires_grad_())
+    )

@@ -3,7 +3,11 @@
 import torch
 
 from mincd_bench.geometry.lm import PnPStatus
-from mincd_bench.geometry.reprojection import levenberg_marquardt, reprojection_cost, reprojection_derivatives
+from mincd_bench.geometry.reprojection import (
+    levenberg_marquardt,
+    reprojection_cost,
+    reprojection_derivatives,
+)
 from mincd_bench.geometry.se3 import se3_exp
 
 from .pnp_problems import K, pose_errors, random_problems
@@ -17,7 +21,10 @@ def test_closed_form_derivatives_match_autograd():
         delta = torch.zeros(3, 6, requires_grad=True)
         cost = reprojection_cost(se3_exp(delta) @ near, points, pixels, K, weights, huber=huber)
         (grad,) = torch.autograd.grad(cost.sum(), delta, create_graph=True)
-        hess = torch.stack([torch.autograd.grad(grad[:, i].sum(), delta, retain_graph=True)[0] for i in range(6)], 1)
+        hess = torch.stack(
+            [torch.autograd.grad(grad[:, i].sum(), delta, retain_graph=True)[0] for i in range(6)],
+            1,
+        )
         g, h = reprojection_derivatives(near, points, pixels, K, weights, huber=huber)
         assert torch.allclose(g, grad, rtol=1e-9, atol=1e-9 * grad.abs().max().item())
         assert torch.allclose(h, hess, rtol=1e-9, atol=1e-10 * hess.abs().max().item())

@@ -8,7 +8,6 @@ from torch.autograd import gradcheck, gradgradcheck
 
 from mincd_bench.geometry import se3
 
-
 ANGLES = [0.0, 1e-9, 1e-4, 0.05, 0.2, 1.0, 1.5, 1.7, 3.0, math.pi - 1e-3, math.pi - 1e-7]
 
 
@@ -83,15 +82,21 @@ def test_se3_exp_with_shared_coefficients_is_bitwise_the_reference(dtype):
     angles = torch.tensor(ANGLES + [0.0999, 0.1, 0.1001, 10.0], dtype=torch.float64)
     g = torch.Generator().manual_seed(5)
     omega = _axes(len(angles), seed=5).double() * angles[:, None]
-    xi = torch.cat([omega, torch.randn(len(angles), 3, generator=g, dtype=torch.float64)], -1).to(dtype)
-    xi = torch.cat([xi, torch.randn(3, 5, 6, generator=g, dtype=torch.float64).to(dtype).flatten(0, 1)])
+    xi = torch.cat([omega, torch.randn(len(angles), 3, generator=g, dtype=torch.float64)], -1).to(
+        dtype
+    )
+    xi = torch.cat(
+        [xi, torch.randn(3, 5, 6, generator=g, dtype=torch.float64).to(dtype).flatten(0, 1)]
+    )
     assert torch.equal(se3.se3_exp(xi), _se3_exp_reference(xi))
     a, b = xi.clone().requires_grad_(), xi.clone().requires_grad_()
     weights = torch.randn(len(xi), 4, 4, generator=g, dtype=torch.float64).to(dtype)
     (se3.se3_exp(a) * weights).sum().backward()
     (_se3_exp_reference(b) * weights).sum().backward()
     eps = torch.finfo(dtype).eps
-    torch.testing.assert_close(a.grad, b.grad, rtol=8 * eps, atol=8 * eps)  # the same terms, summed in another order
+    torch.testing.assert_close(
+        a.grad, b.grad, rtol=8 * eps, atol=8 * eps
+    )  # the same terms, summed in another order
 
 
 @pytest.mark.parametrize("angle", [0.0, 1e-6, 0.3, 2.0, math.pi - 1e-3])
@@ -143,10 +148,15 @@ def test_rotvec_translation_round_trip_and_float32():
     params = torch.cat([_axes(4) * 0.7, torch.randn(4, 3, generator=g)], -1)
     t = se3.rotvec_translation_to_transform(params)
     assert torch.allclose(t[:, :3, 3], params[:, 3:])
-    assert torch.allclose(torch.cat([se3.so3_log(t[:, :3, :3]), t[:, :3, 3]], -1), params, atol=1e-12)
+    assert torch.allclose(
+        torch.cat([se3.so3_log(t[:, :3, :3]), t[:, :3, 3]], -1), params, atol=1e-12
+    )
     p32 = params.float()
     t32 = se3.rotvec_translation_to_transform(p32)
     assert t32.dtype == torch.float32
     assert torch.allclose(se3.so3_log(se3.so3_exp(p32[:, :3])), p32[:, :3], atol=1e-5)
-    assert torch.allclose(se3.hat(params[:, :3]) @ params[:, 3:, None], torch.linalg.cross(params[:, :3], params[:, 3:])[..., None])
+    assert torch.allclose(
+        se3.hat(params[:, :3]) @ params[:, 3:, None],
+        torch.linalg.cross(params[:, :3], params[:, 3:])[..., None],
+    )
     assert torch.allclose(se3.vee(se3.hat(params[:, :3])), params[:, :3])

@@ -8,7 +8,6 @@ from mincd_bench.errors import InputError
 from mincd_bench.geometry.sinkhorn import log_sinkhorn, sinkhorn
 
 
-
 def _scores(b, m, n, seed=0):
     return torch.randn(b, m, n, generator=torch.Generator().manual_seed(seed))
 
@@ -65,7 +64,9 @@ def test_dustbin_marginals():
     assert plan.shape == (2, 4, 6)
     norm = 3 + 5
     assert torch.allclose(plan.sum(2), torch.tensor([1, 1, 1, 5.0]).expand(2, 4) / norm, atol=1e-9)
-    assert torch.allclose(plan.sum(1), torch.tensor([1, 1, 1, 1, 1, 3.0]).expand(2, 6) / norm, atol=1e-9)
+    assert torch.allclose(
+        plan.sum(1), torch.tensor([1, 1, 1, 1, 1, 3.0]).expand(2, 6) / norm, atol=1e-9
+    )
     # a very low dustbin score pushes all mass into the real block
     plan_low = sinkhorn(s, iterations=500, dustbin=-50.0)
     assert plan_low[:, :3, :5].sum() > plan[:, :3, :5].sum()
@@ -74,11 +75,15 @@ def test_dustbin_marginals():
 def test_gradcheck_scores_dustbin_and_marginals():
     s = _scores(1, 3, 4).requires_grad_()
     alpha = torch.tensor(0.3, requires_grad=True)
-    assert gradcheck(lambda s, a: log_sinkhorn(s, iterations=15, temperature=0.7, dustbin=a), (s, alpha))
+    assert gradcheck(
+        lambda s, a: log_sinkhorn(s, iterations=15, temperature=0.7, dustbin=a), (s, alpha)
+    )
     mu = torch.tensor([[0.2, 0.3, 0.5]], requires_grad=True)
     nu = torch.tensor([[0.1, 0.2, 0.3, 0.4]], requires_grad=True)
     # perturbing mu alone breaks the balance check, so normalise inside
-    assert gradcheck(lambda s, a, b: sinkhorn(s, a / a.sum(), b / b.sum(), iterations=15), (s, mu, nu))
+    assert gradcheck(
+        lambda s, a, b: sinkhorn(s, a / a.sum(), b / b.sum(), iterations=15), (s, mu, nu)
+    )
 
 
 @pytest.mark.parametrize(
@@ -87,22 +92,48 @@ def test_gradcheck_scores_dustbin_and_marginals():
         (dict(scores=torch.zeros(3, 4)), "(B, M, N)"),
         (dict(scores=torch.full((1, 2, 2), float("nan"))), "NaN"),
         (dict(scores=torch.zeros(1, 2, 2), temperature=0.0), "temperature"),
-        (dict(scores=torch.zeros(1, 2, 2), row_mask=torch.ones(1, 3, dtype=torch.bool)), "row_mask"),
-        (dict(scores=torch.zeros(1, 2, 2), row_marginals=torch.tensor([[0.5, 0.5]]), col_marginals=torch.tensor([[0.9, 0.9]])), "same total"),
-        (dict(scores=torch.zeros(1, 2, 2), row_marginals=torch.tensor([[-0.5, 1.5]]), col_marginals=torch.tensor([[0.5, 0.5]])), "non-negative"),
+        (
+            dict(scores=torch.zeros(1, 2, 2), row_mask=torch.ones(1, 3, dtype=torch.bool)),
+            "row_mask",
+        ),
+        (
+            dict(
+                scores=torch.zeros(1, 2, 2),
+                row_marginals=torch.tensor([[0.5, 0.5]]),
+                col_marginals=torch.tensor([[0.9, 0.9]]),
+            ),
+            "same total",
+        ),
+        (
+            dict(
+                scores=torch.zeros(1, 2, 2),
+                row_marginals=torch.tensor([[-0.5, 1.5]]),
+                col_marginals=torch.tensor([[0.5, 0.5]]),
+            ),
+            "non-negative",
+        ),
     ],
 )
 def test_bad_input(kwargs, message):
-    with pytest.raises(InputError, match="sinkhorn.*" + message.replace("(", r"\(").replace(")", r"\)")):
+    with pytest.raises(
+        InputError, match="sinkhorn.*" + message.replace("(", r"\(").replace(")", r"\)")
+    ):
         log_sinkhorn(**kwargs)
 
 
-@pytest.mark.parametrize("extra", [dict(), dict(dustbin=0.3), dict(row_mask=torch.tensor([[True] * 5 + [False] * 2]))])
+@pytest.mark.parametrize(
+    "extra", [dict(), dict(dustbin=0.3), dict(row_mask=torch.tensor([[True] * 5 + [False] * 2]))]
+)
 def test_checkpointed_backward_equals_the_unrolled_gradient(extra):
     """Issue 12 item 6: recomputing each iteration in the backward gives the plain unrolled gradient."""
     s = _scores(1, 7, 6).double().requires_grad_()
-    w = torch.randn(1, 7 + ("dustbin" in extra), 6 + ("dustbin" in extra), generator=torch.Generator().manual_seed(1),
-                    dtype=torch.float64)
+    w = torch.randn(
+        1,
+        7 + ("dustbin" in extra),
+        6 + ("dustbin" in extra),
+        generator=torch.Generator().manual_seed(1),
+        dtype=torch.float64,
+    )
     grads, plans = [], []
     for checkpoint in (False, True):
         log_p = log_sinkhorn(s, iterations=100, temperature=0.1, checkpoint=checkpoint, **extra)
@@ -113,17 +144,31 @@ def test_checkpointed_backward_equals_the_unrolled_gradient(extra):
     assert torch.equal(plans[0], plans[1])
     torch.testing.assert_close(grads[1], grads[0], rtol=1e-12, atol=1e-15)
     assert grads[0].abs().max() > 1e-3
-    assert gradcheck(lambda x: log_sinkhorn(x, iterations=10, temperature=0.7, checkpoint=True), (s,))
+    assert gradcheck(
+        lambda x: log_sinkhorn(x, iterations=10, temperature=0.7, checkpoint=True), (s,)
+    )
 
 
-@pytest.mark.parametrize("extra", [dict(), dict(dustbin=0.3), dict(row_mask=torch.tensor([[True] * 5 + [False] * 2])),
-                                   dict(col_mask=torch.tensor([[True] * 4 + [False] * 2]))])
+@pytest.mark.parametrize(
+    "extra",
+    [
+        dict(),
+        dict(dustbin=0.3),
+        dict(row_mask=torch.tensor([[True] * 5 + [False] * 2])),
+        dict(col_mask=torch.tensor([[True] * 4 + [False] * 2])),
+    ],
+)
 def test_fused_backward_equals_the_unrolled_gradient(extra):
     """Issue 12 item 2: the hand-written reverse pass gives the plain unrolled plan (bit for bit) and
     its gradient (to rounding), as the checkpointed one did."""
     s = _scores(1, 7, 6).double().requires_grad_()
-    w = torch.randn(1, 7 + ("dustbin" in extra), 6 + ("dustbin" in extra), generator=torch.Generator().manual_seed(1),
-                    dtype=torch.float64)
+    w = torch.randn(
+        1,
+        7 + ("dustbin" in extra),
+        6 + ("dustbin" in extra),
+        generator=torch.Generator().manual_seed(1),
+        dtype=torch.float64,
+    )
     grads, plans = [], []
     for backward in ("autograd", "checkpoint", "fused"):
         log_p = log_sinkhorn(s, iterations=100, temperature=0.1, backward=backward, **extra)
@@ -139,11 +184,16 @@ def test_fused_backward_equals_the_unrolled_gradient(extra):
 def test_fused_backward_gradcheck_scores_dustbin_and_marginals():
     s = _scores(1, 3, 4).requires_grad_()
     alpha = torch.tensor(0.3, dtype=torch.float64, requires_grad=True)
-    assert gradcheck(lambda s, a: log_sinkhorn(s, iterations=15, temperature=0.7, dustbin=a, backward="fused"),
-                     (s, alpha))
+    assert gradcheck(
+        lambda s, a: log_sinkhorn(s, iterations=15, temperature=0.7, dustbin=a, backward="fused"),
+        (s, alpha),
+    )
     mu = torch.tensor([[0.2, 0.3, 0.5]], dtype=torch.float64, requires_grad=True)
     nu = torch.tensor([[0.1, 0.2, 0.3, 0.4]], dtype=torch.float64, requires_grad=True)
-    assert gradcheck(lambda s, a, b: sinkhorn(s, a / a.sum(), b / b.sum(), iterations=15, backward="fused"), (s, mu, nu))
+    assert gradcheck(
+        lambda s, a, b: sinkhorn(s, a / a.sum(), b / b.sum(), iterations=15, backward="fused"),
+        (s, mu, nu),
+    )
     # explicit marginals in float32 without grad on the scores: only the marginals get one
     s32 = _scores(1, 3, 4).float()
     mu32 = torch.tensor([[0.2, 0.3, 0.5]], requires_grad=True)

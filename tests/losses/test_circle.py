@@ -8,7 +8,12 @@ import torch
 import torch.nn.functional as F
 
 from mincd_bench.config import load_config
-from mincd_bench.geometry.camera import apply_transform, backproject, inverse_transform, make_transform
+from mincd_bench.geometry.camera import (
+    apply_transform,
+    backproject,
+    inverse_transform,
+    make_transform,
+)
 from mincd_bench.losses import CoarseCircleLoss, FineCircleLoss, circle_loss
 from mincd_bench.models.image_patches import PatchOverlaps
 
@@ -35,7 +40,10 @@ def test_circle_loss_hand_computed():
     ln = {(0, 1): g * 0.4 * 0.4, (1, 0): g * 0.2 * 0.2}
 
     def term(cells):
-        return _softplus(_lse([lp.get(c, 0.0) for c in cells]) + _lse([ln.get(c, 0.0) for c in cells])) / g
+        return (
+            _softplus(_lse([lp.get(c, 0.0) for c in cells]) + _lse([ln.get(c, 0.0) for c in cells]))
+            / g
+        )
 
     rows = [term([(0, 0), (0, 1)]), term([(1, 0), (1, 1)])]
     cols = [term([(0, 0), (1, 0)]), term([(0, 1), (1, 1)])]
@@ -73,7 +81,12 @@ def test_coarse_negative_mask_switch():
     img = F.normalize(torch.randn(3, 8), dim=1)
     pcd = F.normalize(torch.randn(2, 8), dim=1)
     # pair (0,0) positive; pair (0,1), in the same row: img side 0.1, pcd side 0.9 (min 0.1, max 0.9)
-    ov = PatchOverlaps(torch.tensor([0, 0]), torch.tensor([0, 1]), torch.tensor([0.8, 0.1]), torch.tensor([0.6, 0.9]))
+    ov = PatchOverlaps(
+        torch.tensor([0, 0]),
+        torch.tensor([0, 1]),
+        torch.tensor([0.8, 0.1]),
+        torch.tensor([0.6, 0.9]),
+    )
     dists = torch.sqrt((2 - 2 * img @ pcd.t()).clamp(min=0) + 1e-8)
     pos = torch.zeros(3, 2, dtype=torch.bool)
     pos[0, 0] = True
@@ -103,7 +116,9 @@ def _fine_scene():
 
 
 def test_fine_loss_masks_from_3d_and_2d_radii():
-    cfg = load_config("smoke", ["loss.fine.positive_radius_2d=2.0", "loss.fine.negative_radius_2d=3.0"])
+    cfg = load_config(
+        "smoke", ["loss.fine.positive_radius_2d=2.0", "loss.fine.negative_radius_2d=3.0"]
+    )
     k, depth, uv, points, c2c = _fine_scene()
     torch.manual_seed(0)
     feats_img = F.normalize(torch.randn(8, 24, 32), dim=0)
@@ -125,7 +140,9 @@ def test_fine_loss_masks_from_3d_and_2d_radii():
     assert (smoke.loss.fine.positive_radius_2d, smoke.loss.fine.negative_radius_2d) == (0.8, 1.2)
     band = FineCircleLoss(smoke)(feats_img, feats_pcd, uv, torch.arange(4), depth, k, points, c2c)
     neg[0, 1] = neg[1, 0] = False
-    torch.testing.assert_close(band, circle_loss(sq, torch.eye(4, dtype=torch.bool), neg, log_scale=24, **KW))
+    torch.testing.assert_close(
+        band, circle_loss(sq, torch.eye(4, dtype=torch.bool), neg, log_scale=24, **KW)
+    )
 
 
 def test_fine_loss_samples_at_most_max_correspondences():
@@ -144,5 +161,7 @@ def test_fine_loss_samples_at_most_max_correspondences():
         seen.add(round(loss.item(), 6))
         feats_pcd.grad = None
     assert len(seen) > 1  # different subsets
-    empty = FineCircleLoss(cfg)(feats_img, feats_pcd, uv[:0], torch.arange(0), depth, k, points, c2c)
+    empty = FineCircleLoss(cfg)(
+        feats_img, feats_pcd, uv[:0], torch.arange(0), depth, k, points, c2c
+    )
     assert empty.item() == 0.0

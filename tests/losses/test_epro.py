@@ -26,7 +26,9 @@ def _problem(noise=1.0, n=60, seed=3):
 def _laplace_log_z(points, pixels, weights, center):
     """log of integral exp(-c / 2) for the quadratic expansion of c at its minimum: -c0/2 + 3 log 2 pi - log det(H/2)/2."""
     c0 = reprojection_cost(center[None], points[None], pixels[None], K, weights[None])[0]
-    _, h = reprojection_derivatives(center[None], points[None], pixels[None], K, weights[None], exact=False)
+    _, h = reprojection_derivatives(
+        center[None], points[None], pixels[None], K, weights[None], exact=False
+    )
     return -0.5 * c0 + 3 * math.log(2 * math.pi) - 0.5 * torch.logdet(0.5 * h[0]), c0
 
 
@@ -40,7 +42,16 @@ def test_monte_carlo_log_z_matches_the_laplace_integral_at_the_mode():
     # a GT pose 1 cm off adds exactly half its extra cost (same draws)
     off = center.clone()
     off[0, 3] += 0.01
-    loss_off = epro_kl_loss(points, pixels, K, weights, center, off, samples=4096, generator=torch.Generator().manual_seed(0))
+    loss_off = epro_kl_loss(
+        points,
+        pixels,
+        K,
+        weights,
+        center,
+        off,
+        samples=4096,
+        generator=torch.Generator().manual_seed(0),
+    )
     extra = reprojection_cost(off[None], points[None], pixels[None], K, weights[None])[0] - c0
     assert (loss_off - loss).item() == pytest.approx(0.5 * extra.item(), rel=1e-12)
 
@@ -49,18 +60,40 @@ def test_weight_gradient_obeys_the_scaling_identity():
     """d L / d s at w -> s w, s = 1: c(T_gt) / 2 - E_p[c / 2] = c(T_gt) / 2 - c0 / 2 - 3 (6 dof, Gaussian)."""
     points, pixels, weights, center, gt = _problem()
     w = weights.clone().requires_grad_()
-    loss = epro_kl_loss(points, pixels, K, w, center, gt, samples=4096, generator=torch.Generator().manual_seed(1))
+    loss = epro_kl_loss(
+        points, pixels, K, w, center, gt, samples=4096, generator=torch.Generator().manual_seed(1)
+    )
     loss.backward()
     c_gt = reprojection_cost(gt[None], points[None], pixels[None], K, weights[None])[0]
     _, c0 = _laplace_log_z(points, pixels, weights, center)
-    assert (w.grad * weights).sum().item() == pytest.approx((0.5 * c_gt - 0.5 * c0 - 3.0).item(), abs=0.02)
+    assert (w.grad * weights).sum().item() == pytest.approx(
+        (0.5 * c_gt - 0.5 * c0 - 3.0).item(), abs=0.02
+    )
     assert torch.isfinite(w.grad).all()
 
 
 def test_seeded_draws_and_bad_arguments():
     points, pixels, weights, center, gt = _problem()
-    a = epro_kl_loss(points, pixels, K, weights, center, gt, samples=64, generator=torch.Generator().manual_seed(5))
-    b = epro_kl_loss(points, pixels, K, weights, center, gt, samples=64, generator=torch.Generator().manual_seed(5))
+    a = epro_kl_loss(
+        points,
+        pixels,
+        K,
+        weights,
+        center,
+        gt,
+        samples=64,
+        generator=torch.Generator().manual_seed(5),
+    )
+    b = epro_kl_loss(
+        points,
+        pixels,
+        K,
+        weights,
+        center,
+        gt,
+        samples=64,
+        generator=torch.Generator().manual_seed(5),
+    )
     assert a.item() == b.item()
     with pytest.raises(InputError, match="diffpnp.epro_samples"):
         epro_kl_loss(points, pixels, K, weights, center, gt, samples=0)
@@ -89,4 +122,3 @@ def test_diffpnp_with_the_epro_loss_reaches_the_scores():
     bad.diffpnp.loss = "kl"
     with pytest.raises(InputError, match="diffpnp.loss"):
         DiffPnPMethod(bad)
-

@@ -9,9 +9,20 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from mincd_bench.geometry.camera import apply_transform, backproject, inverse_transform, make_transform
-from mincd_bench.losses.keypoint import (keypoint_iou_loss, keypoint_mse_loss, keypoint_pixel_distances, keypoint_scores,
-                                         mask_share, select_keypoints)
+from mincd_bench.geometry.camera import (
+    apply_transform,
+    backproject,
+    inverse_transform,
+    make_transform,
+)
+from mincd_bench.losses.keypoint import (
+    keypoint_iou_loss,
+    keypoint_mse_loss,
+    keypoint_pixel_distances,
+    keypoint_scores,
+    mask_share,
+    select_keypoints,
+)
 from mincd_bench.metrics.keypoints import keypoint_quality
 
 K = torch.tensor([[50.0, 0, 31.5], [0, 50.0, 23.5], [0, 0, 1]], dtype=torch.float64)
@@ -19,7 +30,10 @@ K = torch.tensor([[50.0, 0, 31.5], [0, 50.0, 23.5], [0, 0, 1]], dtype=torch.floa
 
 def _pose():
     a = 0.2
-    r = torch.tensor([[math.cos(a), 0, math.sin(a)], [0, 1, 0], [-math.sin(a), 0, math.cos(a)]], dtype=torch.float64)
+    r = torch.tensor(
+        [[math.cos(a), 0, math.sin(a)], [0, 1, 0], [-math.sin(a), 0, math.cos(a)]],
+        dtype=torch.float64,
+    )
     return make_transform(r, torch.tensor([0.05, -0.02, 0.1], dtype=torch.float64))
 
 
@@ -51,14 +65,20 @@ def test_keypoint_pixel_distances_against_known_projections():
     kp = torch.tensor([[10.0, 10.0], [40.0, 30.0]], dtype=torch.float64)
     depth = torch.full((48, 64), 2.0, dtype=torch.float64)  # a wall at 2 m
     # pixels at known offsets from the keypoints, back-projected at 2 m and moved to the cloud frame
-    pix = torch.tensor([[10.0, 10.0], [11.0, 11.0], [12.0, 10.0], [40.0, 32.5], [25.0, 20.0]], dtype=torch.float64)
+    pix = torch.tensor(
+        [[10.0, 10.0], [11.0, 11.0], [12.0, 10.0], [40.0, 32.5], [25.0, 20.0]], dtype=torch.float64
+    )
     cam = backproject(pix, torch.full((5,), 2.0, dtype=torch.float64), K)
     behind = torch.tensor([[0.0, 0.0, -1.0]], dtype=torch.float64)  # z < 0: never in the mask
     points = apply_transform(torch.cat([cam, behind]), inverse_transform(t))
     d2 = keypoint_pixel_distances(kp, points, t, K, depth, 0.05)
-    torch.testing.assert_close(d2[:5], torch.tensor([0.0, 2.0, 4.0, 6.25, 325.0], dtype=torch.float64))
+    torch.testing.assert_close(
+        d2[:5], torch.tensor([0.0, 2.0, 4.0, 6.25, 325.0], dtype=torch.float64)
+    )
     assert math.isinf(d2[5])
-    assert torch.isinf(keypoint_pixel_distances(kp[:0], points, t, K, depth, 0.05)).all()  # no keypoint
+    assert torch.isinf(
+        keypoint_pixel_distances(kp[:0], points, t, K, depth, 0.05)
+    ).all()  # no keypoint
 
 
 def test_occluded_and_depth_hole_points_are_not_in_the_overlap_nor_in_table5_gt():
@@ -69,12 +89,18 @@ def test_occluded_and_depth_hole_points_are_not_in_the_overlap_nor_in_table5_gt(
     kp = torch.tensor([[10.0, 10.0], [40.0, 30.0]], dtype=torch.float64)
     depth = torch.full((48, 64), 2.0, dtype=torch.float64)
     depth[30, 40] = 0.0  # no depth at the second keypoint
-    pix = torch.tensor([[10.0, 10.0], [10.0, 10.0], [40.0, 30.0], [11.0, 10.0]], dtype=torch.float64)
-    z = torch.tensor([2.0, 3.0, 2.0, 2.04], dtype=torch.float64)  # visible, occluded, on the hole, within 5 cm
+    pix = torch.tensor(
+        [[10.0, 10.0], [10.0, 10.0], [40.0, 30.0], [11.0, 10.0]], dtype=torch.float64
+    )
+    z = torch.tensor(
+        [2.0, 3.0, 2.0, 2.04], dtype=torch.float64
+    )  # visible, occluded, on the hole, within 5 cm
     points = apply_transform(backproject(pix, z, K), inverse_transform(t))
     d2 = keypoint_pixel_distances(kp, points, t, K, depth, 0.05)
     inf = math.inf
-    torch.testing.assert_close(d2, torch.tensor([0.0, inf, inf, 1.0], dtype=torch.float64), rtol=0, atol=1e-12)
+    torch.testing.assert_close(
+        d2, torch.tensor([0.0, inf, inf, 1.0], dtype=torch.float64), rtol=0, atol=1e-12
+    )
     # every point scores as learned: precision 2/4, recall 2/2 (the occluded and hole points are not GT)
     q = keypoint_quality(torch.ones(4, dtype=torch.float64), d2, score_threshold=0.5, radius_px=3.0)
     assert q == {"key_precision": 0.5, "key_recall": 1.0, "key_count": 4.0}
@@ -87,7 +113,12 @@ def test_iou_loss_by_hand():
     # a = [0.9, 0.8, 0, 0.7]; intersection 0.9 + 0.7 = 1.6; union 1 + 0.8 + 1 + 1 = 3.8
     assert float(loss.detach()) == pytest.approx(-1.6 / 3.8)
     loss.backward()
-    expected = [-1 / 3.8, 1.6 / 3.8**2, 0.0, -1 / 3.8]  # up inside the mask, down outside, none below s_th
+    expected = [
+        -1 / 3.8,
+        1.6 / 3.8**2,
+        0.0,
+        -1 / 3.8,
+    ]  # up inside the mask, down outside, none below s_th
     torch.testing.assert_close(scores.grad, torch.tensor(expected))
 
 
@@ -98,7 +129,9 @@ def test_iou_loss_is_zero_with_graph_when_nothing_passes():
         assert float(loss.detach()) == 0.0 and loss.requires_grad
         loss.backward()
         assert torch.isfinite(scores.grad).all()
-    assert float(keypoint_iou_loss(torch.ones(3), torch.ones(3, dtype=torch.bool), 0.5)) == -1.0  # perfect
+    assert (
+        float(keypoint_iou_loss(torch.ones(3), torch.ones(3, dtype=torch.bool), 0.5)) == -1.0
+    )  # perfect
 
 
 # a fixed score vector (the cpu profile's scale: 0.33-0.48) with ties at 0.45 and 0.42
@@ -109,14 +142,17 @@ def _indices(mask):
     return torch.nonzero(mask).flatten().tolist()
 
 
-@pytest.mark.parametrize("share, expected", [
-    (0.28, [1, 3, 5]),          # round(2.8) = 3: 0.48, then the two lowest indices of the 0.45 tie
-    (0.25, [1, 3, 5]),          # 2.5 rounds half up to 3
-    (0.5, [0, 1, 3, 5, 8]),     # 5: every 0.45, then the lower index of the 0.42 tie
-    (0.6, [0, 1, 3, 5, 6, 8]),  # 6: the whole 0.42 tie
-    (0.01, [5]),                # round(0.1) = 0 -> at least one point
-    (1.0, list(range(10))),
-])
+@pytest.mark.parametrize(
+    "share, expected",
+    [
+        (0.28, [1, 3, 5]),  # round(2.8) = 3: 0.48, then the two lowest indices of the 0.45 tie
+        (0.25, [1, 3, 5]),  # 2.5 rounds half up to 3
+        (0.5, [0, 1, 3, 5, 8]),  # 5: every 0.45, then the lower index of the 0.42 tie
+        (0.6, [0, 1, 3, 5, 6, 8]),  # 6: the whole 0.42 tie
+        (0.01, [5]),  # round(0.1) = 0 -> at least one point
+        (1.0, list(range(10))),
+    ],
+)
 def test_select_keypoints_by_share_keeps_the_best_scores_ties_to_the_lower_index(share, expected):
     mask = select_keypoints(SCORES, share=share)
     assert mask.dtype == torch.bool and _indices(mask) == expected
@@ -125,8 +161,14 @@ def test_select_keypoints_by_share_keeps_the_best_scores_ties_to_the_lower_index
 
 def test_select_keypoints_by_threshold_and_bad_calls():
     assert _indices(select_keypoints(SCORES, threshold=0.42)) == [0, 1, 3, 5, 6, 8]
-    assert _indices(select_keypoints(SCORES, threshold=math.exp(-0.4))) == []  # the paper's s_th: none at this scale
-    assert _indices(select_keypoints(SCORES.flip(0), share=0.28)) == [1, 4, 6]  # flipped: 0.48 at 4, 0.45 at 1, 6, 8
+    assert (
+        _indices(select_keypoints(SCORES, threshold=math.exp(-0.4))) == []
+    )  # the paper's s_th: none at this scale
+    assert _indices(select_keypoints(SCORES.flip(0), share=0.28)) == [
+        1,
+        4,
+        6,
+    ]  # flipped: 0.48 at 4, 0.45 at 1, 6, 8
     assert select_keypoints(SCORES[:0], share=0.28).shape == (0,)
     assert math.isnan(mask_share(torch.zeros(0, dtype=torch.bool)))
     for kwargs in ({}, {"threshold": 0.4, "share": 0.28}):
@@ -143,7 +185,9 @@ def test_iou_loss_reads_the_learned_mask_of_a_share():
     assert float(loss.detach()) == pytest.approx(-0.93 / 4.45)
     loss.backward()
     g = scores.grad.tolist()
-    assert g[1] == pytest.approx(-1 / 4.45) and g[5] == pytest.approx(-1 / 4.45)  # in K_P and the mask: up
+    assert g[1] == pytest.approx(-1 / 4.45) and g[5] == pytest.approx(
+        -1 / 4.45
+    )  # in K_P and the mask: up
     assert g[3] == pytest.approx(0.93 / 4.45**2)  # in K_P, outside the mask: down
     assert [g[i] for i in (0, 2, 4, 6, 7, 8, 9)] == [0.0] * 7  # not in K_P: no gradient
 
@@ -164,8 +208,16 @@ def test_keypoint_quality_precision_recall_count():
     # learned = {0, 1, 3, 4}; GT = {0, 2, 3}; hits = {0, 3}
     assert q == {"key_precision": 0.5, "key_recall": pytest.approx(2 / 3), "key_count": 4.0}
     none = keypoint_quality(scores, d2, score_threshold=0.99, radius_px=3.0)
-    assert math.isnan(none["key_precision"]) and none["key_recall"] == 0.0 and none["key_count"] == 0.0
+    assert (
+        math.isnan(none["key_precision"]) and none["key_recall"] == 0.0 and none["key_count"] == 0.0
+    )
     assert math.isnan(keypoint_quality(scores, d2 * 0 + 100, 0.5, 3.0)["key_recall"])
     # the learned set given as K_P's mask (a share of the cloud): {1, 2, 4}; GT {0, 2, 3}; hits {2}
-    by_mask = keypoint_quality(scores, d2, torch.tensor([False, True, True, False, True]), radius_px=3.0)
-    assert by_mask == {"key_precision": pytest.approx(1 / 3), "key_recall": pytest.approx(1 / 3), "key_count": 3.0}
+    by_mask = keypoint_quality(
+        scores, d2, torch.tensor([False, True, True, False, True]), radius_px=3.0
+    )
+    assert by_mask == {
+        "key_precision": pytest.approx(1 / 3),
+        "key_recall": pytest.approx(1 / 3),
+        "key_count": 3.0,
+    }

@@ -18,4 +18,6 @@ def smoke_batch(inputs="matr"):
     samples = [synthetic_pair(cfg, s, inputs=inputs) for s in (0, 1)]
     stages, voxel, radius = pyramid_params(cfg.model.point)
     limits = calibrate_neighbor_limits([s.points for s in samples], stages, voxel, radius)
-    return collate([PyramidTransform.from_config(cfg.model.point, limits)(s) for s in samples]), limits
+    return collate(
+        [PyramidTransform.from_config(cfg.model.point, limits)(s) for s in samples]
+    ), limits

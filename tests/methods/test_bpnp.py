@@ -8,14 +8,14 @@ import math
 import pytest
 import torch
 
+from mincd_bench.bench.execute import train_and_test
 from mincd_bench.bench.records import RunSpec, training_dir
 from mincd_bench.config import load_config
 from mincd_bench.data.batch import collate
 from mincd_bench.errors import InputError
-from mincd_bench.methods import method_class
 from mincd_bench.geometry.feature_distance import unit_feature_distances
+from mincd_bench.methods import method_class
 from mincd_bench.methods.bpnp import BPnPMethod
-from mincd_bench.bench.execute import train_and_test
 from tests.methods.logs import logged_values
 from tests.models.test_bpnp_keypoints import blind_output
 from tests.models.test_matr import _batch as _model_batch
@@ -29,7 +29,12 @@ def cfg():
 
 def test_registry_and_config_errors(cfg):
     assert method_class("bpnp") is BPnPMethod
-    for key, value in (("keypoints", "corners"), ("feature_head", "mlp"), ("warmup_share", 1.5), ("min_keypoints", 3)):
+    for key, value in (
+        ("keypoints", "corners"),
+        ("feature_head", "mlp"),
+        ("warmup_share", 1.5),
+        ("min_keypoints", 3),
+    ):
         bad = copy.deepcopy(cfg)
         bad.bpnp[key] = value
         with pytest.raises(InputError, match=f"bpnp.{key}"):
@@ -46,9 +51,16 @@ def test_assignment_is_a_joint_distribution_and_concentrates_on_matches(cfg):
     torch.testing.assert_close(prob.sum(), torch.tensor(1.0), atol=1e-4, rtol=0)
     torch.testing.assert_close(prob.sum(1), torch.full((30,), 1 / 30), atol=1e-4, rtol=0)
     # mass on the (pixel, point) pairs that share features
-    pairs = {(int(a), int(b)) for a, b in zip(out.corr_pixel_indices, out.corr_point_indices)}
-    on = sum(float(prob[i, j].detach()) for i, a in enumerate(kp.pixel_indices.tolist())
-             for j, b in enumerate(kp.point_indices.tolist()) if (a, b) in pairs)
+    pairs = {
+        (int(a), int(b))
+        for a, b in zip(out.corr_pixel_indices, out.corr_point_indices, strict=False)
+    }
+    on = sum(
+        float(prob[i, j].detach())
+        for i, a in enumerate(kp.pixel_indices.tolist())
+        for j, b in enumerate(kp.point_indices.tolist())
+        if (a, b) in pairs
+    )
     assert on > 0.5
     d = unit_feature_distances(kp.img_feats, kp.pcd_feats, eps=0.0, floor=1e-12)
     assert (d >= 0).all() and (d <= 2 + 1e-5).all()
@@ -67,7 +79,9 @@ def test_pose_terms_recover_the_pose_and_send_gradients_to_the_features(cfg):
     sample = synthetic_pair(cfg)
     out, img, pcd = blind_output(sample, 40, shared=5.0)
     _, losses = _extra(cfg, out, sample, bpnp__warmup_share=0.0)
-    assert losses.logged["bpnp_valid"].item() == 1.0 and losses.logged["bpnp_keypoints"].item() == 40
+    assert (
+        losses.logged["bpnp_valid"].item() == 1.0 and losses.logged["bpnp_keypoints"].item() == 40
+    )
     # P puts > 99 % of its mass on GT pairs here: the RANSAC start + LM find the pose
     assert losses.logged["bpnp_rotation"].item() < math.radians(0.5)
     assert losses.logged["bpnp_translation"].item() < 0.01
@@ -84,7 +98,9 @@ def test_implicit_gradient_matches_finite_differences(cfg):
     out, img, pcd = blind_output(sample, 30, shared=2.0, seed=1)
     # no Jacobian clip, so that the layer's gradient is the exact implicit one
     method, losses = _extra(cfg, out, sample, bpnp__warmup_share=0.0, bpnp__max_jacobian_norm=None)
-    assert losses.logged["bpnp_valid"].item() == 1.0 and losses.logged["bpnp_rotation"].item() > 1e-4
+    assert (
+        losses.logged["bpnp_valid"].item() == 1.0 and losses.logged["bpnp_rotation"].item() > 1e-4
+    )
     (grad,) = torch.autograd.grad(losses.added["bpnp_pose_loss"], pcd)
     direction = grad / grad.norm()
     batch = collate([sample])
@@ -92,7 +108,9 @@ def test_implicit_gradient_matches_finite_differences(cfg):
     for sign in (1, -1):
         shifted = copy.copy(out)
         with torch.no_grad():
-            shifted.pcd_feats_f = torch.nn.functional.normalize(pcd + sign * 1e-3 * direction, dim=1)
+            shifted.pcd_feats_f = torch.nn.functional.normalize(
+                pcd + sign * 1e-3 * direction, dim=1
+            )
         values.append(method.extra_losses([shifted], batch).added["bpnp_pose_loss"].item())
     numeric = (values[0] - values[1]) / 2e-3
     assert numeric == pytest.approx(grad.norm().item(), rel=0.05)
@@ -104,7 +122,9 @@ def test_unmatched_keypoints_bias_the_layer_but_stay_finite(cfg):
     sample = synthetic_pair(cfg)
     out, img, _ = blind_output(sample, 40, outliers=10, shared=5.0)
     _, losses = _extra(cfg, out, sample, bpnp__warmup_share=0.0)
-    assert losses.logged["bpnp_valid"].item() == 1.0 and losses.logged["bpnp_keypoints"].item() == 50
+    assert (
+        losses.logged["bpnp_valid"].item() == 1.0 and losses.logged["bpnp_keypoints"].item() == 50
+    )
     assert losses.added["bpnp_corr_loss"].item() > -0.8
     assert math.radians(1.0) < losses.logged["bpnp_rotation"].item() <= math.pi / 2
     losses.added["bpnp_pose_loss"].backward()
@@ -138,7 +158,9 @@ def test_non_converged_pose_adds_zero_but_keeps_the_correspondence_term(cfg):
     sample = synthetic_pair(cfg)
     out, img, _ = blind_output(sample, 30, outliers=10)
     _, losses = _extra(cfg, out, sample, bpnp__warmup_share=0.0, bpnp__max_iterations=0)
-    assert losses.logged["bpnp_valid"].item() == 0.0 and losses.added["bpnp_pose_loss"].item() == 0.0
+    assert (
+        losses.logged["bpnp_valid"].item() == 0.0 and losses.added["bpnp_pose_loss"].item() == 0.0
+    )
     assert losses.added["bpnp_corr_loss"].item() != 0.0
     (losses.added["bpnp_corr_loss"] + losses.added["bpnp_pose_loss"]).backward()
     assert torch.isfinite(img.grad).all() and img.grad.abs().sum() > 0
@@ -147,10 +169,19 @@ def test_non_converged_pose_adds_zero_but_keeps_the_correspondence_term(cfg):
 def test_cne_head_trains_with_the_features(cfg):
     sample = synthetic_pair(cfg)
     out, img, _ = blind_output(sample, 30, outliers=5, channels=int(cfg.model.image.fine_channels))
-    method, losses = _extra(cfg, out, sample, bpnp__warmup_share=0.0, bpnp__feature_head="cne",
-                            bpnp__head_width=16, bpnp__head_depth=2)
+    method, losses = _extra(
+        cfg,
+        out,
+        sample,
+        bpnp__warmup_share=0.0,
+        bpnp__feature_head="cne",
+        bpnp__head_width=16,
+        bpnp__head_depth=2,
+    )
     (losses.added["bpnp_corr_loss"] + losses.added["bpnp_pose_loss"]).backward()
-    head = [p.grad for p in method.head_2d.parameters()] + [p.grad for p in method.head_3d.parameters()]
+    head = [p.grad for p in method.head_2d.parameters()] + [
+        p.grad for p in method.head_3d.parameters()
+    ]
     assert all(g is not None and torch.isfinite(g).all() for g in head)
     assert torch.isfinite(img.grad).all() and img.grad.abs().sum() > 0
 
@@ -167,7 +198,14 @@ def test_patch_keypoints_from_a_real_forward(cfg):
     m, n = kp.sizes
     assert 4 <= m <= 40 and 4 <= n <= 40
     grid = out.patch_grid
-    members = set(torch.cat([grid.pixel_indices[lv][loc].reshape(-1) for lv, _, loc in grid.split(out.patch_corr_img)]).tolist())
+    members = set(
+        torch.cat(
+            [
+                grid.pixel_indices[lv][loc].reshape(-1)
+                for lv, _, loc in grid.split(out.patch_corr_img)
+            ]
+        ).tolist()
+    )
     assert set(kp.pixel_indices.tolist()) <= members  # pixels of matched image patches
     nodes = out.pcd_patch_indices[out.patch_corr_pcd][out.pcd_patch_point_masks[out.patch_corr_pcd]]
     assert set(kp.point_indices.tolist()) <= set(nodes.tolist())  # points of matched point patches
@@ -179,8 +217,15 @@ def test_patch_keypoints_from_a_real_forward(cfg):
 
 def test_bpnp_smoke_train_and_test(tiny_prepared, results_dir):
     # untrained fine features rarely pass 0.75: keep every mutual top-1 match so that the layer runs
-    spec = RunSpec("bpnp", ("chess",), (), data=str(tiny_prepared), profile="smoke", seed=0,
-                   overrides=("train.epochs=2", "model.matching.fine_threshold=0.0"))
+    spec = RunSpec(
+        "bpnp",
+        ("chess",),
+        (),
+        data=str(tiny_prepared),
+        profile="smoke",
+        seed=0,
+        overrides=("train.epochs=2", "model.matching.fine_threshold=0.0"),
+    )
     rec = train_and_test(spec, training_dir(spec), progress=False)
     assert rec.spec.method == "bpnp" and rec.counts.train_steps == 4
     for scene in rec.metrics.values():
@@ -191,7 +236,10 @@ def test_bpnp_smoke_train_and_test(tiny_prepared, results_dir):
     # every step's total is MATR's losses plus the correspondence term; the pose terms appear from epoch 1
     train_dir = training_dir(spec)
     total = logged_values(train_dir, "train/loss_step")
-    parts = [logged_values(train_dir, f"train/{k}_step") for k in ("coarse_loss", "fine_loss", "bpnp_corr_loss")]
+    parts = [
+        logged_values(train_dir, f"train/{k}_step")
+        for k in ("coarse_loss", "fine_loss", "bpnp_corr_loss")
+    ]
     assert len(total) == 2 and all(len(p) == 2 for p in parts)
     pose = logged_values(train_dir, "train/bpnp_pose_loss_step")
     assert len(pose) == 1  # logged in epoch 1 only

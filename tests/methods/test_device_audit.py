@@ -37,8 +37,11 @@ class DeviceLessFactories(TorchFunctionMode):
 
     def _note(self, name: str) -> None:
         frame = sys._getframe(2)
-        while frame is not None and ("/torch/" in frame.f_code.co_filename or frame.f_code.co_filename == __file__
-                                     and frame.f_code.co_name in ("_note", "__torch_function__", "from_numpy")):
+        while frame is not None and (
+            "/torch/" in frame.f_code.co_filename
+            or frame.f_code.co_filename == __file__
+            and frame.f_code.co_name in ("_note", "__torch_function__", "from_numpy")
+        ):
             frame = frame.f_back
         if frame is not None and frame.f_code.co_filename.startswith(self.root):
             where = f"{Path(frame.f_code.co_filename).relative_to(Path(self.root).parent)}:{frame.f_lineno}"
@@ -79,8 +82,11 @@ def test_forward_loss_and_metrics_create_no_tensor_without_a_device(method):
     from mincd_bench.data.inputs import METHOD_INPUTS
 
     batch, limits = smoke_batch(METHOD_INPUTS.get(method, "matr"))
-    overrides = {"diffpnp": ["diffpnp.start_epoch=0"], "bpnp": ["bpnp.warmup_share=0.0"],
-                 "mincd": ["mincd.warmup_share=0.0"]}.get(method, [])
+    overrides = {
+        "diffpnp": ["diffpnp.start_epoch=0"],
+        "bpnp": ["bpnp.warmup_share=0.0"],
+        "mincd": ["mincd.warmup_share=0.0"],
+    }.get(method, [])
     torch.manual_seed(0)
     module = method_class(method)(load_config("smoke", overrides).to_dict(), neighbor_limits=limits)
     metric = RegistrationMetrics(["box"])

@@ -34,28 +34,48 @@ def test_matr_memorises_one_real_pair_to_ir_half(tmp_path):
     os.symlink(MINI / "redkitchen" / "camera-intrinsics.txt", seq.parent / "camera-intrinsics.txt")
     for i in range(0, 50, 2):  # the first fragment: 25 frames, image = frame 24
         for kind in ("color.jpg", "depth.png", "pose.txt"):
-            os.symlink(MINI / "redkitchen" / "seq-01" / f"frame-{i:06d}.{kind}", seq / f"frame-{i:06d}.{kind}")
+            os.symlink(
+                MINI / "redkitchen" / "seq-01" / f"frame-{i:06d}.{kind}",
+                seq / f"frame-{i:06d}.{kind}",
+            )
     prepare_dataset(tmp_path / "raw", tmp_path / "prepared", PrepareOptions(voxel=0.02))
     (pair,) = load_pairs(tmp_path / "prepared", "train")
 
     torch.manual_seed(0)
     cfg = load_config("cpu", ["train.init=scratch"])
-    data = PairDataset([pair], cfg.data, train=False, seed=0)  # one fixed point subset: memorisation
+    data = PairDataset(
+        [pair], cfg.data, train=False, seed=0
+    )  # one fixed point subset: memorisation
     stages, voxel, radius = pyramid_params(cfg.model.point)
-    limits = calibrate_neighbor_limits(iter([data[0].points.numpy()]), stages, voxel, radius,
-                                       float(cfg.model.point.neighbor_percentile))
+    limits = calibrate_neighbor_limits(
+        iter([data[0].points.numpy()]),
+        stages,
+        voxel,
+        radius,
+        float(cfg.model.point.neighbor_percentile),
+    )
     model = MatrMethod(cfg, neighbor_limits=limits)
     batch = Collate(model.sample_transform())([data[0]])
-    opt = torch.optim.Adam(model.parameters(), lr=float(cfg.train.lr), weight_decay=float(cfg.train.weight_decay))
+    opt = torch.optim.Adam(
+        model.parameters(), lr=float(cfg.train.lr), weight_decay=float(cfg.train.weight_decay)
+    )
 
     def inlier_ratio() -> float:
         model.eval()
         with torch.no_grad():
             out = model(batch)[0]
         model.train()
-        return evaluate_pair(out.corr_points, out.corr_pixels, batch.points[0], batch.depth[0], batch.intrinsics[0],
-                             batch.cloud_to_camera[0], scene=pair.scene, pair_id=pair.pair_id,
-                             ransac_iterations=10).ir
+        return evaluate_pair(
+            out.corr_points,
+            out.corr_pixels,
+            batch.points[0],
+            batch.depth[0],
+            batch.intrinsics[0],
+            batch.cloud_to_camera[0],
+            scene=pair.scene,
+            pair_id=pair.pair_id,
+            ransac_iterations=10,
+        ).ir
 
     before = inlier_ratio()
     for _ in range(STEPS):

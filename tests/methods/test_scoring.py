@@ -29,16 +29,26 @@ def _gt_matches(outputs, batch):
         bad = torch.arange(len(idx)) % 3 == 0
         pixels[bad] = pixels[bad][torch.randperm(int(bad.sum()), generator=g)]
         points = batch.points[i]
-        out.append(dataclasses.replace(o, corr_pixels=pixels.to(points.dtype), corr_points=points[idx],
-                                       corr_scores=torch.ones(len(idx))))
+        out.append(
+            dataclasses.replace(
+                o,
+                corr_pixels=pixels.to(points.dtype),
+                corr_points=points[idx],
+                corr_scores=torch.ones(len(idx)),
+            )
+        )
     return out
 
 
 def test_overlapped_scoring_counts_the_same_pairs_in_order(monkeypatch):
     batch, limits = smoke_batch()
-    second = dataclasses.replace(batch, pair_id=[p + "-b" for p in batch.pair_id])  # counted as other pairs
+    second = dataclasses.replace(
+        batch, pair_id=[p + "-b" for p in batch.pair_id]
+    )  # counted as other pairs
     torch.manual_seed(0)
-    model = MatrMethod(load_config("smoke", ["eval.ransac_iterations=300"]).to_dict(), neighbor_limits=limits).eval()
+    model = MatrMethod(
+        load_config("smoke", ["eval.ransac_iterations=300"]).to_dict(), neighbor_limits=limits
+    ).eval()
     forward = model.forward
     monkeypatch.setattr(model, "forward", lambda b: _gt_matches(forward(b), b))
     threads = []
@@ -58,16 +68,22 @@ def test_overlapped_scoring_counts_the_same_pairs_in_order(monkeypatch):
     queued, keep_b, queue = RegistrationMetrics(["box"]), [], ScoringQueue()
     with torch.inference_mode():
         assert model._evaluate(batch, queued, keep=keep_b, queue=queue) is None
-        assert len(queued.pairs()) == 0  # the first batch is still scoring (or waiting to be counted)
+        assert (
+            len(queued.pairs()) == 0
+        )  # the first batch is still scoring (or waiting to be counted)
         model._evaluate(second, queued, keep=keep_b, queue=queue)
         assert len(queued.pairs()) == 2  # the batch before, counted when the next one was queued
     queue.close()
     assert threads and all(t.startswith("scoring") for t in threads)
     a, b = _rows(in_step), _rows(queued)
     assert len(a) == len(b) == 4 and [r[:3] for r in a] == [r[:3] for r in b]
-    np.testing.assert_array_equal(np.array([r[3:] for r in a]), np.array([r[3:] for r in b]))  # NaN == NaN here
-    assert all(r[2] >= 20 and np.isfinite(r[5]) for r in a)  # RANSAC ran and found a pose on every pair
-    for pa, pb in zip(keep_a, keep_b):
+    np.testing.assert_array_equal(
+        np.array([r[3:] for r in a]), np.array([r[3:] for r in b])
+    )  # NaN == NaN here
+    assert all(
+        r[2] >= 20 and np.isfinite(r[5]) for r in a
+    )  # RANSAC ran and found a pose on every pair
+    for pa, pb in zip(keep_a, keep_b, strict=False):
         assert pa.pair_id == pb.pair_id
         np.testing.assert_array_equal(pa.estimate, pb.estimate)
 

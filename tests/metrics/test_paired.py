@@ -7,7 +7,12 @@ import pytest
 from scipy.stats import bootstrap
 
 from mincd_bench.errors import InputError
-from mincd_bench.metrics.paired import (N_RESAMPLES, bootstrap_interval, mcnemar_exact, paired_difference)
+from mincd_bench.metrics.paired import (
+    N_RESAMPLES,
+    bootstrap_interval,
+    mcnemar_exact,
+    paired_difference,
+)
 
 
 def keyed(values, scene="office"):
@@ -40,7 +45,9 @@ def test_paired_rr_difference_counts_the_discordant_pairs():
     assert (d.mcnemar.method_only, d.mcnemar.control_only) == (9, 2)
     assert d.mcnemar.p == pytest.approx(134 / 2048, rel=1e-12)
     assert d.per_seed_mcnemar_p == ((0, d.mcnemar.p),)
-    assert d.pairs == 20 and d.seeds == (0,) and d.per_seed == ((0, d.delta),) and d.seed_range == 0.0
+    assert (
+        d.pairs == 20 and d.seeds == (0,) and d.per_seed == ((0, d.delta),) and d.seed_range == 0.0
+    )
 
 
 def test_bootstrap_interval_is_scipys_own_on_fixed_data():
@@ -49,9 +56,19 @@ def test_bootstrap_interval_is_scipys_own_on_fixed_data():
     method = control + rng.normal(0.02, 0.05, 40)
     ci = bootstrap_interval(method, control)
     # the paired bootstrap of the mean difference is the one-sample bootstrap of the per-pair differences
-    ref = bootstrap((method - control,), np.mean, method="BCa", n_resamples=N_RESAMPLES, confidence_level=0.95,
-                    rng=np.random.default_rng(0))
-    assert (ci.low, ci.high, ci.method) == (ref.confidence_interval.low, ref.confidence_interval.high, "BCa")
+    ref = bootstrap(
+        (method - control,),
+        np.mean,
+        method="BCa",
+        n_resamples=N_RESAMPLES,
+        confidence_level=0.95,
+        rng=np.random.default_rng(0),
+    )
+    assert (ci.low, ci.high, ci.method) == (
+        ref.confidence_interval.low,
+        ref.confidence_interval.high,
+        "BCa",
+    )
     assert ci.low == pytest.approx(0.00441884504160864, rel=1e-9)  # as scipy 1.17 gives it
     assert ci.high == pytest.approx(0.03380617424453959, rel=1e-9)
     assert ci.excludes_zero
@@ -67,7 +84,9 @@ def test_resolved_means_the_interval_excludes_zero():
     noise = rng.normal(0.0, 0.05, 60)
     shifted = paired_difference({0: keyed(control + 0.1 + noise)}, {0: keyed(control)}, "IR")
     assert shifted.resolved and shifted.ci.low > 0
-    centred = paired_difference({0: keyed(control + noise - noise.mean())}, {0: keyed(control)}, "IR")
+    centred = paired_difference(
+        {0: keyed(control + noise - noise.mean())}, {0: keyed(control)}, "IR"
+    )
     assert centred.delta == pytest.approx(0.0, abs=1e-15)
     assert not centred.resolved and centred.ci.low < 0 < centred.ci.high
 
@@ -77,7 +96,13 @@ def test_equal_differences_give_a_degenerate_interval():
     assert (ci.low, ci.high, ci.method) == (0.25, 0.25, "degenerate") and ci.excludes_zero
     m, c = successes(both=3, method_only=0, control_only=0, neither=3)
     same = paired_difference({0: m}, {0: c}, "RR@0.05", binary=True)
-    assert (same.delta, same.ci.low, same.ci.high, same.resolved, same.mcnemar.p) == (0.0, 0.0, 0.0, False, 1.0)
+    assert (same.delta, same.ci.low, same.ci.high, same.resolved, same.mcnemar.p) == (
+        0.0,
+        0.0,
+        0.0,
+        False,
+        1.0,
+    )
 
 
 def test_one_discordant_pair_is_not_resolved():
@@ -89,8 +114,14 @@ def test_one_discordant_pair_is_not_resolved():
 
 
 def test_seeds_are_averaged_per_pair_and_their_spread_kept():
-    c0, c1 = keyed([0.25, 0.5, 0.625, 0.75]), keyed([0.375, 0.25, 0.5, 0.875])  # binary fractions: exact sums
-    m0, m1 = keyed([0.375, 0.625, 0.75, 0.875]), keyed([0.375, 0.25, 0.5, 0.875])  # seed 0: +1/8 each; seed 1: 0
+    c0, c1 = (
+        keyed([0.25, 0.5, 0.625, 0.75]),
+        keyed([0.375, 0.25, 0.5, 0.875]),
+    )  # binary fractions: exact sums
+    m0, m1 = (
+        keyed([0.375, 0.625, 0.75, 0.875]),
+        keyed([0.375, 0.25, 0.5, 0.875]),
+    )  # seed 0: +1/8 each; seed 1: 0
     d = paired_difference({0: m0, 1: m1}, {0: c0, 1: c1}, "IR")
     assert d.delta == 0.0625
     assert (d.ci.method, d.ci.low, d.ci.high) == ("degenerate", 0.0625, 0.0625)  # every pair: +1/16
@@ -110,7 +141,10 @@ def test_mismatched_pairs_or_seeds_are_input_errors():
         paired_difference({0: a}, {0: b}, "IR")
     with pytest.raises(InputError, match="expected the same test pairs"):
         paired_difference({0: a}, {0: keyed([0.1, 0.2, 0.3], scene="chess")}, "IR")
-    with pytest.raises(InputError, match=r"expected the control's seeds to be the method's \(\[0, 1\]\), found \[0\]"):
+    with pytest.raises(
+        InputError,
+        match=r"expected the control's seeds to be the method's \(\[0, 1\]\), found \[0\]",
+    ):
         paired_difference({0: a, 1: a}, {0: a}, "IR")
     with pytest.raises(InputError, match="expected at least 2 test pairs, found 1"):
         paired_difference({0: keyed([0.1])}, {0: keyed([0.2])}, "IR")

@@ -15,12 +15,18 @@ from mincd_bench.metrics.extra import ExtraPairMetrics
 from mincd_bench.metrics.protocol import RegistrationMetrics, aggregate
 from mincd_bench.metrics.registration import PairMetrics
 
-PAIRS = [PairMetrics("a", "a/0", 5, 0.5, 0.1, 0.01, 1.0, 0.01), PairMetrics("a", "a/1", 5, 0.3, 0.2, 0.2, 4.0, 0.3),
-         PairMetrics("b", "b/0", 5, 0.2, 0.3, 0.04, 2.0, 0.02)]
+PAIRS = [
+    PairMetrics("a", "a/0", 5, 0.5, 0.1, 0.01, 1.0, 0.01),
+    PairMetrics("a", "a/1", 5, 0.3, 0.2, 0.2, 4.0, 0.3),
+    PairMetrics("b", "b/0", 5, 0.2, 0.3, 0.04, 2.0, 0.02),
+]
 # DistributedSampler(3 pairs, 2 replicas, shuffle=False) -> rank 0: 0, 2; rank 1: 1, 0 (padding repeats pair 0)
 SHARDS = [[0, 2], [1, 0]]
-EXTRA = [{"key_precision": 0.5, "key_count": 10.0}, {"key_precision": float("nan"), "key_count": 30.0},
-         {"key_precision": 0.25, "key_count": 4.0}]
+EXTRA = [
+    {"key_precision": 0.5, "key_count": 10.0},
+    {"key_precision": float("nan"), "key_count": 30.0},
+    {"key_precision": 0.25, "key_count": 4.0},
+]
 
 
 def _extra(indices) -> ExtraPairMetrics:
@@ -49,7 +55,9 @@ def _free_port() -> int:
 def test_two_ranks_compute_the_single_process_result_counting_each_pair_once():
     from torch.utils.data import DistributedSampler
 
-    assert [list(DistributedSampler(range(3), num_replicas=2, rank=r, shuffle=False)) for r in (0, 1)] == SHARDS
+    assert [
+        list(DistributedSampler(range(3), num_replicas=2, rank=r, shuffle=False)) for r in (0, 1)
+    ] == SHARDS
     ctx = mp.get_context("spawn")
     out = ctx.Queue()
     port = _free_port()
@@ -62,12 +70,19 @@ def test_two_ranks_compute_the_single_process_result_counting_each_pair_once():
         assert p.exitcode == 0
     single = json.dumps(aggregate(PAIRS))
     assert [r[1] for r in results] == [2, 2]  # each rank saw two pairs (rank 1 a repeat)
-    assert results[0][2] == results[1][2] == single  # same on both ranks = one process on the 3 pairs
+    assert (
+        results[0][2] == results[1][2] == single
+    )  # same on both ranks = one process on the 3 pairs
     extra = json.dumps(_extra([0, 1, 2]).compute())
     assert results[0][3] == results[1][3] == extra
-    assert json.loads(extra)[1] == {"key_count": (20.0 + 4.0) / 2, "key_precision": (0.5 + 0.25) / 2}
+    assert json.loads(extra)[1] == {
+        "key_count": (20.0 + 4.0) / 2,
+        "key_precision": (0.5 + 0.25) / 2,
+    }
     per_scene, mean = json.loads(single)
-    assert mean["pairs"] == 3.0 and per_scene["a"]["pairs"] == 2.0 and per_scene["b"]["pairs"] == 1.0
+    assert (
+        mean["pairs"] == 3.0 and per_scene["a"]["pairs"] == 2.0 and per_scene["b"]["pairs"] == 1.0
+    )
 
 
 def test_a_repeated_pair_counts_once_in_one_process():

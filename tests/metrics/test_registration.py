@@ -7,7 +7,13 @@ import pytest
 from mincd_bench.geometry.camera import apply_transform, make_transform, project
 from mincd_bench.geometry.ransac import ransac_pnp
 from mincd_bench.metrics.protocol import RegistrationMetrics, aggregate
-from mincd_bench.metrics.registration import PairMetrics, evaluate_pair, inlier_mask, pose_errors, rotation_error_deg
+from mincd_bench.metrics.registration import (
+    PairMetrics,
+    evaluate_pair,
+    inlier_mask,
+    pose_errors,
+    rotation_error_deg,
+)
 
 K = np.array([[100.0, 0, 32], [0, 100.0, 24], [0, 0, 1]])
 
@@ -57,7 +63,9 @@ def test_ransac_recovers_exact_pose_and_is_seeded():
     a = ransac_pnp(pts, pix_noisy, K, iterations=2000, reprojection_px=1.0, seed=3)
     b = ransac_pnp(pts, pix_noisy, K, iterations=2000, reprojection_px=1.0, seed=3)
     assert a.success and np.allclose(a.cloud_to_camera, gt, atol=1e-6)
-    assert np.array_equal(a.cloud_to_camera, b.cloud_to_camera) and np.array_equal(a.inliers, b.inliers)
+    assert np.array_equal(a.cloud_to_camera, b.cloud_to_camera) and np.array_equal(
+        a.inliers, b.inliers
+    )
     assert a.inliers[60:].all()
 
 
@@ -73,7 +81,9 @@ def test_evaluate_pair_oracle_and_failure():
     uv = np.rint(pix).astype(int)
     ok = (uv[:, 0] >= 0) & (uv[:, 0] < 64) & (uv[:, 1] >= 0) & (uv[:, 1] < 48)
     depth[uv[ok, 1], uv[ok, 0]] = cam[ok, 2]
-    m = evaluate_pair(pts[ok], pix[ok], pts, depth, K, gt, scene="a", pair_id="0", ransac_iterations=1000)
+    m = evaluate_pair(
+        pts[ok], pix[ok], pts, depth, K, gt, scene="a", pair_id="0", ransac_iterations=1000
+    )
     assert m.rmse < 1e-6 and m.num_corr == ok.sum()
     assert m.ir > 0.9  # rounding the pixel for the depth lookup moves a point by < 5 cm here
     bad = evaluate_pair(pts[:2], pix[:2], pts, depth, K, gt, scene="a", pair_id="1")
@@ -92,7 +102,11 @@ def test_aggregate_per_scene_then_mean_hand_computed():
     a, b = per_scene["a"], per_scene["b"]
     assert a["IR"] == pytest.approx(0.55 / 3) and a["FMR"] == pytest.approx(1 / 3)
     assert a["RR@0.05"] == pytest.approx(1 / 3) and a["RR@0.1"] == pytest.approx(2 / 3)
-    assert a["PIR"] == pytest.approx(0.3) and a["RRE"] == pytest.approx(1.0) and a["RTE"] == pytest.approx(0.01)
+    assert (
+        a["PIR"] == pytest.approx(0.3)
+        and a["RRE"] == pytest.approx(1.0)
+        and a["RTE"] == pytest.approx(0.01)
+    )
     assert b["RR@0.1"] == 0.0 and math.isnan(b["RRE"])
     # scene means, not pair means: IR = (0.55/3 + 0.3) / 2
     assert mean["IR"] == pytest.approx((0.55 / 3 + 0.3) / 2)
@@ -102,7 +116,10 @@ def test_aggregate_per_scene_then_mean_hand_computed():
 
 
 def test_torchmetric_matches_aggregate():
-    pairs = [PairMetrics("a", "0", 5, 0.5, 0.1, 0.01, 1.0, 0.01), PairMetrics("b", "1", 5, 0.2, 0.3, 0.5, 5.0, 0.4)]
+    pairs = [
+        PairMetrics("a", "0", 5, 0.5, 0.1, 0.01, 1.0, 0.01),
+        PairMetrics("b", "1", 5, 0.2, 0.3, 0.5, 5.0, 0.4),
+    ]
     metric = RegistrationMetrics(["a", "b"])
     for p in pairs:
         metric.update(p)
@@ -123,10 +140,20 @@ def test_ir_counts_only_matches_whose_pixel_has_depth():
     depth[10, 5] = 0.0
     points = np.array([[0.0, 0, 2.0], [0.0, 0, 2.0], [0.06, 0, 2.0]])
     pixels = np.array([[32, 24], [5, 10], [32, 24]], dtype=float)  # inlier, no depth, outlier
-    m = evaluate_pair(points, pixels, points, depth, K, np.eye(4), scene="s", pair_id="p",
-                      ransac_iterations=10)
+    m = evaluate_pair(
+        points, pixels, points, depth, K, np.eye(4), scene="s", pair_id="p", ransac_iterations=10
+    )
     assert m.ir == pytest.approx(0.5)  # 1 inlier of the 2 with depth (the old rule: 1 of 3)
     assert m.num_corr == 3
-    none = evaluate_pair(points[1:2], pixels[1:2], points, depth, K, np.eye(4), scene="s", pair_id="p",
-                         ransac_iterations=10)
+    none = evaluate_pair(
+        points[1:2],
+        pixels[1:2],
+        points,
+        depth,
+        K,
+        np.eye(4),
+        scene="s",
+        pair_id="p",
+        ransac_iterations=10,
+    )
     assert none.ir == 0.0  # nothing with depth: 0, as the official nan_to_num

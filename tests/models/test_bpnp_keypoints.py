@@ -18,13 +18,15 @@ def cfg():
     return load_config("smoke")
 
 
-def blind_output(sample, count: int, outliers: int = 0, seed: int = 0, channels: int = 16, shared: float = 3.0):
+def blind_output(
+    sample, count: int, outliers: int = 0, seed: int = 0, channels: int = 16, shared: float = 3.0
+):
     """A MatrOutput whose fine correspondences are ``count`` GT pairs of ``sample`` (+ ``outliers``
     wrong ones). Features are learnable leaves: GT pairs share a random direction (scaled by
     ``shared``) plus noise, so the Sinkhorn plan concentrates on them. Returns ``(out, img, pcd)``."""
     g = torch.Generator().manual_seed(seed)
     h, w = sample.depth.shape
-    sel = torch.randperm(sample.corr_indices.numel(), generator=g)[:count + outliers]
+    sel = torch.randperm(sample.corr_indices.numel(), generator=g)[: count + outliers]
     pix = sample.corr_pixels[sel]
     pt_idx = sample.corr_indices[sel].clone()
     pt_idx[count:] = pt_idx[count:].roll(1)  # outliers: wrong points
@@ -40,11 +42,26 @@ def blind_output(sample, count: int, outliers: int = 0, seed: int = 0, channels:
     pcd_u = torch.nn.functional.normalize(pcd, dim=1)
     scores = 0.5 * ((img_u.flatten(1)[:, flat_pix].t() * pcd_u[pt_idx]).sum(1) + 1)
     empty = torch.zeros(0)
-    out = MatrOutput(img_feats_c=empty, img_patch_masks=empty, patch_grid=None, pcd_feats_c=empty, pcd_points_c=empty,
-                     pcd_patch_indices=empty, pcd_patch_point_masks=empty, pcd_patch_masks=empty,
-                     img_feats_f=img_u, pcd_feats_f=pcd_u, patch_corr_img=empty, patch_corr_pcd=empty,
-                     patch_corr_distances=empty, corr_pixels=pix.float(), corr_points=sample.points[pt_idx],
-                     corr_pixel_indices=flat_pix, corr_point_indices=pt_idx, corr_scores=scores)
+    out = MatrOutput(
+        img_feats_c=empty,
+        img_patch_masks=empty,
+        patch_grid=None,
+        pcd_feats_c=empty,
+        pcd_points_c=empty,
+        pcd_patch_indices=empty,
+        pcd_patch_point_masks=empty,
+        pcd_patch_masks=empty,
+        img_feats_f=img_u,
+        pcd_feats_f=pcd_u,
+        patch_corr_img=empty,
+        patch_corr_pcd=empty,
+        patch_corr_distances=empty,
+        corr_pixels=pix.float(),
+        corr_points=sample.points[pt_idx],
+        corr_pixel_indices=flat_pix,
+        corr_point_indices=pt_idx,
+        corr_scores=scores,
+    )
     return out, img, pcd
 
 

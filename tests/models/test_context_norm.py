@@ -15,4 +15,7 @@ def test_context_norm_net_shapes_and_permutation_equivariance():
     perm = torch.randperm(12)
     assert y.shape == (1, 16, 12)
     torch.testing.assert_close(net(x[:, :, perm]), y[:, :, perm])
-    assert sum(p.numel() for p in ContextNormNet(128 + 2).parameters()) == (130 + 1) * 128 + 12 * 3 * (128 + 1) * 128  # conv_in + 36 convs, with biases
+    assert (
+        sum(p.numel() for p in ContextNormNet(128 + 2).parameters())
+        == (130 + 1) * 128 + 12 * 3 * (128 + 1) * 128
+    )  # conv_in + 36 convs, with biases

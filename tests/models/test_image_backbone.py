@@ -11,7 +11,16 @@ from mincd_bench.models.image_backbone import ImageBackbone, PatchFeaturePyramid
 
 
 def test_group_count_follows_vision3d_rule():
-    assert [group_count(c) for c in (128, 256, 512, 64, 24, 16, 8, 3)] == [16, 32, 32, 8, 2, 2, 1, 1]
+    assert [group_count(c) for c in (128, 256, 512, 64, 24, 16, 8, 3)] == [
+        16,
+        32,
+        32,
+        8,
+        2,
+        2,
+        1,
+        1,
+    ]
 
 
 def test_smoke_shapes_and_every_parameter_gets_gradient():
@@ -35,7 +44,9 @@ def test_odd_sizes_work_and_samples_are_independent():
     b = torch.randn(1, 1, 37, 51)
     coarse, fine = net(torch.cat([a, b]))
     assert coarse.shape == (2, 16, 5, 7) and fine.shape == (2, 4, 37, 51)
-    torch.testing.assert_close(net(a)[1][0], fine[0], rtol=1e-5, atol=1e-5)  # GroupNorm: no batch coupling
+    torch.testing.assert_close(
+        net(a)[1][0], fine[0], rtol=1e-5, atol=1e-5
+    )  # GroupNorm: no batch coupling
 
 
 def _conv(cin, cout, k):
@@ -49,12 +60,29 @@ def _block(cin, cout, stride):  # conv1+GN, conv2+GN, optional shortcut conv+GN
 
 def test_paper_width_has_the_official_layer_budget():
     b, c, f = 128, 512, 128
-    expected = (_conv(1, b, 7) + 2 * b
-                + 2 * _block(b, b, 1) + _block(b, 2 * b, 2) + _block(2 * b, 2 * b, 1)
-                + _block(2 * b, 4 * b, 2) + _block(4 * b, 4 * b, 1)
-                + _conv(4 * b, c, 1) + _conv(2 * b, c, 1) + _conv(c, c, 3) + 2 * c + _conv(c, 2 * b, 3)
-                + _conv(b, 2 * b, 1) + _conv(2 * b, 2 * b, 3) + 4 * b + _conv(2 * b, b, 3)
-                + _conv(b, b, 1) + _conv(b, b, 3) + 2 * b + _conv(b, b, 3) + _conv(b, f, 1))
+    expected = (
+        _conv(1, b, 7)
+        + 2 * b
+        + 2 * _block(b, b, 1)
+        + _block(b, 2 * b, 2)
+        + _block(2 * b, 2 * b, 1)
+        + _block(2 * b, 4 * b, 2)
+        + _block(4 * b, 4 * b, 1)
+        + _conv(4 * b, c, 1)
+        + _conv(2 * b, c, 1)
+        + _conv(c, c, 3)
+        + 2 * c
+        + _conv(c, 2 * b, 3)
+        + _conv(b, 2 * b, 1)
+        + _conv(2 * b, 2 * b, 3)
+        + 4 * b
+        + _conv(2 * b, b, 3)
+        + _conv(b, b, 1)
+        + _conv(b, b, 3)
+        + 2 * b
+        + _conv(b, b, 3)
+        + _conv(b, f, 1)
+    )
     net = ImageBackbone.from_config(load_config("paper").model.image)
     assert sum(p.numel() for p in net.parameters()) == expected
 

@@ -8,8 +8,14 @@ import pytest
 import torch
 
 from mincd_bench.errors import InputError
-from mincd_bench.models.keypoints import (DETECTORS, KeypointDetector, SuperPointNet, auto_min_distance, spread,
-                                          uniform_grid)
+from mincd_bench.models.keypoints import (
+    DETECTORS,
+    KeypointDetector,
+    SuperPointNet,
+    auto_min_distance,
+    spread,
+    uniform_grid,
+)
 
 H, W, SQUARE = 120, 160, 20
 
@@ -18,8 +24,12 @@ H, W, SQUARE = 120, 160, 20
 def board() -> np.ndarray:
     """A 6 x 8 checkerboard of 20 px squares, slightly blurred and noisy (unique corner maxima)."""
     rng = np.random.default_rng(0)
-    base = (((np.arange(H)[:, None] // SQUARE + np.arange(W)[None] // SQUARE) % 2) * 180 + 40).astype(np.float64)
-    return np.clip(cv2.GaussianBlur(base, (0, 0), 1.0) + rng.normal(0, 1.0, base.shape), 0, 255).astype(np.uint8)
+    base = (
+        ((np.arange(H)[:, None] // SQUARE + np.arange(W)[None] // SQUARE) % 2) * 180 + 40
+    ).astype(np.float64)
+    return np.clip(
+        cv2.GaussianBlur(base, (0, 0), 1.0) + rng.normal(0, 1.0, base.shape), 0, 255
+    ).astype(np.uint8)
 
 
 def _min_pairwise(points: np.ndarray) -> float:
@@ -34,7 +44,12 @@ def test_detector_count_bounds_spread(board, method):
     pts = det(board)
     assert pts.dtype == np.float32 and pts.ndim == 2 and pts.shape[1] == 2
     assert 10 <= len(pts) <= 64
-    assert (pts[:, 0] >= 0).all() and (pts[:, 0] <= W - 1).all() and (pts[:, 1] >= 0).all() and (pts[:, 1] <= H - 1).all()
+    assert (
+        (pts[:, 0] >= 0).all()
+        and (pts[:, 0] <= W - 1).all()
+        and (pts[:, 1] >= 0).all()
+        and (pts[:, 1] <= H - 1).all()
+    )
     if method != "uniform":
         assert _min_pairwise(pts) >= 12.0 - 1e-4
     # spread over the whole image: every quadrant holds keypoints
@@ -45,8 +60,12 @@ def test_detector_count_bounds_spread(board, method):
 
 
 def test_corner_detectors_find_the_board_corners(board):
-    corners = np.stack(np.meshgrid(np.arange(1, W // SQUARE) * SQUARE - 0.5, np.arange(1, H // SQUARE) * SQUARE - 0.5),
-                       -1).reshape(-1, 2)  # 35 inner corners, pixel-centre convention
+    corners = np.stack(
+        np.meshgrid(
+            np.arange(1, W // SQUARE) * SQUARE - 0.5, np.arange(1, H // SQUARE) * SQUARE - 0.5
+        ),
+        -1,
+    ).reshape(-1, 2)  # 35 inner corners, pixel-centre convention
     for method in ("shi-tomasi", "fast"):
         pts = KeypointDetector(method, 35, min_distance=12.0, cache=False)(board)
         d = np.linalg.norm(pts[:, None] - corners[None], axis=-1).min(1)
@@ -107,7 +126,9 @@ def test_superpoint_weights_load_and_detect(tmp_path, board):
     torch.manual_seed(0)
     path = tmp_path / "superpoint_v1.pth"
     torch.save(SuperPointNet().state_dict(), path)
-    det = KeypointDetector("superpoint", 32, superpoint_weights=str(path), superpoint_threshold=0.0, cache=False)
+    det = KeypointDetector(
+        "superpoint", 32, superpoint_weights=str(path), superpoint_threshold=0.0, cache=False
+    )
     pts = det(board[:-1, :-3])  # not multiples of 8: padded inside
     assert 1 <= len(pts) <= 32
     assert (pts[:, 0] >= 4).all() and (pts[:, 0] <= W - 4 - 4).all() and (pts[:, 1] >= 4).all()

@@ -43,7 +43,9 @@ def _dense_reference(conv: KPConv, q, s, f, idx, normalization):
 @pytest.mark.parametrize("normalization", ["positive", "valid"])
 def test_kpconv_matches_dense_reference(normalization):
     q, s, f, idx = _tiny()
-    conv = KPConv(3, 4, 15, radius=0.0625, sigma=0.05, jitter_seed=3, normalization=normalization).double()
+    conv = KPConv(
+        3, 4, 15, radius=0.0625, sigma=0.05, jitter_seed=3, normalization=normalization
+    ).double()
     ours = conv(q, s, f, idx).detach().numpy()
     ref = _dense_reference(conv, q, s, f, idx, normalization)
     assert np.abs(ref).max() > 1e-3  # the neighbourhoods do reach the kernel points
@@ -55,7 +57,9 @@ def test_kpconv_chunked_equals_unchunked():
     conv = KPConv(3, 5, 15, radius=0.0625, sigma=0.05).double()
     full = conv(q, s, f, idx)
     conv.chunk_rows = 7
-    np.testing.assert_allclose(conv(q, s, f, idx).detach().numpy(), full.detach().numpy(), rtol=1e-12)
+    np.testing.assert_allclose(
+        conv(q, s, f, idx).detach().numpy(), full.detach().numpy(), rtol=1e-12
+    )
 
 
 def test_kpconv_gradcheck_float64():

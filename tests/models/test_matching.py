@@ -30,7 +30,9 @@ def _brute_mutual(s, k, largest, rows=None, cols=None, thr=None):
     return out
 
 
-@pytest.mark.parametrize("seed,k,largest", [(0, 1, True), (1, 2, True), (2, 3, False), (3, 5, False), (4, 9, True)])
+@pytest.mark.parametrize(
+    "seed,k,largest", [(0, 1, True), (1, 2, True), (2, 3, False), (3, 5, False), (4, 9, True)]
+)
 def test_mutual_topk_matches_brute_force(seed, k, largest):
     g = torch.Generator().manual_seed(seed)
     s = torch.rand(7, 6, generator=g, dtype=torch.float64)
@@ -38,7 +40,10 @@ def test_mutual_topk_matches_brute_force(seed, k, largest):
     cols = torch.rand(6, generator=g) > 0.25
     thr = 0.4 if largest else 0.6
     assert torch.equal(mutual_topk_mask(s, k, largest), _brute_mutual(s, k, largest))
-    assert torch.equal(mutual_topk_mask(s, k, largest, rows, cols, thr), _brute_mutual(s, k, largest, rows, cols, thr))
+    assert torch.equal(
+        mutual_topk_mask(s, k, largest, rows, cols, thr),
+        _brute_mutual(s, k, largest, rows, cols, thr),
+    )
     batched = torch.stack([s, s.flip(0)])
     got = mutual_topk_mask(batched, k, largest)
     assert torch.equal(got[1], _brute_mutual(s.flip(0), k, largest))
@@ -67,16 +72,22 @@ def test_coarse_matching_threshold_and_fallback():
     assert n_mutual > 6
     # loose threshold: every mutual pair passes and is kept
     a, b, s = coarse_matching(img, pcd, img_m, pcd_m, 3, 10.0, 4)
-    assert sorted(zip(a.tolist(), b.tolist())) == sorted(zip(ii.tolist(), pp.tolist()))
+    assert sorted(zip(a.tolist(), b.tolist(), strict=False)) == sorted(
+        zip(ii.tolist(), pp.tolist(), strict=False)
+    )
     torch.testing.assert_close(s, dist[a, b])
     # threshold between: more than min_pairs pass -> exactly those passing
     thr = float(d.sort().values[5])
     a, b, s = coarse_matching(img, pcd, img_m, pcd_m, 3, thr, 4)
-    assert sorted(zip(a.tolist(), b.tolist())) == sorted((int(i), int(p)) for i, p, x in zip(ii, pp, d) if x <= thr)
+    assert sorted(zip(a.tolist(), b.tolist(), strict=False)) == sorted(
+        (int(i), int(p)) for i, p, x in zip(ii, pp, d, strict=False) if x <= thr
+    )
     # strict threshold: fallback to the min_pairs best mutual pairs
     a, b, s = coarse_matching(img, pcd, img_m, pcd_m, 3, 0.0, 4)
     best = d.argsort()[:4]
-    assert sorted(zip(a.tolist(), b.tolist())) == sorted(zip(ii[best].tolist(), pp[best].tolist()))
+    assert sorted(zip(a.tolist(), b.tolist(), strict=False)) == sorted(
+        zip(ii[best].tolist(), pp[best].tolist(), strict=False)
+    )
     # fallback asks for more than exist: all mutual pairs
     a, _, _ = coarse_matching(img, pcd, img_m, pcd_m, 3, 0.0, 1000)
     assert len(a) == n_mutual
@@ -104,8 +115,11 @@ def test_fine_matching_matches_brute_force():
         for q in range(5):
             sim = 0.5 * (img_f[img_patches[q]] @ pcd_f[pcd_patches[q].clamp(max=n - 1)].t() + 1)
             m = _brute_mutual(sim, k, True, None, pcd_masks[q], thr)
-            want |= {(int(img_patches[q, r]), int(pcd_patches[q, col])) for r, col in torch.nonzero(m).tolist()}
-        assert set(zip(pix.tolist(), pts.tolist())) == want
+            want |= {
+                (int(img_patches[q, r]), int(pcd_patches[q, col]))
+                for r, col in torch.nonzero(m).tolist()
+            }
+        assert set(zip(pix.tolist(), pts.tolist(), strict=False)) == want
         assert len(pix) == len(want)  # duplicates removed
         assert (pts < n).all()
     assert len(want) > 0

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import copy
-from dataclasses import replace
 import math
+from dataclasses import replace
 
 import pytest
 import torch
@@ -12,7 +12,13 @@ import torch
 from mincd_bench.config import load_config
 from mincd_bench.data.batch import PairSample, collate
 from mincd_bench.errors import InputError
-from mincd_bench.geometry.camera import apply_transform, backproject, inverse_transform, make_transform, project
+from mincd_bench.geometry.camera import (
+    apply_transform,
+    backproject,
+    inverse_transform,
+    make_transform,
+    project,
+)
 from mincd_bench.losses import MatrLoss
 from mincd_bench.models.matr import Matr, MatrOutput
 from mincd_bench.models.pyramid import PyramidTransform, calibrate_neighbor_limits, pyramid_params
@@ -48,19 +54,38 @@ def synthetic_pair(cfg, seed=0, num_points=400, inputs="matr"):
     uv = torch.stack([u, v], -1).reshape(-1, 2)
     depth = _box_depth(uv.float(), k)
     cam = backproject(uv.float(), depth, k)
-    texture = torch.sin(11 * cam[:, 0]) * torch.cos(7 * cam[:, 1]) + torch.sin(5 * cam[:, 2] + 3 * cam[:, 0])
+    texture = torch.sin(11 * cam[:, 0]) * torch.cos(7 * cam[:, 1]) + torch.sin(
+        5 * cam[:, 2] + 3 * cam[:, 0]
+    )
     image = ((texture - texture.min()) / (texture.max() - texture.min())).reshape(1, h, w)
     sel = torch.randperm(h * w, generator=g)[:num_points]
-    cloud_to_camera = make_transform(_rotation([1.0, 2.0, 0.5], 0.3), torch.tensor([0.05, -0.02, 0.1]))
+    cloud_to_camera = make_transform(
+        _rotation([1.0, 2.0, 0.5], 0.3), torch.tensor([0.05, -0.02, 0.1])
+    )
     points = apply_transform(cam[sel], inverse_transform(cloud_to_camera))
-    image, image_u8, feats = image - image.mean(), (image[0] * 255).to(torch.uint8), torch.ones(num_points, 1)
+    image, image_u8, feats = (
+        image - image.mean(),
+        (image[0] * 255).to(torch.uint8),
+        torch.ones(num_points, 1),
+    )
     if inputs == "paper":
-        image, image_u8, feats = _paper_inputs(cam, depth.reshape(h, w), k, texture, sel, cloud_to_camera)
+        image, image_u8, feats = _paper_inputs(
+            cam, depth.reshape(h, w), k, texture, sel, cloud_to_camera
+        )
     return PairSample(
-        image=image, image_u8=image_u8, depth=depth.reshape(h, w),
-        points=points, feats=feats, intrinsics=k, cloud_to_camera=cloud_to_camera,
-        corr_pixels=uv[sel], corr_indices=torch.arange(num_points), scene="box", dataset="test",
-        pair_id=f"box-{seed}", overlap=1.0,
+        image=image,
+        image_u8=image_u8,
+        depth=depth.reshape(h, w),
+        points=points,
+        feats=feats,
+        intrinsics=k,
+        cloud_to_camera=cloud_to_camera,
+        corr_pixels=uv[sel],
+        corr_indices=torch.arange(num_points),
+        scene="box",
+        dataset="test",
+        pair_id=f"box-{seed}",
+        overlap=1.0,
     )
 
 
@@ -74,13 +99,23 @@ def _paper_inputs(cam, depth, k, texture, sel, cloud_to_camera):
 
     h, w = depth.shape
     unit = lambda t: (t - t.min()) / (t.max() - t.min())  # noqa: E731
-    channels = [unit(texture), unit(torch.cos(9 * cam[:, 1] + 2 * cam[:, 2])), unit(torch.sin(6 * cam[:, 0] * cam[:, 2]))]
+    channels = [
+        unit(texture),
+        unit(torch.cos(9 * cam[:, 1] + 2 * cam[:, 2])),
+        unit(torch.sin(6 * cam[:, 0] * cam[:, 2])),
+    ]
     rgb = (torch.stack(channels, -1).reshape(h, w, 3) * 255).round().to(torch.uint8).numpy()
     gray = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
     normals = depth_normals(depth.numpy(), k.numpy())
-    cloud_normals = normals.reshape(-1, 3)[sel.numpy()] @ cloud_to_camera[:3, :3].numpy().astype(np.float64)  # R^T n
+    cloud_normals = normals.reshape(-1, 3)[sel.numpy()] @ cloud_to_camera[:3, :3].numpy().astype(
+        np.float64
+    )  # R^T n
     feats = paper_point_feats(rgb.reshape(-1, 3)[sel.numpy()], cloud_normals)
-    return torch.from_numpy(paper_image(rgb, gray, normals)), torch.from_numpy(gray), torch.from_numpy(feats)
+    return (
+        torch.from_numpy(paper_image(rgb, gray, normals)),
+        torch.from_numpy(gray),
+        torch.from_numpy(feats),
+    )
 
 
 def _batch(cfg, seeds):
@@ -100,13 +135,17 @@ def test_synthetic_pair_is_consistent(cfg):
     s = synthetic_pair(cfg)
     pix, z = project(apply_transform(s.points, s.cloud_to_camera), s.intrinsics)
     torch.testing.assert_close(pix, s.corr_pixels.float(), atol=1e-3, rtol=0)
-    torch.testing.assert_close(z, s.depth[s.corr_pixels[:, 1], s.corr_pixels[:, 0]], atol=1e-5, rtol=0)
+    torch.testing.assert_close(
+        z, s.depth[s.corr_pixels[:, 1], s.corr_pixels[:, 0]], atol=1e-5, rtol=0
+    )
 
 
 def test_forward_backward_end_to_end(cfg):
     torch.manual_seed(0)
     cfg = copy.deepcopy(cfg)
-    cfg.model.matching.fine_threshold = 0.0  # untrained features rarely pass 0.75: keep every mutual top-k match
+    cfg.model.matching.fine_threshold = (
+        0.0  # untrained features rarely pass 0.75: keep every mutual top-k match
+    )
     model = Matr(cfg)
     batch = _batch(cfg, [0])
     outs = model(batch)
@@ -125,24 +164,36 @@ def test_forward_backward_end_to_end(cfg):
     assert out.pcd_patch_indices.shape[0] == m and out.pcd_patch_masks.any()
     q = out.patch_corr_img.numel()
     assert q > 0 and out.patch_corr_pcd.shape == out.patch_corr_distances.shape == (q,)
-    assert out.pcd_patch_masks[out.patch_corr_pcd].all() and out.img_patch_masks[out.patch_corr_img].all()
+    assert (
+        out.pcd_patch_masks[out.patch_corr_pcd].all()
+        and out.img_patch_masks[out.patch_corr_img].all()
+    )
     kk = out.corr_scores.numel()
     assert kk > 0 and out.corr_pixels.shape == (kk, 2) and out.corr_points.shape == (kk, 3)
     flat = out.corr_pixels[:, 1].long() * w + out.corr_pixels[:, 0].long()
     assert torch.equal(flat, out.corr_pixel_indices)
     assert torch.equal(out.corr_points, batch.points[0][out.corr_point_indices])
-    assert len(set(zip(flat.tolist(), out.corr_point_indices.tolist()))) == kk  # no duplicates
-    want = 0.5 * ((out.img_feats_f.flatten(1)[:, flat].t() * out.pcd_feats_f[out.corr_point_indices]).sum(1) + 1)
+    assert (
+        len(set(zip(flat.tolist(), out.corr_point_indices.tolist(), strict=False))) == kk
+    )  # no duplicates
+    want = 0.5 * (
+        (out.img_feats_f.flatten(1)[:, flat].t() * out.pcd_feats_f[out.corr_point_indices]).sum(1)
+        + 1
+    )
     torch.testing.assert_close(out.corr_scores, want)
     assert out.corr_scores.requires_grad  # differentiable weights for the pose-loss variants
     # every match lies inside a matched patch pair: its pixel in the image patch, its point in the node's patch
     grid = out.patch_grid
     pairs = set()
     for level, pos, local in grid.split(out.patch_corr_img):
-        for j, loc in zip(pos.tolist(), local.tolist()):
+        for j, loc in zip(pos.tolist(), local.tolist(), strict=False):
             members = set(grid.pixel_indices[level][loc].tolist())
             pts = set(out.pcd_patch_indices[out.patch_corr_pcd[j]].tolist())
-            pairs |= {(a, b) for a, b in zip(flat.tolist(), out.corr_point_indices.tolist()) if a in members and b in pts}
+            pairs |= {
+                (a, b)
+                for a, b in zip(flat.tolist(), out.corr_point_indices.tolist(), strict=False)
+                if a in members and b in pts
+            }
     assert len(pairs) == kk
     gt = out.gt_overlaps
     assert gt is not None and gt.img_indices.numel() > 0  # the GT pose gives overlapping patches

@@ -39,7 +39,11 @@ def official_layout() -> dict[str, tuple[int, ...]]:
         basic_block(f"img_backbone.encoder{stage}.0", cin, cout, 1 if stage == 2 else 2)
         basic_block(f"img_backbone.encoder{stage}.1", cout, cout, 1)
     conv_block("img_backbone.decoder4_1", 4 * b, 4 * b, 1, norm=False)
-    for k, (lat_in, width, out) in {3: (2 * b, 4 * b, 2 * b), 2: (b, 2 * b, b), 1: (b, b, b)}.items():
+    for k, (lat_in, width, out) in {
+        3: (2 * b, 4 * b, 2 * b),
+        2: (b, 2 * b, b),
+        1: (b, b, b),
+    }.items():
         conv_block(f"img_backbone.decoder{k}_1", lat_in, width, 1, norm=False)
         conv_block(f"img_backbone.decoder{k}_2.0", width, width, 3)
         conv_block(f"img_backbone.decoder{k}_2.1", width, out, 3, norm=False)
@@ -50,7 +54,11 @@ def official_layout() -> dict[str, tuple[int, ...]]:
         s[f"{name}.norm.norm.weight"], s[f"{name}.norm.norm.bias"] = (cout,), (cout,)
 
     def kpconv_block(name, cin, cout):
-        s[f"{name}.conv.weights"], s[f"{name}.conv.bias"], s[f"{name}.conv.kernel_points"] = (15, cin, cout), (cout,), (15, 3)
+        s[f"{name}.conv.weights"], s[f"{name}.conv.bias"], s[f"{name}.conv.kernel_points"] = (
+            (15, cin, cout),
+            (cout,),
+            (15, 3),
+        )
         s[f"{name}.norm.norm.weight"], s[f"{name}.norm.norm.bias"] = (cout,), (cout,)
 
     def residual(name, cin, cout):
@@ -63,9 +71,18 @@ def official_layout() -> dict[str, tuple[int, ...]]:
 
     d = 64  # point_backbone.init_dim
     kpconv_block("pcd_backbone.encoder1_1", 1, d)
-    blocks = {"1_2": (d, 2 * d), "2_1": (2 * d, 2 * d), "2_2": (2 * d, 4 * d), "2_3": (4 * d, 4 * d),
-              "3_1": (4 * d, 4 * d), "3_2": (4 * d, 8 * d), "3_3": (8 * d, 8 * d), "4_1": (8 * d, 8 * d),
-              "4_2": (8 * d, 16 * d), "4_3": (16 * d, 16 * d)}
+    blocks = {
+        "1_2": (d, 2 * d),
+        "2_1": (2 * d, 2 * d),
+        "2_2": (2 * d, 4 * d),
+        "2_3": (4 * d, 4 * d),
+        "3_1": (4 * d, 4 * d),
+        "3_2": (4 * d, 8 * d),
+        "3_3": (8 * d, 8 * d),
+        "4_1": (8 * d, 8 * d),
+        "4_2": (8 * d, 16 * d),
+        "4_3": (16 * d, 16 * d),
+    }
     for key, (cin, cout) in blocks.items():
         residual(f"pcd_backbone.encoder{key}", cin, cout)
     unary("pcd_backbone.decoder3", 24 * d, 8 * d)
@@ -74,8 +91,13 @@ def official_layout() -> dict[str, tuple[int, ...]]:
     s["pcd_backbone.out_proj.weight"], s["pcd_backbone.out_proj.bias"] = (128, 2 * d), (128,)
 
     h = 256
-    for name, cin in {"img_emb_proj": 10 * 4 + 2, "pcd_emb_proj": 10 * 6 + 3, "img_in_proj": 512,
-                      "pcd_in_proj": 1024, "out_proj": h}.items():
+    for name, cin in {
+        "img_emb_proj": 10 * 4 + 2,
+        "pcd_emb_proj": 10 * 6 + 3,
+        "img_in_proj": 512,
+        "pcd_in_proj": 1024,
+        "out_proj": h,
+    }.items():
         s[f"transformer.{name}.weight"], s[f"transformer.{name}.bias"] = (h, cin), (h,)
     for i in range(6):
         p = f"transformer.transformer.{i}"
@@ -109,21 +131,44 @@ def _ours() -> dict[str, torch.Tensor]:
 def test_official_layout_converts_loads_strictly_and_round_trips():
     official = _official()
     state, names = ow.from_official(official, _ours())
-    assert len(official) == len(names) == len(state) == len(_ours()) == 389  # one to one, every tensor
+    assert (
+        len(official) == len(names) == len(state) == len(_ours()) == 389
+    )  # one to one, every tensor
     model = Matr(load_config("paper"))
     model.load_state_dict(state, strict=True)
     back = ow.to_official(model.state_dict(), names)
-    assert back.keys() == official.keys() and all(torch.equal(back[k], official[k]) for k in official)
+    assert back.keys() == official.keys() and all(
+        torch.equal(back[k], official[k]) for k in official
+    )
     # spot checks of the renames
     assert names["img_backbone.decoder3_1.conv.weight"] == "image_backbone.lateral3.0.weight"
-    assert names["img_backbone.encoder3.0.identity.norm.bias"] == "image_backbone.encoder3.0.shortcut.1.bias"
-    assert names["pcd_backbone.encoder1_1.conv.kernel_points"] == "point_backbone.stem.conv.kernel_points"
-    assert names["pcd_backbone.encoder4_3.conv.norm.norm.weight"] == "point_backbone.encoders.3.2.conv.norm.weight"
+    assert (
+        names["img_backbone.encoder3.0.identity.norm.bias"]
+        == "image_backbone.encoder3.0.shortcut.1.bias"
+    )
+    assert (
+        names["pcd_backbone.encoder1_1.conv.kernel_points"]
+        == "point_backbone.stem.conv.kernel_points"
+    )
+    assert (
+        names["pcd_backbone.encoder4_3.conv.norm.norm.weight"]
+        == "point_backbone.encoders.3.2.conv.norm.weight"
+    )
     assert names["pcd_backbone.decoder3.mlp.weight"] == "point_backbone.decoders.2.mlp.weight"
-    assert names["transformer.transformer.5.output.squeeze.weight"] == "transformer.layers.5.ffn.2.weight"
-    assert names["img_pyramid.downsample2.conv2.conv.weight"] == "patch_pyramid.downsample.1.conv2.0.weight"
-    torch.testing.assert_close(state["point_backbone.encoders.1.0.conv.conv.weights"],
-                               official["pcd_backbone.encoder2_1.conv.conv.weights"], rtol=0, atol=0)
+    assert (
+        names["transformer.transformer.5.output.squeeze.weight"]
+        == "transformer.layers.5.ffn.2.weight"
+    )
+    assert (
+        names["img_pyramid.downsample2.conv2.conv.weight"]
+        == "patch_pyramid.downsample.1.conv2.0.weight"
+    )
+    torch.testing.assert_close(
+        state["point_backbone.encoders.1.0.conv.conv.weights"],
+        official["pcd_backbone.encoder2_1.conv.conv.weights"],
+        rtol=0,
+        atol=0,
+    )
 
 
 def test_embedding_columns_are_reordered_to_our_feature_order():
@@ -131,12 +176,21 @@ def test_embedding_columns_are_reordered_to_our_feature_order():
     from mincd_bench.models.transformer import FourierEmbedding
 
     x = torch.randn(5, 2, dtype=torch.float64)
-    thetas = x[:, None, :] * (2.0 ** torch.arange(10, dtype=torch.float64))[None, :, None]  # (5, L, D)
-    official_features = torch.cat([x, torch.cat([thetas.sin(), thetas.cos()], -1).reshape(5, -1)], -1)
+    thetas = (
+        x[:, None, :] * (2.0 ** torch.arange(10, dtype=torch.float64))[None, :, None]
+    )  # (5, L, D)
+    official_features = torch.cat(
+        [x, torch.cat([thetas.sin(), thetas.cos()], -1).reshape(5, -1)], -1
+    )
     w = torch.randn(256, 42, dtype=torch.float64).float()
     state, _ = ow.from_official({**_official(), "transformer.img_emb_proj.weight": w}, _ours())
     ours = state["transformer.img_pos.weight"].double()
-    torch.testing.assert_close(FourierEmbedding(10)(x) @ ours.t(), official_features @ w.double().t(), rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(
+        FourierEmbedding(10)(x) @ ours.t(),
+        official_features @ w.double().t(),
+        rtol=1e-12,
+        atol=1e-12,
+    )
     assert ow.embedding_permutation(42, 2)[:6] == [0, 1, 2, 3, 6, 7]
 
 
@@ -149,7 +203,10 @@ def test_unmapped_or_misshaped_tensors_fail_loudly():
         ow.from_official(official, _ours())
     text = str(err.value)
     assert "4 problem(s)" in text and "img_backbone.extra_head.weight (3,): no rule maps it" in text
-    assert "transformer.out_proj.weight (256, 128) -> transformer.out.weight (256, 256): shape differs" in text
+    assert (
+        "transformer.out_proj.weight (256, 128) -> transformer.out.weight (256, 256): shape differs"
+        in text
+    )
     assert "point_backbone.out_proj.bias (128,): no official tensor fills it" in text
     assert "transformer.out.weight (256, 256): no official tensor fills it" in text
 
@@ -160,9 +217,14 @@ def test_cli_writes_a_trunk_file(tmp_path, capsys):
     assert main(["convert-weights", str(src), "--out", str(tmp_path / "our.ckpt")]) == 0
     assert "389 of 389 official tensors mapped onto all 389 of the model" in capsys.readouterr().out
     blob = read_trunk(tmp_path / "our.ckpt")
-    assert torch.equal(blob["state_dict"]["transformer.out.weight"], _official()["transformer.out_proj.weight"])
+    assert torch.equal(
+        blob["state_dict"]["transformer.out.weight"], _official()["transformer.out_proj.weight"]
+    )
     torch.save({"model": {"img_backbone.encoder1.conv.weight": torch.zeros(1)}}, src)
     assert main(["convert-weights", str(src), "--out", str(tmp_path / "bad.ckpt")]) == 2
     err = capsys.readouterr().err.strip()
-    assert err.startswith("error: convert-weights: expected every tensor to map one to one") and "\n" not in err
+    assert (
+        err.startswith("error: convert-weights: expected every tensor to map one to one")
+        and "\n" not in err
+    )
     assert not (tmp_path / "bad.ckpt").exists()

@@ -7,7 +7,9 @@ from mincd_bench.models.patches import point_to_node_partition
 
 
 def _brute(points, nodes, max_points):
-    d = np.linalg.norm(points[:, None].astype(np.float64) - nodes[None].astype(np.float64), axis=-1)  # (N, M)
+    d = np.linalg.norm(
+        points[:, None].astype(np.float64) - nodes[None].astype(np.float64), axis=-1
+    )  # (N, M)
     owner = d.argmin(1)
     members = []
     for j in range(len(nodes)):
@@ -20,8 +22,12 @@ def _brute(points, nodes, max_points):
 def test_partition_matches_brute_force(max_points):
     rng = np.random.default_rng(0)
     points = rng.random((500, 3)).astype(np.float32)
-    nodes = np.concatenate([rng.random((30, 3)), [[5.0, 5.0, 5.0]]]).astype(np.float32)  # the last gets nothing
-    idx, mask, p2n = point_to_node_partition(torch.from_numpy(points), torch.from_numpy(nodes), max_points)
+    nodes = np.concatenate([rng.random((30, 3)), [[5.0, 5.0, 5.0]]]).astype(
+        np.float32
+    )  # the last gets nothing
+    idx, mask, p2n = point_to_node_partition(
+        torch.from_numpy(points), torch.from_numpy(nodes), max_points
+    )
     owner, members = _brute(points, nodes, max_points)
     np.testing.assert_array_equal(p2n.numpy(), owner)
     assert idx.dtype == torch.int64 and mask.dtype == torch.bool
@@ -29,7 +35,7 @@ def test_partition_matches_brute_force(max_points):
     for j, mine in enumerate(members):
         row = idx[j].numpy()
         np.testing.assert_array_equal(row[: len(mine)], mine)  # closest first
-        assert (row[len(mine):] == len(points)).all()  # padded with N
+        assert (row[len(mine) :] == len(points)).all()  # padded with N
         np.testing.assert_array_equal(mask[j].numpy(), row < len(points))
     assert not mask[-1].any()
     if max_points == 6:
@@ -56,7 +62,7 @@ def _nearest_node_reference(points, nodes, chunk_elements=1 << 22):
     rows = max(1, chunk_elements // max(1, nodes.shape[0]))
     index, dist = [], []
     for start in range(0, points.shape[0], rows):
-        sq = (points[start:start + rows, None, :] - nodes[None]).pow(2).sum(-1)
+        sq = (points[start : start + rows, None, :] - nodes[None]).pow(2).sum(-1)
         d, i = sq.min(1)
         index.append(i)
         dist.append(d)
@@ -101,7 +107,12 @@ def test_partition_by_scatter_is_the_reference(max_points):
     g = torch.Generator().manual_seed(3)
     points = torch.rand(2000, 3, generator=g)
     points[:40] = points[40:80]  # duplicate points: equal distances, ties broken by index
-    nodes = torch.cat([torch.rand(60, 3, generator=g), torch.full((1, 3), 7.0)])  # the last gets none
-    got, ref = point_to_node_partition(points, nodes, max_points), _partition_reference(points, nodes, max_points)
+    nodes = torch.cat(
+        [torch.rand(60, 3, generator=g), torch.full((1, 3), 7.0)]
+    )  # the last gets none
+    got, ref = (
+        point_to_node_partition(points, nodes, max_points),
+        _partition_reference(points, nodes, max_points),
+    )
     for a, b in zip(got, ref, strict=True):
         assert a.dtype == b.dtype and torch.equal(a, b)

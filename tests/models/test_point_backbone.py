@@ -52,13 +52,18 @@ def test_backbone_is_deterministic_and_switches_run():
     torch.manual_seed(0)
     b = PointBackbone(cfg)(feats, pyr)[1]
     assert torch.equal(a, b)
-    cfg2 = load_config("smoke", ["model.point.init_channels=4", "model.point.coarse_channels=64"]).model.point
+    cfg2 = load_config(
+        "smoke", ["model.point.init_channels=4", "model.point.coarse_channels=64"]
+    ).model.point
     cfg2.update(upsampling="nearest", kernel_jitter=False, kpconv_normalization="valid")
     model = PointBackbone(cfg2)
     coarse, fine = model(feats, pyr)
     assert coarse.shape[1] == 64 and fine.shape[0] == len(feats)
-    assert all(m.kernel_points.equal(model.stem.conv.kernel_points)
-               for m in model.modules() if isinstance(m, KPConv) and m.radius == model.stem.conv.radius)
+    assert all(
+        m.kernel_points.equal(model.stem.conv.kernel_points)
+        for m in model.modules()
+        if isinstance(m, KPConv) and m.radius == model.stem.conv.radius
+    )
 
 
 def test_decoder_equals_unary_on_concatenation():
@@ -69,10 +74,16 @@ def test_decoder_equals_unary_on_concatenation():
     model = PointBackbone(cfg).double()
     dec = model.decoders[0]
     x = torch.randn(len(pyr.points[1]), dec.up_channels, dtype=torch.float64)
-    skip = torch.randn(len(pyr.points[0]), dec.mlp.in_features - dec.up_channels, dtype=torch.float64)
+    skip = torch.randn(
+        len(pyr.points[0]), dec.mlp.in_features - dec.up_channels, dtype=torch.float64
+    )
     p0, p1 = pyr.points[0].double(), pyr.points[1].double()
     ours = dec(p0, p1, x, skip, pyr.upsampling[0], "interpolate")
-    ref = dec.act(dec.norm(dec.mlp(torch.cat([upsample(p0, p1, x, pyr.upsampling[0], "interpolate"), skip], 1))))
+    ref = dec.act(
+        dec.norm(
+            dec.mlp(torch.cat([upsample(p0, p1, x, pyr.upsampling[0], "interpolate"), skip], 1))
+        )
+    )
     torch.testing.assert_close(ours, ref, rtol=1e-10, atol=1e-10)
 
 
@@ -117,12 +128,22 @@ def test_parameter_count_matches_official_layout(profile):
     cfg = load_config(profile).model.point
     model = PointBackbone(cfg)
     ours = sum(p.numel() for p in model.parameters())
-    assert ours == _official_param_count(cfg.in_channels, cfg.init_channels, cfg.fine_channels,
-                                         cfg.kernel_size, cfg.num_stages)
+    assert ours == _official_param_count(
+        cfg.in_channels, cfg.init_channels, cfg.fine_channels, cfg.kernel_size, cfg.num_stages
+    )
 
 
 def test_group_count_like_vision3d():
-    assert [group_count(c) for c in (16, 32, 64, 128, 256, 512, 1024, 48)] == [2, 4, 8, 16, 32, 32, 32, 4]
+    assert [group_count(c) for c in (16, 32, 64, 128, 256, 512, 1024, 48)] == [
+        2,
+        4,
+        8,
+        16,
+        32,
+        32,
+        32,
+        4,
+    ]
     assert group_count(8) == 1 and group_count(4) == 1
 
 

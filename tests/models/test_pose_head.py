@@ -7,15 +7,24 @@ import torch
 
 from mincd_bench.config import load_config
 from mincd_bench.errors import InputError
-from mincd_bench.models.pose_head import PointTransformerLayer, PoseHead, bearing_vectors, knn_indices
+from mincd_bench.models.pose_head import (
+    PointTransformerLayer,
+    PoseHead,
+    bearing_vectors,
+    knn_indices,
+)
 
 
 def _inputs(m=40, n=60, c=8, seed=0):
     g = torch.Generator().manual_seed(seed)
     pix = torch.rand(m, 2, generator=g) * torch.tensor([64.0, 48.0])
     k = torch.tensor([[50.0, 0, 31.5], [0, 50.0, 23.5], [0, 0, 1]])
-    return (bearing_vectors(pix, k), torch.randn(m, c, generator=g).requires_grad_(),
-            torch.randn(n, 3, generator=g), torch.randn(n, c, generator=g).requires_grad_())
+    return (
+        bearing_vectors(pix, k),
+        torch.randn(m, c, generator=g).requires_grad_(),
+        torch.randn(n, 3, generator=g),
+        torch.randn(n, c, generator=g).requires_grad_(),
+    )
 
 
 def test_knn_matches_brute_force():

@@ -34,7 +34,7 @@ def _check_neighbors(ours, q, s, radius, limit):
     for i in range(len(q)):
         inside = np.flatnonzero(d[i] < radius)
         valid = ours[i][ours[i] < len(s)]
-        assert (ours[i][len(valid):] == len(s)).all()  # padding only at the end
+        assert (ours[i][len(valid) :] == len(s)).all()  # padding only at the end
         assert len(valid) == min(limit, len(inside))
         assert np.all(np.diff(d[i, valid]) >= -1e-12)  # nearest first
         if len(inside) <= limit:
@@ -56,7 +56,9 @@ def test_grid_subsample_is_voxel_centroids():
     assert ours.dtype == np.float32 and ours.shape == expected.shape
     np.testing.assert_allclose(np.array(sorted(ours.tolist())), expected, atol=1e-6)
     # every centroid lies inside its own voxel
-    assert len({tuple(np.floor(c / voxel).astype(int)) for c in ours.astype(np.float64)}) == len(ours)
+    assert len({tuple(np.floor(c / voxel).astype(int)) for c in ours.astype(np.float64)}) == len(
+        ours
+    )
 
 
 def test_pyramid_matches_brute_force():
@@ -66,8 +68,10 @@ def test_pyramid_matches_brute_force():
     assert pyr.num_levels == 3 and len(pyr.subsampling) == 2 and len(pyr.upsampling) == 2
     np.testing.assert_array_equal(pyr.points[0].numpy(), pts)  # level 0 = the input, unsubsampled
     for level in range(1, 3):
-        np.testing.assert_allclose(pyr.points[level].numpy(),
-                                   grid_subsample(pyr.points[level - 1].numpy(), voxel * 2**level))
+        np.testing.assert_allclose(
+            pyr.points[level].numpy(),
+            grid_subsample(pyr.points[level - 1].numpy(), voxel * 2**level),
+        )
         assert len(pyr.points[level]) < len(pyr.points[level - 1])
     capped = padded = 0
     for level in range(3):
@@ -79,7 +83,9 @@ def test_pyramid_matches_brute_force():
             nxt = pyr.points[level + 1].numpy()
             _check_neighbors(pyr.subsampling[level], nxt, p, r, limits[level])
             _check_neighbors(pyr.upsampling[level], p, nxt, 2 * r, limits[level + 1])
-            assert (pyr.upsampling[level][:, 0] < len(nxt)).all()  # every point has a coarser neighbour
+            assert (
+                pyr.upsampling[level][:, 0] < len(nxt)
+            ).all()  # every point has a coarser neighbour
     assert capped > 0 and padded > 0  # the limits cut some neighbourhoods, others are padded
     assert pyr.radii == pytest.approx((0.0625, 0.125, 0.25))
 
@@ -99,7 +105,9 @@ def test_pyramid_to_and_bad_input():
 def test_calibration_percentile_against_brute_force():
     clouds = [_cloud(300, seed=s) for s in range(3)]
     voxel, radius = 0.025, 0.0625
-    limits = calibrate_neighbor_limits(clouds, 2, voxel, radius, percentile=0.8, sample_threshold=None)
+    limits = calibrate_neighbor_limits(
+        clouds, 2, voxel, radius, percentile=0.8, sample_threshold=None
+    )
     hist_n = histogram_size(voxel, radius)
     for level in range(2):
         counts = []
@@ -128,16 +136,25 @@ def test_calibration_stops_after_sample_threshold():
 def test_calibration_cache(tmp_path):
     cache = tmp_path / "limits.json"
     clouds = [_cloud(300, seed=s) for s in range(2)]
-    limits = calibrate_neighbor_limits(clouds, 3, 0.025, 0.0625, cache=cache, fingerprint="toy-train")
+    limits = calibrate_neighbor_limits(
+        clouds, 3, 0.025, 0.0625, cache=cache, fingerprint="toy-train"
+    )
     assert cache.is_file()
 
     def untouched():
         raise AssertionError("the cache hit must not read the clouds")
         yield
 
-    assert calibrate_neighbor_limits(untouched(), 3, 0.025, 0.0625, cache=cache, fingerprint="toy-train") == limits
+    assert (
+        calibrate_neighbor_limits(
+            untouched(), 3, 0.025, 0.0625, cache=cache, fingerprint="toy-train"
+        )
+        == limits
+    )
     # other params or another dataset: a new entry in the same file
-    calibrate_neighbor_limits(clouds, 3, 0.025, 0.0625, percentile=0.5, cache=cache, fingerprint="toy-train")
+    calibrate_neighbor_limits(
+        clouds, 3, 0.025, 0.0625, percentile=0.5, cache=cache, fingerprint="toy-train"
+    )
     assert len(json.loads(cache.read_text())) == 2
     calibrate_neighbor_limits(clouds[:1], 3, 0.025, 0.0625, cache=cache, fingerprint="toy-other")
     assert len(json.loads(cache.read_text())) == 3
@@ -152,10 +169,19 @@ def test_calibration_cache(tmp_path):
 def _sample(points):
     n = len(points)
     return PairSample(
-        image=torch.zeros(1, 4, 4), image_u8=torch.zeros(4, 4, dtype=torch.uint8), depth=torch.zeros(4, 4),
-        points=torch.from_numpy(points), feats=torch.ones(n, 1), intrinsics=torch.eye(3),
-        cloud_to_camera=torch.eye(4), corr_pixels=torch.zeros(0, 2, dtype=torch.long),
-        corr_indices=torch.zeros(0, dtype=torch.long), scene="s", dataset="d", pair_id="p", overlap=1.0,
+        image=torch.zeros(1, 4, 4),
+        image_u8=torch.zeros(4, 4, dtype=torch.uint8),
+        depth=torch.zeros(4, 4),
+        points=torch.from_numpy(points),
+        feats=torch.ones(n, 1),
+        intrinsics=torch.eye(3),
+        cloud_to_camera=torch.eye(4),
+        corr_pixels=torch.zeros(0, 2, dtype=torch.long),
+        corr_indices=torch.zeros(0, dtype=torch.long),
+        scene="s",
+        dataset="d",
+        pair_id="p",
+        overlap=1.0,
     )
 
 
@@ -168,7 +194,7 @@ def test_pyramid_transform_pickles_and_sets_extras():
     pyr = sample.extras["pyramid"]
     assert isinstance(pyr, PointPyramid) and pyr.num_levels == cfg.num_stages
     ref = transform(_sample(_cloud(200)))
-    for a, b in zip(pyr.neighbors, ref.extras["pyramid"].neighbors):
+    for a, b in zip(pyr.neighbors, ref.extras["pyramid"].neighbors, strict=False):
         assert torch.equal(a, b)
 
 
@@ -184,12 +210,16 @@ def _one_thread_pyramid(points, num_stages, voxel, radius, limits):
     out = {}
     for level in range(num_stages):
         r = radius * 2**level
-        out[f"neighbors{level}"] = trees[level].query(levels[level], k=limits[level], distance_upper_bound=r)[1]
+        out[f"neighbors{level}"] = trees[level].query(
+            levels[level], k=limits[level], distance_upper_bound=r
+        )[1]
         if level + 1 < num_stages:
-            out[f"subsampling{level}"] = trees[level].query(levels[level + 1], k=limits[level],
-                                                            distance_upper_bound=r)[1]
-            out[f"upsampling{level}"] = trees[level + 1].query(levels[level], k=limits[level + 1],
-                                                               distance_upper_bound=2 * r)[1]
+            out[f"subsampling{level}"] = trees[level].query(
+                levels[level + 1], k=limits[level], distance_upper_bound=r
+            )[1]
+            out[f"upsampling{level}"] = trees[level + 1].query(
+                levels[level], k=limits[level + 1], distance_upper_bound=2 * r
+            )[1]
     return levels, out
 
 
@@ -197,7 +227,9 @@ def _tied_clouds():
     """Clouds whose searches tie: a lattice at the voxel pitch (equidistant neighbours), the same
     lattice with every point twice (zero distances), and a random cloud with 20 % duplicates."""
     voxel = 0.025
-    grid = np.stack(np.meshgrid(*[np.arange(n) for n in (14, 11, 6)], indexing="ij"), -1).reshape(-1, 3)
+    grid = np.stack(np.meshgrid(*[np.arange(n) for n in (14, 11, 6)], indexing="ij"), -1).reshape(
+        -1, 3
+    )
     lattice = (grid * voxel + 0.0101).astype(np.float32)
     rng = np.random.default_rng(3)
     rand = _cloud(3000, seed=4)
@@ -220,7 +252,9 @@ def test_threaded_search_gives_the_one_thread_indices(cloud):
                     continue
                 ours = getattr(pyr, kind)[level]
                 assert ours.dtype == torch.int64
-                np.testing.assert_array_equal(ours.numpy(), ref[f"{kind}{level}"], err_msg=f"{kind}[{level}]")
+                np.testing.assert_array_equal(
+                    ours.numpy(), ref[f"{kind}{level}"], err_msg=f"{kind}[{level}]"
+                )
     for level in range(4):  # the clouds do exercise ties and padding
         idx = ref[f"neighbors{level}"]
         p = levels[level].astype(np.float64)

@@ -50,11 +50,15 @@ def test_smoke_shapes_and_gradients():
 def test_gradcheck_float64():
     torch.manual_seed(0)
     net = CoarseTransformer(3, 2, 4, 3, 2, ["self", "cross"], fourier_length=2).double()
-    args = (torch.randn(1, 3, 3, dtype=torch.float64, requires_grad=True),
-            torch.rand(1, 3, 2, dtype=torch.float64, requires_grad=True),
-            torch.randn(1, 2, 2, dtype=torch.float64, requires_grad=True),
-            torch.randn(1, 2, 3, dtype=torch.float64, requires_grad=True))
-    assert torch.autograd.gradcheck(lambda *a: torch.cat([o.flatten() for o in net(*a)]), args, eps=1e-6, atol=1e-5)
+    args = (
+        torch.randn(1, 3, 3, dtype=torch.float64, requires_grad=True),
+        torch.rand(1, 3, 2, dtype=torch.float64, requires_grad=True),
+        torch.randn(1, 2, 2, dtype=torch.float64, requires_grad=True),
+        torch.randn(1, 2, 3, dtype=torch.float64, requires_grad=True),
+    )
+    assert torch.autograd.gradcheck(
+        lambda *a: torch.cat([o.flatten() for o in net(*a)]), args, eps=1e-6, atol=1e-5
+    )
 
 
 def test_masked_point_token_does_not_reach_image_tokens():
@@ -76,7 +80,12 @@ def test_cross_block_order_and_shared_layer():
     """A cross block updates the image first, then points attend to the UPDATED image tokens."""
     torch.manual_seed(0)
     net = CoarseTransformer(3, 4, 8, 8, 2, ["cross"], fourier_length=None).eval()
-    img, px, pcd, pts = torch.randn(1, 5, 3), torch.rand(1, 5, 2), torch.randn(1, 4, 4), torch.randn(1, 4, 3)
+    img, px, pcd, pts = (
+        torch.randn(1, 5, 3),
+        torch.rand(1, 5, 2),
+        torch.randn(1, 4, 4),
+        torch.randn(1, 4, 3),
+    )
     out_i, out_p = net(img, px, pcd, pts)
     layer = net.layers[0]
     ti, tp = net.img_in(img), net.pcd_in(pcd)

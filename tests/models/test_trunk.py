@@ -6,7 +6,13 @@ import torch
 
 from mincd_bench.config import load_config
 from mincd_bench.methods.base import MatrMethod
-from mincd_bench.models.trunk import init_path, load_trunk_into, record_path_of, sha256_file, trunk_path
+from mincd_bench.models.trunk import (
+    init_path,
+    load_trunk_into,
+    record_path_of,
+    sha256_file,
+    trunk_path,
+)
 
 
 def test_committed_trunk_matches_its_record_and_loads_into_the_cpu_profile():
@@ -20,4 +26,8 @@ def test_committed_trunk_matches_its_record_and_loads_into_the_cpu_profile():
     assert blob["neighbor_limits"] == record["neighbor_limits"]
     assert record["parameters"] == sum(p.numel() for p in model.model.parameters())
     got = model.model.state_dict()
-    assert all(torch.equal(got[k].half(), v) for k, v in blob["state_dict"].items() if v.is_floating_point())
+    assert all(
+        torch.equal(got[k].half(), v)
+        for k, v in blob["state_dict"].items()
+        if v.is_floating_point()
+    )
