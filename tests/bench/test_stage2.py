@@ -347,3 +347,45 @@ def test_smoke_stage2_trains_each_variant_with_its_own_losses_non_zero(
         ], (name, values)
     if method == "mincd":
         assert rec.training_stats["mincd_losses_nonzero_share"] == 1.0  # every one of the 4 steps
+
+
+def test_committed_weights_regenerate_the_same_per_pair_rows_in_a_fresh_results_root_at_any_thread_count(
+    tiny_prepared, results_dir, tmp_path, monkeypatch
+):
+    """What `compare` reads of a committed seed (its per-pair rows) is a function of the committed
+    weights, the data and the torch build: a second test of the same weights, in another results
+    root and at another torch thread count, gives the same rows and the same correspondences."""
+    import numpy as np
+
+    from mincd_bench.bench.compare import pair_rows
+    from mincd_bench.bench.records import run_dir
+    from mincd_bench.commands.run import run_spec
+
+    monkeypatch.setenv("MINCD_STAGE2", str(tmp_path / "stage2"))
+    # fine threshold 0: the random weights' fine matches all count, so RANSAC has work to do
+    spec = RunSpec("matr", ("office",), (), data=str(tiny_prepared), profile="smoke",
+                   overrides=("stage2.enabled=true", "model.matching.fine_threshold=0.0"))
+    torch.manual_seed(0)
+    model = method_class("matr")(spec.config, neighbor_limits=[8, 8, 8, 8], train_scenes=("office",))
+    _fake_committed(spec, model, _training_info(spec))
+    threads = torch.get_num_threads()
+    got = []
+    try:
+        for n, root in ((1, results_dir), (2, tmp_path / "other-results")):
+            monkeypatch.setenv("MINCD_RESULTS", str(root))
+            torch.set_num_threads(n)
+            run_spec(spec, progress=False)
+            folder = run_dir(spec)
+            assert folder.is_relative_to(root)
+            with np.load(folder / "correspondences.npz") as z:
+                arrays = {k: z[k].copy() for k in z.files}
+            got.append((pair_rows(folder), arrays))
+    finally:
+        torch.set_num_threads(threads)
+    (rows, arrays), (rows2, arrays2) = got
+    assert len(rows) == 4 and rows == rows2  # every test pair of both scenes (smoke: 2 a scene)
+    # a pose was estimated (RANSAC, with its seeding, ran on correspondences): rows with content
+    assert [r.rmse < float("inf") for r in rows] == [False, False, False, True]
+    assert arrays.keys() == arrays2.keys()
+    for k in arrays:
+        np.testing.assert_array_equal(arrays[k], arrays2[k], err_msg=k)
