@@ -1,4 +1,5 @@
-"""Where the trunk's fine matches lie relative to the image border -> results/bench/border.json and border.md.
+"""Where the trunk's fine matches lie relative to the image border -> results/bench/border.json and
+border.md.
 
 Issue 11 (helper F): the figure showed MATR's fine matches piling up within 4 px of the image
 border. For the committed trunk (``results/trunk/matr-<profile>.pt``, no fine-tuning) on held-out
@@ -14,8 +15,8 @@ Data: ``pretrain.val_pairs_per_room`` pairs of each held-out room of the data (t
 as the pretraining validates (a few dozen pairs). Nothing is trained; about 30 s for 30 pairs at
 the cpu profile on one core.
 
-Usage: python benchmarks/border.py [--data synthetic-pretrain] [--data synthetic-7scenes] [--profile cpu]
-       [--set k=v ...] [--out results/bench/border]
+Usage: python benchmarks/border.py [--data synthetic-pretrain] [--data synthetic-7scenes]
+       [--profile cpu] [--set k=v ...] [--out results/bench/border]
 """
 
 from __future__ import annotations
@@ -32,13 +33,15 @@ NEAR_PX = 4  # "within 4 px of the border": distance 0..3
 
 
 def border_distance(uv: np.ndarray, height: int, width: int) -> np.ndarray:
-    """``(K,)`` px from each ``(u, v)`` pixel to the nearest image edge (0 = on the outermost row/column)."""
+    """``(K,)`` px from each ``(u, v)`` pixel to the nearest image edge (0 = on the outermost
+    row/column)."""
     u, v = np.asarray(uv)[:, 0], np.asarray(uv)[:, 1]
     return np.minimum(np.minimum(u, width - 1 - u), np.minimum(v, height - 1 - v))
 
 
 def border_patches(scales) -> np.ndarray:
-    """``(P,)`` bool: patches (level by level, row-major) in the outermost row or column of their level's grid."""
+    """``(P,)`` bool: patches (level by level, row-major) in the outermost row or column of their
+    level's grid."""
     out = []
     for h, w in scales:
         r, c = np.divmod(np.arange(h * w), w)
@@ -110,7 +113,8 @@ def measure(profile: str, data: str, overrides: list[str], seed: int = 0) -> dic
                     & (proj[:, 1] < height - 0.5)
                 )
                 grid = out.patch_grid
-                # the level-0 block a pixel lies in (matches of coarser patches are counted by level)
+                # the level-0 block a pixel lies in (matches of coarser patches are counted by
+                # level)
                 bh, bw = height // grid.scales[0][0], width // grid.scales[0][1]
                 m["d"].append(border_distance(pix, height, width))
                 m["cls"].append(cls)
@@ -207,27 +211,28 @@ def markdown(results: list[dict], meta: dict) -> str:
     lines = [
         "# Fine matches at the image border (issue 11)",
         "",
-        f"Machine: {meta['machine']}, {meta['cpus']} CPUs, torch {meta['torch']}, {meta['date']}. The committed "
-        "trunk alone (no fine-tuning) on held-out pairs (the pretraining's validation choice: "
-        "`pretrain.val_pairs_per_room` pairs of each held-out room). Near = within "
-        f"{NEAR_PX} px of the image border (distance 0-{NEAR_PX - 1}).",
+        f"Machine: {meta['machine']}, {meta['cpus']} CPUs, torch {meta['torch']}, {meta['date']}. "
+        f"The committed trunk alone (no fine-tuning) on held-out pairs (the pretraining's "
+        "validation choice: `pretrain.val_pairs_per_room` pairs of each held-out room). Near = "
+        f"within {NEAR_PX} px of the image border (distance 0-{NEAR_PX - 1}).",
         "",
-        "| data | pairs | matches | IR | near: matches | uniform | GT pairs | valid pixels | IR near | IR far | "
-        "near outliers with the point outside the image | far ones |",
+        "| data | pairs | matches | IR | near: matches | uniform | GT pairs | valid pixels | IR "
+        "near | IR far | near outliers with the point outside the image | far ones |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in results:
         n = r["near"]
         o = r["outliers_point_outside_image"]
         lines.append(
-            f"| {r['data']} | {r['pairs']} | {r['matches']} | {r['IR']:.3f} | {pct(n['matches'])} | "
-            f"{pct(n['uniform'])} | {pct(n['gt_pairs'])} | {pct(n['valid_pixels'])} | {r['ir_near']:.3f} | "
-            f"{r['ir_far']:.3f} | {pct(o['near'])} | {pct(o['far'])} |"
+            f"| {r['data']} | {r['pairs']} | {r['matches']} | {r['IR']:.3f} | {pct(n['matches'])} "
+            f"| {pct(n['uniform'])} | {pct(n['gt_pairs'])} | {pct(n['valid_pixels'])} | "
+            f"{r['ir_near']:.3f} | {r['ir_far']:.3f} | {pct(o['near'])} | {pct(o['far'])} |"
         )
     lines += [
         "",
-        "Coarse level (level-0 image patches): share touching the image border among the matched patches, "
-        "the GT patch pairs and the valid patches; PIR of the matched border / interior patches.",
+        "Coarse level (level-0 image patches): share touching the image border among the matched "
+        "patches, the GT patch pairs and the valid patches; PIR of the matched border / interior "
+        "patches.",
         "",
         "| data | matched | GT | valid | PIR border | PIR interior |",
         "|---|---|---|---|---|---|",
@@ -240,8 +245,8 @@ def markdown(results: list[dict], meta: dict) -> str:
         )
     lines += [
         "",
-        "Matches by their pixel's offset inside its level-0 block (members: every 2nd row and column, "
-        "from the block's top-left pixel), and IR there:",
+        "Matches by their pixel's offset inside its level-0 block (members: every 2nd row and "
+        "column, from the block's top-left pixel), and IR there:",
         "",
     ]
     for r in results:

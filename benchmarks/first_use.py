@@ -4,9 +4,11 @@ The constants of ``mincd_bench/data/registry.py`` that estimate a first render (
 "about N min"), measured in this process with one thread (what each of the two render and
 prepare worker processes has), as CPU seconds:
 
-- ``build``: one scene of the 7-Scenes stand-in built (meshes, textures, ray-casting scene), per process;
+- ``build``: one scene of the 7-Scenes stand-in built (meshes, textures, ray-casting scene), per
+  process;
 - ``render``: one 640x480 frame of office (ray casting, shading, noise, two PNGs written);
-- ``prepare``: one fragment of 25 frames at the default's 2 cm voxels, stride 5 (fuse, overlap, write).
+- ``prepare``: one fragment of 25 frames at the default's 2 cm voxels, stride 5 (fuse, overlap,
+  write).
 
 ``--first-step``: also times ``mincd-bench run --method matr --train office`` from nothing (a fresh
 ``$MINCD_DATA`` and results folder under a temporary folder) up to its first training step, then
@@ -31,7 +33,7 @@ ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "results" / "bench"
 sys.path.insert(0, str(ROOT))
 
-FIRST_STEP = r"""
+FIRST_STEP = """
 import sys, time
 t0 = time.time()
 import lightning as L
@@ -41,7 +43,8 @@ import mincd_bench.data.prepare as prep_mod
 marks = {}
 def timed(name, fn):
     def run(*a, **k):
-        s = time.time(); out = fn(*a, **k); marks[name] = marks.get(name, 0.0) + time.time() - s; return out
+        s = time.time(); out = fn(*a, **k); marks[name] = marks.get(name, 0.0) + time.time() - s; \
+return out
     return run
 synth_mod.synthesize = timed("render_s", synth_mod.synthesize)
 prep_mod.prepare_dataset = timed("prepare_s", prep_mod.prepare_dataset)
@@ -142,7 +145,8 @@ def main() -> None:
     if "first_step" in out:
         f = out["first_step"]
         lines += [
-            f"| `run --method matr --train office` from nothing: render | {f.get('render_s')} s wall |",
+            f"| `run --method matr --train office` from nothing: render | {f.get('render_s')} s "
+            f"wall |",
             f"| ... prepare | {f.get('prepare_s')} s wall |",
             f"| ... first training step | {f['first_step_s']} s wall |",
         ]

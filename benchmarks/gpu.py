@@ -78,7 +78,8 @@ def measure(method: str, profile: str, data: str, device: str, steps: int) -> di
 
 
 def add_ratios(results: list[dict], cpu_bench: Path) -> dict | None:
-    """Each result's ``vs_matr`` (step / MATR's step); returns the CPU comparison if ``cpu_bench`` has the profile."""
+    """Each result's ``vs_matr`` (step / MATR's step); returns the CPU comparison if ``cpu_bench``
+    has the profile."""
     matr = next((r for r in results if r["method"] == "matr"), None)
     for r in results:
         r["vs_matr"] = r["step_s"] / matr["step_s"] if matr else None
@@ -106,8 +107,8 @@ def markdown(results: list[dict], meta: dict) -> str:
         "# GPU check",
         "",
         f"Device: {meta['device_name']}; torch {meta['torch']} (CUDA {meta['cuda']}); "
-        f"{meta['date']}. Data: {meta['data']}; profile {meta['profile']}; median of {meta['steps']} "
-        "steps after a warm-up, full losses from the first step.",
+        f"{meta['date']}. Data: {meta['data']}; profile {meta['profile']}; median of "
+        f"{meta['steps']} steps after a warm-up, full losses from the first step.",
         "",
         "| method | params (M) | step fwd+bwd+Adam (s) | vs MATR | peak memory (MiB) |",
         "|---|---|---|---|---|",
@@ -160,7 +161,8 @@ def main() -> None:
         print(f"[gpu] {method} on {args.device} ({args.profile}) ...", flush=True)
         results.append(measure(method, args.profile, args.data, args.device, args.steps))
         print(
-            f"[gpu]   step {results[-1]['step_s']:.3f} s, peak {results[-1]['peak_memory_mib']:.0f} MiB",
+            f"[gpu]   step {results[-1]['step_s']:.3f} s, peak "
+            f"{results[-1]['peak_memory_mib']:.0f} MiB",
             flush=True,
         )
     meta = {

@@ -16,7 +16,8 @@ script also measures an older checkout (``PYTHONPATH=<checkout>``) for a before/
 ``other_busy_cores`` (before and after) is the CPU time other processes used, in cores, over 2 s.
 
 Usage: python benchmarks/loader.py [--data synthetic] [--train office] [--profiles paper,cpu]
-       [--workers 0,1,2,4] [--pairs 12] [--samples 5] [--out results/bench] [--label after] [--threads N]
+       [--workers 0,1,2,4] [--pairs 12] [--samples 5] [--out results/bench] [--label after]
+       [--threads N]
 """
 
 from __future__ import annotations
@@ -249,13 +250,15 @@ def markdown(res: dict) -> str:
     lines = [
         "# Data loading",
         "",
-        f"Machine: {meta['machine']}, {meta['cpus']} CPUs, torch {meta['torch']}, scipy {meta['scipy']}, "
-        f"{meta['date']}; code {meta['commit']}{' (' + meta['label'] + ')' if meta['label'] else ''}. "
-        f"Data {meta['data']}, train scene {meta['train']}. Idle: {idle} (other processes used "
-        f"{meta['other_busy_cores_before']:.2f} cores before, {meta['other_busy_cores_after']:.2f} after).",
+        f"Machine: {meta['machine']}, {meta['cpus']} CPUs, torch {meta['torch']}, scipy "
+        f"{meta['scipy']}, {meta['date']}; code "
+        f"{meta['commit']}{' (' + meta['label'] + ')' if meta['label'] else ''}. Data "
+        f"{meta['data']}, train scene {meta['train']}. Idle: {idle} (other processes used "
+        f"{meta['other_busy_cores_before']:.2f} cores before, {meta['other_busy_cores_after']:.2f} "
+        f"after).",
         "",
-        "Train loader as `run` builds it (MATR's pyramid in the collate), batch 1, first epoch (frames "
-        "read from disk); steady pairs/s after each worker's first batch:",
+        "Train loader as `run` builds it (MATR's pyramid in the collate), batch 1, first epoch "
+        "(frames read from disk); steady pairs/s after each worker's first batch:",
         "",
         "| profile | image | points | "
         + " | ".join(f"workers {w}" for w in meta["workers"])
@@ -265,14 +268,16 @@ def markdown(res: dict) -> str:
     for prof, r in res["profiles"].items():
         rates = {t["workers"]: t["pairs_per_s"] for t in r["throughput"]}
         lines.append(
-            f"| {prof} | {r['split']['image'][0]}x{r['split']['image'][1]} | {r['split']['points']} | "
+            f"| {prof} | {r['split']['image'][0]}x{r['split']['image'][1]} | "
+            f"{r['split']['points']} | "
             + " | ".join(f"{rates[w]:.2f}" for w in meta["workers"])
             + f" | {r['split']['cold']['total_s']:.3f} |"
         )
     lines += [
         "",
         "Cost split per sample in the main process (`num_workers: 0`), median ms; cold: the first "
-        "epoch (frames read from disk), warm: the same pairs again (frames cached, as from the second epoch):",
+        "epoch (frames read from disk), warm: the same pairs again (frames cached, as from the "
+        "second epoch):",
         "",
         "| stage | "
         + " | ".join(f"{p} cold | {p} warm | share (cold)" for p in res["profiles"])

@@ -11,7 +11,8 @@ loop's wall time per step is the share of the model's rate the loop keeps (targe
 are means: a rate is steps over time, and the steps' times are skewed (the median plain step,
 reported beside, is 3-6 % below the mean on cpu).
 
-Usage: python benchmarks/loop.py [--data synthetic] [--train office] [--profile cpu] [--epochs N] [--set K=V]
+Usage: python benchmarks/loop.py [--data synthetic] [--train office] [--profile cpu] [--epochs N]
+       [--set K=V]
 """
 
 from __future__ import annotations
@@ -130,9 +131,10 @@ def markdown(r: dict, meta: dict) -> str:
     lines = [
         "# Training-loop rate",
         "",
-        f"Machine: {meta['cpus']} CPUs, torch {meta['torch']}, {meta['date']}. Profile `{r['profile']}`, data "
-        f"{r['data']}, train {r['train']} ({r['train_pairs']} pairs, {r['val_pairs']} validation pairs), "
-        f"{r['epochs']} epochs, {r['num_workers']} loader workers, {r['threads']} torch threads.",
+        f"Machine: {meta['cpus']} CPUs, torch {meta['torch']}, {meta['date']}. Profile "
+        f"`{r['profile']}`, data {r['data']}, train {r['train']} ({r['train_pairs']} pairs, "
+        f"{r['val_pairs']} validation pairs), {r['epochs']} epochs, {r['num_workers']} loader "
+        f"workers, {r['threads']} torch threads.",
         "",
         "| plain step, mean (s) | median (s) | loop per step (s) | loop wall (s) | steps | kept |",
         "|---|---|---|---|---|---|",
@@ -148,9 +150,10 @@ def markdown(r: dict, meta: dict) -> str:
         lines.append(f"| {action} | {s:.1f} | {100 * s / r['loop_wall_s']:.0f} % |")
     lines += [
         "",
-        f"plain step = forward + losses + backward + clipping + Adam on batches collated beforehand "
-        f"({r['plain_steps_timed']} steps, each timed; kept = mean plain step / loop per step); "
-        "the loop = `run`'s Trainer (build_trainer) with its loader, validation, logging and checkpoints.",
+        f"plain step = forward + losses + backward + clipping + Adam on batches collated "
+        f"beforehand ({r['plain_steps_timed']} steps, each timed; kept = mean plain step / loop "
+        f"per step); the loop = `run`'s Trainer (build_trainer) with its loader, validation, "
+        "logging and checkpoints.",
         "",
     ]
     return "\n".join(lines)

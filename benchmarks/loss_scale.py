@@ -12,7 +12,8 @@ training from the given initialisation. Optional ``--set`` overrides compare swi
 Slow at the paper profile on a CPU (~1 min per step with three backwards): run by hand, not by
 ``make bench``.
 
-Usage: python benchmarks/loss_scale.py --data PATH [--profile paper] [--steps 4] [--set k=v ...] [--out results/bench/loss_scale-NAME]
+Usage: python benchmarks/loss_scale.py --data PATH [--profile paper] [--steps 4] [--set k=v ...]
+       [--out results/bench/loss_scale-NAME]
 """
 
 from __future__ import annotations
@@ -153,30 +154,33 @@ def markdown(result: dict, meta: dict) -> str:
         "# MinCD-Net loss scale (benchmarks/loss_scale.py)",
         "",
         f"Machine: {meta['machine']}, {meta['cpus']} CPUs, torch {meta['torch']}, {meta['date']}. "
-        f"Profile `{result['profile']}` ({result['image_size'][0]}x{result['image_size'][1]}), data "
-        f"`{result['data']}`, init `{result['init']}`, overrides {result['overrides'] or 'none'}; "
-        f"lambda_1 = {result['lambda_key']:g}, lambda_2 = {result['lambda_chamfer']:g}; "
-        f"{len(result['rows'])} steps of MinCD-Net with its own losses on (Adam on the full loss).",
+        f"Profile `{result['profile']}` ({result['image_size'][0]}x{result['image_size'][1]}), "
+        f"data `{result['data']}`, init `{result['init']}`, overrides "
+        f"{result['overrides'] or 'none'}; lambda_1 = {result['lambda_key']:g}, lambda_2 = "
+        f"{result['lambda_chamfer']:g}; {len(result['rows'])} steps of MinCD-Net with its own "
+        f"losses on (Adam on the full loss).",
         "",
-        "| step | L_corr | lambda_1 L_key | lambda_2 L_Chamfer | L_Chamfer | 2D / 3D keypoints | max s_p | "
-        "grad L_corr | grad lambda_1 L_key | grad lambda_2 L_Chamfer |",
+        "| step | L_corr | lambda_1 L_key | lambda_2 L_Chamfer | L_Chamfer | 2D / 3D keypoints | "
+        "max s_p | grad L_corr | grad lambda_1 L_key | grad lambda_2 L_Chamfer |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in result["rows"]:
         lines.append(
-            f"| {r['step']} | {r['L_corr']:.3f} | {r['lambda1_L_key']:.3f} | {r['lambda2_L_chamfer']:.4g} | "
-            f"{r['L_chamfer']:.4g} | {r['keypoints_2d']:.0f} / {r['keypoints_3d']:.0f} | {r['score_max']:.3f} | "
-            f"{r['grad_L_corr']:.3g} | {r['grad_lambda1_L_key']:.3g} | {r['grad_lambda2_L_chamfer']:.3g} |"
+            f"| {r['step']} | {r['L_corr']:.3f} | {r['lambda1_L_key']:.3f} | "
+            f"{r['lambda2_L_chamfer']:.4g} | {r['L_chamfer']:.4g} | {r['keypoints_2d']:.0f} / "
+            f"{r['keypoints_3d']:.0f} | {r['score_max']:.3f} | {r['grad_L_corr']:.3g} | "
+            f"{r['grad_lambda1_L_key']:.3g} | {r['grad_lambda2_L_chamfer']:.3g} |"
         )
     if m["active_steps"]:
         grad = m["chamfer_over_corr_grad"]
         lines += [
             "",
-            f"Over the {m['active_steps']} steps with a non-empty K_P, median lambda_2 L_Chamfer / L_corr: "
-            f"**{m['chamfer_over_corr']:.3g}** (value), "
+            f"Over the {m['active_steps']} steps with a non-empty K_P, median lambda_2 L_Chamfer / "
+            f"L_corr: **{m['chamfer_over_corr']:.3g}** (value), "
             + (
-                f"**{grad:.3g}** (gradient norm on the shared network; steps where the pose head's zero-initialised "
-                "last layer still blocks L_Chamfer's gradient to the features left out)."
+                f"**{grad:.3g}** (gradient norm on the shared network; steps where the pose head's "
+                f"zero-initialised last layer still blocks L_Chamfer's gradient to the features "
+                "left out)."
                 if grad
                 else "no step with a gradient of L_Chamfer on the shared network yet."
             ),
@@ -185,11 +189,12 @@ def markdown(result: dict, meta: dict) -> str:
         lines += ["", "K_P was empty at every step: L_key and L_Chamfer were exactly 0."]
     share = result.get("keypoint_share")
     lines += [
-        f"K_P: the pair's best-scored {share:g} of its cloud (mincd.keypoint_share; max s_p: the best-scored "
-        "cloud point of the batch)."
+        f"K_P: the pair's best-scored {share:g} of its cloud (mincd.keypoint_share; max s_p: the "
+        f"best-scored cloud point of the batch)."
         if share is not None
-        else f"s_th for K_P: {result['score_threshold']:.3f} (max s_p: the best-scored cloud point of the batch; "
-        "no point at or above s_th leaves K_P empty, and L_key and L_Chamfer are then exactly 0).",
+        else f"s_th for K_P: {result['score_threshold']:.3f} (max s_p: the best-scored cloud point "
+        f"of the batch; no point at or above s_th leaves K_P empty, and L_key and L_Chamfer are "
+        "then exactly 0).",
         "Gradient norms: one backward per weighted term, on every MATR parameter.",
         "",
     ]

@@ -101,16 +101,16 @@ def markdown(results: list[dict], meta: dict) -> str:
         f"Machine: {meta['machine']}, {meta['cpus']} CPUs, torch {meta['torch']}, {meta['date']}. "
         f"Data: {meta['data']}. One process per profile; peak RSS of that process.",
         "",
-        "| profile | image | points | params (M) | step fwd+bwd (s) | forward (s) | peak RSS (GiB) | "
-        "loading (pairs/s) | training (steps/s) | loader-bound |",
+        "| profile | image | points | params (M) | step fwd+bwd (s) | forward (s) | peak RSS (GiB) "
+        "| loading (pairs/s) | training (steps/s) | loader-bound |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in results:
         lines.append(
-            f"| {r['profile']} | {r['image_size'][0]}x{r['image_size'][1]} | {r['points_in_batch']} | "
-            f"{r['parameters']['total'] / 1e6:.2f} | {r['step_s']:.3f} | {r['forward_s']:.3f} | "
-            f"{r['peak_rss_mib'] / 1024:.2f} | {r['load_pairs_per_s']:.2f} | {r['train_steps_per_s']:.2f} | "
-            f"{'yes' if r['loader_bound'] else 'no'} |"
+            f"| {r['profile']} | {r['image_size'][0]}x{r['image_size'][1]} | "
+            f"{r['points_in_batch']} | {r['parameters']['total'] / 1e6:.2f} | {r['step_s']:.3f} | "
+            f"{r['forward_s']:.3f} | {r['peak_rss_mib'] / 1024:.2f} | {r['load_pairs_per_s']:.2f} "
+            f"| {r['train_steps_per_s']:.2f} | {'yes' if r['loader_bound'] else 'no'} |"
         )
     lines += [
         "",
@@ -166,7 +166,7 @@ def main() -> None:
             text=True,
             env={**os.environ, "WANDB_MODE": "offline"},
         )
-        line = [l for l in proc.stdout.splitlines() if l.startswith("RESULT ")]
+        line = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
         if proc.returncode != 0 or not line:
             sys.stderr.write(proc.stderr[-4000:])
             raise SystemExit(f"benchmark of profile {profile} failed")

@@ -1,39 +1,44 @@
-"""Table 8 for every method: MATR, +Diff. PnP, +BPnPNet and +MinCD-Net -> results/bench/methods.{json,md}.
+"""Table 8 for every method: MATR, +Diff. PnP, +BPnPNet and +MinCD-Net ->
+results/bench/methods.{json,md}.
 
 Per profile (default cpu and paper), in ONE process: the four methods are built as a training builds
 them (``train.init``: the committed cpu trunk in the cpu profile, scratch in the paper profile) with
 their own losses on from the first step (``FULL_LOSS``: the post-warm-up state), and trained on the
-SAME collated batches, interleaved (step k runs every method on batch k; the order rotates per step).
-Timed per step: forward, losses, backward + Adam, and the variant's own sections (EPnP, LM, RANSAC,
-Sinkhorn, keypoint detection, ...: the functions :data:`SECTIONS` names, wrapped by timers; the
-time of a function is its own, without the sections it calls). Reported: the step's median and
+SAME collated batches, interleaved (step k runs every method on batch k; the order rotates per
+step). Timed per step: forward, losses, backward + Adam, and the variant's own sections (EPnP, LM,
+RANSAC, Sinkhorn, keypoint detection, ...: the functions :data:`SECTIONS` names, wrapped by timers;
+the time of a function is its own, without the sections it calls). Reported: the step's median and
 spread (min, max, IQR), the ratio to MATR's median (``ratio = step_ms / matr step_ms``) with a 95 %
 bootstrap interval over the paired steps (step k of a method and step k of MATR ran on the same
-batch back to back: the pairs are resampled, :mod:`mincd_bench.bench.paired`), the verdict against the
-paper's ratio (met / met within noise / missed within noise / not met), the extra parameters, the peak
-memory, and the split of each variant's extra time (variant - MATR). The cpu profile times 30 steps
-a method by default: with 6, the interval of a ratio was wider than the gaps between the methods.
+batch back to back: the pairs are resampled, :mod:`mincd_bench.bench.paired`), the verdict against
+the paper's ratio (met / met within noise / missed within noise / not met), the extra parameters,
+the peak memory, and the split of each variant's extra time (variant - MATR). The cpu profile times
+30 steps a method by default: with 6, the interval of a ratio was wider than the gaps between the
+methods.
 
 Post-warm-up state, made explicit:
 
-- correspondences present: the cpu profile's trunk returns MATR's own fine matches; the paper profile
-  has no trunk (a scratch model matches nothing useful), so its outputs' correspondences are replaced
-  by the batch's GT pixel-point pairs, scored by the model's fine features (``0.5 (cos + 1)``,
-  differentiable: what the matcher hands the variants), "GT-seeded" (``--correspondences``);
+- correspondences present: the cpu profile's trunk returns MATR's own fine matches; the paper
+  profile has no trunk (a scratch model matches nothing useful), so its outputs' correspondences are
+  replaced by the batch's GT pixel-point pairs, scored by the model's fine features
+  (``0.5 (cos + 1)``, differentiable: what the matcher hands the variants), "GT-seeded"
+  (``--correspondences``);
 - MinCD-Net's K_P: a trunk's or a scratch model's scores hardly pass s_th = e^-0.4, so K_P (and the
   pose head, L_Chamfer) would be empty. The benchmark sets s_th to the score quantile that keeps
-  ``--kp-share`` (0.28: the paper's Table 5, ~8.4K of 30K points at e^-0.4) of the first batch's points;
+  ``--kp-share`` (0.28: the paper's Table 5, ~8.4K of 30K points at e^-0.4) of the first batch's
+  points;
 - MinCD-Net's 2D keypoints: the detector caches per image and every train image has been seen in
   the warm-up epochs, so the cache is warmed on the benchmark's batches first; the detection time of
   an unseen image is reported apart (``detector_ms_uncached``).
 
-Memory: on CUDA ``torch.cuda.max_memory_allocated`` around each method's steps in the timing process;
-on the CPU the peak RSS of one subprocess per method (same batches, same steps), as the process peak
-cannot be attributed to one of four models sharing a process. ``--before`` adds rows with the cuts of
-this benchmark's issue switched off (the switches in :data:`BEFORE`), timed in the same interleaving.
+Memory: on CUDA ``torch.cuda.max_memory_allocated`` around each method's steps in the timing
+process; on the CPU the peak RSS of one subprocess per method (same batches, same steps), as the
+process peak cannot be attributed to one of four models sharing a process. ``--before`` adds rows
+with the cuts of this benchmark's issue switched off (the switches in :data:`BEFORE`), timed in the
+same interleaving.
 
-Usage: python benchmarks/methods.py [--profiles cpu,paper] [--steps 30] [--paper-steps 2] [--data synthetic]
-                                    [--before cpu] [--device cpu] [--out DIR]
+Usage: python benchmarks/methods.py [--profiles cpu,paper] [--steps 30] [--paper-steps 2]
+                                    [--data synthetic] [--before cpu] [--device cpu] [--out DIR]
 """
 
 from __future__ import annotations
@@ -102,17 +107,19 @@ BEFORE_KWARGS = [
     ("mincd_bench.geometry.declarative_pnp", "lm_on_se3", {"reuse_derivatives": False}),
 ]
 CUTS = [
-    "+BPnPNet: Sinkhorn's backward by a hand-written reverse pass (`bpnp.sinkhorn_backward: fused`; "
-    "before: `checkpoint`, torch.utils.checkpoint per iteration); the same gradient to rounding, the same "
-    "O(m n) memory",
+    "+BPnPNet: Sinkhorn's backward by a hand-written reverse pass (`bpnp.sinkhorn_backward: "
+    "fused`; before: `checkpoint`, torch.utils.checkpoint per iteration); the same gradient to "
+    "rounding, the same O(m n) memory",
     "+Diff. PnP and +BPnPNet: LM reuses the derivatives after an iteration that accepted "
-    "no step (`lm_on_se3(reuse_derivatives=True)`; before: recomputed); the same result bit for bit",
+    "no step (`lm_on_se3(reuse_derivatives=True)`; before: recomputed); the same result bit for "
+    "bit",
 ]
 
 
 class Sections:
     """Exclusive wall time per label of wrapped functions; a call made inside autograd's backward
-    counts under ``label (backward)``. ``Sections.install(specs)`` wraps, ``uninstall()`` restores."""
+    counts under ``label (backward)``. ``Sections.install(specs)`` wraps, ``uninstall()``
+    restores."""
 
     def __init__(self):
         self.totals: dict[str, float] = {}
@@ -208,9 +215,9 @@ def gt_seeded(outputs, batch):
 
 
 def calibrate_keypoints(model, batch, hook, share: float) -> tuple[float, int]:
-    """Makes MinCD-Net's K_P hold ``share`` of the cloud: s_th = the score quantile that ``2 share`` of
-    ``batch``'s first cloud passes, and K_P capped (``mincd.max_keypoints_3d``, evenly strided) at
-    ``share`` of it, so that the count stays put while training moves the scores."""
+    """Makes MinCD-Net's K_P hold ``share`` of the cloud: s_th = the score quantile that ``2 share``
+    of ``batch``'s first cloud passes, and K_P capped (``mincd.max_keypoints_3d``, evenly strided)
+    at ``share`` of it, so that the count stays put while training moves the scores."""
     import torch
 
     with torch.no_grad():
@@ -238,7 +245,8 @@ def _setup(
     kp_share: float,
     device: str,
 ):
-    """Data, models (one per entry) and the collated batches; the models are in their post-warm-up state."""
+    """Data, models (one per entry) and the collated batches; the models are in their post-warm-up
+    state."""
     import torch
     from lightning.fabric.utilities.apply_func import move_data_to_device
 
@@ -338,8 +346,8 @@ def timing(
 
 
 def memory(profile: str, data: str, entry, steps: int, corr: str, kp_share: float) -> dict:
-    """Peak RSS (MiB) of a process that builds one entry and trains it ``steps`` steps on the timing's
-    first batches."""
+    """Peak RSS (MiB) of a process that builds one entry and trains it ``steps`` steps on the
+    timing's first batches."""
     models, batches, hook, _, _ = _setup(profile, data, [entry], steps, corr, kp_share, "cpu")
     model = models[entry[0]]
     before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
@@ -386,7 +394,8 @@ def summarise(profile: str, timed: dict, mem: dict[str, dict], device: str) -> d
             "overrides": e["overrides"],
         }
         row["ratio"] = row["train_step_ms"] / matr_ms
-        # paired by step: the same batch, run back to back (a "before" entry is also paired with its "after")
+        # paired by step: the same batch, run back to back (a "before" entry is also paired with its
+        # "after")
         paired = paired_ratio(steps, [1000 * r["step_s"] for r in matr["steps"]])
         row["ratio_interval"] = paired.to_dict()
         target = TARGETS.get(e["method"])
@@ -469,15 +478,16 @@ def markdown(body: dict) -> str:
     lines = [
         "# Table 8 for every method (training step)",
         "",
-        f"Machine: {meta['machine']}, {meta['cpus']} CPUs, torch {meta['torch']}, device {meta['device']}, "
-        f"{meta['date']}. Data: {meta['data']}. Load while measuring: {meta['load']}.",
+        f"Machine: {meta['machine']}, {meta['cpus']} CPUs, torch {meta['torch']}, device "
+        f"{meta['device']}, {meta['date']}. Data: {meta['data']}. Load while measuring: "
+        f"{meta['load']}.",
         "",
         "Each profile: the four methods in one process, trained on the same batches, interleaved "
-        "(order rotated per step), own losses on (post-warm-up); median of the timed steps after one "
-        "warm-up step. ratio = step / MATR's step, [95 % bootstrap interval over the paired steps]; "
-        "target: at most the paper's ratio, met only where the whole interval is at or below it "
-        "(met / met within noise / missed within noise / not met). Paper (RTX 3080): 127 / 152 / 141 / "
-        "148 ms = x1.00 / x1.20 / x1.11 / x1.17.",
+        "(order rotated per step), own losses on (post-warm-up); median of the timed steps after "
+        "one warm-up step. ratio = step / MATR's step, [95 % bootstrap interval over the paired "
+        "steps]; target: at most the paper's ratio, met only where the whole interval is at or "
+        "below it (met / met within noise / missed within noise / not met). Paper (RTX 3080): 127 "
+        "/ 152 / 141 / 148 ms = x1.00 / x1.20 / x1.11 / x1.17.",
         "",
     ]
     for profile, prof in body["profiles"].items():
@@ -494,8 +504,9 @@ def markdown(body: dict) -> str:
             )
             + f"; {pm['threads']} torch threads.",
             "",
-            "| method | step (ms) median | min-max (IQR) | steps | ratio to MATR [95 %] | paper ratio | "
-            "target | params (M) | extra params (M) | peak memory (MiB) | extra peak (MiB) | corr. |",
+            "| method | step (ms) median | min-max (IQR) | steps | ratio to MATR [95 %] | paper "
+            "ratio | target | params (M) | extra params (M) | peak memory (MiB) | extra peak (MiB) "
+            "| corr. |",
             "|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for name, r in prof["rows"].items():
@@ -510,8 +521,9 @@ def markdown(body: dict) -> str:
             ratio = _interval_text(r["ratio_interval"]) if name != "matr" else "x1.00"
             lines.append(
                 f"| {label(name)} | {r['train_step_ms']:.0f} | {r['step_min_ms']:.0f}-"
-                f"{r['step_max_ms']:.0f} ({r['step_iqr_ms']:.0f}) | {r['steps_timed']} | {ratio} | {pr} | "
-                f"{r.get('verdict', '-')} | {r['params'] / 1e6:.3f} | {r['extra_params'] / 1e6:+.3f} | {mem} | {extra_mem} | "
+                f"{r['step_max_ms']:.0f} ({r['step_iqr_ms']:.0f}) | {r['steps_timed']} | {ratio} | "
+                f"{pr} | {r.get('verdict', '-')} | {r['params'] / 1e6:.3f} | "
+                f"{r['extra_params'] / 1e6:+.3f} | {mem} | {extra_mem} | "
                 f"{r['correspondences']:.0f} |"
             )
         pairs = [(n, n.partition("@")[0]) for n in prof["rows"] if n.endswith("@before")]
@@ -520,8 +532,10 @@ def markdown(body: dict) -> str:
                 "",
                 "Before / after the cuts, side by side in this run: "
                 + "; ".join(
-                    f"{label(a)} x{prof['rows'][b]['ratio']:.2f} -> x{prof['rows'][a]['ratio']:.2f} (extra "
-                    f"{prof['rows'][b]['extra_step_ms']:.0f} -> {prof['rows'][a]['extra_step_ms']:.0f} ms; after / before "
+                    f"{label(a)} x{prof['rows'][b]['ratio']:.2f} -> "
+                    f"x{prof['rows'][a]['ratio']:.2f} (extra "
+                    f"{prof['rows'][b]['extra_step_ms']:.0f} -> "
+                    f"{prof['rows'][a]['extra_step_ms']:.0f} ms; after / before "
                     f"{_interval_text(prof['rows'][b]['after_over_before'])})"
                     for b, a in pairs
                 )
@@ -549,8 +563,8 @@ def markdown(body: dict) -> str:
             if r["method"] == "mincd":
                 notes.append(
                     f"{label(name)}: s_th set to {r['score_threshold']:.4f}, K_P capped at "
-                    f"{r['max_keypoints_3d']} (K_P = "
-                    f"{r.get('keypoints_3d', 0):.0f} of {pm['points_in_batch']} points, 2D keypoints "
+                    f"{r['max_keypoints_3d']} (K_P = {r.get('keypoints_3d', 0):.0f} of "
+                    f"{pm['points_in_batch']} points, 2D keypoints "
                     f"{r.get('keypoints_2d', 0):.0f}); detector on an unseen image "
                     f"{r['detector_ms_uncached']:.1f} ms (cached in the steps timed)."
                 )
@@ -712,7 +726,8 @@ def main() -> None:
     for profile in args.profiles.split(","):
         t0 = time.perf_counter()
         print(
-            f"[methods] {profile}: timing {len(entries_for(profile, before))} entries interleaved ...",
+            f"[methods] {profile}: timing {len(entries_for(profile, before))} entries interleaved "
+            f"...",
             flush=True,
         )
         timed = _collect(_spawn(args, "--timing", profile), f"timing {profile}")
@@ -735,7 +750,8 @@ def main() -> None:
         }
         for name, r in rows.items():
             print(
-                f"[methods]   {name}: {r['train_step_ms']:.0f} ms ({_interval_text(r['ratio_interval'])}"
+                f"[methods]   {name}: {r['train_step_ms']:.0f} ms "
+                f"({_interval_text(r['ratio_interval'])}"
                 f"{', ' + r['verdict'] if 'verdict' in r else ''})",
                 flush=True,
             )
@@ -750,9 +766,9 @@ def main() -> None:
         "memory": (
             "torch.cuda.max_memory_allocated per method in the timing process"
             if args.device.startswith("cuda")
-            else "peak RSS (ru_maxrss) of one subprocess per method that builds it alone and trains it "
-            "on the timing's first batches (cpu: 2 steps, paper: 1; two such processes at a time); "
-            "extra = method - MATR; the timings interleave in another process"
+            else "peak RSS (ru_maxrss) of one subprocess per method that builds it alone and "
+            "trains it on the timing's first batches (cpu: 2 steps, paper: 1; two such processes "
+            "at a time); extra = method - MATR; the timings interleave in another process"
         ),
     }
     body = {

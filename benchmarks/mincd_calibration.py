@@ -1,11 +1,13 @@
-"""MinCD-Net's cpu-scale calibration -> results/bench/mincd_calibration.json and .md (docs/mincd-calibration.md).
+"""MinCD-Net's cpu-scale calibration -> results/bench/mincd_calibration.json and .md
+(docs/mincd-calibration.md).
 
 The cpu profile keeps the paper's proportions, not its constants (DESIGN.md 9). Two of them are
 measured here without a network, on the frames of a prepared dataset (the real 7-Scenes mini set):
 
 - **K_P's share of the cloud.** Table 5: s_th = e^-0.4 keeps ~8.4K points. Against what cloud: the
-  points a pair's cloud holds at the paper profile (``data.max_points`` when the fragment is larger),
-  measured here per pair; ``mincd.keypoint_share`` of the cpu profile is 8.4K over that size.
+  points a pair's cloud holds at the paper profile (``data.max_points`` when the fragment is
+  larger), measured here per pair; ``mincd.keypoint_share`` of the cpu profile is 8.4K over that
+  size.
 - **The GT keypoint mask's share** (Eq. 14's overlap mask in P: visible points within tau px^2 of a
   2D keypoint K_I): at the paper profile (tau = 5 px^2, 1024 Shi-Tomasi keypoints on 480x640, up to
   30000 points), then at the cpu profile for a sweep of tau, and the cpu tau whose pooled share
@@ -14,8 +16,8 @@ measured here without a network, on the frames of a prepared dataset (the real 7
 Each pair is read as an evaluation sample (fixed point subset, no augmentation); K_I and the
 distances are exactly what :class:`~mincd_bench.methods.mincd.MinCDMethod` computes in training.
 
-Usage: python benchmarks/mincd_calibration.py --data PREPARED [--data MORE ...] [--splits train val test]
-       [--out results/bench/mincd_calibration]
+Usage: python benchmarks/mincd_calibration.py --data PREPARED [--data MORE ...]
+       [--splits train val test] [--out results/bench/mincd_calibration]
 """
 
 from __future__ import annotations
@@ -178,9 +180,10 @@ def markdown(results: list[dict], meta: dict) -> str:
     lines = [
         "# MinCD-Net cpu-scale calibration (benchmarks/mincd_calibration.py)",
         "",
-        f"Machine: {meta['machine']}, {meta['cpus']} CPUs, torch {meta['torch']}, {meta['date']}. No network: "
-        "K_I (Shi-Tomasi, the profile's mincd settings) and each point's squared px distance to its nearest K_I "
-        "under the GT pose, on evaluation samples (fixed point subset, no augmentation).",
+        f"Machine: {meta['machine']}, {meta['cpus']} CPUs, torch {meta['torch']}, {meta['date']}. "
+        f"No network: K_I (Shi-Tomasi, the profile's mincd settings) and each point's squared px "
+        "distance to its nearest K_I under the GT pose, on evaluation samples (fixed point subset, "
+        "no augmentation).",
         "",
     ]
     for r in results:
@@ -188,8 +191,9 @@ def markdown(results: list[dict], meta: dict) -> str:
         lines += [
             f"## `{r['data']}` ({', '.join(r['splits'])}: {r['pairs']} pairs)",
             "",
-            "| profile | image | max_points | points / pair (median) | K_I / pair (median) | visible share (median) | "
-            "tau px^2 | GT mask share (pooled) | per pair (q05 / median / q95) |",
+            "| profile | image | max_points | points / pair (median) | K_I / pair (median) | "
+            "visible share (median) | tau px^2 | GT mask share (pooled) | per pair (q05 / median / "
+            "q95) |",
             "|---|---|---|---|---|---|---|---|---|",
         ]
         for name in ("paper", "cpu"):
@@ -197,9 +201,10 @@ def markdown(results: list[dict], meta: dict) -> str:
             m = p["mask_share_per_pair"]
             lines.append(
                 f"| {name} | {p['image_size'][0]}x{p['image_size'][1]} | {p['max_points']} | "
-                f"{r['keypoint_share'][name + '_points_per_pair']['q50']:.0f} | {p['keypoints_2d']['q50']:.0f} | "
-                f"{p['visible_share']['q50']:.3f} | {p['tau_px2']:.4g} | {p['mask_share_pooled']:.4f} | "
-                f"{m['q05']:.4f} / {m['q50']:.4f} / {m['q95']:.4f} |"
+                f"{r['keypoint_share'][name + '_points_per_pair']['q50']:.0f} | "
+                f"{p['keypoints_2d']['q50']:.0f} | {p['visible_share']['q50']:.3f} | "
+                f"{p['tau_px2']:.4g} | {p['mask_share_pooled']:.4f} | {m['q05']:.4f} / "
+                f"{m['q50']:.4f} / {m['q95']:.4f} |"
             )
         t = r["cpu_tau"]
         lines += [
@@ -220,8 +225,8 @@ def markdown(results: list[dict], meta: dict) -> str:
         ]
         lines += [
             "",
-            f"The cpu tau whose pooled share reaches the paper's: **{t['tau_px2']:.4g} px^2** at the cpu "
-            f"size = {t['tau_px2_640']:.4g} px^2 at 640 wide.",
+            f"The cpu tau whose pooled share reaches the paper's: **{t['tau_px2']:.4g} px^2** at "
+            f"the cpu size = {t['tau_px2_640']:.4g} px^2 at 640 wide.",
             "",
         ]
     return "\n".join(lines)

@@ -224,11 +224,12 @@ def markdown(out: dict) -> str:
         "# ATen calls per MATR training step",
         "",
         f"Profile {m['profile']}, data {m['data']}, {m['cpus']} CPUs, torch {m['torch']}, "
-        f"{m['threads']} torch threads, load average {m['load_before']} before / {m['load_after']} after. "
-        f"before = revision {m['before']}, after = this checkout; {m['rounds']} alternating rounds of "
-        f"{m['steps']} timed steps each.",
+        f"{m['threads']} torch threads, load average {m['load_before']} before / {m['load_after']} "
+        f"after. before = revision {m['before']}, after = this checkout; {m['rounds']} alternating "
+        f"rounds of {m['steps']} timed steps each.",
         "",
-        "| phase | before: all | after: all | after/before | before: top | after: top | after/before |",
+        "| phase | before: all | after: all | after/before | before: top | after: top | "
+        "after/before |",
         "|---|---|---|---|---|---|---|",
     ]
     for p in (*PHASES, "step"):
@@ -243,10 +244,11 @@ def markdown(out: dict) -> str:
         f"after {a['step_s_median'] * 1000:.0f} ms, after/before {r['step_s']:.2f} "
         f"(per round: {', '.join(f'{x:.2f}' for x in r['step_s_per_round'])}).",
         "",
-        f"Target: ATen calls per step at most 60 % of before; all: {r['calls_all']:.0%}, top: {r['calls_top']:.0%}.",
+        f"Target: ATen calls per step at most 60 % of before; all: {r['calls_all']:.0%}, top: "
+        f"{r['calls_top']:.0%}.",
         "",
-        "`all`: every `aten::` event (an op and the ATen ops it calls); `top`: those not inside another "
-        "ATen op. The most frequent top-level ops after:",
+        "`all`: every `aten::` event (an op and the ATen ops it calls); `top`: those not inside "
+        "another ATen op. The most frequent top-level ops after:",
         "",
         "| op | calls |",
         "|---|---|",
@@ -301,8 +303,9 @@ def main() -> None:
     (folder / "op_calls.json").write_text(json.dumps(out, indent=2) + "\n")
     (folder / "op_calls.md").write_text(markdown(out))
     print(
-        f"[bench] calls per step {out['before']['calls']['step']['all']} -> {out['after']['calls']['step']['all']} "
-        f"({out['ratio']['calls_all']:.0%}); step {out['ratio']['step_s']:.2f}x; wrote {folder / 'op_calls.md'}"
+        f"[bench] calls per step {out['before']['calls']['step']['all']} -> "
+        f"{out['after']['calls']['step']['all']} ({out['ratio']['calls_all']:.0%}); step "
+        f"{out['ratio']['step_s']:.2f}x; wrote {folder / 'op_calls.md'}"
     )
 
 

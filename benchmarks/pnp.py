@@ -419,7 +419,8 @@ def speed_declarative(repeats, b=4, n=500):
 
 
 def _chamfer_child(chunk: int, repeats: int) -> dict:
-    """Runs in a fresh process: timing and peak-RSS increase of one Chamfer fwd+bwd on 2048 x 2048."""
+    """Runs in a fresh process: timing and peak-RSS increase of one Chamfer fwd+bwd on 2048 x
+    2048."""
     from mincd_bench.geometry.chamfer import chamfer_distance
 
     torch.set_num_threads(1)
@@ -445,7 +446,8 @@ def _chamfer_child(chunk: int, repeats: int) -> dict:
         fwd_bwd()
         out["peak_rss_increase_mib"] = (_peak_kib() - rss) / 1024
         out["peak_method"] = (
-            "VmHWM after resetting it (/proc/self/clear_refs) minus VmRSS before, glibc mmap threshold 64 KiB"
+            "VmHWM after resetting it (/proc/self/clear_refs) minus VmRSS before, glibc mmap "
+            "threshold 64 KiB"
         )
     out["forward"] = timed(fwd, repeats)
     out["forward_backward"] = timed(fwd_bwd, repeats)
@@ -518,23 +520,27 @@ def markdown(res: dict) -> str:
     lines = [
         "# PnP layers benchmark",
         "",
-        f"Machine: {m['machine']}, {m['cpus']} CPUs (shared; load average {m['load_average']:.1f} at start), torch {m['torch']} "
-        f"with {m['threads']} thread, OpenCV {m['opencv']}, {m['date']}. Synthetic problems: K = 585/585/320/240, "
-        "640x480, points 1-5 m in front, random rotation (up to pi) and translation.",
+        f"Machine: {m['machine']}, {m['cpus']} CPUs (shared; load average {m['load_average']:.1f} "
+        f"at start), torch {m['torch']} with {m['threads']} thread, OpenCV {m['opencv']}, "
+        f"{m['date']}. Synthetic problems: K = 585/585/320/240, 640x480, points 1-5 m in front, "
+        f"random rotation (up to pi) and translation.",
         "",
         "## Accuracy (N = 100, 1 px noise)",
         "",
-        "| method | outliers | robust kernel | median rot (deg) | median trans (cm) | p90 rot (deg) | p90 trans (cm) |",
+        "| method | outliers | robust kernel | median rot (deg) | median trans (cm) | p90 rot "
+        "(deg) | p90 trans (cm) |",
         "|---|---|---|---|---|---|---|",
     ]
     for r in res["accuracy"]:
         lines.append(
-            f"| {r['method']} | {100 * r['outliers']:.0f} % | {r['kernel']} | {r['median_rot_deg']:.4f} | {r['median_trans_cm']:.3f} | "
-            f"{r['p90_rot_deg']:.4f} | {r['p90_trans_cm']:.3f} |"
+            f"| {r['method']} | {100 * r['outliers']:.0f} % | {r['kernel']} | "
+            f"{r['median_rot_deg']:.4f} | {r['median_trans_cm']:.3f} | {r['p90_rot_deg']:.4f} | "
+            f"{r['p90_trans_cm']:.3f} |"
         )
     lines += [
         "",
-        f"{res['accuracy'][0]['problems']} problems per row; OpenCV's solvePnP has no robust kernel, so its outlier rows use none.",
+        f"{res['accuracy'][0]['problems']} problems per row; OpenCV's solvePnP has no robust "
+        f"kernel, so its outlier rows use none.",
         "",
         "## Noise-free recovery (solve_pnp, uniform weights)",
         "",
@@ -543,7 +549,9 @@ def markdown(res: dict) -> str:
     ]
     for r in res["recovery"]:
         lines.append(
-            f"| {r['n']} | {'yes' if r['planar'] else 'no'} | {r['problems']} | {r['max_rot_rad']:.1e} | {r['max_trans_m']:.1e} | {100 * r['converged_share']:.0f} % |"
+            f"| {r['n']} | {'yes' if r['planar'] else 'no'} | {r['problems']} | "
+            f"{r['max_rot_rad']:.1e} | {r['max_trans_m']:.1e} | {100 * r['converged_share']:.0f} % "
+            f"|"
         )
     lines += [
         "",
@@ -555,24 +563,28 @@ def markdown(res: dict) -> str:
     for r in res["gradients"]:
         gc = "-" if r["gradcheck"] is None else ("pass" if r["gradcheck"] else "FAIL")
         lines.append(
-            f"| {r['layer']} | {r['wrt']} | {gc} | {r['max_abs_error']:.1e} | {r['max_abs_jacobian']:.2e} |"
+            f"| {r['layer']} | {r['wrt']} | {gc} | {r['max_abs_error']:.1e} | "
+            f"{r['max_abs_jacobian']:.2e} |"
         )
     lines += [
         "",
         "## Speed (median; wall-clock and process CPU time, ms)",
         "",
-        "| case | ours forward | ours forward+backward | OpenCV / SciPy per-sample loop (forward) |",
+        "| case | ours forward | ours forward+backward | OpenCV / SciPy per-sample loop (forward) "
+        "|",
         "|---|---|---|---|",
     ]
     e = res["speed"]["epnp"]
     lines.append(
-        f"| {e['case']}, {e['lm_iterations_mean']:.1f} LM iterations | {_t(e['forward'])} | {_t(e['forward_backward'])} | "
-        f"EPNP {_t(e['opencv_epnp_loop'])}; ITERATIVE {_t(e['opencv_iterative_loop'])} |"
+        f"| {e['case']}, {e['lm_iterations_mean']:.1f} LM iterations | {_t(e['forward'])} | "
+        f"{_t(e['forward_backward'])} | EPNP {_t(e['opencv_epnp_loop'])}; ITERATIVE "
+        f"{_t(e['opencv_iterative_loop'])} |"
     )
     d = res["speed"]["declarative"]
     lines.append(
-        f"| {d['case']}, {d['lm_iterations_mean']:.1f} LM iterations | {_t(d['forward'])} | {_t(d['forward_backward'])} | "
-        f"solvePnPRansac (P3P, 1000 it.) {_t(d['opencv_ransac_loop'])} |"
+        f"| {d['case']}, {d['lm_iterations_mean']:.1f} LM iterations | {_t(d['forward'])} | "
+        f"{_t(d['forward_backward'])} | solvePnPRansac (P3P, 1000 it.) "
+        f"{_t(d['opencv_ransac_loop'])} |"
     )
     c = res["speed"]["chamfer"]
     for r in c["ours"]:
@@ -582,18 +594,19 @@ def markdown(res: dict) -> str:
             else ""
         )
         lines.append(
-            f"| {c['case']}, chunk {r['chunk_size']}{peak} | {_t(r['forward'])} | {_t(r['forward_backward'])} | "
-            f"SciPy cKDTree {_t(c['scipy_kdtree_forward'])} |"
+            f"| {c['case']}, chunk {r['chunk_size']}{peak} | {_t(r['forward'])} | "
+            f"{_t(r['forward_backward'])} | SciPy cKDTree {_t(c['scipy_kdtree_forward'])} |"
         )
     lines += [
         "",
-        f"Target for the EPnP layer: forward+backward under 100 ms. The dense 2048 x 2048 float32 distance matrix alone is "
-        f"{c['dense_matrix_mib']:.0f} MiB; chunk 2048 is the unchunked case. Peak memory: "
-        f"{c['ours'][0].get('peak_method', 'not available')}.",
-        f"Declarative layer on Sinkhorn matches (about 78 % of each row's mass on the true match): median error "
-        f"{d['median_rot_deg']:.3f} deg / {d['median_trans_cm']:.2f} cm at the optimum of the soft angular cost, "
-        f"{d['start_median_rot_deg']:.3f} deg / {d['start_median_trans_cm']:.2f} cm at its RANSAC start: the spread-out "
-        "mass pulls all bearings toward the image centre, which the cost trades against depth.",
+        f"Target for the EPnP layer: forward+backward under 100 ms. The dense 2048 x 2048 float32 "
+        f"distance matrix alone is {c['dense_matrix_mib']:.0f} MiB; chunk 2048 is the unchunked "
+        f"case. Peak memory: {c['ours'][0].get('peak_method', 'not available')}.",
+        f"Declarative layer on Sinkhorn matches (about 78 % of each row's mass on the true match): "
+        f"median error {d['median_rot_deg']:.3f} deg / {d['median_trans_cm']:.2f} cm at the "
+        f"optimum of the soft angular cost, {d['start_median_rot_deg']:.3f} deg / "
+        f"{d['start_median_trans_cm']:.2f} cm at its RANSAC start: the spread-out mass pulls all "
+        f"bearings toward the image centre, which the cost trades against depth.",
         "",
     ]
     return "\n".join(lines)

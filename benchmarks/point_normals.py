@@ -4,13 +4,13 @@ results/bench/point_normals.{json,md}.
 ``data prepare`` estimates each fragment point's normal with open3d (PCA of a hybrid radius/kNN
 neighbourhood, oriented towards the fragment's first camera; ``mincd_bench/data/prepare.py``). The
 reference here is independent of it: the pair's own depth frame, area-averaged over blocks of
-``--mesh-stride`` pixels (a block with an invalid pixel is invalid; at stride 4 the vertices are about
-1 cm apart at 1.5 m, the prepared voxel), triangulated on its pixel grid (two triangles per 2x2 block
-of valid pixels, none across a depth jump of more than ``mincd_bench.data.normals.DEPTH_JUMP`` of the
-depth), its vertex normals from open3d's ``compute_vertex_normals`` (area-weighted face normals).
-Each fragment point is moved into the image's camera frame and matched to its nearest mesh vertex;
-points farther than ``--max-distance`` from every vertex (outside the frame's view, or in a hole) are
-left out.
+``--mesh-stride`` pixels (a block with an invalid pixel is invalid; at stride 4 the vertices are
+about 1 cm apart at 1.5 m, the prepared voxel), triangulated on its pixel grid (two triangles per
+2x2 block of valid pixels, none across a depth jump of more than
+``mincd_bench.data.normals.DEPTH_JUMP`` of the depth), its vertex normals from open3d's
+``compute_vertex_normals`` (area-weighted face normals). Each fragment point is moved into the
+image's camera frame and matched to its nearest mesh vertex; points farther than ``--max-distance``
+from every vertex (outside the frame's view, or in a hole) are left out.
 
 Beside the stored normals, each row holds:
 
@@ -43,8 +43,8 @@ OUT = ROOT / "results" / "bench" / "point_normals"
 def block_depth(
     depth: np.ndarray, intrinsics: np.ndarray, stride: int
 ) -> tuple[np.ndarray, np.ndarray]:
-    """``(depth (H // s, W // s), its intrinsics)``: the mean of each ``stride``-square block, 0 where a
-    block holds an invalid pixel."""
+    """``(depth (H // s, W // s), its intrinsics)``: the mean of each ``stride``-square block, 0
+    where a block holds an invalid pixel."""
     import cv2
 
     if stride == 1:
@@ -59,9 +59,9 @@ def block_depth(
 
 
 def depth_mesh_normals(depth: np.ndarray, intrinsics: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(vertices (M, 3), unit vertex normals (M, 3))`` in the camera frame of a depth map ``(H, W)``
-    m (0 = invalid): the grid mesh of its valid pixels without triangles across depth jumps, normals
-    turned towards the camera; vertices of no triangle are dropped."""
+    """``(vertices (M, 3), unit vertex normals (M, 3))`` in the camera frame of a depth map
+    ``(H, W)`` m (0 = invalid): the grid mesh of its valid pixels without triangles across depth
+    jumps, normals turned towards the camera; vertices of no triangle are dropped."""
     import open3d as o3d
 
     from mincd_bench.data.normals import DEPTH_JUMP, pixel_rays
@@ -107,9 +107,9 @@ def line_angles(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def pair_angles(
     pair, max_distance: float, stride: int, voxel: float, max_nn: list[int]
 ) -> dict[str, tuple]:
-    """``{"stored" | "reference_self" | "max_nn <k>": (line angles, opposite sides)}`` of one pair: of
-    its fragment points within ``max_distance`` of a vertex of its depth mesh (``reference_self``:
-    of the mesh vertices)."""
+    """``{"stored" | "reference_self" | "max_nn <k>": (line angles, opposite sides)}`` of one pair:
+    of its fragment points within ``max_distance`` of a vertex of its depth mesh
+    (``reference_self``: of the mesh vertices)."""
     import open3d as o3d
     from scipy.spatial import cKDTree
 
@@ -209,7 +209,8 @@ def main(argv: list[str] | None = None) -> int:
         rows.append({"pair": pair.pair_id, **{k: summarise(*v) for k, v in got.items()}})
         print(
             f"[point-normals] {pair.pair_id}: {rows[-1]['stored']['points']} points, stored mean "
-            f"{rows[-1]['stored']['mean_deg']} deg, reference self {rows[-1]['reference_self']['mean_deg']} deg",
+            f"{rows[-1]['stored']['mean_deg']} deg, reference self "
+            f"{rows[-1]['reference_self']['mean_deg']} deg",
             flush=True,
         )
     summary = {
@@ -238,20 +239,22 @@ def main(argv: list[str] | None = None) -> int:
     md = [
         f"# Prepared point normals against a depth mesh's normals ({data.name}, {len(rows)} pairs)",
         "",
-        f"`python benchmarks/point_normals.py --data <{data.name}> --mesh-stride {args.mesh_stride} --max-distance "
-        f"{args.max_distance}{limit} --out {out_name}` (method in its docstring): the angle, as lines, between each fragment point's normal "
-        f"and the vertex normal of the nearest vertex of a grid mesh of the pair's own depth frame (blocks of "
-        f"{args.mesh_stride}x{args.mesh_stride} pixels), within {args.max_distance} m. PCA radius "
-        f"{NORMAL_RADIUS_VOXELS * voxel:.3f} m; `data prepare` caps it at {NORMAL_MAX_NN} neighbours (`stored`). "
-        "`opposite`: share of points whose two normals face opposite sides.",
+        f"`python benchmarks/point_normals.py --data <{data.name}> --mesh-stride "
+        f"{args.mesh_stride} --max-distance {args.max_distance}{limit} --out {out_name}` (method "
+        f"in its docstring): the angle, as lines, between each fragment point's normal and the "
+        f"vertex normal of the nearest vertex of a grid mesh of the pair's own depth frame (blocks "
+        f"of {args.mesh_stride}x{args.mesh_stride} pixels), within {args.max_distance} m. PCA "
+        f"radius {NORMAL_RADIUS_VOXELS * voxel:.3f} m; `data prepare` caps it at {NORMAL_MAX_NN} "
+        f"neighbours (`stored`). `opposite`: share of points whose two normals face opposite "
+        f"sides.",
         "",
         "| normals | points | mean deg | median deg | q90 deg | within 10 deg | opposite |",
         "|---|---|---|---|---|---|---|",
     ]
     for key, row in summary.items():
         md.append(
-            f"| {key} | {row['points']} | {row['mean_deg']} | {row['median_deg']} | {row['q90_deg']} | "
-            f"{row['within_10deg']} | {row['opposite_share']} |"
+            f"| {key} | {row['points']} | {row['mean_deg']} | {row['median_deg']} | "
+            f"{row['q90_deg']} | {row['within_10deg']} | {row['opposite_share']} |"
         )
     args.out.with_suffix(".md").write_text("\n".join(md) + "\n")
     print(f"[point-normals] wrote {args.out.with_suffix('.json')} and .md")

@@ -102,7 +102,8 @@ def main() -> None:
             "fused": "fused reverse pass (default)",
         }[r["backward"]]
         lines.append(
-            f"| {r['m']} | {mode} | {r['peak_rss_increase_mib']:.0f} | {r['plan_mib']:.1f} | {r['seconds']:.2f} |"
+            f"| {r['m']} | {mode} | {r['peak_rss_increase_mib']:.0f} | {r['plan_mib']:.1f} | "
+            f"{r['seconds']:.2f} |"
         )
     (OUT / "sinkhorn_memory.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

@@ -1,4 +1,5 @@
-"""Stage 2's validation curve: validation metrics against optimizer steps -> results/bench/stage2_curve/<train>.{json,md}.
+"""Stage 2's validation curve: validation metrics against optimizer steps ->
+results/bench/stage2_curve/<train>.{json,md}.
 
 The comparison's stage 2 (docs/comparison.md) trains every method from the committed trunk for the
 same ``stage2.steps``, validating every ``stage2.val_every`` steps. Which budget: where the
@@ -117,18 +118,20 @@ def markdown(body: dict) -> str:
     lines = [
         f"# Stage-2 validation curve, train {a['train']} (benchmarks/stage2_curve.py)",
         "",
-        f"Machine: {meta['machine']}, {meta['cpus']} CPUs, torch {meta['torch']}, {meta['date']}. Profile "
-        f"`{a['profile']}`, seed {a['seed']}, data `{a['data']}`, overrides {a['set'] or 'none'}. Each method from the "
-        "committed trunk with its own losses on from step 0; validation means after every interval.",
+        f"Machine: {meta['machine']}, {meta['cpus']} CPUs, torch {meta['torch']}, {meta['date']}. "
+        f"Profile `{a['profile']}`, seed {a['seed']}, data `{a['data']}`, overrides "
+        f"{a['set'] or 'none'}. Each method from the committed trunk with its own losses on from "
+        f"step 0; validation means after every interval.",
         "",
     ]
     for m in body["methods"]:
         lines += [
             (
-                f"## {m['method']}: {m['steps']} steps on {m['train_pairs']} train pairs, {m['val_pairs']} "
-                f"validation pairs, {m['train_s'] / 60:.1f} min of training"
+                f"## {m['method']}: {m['steps']} steps on {m['train_pairs']} train pairs, "
+                f"{m['val_pairs']} validation pairs, {m['train_s'] / 60:.1f} min of training"
                 if m["finished"]
-                else f"## {m['method']}: under way, validated up to step {m['steps']} (no trained.json yet)"
+                else f"## {m['method']}: under way, validated up to step {m['steps']} (no "
+                f"trained.json yet)"
             ),
             "",
             "| step | val IR | val FMR | val RR@0.1 |",
@@ -147,9 +150,9 @@ def markdown(body: dict) -> str:
         )
         lines += [
             "",
-            f"Best val IR {fmt(best and best['IR'])} at step {best and best['step']}. Flattens (every "
-            f"later val IR within {a['flat']} of the best) at step **{m['flattens_at_step']}**; last "
-            f"interval's IR gain {fmt(gain)}. Checkpoint chosen: "
+            f"Best val IR {fmt(best and best['IR'])} at step {best and best['step']}. Flattens "
+            f"(every later val IR within {a['flat']} of the best) at step "
+            f"**{m['flattens_at_step']}**; last interval's IR gain {fmt(gain)}. Checkpoint chosen: "
             f"epoch {m['selection'].get('epoch')} ({m['selection'].get('why')}).",
             "",
         ]
@@ -158,10 +161,10 @@ def markdown(body: dict) -> str:
             gt = m.get("gt_mask_share_per_pair", {})
             lines += [
                 f"L_key non-zero on {fmt(m['key_nonzero_share'])} of the steps, L_Chamfer on "
-                f"{fmt(m['chamfer_nonzero_share'])}; K_P share of the cloud per pair median {fmt(kp.get('q50'))} "
-                f"(q05 {fmt(kp.get('q05'))}, q95 {fmt(kp.get('q95'))}); GT mask share median "
-                f"{fmt(gt.get('q50'))} (q05 {fmt(gt.get('q05'))}, q95 {fmt(gt.get('q95'))}); tau "
-                f"{m.get('tau_px2')} px^2 at the run's size.",
+                f"{fmt(m['chamfer_nonzero_share'])}; K_P share of the cloud per pair median "
+                f"{fmt(kp.get('q50'))} (q05 {fmt(kp.get('q05'))}, q95 {fmt(kp.get('q95'))}); GT "
+                f"mask share median {fmt(gt.get('q50'))} (q05 {fmt(gt.get('q05'))}, q95 "
+                f"{fmt(gt.get('q95'))}); tau {m.get('tau_px2')} px^2 at the run's size.",
                 "",
             ]
         terms = [k for k in sorted(m["loss_curves"]) if k != "epoch"]

@@ -1,4 +1,5 @@
-"""The trunk on the rooms it trained on vs the rooms held out -> results/bench/trunk_gap.json and .md.
+"""The trunk on the rooms it trained on vs the rooms held out -> results/bench/trunk_gap.json and
+.md.
 
 Issue 11: the trunk's validation IR (held-out pretraining rooms) rose to ~0.06 and then stayed
 there while its train loss kept falling. Is that too few steps or too few rooms? This scores a
@@ -13,11 +14,13 @@ pretraining validates (DESIGN 7's protocol, RANSAC included) on two sets of the 
   score an older trunk on training rooms it never saw; with ``--set pretrain.rooms=A-B`` only that
   block's rooms are train rooms, and only they and the held-out rooms are rendered);
 - *held-out rooms*: the validation pairs, ``pretrain.val_pairs_per_room`` of each held-out room
-  (``--set pretrain.val_pairs_per_room=1000``: every pair of the held-out rooms, 152 at the default).
+  (``--set pretrain.val_pairs_per_room=1000``: every pair of the held-out rooms, 152 at the
+  default).
 
 A wide gap says the trunk fits its training rooms and more rooms, not more steps, would lift the
-held-out figures. Nothing is trained; 2.8 min for two trunks and two groups on the 150-room set, 4.9 min
-for two trunks and three groups on the 300-room one, at the cpu profile on 2 cores (the data set up once).
+held-out figures. Nothing is trained; 2.8 min for two trunks and two groups on the 150-room set, 4.9
+min for two trunks and three groups on the 300-room one, at the cpu profile on 2 cores (the data set
+up once).
 
 Usage: python benchmarks/trunk_gap.py [--trunk FILE ...] [--data synthetic-pretrain] [--profile cpu]
        [--per-room 1] [--train-group NAME=REGEX ...] [--set k=v ...] [--out results/bench/trunk_gap]
@@ -35,7 +38,8 @@ KEYS = ("IR", "PIR", "FMR", "RR@0.1")
 
 
 def score(method, dataset, cfg) -> dict:
-    """Mean metrics of ``method`` over ``dataset`` (per scene first, then across scenes: DESIGN 7)."""
+    """Mean metrics of ``method`` over ``dataset`` (per scene first, then across scenes: DESIGN
+    7)."""
     import torch
     from torch.utils.data import DataLoader
 
@@ -61,8 +65,8 @@ def score(method, dataset, cfg) -> dict:
 
 
 def parse_groups(specs: list[str]) -> dict[str, str]:
-    """``--train-group`` values ``NAME=REGEX`` -> {name: regex}; a malformed one or a REGEX that does
-    not compile is an InputError (one error line, before anything is loaded)."""
+    """``--train-group`` values ``NAME=REGEX`` -> {name: regex}; a malformed one or a REGEX that
+    does not compile is an InputError (one error line, before anything is loaded)."""
     from mincd_bench.errors import InputError
 
     groups = {}
@@ -76,7 +80,7 @@ def parse_groups(specs: list[str]) -> dict[str, str]:
             raise InputError(
                 "--train-group",
                 f"expected a regular expression after {name}=, found {rx!r} ({err})",
-            )
+            ) from err
         groups[name] = rx
     return groups
 
@@ -152,10 +156,10 @@ def markdown(rows: list[dict], meta: dict) -> str:
     lines = [
         "# The trunk on its training rooms vs the held-out rooms",
         "",
-        f"Machine: {meta['cpus']} CPUs, torch {meta['torch']}, {meta['date']}. Data `{rows[0]['data']}`, "
-        f"profile `{rows[0]['profile']}`, overrides {rows[0]['overrides']}; the trunk alone (no fine-tuning), "
-        "scored as the pretraining validates. Train rooms: evenly spread pairs of the training rooms, without "
-        "augmentation.",
+        f"Machine: {meta['cpus']} CPUs, torch {meta['torch']}, {meta['date']}. Data "
+        f"`{rows[0]['data']}`, profile `{rows[0]['profile']}`, overrides {rows[0]['overrides']}; "
+        f"the trunk alone (no fine-tuning), scored as the pretraining validates. Train rooms: "
+        f"evenly spread pairs of the training rooms, without augmentation.",
         "",
         "| trunk step | sha256 | set | rooms | pairs | " + " | ".join(KEYS) + " |",
         "|---|---|---|---|---|" + "---|" * len(KEYS),
@@ -215,7 +219,7 @@ def main() -> None:
             groups=parse_groups(args.train_group),
         )
     except InputError as e:
-        raise SystemExit(f"error: {e}")
+        raise SystemExit(f"error: {e}") from None
     meta = bench_meta()
     write_bench(args.out, {"meta": meta, "results": rows}, markdown(rows, meta), "trunk_gap")
 

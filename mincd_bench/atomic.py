@@ -23,7 +23,8 @@ def _umask() -> int:
 
 @contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
-    """Yields a temp path beside ``path``; on a clean exit it replaces ``path``, else it is removed."""
+    """Yields a temp path beside ``path``; on a clean exit it replaces ``path``, else it is
+    removed."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")

@@ -1,4 +1,5 @@
-"""`mincd-bench`: run, eval, rescore, figure, table, leaderboard, compare, pretrain, data synth|prepare|check.
+"""`mincd-bench`: run, eval, rescore, figure, table, leaderboard, compare, pretrain, data
+synth|prepare|check.
 
 Each command group lives in ``mincd_bench/commands/``; this file only assembles them and turns an
 InputError, a usage error or an OSError on a named path into one line on stderr with exit code 2
@@ -117,7 +118,8 @@ def main(argv: list[str] | None = None) -> int:
         if err.filename is None:
             raise
         print(
-            f"error: {err.filename}: expected a path that can be read or written, found: {err.strerror}",
+            f"error: {err.filename}: expected a path that can be read or written, found: "
+            f"{err.strerror}",
             file=sys.stderr,
         )
         return 2

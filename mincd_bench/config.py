@@ -10,6 +10,7 @@ own). Pixel radii and thresholds are stated at the paper's 640-wide scale and de
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import json
 import math
@@ -175,13 +176,15 @@ _KINDS = (
 
 
 def _kind(value: Any) -> tuple[type, str] | None:
-    """The first of :data:`_KINDS` that ``value`` is (bool before int: a bool is an int in Python)."""
+    """The first of :data:`_KINDS` that ``value`` is (bool before int: a bool is an int in
+    Python)."""
     return next((k for k in _KINDS if isinstance(value, k[0])), None)
 
 
 def _typed(where: str, reference: Any, value: Any, nullable: bool) -> Any:
     """``value`` checked against the type of the profile's ``reference`` value; a number for a float
-    key becomes a float (``1e-4`` is a string in YAML 1.1), a non-string for a string key its text."""
+    key becomes a float (``1e-4`` is a string in YAML 1.1), a non-string for a string key its
+    text."""
     if value is None and (nullable or reference is None):
         return None
     kind = _kind(reference)
@@ -191,10 +194,8 @@ def _typed(where: str, reference: Any, value: Any, nullable: bool) -> Any:
     if cls is float and not isinstance(value, bool):
         number = value if isinstance(value, (int, float)) else None
         if isinstance(value, str):
-            try:
+            with contextlib.suppress(ValueError):
                 number = float(value)
-            except ValueError:
-                pass
         if number is not None:
             if not math.isfinite(number):
                 raise InputError(where, f"expected a finite number, found {value}")
@@ -384,7 +385,8 @@ def _nullable() -> set[tuple[str, ...]]:
 
 def apply_overrides(cfg: dict, overrides: Iterable[str]) -> dict:
     """Applies dotted ``KEY=VALUE`` overrides; unknown keys and values of another type than the
-    profile's are an error (typos must not pass, ``ransac_iterations=abc`` must not reach RANSAC)."""
+    profile's are an error (typos must not pass, ``ransac_iterations=abc`` must not reach
+    RANSAC)."""
     out = copy.deepcopy(dict(cfg))
     nullable = None
     for text in overrides:
@@ -399,10 +401,10 @@ def apply_overrides(cfg: dict, overrides: Iterable[str]) -> dict:
         if value is None and nullable is None:
             nullable = _nullable()
         if node[keys[-1]] is None and ".".join(keys) in RANGES and isinstance(value, str):
-            try:  # a numeric key that is null in the profile: 1e-4 is a string in YAML 1.1
+            # a numeric key that is null in the profile: 1e-4 is a string in YAML 1.1 (not a
+            # number: check_range says what it expected)
+            with contextlib.suppress(ValueError):
                 value = float(value)
-            except ValueError:
-                pass  # check_range says what it expected
         try:
             node[keys[-1]] = _typed(
                 f"--set {text}", node[keys[-1]], value, tuple(keys) in (nullable or ())
@@ -447,14 +449,15 @@ STAGE2_REPLACES = (
 
 
 def stage2_schedule(cfg: dict, where: str = "config") -> dict:
-    """With ``stage2.enabled`` (the comparison's stage 2, DESIGN.md 9, docs/comparison.md), the config
-    with the section's schedule in the keys every method reads (:data:`STAGE2_REPLACES`): an
+    """With ``stage2.enabled`` (the comparison's stage 2, DESIGN.md 9, docs/comparison.md), the
+    config with the section's schedule in the keys every method reads (:data:`STAGE2_REPLACES`): an
     "epoch" is one validation interval of ``stage2.val_every`` steps (``train.max_steps_per_epoch``;
-    the train loader then streams permutations of the train pairs across intervals), ``train.epochs``
-    = ``steps / val_every``, ``train.trunk_lr`` = ``stage2.lr``, ``train.lr`` = ``stage2.own_lr`` (a
-    variant's own modules; from scratch every weight), ``train.lr_gamma`` per interval, and no
-    method has a warm-up (own losses on from step 0, the same number of epochs for every method).
-    The section's nulls are resolved in place (so applying it twice changes nothing). Off: ``cfg``."""
+    the train loader then streams permutations of the train pairs across intervals),
+    ``train.epochs`` = ``steps / val_every``, ``train.trunk_lr`` = ``stage2.lr``, ``train.lr`` =
+    ``stage2.own_lr`` (a variant's own modules; from scratch every weight), ``train.lr_gamma`` per
+    interval, and no method has a warm-up (own losses on from step 0, the same number of epochs for
+    every method). The section's nulls are resolved in place (so applying it twice changes nothing).
+    Off: ``cfg``."""
     s = cfg.get("stage2")
     if not isinstance(s, dict) or not s.get("enabled"):
         return cfg

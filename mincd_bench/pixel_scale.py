@@ -15,10 +15,12 @@ key                                law                paper (640 wide) -> cpu (1
 ``eval.ransac_reprojection_px``    ``v * W / 640``    8 -> 2 / 0.8 px
 ``loss.fine.positive_radius_2d``   ``v * W / 640``    8 -> 2 / 0.8 px
 ``loss.fine.negative_radius_2d``   ``v * W / 640``    12 -> 3 / 1.2 px
-``mincd.tau_px2``                  ``v * (W/640)^2``  5 -> 0.3125 / 0.05 px^2 (Eq. 17: tau = (f RR / d_max)^2)
+``mincd.tau_px2``                  ``v * (W/640)^2``  5 -> 0.3125 / 0.05 px^2 (Eq. 17: tau =
+                                                      (f RR / d_max)^2)
 ``mincd.metric_radius_px``         ``v * W / 640``    3 -> 0.75 / 0.3 px
 ``mincd.official_key_disks_px``    ``v * W / 640``    [1, 3] -> [0.25, 0.75] / [0.1, 0.3] px, each
-``mincd.min_distance_px``          ``v * W / 640``    null (spacing from H, W and the count) stays null
+``mincd.min_distance_px``          ``v * W / 640``    null (spacing from H, W and the count) stays
+                                                      null
 ``oracle.noise_px``                ``v * W / 640``    0 stays 0 (the tables' noise is a ``--set``)
 =================================  =================  ===========================================
 
@@ -60,7 +62,10 @@ PIXEL_KEYS: dict[str, int] = {
     "oracle.noise_px": 1,
 }
 
-SET_NOTE = f"a pixel key's --set value is px at the run's data.image_size; profile files state it at {REFERENCE_WIDTH} wide"
+SET_NOTE = (
+    f"a pixel key's --set value is px at the run's data.image_size; profile files state it at "
+    f"{REFERENCE_WIDTH} wide"
+)
 
 
 def _scaled(value: Any, factor: Fraction) -> Any:

@@ -1,11 +1,12 @@
-"""Feeds the CLI bad inputs, each in its own process, and tables what came back -> docs/bad-inputs.md.
+"""Feeds the CLI bad inputs, each in its own process, and tables what came back ->
+docs/bad-inputs.md.
 
-Every case must end with exit code 2 (130 for an interrupt), print one ``error: <where>: <expected>``
-line on stderr and no traceback, and leave nothing half-written. The cases run against a scratch
-results folder and a scratch data folder (``MINCD_RESULTS``, ``MINCD_DATA``), so a case that is
-not rejected before it starts work shows up as a timeout instead of rendering the default data.
-A tiny prepared set (one synthetic scene, rendered first, ~1 min) serves the cases that need real
-data next to a bad option.
+Every case must end with exit code 2 (130 for an interrupt), print one
+``error: <where>: <expected>`` line on stderr and no traceback, and leave nothing half-written. The
+cases run against a scratch results folder and a scratch data folder (``MINCD_RESULTS``,
+``MINCD_DATA``), so a case that is not rejected before it starts work shows up as a timeout instead
+of rendering the default data. A tiny prepared set (one synthetic scene, rendered first, ~1 min)
+serves the cases that need real data next to a bad option.
 
 Usage: python scripts/bad_inputs.py [--out docs/bad-inputs.md] [--only SUBSTRING] [--timeout 90]
 """
@@ -35,7 +36,8 @@ class Case:
 
 
 def cases(w: Path, data: Path) -> list[Case]:
-    """The bad inputs; ``w`` is a scratch folder with the files they need, ``data`` a prepared set."""
+    """The bad inputs; ``w`` is a scratch folder with the files they need, ``data`` a prepared
+    set."""
     d, ckpt0, ckptx, txt = (
         str(data),
         str(w / "empty.ckpt"),
@@ -327,8 +329,8 @@ def markdown(rows: list[dict], w: Path, data: Path) -> str:
         "",
         f"`python scripts/bad_inputs.py`, {time.strftime('%Y-%m-%d %H:%M')}: {len(rows)} cases, "
         f"{len(rows) - len(bad)} clean (the expected exit code, one `error:` line, no traceback), "
-        f"{sum(r['traceback'] for r in rows)} tracebacks, {sum(r['exit'] is None for r in rows)} timeouts. "
-        "W = a scratch folder, TINY = a tiny prepared set.",
+        f"{sum(r['traceback'] for r in rows)} tracebacks, {sum(r['exit'] is None for r in rows)} "
+        f"timeouts. W = a scratch folder, TINY = a tiny prepared set.",
         "",
         "| case | command | exit | first line on stderr | clean |",
         "|---|---|---|---|---|",
@@ -336,8 +338,9 @@ def markdown(rows: list[dict], w: Path, data: Path) -> str:
     for r in rows:
         first = r["first"].replace(str(data), "TINY").replace(str(w), "W").replace("|", "\\|")
         out.append(
-            f"| {r['what']} | `mincd-bench {shown(r['argv'])}` | {'timeout' if r['exit'] is None else r['exit']} "
-            f"| {first[:160]} | {'yes' if r['clean'] else '**no**'} |"
+            f"| {r['what']} | `mincd-bench {shown(r['argv'])}` | "
+            f"{'timeout' if r['exit'] is None else r['exit']} | {first[:160]} | "
+            f"{'yes' if r['clean'] else '**no**'} |"
         )
     return "\n".join(out) + "\n"
 
@@ -359,7 +362,8 @@ def main() -> int:
             rows.append(run_case(case, w, args.timeout))
             r = rows[-1]
             print(
-                f"[{i + 1}/{len(todo)}] {'ok ' if r['clean'] else 'BAD'} exit {r['exit']} {r['what']}: {r['first'][:100]}",
+                f"[{i + 1}/{len(todo)}] {'ok ' if r['clean'] else 'BAD'} exit {r['exit']} "
+                f"{r['what']}: {r['first'][:100]}",
                 flush=True,
             )
         if not args.only:

@@ -10,7 +10,8 @@ anything outside the package are ignored, and so is ``importlib.import_module`` 
 
 Layer order, low to high (a module may import its own layer and the ones below, never above)::
 
-    floor     mincd_bench/__init__, atomic, errors, quiet, processes, rank, file_lock, pixel_scale, config
+    floor     mincd_bench/__init__, atomic, errors, quiet, processes, rank, file_lock, pixel_scale,
+              config
     geometry  pure tensor functions: SE(3), cameras, PnP solvers, Chamfer, Sinkhorn
     data      formats, preparation, the renderer, the typed batch, the DataModule
     models    networks; they read batches (data) and call geometry
@@ -23,9 +24,9 @@ Layer order, low to high (a module may import its own layer and the ones below, 
 
 Why this order: each layer is what the next one is made of. The floor holds what every part needs
 and that needs nothing (an atomic file write, a file lock, the error type, the process's rank,
-the config loader and its pixel scaling); geometry is pure maths; data produces what models consume; losses and
-metrics judge model outputs (losses while training, metrics while testing, so metrics may reuse
-a loss's GT test but not the other way round); a method combines the three; the bench runs
+the config loader and its pixel scaling); geometry is pure maths; data produces what models consume;
+losses and metrics judge model outputs (losses while training, metrics while testing, so metrics may
+reuse a loss's GT test but not the other way round); a method combines the three; the bench runs
 methods and records what they did; the commands and the CLI are the user's door to the bench.
 
 Usage: python scripts/import_graph.py [PACKAGE_DIR]   (default: mincd_bench/ beside this script)
@@ -131,7 +132,8 @@ def imports_of(module: Module, known: set[str]) -> set[str]:
 
 
 def strongly_connected(edges: dict[str, set[str]]) -> list[list[str]]:
-    """Tarjan's strongly connected components of more than one node, each sorted, sorted by first."""
+    """Tarjan's strongly connected components of more than one node, each sorted, sorted by
+    first."""
     index: dict[str, int] = {}
     low: dict[str, int] = {}
     stack: list[str] = []
@@ -166,7 +168,8 @@ def strongly_connected(edges: dict[str, set[str]]) -> list[list[str]]:
 
 
 def layer_of(name: str) -> int | None:
-    """Index in :data:`LAYERS` of a dotted module name (its first part below the package), or None."""
+    """Index in :data:`LAYERS` of a dotted module name (its first part below the package), or
+    None."""
     parts = name.split(".")
     top = parts[1] if len(parts) > 1 else ""
     return next((i for i, layer in enumerate(LAYERS) if top in layer), None)

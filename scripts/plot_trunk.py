@@ -2,7 +2,8 @@
 loss per pretraining epoch, with a mark where a session restarted the lr (``pretrain.lr``)
 and where it trained on other rooms.
 
-    .venv/bin/python scripts/plot_trunk.py [--record results/trunk/matr-cpu.json] [--out docs/trunk-curve.png]
+    .venv/bin/python scripts/plot_trunk.py [--record results/trunk/matr-cpu.json]
+        [--out docs/trunk-curve.png]
 
 Reads only the record (no model, no data); matplotlib's Agg canvas, no display needed.
 """
@@ -94,8 +95,9 @@ def plot_trunk(record: dict, out: Path) -> Path:
             )
     bottom.legend(loc="upper right", fontsize=8, ncol=2)
     fig.suptitle(
-        f"MATR trunk, {record['profile']} profile on {record['data']['name']}: {record['steps']} steps "
-        f"({record['epochs']} epochs of {record['epoch_steps']}), sha256 {record['sha256'][:12]}",
+        f"MATR trunk, {record['profile']} profile on {record['data']['name']}: {record['steps']} "
+        f"steps ({record['epochs']} epochs of {record['epoch_steps']}), sha256 "
+        f"{record['sha256'][:12]}",
         fontsize=10,
     )
     fig.tight_layout()

@@ -1,8 +1,8 @@
 """Writes the README's results block from committed records, so no figure in it is typed by hand.
 
-    .venv/bin/python scripts/readme_results.py           # print the block
-    .venv/bin/python scripts/readme_results.py --write   # replace it in README.md between the markers
-    make readme                                          # the same as --write
+    .venv/bin/python scripts/readme_results.py         # print the block
+    .venv/bin/python scripts/readme_results.py --write # replace it in README.md between the markers
+    make readme                                        # the same as --write
 
 Reads: results/trunk/matr-cpu.json (the trunk's record and validation curve),
 results/bench/trunk_gap.json (the trunk on every held-out pair and on its training rooms: the row
@@ -60,16 +60,16 @@ def trunk_table(root: Path) -> list[str]:
     lines = [
         *_wrap(
             f"The committed MATR trunk alone (`results/trunk/matr-cpu.pt`, sha256 {sha}): "
-            f"{record['steps']} steps on `{record['data']['name']}`, `{record['profile']}` profile, "
-            f"{record['wall_hours']:.1f} h on a {_hardware(record['hardware'])}; held-out rooms: room "
-            f"r4 of every style, never trained on. IR / FMR / PIR / RR in %."
+            f"{record['steps']} steps on `{record['data']['name']}`, `{record['profile']}` "
+            f"profile, {record['wall_hours']:.1f} h on a {_hardware(record['hardware'])}; held-out "
+            f"rooms: room r4 of every style, never trained on. IR / FMR / PIR / RR in %."
         ),
         "",
         "| test set | pairs | IR | FMR | PIR | RR@0.1 | record |",
         "|---|---|---|---|---|---|---|",
         f"| validation, last epoch | {record['val_pairs']} | {_pct(last.get('val_IR'))} | "
-        f"{_pct(last.get('val_FMR'))} | {_pct(last.get('val_PIR'))} | {_pct(last.get('val_RR@0.1'))} | "
-        f"`results/trunk/matr-cpu.json` |",
+        f"{_pct(last.get('val_FMR'))} | {_pct(last.get('val_PIR'))} | "
+        f"{_pct(last.get('val_RR@0.1'))} | `results/trunk/matr-cpu.json` |",
     ]
     gap = json.loads((root / "results/bench/trunk_gap.json").read_text())
     rows = [
@@ -81,8 +81,8 @@ def trunk_table(root: Path) -> list[str]:
         for name in sorted(row["sets"], key=lambda s: (not s.startswith("held-out"), s)):
             s = row[name]
             lines.append(
-                f"| {name} | {s['pairs']} | {_pct(s['IR'])} | {_pct(s['FMR'])} | {_pct(s['PIR'])} | "
-                f"{_pct(s['RR@0.1'])} | `results/bench/trunk_gap.json` |"
+                f"| {name} | {s['pairs']} | {_pct(s['IR'])} | {_pct(s['FMR'])} | {_pct(s['PIR'])} "
+                f"| {_pct(s['RR@0.1'])} | `results/bench/trunk_gap.json` |"
             )
     return lines
 
@@ -103,8 +103,9 @@ def methods_table(root: Path) -> list[str]:
     lines = [
         *_wrap(
             f"Table 8 on the `cpu` profile (`results/bench/methods.json`, `benchmarks/methods.py`: "
-            f"one training step with the method's own losses on, median; {meta.get('cpus', '?')}-core "
-            f"CPU, torch {meta.get('torch', '?')}); the paper's ratio is from its RTX 3080 timings."
+            f"one training step with the method's own losses on, median; "
+            f"{meta.get('cpus', '?')}-core CPU, torch {meta.get('torch', '?')}); the paper's ratio "
+            f"is from its RTX 3080 timings."
         ),
         "",
         "| method | step (ms) | ratio to MATR | paper ratio | params (M) | peak memory (MiB) |",

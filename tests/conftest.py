@@ -13,7 +13,8 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before torch loads OpenMP
 
 @pytest.fixture(scope="session")
 def tiny_prepared(tmp_path_factory) -> Path:
-    """Prepared box-room pairs at 48x64 (the smoke image size): scenes chess and office, train + test."""
+    """Prepared box-room pairs at 48x64 (the smoke image size): scenes chess and office, train +
+    test."""
     from mincd_bench.data.prepare import PrepareOptions, prepare_dataset
     from tests.data.box_room import make_dataset
 

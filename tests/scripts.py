@@ -1,4 +1,5 @@
-"""Loading a benchmark or script file (``benchmarks/*.py``, ``scripts/*.py``) as a module in tests."""
+"""Loading a benchmark or script file (``benchmarks/*.py``, ``scripts/*.py``) as a module in
+tests."""
 
 from __future__ import annotations
 

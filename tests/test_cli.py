@@ -29,8 +29,8 @@ from mincd_bench.cli import main
         ),
         (
             ["run", "--method", "matr", "--train", "office", "--seed", "x"],
-            "error: mincd-bench run: Invalid value for '--seed': Input should be a valid integer, unable to parse "
-            "string as an integer (see 'mincd-bench run --help')",
+            "error: mincd-bench run: Invalid value for '--seed': Input should be a valid integer, "
+            "unable to parse string as an integer (see 'mincd-bench run --help')",
         ),
     ],
 )
@@ -77,7 +77,8 @@ def test_numeric_options_out_of_range_are_usage_errors(argv, option, bound, caps
     assert main(argv) == 2
     where = "mincd-bench " + " ".join(argv[:2] if argv[0] == "data" else argv[:1])
     assert capsys.readouterr().err.splitlines() == [
-        f"error: {where}: Invalid value for '{option}': Input should be {bound} (see '{where} --help')"
+        f"error: {where}: Invalid value for '{option}': Input should be {bound} (see '{where} "
+        f"--help')"
     ]
 
 
@@ -132,8 +133,8 @@ def test_a_results_folder_that_cannot_be_written_is_one_line(argv, tmp_path, mon
     monkeypatch.setenv("MINCD_RESULTS", str(tmp_path / "file" / "results"))
     assert main(argv) == 2
     assert capsys.readouterr().err.splitlines() == [
-        f"error: results folder {tmp_path}/file/results: expected a writable folder ($MINCD_RESULTS moves it), "
-        "found: Not a directory"
+        f"error: results folder {tmp_path}/file/results: expected a writable folder "
+        f"($MINCD_RESULTS moves it), found: Not a directory"
     ]
 
 
@@ -194,7 +195,8 @@ def test_an_output_path_under_a_file_is_one_line(tmp_path, capsys):
     raw = make_dataset(tmp_path / "raw", scenes=("chess",), seqs=1, frames=4)
     assert main(["data", "prepare", str(raw), "--out", str(tmp_path / "file" / "out")]) == 2
     assert capsys.readouterr().err.splitlines() == [
-        f"error: {tmp_path / 'file' / 'out'}: expected a path that can be read or written, found: Not a directory"
+        f"error: {tmp_path / 'file' / 'out'}: expected a path that can be read or written, found: "
+        f"Not a directory"
     ]
 
 

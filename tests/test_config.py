@@ -106,15 +106,17 @@ def test_ranges_name_real_keys_and_the_edges_pass(tmp_path):
         load_config(str(bad))
     assert (
         str(err.value)
-        == f"profile {bad}: eval.ransac_iterations: expected a whole number >= 1 and <= 2147483647, found -2"
+        == f"profile {bad}: eval.ransac_iterations: expected a whole number >= 1 and <= "
+        f"2147483647, found -2"
     )
 
 
-# RunSpec._config_digest of these specs before data.max_depth and model.transformer.dropout moved from
-# code into paper.yaml: the runs recorded before keep their ids. train.trunk_lr (null = train.lr, what
-# every earlier run trained at) came later the same way; cpu sets it to 1e-5, so cpu runs at null
-# keep the ids of before (tests/bench/test_records.py pins the cpu ids of now); mincd.keypoint_share likewise
-# (null = s_th, what every earlier run selected K_P by; cpu sets a share); cpu's mincd.tau_px2 was 0.3125 (5 at 640 wide) before, and it had no stage 2
+# RunSpec._config_digest of these specs before data.max_depth and model.transformer.dropout moved
+# from code into paper.yaml: the runs recorded before keep their ids. train.trunk_lr (null =
+# train.lr, what every earlier run trained at) came later the same way; cpu sets it to 1e-5, so cpu
+# runs at null keep the ids of before (tests/bench/test_records.py pins the cpu ids of now);
+# mincd.keypoint_share likewise (null = s_th, what every earlier run selected K_P by; cpu sets a
+# share); cpu's mincd.tau_px2 was 0.3125 (5 at 640 wide) before, and it had no stage 2
 DIGESTS_BEFORE = [
     (
         "cpu",

@@ -1,5 +1,6 @@
 """Settings are checked before any compute: non-finite numbers, RANSAC's C-int bounds, an empty
-``rr_thresholds``, and a profile file's keys, section types and value types (as ``--set`` checks them)."""
+``rr_thresholds``, and a profile file's keys, section types and value types (as ``--set`` checks
+them)."""
 
 from __future__ import annotations
 
@@ -46,11 +47,13 @@ def test_ransac_iterations_are_bounded_to_what_opencv_takes(key):
     )
     assert (
         _error("smoke", f"{key}=2147483648")
-        == f"--set {key}=2147483648: expected a whole number >= 1 and <= 2147483647, found 2147483648"
+        == f"--set {key}=2147483648: expected a whole number >= 1 and <= 2147483647, found "
+        f"2147483648"
     )
     assert (
         _error("smoke", f"{key}=99999999999")
-        == f"--set {key}=99999999999: expected a whole number >= 1 and <= 2147483647, found 99999999999"
+        == f"--set {key}=99999999999: expected a whole number >= 1 and <= 2147483647, found "
+        f"99999999999"
     )
 
 
@@ -58,7 +61,8 @@ def test_ransac_iterations_are_bounded_to_what_opencv_takes(key):
 def test_ransac_seeds_are_bounded_to_a_c_int(key):
     assert (
         _error("smoke", f"{key}=2147483648")
-        == f"--set {key}=2147483648: expected a whole number >= 0 and <= 2147483647, found 2147483648"
+        == f"--set {key}=2147483648: expected a whole number >= 0 and <= 2147483647, found "
+        f"2147483648"
     )
 
 
@@ -80,7 +84,8 @@ def test_rescore_bounds_iterations_and_seed():
 def test_empty_rr_thresholds_are_rejected_at_load():
     assert (
         _error("smoke", "eval.rr_thresholds=[]")
-        == "--set eval.rr_thresholds=[]: expected a non-empty list of numbers (a number > 0.0), found []"
+        == "--set eval.rr_thresholds=[]: expected a non-empty list of numbers (a number > 0.0), "
+        "found []"
     )
 
 

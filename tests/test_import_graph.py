@@ -23,7 +23,8 @@ def _package(tmp_path: Path) -> Path:
         + "    x = 1\n" * 9
         + "    return x\n",
         "data/__init__.py": "",
-        "data/reader.py": "import os.path\n\n\ndef read():\n    from pkg.bench.lock import lock  # upward\n"
+        "data/reader."
+        "py": "import os.path\n\n\ndef read():\n    from pkg.bench.lock import lock  # upward\n"
         "    from ..geometry import se3\n    return lock, se3\n",
         "bench/__init__.py": "",
         "bench/lock.py": "from pkg.bench import runner\n\n\ndef lock():\n    pass\n",

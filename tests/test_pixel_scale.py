@@ -1,11 +1,13 @@
-"""Pixel quantities stated once at 640 wide and derived for ``data.image_size`` (mincd_bench/pixel_scale.py).
+"""Pixel quantities stated once at 640 wide and derived for ``data.image_size``
+(mincd_bench/pixel_scale.py).
 
 tests/config/<profile>.json are the resolved configs from before the derivation (each profile
 stated its own radii then): the cpu and paper profiles must resolve to them key for key (their run
 ids hash them), smoke to them with its radii now derived from its 64-px width instead of inherited
 from cpu's 160 (all but data.matching_radius_2d, which smoke states: 20 at 640 wide, 2 px at 64).
-cpu's and smoke's hold train.trunk_lr 1e-5 since cpu.yaml set it, and mincd.keypoint_share 0.28 since
-cpu.yaml set that, and mincd.tau_px2 21 (at 640 wide) since cpu.yaml set that (each a deliberate change of their ids).
+cpu's and smoke's hold train.trunk_lr 1e-5 since cpu.yaml set it, and mincd.keypoint_share 0.28
+since cpu.yaml set that, and mincd.tau_px2 21 (at 640 wide) since cpu.yaml set that (each a
+deliberate change of their ids).
 """
 
 import json
@@ -80,8 +82,8 @@ def test_cpu_and_paper_resolve_to_their_snapshots(profile):
         profile, ["stage2.enabled=false"]
     )  # cpu's stage 2 came later (a deliberate change of its ids)
     assert _text(json.loads(_text(identity(cfg)))) == _text(snapshot)  # what names a run: unchanged
-    # the resolved dict itself: the snapshot plus the keys that were defaults in code, at those defaults
-    # where the snapshot does not state them
+    # the resolved dict itself: the snapshot plus the keys that were defaults in code, at those
+    # defaults where the snapshot does not state them
     assert _text(_named(cfg)) == _text({**LATER_KEYS, **_flat(snapshot)})
 
 
@@ -188,7 +190,8 @@ def test_the_products_are_rounded_once():
         (),
         "here",
     )
-    # 0.1 * 64 / 640 and 3 * 64**2 / 640**2 as exact fractions, one rounding each (0.1 * 0.1 in floats is 0.010000000000000002)
+    # 0.1 * 64 / 640 and 3 * 64**2 / 640**2 as exact fractions, one rounding each (0.1 * 0.1 in
+    # floats is 0.010000000000000002)
     assert cfg == {
         "data": {"image_size": [48, 64], "matching_radius_2d": 0.01},
         "mincd": {"tau_px2": 0.03, "official_key_disks_px": [0.1, 0.3]},

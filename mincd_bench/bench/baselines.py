@@ -96,7 +96,8 @@ def read_baselines(number: int, directory: Path | None = None) -> list[PaperValu
 
 
 def load_baselines(number: int, directory: Path | None = None) -> Baselines:
-    """``(block, row, column) -> [PaperValue]`` (several when one printed cell holds two numbers)."""
+    """``(block, row, column) -> [PaperValue]`` (several when one printed cell holds two
+    numbers)."""
     out: Baselines = {}
     for v in read_baselines(number, directory):
         out.setdefault((v.block, v.row, v.column), []).append(v)
@@ -106,7 +107,8 @@ def load_baselines(number: int, directory: Path | None = None) -> Baselines:
 def paper_value(
     baselines: Baselines, block: str, row: str, column: str, metric: str | None
 ) -> PaperValue | None:
-    """The paper's number at a cell: the one of ``metric`` if several, else the cell's main number."""
+    """The paper's number at a cell: the one of ``metric`` if several, else the cell's main
+    number."""
     found = baselines.get((block, row, column), [])
     for v in found:
         if v.metric == metric:

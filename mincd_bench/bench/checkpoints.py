@@ -40,8 +40,8 @@ class CheckpointWriteError(InputError):
 
 
 class TrainingInterrupted(KeyboardInterrupt):
-    """SIGINT/SIGTERM during a training, after ``last.ckpt`` was saved at ``step`` (the CLI: exit 130;
-    a table stops as on Ctrl-C)."""
+    """SIGINT/SIGTERM during a training, after ``last.ckpt`` was saved at ``step`` (the CLI: exit
+    130; a table stops as on Ctrl-C)."""
 
     def __init__(self, signum: int, path: str, step: int):
         self.signum, self.path, self.step = int(signum), str(path), int(step)
@@ -54,8 +54,8 @@ class TrainingInterrupted(KeyboardInterrupt):
 
     def note(self) -> str:
         return (
-            f"interrupted ({signal.Signals(self.signum).name}): kept {self.path} at step {self.step}; "
-            "the same command resumes from it"
+            f"interrupted ({signal.Signals(self.signum).name}): kept {self.path} at step "
+            f"{self.step}; the same command resumes from it"
         )
 
 
@@ -73,7 +73,8 @@ def _previous(path: Path) -> str:
 
 
 def write_checkpoint_file(checkpoint: dict[str, Any], path: str | Path) -> None:
-    """``torch.save(checkpoint)`` to ``path`` atomically and fsynced; CheckpointWriteError on failure."""
+    """``torch.save(checkpoint)`` to ``path`` atomically and fsynced; CheckpointWriteError on
+    failure."""
     path = Path(path)
     try:
         with atomic_path(path) as tmp, open(tmp, "wb") as fh:
@@ -120,7 +121,7 @@ def checkpoint_step(path: str | Path) -> tuple[int, str]:
     return step, where
 
 
-# ----------------------------------------------------------------------------- RNG states (weights_only-safe)
+# ------------------------------------------------------------------- RNG states (weights_only-safe)
 
 
 def rng_states() -> dict[str, Any]:
@@ -162,8 +163,8 @@ def set_rng_states(states: dict[str, Any]) -> None:
 
 
 class LastCheckpoint(Callback):
-    """Writes ``dirpath/last.ckpt`` every ``every_steps`` optimizer steps (None: epoch ends only) and
-    at every epoch end, and once more on SIGINT/SIGTERM before stopping; restores the RNG states
+    """Writes ``dirpath/last.ckpt`` every ``every_steps`` optimizer steps (None: epoch ends only)
+    and at every epoch end, and once more on SIGINT/SIGTERM before stopping; restores the RNG states
     saved with it. ``trainer.checkpoint_callback`` stays the best-by-validation ModelCheckpoint."""
 
     def __init__(self, dirpath: str | Path, every_steps: int | None):
@@ -184,7 +185,8 @@ class LastCheckpoint(Callback):
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
         self._restore = state_dict.get("rng")
 
-    # --- signals: a first one asks for a save at the end of the running step, a second one stops now
+    # --- signals: a first one asks for a save at the end of the running step, a second one stops
+    # now
     def _on_signal(self, signum, frame) -> None:
         if self.signal is not None:
             raise KeyboardInterrupt
@@ -198,8 +200,8 @@ class LastCheckpoint(Callback):
         )
         interrupt_note = (
             (
-                f"interrupted: kept {self.path} at step {trainer.global_step} (the save resumed from); "
-                "the same command resumes from it"
+                f"interrupted: kept {self.path} at step {trainer.global_step} (the save resumed "
+                f"from); the same command resumes from it"
             )
             if resumed
             else ""

@@ -175,7 +175,8 @@ def seed_values(
 
 @dataclass(frozen=True)
 class Versus:
-    """A method against the control: one :class:`~mincd_bench.metrics.paired.PairedDifference` per metric."""
+    """A method against the control: one :class:`~mincd_bench.metrics.paired.PairedDifference` per
+    metric."""
 
     method: str
     control: str
@@ -236,7 +237,8 @@ def versus(
     control_rows: dict[int, list[PairRow]],
     control: str = CONTROL,
 ) -> Versus:
-    """``method`` minus the control on every metric (same seeds, same test pairs, else InputError)."""
+    """``method`` minus the control on every metric (same seeds, same test pairs, else
+    InputError)."""
     diffs = {
         m: paired_difference(
             seed_values(rows, m),
@@ -262,7 +264,8 @@ def _num(v: float) -> str:
 
 
 def nonzero_share(record_file: Path) -> Any:
-    """``training_stats.mincd_losses_nonzero_share`` of a run record (raw JSON), or None without it."""
+    """``training_stats.mincd_losses_nonzero_share`` of a run record (raw JSON), or None without
+    it."""
     try:
         node: Any = json.loads(Path(record_file).read_text())
     except (OSError, json.JSONDecodeError):
@@ -298,8 +301,9 @@ class Comparison:
         return dict(sorted(counts.items()))
 
     def nonzero_share(self) -> Any:
-        """MinCD-Net's non-zero share: the smallest over seeds when every seed's record has a number;
-        the one value for one seed; None when a record lacks it (or MinCD-Net is not compared)."""
+        """MinCD-Net's non-zero share: the smallest over seeds when every seed's record has a
+        number; the one value for one seed; None when a record lacks it (or MinCD-Net is not
+        compared)."""
         values = list(self.nonzero.values())
         if not values or any(v is None for v in values):
             return None
@@ -341,8 +345,8 @@ class Comparison:
                 m: {str(s): i for s, i in sorted(ids.items())} for m, ids in self.runs.items()
             },
             "statistics": {
-                "difference": "method - control, mean over test pairs of the seed-averaged per-pair "
-                "difference",
+                "difference": "method - control, mean over test pairs of the seed-averaged "
+                "per-pair difference",
                 "interval": f"{CONFIDENCE:.0%} paired bootstrap (scipy.stats.bootstrap, BCa, "
                 f"{N_RESAMPLES} resamples, seed {BOOTSTRAP_SEED})",
                 "mcnemar": "exact, scipy.stats.binomtest on the discordant pairs (two-sided)",
@@ -352,7 +356,8 @@ class Comparison:
         return json.dumps(body, indent=2, sort_keys=True) + "\n"
 
     def print_rich(self, console) -> None:
-        """The side-by-side table (fits 80 columns): Δ in percentage points, interval, per-seed range."""
+        """The side-by-side table (fits 80 columns): Δ in percentage points, interval, per-seed
+        range."""
         from rich.table import Table
         from rich.text import Text
 
@@ -395,16 +400,17 @@ class Comparison:
         )
         console.print(
             Text(
-                "Δ = method − control in percentage points, seeds averaged per pair; [95 % paired bootstrap "
-                "interval]; (…) range of the per-seed Δ; ✓ resolved: the interval excludes 0; McNemar: "
-                "exact test of the RR successes."
+                "Δ = method − control in percentage points, seeds averaged per pair; [95 % paired "
+                "bootstrap interval]; (…) range of the per-seed Δ; ✓ resolved: the interval "
+                "excludes 0; McNemar: exact test of the RR successes."
             )
         )
         share = self.nonzero_share()
         if self.nonzero:
             console.print(
                 Text(
-                    f"MinCD-Net's L_key and L_Chamfer non-zero on {100 * share:.1f} % of stage-2 steps"
+                    f"MinCD-Net's L_key and L_Chamfer non-zero on {100 * share:.1f} % of stage-2 "
+                    f"steps"
                     if isinstance(share, (int, float))
                     else "MinCD-Net's non-zero share of L_key and "
                     "L_Chamfer: not in its run records (training_stats)"
@@ -419,7 +425,8 @@ def comparison_dir() -> Path:
 
 
 def write_comparison(comp: Comparison, out_dir: Path | None = None) -> list[Path]:
-    """``<train>.csv`` and ``<train>.json`` (atomically) in ``out_dir`` (default ``results/bench/comparison``)."""
+    """``<train>.csv`` and ``<train>.json`` (atomically) in ``out_dir`` (default
+    ``results/bench/comparison``)."""
     from mincd_bench.atomic import atomic_write_text
 
     out_dir = Path(out_dir or comparison_dir())
@@ -560,7 +567,8 @@ def versus_of_specs(
 
 
 def summary_line(v: Versus, metrics: tuple[str, ...] = ("IR", RR_METRICS[-1])) -> str:
-    """``ΔIR +1.2 [-0.3, +2.7] · ΔRR@0.1 +0.0 [-2.1, +2.1] pp · resolved: ΔIR`` (percentage points)."""
+    """``ΔIR +1.2 [-0.3, +2.7] · ΔRR@0.1 +0.0 [-2.1, +2.1] pp · resolved: ΔIR`` (percentage
+    points)."""
     parts = [f"Δ{m} " + " ".join(paired_text(v.get(m))) for m in metrics]
     resolved = [f"Δ{m}" for m in metrics if v.get(m).resolved]
     return " · ".join(parts) + " pp · resolved: " + (", ".join(resolved) or "none")

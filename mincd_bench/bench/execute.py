@@ -77,11 +77,11 @@ def run_and_write(
 def execute(
     spec: RunSpec, progress: bool = True, resume: bool = True, retrain: bool = False
 ) -> RunRecord:
-    """Runs ``spec`` to completion. A learned method's training goes to ``results/trainings/<train_id>``
-    and is shared by runs that only test elsewhere (``resume``: continue an interrupted training);
-    committed stage-2 weights that match the spec stand for it unless ``retrain``
-    (:mod:`mincd_bench.bench.stage2`). The synthetic data the run reads (train and test) is rendered
-    first, in one go."""
+    """Runs ``spec`` to completion. A learned method's training goes to
+    ``results/trainings/<train_id>`` and is shared by runs that only test elsewhere (``resume``:
+    continue an interrupted training); committed stage-2 weights that match the spec stand for it
+    unless ``retrain`` (:mod:`mincd_bench.bench.stage2`). The synthetic data the run reads (train
+    and test) is rendered first, in one go."""
     from mincd_bench.bench.stage2 import find_committed
 
     committed = None if retrain or spec.method == "oracle" else find_committed(spec)[0]
@@ -164,8 +164,9 @@ def train_and_test(
     committed, why_not = (None, None) if retrain else find_committed(spec)
     if committed is not None:
         say(
-            f"using the committed stage-2 weights {committed.relative()} (sha256 {committed.record['sha256'][:12]}, "
-            f"{committed.record['dtype']}) instead of training (--retrain trains)"
+            f"using the committed stage-2 weights {committed.relative()} (sha256 "
+            f"{committed.record['sha256'][:12]}, {committed.record['dtype']}) instead of training "
+            f"(--retrain trains)"
         )
         trained = committed.trained()
     else:
@@ -330,7 +331,8 @@ def load_checkpoint_run(
         if (
             overrides
         ):  # before the model is built: its modules read their settings when constructed;
-            # a checkpoint saved before a key existed gets it first (config.LATER_KEYS), so --set reaches it
+            # a checkpoint saved before a key existed gets it first (config.LATER_KEYS), so --set
+            # reaches it
             hparams["cfg"] = apply_overrides(completed(hparams["cfg"]), overrides)
         model = method_class(method)(**hparams)
         try:
@@ -422,4 +424,5 @@ def ensure_run_data(specs, progress: bool = True) -> None:
         ensure_synthetic(name, progress, need=need)
 
 
-execute.data_step = ensure_run_data  # what the table runner calls first, in its own process (launchers.execute_runs)
+# what the table runner calls first, in its own process (launchers.execute_runs)
+execute.data_step = ensure_run_data

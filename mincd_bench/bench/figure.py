@@ -38,7 +38,8 @@ DEFAULT_PAIRS = 3
 
 @dataclass
 class FigureRun:
-    """One column: a run's label and its saved correspondences (``ir_threshold`` from its record)."""
+    """One column: a run's label and its saved correspondences (``ir_threshold`` from its
+    record)."""
 
     label: str
     run_id: str
@@ -55,7 +56,8 @@ def scale_of(pair: PairCorrespondences) -> int:
 
 
 def display_xy(pixels: np.ndarray, pair: PairCorrespondences) -> np.ndarray:
-    """``(K, 2)`` (x, y) panel coordinates of image pixels ``(u, v)`` (pixel centres map to centres)."""
+    """``(K, 2)`` (x, y) panel coordinates of image pixels ``(u, v)`` (pixel centres map to
+    centres)."""
     h, w = pair.image_size
     th, tw = pair.image.shape
     s = scale_of(pair)
@@ -64,7 +66,8 @@ def display_xy(pixels: np.ndarray, pair: PairCorrespondences) -> np.ndarray:
 
 
 def match_classes(pair: PairCorrespondences, ir_threshold: float) -> np.ndarray:
-    """``(K,)`` 0 = inlier, 1 = outlier, 2 = no depth at the pixel (as the IR of the protocol counts them)."""
+    """``(K,)`` 0 = inlier, 1 = outlier, 2 = no depth at the pixel (as the IR of the protocol counts
+    them)."""
     pts, pix, z = (
         np.asarray(a, dtype=np.float64) for a in (pair.points, pair.pixels, pair.pixel_z)
     )
@@ -86,7 +89,8 @@ def pair_summary(pair: PairCorrespondences, ir_threshold: float) -> str:
 
 
 def draw_panel(pair: PairCorrespondences, ir_threshold: float) -> np.ndarray:
-    """``(H, W, 3)`` uint8: the enlarged grey image, the fragment under the estimate, the matches."""
+    """``(H, W, 3)`` uint8: the enlarged grey image, the fragment under the estimate, the
+    matches."""
     import cv2
 
     s = scale_of(pair)
@@ -128,7 +132,8 @@ class Layout:
 
     @property
     def size(self) -> tuple[int, int]:
-        """``(width, height)`` of the PNG (at least ``MIN_WIDTH`` wide, for the title and legend)."""
+        """``(width, height)`` of the PNG (at least ``MIN_WIDTH`` wide, for the title and
+        legend)."""
         width = max(MIN_WIDTH, 2 * MARGIN + self.cols * self.cell_w + (self.cols - 1) * GAP)
         return width, self.header + self.rows * (
             ROW_LABEL + PANEL_TITLE + self.cell_h + GAP
@@ -145,13 +150,15 @@ class Layout:
 def panel_pixel(
     layout: Layout, row: int, col: int, pair: PairCorrespondences, pixels: np.ndarray
 ) -> np.ndarray:
-    """``(K, 2)`` integer (x, y) PNG pixels of image pixels ``(u, v)`` of ``pair`` in panel (row, col)."""
+    """``(K, 2)`` integer (x, y) PNG pixels of image pixels ``(u, v)`` of ``pair`` in panel (row,
+    col)."""
     x0, y0 = layout.origin(row, col)
     return np.rint(display_xy(pixels, pair)).astype(np.int64) + np.array([x0, y0])
 
 
 def default_pairs(runs: list[FigureRun], count: int = DEFAULT_PAIRS) -> list[str]:
-    """``count`` pairs every run has (the first run's if none is common), one scene after another."""
+    """``count`` pairs every run has (the first run's if none is common), one scene after
+    another."""
     first = runs[0].correspondences.pairs
     common = [
         p for p in first if all(r.correspondences.pair(p.pair_id) is not None for r in runs[1:])
@@ -173,7 +180,8 @@ def default_path(results: Path, runs: list[FigureRun], pair_ids: list[str]) -> P
 
 
 def draw_figure(runs: list[FigureRun], pair_ids: list[str], path: Path) -> tuple[Path, Layout]:
-    """Writes the PNG (atomically); ``(path, layout)``. A pair a run does not have gets a blank panel."""
+    """Writes the PNG (atomically); ``(path, layout)``. A pair a run does not have gets a blank
+    panel."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -249,9 +257,10 @@ def draw_figure(runs: list[FigureRun], pair_ids: list[str], path: Path) -> tuple
 
 
 def table_setting_runs(table: int, setting: str, env) -> list[tuple[str, str]]:
-    """``(run id, variant)`` of every run of ``setting`` in table ``table`` (the first seed of ``env``)
-    that has a record, in the table's layout order: e.g. Table 1's ``chess`` setting gives its four
-    methods and the oracle. An InputError for an unknown setting or when none has a record."""
+    """``(run id, variant)`` of every run of ``setting`` in table ``table`` (the first seed of
+    ``env``) that has a record, in the table's layout order: e.g. Table 1's ``chess`` setting gives
+    its four methods and the oracle. An InputError for an unknown setting or when none has a
+    record."""
     from mincd_bench.bench.plan import plan_table
     from mincd_bench.bench.specs import load_table
 

@@ -7,8 +7,8 @@ finished (:class:`TrainedInfo`: with the chosen epoch and why, also the run reco
 ``selection``). Runs that differ only in their test sets share it: the model is trained once and
 tested on each set. Placement, precision and loggers come from the config's ``trainer`` section
 (:mod:`mincd_bench.bench.trainer_settings`); under DDP every rank runs these functions, rank 0
-alone writes ``trained.json`` (Lightning writes the checkpoints there). :mod:`mincd_bench.bench.execute`
-builds the run records from what these functions return.
+alone writes ``trained.json`` (Lightning writes the checkpoints there).
+:mod:`mincd_bench.bench.execute` builds the run records from what these functions return.
 """
 
 from __future__ import annotations
@@ -99,7 +99,8 @@ class TrainingDiverged(InputError):
 
 class FiniteTraining(Callback):
     """Stops a training at the first step whose loss, or whose weights after the update, are not
-    finite (:class:`TrainingDiverged`, one line with the step); before ``last.ckpt`` saves that step."""
+    finite (:class:`TrainingDiverged`, one line with the step); before ``last.ckpt`` saves that
+    step."""
 
     def __init__(self, where: str):
         self.where = where
@@ -215,9 +216,9 @@ def build_trainer(
 
 @contextmanager
 def ctrl_c_propagates(trainer: L.Trainer) -> Iterator[None]:
-    """Lightning answers Ctrl-C inside ``fit``/``test`` with a graceful shutdown and ``sys.exit(1)``;
-    this turns that back into a KeyboardInterrupt, so the CLI exits 130 with its message and a
-    table stops instead of counting a failed run and going on to the next."""
+    """Lightning answers Ctrl-C inside ``fit``/``test`` with a graceful shutdown and
+    ``sys.exit(1)``; this turns that back into a KeyboardInterrupt, so the CLI exits 130 with its
+    message and a table stops instead of counting a failed run and going on to the next."""
     try:
         yield
     except SystemExit as err:
@@ -232,7 +233,8 @@ def ctrl_c_propagates(trainer: L.Trainer) -> Iterator[None]:
 
 @dataclass(frozen=True)
 class TrainedInfo:
-    """A finished training, as its ``trained.json`` holds it: read back by every run that tests it."""
+    """A finished training, as its ``trained.json`` holds it: read back by every run that tests
+    it."""
 
     checkpoint: str  # the chosen checkpoint: best by validation, else last
     train_s: float  # seconds in ``fit``
@@ -359,7 +361,8 @@ def train(
 
 
 def checkpoint_selection(model, checkpoint: str, rr_key: str) -> dict:
-    """Which epoch the chosen checkpoint holds, and why: ``{"epoch", "eligible_from", "epochs", "why"}``.
+    """Which epoch the chosen checkpoint holds, and why:
+    ``{"epoch", "eligible_from", "epochs", "why"}``.
 
     The best checkpoint is chosen by validation only among epochs trained with the method's own
     losses on (:meth:`~mincd_bench.methods.base.MatrMethod.own_losses_from`); ``last.ckpt``, used
@@ -370,10 +373,14 @@ def checkpoint_selection(model, checkpoint: str, rr_key: str) -> dict:
     if Path(checkpoint).name.startswith("last"):
         why = "the last epoch (no best checkpoint by validation was written)"
     elif start >= epochs:
-        why = f"best by validation {rr_key} (ties: IR, then PIR) of all epochs: none had {name} on (from epoch {start})"
+        why = (
+            f"best by validation {rr_key} (ties: IR, then PIR) of all epochs: none had {name} on "
+            f"(from epoch {start})"
+        )
     else:
         why = (
-            f"best by validation {rr_key} (ties: IR, then PIR) among epochs {start}..{epochs - 1}, the ones with "
+            f"best by validation {rr_key} (ties: IR, then PIR) among epochs {start}..{epochs - 1}, "
+            f"the ones with "
             f"{name} on" + (f"; epochs 0..{start - 1} were not eligible" if start else "")
         )
     return {"epoch": epoch, "eligible_from": start, "epochs": epochs, "why": why}

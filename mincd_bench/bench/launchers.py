@@ -59,7 +59,10 @@ class Outcome:
             self.records[run_id] = record
             return f"done in {_duration(seconds)}: {_summary(record)}"
         self.failures[run_id] = error or "unknown error"
-        return f"FAILED after {_duration(seconds)}: {error} (traceback: {run_dir_of(run_id) / 'error.txt'})"
+        return (
+            f"FAILED after {_duration(seconds)}: {error} (traceback: "
+            f"{run_dir_of(run_id) / 'error.txt'})"
+        )
 
 
 def run_dir_of(run_id: str) -> Path:
@@ -101,7 +104,8 @@ def _execute_serial(todo, executor, console, progress, outcome: Outcome) -> None
         start = time.perf_counter()
         run_id, record, error = run_one(executor, run.spec, progress)
         console.print(
-            f"  {run.spec.run_id}: {outcome.add(run_id, record, error, time.perf_counter() - start)}",
+            f"  {run.spec.run_id}: "
+            f"{outcome.add(run_id, record, error, time.perf_counter() - start)}",
             markup=False,
             highlight=False,
         )
@@ -146,7 +150,8 @@ def _execute_pool(todo, executor, jobs, console, progress, outcome: Outcome) -> 
                     run_id, record, error = run.spec.run_id, None, f"{type(err).__name__}: {err}"
                 display.finished(run.spec.run_id)
                 bar.console.print(
-                    f"  {run.describe()}: {outcome.add(run_id, record, error, time.perf_counter() - start)}",
+                    f"  {run.describe()}: "
+                    f"{outcome.add(run_id, record, error, time.perf_counter() - start)}",
                     markup=False,
                     highlight=False,
                     soft_wrap=True,
@@ -196,7 +201,8 @@ def _execute_submitit(
                         f"{type(err).__name__}: {str(err).splitlines()[0]}",
                     )
                 bar.console.print(
-                    f"  {todo[i].describe()}: {outcome.add(run_id, record, error, time.perf_counter() - start)}",
+                    f"  {todo[i].describe()}: "
+                    f"{outcome.add(run_id, record, error, time.perf_counter() - start)}",
                     markup=False,
                     highlight=False,
                     soft_wrap=True,

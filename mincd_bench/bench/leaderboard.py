@@ -1,15 +1,17 @@
-"""``results/LEADERBOARD.md`` + ``.csv``: every run record, grouped by data and setting, ranked by RR then IR.
+"""``results/LEADERBOARD.md`` + ``.csv``: every run record, grouped by data and setting, ranked by
+RR then IR.
 
 A group is (train data, test data, train scenes, test scenes, profile); an entry is a method with
-its config overrides (and, for an ``eval --checkpoint`` record, the checkpoint), its score the mean +- std over seeds of per-record scores. A record's score
-is the mean over its *unseen* test scenes (those not trained on; all of them when every one was
-seen), per scene first, of IR and RR, RR being RR@0.1 on RGB-D V2 test data and RR@0.05 otherwise
-(the paper's thresholds). The ``oracle`` (GT correspondences with noise) is each group's upper
-bound: its record on the same test data and profile, scored on the group's scenes; it is never
-ranked. The paper's numbers (Tables 1-4, real datasets) are reference rows: inline in groups on
-real data of the same setting, and all together in the last section; never ranked with ours.
-Every row says its profile and its data (synthetic or real, and which). Smoke-profile runs (tests'
-sizes, numbers that mean nothing) are listed but never ranked, and get no paper rows beside them.
+its config overrides (and, for an ``eval --checkpoint`` record, the checkpoint), its score the
+mean +- std over seeds of per-record scores. A record's score is the mean over its *unseen* test
+scenes (those not trained on; all of them when every one was seen), per scene first, of IR and RR,
+RR being RR@0.1 on RGB-D V2 test data and RR@0.05 otherwise (the paper's thresholds). The ``oracle``
+(GT correspondences with noise) is each group's upper bound: its record on the same test data and
+profile, scored on the group's scenes; it is never ranked. The paper's numbers (Tables 1-4, real
+datasets) are reference rows: inline in groups on real data of the same setting, and all together in
+the last section; never ranked with ours. Every row says its profile and its data (synthetic or
+real, and which). Smoke-profile runs (tests' sizes, numbers that mean nothing) are listed but never
+ranked, and get no paper rows beside them.
 """
 
 from __future__ import annotations
@@ -62,7 +64,8 @@ CSV_FIELDS = (
 
 
 def dataset_kind(data: str, name: str = "") -> str | None:
-    """Dataset key of a RunSpec data string (a stand-in name, or a path/name with a recognisable hint)."""
+    """Dataset key of a RunSpec data string (a stand-in name, or a path/name with a recognisable
+    hint)."""
     if data in STANDINS:
         return STANDINS[data]
     text = f"{name} {data}".lower()
@@ -84,7 +87,8 @@ def is_smoke(profile: str) -> bool:
 
 
 def _data_text(data: str, provenance: dict | None) -> str:
-    """``synthetic `NAME_OR_PATH` `` or ``real `PATH` ``: a synthetic folder given by path says so."""
+    """``synthetic `NAME_OR_PATH` `` or ``real `PATH` ``: a synthetic folder given by path says
+    so."""
     synthetic = data in STANDINS or bool((provenance or {}).get("synthetic"))
     return f"{'synthetic' if synthetic else 'real'} `{data}`"
 
@@ -134,7 +138,8 @@ class Group:
 
 
 def _scored_scenes(record: RunRecord) -> list[str]:
-    """The record's unseen test scenes (all of them on other data, or when every one was trained on)."""
+    """The record's unseen test scenes (all of them on other data, or when every one was trained
+    on)."""
     cross = bool(record.spec.test_data) and record.spec.test_data != record.spec.data
     scenes = [
         s
@@ -147,7 +152,8 @@ def _scored_scenes(record: RunRecord) -> list[str]:
 def record_score(
     record: RunRecord, rr_metric: str, scenes: list[str] | None = None
 ) -> tuple[float | None, float | None]:
-    """``(RR, IR)`` of a record: mean over ``scenes`` (default: its unseen test scenes), per scene first."""
+    """``(RR, IR)`` of a record: mean over ``scenes`` (default: its unseen test scenes), per scene
+    first."""
     metrics = record.metrics
     scenes = _scored_scenes(record) if scenes is None else scenes
 
@@ -181,7 +187,8 @@ def _rank_key(e: Entry):
 
 
 def build_groups(records: list[RunRecord]) -> list[Group]:
-    """Our groups (ranked), each with its oracle upper bound; oracle-only data get a group of their own."""
+    """Our groups (ranked), each with its oracle upper bound; oracle-only data get a group of their
+    own."""
     learned = [r for r in records if r.spec.method != "oracle"]
     oracles = [r for r in records if r.spec.method == "oracle"]
     by_group: dict[tuple, list[RunRecord]] = {}
@@ -199,8 +206,8 @@ def build_groups(records: list[RunRecord]) -> list[Group]:
         rr_metric = DATASETS[test_kind].rr if test_kind else "RR@0.05"
         label = (
             f"train {data_label(data, name)}: {'+'.join(train) or 'all'} → test "
-            f"{data_label(test_data) if test_data != data else 'same data'}: {'+'.join(test) or 'all'}"
-            f" · profile {profile}"
+            f"{data_label(test_data) if test_data != data else 'same data'}: "
+            f"{'+'.join(test) or 'all'} · profile {profile}"
         )
         smoke = is_smoke(profile)
         if smoke:
@@ -313,12 +320,13 @@ def build_groups(records: list[RunRecord]) -> list[Group]:
 
 
 def paper_groups(tables=REFERENCE_TABLES) -> list[Group]:
-    """The paper's aggregate IR/RR per setting of Tables 1-4 (AVG†/Average/whole-set cells), ranked."""
+    """The paper's aggregate IR/RR per setting of Tables 1-4 (AVG†/Average/whole-set cells),
+    ranked."""
     out = []
     for number in tables:
         spec, baselines = load_table(number), load_baselines(number)
         found: dict[str, dict[str, dict[str, tuple[float | None, str]]]] = {}
-        for block, i, row, j, col, cell in spec.cells():
+        for block, _i, row, _j, col, cell in spec.cells():
             if (
                 not cell.setting
                 or not cell.metric
@@ -403,11 +411,11 @@ def render_leaderboard(
     md = [
         "# Leaderboard",
         "",
-        f"{len(records)} run records, grouped by data and setting, ranked by RR then IR (mean over the unseen "
-        "test scenes, per scene first; RR@0.1 on RGB-D V2, else RR@0.05; mean ± std over seeds). "
-        "The oracle (GT correspondences with noise) is the upper bound of its group and is not ranked. "
-        "The paper's numbers are reference rows marked (paper): on the real datasets, as published; "
-        "synthetic stand-ins are never the paper's data.",
+        f"{len(records)} run records, grouped by data and setting, ranked by RR then IR (mean over "
+        f"the unseen test scenes, per scene first; RR@0.1 on RGB-D V2, else RR@0.05; mean ± std "
+        "over seeds). The oracle (GT correspondences with noise) is the upper bound of its group "
+        "and is not ranked. The paper's numbers are reference rows marked (paper): on the real "
+        "datasets, as published; synthetic stand-ins are never the paper's data.",
         "",
     ]
     buf = io.StringIO()
@@ -428,8 +436,8 @@ def render_leaderboard(
         for e in rows:
             rank = "ref" if e.kind == "paper" else e.rank
             md.append(
-                f"| {rank} | {e.label} | {e.profile} | {e.data} | {_f(e.rr, e.rr_std)} | {_f(e.ir, e.ir_std)} | "
-                f"{len(e.seeds) or '—'} | {', '.join(e.runs) or e.source} |"
+                f"| {rank} | {e.label} | {e.profile} | {e.data} | {_f(e.rr, e.rr_std)} | "
+                f"{_f(e.ir, e.ir_std)} | {len(e.seeds) or '—'} | {', '.join(e.runs) or e.source} |"
             )
             w.writerow(_row(g, e))
         md.append("")

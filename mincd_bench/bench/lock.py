@@ -8,18 +8,18 @@ finished record under the lock: a second runner waits for the first, then reuses
 
 from __future__ import annotations
 
-from typing import ContextManager
+from contextlib import AbstractContextManager
 
 from mincd_bench.bench.records import results_dir
 from mincd_bench.file_lock import file_lock
 
 
-def run_lock(run_id: str) -> ContextManager[None]:
+def run_lock(run_id: str) -> AbstractContextManager[None]:
     """The lock of one run (its record)."""
     return file_lock(results_dir() / "runs" / ".locks" / f"{run_id}.lock", f"run {run_id}")
 
 
-def training_lock(train_id: str) -> ContextManager[None]:
+def training_lock(train_id: str) -> AbstractContextManager[None]:
     """The lock of one training, shared by the runs that test it on different sets."""
     return file_lock(
         results_dir() / "trainings" / ".locks" / f"{train_id}.lock", f"training {train_id}"

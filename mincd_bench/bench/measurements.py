@@ -109,7 +109,8 @@ def bench_meta() -> dict[str, Any]:
 
 
 def write_bench(out: Path, body: dict[str, Any], markdown: str, tag: str) -> None:
-    """``out``.json (``body``) and ``out``.md (``markdown``) side by side, and one line saying so."""
+    """``out``.json (``body``) and ``out``.md (``markdown``) side by side, and one line saying
+    so."""
     out.parent.mkdir(parents=True, exist_ok=True)
     out.with_suffix(".json").write_text(json.dumps(body, indent=2) + "\n")
     out.with_suffix(".md").write_text(markdown)

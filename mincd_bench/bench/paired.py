@@ -2,8 +2,9 @@
 
 A benchmark that interleaves configurations runs each on the same step (the same batch, the same
 moment of the machine's load): step ``k`` of configuration A and step ``k`` of configuration B are a
-pair. The ratio reported is ``median(a) / median(b)``; its interval resamples the pairs (step indices,
-with replacement, so the pairing is kept) and takes the percentiles of the resampled ratios.
+pair. The ratio reported is ``median(a) / median(b)``; its interval resamples the pairs (step
+indices, with replacement, so the pairing is kept) and takes the percentiles of the resampled
+ratios.
 """
 
 from __future__ import annotations
@@ -20,9 +21,9 @@ MIN_PAIRS = 5
 
 @dataclass(frozen=True)
 class PairedRatio:
-    """``ratio = median(a) / median(b)`` over ``pairs`` paired steps; ``low``/``high``: the bootstrap
-    percentile interval at ``level`` (None below :data:`MIN_PAIRS` pairs); ``median_of_ratios``: the
-    median of the per-step ratios ``a_k / b_k``."""
+    """``ratio = median(a) / median(b)`` over ``pairs`` paired steps; ``low``/``high``: the
+    bootstrap percentile interval at ``level`` (None below :data:`MIN_PAIRS` pairs);
+    ``median_of_ratios``: the median of the per-step ratios ``a_k / b_k``."""
 
     ratio: float
     low: float | None
@@ -36,9 +37,10 @@ class PairedRatio:
         return asdict(self)
 
     def verdict(self, target: float) -> str:
-        """Against an upper bound ``target`` on the ratio: ``met`` (the whole interval at or below it),
-        ``not met`` (the whole interval above it), ``met within noise`` (point at or below, interval
-        across), ``missed within noise`` (point above, interval across), or ``unresolved`` (no interval)."""
+        """Against an upper bound ``target`` on the ratio: ``met`` (the whole interval at or below
+        it), ``not met`` (the whole interval above it), ``met within noise`` (point at or below,
+        interval across), ``missed within noise`` (point above, interval across), or ``unresolved``
+        (no interval)."""
         if self.low is None or self.high is None:
             return "unresolved"
         if self.high <= target:

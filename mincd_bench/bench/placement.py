@@ -1,4 +1,5 @@
-"""Where the runs of a table execute: one GPU per local job, and the submitit (SLURM) job parameters.
+"""Where the runs of a table execute: one GPU per local job, and the submitit (SLURM) job
+parameters.
 
 ``table --jobs N`` on a machine with GPUs pins each of its N worker processes to one GPU
 (``CUDA_VISIBLE_DEVICES``, set before the worker touches CUDA; the workers take the visible GPUs
@@ -102,7 +103,8 @@ def describe_local(jobs: int, gpus: list[str]) -> list[str]:
     """The dry-run's local plan: the worker processes and the GPU each one sees."""
     if jobs == 1:
         return [
-            f"local plan: runs one after another in this process on {'GPUs ' + ','.join(gpus) if gpus else 'the CPU'}"
+            f"local plan: runs one after another in this process on "
+            f"{'GPUs ' + ','.join(gpus) if gpus else 'the CPU'}"
         ]
     where = ", ".join(
         f"job {i}: {'GPU ' + g if g is not None else 'CPU'}"

@@ -1,11 +1,12 @@
-"""Plans the runs of paper tables: which runs a table's cells need, and whether each exists, can run or not.
+"""Plans the runs of paper tables: which runs a table's cells need, and whether each exists, can run
+or not.
 
 A table's cells name runs by ``(method, setting, variant, seed)`` (:class:`RunKey`); each becomes a
 :class:`~mincd_bench.bench.records.RunSpec` whose record, if it exists, is reused (same id): the
 run is ``done``, else ``todo``. A run that cannot be made here is ``blocked`` with the reason the
 table prints ("needs the ScanNet path (--data-scannet PATH)", a scene the data lacks, a config key
-that does not exist). :mod:`mincd_bench.bench.runner` executes a plan, :mod:`mincd_bench.bench.tables`
-renders it.
+that does not exist). :mod:`mincd_bench.bench.runner` executes a plan,
+:mod:`mincd_bench.bench.tables` renders it.
 """
 
 from __future__ import annotations
@@ -51,7 +52,8 @@ class TablePlan:
     runs: dict[RunKey, PlannedRun]
 
     def distinct(self) -> list[PlannedRun]:
-        """One entry per distinct run (cells of several settings may name the same run, e.g. the oracle)."""
+        """One entry per distinct run (cells of several settings may name the same run, e.g. the
+        oracle)."""
         seen, out = set(), []
         for run in self.runs.values():
             ident = (run.describe(), run.reason) if run.status == "blocked" else run.spec.run_id
@@ -65,7 +67,8 @@ class TablePlan:
 def config_problem(
     profile: str, overrides: tuple[str, ...], needs: tuple[str, ...] = ()
 ) -> str | None:
-    """Why ``overrides`` cannot apply to ``profile`` (an unknown key), or a ``needs`` key that is null."""
+    """Why ``overrides`` cannot apply to ``profile`` (an unknown key), or a ``needs`` key that is
+    null."""
     from mincd_bench.config import load_config
 
     try:
@@ -103,7 +106,8 @@ class Environment:
 def _resolve_scenes(
     env: Environment, source: str, split: str, wanted: tuple[str, ...]
 ) -> tuple[tuple[str, ...], str]:
-    """Table scene names -> the data's names (``kitchen`` -> ``redkitchen``) for a real path; or a reason."""
+    """Table scene names -> the data's names (``kitchen`` -> ``redkitchen``) for a real path; or a
+    reason."""
     if not wanted or source in STANDINS:
         return wanted, ""
     try:
@@ -116,7 +120,8 @@ def _resolve_scenes(
         if hit is None:
             return (
                 (),
-                f"scene `{s}` is not in the {split} split of {source} (it has {', '.join(present) or 'none'})",
+                f"scene `{s}` is not in the {split} split of {source} (it has "
+                f"{', '.join(present) or 'none'})",
             )
         out.append(hit)
     return tuple(out), ""

@@ -1,5 +1,5 @@
-"""A PNG per rendered table: grouped bars of ours per method (or variant) and test scene, the paper's
-value as a dashed outline on the same bar.
+"""A PNG per rendered table: grouped bars of ours per method (or variant) and test scene, the
+paper's value as a dashed outline on the same bar.
 
 One panel per block; only IR/RR-like cells (fractions or percentages) are drawn, so a panel never
 mixes units. A cell of ours without a value ("not run", "failed", "n/a") is a hatched grey outline
@@ -24,12 +24,14 @@ CAPTION_WIDTH = 135  # characters per drawn caption line (at 7.5 in per panel co
 
 
 def caption_text(rt) -> str:
-    """The table caption as plain text (Markdown's ``**`` and backticks dropped), one line per caption line."""
+    """The table caption as plain text (Markdown's ``**`` and backticks dropped), one line per
+    caption line."""
     return "\n".join(line.replace("**", "").replace("`", "") for line in rt.caption)
 
 
 def caption_lines(rt, ncols: int = 1) -> list[str]:
-    """The caption as drawn: :func:`caption_text` wrapped to the figure's width (``ncols`` panel columns)."""
+    """The caption as drawn: :func:`caption_text` wrapped to the figure's width (``ncols`` panel
+    columns)."""
     return [
         w
         for line in caption_text(rt).splitlines()
@@ -44,8 +46,9 @@ def _short_status(status: str) -> str:
 
 
 def _panel_data(rt, block):
-    """``(x labels, series labels, ours[s][x], std[s][x], paper[s][x], missing[s][x])`` of one block, or
-    None if empty; ``missing`` is the status of a cell of ours without a value ("" where it has one)."""
+    """``(x labels, series labels, ours[s][x], std[s][x], paper[s][x], missing[s][x])`` of one
+    block, or None if empty; ``missing`` is the status of a cell of ours without a value ("" where
+    it has one)."""
     cells = [
         c
         for c in rt.block_cells(block)
@@ -94,8 +97,9 @@ def _panel_data(rt, block):
 
 
 def plot_table(rt, path: Path) -> Path:
-    """Writes the table's PNG atomically to ``path``; a note instead of panels when nothing is plottable.
-    The caption is drawn under the panels and kept in the PNG's ``Description`` text chunk."""
+    """Writes the table's PNG atomically to ``path``; a note instead of panels when nothing is
+    plottable. The caption is drawn under the panels and kept in the PNG's ``Description`` text
+    chunk."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -108,9 +112,9 @@ def plot_table(rt, path: Path) -> Path:
     fig = Figure(figsize=(7.5 * ncols, 3.4 * nrows + 0.75 + caption_h))
     FigureCanvasAgg(fig)
     fig.suptitle(
-        f"Table {rt.table.number}: {rt.table.title}\nfilled bars: ours (this suite), "
-        "dashed outline: the paper's value\nhatched grey: ours without a value (not run, failed, n/a); "
-        'a measured 0 is marked "0"',
+        f"Table {rt.table.number}: {rt.table.title}\nfilled bars: ours (this suite), dashed "
+        "outline: the paper's value\nhatched grey: ours without a value (not run, failed, "
+        'n/a); a measured 0 is marked "0"',
         fontsize=9,
     )
     if not panels:

@@ -72,7 +72,8 @@ def work_dir(profile: str) -> Path:
 
 
 class StepDataset(Dataset):
-    """Global sample ``g`` -> pair ``perm_c[g mod N]`` (``c = g // N``) drawn with ``rng [seed, g]``."""
+    """Global sample ``g`` -> pair ``perm_c[g mod N]`` (``c = g // N``) drawn with
+    ``rng [seed, g]``."""
 
     def __init__(self, pairs: PairDataset, seed: int):
         self.pairs = pairs
@@ -96,7 +97,8 @@ class StepDataset(Dataset):
 
 
 class EpochSampler(Sampler):
-    """Yields the global sample numbers of pretraining epoch ``offset + epoch`` (``set_epoch`` by Lightning)."""
+    """Yields the global sample numbers of pretraining epoch ``offset + epoch`` (``set_epoch`` by
+    Lightning)."""
 
     def __init__(self, samples_per_epoch: int, offset_epochs: int = 0):
         self.n = int(samples_per_epoch)
@@ -128,7 +130,8 @@ def spread(pairs: list, k: int) -> list:
 
 
 def train_rooms(cfg) -> str | None:
-    """``pretrain.rooms`` as the record writes it ("A-B"; None = every room); bad values are an InputError."""
+    """``pretrain.rooms`` as the record writes it ("A-B"; None = every room); bad values are an
+    InputError."""
     if cfg.pretrain.rooms is None:
         return None
     rooms = pretrain_rooms(cfg.pretrain.rooms)
@@ -155,7 +158,8 @@ class PretrainDataModule(I2PDataModule):
         self.offset_epochs = int(offset_epochs)
 
     def setup(self, stage: str | None = None) -> None:
-        # a block of rooms: the scenes of it that the data has (the synthetic set renders all of them)
+        # a block of rooms: the scenes of it that the data has (the synthetic set renders all of
+        # them)
         train = self._pairs("train", self.train_scenes, strict=self.train_scenes is None)
         val = self._pairs("test", self.test_scenes, strict=False)
         if not train:
@@ -214,7 +218,8 @@ class PretrainPlan:
 
     def code_commit(self) -> str:
         """The checkout's commit, "+dirty" when a tracked file other than the trunk and its record
-        differs (the export rewrites those two, which are tracked, so they say nothing of the code)."""
+        differs (the export rewrites those two, which are tracked, so they say nothing of the
+        code)."""
         from mincd_bench.bench.records import git_commit
 
         return git_commit(exclude=(self.trunk_file, record_path_of(self.trunk_file)))
@@ -471,8 +476,9 @@ def pretrain(
     cfg.train.lr_gamma = float(cfg.pretrain.lr_gamma)
     data = data or str(cfg.pretrain.data)
     train_rooms(cfg)  # a bad pretrain.rooms too
-    # pretrain.lr (load_config checked it: positive): a session from the trunk file or from scratch starts
-    # there instead of at next_lr (a warm restart); a resumed last.ckpt keeps its own schedule
+    # pretrain.lr (load_config checked it: positive): a session from the trunk file or from scratch
+    # starts there instead of at next_lr (a warm restart); a resumed last.ckpt keeps its own
+    # schedule
     restart_lr = None if cfg.pretrain.lr is None else float(cfg.pretrain.lr)
     resolve_data(
         data, create=False
@@ -549,7 +555,8 @@ def pretrain(
     if restart_lr is not None:
         if ckpt is not None:
             print(
-                f"[pretrain] pretrain.lr={restart_lr:g} left alone: the resumed {last.name} keeps its lr schedule",
+                f"[pretrain] pretrain.lr={restart_lr:g} left alone: the resumed {last.name} keeps "
+                f"its lr schedule",
                 flush=True,
             )
         else:
@@ -557,7 +564,8 @@ def pretrain(
     start_epoch = int(state["epochs"])
     if plan.target_epochs is not None and start_epoch >= plan.target_epochs:
         print(
-            f"[pretrain] already at epoch {start_epoch} (step {state['steps']}) >= the {steps} steps asked"
+            f"[pretrain] already at epoch {start_epoch} (step {state['steps']}) >= the {steps} "
+            f"steps asked"
         )
         return read_trunk_record(record_path_of(trunk_file))
     state["sessions"] = list(state.get("sessions", [])) + [

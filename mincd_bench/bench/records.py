@@ -75,8 +75,9 @@ class RunSpec:
     def config(self) -> Config:
         """The resolved config of the run (profile files + overrides), read once per spec and passed
         on to whatever executes it (an unknown profile or key: InputError). Shared: not to be edited
-        (a method copies what it keeps). ``model.inputs: null`` is resolved for the method (paper for
-        +MinCD-Net and MATR+SN: :func:`~mincd_bench.data.inputs.resolve_inputs`), so the id names it."""
+        (a method copies what it keeps). ``model.inputs: null`` is resolved for the method (paper
+        for +MinCD-Net and MATR+SN: :func:`~mincd_bench.data.inputs.resolve_inputs`), so the id
+        names it."""
         from mincd_bench.config import _wrap, load_config
         from mincd_bench.data.inputs import resolve_inputs
 
@@ -108,8 +109,8 @@ class RunSpec:
         """The fields that identify the run, plus the config digest, the digest of the prepared
         metadata of every dataset path and the render spec of every embedded synthetic dataset it
         reads, and for a model that reads the point colours and normals the prepared format (their
-        estimator): an edited profile, re-prepared data, a new synthetic default or new point normals
-        is a new experiment, so old records are not reused."""
+        estimator): an edited profile, re-prepared data, a new synthetic default or new point
+        normals is a new experiment, so old records are not reused."""
         from mincd_bench.data.registry import synthetic_spec
 
         body = {k: v for k, v in asdict(self).items() if k not in drop}
@@ -138,8 +139,8 @@ class RunSpec:
 
     @cached_property
     def _reads_point_attributes(self) -> bool:
-        """Whether the run's model reads the point colours and normals (``model.inputs=paper``), whose
-        estimator the prepared format names (False for an unknown profile or key)."""
+        """Whether the run's model reads the point colours and normals (``model.inputs=paper``),
+        whose estimator the prepared format names (False for an unknown profile or key)."""
         from mincd_bench.data.inputs import inputs_of
 
         try:
@@ -169,10 +170,11 @@ class RunSpec:
 
 
 def config_digest(cfg: dict) -> str:
-    """16-hex sha256 of a resolved config (sorted keys), the one config digest of the suite (run ids,
-    the trunk's record): keys added to the profiles later left out at their earlier value
-    (:func:`~mincd_bench.config.identity`); of its ``trainer`` section only the values that differ from the defaults,
-    never the loggers (what is logged does not change the run; ids from before the section stay)."""
+    """16-hex sha256 of a resolved config (sorted keys), the one config digest of the suite (run
+    ids, the trunk's record): keys added to the profiles later left out at their earlier value
+    (:func:`~mincd_bench.config.identity`); of its ``trainer`` section only the values that differ
+    from the defaults, never the loggers (what is logged does not change the run; ids from before
+    the section stay)."""
     from mincd_bench.bench.trainer_settings import run_identity
     from mincd_bench.config import identity
 
@@ -184,21 +186,24 @@ def config_digest(cfg: dict) -> str:
 
 
 def synthetic_name(data: str) -> str | None:
-    """``data`` when it names an embedded synthetic dataset (``synthetic``, a stand-in), else None."""
+    """``data`` when it names an embedded synthetic dataset (``synthetic``, a stand-in), else
+    None."""
     from mincd_bench.data.registry import synthetic_spec
 
     return data if synthetic_spec(data) is not None else None
 
 
 def _resolved(data: str) -> str:
-    """A dataset path made absolute (``~`` expanded, links resolved); a dataset name or ``""`` unchanged."""
+    """A dataset path made absolute (``~`` expanded, links resolved); a dataset name or ``""``
+    unchanged."""
     if not data or synthetic_name(data) is not None:
         return data
     return str(Path(data).expanduser().resolve())
 
 
 def metadata_digest(root: str) -> str | None:
-    """sha256 (16 hex) of a prepared folder's ``metadata/*.pkl`` (names and bytes); None without any."""
+    """sha256 (16 hex) of a prepared folder's ``metadata/*.pkl`` (names and bytes); None without
+    any."""
     files = sorted(Path(root).joinpath("metadata").glob("*.pkl"))
     stamp = tuple((str(f), f.stat().st_mtime_ns, f.stat().st_size) for f in files)
     return _digest_files(stamp) if files else None
@@ -241,7 +246,8 @@ def results_dir() -> Path:
 
 
 def root_relative(path: str | Path) -> str:
-    """``path`` relative to the results root when it lies under it (what records store), else as given."""
+    """``path`` relative to the results root when it lies under it (what records store), else as
+    given."""
     path = Path(path)
     try:
         return Path(os.path.abspath(path)).relative_to(results_dir()).as_posix()
@@ -250,7 +256,8 @@ def root_relative(path: str | Path) -> str:
 
 
 def from_root(text: str | Path) -> Path:
-    """A path a record stores (:func:`root_relative`) as a path: relative ones under the results root."""
+    """A path a record stores (:func:`root_relative`) as a path: relative ones under the results
+    root."""
     path = Path(text)
     return path if path.is_absolute() else results_dir() / path
 

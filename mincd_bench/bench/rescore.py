@@ -1,4 +1,5 @@
-"""Recomputes a run's metrics from its saved correspondences with other RANSAC settings (no model run).
+"""Recomputes a run's metrics from its saved correspondences with other RANSAC settings (no model
+run).
 
 Researchers compare RANSAC settings this way: ``mincd-bench rescore RUN --ransac-iterations N
 --reprojection-px X`` reads ``runs/<id>/correspondences.npz``, scores every pair again by the
@@ -131,7 +132,8 @@ def rescore_run(
     reprojection_px: float | None = None,
     seed: int | None = None,
 ) -> tuple[Rescored, Path]:
-    """Rescores the run in ``run_dir`` and writes the result beside its record; ``(result, path)``."""
+    """Rescores the run in ``run_dir`` and writes the result beside its record;
+    ``(result, path)``."""
     check_settings(iterations, reprojection_px, seed)
     record = read_record(Path(run_dir) / "record.json")
     corr = RunCorrespondences.load(correspondences_path(Path(run_dir)))

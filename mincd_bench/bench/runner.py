@@ -49,7 +49,8 @@ class Report:
         return 1 if self.outcome.failures else 0
 
     def summary(self) -> list[str]:
-        """One line per table: what has a record, what ran now, what failed, what cannot run and why."""
+        """One line per table: what has a record, what ran now, what failed, what cannot run and
+        why."""
         out = []
         for plan in self.plans:
             runs = plan.distinct()
@@ -78,7 +79,8 @@ class Report:
         return out
 
     def timing(self) -> str | None:
-        """Wall time of the runs executed now and the sum of their records' timings (train, test...)."""
+        """Wall time of the runs executed now and the sum of their records' timings (train,
+        test...)."""
         if not self.outcome.seconds:
             return None
         sums: dict[str, float] = {}
@@ -95,7 +97,8 @@ class Report:
 
 
 def print_plan(plans: list[TablePlan], env: Environment, console) -> None:
-    """The dry-run listing: per table, each run that exists, would execute, or cannot run and why."""
+    """The dry-run listing: per table, each run that exists, would execute, or cannot run and
+    why."""
     from rich.markup import escape
 
     labels = {

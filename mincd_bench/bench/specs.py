@@ -2,20 +2,25 @@
 
 A spec says which runs a table needs and how to lay it out. Schema (keys not listed are errors)::
 
-    table: 1                     # the paper's table number (the LaTeX label's number, see baselines/README.md)
+    table: 1                     # the paper's table number (the LaTeX label's number, see
+                                 # baselines/README.md)
     label: tab:res_1             # its \\label in the seed
     title: ...                   # one line
     paper_caption: ...           # the paper's caption, plain text
     format: fraction3            # default value format (FORMATS)
     settings:                    # what a run trains and tests on, by name
       chess:
-        train: {dataset: 7scenes, scenes: [chess]}     # scenes: a list, or `all` (every scene of the split)
+        train: {dataset: 7scenes, scenes: [chess]}     # scenes: a list, or `all` (every scene
+                                                       # of the split)
         test:  {dataset: 7scenes, scenes: all}
-    variants:                    # optional: config overrides by name (ablations, the oracle's noise)
-      fast: {overrides: [mincd.detector=fast], needs: []}   # needs: config keys that must be non-null
+    variants:                    # optional: config overrides by name (ablations, the oracle's
+                                 # noise)
+      fast: {overrides: [mincd.detector=fast], needs: []}   # needs: config keys that must be
+                                                            # non-null
     rows: [...]                  # optional default rows of every block
-    paired: {control: matr}      # optional: each other method of the rows vs this control on the same test pairs
-                                 # (paired differences with intervals, mincd_bench/bench/compare.py)
+    paired: {control: matr}      # optional: each other method of the rows vs this control on the
+                                 # same test pairs (paired differences with intervals,
+                                 # mincd_bench/bench/compare.py)
     blocks:                      # the paper's sub-tables, in order
       - id: chess-IR             # = `block` in baselines/tableN.csv
         corner: IR               # top-left header cell
@@ -31,8 +36,8 @@ default; ``bench``: a field of ``results/bench/*.json``, named by ``bench``; ``g
 ``of[0]`` minus column ``of[1]`` of the same row), ``format`` and ``reference`` (true: an upper
 bound such as the oracle, never marked best).
 
-Datasets are named by key (``7scenes``, ``rgbdv2``, ``scannet``, ``realsense``); :class:`DataSources`
-maps each to the synthetic stand-in or a real path given on the command line.
+Datasets are named by key (``7scenes``, ``rgbdv2``, ``scannet``, ``realsense``);
+:class:`DataSources` maps each to the synthetic stand-in or a real path given on the command line.
 """
 
 from __future__ import annotations
@@ -65,8 +70,8 @@ class Dataset:
     rr: str = "RR@0.05"
 
 
-# The stand-in of 7-Scenes is `synthetic` (the registry's alias of synthetic-7scenes), so that a table's
-# runs are the same runs (same id) as `mincd-bench run --data synthetic`.
+# The stand-in of 7-Scenes is `synthetic` (the registry's alias of synthetic-7scenes), so that a
+# table's runs are the same runs (same id) as `mincd-bench run --data synthetic`.
 DATASETS = {
     "7scenes": Dataset("7scenes", "7-Scenes", "synthetic", "--data"),
     "rgbdv2": Dataset(
@@ -120,7 +125,8 @@ CELL_KEYS = {
 
 
 def scene_matches(wanted: str, present: str) -> bool:
-    """True if a data set's scene name ``present`` is the table's scene ``wanted`` (aliases, prefixes)."""
+    """True if a data set's scene name ``present`` is the table's scene ``wanted`` (aliases,
+    prefixes)."""
     p = present.lower()
     for prefix in SCENE_PREFIXES:
         if p.startswith(prefix):
@@ -146,7 +152,8 @@ def format_value(value: float | None, fmt: str, signed: bool = False) -> str:
 
 @dataclass(frozen=True)
 class DataSources:
-    """Where each dataset comes from: ``data`` (``--data``) and per-dataset paths (``--data-<key>``).
+    """Where each dataset comes from: ``data`` (``--data``) and per-dataset paths
+    (``--data-<key>``).
 
     ``data == "synthetic"``: every dataset without its own path is its synthetic stand-in.
     ``data == PATH``: 7-Scenes is PATH; other datasets only exist when their own path is given.
@@ -179,7 +186,10 @@ class DataSources:
         if src is None:
             return f"{d.name}: not at hand ({d.flag} PATH)"
         if src in STANDINS:
-            return f"{d.name}: synthetic stand-in `{src}` (rendered by this suite, not the paper's data)"
+            return (
+                f"{d.name}: synthetic stand-in `{src}` (rendered by this suite, not the paper's "
+                f"data)"
+            )
         return f"{d.name}: `{src}`"
 
 

@@ -81,7 +81,8 @@ def key_mismatch(a: dict, b: dict) -> list[str]:
 
 def portable(obj: Any) -> Any:
     """``obj`` with every absolute path made repo-relative (``results/...``), data-root-relative
-    (``$MINCD_DATA/...``) or, outside both, reduced to its name: a record holds no machine's paths."""
+    (``$MINCD_DATA/...``) or, outside both, reduced to its name: a record holds no machine's
+    paths."""
     from mincd_bench.data.registry import data_home
 
     if isinstance(obj, dict):
@@ -218,7 +219,7 @@ def compare_tests(a: dict[str, Any], b: dict[str, Any], decimals: int = 3) -> di
     }
 
 
-# ----------------------------------------------------------------------------- finding and committing
+# ------------------------------------------------------------------------- finding and committing
 
 
 @dataclass
@@ -229,7 +230,8 @@ class Committed:
     record: dict[str, Any]
 
     def relative(self) -> str:
-        """The file's repo-relative path (``$MINCD_STAGE2/...`` when the folder is moved outside)."""
+        """The file's repo-relative path (``$MINCD_STAGE2/...`` when the folder is moved
+        outside)."""
         return _relative(self.path)
 
     def trained(self):

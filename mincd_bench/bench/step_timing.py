@@ -26,7 +26,8 @@ FULL_LOSS = [
 
 def build_method(method: str, cfg, dm, cache_dir: Path, seed: int = 0):
     """The LightningModule of ``method`` as a training starts it: seeded init, the trunk of
-    ``train.init`` loaded (when not ``scratch``), neighbour limits calibrated on ``dm``'s train set."""
+    ``train.init`` loaded (when not ``scratch``), neighbour limits calibrated on ``dm``'s train
+    set."""
     from mincd_bench.methods import method_class
     from mincd_bench.models.trunk import init_path, load_trunk_into
 

@@ -7,9 +7,10 @@ column (of its row when the methods are the columns), or why there is no value (
 first, or a field of a benchmark file, or the difference of two such cells (a gain).
 
 A table whose spec names a ``paired`` control (Table 1: MATR) also gets, per setting, each other
-method's paired differences against that control on the same test pairs (:mod:`mincd_bench.bench.compare`:
-ΔIR, ΔRR@0.05, ΔRR@0.1 with 95 % bootstrap intervals, McNemar p, resolved or not), from the
-runs' saved correspondences; in the CSV as lines of block ``<setting>-paired``.
+method's paired differences against that control on the same test pairs
+(:mod:`mincd_bench.bench.compare`: ΔIR, ΔRR@0.05, ΔRR@0.1 with 95 % bootstrap intervals, McNemar p,
+resolved or not), from the runs' saved correspondences; in the CSV as lines of block
+``<setting>-paired``.
 
 ``results/tables/tableN.csv`` is long format (one line per cell, with row/column order, so it
 pivots back into the paper's layout); ``tableN.md`` is the paper's layout with a line of ours under
@@ -95,8 +96,8 @@ class RenderedCell:
 
 @dataclass
 class PairedLine:
-    """One method against the table's control in one setting: a :class:`~mincd_bench.bench.compare.Versus`
-    on ``seeds``, or ``None`` and why (``note``)."""
+    """One method against the table's control in one setting: a
+    :class:`~mincd_bench.bench.compare.Versus` on ``seeds``, or ``None`` and why (``note``)."""
 
     setting: str
     label: str
@@ -193,7 +194,8 @@ class RenderedTable:
                         "ok" if d else "n/a",
                         line.note
                         if not d
-                        else f"vs {t.paired}, seeds {' '.join(map(str, line.seeds))}; {d.pairs} test pairs",
+                        else f"vs {t.paired}, seeds {' '.join(map(str, line.seeds))}; {d.pairs} "
+                        f"test pairs",
                         _num(d.ci.low if d else None),
                         _num(d.ci.high if d else None),
                         _num(d.mcnemar.p if d and d.mcnemar else None),
@@ -203,7 +205,8 @@ class RenderedTable:
         return buf.getvalue()
 
     def paired_rows(self) -> list[list[str]]:
-        """The paired section's printed rows: setting, method, Δ [CI] per metric, McNemar p, resolved, seeds."""
+        """The paired section's printed rows: setting, method, Δ [CI] per metric, McNemar p,
+        resolved, seeds."""
         out = []
         for line in self.paired:
             if line.versus is None:
@@ -239,13 +242,14 @@ class RenderedTable:
         from mincd_bench.methods import PAPER_NAMES
 
         return (
-            f"Paired differences vs {PAPER_NAMES.get(self.table.paired, self.table.paired)} on the same test pairs "
-            "(every test scene; seeds averaged per pair; 95 % paired bootstrap interval; exact McNemar p; "
-            "resolved = the interval excludes 0)"
+            f"Paired differences vs {PAPER_NAMES.get(self.table.paired, self.table.paired)} on the "
+            f"same test pairs (every test scene; seeds averaged per pair; 95 % paired bootstrap "
+            "interval; exact McNemar p; resolved = the interval excludes 0)"
         )
 
     def lines(self, block: Block) -> list[tuple[str, list[RenderedCell], str]]:
-        """``(label, cells, kind)`` per printed line of a block: the paper's line, then ours, per row."""
+        """``(label, cells, kind)`` per printed line of a block: the paper's line, then ours, per
+        row."""
         out = []
         for i, row in enumerate(block.rows):
             cells = [c for c in self.block_cells(block) if c.row_index == i]
@@ -256,7 +260,8 @@ class RenderedTable:
         return out
 
     def segments(self, c: RenderedCell, kind: str) -> list[tuple[str, bool]]:
-        """A cell's text as ``(text, bold)`` pieces (Markdown and rich render the bold differently)."""
+        """A cell's text as ``(text, bold)`` pieces (Markdown and rich render the bold
+        differently)."""
         if kind == "paper":
             if c.paper is None:
                 return [("—", False)]
@@ -443,7 +448,10 @@ def _fill_bench(rc: RenderedCell, env: Environment, measurements: Measurements) 
     entry = measurements.get((method, env.profile))
     if entry is None:
         rc.status = "not run"
-        rc.note = f"not run: run `make bench` (no entry for `{method}`, profile `{env.profile}` in results/bench/*.json)"
+        rc.note = (
+            f"not run: run `make bench` (no entry for `{method}`, profile `{env.profile}` in "
+            f"results/bench/*.json)"
+        )
         return
     value = entry.get(rc.cell.bench)
     if not isinstance(value, (int, float)):
@@ -509,7 +517,8 @@ def _hardware(h: dict) -> str:
 def caption(
     plan: TablePlan, env: Environment, used: list[RunRecord], measurements_used: list[dict]
 ) -> list[str]:
-    """The caption: data, profile, seeds, hardware and commits of ours, where the paper's numbers come from."""
+    """The caption: data, profile, seeds, hardware and commits of ours, where the paper's numbers
+    come from."""
     t = plan.table
     data = "; ".join(env.sources.describe(d) for d in t.datasets())
     seeds = ", ".join(str(s) for s in env.seeds)
@@ -526,10 +535,12 @@ def caption(
         f"hardware: {'; '.join(hardware) or 'no runs yet'} · git: {', '.join(commits) or '—'}"
         + (f" · benchmarks: {'; '.join(bench)}" if bench else "")
         + ".",
-        f"**Paper** — the seed's Table {t.number} ({t.label}), transcribed in `baselines/table{t.number}.csv`.",
-        "Each paper line is followed by ours: value (Δ = ours − paper, same unit); **bold** = best of ours per "
-        "column (per row where the methods are the columns; none where all of ours tie), and the paper's own "
-        "bold on its lines. Values in the paper's units (IR, RR as fractions unless the paper prints %).",
+        f"**Paper** — the seed's Table {t.number} ({t.label}), transcribed in "
+        f"`baselines/table{t.number}.csv`.",
+        "Each paper line is followed by ours: value (Δ = ours − paper, same unit); **bold** = best "
+        "of ours per column (per row where the methods are the columns; none where all of ours "
+        "tie), and the paper's own bold on its lines. Values in the paper's units (IR, RR as "
+        "fractions unless the paper prints %).",
     ]
     inits = sorted({_init(r.data["init"]) for r in used if r.data.get("init")})
     if inits:
@@ -544,7 +555,10 @@ def _init(init: dict) -> str:
     )  # records from before it was kept: none
     if init.get("from", "scratch") == "scratch":
         return f"from scratch{lr}"
-    return f"MATR weights from the trunk `{init['from']}` (sha256 {str(init.get('sha256'))[:12]}), then fine-tuned{lr}"
+    return (
+        f"MATR weights from the trunk `{init['from']}` (sha256 {str(init.get('sha256'))[:12]}), "
+        f"then fine-tuned{lr}"
+    )
 
 
 def paired_lines(
@@ -570,7 +584,7 @@ def paired_lines(
     out = []
     for setting in t.settings:
 
-        def specs(method):
+        def specs(method, setting=setting):
             found = {}
             for seed in env.seeds:
                 run = plan.runs.get(RunKey(method, setting, "", seed))
@@ -605,8 +619,8 @@ def render_table(
     measurements: Measurements | None = None,
     paired: list[PairedLine] | None = None,
 ) -> RenderedTable:
-    """Every cell of the table from the given records (by run id); nothing is read but the inputs and,
-    for the paired section (``paired`` None: computed), the records' saved correspondences."""
+    """Every cell of the table from the given records (by run id); nothing is read but the inputs
+    and, for the paired section (``paired`` None: computed), the records' saved correspondences."""
     t = plan.table
     baselines = load_baselines(t.number) if baselines is None else baselines
     measurements = load_measurements() if measurements is None else measurements

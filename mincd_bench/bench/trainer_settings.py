@@ -14,7 +14,8 @@ The section (``experiments/profiles/paper.yaml``; ``--accelerator``, ``--devices
 Multi-process strategies must launch by re-running the command (Lightning's ``ddp`` script
 launcher, or one task per device under SLURM): a spawned strategy (``ddp_spawn``) would keep the
 test results in its worker processes. Lightning does everything distributed; the suite only
-keeps writes on rank 0 (:func:`mincd_bench.rank.is_rank_zero`) and syncs its metrics through torchmetrics.
+keeps writes on rank 0 (:func:`mincd_bench.rank.is_rank_zero`) and syncs its metrics through
+torchmetrics.
 """
 
 from __future__ import annotations
@@ -90,14 +91,16 @@ def _strategy(name: str) -> str:
     if any(word in name for word in UNSUPPORTED_STRATEGY):
         raise InputError(
             f"trainer.strategy {name}",
-            "expected auto or a script-launched strategy (ddp, ...): a spawned one keeps the results",
+            "expected auto or a script-launched strategy (ddp, ...): a spawned one keeps the "
+            "results",
         )
     return name
 
 
 def run_identity(section: dict | None) -> dict[str, Any]:
-    """The part of a ``trainer`` section that names a run (in its id): the checked values that differ
-    from :data:`DEFAULTS`, loggers never (``{}`` for the defaults: ids from before the section stay)."""
+    """The part of a ``trainer`` section that names a run (in its id): the checked values that
+    differ from :data:`DEFAULTS`, loggers never (``{}`` for the defaults: ids from before the
+    section stay)."""
     s, default = settings(section), settings(None)
     return {k: v for k, v in s.items() if k != "loggers" and v != default[k]}
 
@@ -124,7 +127,8 @@ def new_trainer(s: dict[str, Any], **kwargs):
 
 
 def check_placement(s: dict[str, Any]) -> None:
-    """Fails fast (InputError) on a placement :func:`new_trainer` would refuse; builds nothing else."""
+    """Fails fast (InputError) on a placement :func:`new_trainer` would refuse; builds nothing
+    else."""
     new_trainer(
         s,
         logger=False,
@@ -135,8 +139,9 @@ def check_placement(s: dict[str, Any]) -> None:
 
 
 def build_loggers(s: dict[str, Any], log_dir: Path) -> list:
-    """One Lightning logger per name of ``s["loggers"]``, writing under ``log_dir``: CSV in ``logs/``,
-    TensorBoard in ``tensorboard/``, wandb in ``wandb/`` (offline unless ``WANDB_MODE`` says otherwise)."""
+    """One Lightning logger per name of ``s["loggers"]``, writing under ``log_dir``: CSV in
+    ``logs/``, TensorBoard in ``tensorboard/``, wandb in ``wandb/`` (offline unless ``WANDB_MODE``
+    says otherwise)."""
     from lightning.pytorch.loggers import CSVLogger
 
     loggers: list = [
@@ -157,7 +162,8 @@ def build_loggers(s: dict[str, Any], log_dir: Path) -> list:
 
 
 def wandb_sync_hint(log_dir: Path) -> str | None:
-    """The ``wandb sync`` command that uploads the offline wandb runs under ``log_dir`` (None: none)."""
+    """The ``wandb sync`` command that uploads the offline wandb runs under ``log_dir`` (None:
+    none)."""
     runs = sorted((Path(log_dir) / "wandb").glob("offline-run-*"))
     return f"wandb sync {' '.join(str(r) for r in runs)}" if runs else None
 

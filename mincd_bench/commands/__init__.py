@@ -9,7 +9,8 @@ from mincd_bench.pixel_scale import SET_NOTE
 
 
 def scene_list(text: str | None, option: str = "--scenes") -> list[str] | None:
-    """``"a,b"`` -> ``["a", "b"]``; ``None`` or ``all`` -> ``None`` (= every scene); empty -> InputError."""
+    """``"a,b"`` -> ``["a", "b"]``; ``None`` or ``all`` -> ``None`` (= every scene); empty ->
+    InputError."""
     if text is None or text.strip().lower() == "all":
         return None
     names = [s.strip() for s in text.split(",") if s.strip()]
@@ -18,7 +19,8 @@ def scene_list(text: str | None, option: str = "--scenes") -> list[str] | None:
     return names
 
 
-# The Trainer options of `run`, `eval` and `table` (one declaration, shared); None = the profile's value.
+# The Trainer options of `run`, `eval` and `table` (one declaration, shared); None = the profile's
+# value.
 ACCELERATOR = typer.Option(
     None, "--accelerator", help="auto | cpu | gpu | cuda | mps (profile: trainer.accelerator)"
 )
@@ -64,7 +66,8 @@ def trainer_options(
 
 
 def trainer_overrides(section: dict) -> list[str]:
-    """A ``trainer`` section as ``--set`` overrides (``trainer.devices=2``): part of the run's spec."""
+    """A ``trainer`` section as ``--set`` overrides (``trainer.devices=2``): part of the run's
+    spec."""
     import json
 
     return [f"trainer.{k}={json.dumps(v)}" for k, v in section.items()]

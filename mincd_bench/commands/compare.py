@@ -1,4 +1,5 @@
-"""`mincd-bench compare --train SCENE`: every method against the MATR control on the same test pairs."""
+"""`mincd-bench compare --train SCENE`: every method against the MATR control on the same test
+pairs."""
 
 from __future__ import annotations
 
@@ -29,8 +30,9 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
             "yet (as `table` does), instead of an error",
         ),
     ):
-        """Paired differences (ΔIR, ΔRR@0.05, ΔRR@0.1) of each method vs the MATR control on the same test pairs,
-        with 95 % bootstrap intervals and McNemar p; writes results/bench/comparison/TRAIN.csv and .json."""
+        """Paired differences (ΔIR, ΔRR@0.05, ΔRR@0.1) of each method vs the MATR control on the
+        same test pairs, with 95 % bootstrap intervals and McNemar p; writes
+        results/bench/comparison/TRAIN.csv and .json."""
         from rich.console import Console
 
         from mincd_bench.bench.compare import compare as run_compare

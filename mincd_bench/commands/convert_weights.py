@@ -1,4 +1,5 @@
-"""`mincd-bench convert-weights OFFICIAL.pth.tar --out our.ckpt`: official 2D3D-MATR weights -> a trunk file."""
+"""`mincd-bench convert-weights OFFICIAL.pth.tar --out our.ckpt`: official 2D3D-MATR weights -> a
+trunk file."""
 
 from __future__ import annotations
 
@@ -20,12 +21,13 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
             "paper", help="the profile whose MATR the weights fill (the official sizes)"
         ),
     ):
-        """Rename (and check) every official tensor into our MATR; fails on any unmapped or mis-shaped one."""
+        """Rename (and check) every official tensor into our MATR; fails on any unmapped or
+        mis-shaped one."""
         from mincd_bench.models.official_weights import convert_file
 
         summary = convert_file(official, out, profile)
         typer.echo(
-            f"{out}: {summary['mapped']} of {summary['official_tensors']} official tensors mapped onto all "
-            f"{summary['model_tensors']} of the model ({summary['parameters'] / 1e6:.2f} M values); "
-            f"use --set train.init={out}"
+            f"{out}: {summary['mapped']} of {summary['official_tensors']} official tensors mapped "
+            f"onto all {summary['model_tensors']} of the model ({summary['parameters'] / 1e6:.2f} "
+            f"M values); use --set train.init={out}"
         )

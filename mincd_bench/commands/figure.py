@@ -1,4 +1,5 @@
-"""`mincd-bench figure RUN...`: the chosen test pairs drawn per run from the runs' saved correspondences."""
+"""`mincd-bench figure RUN...`: the chosen test pairs drawn per run from the runs' saved
+correspondences."""
 
 from __future__ import annotations
 
@@ -33,8 +34,9 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
             None, help="PNG to write (default: results/figures/pairs-<digest>.png)"
         ),
     ):
-        """Draw each chosen test pair once per run: the image, the run's correspondences coloured inlier
-        (< 5 cm) / outlier, and the fragment projected under the estimated pose (no model run)."""
+        """Draw each chosen test pair once per run: the image, the run's correspondences coloured
+        inlier (< 5 cm) / outlier, and the fragment projected under the estimated pose (no model
+        run)."""
         from mincd_bench.bench.figure import FigureRun, default_pairs, default_path, draw_figure
         from mincd_bench.bench.records import (
             correspondences_path,

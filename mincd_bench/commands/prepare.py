@@ -43,7 +43,8 @@ def print_prepare_summary(summary: PrepareSummary) -> None:
     console.print(
         f"dataset {prov.dataset} (format {prov.format}, synthetic: {prov.synthetic}); "
         f"fragments of {params['fragment_frames']} frames every {params['fragment_stride']}, "
-        f"image {params['image_offset']}, overlap >= {params['overlap_threshold']}, voxel {params['voxel']} m"
+        f"image {params['image_offset']}, overlap >= {params['overlap_threshold']}, voxel "
+        f"{params['voxel']} m"
     )
     if not summary.complete:
         console.print("[yellow]incomplete: the pairs written so far are kept; rerun to continue[/]")
@@ -77,7 +78,8 @@ def print_check_report(report) -> None:
 
 
 def parse_reader_options(items: list[str]) -> dict:
-    """``["split=all-test", "depth_scale=4000"]`` -> ``{"split": "all-test", "depth_scale": 4000}`` (YAML values)."""
+    """``["split=all-test", "depth_scale=4000"]`` -> ``{"split": "all-test", "depth_scale": 4000}``
+    (YAML values)."""
     import yaml
 
     out = {}
@@ -171,7 +173,8 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
             10, min=0, help="prepared data: pairs per split whose GT-alignment residual is measured"
         ),
     ) -> None:
-        """Validate a dataset folder: layout, every file readable, sizes, poses rigid, intrinsics sane."""
+        """Validate a dataset folder: layout, every file readable, sizes, poses rigid, intrinsics
+        sane."""
         from mincd_bench.data.check import check_dataset
 
         report = check_dataset(

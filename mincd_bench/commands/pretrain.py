@@ -1,4 +1,5 @@
-"""`mincd-bench pretrain`: train (or continue) the MATR trunk that cpu-profile trainings start from."""
+"""`mincd-bench pretrain`: train (or continue) the MATR trunk that cpu-profile trainings start
+from."""
 
 from __future__ import annotations
 
@@ -40,7 +41,8 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
             False, help="no progress bar (one line per pretraining epoch stays)"
         ),
     ):
-        """Train the MATR trunk on the pretraining rooms; resumable at any moment (see bench/pretrain.py)."""
+        """Train the MATR trunk on the pretraining rooms; resumable at any moment (see
+        bench/pretrain.py)."""
         from mincd_bench.bench.pretrain import pretrain
 
         record = pretrain(

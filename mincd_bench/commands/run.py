@@ -191,7 +191,8 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         record = run_spec(spec, force or retrain, resume=resume, retrain=retrain)
         if record.checkpoint and is_rank_zero():
             typer.echo(
-                f"checkpoint: {record.checkpoint} (mincd-bench eval --checkpoint PATH tests it elsewhere)"
+                f"checkpoint: {record.checkpoint} (mincd-bench eval --checkpoint PATH tests it "
+                f"elsewhere)"
             )
         if is_rank_zero():
             print_record(record)
@@ -214,7 +215,8 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         ),
     ):
         """Commit the finished stage-2 training of a run (`run --stage2` with the same options) as
-        results/stage2/<train>/<method>-seed<k>.pt and .json (sha256, provenance, fp32-vs-fp16 check)."""
+        results/stage2/<train>/<method>-seed<k>.pt and .json (sha256, provenance, fp32-vs-fp16
+        check)."""
         from mincd_bench.bench.records import RunSpec
         from mincd_bench.bench.stage2 import commit, portable, weights_path
 
@@ -239,8 +241,8 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
             + f"; max per-pair IR difference {check['max_abs_pair_IR_diff']}"
         )
         typer.echo(
-            f"wrote {portable(str(weights_path(spec)))} ({record['dtype']}, sha256 {record['sha256'][:12]}) "
-            "and its .json"
+            f"wrote {portable(str(weights_path(spec)))} ({record['dtype']}, sha256 "
+            f"{record['sha256'][:12]}) and its .json"
         )
 
     @app.command("eval")
@@ -270,9 +272,9 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         precision: str | None = PRECISION,
         no_verify: bool = NO_VERIFY,
     ):
-        """Evaluate the oracle, or test a trained checkpoint, on the test scenes; writes a run record
-        (a checkpoint is tested with the Trainer options and --profile's trainer section, not those it
-        trained with)."""
+        """Evaluate the oracle, or test a trained checkpoint, on the test scenes; writes a run
+        record (a checkpoint is tested with the Trainer options and --profile's trainer section, not
+        those it trained with)."""
         skip_verify(no_verify)
         from mincd_bench.bench.records import RunSpec
         from mincd_bench.bench.trainer_settings import check_placement, settings

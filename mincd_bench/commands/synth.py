@@ -12,7 +12,8 @@ from mincd_bench.errors import InputError
 
 def montage(path: Path, seed: int = 0, frame: int = 0) -> Path:
     """Renders frame ``frame`` of sequence 1 of every style (7-Scenes styles, then scene S1 of
-    each stand-in) at 640x480 and saves a labelled colour + depth montage (matplotlib) at ``path``."""
+    each stand-in) at 640x480 and saves a labelled colour + depth montage (matplotlib) at
+    ``path``."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -49,8 +50,8 @@ def montage(path: Path, seed: int = 0, frame: int = 0) -> Path:
         ax.set_xticks([])
         ax.set_yticks([])
     fig.suptitle(
-        f"mincd-bench synthetic data (seed {seed}, sequence 1, frame {frame}) - rendered, not real 7-Scenes / "
-        "RGB-D V2 / ScanNet / RealSense data",
+        f"mincd-bench synthetic data (seed {seed}, sequence 1, frame {frame}) - rendered, not real "
+        f"7-Scenes / RGB-D V2 / ScanNet / RealSense data",
         fontsize=11,
     )
     fig.tight_layout()
@@ -129,8 +130,9 @@ def synth(
     parts = summary["datasets"].values() if "datasets" in summary else [summary]
     for part in parts:
         typer.echo(
-            f"{part['dataset']}: {len(part['frames'])} scenes x {frames} frames (sequences {part['sequences']}) "
-            f"-> {part['root']}; rendered {part['rendered']}, kept {part['skipped']}, {part['wall_s']:.1f} s"
+            f"{part['dataset']}: {len(part['frames'])} scenes x {frames} frames (sequences "
+            f"{part['sequences']}) -> {part['root']}; rendered {part['rendered']}, kept "
+            f"{part['skipped']}, {part['wall_s']:.1f} s"
         )
     if "datasets" in summary:
         typer.echo(f"total {summary['wall_s']:.1f} s")
@@ -142,7 +144,8 @@ def default(
     ),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
 ) -> None:
-    """Render and prepare an embedded default dataset exactly as runs use it (what `--data synthetic` reads)."""
+    """Render and prepare an embedded default dataset exactly as runs use it (what `--data
+    synthetic` reads)."""
     from mincd_bench.data.registry import ALIASES, SYNTHETIC, ensure_synthetic
 
     names = list(SYNTHETIC) if name == "all" else [ALIASES.get(name, name)]

@@ -143,7 +143,8 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
 
     @app.command("leaderboard")
     def leaderboard():
-        """results/LEADERBOARD.md + .csv from every run record, with the oracle and the paper's numbers."""
+        """results/LEADERBOARD.md + .csv from every run record, with the oracle and the paper's
+        numbers."""
         from mincd_bench.bench.leaderboard import write_leaderboard
         from mincd_bench.bench.records import writable_results_dir
 

@@ -17,8 +17,8 @@ from mincd_bench.errors import InputError
 
 
 def _check_shape(where: str, name: str, x, shape: tuple, lead: bool = True) -> None:
-    """InputError unless ``x``'s trailing dims are ``shape`` (an int: that size; a str: any size), after
-    any leading dims (``lead=False``: none)."""
+    """InputError unless ``x``'s trailing dims are ``shape`` (an int: that size; a str: any size),
+    after any leading dims (``lead=False``: none)."""
     found = tuple(np.shape(x))
     fits = (len(found) >= len(shape) if lead else len(found) == len(shape)) and all(
         isinstance(want, str) or want == got
@@ -88,7 +88,8 @@ def project(points_cam, intrinsics):
 
 
 def backproject(pixels, depth, intrinsics):
-    """Pixels ``(..., N, 2)`` (u, v) with ``depth (..., N)`` (metres) -> camera points ``(..., N, 3)``."""
+    """Pixels ``(..., N, 2)`` (u, v) with ``depth (..., N)`` (metres) -> camera points
+    ``(..., N, 3)``."""
     _check_shape("backproject", "pixels", pixels, ("N", 2))
     _check_shape("backproject", "depth", depth, (np.shape(pixels)[-2],))
     _check_shape("backproject", "intrinsics", intrinsics, (3, 3))
@@ -102,7 +103,8 @@ def backproject(pixels, depth, intrinsics):
 
 
 def depth_to_points(depth: np.ndarray, intrinsics: np.ndarray):
-    """Depth map ``(H, W)`` in metres (0 = invalid) -> ``(points (M, 3), pixels (M, 2) int (u, v))``."""
+    """Depth map ``(H, W)`` in metres (0 = invalid) ->
+    ``(points (M, 3), pixels (M, 2) int (u, v))``."""
     _check_shape("depth_to_points", "depth", depth, ("H", "W"), lead=False)
     _check_shape("depth_to_points", "intrinsics", intrinsics, (3, 3), lead=False)
     v, u = np.nonzero(depth > 0)

@@ -27,7 +27,8 @@ def nearest_neighbours(
     target_mask: torch.Tensor | None = None,
     chunk_size: int = 1024,
 ) -> torch.Tensor:
-    """Index ``(B, M)`` into ``target (B, N, D)`` of each ``source (B, M, D)`` point's nearest neighbour.
+    """Index ``(B, M)`` into ``target (B, N, D)`` of each ``source (B, M, D)`` point's nearest
+    neighbour.
 
     Computed without gradients, ``chunk_size`` source rows at a time. Masked-out targets
     (``target_mask`` False) are never chosen (with no valid target the index is meaningless).
@@ -61,7 +62,8 @@ def chamfer_distance(
     truncation: float | None = None,
     chunk_size: int = 1024,
 ) -> torch.Tensor:
-    """Chamfer distance between ``x (B, M, D)`` and ``y (B, N, D)`` (or unbatched ``(M, D)``, ``(N, D)``).
+    """Chamfer distance between ``x (B, M, D)`` and ``y (B, N, D)`` (or unbatched ``(M, D)``,
+    ``(N, D)``).
 
     Args:
         x_mask, y_mask: ``(B, M)`` / ``(B, N)`` bool, True = valid point (padding otherwise).
@@ -123,7 +125,8 @@ def _check(x, y, x_mask, y_mask, reduction, direction, truncation, chunk_size):
     if x.ndim != 3 or y.ndim != 3 or x.shape[0] != y.shape[0] or x.shape[2] != y.shape[2]:
         raise InputError(
             _WHERE,
-            f"x and y must be (B, M, D) and (B, N, D) with the same B and D, got {tuple(x.shape)} and {tuple(y.shape)}",
+            f"x and y must be (B, M, D) and (B, N, D) with the same B and D, got {tuple(x.shape)} "
+            f"and {tuple(y.shape)}",
         )
     if x.shape[2] not in (2, 3):
         raise InputError(_WHERE, f"points must be 2D or 3D, got D = {x.shape[2]}")
@@ -156,7 +159,8 @@ def _check(x, y, x_mask, y_mask, reduction, direction, truncation, chunk_size):
         if bad.any():
             raise InputError(
                 _WHERE,
-                "a batch item has source points but no valid target point (pass truncation to allow it)",
+                "a batch item has source points but no valid target point (pass truncation to "
+                "allow it)",
             )
 
 

@@ -21,7 +21,8 @@ product is the outer product ``dL/dw_ij = b_i . (G_j H^-1 dL/ddelta)``: O(M N) t
 ``max_jacobian_norm`` (100) and non-finite entries are zeroed. Gradients flow to W only (pixels,
 points and K are treated as constants, as in BPnPNet).
 
-LM, fallbacks and flags are those of :mod:`mincd_bench.geometry.lm` (``lm_on_se3``, ``PnPResult`` / ``PnPStatus``).
+LM, fallbacks and flags are those of :mod:`mincd_bench.geometry.lm` (``lm_on_se3``, ``PnPResult`` /
+``PnPStatus``).
 """
 
 from __future__ import annotations
@@ -48,7 +49,8 @@ _WHERE = "geometry.declarative_pnp.declarative_pnp"
 
 
 def pixels_to_bearings(pixels: torch.Tensor, intrinsics: torch.Tensor) -> torch.Tensor:
-    """Pixels ``(B, M, 2)`` and K ``(3, 3)`` / ``(B, 3, 3)`` -> unit bearing vectors ``(B, M, 3)``."""
+    """Pixels ``(B, M, 2)`` and K ``(3, 3)`` / ``(B, 3, 3)`` -> unit bearing vectors
+    ``(B, M, 3)``."""
     ones = torch.ones_like(pixels[..., :1])
     k_inv = torch.linalg.inv(intrinsics.expand(pixels.shape[0], 3, 3))
     rays = torch.cat([pixels, ones], dim=-1) @ k_inv.transpose(1, 2)
@@ -61,7 +63,8 @@ def angular_cost(
     bearings: torch.Tensor,
     points: torch.Tensor,
 ) -> torch.Tensor:
-    """``f(W, T) = sum_ij w_ij (1 - b_i . N(R p_j + t))`` of shape ``(B,)``, O(M N) directly (reference)."""
+    """``f(W, T) = sum_ij w_ij (1 - b_i . N(R p_j + t))`` of shape ``(B,)``, O(M N) directly
+    (reference)."""
     x = points @ cloud_to_camera[:, :3, :3].transpose(1, 2) + cloud_to_camera[:, None, :3, 3]
     cos = bearings @ torch.nn.functional.normalize(x, dim=-1).transpose(1, 2)
     return (weights * (1 - cos)).sum((1, 2))
@@ -146,7 +149,8 @@ def declarative_pnp(
     """Declarative blind-PnP layer.
 
     Args:
-        weights: ``(B, M, N)`` non-negative soft matches (e.g. a Sinkhorn plan) of pixel i to point j.
+        weights: ``(B, M, N)`` non-negative soft matches (e.g. a Sinkhorn plan) of pixel i to point
+            j.
         pixels: ``(B, M, 2)`` pixels ``(u, v)``.
         points: ``(B, N, 3)`` cloud-frame points.
         intrinsics: ``(3, 3)`` or ``(B, 3, 3)``.
@@ -208,9 +212,9 @@ def declarative_pnp(
 
 
 class AngularProblem:
-    """The angular cost through ``A = W^T B``: ``f = sum W - sum_j a_j . N(x_j)``; :meth:`derivatives`
-    gives its gradient ``(B, 6)`` and exact Hessian ``(B, 6, 6)`` w.r.t. ``delta`` of ``se3_exp(delta) T``
-    at 0 (closed form, differentiable in ``weights``)."""
+    """The angular cost through ``A = W^T B``: ``f = sum W - sum_j a_j . N(x_j)``;
+    :meth:`derivatives` gives its gradient ``(B, 6)`` and exact Hessian ``(B, 6, 6)`` w.r.t.
+    ``delta`` of ``se3_exp(delta) T`` at 0 (closed form, differentiable in ``weights``)."""
 
     def __init__(self, weights, bearings, points):
         self.a = bearings.transpose(1, 2) @ weights  # (B, 3, N)
@@ -285,7 +289,8 @@ def _g_matrices(x, n, r):
 def _ransac_starts(
     w, bearings, points, pixels, k, topk, threshold, iterations, confidence, seed, todo
 ):
-    """Per-sample start ``(B, 4, 4)`` from seeded P3P-RANSAC on the top-k entries of W; EPnP fallback."""
+    """Per-sample start ``(B, 4, 4)`` from seeded P3P-RANSAC on the top-k entries of W; EPnP
+    fallback."""
     b, m, n = w.shape
     k_top = topk if topk is not None else min(1000, round(1.5 * m))
     k_top = max(min(max(k_top, 10), m * n), 4)

@@ -1,4 +1,5 @@
-"""The +Diff. PnP layer: weighted EPnP, then Levenberg-Marquardt, with an implicit-function gradient.
+"""The +Diff. PnP layer: weighted EPnP, then Levenberg-Marquardt, with an implicit-function
+gradient.
 
 ``solve_pnp(points (B, N, 3), pixels (B, N, 2), K, weights (B, N)) -> PnPResult`` estimates
 ``cloud_to_camera`` (``x_cam = R x + t``) minimising the weighted reprojection error
@@ -34,8 +35,8 @@ with the declarative layer: :mod:`mincd_bench.geometry.lm`). Steps:
 Points behind the camera are projected through the centre like any other (mirrored, as
 OpenCV's projection does), so under a robust kernel they act as bounded outliers; depths with
 ``|z| < min_depth`` are clamped to ``+-min_depth`` (no depth derivative there). Per-sample
-failures never give a NaN pose: see :class:`~mincd_bench.geometry.lm.PnPStatus`. Solvers run in float64; the result has
-the caller's dtype and device.
+failures never give a NaN pose: see :class:`~mincd_bench.geometry.lm.PnPStatus`. Solvers run in
+float64; the result has the caller's dtype and device.
 """
 
 from __future__ import annotations
@@ -81,7 +82,8 @@ def solve_pnp(
     Args:
         points: ``(B, N, 3)`` cloud-frame points (metres), N >= 4.
         pixels: ``(B, N, 2)`` matched pixels ``(u, v)``.
-        intrinsics: ``(3, 3)`` or ``(B, 3, 3)`` pinhole K (fx, fy > 0, last row 0 0 1; skew allowed).
+        intrinsics: ``(3, 3)`` or ``(B, 3, 3)`` pinhole K (fx, fy > 0, last row 0 0 1; skew
+            allowed).
         weights: ``(B, N)`` non-negative confidences (default all ones); zero = ignored.
         huber: Huber threshold in pixels (None: plain least squares).
         init: optional ``(B, 4, 4)`` start pose replacing the EPnP start.
@@ -101,9 +103,10 @@ def solve_pnp(
         raise InputError(_WHERE, f"max_iterations must be >= 0, got {max_iterations}")
     if huber is not None and not huber > 0:
         raise InputError(_WHERE, f"huber must be > 0 or None, got {huber}")
-    if init is not None:
-        if tuple(init.shape) != (p.shape[0], 4, 4) or not torch.isfinite(init).all():
-            raise InputError(_WHERE, f"init must be a finite ({p.shape[0]}, 4, 4) tensor")
+    if init is not None and (
+        tuple(init.shape) != (p.shape[0], 4, 4) or not torch.isfinite(init).all()
+    ):
+        raise InputError(_WHERE, f"init must be a finite ({p.shape[0]}, 4, 4) tensor")
     b = p.shape[0]
     with torch.no_grad():
         prob = ReprojectionProblem(p.detach(), u.detach(), k.detach(), w.detach(), huber, min_depth)
@@ -150,8 +153,8 @@ def weighted_epnp(
     ``robust_iterations`` IRLS re-solves.
 
     Returns:
-        ``(cloud_to_camera (B, 4, 4) float64, found (B,) bool)``; where ``found`` is False (collinear
-        or coincident weighted points, or no finite candidate) the pose is the identity.
+        ``(cloud_to_camera (B, 4, 4) float64, found (B,) bool)``; where ``found`` is False
+        (collinear or coincident weighted points, or no finite candidate) the pose is the identity.
     """
     with torch.no_grad():
         p, u, k, w, _ = _validate(
@@ -168,7 +171,8 @@ def weighted_epnp(
 
 
 def _epnp_robust(prob, robust_iterations):
-    """Best EPnP start, then ``robust_iterations`` IRLS re-solves (Huber weights); ``(pose, cost, found)``."""
+    """Best EPnP start, then ``robust_iterations`` IRLS re-solves (Huber weights);
+    ``(pose, cost, found)``."""
     pose, cost, found = _epnp_best(prob)
     for _ in range(robust_iterations):
         irls = prob.irls_weights(pose)
@@ -276,7 +280,8 @@ def _control_points_in_camera(systems, xn, w):
     grams, rhos, kernels = [], [], []
     for alphas, ctrl, _, _ in systems:
         nc = alphas.shape[-1]
-        # M^T M = sum_i w_i (alpha_i alpha_i^T) kron Q_i with Q_i = [[1, 0, -x], [0, 1, -y], [-x, -y, x^2 + y^2]]
+        # M^T M = sum_i w_i (alpha_i alpha_i^T) kron Q_i with Q_i = [[1, 0, -x], [0, 1, -y], [-x,
+        # -y, x^2 + y^2]]
         at = alphas.transpose(1, 2)
         g1, gx, gy, gr = (
             (at * f[:, None, :]) @ alphas for f in (w, -w * xu, -w * xv, w * (xu * xu + xv * xv))
@@ -309,7 +314,8 @@ def _control_points_in_camera(systems, xn, w):
     system = torch.tensor([s for s, _ in _BETA_SUBSETS], device=xn.device)
     gram = torch.stack(grams, 1)[:, system]  # (B, S, 6, 4, 4)
     rho = torch.stack(rhos, 1)[:, system]  # (B, S, 6)
-    # the linearised systems: column c of subset s is (1 or 2) * gram[..., k, l] for its c-th product
+    # the linearised systems: column c of subset s is (1 or 2) * gram[..., k, l] for its c-th
+    # product
     index = torch.zeros(len(_BETA_SUBSETS), 5, dtype=torch.long)
     factor = torch.zeros(len(_BETA_SUBSETS), 5, dtype=gram.dtype)
     for s, (_, products) in enumerate(_BETA_SUBSETS):
@@ -374,7 +380,8 @@ def _two_betas(x):
 
 
 def _damped_lstsq(mat, rhs):
-    """``argmin |mat x - rhs|`` for ``mat (B, P, C)`` via normal equations with a 1e-12 relative ridge."""
+    """``argmin |mat x - rhs|`` for ``mat (B, P, C)`` via normal equations with a 1e-12 relative
+    ridge."""
     ata = mat.transpose(1, 2) @ mat
     ridge = 1e-12 * torch.diagonal(ata, dim1=1, dim2=2).sum(-1).clamp_min(1e-300)
     ata = ata + ridge[:, None, None] * torch.eye(ata.shape[-1], dtype=ata.dtype, device=ata.device)
@@ -406,7 +413,8 @@ def _gauss_newton_betas(beta, gram, rho, iterations: int = 5):
 
 
 def _p3p_candidates(p, xn, w):
-    """Up to 4 poses per triplet from Grunert's P3P (Haralick et al. 1994) on the highest-weight points.
+    """Up to 4 poses per triplet from Grunert's P3P (Haralick et al. 1994) on the highest-weight
+    points.
 
     Two triplets (ranks 1-2-3 and 2-3-4 by weight); they make N = 4 (where the EPnP kernel is
     four-dimensional and the linearised betas are poor) exact. Invalid roots give NaN poses.
@@ -461,7 +469,8 @@ def _p3p_candidates(p, xn, w):
 
 
 def _quartic_real_roots(coeffs):
-    """Real parts of the 4 roots of ``coeffs (B, 5)`` (companion eigenvalues + 2 Newton polishes)."""
+    """Real parts of the 4 roots of ``coeffs (B, 5)`` (companion eigenvalues + 2 Newton
+    polishes)."""
     lead = coeffs[:, :1]
     lead = torch.where(
         lead.abs() > 1e-12 * coeffs.abs().amax(1, keepdim=True),
@@ -490,7 +499,8 @@ def _quartic_real_roots(coeffs):
 
 def _orientation_from_control_points(cam_ctrl, awp, aw, centroid, wsum):
     """Weighted absolute orientation between ``p_i`` and ``alpha_i @ cam_ctrl`` from the sums
-    ``awp = sum w alpha p^T (B, nc, 3)``, ``aw = sum w alpha (B, nc)``; NaN pose for non-finite input."""
+    ``awp = sum w alpha p^T (B, nc, 3)``, ``aw = sum w alpha (B, nc)``; NaN pose for non-finite
+    input."""
     ok = torch.isfinite(cam_ctrl).flatten(1).all(-1)
     cam_ctrl = torch.where(ok[:, None, None], cam_ctrl, torch.zeros_like(cam_ctrl))
     wsum = wsum.clamp_min(1e-300)
@@ -513,7 +523,8 @@ def _weighted_absolute_orientation(src, dst, w):
 
 
 def _rotation_translation(cov, mu_s, mu_d):
-    """Rotation from the cross-covariance ``sum w (dst - mu_d)(src - mu_s)^T`` (SVD, det fixed) and translation."""
+    """Rotation from the cross-covariance ``sum w (dst - mu_d)(src - mu_s)^T`` (SVD, det fixed) and
+    translation."""
     uu, _, vh = torch.linalg.svd(cov)
     d = torch.linalg.det(uu @ vh)
     s = torch.ones_like(mu_s)

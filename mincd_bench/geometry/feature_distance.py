@@ -23,8 +23,8 @@ def unit_feature_distances(
 ) -> Tensor:
     """``(..., N, M)`` distances between unit rows ``x (..., N, C)`` and ``y (..., M, C)``.
 
-    ``s = max(2 - 2 x y^T, floor)``; returns ``s`` if ``squared`` else ``sqrt(s + eps)`` (``eps = 0``:
-    ``sqrt(s)``). Differentiable in both inputs.
+    ``s = max(2 - 2 x y^T, floor)``; returns ``s`` if ``squared`` else ``sqrt(s + eps)``
+    (``eps = 0``: ``sqrt(s)``). Differentiable in both inputs.
     """
     sq = (2.0 - 2.0 * x @ y.transpose(-1, -2)).clamp(min=floor)
     if squared:

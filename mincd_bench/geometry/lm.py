@@ -1,4 +1,5 @@
-"""The machinery the PnP layers share: Levenberg-Marquardt on SE(3), the implicit gradient, the result.
+"""The machinery the PnP layers share: Levenberg-Marquardt on SE(3), the implicit gradient, the
+result.
 
 Both PnP layers (:func:`mincd_bench.geometry.epnp.solve_pnp`, the reprojection cost of +Diff. PnP;
 :func:`mincd_bench.geometry.declarative_pnp.declarative_pnp`, the angular cost of +BPnPNet) minimise
@@ -30,7 +31,8 @@ from mincd_bench.geometry.se3 import se3_exp
 class PnPStatus(IntEnum):
     """Per-sample outcome; only OK and HESSIAN_DAMPED carry a (non-zero) gradient.
 
-    The HESSIAN_* codes are only set when a gradient is built (grad mode on, an input requiring grad).
+    The HESSIAN_* codes are only set when a gradient is built (grad mode on, an input requiring
+    grad).
     """
 
     OK = 0  # converged, gradient from the exact Hessian
@@ -79,7 +81,8 @@ def lm_on_se3(
     lambda_max: float = 1e10,
     reuse_derivatives: bool = True,
 ):
-    """Generic batched Levenberg-Marquardt over left perturbations ``se3_exp(delta) T`` (no gradient).
+    """Generic batched Levenberg-Marquardt over left perturbations ``se3_exp(delta) T`` (no
+    gradient).
 
     Args:
         pose: ``(B, 4, 4)`` start.
@@ -112,7 +115,8 @@ def lm_on_se3(
     depth_scale = depth_scale.clamp_min(1e-12)
     magnitude = cost_magnitude_fn or (lambda c: c.abs())
     eye6 = torch.eye(6, dtype=pose.dtype, device=dev)
-    moved = True  # a rejected step leaves every pose as it was: its derivatives are reused, not recomputed
+    # a rejected step leaves every pose as it was: its derivatives are reused, not recomputed
+    moved = True
     for _ in range(max_iterations):
         if not active.any():
             break
@@ -164,8 +168,8 @@ def implicit_newton_step(
     Args:
         pose: optimum (detached).
         status: ``(B,)`` :class:`PnPStatus`; only OK samples get a gradient.
-        grad: ``(B, 6)`` gradient of the cost w.r.t. ``delta`` at ``se3_exp(delta) pose``, delta = 0,
-            as a differentiable function of the layer's inputs.
+        grad: ``(B, 6)`` gradient of the cost w.r.t. ``delta`` at ``se3_exp(delta) pose``, delta =
+            0, as a differentiable function of the layer's inputs.
         hess: ``(B, 6, 6)`` its exact Hessian (detached).
 
     Returns:
@@ -185,9 +189,10 @@ def factor_hessian(
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Cholesky factor of ``hess (B, 6, 6)`` with the per-sample fallbacks of the implicit gradient.
 
-    Returns ``(chol (B, 6, 6), usable (B,) bool, status)``: plain Cholesky where ``hess`` is positive
-    definite, else of ``H + 1e-8 mean|diag H| I`` (status HESSIAN_DAMPED), else the identity with
-    ``usable`` False (status HESSIAN_NOT_PD). Only samples whose status is OK are usable.
+    Returns ``(chol (B, 6, 6), usable (B,) bool, status)``: plain Cholesky where ``hess`` is
+    positive definite, else of ``H + 1e-8 mean|diag H| I`` (status HESSIAN_DAMPED), else the
+    identity with ``usable`` False (status HESSIAN_NOT_PD). Only samples whose status is OK are
+    usable.
     """
     hess = 0.5 * (hess + hess.transpose(1, 2))
     ok = status == int(PnPStatus.OK)
@@ -235,7 +240,8 @@ def check_nonnegative(where: str, weights: torch.Tensor) -> None:
 
 
 def check_intrinsics(intrinsics: torch.Tensor, b: int, where: str) -> torch.Tensor:
-    """Validate a pinhole K ``(3, 3)`` or ``(b, 3, 3)``; return it as float64 ``(b, 3, 3)`` (InputError otherwise)."""
+    """Validate a pinhole K ``(3, 3)`` or ``(b, 3, 3)``; return it as float64 ``(b, 3, 3)``
+    (InputError otherwise)."""
     if not isinstance(intrinsics, torch.Tensor):
         raise InputError(
             where, f"intrinsics must be a torch.Tensor, got {type(intrinsics).__name__}"

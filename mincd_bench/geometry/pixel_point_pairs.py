@@ -27,8 +27,9 @@ from mincd_bench.geometry.camera import apply_transform, backproject, project
 def is_gt_pair(
     dist_3d, dist_2d, radius_3d: float, radius_2d: float, pixel_depth=None, point_depth=None
 ):
-    """Bool: ``dist_3d < radius_3d`` and ``dist_2d < radius_2d``, and, where given, ``pixel_depth > 0``
-    (a pixel without depth has no pair) and ``point_depth > 0`` (nor a point behind the camera).
+    """Bool: ``dist_3d < radius_3d`` and ``dist_2d < radius_2d``, and, where given,
+    ``pixel_depth > 0`` (a pixel without depth has no pair) and ``point_depth > 0`` (nor a point
+    behind the camera).
 
     Arrays broadcast against each other (numpy or torch alike).
     """
@@ -71,10 +72,11 @@ class PixelPointDistances:
 def pixel_point_distances(
     pixels: Tensor, depth: Tensor, points: Tensor, cloud_to_camera: Tensor, intrinsics: Tensor
 ) -> PixelPointDistances:
-    """Dense distances (exact per pair, ``torch.cdist`` without the matmul shortcut), in ``points.dtype``.
+    """Dense distances (exact per pair, ``torch.cdist`` without the matmul shortcut), in
+    ``points.dtype``.
 
-    Args: ``pixels (M, 2)`` (u, v) integer-valued; ``depth (H, W)`` m (0 = none); ``points (N, 3)`` cloud
-    frame; ``cloud_to_camera (4, 4)``; ``intrinsics (3, 3)``.
+    Args: ``pixels (M, 2)`` (u, v) integer-valued; ``depth (H, W)`` m (0 = none); ``points (N, 3)``
+    cloud frame; ``cloud_to_camera (4, 4)``; ``intrinsics (3, 3)``.
     """
     dtype = points.dtype
     u, v = pixels[:, 0].long(), pixels[:, 1].long()

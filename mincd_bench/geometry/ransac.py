@@ -40,7 +40,8 @@ def ransac_pnp(
     """``cv2.solvePnPRansac`` with P3P minimal sets, as 2D3D-MATR evaluates.
 
     Args:
-        points: ``(K, 3)`` cloud-frame points (m). pixels: ``(K, 2)`` (u, v). intrinsics: ``(3, 3)``.
+        points: ``(K, 3)`` cloud-frame points (m). pixels: ``(K, 2)`` (u, v). intrinsics:
+            ``(3, 3)``.
         iterations / reprojection_px / confidence: RANSAC settings (paper: 50 000, 8 px, 0.99).
         seed: seeds OpenCV's RNG so the estimate is repeatable.
     """

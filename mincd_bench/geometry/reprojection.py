@@ -1,4 +1,5 @@
-"""The weighted (robust) reprojection cost of a pinhole camera, its closed-form derivatives on SE(3), and LM on it.
+"""The weighted (robust) reprojection cost of a pinhole camera, its closed-form derivatives on
+SE(3), and LM on it.
 
 For ``cloud_to_camera`` T (``x_cam = R x + t``), points ``p_i``, pixels ``u_i`` and weights ``w_i``
 
@@ -73,7 +74,8 @@ def reprojection_derivatives(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Gradient ``(B, 6)`` and Hessian ``(B, 6, 6)`` of :func:`reprojection_cost` w.r.t. a left
     perturbation ``se3_exp(delta) T`` at ``delta = 0``; ``exact=False`` gives the robust
-    Gauss-Newton Hessian ``2 sum w J^T (rho' I + 2 rho'' r r^T) J`` used by the LM steps. Closed form (no autograd), differentiable."""
+    Gauss-Newton Hessian ``2 sum w J^T (rho' I + 2 rho'' r r^T) J`` used by the LM steps. Closed
+    form (no autograd), differentiable."""
     prob = ReprojectionProblem(
         points, pixels, intrinsics.expand(points.shape[0], 3, 3), weights, huber, min_depth
     )
@@ -114,7 +116,8 @@ def levenberg_marquardt(
 
 
 class _Projection:
-    """Camera-frame points ``x (..., 3, N)`` and residuals ``r_u``, ``r_v`` ``(..., N)`` of a pose."""
+    """Camera-frame points ``x (..., 3, N)`` and residuals ``r_u``, ``r_v`` ``(..., N)`` of a
+    pose."""
 
     def __init__(self, pose, prob):
         rot, t = pose[..., :3, :3], pose[..., :3, 3:]
@@ -139,7 +142,8 @@ class _Projection:
 
 class ReprojectionProblem:
     """A weighted reprojection problem: ``points (B, N, 3)``, ``pixels (B, N, 2)``, ``k (B, 3, 3)``,
-    ``w (B, N)``, ``huber`` (px or None), ``min_depth``; kept as ``pt (B, 3, N)``, ``u``, ``v`` ``(B, N)``."""
+    ``w (B, N)``, ``huber`` (px or None), ``min_depth``; kept as ``pt (B, 3, N)``, ``u``, ``v``
+    ``(B, N)``."""
 
     def __init__(self, points, pixels, k, w, huber, min_depth):
         self.points, self.pixels = points, pixels
@@ -151,7 +155,8 @@ class ReprojectionProblem:
         return ReprojectionProblem(self.points, self.pixels, self.k, w, self.huber, self.min_depth)
 
     def broadcast(self):
-        """The same problem with a singleton candidate dim: poses ``(B, C, 4, 4)`` give costs ``(B, C)``."""
+        """The same problem with a singleton candidate dim: poses ``(B, C, 4, 4)`` give costs
+        ``(B, C)``."""
         return ReprojectionProblem(
             self.points[:, None],
             self.pixels[:, None],
@@ -169,13 +174,15 @@ class ReprojectionProblem:
         return (self.w * _huber_rho(proj.r_u**2 + proj.r_v**2, self.huber)).sum(-1)
 
     def irls_weights(self, pose):
-        """``w_i rho'(|r_i|^2)`` at ``pose``: the weights of an IRLS re-solve (``w`` without Huber)."""
+        """``w_i rho'(|r_i|^2)`` at ``pose``: the weights of an IRLS re-solve (``w`` without
+        Huber)."""
         pj = self.project(pose)
         return self.w * _huber_weight(pj.r_u**2 + pj.r_v**2, self.huber)
 
     def derivatives(self, pose, exact=True):
-        """Closed-form gradient ``(B, 6)`` / Hessian ``(B, 6, 6)`` of :meth:`cost` w.r.t. ``delta`` of
-        ``se3_exp(delta) pose`` at 0; ``exact=False``: the robust Gauss-Newton Hessian of the LM steps."""
+        """Closed-form gradient ``(B, 6)`` / Hessian ``(B, 6, 6)`` of :meth:`cost` w.r.t. ``delta``
+        of ``se3_exp(delta) pose`` at 0; ``exact=False``: the robust Gauss-Newton Hessian of the LM
+        steps."""
         pj = self.project(pose)
         x, iz, free = pj.x, pj.iz, pj.free.to(pose.dtype)
         zero = torch.zeros_like(iz)
@@ -191,8 +198,9 @@ class ReprojectionProblem:
         grad = (j_u * (c * pj.r_u)[:, None]).sum(-1) + (j_v * (c * pj.r_v)[:, None]).sum(-1)
         hess = (j_u * c[:, None]) @ j_u.transpose(1, 2) + (j_v * c[:, None]) @ j_v.transpose(1, 2)
         if self.huber is not None:
-            # rho'' term 4 w rho''(s) (J^T r)(J^T r)^T (linear branch only): with it the Gauss-Newton
-            # Hessian has the true (zero) radial curvature of an outlier, so IRLS converges fast
+            # rho'' term 4 w rho''(s) (J^T r)(J^T r)^T (linear branch only): with it the
+            # Gauss-Newton Hessian has the true (zero) radial curvature of an outlier, so IRLS
+            # converges fast
             outer = s2 > self.huber**2
             s_safe = torch.where(outer, s2, torch.ones_like(s2))
             rho2 = torch.where(
@@ -202,7 +210,8 @@ class ReprojectionProblem:
             hess = hess + (q * (4 * self.w * rho2)[:, None]) @ q.transpose(1, 2)
         if not exact:
             return grad, hess
-        # residual curvature: sum_k c r_k (J_X^T grad^2 pi_k J_X) with grad^2 pi_k = alpha H(q1) + beta H(q2)
+        # residual curvature: sum_k c r_k (J_X^T grad^2 pi_k J_X) with grad^2 pi_k = alpha H(q1) +
+        # beta H(q2)
         alpha = c * pj.r_u * pj.fx
         beta = c * (pj.r_u * pj.s + pj.r_v * pj.fy)
         iz2 = iz * iz * free

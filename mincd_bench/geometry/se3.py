@@ -69,7 +69,8 @@ _ASIN = (1.0, 1 / 6, 3 / 40, 5 / 112, 35 / 1152, 63 / 2816)
 
 
 def _coefficients(theta2: torch.Tensor, which: str) -> torch.Tensor:
-    """Rodrigues-type coefficient ``which`` in {A, B, C, D} of ``theta^2``, finite derivatives at 0."""
+    """Rodrigues-type coefficient ``which`` in {A, B, C, D} of ``theta^2``, finite derivatives at
+    0."""
     small = theta2 < _SMALL_THETA2
     safe2 = torch.where(small, torch.ones_like(theta2), theta2)
     t = safe2.sqrt()
@@ -180,7 +181,8 @@ def se3_exp(xi: torch.Tensor) -> torch.Tensor:
 
 
 def se3_log(transform: torch.Tensor) -> torch.Tensor:
-    """Rigid transform ``(..., 4, 4)`` -> twist ``(..., 6) = (omega, v)`` (inverse of :func:`se3_exp`)."""
+    """Rigid transform ``(..., 4, 4)`` -> twist ``(..., 6) = (omega, v)`` (inverse of
+    :func:`se3_exp`)."""
     omega = so3_log(transform[..., :3, :3])
     theta2 = (omega * omega).sum(-1)
     d = _coefficients(theta2, "D")[..., None, None]
@@ -192,7 +194,8 @@ def se3_log(transform: torch.Tensor) -> torch.Tensor:
 
 
 def rotvec_translation_to_transform(params: torch.Tensor) -> torch.Tensor:
-    """``(..., 6) = (rvec, tvec)`` (OpenCV convention: ``x_cam = R(rvec) x + tvec``) -> ``(..., 4, 4)``."""
+    """``(..., 6) = (rvec, tvec)`` (OpenCV convention: ``x_cam = R(rvec) x + tvec``) ->
+    ``(..., 4, 4)``."""
     return _assemble(so3_exp(params[..., :3]), params[..., 3:])
 
 

@@ -58,7 +58,8 @@ def log_sinkhorn(
 
     Args:
         scores: similarity matrix; for a cost / distance matrix ``D`` pass ``-D``.
-        row_marginals: ``(B, M)`` (``(B, M + 1)`` with a dustbin) non-negative masses; default above.
+        row_marginals: ``(B, M)`` (``(B, M + 1)`` with a dustbin) non-negative masses; default
+            above.
         col_marginals: ``(B, N)`` (``(B, N + 1)`` with a dustbin); both must have the same total.
         iterations: number of (row, column) update pairs (fixed, so the graph is deterministic).
         temperature: entropic regularisation ``epsilon``; the kernel is ``exp(scores / epsilon)``
@@ -66,13 +67,13 @@ def log_sinkhorn(
         dustbin: score of the dustbin row and column, or None for no dustbin.
         row_mask, col_mask: ``(B, M)`` / ``(B, N)`` bool, True = valid; padded entries get plan 0.
         checkpoint: shorthand for ``backward="checkpoint"`` (when ``backward`` is None).
-        backward: ``autograd`` | ``checkpoint`` | ``fused`` (module docstring); default ``autograd``,
-            or ``checkpoint`` with ``checkpoint=True``.
+        backward: ``autograd`` | ``checkpoint`` | ``fused`` (module docstring); default
+            ``autograd``, or ``checkpoint`` with ``checkpoint=True``.
 
     Returns:
-        ``log P`` of shape ``(B, M, N)`` or ``(B, M + 1, N + 1)`` with a dustbin (last row / column);
-        masked rows / columns are ``-inf``. ``P = log_P.exp()`` has the requested marginals (up to
-        the convergence reached in ``iterations``).
+        ``log P`` of shape ``(B, M, N)`` or ``(B, M + 1, N + 1)`` with a dustbin (last row /
+        column); masked rows / columns are ``-inf``. ``P = log_P.exp()`` has the requested marginals
+        (up to the convergence reached in ``iterations``).
     """
     if scores.ndim != 3:
         raise InputError(_WHERE, f"scores must be (B, M, N), got shape {tuple(scores.shape)}")

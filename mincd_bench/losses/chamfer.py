@@ -1,6 +1,7 @@
 """L_Chamfer (paper Eq. 11 on keypoints, Eq. 12/16): 2D keypoints vs the projected 3D keypoints.
 
-``L = sum_{q in K_I} min_{p in K_P} ||q - pi(T p)||^2 + sum_{p in K_P} min_{q in K_I} ||q - pi(T p)||^2``
+``L = sum_{q in K_I} min_{p in K_P} ||q - pi(T p)||^2 +
+sum_{p in K_P} min_{q in K_I} ||q - pi(T p)||^2``
 
 in px^2, with ``T`` the pose head's ``cloud_to_camera`` (the inner ``min_T`` of Eq. 16 is
 amortised by the head) and ``pi`` the pinhole projection. ``squared=False, reduction="mean"``
@@ -50,7 +51,8 @@ def projected_chamfer_loss(
     ):
         raise InputError(
             "losses.chamfer.projected_chamfer_loss",
-            f"expected (M, 2) and (N, 3), got {tuple(keypoints_2d.shape)} and {tuple(keypoints_3d.shape)}",
+            f"expected (M, 2) and (N, 3), got {tuple(keypoints_2d.shape)} and "
+            f"{tuple(keypoints_3d.shape)}",
         )
     dtype = cloud_to_camera.dtype
     zero = attached_zero(cloud_to_camera)

@@ -1,4 +1,5 @@
-"""2D3D-MATR's correspondence losses: a weighted circle loss on patch pairs and one on pixel-point pairs.
+"""2D3D-MATR's correspondence losses: a weighted circle loss on patch pairs and one on pixel-point
+pairs.
 
 Circle loss (Sun et al. 2020, in the distance form of vision3d) on a distance matrix ``d (N, M)``:
 for each row (and each column) with at least one positive and one negative,
@@ -94,7 +95,8 @@ class CoarseCircleLoss(nn.Module):
         self.official_negative_mask = bool(cfg.loss.official_negative_mask)
 
     def forward(self, img_feats: Tensor, pcd_feats: Tensor, overlaps) -> Tensor:
-        """``img_feats (P, C)``, ``pcd_feats (M, C)`` unit; ``overlaps``: a PatchOverlaps with global indices."""
+        """``img_feats (P, C)``, ``pcd_feats (M, C)`` unit; ``overlaps``: a PatchOverlaps with
+        global indices."""
         dists = unit_feature_distances(img_feats, pcd_feats)
         p, m = dists.shape
         min_ov = overlaps.dense(p, m, "min").to(dists.dtype)
@@ -138,9 +140,9 @@ class FineCircleLoss(nn.Module):
         points: Tensor,
         cloud_to_camera: Tensor,
     ) -> Tensor:
-        """``img_feats_f (C, H, W)`` / ``pcd_feats_f (N, C)`` unit; GT ``corr_pixels (G, 2)`` (u, v) and
-        ``corr_indices (G,)``; ``depth (H, W)`` m; ``intrinsics (3, 3)``; ``points (N, 3)`` cloud frame;
-        ``cloud_to_camera (4, 4)``."""
+        """``img_feats_f (C, H, W)`` / ``pcd_feats_f (N, C)`` unit; GT ``corr_pixels (G, 2)`` (u, v)
+        and ``corr_indices (G,)``; ``depth (H, W)`` m; ``intrinsics (3, 3)``; ``points (N, 3)``
+        cloud frame; ``cloud_to_camera (4, 4)``."""
         g = corr_indices.numel()
         if g == 0:
             return attached_zero(img_feats_f, pcd_feats_f)
@@ -164,9 +166,9 @@ class FineCircleLoss(nn.Module):
 class MatrLoss(nn.Module):
     """2D3D-MATR's training loss: ``loss = w_c * coarse + w_f * fine`` (weights 1, official).
 
-    ``forward(outputs (MatrOutput or list of them, one per sample), batch) -> {"loss", "coarse_loss",
-    "fine_loss"}``, each the mean over the batch's samples. Needs the GT patch overlaps in the
-    outputs (``Matr.forward`` computes them).
+    ``forward(outputs (MatrOutput or list of them, one per sample), batch) -> {"loss",
+    "coarse_loss", "fine_loss"}``, each the mean over the batch's samples. Needs the GT patch
+    overlaps in the outputs (``Matr.forward`` computes them).
     """
 
     def __init__(self, cfg):

@@ -1,4 +1,5 @@
-"""EPro-PnP's KL pose loss (Chen et al., CVPR 2022) over our weighted-PnP solver (``diffpnp.loss: epro``).
+"""EPro-PnP's KL pose loss (Chen et al., CVPR 2022) over our weighted-PnP solver
+(``diffpnp.loss: epro``).
 
 The weighted reprojection cost ``c(T) = sum_i w_i |pi(K, T p_i) - u_i|^2`` (pixels^2, scalar
 weights ``w_i``: MATR's match scores) defines a pose distribution ``p(T) = exp(-c(T) / 2) / Z``.
@@ -45,8 +46,9 @@ def epro_kl_loss(
     huber: float | None = None,
     proposal_scale: float = 1.0,
 ) -> Tensor:
-    """The KL loss of one sample (module docstring): ``points (N, 3)``, ``pixels (N, 2)``, ``intrinsics
-    (3, 3)``, ``weights (N,)`` >= 0, ``center`` the solver's ``(4, 4)`` pose (detached here), ``gt (4, 4)``."""
+    """The KL loss of one sample (module docstring): ``points (N, 3)``, ``pixels (N, 2)``,
+    ``intrinsics (3, 3)``, ``weights (N,)`` >= 0, ``center`` the solver's ``(4, 4)`` pose (detached
+    here), ``gt (4, 4)``."""
     if samples < 1:
         raise InputError("diffpnp.epro_samples", f"expected >= 1, got {samples}")
     if not proposal_scale > 0:

@@ -15,13 +15,13 @@ pixel / a cloud point, ``d`` their L2 distance (in [0, 2]).
   (:mod:`mincd_bench.geometry.visibility`: in front, on a valid depth pixel, ``|z - depth| <``
   ``mincd.visibility_tolerance``; occluded points are not in the overlap) and
   ``min_q ||q - pi(T_gt p)||^2 <= tau`` (tau in px^2): ``keypoint_pixel_distances(...) <= tau``.
-- **K_P selection** (:func:`select_keypoints`): the paper's rule ``s_p >= s_th``, or (``mincd.keypoint_share``,
-  the cpu profile) the ``round(share * N)`` best-scored points of the pair, ties to the lower index: a
-  per-pair quantile of ``s_p``, which keeps Table 5's share of the cloud whatever the scores' scale
-  (docs/mincd-calibration.md). Either way the result is one bool mask over P, and L_key, L_Chamfer and
-  the Table 5 metrics all read that same mask.
-- **L_key** (Eq. 14 as an IoU of two sets): with ``a_p = s_p * 1[p in K_P]`` (``1[s_p >= s_th]`` under
-  the paper's rule; under a share, the threshold is the pair's own quantile score),
+- **K_P selection** (:func:`select_keypoints`): the paper's rule ``s_p >= s_th``, or
+  (``mincd.keypoint_share``, the cpu profile) the ``round(share * N)`` best-scored points of the
+  pair, ties to the lower index: a per-pair quantile of ``s_p``, which keeps Table 5's share of the
+  cloud whatever the scores' scale (docs/mincd-calibration.md). Either way the result is one bool
+  mask over P, and L_key, L_Chamfer and the Table 5 metrics all read that same mask.
+- **L_key** (Eq. 14 as an IoU of two sets): with ``a_p = s_p * 1[p in K_P]`` (``1[s_p >= s_th]``
+  under the paper's rule; under a share, the threshold is the pair's own quantile score),
   ``L_key = - sum_p a_p b_p / sum_p (a_p + b_p - a_p b_p)``, a negative soft IoU in [-1, 0]:
   the indicators of Eq. 14 have no gradient, so the learned set enters through its scores
   (raising the scores of learned keypoints inside the mask, lowering those outside it). It is
@@ -88,8 +88,8 @@ def keypoint_pixel_distances(
     tolerance: float,
 ) -> Tensor:
     """``(N,)`` squared px distance from ``pi(T p)`` to the nearest 2D keypoint; inf for points not
-    visible in the image (:func:`mincd_bench.geometry.visibility.visible_mask` with ``depth (H, W)`` m
-    and ``tolerance`` m: behind the camera, outside it, on a depth hole or occluded) or without
+    visible in the image (:func:`mincd_bench.geometry.visibility.visible_mask` with ``depth (H, W)``
+    m and ``tolerance`` m: behind the camera, outside it, on a depth hole or occluded) or without
     keypoints. ``keypoints (M, 2)`` (u, v), ``points (N, 3)`` cloud frame."""
     with torch.no_grad():
         pix, _ = project(
@@ -109,9 +109,10 @@ def keypoint_pixel_distances(
 def select_keypoints(
     scores: Tensor, threshold: float | None = None, share: float | None = None
 ) -> Tensor:
-    """K_P as a bool mask ``(N,)`` over the cloud (no gradient): ``scores >= threshold`` (the paper's
-    ``s_th``), or with ``share`` in (0, 1] the ``max(1, round(share * N))`` highest scores (a stable
-    descending sort: among equal scores the lower index is kept). Exactly one of the two is given."""
+    """K_P as a bool mask ``(N,)`` over the cloud (no gradient): ``scores >= threshold`` (the
+    paper's ``s_th``), or with ``share`` in (0, 1] the ``max(1, round(share * N))`` highest scores
+    (a stable descending sort: among equal scores the lower index is kept). Exactly one of the two
+    is given."""
     if (threshold is None) == (share is None):
         raise ValueError("select_keypoints: give exactly one of threshold and share")
     s = scores.detach()
@@ -133,8 +134,9 @@ def mask_share(mask: Tensor) -> float:
 
 
 def keypoint_iou_loss(scores: Tensor, mask: Tensor, learned: Tensor | float) -> Tensor:
-    """Eq. 14 as a negative soft IoU (module docstring): ``scores (N,)`` in (0, 1], ``mask (N,)`` bool;
-    ``learned``: K_P as a bool mask ``(N,)`` (:func:`select_keypoints`), or a score threshold ``s_th``."""
+    """Eq. 14 as a negative soft IoU (module docstring): ``scores (N,)`` in (0, 1], ``mask (N,)``
+    bool; ``learned``: K_P as a bool mask ``(N,)`` (:func:`select_keypoints`), or a score threshold
+    ``s_th``."""
     if not isinstance(learned, Tensor):
         learned = select_keypoints(scores, threshold=float(learned))
     a = scores * learned.to(scores.dtype)
@@ -147,7 +149,8 @@ def keypoint_iou_loss(scores: Tensor, mask: Tensor, learned: Tensor | float) -> 
 
 
 def keypoint_mse_loss(scores: Tensor, masks: list[Tensor]) -> Tensor:
-    """Official demo variant: ``sum_r mean_p (s_p - m_r(p))^2`` over the given disk masks ``(N,)``."""
+    """Official demo variant: ``sum_r mean_p (s_p - m_r(p))^2`` over the given disk masks
+    ``(N,)``."""
     total = attached_zero(scores)
     if scores.shape[0] == 0:
         return total

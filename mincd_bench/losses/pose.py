@@ -155,7 +155,8 @@ def bpnp_losses(
     """BPnPNet's total loss ``L_corr + gamma (L_rot + L_trans)`` (official ``TotalLoss``).
 
     Args:
-        probabilities, correspondences: ``(B, M, N)`` P and C (see :func:`correspondence_probability_loss`).
+        probabilities, correspondences: ``(B, M, N)`` P and C (see
+            :func:`correspondence_probability_loss`).
         pred: ``(B, 4, 4)`` poses from the PnP layer, or None before the pose loss starts (warm-up:
             the total is the correspondence term alone, as the official code with ``gamma = 0``).
         gt: ``(B, 4, 4)`` ground truth ``cloud_to_camera``.

@@ -18,7 +18,8 @@ PAPER_NAMES = {
 
 
 def method_class(key: str):
-    """The class of method ``key`` (the oracle's is no LightningModule); InputError for an unknown key."""
+    """The class of method ``key`` (the oracle's is no LightningModule); InputError for an unknown
+    key."""
     from mincd_bench.errors import InputError
     from mincd_bench.methods.base import MatrMethod
     from mincd_bench.methods.bpnp import BPnPMethod

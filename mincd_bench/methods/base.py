@@ -46,7 +46,8 @@ def patch_inlier_ratio(out: MatrOutput, acceptance_overlap: float = 0.3) -> floa
     """Share of predicted patch pairs that are GT patch pairs (NaN without GT or predictions).
 
     A GT patch pair is one whose min(image overlap, point overlap) > ``acceptance_overlap``, as the
-    official ``evaluate_coarse_matching`` counts it (every pair with some overlap would inflate PIR).
+    official ``evaluate_coarse_matching`` counts it (every pair with some overlap would inflate
+    PIR).
     """
     gt = out.gt_overlaps
     if gt is None or out.patch_corr_img.numel() == 0:
@@ -60,8 +61,9 @@ def patch_inlier_ratio(out: MatrOutput, acceptance_overlap: float = 0.3) -> floa
 
 @dataclass
 class ExtraLosses:
-    """A variant's own terms (:meth:`MatrMethod.extra_losses`): ``added`` to MATR's training loss, in
-    this order, each already weighted; ``logged`` beside them (``train/<name>``), never optimised."""
+    """A variant's own terms (:meth:`MatrMethod.extra_losses`): ``added`` to MATR's training loss,
+    in this order, each already weighted; ``logged`` beside them (``train/<name>``), never
+    optimised."""
 
     added: dict[str, Tensor] = field(default_factory=dict)
     logged: dict[str, Tensor] = field(default_factory=dict)
@@ -76,7 +78,8 @@ STATS_KEY = (
 
 
 def _per_epoch(rows: list[dict], key: str) -> list[float | None]:
-    """Mean of ``key`` over each epoch's rows (finite values only; None for an epoch without one)."""
+    """Mean of ``key`` over each epoch's rows (finite values only; None for an epoch without
+    one)."""
     epochs = sorted({int(r["epoch"]) for r in rows})
     out = []
     for e in epochs:
@@ -88,7 +91,8 @@ def _per_epoch(rows: list[dict], key: str) -> list[float | None]:
 
 
 def distribution(values: list[float]) -> dict[str, float | int | None]:
-    """``{"n", "mean", "min", "q05", "q25", "q50", "q75", "q95", "max"}`` of the finite ``values``."""
+    """``{"n", "mean", "min", "q05", "q25", "q50", "q75", "q95", "max"}`` of the finite
+    ``values``."""
     v = np.asarray([x for x in values if x is not None and np.isfinite(x)], dtype=np.float64)
     if v.size == 0:
         return {"n": 0, "mean": None}
@@ -107,9 +111,9 @@ def distribution(values: list[float]) -> dict[str, float | int | None]:
 
 
 class TrainingStats(Callback):
-    """Keeps one row per training step (:meth:`MatrMethod.step_row`: the epoch, the step, every scalar
-    loss term and the method's per-pair values), in its checkpoint state, so a resumed training keeps
-    the rows of before; the run record's ``training_stats`` is the method's
+    """Keeps one row per training step (:meth:`MatrMethod.step_row`: the epoch, the step, every
+    scalar loss term and the method's per-pair values), in its checkpoint state, so a resumed
+    training keeps the rows of before; the run record's ``training_stats`` is the method's
     :meth:`MatrMethod.training_summary` of them (read from ``last.ckpt``, :func:`training_rows`)."""
 
     def __init__(self) -> None:
@@ -133,7 +137,8 @@ class TrainingStats(Callback):
 
 
 def training_rows(checkpoint: Path) -> list[dict]:
-    """The per-step rows a training's checkpoint holds (:class:`TrainingStats`); [] when it has none."""
+    """The per-step rows a training's checkpoint holds (:class:`TrainingStats`); [] when it has
+    none."""
     blob = torch.load(checkpoint, map_location="cpu", weights_only=True)
     return list(blob.get("callbacks", {}).get(STATS_KEY, {}).get("rows", []))
 
@@ -148,10 +153,11 @@ def selection_score(mean: dict[str, float], rr_key: str, eligible: bool = True) 
 
     ``RR + 1e-3 IR + 1e-6 PIR`` (NaN counts 0): lexicographic while the validation split has fewer
     than 1000 pairs (one pair more registered outweighs any IR). Without the tie-break, a run whose
-    RR stays 0 would keep its first epoch as "best" (ModelCheckpoint keeps only strict improvements).
-    An epoch that is not ``eligible`` (trained before the method's own losses were on, see
-    :meth:`MatrMethod.own_losses_from`) scores ``INELIGIBLE_OFFSET`` (10) less, below every eligible
-    epoch (scores lie in [0, 1.0011]), so such an epoch is the best only when no epoch is eligible.
+    RR stays 0 would keep its first epoch as "best" (ModelCheckpoint keeps only strict
+    improvements). An epoch that is not ``eligible`` (trained before the method's own losses were
+    on, see :meth:`MatrMethod.own_losses_from`) scores ``INELIGIBLE_OFFSET`` (10) less, below every
+    eligible epoch (scores lie in [0, 1.0011]), so such an epoch is the best only when no epoch is
+    eligible.
     """
 
     def value(key: str) -> float:
@@ -176,7 +182,8 @@ class MatrMethod(L.LightningModule):
     """
 
     method_key = "matr"
-    # validation/test: RANSAC-PnP scoring in a worker thread beside the next batch's forward (the same values)
+    # validation/test: RANSAC-PnP scoring in a worker thread beside the next batch's forward (the
+    # same values)
     overlap_scoring = True
 
     def __init__(
@@ -221,12 +228,16 @@ class MatrMethod(L.LightningModule):
 
     # ------------------------------------------------------------ data hooks
     def prepare(self, datamodule, cache_dir: Path | None = None) -> None:
-        """Calibrates the neighbour limits on the train clouds (cached per dataset and parameters)."""
+        """Calibrates the neighbour limits on the train clouds (cached per dataset and
+        parameters)."""
         if self.hparams.neighbor_limits:
             return
         stages, voxel, radius = pyramid_params(self.cfg.model.point)
         ids = "\n".join(sorted(p.pair_id for p in datamodule.datasets["train"].pairs))
-        fingerprint = f"{datamodule.resolved.name}:{self.cfg.data.max_points}:{hashlib.sha256(ids.encode()).hexdigest()[:16]}"
+        fingerprint = (
+            f"{datamodule.resolved.name}:{self.cfg.data.max_points}"
+            f":{hashlib.sha256(ids.encode()).hexdigest()[:16]}"
+        )
         cache = Path(cache_dir) / "neighbor_limits.json" if cache_dir is not None else None
         limits = calibrate_neighbor_limits(
             datamodule.iter_train_clouds(),
@@ -274,9 +285,10 @@ class MatrMethod(L.LightningModule):
         return {}
 
     def training_summary(self, rows: list[dict]) -> dict[str, Any]:
-        """The run record's ``training_stats`` from the per-step rows (:class:`TrainingStats`): the step
-        count, the first epoch with the method's own losses on, and per-epoch means of every scalar
-        term (``curves``). A variant adds its own keys (MinCD-Net: its terms' non-zero shares)."""
+        """The run record's ``training_stats`` from the per-step rows (:class:`TrainingStats`): the
+        step count, the first epoch with the method's own losses on, and per-epoch means of every
+        scalar term (``curves``). A variant adds its own keys (MinCD-Net: its terms' non-zero
+        shares)."""
         scalars = sorted(
             {
                 k
@@ -303,7 +315,8 @@ class MatrMethod(L.LightningModule):
         return self.model(batch)
 
     def compute_losses(self, outputs: list[MatrOutput], batch: Batch) -> dict[str, Tensor]:
-        """MATR's ``loss`` (+ the variant's added terms), each term, and the variant's logged values, by name."""
+        """MATR's ``loss`` (+ the variant's added terms), each term, and the variant's logged
+        values, by name."""
         losses = self.matr_loss(outputs, batch)
         extra = self.extra_losses(outputs, batch)
         self._last_per_pair = extra.per_pair
@@ -418,7 +431,8 @@ class MatrMethod(L.LightningModule):
         return None
 
     def _scoring(self) -> ScoringQueue | None:
-        """The queue that scores validation/test pairs beside the next forward (None: in the step)."""
+        """The queue that scores validation/test pairs beside the next forward (None: in the
+        step)."""
         if not self.overlap_scoring:
             return None
         if getattr(self, "_scoring_queue", None) is None:
@@ -479,7 +493,8 @@ class MatrMethod(L.LightningModule):
         )
 
     def on_test_epoch_end(self) -> None:
-        self._close_scoring()  # the last batch's pairs counted before test_results / test_correspondences
+        # the last batch's pairs counted before test_results / test_correspondences
+        self._close_scoring()
 
     def test_correspondences(self) -> RunCorrespondences:
         """What the last test scored, per pair, each pair once in the order the test metric counted

@@ -9,15 +9,15 @@ declarative PnP layer; this is our reading, each choice a switch in ``bpnp``):
    from the matched patch pairs' members (available even when no fine match passes the threshold).
    Each side is capped at ``max_keypoints`` (``matches``: highest best-match score first);
    :mod:`mincd_bench.models.bpnp_keypoints`.
-2. **Features**: the unit fine features of MATR at those pixels / points (``feature_head: none``), or
-   BPnPNet's context-normalised residual network on ``[feature, coordinates]`` (``cne``,
+2. **Features**: the unit fine features of MATR at those pixels / points (``feature_head: none``),
+   or BPnPNet's context-normalised residual network on ``[feature, coordinates]`` (``cne``,
    :mod:`mincd_bench.models.context_norm`).
 3. **Assignment**: ``P = Sinkhorn(-M / mu)`` on the pairwise L2 feature distances ``M (m, n)`` with
    uniform marginals ``1/m``, ``1/n`` (``P`` sums to 1), ``mu = temperature`` (official 0.1),
    ``sinkhorn_iterations`` unrolled log-domain iterations (the official code stops on a 1e-9
    tolerance and differentiates Sinkhorn declaratively; the result is the same plan), the gradient
-   that of the unrolled iterations (``sinkhorn_backward``: ``fused`` replays them in reverse from the
-   stored potentials, O(m n + iterations (m + n)) memory; ``checkpoint`` / ``autograd`` the same
+   that of the unrolled iterations (``sinkhorn_backward``: ``fused`` replays them in reverse from
+   the stored potentials, O(m n + iterations (m + n)) memory; ``checkpoint`` / ``autograd`` the same
    gradient by torch.utils.checkpoint / plain autograd, :mod:`mincd_bench.geometry.sinkhorn`).
 4. **Pose**: the declarative RANSAC-PnP layer (:mod:`mincd_bench.geometry.declarative_pnp`):
    seeded RANSAC-P3P on the top-k entries of ``P`` for the start (``ransac_*``), LM on the
@@ -31,13 +31,15 @@ declarative PnP layer; this is our reading, each choice a switch in ``bpnp``):
    gamma (min(angle, pi/2) + min(||dt||, 1 m))``; ``C`` = the GT pairs among the keypoints (3D
    distance between the pixel's back-projection and the GT-transformed point below
    ``data.matching_radius_3d`` and 2D distance below ``data.matching_radius_2d``: the DataModule's
-   GT rule, :mod:`mincd_bench.geometry.pixel_point_pairs`). The pose terms start after the first ``warmup_share`` of the epochs (official: pose
-   loss from a chosen epoch on; the paper gives no value).
+   GT rule, :mod:`mincd_bench.geometry.pixel_point_pairs`). The pose terms start after the first
+   ``warmup_share`` of the epochs (official: pose loss from a chosen epoch on; the paper gives no
+   value).
 
 A sample with fewer than ``min_keypoints`` on a side adds an attached 0; one without a RANSAC start
-or whose LM did not converge adds 0 to the pose terms. Logged: ``bpnp_keypoints`` (mean of min(m, n)),
-``bpnp_valid`` (share of samples with a converged pose), ``bpnp_rotation`` / ``bpnp_translation``
-(clipped errors, batch means, invalid samples counted as 0). Test time is the protocol's RANSAC-PnP.
+or whose LM did not converge adds 0 to the pose terms. Logged: ``bpnp_keypoints`` (mean of
+min(m, n)), ``bpnp_valid`` (share of samples with a converged pose), ``bpnp_rotation`` /
+``bpnp_translation`` (clipped errors, batch means, invalid samples counted as 0). Test time is the
+protocol's RANSAC-PnP.
 """
 
 from __future__ import annotations

@@ -1,4 +1,5 @@
-"""+Diff. PnP: MATR trained with the pose loss of Eq. (4) (or EPro-PnP's KL loss) through a differentiable weighted PnP.
+"""+Diff. PnP: MATR trained with the pose loss of Eq. (4) (or EPro-PnP's KL loss) through a
+differentiable weighted PnP.
 
 Per training sample, the fine correspondences ``(corr_points, corr_pixels)`` that MATR's matcher
 returns (similarity ``0.5 (cos + 1) > 0.75``, Eq. (5)'s indicator) are weighted by their scores
@@ -71,8 +72,8 @@ class DiffPnPMethod(MatrMethod):
             )
 
     def correspondences(self, out: MatrOutput) -> tuple[Tensor, Tensor, Tensor]:
-        """``(points, pixels, weights)`` of the fine matches the solver uses (the ``max_correspondences``
-        highest-scoring when set)."""
+        """``(points, pixels, weights)`` of the fine matches the solver uses (the
+        ``max_correspondences`` highest-scoring when set)."""
         points, pixels, weights = out.corr_points, out.corr_pixels, out.corr_scores
         limit = self.pnp_cfg["max_correspondences"]
         if limit is not None and weights.numel() > int(limit):
@@ -81,8 +82,8 @@ class DiffPnPMethod(MatrMethod):
         return points, pixels, weights
 
     def solve(self, out: MatrOutput, intrinsics: Tensor):
-        """Weighted PnP on one sample's fine correspondences: ``(PnPResult, K used)``, or ``(None, K)``
-        when there are fewer than ``min_correspondences``."""
+        """Weighted PnP on one sample's fine correspondences: ``(PnPResult, K used)``, or
+        ``(None, K)`` when there are fewer than ``min_correspondences``."""
         c = self.pnp_cfg
         points, pixels, weights = self.correspondences(out)
         k = weights.numel()
@@ -101,9 +102,10 @@ class DiffPnPMethod(MatrMethod):
     def epro_loss(
         self, outputs: list[MatrOutput], batch: Batch, poses: list[Tensor], valid: list[bool]
     ) -> Tensor:
-        """``alpha x`` the batch mean of EPro-PnP's KL loss (:mod:`mincd_bench.losses.epro`) over the
-        valid samples (invalid ones add 0); the proposal is centred on the solver's pose. The Monte-Carlo
-        draws are seeded by ``(global_step, sample)``, so a rerun of a step draws the same poses."""
+        """``alpha x`` the batch mean of EPro-PnP's KL loss (:mod:`mincd_bench.losses.epro`) over
+        the valid samples (invalid ones add 0); the proposal is centred on the solver's pose. The
+        Monte-Carlo draws are seeded by ``(global_step, sample)``, so a rerun of a step draws the
+        same poses."""
         c = self.pnp_cfg
         total = attached_zero(outputs[0].corr_scores)
         for i, (out, pose, ok) in enumerate(zip(outputs, poses, valid, strict=False)):

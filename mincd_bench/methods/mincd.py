@@ -5,8 +5,9 @@ Per sample, on MATR's unit fine features (``img_feats_f``, ``pcd_feats_f``):
 1. K_I: 2D keypoints of the grey image (``mincd.detector``, :mod:`mincd_bench.models.keypoints`),
    rounded to pixels (duplicates dropped); ``f_q`` = the fine image feature at each.
 2. scores ``s_p = exp(-min_q d(f_q, f_p))`` for every cloud point (Eq. 15); the learned 3D
-   keypoints K_P = ``{p : s_p >= s_th}`` (selection without gradient), or with ``mincd.keypoint_share``
-   (the cpu profile) the pair's best-scored share of the cloud (docs/mincd-calibration.md).
+   keypoints K_P = ``{p : s_p >= s_th}`` (selection without gradient), or with
+   ``mincd.keypoint_share`` (the cpu profile) the pair's best-scored share of the cloud
+   (docs/mincd-calibration.md).
 3. L_key (Eq. 14): negative soft IoU of K_P's scores against the GT overlap mask in P
    (``tau``), :mod:`mincd_bench.losses.keypoint`.
 4. pose head (:mod:`mincd_bench.models.pose_head`) on (bearings, f_q) of K_I and (xyz, f_p) of
@@ -28,8 +29,9 @@ pose head's T instead. Per test pair it adds Table 5's ``key_precision``, ``key_
 Config ``mincd`` (experiments/profiles/paper.yaml); the official-demo switches:
 ``official_score_thresholds`` (0.40 on the score for K_P and L_key, 0.35 for the metrics),
 ``official_weights`` (lambda_1 = 1.0, lambda_2 = 1e-2; a lambda of 0 stays 0),
-``official_chamfer`` (mean of unsquared distances; overrides ``chamfer_reduction``), ``official_key_loss`` (MSE of the scores to
-the disk masks ``official_key_disks_px``), ``pose_head.bearings_only``.
+``official_chamfer`` (mean of unsquared distances; overrides ``chamfer_reduction``),
+``official_key_loss`` (MSE of the scores to the disk masks ``official_key_disks_px``),
+``pose_head.bearings_only``.
 """
 
 from __future__ import annotations
@@ -78,7 +80,8 @@ PER_PAIR = (
 
 
 def detect_keypoint_pixels(detector: KeypointDetector, image_u8: Tensor) -> Tensor:
-    """K_I of a grey ``(H, W)`` uint8 image: ``(M, 2)`` integer (u, v), rounded, clipped, duplicates dropped."""
+    """K_I of a grey ``(H, W)`` uint8 image: ``(M, 2)`` integer (u, v), rounded, clipped, duplicates
+    dropped."""
     pts = detector(image_u8.detach().cpu().numpy())
     h, w = image_u8.shape
     uv = np.rint(pts).astype(np.int64).reshape(-1, 2)
@@ -91,12 +94,15 @@ def detect_keypoint_pixels(detector: KeypointDetector, image_u8: Tensor) -> Tens
 
 @dataclass
 class KeypointState:
-    """MinCD-Net's keypoint quantities of one sample (``M`` 2D keypoints, ``N`` cloud points, ``N0`` in K_P).
+    """MinCD-Net's keypoint quantities of one sample (``M`` 2D keypoints, ``N`` cloud points, ``N0``
+    in K_P).
 
     Attributes:
-        pixels: ``(M, 2)`` float K_I (u, v), integer-valued; feats_2d ``(M, C)`` their fine features.
+        pixels: ``(M, 2)`` float K_I (u, v), integer-valued; feats_2d ``(M, C)`` their fine
+            features.
         scores: ``(N,)`` s_p (differentiable); selected ``(N0,)`` indices of K_P (after the cap).
-        pose: ``(4, 4)`` the pose head's cloud_to_camera, None when K_I or K_P is empty (or not run).
+        pose: ``(4, 4)`` the pose head's cloud_to_camera, None when K_I or K_P is empty (or not
+            run).
         learned: ``(N,)`` bool K_P before the cap (what L_key and the Table 5 metrics read).
     """
 
@@ -178,12 +184,14 @@ class MinCDMethod(MatrMethod):
         return s, s
 
     def keypoint_share(self) -> float | None:
-        """``mincd.keypoint_share``: K_P = this share of the cloud's best-scored points; None = ``s_th``."""
+        """``mincd.keypoint_share``: K_P = this share of the cloud's best-scored points; None =
+        ``s_th``."""
         share = self.cfg.mincd.get("keypoint_share")
         return None if share is None else float(share)
 
     def learned_keypoints(self, scores: Tensor, metric: bool = False) -> Tensor:
-        """K_P as a bool mask ``(N,)``: the share rule when set, else ``s_th`` (``metric``: Table 5's)."""
+        """K_P as a bool mask ``(N,)``: the share rule when set, else ``s_th`` (``metric``: Table
+        5's)."""
         share = self.keypoint_share()
         if share is not None:
             return select_keypoints(scores, share=share)
@@ -209,13 +217,15 @@ class MinCDMethod(MatrMethod):
 
     # ------------------------------------------------------------ keypoints
     def keypoint_pixels(self, batch: Batch, i: int) -> Tensor:
-        """K_I of sample ``i``: ``(M, 2)`` integer-valued float (u, v) on the network image, unique."""
+        """K_I of sample ``i``: ``(M, 2)`` integer-valued float (u, v) on the network image,
+        unique."""
         return detect_keypoint_pixels(self.detector(), batch.image_u8[i])
 
     def keypoint_state(
         self, out: MatrOutput, batch: Batch, i: int, with_pose: bool = True
     ) -> KeypointState:
-        """Scores, K_P and (if ``with_pose``) the pose head's T of sample ``i`` (module docstring, steps 1-4)."""
+        """Scores, K_P and (if ``with_pose``) the pose head's T of sample ``i`` (module docstring,
+        steps 1-4)."""
         if self._state_cache is not None and self._state_cache[:2] == (id(out), int(with_pose)):
             return self._state_cache[2]
         uv = self.keypoint_pixels(batch, i).to(out.img_feats_f.device)
@@ -284,9 +294,10 @@ class MinCDMethod(MatrMethod):
         return l_key, l_cd, st
 
     def extra_losses(self, outputs: list[MatrOutput], batch: Batch) -> ExtraLosses:
-        """``key_loss = lambda_1 L_key``, ``chamfer_loss = lambda_2 L_Chamfer`` (means over the batch), and
-        logged only: the unweighted terms, the numbers of 2D and 3D keypoints; per pair (the run record's
-        ``training_stats``): |K_P| and its share of the cloud, the GT mask's share, both unweighted terms."""
+        """``key_loss = lambda_1 L_key``, ``chamfer_loss = lambda_2 L_Chamfer`` (means over the
+        batch), and logged only: the unweighted terms, the numbers of 2D and 3D keypoints; per pair
+        (the run record's ``training_stats``): |K_P| and its share of the cloud, the GT mask's
+        share, both unweighted terms."""
         lk, lc = self.loss_weights()
         keys, cds, n2, n3 = [], [], [], []
         per_pair: dict[str, list[float]] = {name: [] for name in PER_PAIR}
@@ -328,13 +339,14 @@ class MinCDMethod(MatrMethod):
         )
 
     def training_summary(self, rows: list[dict]) -> dict[str, Any]:
-        """MATR's summary (steps, per-epoch curves of every term, ``key`` and ``chamfer`` the unweighted
-        L_key and L_Chamfer) plus, over the steps with the own losses on (epoch >= the warm-up's end):
-        ``key_nonzero_share`` / ``chamfer_nonzero_share``, the share of those steps whose batch L_key /
-        L_Chamfer is finite and not 0, and ``mincd_losses_nonzero_share``, the smaller of the two; the
-        per-epoch curves of both shares (``curves.key_nonzero``, ``curves.chamfer_nonzero``); per pair
-        over every step, the distributions of |K_P| (``keypoints_3d_per_pair``), of its share of the
-        cloud and of the GT mask's share (``gt_mask_share_per_pair``); the K_P rule in use."""
+        """MATR's summary (steps, per-epoch curves of every term, ``key`` and ``chamfer`` the
+        unweighted L_key and L_Chamfer) plus, over the steps with the own losses on (epoch >= the
+        warm-up's end): ``key_nonzero_share`` / ``chamfer_nonzero_share``, the share of those steps
+        whose batch L_key / L_Chamfer is finite and not 0, and ``mincd_losses_nonzero_share``, the
+        smaller of the two; the per-epoch curves of both shares (``curves.key_nonzero``,
+        ``curves.chamfer_nonzero``); per pair over every step, the distributions of |K_P|
+        (``keypoints_3d_per_pair``), of its share of the cloud and of the GT mask's share
+        (``gt_mask_share_per_pair``); the K_P rule in use."""
         out = super().training_summary(rows)
         start = self.own_losses_from()
         on = [r for r in rows if int(r["epoch"]) >= start]
@@ -379,8 +391,8 @@ class MinCDMethod(MatrMethod):
 
     # ------------------------------------------------------------ evaluation
     def estimate_pose(self, out: MatrOutput, batch: Batch, i: int) -> np.ndarray | None:
-        """None (RANSAC-PnP, paper) unless ``mincd.test_pose=head``: the pose head's T (NaN = failure
-        when K_I or K_P is empty)."""
+        """None (RANSAC-PnP, paper) unless ``mincd.test_pose=head``: the pose head's T (NaN =
+        failure when K_I or K_P is empty)."""
         if str(self.cfg.mincd.test_pose) != "head":
             return None
         st = self.keypoint_state(out, batch, i)

@@ -49,7 +49,8 @@ def compact(x) -> np.ndarray:
 
 
 def thumbnail(image_u8) -> np.ndarray:
-    """The grey ``(H, W)`` uint8 image, shrunk (area) so that its long side is at most ``THUMBNAIL_PX``."""
+    """The grey ``(H, W)`` uint8 image, shrunk (area) so that its long side is at most
+    ``THUMBNAIL_PX``."""
     import cv2
 
     img = np.asarray(
@@ -101,7 +102,8 @@ class PairCorrespondences:
 
     Attributes:
         points ``(K, 3)`` cloud frame, pixels ``(K, 2)`` (u, v) at the image size, scores ``(K,)``
-        (float16, drawing only), pixel_z ``(K,)`` depth (m) at each pixel's nearest pixel (0 = none);
+        (float16, drawing only), pixel_z ``(K,)`` depth (m) at each pixel's nearest pixel (0 =
+            none);
         intrinsics ``(3, 3)``, cloud_to_camera ``(4, 4)`` GT; moments: the fragment's (RMSE);
         pir: patch inlier ratio (NaN without patches); own_pose: the method's own ``(4, 4)`` pose
         (e.g. a pose head; None = RANSAC-PnP scores the pair); estimate: the pose the test scored
@@ -201,13 +203,15 @@ EVAL_KEYS = (
 
 
 def eval_settings(ev) -> dict[str, Any]:
-    """The ``eval`` config values the saved metrics depend on, as plain JSON types (the file's ``meta``)."""
+    """The ``eval`` config values the saved metrics depend on, as plain JSON types (the file's
+    ``meta``)."""
     return json.loads(json.dumps({k: ev[k] for k in EVAL_KEYS}))
 
 
 @dataclass(frozen=True)
 class ScoreSettings:
-    """The eval settings a pair's metrics depend on (the record's ``config.eval``, or a rescore's)."""
+    """The eval settings a pair's metrics depend on (the record's ``config.eval``, or a
+    rescore's)."""
 
     ir_threshold: float
     ransac_iterations: int
@@ -364,7 +368,8 @@ class RunCorrespondences:
 
 
 def first_seen(pairs: list[PairCorrespondences]) -> list[PairCorrespondences]:
-    """Each pair id once, first seen first (the distributed sampler repeats pairs to even the ranks)."""
+    """Each pair id once, first seen first (the distributed sampler repeats pairs to even the
+    ranks)."""
     seen, out = set(), []
     for p in pairs:
         if p.pair_id not in seen:

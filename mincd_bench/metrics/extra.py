@@ -1,4 +1,5 @@
-"""A method's own per-pair test metrics (e.g. MinCD-Net's keypoint precision), aggregated like the protocol's.
+"""A method's own per-pair test metrics (e.g. MinCD-Net's keypoint precision), aggregated like the
+protocol's.
 
 ``compute()`` -> ``(per_scene, mean)``: the mean over the pairs of each scene, then the mean over
 scenes; NaN values (undefined for a pair, e.g. a precision with nothing predicted) are skipped at

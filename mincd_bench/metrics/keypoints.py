@@ -23,9 +23,9 @@ def keypoint_quality(
     scores: Tensor, pixel_distances_sq: Tensor, score_threshold: float | Tensor, radius_px: float
 ) -> dict[str, float]:
     """``scores (N,)``, ``pixel_distances_sq (N,)`` (px^2 to the nearest 2D keypoint under the GT
-    pose, inf when not visible) -> ``{"key_precision", "key_recall", "key_count"}``. ``score_threshold``:
-    ``s_th``, or the learned set itself as a bool mask ``(N,)`` (K_P selected by a share of the cloud,
-    :func:`mincd_bench.losses.keypoint.select_keypoints`)."""
+    pose, inf when not visible) -> ``{"key_precision", "key_recall", "key_count"}``.
+    ``score_threshold``: ``s_th``, or the learned set itself as a bool mask ``(N,)`` (K_P selected
+    by a share of the cloud, :func:`mincd_bench.losses.keypoint.select_keypoints`)."""
     with torch.no_grad():
         learned = (
             score_threshold if isinstance(score_threshold, Tensor) else scores >= score_threshold

@@ -1,4 +1,5 @@
-"""The oracle evaluator (``--method oracle``): GT correspondences with controlled pixel noise and outliers.
+"""The oracle evaluator (``--method oracle``): GT correspondences with controlled pixel noise and
+outliers.
 
 No model and no training (not a MATR variant): the protocol scores perturbed GT. It proves
 the metric protocol (exact GT correspondences must give IR = 1 and RR = 1) and is the leaderboard's

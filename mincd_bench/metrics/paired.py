@@ -61,7 +61,8 @@ class Interval:
 
 @dataclass(frozen=True)
 class McNemar:
-    """The exact McNemar test: ``method_only`` (b) and ``control_only`` (c) discordant pairs, p-value."""
+    """The exact McNemar test: ``method_only`` (b) and ``control_only`` (c) discordant pairs,
+    p-value."""
 
     method_only: int
     control_only: int
@@ -153,7 +154,8 @@ def bootstrap_interval(
 
 
 def mcnemar_exact(method_only: int, control_only: int) -> McNemar:
-    """Exact two-sided McNemar test on the discordant pairs (``binomtest(b, b + c, 0.5)``); p = 1 without any."""
+    """Exact two-sided McNemar test on the discordant pairs (``binomtest(b, b + c, 0.5)``); p = 1
+    without any."""
     from scipy.stats import binomtest
 
     b, c = int(method_only), int(control_only)
@@ -166,7 +168,8 @@ def mcnemar_exact(method_only: int, control_only: int) -> McNemar:
 def aligned(
     method: SeedValues, control: SeedValues, metric: str
 ) -> tuple[tuple[int, ...], list[PairKey]]:
-    """The seeds and the sorted pair keys both share; an InputError unless they are exactly the same."""
+    """The seeds and the sorted pair keys both share; an InputError unless they are exactly the
+    same."""
     where = f"paired comparison of {metric}"
     seeds = tuple(sorted(method))
     if not seeds:
@@ -201,7 +204,8 @@ def paired_difference(
     binary: bool = False,
     seed: int = BOOTSTRAP_SEED,
 ) -> PairedDifference:
-    """Method minus control on ``metric`` (module docstring); ``binary``: 0/1 successes (adds McNemar)."""
+    """Method minus control on ``metric`` (module docstring); ``binary``: 0/1 successes (adds
+    McNemar)."""
     seeds, keys = aligned(method, control, metric)
     m = np.array([[float(method[s][k]) for k in keys] for s in seeds])  # (S, P)
     c = np.array([[float(control[s][k]) for k in keys] for s in seeds])

@@ -123,8 +123,8 @@ class RegistrationMetrics(Metric):
             )
 
     def pairs(self) -> list[PairMetrics]:
-        """The pairs seen (this process's, or every rank's once synced), each once, first seen first;
-        ``pair_id`` is the pair's key in hex."""
+        """The pairs seen (this process's, or every rank's once synced), each once, first seen
+        first; ``pair_id`` is the pair's key in hex."""
 
         def cat(x):
             return (

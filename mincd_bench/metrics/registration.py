@@ -2,15 +2,16 @@
 
 IR: share of predicted correspondences whose GT-transformed point lies within ``ir_threshold`` (m)
 of its back-projected pixel, over the correspondences whose pixel has valid depth (the official
-``evaluate_fine_matching`` drops the others; 0 when none has depth). Pose: RANSAC-PnP on the correspondences; RMSE over the whole fragment
-between the GT- and the estimate-transformed points; RRE (deg) / RTE (m) of the estimate.
+``evaluate_fine_matching`` drops the others; 0 when none has depth). Pose: RANSAC-PnP on the
+correspondences; RMSE over the whole fragment between the GT- and the estimate-transformed points;
+RRE (deg) / RTE (m) of the estimate.
 
 The RMSE needs the fragment only through its mean and covariance (:class:`FragmentMoments`):
-``mean ||A p + d||^2 = tr(A C A^T) + ||A mu + d||^2`` with ``A = R_est - R_gt``, ``d = t_est - t_gt``,
-two non-negative terms (no cancellation). Scoring is split in two so that a run's saved
-correspondences (:mod:`mincd_bench.metrics.correspondences`) are rescored by the same code the
-test ran: :func:`evaluate_pair` reads the depth at each match pixel and the fragment's moments,
-then :func:`score_correspondences` does the rest.
+``mean ||A p + d||^2 = tr(A C A^T) + ||A mu + d||^2`` with ``A = R_est - R_gt``,
+``d = t_est - t_gt``, two non-negative terms (no cancellation). Scoring is split in two so that a
+run's saved correspondences (:mod:`mincd_bench.metrics.correspondences`) are rescored by the same
+code the test ran: :func:`evaluate_pair` reads the depth at each match pixel and the fragment's
+moments, then :func:`score_correspondences` does the rest.
 """
 
 from __future__ import annotations
@@ -50,7 +51,8 @@ def pixel_depth(pixels: np.ndarray, depth: np.ndarray) -> np.ndarray:
 
 
 def valid_depth_mask(pixels: np.ndarray, depth: np.ndarray) -> np.ndarray:
-    """``(K,)`` bool: the pixel lies in the image and has depth (the official IR keeps only these)."""
+    """``(K,)`` bool: the pixel lies in the image and has depth (the official IR keeps only
+    these)."""
     return pixel_depth(pixels, depth) > 0
 
 
@@ -80,7 +82,8 @@ def inlier_mask_at(
     cloud_to_camera: np.ndarray,
     threshold: float,
 ) -> np.ndarray:
-    """:func:`inlier_mask` with the depth already read at each pixel (``pixel_z (K,)`` m, 0 = none)."""
+    """:func:`inlier_mask` with the depth already read at each pixel (``pixel_z (K,)`` m, 0 =
+    none)."""
     z = np.asarray(pixel_z, dtype=np.float64).reshape(-1)
     valid = z > 0
     img_points = backproject(pixels.astype(np.float64), z, intrinsics.astype(np.float64))
@@ -106,7 +109,8 @@ def rotation_error_deg(r_est: np.ndarray, r_gt: np.ndarray) -> float:
 
 @dataclass(frozen=True)
 class FragmentMoments:
-    """What the RMSE needs of a fragment: ``mean (3,)`` and ``cov (3, 3)`` (``mean((p - mu)(p - mu)^T)``), float64."""
+    """What the RMSE needs of a fragment: ``mean (3,)`` and ``cov (3, 3)``
+    (``mean((p - mu)(p - mu)^T)``), float64."""
 
     mean: np.ndarray
     cov: np.ndarray
@@ -169,7 +173,8 @@ def evaluate_pair(
         corr_points ``(K, 3)`` cloud frame; corr_pixels ``(K, 2)`` (u, v); fragment ``(N, 3)`` (for
         RMSE); depth ``(H, W)`` m; intrinsics ``(3, 3)``; cloud_to_camera ``(4, 4)`` GT.
         pir: the patch inlier ratio if the method has patches (NaN otherwise).
-        estimate: a ``(4, 4)`` pose to score instead of running RANSAC (e.g. a pose head); None = RANSAC.
+        estimate: a ``(4, 4)`` pose to score instead of running RANSAC (e.g. a pose head); None =
+            RANSAC.
     """
     pix = _np(corr_pixels).reshape(-1, 2)
     return score_correspondences(

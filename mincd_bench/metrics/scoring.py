@@ -24,8 +24,9 @@ class ScoringQueue:
         self._pending: deque[tuple[Future, Callable]] = deque()
 
     def submit(self, pairs: Sequence, settings, finish: Callable[[list], object]) -> None:
-        """Counts the batch queued before (waiting for it), then queues ``[p.score(settings) for p in
-        pairs]``; ``finish(scored)`` runs in the caller's thread when this batch is drained."""
+        """Counts the batch queued before (waiting for it), then queues
+        ``[p.score(settings) for p in pairs]``; ``finish(scored)`` runs in the caller's thread when
+        this batch is drained."""
         self.drain()
         if self._pool is None:
             self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="scoring")

@@ -1,4 +1,5 @@
-"""+BPnPNet's keypoints: the pixels and points of one sample that its blind-PnP layer assigns, from MATR's output.
+"""+BPnPNet's keypoints: the pixels and points of one sample that its blind-PnP layer assigns, from
+MATR's output.
 
 ``source`` (config ``bpnp.keypoints``):
 

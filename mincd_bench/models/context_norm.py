@@ -8,7 +8,8 @@ from torch import Tensor, nn
 
 
 class ContextNormNet(nn.Module):
-    """BPnPNet's per-keypoint feature network (the context-normalised residual MLP of Yi et al. 2018).
+    """BPnPNet's per-keypoint feature network (the context-normalised residual MLP of Yi et al.
+    2018).
 
     ``(B, C_in, K) -> (B, width, K)``: a 1x1 convolution, then ``depth`` residual blocks
     ``x + relu(CN(conv(CN(conv(conv(x))))))`` of 1x1 convolutions, where CN is context

@@ -17,7 +17,8 @@ LEAKY_SLOPE = 0.2
 
 
 def group_count(channels: int) -> int:
-    """GroupNorm groups for ``channels``: the largest of 32, 16, 8, ... dividing it with >= 8 channels each.
+    """GroupNorm groups for ``channels``: the largest of 32, 16, 8, ... dividing it with >= 8
+    channels each.
 
     Returns 1 when no such count exists (e.g. ``channels < 16``), where vision3d would refuse.
     """
@@ -30,7 +31,8 @@ def group_count(channels: int) -> int:
 
 
 class ConvNormAct(nn.Sequential):
-    """``Conv2d(k, stride, padding k//2)`` [+ GroupNorm] [+ LeakyReLU(0.2)]; the conv keeps its bias."""
+    """``Conv2d(k, stride, padding k//2)`` [+ GroupNorm] [+ LeakyReLU(0.2)]; the conv keeps its
+    bias."""
 
     def __init__(
         self, cin: int, cout: int, kernel: int, stride: int = 1, norm: bool = True, act: bool = True
@@ -44,7 +46,8 @@ class ConvNormAct(nn.Sequential):
 
 
 class BasicBlock(nn.Module):
-    """ResNet basic block: two 3x3 conv+GN (+act after the first), identity or a strided 3x3 conv+GN shortcut."""
+    """ResNet basic block: two 3x3 conv+GN (+act after the first), identity or a strided 3x3 conv+GN
+    shortcut."""
 
     def __init__(self, cin: int, cout: int, stride: int = 1):
         super().__init__()
@@ -75,8 +78,8 @@ class ImageBackbone(nn.Module):
             paper has ``4b = 512``, and any value works).
         fine_channels: channels of the full-resolution output.
 
-    ``forward(image (B, in, H, W)) -> (coarse (B, coarse_channels, H8, W8), fine (B, fine_channels, H, W))``
-    with ``H8 = ceil(ceil(ceil(H/2)/2)/2)`` (and likewise ``W8``); any H, W >= 8 works.
+    ``forward(image (B, in, H, W)) -> (coarse (B, coarse_channels, H8, W8), fine (B, fine_channels,
+    H, W))`` with ``H8 = ceil(ceil(ceil(H/2)/2)/2)`` (and likewise ``W8``); any H, W >= 8 works.
     """
 
     def __init__(
@@ -127,7 +130,8 @@ class ImageBackbone(nn.Module):
 
 
 class PatchFeaturePyramid(nn.Module):
-    """Multi-scale image patch features from the transformer's token map (2D3D-MATR's ``FeaturePyramid``).
+    """Multi-scale image patch features from the transformer's token map (2D3D-MATR's
+    ``FeaturePyramid``).
 
     Level 0 is the token map itself; each further level halves it with a strided BasicBlock
     (output size ``ceil(n / 2)``); every level gets its own 1x1 projection.

@@ -112,7 +112,8 @@ class ImagePatchGrid:
         return cls(height, width, scales, indices, offsets, levels)
 
     def split(self, patch_indices: Tensor) -> list[tuple[int, Tensor, Tensor]]:
-        """Groups global patch indices by level: ``[(level, positions into the input, local indices)]``."""
+        """Groups global patch indices by level:
+        ``[(level, positions into the input, local indices)]``."""
         out = []
         lv = self.levels[patch_indices]
         for level in range(len(self.scales)):
@@ -127,7 +128,8 @@ class PatchOverlaps:
     """GT 2D-3D patch pairs: every pair with both overlap ratios > 0.
 
     Attributes (``C`` pairs):
-        img_indices: ``(C,)`` global image patch index; pcd_indices: ``(C,)`` point patch (node) index.
+        img_indices: ``(C,)`` global image patch index; pcd_indices: ``(C,)`` point patch (node)
+            index.
         img_overlaps: ``(C,)`` share of the image patch's valid pixels that have a matching point
             in the point patch; pcd_overlaps: ``(C,)`` share of the point patch's points that have
             a matching pixel in the image patch (match: 3D distance < radius_3d AND 2D distance <
@@ -148,7 +150,8 @@ class PatchOverlaps:
         return torch.maximum(self.img_overlaps, self.pcd_overlaps)
 
     def dense(self, num_img: int, num_pcd: int, which: str = "min") -> Tensor:
-        """``(num_img, num_pcd)`` matrix of the ``min``/``max``/``img``/``pcd`` overlaps (0 elsewhere)."""
+        """``(num_img, num_pcd)`` matrix of the ``min``/``max``/``img``/``pcd`` overlaps (0
+        elsewhere)."""
         values = {
             "min": self.min_overlaps,
             "max": self.max_overlaps,
@@ -170,7 +173,8 @@ def _first_per_key(key: Tensor) -> Tensor:
 
 
 def _radius_pairs(a: Tensor, b: Tensor, radius: float) -> tuple[Tensor, Tensor, Tensor]:
-    """All ``(i, j, |a_i - b_j|)`` with distance < ``radius``, sorted by distance (scipy cKDTree, CPU)."""
+    """All ``(i, j, |a_i - b_j|)`` with distance < ``radius``, sorted by distance (scipy cKDTree,
+    CPU)."""
     ta = cKDTree(a.detach().cpu().double().numpy())
     tb = cKDTree(b.detach().cpu().double().numpy())
     coo = ta.sparse_distance_matrix(tb, radius, output_type="coo_matrix")

@@ -33,7 +33,8 @@ def expand_trunk(
         src = state[key].to(torch.float32)
         want = target[key].shape
         if src.ndim != len(want) or src.shape[:1] + src.shape[2:] != want[:1] + want[2:]:
-            continue  # another model's layer (not only its input width): the strict load names the mismatch
+            # another model's layer (not only its input width): the strict load names the mismatch
+            continue
         if src.shape[1] != 1:
             raise InputError(
                 f"trunk {key}", f"expected MATR's one input channel, found {src.shape[1]}"

@@ -41,7 +41,8 @@ def auto_min_distance(height: int, width: int, num: int) -> float:
 
 def spread(points: np.ndarray, responses: np.ndarray, num: int, min_distance: float) -> np.ndarray:
     """Greedy minimum-distance selection: strongest first, a candidate is kept when no kept point
-    lies within ``min_distance`` px (strictly closer); stops at ``num``. ``points (K, 2)`` -> ``(<= num, 2)``."""
+    lies within ``min_distance`` px (strictly closer); stops at ``num``. ``points (K, 2)`` ->
+    ``(<= num, 2)``."""
     order = np.argsort(-np.asarray(responses, dtype=np.float64), kind="stable")
     pts = np.asarray(points, dtype=np.float32).reshape(-1, 2)[order]
     if min_distance <= 0:
@@ -72,7 +73,8 @@ def spread(points: np.ndarray, responses: np.ndarray, num: int, min_distance: fl
 
 
 def uniform_grid(height: int, width: int, num: int) -> np.ndarray:
-    """About ``num`` cell centres of a ``rows x cols`` grid with square-ish cells, row-major ``(K, 2)``."""
+    """About ``num`` cell centres of a ``rows x cols`` grid with square-ish cells, row-major
+    ``(K, 2)``."""
     rows = max(1, int(round(math.sqrt(num * height / width))))
     cols = max(1, int(round(num / rows)))
     u = (np.arange(cols) + 0.5) * width / cols - 0.5
@@ -91,10 +93,10 @@ def _cv_keypoints(kps) -> tuple[np.ndarray, np.ndarray]:
 
 
 class SuperPointNet(nn.Module):
-    """SuperPoint (DeTone, Malisiewicz, Rabinovich, 2018): shared VGG-style encoder (64, 64, 128, 128
-    channels, three 2x2 max-pools), detector head (256 -> 65 = 8x8 cells + dustbin) and descriptor
-    head (256 -> 256). Layer names follow the public release (``conv1a`` ... ``convDb``) so its
-    state dict loads as is. Input ``(B, 1, H, W)`` grey in [0, 1], H and W multiples of 8."""
+    """SuperPoint (DeTone, Malisiewicz, Rabinovich, 2018): shared VGG-style encoder (64, 64, 128,
+    128 channels, three 2x2 max-pools), detector head (256 -> 65 = 8x8 cells + dustbin) and
+    descriptor head (256 -> 256). Layer names follow the public release (``conv1a`` ... ``convDb``)
+    so its state dict loads as is. Input ``(B, 1, H, W)`` grey in [0, 1], H and W multiples of 8."""
 
     def __init__(self):
         super().__init__()
@@ -120,14 +122,16 @@ class SuperPointNet(nn.Module):
         return semi, desc
 
     def heatmap(self, image: torch.Tensor) -> torch.Tensor:
-        """Keypoint probability ``(B, H, W)``: softmax over the 65 channels, dustbin dropped, cells unfolded."""
+        """Keypoint probability ``(B, H, W)``: softmax over the 65 channels, dustbin dropped, cells
+        unfolded."""
         semi, _ = self(image)
         prob = torch.softmax(semi, dim=1)[:, :-1]
         return torch.pixel_shuffle(prob, 8)[:, 0]
 
 
 def load_superpoint(path: str | Path | None) -> SuperPointNet:
-    """SuperPoint from a user-supplied state dict (``.pth``; a raw state dict or under ``state_dict``/``model``)."""
+    """SuperPoint from a user-supplied state dict (``.pth``; a raw state dict or under
+    ``state_dict``/``model``)."""
     if not path:
         raise InputError(
             "mincd.superpoint_weights",

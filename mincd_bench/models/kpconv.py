@@ -100,9 +100,9 @@ class KPConv(nn.Module):
         jitter_seed: see :func:`kernel_points` (``None`` = bare disposition).
         normalization: ``"positive"`` (official): divide by the number of neighbours whose
             feature sum is > 0; ``"valid"``: by the number of non-padded neighbours.
-        count_channel: with ``"positive"``, count the neighbours whose feature in this channel is > 0
-            instead of their feature sum (the stem: the constant one of MATR's and the paper's inputs;
-            on MATR's one-channel input the same count).
+        count_channel: with ``"positive"``, count the neighbours whose feature in this channel
+            is > 0 instead of their feature sum (the stem: the constant one of MATR's and the
+            paper's inputs; on MATR's one-channel input the same count).
         chunk_rows: query rows per chunk when computing influences (bounds the ``(c, H, K)``
             temporaries).
     """
@@ -169,7 +169,8 @@ class KPConv(nn.Module):
                     pad.index_select(0, idx.reshape(-1)).view(*idx.shape, 3)
                     - q_points[start : start + rows, None]
                 )
-                # |rel - k|^2 expanded (one matmul, no (c, H, K, 3) temporary); padded rows stay ~1e12
+                # |rel - k|^2 expanded (one matmul, no (c, H, K, 3) temporary); padded rows stay
+                # ~1e12
                 sq = rel.pow(2).sum(-1, keepdim=True) - 2.0 * rel @ kp.t() + kp_sq  # (c, H, K)
                 out.append(torch.clamp(1.0 - sq.clamp(min=0.0).sqrt() / self.sigma, min=0.0))
         if not out:
@@ -226,7 +227,7 @@ class KPConv(nn.Module):
 
     def extra_repr(self) -> str:
         return (
-            f"kernel_size={self.kernel_size}, in_channels={self.in_channels}, out_channels={self.out_channels}, "
-            f"radius={self.radius:g}, sigma={self.sigma:g}, bias={self.bias is not None}, "
-            f"normalization={self.normalization}"
+            f"kernel_size={self.kernel_size}, in_channels={self.in_channels}, "
+            f"out_channels={self.out_channels}, radius={self.radius:g}, sigma={self.sigma:g}, "
+            f"bias={self.bias is not None}, normalization={self.normalization}"
         )

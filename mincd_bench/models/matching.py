@@ -63,8 +63,8 @@ def coarse_matching(
     threshold: float | None,
     min_pairs: int,
 ) -> tuple[Tensor, Tensor, Tensor]:
-    """Mutual top-k patch matching on feature distance (``sqrt(2 - 2 cos + 1e-8)``), with the fallback to
-    the best ``min_pairs``.
+    """Mutual top-k patch matching on feature distance (``sqrt(2 - 2 cos + 1e-8)``), with the
+    fallback to the best ``min_pairs``.
 
     Args:
         img_feats ``(P, C)``, pcd_feats ``(M, C)``: unit coarse features.

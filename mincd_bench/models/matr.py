@@ -45,16 +45,20 @@ from mincd_bench.models.transformer import CoarseTransformer, token_pixels
 
 @dataclass
 class MatrOutput:
-    """The model's output for ONE sample. ``P`` image patches, ``M`` nodes, ``N`` points, ``Q`` patch pairs, ``K`` matches.
+    """The model's output for ONE sample. ``P`` image patches, ``M`` nodes, ``N`` points, ``Q``
+    patch pairs, ``K`` matches.
 
     Attributes:
-        img_feats_c: ``(P, D)`` unit coarse features of all image patches (level by level, row-major).
+        img_feats_c: ``(P, D)`` unit coarse features of all image patches (level by level,
+            row-major).
         img_patch_masks: ``(P,)`` patches allowed to match.
         patch_grid: the image patch partition (levels, per-level strided pixel indices).
-        pcd_feats_c: ``(M, D)`` unit coarse node features; pcd_points_c ``(M, 3)`` nodes (cloud frame).
+        pcd_feats_c: ``(M, D)`` unit coarse node features; pcd_points_c ``(M, 3)`` nodes (cloud
+            frame).
         pcd_patch_indices: ``(M, Kc)`` member point indices of each node, padded with ``N``;
             pcd_patch_point_masks ``(M, Kc)`` real members; pcd_patch_masks ``(M,)`` valid patches.
-        img_feats_f: ``(C, H, W)`` unit fine image features; pcd_feats_f ``(N, C)`` unit fine point features.
+        img_feats_f: ``(C, H, W)`` unit fine image features; pcd_feats_f ``(N, C)`` unit fine point
+            features.
         patch_corr_img, patch_corr_pcd: ``(Q,)`` matched patch pairs (global image patch, node);
             patch_corr_distances ``(Q,)`` their coarse feature distance (lower is better).
         corr_pixels: ``(K, 2)`` float (u, v) px; corr_points ``(K, 3)`` cloud frame (m);
@@ -97,7 +101,8 @@ class Matr(nn.Module):
         if m.image.fine_channels != m.point.fine_channels:
             raise InputError(
                 "model.image.fine_channels / model.point.fine_channels",
-                f"fine matching needs equal widths, got {m.image.fine_channels} and {m.point.fine_channels}",
+                f"fine matching needs equal widths, got {m.image.fine_channels} and "
+                f"{m.point.fine_channels}",
             )
         mt = m.matching
         self.stride = int(mt.patch_pixel_stride)

@@ -6,18 +6,20 @@ The official release (``experiments/2d3dmatr.*/model.py``: ``MATR2D3D`` with ``i
 under other names. Every official tensor is renamed by exactly one rule of :data:`RULES`:
 
 - image side: a ``ConvBlock``'s ``conv`` / ``norm`` -> our ``Sequential`` indices ``0`` / ``1``;
-  ``identity`` -> ``shortcut``; ``decoder<k>_1`` -> ``lateral<k>``, ``decoder<k>_2`` -> ``decoder<k>``;
-  ``img_pyramid.latent_<k>`` / ``downsample<k>`` -> ``patch_pyramid.latents.<k-1>`` / ``downsample.<k-1>``;
+  ``identity`` -> ``shortcut``; ``decoder<k>_1`` -> ``lateral<k>``, ``decoder<k>_2`` ->
+  ``decoder<k>``; ``img_pyramid.latent_<k>`` / ``downsample<k>`` -> ``patch_pyramid.latents.<k-1>``
+  / ``downsample.<k-1>``;
 - point side: ``encoder1_1`` -> ``stem``, ``encoder1_2`` -> ``encoders.0.0``, ``encoder<s>_<j>``
   (s >= 2) -> ``encoders.<s-1>.<j-1>``, ``decoder<d>`` -> ``decoders.<d-1>``; the pack-mode
   GroupNorm wrapper ``norm.norm`` -> ``norm``; the KPConv ``kernel_points`` buffers are copied (the
   weights belong to those kernel positions);
-- transformer: ``transformer.<i>.attention.attention.<q|k|v>_token_layer`` -> ``layers.<i>.attention.<q|k|v>``,
-  ``attention.linear`` / ``attention.norm`` -> ``attn_out`` / ``attn_norm``, ``output.expand`` /
-  ``squeeze`` / ``norm`` -> ``ffn.0`` / ``ffn.2`` / ``ffn_norm``, ``<img|pcd>_in_proj`` -> ``<img|pcd>_in``,
-  ``out_proj`` -> ``out``, ``<img|pcd>_emb_proj`` -> ``<img|pcd>_pos`` with the input columns
-  permuted: vision3d's Fourier embedding is ``[x, sin(2^0 x), cos(2^0 x), sin(2^1 x), ...]`` (per
-  frequency), ours ``[x, sin(2^l x) for all l, cos(2^l x) for all l]``.
+- transformer: ``transformer.<i>.attention.attention.<q|k|v>_token_layer`` ->
+  ``layers.<i>.attention.<q|k|v>``, ``attention.linear`` / ``attention.norm`` -> ``attn_out`` /
+  ``attn_norm``, ``output.expand`` / ``squeeze`` / ``norm`` -> ``ffn.0`` / ``ffn.2`` / ``ffn_norm``,
+  ``<img|pcd>_in_proj`` -> ``<img|pcd>_in``, ``out_proj`` -> ``out``, ``<img|pcd>_emb_proj`` ->
+  ``<img|pcd>_pos`` with the input columns permuted: vision3d's Fourier embedding is
+  ``[x, sin(2^0 x), cos(2^0 x), sin(2^1 x), ...]`` (per frequency), ours
+  ``[x, sin(2^l x) for all l, cos(2^l x) for all l]``.
 
 :func:`from_official` fails (InputError) on any official tensor no rule maps, on a rename to a
 name our model does not have, on a shape mismatch, and on any of our tensors left unfilled;
@@ -39,7 +41,8 @@ _WHERE = "convert-weights"
 
 
 def _conv_block(suffix: str) -> str:
-    """A vision3d ``ConvBlock`` (conv, norm) path inside the image side -> our ``Sequential`` path."""
+    """A vision3d ``ConvBlock`` (conv, norm) path inside the image side -> our ``Sequential``
+    path."""
     suffix = re.sub(r"\bidentity\b", "shortcut", suffix)
     suffix = re.sub(r"\.conv\.(weight|bias)$", r".0.\1", suffix)
     return re.sub(r"\.norm\.(weight|bias)$", r".1.\1", suffix)
@@ -123,7 +126,8 @@ def rename(official: str) -> str | None:
 
 
 def embedding_permutation(columns: int, dims: int) -> list[int]:
-    """Our embedding feature ``c`` is the official feature ``perm[c]`` (``dims`` = 2 pixels, 3 points)."""
+    """Our embedding feature ``c`` is the official feature ``perm[c]`` (``dims`` = 2 pixels, 3
+    points)."""
     if columns % dims or (columns // dims - 1) % 2:
         raise InputError(
             _WHERE, f"expected a Fourier embedding of {dims} (2L + 1) features, found {columns}"
@@ -138,8 +142,9 @@ def _embedding_dims(official: str) -> int:
 
 
 def official_state(blob) -> dict[str, Tensor]:
-    """The model tensors of a loaded official checkpoint: vision3d saves ``{"model": state_dict, ...}``;
-    a bare state dict and a ``state_dict`` key are accepted too; a ``module.`` prefix is dropped."""
+    """The model tensors of a loaded official checkpoint: vision3d saves
+    ``{"model": state_dict, ...}``; a bare state dict and a ``state_dict`` key are accepted too; a
+    ``module.`` prefix is dropped."""
     state = blob
     if isinstance(blob, dict):
         for key in ("model", "state_dict"):
@@ -181,7 +186,8 @@ def from_official(
             continue
         if tuple(tensor.shape) != tuple(ours[target].shape):
             problems.append(
-                f"{name} {tuple(tensor.shape)} -> {target} {tuple(ours[target].shape)}: shape differs"
+                f"{name} {tuple(tensor.shape)} -> {target} {tuple(ours[target].shape)}: shape "
+                f"differs"
             )
             continue
         value = tensor.detach().clone()
@@ -218,7 +224,8 @@ def to_official(ours: dict[str, Tensor], names: dict[str, str]) -> dict[str, Ten
 
 
 def convert_file(source: str | Path, destination: str | Path, profile: str = "paper") -> dict:
-    """Official checkpoint -> a ``train.init`` trunk file (float32) for ``profile``; returns a summary."""
+    """Official checkpoint -> a ``train.init`` trunk file (float32) for ``profile``; returns a
+    summary."""
     from mincd_bench.atomic import atomic_path
     from mincd_bench.config import load_config
     from mincd_bench.models.matr import Matr

@@ -13,14 +13,15 @@ from mincd_bench.errors import InputError
 def nearest_node(
     points: Tensor, nodes: Tensor, chunk_elements: int = 1 << 22
 ) -> tuple[Tensor, Tensor]:
-    """``(point_to_node (N,) int64, squared distance (N,))``: each point's nearest node (ties: lowest index)."""
+    """``(point_to_node (N,) int64, squared distance (N,))``: each point's nearest node (ties:
+    lowest index)."""
     rows = max(1, chunk_elements // max(1, nodes.shape[0]))
     index, dist = [], []
     nodes_t = nodes.t()
     for start in range(0, points.shape[0], rows):
         p = points[start : start + rows]
-        # |p - n|^2 one coordinate at a time, ((dx^2 + dy^2) + dz^2) as the sum over the last axis of
-        # (p - n)^2 adds them (bit for bit), without the (c, M, 3) temporary
+        # |p - n|^2 one coordinate at a time, ((dx^2 + dy^2) + dz^2) as the sum over the last axis
+        # of (p - n)^2 adds them (bit for bit), without the (c, M, 3) temporary
         sq = (p[:, 0:1] - nodes_t[0]).square_()
         sq += (p[:, 1:2] - nodes_t[1]).square_()
         sq += (p[:, 2:3] - nodes_t[2]).square_()  # (c, M)

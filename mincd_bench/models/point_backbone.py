@@ -120,7 +120,8 @@ def neighbor_maxpool(feats: Tensor, neighbor_indices: Tensor) -> Tensor:
 
 
 class KPResidualBlock(nn.Module):
-    """ResNet bottleneck around a KPConv block; ``strided`` max-pools the shortcut to the queries."""
+    """ResNet bottleneck around a KPConv block; ``strided`` max-pools the shortcut to the
+    queries."""
 
     def __init__(
         self,
@@ -260,7 +261,8 @@ class PointBackbone(nn.Module):
         if self.coarse_channels != widths[-1]:
             raise InputError(
                 "config model.point.coarse_channels",
-                f"expected 2**num_stages * init_channels = {widths[-1]}, found {self.coarse_channels}",
+                f"expected 2**num_stages * init_channels = {widths[-1]}, found "
+                f"{self.coarse_channels}",
             )
         seeds = count()
 
@@ -288,14 +290,15 @@ class PointBackbone(nn.Module):
                     ]
                 )
             )
-        # decoders[l] produces level l (l = S-2 .. 0) from level l+1
+        # decoders[i] produces level i (i = S-2 .. 0) from level i+1
         self.decoders = nn.ModuleList(
-            [Decoder(widths[l + 1], widths[l], widths[l], slope) for l in range(stages - 1)]
+            [Decoder(widths[i + 1], widths[i], widths[i], slope) for i in range(stages - 1)]
         )
         self.out_proj = nn.Linear(widths[0], self.fine_channels)
 
     def forward(self, feats: Tensor, pyramid: PointPyramid) -> tuple[Tensor, Tensor]:
-        """``feats (N0, C_in)`` on ``pyramid`` -> ``(coarse (N_last, coarse_channels), fine (N0, fine_channels))``."""
+        """``feats (N0, C_in)`` on ``pyramid`` ->
+        ``(coarse (N_last, coarse_channels), fine (N0, fine_channels))``."""
         if pyramid.num_levels != self.num_stages:
             raise InputError(
                 "PointBackbone: pyramid",

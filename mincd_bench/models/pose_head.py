@@ -1,4 +1,5 @@
-"""MinCD-Net's pose head: 2D and 3D keypoints -> ``cloud_to_camera`` (paper Sec. 3.3.2, implementation details).
+"""MinCD-Net's pose head: 2D and 3D keypoints -> ``cloud_to_camera`` (paper Sec. 3.3.2,
+implementation details).
 
 Per modality, the keypoint inputs are lifted to ``dim`` (128) features by a linear layer, go
 through ONE point-transformer layer (vector self-attention over the ``neighbors`` nearest
@@ -6,7 +7,8 @@ keypoints, Zhao et al. 2021) with a residual connection, and are pooled to one g
 
 - 2D: input ``[bearing (3), image feature (C)]`` at each keypoint of K_I; positions = unit bearing
   vectors ``K^-1 [u, v, 1]^T / |.|`` (``bearings_only``: the input is the bearing alone).
-- 3D: input ``[xyz (3), point feature (C)]`` at each keypoint of K_P; positions = xyz (cloud frame, m).
+- 3D: input ``[xyz (3), point feature (C)]`` at each keypoint of K_P; positions = xyz (cloud frame,
+  m).
 
 The two global vectors are concatenated (256) and an MLP [256 -> 128, ReLU, 128 -> 6] gives a
 twist ``xi = (omega, v)``; ``T = se3_exp(xi)``. The last linear layer starts at zero, so the
@@ -28,7 +30,8 @@ from mincd_bench.geometry.se3 import se3_exp
 
 
 def knn_indices(positions: Tensor, k: int, chunk_size: int = 2048) -> Tensor:
-    """Indices ``(N, min(k, N))`` of each position's nearest positions (itself included), no gradient."""
+    """Indices ``(N, min(k, N))`` of each position's nearest positions (itself included), no
+    gradient."""
     n = positions.shape[0]
     k = min(int(k), n)
     with torch.no_grad():
@@ -46,9 +49,9 @@ def knn_indices(positions: Tensor, k: int, chunk_size: int = 2048) -> Tensor:
 class PointTransformerLayer(nn.Module):
     """Vector self-attention (Zhao et al., "Point Transformer", 2021, Eq. 3):
 
-    ``y_i = sum_{j in kNN(i)} softmax_j( gamma(phi(x_i) - psi(x_j) + delta_ij) ) * (alpha(x_j) + delta_ij)``,
-    ``delta_ij = theta(p_i - p_j)``; phi, psi, alpha linear; theta, gamma two linear layers with a ReLU;
-    the softmax runs over the neighbours, per channel.
+    ``y_i = sum_{j in kNN(i)} softmax_j( gamma(phi(x_i) - psi(x_j) + delta_ij) ) * (alpha(x_j) +
+    delta_ij)``, ``delta_ij = theta(p_i - p_j)``; phi, psi, alpha linear; theta, gamma two linear
+    layers with a ReLU; the softmax runs over the neighbours, per channel.
     """
 
     def __init__(self, dim: int, neighbors: int = 16):
@@ -74,7 +77,8 @@ class PointTransformerLayer(nn.Module):
 
 
 class KeypointEncoder(nn.Module):
-    """Linear lift -> one point-transformer layer (residual) -> global pooling: ``(N, in) -> (dim,)``."""
+    """Linear lift -> one point-transformer layer (residual) -> global pooling:
+    ``(N, in) -> (dim,)``."""
 
     def __init__(self, in_dim: int, dim: int = 128, neighbors: int = 16, pool: str = "mean"):
         super().__init__()
@@ -92,7 +96,8 @@ class KeypointEncoder(nn.Module):
 
 
 def bearing_vectors(pixels: Tensor, intrinsics: Tensor) -> Tensor:
-    """Unit bearings ``(M, 3)`` of pixels ``(M, 2)`` (u, v) through ``intrinsics (3, 3)`` (camera frame)."""
+    """Unit bearings ``(M, 3)`` of pixels ``(M, 2)`` (u, v) through ``intrinsics (3, 3)`` (camera
+    frame)."""
     ones = torch.ones_like(pixels[:, :1])
     rays = torch.linalg.solve(intrinsics, torch.cat([pixels, ones], dim=1).t()).t()
     return F.normalize(rays, dim=1)
@@ -129,7 +134,8 @@ class PoseHead(nn.Module):
 
     @classmethod
     def from_config(cls, cfg) -> PoseHead:
-        """From the full config (fine widths of ``model.image``/``model.point``, ``mincd.pose_head``)."""
+        """From the full config (fine widths of ``model.image``/``model.point``,
+        ``mincd.pose_head``)."""
         h = cfg.mincd.pose_head
         return cls(
             int(cfg.model.image.fine_channels),

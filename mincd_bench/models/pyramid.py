@@ -43,11 +43,12 @@ class PointPyramid:
 
     Attributes:
         points: L tensors ``(N_l, 3)`` float32; level 0 = the input cloud.
-        neighbors: L tensors ``(N_l, K_l)`` int64, radius neighbours within level l, padded with N_l.
+        neighbors: L tensors ``(N_l, K_l)`` int64, radius neighbours within level l, padded with
+            N_l.
         subsampling: L-1 tensors ``(N_{l+1}, K_l)`` int64, neighbours in level l of each level-(l+1)
             point, padded with N_l.
-        upsampling: L-1 tensors ``(N_l, K_{l+1})`` int64, level-(l+1) points within ``2 r_l`` of each
-            level-l point, nearest first (column 0 = the nearest), padded with N_{l+1}.
+        upsampling: L-1 tensors ``(N_l, K_{l+1})`` int64, level-(l+1) points within ``2 r_l`` of
+            each level-l point, nearest first (column 0 = the nearest), padded with N_{l+1}.
         voxel_sizes: L floats, the voxel of each level (level 0: the nominal base voxel).
         radii: L floats, the search radius ``r_l`` of each level (m).
     """
@@ -120,13 +121,15 @@ def radius_neighbors(
     queries: np.ndarray, tree: cKDTree, radius: float, limit: int, workers: int = 1
 ) -> np.ndarray:
     """``(Nq, limit)`` int64: the ``limit`` nearest support points within ``radius`` of each query,
-    nearest first, padded with the support size ``tree.n``; ``workers`` threads split the queries."""
+    nearest first, padded with the support size ``tree.n``; ``workers`` threads split the
+    queries."""
     _, idx = tree.query(queries, k=int(limit), distance_upper_bound=radius, workers=int(workers))
     return np.asarray(idx, dtype=np.int64).reshape(len(queries), int(limit))
 
 
 def level_points(points: np.ndarray, num_stages: int, voxel_size: float) -> list[np.ndarray]:
-    """The L level clouds: level 0 = ``points``, level l = centroids at voxel ``voxel_size * 2**l``."""
+    """The L level clouds: level 0 = ``points``, level l = centroids at voxel
+    ``voxel_size * 2**l``."""
     levels = [points]
     for level in range(1, num_stages):
         levels.append(grid_subsample(levels[-1], voxel_size * 2**level))
@@ -148,9 +151,10 @@ def build_pyramid(
         num_stages: number of levels L (4 in the paper).
         voxel_size: base voxel (m, 0.025 in the paper); level l uses ``voxel_size * 2**l``.
         radius: level-0 search radius (m, 2.5 x voxel); level l uses ``radius * 2**l``.
-        neighbor_limits: L ints, the neighbour cap per level (from :func:`calibrate_neighbor_limits`).
-        workers: threads of the radius searches (``None``: :func:`~mincd_bench.processes.loader_threads`);
-            the result does not depend on it.
+        neighbor_limits: L ints, the neighbour cap per level (from
+            :func:`calibrate_neighbor_limits`).
+        workers: threads of the radius searches (``None``:
+            :func:`~mincd_bench.processes.loader_threads`); the result does not depend on it.
     """
     _check_params(num_stages, voxel_size, radius, "build_pyramid")
     workers = loader_threads() if workers is None else max(1, int(workers))
@@ -214,7 +218,8 @@ def neighbor_count_histogram(
 
 
 def limits_from_histogram(hist: np.ndarray, percentile: float) -> list[int]:
-    """Per level, the smallest count c with ``cumsum[c] >= percentile * total`` (vision3d's rule)."""
+    """Per level, the smallest count c with ``cumsum[c] >= percentile * total`` (vision3d's
+    rule)."""
     cum = np.cumsum(hist, axis=1)
     return [
         max(1, int(np.sum(cum[level] < percentile * cum[level, -1]))) for level in range(len(hist))

@@ -1,4 +1,5 @@
-"""The coarse cross-modal transformer of 2D3D-MATR: Fourier positional embedding + [self, cross] blocks.
+"""The coarse cross-modal transformer of 2D3D-MATR: Fourier positional embedding + [self, cross]
+blocks.
 
 Image tokens (the 1/8 map resized to ``image_tokens``) and point tokens (stage-4 nodes) are
 projected to ``hidden_dim``, get a Fourier embedding of their position (normalised pixel
@@ -23,7 +24,8 @@ from mincd_bench.errors import InputError
 
 
 class FourierEmbedding(nn.Module):
-    """``x (..., D) -> [x, sin(2^k x), cos(2^k x) for k < L] (..., D (2L + 1))`` (no pi factor, as the official)."""
+    """``x (..., D) -> [x, sin(2^k x), cos(2^k x) for k < L] (..., D (2L + 1))`` (no pi factor, as
+    the official)."""
 
     def __init__(self, length: int):
         super().__init__()
@@ -39,7 +41,8 @@ class FourierEmbedding(nn.Module):
 
 
 class MultiHeadAttention(nn.Module):
-    """Scaled dot-product attention over ``heads`` heads: ``(q (B, N, d), kv (B, M, d)) -> (B, N, d)``."""
+    """Scaled dot-product attention over ``heads`` heads:
+    ``(q (B, N, d), kv (B, M, d)) -> (B, N, d)``."""
 
     def __init__(self, dim: int, heads: int):
         super().__init__()
@@ -92,8 +95,8 @@ class CoarseTransformer(nn.Module):
         fourier_length: L of the Fourier embedding (10, official); ``None`` disables embeddings.
         dropout: dropout rate inside the layers (0 = none, official).
 
-    ``forward(img_feats (B, P, Ci), img_pixels (B, P, 2), pcd_feats (B, M, Cp), pcd_points (B, M, 3),
-    img_mask=None (B, P) bool, pcd_mask=None (B, M) bool; True = real token)
+    ``forward(img_feats (B, P, Ci), img_pixels (B, P, 2), pcd_feats (B, M, Cp), pcd_points (B, M,
+    3), img_mask=None (B, P) bool, pcd_mask=None (B, M) bool; True = real token)
     -> (img (B, P, output_dim), pcd (B, M, output_dim))``. Pixels are normalised to [0, 1];
     points in metres (centred on their mean here).
     """
@@ -171,7 +174,8 @@ class CoarseTransformer(nn.Module):
 
 
 def token_pixels(height: int, width: int, dtype=torch.float32, device=None) -> Tensor:
-    """Normalised ``(u, v)`` in [0, 1] of an ``height x width`` token grid, row-major: ``(height*width, 2)``.
+    """Normalised ``(u, v)`` in [0, 1] of an ``height x width`` token grid, row-major:
+    ``(height*width, 2)``.
 
     ``linspace(0, 1)`` along each axis (the official ``create_meshgrid(normalized=True)``, there
     in (row, col) order; the order is immaterial to the learned projection).

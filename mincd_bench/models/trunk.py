@@ -154,7 +154,8 @@ def training_lr(cfg: Config) -> float:
 def load_trunk_into(model, path: str | Path) -> dict[str, Any]:
     """Loads a trunk's weights into ``model.model`` (a MATR LightningModule or a variant: strict,
     every tensor, every shape; a model with the paper's inputs gets the grey/ones trunk's input
-    layers widened by :func:`~mincd_bench.models.inputs.expand_trunk`); returns the trunk file's contents."""
+    layers widened by :func:`~mincd_bench.models.inputs.expand_trunk`); returns the trunk file's
+    contents."""
     from mincd_bench.models.inputs import expand_trunk
 
     blob = read_trunk(path)

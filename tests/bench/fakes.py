@@ -90,7 +90,8 @@ def executed(log: Path) -> list[str]:
 
 
 def gpu_echo_execute(spec: RunSpec, progress: bool = True) -> RunRecord:
-    """``fake_execute`` whose record says which GPUs its process was given (``CUDA_VISIBLE_DEVICES``)."""
+    """``fake_execute`` whose record says which GPUs its process was given
+    (``CUDA_VISIBLE_DEVICES``)."""
     record = fake_execute(spec, progress)
     record.hardware["CUDA_VISIBLE_DEVICES"] = os.environ.get("CUDA_VISIBLE_DEVICES")
     return record

@@ -1,4 +1,5 @@
-"""The paper's numbers in baselines/ against the seed's LaTeX: a hand-picked sample, then every line."""
+"""The paper's numbers in baselines/ against the seed's LaTeX: a hand-picked sample, then every
+line."""
 
 import re
 
@@ -41,11 +42,11 @@ def row_of(
 ) -> tuple[list[str], list[str], bool]:
     """(header cells, row cells, bold flags) of a row in the tabular labelled ``table_label``.
 
-    ``block_header`` is the first header cell plus the first column label (``"RR|Office→Office"``) to find a
-    block of a multi-block table, or ``""`` for a one-block table.
+    ``block_header`` is the first header cell plus the first column label (``"RR|Office→Office"``)
+    to find a block of a multi-block table, or ``""`` for a one-block table.
     """
     lines = latex_lines()
-    end = next(i for i, l in enumerate(lines) if f"\\label{{{table_label}}}" in l)
+    end = next(i for i, line in enumerate(lines) if f"\\label{{{table_label}}}" in line)
     start = max(i for i in range(end) if "\\begin{tabular}" in lines[i])
     header = None
     for i in range(start + 1, end):

@@ -1,7 +1,8 @@
-"""`mincd-bench compare` end to end on the smoke profile, from run outputs made here (records and saved
-correspondences of Table 1's office runs, each pair scored with a pose set by hand, so the successes
-are known): exactly the CSV columns and JSON keys, the known paired differences, identical files on
-a rerun, one `error:` line for a missing run, and per-pair values checked against the record."""
+"""`mincd-bench compare` end to end on the smoke profile, from run outputs made here (records and
+saved correspondences of Table 1's office runs, each pair scored with a pose set by hand, so the
+successes are known): exactly the CSV columns and JSON keys, the known paired differences, identical
+files on a rerun, one `error:` line for a missing run, and per-pair values checked against the
+record."""
 
 import csv
 import json
@@ -187,8 +188,8 @@ def test_a_missing_run_is_one_error_line_naming_the_run_to_do(office_runs, capsy
     assert main(["compare", "--train", "office", "--profile", "smoke"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err == [
-        "error: compare --train office: expected a run record of every method and seed; 1 missing, make "
-        "them with `mincd-bench run --method bpnp --train office --seed 1 --profile smoke` "
+        "error: compare --train office: expected a run record of every method and seed; 1 missing, "
+        "make them with `mincd-bench run --method bpnp --train office --seed 1 --profile smoke` "
         "(or pass --run-missing)"
     ]
     assert (

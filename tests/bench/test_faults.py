@@ -147,9 +147,9 @@ def test_data_check_and_run_refuse_a_half_prepared_folder_naming_its_source(
     source = json.loads((folder / "summary.json").read_text())["provenance"]["source"]
     pairs = sum(json.loads((folder / "summary.json").read_text())["pairs"].values())
     line = (
-        f"error: {folder}: expected a completely prepared dataset, found one `data prepare` did not finish "
-        f"({pairs} pairs so far); rerun `mincd-bench data prepare {source} --out {folder}` with the same options "
-        "to finish"
+        f"error: {folder}: expected a completely prepared dataset, found one `data prepare` did "
+        f"not finish ({pairs} pairs so far); rerun `mincd-bench data prepare {source} --out "
+        f"{folder}` with the same options to finish"
     )
     assert main(["data", "check", str(folder)]) == 2
     assert _lines(capsys) == [line]
@@ -213,8 +213,9 @@ def test_a_trunk_whose_bytes_differ_from_its_record_is_one_line_unless_no_verify
     record.write_text(json.dumps({"sha256": "0" * 64}))
     found = __import__("hashlib").sha256(weights.read_bytes()).hexdigest()
     line = (
-        f"error: {weights}: expected the sha256 its record matr-smoke.json holds (000000000000...), found "
-        f"{found[:12]}... (a changed or damaged file; --no-verify uses it anyway)"
+        f"error: {weights}: expected the sha256 its record matr-smoke.json holds "
+        f"(000000000000...), found {found[:12]}... (a changed or damaged file; --no-verify uses it "
+        f"anyway)"
     )
     assert (
         main(
@@ -304,8 +305,8 @@ def test_a_trunk_without_its_parts_is_one_line(tmp_path, blob, missing):
     expected = (
         "expected a trunk file of format mincd-bench-trunk/1"
         if missing == "format"
-        else "expected a trunk with its state_dict (a mapping of tensors) and neighbor_limits (a list), as "
-        "`mincd-bench pretrain` writes"
+        else "expected a trunk with its state_dict (a mapping of tensors) and neighbor_limits (a "
+        "list), as `mincd-bench pretrain` writes"
     )
     assert str(err.value) == f"{path}: {expected}"
 

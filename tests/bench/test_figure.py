@@ -1,6 +1,6 @@
-"""End to end on the smoke profile: a learned run's and the oracle's tests save their correspondences,
-`rescore` with the record's settings gives the record's metrics exactly, and `figure` draws every
-correspondence at its pixel in its inlier / outlier colour."""
+"""End to end on the smoke profile: a learned run's and the oracle's tests save their
+correspondences, `rescore` with the record's settings gives the record's metrics exactly, and
+`figure` draws every correspondence at its pixel in its inlier / outlier colour."""
 
 import json
 

@@ -54,9 +54,9 @@ def test_dry_run_announces_the_render(tmp_path, monkeypatch, capsys):
     out = capsys.readouterr().out
     line = next(x for x in out.splitlines() if x.startswith("data first · "))
     assert line == (
-        f"data first · synthetic-7scenes: rendering 15600 of its 17200 frames, the 156 sequences asked for "
-        f"(chess, kitchen 1-32; fire, heads, pumpkin, stairs 5-13; office 1-56), at 640x480 in 2 processes into "
-        f"{tmp_path}/data/synthetic-7scenes"
+        f"data first · synthetic-7scenes: rendering 15600 of its 17200 frames, the 156 sequences "
+        f"asked for (chess, kitchen 1-32; fire, heads, pumpkin, stairs 5-13; office 1-56), at "
+        f"640x480 in 2 processes into {tmp_path}/data/synthetic-7scenes"
     )
     from mincd_bench.data.registry import plan_synthetic
 

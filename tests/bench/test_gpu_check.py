@@ -34,15 +34,17 @@ def test_dry_run_prints_the_plan_and_runs_nothing():
     assert done.returncode == 0, done.stderr
     assert done.stdout.splitlines() == [
         "+ scripts/bootstrap.sh",
-        "+ /v/bin/python -c import torch; assert torch.cuda.is_available(), 'this torch build has no CUDA'; "
-        "print(torch.cuda.get_device_name(0))",
-        "+ /v/bin/mincd-bench data synth --dataset 7scenes --scenes office --frames 150 --sequences 3 --workers 4 "
-        "--out /w/raw --quiet",
-        "+ /v/bin/mincd-bench data prepare /w/raw --out /w/prepared --fragment-stride 5 --voxel 0.02 --val-every 6",
-        "+ env MINCD_RESULTS=/w/results /v/bin/mincd-bench run --method matr --train office --test office "
-        "--data /w/prepared --profile smoke --accelerator gpu --devices 1 --logger tensorboard --force",
-        "+ /v/bin/python benchmarks/gpu.py --data /w/prepared --device cuda --profile paper --steps 2 "
-        "--smoke-record /w/results/runs/<run-id>/record.json",
+        "+ /v/bin/python -c import torch; assert torch.cuda.is_available(), 'this torch build has "
+        "no CUDA'; print(torch.cuda.get_device_name(0))",
+        "+ /v/bin/mincd-bench data synth --dataset 7scenes --scenes office --frames 150 "
+        "--sequences 3 --workers 4 --out /w/raw --quiet",
+        "+ /v/bin/mincd-bench data prepare /w/raw --out /w/prepared --fragment-stride 5 --voxel "
+        "0.02 --val-every 6",
+        "+ env MINCD_RESULTS=/w/results /v/bin/mincd-bench run --method matr --train office --test "
+        "office --data /w/prepared --profile smoke --accelerator gpu --devices 1 --logger "
+        "tensorboard --force",
+        "+ /v/bin/python benchmarks/gpu.py --data /w/prepared --device cuda --profile paper "
+        "--steps 2 --smoke-record /w/results/runs/<run-id>/record.json",
         "gpu_check: dry run, nothing run",
     ]
 

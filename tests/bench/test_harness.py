@@ -1,4 +1,5 @@
-"""bench/harness.py: Ctrl-C inside Lightning reaches the CLI as a KeyboardInterrupt; one line per validation."""
+"""bench/harness.py: Ctrl-C inside Lightning reaches the CLI as a KeyboardInterrupt; one line per
+validation."""
 
 from __future__ import annotations
 
@@ -89,8 +90,8 @@ def test_the_start_line_names_the_init_and_the_lr_in_use(tmp_path):
         == "training from scratch at lr 0.0001 (train.lr)"
     )
     assert start_line(load_config("cpu", [f"train.init={trunk}"]), sha, own_modules=True) == (
-        f"training from the trunk {trunk} (sha256 {sha[:12]}) at lr 1e-05 (train.trunk_lr), the method's own modules "
-        "from scratch at lr 0.0001 (train.lr)"
+        f"training from the trunk {trunk} (sha256 {sha[:12]}) at lr 1e-05 (train.trunk_lr), the "
+        f"method's own modules from scratch at lr 0.0001 (train.lr)"
     )
     assert start_line(load_config("cpu", ["train.init=scratch"]), own_modules=True) == (
         "training from scratch at lr 0.0001 (train.lr)"

@@ -1,4 +1,5 @@
-"""The leaderboard: grouping, ranking by RR then IR, the oracle as upper bound, the paper's reference rows."""
+"""The leaderboard: grouping, ranking by RR then IR, the oracle as upper bound, the paper's
+reference rows."""
 
 import csv
 import io

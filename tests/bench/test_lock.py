@@ -1,4 +1,5 @@
-"""bench/lock.py and file_lock.py: two runners on the same run execute it once; a killed holder leaves no stuck lock."""
+"""bench/lock.py and file_lock.py: two runners on the same run execute it once; a killed holder
+leaves no stuck lock."""
 
 from __future__ import annotations
 
@@ -55,9 +56,8 @@ def test_a_killed_holder_leaves_no_stuck_lock(tmp_path):
         [
             sys.executable,
             "-c",
-            "import fcntl, os, time; fd = os.open(%r, os.O_RDWR | os.O_CREAT);"
-            " fcntl.flock(fd, fcntl.LOCK_EX); print('held', flush=True); time.sleep(60)"
-            % str(path),
+            f"import fcntl, os, time; fd = os.open({str(path)!r}, os.O_RDWR | os.O_CREAT);"
+            " fcntl.flock(fd, fcntl.LOCK_EX); print('held', flush=True); time.sleep(60)",
         ],
         stdout=subprocess.PIPE,
         text=True,

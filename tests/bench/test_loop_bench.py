@@ -1,5 +1,6 @@
 """benchmarks/loop.py on the tiny dataset (smoke profile): the plain steps are one epoch of the
-train loader, the loop runs the profile's epochs, and the kept share is the ratio of the two means."""
+train loader, the loop runs the profile's epochs, and the kept share is the ratio of the two
+means."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""bench/measurements.py's writer: the JSON and Markdown pair a benchmark leaves in results/bench."""
+"""bench/measurements.py's writer: the JSON and Markdown pair a benchmark leaves in
+results/bench."""
 
 from __future__ import annotations
 

@@ -116,8 +116,9 @@ def test_summary_ratios_extras_and_split_and_markdown():
 
 def test_ratio_interval_pairs_steps_and_gives_the_verdict():
     b = bench_module()
-    # MATR's steps swing with the load; each method's step k ran beside MATR's step k, so the pairs keep
-    # their ratio: +Diff. PnP is x1.10 on every step (met: the whole interval at or below x1.20)
+    # MATR's steps swing with the load; each method's step k ran beside MATR's step k, so the pairs
+    # keep their ratio: +Diff. PnP is x1.10 on every step (met: the whole interval at or below
+    # x1.20)
     load = [1.0, 1.6, 1.1, 2.0, 1.3, 1.0, 1.8, 1.2]
     steps = {
         "matr": [700.0 * f for f in load],

@@ -1,4 +1,5 @@
-"""Where table runs go: one GPU per local job, the submitit plan and its sbatch script (no GPU, no cluster)."""
+"""Where table runs go: one GPU per local job, the submitit plan and its sbatch script (no GPU, no
+cluster)."""
 
 from __future__ import annotations
 

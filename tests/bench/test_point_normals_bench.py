@@ -1,4 +1,5 @@
-"""benchmarks/point_normals.py: its reference (a grid mesh of a depth map) on planes it knows exactly."""
+"""benchmarks/point_normals.py: its reference (a grid mesh of a depth map) on planes it knows
+exactly."""
 
 from __future__ import annotations
 
@@ -32,9 +33,8 @@ def test_the_depth_mesh_of_a_tilted_plane_has_its_normal_at_every_vertex_and_str
         np.testing.assert_allclose(
             normals, np.broadcast_to(normal, normals.shape), atol=tol, rtol=0
         )
-        if (
-            stride == 1
-        ):  # every valid pixel is a vertex (coarser blocks of this steep plane cross the 5 % jump rule)
+        # every valid pixel is a vertex (coarser blocks of this steep plane cross the 5 % jump rule)
+        if stride == 1:
             assert len(vertices) == (d > 0).sum() == 48 * 64 - 40
     assert (
         bench.block_depth(depth, K, 4)[0].shape == (12, 16)

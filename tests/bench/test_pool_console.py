@@ -1,4 +1,5 @@
-"""The console of `table --jobs 2`: quiet workers, one progress display with the steps inside each run."""
+"""The console of `table --jobs 2`: quiet workers, one progress display with the steps inside each
+run."""
 
 from __future__ import annotations
 
@@ -41,8 +42,8 @@ def test_two_jobs_print_no_banners_and_show_the_steps_inside_each_run(
     # the live display showed each run's training steps and its test batches ...
     for variant in ("mincd [lcorr]", "mincd [lcorr_key]"):
         assert (
-            f"{variant} · train 7-Scenes office → test 7-Scenes (all scenes of the split) · seed 0 · train epoch"
-            in text
+            f"{variant} · train 7-Scenes office → test 7-Scenes (all scenes of the split) · seed 0 "
+            f"· train epoch" in text
         )
     assert " · test " in text
     # ... and each validation line once, named by its run (2 epochs of the smoke profile, 3 runs)

@@ -1,4 +1,5 @@
-"""`mincd-bench pretrain` on the smoke profile: exact resume, continuation from the trunk, the trunk file."""
+"""`mincd-bench pretrain` on the smoke profile: exact resume, continuation from the trunk, the trunk
+file."""
 
 import json
 
@@ -93,7 +94,7 @@ def test_a_continuation_from_the_trunk_takes_up_the_lr_where_the_curve_left_it(
     ]
 
 
-def test_pretrain_lr_restarts_the_lr_of_a_sitting_from_the_trunk_and_leaves_a_resumed_checkpoint_alone(
+def test_pretrain_lr_restarts_a_sitting_from_the_trunk_and_leaves_a_resumed_checkpoint_alone(
     tiny_prepared, results_dir, tmp_path
 ):
     out = tmp_path / "w"
@@ -120,7 +121,8 @@ def test_pretrain_lr_restarts_the_lr_of_a_sitting_from_the_trunk_and_leaves_a_re
         overrides=("pretrain.lr=2e-3", "pretrain.lr_gamma=0.5"),
     )
     assert [p["lr"] for p in more["curve"]] == [3e-3, 3e-3 * gamma, 2e-3]
-    # stopped and resumed from last.ckpt with the same command: its schedule goes on, not a second restart
+    # stopped and resumed from last.ckpt with the same command: its schedule goes on, not a second
+    # restart
     resumed = pretrain(
         "smoke",
         str(tiny_prepared),
@@ -279,7 +281,8 @@ def test_an_epoch_checkpoint_logs_no_default_notice(tiny_prepared, results_dir, 
 
 
 def test_the_plan_counts_its_own_trunk_export_as_no_change_to_the_code(tmp_path, monkeypatch):
-    """The record's git_commit (and each sitting's) leaves out the trunk files the export rewrites."""
+    """The record's git_commit (and each sitting's) leaves out the trunk files the export
+    rewrites."""
     from mincd_bench.bench import pretrain as pt
     from mincd_bench.bench import records
 

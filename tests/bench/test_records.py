@@ -118,7 +118,8 @@ PINNED_PROFILE = """\
 data: {image_size: [480, 640]}
 train: {init: scratch, epochs: 3, lr: 0.0001}
 oracle: {noise_px: 0.0, outliers: 0.0}
-trainer: {accelerator: auto, devices: auto, num_nodes: 1, strategy: auto, precision: "32", loggers: [csv]}
+trainer: {accelerator: auto, devices: auto, num_nodes: 1, strategy: auto, precision: "32", \
+loggers: [csv]}
 """
 
 

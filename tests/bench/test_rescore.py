@@ -69,7 +69,8 @@ def pair(pid, scene, outliers, seed, n=120):
 
 
 def run_of_four_pairs(method="matr"):
-    """Four pairs in two scenes (one clean, one with 70 % outliers each) and the record their test gives."""
+    """Four pairs in two scenes (one clean, one with 70 % outliers each) and the record their test
+    gives."""
     pairs = [
         pair("a/0", "a", 0.0, 0),
         pair("a/1", "a", 0.7, 1),
@@ -191,8 +192,8 @@ def test_cli_run_without_correspondences_or_unknown_run_exits_2(results_dir, cap
     assert main(["rescore", record.run_id]) == 2
     err = capsys.readouterr().err
     assert err == (
-        f"error: {correspondences_path(record.spec)}: expected the run's saved correspondences (a run "
-        "tested before they were saved has none: run it again with --force)\n"
+        f"error: {correspondences_path(record.spec)}: expected the run's saved correspondences (a "
+        f"run tested before they were saved has none: run it again with --force)\n"
     )
     assert main(["rescore", "no-such-run"]) == 2
     assert capsys.readouterr().err.startswith("error: no-such-run: expected a run id")

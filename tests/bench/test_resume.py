@@ -106,8 +106,8 @@ def test_a_disk_full_save_during_training_is_one_line_and_keeps_last(
     err = capsys.readouterr().err.strip().splitlines()
     last = next(results_dir.glob("trainings/*/checkpoints/last.ckpt"))
     assert err == [
-        f"error: {last}: could not save the checkpoint (No space left on device); kept the previous "
-        "last.ckpt unchanged"
+        f"error: {last}: could not save the checkpoint (No space left on device); kept the "
+        f"previous last.ckpt unchanged"
     ]
     assert torch.load(last, map_location="cpu", weights_only=True)["global_step"] == 2
     assert not list(last.parent.glob(".*tmp"))
@@ -162,7 +162,8 @@ def test_sigterm_mid_epoch_saves_then_the_rerun_resumes_to_the_same_weights(
 def test_a_killed_training_resumes_from_the_last_interval_save(
     tiny_prepared, results_dir, uninterrupted, monkeypatch, capsys
 ):
-    """A crash without any cleanup (what kill -9 leaves): the rerun starts at the last interval save."""
+    """A crash without any cleanup (what kill -9 leaves): the rerun starts at the last interval
+    save."""
     from mincd_bench.methods.base import MatrMethod
 
     spec = _spec(tiny_prepared, "train.checkpoint_every_steps=2")

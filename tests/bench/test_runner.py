@@ -1,4 +1,5 @@
-"""The runner on the fake executor: planning and blocking, reuse, resume, parallel and submitit runs, CLI."""
+"""The runner on the fake executor: planning and blocking, reuse, resume, parallel and submitit
+runs, CLI."""
 
 import time
 from pathlib import Path
@@ -14,7 +15,8 @@ from tests.bench.fakes import executed, fake_execute
 
 
 def permissive(profile, overrides, needs):
-    """The config keys of the MinCD ablations do not exist yet: accept every override in these tests."""
+    """The config keys of the MinCD ablations do not exist yet: accept every override in these
+    tests."""
     return None
 
 
@@ -84,7 +86,9 @@ def test_blocked_reasons():
 
 
 def test_real_scene_names_are_resolved_or_blocked():
-    lister = lambda src: {"train": ["redkitchen"], "test": ["redkitchen"]}
+    def lister(src):
+        return {"train": ["redkitchen"], "test": ["redkitchen"]}
+
     plan = plan_table(
         load_table(1),
         env(sources=DataSources("/data/7s", (("7scenes", "/data/7s"),)), scene_lister=lister),
@@ -219,8 +223,8 @@ def test_cli_dry_run_and_bad_data(results_tmp, capsys, monkeypatch):
     )  # a path that exists but holds no prepared data
     assert main(["table", "3", "--data-rgbdv2", str(results_tmp / "notes.txt"), "--dry-run"]) == 2
     assert capsys.readouterr().err.splitlines() == [
-        f"error: --data-rgbdv2 {results_tmp / 'notes.txt'}: expected `synthetic` or an existing prepared dataset "
-        "folder (`mincd-bench data prepare` writes one), found no metadata/*.pkl"
+        f"error: --data-rgbdv2 {results_tmp / 'notes.txt'}: expected `synthetic` or an existing "
+        f"prepared dataset folder (`mincd-bench data prepare` writes one), found no metadata/*.pkl"
     ]
     assert main(["table", "12", "--dry-run"]) == 2
 

@@ -1,4 +1,5 @@
-"""Table specs: every spec loads, lines up with the paper's numbers, and bad specs name file and key."""
+"""Table specs: every spec loads, lines up with the paper's numbers, and bad specs name file and
+key."""
 
 import pytest
 
@@ -29,7 +30,9 @@ def test_spec_cells_and_baselines_line_up(number):
 
 
 def test_thresholds_follow_the_paper():
-    metrics = lambda n: {(b.id, c.metric) for b, _, _, _, _, c in load_table(n).cells() if c.metric}
+    def metrics(n):
+        return {(b.id, c.metric) for b, _, _, _, _, c in load_table(n).cells() if c.metric}
+
     assert ("rgbd-RR", "RR@0.1") in metrics(2) and ("scan-RR", "RR@0.05") in metrics(2)
     assert {m for _, m in metrics(4)} == {"IR", "RR@0.1"}
     assert {m for _, m in metrics(1)} == {"IR", "RR@0.05"}
@@ -102,7 +105,8 @@ def test_scene_names_match_the_releases():
 
 
 def test_value_formats_print_with_their_decimals_and_suffix():
-    """A format's fields by name: the scale applied by the table, the decimals of format_value, the suffix."""
+    """A format's fields by name: the scale applied by the table, the decimals of format_value, the
+    suffix."""
     assert FORMATS["percent1"] == ValueFormat(scale=100.0, decimals=1, suffix="%")
     assert FORMATS["thousand1"] == ValueFormat(scale=1e-3, decimals=1, suffix="K")
     assert FORMATS["fraction3"] == ValueFormat(scale=1.0, decimals=3, suffix="")

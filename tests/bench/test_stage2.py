@@ -316,8 +316,9 @@ def test_smoke_stage2_trains_each_variant_with_its_own_losses_non_zero(
     """Stage 2 from step 0: every logged step of the variant's own terms is finite and not 0 (a
     variant whose own loss stayed 0 would be MATR fine-tuned under another name). The cpu profile's
     trunk hands the PnP variants MATR's fine matches; a scratch smoke model matches nothing at the
-    paper's fine threshold (0.5 (cos + 1) of random unit features is ~0.5 < 0.75), so the PnP variants
-    take every fine candidate here (``fine_threshold=0``), as a trained matcher would give them."""
+    paper's fine threshold (0.5 (cos + 1) of random unit features is ~0.5 < 0.75), so the PnP
+    variants take every fine candidate here (``fine_threshold=0``), as a trained matcher would give
+    them."""
     import math
 
     from mincd_bench.bench.execute import train_and_test
@@ -349,7 +350,7 @@ def test_smoke_stage2_trains_each_variant_with_its_own_losses_non_zero(
         assert rec.training_stats["mincd_losses_nonzero_share"] == 1.0  # every one of the 4 steps
 
 
-def test_committed_weights_regenerate_the_same_per_pair_rows_in_a_fresh_results_root_at_any_thread_count(
+def test_committed_weights_give_the_same_per_pair_rows_in_a_fresh_results_root_at_any_thread_count(
     tiny_prepared, results_dir, tmp_path, monkeypatch
 ):
     """What `compare` reads of a committed seed (its per-pair rows) is a function of the committed
@@ -363,10 +364,18 @@ def test_committed_weights_regenerate_the_same_per_pair_rows_in_a_fresh_results_
 
     monkeypatch.setenv("MINCD_STAGE2", str(tmp_path / "stage2"))
     # fine threshold 0: the random weights' fine matches all count, so RANSAC has work to do
-    spec = RunSpec("matr", ("office",), (), data=str(tiny_prepared), profile="smoke",
-                   overrides=("stage2.enabled=true", "model.matching.fine_threshold=0.0"))
+    spec = RunSpec(
+        "matr",
+        ("office",),
+        (),
+        data=str(tiny_prepared),
+        profile="smoke",
+        overrides=("stage2.enabled=true", "model.matching.fine_threshold=0.0"),
+    )
     torch.manual_seed(0)
-    model = method_class("matr")(spec.config, neighbor_limits=[8, 8, 8, 8], train_scenes=("office",))
+    model = method_class("matr")(
+        spec.config, neighbor_limits=[8, 8, 8, 8], train_scenes=("office",)
+    )
     _fake_committed(spec, model, _training_info(spec))
     threads = torch.get_num_threads()
     got = []

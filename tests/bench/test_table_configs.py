@@ -1,4 +1,5 @@
-"""Every table's runs against the real profiles (test_runner.py plans with a permissive config check).
+"""Every table's runs against the real profiles (test_runner.py plans with a permissive config
+check).
 
 Each run of every table, under each profile, must plan with the real ``config_problem``: its
 overrides name keys of that profile with values of the right type. The one run a table may block for
@@ -51,7 +52,7 @@ def test_every_table_run_applies_to_the_profile(profile):
 
 def test_every_table_run_builds_its_method_on_the_smoke_profile():
     built = set()
-    for number, key, run in planned("smoke"):
+    for _number, key, run in planned("smoke"):
         if run.status == "blocked" or (key.method, run.spec.overrides) in built:
             continue
         cfg = load_config("smoke", list(run.spec.overrides))

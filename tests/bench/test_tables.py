@@ -1,5 +1,5 @@
-"""Rendering: fixed records -> the expected CSV and Markdown, byte for byte (tests/bench/golden/), plus
-the semantics the golden files encode (mean ± std, Δ, best, reasons, units) checked directly.
+"""Rendering: fixed records -> the expected CSV and Markdown, byte for byte (tests/bench/golden/),
+plus the semantics the golden files encode (mean ± std, Δ, best, reasons, units) checked directly.
 
 Regenerate the golden files after an intended change with MINCD_UPDATE_GOLDEN=1 and read the diff.
 """
@@ -36,7 +36,8 @@ def results_tmp(tmp_path, monkeypatch):
 
 
 def metrics(scenes, ir0, rr0, step=0.01, extra=None):
-    """Hand-made per-scene metrics: IR = ir0 + k*step, RR@0.05 = rr0 + k*step, RR@0.1 = min(1, RR@0.05 + 0.1)."""
+    """Hand-made per-scene metrics: IR = ir0 + k*step, RR@0.05 = rr0 + k*step, RR@0.1 = min(1,
+    RR@0.05 + 0.1)."""
     out = {}
     for k, s in enumerate(scenes):
         rr = round(rr0 + k * step, 6)
@@ -272,19 +273,19 @@ def test_caption_says_where_the_learned_weights_started():
         r.data["init"] = dict(trunk)
     text = render_table(plan, dict(pairs), {}, env, measurements={}).to_markdown()
     assert (
-        "**Initialisation** — MATR weights from the trunk `results/trunk/matr-cpu.pt` (sha256 abababababab), "
-        "then fine-tuned (the same for every learned method)."
+        "**Initialisation** — MATR weights from the trunk `results/trunk/matr-cpu.pt` (sha256 "
+        "abababababab), then fine-tuned (the same for every learned method)."
     ) in text
     pairs[1][1].data["init"] = {"from": "scratch", "sha256": None}
     text = render_table(plan, dict(pairs), {}, env, measurements={}).to_markdown()
     assert (
-        "**Initialisation** — MATR weights from the trunk `results/trunk/matr-cpu.pt` (sha256 abababababab), "
-        "then fine-tuned; from scratch." in text
+        "**Initialisation** — MATR weights from the trunk `results/trunk/matr-cpu.pt` (sha256 "
+        "abababababab), then fine-tuned; from scratch." in text
     )
     for (_, r), lr in zip(pairs, (1e-5, 1e-4), strict=False):  # records since the lr is kept say it
         r.data["init"] = {**r.data["init"], "lr": lr}
     text = render_table(plan, dict(pairs), {}, env, measurements={}).to_markdown()
     assert (
-        "**Initialisation** — MATR weights from the trunk `results/trunk/matr-cpu.pt` (sha256 abababababab), "
-        "then fine-tuned at lr 1e-05; from scratch at lr 0.0001." in text
+        "**Initialisation** — MATR weights from the trunk `results/trunk/matr-cpu.pt` (sha256 "
+        "abababababab), then fine-tuned at lr 1e-05; from scratch at lr 0.0001." in text
     )

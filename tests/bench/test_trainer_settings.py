@@ -1,4 +1,5 @@
-"""The ``trainer`` config section: defaults, checks, command-line options, what a Trainer resolves."""
+"""The ``trainer`` config section: defaults, checks, command-line options, what a Trainer
+resolves."""
 
 from __future__ import annotations
 
@@ -132,7 +133,8 @@ def test_loggers_do_not_change_the_run_id_but_placement_and_precision_do():
         and auto.run_id == base.run_id
     )
     assert len({base.run_id, two.run_id, half.run_id}) == 3
-    # the defaults leave the config digest as it was before the section existed (old records are reused)
+    # the defaults leave the config digest as it was before the section existed (old records are
+    # reused)
     cfg = identity(load_config("smoke"))
     del cfg["trainer"]
     assert (
@@ -182,6 +184,7 @@ def test_a_placement_lightning_refuses_is_one_error_line(capsys):
         == 2
     )
     assert capsys.readouterr().err.splitlines() == [
-        "error: trainer (accelerator cpu, devices 0,2, num_nodes 1, strategy auto, precision 32): a placement "
-        "Lightning can use here: `devices` selected with `CPUAccelerator` should be an int > 0."
+        "error: trainer (accelerator cpu, devices 0,2, num_nodes 1, strategy auto, precision 32): "
+        "a placement Lightning can use here: `devices` selected with `CPUAccelerator` should be an "
+        "int > 0."
     ]

@@ -70,9 +70,11 @@ def _epnp_best(prob):
 
 
 def _control_points_in_camera(alphas, ctrl, xn, w):
-    """Camera-frame control points ``(B, nc, 3)`` for each beta candidate (Lepetit's subsets + GN)."""
+    """Camera-frame control points ``(B, nc, 3)`` for each beta candidate (Lepetit's subsets +
+    GN)."""
     b, n, nc = alphas.shape
-    # M^T M = sum_i w_i (alpha_i alpha_i^T) kron Q_i with Q_i = [[1, 0, -x], [0, 1, -y], [-x, -y, x^2 + y^2]]
+    # M^T M = sum_i w_i (alpha_i alpha_i^T) kron Q_i with Q_i = [[1, 0, -x], [0, 1, -y], [-x, -y,
+    # x^2 + y^2]]
     xu, xv = xn[..., 0], xn[..., 1]
     at = alphas.transpose(1, 2)
     g1, gx, gy, gr = (
@@ -154,7 +156,8 @@ def _two_betas(x):
 
 
 def _damped_lstsq(mat, rhs):
-    """``argmin |mat x - rhs|`` for ``mat (B, P, C)`` via normal equations with a 1e-12 relative ridge."""
+    """``argmin |mat x - rhs|`` for ``mat (B, P, C)`` via normal equations with a 1e-12 relative
+    ridge."""
     ata = mat.transpose(1, 2) @ mat
     ridge = 1e-12 * torch.diagonal(ata, dim1=1, dim2=2).sum(-1).clamp_min(1e-300)
     ata = ata + ridge[:, None, None] * torch.eye(ata.shape[-1], dtype=ata.dtype, device=ata.device)

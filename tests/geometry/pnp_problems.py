@@ -1,4 +1,5 @@
-"""Random, realistic PnP problems for the PnP-layer tests (7-Scenes-like camera, points 1-5 m ahead)."""
+"""Random, realistic PnP problems for the PnP-layer tests (7-Scenes-like camera, points 1-5 m
+ahead)."""
 
 from __future__ import annotations
 
@@ -14,7 +15,8 @@ SIZE = torch.tensor([640.0, 480.0], dtype=torch.float64)
 
 
 def random_problems(b, n, *, noise=0.0, outliers=0.0, planar=False, seed=0):
-    """``(points (B, N, 3) cloud frame, pixels (B, N, 2), cloud_to_camera (B, 4, 4), outlier mask (B, N))``.
+    """``(points (B, N, 3) cloud frame, pixels (B, N, 2), cloud_to_camera (B, 4, 4), outlier mask
+    (B, N))``.
 
     Pixels uniform in a 640 x 480 image, depths uniform in [1, 5] m (``planar``: on a random plane
     about 3 m away); random rotation (angle up to pi) and translation; Gaussian pixel noise

@@ -1,4 +1,5 @@
-"""Rigid transforms and the pinhole camera: round trips, numpy = torch, gradcheck (float64) and shape checks."""
+"""Rigid transforms and the pinhole camera: round trips, numpy = torch, gradcheck (float64) and
+shape checks."""
 
 import numpy as np
 import pytest
@@ -59,7 +60,8 @@ def test_depth_to_points_and_scaled_intrinsics():
 
 
 def _inputs(seed=0):
-    """float64 leaves: points ``(2, 5, 3)`` ahead of the camera, a pose ``(2, 4, 4)``, K, pixels with depths."""
+    """float64 leaves: points ``(2, 5, 3)`` ahead of the camera, a pose ``(2, 4, 4)``, K, pixels
+    with depths."""
     g = torch.Generator().manual_seed(seed)
     points = torch.rand(2, 5, 3, generator=g) + torch.tensor([0.0, 0.0, 2.0])
     rotation = torch.linalg.qr(torch.randn(2, 3, 3, generator=g))[0]

@@ -1,4 +1,5 @@
-"""Declarative blind-PnP layer: angular cost derivatives, recovery, implicit gradient to W, flags."""
+"""Declarative blind-PnP layer: angular cost derivatives, recovery, implicit gradient to W,
+flags."""
 
 import cv2
 import pytest
@@ -187,7 +188,8 @@ def test_bad_input(over, message):
 
 def test_lm_reusing_derivatives_after_rejected_steps_equals_recomputing_them(monkeypatch):
     """Issue 12 item 2: lm_on_se3 reuses the derivatives after an iteration that accepted no step;
-    the result (pose, cost, iterations, status and the implicit gradient) equals recomputing them."""
+    the result (pose, cost, iterations, status and the implicit gradient) equals recomputing
+    them."""
     import mincd_bench.geometry.declarative_pnp as dp
 
     w, pixels, points, pose = _permuted(2, 25, seed=0, noise=3.0)

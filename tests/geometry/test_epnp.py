@@ -1,4 +1,5 @@
-"""The +Diff. PnP layer (weighted EPnP + LM): exact recovery, robustness, implicit gradients, bad input."""
+"""The +Diff. PnP layer (weighted EPnP + LM): exact recovery, robustness, implicit gradients, bad
+input."""
 
 import cv2
 import pytest

@@ -1,4 +1,5 @@
-"""The unit-feature distance: each site's former formula, value and gradient, bit for bit; gradcheck."""
+"""The unit-feature distance: each site's former formula, value and gradient, bit for bit;
+gradcheck."""
 
 import pytest
 import torch
@@ -9,8 +10,8 @@ from mincd_bench.geometry.feature_distance import unit_feature_distances
 
 
 def _features(seed=0):
-    """Unit rows ``(6, 5)`` and ``(7, 5)``; two rows of ``y`` copy rows of ``x`` (distance ~0, where the
-    clamps act)."""
+    """Unit rows ``(6, 5)`` and ``(7, 5)``; two rows of ``y`` copy rows of ``x`` (distance ~0, where
+    the clamps act)."""
     g = torch.Generator().manual_seed(seed)
     x = F.normalize(torch.randn(6, 5, generator=g, dtype=torch.float64), dim=1)
     y = F.normalize(torch.randn(7, 5, generator=g, dtype=torch.float64), dim=1)

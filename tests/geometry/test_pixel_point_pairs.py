@@ -1,4 +1,5 @@
-"""The GT pixel-point pair rule: known cases, each site's former formula bit for bit, gradcheck of the distances."""
+"""The GT pixel-point pair rule: known cases, each site's former formula bit for bit, gradcheck of
+the distances."""
 
 import numpy as np
 import pytest
@@ -19,8 +20,8 @@ def sample():
 
 
 def _mixed(sample, seed=0):
-    """40 GT pixels and 20 random ones; 50 GT points, 10 random ones and 5 behind the camera; a depth map
-    with holes; a pose 1 cm off the GT."""
+    """40 GT pixels and 20 random ones; 50 GT points, 10 random ones and 5 behind the camera; a
+    depth map with holes; a pose 1 cm off the GT."""
     g = torch.Generator().manual_seed(seed)
     h, w = sample.depth.shape
     random_pixels = torch.stack(
@@ -103,7 +104,8 @@ def _old_bpnp_matrix(pixels, points, depth, intrinsics, cloud_to_camera, radius_
 def _old_circle_masks(
     corr_pixels, points, depth, intrinsics, cloud_to_camera, pos3, pos2, neg3, neg2
 ):
-    """losses/circle.py's FineCircleLoss masks before the rule moved here: ``(d3, d2, pos, neg)``."""
+    """losses/circle.py's FineCircleLoss masks before the rule moved here:
+    ``(d3, d2, pos, neg)``."""
     u, v = corr_pixels[:, 0].long(), corr_pixels[:, 1].long()
     dtype = points.dtype
     pix = corr_pixels.to(dtype)

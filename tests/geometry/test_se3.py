@@ -1,4 +1,5 @@
-"""SO(3) / SE(3) maps: round trips, Taylor branches, first and second derivatives at 0 and near pi."""
+"""SO(3) / SE(3) maps: round trips, Taylor branches, first and second derivatives at 0 and near
+pi."""
 
 import math
 

@@ -125,7 +125,8 @@ def test_bad_input(kwargs, message):
     "extra", [dict(), dict(dustbin=0.3), dict(row_mask=torch.tensor([[True] * 5 + [False] * 2]))]
 )
 def test_checkpointed_backward_equals_the_unrolled_gradient(extra):
-    """Issue 12 item 6: recomputing each iteration in the backward gives the plain unrolled gradient."""
+    """Issue 12 item 6: recomputing each iteration in the backward gives the plain unrolled
+    gradient."""
     s = _scores(1, 7, 6).double().requires_grad_()
     w = torch.randn(
         1,
@@ -159,8 +160,8 @@ def test_checkpointed_backward_equals_the_unrolled_gradient(extra):
     ],
 )
 def test_fused_backward_equals_the_unrolled_gradient(extra):
-    """Issue 12 item 2: the hand-written reverse pass gives the plain unrolled plan (bit for bit) and
-    its gradient (to rounding), as the checkpointed one did."""
+    """Issue 12 item 2: the hand-written reverse pass gives the plain unrolled plan (bit for bit)
+    and its gradient (to rounding), as the checkpointed one did."""
     s = _scores(1, 7, 6).double().requires_grad_()
     w = torch.randn(
         1,

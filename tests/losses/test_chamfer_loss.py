@@ -1,4 +1,5 @@
-"""L_Chamfer (Eq. 11): zero at the GT pose, positive away from it, by hand, gradcheck, empty cases."""
+"""L_Chamfer (Eq. 11): zero at the GT pose, positive away from it, by hand, gradcheck, empty
+cases."""
 
 from __future__ import annotations
 

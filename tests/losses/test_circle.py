@@ -1,4 +1,5 @@
-"""Circle losses: a hand-computed value, the coarse negative-mask switch, the fine masks, edge cases."""
+"""Circle losses: a hand-computed value, the coarse negative-mask switch, the fine masks, edge
+cases."""
 
 from __future__ import annotations
 
@@ -34,7 +35,8 @@ def test_circle_loss_hand_computed():
     pos = torch.eye(2, dtype=torch.bool)
     neg = ~pos
     scales = torch.tensor([[0.5, 0.0], [0.0, 1.0]], dtype=torch.float64)
-    # positives: weight max(0, d - 0.1) * scale, logit g (d - 0.1) w; non-positives contribute logit 0
+    # positives: weight max(0, d - 0.1) * scale, logit g (d - 0.1) w; non-positives contribute logit
+    # 0
     lp = {(0, 0): g * 0.1 * (0.1 * 0.5), (1, 1): g * 0.2 * (0.2 * 1.0)}
     # negatives: weight max(0, 1.4 - d), logit g (1.4 - d) w
     ln = {(0, 1): g * 0.4 * 0.4, (1, 0): g * 0.2 * 0.2}
@@ -80,7 +82,8 @@ def test_coarse_negative_mask_switch():
     torch.manual_seed(0)
     img = F.normalize(torch.randn(3, 8), dim=1)
     pcd = F.normalize(torch.randn(2, 8), dim=1)
-    # pair (0,0) positive; pair (0,1), in the same row: img side 0.1, pcd side 0.9 (min 0.1, max 0.9)
+    # pair (0,0) positive; pair (0,1), in the same row: img side 0.1, pcd side 0.9 (min 0.1, max
+    # 0.9)
     ov = PatchOverlaps(
         torch.tensor([0, 0]),
         torch.tensor([0, 1]),
@@ -135,7 +138,8 @@ def test_fine_loss_masks_from_3d_and_2d_radii():
     cfg.loss.fine.squared_distance = False
     l2 = FineCircleLoss(cfg)(feats_img, feats_pcd, uv, torch.arange(4), depth, k, points, c2c)
     torch.testing.assert_close(l2, circle_loss(torch.sqrt(sq + 1e-8), pos, neg, log_scale=24, **KW))
-    # smoke's own radii (the paper's 8 / 12 px at 64 wide: 0.8 / 1.2 px): the pair 1 px apart is neither
+    # smoke's own radii (the paper's 8 / 12 px at 64 wide: 0.8 / 1.2 px): the pair 1 px apart is
+    # neither
     smoke = load_config("smoke")
     assert (smoke.loss.fine.positive_radius_2d, smoke.loss.fine.negative_radius_2d) == (0.8, 1.2)
     band = FineCircleLoss(smoke)(feats_img, feats_pcd, uv, torch.arange(4), depth, k, points, c2c)

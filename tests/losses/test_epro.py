@@ -24,7 +24,8 @@ def _problem(noise=1.0, n=60, seed=3):
 
 
 def _laplace_log_z(points, pixels, weights, center):
-    """log of integral exp(-c / 2) for the quadratic expansion of c at its minimum: -c0/2 + 3 log 2 pi - log det(H/2)/2."""
+    """log of integral exp(-c / 2) for the quadratic expansion of c at its minimum: -c0/2 + 3 log 2
+    pi - log det(H/2)/2."""
     c0 = reprojection_cost(center[None], points[None], pixels[None], K, weights[None])[0]
     _, h = reprojection_derivatives(
         center[None], points[None], pixels[None], K, weights[None], exact=False
@@ -36,7 +37,8 @@ def test_monte_carlo_log_z_matches_the_laplace_integral_at_the_mode():
     points, pixels, weights, center, _ = _problem()
     log_z, c0 = _laplace_log_z(points, pixels, weights, center)
     g = torch.Generator().manual_seed(0)
-    # with T_gt = T_hat the loss is c0 / 2 + log Z = 3 log 2 pi - log det(H / 2) / 2 for a quadratic cost
+    # with T_gt = T_hat the loss is c0 / 2 + log Z = 3 log 2 pi - log det(H / 2) / 2 for a quadratic
+    # cost
     loss = epro_kl_loss(points, pixels, K, weights, center, center, samples=4096, generator=g)
     assert loss.item() == pytest.approx((0.5 * c0 + log_z).item(), abs=5e-4)
     # a GT pose 1 cm off adds exactly half its extra cost (same draws)
@@ -57,7 +59,8 @@ def test_monte_carlo_log_z_matches_the_laplace_integral_at_the_mode():
 
 
 def test_weight_gradient_obeys_the_scaling_identity():
-    """d L / d s at w -> s w, s = 1: c(T_gt) / 2 - E_p[c / 2] = c(T_gt) / 2 - c0 / 2 - 3 (6 dof, Gaussian)."""
+    """d L / d s at w -> s w, s = 1: c(T_gt) / 2 - E_p[c / 2] = c(T_gt) / 2 - c0 / 2 - 3 (6 dof,
+    Gaussian)."""
     points, pixels, weights, center, gt = _problem()
     w = weights.clone().requires_grad_()
     loss = epro_kl_loss(

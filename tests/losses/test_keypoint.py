@@ -1,5 +1,5 @@
-"""L_key (Eq. 14) pieces: per-point scores (Eq. 15), the keypoint distances of the overlap mask in P, the soft IoU,
-the official MSE."""
+"""L_key (Eq. 14) pieces: per-point scores (Eq. 15), the keypoint distances of the overlap mask in
+P, the soft IoU, the official MSE."""
 
 from __future__ import annotations
 
@@ -82,9 +82,9 @@ def test_keypoint_pixel_distances_against_known_projections():
 
 
 def test_occluded_and_depth_hole_points_are_not_in_the_overlap_nor_in_table5_gt():
-    """Issue 12 item 4: a point 1 m behind the wall at a keypoint's pixel projects onto it (0 px) but
-    is occluded; a point on a depth hole is not seen either. Neither is a positive of L_key, nor in
-    Table 5's GT set (the recall denominator)."""
+    """Issue 12 item 4: a point 1 m behind the wall at a keypoint's pixel projects onto it (0 px)
+    but is occluded; a point on a depth hole is not seen either. Neither is a positive of L_key, nor
+    in Table 5's GT set (the recall denominator)."""
     t = _pose()
     kp = torch.tensor([[10.0, 10.0], [40.0, 30.0]], dtype=torch.float64)
     depth = torch.full((48, 64), 2.0, dtype=torch.float64)
@@ -101,7 +101,8 @@ def test_occluded_and_depth_hole_points_are_not_in_the_overlap_nor_in_table5_gt(
     torch.testing.assert_close(
         d2, torch.tensor([0.0, inf, inf, 1.0], dtype=torch.float64), rtol=0, atol=1e-12
     )
-    # every point scores as learned: precision 2/4, recall 2/2 (the occluded and hole points are not GT)
+    # every point scores as learned: precision 2/4, recall 2/2 (the occluded and hole points are not
+    # GT)
     q = keypoint_quality(torch.ones(4, dtype=torch.float64), d2, score_threshold=0.5, radius_px=3.0)
     assert q == {"key_precision": 0.5, "key_recall": 1.0, "key_count": 4.0}
 
@@ -181,7 +182,8 @@ def test_iou_loss_reads_the_learned_mask_of_a_share():
     mask = torch.tensor([True, True, False, False, False, True, False, False, False, True])
     learned = select_keypoints(scores, share=0.28)  # {1, 3, 5}
     loss = keypoint_iou_loss(scores, mask, learned)
-    # a = 0.45 at 1, 0.45 at 3, 0.48 at 5; inter = 0.45 + 0.48 = 0.93; union = 1 + 1 + 0.45 + 1 + 1 = 4.45
+    # a = 0.45 at 1, 0.45 at 3, 0.48 at 5; inter = 0.45 + 0.48 = 0.93; union = 1 + 1 + 0.45 + 1 + 1
+    # = 4.45
     assert float(loss.detach()) == pytest.approx(-0.93 / 4.45)
     loss.backward()
     g = scores.grad.tolist()

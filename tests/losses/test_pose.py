@@ -1,4 +1,5 @@
-"""Pose losses: Eq. (4) and BPnPNet's total loss against known poses, gradients, degenerate input."""
+"""Pose losses: Eq. (4) and BPnPNet's total loss against known poses, gradients, degenerate
+input."""
 
 from __future__ import annotations
 
@@ -64,7 +65,7 @@ def test_eq4_gradcheck_both_forms():
     xi = torch.tensor([[0.25, 0.05, -0.2, 0.0, 0.3, 1.4]], dtype=torch.float64, requires_grad=True)
     for form in ("matrix", "twist"):
         assert torch.autograd.gradcheck(
-            lambda x: diffpnp_pose_loss(se3_exp(x), gt, form=form), (xi,)
+            lambda x, form=form: diffpnp_pose_loss(se3_exp(x), gt, form=form), (xi,)
         )
 
 

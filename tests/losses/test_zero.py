@@ -1,4 +1,5 @@
-"""The zero attached to the graph: the former ``x.sum() * 0`` idiom, value (sign included) and gradient."""
+"""The zero attached to the graph: the former ``x.sum() * 0`` idiom, value (sign included) and
+gradient."""
 
 import torch
 

@@ -1,4 +1,5 @@
-"""The smoke batch the method tests share: two synthetic pairs through the smoke profile's pyramid."""
+"""The smoke batch the method tests share: two synthetic pairs through the smoke profile's
+pyramid."""
 
 from __future__ import annotations
 
@@ -12,8 +13,8 @@ from tests.models.test_matr import synthetic_pair
 
 @functools.lru_cache(maxsize=2)
 def smoke_batch(inputs="matr"):
-    """``(batch, neighbour limits)`` of pairs 0 and 1 of :func:`synthetic_pair` at the smoke profile,
-    with ``inputs`` (``model.inputs``: ``matr`` or ``paper``)."""
+    """``(batch, neighbour limits)`` of pairs 0 and 1 of :func:`synthetic_pair` at the smoke
+    profile, with ``inputs`` (``model.inputs``: ``matr`` or ``paper``)."""
     cfg = load_config("smoke")
     samples = [synthetic_pair(cfg, s, inputs=inputs) for s in (0, 1)]
     stages, voxel, radius = pyramid_params(cfg.model.point)

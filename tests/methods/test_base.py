@@ -1,4 +1,5 @@
-"""MATR through Lightning on the smoke profile: train + test, determinism, resume, eval of a checkpoint."""
+"""MATR through Lightning on the smoke profile: train + test, determinism, resume, eval of a
+checkpoint."""
 
 import hashlib
 import json
@@ -66,7 +67,8 @@ def test_matr_smoke_train_test_deterministic_resume_and_eval(
     assert reused.training_reused and sorted(reused.metrics) == ["office"]
     assert json.dumps(reused.metrics["office"]) == json.dumps(rec.metrics["office"])  # NaN-aware
 
-    # resume: an interrupted training (no trained.json) continues from last.ckpt: 2 more steps, not 4
+    # resume: an interrupted training (no trained.json) continues from last.ckpt: 2 more steps, not
+    # 4
     (training_dir(spec) / "trained.json").unlink()
     longer = _spec(tiny_prepared, epochs=2)
     resumed = train_and_test(longer, training_dir(spec), progress=False)
@@ -252,7 +254,8 @@ def test_pir_counts_only_gt_patch_pairs_with_min_overlap_above_acceptance():
         patch_corr_img=torch.tensor([0, 1, 2, 0]),
         patch_corr_pcd=torch.tensor([0, 1, 2, 2]),
     )
-    # pairs 0 and 2 are accepted (min overlap 0.5, 0.31 > 0.3); pair 1 (min 0.2) is not; (0, 2) is no GT pair
+    # pairs 0 and 2 are accepted (min overlap 0.5, 0.31 > 0.3); pair 1 (min 0.2) is not; (0, 2) is
+    # no GT pair
     assert patch_inlier_ratio(out, 0.3) == pytest.approx(0.5)
     assert patch_inlier_ratio(out, 0.0) == pytest.approx(
         0.75

@@ -233,7 +233,8 @@ def test_bpnp_smoke_train_and_test(tiny_prepared, results_dir):
     # the pose terms are on from epoch floor(0.5 x 2) = 1: the best checkpoint is epoch 1's
     assert rec.selection["epoch"] == 1 and rec.selection["eligible_from"] == 1
     assert logged_values(training_dir(spec), "val/selection_eligible") == [0.0, 1.0]
-    # every step's total is MATR's losses plus the correspondence term; the pose terms appear from epoch 1
+    # every step's total is MATR's losses plus the correspondence term; the pose terms appear from
+    # epoch 1
     train_dir = training_dir(spec)
     total = logged_values(train_dir, "train/loss_step")
     parts = [

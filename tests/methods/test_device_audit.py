@@ -29,7 +29,8 @@ SUITE = str(Path(mincd_bench.__file__).parent)
 
 
 class DeviceLessFactories(TorchFunctionMode):
-    """Collects ``file:line torch.<factory>`` for each factory called from under ``root`` without ``device=``."""
+    """Collects ``file:line torch.<factory>`` for each factory called from under ``root`` without
+    ``device=``."""
 
     def __init__(self, root: str = SUITE):
         super().__init__()
@@ -44,7 +45,10 @@ class DeviceLessFactories(TorchFunctionMode):
         ):
             frame = frame.f_back
         if frame is not None and frame.f_code.co_filename.startswith(self.root):
-            where = f"{Path(frame.f_code.co_filename).relative_to(Path(self.root).parent)}:{frame.f_lineno}"
+            where = (
+                f"{Path(frame.f_code.co_filename).relative_to(Path(self.root).parent)}"
+                f":{frame.f_lineno}"
+            )
             self.found.append(f"{where} torch.{name}")
 
     def __enter__(self):

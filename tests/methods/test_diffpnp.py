@@ -1,4 +1,5 @@
-"""+Diff. PnP: Eq. (4) through the PnP layer on a known pose, gradients to the scores, degenerate samples, end to end."""
+"""+Diff. PnP: Eq. (4) through the PnP layer on a known pose, gradients to the scores, degenerate
+samples, end to end."""
 
 from __future__ import annotations
 
@@ -27,8 +28,9 @@ def cfg():
 def correspondences_output(
     sample, count: int, noise_px: float = 0.0, seed: int = 0, channels: int = 8
 ):
-    """A MatrOutput holding ``count`` GT correspondences of ``sample`` (pixels + N(0, noise^2)) whose
-    scores come from learnable unit features (returned as leaves: ``(out, img_feats, pcd_feats)``)."""
+    """A MatrOutput holding ``count`` GT correspondences of ``sample`` (pixels + N(0, noise^2))
+    whose scores come from learnable unit features (returned as leaves:
+    ``(out, img_feats, pcd_feats)``)."""
     g = torch.Generator().manual_seed(seed)
     sel = torch.randperm(sample.corr_indices.numel(), generator=g)[:count]
     pixels = sample.corr_pixels[sel].float() + noise_px * torch.randn(count, 2, generator=g)
@@ -164,7 +166,8 @@ def test_max_correspondences_and_start_epoch(cfg):
 
 
 def test_diffpnp_smoke_train_and_test(tiny_prepared, results_dir):
-    # untrained fine features rarely pass 0.75: keep every mutual top-1 match so that the PnP layer runs
+    # untrained fine features rarely pass 0.75: keep every mutual top-1 match so that the PnP layer
+    # runs
     spec = RunSpec(
         "diffpnp",
         ("chess",),

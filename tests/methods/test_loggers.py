@@ -1,4 +1,5 @@
-"""`--logger`: TensorBoard event files and an offline wandb run beside the CSV logs, from one smoke run."""
+"""`--logger`: TensorBoard event files and an offline wandb run beside the CSV logs, from one smoke
+run."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
-"""+MinCD-Net: schedule, losses in the early-training cases, with matching features, Table 5 metrics,
-the pose-head test pose, bad configuration, the metrics in the test results, and (slow, ~30 s)
-train + test end to end on the smoke profile."""
+"""+MinCD-Net: schedule, losses in the early-training cases, with matching features, Table 5
+metrics, the pose-head test pose, bad configuration, the metrics in the test results, and (slow, ~30
+s) train + test end to end on the smoke profile."""
 
 from __future__ import annotations
 
@@ -25,8 +25,8 @@ from tests.methods.logs import logged_values
 
 
 def _method(*overrides):
-    """A MinCDMethod on the smoke profile (the same MATR weights for every config) and a 2-pair batch
-    with its inputs (the paper's: RGB + normals)."""
+    """A MinCDMethod on the smoke profile (the same MATR weights for every config) and a 2-pair
+    batch with its inputs (the paper's: RGB + normals)."""
     batch, limits = smoke_batch("paper")
     torch.manual_seed(0)
     return MinCDMethod(
@@ -36,7 +36,8 @@ def _method(*overrides):
 
 @functools.lru_cache(maxsize=1)
 def _outputs():
-    """The untrained model's outputs on the batch (no graph), shared by the tests that replace features."""
+    """The untrained model's outputs on the batch (no graph), shared by the tests that replace
+    features."""
     m, batch = _method()
     with torch.no_grad():
         return m(batch)
@@ -125,8 +126,8 @@ def test_losses_with_matching_features(official):
     torch.testing.assert_close(extra.added["key_loss"].detach(), lk * extra.logged["key"])
     torch.testing.assert_close(extra.added["chamfer_loss"].detach(), lc * extra.logged["chamfer"])
     # each term on its own reaches both feature maps; L_Chamfer also the pose head, L_key does not.
-    # The head's last layer starts at zero (T = I), which blocks L_Chamfer's gradient to the features
-    # until a first step has moved it: give it the small weights one step would.
+    # The head's last layer starts at zero (T = I), which blocks L_Chamfer's gradient to the
+    # features until a first step has moved it: give it the small weights one step would.
     with torch.no_grad():
         m.pose_head.mlp[-1].weight.normal_(0.0, 1e-3, generator=torch.Generator().manual_seed(0))
     extra = m.extra_losses(outputs, batch)
@@ -167,8 +168,8 @@ def test_chamfer_reduction_sum_is_eq11_and_mean_divides_each_direction_by_its_co
 
 
 def test_warmup_switches_the_terms_off_in_the_total_loss(monkeypatch):
-    """The warm-up acts on the loss that is optimised, not only on loss_weights(): smoke train.epochs=2
-    -> 4 epochs, the first 2 without L_key / L_Chamfer."""
+    """The warm-up acts on the loss that is optimised, not only on loss_weights(): smoke
+    train.epochs=2 -> 4 epochs, the first 2 without L_key / L_Chamfer."""
     m, batch = _method("train.epochs=2")
     outputs = [_matching(o, batch, i) for i, o in enumerate(_outputs())]
     for epoch, on in ((0, False), (1, False), (2, True), (3, True)):
@@ -194,8 +195,9 @@ def test_table5_metrics_and_head_pose():
         out = _matching(_outputs()[0], batch, 0)
         values = m.pair_metrics(out, batch, 0)
         assert set(values) == {"key_precision", "key_recall", "key_count"}
-        # brute force: learned = score >= e^-0.4 (cdist of the features), GT = point's pixel within 1.5 px of a
-        # 2D keypoint (synthetic_pair: every point visible at its integer pixel corr_pixels)
+        # brute force: learned = score >= e^-0.4 (cdist of the features), GT = point's pixel within
+        # 1.5 px of a 2D keypoint (synthetic_pair: every point visible at its integer pixel
+        # corr_pixels)
         kp = m.keypoint_pixels(batch, 0)
         f2 = out.img_feats_f[:, kp[:, 1], kp[:, 0]].t()
         learned = torch.exp(-torch.cdist(out.pcd_feats_f, f2).min(1).values) >= math.exp(-0.4)
@@ -262,7 +264,8 @@ def test_mincd_smoke_train_and_test(tiny_prepared, results_dir):
     assert (
         rec.counts.epochs == 2 and rec.counts.train_steps == 4
     )  # warm-up epoch + MinCD epoch, 2 steps each
-    # the best checkpoint is the one epoch with L_key / L_Chamfer on, never the warm-up (issue 12 item 3)
+    # the best checkpoint is the one epoch with L_key / L_Chamfer on, never the warm-up (issue 12
+    # item 3)
     assert rec.selection == {
         "epoch": 1,
         "eligible_from": 1,
@@ -364,7 +367,8 @@ def test_training_summary_counts_the_steps_with_both_losses_live():
     ]
     out = m.training_summary(rows)
     assert out["steps"] == 5 and out["own_losses_from_epoch"] == 1 and out["own_losses_steps"] == 4
-    # own-loss steps 1-4: L_key live on 3 (0 at step 4), L_Chamfer on 2 (NaN at step 2, inf at step 4)
+    # own-loss steps 1-4: L_key live on 3 (0 at step 4), L_Chamfer on 2 (NaN at step 2, inf at step
+    # 4)
     assert (
         out["key_nonzero_share"],
         out["chamfer_nonzero_share"],

@@ -1,5 +1,5 @@
-"""Validation/test scoring in a worker thread (mincd_bench.metrics.scoring): the same per-pair values,
-counted in the same order, as scoring in the step."""
+"""Validation/test scoring in a worker thread (mincd_bench.metrics.scoring): the same per-pair
+values, counted in the same order, as scoring in the step."""
 
 import dataclasses
 import threading
@@ -21,7 +21,8 @@ def _rows(metric):
 
 
 def _gt_matches(outputs, batch):
-    """Each output's matches replaced by the batch's GT pairs, a third of them turned into outliers."""
+    """Each output's matches replaced by the batch's GT pairs, a third of them turned into
+    outliers."""
     out = []
     for i, o in enumerate(outputs):
         pixels, idx = batch.corr_pixels[i].clone(), batch.corr_indices[i]

@@ -1,6 +1,7 @@
-"""The training loss of one smoke step, for every method: MATR's loss plus exactly the terms a variant
-adds (``ExtraLosses.added``, in order), and these are the terms the former convention summed (every
-returned key ending in ``_loss``), so the loss optimised is the one before ``ExtraLosses``."""
+"""The training loss of one smoke step, for every method: MATR's loss plus exactly the terms a
+variant adds (``ExtraLosses.added``, in order), and these are the terms the former convention summed
+(every returned key ending in ``_loss``), so the loss optimised is the one before
+``ExtraLosses``."""
 
 from __future__ import annotations
 
@@ -16,7 +17,8 @@ from mincd_bench.methods import method_class
 from mincd_bench.methods.base import ExtraLosses
 from tests.methods.batches import smoke_batch
 
-# method -> (overrides that switch its own terms on at epoch 0, the terms added, the values only logged)
+# method -> (overrides that switch its own terms on at epoch 0, the terms added, the values only
+# logged)
 METHODS = {
     "matr": ((), (), ()),
     "diffpnp": (("diffpnp.start_epoch=0",), ("pose_loss",), ("pnp_valid", "pnp_correspondences")),

@@ -20,7 +20,8 @@ def keyed(values, scene="office"):
 
 
 def successes(both, method_only, control_only, neither):
-    """Per-pair 0/1 successes of method and control with the given cell counts of the 2 x 2 table."""
+    """Per-pair 0/1 successes of method and control with the given cell counts of the 2 x 2
+    table."""
     m = [1] * both + [1] * method_only + [0] * control_only + [0] * neither
     c = [1] * both + [0] * method_only + [1] * control_only + [0] * neither
     return keyed(m), keyed(c)
@@ -28,7 +29,8 @@ def successes(both, method_only, control_only, neither):
 
 def test_mcnemar_worked_example_exact_p():
     # b = 9 pairs only the method registers, c = 2 only the control: under H0 b ~ Bin(11, 1/2);
-    # two-sided p = 2 P(X <= 2) = 2 (C(11,0) + C(11,1) + C(11,2)) / 2^11 = 2 * 67 / 2048 = 134 / 2048.
+    # two-sided p = 2 P(X <= 2) = 2 (C(11,0) + C(11,1) + C(11,2)) / 2^11 = 2 * 67 / 2048 = 134 /
+    # 2048.
     assert mcnemar_exact(9, 2).p == pytest.approx(134 / 2048, rel=1e-12)
     assert mcnemar_exact(2, 9).p == pytest.approx(134 / 2048, rel=1e-12)  # symmetric
     assert mcnemar_exact(0, 0).p == 1.0  # no discordant pair
@@ -55,7 +57,8 @@ def test_bootstrap_interval_is_scipys_own_on_fixed_data():
     control = rng.normal(0.3, 0.1, 40)
     method = control + rng.normal(0.02, 0.05, 40)
     ci = bootstrap_interval(method, control)
-    # the paired bootstrap of the mean difference is the one-sample bootstrap of the per-pair differences
+    # the paired bootstrap of the mean difference is the one-sample bootstrap of the per-pair
+    # differences
     ref = bootstrap(
         (method - control,),
         np.mean,

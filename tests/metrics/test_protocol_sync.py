@@ -20,7 +20,8 @@ PAIRS = [
     PairMetrics("a", "a/1", 5, 0.3, 0.2, 0.2, 4.0, 0.3),
     PairMetrics("b", "b/0", 5, 0.2, 0.3, 0.04, 2.0, 0.02),
 ]
-# DistributedSampler(3 pairs, 2 replicas, shuffle=False) -> rank 0: 0, 2; rank 1: 1, 0 (padding repeats pair 0)
+# DistributedSampler(3 pairs, 2 replicas, shuffle=False) -> rank 0: 0, 2; rank 1: 1, 0 (padding
+# repeats pair 0)
 SHARDS = [[0, 2], [1, 0]]
 EXTRA = [
     {"key_precision": 0.5, "key_count": 10.0},

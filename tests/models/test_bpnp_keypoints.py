@@ -23,7 +23,8 @@ def blind_output(
 ):
     """A MatrOutput whose fine correspondences are ``count`` GT pairs of ``sample`` (+ ``outliers``
     wrong ones). Features are learnable leaves: GT pairs share a random direction (scaled by
-    ``shared``) plus noise, so the Sinkhorn plan concentrates on them. Returns ``(out, img, pcd)``."""
+    ``shared``) plus noise, so the Sinkhorn plan concentrates on them. Returns
+    ``(out, img, pcd)``."""
     g = torch.Generator().manual_seed(seed)
     h, w = sample.depth.shape
     sel = torch.randperm(sample.corr_indices.numel(), generator=g)[: count + outliers]

@@ -1,4 +1,5 @@
-"""Image side: ResNet-FPN shapes/gradients on the smoke profile, the official layer budget, the patch pyramid."""
+"""Image side: ResNet-FPN shapes/gradients on the smoke profile, the official layer budget, the
+patch pyramid."""
 
 from __future__ import annotations
 

@@ -75,7 +75,8 @@ def test_patch_pixel_indices_layout():
 
 
 def _hand_case(point1_shift):
-    """A 2 x 4 image: level 0 = two 2 x 2 patches A (u < 2), B (u >= 2); level 1 = the whole image."""
+    """A 2 x 4 image: level 0 = two 2 x 2 patches A (u < 2), B (u >= 2); level 1 = the whole
+    image."""
     grid = ImagePatchGrid.build(2, 4, [(1, 2), (1, 1)], stride=1)
     k = torch.tensor([[100.0, 0, 0], [0, 100.0, 0], [0, 0, 1]])
     depth = torch.tensor(
@@ -111,8 +112,8 @@ def _as_dict(ov):
 
 
 def test_patch_overlaps_hand_built():
-    # A: valid pixels (0,0),(1,0),(0,1); (0,0),(0,1) match -> 2/3; node X: p0, p1 match, p2 not -> 2/3.
-    # Level 1 (global patch 2): the same 2 matching pixels out of 7 valid ones. B is 5 m away.
+    # A: valid pixels (0,0),(1,0),(0,1); (0,0),(0,1) match -> 2/3; node X: p0, p1 match, p2 not ->
+    # 2/3. Level 1 (global patch 2): the same 2 matching pixels out of 7 valid ones. B is 5 m away.
     got = _as_dict(patch_overlaps(**_hand_case(0.006), radius_3d=0.0375, radius_2d=8.0))
     assert got.keys() == {(0, 0), (2, 0)}
     assert got[(0, 0)] == pytest.approx((2 / 3, 2 / 3)) and got[(2, 0)] == pytest.approx(

@@ -1,4 +1,5 @@
-"""2D keypoint detectors on a synthetic checkerboard: count, spread, in-bounds; SuperPoint needs weights."""
+"""2D keypoint detectors on a synthetic checkerboard: count, spread, in-bounds; SuperPoint needs
+weights."""
 
 from __future__ import annotations
 

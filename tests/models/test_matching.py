@@ -1,4 +1,5 @@
-"""Matching against brute-force references: mutual top-k, coarse fallback, fine matching in patch pairs."""
+"""Matching against brute-force references: mutual top-k, coarse fallback, fine matching in patch
+pairs."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""Matr + MatrLoss end to end on a tiny synthetic pair: a camera inside a box room, GT from projection."""
+"""Matr + MatrLoss end to end on a tiny synthetic pair: a camera inside a box room, GT from
+projection."""
 
 from __future__ import annotations
 
@@ -44,9 +45,10 @@ def _box_depth(uv, intrinsics):
 
 
 def synthetic_pair(cfg, seed=0, num_points=400, inputs="matr"):
-    """A box-room pair. ``inputs="paper"``: the image is :func:`~mincd_bench.data.inputs.paper_image` of an
-    RGB texture (its luminance, rounded to uint8, is ``image_u8``) with the depth's normals, the points'
-    features :func:`~mincd_bench.data.inputs.paper_point_feats` of their pixels' colours and normals."""
+    """A box-room pair. ``inputs="paper"``: the image is
+    :func:`~mincd_bench.data.inputs.paper_image` of an RGB texture (its luminance, rounded to uint8,
+    is ``image_u8``) with the depth's normals, the points' features
+    :func:`~mincd_bench.data.inputs.paper_point_feats` of their pixels' colours and normals."""
     g = torch.Generator().manual_seed(seed)
     h, w = cfg.data.image_size
     k = torch.tensor([[0.7 * w, 0, (w - 1) / 2], [0, 0.7 * w, (h - 1) / 2], [0, 0, 1.0]])
@@ -182,7 +184,8 @@ def test_forward_backward_end_to_end(cfg):
     )
     torch.testing.assert_close(out.corr_scores, want)
     assert out.corr_scores.requires_grad  # differentiable weights for the pose-loss variants
-    # every match lies inside a matched patch pair: its pixel in the image patch, its point in the node's patch
+    # every match lies inside a matched patch pair: its pixel in the image patch, its point in the
+    # node's patch
     grid = out.patch_grid
     pairs = set()
     for level, pos, local in grid.split(out.patch_corr_img):

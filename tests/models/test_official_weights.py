@@ -17,8 +17,8 @@ from mincd_bench.models.trunk import read_trunk
 
 
 def official_layout() -> dict[str, tuple[int, ...]]:
-    """Names and shapes of ``MATR2D3D(cfg)`` of the official 7-Scenes experiment, written out from its
-    model.py / image_backbone.py / point_backbone.py / fusion_module.py and vision3d's layers
+    """Names and shapes of ``MATR2D3D(cfg)`` of the official 7-Scenes experiment, written out from
+    its model.py / image_backbone.py / point_backbone.py / fusion_module.py and vision3d's layers
     (GroupNorm everywhere, so every conv and linear keeps its bias)."""
     s: dict[str, tuple[int, ...]] = {}
 

@@ -58,7 +58,8 @@ def test_partition_chunked_and_bad_input():
 
 
 def _nearest_node_reference(points, nodes, chunk_elements=1 << 22):
-    """The previous ``nearest_node`` (one (c, M, 3) difference summed over its last axis), frozen."""
+    """The previous ``nearest_node`` (one (c, M, 3) difference summed over its last axis),
+    frozen."""
     rows = max(1, chunk_elements // max(1, nodes.shape[0]))
     index, dist = [], []
     for start in range(0, points.shape[0], rows):

@@ -119,7 +119,7 @@ def _official_param_count(in_ch: int, init: int, fine: int, k: int = 15, stages:
     total = conv(in_ch, init) + res(init, w[0])
     for s in range(1, stages):
         total += res(w[s - 1], w[s - 1]) + res(w[s - 1], w[s]) + res(w[s], w[s])
-    total += sum(unary(w[l + 1] + w[l], w[l]) for l in range(stages - 1))
+    total += sum(unary(w[i + 1] + w[i], w[i]) for i in range(stages - 1))
     return total + lin(w[0], fine)
 
 

@@ -1,4 +1,5 @@
-"""MinCD-Net pose head: shapes, gradients into every input feature, a rigid output, the identity at init."""
+"""MinCD-Net pose head: shapes, gradients into every input feature, a rigid output, the identity at
+init."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""Coarse transformer: Fourier embedding values, shapes/gradients (smoke), float64 gradcheck, masks, blocks."""
+"""Coarse transformer: Fourier embedding values, shapes/gradients (smoke), float64 gradcheck, masks,
+blocks."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""The committed cpu-profile trunk: its bytes match its record, and it loads into the cpu profile's MATR."""
+"""The committed cpu-profile trunk: its bytes match its record, and it loads into the cpu profile's
+MATR."""
 
 import json
 
