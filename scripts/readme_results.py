@@ -6,7 +6,8 @@
 
 Reads: results/trunk/matr-cpu.json (the trunk's record and validation curve),
 results/bench/trunk_gap.json (the trunk on every held-out pair and on its training rooms: the row
-whose sha256 is the committed trunk's). ``methods_table`` (Table 8 from results/bench/methods.json
+whose sha256 is the committed trunk's), results/bench/comparison/*.json (the paired comparisons of
+`mincd-bench compare`). ``methods_table`` (Table 8 from results/bench/methods.json
 beside baselines/table8.csv) is there for a longer block. tests/test_readme_results.py checks that
 README.md holds exactly what this prints.
 """
@@ -122,9 +123,55 @@ def methods_table(root: Path) -> list[str]:
     return lines
 
 
+def _signed(value: float) -> str:
+    return f"{100 * value:+.1f}"
+
+
+def comparison_tables(root: Path) -> list[str]:
+    """One paired table per ``results/bench/comparison/<train>.json`` (written by `mincd-bench
+    compare`): each method against the MATR control on the same test pairs, in percentage points,
+    with its 95 % interval and whether it is resolved; nothing when none is committed."""
+    out: list[str] = []
+    labels = dict(METHODS)
+    for path in sorted((root / "results/bench/comparison").glob("*.json")):
+        comp = json.loads(path.read_text())
+        control = comp["control_mean"]
+        seeds = ", ".join(str(s) for s in comp["seeds"])
+        out += [
+            "",
+            *_wrap(
+                f"Stage 2 from the trunk, train {comp['train']}, profile `{comp['profile']}`, data "
+                f"`{comp['data']}`, seed(s) {seeds}, {comp['test_pairs']} test pairs of all seven "
+                f"scenes (`{path.relative_to(root)}`, "
+                f"`mincd-bench compare --train {comp['train']}`). "
+                f"MATR (control): IR {100 * control['IR']:.1f} %, RR@0.05 "
+                f"{100 * control['RR@0.05']:.1f} %, RR@0.1 {100 * control['RR@0.1']:.1f} %. Each "
+                "method minus MATR on the same pairs, in points, [95 % paired bootstrap interval]; "
+                "resolved: the interval excludes 0."
+            ),
+            "",
+            "| method | ΔIR | ΔRR@0.05 | ΔRR@0.1 | McNemar p (RR@0.1) "
+            "| resolved (IR / RR@0.05 / RR@0.1) |",
+            "|---|---|---|---|---|---|",
+        ]
+        for key, m in comp["methods"].items():
+            cells = []
+            for metric in ("IR", "RR@0.05", "RR@0.1"):
+                lo, hi = m[f"delta_{metric}_ci"]
+                cells.append(f"{_signed(m[f'delta_{metric}'])} [{_signed(lo)}, {_signed(hi)}]")
+            resolved = " / ".join(
+                "yes" if m[k] else "no" for k in ("resolved_IR", "resolved_RR@0.05", "resolved")
+            )
+            out.append(
+                f"| {labels.get(key, key)} | {' | '.join(cells)} | {m['mcnemar_p']:.3f} "
+                f"| {resolved} |"
+            )
+    return out
+
+
 def block(root: Path = ROOT) -> str:
     """The whole block, markers included."""
-    return "\n".join([BEGIN, *trunk_table(root), END]) + "\n"
+    return "\n".join([BEGIN, *trunk_table(root), *comparison_tables(root), END]) + "\n"
 
 
 def replace_block(text: str, new: str) -> str:

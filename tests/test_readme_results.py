@@ -44,3 +44,48 @@ def test_replace_block_keeps_the_text_around_it():
     )
     with pytest.raises(ValueError):
         script.replace_block("no markers\n", "x")
+
+
+def test_the_comparison_table_shows_each_paired_difference_its_interval_and_whether_it_resolves(
+    tmp_path,
+):
+    script = _script()
+    folder = tmp_path / "results/bench/comparison"
+    folder.mkdir(parents=True)
+    method = {
+        "delta_IR": 0.0123,
+        "delta_IR_ci": [0.004, 0.0204],
+        "resolved_IR": True,
+        "delta_RR@0.05": -0.01,
+        "delta_RR@0.05_ci": [-0.03, 0.01],
+        "resolved_RR@0.05": False,
+        "delta_RR@0.1": -0.041,
+        "delta_RR@0.1_ci": [-0.07, -0.012],
+        "resolved": True,
+        "mcnemar_p": 0.0061,
+    }
+    (folder / "office.json").write_text(
+        json.dumps(
+            {
+                "train": "office",
+                "profile": "cpu",
+                "data": "synthetic",
+                "seeds": [0],
+                "test_pairs": 993,
+                "control_mean": {"IR": 0.175, "RR@0.05": 0.04, "RR@0.1": 0.266},
+                "methods": {"diffpnp": method},
+            }
+        )
+    )
+    lines = script.comparison_tables(tmp_path)
+    assert lines[-3:] == [
+        "| method | ΔIR | ΔRR@0.05 | ΔRR@0.1 | McNemar p (RR@0.1) | resolved (IR / RR@0.05 / RR@0.1) |",
+        "|---|---|---|---|---|---|",
+        "| +Diff. PnP | +1.2 [+0.4, +2.0] | -1.0 [-3.0, +1.0] | -4.1 [-7.0, -1.2] | 0.006 | yes / no / yes |",
+    ]
+    text = " ".join(lines)
+    assert (
+        "seed(s) 0, 993 test pairs" in text
+        and "MATR (control): IR 17.5 %, RR@0.05 4.0 %, RR@0.1 26.6 %" in text
+    )
+    assert script.comparison_tables(tmp_path / "none") == []
