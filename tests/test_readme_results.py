@@ -79,9 +79,11 @@ def test_the_comparison_table_shows_each_paired_difference_its_interval_and_whet
     )
     lines = script.comparison_tables(tmp_path)
     assert lines[-3:] == [
-        "| method | ΔIR | ΔRR@0.05 | ΔRR@0.1 | McNemar p (RR@0.1) | resolved (IR / RR@0.05 / RR@0.1) |",
+        "| method | ΔIR | ΔRR@0.05 | ΔRR@0.1 | McNemar p (RR@0.1) "
+        "| resolved (IR / RR@0.05 / RR@0.1) |",
         "|---|---|---|---|---|---|",
-        "| +Diff. PnP | +1.2 [+0.4, +2.0] | -1.0 [-3.0, +1.0] | -4.1 [-7.0, -1.2] | 0.006 | yes / no / yes |",
+        "| +Diff. PnP | +1.2 [+0.4, +2.0] | -1.0 [-3.0, +1.0] | -4.1 [-7.0, -1.2] | 0.006 "
+        "| yes / no / yes |",
     ]
     text = " ".join(lines)
     assert (
