@@ -649,6 +649,8 @@ def _prepare_sequence(dst: Path, jobs: list, opts: PrepareOptions, threshold: fl
     """Prepares the fragments ``jobs`` of one sequence (in order, sharing its depth maps); returns their count."""
     depths = _DepthCache()
     for seq, start, size, img_idx, split in jobs:
+        if _orphaned():
+            raise SystemExit(1)  # the prepare that started this worker is gone: nobody reads its results
         frames = seq.frames[start:start + size]
         path = _record_path(dst, seq, frames[0])
         if not _done(dst, path) and not _upgrade_normals(dst, path, opts.voxel):
@@ -658,9 +660,20 @@ def _prepare_sequence(dst: Path, jobs: list, opts: PrepareOptions, threshold: fl
     return len(jobs)
 
 
+_PARENT: int | None = None  # in a worker process: the pid of the prepare that started it
+
+
+def _orphaned() -> bool:
+    """In a worker: whether the process that started it has gone (killed), so the worker stops at
+    the next fragment instead of preparing the rest of its sequence for nobody."""
+    return _PARENT is not None and os.getppid() != _PARENT
+
+
 def _worker_init() -> None:
     import cv2
 
+    global _PARENT
+    _PARENT = os.getppid()
     cv2.setNumThreads(1)
 
 

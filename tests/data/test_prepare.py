@@ -347,3 +347,17 @@ def test_factorize_keeps_the_order_of_first_appearance():
     assert inverse.tolist() == [0, 1, 0, 2, 1, 3, 2, 0]
     inverse, unique = factorize(np.array([], dtype=np.int64))
     assert inverse.tolist() == [] and unique.tolist() == []
+
+
+def test_a_worker_whose_prepare_is_gone_stops_before_its_next_fragment(tmp_path, monkeypatch):
+    from mincd_bench.data import prepare as prep
+
+    monkeypatch.setattr(prep, "_PARENT", 4242)  # started by pid 4242, which has gone: now a child of init
+    monkeypatch.setattr(prep.os, "getppid", lambda: 1)
+    with pytest.raises(SystemExit):
+        prep._prepare_sequence(tmp_path, [(None, 0, 1, 0, "train")], prep.PrepareOptions(), 0.5)
+    assert list(tmp_path.iterdir()) == []
+    monkeypatch.setattr(prep.os, "getppid", lambda: 4242)
+    assert prep._orphaned() is False
+    monkeypatch.setattr(prep, "_PARENT", None)  # the prepare's own process (workers=1): never orphaned
+    assert prep._orphaned() is False
