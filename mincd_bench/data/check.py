@@ -26,16 +26,24 @@ from scipy.spatial import cKDTree
 
 from mincd_bench.data import prepared
 from mincd_bench.data.frames import Frame
-from mincd_bench.data.io import check_intrinsics, check_rigid, image_size, read_depth, require_dir, require_file
+from mincd_bench.data.io import (
+    check_intrinsics,
+    check_rigid,
+    image_size,
+    read_depth,
+    require_dir,
+    require_file,
+)
 from mincd_bench.data.readers import resolve_format
 from mincd_bench.errors import InputError
-from mincd_bench.geometry.camera import apply_transform, project
-from mincd_bench.geometry.camera import depth_to_points
+from mincd_bench.geometry.camera import apply_transform, depth_to_points, project
 
 
-def alignment_residual(points: np.ndarray, cloud_to_camera: np.ndarray, depth: np.ndarray,
-                       intrinsics: np.ndarray) -> float:
-    """Median 3D distance (m) from GT-transformed fragment points to their back-projected pixel neighbours.
+def alignment_residual(
+    points: np.ndarray, cloud_to_camera: np.ndarray, depth: np.ndarray, intrinsics: np.ndarray
+) -> float:
+    """Median 3D distance (m) from GT-transformed fragment points to their back-projected pixel
+    neighbours.
 
     Points are moved into the camera with ``cloud_to_camera``; those with z > 0 that project
     (nearest pixel) inside the image onto a valid depth pixel are matched to the nearest
@@ -81,8 +89,11 @@ def _check_intrinsics_for(k: np.ndarray, size: tuple[int, int], where) -> None:
     check_intrinsics(k, where)
     h, w = size
     if not (0 <= k[0, 2] <= w and 0 <= k[1, 2] <= h):
-        raise InputError(where, f"expected the principal point inside the {w}x{h} image, found "
-                                f"cx = {k[0, 2]:.4g}, cy = {k[1, 2]:.4g}")
+        raise InputError(
+            where,
+            f"expected the principal point inside the {w}x{h} image, found "
+            f"cx = {k[0, 2]:.4g}, cy = {k[1, 2]:.4g}",
+        )
 
 
 def check_normal_map_file(path: Path, size: tuple[int, int], intrinsics: np.ndarray) -> None:
@@ -100,14 +111,22 @@ def _check_pair(pair: prepared.PairMeta) -> tuple[np.ndarray, np.ndarray]:
     size = image_size(pair.image_file)
     depth = read_depth(pair.depth_file)
     if depth.shape != size:
-        raise InputError(pair.image_file, f"expected the size of its depth {pair.depth_file.name} "
-                                          f"({depth.shape[1]}x{depth.shape[0]}), found {size[1]}x{size[0]}")
+        raise InputError(
+            pair.image_file,
+            f"expected the size of its depth {pair.depth_file.name} "
+            f"({depth.shape[1]}x{depth.shape[0]}), found {size[1]}x{size[0]}",
+        )
     try:
         cloud = np.load(pair.cloud_file, allow_pickle=False)
     except Exception as err:  # noqa: BLE001 - any unreadable array is bad input
-        raise InputError(pair.cloud_file, f"expected a .npy float array (N, 3), could not read it ({type(err).__name__})") from None
+        raise InputError(
+            pair.cloud_file,
+            f"expected a .npy float array (N, 3), could not read it ({type(err).__name__})",
+        ) from None
     if cloud.ndim != 2 or cloud.shape[1] != 3 or not np.issubdtype(cloud.dtype, np.floating):
-        raise InputError(pair.cloud_file, f"expected a float array (N, 3), found {cloud.dtype} {cloud.shape}")
+        raise InputError(
+            pair.cloud_file, f"expected a float array (N, 3), found {cloud.dtype} {cloud.shape}"
+        )
     if len(cloud) == 0:
         raise InputError(pair.cloud_file, "expected a non-empty fragment, found 0 points")
     if not np.isfinite(cloud).all():
@@ -126,11 +145,16 @@ def check_frame(frame: Frame) -> np.ndarray:
     intrinsics sane for the depth size, a normal map beside the colour frame (if any) sane for the
     colour image (:func:`check_normal_map_file`). Returns the depth map (metres, 0 = none)."""
     check_rigid(frame.camera_to_world, f"{frame.depth_file} pose")
-    depth = read_depth(frame.depth_file, frame.depth_scale, tuple(frame.depth_invalid), frame.max_depth)
+    depth = read_depth(
+        frame.depth_file, frame.depth_scale, tuple(frame.depth_invalid), frame.max_depth
+    )
     size = image_size(frame.color_file)
     if frame.color_intrinsics is None and size != depth.shape:
-        raise InputError(frame.color_file, f"expected the size of its depth {frame.depth_file.name} "
-                                           f"({depth.shape[1]}x{depth.shape[0]}), found {size[1]}x{size[0]}")
+        raise InputError(
+            frame.color_file,
+            f"expected the size of its depth {frame.depth_file.name} "
+            f"({depth.shape[1]}x{depth.shape[0]}), found {size[1]}x{size[0]}",
+        )
     _check_intrinsics_for(frame.intrinsics, depth.shape, f"{frame.depth_file} intrinsics")
     from mincd_bench.data.normals import normal_map_path
 
@@ -141,8 +165,11 @@ def check_frame(frame: Frame) -> np.ndarray:
     return depth
 
 
-def check_prepared(root: Path, collect: bool = False, residual_pairs: int = 10, progress: bool = False) -> CheckReport:
-    """Checks a prepared folder; the residual is measured on ``residual_pairs`` evenly spread pairs per split."""
+def check_prepared(
+    root: Path, collect: bool = False, residual_pairs: int = 10, progress: bool = False
+) -> CheckReport:
+    """Checks a prepared folder; the residual is measured on ``residual_pairs`` evenly spread pairs
+    per split."""
     report = CheckReport(root=root, kind="prepared", format="prepared")
     problems = _Problems(collect, report)
     splits = [s for s in prepared.SPLITS if (root / "metadata" / f"{s}.pkl").is_file()]
@@ -165,23 +192,34 @@ def check_prepared(root: Path, collect: bool = False, residual_pairs: int = 10, 
 
     with Progress(disable=not progress) as bar:
         task = bar.add_task("check pairs", total=total)
-        for split, pairs in pairs_by_split.items():
-            sample = set(np.linspace(0, len(pairs) - 1, min(residual_pairs, len(pairs))).round().astype(int).tolist())
+        for pairs in pairs_by_split.values():
+            sample = set(
+                np.linspace(0, len(pairs) - 1, min(residual_pairs, len(pairs)))
+                .round()
+                .astype(int)
+                .tolist()
+            )
             for i, pair in enumerate(pairs):
                 try:
                     cloud, depth = _check_pair(pair)
                     if i in sample:
-                        report.residuals.append(alignment_residual(cloud, pair.cloud_to_camera, depth, pair.intrinsics))
+                        report.residuals.append(
+                            alignment_residual(cloud, pair.cloud_to_camera, depth, pair.intrinsics)
+                        )
                 except InputError as err:
                     problems.add(err)
                 bar.advance(task)
-    report.counts = {"pairs": {s: len(p) for s, p in pairs_by_split.items()},
-                     "scenes": {s: sorted({p.scene for p in ps}) for s, ps in pairs_by_split.items()},
-                     "datasets": sorted({p.dataset for ps in pairs_by_split.values() for p in ps})}
+    report.counts = {
+        "pairs": {s: len(p) for s, p in pairs_by_split.items()},
+        "scenes": {s: sorted({p.scene for p in ps}) for s, ps in pairs_by_split.items()},
+        "datasets": sorted({p.dataset for ps in pairs_by_split.values() for p in ps}),
+    }
     return report
 
 
-def check_raw(root: Path, fmt_name: str = "auto", collect: bool = False, progress: bool = False) -> CheckReport:
+def check_raw(
+    root: Path, fmt_name: str = "auto", collect: bool = False, progress: bool = False
+) -> CheckReport:
     """Checks a raw dataset folder of any registered format (every frame's files are decoded)."""
     fmt = resolve_format(root, fmt_name)
     report = CheckReport(root=root, kind="raw", format=fmt.name)
@@ -210,20 +248,38 @@ def check_raw(root: Path, fmt_name: str = "auto", collect: bool = False, progres
                 problems.add(err)
             bar.advance(task)
     for seq in sequences:
-        if seq.frames and id(seq) not in with_depth and all(f.depth_file.is_file() for f in seq.frames):
-            problems.add(InputError(seq.frames[0].depth_file.parent, f"expected valid depth in some frame, found "
-                                                                     f"none in any of its {len(seq.frames)} depth "
-                                                                     f"frames (all zero or invalid)"))
+        if (
+            seq.frames
+            and id(seq) not in with_depth
+            and all(f.depth_file.is_file() for f in seq.frames)
+        ):
+            problems.add(
+                InputError(
+                    seq.frames[0].depth_file.parent,
+                    f"expected valid depth in some frame, found "
+                    f"none in any of its {len(seq.frames)} depth "
+                    f"frames (all zero or invalid)",
+                )
+            )
     by_split: dict[str, int] = {}
     for seq in sequences:
         by_split[seq.split] = by_split.get(seq.split, 0) + len(seq.frames)
-    report.counts = {"scenes": sorted({s.scene for s in sequences}), "sequences": len(sequences),
-                     "frames": by_split, "datasets": sorted({s.dataset for s in sequences})}
+    report.counts = {
+        "scenes": sorted({s.scene for s in sequences}),
+        "sequences": len(sequences),
+        "frames": by_split,
+        "datasets": sorted({s.dataset for s in sequences}),
+    }
     return report
 
 
-def check_dataset(root: str | Path, fmt_name: str = "auto", collect: bool = False, residual_pairs: int = 10,
-                  progress: bool = False) -> CheckReport:
+def check_dataset(
+    root: str | Path,
+    fmt_name: str = "auto",
+    collect: bool = False,
+    residual_pairs: int = 10,
+    progress: bool = False,
+) -> CheckReport:
     """Checks ``root``: prepared when it has ``metadata/*.pkl``, else raw in format ``fmt_name``."""
     root = require_dir(root, "a dataset folder (raw, or prepared with metadata/*.pkl)")
     if fmt_name in ("auto", "prepared"):

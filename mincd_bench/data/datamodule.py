@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import Callable, Iterator, Sequence
 
 import lightning as L
 import numpy as np
@@ -39,7 +39,7 @@ class IntervalSampler(Sampler[int]):
         while len(out) < self.per_epoch:
             perm = np.random.default_rng([self.seed, k]).permutation(self.n)
             lo = start + len(out) - k * self.n
-            out.extend(int(i) for i in perm[lo:lo + self.per_epoch - len(out)])
+            out.extend(int(i) for i in perm[lo : lo + self.per_epoch - len(out)])
             k += 1
         return out
 
@@ -62,10 +62,17 @@ class I2PDataModule(L.LightningDataModule):
             of a synthetic stand-in only their sequences are rendered. ``None``: every split.
     """
 
-    def __init__(self, cfg, data: str | Path = "synthetic", train_scenes: Sequence[str] | None = None,
-                 val_scenes: Sequence[str] | None = None, test_scenes: Sequence[str] | None = None,
-                 sample_transform: Callable[[PairSample], PairSample] | None = None, seed: int = 0,
-                 splits: Sequence[str] | None = None):
+    def __init__(
+        self,
+        cfg,
+        data: str | Path = "synthetic",
+        train_scenes: Sequence[str] | None = None,
+        val_scenes: Sequence[str] | None = None,
+        test_scenes: Sequence[str] | None = None,
+        sample_transform: Callable[[PairSample], PairSample] | None = None,
+        seed: int = 0,
+        splits: Sequence[str] | None = None,
+    ):
         super().__init__()
         self.cfg = cfg
         self.data = str(data)
@@ -84,7 +91,10 @@ class I2PDataModule(L.LightningDataModule):
         if self.splits is None:
             return None
         scenes = {"train": self.train_scenes, "test": self.test_scenes}
-        return {split: tuple(scenes[split]) if scenes[split] is not None else None for split in self.splits}
+        return {
+            split: tuple(scenes[split]) if scenes[split] is not None else None
+            for split in self.splits
+        }
 
     def prepare_data(self) -> None:
         self.resolved = resolve_data(self.data, create=True, need=self.need())
@@ -117,11 +127,20 @@ class I2PDataModule(L.LightningDataModule):
 
     def setup(self, stage: str | None = None) -> None:
         if stage in (None, "fit"):
-            self.datasets["train"] = PairDataset(self._pairs("train", self.train_scenes), self.cfg.data, True, self.seed,
-                                                 inputs=self.inputs)
-            self.datasets["val"] = self._limited("val", self.val_scenes, self.cfg.train.val_max_pairs, strict=False)
+            self.datasets["train"] = PairDataset(
+                self._pairs("train", self.train_scenes),
+                self.cfg.data,
+                True,
+                self.seed,
+                inputs=self.inputs,
+            )
+            self.datasets["val"] = self._limited(
+                "val", self.val_scenes, self.cfg.train.val_max_pairs, strict=False
+            )
         if stage in (None, "test", "validate"):
-            self.datasets["test"] = self._limited("test", self.test_scenes, self.cfg.eval.test_max_pairs)
+            self.datasets["test"] = self._limited(
+                "test", self.test_scenes, self.cfg.eval.test_max_pairs
+            )
 
     def _limited(self, split: str, scenes, limit, strict: bool = True) -> PairDataset:
         pairs = self._pairs(split, scenes, strict)
@@ -138,31 +157,49 @@ class I2PDataModule(L.LightningDataModule):
     def _loader(self, split: str, shuffle: bool) -> DataLoader:
         workers = int(self.cfg.data.num_workers)
         sampler = self.interval_sampler() if split == "train" else None
-        return DataLoader(self.datasets[split], batch_size=int(self.cfg.train.batch_size),
-                          shuffle=shuffle if sampler is None else False, sampler=sampler,
-                          num_workers=workers, collate_fn=Collate(self.sample_transform),
-                          persistent_workers=workers > 0, pin_memory=False)
+        return DataLoader(
+            self.datasets[split],
+            batch_size=int(self.cfg.train.batch_size),
+            shuffle=shuffle if sampler is None else False,
+            sampler=sampler,
+            num_workers=workers,
+            collate_fn=Collate(self.sample_transform),
+            persistent_workers=workers > 0,
+            pin_memory=False,
+        )
 
-    def interval_sampler(self) -> "IntervalSampler | None":
-        """Stage 2 with a step budget (``stage2.steps``, :func:`~mincd_bench.config.stage2_schedule`):
-        an :class:`IntervalSampler` of ``val_every x batch_size`` samples per epoch; else None
-        (a shuffled pass over the split per epoch)."""
+    def interval_sampler(self) -> IntervalSampler | None:
+        """Stage 2 with a step budget (``stage2.steps``,
+        :func:`~mincd_bench.config.stage2_schedule`): an :class:`IntervalSampler` of
+        ``val_every x batch_size`` samples per epoch; else None (a shuffled pass over the split per
+        epoch)."""
         s = self.cfg.get("stage2") or {}
         if not s.get("enabled") or s.get("steps") is None:
             return None
-        return IntervalSampler(len(self.datasets["train"]), int(s["val_every"]) * int(self.cfg.train.batch_size),
-                               self.seed)
+        return IntervalSampler(
+            len(self.datasets["train"]),
+            int(s["val_every"]) * int(self.cfg.train.batch_size),
+            self.seed,
+        )
 
     def train_dataloader(self) -> DataLoader:
-        """The epoch-seeded, resumable train loader (:func:`~mincd_bench.data.resumable.resumable_loader`):
-        its order and samples depend on the seed and the epoch only, and a resume skips the batches done."""
+        """The epoch-seeded, resumable train loader
+        (:func:`~mincd_bench.data.resumable.resumable_loader`): its order and samples depend on the
+        seed and the epoch only, and a resume skips the batches done."""
         from mincd_bench.data.resumable import resumable_loader
 
         workers = int(self.cfg.data.num_workers)
-        return resumable_loader(self.datasets["train"], self.seed, trainer=self.trainer, order=self.interval_sampler(),
-                                batch_size=int(self.cfg.train.batch_size), num_workers=workers,
-                                collate_fn=Collate(self.sample_transform), persistent_workers=workers > 0,
-                                pin_memory=False)
+        return resumable_loader(
+            self.datasets["train"],
+            self.seed,
+            trainer=self.trainer,
+            order=self.interval_sampler(),
+            batch_size=int(self.cfg.train.batch_size),
+            num_workers=workers,
+            collate_fn=Collate(self.sample_transform),
+            persistent_workers=workers > 0,
+            pin_memory=False,
+        )
 
     def val_dataloader(self) -> DataLoader:
         return self._loader("val", False)
@@ -174,8 +211,11 @@ class I2PDataModule(L.LightningDataModule):
         return sorted({p.scene for p in self.datasets["test"].pairs})
 
     def iter_train_clouds(self, limit: int | None = None) -> Iterator[np.ndarray]:
-        """Fragment clouds ``(N, 3)`` of the train split, subsampled to ``max_points`` (for calibration)."""
-        dataset = self.datasets.get("train") or PairDataset(self._pairs("train", self.train_scenes), self.cfg.data)
+        """Fragment clouds ``(N, 3)`` of the train split, subsampled to ``max_points`` (for
+        calibration)."""
+        dataset = self.datasets.get("train") or PairDataset(
+            self._pairs("train", self.train_scenes), self.cfg.data
+        )
         rng = np.random.default_rng(self.seed)
         for i in range(len(dataset) if limit is None else min(limit, len(dataset))):
             points = dataset.load_cloud(i)

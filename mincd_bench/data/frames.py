@@ -73,6 +73,13 @@ def split_by_index(sequences: list[RawSequence], fraction: float) -> list[RawSeq
         cut = int(round(float(fraction) * len(seq.frames)))
         for split, frames in (("train", seq.frames[:cut]), ("test", seq.frames[cut:])):
             if frames:
-                out.append(RawSequence(dataset=seq.dataset, scene=seq.scene, name=seq.name, split=split,
-                                       frames=list(frames)))
+                out.append(
+                    RawSequence(
+                        dataset=seq.dataset,
+                        scene=seq.scene,
+                        name=seq.name,
+                        split=split,
+                        frames=list(frames),
+                    )
+                )
     return out

@@ -4,11 +4,11 @@
   feature is the constant 1.
 - ``paper`` (MinCD-PnP's implementation paragraph: "an RGB image with surface normals and RGB point
   cloud with surface normals"): the image has 6 channels, R, G, B and the camera-frame normal
-  (x, y, z; 0 where none, source ``data.image_normals``, :mod:`mincd_bench.data.normals`); the points
-  have 7 features, MATR's constant 1, then R, G, B in [0, 1] and the unit normal in the cloud frame
-  (estimated by ``data prepare``). The constant one stays first so that the trunk's point weights
-  carry over (below); KPConv's "positive" neighbour count reads that channel (a colour and a signed
-  normal could sum to <= 0 and drop a neighbour from the count).
+  (x, y, z; 0 where none, source ``data.image_normals``, :mod:`mincd_bench.data.normals`); the
+  points have 7 features, MATR's constant 1, then R, G, B in [0, 1] and the unit normal in the cloud
+  frame (estimated by ``data prepare``). The constant one stays first so that the trunk's point
+  weights carry over (below); KPConv's "positive" neighbour count reads that channel (a colour and a
+  signed normal could sum to <= 0 and drop a neighbour from the count).
 
 The RGB channels are ``(c + g - L) / 255`` minus their own mean, where ``g`` is the grey image MATR
 reads and ``L = 0.299 R + 0.587 G + 0.114 B``: their luminance is exactly MATR's grey minus its mean
@@ -26,7 +26,6 @@ value in use into the config (and the widths it implies), so a run's id and reco
 from __future__ import annotations
 
 import copy
-from typing import Any
 
 import numpy as np
 
@@ -37,7 +36,8 @@ METHOD_INPUTS = {"mincd": "paper", "matr_sn": "paper"}  # every other method: ma
 IMAGE_CHANNELS = {"matr": 1, "paper": 6}
 POINT_CHANNELS = {"matr": 1, "paper": 7}
 LUMINANCE = (0.299, 0.587, 0.114)  # ITU-R BT.601, as OpenCV's RGB -> grey
-PAPER_NORMALS = "depth"  # data.image_normals: null with paper inputs (the one source every dataset has here)
+# data.image_normals: null with paper inputs (the one source every dataset has here)
+PAPER_NORMALS = "depth"
 
 
 def resolve_inputs(cfg: dict, method: str) -> dict:
@@ -54,10 +54,15 @@ def resolve_inputs(cfg: dict, method: str) -> dict:
     out = copy.deepcopy(dict(cfg))
     inputs = model.get("inputs")
     if inputs is not None and inputs not in INPUTS:
-        raise InputError("config model.inputs", f"expected one of {', '.join(INPUTS)} or null, found {inputs!r}")
+        raise InputError(
+            "config model.inputs", f"expected one of {', '.join(INPUTS)} or null, found {inputs!r}"
+        )
     normals = (cfg.get("data") or {}).get("image_normals")
     if normals is not None and normals not in SOURCES:
-        raise InputError("config data.image_normals", f"expected one of {', '.join(SOURCES)} or null, found {normals!r}")
+        raise InputError(
+            "config data.image_normals",
+            f"expected one of {', '.join(SOURCES)} or null, found {normals!r}",
+        )
     inputs = inputs or METHOD_INPUTS.get(method)
     if inputs == "paper":
         out["model"]["inputs"] = "paper"
@@ -80,8 +85,8 @@ def normals_source(cfg) -> str:
 
 
 def inputs_record(cfg) -> dict[str, str]:
-    """What a run record keeps of its inputs: ``{"model": matr | paper, "image_normals": source, "line":
-    :func:`describe`}``."""
+    """What a run record keeps of its inputs:
+    ``{"model": matr | paper, "image_normals": source, "line": :func:`describe`}``."""
     return {"model": inputs_of(cfg), "image_normals": normals_source(cfg), "line": describe(cfg)}
 
 
@@ -89,8 +94,10 @@ def describe(cfg) -> str:
     """One line for a run's start and record: the inputs and where their normals come from."""
     if inputs_of(cfg) != "paper":
         return "inputs matr (grey image minus its mean, constant-one point features)"
-    return (f"inputs paper (RGB + image normals from {normals_source(cfg)}; points RGB + normals estimated by "
-            "data prepare, after MATR's constant one)")
+    return (
+        f"inputs paper (RGB + image normals from {normals_source(cfg)}; points RGB + normals "
+        f"estimated by data prepare, after MATR's constant one)"
+    )
 
 
 # ----------------------------------------------------------------------------- the samples
@@ -100,7 +107,8 @@ def paper_image(rgb: np.ndarray, gray: np.ndarray, normals: np.ndarray | None) -
     """``(6, H, W)`` float32: the RGB channels (module docstring: their luminance is MATR's input
     ``gray / 255 - mean``) and the normal channels (0 where none or when ``normals`` is None).
 
-    Args: rgb ``(H, W, 3)`` uint8; gray ``(H, W)`` uint8 (what MATR reads); normals ``(H, W, 3)``."""
+    Args: rgb ``(H, W, 3)`` uint8; gray ``(H, W)`` uint8 (what MATR reads); normals
+    ``(H, W, 3)``."""
     c = rgb.astype(np.float64)
     lum = c @ np.asarray(LUMINANCE, np.float64)
     c = (c + (gray.astype(np.float64) - lum)[..., None]) / 255.0
@@ -112,5 +120,6 @@ def paper_image(rgb: np.ndarray, gray: np.ndarray, normals: np.ndarray | None) -
 def paper_point_feats(colors: np.ndarray, normals: np.ndarray) -> np.ndarray:
     """``(N, 7)`` float32: 1, R, G, B in [0, 1], the unit normal (cloud frame)."""
     ones = np.ones((len(colors), 1))
-    return np.concatenate([ones, np.asarray(colors, np.float64) / 255.0, np.asarray(normals, np.float64)],
-                          axis=1).astype(np.float32)
+    return np.concatenate(
+        [ones, np.asarray(colors, np.float64) / 255.0, np.asarray(normals, np.float64)], axis=1
+    ).astype(np.float32)

@@ -17,7 +17,8 @@ RIGID_TOL = 1e-3  # |R^T R - I| and |det R - 1| above this -> not a rotation
 
 
 def require_file(path: str | Path, what: str) -> Path:
-    """Returns ``Path(path)`` if it is an existing file, else InputError ``"<path>: expected <what>"``."""
+    """Returns ``Path(path)`` if it is an existing file, else InputError
+    ``"<path>: expected <what>"``."""
     path = Path(path)
     if not path.is_file():
         found = "a folder" if path.is_dir() else "nothing"
@@ -26,7 +27,8 @@ def require_file(path: str | Path, what: str) -> Path:
 
 
 def require_dir(path: str | Path, what: str) -> Path:
-    """Returns ``Path(path)`` if it is an existing folder, else InputError ``"<path>: expected <what>"``."""
+    """Returns ``Path(path)`` if it is an existing folder, else InputError
+    ``"<path>: expected <what>"``."""
     path = Path(path)
     if not path.is_dir():
         found = "a file" if path.is_file() else "nothing"
@@ -44,8 +46,12 @@ def _imread(path: str | Path, flags: int, what: str) -> np.ndarray:
     return image
 
 
-def read_depth(path: str | Path, scale: float = 1000.0, invalid: tuple[int, ...] = (0, 65535),
-               max_depth: float = 6.0) -> np.ndarray:
+def read_depth(
+    path: str | Path,
+    scale: float = 1000.0,
+    invalid: tuple[int, ...] = (0, 65535),
+    max_depth: float = 6.0,
+) -> np.ndarray:
     """16-bit single-channel depth PNG -> ``(H, W)`` float32 metres, 0 = invalid.
 
     Args:
@@ -56,7 +62,9 @@ def read_depth(path: str | Path, scale: float = 1000.0, invalid: tuple[int, ...]
     raw = _imread(path, cv2.IMREAD_UNCHANGED, "a 16-bit single-channel depth PNG")
     if raw.ndim != 2 or raw.dtype != np.uint16:
         shape = "x".join(map(str, raw.shape))
-        raise InputError(path, f"expected a 16-bit single-channel depth PNG, found {raw.dtype} {shape}")
+        raise InputError(
+            path, f"expected a 16-bit single-channel depth PNG, found {raw.dtype} {shape}"
+        )
     bad = np.zeros(raw.shape, bool)
     for value in invalid:  # a comparison per value: ~10x faster than np.isin on a frame
         bad |= raw == value
@@ -114,9 +122,13 @@ def _read_matrix(path: str | Path, shape: tuple[int, int], what: str) -> np.ndar
     try:
         values = np.array(path.read_text().split(), dtype=np.float64)
     except (ValueError, UnicodeDecodeError):
-        raise InputError(path, f"expected {what} (whitespace-separated numbers), found non-numeric text") from None
+        raise InputError(
+            path, f"expected {what} (whitespace-separated numbers), found non-numeric text"
+        ) from None
     if values.size != shape[0] * shape[1]:
-        raise InputError(path, f"expected {what} ({shape[0]}x{shape[1]} numbers), found {values.size} numbers")
+        raise InputError(
+            path, f"expected {what} ({shape[0]}x{shape[1]} numbers), found {values.size} numbers"
+        )
     matrix = values.reshape(shape)
     if not np.isfinite(matrix).all():
         raise InputError(path, f"expected {what} with finite values, found inf/NaN")
@@ -138,8 +150,11 @@ def check_rigid(transform: np.ndarray, where: str | Path) -> np.ndarray:
     det = np.linalg.det(rot)
     bottom = np.abs(transform[3] - np.array([0.0, 0.0, 0.0, 1.0])).max()
     if ortho > RIGID_TOL or abs(det - 1.0) > RIGID_TOL or bottom > RIGID_TOL:
-        raise InputError(where, f"expected a rigid 4x4 transform (rotation with R^T R = I, det 1, "
-                                f"last row 0 0 0 1), found |R^T R - I| = {ortho:.2g}, det = {det:.4g}")
+        raise InputError(
+            where,
+            f"expected a rigid 4x4 transform (rotation with R^T R = I, det 1, "
+            f"last row 0 0 0 1), found |R^T R - I| = {ortho:.2g}, det = {det:.4g}",
+        )
     return transform
 
 
@@ -181,5 +196,7 @@ def check_intrinsics(k: np.ndarray, where: str | Path) -> np.ndarray:
     if k.shape != (3, 3) or not np.isfinite(k).all():
         raise InputError(where, f"expected a finite 3x3 intrinsics matrix, found shape {k.shape}")
     if k[0, 0] <= 0 or k[1, 1] <= 0 or np.abs(k[2] - np.array([0.0, 0.0, 1.0])).max() > 1e-6:
-        raise InputError(where, "expected pinhole intrinsics [[fx 0 cx] [0 fy cy] [0 0 1]] with fx, fy > 0")
+        raise InputError(
+            where, "expected pinhole intrinsics [[fx 0 cx] [0 fy cy] [0 0 1]] with fx, fy > 0"
+        )
     return k

@@ -4,18 +4,20 @@
 weights this project cannot download). ``data.image_normals`` picks the source (config comment):
 
 - ``none``: no normals (MATR's inputs; with ``model.inputs=paper`` the normal channels are zero);
-- ``precomputed``: a normal map per frame, produced elsewhere (e.g. with DSINE), in the layout below;
+- ``precomputed``: a normal map per frame, produced elsewhere (e.g. with DSINE), in the layout
+  below;
 - ``rendered``: the synthetic stand-in's exact normal maps, when its render has them (same layout);
 - ``depth``: normals of the frame's own depth (:func:`depth_normals`).
 
-``rendered`` and ``depth`` are idealised estimators (exact geometry, or the query's own depth): upper
-bounds on what an RGB-only estimator such as DSINE gives.
+``rendered`` and ``depth`` are idealised estimators (exact geometry, or the query's own depth):
+upper bounds on what an RGB-only estimator such as DSINE gives.
 
 **Layout** of a normal map: ``frame-XXXXXX.normal.png`` beside ``frame-XXXXXX.color.{png,jpg}``, a
-16-bit 3-channel PNG of the colour image's size. Channels (R, G, B) = (x, y, z) of the unit normal in
-the camera frame (x right, y down, z forward, OpenCV), each stored as ``round((n + 1) / 2 * 65535)``;
-a pixel of three zeros has no normal. Normals face the camera (``n . ray <= 0``). ``data prepare``
-links a map it finds beside a frame into the prepared folder (``image_normal_file`` of the entry).
+16-bit 3-channel PNG of the colour image's size. Channels (R, G, B) = (x, y, z) of the unit normal
+in the camera frame (x right, y down, z forward, OpenCV), each stored as
+``round((n + 1) / 2 * 65535)``; a pixel of three zeros has no normal. Normals face the camera
+(``n . ray <= 0``). ``data prepare`` links a map it finds beside a frame into the prepared folder
+(``image_normal_file`` of the entry).
 """
 
 from __future__ import annotations
@@ -29,9 +31,11 @@ from mincd_bench.errors import InputError
 
 SOURCES = ("none", "precomputed", "rendered", "depth")
 SCALE = 65535.0
-UNIT_TOLERANCE = 2e-3     # |len - 1| allowed by the 16-bit quantisation (worst case ~5e-5 per channel)
-FACING_TOLERANCE = 0.02   # a normal with cos(normal, ray) above this faces away from the camera
-DEPTH_JUMP = 0.05         # depth normals: neighbours differing by more than this share of the depth are a jump
+UNIT_TOLERANCE = 2e-3  # |len - 1| allowed by the 16-bit quantisation (worst case ~5e-5 per channel)
+FACING_TOLERANCE = 0.02  # a normal with cos(normal, ray) above this faces away from the camera
+DEPTH_JUMP = (
+    0.05  # depth normals: neighbours differing by more than this share of the depth are a jump
+)
 
 
 def normal_map_path(color_file: str | Path) -> Path:
@@ -43,7 +47,8 @@ def normal_map_path(color_file: str | Path) -> Path:
 
 
 def encode_normals(normals: np.ndarray) -> np.ndarray:
-    """``(H, W, 3)`` float unit normals (0 = none) -> ``(H, W, 3)`` uint16 in the PNG's BGR order."""
+    """``(H, W, 3)`` float unit normals (0 = none) -> ``(H, W, 3)`` uint16 in the PNG's BGR
+    order."""
     valid = np.linalg.norm(normals, axis=-1) > 0
     q = np.clip(np.round((normals + 1.0) / 2.0 * SCALE), 1, SCALE).astype(np.uint16)
     q[~valid] = 0
@@ -51,7 +56,8 @@ def encode_normals(normals: np.ndarray) -> np.ndarray:
 
 
 def decode_normals(raw: np.ndarray) -> np.ndarray:
-    """:func:`encode_normals` undone: ``(H, W, 3)`` uint16 BGR -> float32 (x, y, z), 0 where none."""
+    """:func:`encode_normals` undone: ``(H, W, 3)`` uint16 BGR -> float32 (x, y, z), 0 where
+    none."""
     rgb = raw[..., ::-1].astype(np.float32)
     normals = rgb / SCALE * 2.0 - 1.0
     normals[(raw == 0).all(-1)] = 0.0
@@ -68,12 +74,15 @@ def write_normal_map(path: str | Path, normals: np.ndarray) -> None:
 
 
 def read_normal_map(path: str | Path) -> np.ndarray:
-    """A normal map file -> ``(H, W, 3)`` float32 camera-frame normals (0 = none); InputError if it is
-    not a 16-bit 3-channel PNG."""
+    """A normal map file -> ``(H, W, 3)`` float32 camera-frame normals (0 = none); InputError if it
+    is not a 16-bit 3-channel PNG."""
     path = Path(path)
     if not path.is_file():
-        raise InputError(path, "expected a normal map (frame-XXXXXX.normal.png, 16-bit RGB, camera frame) beside "
-                               "the frame; data.image_normals=precomputed needs one per image")
+        raise InputError(
+            path,
+            "expected a normal map (frame-XXXXXX.normal.png, 16-bit RGB, camera frame) beside "
+            "the frame; data.image_normals=precomputed needs one per image",
+        )
     raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if raw is None or raw.ndim != 3 or raw.shape[2] != 3 or raw.dtype != np.uint16:
         found = "an unreadable file" if raw is None else f"{raw.dtype} of shape {raw.shape}"
@@ -129,25 +138,36 @@ def depth_normals(depth: np.ndarray, intrinsics: np.ndarray) -> np.ndarray:
     return out.astype(np.float32)
 
 
-def check_normal_map(normals: np.ndarray, size: tuple[int, int], intrinsics: np.ndarray, where) -> dict[str, float]:
+def check_normal_map(
+    normals: np.ndarray, size: tuple[int, int], intrinsics: np.ndarray, where
+) -> dict[str, float]:
     """InputError unless a decoded normal map is of ``size`` (H, W), unit length where set and
     facing the camera; returns ``{"pixels": n set, "max_unit_error": .., "max_facing_cos": ..}``."""
     if normals.shape[:2] != tuple(size):
-        raise InputError(where, f"expected a normal map of the image's size {tuple(size)[::-1]} (w, h), "
-                                f"found {normals.shape[1::-1]}")
+        raise InputError(
+            where,
+            f"expected a normal map of the image's size {tuple(size)[::-1]} (w, h), "
+            f"found {normals.shape[1::-1]}",
+        )
     length = np.linalg.norm(normals, axis=-1)
     valid = length > 0
     if not valid.any():
         return {"pixels": 0, "max_unit_error": 0.0, "max_facing_cos": -1.0}
     unit_error = float(np.abs(length[valid] - 1.0).max())
     if unit_error > UNIT_TOLERANCE:
-        raise InputError(where, f"expected unit normals (|length - 1| <= {UNIT_TOLERANCE}), found one off by "
-                                f"{unit_error:.3g}")
+        raise InputError(
+            where,
+            f"expected unit normals (|length - 1| <= {UNIT_TOLERANCE}), found one off by "
+            f"{unit_error:.3g}",
+        )
     rays = pixel_rays(normals.shape[:2], intrinsics)
     cos = (normals * rays).sum(-1) / np.linalg.norm(rays, axis=-1)
     facing = float(cos[valid].max())
     if facing > FACING_TOLERANCE:
         bad = int((cos[valid] > FACING_TOLERANCE).sum())
-        raise InputError(where, f"expected normals facing the camera (n . ray <= 0), found {bad} pixels facing away "
-                                f"(cos up to {facing:.3f})")
+        raise InputError(
+            where,
+            f"expected normals facing the camera (n . ray <= 0), found {bad} pixels facing away "
+            f"(cos up to {facing:.3f})",
+        )
     return {"pixels": int(valid.sum()), "max_unit_error": unit_error, "max_facing_cos": facing}

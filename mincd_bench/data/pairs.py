@@ -11,7 +11,8 @@ normals (6 channels, normals from ``data.image_normals``) and the point features
 from __future__ import annotations
 
 import zlib
-from typing import Any, Callable, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import cv2
 import numpy as np
@@ -22,7 +23,13 @@ from torch.utils.data import Dataset
 from mincd_bench.data.batch import Batch, PairSample, collate
 from mincd_bench.data.io import nearest_rigid, read_color, read_depth, read_gray, resize_depth
 from mincd_bench.errors import InputError
-from mincd_bench.geometry.camera import apply_transform, depth_to_points, make_transform, project, scale_intrinsics
+from mincd_bench.geometry.camera import (
+    apply_transform,
+    depth_to_points,
+    make_transform,
+    project,
+    scale_intrinsics,
+)
 from mincd_bench.geometry.pixel_point_pairs import is_gt_pair
 from mincd_bench.processes import loader_threads
 
@@ -34,8 +41,9 @@ def axis_angle_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
     return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * (k @ k)
 
 
-def random_small_transform(rng: np.random.Generator, center: np.ndarray, max_angle: float,
-                           translation_std: float) -> np.ndarray:
+def random_small_transform(
+    rng: np.random.Generator, center: np.ndarray, max_angle: float, translation_std: float
+) -> np.ndarray:
     """``(4, 4)``: rotation by ``U(-max_angle, max_angle)`` about a random axis through ``center``,
     then a translation ``N(0, translation_std^2)`` per axis."""
     axis = rng.normal(size=3)
@@ -45,7 +53,9 @@ def random_small_transform(rng: np.random.Generator, center: np.ndarray, max_ang
     return make_transform(rot, trans)
 
 
-def nearest_neighbor(data: np.ndarray, queries: np.ndarray, workers: int = 1) -> tuple[np.ndarray, np.ndarray]:
+def nearest_neighbor(
+    data: np.ndarray, queries: np.ndarray, workers: int = 1
+) -> tuple[np.ndarray, np.ndarray]:
     """``cKDTree(data).query(queries, k=1)``: distances ``(Nq,)`` and indices ``(Nq,)``, ties
     included, for about half its build time. An unbalanced tree (sliding midpoint) answers every
     query whose nearest point is unique (any exact search finds that one, at the same computed
@@ -60,14 +70,21 @@ def nearest_neighbor(data: np.ndarray, queries: np.ndarray, workers: int = 1) ->
     return nearest_d, nearest_i
 
 
-def gt_correspondences(depth: np.ndarray, intrinsics: np.ndarray, points: np.ndarray, cloud_to_camera: np.ndarray,
-                       radius_3d: float, radius_2d: float) -> tuple[np.ndarray, np.ndarray]:
+def gt_correspondences(
+    depth: np.ndarray,
+    intrinsics: np.ndarray,
+    points: np.ndarray,
+    cloud_to_camera: np.ndarray,
+    radius_3d: float,
+    radius_2d: float,
+) -> tuple[np.ndarray, np.ndarray]:
     """Mutual 3D nearest neighbours between back-projected pixels and GT-transformed points.
 
-    Args: depth ``(H, W)`` m; intrinsics ``(3, 3)``; points ``(N, 3)`` cloud frame; cloud_to_camera ``(4, 4)``.
-    Returns ``(pixels (M, 2) int64 (u, v), point_indices (M,) int64)``: the mutual pairs that pass the
-    GT pair rule (:func:`mincd_bench.geometry.pixel_point_pairs.is_gt_pair`: 3D distance < ``radius_3d``,
-    the point's projection within ``radius_2d`` px of the pixel, both depths positive).
+    Args: depth ``(H, W)`` m; intrinsics ``(3, 3)``; points ``(N, 3)`` cloud frame; cloud_to_camera
+    ``(4, 4)``. Returns ``(pixels (M, 2) int64 (u, v), point_indices (M,) int64)``: the mutual pairs
+    that pass the GT pair rule (:func:`mincd_bench.geometry.pixel_point_pairs.is_gt_pair`: 3D
+    distance < ``radius_3d``, the point's projection within ``radius_2d`` px of the pixel, both
+    depths positive).
     """
     img_points, img_pixels = depth_to_points(depth, intrinsics)
     empty = (np.zeros((0, 2), np.int64), np.zeros((0,), np.int64))
@@ -81,10 +98,14 @@ def gt_correspondences(depth: np.ndarray, intrinsics: np.ndarray, points: np.nda
     _, point_of_pix = cKDTree(cam_points).query(img_points[pix_of_point], k=1, workers=workers)
     idx = np.arange(len(points))
     mutual = point_of_pix == idx
-    cand = np.flatnonzero(mutual & (d_pi < radius_3d))  # the rule's 3D test first: only these are projected
+    cand = np.flatnonzero(
+        mutual & (d_pi < radius_3d)
+    )  # the rule's 3D test first: only these are projected
     proj, z = project(cam_points[cand], intrinsics.astype(np.float64))
     d2 = np.linalg.norm(proj - img_pixels[pix_of_point[cand]], axis=1)
-    sel = cand[is_gt_pair(d_pi[cand], d2, radius_3d, radius_2d, img_points[pix_of_point[cand], 2], z)]
+    sel = cand[
+        is_gt_pair(d_pi[cand], d2, radius_3d, radius_2d, img_points[pix_of_point[cand], 2], z)
+    ]
     return img_pixels[pix_of_point[sel]].astype(np.int64), sel.astype(np.int64)
 
 
@@ -100,12 +121,22 @@ class PairDataset(Dataset):
     The decoded, resized frames (grey image, depth, intrinsics: the same every epoch) are kept in
     memory, up to ``frame_cache_bytes`` per dataset object (per loader worker; not pickled), so
     later epochs skip the PNG decoding.
-    ``inputs``: ``matr`` or ``paper`` (the model's inputs, :func:`mincd_bench.models.inputs.inputs_of`).
+    ``inputs``: ``matr`` or ``paper`` (the model's inputs,
+    :func:`mincd_bench.models.inputs.inputs_of`).
     """
 
-    frame_cache_bytes = 128 * 2**20  # 128 MiB: the cpu profile's frames of ~1300 pairs, the paper's of ~85
+    frame_cache_bytes = (
+        128 * 2**20
+    )  # 128 MiB: the cpu profile's frames of ~1300 pairs, the paper's of ~85
 
-    def __init__(self, pairs: Sequence[Any], data_cfg, train: bool = False, seed: int = 0, inputs: str = "matr"):
+    def __init__(
+        self,
+        pairs: Sequence[Any],
+        data_cfg,
+        train: bool = False,
+        seed: int = 0,
+        inputs: str = "matr",
+    ):
         self.pairs = list(pairs)
         self.cfg = data_cfg
         self.train = train
@@ -124,7 +155,9 @@ class PairDataset(Dataset):
         return len(self.pairs)
 
     def _rng(self, index: int) -> np.random.Generator:
-        if self.train:  # drawn from torch's RNG: seeded by Lightning, advances per epoch and per worker
+        if (
+            self.train
+        ):  # drawn from torch's RNG: seeded by Lightning, advances per epoch and per worker
             return np.random.default_rng([int(torch.randint(0, 2**62, (1,))), index])
         # keyed by the pair, not its position: a pair is the same whichever test set it is in
         return np.random.default_rng([self.seed, zlib.crc32(self.pairs[index].pair_id.encode())])
@@ -135,9 +168,14 @@ class PairDataset(Dataset):
         try:
             points = np.load(meta.cloud_file)
         except (OSError, ValueError) as err:
-            raise InputError(meta.cloud_file, f"expected a .npy array of fragment points ({err})") from err
+            raise InputError(
+                meta.cloud_file, f"expected a .npy array of fragment points ({err})"
+            ) from err
         if points.ndim != 2 or points.shape[1] != 3 or not np.issubdtype(points.dtype, np.floating):
-            raise InputError(meta.cloud_file, f"expected float points of shape (N, 3), found {points.dtype} {points.shape}")
+            raise InputError(
+                meta.cloud_file,
+                f"expected float points of shape (N, 3), found {points.dtype} {points.shape}",
+            )
         if len(points) == 0:
             raise InputError(meta.cloud_file, "expected a non-empty fragment, found 0 points")
         return points.astype(np.float32)
@@ -147,22 +185,35 @@ class PairDataset(Dataset):
         (prepared format 2), checked."""
         meta = self.pairs[index]
         out = []
-        for path, what in ((meta.cloud_color_file, "uint8 RGB"), (meta.cloud_normal_file, "float unit normals")):
+        for path, what in (
+            (meta.cloud_color_file, "uint8 RGB"),
+            (meta.cloud_normal_file, "float unit normals"),
+        ):
             if path is None:
-                raise InputError(meta.cloud_file, f"expected point colours and normals beside it (prepared format 2+) "
-                                                  f"for model.inputs=paper, found a pair of format {meta.format_version}; "
-                                                  "rerun `mincd-bench data prepare` into its folder")
+                raise InputError(
+                    meta.cloud_file,
+                    f"expected point colours and normals beside it (prepared format 2+) "
+                    f"for model.inputs=paper, found a pair of format {meta.format_version}; "
+                    "rerun `mincd-bench data prepare` into its folder",
+                )
             try:
                 values = np.load(path)
             except (OSError, ValueError) as err:
-                raise InputError(path, f"expected a .npy array of {what} per point ({err})") from err
+                raise InputError(
+                    path, f"expected a .npy array of {what} per point ({err})"
+                ) from err
             if values.shape != (n, 3):
-                raise InputError(path, f"expected {what} of shape ({n}, 3) (one per point of {meta.cloud_file.name}), "
-                                       f"found {values.shape}")
+                raise InputError(
+                    path,
+                    f"expected {what} of shape ({n}, 3) (one per point of {meta.cloud_file.name}), "
+                    f"found {values.shape}",
+                )
             out.append(values)
         return out[0].astype(np.uint8), out[1].astype(np.float32)
 
-    def image_normals(self, index: int, depth: np.ndarray, intrinsics: np.ndarray) -> np.ndarray | None:
+    def image_normals(
+        self, index: int, depth: np.ndarray, intrinsics: np.ndarray
+    ) -> np.ndarray | None:
         """``(H, W, 3)`` camera-frame normals of pair ``index``'s image at ``image_size`` from
         ``data.image_normals`` (None for ``none``)."""
         from mincd_bench.data.normals import depth_normals, read_normal_map, resize_normals
@@ -176,14 +227,18 @@ class PairDataset(Dataset):
         if meta.image_normal_file is None:
             from mincd_bench.data.normals import normal_map_path
 
-            raise InputError(normal_map_path(meta.image_file), f"expected a normal map for data.image_normals={source} "
-                                                               "(frame-XXXXXX.normal.png beside the frame when it was "
-                                                               "prepared, docs/inputs.md), found none in the metadata")
+            raise InputError(
+                normal_map_path(meta.image_file),
+                f"expected a normal map for data.image_normals={source} "
+                "(frame-XXXXXX.normal.png beside the frame when it was "
+                "prepared, docs/inputs.md), found none in the metadata",
+            )
         normals = read_normal_map(meta.image_normal_file)
         return resize_normals(normals, depth.shape)
 
     def paper_frames(self, index: int) -> tuple[np.ndarray, np.ndarray | None]:
-        """``(rgb (H, W, 3) uint8, image normals (H, W, 3) or None)`` at ``image_size``, cached as :meth:`frames`."""
+        """``(rgb (H, W, 3) uint8, image normals (H, W, 3) or None)`` at ``image_size``, cached as
+        :meth:`frames`."""
         cached = self._colors.get(index)
         if cached is None:
             gray, depth, intrinsics = self.frames(index)
@@ -210,10 +265,15 @@ class PairDataset(Dataset):
             gray = read_gray(meta.image_file)
             depth = read_depth(meta.depth_file, max_depth=float(self.cfg.max_depth))
             if gray.shape != depth.shape:
-                raise InputError(meta.depth_file, f"expected the size of {meta.image_file} {gray.shape[::-1]} (w, h), "
-                                                  f"found {depth.shape[::-1]}")
+                raise InputError(
+                    meta.depth_file,
+                    f"expected the size of {meta.image_file} {gray.shape[::-1]} (w, h), "
+                    f"found {depth.shape[::-1]}",
+                )
             h0, w0 = gray.shape
-            intrinsics = scale_intrinsics(np.asarray(meta.intrinsics, np.float64), width / w0, height / h0)
+            intrinsics = scale_intrinsics(
+                np.asarray(meta.intrinsics, np.float64), width / w0, height / h0
+            )
             if (h0, w0) != (height, width):
                 gray = cv2.resize(gray, (width, height), interpolation=cv2.INTER_AREA)
                 depth = resize_depth(depth, (height, width))
@@ -225,7 +285,8 @@ class PairDataset(Dataset):
         return tuple(a.copy() for a in cached)
 
     def sample(self, index: int, rng: np.random.Generator) -> PairSample:
-        """Pair ``index`` with its random point subset (and, for train, augmentation) drawn from ``rng``."""
+        """Pair ``index`` with its random point subset (and, for train, augmentation) drawn from
+        ``rng``."""
         meta = self.pairs[index]
         gray, depth, intrinsics = self.frames(index)
         points = self.load_cloud(index)
@@ -240,15 +301,25 @@ class PairDataset(Dataset):
         transform = nearest_rigid(np.asarray(meta.cloud_to_camera, np.float64))
         if self.train:
             aug = self.cfg.augment
-            moved = random_small_transform(rng, points.mean(0).astype(np.float64), aug.rotation, aug.translation_std)
+            moved = random_small_transform(
+                rng, points.mean(0).astype(np.float64), aug.rotation, aug.translation_std
+            )
             points = apply_transform(points.astype(np.float64), moved)
             if paper:
                 normals = (normals.astype(np.float64) @ moved[:3, :3].T).astype(np.float32)
             transform = transform @ np.linalg.inv(moved)
-            points = (points + rng.uniform(-aug.jitter, aug.jitter, points.shape)).astype(np.float32)
+            points = (points + rng.uniform(-aug.jitter, aug.jitter, points.shape)).astype(
+                np.float32
+            )
 
-        corr_pixels, corr_indices = gt_correspondences(depth, intrinsics, points, transform,
-                                                       self.cfg.matching_radius_3d, self.cfg.matching_radius_2d)
+        corr_pixels, corr_indices = gt_correspondences(
+            depth,
+            intrinsics,
+            points,
+            transform,
+            self.cfg.matching_radius_3d,
+            self.cfg.matching_radius_2d,
+        )
         if paper:
             from mincd_bench.data.inputs import paper_image, paper_point_feats
 
@@ -260,17 +331,25 @@ class PairDataset(Dataset):
             grey -= grey.mean()
             image, feats = torch.from_numpy(grey)[None], torch.ones(len(points), 1)
         return PairSample(
-            image=image, image_u8=torch.from_numpy(gray), depth=torch.from_numpy(depth),
-            points=torch.from_numpy(points.astype(np.float32)), feats=feats,
+            image=image,
+            image_u8=torch.from_numpy(gray),
+            depth=torch.from_numpy(depth),
+            points=torch.from_numpy(points.astype(np.float32)),
+            feats=feats,
             intrinsics=torch.from_numpy(intrinsics.astype(np.float32)),
             cloud_to_camera=torch.from_numpy(transform.astype(np.float32)),
-            corr_pixels=torch.from_numpy(corr_pixels), corr_indices=torch.from_numpy(corr_indices),
-            scene=meta.scene, dataset=meta.dataset, pair_id=meta.pair_id, overlap=float(meta.overlap),
+            corr_pixels=torch.from_numpy(corr_pixels),
+            corr_indices=torch.from_numpy(corr_indices),
+            scene=meta.scene,
+            dataset=meta.dataset,
+            pair_id=meta.pair_id,
+            overlap=float(meta.overlap),
         )
 
 
 class Collate:
-    """Picklable collate: applies the model's per-sample preprocessing (in the worker), then stacks."""
+    """Picklable collate: applies the model's per-sample preprocessing (in the worker), then
+    stacks."""
 
     def __init__(self, sample_transform: Callable[[PairSample], PairSample] | None = None):
         self.sample_transform = sample_transform

@@ -9,12 +9,13 @@ Layout::
 Required keys of each dict (2D3D-MATR): ``image_file``, ``depth_file``, ``cloud_file`` (paths
 relative to ``ROOT/data``), ``cloud_to_image`` (4x4: cloud frame -> camera frame, our
 ``cloud_to_camera``), ``overlap``, ``scene_name``. Optional keys written by ``data prepare`` and
-used when present: ``intrinsics`` (3x3), ``dataset``, ``pair_id``, ``frame_ids``, ``seq_name``, and (format 2 and up,
-``data prepare``'s ``PREPARED_FORMAT``) ``format_version``, ``cloud_color_file`` (uint8 (N, 3) RGB),
-``cloud_normal_file`` (float32 (N, 3) unit normals, cloud frame), ``image_normal_file`` (a normal map,
-:mod:`mincd_bench.data.normals`). An entry without ``format_version`` is format 1 (points only).
-Without ``dataset`` the name comes from ``ROOT/summary.json`` (``data prepare``), else the
-folder name; without ``pair_id`` it is the cloud file's path without suffix.
+used when present: ``intrinsics`` (3x3), ``dataset``, ``pair_id``, ``frame_ids``, ``seq_name``, and
+(format 2 and up, ``data prepare``'s ``PREPARED_FORMAT``) ``format_version``, ``cloud_color_file``
+(uint8 (N, 3) RGB), ``cloud_normal_file`` (float32 (N, 3) unit normals, cloud frame),
+``image_normal_file`` (a normal map, :mod:`mincd_bench.data.normals`). An entry without
+``format_version`` is format 1 (points only). Without ``dataset`` the name comes from
+``ROOT/summary.json`` (``data prepare``), else the folder name; without ``pair_id`` it is the cloud
+file's path without suffix.
 """
 
 from __future__ import annotations
@@ -31,7 +32,14 @@ from mincd_bench.data.summary import PrepareSummary
 from mincd_bench.errors import InputError
 
 SPLITS = ("train", "val", "test")
-REQUIRED_KEYS = ("image_file", "depth_file", "cloud_file", "cloud_to_image", "overlap", "scene_name")
+REQUIRED_KEYS = (
+    "image_file",
+    "depth_file",
+    "cloud_file",
+    "cloud_to_image",
+    "overlap",
+    "scene_name",
+)
 DEFAULT_INTRINSICS = np.array([[585.0, 0.0, 320.0], [0.0, 585.0, 240.0], [0.0, 0.0, 1.0]])
 
 
@@ -49,7 +57,8 @@ class PairMeta:
         split: the metadata file it came from; seq_name, frame_ids: provenance when known.
         format_version: of the prepared entry (1: points only; 2: with the two files below; 3: the
             normals from up to 128 neighbours).
-        cloud_color_file, cloud_normal_file: the cloud's per-point RGB and normals (format 2), else None.
+        cloud_color_file, cloud_normal_file: the cloud's per-point RGB and normals (format 2), else
+            None.
         image_normal_file: a precomputed normal map of the image, else None.
     """
 
@@ -77,19 +86,31 @@ def require_point_attributes(pairs: list[PairMeta], root: str | Path, why: str) 
     estimated again by a rerun); ``why`` names what needs them (``model.inputs=paper``)."""
     from mincd_bench.data.prepare import PREPARED_FORMAT
 
-    old = [p for p in pairs if p.cloud_color_file is None or p.cloud_normal_file is None
-           or p.format_version < PREPARED_FORMAT]
+    old = [
+        p
+        for p in pairs
+        if p.cloud_color_file is None
+        or p.cloud_normal_file is None
+        or p.format_version < PREPARED_FORMAT
+    ]
     if not old:
         return
     root = Path(root)
     summary = PrepareSummary.read(root)
     source = summary.provenance.source if summary is not None else "SRC"
     found = "points only" if old[0].format_version < 2 else "normals from 16 neighbours"
-    does = "it adds them in place" if old[0].format_version < 2 else "it estimates the normals again in place"
-    raise InputError(root, f"expected prepared pairs with point colours and normals (prepared format {PREPARED_FORMAT}) "
-                           f"for {why}, found {len(old)} of {len(pairs)} pairs of format {old[0].format_version} "
-                           f"({found}); rerun `mincd-bench data prepare {source} --out {root}` ({does}) "
-                           f"or use model.inputs=matr")
+    does = (
+        "it adds them in place"
+        if old[0].format_version < 2
+        else "it estimates the normals again in place"
+    )
+    raise InputError(
+        root,
+        f"expected prepared pairs with point colours and normals (prepared format "
+        f"{PREPARED_FORMAT}) for {why}, found {len(old)} of {len(pairs)} pairs of format "
+        f"{old[0].format_version} ({found}); rerun `mincd-bench data prepare {source} --out "
+        f"{root}` ({does}) or use model.inputs=matr",
+    )
 
 
 def prepare_source(root: str | Path) -> str:
@@ -116,9 +137,14 @@ def unfinished(root: str | Path) -> str | None:
         return None
     if summary is None and (is_prepared(root) or not (root / "prepare.json").is_file()):
         return None
-    found = (f"{sum(summary.pairs.values())} pairs so far" if summary is not None else "no metadata yet")
-    return (f"expected a completely prepared dataset, found one `data prepare` did not finish ({found}); rerun "
-            f"`mincd-bench data prepare {prepare_source(root)} --out {root}` with the same options to finish")
+    found = (
+        f"{sum(summary.pairs.values())} pairs so far" if summary is not None else "no metadata yet"
+    )
+    return (
+        f"expected a completely prepared dataset, found one `data prepare` did not finish "
+        f"({found}); rerun `mincd-bench data prepare {prepare_source(root)} --out {root}` with the "
+        f"same options to finish"
+    )
 
 
 def require_complete(root: str | Path) -> None:
@@ -142,24 +168,34 @@ def _metadata_file(root: Path, split: str) -> Path:
 def _check_keys(entry, where: str) -> None:
     missing = [k for k in REQUIRED_KEYS if not isinstance(entry, dict) or k not in entry]
     if missing:
-        raise InputError(where, f"expected a dict with keys {', '.join(REQUIRED_KEYS)}, missing {missing[0]}")
+        raise InputError(
+            where, f"expected a dict with keys {', '.join(REQUIRED_KEYS)}, missing {missing[0]}"
+        )
 
 
 def read_entries(root: str | Path, split: str, check_keys: bool = True) -> list[dict]:
-    """The raw list of dicts of ``ROOT/metadata/<split>.pkl`` (keys checked unless ``check_keys=False``)."""
+    """The raw list of dicts of ``ROOT/metadata/<split>.pkl`` (keys checked unless
+    ``check_keys=False``)."""
     root = Path(root)
     path = _metadata_file(root, split)
     if not path.is_file():
         present = [s for s in SPLITS if _metadata_file(root, s).is_file()]
-        raise InputError(path, f"expected the {split} metadata of a prepared dataset "
-                               f"(present: {', '.join(present) or 'no metadata/*.pkl'})")
+        raise InputError(
+            path,
+            f"expected the {split} metadata of a prepared dataset "
+            f"(present: {', '.join(present) or 'no metadata/*.pkl'})",
+        )
     try:
         with open(path, "rb") as fh:
             entries = pickle.load(fh)
     except Exception as err:  # noqa: BLE001 - any unpickling failure is bad input
-        raise InputError(path, f"expected a pickled list of pair dicts, could not read it ({type(err).__name__})") from None
+        raise InputError(
+            path, f"expected a pickled list of pair dicts, could not read it ({type(err).__name__})"
+        ) from None
     if not isinstance(entries, (list, tuple)):
-        raise InputError(path, f"expected a pickled list of pair dicts, found {type(entries).__name__}")
+        raise InputError(
+            path, f"expected a pickled list of pair dicts, found {type(entries).__name__}"
+        )
     if check_keys:
         for i, entry in enumerate(entries):
             _check_keys(entry, f"{path}[{i}]")
@@ -174,8 +210,11 @@ def _default_dataset(root: Path) -> str:
 def available_scenes(root: str | Path) -> dict[str, list[str]]:
     """Split -> sorted scene names, for each ``metadata/<split>.pkl`` present."""
     root = require_dir(root, "a prepared dataset folder (metadata/*.pkl, data/)")
-    return {s: sorted({str(e["scene_name"]) for e in read_entries(root, s)})
-            for s in SPLITS if _metadata_file(root, s).is_file()}
+    return {
+        s: sorted({str(e["scene_name"]) for e in read_entries(root, s)})
+        for s in SPLITS
+        if _metadata_file(root, s).is_file()
+    }
 
 
 class _Context:
@@ -188,8 +227,9 @@ class _Context:
 
     def intrinsics(self, scene: str) -> np.ndarray:
         if scene not in self._k:
-            self._k[scene] = read_intrinsics(self.root / "data" / scene / "camera-intrinsics.txt",
-                                             default=DEFAULT_INTRINSICS)
+            self._k[scene] = read_intrinsics(
+                self.root / "data" / scene / "camera-intrinsics.txt", default=DEFAULT_INTRINSICS
+            )
         return self._k[scene]
 
     def dataset(self) -> str:
@@ -210,24 +250,37 @@ def entry_to_pair(ctx: _Context, split: str, index: int, e: dict) -> PairMeta:
     try:
         overlap = float(e["overlap"])
     except (TypeError, ValueError):
-        raise InputError(where, f"expected a number for 'overlap', found {e['overlap']!r}") from None
+        raise InputError(
+            where, f"expected a number for 'overlap', found {e['overlap']!r}"
+        ) from None
     try:
         transform = np.asarray(e["cloud_to_image"], dtype=np.float64)
     except (TypeError, ValueError):
-        raise InputError(f"{where}.cloud_to_image", "expected a 4x4 rigid transform (numbers)") from None
+        raise InputError(
+            f"{where}.cloud_to_image", "expected a 4x4 rigid transform (numbers)"
+        ) from None
     data = ctx.root / "data"
     cloud_file = str(e["cloud_file"])
-    optional = {k: (data / str(e[k]) if e.get(k) else None)
-                for k in ("cloud_color_file", "cloud_normal_file", "image_normal_file")}
+    optional = {
+        k: (data / str(e[k]) if e.get(k) else None)
+        for k in ("cloud_color_file", "cloud_normal_file", "image_normal_file")
+    }
     return PairMeta(
-        image_file=data / str(e["image_file"]), depth_file=data / str(e["depth_file"]), cloud_file=data / cloud_file,
+        image_file=data / str(e["image_file"]),
+        depth_file=data / str(e["depth_file"]),
+        cloud_file=data / cloud_file,
         cloud_to_camera=check_rigid(transform, f"{where}.cloud_to_image"),
-        intrinsics=k, overlap=overlap, scene=scene,
+        intrinsics=k,
+        overlap=overlap,
+        scene=scene,
         dataset=str(e.get("dataset") or ctx.dataset()),
         pair_id=str(e.get("pair_id") or str(Path(cloud_file).with_suffix(""))),
-        split=split, seq_name=str(e.get("seq_name", "")),
+        split=split,
+        seq_name=str(e.get("seq_name", "")),
         frame_ids=tuple(str(f) for f in e.get("frame_ids", ())),
-        format_version=int(e.get("format_version", 1)), **optional)
+        format_version=int(e.get("format_version", 1)),
+        **optional,
+    )
 
 
 def load_pairs(root: str | Path, split: str, scenes: list[str] | None = None) -> list[PairMeta]:
@@ -243,9 +296,12 @@ def load_pairs(root: str | Path, split: str, scenes: list[str] | None = None) ->
     if scenes is not None:
         unknown = [s for s in scenes if s not in present]
         if unknown:
-            raise InputError(_metadata_file(root, split), f"expected scenes of the {split} split "
-                                                         f"({', '.join(present) or 'none'}), found unknown scene "
-                                                         f"{unknown[0]!r}")
+            raise InputError(
+                _metadata_file(root, split),
+                f"expected scenes of the {split} split "
+                f"({', '.join(present) or 'none'}), found unknown scene "
+                f"{unknown[0]!r}",
+            )
         wanted = set(scenes)
         entries = [(i, e) for i, e in entries if str(e["scene_name"]) in wanted]
     ctx = _Context(root)

@@ -11,9 +11,10 @@ RGB-D folder last) and picks the first whose ``detect`` says yes.
 from __future__ import annotations
 
 import inspect
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from mincd_bench.data import rgbd_folder, rgbdv2, scannet, sevenscenes
 from mincd_bench.data.frames import RawSequence, split_by_index
@@ -45,10 +46,14 @@ class Format:
 
 # name -> format; order = auto-detection order.
 FORMATS: dict[str, Format] = {
-    "7scenes": Format("7scenes", sevenscenes.read_7scenes, sevenscenes.detect, {"overlap_threshold": 0.5}),
+    "7scenes": Format(
+        "7scenes", sevenscenes.read_7scenes, sevenscenes.detect, {"overlap_threshold": 0.5}
+    ),
     "rgbdv2": Format("rgbdv2", rgbdv2.read_rgbdv2, rgbdv2.detect, {"overlap_threshold": 0.3}),
     "scannet": Format("scannet", scannet.read_scannet, scannet.detect, {"overlap_threshold": 0.5}),
-    "rgbd-folder": Format("rgbd-folder", rgbd_folder.read_rgbd_folder, rgbd_folder.detect, {"overlap_threshold": 0.5}),
+    "rgbd-folder": Format(
+        "rgbd-folder", rgbd_folder.read_rgbd_folder, rgbd_folder.detect, {"overlap_threshold": 0.5}
+    ),
 }
 
 
@@ -63,12 +68,17 @@ def detect_format(root: str | Path) -> Format:
     """The first format whose ``detect(root)`` is true; none -> InputError naming ``root``."""
     root = Path(root)
     if not root.is_dir():
-        raise InputError(root, "expected a dataset folder, found " + ("a file" if root.exists() else "nothing"))
+        raise InputError(
+            root, "expected a dataset folder, found " + ("a file" if root.exists() else "nothing")
+        )
     for fmt in FORMATS.values():
         if fmt.detect(root):
             return fmt
-    raise InputError(root, f"expected a raw dataset folder in one of the formats {', '.join(FORMATS)} "
-                           f"(or a prepared one with metadata/*.pkl), recognised none")
+    raise InputError(
+        root,
+        f"expected a raw dataset folder in one of the formats {', '.join(FORMATS)} "
+        f"(or a prepared one with metadata/*.pkl), recognised none",
+    )
 
 
 def resolve_format(root: str | Path, name: str = "auto") -> Format:
@@ -76,8 +86,13 @@ def resolve_format(root: str | Path, name: str = "auto") -> Format:
     return detect_format(root) if name == "auto" else get_format(name)
 
 
-def read_raw(root: str | Path, name: str = "auto", scenes: list[str] | None = None,
-             split_by_index_fraction: float | None = None, **kw) -> tuple[Format, list[RawSequence]]:
+def read_raw(
+    root: str | Path,
+    name: str = "auto",
+    scenes: list[str] | None = None,
+    split_by_index_fraction: float | None = None,
+    **kw,
+) -> tuple[Format, list[RawSequence]]:
     """Reads a raw dataset folder in format ``name`` (``auto``: detected).
 
     Args:
@@ -98,7 +113,10 @@ def read_raw(root: str | Path, name: str = "auto", scenes: list[str] | None = No
         present = sorted({s.scene for s in sequences})
         missing = [s for s in scenes if s not in present]
         if missing:
-            raise InputError(Path(root) / missing[0], f"expected one of the scenes present ({', '.join(present)})")
+            raise InputError(
+                Path(root) / missing[0],
+                f"expected one of the scenes present ({', '.join(present)})",
+            )
         sequences = [s for s in sequences if s.scene in set(scenes)]
     if split_by_index_fraction is not None:
         sequences = split_by_index(sequences, split_by_index_fraction)

@@ -1,4 +1,5 @@
-"""Dataset names -> prepared folders; the synthetic stand-ins are rendered and prepared on first use.
+"""Dataset names -> prepared folders; the synthetic stand-ins are rendered and prepared on first
+use.
 
 ``synthetic`` is an alias of ``synthetic-7scenes``. Generated data live under ``$MINCD_DATA``
 (default ``<repo>/data``): ``<name>`` holds the raw render, ``<name>-prepared`` the pairs.
@@ -56,8 +57,10 @@ class SyntheticDefault:
             return None
         from mincd_bench.data.synthetic.catalogue import grown_layout
 
-        return {scene: grown_layout(self.dataset, self.frames, self.sequences, n_train, n_test)
-                for scene, n_train, n_test in self.extra}
+        return {
+            scene: grown_layout(self.dataset, self.frames, self.sequences, n_train, n_test)
+            for scene, n_train, n_test in self.extra
+        }
 
     def spec(self) -> dict[str, Any]:
         """The spec recorded beside the prepared data and in run ids: every field that is set, and
@@ -66,43 +69,94 @@ class SyntheticDefault:
         from mincd_bench.data.synthetic import VERSION
         from mincd_bench.data.synthetic.catalogue import PRETRAIN, PRETRAIN_ROOMS
 
-        fields = ("dataset", "frames", "sequences", "fragment_stride", "val_every", "seed", "voxel", "overlap_threshold",
-                  "version")
+        fields = (
+            "dataset",
+            "frames",
+            "sequences",
+            "fragment_stride",
+            "val_every",
+            "seed",
+            "voxel",
+            "overlap_threshold",
+            "version",
+        )
         rooms = {"rooms": PRETRAIN_ROOMS} if self.dataset == PRETRAIN else {}
-        extra = {"extra_sequences": {scene: {"train": n_train, "test": n_test} for scene, n_train, n_test in self.extra}} \
-            if self.extra else {}
-        return {**{k: getattr(self, k) for k in fields if getattr(self, k) is not None}, **rooms, **extra,
-                "renderer_version": VERSION}
+        extra = (
+            {
+                "extra_sequences": {
+                    scene: {"train": n_train, "test": n_test}
+                    for scene, n_train, n_test in self.extra
+                }
+            }
+            if self.extra
+            else {}
+        )
+        return {
+            **{k: getattr(self, k) for k in fields if getattr(self, k) is not None},
+            **rooms,
+            **extra,
+            "renderer_version": VERSION,
+        }
 
 
 # The embedded defaults (the same for every profile, so one render serves all).
-# 7-Scenes stand-in: 5 sequences of 100 frames per scene (4 train, 1 test), each a stretch of its own
-# random loop through the room, so the test stretch sees what some train stretch saw (with the former
-# 3 x 50 frames, office's test cameras were 3.4-3.8 m from every train camera); fragments of 25 frames
-# every 5 -> 16 per sequence; every 6th fragment of a train sequence is validation. Every default is
-# prepared at 2 cm voxels: `data prepare`'s 1 cm default wrote 3.2 GB and took ~30 min here for clouds
-# that the cpu profile cuts to 4096 points (the paper profile: 30 000 of the ~190k left at 2 cm).
-# Version 2 grows every scene's test split and the train split of Table 1's training scenes (chess,
-# office, kitchen; Table 2 trains on kitchen) by more sequences of 100 frames after those five, so
-# that a paired comparison resolves (docs/comparison.md): at least 120 test pairs a scene and 300
-# train pairs a training scene, sized from the pairs the five sequences kept (office keeps about
-# 11 of a test sequence's 16 fragments and 7.5 of a train sequence's 14, the other scenes nearly all).
-# Sequences 1-5 render as in version 1 (their frames, split and pairs are version 1's).
-SEVEN_SCENES_EXTRA = (("chess", 19, 8), ("fire", 0, 8), ("heads", 0, 8), ("office", 38, 13), ("pumpkin", 0, 8),
-                      ("kitchen", 19, 8), ("stairs", 0, 8))  # (scene, more train, more test sequences)
+# 7-Scenes stand-in: 5 sequences of 100 frames per scene (4 train, 1 test), each a stretch of its
+# own random loop through the room, so the test stretch sees what some train stretch saw (with the
+# former 3 x 50 frames, office's test cameras were 3.4-3.8 m from every train camera); fragments of
+# 25 frames every 5 -> 16 per sequence; every 6th fragment of a train sequence is validation. Every
+# default is prepared at 2 cm voxels: `data prepare`'s 1 cm default wrote 3.2 GB and took ~30 min
+# here for clouds that the cpu profile cuts to 4096 points (the paper profile: 30 000 of the ~190k
+# left at 2 cm). Version 2 grows every scene's test split and the train split of Table 1's training
+# scenes (chess, office, kitchen; Table 2 trains on kitchen) by more sequences of 100 frames after
+# those five, so that a paired comparison resolves (docs/comparison.md): at least 120 test pairs a
+# scene and 300 train pairs a training scene, sized from the pairs the five sequences kept (office
+# keeps about 11 of a test sequence's 16 fragments and 7.5 of a train sequence's 14, the other
+# scenes nearly all). Sequences 1-5 render as in version 1 (their frames, split and pairs are
+# version 1's).
+SEVEN_SCENES_EXTRA = (
+    ("chess", 19, 8),
+    ("fire", 0, 8),
+    ("heads", 0, 8),
+    ("office", 38, 13),
+    ("pumpkin", 0, 8),
+    ("kitchen", 19, 8),
+    ("stairs", 0, 8),
+)  # (scene, more train, more test sequences)
 SYNTHETIC = {
-    "synthetic-7scenes": SyntheticDefault("7scenes", frames=500, sequences=5, fragment_stride=5, val_every=6,
-                                          voxel=0.02, version=2, extra=SEVEN_SCENES_EXTRA),
-    "synthetic-rgbdv2-like": SyntheticDefault("rgbdv2-like", frames=50, fragment_stride=5, val_every=0, voxel=0.02),
-    "synthetic-scannet-like": SyntheticDefault("scannet-like", frames=50, fragment_stride=5, val_every=0, voxel=0.02),
-    "synthetic-realsense-like": SyntheticDefault("realsense-like", frames=50, fragment_stride=5, val_every=0,
-                                                 voxel=0.02),
-    # The MATR trunk's pretraining set: PRETRAIN_ROOMS rooms of each of the 10 styles from another seed
-    # and scene indices (data/synthetic/catalogue.py), 2 sequences of 60 frames per room; room r4 of each style is
-    # validation (its test split). Prepared at 2 cm voxels (the cpu profile keeps 4096 points of a
-    # fragment) and pairs kept from overlap 0.4 (7-Scenes: 0.5; at 0.5 only ~45 % of these fragments are kept).
-    "synthetic-pretrain": SyntheticDefault("pretrain", frames=120, sequences=2, fragment_stride=5, val_every=0,
-                                           seed=1, voxel=0.02, overlap_threshold=0.4),
+    "synthetic-7scenes": SyntheticDefault(
+        "7scenes",
+        frames=500,
+        sequences=5,
+        fragment_stride=5,
+        val_every=6,
+        voxel=0.02,
+        version=2,
+        extra=SEVEN_SCENES_EXTRA,
+    ),
+    "synthetic-rgbdv2-like": SyntheticDefault(
+        "rgbdv2-like", frames=50, fragment_stride=5, val_every=0, voxel=0.02
+    ),
+    "synthetic-scannet-like": SyntheticDefault(
+        "scannet-like", frames=50, fragment_stride=5, val_every=0, voxel=0.02
+    ),
+    "synthetic-realsense-like": SyntheticDefault(
+        "realsense-like", frames=50, fragment_stride=5, val_every=0, voxel=0.02
+    ),
+    # The MATR trunk's pretraining set: PRETRAIN_ROOMS rooms of each of the 10 styles from another
+    # seed and scene indices (data/synthetic/catalogue.py), 2 sequences of 60 frames per room; room
+    # r4 of each style is validation (its test split). Prepared at 2 cm voxels (the cpu profile
+    # keeps 4096 points of a fragment) and pairs kept from overlap 0.4 (7-Scenes: 0.5; at 0.5 only
+    # ~45 % of these fragments are kept).
+    "synthetic-pretrain": SyntheticDefault(
+        "pretrain",
+        frames=120,
+        sequences=2,
+        fragment_stride=5,
+        val_every=0,
+        seed=1,
+        voxel=0.02,
+        overlap_threshold=0.4,
+    ),
 }
 ALIASES = {"synthetic": "synthetic-7scenes"}
 
@@ -126,7 +180,8 @@ SPEC_FILE = "synthetic-spec.json"
 
 
 def synthetic_spec(data: str) -> dict[str, Any] | None:
-    """The render + prepare spec behind an embedded dataset name (``synthetic``, a stand-in), else None."""
+    """The render + prepare spec behind an embedded dataset name (``synthetic``, a stand-in), else
+    None."""
     name = ALIASES.get(str(data), str(data))
     return SYNTHETIC[name].spec() if name in SYNTHETIC else None
 
@@ -134,14 +189,16 @@ def synthetic_spec(data: str) -> dict[str, Any] | None:
 # What a first use costs on a 2-core AMD EPYC (CPU time of one process with one thread, as
 # benchmarks/first_use.py measures them: results/bench/first_use.md): render one 640x480 frame
 # (ray casting, shading, PNG writing), build one scene (meshes, textures) per process, prepare one
-# fragment (fuse 25 depth frames at 2 cm, overlap, write). Used only for the announcement's estimate;
-# for office's first run it gives 180 s, measured (machine otherwise idle): render 107 s + prepare 66 s.
+# fragment (fuse 25 depth frames at 2 cm, overlap, write). Used only for the announcement's
+# estimate; for office's first run it gives 180 s, measured (machine otherwise idle): render 107 s +
+# prepare 66 s.
 RENDER_S_PER_FRAME = 0.19
 BUILD_S_PER_SCENE = 1.5
 PREPARE_S_PER_FRAGMENT = 0.70
 START_S = 8.0  # spawning the worker processes and importing open3d / torch in them, both passes
 
-PARTS_FILE = "synthetic-parts.json"  # the sequences prepared so far (absent: all, if summary.json says complete)
+# the sequences prepared so far (absent: all, if summary.json says complete)
+PARTS_FILE = "synthetic-parts.json"
 
 # What a caller needs of a dataset: split ("train" = its train and val pairs, "test") -> scene names
 # (None: every scene). ``None`` instead of a dict: everything.
@@ -160,14 +217,14 @@ class DataPlan:
     name: str
     raw: Path
     prepared: Path
-    rebuild: bool                        # the prepared pairs are of another spec: deleted first
-    sequences: list[tuple[str, int]]     # every (scene, sequence) the need covers
-    render: dict[tuple[str, int], int]   # (scene, sequence) -> frames missing
+    rebuild: bool  # the prepared pairs are of another spec: deleted first
+    sequences: list[tuple[str, int]]  # every (scene, sequence) the need covers
+    render: dict[tuple[str, int], int]  # (scene, sequence) -> frames missing
     prepare: dict[tuple[str, int], int]  # (scene, sequence) -> fragments to prepare
-    total_frames: int                    # of the whole default (every scene and sequence)
-    full: bool                           # the need covers every sequence
+    total_frames: int  # of the whole default (every scene and sequence)
+    full: bool  # the need covers every sequence
     workers: int
-    parts: set[str] | None = None        # the sequences prepared before (None: all)
+    parts: set[str] | None = None  # the sequences prepared before (None: all)
 
     @property
     def frames(self) -> int:
@@ -180,7 +237,8 @@ class DataPlan:
     @property
     def whole(self) -> bool:
         """Every sequence, none prepared before: one render and one prepare of the whole default
-        (otherwise only the sequences still to prepare, so that no prepared one needs its frames)."""
+        (otherwise only the sequences still to prepare, so that no prepared one needs its
+        frames)."""
         return self.full and self.parts == set()
 
     @property
@@ -192,8 +250,12 @@ class DataPlan:
         if self.done:
             return 0.0
         scenes = len({scene for scene, _ in self.render})
-        render = (self.frames * RENDER_S_PER_FRAME + (scenes + self.workers - 1) * BUILD_S_PER_SCENE) / self.workers
-        prepare = self.fragments * PREPARE_S_PER_FRAGMENT / max(1, min(self.workers, len(self.prepare)))
+        render = (
+            self.frames * RENDER_S_PER_FRAME + (scenes + self.workers - 1) * BUILD_S_PER_SCENE
+        ) / self.workers
+        prepare = (
+            self.fragments * PREPARE_S_PER_FRAGMENT / max(1, min(self.workers, len(self.prepare)))
+        )
         return START_S + render + prepare
 
     def describe(self) -> str:
@@ -201,20 +263,32 @@ class DataPlan:
         it may be interrupted."""
         if self.done:
             return f"{self.name}: rendered and prepared ({_where(self.prepared)})"
-        which = ("every sequence" if self.full else
-                 f"the {len(self.sequences)} sequences asked for ({_covered(self.sequences)})")
+        which = (
+            "every sequence"
+            if self.full
+            else f"the {len(self.sequences)} sequences asked for ({_covered(self.sequences)})"
+        )
         lines = []
         if self.frames:
-            lines.append(f"{self.name}: rendering {self.frames} of its {self.total_frames} frames, {which}, at "
-                         f"640x480 in {self.workers} processes into {_where(self.raw)}")
-            lines.append(f"then preparing {self.fragments} fragments ({len(self.prepare)} sequences) into "
-                         f"{_where(self.prepared)}")
+            lines.append(
+                f"{self.name}: rendering {self.frames} of its {self.total_frames} frames, {which}, "
+                f"at 640x480 in {self.workers} processes into {_where(self.raw)}"
+            )
+            lines.append(
+                f"then preparing {self.fragments} fragments ({len(self.prepare)} sequences) into "
+                f"{_where(self.prepared)}"
+            )
         else:
-            lines.append(f"{self.name}: preparing {self.fragments} fragments ({len(self.prepare)} sequences, "
-                         f"{which}) into {_where(self.prepared)}")
-        lines.append(f"about {max(1, round(self.estimate_s() / 60))} min here (estimated from rates measured on "
-                     f"a 2-core CPU: {RENDER_S_PER_FRAME:.2f} s per frame, {PREPARE_S_PER_FRAGMENT:.2f} s per "
-                     f"fragment, per process); safe to interrupt: a rerun continues where it stopped")
+            lines.append(
+                f"{self.name}: preparing {self.fragments} fragments ({len(self.prepare)} "
+                f"sequences, {which}) into {_where(self.prepared)}"
+            )
+        lines.append(
+            f"about {max(1, round(self.estimate_s() / 60))} min here (estimated from rates "
+            f"measured on a 2-core CPU: {RENDER_S_PER_FRAME:.2f} s per frame, "
+            f"{PREPARE_S_PER_FRAGMENT:.2f} s per fragment, per process); safe to interrupt: a "
+            f"rerun continues where it stopped"
+        )
         return "\n  ".join(lines)
 
 
@@ -239,7 +313,8 @@ def _span(numbers: list[int]) -> str:
 
 
 def _covered(sequences: list[tuple[str, int]]) -> str:
-    """``office 1-5; chess, fire 5``: scenes with the same sequence numbers together, in layout order."""
+    """``office 1-5; chess, fire 5``: scenes with the same sequence numbers together, in layout
+    order."""
     by_scene: dict[str, list[int]] = {}
     for scene, seq in sequences:
         by_scene.setdefault(scene, []).append(seq)
@@ -260,7 +335,10 @@ def _layout(name: str) -> tuple[list[str], dict[str, tuple[list[int], list[int],
     scenes = list(synthetic.scene_names(dataset))
     sizes = synthetic.sequence_sizes(frames, n_seq)
     grown = default.layout() or {}
-    return scenes, {scene: grown.get(scene) or (sizes, *synthetic.splits(dataset, n_seq, scene)) for scene in scenes}
+    return scenes, {
+        scene: grown.get(scene) or (sizes, *synthetic.splits(dataset, n_seq, scene))
+        for scene in scenes
+    }
 
 
 def _needed(name: str, need) -> list[tuple[str, int]]:
@@ -278,7 +356,12 @@ def _needed(name: str, need) -> list[tuple[str, int]]:
             raise InputError(unknown[0], f"expected a scene of {name} ({', '.join(scenes)})")
         for scene in names:
             wanted.update((scene, seq) for seq in layout[scene][1 if split == "train" else 2])
-    return [(scene, seq) for scene in scenes for seq in range(1, len(layout[scene][0]) + 1) if (scene, seq) in wanted]
+    return [
+        (scene, seq)
+        for scene in scenes
+        for seq in range(1, len(layout[scene][0]) + 1)
+        if (scene, seq) in wanted
+    ]
 
 
 def _grown(current: dict[str, Any] | None, record: dict[str, Any]) -> bool:
@@ -288,7 +371,10 @@ def _grown(current: dict[str, Any] | None, record: dict[str, Any]) -> bool:
     if current is None or "rooms" not in record or not isinstance(current.get("rooms"), int):
         return False
     rest = {k: v for k, v in current.items() if k != "rooms"}
-    return rest == {k: v for k, v in record.items() if k != "rooms"} and current["rooms"] < record["rooms"]
+    return (
+        rest == {k: v for k, v in record.items() if k != "rooms"}
+        and current["rooms"] < record["rooms"]
+    )
 
 
 def _older_format(prepared: Path) -> bool:
@@ -296,7 +382,10 @@ def _older_format(prepared: Path) -> bool:
     from mincd_bench.data.prepare import PREPARED_FORMAT
 
     try:
-        return int(json.loads((prepared / "prepare.json").read_text()).get("format_version", 1)) < PREPARED_FORMAT
+        return (
+            int(json.loads((prepared / "prepare.json").read_text()).get("format_version", 1))
+            < PREPARED_FORMAT
+        )
     except (OSError, ValueError):
         return False
 
@@ -318,7 +407,11 @@ def _prepared_parts(name: str, prepared: Path, rooms_before: int | None) -> set[
     from mincd_bench.data.synthetic.catalogue import pretrain_room
 
     # complete for the rooms it had: every sequence of those
-    return {_seq_key(scene, seq) for scene, seq in _needed(name, None) if pretrain_room(scene) < rooms_before}
+    return {
+        _seq_key(scene, seq)
+        for scene, seq in _needed(name, None)
+        if pretrain_room(scene) < rooms_before
+    }
 
 
 def plan_synthetic(name: str, need=None) -> DataPlan:
@@ -346,14 +439,27 @@ def plan_synthetic(name: str, need=None) -> DataPlan:
         missing = n if not seq_dir.is_dir() else sum(not frame_done(seq_dir, f) for f in range(n))
         if missing:
             render[(scene, seq)] = missing
-        todo[(scene, seq)] = len(fragment_starts(n, PrepareOptions.fragment_frames, default.fragment_stride))
-    return DataPlan(name, raw, prepared, prepared.exists() and not kept, sequences, render, todo,
-                    total_frames=sum(sum(layout[scene][0]) for scene in scenes),
-                    full=len(sequences) == sum(len(layout[scene][0]) for scene in scenes),
-                    workers=max(1, min(2, os.cpu_count() or 1)), parts=parts)
+        todo[(scene, seq)] = len(
+            fragment_starts(n, PrepareOptions.fragment_frames, default.fragment_stride)
+        )
+    return DataPlan(
+        name,
+        raw,
+        prepared,
+        prepared.exists() and not kept,
+        sequences,
+        render,
+        todo,
+        total_frames=sum(sum(layout[scene][0]) for scene in scenes),
+        full=len(sequences) == sum(len(layout[scene][0]) for scene in scenes),
+        workers=max(1, min(2, os.cpu_count() or 1)),
+        parts=parts,
+    )
 
 
-def ensure_synthetic(name: str, progress: bool = True, need=None, announce: bool | None = None) -> Path:
+def ensure_synthetic(
+    name: str, progress: bool = True, need=None, announce: bool | None = None
+) -> Path:
     """Renders and prepares what ``need`` asks of a synthetic stand-in unless it is there; returns
     the prepared root.
 
@@ -371,9 +477,9 @@ def ensure_synthetic(name: str, progress: bool = True, need=None, announce: bool
     """
     import shutil
 
-    from mincd_bench.file_lock import file_lock
     from mincd_bench.data.prepare import PrepareOptions, prepare_dataset
     from mincd_bench.data.synthetic import synthesize
+    from mincd_bench.file_lock import file_lock
 
     name = ALIASES.get(name, name)
     plan = plan_synthetic(name, need)
@@ -390,36 +496,70 @@ def ensure_synthetic(name: str, progress: bool = True, need=None, announce: bool
         if plan.rebuild:
             shutil.rmtree(prepared)  # pairs of another spec (or of a release before spec files)
         grown = {"layout": default.layout()} if default.extra else {}
-        synthesize(plan.raw, dataset=default.dataset, frames=default.frames, sequences=default.sequences,
-                   seed=default.seed, progress=progress,  # resumable: frames already written are skipped
-                   only=None if plan.whole else set(plan.prepare), **grown)  # what is prepared needs no frames
+        synthesize(
+            plan.raw,
+            dataset=default.dataset,
+            frames=default.frames,
+            sequences=default.sequences,
+            seed=default.seed,
+            progress=progress,  # resumable: frames already written are skipped
+            only=None if plan.whole else set(plan.prepare),
+            **grown,
+        )  # what is prepared needs no frames
         prepared.mkdir(parents=True, exist_ok=True)
-        (prepared / SPEC_FILE).write_text(json.dumps(default.spec(), indent=2))  # before preparing: a prepare resumes
-        opts = PrepareOptions(fragment_stride=default.fragment_stride, val_every=default.val_every,
-                              voxel=default.voxel, overlap_threshold=default.overlap_threshold)
+        (prepared / SPEC_FILE).write_text(
+            json.dumps(default.spec(), indent=2)
+        )  # before preparing: a prepare resumes
+        opts = PrepareOptions(
+            fragment_stride=default.fragment_stride,
+            val_every=default.val_every,
+            voxel=default.voxel,
+            overlap_threshold=default.overlap_threshold,
+        )
         keys = [_seq_key(scene, seq) for scene, seq in plan.prepare]
-        if not plan.whole:  # first, so that a prepare cut short is never taken for a complete folder
-            (prepared / PARTS_FILE).write_text(json.dumps({"sequences": sorted(plan.parts or ())}, indent=2))
-        prepare_dataset(plan.raw, prepared, opts, progress=progress,
-                        **({} if plan.whole else {"sequences": keys}))
+        if (
+            not plan.whole
+        ):  # first, so that a prepare cut short is never taken for a complete folder
+            (prepared / PARTS_FILE).write_text(
+                json.dumps({"sequences": sorted(plan.parts or ())}, indent=2)
+            )
+        prepare_dataset(
+            plan.raw,
+            prepared,
+            opts,
+            progress=progress,
+            **({} if plan.whole else {"sequences": keys}),
+        )
         parts = sorted(set(plan.parts or ()) | set(keys))  # plan.parts is empty after a rebuild
         every = len(_needed(name, None))
         if not plan.whole and len(parts) < every:
             (prepared / PARTS_FILE).write_text(json.dumps({"sequences": parts}, indent=2))
-            summary = PrepareSummary.read(prepared)  # prepare called it complete: complete for what was asked
-            dataclasses.replace(summary, complete=False, sequences_prepared=len(parts), sequences=every).write(prepared)
+            summary = PrepareSummary.read(
+                prepared
+            )  # prepare called it complete: complete for what was asked
+            dataclasses.replace(
+                summary, complete=False, sequences_prepared=len(parts), sequences=every
+            ).write(prepared)
         else:
-            (prepared / PARTS_FILE).unlink(missing_ok=True)  # every sequence: summary.json says complete
+            (prepared / PARTS_FILE).unlink(
+                missing_ok=True
+            )  # every sequence: summary.json says complete
     return prepared
 
 
-def resolve_data(data: str | Path, create: bool = True, progress: bool = True, need=None) -> ResolvedData:
+def resolve_data(
+    data: str | Path, create: bool = True, progress: bool = True, need=None
+) -> ResolvedData:
     """``synthetic`` / a stand-in name / a prepared folder -> :class:`ResolvedData`; ``need``: what
     of a synthetic stand-in to render and prepare (see :func:`ensure_synthetic`)."""
     text = str(data)
     name = ALIASES.get(text, text)
     if name in SYNTHETIC:
-        root = ensure_synthetic(name, progress, need=need) if create else data_home() / f"{name}-prepared"
+        root = (
+            ensure_synthetic(name, progress, need=need)
+            if create
+            else data_home() / f"{name}-prepared"
+        )
         return ResolvedData(name, root, True, PrepareSummary.read(root))
     root = Path(text).expanduser()
     if not root.exists():
@@ -427,8 +567,11 @@ def resolve_data(data: str | Path, create: bool = True, progress: bool = True, n
         raise InputError(text, f"expected a prepared dataset folder or one of: {names}")
     require_complete(root)  # a folder `data prepare` did not finish: the command that finishes it
     if not is_prepared(root):
-        raise InputError(root, "expected a prepared dataset (metadata/*.pkl); for a raw release run "
-                               f"`mincd-bench data prepare {root} --out {root}-prepared` first")
+        raise InputError(
+            root,
+            "expected a prepared dataset (metadata/*.pkl); for a raw release run "
+            f"`mincd-bench data prepare {root} --out {root}-prepared` first",
+        )
     summary = PrepareSummary.read(root)
     if summary is None:
         return ResolvedData(root.name, root.resolve(), False)

@@ -28,7 +28,9 @@ class EpochSeeded(Dataset):
 
     def __getitem__(self, key):
         epoch, index = key
-        return self.pairs.sample(int(index), np.random.default_rng([self.seed, int(epoch), int(index), 7919]))
+        return self.pairs.sample(
+            int(index), np.random.default_rng([self.seed, int(epoch), int(index), 7919])
+        )
 
 
 class ResumableSampler(DistributedSampler):
@@ -38,7 +40,14 @@ class ResumableSampler(DistributedSampler):
     ``(epoch, index)`` keys. :meth:`resume` skips the first samples, once."""
 
     def __init__(self, dataset, seed: int, num_replicas: int = 1, rank: int = 0, order=None):
-        super().__init__(dataset, num_replicas=num_replicas, rank=rank, shuffle=True, seed=int(seed), drop_last=False)
+        super().__init__(
+            dataset,
+            num_replicas=num_replicas,
+            rank=rank,
+            shuffle=True,
+            seed=int(seed),
+            drop_last=False,
+        )
         self.order = order
         if order is not None:
             self.num_samples = -(-len(order) // self.num_replicas)
@@ -54,8 +63,10 @@ class ResumableSampler(DistributedSampler):
             return list(super().__iter__())
         self.order.set_epoch(self.epoch)
         indices = [int(i) for i in self.order]
-        indices += indices[: self.total_size - len(indices)]  # DDP: pad to an even share, as DistributedSampler
-        return indices[self.rank:self.total_size:self.num_replicas]
+        indices += indices[
+            : self.total_size - len(indices)
+        ]  # DDP: pad to an even share, as DistributedSampler
+        return indices[self.rank : self.total_size : self.num_replicas]
 
     def __iter__(self):
         epoch, skip = self.epoch, self.skip
@@ -73,13 +84,18 @@ class ResumableLoader(DataLoader):
         t = self.trainer
         if t is None:
             return {"epoch": 0, "batches": 0}
-        epoch, done = int(t.current_epoch), int(t.fit_loop.epoch_loop.batch_progress.current.processed)
+        epoch, done = (
+            int(t.current_epoch),
+            int(t.fit_loop.epoch_loop.batch_progress.current.processed),
+        )
         if done >= t.num_training_batches:  # saved at the epoch's end: the next one starts afresh
             epoch, done = epoch + 1, 0
         return {"epoch": epoch, "batches": done}
 
     def load_state_dict(self, state_dict: dict[str, int]) -> None:
-        self.sampler.resume(int(state_dict["epoch"]), int(state_dict["batches"]) * int(self.batch_size))
+        self.sampler.resume(
+            int(state_dict["epoch"]), int(state_dict["batches"]) * int(self.batch_size)
+        )
 
 
 def resumable_loader(pairs, seed: int, trainer=None, order=None, **kwargs) -> ResumableLoader:
@@ -90,7 +106,11 @@ def resumable_loader(pairs, seed: int, trainer=None, order=None, **kwargs) -> Re
     if torch.distributed.is_available() and torch.distributed.is_initialized():
         world, rank = torch.distributed.get_world_size(), torch.distributed.get_rank()
     dataset = EpochSeeded(pairs, seed)
-    loader = ResumableLoader(dataset, sampler=ResumableSampler(dataset, seed, world, rank, order),
-                             generator=torch.Generator().manual_seed(int(seed) % 2**63), **kwargs)
+    loader = ResumableLoader(
+        dataset,
+        sampler=ResumableSampler(dataset, seed, world, rank, order),
+        generator=torch.Generator().manual_seed(int(seed) % 2**63),
+        **kwargs,
+    )
     loader.trainer = trainer
     return loader

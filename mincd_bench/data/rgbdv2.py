@@ -44,8 +44,12 @@ INTRINSICS = np.array([[570.3, 0.0, 320.0], [0.0, 570.3, 240.0], [0.0, 0.0, 1.0]
 IMAGE_SIZE = (480, 640)  # (H, W) of colour and depth
 DEPTH_SCALE = 1000.0  # millimetres
 DEPTH_INVALID = (0,)
-MATR_SPLIT = {**{n: "train" for n in range(1, 9)}, 9: "val", 10: "val",
-              **{n: "test" for n in range(11, 15)}}
+MATR_SPLIT = {
+    **{n: "train" for n in range(1, 9)},
+    9: "val",
+    10: "val",
+    **{n: "test" for n in range(11, 15)},
+}
 SPLITS = ("matr", "all-test")
 QUAT_UNIT_TOL = 1e-3  # | |q| - 1 | above this -> not a unit quaternion
 
@@ -62,7 +66,8 @@ def _release_root(root: Path) -> Path:
 
 
 def detect(root: str | Path) -> bool:
-    """True if ``root`` (or ``root/rgbd-scenes-v2``) has ``imgs/scene_NN/`` folders and ``pc/*.pose``."""
+    """True if ``root`` (or ``root/rgbd-scenes-v2``) has ``imgs/scene_NN/`` folders and
+    ``pc/*.pose``."""
     root = _release_root(Path(root))
     imgs, pc = root / "imgs", root / "pc"
     if not imgs.is_dir() or not pc.is_dir():
@@ -76,11 +81,14 @@ def quaternion_to_rotation(q: np.ndarray) -> np.ndarray:
     q = np.asarray(q, dtype=np.float64)
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     w, x, y, z = np.moveaxis(q, -1, 0)
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], -2)
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
 
 
 def read_pose_file(path: str | Path, quaternion: str = "wxyz") -> np.ndarray:
@@ -92,7 +100,9 @@ def read_pose_file(path: str | Path, quaternion: str = "wxyz") -> np.ndarray:
     """
     if quaternion not in ("wxyz", "xyzw"):
         raise InputError("quaternion", f"expected 'wxyz' or 'xyzw', found {quaternion!r}")
-    path = require_file(path, "an RGB-D Scenes V2 pose file (one 'qw qx qy qz x y z' line per frame)")
+    path = require_file(
+        path, "an RGB-D Scenes V2 pose file (one 'qw qx qy qz x y z' line per frame)"
+    )
     poses = []
     for lineno, line in enumerate(path.read_text().splitlines(), start=1):
         if not line.strip():
@@ -101,7 +111,9 @@ def read_pose_file(path: str | Path, quaternion: str = "wxyz") -> np.ndarray:
         try:
             values = np.array(line.split(), dtype=np.float64)
         except ValueError:
-            raise InputError(where, "expected 7 numbers 'qw qx qy qz x y z', found non-numeric text") from None
+            raise InputError(
+                where, "expected 7 numbers 'qw qx qy qz x y z', found non-numeric text"
+            ) from None
         if values.size != 7:
             raise InputError(where, f"expected 7 numbers 'qw qx qy qz x y z', found {values.size}")
         if not np.isfinite(values).all():
@@ -109,13 +121,17 @@ def read_pose_file(path: str | Path, quaternion: str = "wxyz") -> np.ndarray:
         quat = values[:4] if quaternion == "wxyz" else values[[3, 0, 1, 2]]
         norm = float(np.linalg.norm(quat))
         if abs(norm - 1.0) > QUAT_UNIT_TOL:
-            raise InputError(where, f"expected a unit quaternion in the first 4 numbers, found norm {norm:.4g}")
+            raise InputError(
+                where, f"expected a unit quaternion in the first 4 numbers, found norm {norm:.4g}"
+            )
         pose = np.eye(4)
         pose[:3, :3] = quaternion_to_rotation(quat)
         pose[:3, 3] = values[4:]
         poses.append(check_rigid(pose, where))
     if not poses:
-        raise InputError(path, "expected one 'qw qx qy qz x y z' line per frame, found an empty file")
+        raise InputError(
+            path, "expected one 'qw qx qy qz x y z' line per frame, found an empty file"
+        )
     return np.stack(poses)
 
 
@@ -133,53 +149,90 @@ def _scene_number(name: str | int, root: Path) -> int:
 def _read_scene(root: Path, number: int, split: str, quaternion: str) -> RawSequence:
     scene = f"scene_{number:02d}"
     img_dir = root / "imgs" / scene
-    color_files = sorted((p for p in img_dir.iterdir() if _COLOR_RE.match(p.name)),
-                         key=lambda p: int(_COLOR_RE.match(p.name).group(1)))
+    color_files = sorted(
+        (p for p in img_dir.iterdir() if _COLOR_RE.match(p.name)),
+        key=lambda p: int(_COLOR_RE.match(p.name).group(1)),
+    )
     if not color_files:
         raise InputError(img_dir, "expected XXXXX-color.png / XXXXX-depth.png frames, found none")
     pose_file = root / "pc" / f"{number:02d}.pose"
     poses = read_pose_file(pose_file, quaternion)
     if len(poses) != len(color_files):
-        raise InputError(pose_file, f"expected one pose line per frame of {img_dir} "
-                                    f"({len(color_files)} frames), found {len(poses)} lines")
+        raise InputError(
+            pose_file,
+            f"expected one pose line per frame of {img_dir} "
+            f"({len(color_files)} frames), found {len(poses)} lines",
+        )
     frames = []
-    for index, (color_file, pose) in enumerate(zip(color_files, poses)):
+    for index, (color_file, pose) in enumerate(zip(color_files, poses, strict=False)):
         stem = _COLOR_RE.match(color_file.name).group(1)
         if int(stem) != index:
-            raise InputError(color_file, f"expected frames numbered 00000, 00001, ... without gaps "
-                                         f"(frame {index} pairs with pose line {index + 1}), found {stem}")
-        depth_file = require_file(img_dir / f"{stem}-depth.png", f"the depth PNG of {color_file.name}")
-        frames.append(Frame(frame_id=stem, color_file=color_file, depth_file=depth_file,
-                            camera_to_world=pose, intrinsics=INTRINSICS.copy(), depth_scale=DEPTH_SCALE,
-                            depth_invalid=DEPTH_INVALID))
+            raise InputError(
+                color_file,
+                f"expected frames numbered 00000, 00001, ... without gaps "
+                f"(frame {index} pairs with pose line {index + 1}), found {stem}",
+            )
+        depth_file = require_file(
+            img_dir / f"{stem}-depth.png", f"the depth PNG of {color_file.name}"
+        )
+        frames.append(
+            Frame(
+                frame_id=stem,
+                color_file=color_file,
+                depth_file=depth_file,
+                camera_to_world=pose,
+                intrinsics=INTRINSICS.copy(),
+                depth_scale=DEPTH_SCALE,
+                depth_invalid=DEPTH_INVALID,
+            )
+        )
     for file, what in ((frames[0].depth_file, "depth"), (frames[0].color_file, "colour")):
-        size = read_depth(file).shape if what == "depth" else image_size(file)  # depth: also checks 16-bit
+        size = (
+            read_depth(file).shape if what == "depth" else image_size(file)
+        )  # depth: also checks 16-bit
         if size != IMAGE_SIZE:
-            raise InputError(file, f"expected a {IMAGE_SIZE[1]}x{IMAGE_SIZE[0]} {what} image (the intrinsics "
-                                   f"fx=fy=570.3, cx=320, cy=240 are for that size), found {size[1]}x{size[0]}")
+            raise InputError(
+                file,
+                f"expected a {IMAGE_SIZE[1]}x{IMAGE_SIZE[0]} {what} image (the intrinsics "
+                f"fx=fy=570.3, cx=320, cy=240 are for that size), found {size[1]}x{size[0]}",
+            )
     return RawSequence(dataset=DATASET, scene=scene, name=scene, split=split, frames=frames)
 
 
-def read_rgbdv2(root: str | Path, split: str = "matr", scenes: list[str | int] | None = None,
-                quaternion: str = "wxyz") -> list[RawSequence]:
-    """RGB-D Scenes V2 release -> one RawSequence per scene (``scene_NN``; its one sequence has the same name).
+def read_rgbdv2(
+    root: str | Path,
+    split: str = "matr",
+    scenes: list[str | int] | None = None,
+    quaternion: str = "wxyz",
+) -> list[RawSequence]:
+    """RGB-D Scenes V2 release -> one RawSequence per scene (``scene_NN``; its one sequence has the
+    same name).
 
     Args:
         root: the ``rgbd-scenes-v2`` folder (with ``imgs/`` and ``pc/``) or its parent.
         split: ``"matr"`` (2D3D-MATR: 1-8 train, 9-10 val, 11-14 test) or ``"all-test"``.
-        scenes: subset to read (``"scene_11"``, ``"11"`` or ``11``); default every ``imgs/scene_NN``.
-        quaternion: order of the rotation numbers in ``NN.pose``: ``"wxyz"`` (release) or ``"xyzw"``.
+        scenes: subset to read (``"scene_11"``, ``"11"`` or ``11``); default every
+            ``imgs/scene_NN``.
+        quaternion: order of the rotation numbers in ``NN.pose``: ``"wxyz"`` (release) or
+            ``"xyzw"``.
 
     Every frame: colour ``XXXXX-color.png``, depth ``XXXXX-depth.png`` (mm, 0 invalid), pose from
     line ``XXXXX + 1`` of ``pc/NN.pose``, intrinsics :data:`INTRINSICS`.
     """
     if split not in SPLITS:
-        raise InputError("split", f"expected one of {', '.join(SPLITS)} for RGB-D Scenes V2, found {split!r}")
+        raise InputError(
+            "split", f"expected one of {', '.join(SPLITS)} for RGB-D Scenes V2, found {split!r}"
+        )
     root = _release_root(Path(root))
-    imgs = require_dir(root / "imgs", "the RGB-D Scenes V2 image folder imgs/ (with scene_NN/ inside)")
+    imgs = require_dir(
+        root / "imgs", "the RGB-D Scenes V2 image folder imgs/ (with scene_NN/ inside)"
+    )
     require_dir(root / "pc", "the RGB-D Scenes V2 pose folder pc/ (with NN.pose files)")
-    present = sorted(int(_SCENE_RE.match(p.name).group(1)) for p in imgs.iterdir()
-                     if p.is_dir() and _SCENE_RE.match(p.name))
+    present = sorted(
+        int(_SCENE_RE.match(p.name).group(1))
+        for p in imgs.iterdir()
+        if p.is_dir() and _SCENE_RE.match(p.name)
+    )
     if not present:
         raise InputError(imgs, "expected scene_NN/ folders, found none")
     if scenes is None:
@@ -189,13 +242,18 @@ def read_rgbdv2(root: str | Path, split: str = "matr", scenes: list[str | int] |
         missing = [n for n in wanted if n not in present]
         if missing:
             names = ", ".join(f"scene_{n:02d}" for n in present)
-            raise InputError(imgs / f"scene_{missing[0]:02d}", f"expected one of the scenes present ({names})")
+            raise InputError(
+                imgs / f"scene_{missing[0]:02d}", f"expected one of the scenes present ({names})"
+            )
     sequences = []
     for number in wanted:
         if split == "matr":
             if number not in MATR_SPLIT:
-                raise InputError(imgs / f"scene_{number:02d}", "expected scene_01..scene_14 for split 'matr' "
-                                 "(use split='all-test' for other scenes)")
+                raise InputError(
+                    imgs / f"scene_{number:02d}",
+                    "expected scene_01..scene_14 for split 'matr' "
+                    "(use split='all-test' for other scenes)",
+                )
             scene_split = MATR_SPLIT[number]
         else:
             scene_split = "test"

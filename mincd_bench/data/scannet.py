@@ -14,10 +14,10 @@ Frames are sorted by the number ``N``. Each Frame carries the depth intrinsics a
 field of view, so it must be *registered* to the depth image (:func:`register_color_to_depth`),
 not just resized. Frames whose pose is not finite are skipped; the count is reported once per
 scene as an :class:`InvalidPoseWarning` (printed once per scene by
-Python's warnings; ``warnings.catch_warnings(record=True)`` collects the counts). A finite pose that is not rigid is bad
-input (InputError). All scenes go to ``split="test"`` by default (the paper tests on ScanNet
-only); ``split_file`` (one scene name per line, e.g. ScanNet's ``scannetv2_test.txt``) or
-``scenes`` restricts the scenes read.
+Python's warnings; ``warnings.catch_warnings(record=True)`` collects the counts). A finite pose that
+is not rigid is bad input (InputError). All scenes go to ``split="test"`` by default (the paper
+tests on ScanNet only); ``split_file`` (one scene name per line, e.g. ScanNet's
+``scannetv2_test.txt``) or ``scenes`` restricts the scenes read.
 """
 
 from __future__ import annotations
@@ -30,7 +30,14 @@ import cv2
 import numpy as np
 
 from mincd_bench.data.frames import Frame, RawSequence
-from mincd_bench.data.io import check_intrinsics, check_rigid, image_size, read_depth, require_dir, require_file
+from mincd_bench.data.io import (
+    check_intrinsics,
+    check_rigid,
+    image_size,
+    read_depth,
+    require_dir,
+    require_file,
+)
 from mincd_bench.errors import InputError
 from mincd_bench.geometry.camera import scale_intrinsics
 
@@ -52,7 +59,9 @@ class InvalidPoseWarning(UserWarning):
 
     def __init__(self, scene: str, skipped: int, total: int):
         self.scene, self.skipped, self.total = scene, skipped, total
-        super().__init__(f"{scene}: skipped {skipped} of {total} frames with an invalid (inf/NaN) pose")
+        super().__init__(
+            f"{scene}: skipped {skipped} of {total} frames with an invalid (inf/NaN) pose"
+        )
 
 
 def _is_scene_dir(path: Path) -> bool:
@@ -60,21 +69,28 @@ def _is_scene_dir(path: Path) -> bool:
 
 
 def detect(root: str | Path) -> bool:
-    """True if ``root`` is an exported scene (``color/``, ``depth/``, ``pose/``, ``intrinsic/``) or holds ``scene*`` ones."""
+    """True if ``root`` is an exported scene (``color/``, ``depth/``, ``pose/``, ``intrinsic/``) or
+    holds ``scene*`` ones."""
     root = Path(root)
     if not root.is_dir():
         return False
     candidates = [root] + sorted(p for p in root.glob("scene*") if p.is_dir())
-    return any(_is_scene_dir(p) and (p / "depth").is_dir() and (p / "intrinsic").is_dir() for p in candidates)
+    return any(
+        _is_scene_dir(p) and (p / "depth").is_dir() and (p / "intrinsic").is_dir()
+        for p in candidates
+    )
 
 
 def _numbers(path: Path, count: int, what: str) -> np.ndarray:
-    """Whitespace-separated numbers of a text file (``inf``/``nan`` allowed); exactly ``count`` of them."""
+    """Whitespace-separated numbers of a text file (``inf``/``nan`` allowed); exactly ``count`` of
+    them."""
     path = require_file(path, what)
     try:
         values = np.array(path.read_text().split(), dtype=np.float64)
     except (ValueError, UnicodeDecodeError):
-        raise InputError(path, f"expected {what} ({count} whitespace-separated numbers), found non-numeric text") from None
+        raise InputError(
+            path, f"expected {what} ({count} whitespace-separated numbers), found non-numeric text"
+        ) from None
     if values.size != count:
         raise InputError(path, f"expected {what} ({count} numbers), found {values.size} numbers")
     return values
@@ -83,14 +99,17 @@ def _numbers(path: Path, count: int, what: str) -> np.ndarray:
 def read_intrinsic_4x4(path: str | Path) -> np.ndarray:
     """SensReader ``intrinsic_*.txt`` (4x4) -> its top-left ``(3, 3)`` pinhole K, float64."""
     path = Path(path)
-    matrix = _numbers(path, 16, "a 4x4 intrinsics matrix (SensReader intrinsic_*.txt)").reshape(4, 4)
+    matrix = _numbers(path, 16, "a 4x4 intrinsics matrix (SensReader intrinsic_*.txt)").reshape(
+        4, 4
+    )
     if not np.isfinite(matrix).all():
         raise InputError(path, "expected a 4x4 intrinsics matrix with finite values, found inf/NaN")
     return check_intrinsics(matrix[:3, :3].copy(), path)
 
 
 def read_scannet_pose(path: str | Path) -> np.ndarray | None:
-    """``pose/N.txt`` -> ``(4, 4)`` float64 camera_to_world, or ``None`` when it is not finite (skip the frame)."""
+    """``pose/N.txt`` -> ``(4, 4)`` float64 camera_to_world, or ``None`` when it is not finite (skip
+    the frame)."""
     path = Path(path)
     pose = _numbers(path, 16, "a 4x4 camera-to-world pose").reshape(4, 4)
     if not np.isfinite(pose).all():
@@ -98,8 +117,9 @@ def read_scannet_pose(path: str | Path) -> np.ndarray | None:
     return check_rigid(pose, path)
 
 
-def register_color_to_depth(color: np.ndarray, k_color: np.ndarray, k_depth: np.ndarray,
-                            depth_size: tuple[int, int]) -> np.ndarray:
+def register_color_to_depth(
+    color: np.ndarray, k_color: np.ndarray, k_depth: np.ndarray, depth_size: tuple[int, int]
+) -> np.ndarray:
     """Resamples a colour image onto the depth image's pixel grid.
 
     Both cameras are pinhole without distortion and share their optical centre and axes (as in
@@ -121,18 +141,29 @@ def register_color_to_depth(color: np.ndarray, k_color: np.ndarray, k_depth: np.
     k_depth = np.asarray(k_depth, dtype=np.float64)
     sx = k_depth[0, 0] / k_color[0, 0]
     sy = k_depth[1, 1] / k_color[1, 1]
-    if sx < 1.0 or sy < 1.0:  # shrink first with area averaging, then only a small residual warp remains
+    if (
+        sx < 1.0 or sy < 1.0
+    ):  # shrink first with area averaging, then only a small residual warp remains
         new_w = max(1, int(round(color.shape[1] * min(sx, 1.0))))
         new_h = max(1, int(round(color.shape[0] * min(sy, 1.0))))
         k_color = scale_intrinsics(k_color, new_w / color.shape[1], new_h / color.shape[0])
         color = cv2.resize(color, (new_w, new_h), interpolation=cv2.INTER_AREA)
     ax = k_color[0, 0] / k_depth[0, 0]
     ay = k_color[1, 1] / k_depth[1, 1]
-    depth_to_color = np.array([[ax, 0.0, k_color[0, 2] - ax * k_depth[0, 2]],
-                               [0.0, ay, k_color[1, 2] - ay * k_depth[1, 2]]])
-    return cv2.warpAffine(color, depth_to_color, (width, height),
-                          flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    depth_to_color = np.array(
+        [
+            [ax, 0.0, k_color[0, 2] - ax * k_depth[0, 2]],
+            [0.0, ay, k_color[1, 2] - ay * k_depth[1, 2]],
+        ]
+    )
+    return cv2.warpAffine(
+        color,
+        depth_to_color,
+        (width, height),
+        flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=0,
+    )
 
 
 def _color_file(color_dir: Path, number: str) -> Path | None:
@@ -144,37 +175,64 @@ def _color_file(color_dir: Path, number: str) -> Path | None:
 
 
 def _check_principal_point(k: np.ndarray, image_file: Path, k_file: Path, depth: bool) -> None:
-    h, w = read_depth(image_file).shape if depth else image_size(image_file)  # depth: also checks 16-bit
+    h, w = (
+        read_depth(image_file).shape if depth else image_size(image_file)
+    )  # depth: also checks 16-bit
     if not (0 < k[0, 2] < w and 0 < k[1, 2] < h):
-        raise InputError(k_file, f"expected intrinsics of the {w}x{h} image {image_file.name} "
-                                 f"(principal point inside it), found cx={k[0, 2]:.1f}, cy={k[1, 2]:.1f}")
+        raise InputError(
+            k_file,
+            f"expected intrinsics of the {w}x{h} image {image_file.name} "
+            f"(principal point inside it), found cx={k[0, 2]:.1f}, cy={k[1, 2]:.1f}",
+        )
 
 
 def _read_scene(scene_dir: Path, split: str, max_depth: float) -> RawSequence | None:
     scene = scene_dir.name
-    color_dir = require_dir(scene_dir / "color", "the colour folder color/ of an exported ScanNet scene")
-    depth_dir = require_dir(scene_dir / "depth", "the depth folder depth/ of an exported ScanNet scene")
+    color_dir = require_dir(
+        scene_dir / "color", "the colour folder color/ of an exported ScanNet scene"
+    )
+    depth_dir = require_dir(
+        scene_dir / "depth", "the depth folder depth/ of an exported ScanNet scene"
+    )
     pose_dir = require_dir(scene_dir / "pose", "the pose folder pose/ of an exported ScanNet scene")
     k_depth_file = scene_dir / "intrinsic" / "intrinsic_depth.txt"
     k_color_file = scene_dir / "intrinsic" / "intrinsic_color.txt"
     k_depth = read_intrinsic_4x4(k_depth_file)
     k_color = read_intrinsic_4x4(k_color_file)
 
-    numbers = sorted({p.stem for p in color_dir.iterdir()
-                      if p.suffix.lower() in COLOR_SUFFIXES and _NUMBER_RE.match(p.stem)}, key=int)
+    numbers = sorted(
+        {
+            p.stem
+            for p in color_dir.iterdir()
+            if p.suffix.lower() in COLOR_SUFFIXES and _NUMBER_RE.match(p.stem)
+        },
+        key=int,
+    )
     if not numbers:
         raise InputError(color_dir, "expected colour frames N.jpg (N = 0, 1, ...), found none")
     frames, skipped = [], 0
     for number in numbers:
         color_file = _color_file(color_dir, number)
-        depth_file = require_file(depth_dir / f"{number}.png", f"the depth PNG of {color_file.name}")
+        depth_file = require_file(
+            depth_dir / f"{number}.png", f"the depth PNG of {color_file.name}"
+        )
         pose = read_scannet_pose(pose_dir / f"{number}.txt")
         if pose is None:
             skipped += 1
             continue
-        frames.append(Frame(frame_id=number, color_file=color_file, depth_file=depth_file,
-                            camera_to_world=pose, intrinsics=k_depth.copy(), depth_scale=DEPTH_SCALE,
-                            depth_invalid=DEPTH_INVALID, max_depth=max_depth, color_intrinsics=k_color.copy()))
+        frames.append(
+            Frame(
+                frame_id=number,
+                color_file=color_file,
+                depth_file=depth_file,
+                camera_to_world=pose,
+                intrinsics=k_depth.copy(),
+                depth_scale=DEPTH_SCALE,
+                depth_invalid=DEPTH_INVALID,
+                max_depth=max_depth,
+                color_intrinsics=k_color.copy(),
+            )
+        )
     if skipped:
         warning = InvalidPoseWarning(scene, skipped, len(numbers))
         warnings.warn(warning, stacklevel=3)
@@ -187,15 +245,25 @@ def _read_scene(scene_dir: Path, split: str, max_depth: float) -> RawSequence | 
 
 def _read_split_file(path: Path) -> list[str]:
     path = require_file(path, "a ScanNet split file (one scene name per line)")
-    names = [line.strip() for line in path.read_text().splitlines() if line.strip() and not line.startswith("#")]
+    names = [
+        line.strip()
+        for line in path.read_text().splitlines()
+        if line.strip() and not line.startswith("#")
+    ]
     if not names:
         raise InputError(path, "expected one scene name per line (e.g. scene0707_00), found none")
     return names
 
 
-def read_scannet(root: str | Path, split: str = "test", scenes: list[str] | None = None,
-                 split_file: str | Path | None = None, max_depth: float = 6.0) -> list[RawSequence]:
-    """Exported ScanNet scenes -> one RawSequence per scene (name = scene name), frames in ``N`` order.
+def read_scannet(
+    root: str | Path,
+    split: str = "test",
+    scenes: list[str] | None = None,
+    split_file: str | Path | None = None,
+    max_depth: float = 6.0,
+) -> list[RawSequence]:
+    """Exported ScanNet scenes -> one RawSequence per scene (name = scene name), frames in ``N``
+    order.
 
     Args:
         root: folder of ``scene*`` exports, or one exported scene folder.
@@ -209,14 +277,19 @@ def read_scannet(root: str | Path, split: str = "test", scenes: list[str] | None
     """
     if split not in SPLITS:
         raise InputError("split", f"expected one of {', '.join(SPLITS)}, found {split!r}")
-    root = require_dir(root, "a folder of exported ScanNet scenes (scene*/color, depth, pose, intrinsic)")
+    root = require_dir(
+        root, "a folder of exported ScanNet scenes (scene*/color, depth, pose, intrinsic)"
+    )
     if _is_scene_dir(root):
         available = {root.name: root}
     else:
         available = {p.name: p for p in sorted(root.glob("scene*")) if p.is_dir()}
         if not available:
-            raise InputError(root, "expected exported ScanNet scene folders scene*/ (color/, depth/, pose/, "
-                                   "intrinsic/), found none")
+            raise InputError(
+                root,
+                "expected exported ScanNet scene folders scene*/ (color/, depth/, pose/, "
+                "intrinsic/), found none",
+            )
     wanted = list(available) if scenes is None else [str(s) for s in scenes]
     if split_file is not None:
         listed = _read_split_file(Path(split_file))
@@ -226,8 +299,11 @@ def read_scannet(root: str | Path, split: str = "test", scenes: list[str] | None
         where = root
     missing = [s for s in wanted if s not in available]
     if missing:
-        raise InputError(where, f"expected scenes present under {root}, found unknown scene {missing[0]!r} "
-                                f"(present: {', '.join(sorted(available)) or 'none'})")
+        raise InputError(
+            where,
+            f"expected scenes present under {root}, found unknown scene {missing[0]!r} "
+            f"(present: {', '.join(sorted(available)) or 'none'})",
+        )
     sequences = []
     for name in wanted:
         sequence = _read_scene(available[name], split, max_depth)

@@ -2,8 +2,10 @@
 
 Layout (``ROOT`` holds one folder per scene, or is itself one scene folder)::
 
-    ROOT/dataset.json                     optional: {"name" or "dataset": ..., "synthetic": true} (data synth)
-    ROOT/<scene>/camera-intrinsics.txt    optional 3x3 K; else ROOT/camera-intrinsics.txt; else 585/585/320/240
+    ROOT/dataset.json                     optional: {"name" or "dataset": ..., "synthetic": true}
+                                          (data synth)
+    ROOT/<scene>/camera-intrinsics.txt    optional 3x3 K; else ROOT/camera-intrinsics.txt;
+                                          else 585/585/320/240
     ROOT/<scene>/TrainSplit.txt           optional, lines "sequence1", ... (-> seq-01)
     ROOT/<scene>/TestSplit.txt            optional
     ROOT/<scene>/seq-XX/frame-XXXXXX.color.png | .color.jpg
@@ -25,7 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from mincd_bench.data.frames import Frame, RawSequence, split_by_index as split_frames_by_index
+from mincd_bench.data.frames import Frame, RawSequence
+from mincd_bench.data.frames import split_by_index as split_frames_by_index
 from mincd_bench.data.io import read_intrinsics, read_pose, require_dir
 from mincd_bench.errors import InputError
 
@@ -49,7 +52,8 @@ def _seq_dirs(folder: Path) -> list[Path]:
 
 
 def scene_dirs(root: str | Path) -> list[Path]:
-    """Scene folders of a 7-Scenes root (folders holding ``seq-XX``); ``[root]`` if root is one scene."""
+    """Scene folders of a 7-Scenes root (folders holding ``seq-XX``); ``[root]`` if root is one
+    scene."""
     root = Path(root)
     if _seq_dirs(root):
         return [root]
@@ -57,7 +61,8 @@ def scene_dirs(root: str | Path) -> list[Path]:
 
 
 def detect(root: str | Path) -> bool:
-    """True if ``root`` (or a scene folder in it) has ``seq-XX`` folders with ``frame-*.pose.txt``."""
+    """True if ``root`` (or a scene folder in it) has ``seq-XX`` folders with
+    ``frame-*.pose.txt``."""
     for scene in scene_dirs(root):
         for seq in _seq_dirs(scene):
             with os.scandir(seq) as it:
@@ -74,9 +79,11 @@ def dataset_info(root: str | Path) -> dict:
     try:
         info = json.loads(path.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise InputError(path, f"expected a JSON object like {{\"name\": ..., \"synthetic\": ...}}: {err}") from None
+        raise InputError(
+            path, f'expected a JSON object like {{"name": ..., "synthetic": ...}}: {err}'
+        ) from None
     if not isinstance(info, dict):
-        raise InputError(path, "expected a JSON object like {\"name\": ..., \"synthetic\": ...}")
+        raise InputError(path, 'expected a JSON object like {"name": ..., "synthetic": ...}')
     return info
 
 
@@ -103,8 +110,13 @@ def _splits(scene: Path, problems: list | None, wanted=None) -> dict[str, str] |
                 if wanted is not None and f"{scene.name}/{name}" not in wanted:
                     continue
                 if not (scene / name).is_dir():
-                    _fail(InputError(scene / name, f"expected the sequence folder listed in {path.name}, found nothing"),
-                          problems)
+                    _fail(
+                        InputError(
+                            scene / name,
+                            f"expected the sequence folder listed in {path.name}, found nothing",
+                        ),
+                        problems,
+                    )
                     continue
                 out[name] = split
     return out
@@ -116,8 +128,14 @@ def _fail(err: InputError, problems: list | None) -> None:
     problems.append(err)
 
 
-def read_sequence(seq_dir: Path, dataset: str, scene: str, split: str, intrinsics: np.ndarray,
-                  problems: list | None = None) -> RawSequence:
+def read_sequence(
+    seq_dir: Path,
+    dataset: str,
+    scene: str,
+    split: str,
+    intrinsics: np.ndarray,
+    problems: list | None = None,
+) -> RawSequence:
     """Frames of one ``seq-XX`` folder, in frame-number order; poses are read and checked."""
     files: dict[tuple[int, str], dict[str, str]] = {}
     with os.scandir(seq_dir) as it:
@@ -127,34 +145,59 @@ def read_sequence(seq_dir: Path, dataset: str, scene: str, split: str, intrinsic
                 key = (int(match.group(1)), match.group(1))
                 files.setdefault(key, {})[match.group(2)] = entry.name
     if not files:
-        raise InputError(seq_dir, "expected frames frame-XXXXXX.{color.png|color.jpg, depth.png, pose.txt}, found none")
+        raise InputError(
+            seq_dir,
+            "expected frames frame-XXXXXX.{color.png|color.jpg, depth.png, pose.txt}, found none",
+        )
     sequence = RawSequence(dataset=dataset, scene=scene, name=seq_dir.name, split=split)
     for key in sorted(files):
         kinds = files[key]
         frame_id = key[1]
         stem = seq_dir / f"frame-{frame_id}"
         color = kinds.get("color.png") or kinds.get("color.jpg")
-        missing = [(k, w) for k, w in (("depth.png", "a depth PNG"), ("pose.txt", "a 4x4 pose")) if k not in kinds]
+        missing = [
+            (k, w)
+            for k, w in (("depth.png", "a depth PNG"), ("pose.txt", "a 4x4 pose"))
+            if k not in kinds
+        ]
         if color is None:
             missing.insert(0, ("color.png", "a colour image (.color.png or .color.jpg)"))
         if missing:
             kind, what = missing[0]
-            _fail(InputError(f"{stem}.{kind}", f"expected {what} for frame {frame_id}, found nothing"), problems)
+            _fail(
+                InputError(
+                    f"{stem}.{kind}", f"expected {what} for frame {frame_id}, found nothing"
+                ),
+                problems,
+            )
             continue
         try:
             pose = read_pose(seq_dir / kinds["pose.txt"])
         except InputError as err:
             _fail(err, problems)
             continue
-        sequence.frames.append(Frame(frame_id=frame_id, color_file=seq_dir / color,
-                                     depth_file=seq_dir / kinds["depth.png"], camera_to_world=pose,
-                                     intrinsics=intrinsics, depth_scale=1000.0,
-                                     depth_invalid=DEPTH_INVALID, max_depth=MAX_DEPTH))
+        sequence.frames.append(
+            Frame(
+                frame_id=frame_id,
+                color_file=seq_dir / color,
+                depth_file=seq_dir / kinds["depth.png"],
+                camera_to_world=pose,
+                intrinsics=intrinsics,
+                depth_scale=1000.0,
+                depth_invalid=DEPTH_INVALID,
+                max_depth=MAX_DEPTH,
+            )
+        )
     return sequence
 
 
-def read_7scenes(root: str | Path, split_by_index: float | None = None, scenes: list[str] | None = None,
-                 problems: list | None = None, sequences: list[str] | None = None) -> list[RawSequence]:
+def read_7scenes(
+    root: str | Path,
+    split_by_index: float | None = None,
+    scenes: list[str] | None = None,
+    problems: list | None = None,
+    sequences: list[str] | None = None,
+) -> list[RawSequence]:
     """All sequences of a raw 7-Scenes(-layout) folder.
 
     Args:
@@ -179,7 +222,9 @@ def read_7scenes(root: str | Path, split_by_index: float | None = None, scenes: 
         by_name = {p.name: p for p in present}
         unknown = [s for s in scenes if s not in by_name]
         if unknown:
-            raise InputError(root / unknown[0], f"expected one of the scenes present ({', '.join(by_name)})")
+            raise InputError(
+                root / unknown[0], f"expected one of the scenes present ({', '.join(by_name)})"
+            )
         present = [by_name[s] for s in scenes]
     info = dataset_info(root)
     dataset = str(info.get("name") or info.get("dataset") or NAME)

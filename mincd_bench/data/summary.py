@@ -4,9 +4,10 @@ Written by :func:`mincd_bench.data.prepare.prepare_dataset` (and marked partial 
 :func:`mincd_bench.data.registry.ensure_synthetic` when only some sequences of a stand-in are
 prepared); read by the registry (complete? which dataset, synthetic?), the pair reader (the dataset
 name) and the run records (source, parameters, pairs). The JSON layout is the one ``data prepare``
-has always written (keys sorted; stats of nothing hold only their count): :meth:`PrepareSummary.from_json`
-reads such a file and :meth:`PrepareSummary.write` writes it back byte for byte. A prepared folder
-from elsewhere (the 2D3D-MATR release) has no summary: :meth:`PrepareSummary.read` gives None.
+has always written (keys sorted; stats of nothing hold only their count):
+:meth:`PrepareSummary.from_json` reads such a file and :meth:`PrepareSummary.write` writes it back
+byte for byte. A prepared folder from elsewhere (the 2D3D-MATR release) has no summary:
+:meth:`PrepareSummary.read` gives None.
 """
 
 from __future__ import annotations
@@ -35,7 +36,9 @@ class Stats:
     max: float | None = None
 
     def to_json(self) -> dict[str, float]:
-        return {f.name: getattr(self, f.name) for f in fields(self) if getattr(self, f.name) is not None}
+        return {
+            f.name: getattr(self, f.name) for f in fields(self) if getattr(self, f.name) is not None
+        }
 
 
 @dataclass(frozen=True)
@@ -62,7 +65,8 @@ class PrepareSummary:
             stand-in prepared in part).
         pairs, fragments: split -> pairs kept, fragments considered.
         scenes: scene -> split -> ``{"fragments": n, "pairs": n}``.
-        overlap_kept, overlap_all, points_kept: overlap of the kept / of every fragment, points of the kept.
+        overlap_kept, overlap_all, points_kept: overlap of the kept / of every fragment, points of
+            the kept.
         written: UTC time, ISO 8601.
         sequences_prepared, sequences: a stand-in prepared in part: its sequences prepared so far,
             of all (None otherwise).
@@ -84,15 +88,25 @@ class PrepareSummary:
 
     @classmethod
     def from_json(cls, body: dict[str, Any]) -> PrepareSummary:
-        """The summary of a parsed ``summary.json`` (KeyError: a key is missing; TypeError: one is unknown)."""
+        """The summary of a parsed ``summary.json`` (KeyError: a key is missing; TypeError: one is
+        unknown)."""
         stats = {k: Stats(**body[k]) for k in STATS}
         partial = {k: body[k] for k in PARTIAL if k in body}
-        plain = {f.name: body[f.name] for f in fields(cls) if f.name not in (*STATS, *PARTIAL, "provenance")}
+        plain = {
+            f.name: body[f.name]
+            for f in fields(cls)
+            if f.name not in (*STATS, *PARTIAL, "provenance")
+        }
         return cls(**plain, **stats, **partial, provenance=PrepareProvenance(**body["provenance"]))
 
     def to_json(self) -> dict[str, Any]:
-        """The JSON body, as :func:`~mincd_bench.data.prepare.prepare_dataset` has always written it."""
-        body = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in (*STATS, *PARTIAL, "provenance")}
+        """The JSON body, as :func:`~mincd_bench.data.prepare.prepare_dataset` has always written
+        it."""
+        body = {
+            f.name: getattr(self, f.name)
+            for f in fields(self)
+            if f.name not in (*STATS, *PARTIAL, "provenance")
+        }
         body.update({k: getattr(self, k).to_json() for k in STATS})
         body.update({k: getattr(self, k) for k in PARTIAL if getattr(self, k) is not None})
         body["provenance"] = asdict(self.provenance)
@@ -100,19 +114,26 @@ class PrepareSummary:
 
     def write(self, root: str | Path) -> None:
         """``root/summary.json`` (atomic; keys sorted)."""
-        atomic_write_bytes(Path(root) / SUMMARY_FILE, json.dumps(self.to_json(), indent=2, sort_keys=True).encode())
+        atomic_write_bytes(
+            Path(root) / SUMMARY_FILE, json.dumps(self.to_json(), indent=2, sort_keys=True).encode()
+        )
 
     @classmethod
     def read(cls, root: str | Path) -> PrepareSummary | None:
-        """``root/summary.json``, or None when the folder has none; one that is not a summary is an InputError."""
+        """``root/summary.json``, or None when the folder has none; one that is not a summary is an
+        InputError."""
         path = Path(root) / SUMMARY_FILE
         if not path.is_file():
             return None
         try:
             return cls.from_json(json.loads(path.read_text()))
         except ValueError as err:
-            raise InputError(path, f"expected the JSON summary `data prepare` writes ({err})") from None
+            raise InputError(
+                path, f"expected the JSON summary `data prepare` writes ({err})"
+            ) from None
         except KeyError as err:
-            raise InputError(path, f"expected the summary `data prepare` writes, missing key {err}") from None
+            raise InputError(
+                path, f"expected the summary `data prepare` writes, missing key {err}"
+            ) from None
         except TypeError as err:
             raise InputError(path, f"expected the summary `data prepare` writes ({err})") from None

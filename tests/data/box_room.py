@@ -1,4 +1,5 @@
-"""A tiny exact test scene: a box room with a pillar, ray-cast in numpy, written in the 7-Scenes layout.
+"""A tiny exact test scene: a box room with a pillar, ray-cast in numpy, written in the 7-Scenes
+layout.
 
 Depth is exact (mm rounding only), so fused fragments and GT poses must agree to about a
 millimetre; the texture is a function of the world position (consistent across views).
@@ -19,7 +20,8 @@ SIZE = (48, 64)  # H, W
 
 
 def yaw_pose(yaw: float, position) -> np.ndarray:
-    """camera_to_world: camera looking along +z rotated by ``yaw`` about the y axis, at ``position``."""
+    """camera_to_world: camera looking along +z rotated by ``yaw`` about the y axis, at
+    ``position``."""
     c, s = np.cos(yaw), np.sin(yaw)
     pose = np.eye(4)
     pose[:3, :3] = [[c, 0, s], [0, 1, 0], [-s, 0, c]]
@@ -29,20 +31,32 @@ def yaw_pose(yaw: float, position) -> np.ndarray:
 
 def trajectory(n: int, phase: float = 0.0) -> list[np.ndarray]:
     """Smooth camera path: slow yaw sweep and sideways drift (a few cm per frame)."""
-    return [yaw_pose(0.25 * np.sin(phase + 0.15 * i), [0.03 * i - 0.2, 0.01 * np.sin(0.3 * i), -0.5 + 0.01 * i])
-            for i in range(n)]
+    return [
+        yaw_pose(
+            0.25 * np.sin(phase + 0.15 * i),
+            [0.03 * i - 0.2, 0.01 * np.sin(0.3 * i), -0.5 + 0.01 * i],
+        )
+        for i in range(n)
+    ]
 
 
-def render(camera_to_world: np.ndarray, k: np.ndarray = K, size=SIZE) -> tuple[np.ndarray, np.ndarray]:
-    """-> (depth (H, W) metres, colour (H, W, 3) uint8 RGB) of the room seen from ``camera_to_world``."""
+def render(
+    camera_to_world: np.ndarray, k: np.ndarray = K, size=SIZE
+) -> tuple[np.ndarray, np.ndarray]:
+    """-> (depth (H, W) metres, colour (H, W, 3) uint8 RGB) of the room seen from
+    ``camera_to_world``."""
     h, w = size
     v, u = np.mgrid[0:h, 0:w].astype(np.float64)
-    rays = np.stack([(u - k[0, 2]) / k[0, 0], (v - k[1, 2]) / k[1, 1], np.ones_like(u)], -1).reshape(-1, 3)
+    rays = np.stack(
+        [(u - k[0, 2]) / k[0, 0], (v - k[1, 2]) / k[1, 1], np.ones_like(u)], -1
+    ).reshape(-1, 3)
     d = rays @ camera_to_world[:3, :3].T
     o = camera_to_world[:3, 3]
     with np.errstate(divide="ignore", invalid="ignore"):
         far = np.where(d > 0, ROOM[1], ROOM[0])
-        t = np.nanmin(np.where(d != 0, (far - o) / d, np.inf), axis=1)  # inside the room: nearest wall exit
+        t = np.nanmin(
+            np.where(d != 0, (far - o) / d, np.inf), axis=1
+        )  # inside the room: nearest wall exit
         t0 = (PILLAR[0] - o) / d
         t1 = (PILLAR[1] - o) / d
         tmin = np.nanmax(np.minimum(t0, t1), axis=1)
@@ -57,8 +71,11 @@ def render(camera_to_world: np.ndarray, k: np.ndarray = K, size=SIZE) -> tuple[n
     return depth, color
 
 
-def write_sequence(seq_dir: Path, poses: list[np.ndarray], color_ext: str = "png", invalid: int = 65535) -> None:
-    """Writes ``frame-XXXXXX.{color.<ext>, depth.png, pose.txt}``; a few depth pixels marked invalid."""
+def write_sequence(
+    seq_dir: Path, poses: list[np.ndarray], color_ext: str = "png", invalid: int = 65535
+) -> None:
+    """Writes ``frame-XXXXXX.{color.<ext>, depth.png, pose.txt}``; a few depth pixels marked
+    invalid."""
     seq_dir.mkdir(parents=True, exist_ok=True)
     for i, pose in enumerate(poses):
         depth, color = render(pose)
@@ -70,8 +87,15 @@ def write_sequence(seq_dir: Path, poses: list[np.ndarray], color_ext: str = "png
         np.savetxt(f"{stem}.pose.txt", pose)
 
 
-def make_dataset(root: Path, scenes=("chess", "office"), seqs: int = 2, frames: int = 12, splits: bool = True,
-                 intrinsics: bool = True, name: str | None = None) -> Path:
+def make_dataset(
+    root: Path,
+    scenes=("chess", "office"),
+    seqs: int = 2,
+    frames: int = 12,
+    splits: bool = True,
+    intrinsics: bool = True,
+    name: str | None = None,
+) -> Path:
     """A 7-Scenes-layout folder: ``scenes`` x ``seqs`` sequences of ``frames`` frames.
 
     With ``splits``, seq-01 is listed in TrainSplit.txt and seq-02 in TestSplit.txt.
@@ -84,7 +108,9 @@ def make_dataset(root: Path, scenes=("chess", "office"), seqs: int = 2, frames: 
         if splits:
             (root / scene / "TrainSplit.txt").write_text("sequence1\n")
             if seqs > 1:
-                (root / scene / "TestSplit.txt").write_text("\n".join(f"sequence{q}" for q in range(2, seqs + 1)) + "\n")
+                (root / scene / "TestSplit.txt").write_text(
+                    "\n".join(f"sequence{q}" for q in range(2, seqs + 1)) + "\n"
+                )
     if name is not None:
         (root / "dataset.json").write_text(json.dumps({"name": name, "synthetic": True}))
     return root

@@ -1,4 +1,5 @@
-"""Analytic RGB-D renderer for reader fixtures: a wall and a tilted floor, textured by world position.
+"""Analytic RGB-D renderer for reader fixtures: a wall and a tilted floor, textured by world
+position.
 
 Depth is exact ray/plane intersection, so a reader that gets poses or intrinsics wrong is caught
 by comparing fused geometry, and colour is a smooth function of the world point, so colour
@@ -13,8 +14,10 @@ import cv2
 import numpy as np
 
 # planes n . X = d in world coordinates (metres): a wall ahead and a floor tilted towards the camera
-PLANES = [(np.array([0.0, 0.0, 1.0]), 2.5),
-          (np.array([0.0, 1.0, 0.35]) / np.linalg.norm([0.0, 1.0, 0.35]), 0.9)]
+PLANES = [
+    (np.array([0.0, 0.0, 1.0]), 2.5),
+    (np.array([0.0, 1.0, 0.35]) / np.linalg.norm([0.0, 1.0, 0.35]), 0.9),
+]
 
 
 def rotation(rx: float, ry: float, rz: float) -> np.ndarray:
@@ -41,13 +44,16 @@ def trajectory(n: int, seed: int = 0) -> list[np.ndarray]:
 def _rays(camera_to_world: np.ndarray, k: np.ndarray, size: tuple[int, int]):
     h, w = size
     v, u = np.mgrid[0:h, 0:w].astype(np.float64)
-    rays_c = np.stack([(u - k[0, 2]) / k[0, 0], (v - k[1, 2]) / k[1, 1], np.ones_like(u)], -1)  # z = 1
+    rays_c = np.stack(
+        [(u - k[0, 2]) / k[0, 0], (v - k[1, 2]) / k[1, 1], np.ones_like(u)], -1
+    )  # z = 1
     rays_w = rays_c @ camera_to_world[:3, :3].T
     return camera_to_world[:3, 3], rays_w
 
 
 def render_depth(camera_to_world: np.ndarray, k: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """``(H, W)`` float64 metres (z in the camera) of the nearest plane in front of the camera, 0 = none."""
+    """``(H, W)`` float64 metres (z in the camera) of the nearest plane in front of the camera, 0 =
+    none."""
     origin, rays = _rays(camera_to_world, k, size)
     best = np.full(size, np.inf)
     for normal, d in PLANES:
@@ -61,19 +67,27 @@ def render_depth(camera_to_world: np.ndarray, k: np.ndarray, size: tuple[int, in
 
 
 def render_color(camera_to_world: np.ndarray, k: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """``(H, W, 3)`` uint8 RGB: smooth sinusoids of the seen world point (black where nothing is hit)."""
+    """``(H, W, 3)`` uint8 RGB: smooth sinusoids of the seen world point (black where nothing is
+    hit)."""
     origin, rays = _rays(camera_to_world, k, size)
     depth = render_depth(camera_to_world, k, size)
     points = origin + rays * depth[..., None]
-    rgb = np.stack([np.sin(3.0 * points[..., 0]) + np.cos(2.0 * points[..., 2]),
-                    np.sin(2.5 * points[..., 1] + 1.0),
-                    np.cos(3.5 * points[..., 0] - 2.0 * points[..., 1])], -1)
+    rgb = np.stack(
+        [
+            np.sin(3.0 * points[..., 0]) + np.cos(2.0 * points[..., 2]),
+            np.sin(2.5 * points[..., 1] + 1.0),
+            np.cos(3.5 * points[..., 0] - 2.0 * points[..., 1]),
+        ],
+        -1,
+    )
     out = np.clip(127.5 + 60.0 * rgb, 0, 255).astype(np.uint8)
     out[depth == 0] = 0
     return out
 
 
-def write_depth(path: str | Path, depth_m: np.ndarray, scale: float = 1000.0, invalid: int = 0) -> None:
+def write_depth(
+    path: str | Path, depth_m: np.ndarray, scale: float = 1000.0, invalid: int = 0
+) -> None:
     """Metres -> 16-bit PNG of ``round(depth * scale)``; 0 m -> ``invalid``."""
     raw = np.round(depth_m * scale).clip(0, 65535).astype(np.uint16)
     raw[depth_m <= 0] = invalid
@@ -92,7 +106,8 @@ def write_matrix(path: str | Path, matrix: np.ndarray) -> None:
 
 
 def rotation_to_quaternion(rot: np.ndarray) -> np.ndarray:
-    """``(3, 3)`` -> unit quaternion ``(w, x, y, z)`` with w >= 0 (independent of the reader's formula)."""
+    """``(3, 3)`` -> unit quaternion ``(w, x, y, z)`` with w >= 0 (independent of the reader's
+    formula)."""
     from scipy.spatial.transform import Rotation
 
     x, y, z, w = Rotation.from_matrix(rot).as_quat()
@@ -113,7 +128,13 @@ def gt_alignment_residual(pair, cloud_to_camera: np.ndarray | None = None) -> fl
     points = apply_transform(np.load(pair.cloud_file).astype(np.float64), transform)
     pix, z = project(points, pair.intrinsics)
     h, w = depth.shape
-    inside = (z > 0) & (pix[:, 0] >= -0.5) & (pix[:, 0] < w - 0.5) & (pix[:, 1] >= -0.5) & (pix[:, 1] < h - 0.5)
+    inside = (
+        (z > 0)
+        & (pix[:, 0] >= -0.5)
+        & (pix[:, 0] < w - 0.5)
+        & (pix[:, 1] >= -0.5)
+        & (pix[:, 1] < h - 0.5)
+    )
     img_points, _ = depth_to_points(depth, pair.intrinsics)
     dist, _ = cKDTree(img_points).query(points[inside], k=1)
     return float(np.median(dist))

@@ -1,4 +1,5 @@
-"""data check: raw and prepared folders pass; each kind of damage is reported (first, or all with --all)."""
+"""data check: raw and prepared folders pass; each kind of damage is reported (first, or all with
+--all)."""
 
 from __future__ import annotations
 
@@ -26,8 +27,12 @@ def raw(tmp_path) -> Path:
 def test_clean_raw_and_prepared_pass(raw, tmp_path, capsys):
     report = check_dataset(raw)
     assert report.kind == "raw" and report.format == "7scenes" and not report.problems
-    assert report.counts["frames"] == {"train": 8, "test": 8} and report.counts["scenes"] == ["chess"]
-    prepare.prepare_dataset(raw, tmp_path / "out", prepare.PrepareOptions(fragment_frames=4, voxel=0.0))
+    assert report.counts["frames"] == {"train": 8, "test": 8} and report.counts["scenes"] == [
+        "chess"
+    ]
+    prepare.prepare_dataset(
+        raw, tmp_path / "out", prepare.PrepareOptions(fragment_frames=4, voxel=0.0)
+    )
     report = check_dataset(tmp_path / "out", residual_pairs=2)
     assert report.kind == "prepared" and report.counts["pairs"] == {"train": 2, "val": 0, "test": 2}
     assert len(report.residuals) == 4 and all(0 < r < 0.03 for r in report.residuals)
@@ -39,7 +44,9 @@ def test_raw_damage_first_problem_or_all(raw, capsys):
     seq = raw / "chess" / "seq-01"
     np.savetxt(seq / "frame-000003.pose.txt", np.diag([1.0, 1.0, 1.0, 2.0]))
     (seq / "frame-000005.depth.png").write_bytes(b"nope")
-    cv2.imwrite(str(raw / "chess" / "seq-02" / "frame-000001.color.png"), np.zeros((10, 10, 3), np.uint8))
+    cv2.imwrite(
+        str(raw / "chess" / "seq-02" / "frame-000001.color.png"), np.zeros((10, 10, 3), np.uint8)
+    )
     assert main(["data", "check", str(raw)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "frame-000003.pose.txt: expected a rigid 4x4 transform" in err
@@ -56,8 +63,9 @@ def test_a_sequence_without_any_depth_is_reported(raw, capsys):
         cv2.imwrite(str(depth), np.zeros((48, 64), np.uint16))
     assert main(["data", "check", str(raw)]) == 2
     assert capsys.readouterr().err.splitlines() == [
-        f"error: {seq}: expected valid depth in some frame, found none in any of its 8 depth frames "
-        "(all zero or invalid)"]
+        f"error: {seq}: expected valid depth in some frame, found none in any of its 8 depth "
+        f"frames (all zero or invalid)"
+    ]
 
 
 def test_prepared_damage_is_reported(raw, tmp_path, capsys):
@@ -73,7 +81,10 @@ def test_prepared_damage_is_reported(raw, tmp_path, capsys):
         check_dataset(out)
     report = check_dataset(out, collect=True)
     assert len(report.problems) == 3
-    assert any("cloud-000000.npy: expected the pair's .npy cloud (file), found nothing" in p for p in report.problems)
+    assert any(
+        "cloud-000000.npy: expected the pair's .npy cloud (file), found nothing" in p
+        for p in report.problems
+    )
     assert any("expected a non-empty fragment" in p for p in report.problems)
     assert main(["data", "check", str(out), "--all"]) == 2
     assert "found 3 problem(s)" in capsys.readouterr().err
@@ -90,18 +101,29 @@ def test_not_a_dataset(tmp_path, capsys):
 @pytest.mark.skipif(not MINI.is_dir(), reason=f"real 7-Scenes mini data not found at {MINI}")
 def test_real_mini_raw_folder_is_clean():
     report = check_dataset(MINI)
-    assert report.format == "7scenes" and not report.problems and report.counts["frames"] == {"train": 200}
+    assert (
+        report.format == "7scenes"
+        and not report.problems
+        and report.counts["frames"] == {"train": 200}
+    )
 
 
 def test_normal_maps_are_checked_raw_and_prepared(raw, tmp_path, capsys):
     from mincd_bench.data.io import read_depth, read_intrinsics
-    from mincd_bench.data.normals import depth_normals, normal_map_path, read_normal_map, write_normal_map
+    from mincd_bench.data.normals import (
+        depth_normals,
+        normal_map_path,
+        read_normal_map,
+        write_normal_map,
+    )
 
     k = read_intrinsics(raw / "chess" / "camera-intrinsics.txt")
     colors = sorted(raw.glob("chess/seq-*/frame-*.color.png"))
     for color in colors:
-        write_normal_map(normal_map_path(color), depth_normals(read_depth(color.with_name(
-            color.name.replace("color", "depth"))), k))
+        write_normal_map(
+            normal_map_path(color),
+            depth_normals(read_depth(color.with_name(color.name.replace("color", "depth"))), k),
+        )
     assert not check_dataset(raw).problems
     out = tmp_path / "out"
     prepare.prepare_dataset(raw, out, prepare.PrepareOptions(fragment_frames=4, voxel=0.0))
@@ -113,14 +135,22 @@ def test_normal_maps_are_checked_raw_and_prepared(raw, tmp_path, capsys):
     away = normal_map_path(colors[2])
     write_normal_map(away, -read_normal_map(away))
     report = check_dataset(raw, collect=True)
-    assert sorted(report.problems) == sorted([
-        f"{small}: expected a normal map of the image's size (64, 48) (w, h), found (12, 10)",
-        next(p for p in report.problems if p.startswith(f"{away}: expected normals facing the camera"))])
+    assert sorted(report.problems) == sorted(
+        [
+            f"{small}: expected a normal map of the image's size (64, 48) (w, h), found (12, 10)",
+            next(
+                p
+                for p in report.problems
+                if p.startswith(f"{away}: expected normals facing the camera")
+            ),
+        ]
+    )
     # prepared: the pair's linked map not unit length
     entries = pickle.loads((out / "metadata" / "test.pkl").read_bytes())
     linked = out / "data" / entries[0]["image_normal_file"]
     linked.unlink()  # a hard link: replace it, the raw map stays
     cv2.imwrite(str(linked), np.full((48, 64, 3), 40000, np.uint16))
     assert main(["data", "check", str(out)]) == 2
-    assert capsys.readouterr().err.strip() == (f"error: {linked}: expected unit normals (|length - 1| <= 0.002), "
-                                               "found one off by 0.618")  # 1 - sqrt(3) * (40000 / 65535 * 2 - 1)
+    assert capsys.readouterr().err.strip() == (
+        f"error: {linked}: expected unit normals (|length - 1| <= 0.002), found one off by 0.618"
+    )  # 1 - sqrt(3) * (40000 / 65535 * 2 - 1)

@@ -26,14 +26,16 @@ SIZE = (48, 64)
 
 
 def _plane(normal, offset):
-    """Depth of the plane ``n . X = offset`` (n unit, facing the camera: offset < 0) and its normal."""
+    """Depth of the plane ``n . X = offset`` (n unit, facing the camera: offset < 0) and its
+    normal."""
     n = np.asarray(normal, np.float64) / np.linalg.norm(normal)
     rays = pixel_rays(SIZE, K)
     return offset / (rays @ n), n
 
 
 def _sphere(center, radius):
-    """Depth of the near side of a sphere (0 where a ray misses it) and its exact outward normals."""
+    """Depth of the near side of a sphere (0 where a ray misses it) and its exact outward
+    normals."""
     rays = pixel_rays(SIZE, K)
     c = np.asarray(center, np.float64)
     a = (rays * rays).sum(-1)
@@ -80,8 +82,12 @@ def test_a_depth_jump_leaves_its_pixels_without_a_normal():
     depth[:, 32:] = 1.0  # a step from 2 m to 1 m between columns 31 and 32
     out = depth_normals(depth.astype(np.float32), K)
     assert np.all(out[1:-1, 31:33] == 0)
-    np.testing.assert_allclose(out[1:-1, 30], np.broadcast_to([0.0, 0.0, -1.0], (46, 3)), atol=1e-6, rtol=0)
-    np.testing.assert_allclose(out[1:-1, 33], np.broadcast_to([0.0, 0.0, -1.0], (46, 3)), atol=1e-6, rtol=0)
+    np.testing.assert_allclose(
+        out[1:-1, 30], np.broadcast_to([0.0, 0.0, -1.0], (46, 3)), atol=1e-6, rtol=0
+    )
+    np.testing.assert_allclose(
+        out[1:-1, 33], np.broadcast_to([0.0, 0.0, -1.0], (46, 3)), atol=1e-6, rtol=0
+    )
 
 
 def test_a_normal_map_file_round_trips_within_the_16_bit_step(tmp_path):
@@ -97,8 +103,12 @@ def test_a_normal_map_file_round_trips_within_the_16_bit_step(tmp_path):
     assert np.all(back[~valid] == 0) and np.all(raw[~valid] == 0)
     # the PNG's channel order: R, G, B = x, y, z (OpenCV writes BGR)
     assert encode_normals(np.array([[[1.0, 0.0, -1.0]]]))[0, 0].tolist() == [1, 32768, 65535]
-    np.testing.assert_allclose(decode_normals(np.array([[[1, 32768, 65535]]], np.uint16))[0, 0],
-                               [1.0, 32768 / 65535 * 2 - 1, 1 / 65535 * 2 - 1], atol=1e-7, rtol=0)
+    np.testing.assert_allclose(
+        decode_normals(np.array([[[1, 32768, 65535]]], np.uint16))[0, 0],
+        [1.0, 32768 / 65535 * 2 - 1, 1 / 65535 * 2 - 1],
+        atol=1e-7,
+        rtol=0,
+    )
 
 
 def test_a_missing_or_8_bit_normal_map_is_one_input_error(tmp_path):
@@ -106,12 +116,18 @@ def test_a_missing_or_8_bit_normal_map_is_one_input_error(tmp_path):
         read_normal_map(tmp_path / "frame-000000.normal.png")
     eight = tmp_path / "frame-000001.normal.png"
     cv2.imwrite(str(eight), np.full((4, 5, 3), 128, np.uint8))
-    with pytest.raises(InputError, match=r"expected a 16-bit 3-channel PNG normal map, found uint8 of shape \(4, 5, 3\)"):
+    with pytest.raises(
+        InputError,
+        match=r"expected a 16-bit 3-channel PNG normal map, found uint8 of shape \(4, 5, 3\)",
+    ):
         read_normal_map(eight)
 
 
 def test_normal_map_path_is_beside_the_colour_frame():
-    assert str(normal_map_path("/d/seq-01/frame-000042.color.jpg")) == "/d/seq-01/frame-000042.normal.png"
+    assert (
+        str(normal_map_path("/d/seq-01/frame-000042.color.jpg"))
+        == "/d/seq-01/frame-000042.normal.png"
+    )
     assert str(normal_map_path("a/b/img7.png")) == "a/b/img7.normal.png"
 
 
@@ -128,7 +144,9 @@ def test_resize_averages_and_drops_the_cells_with_a_hole():
     assert resize_normals(normals, (8, 12)) is normals
     tilted = np.zeros((2, 2, 3), np.float32)
     tilted[:, 0], tilted[:, 1] = [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]
-    np.testing.assert_allclose(resize_normals(tilted, (1, 1))[0, 0], [np.sqrt(0.5), 0.0, -np.sqrt(0.5)], atol=1e-6)
+    np.testing.assert_allclose(
+        resize_normals(tilted, (1, 1))[0, 0], [np.sqrt(0.5), 0.0, -np.sqrt(0.5)], atol=1e-6
+    )
 
 
 def test_check_normal_map_verifies_size_unit_length_and_facing():
@@ -136,8 +154,11 @@ def test_check_normal_map_verifies_size_unit_length_and_facing():
     normals = depth_normals(depth.astype(np.float32), K)
     stats = check_normal_map(normals, SIZE, K, "n.png")
     assert stats["pixels"] == 46 * 62 and stats["max_unit_error"] < 1e-6
-    with pytest.raises(InputError, match=r"n.png: expected a normal map of the image's size \(64, 48\) \(w, h\), "
-                                         r"found \(32, 24\)"):
+    with pytest.raises(
+        InputError,
+        match=r"n.png: expected a normal map of the image's size \(64, 48\) \(w, h\), "
+        r"found \(32, 24\)",
+    ):
         check_normal_map(normals[::2, ::2], SIZE, K, "n.png")
     with pytest.raises(InputError, match="expected unit normals"):
         check_normal_map(normals * 1.01, SIZE, K, "n.png")
@@ -150,7 +171,9 @@ def test_prepares_point_normals_of_a_plane_and_a_sphere_face_the_first_camera():
     n = np.array([0.2, -0.3, -1.0]) / np.linalg.norm([0.2, -0.3, -1.0])
     u, v = np.linalg.svd(n[None])[2][1:]  # two directions in the plane
     xy = rng.uniform(-0.5, 0.5, (2000, 2))
-    plane = -1.5 * n + xy[:, :1] * u + xy[:, 1:] * v  # n . X = -1.5: the origin on the normal's side
+    plane = (
+        -1.5 * n + xy[:, :1] * u + xy[:, 1:] * v
+    )  # n . X = -1.5: the origin on the normal's side
     got = estimate_normals(plane, 0.02)
     assert got.shape == (2000, 3) and got.dtype == np.float32
     assert float(_angle_deg(got, np.broadcast_to(n, got.shape)).max()) < 0.01

@@ -1,8 +1,18 @@
 import numpy as np
 import pytest
 
-from mincd_bench.data.pairs import axis_angle_matrix, gt_correspondences, nearest_neighbor, random_small_transform
-from mincd_bench.geometry.camera import apply_transform, depth_to_points, inverse_transform, make_transform
+from mincd_bench.data.pairs import (
+    axis_angle_matrix,
+    gt_correspondences,
+    nearest_neighbor,
+    random_small_transform,
+)
+from mincd_bench.geometry.camera import (
+    apply_transform,
+    depth_to_points,
+    inverse_transform,
+    make_transform,
+)
 
 K = np.array([[60.0, 0, 31.5], [0, 60.0, 23.5], [0, 0, 1]])
 
@@ -15,7 +25,9 @@ def test_gt_correspondences_recovers_known_pixels():
     depth = plane_depth()
     cam_points, pixels = depth_to_points(depth, K)
     gt = make_transform(axis_angle_matrix(np.array([0, 1.0, 0]), 0.2), np.array([0.1, 0.0, 0.3]))
-    cloud = apply_transform(cam_points[::7], inverse_transform(gt))  # every 7th pixel's point, in the cloud frame
+    cloud = apply_transform(
+        cam_points[::7], inverse_transform(gt)
+    )  # every 7th pixel's point, in the cloud frame
     corr_pixels, corr_idx = gt_correspondences(depth, K, cloud, gt, 0.0375, 8.0)
     assert len(corr_idx) == len(cloud)  # each point is exactly on its pixel's ray: all mutual
     assert np.array_equal(corr_pixels, pixels[::7][corr_idx])
@@ -26,13 +38,17 @@ def test_gt_correspondences_radii_and_mutuality():
     cam_points, _ = depth_to_points(depth, K)
     far = cam_points[:5] + np.array([0, 0, 0.05])  # 5 cm behind the plane: beyond 3.75 cm
     near = cam_points[100:105] + np.array([0, 0, 0.02])  # 2 cm: kept
-    dup = cam_points[200:201] + np.array([0, 0, 0.001])  # two points near one pixel: only the closer one kept
+    dup = cam_points[200:201] + np.array(
+        [0, 0, 0.001]
+    )  # two points near one pixel: only the closer one kept
     cloud = np.concatenate([far, near, dup, cam_points[200:201] + np.array([0, 0, 0.01])])
     _, idx = gt_correspondences(depth, K, cloud, np.eye(4), 0.0375, 8.0)
     assert set(idx.tolist()) == {5, 6, 7, 8, 9, 10}
     _, idx2 = gt_correspondences(depth, K, cloud, np.eye(4), 0.0375, 0.0)  # 2D radius 0 drops all
     assert len(idx2) == 0
-    empty_pix, empty_idx = gt_correspondences(np.zeros_like(depth), K, cloud, np.eye(4), 0.0375, 8.0)
+    empty_pix, empty_idx = gt_correspondences(
+        np.zeros_like(depth), K, cloud, np.eye(4), 0.0375, 8.0
+    )
     assert empty_pix.shape == (0, 2) and empty_idx.shape == (0,)
 
 
@@ -47,7 +63,9 @@ def test_augmentation_keeps_gt_consistent():
     assert angle <= np.degrees(0.1 * np.pi / np.sqrt(3)) + 1e-9
     gt = make_transform(axis_angle_matrix(np.array([1.0, 0, 0]), 0.3), np.array([0, 0.2, 1.0]))
     new_gt = gt @ np.linalg.inv(moved)
-    assert np.allclose(apply_transform(apply_transform(points, moved), new_gt), apply_transform(points, gt))
+    assert np.allclose(
+        apply_transform(apply_transform(points, moved), new_gt), apply_transform(points, gt)
+    )
 
 
 @pytest.mark.parametrize("angle", [0.0, 0.5, np.pi])
@@ -59,9 +77,13 @@ def test_axis_angle_is_rotation(angle):
 def test_nearest_rigid_projects_to_rotation():
     from mincd_bench.data.io import nearest_rigid
 
-    t = make_transform(axis_angle_matrix(np.array([0, 0, 1.0]), 0.4) * (1 - 3e-4), np.array([1.0, 2, 3]))
+    t = make_transform(
+        axis_angle_matrix(np.array([0, 0, 1.0]), 0.4) * (1 - 3e-4), np.array([1.0, 2, 3])
+    )
     r = nearest_rigid(t)
-    assert np.allclose(r[:3, :3].T @ r[:3, :3], np.eye(3), atol=1e-12) and np.allclose(r[:3, 3], [1, 2, 3])
+    assert np.allclose(r[:3, :3].T @ r[:3, :3], np.eye(3), atol=1e-12) and np.allclose(
+        r[:3, 3], [1, 2, 3]
+    )
     assert np.allclose(r[:3, :3], axis_angle_matrix(np.array([0, 0, 1.0]), 0.4), atol=1e-9)
 
 
@@ -91,10 +113,16 @@ def test_gt_correspondences_equal_the_all_pixel_search(case):
     if case == "ties":  # each point duplicated, and points on pixels' rays: equal distances
         depth = plane_depth()
         cam_points, _ = depth_to_points(depth, K)
-        mid = 0.5 * (cam_points[:-1] + cam_points[1:])  # halfway between neighbouring pixels' points
-        cloud = np.concatenate([cam_points[::3], cam_points[::3], cam_points[1::5] + [0, 0, 0.01], mid[::4]])
+        mid = 0.5 * (
+            cam_points[:-1] + cam_points[1:]
+        )  # halfway between neighbouring pixels' points
+        cloud = np.concatenate(
+            [cam_points[::3], cam_points[::3], cam_points[1::5] + [0, 0, 0.01], mid[::4]]
+        )
     else:
-        cloud = cam_points[rng.choice(len(cam_points), 900, replace=False)] + rng.normal(0, 0.01, (900, 3))
+        cloud = cam_points[rng.choice(len(cam_points), 900, replace=False)] + rng.normal(
+            0, 0.01, (900, 3)
+        )
     gt = make_transform(axis_angle_matrix(np.array([0, 1.0, 0]), 0.1), np.array([0.02, 0.0, 0.05]))
     cloud = apply_transform(cloud, inverse_transform(gt)).astype(np.float32)
     pixels, idx = gt_correspondences(depth, K, cloud, gt, 0.0375, 8.0)
@@ -129,7 +157,9 @@ def test_frame_cache_gives_the_samples_of_fresh_reads(tiny_prepared):
             assert a.image.shape[-2:] == (24, 32)
             for key, value in _fields(a).items():
                 other = _fields(b)[key]
-                assert torch.equal(value, other) if isinstance(value, torch.Tensor) else value == other, key
+                assert (
+                    torch.equal(value, other) if isinstance(value, torch.Tensor) else value == other
+                ), key
             a.image_u8.zero_()  # a caller writing into its sample leaves the cache as it was
             a.depth.zero_()
     assert len(cached._frames) == len(pairs) and not fresh._frames
@@ -145,11 +175,19 @@ def test_nearest_neighbor_equals_the_balanced_tree_query():
     from scipy.spatial import cKDTree
 
     rng = np.random.default_rng(7)
-    grid = np.stack(np.meshgrid(np.arange(30), np.arange(20), [0.0], indexing="ij"), -1).reshape(-1, 3) * 0.01
-    cases = {"random": (rng.random((5000, 3)), rng.random((3000, 3))),
-             "lattice midpoints": (grid, 0.5 * (grid[:-1] + grid[1:])),  # two nearest at the same distance
-             "duplicates": (np.concatenate([grid, grid]), grid + 0.001),
-             "one point": (grid[:1], grid[:5])}
+    grid = (
+        np.stack(np.meshgrid(np.arange(30), np.arange(20), [0.0], indexing="ij"), -1).reshape(-1, 3)
+        * 0.01
+    )
+    cases = {
+        "random": (rng.random((5000, 3)), rng.random((3000, 3))),
+        "lattice midpoints": (
+            grid,
+            0.5 * (grid[:-1] + grid[1:]),
+        ),  # two nearest at the same distance
+        "duplicates": (np.concatenate([grid, grid]), grid + 0.001),
+        "one point": (grid[:1], grid[:5]),
+    }
     for name, (data, queries) in cases.items():
         dist, idx = nearest_neighbor(data, queries, workers=2)
         ref_d, ref_i = cKDTree(data).query(queries, k=1)
@@ -167,7 +205,9 @@ def test_max_depth_is_a_config_key_the_pair_builder_reads(tiny_prepared):
     from mincd_bench.data.prepared import load_pairs
 
     pairs = load_pairs(tiny_prepared, "train", None)
-    full = PairDataset(pairs, load_config("smoke").data).frames(0)[1]  # 48x64 as prepared: no resizing
+    full = PairDataset(pairs, load_config("smoke").data).frames(0)[
+        1
+    ]  # 48x64 as prepared: no resizing
     limit = float(np.median(full[full > 0]))
     near = PairDataset(pairs, load_config("smoke", [f"data.max_depth={limit}"]).data)
     assert near.cfg.max_depth == limit

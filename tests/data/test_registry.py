@@ -1,4 +1,5 @@
-"""The embedded synthetic defaults: built once per spec, rebuilt when the spec changes, resumed when cut short."""
+"""The embedded synthetic defaults: built once per spec, rebuilt when the spec changes, resumed when
+cut short."""
 
 from __future__ import annotations
 
@@ -21,11 +22,14 @@ def summary_json(complete: bool) -> str:
 
 @pytest.fixture()
 def fake_build(tmp_path, monkeypatch):
-    """Replaces rendering and preparing by stubs that record their calls and write a prepared marker."""
+    """Replaces rendering and preparing by stubs that record their calls and write a prepared
+    marker."""
     monkeypatch.setenv("MINCD_DATA", str(tmp_path))
     calls = {"synth": [], "prepare": []}
 
-    def synthesize(out, dataset, frames, sequences=None, seed=0, progress=True, only=None, layout=None):
+    def synthesize(
+        out, dataset, frames, sequences=None, seed=0, progress=True, only=None, layout=None
+    ):
         calls["synth"].append((frames, sequences))
         calls.setdefault("only", []).append(only)
         calls.setdefault("layout", []).append(layout)
@@ -47,31 +51,81 @@ def fake_build(tmp_path, monkeypatch):
 # for the pretraining set's rooms, which only grow: 60 -> 75 at the trunk's step 109200, 75 -> 90 at
 # its step 114800, below). The 7-Scenes stand-in is at version 2 (more sequences, below);
 # SPEC_7SCENES_V1 is its version 1.
-SPEC_7SCENES_V1 = {"dataset": "7scenes", "frames": 500, "sequences": 5, "fragment_stride": 5, "val_every": 6,
-                   "voxel": 0.02, "seed": 0, "renderer_version": "1.0"}
+SPEC_7SCENES_V1 = {
+    "dataset": "7scenes",
+    "frames": 500,
+    "sequences": 5,
+    "fragment_stride": 5,
+    "val_every": 6,
+    "voxel": 0.02,
+    "seed": 0,
+    "renderer_version": "1.0",
+}
 SPECS_BEFORE = {
-    "synthetic-7scenes": {**SPEC_7SCENES_V1, "version": 2, "extra_sequences": {
-        "chess": {"train": 19, "test": 8}, "fire": {"train": 0, "test": 8}, "heads": {"train": 0, "test": 8},
-        "office": {"train": 38, "test": 13}, "pumpkin": {"train": 0, "test": 8}, "kitchen": {"train": 19, "test": 8},
-        "stairs": {"train": 0, "test": 8}}},
-    "synthetic-rgbdv2-like": {"dataset": "rgbdv2-like", "frames": 50, "fragment_stride": 5, "val_every": 0,
-                              "voxel": 0.02, "seed": 0, "renderer_version": "1.0"},
-    "synthetic-scannet-like": {"dataset": "scannet-like", "frames": 50, "fragment_stride": 5, "val_every": 0,
-                               "voxel": 0.02, "seed": 0, "renderer_version": "1.0"},
-    "synthetic-realsense-like": {"dataset": "realsense-like", "frames": 50, "fragment_stride": 5, "val_every": 0,
-                                 "voxel": 0.02, "seed": 0, "renderer_version": "1.0"},
-    "synthetic-pretrain": {"dataset": "pretrain", "frames": 120, "sequences": 2, "fragment_stride": 5, "val_every": 0,
-                           "seed": 1, "voxel": 0.02, "overlap_threshold": 0.4, "rooms": 90,
-                           "renderer_version": "1.0"},
+    "synthetic-7scenes": {
+        **SPEC_7SCENES_V1,
+        "version": 2,
+        "extra_sequences": {
+            "chess": {"train": 19, "test": 8},
+            "fire": {"train": 0, "test": 8},
+            "heads": {"train": 0, "test": 8},
+            "office": {"train": 38, "test": 13},
+            "pumpkin": {"train": 0, "test": 8},
+            "kitchen": {"train": 19, "test": 8},
+            "stairs": {"train": 0, "test": 8},
+        },
+    },
+    "synthetic-rgbdv2-like": {
+        "dataset": "rgbdv2-like",
+        "frames": 50,
+        "fragment_stride": 5,
+        "val_every": 0,
+        "voxel": 0.02,
+        "seed": 0,
+        "renderer_version": "1.0",
+    },
+    "synthetic-scannet-like": {
+        "dataset": "scannet-like",
+        "frames": 50,
+        "fragment_stride": 5,
+        "val_every": 0,
+        "voxel": 0.02,
+        "seed": 0,
+        "renderer_version": "1.0",
+    },
+    "synthetic-realsense-like": {
+        "dataset": "realsense-like",
+        "frames": 50,
+        "fragment_stride": 5,
+        "val_every": 0,
+        "voxel": 0.02,
+        "seed": 0,
+        "renderer_version": "1.0",
+    },
+    "synthetic-pretrain": {
+        "dataset": "pretrain",
+        "frames": 120,
+        "sequences": 2,
+        "fragment_stride": 5,
+        "val_every": 0,
+        "seed": 1,
+        "voxel": 0.02,
+        "overlap_threshold": 0.4,
+        "rooms": 90,
+        "renderer_version": "1.0",
+    },
 }
 
 
 def test_specs_are_those_of_before():
-    """The same value, and the same text where run ids hash it (sorted keys: 5 and 5.0 would differ)."""
+    """The same value, and the same text where run ids hash it (sorted keys: 5 and 5.0 would
+    differ)."""
     assert set(registry.SYNTHETIC) == set(SPECS_BEFORE)
     for name, before in SPECS_BEFORE.items():
         assert registry.synthetic_spec(name) == before
-        assert json.dumps(registry.synthetic_spec(name), sort_keys=True) == json.dumps(before, sort_keys=True)
+        assert json.dumps(registry.synthetic_spec(name), sort_keys=True) == json.dumps(
+            before, sort_keys=True
+        )
     assert registry.synthetic_spec("synthetic") == SPECS_BEFORE["synthetic-7scenes"]
     assert registry.synthetic_spec("/data/7scenes-prepared") is None
 
@@ -93,8 +147,11 @@ def test_changed_spec_rebuilds_pairs(fake_build, monkeypatch):
     stale = root / "data" / "old-pair.npy"
     stale.parent.mkdir(parents=True)
     stale.write_bytes(b"x")
-    monkeypatch.setitem(registry.SYNTHETIC, "synthetic-7scenes",
-                        dataclasses.replace(registry.SYNTHETIC["synthetic-7scenes"], frames=600))
+    monkeypatch.setitem(
+        registry.SYNTHETIC,
+        "synthetic-7scenes",
+        dataclasses.replace(registry.SYNTHETIC["synthetic-7scenes"], frames=600),
+    )
     registry.ensure_synthetic("synthetic-7scenes", progress=False)
     assert calls["synth"][-1][0] == 600 and len(calls["prepare"]) == 2
     assert not stale.exists()  # pairs of the old spec are gone, not mixed with the new ones
@@ -119,7 +176,9 @@ def test_interrupted_prepare_resumes_in_place(fake_build):
     kept.write_bytes(b"x")
     calls["complete"] = True
     registry.ensure_synthetic("synthetic-7scenes", progress=False)
-    assert len(calls["prepare"]) == 2 and kept.exists()  # same spec: the prepare resumes, nothing deleted
+    assert (
+        len(calls["prepare"]) == 2 and kept.exists()
+    )  # same spec: the prepare resumes, nothing deleted
 
 
 def test_data_default_command(fake_build, capsys):
@@ -132,32 +191,50 @@ def test_data_default_command(fake_build, capsys):
     assert "expected all, synthetic or one of" in capsys.readouterr().err
 
 
-# ----------------------------------------------------------------------------- only what a run reads
+# ------------------------------------------------------------------------- only what a run reads
 
-OFFICE_RUN = {"train": ("office",), "test": None}  # `run --method matr --train office` (tests every scene)
+OFFICE_RUN = {
+    "train": ("office",),
+    "test": None,
+}  # `run --method matr --train office` (tests every scene)
 
 
 def test_plan_of_a_first_office_run(tmp_path, monkeypatch):
     """From nothing, `run --method matr --train office` reads office's 56 sequences (42 train,
     14 test) and the 9 test sequences of each of the six other scenes: 11000 of the 17200 frames
-    (chess and kitchen 32 sequences, fire, heads, pumpkin, stairs 13, office 56), 110 x 16 fragments."""
+    (chess and kitchen 32 sequences, fire, heads, pumpkin, stairs 13, office 56), 110 x 16
+    fragments."""
     monkeypatch.setenv("MINCD_DATA", str(tmp_path))
     plan = registry.plan_synthetic("synthetic", OFFICE_RUN)
     minutes = round(plan.estimate_s() / 60)
-    assert (plan.frames, plan.total_frames, plan.fragments, len(plan.prepare), plan.full) == \
-        (11000, 17200, 1760, 110, False)
+    assert (plan.frames, plan.total_frames, plan.fragments, len(plan.prepare), plan.full) == (
+        11000,
+        17200,
+        1760,
+        110,
+        False,
+    )
     assert registry.plan_synthetic("synthetic", None).frames == 17200
-    assert registry.plan_synthetic("synthetic", {"test": ("office",)}).render == {("office", k): 100 for k in range(5, 19)}
+    assert registry.plan_synthetic("synthetic", {"test": ("office",)}).render == {
+        ("office", k): 100 for k in range(5, 19)
+    }
     assert plan.describe().splitlines() == [
-        f"synthetic-7scenes: rendering 11000 of its 17200 frames, the 110 sequences asked for (chess, fire, heads, "
-        f"pumpkin, kitchen, stairs 5-13; office 1-56), at 640x480 in 2 processes into {tmp_path}/synthetic-7scenes",
-        f"  then preparing 1760 fragments (110 sequences) into {tmp_path}/synthetic-7scenes-prepared",
-        f"  about {minutes} min here (estimated from rates measured on a 2-core CPU: {registry.RENDER_S_PER_FRAME:.2f} s "
-        f"per frame, {registry.PREPARE_S_PER_FRAGMENT:.2f} s per fragment, per process); safe to interrupt: a rerun "
-        "continues where it stopped"]
+        f"synthetic-7scenes: rendering 11000 of its 17200 frames, the 110 sequences asked for "
+        f"(chess, fire, heads, pumpkin, kitchen, stairs 5-13; office 1-56), at 640x480 in 2 "
+        f"processes into {tmp_path}/synthetic-7scenes",
+        f"  then preparing 1760 fragments (110 sequences) into "
+        f"{tmp_path}/synthetic-7scenes-prepared",
+        f"  about {minutes} min here (estimated from rates measured on a 2-core CPU: "
+        f"{registry.RENDER_S_PER_FRAME:.2f} s per frame, {registry.PREPARE_S_PER_FRAGMENT:.2f} s "
+        f"per fragment, per process); safe to interrupt: a rerun continues where it stopped",
+    ]
     # 11000 frames and 1760 fragments on 2 processes, 7 scenes built, the processes started
-    r, b, p, s = (registry.RENDER_S_PER_FRAME, registry.BUILD_S_PER_SCENE, registry.PREPARE_S_PER_FRAGMENT,
-                  registry.START_S)
+    r, b, p, s = (
+        registry.RENDER_S_PER_FRAME,
+        registry.BUILD_S_PER_SCENE,
+        registry.PREPARE_S_PER_FRAGMENT,
+        registry.START_S,
+    )
     assert plan.estimate_s() == s + (11000 * r + 8 * b) / 2 + 1760 * p / 2
 
 
@@ -174,18 +251,34 @@ def test_announced_before_rendering_then_only_the_asked_sequences(fake_build, ca
     home, calls = fake_build
     seen = []
     fake = synthetic_mod.synthesize
-    monkeypatch.setattr(synthetic_mod, "synthesize", lambda *a, **k: (seen.append(capsys.readouterr().out), fake(*a, **k)))
+    monkeypatch.setattr(
+        synthetic_mod,
+        "synthesize",
+        lambda *a, **k: (seen.append(capsys.readouterr().out), fake(*a, **k)),
+    )
     root = registry.ensure_synthetic("synthetic", progress=True, need=OFFICE_RUN)
     assert seen[0].startswith("synthetic-7scenes: rendering 11000 of its 17200 frames")
     assert "safe to interrupt: a rerun continues where it stopped" in seen[0]
     office = {("office", k) for k in range(1, 57)}
-    others = {(s, k) for s in ("chess", "fire", "heads", "pumpkin", "kitchen", "stairs") for k in range(5, 14)}
+    others = {
+        (s, k)
+        for s in ("chess", "fire", "heads", "pumpkin", "kitchen", "stairs")
+        for k in range(5, 14)
+    }
     assert calls["only"] == [office | others]
-    assert calls["layout"][0] == registry.SYNTHETIC["synthetic-7scenes"].layout()  # the grown splits
+    assert (
+        calls["layout"][0] == registry.SYNTHETIC["synthetic-7scenes"].layout()
+    )  # the grown splits
     assert len(calls["sequences"][0]) == 110 and "office/seq-01" in calls["sequences"][0]
-    assert json.loads((root / registry.PARTS_FILE).read_text())["sequences"] == sorted(calls["sequences"][0])
+    assert json.loads((root / registry.PARTS_FILE).read_text())["sequences"] == sorted(
+        calls["sequences"][0]
+    )
     summary = json.loads((root / "summary.json").read_text())
-    assert (summary["complete"], summary["sequences_prepared"], summary["sequences"]) == (False, 110, 172)
+    assert (summary["complete"], summary["sequences_prepared"], summary["sequences"]) == (
+        False,
+        110,
+        172,
+    )
     # what is there is not asked again; a run on chess renders chess's 23 train sequences only
     registry.ensure_synthetic("synthetic", progress=False, need={"test": ("office",)})
     assert len(calls["synth"]) == 1
@@ -197,11 +290,15 @@ def test_announced_before_rendering_then_only_the_asked_sequences(fake_build, ca
     # train sequences), and nothing of the 133 that are (their frames may be gone), after which the
     # folder is complete
     registry.ensure_synthetic("synthetic", progress=False)
-    rest = {(s, k) for s in ("fire", "heads", "pumpkin", "stairs") for k in range(1, 5)} | \
-        {("kitchen", k) for k in (*range(1, 5), *range(14, 33))}
+    rest = {(s, k) for s in ("fire", "heads", "pumpkin", "stairs") for k in range(1, 5)} | {
+        ("kitchen", k) for k in (*range(1, 5), *range(14, 33))
+    }
     assert calls["only"][2] == rest and len(rest) == 39
     assert sorted(calls["sequences"][2]) == sorted(f"{s}/seq-{k:02d}" for s, k in rest)
-    assert not (root / registry.PARTS_FILE).exists() and registry.plan_synthetic("synthetic", None).done
+    assert (
+        not (root / registry.PARTS_FILE).exists()
+        and registry.plan_synthetic("synthetic", None).done
+    )
 
 
 @pytest.fixture()
@@ -211,8 +308,12 @@ def pretrain_rooms(monkeypatch):
 
     def rooms(n: int):
         monkeypatch.setattr(catalogue, "PRETRAIN_ROOMS", n)
-        monkeypatch.setattr(catalogue, "PRETRAIN_SCENES",
-                            tuple(f"{style}-r{k}" for style in catalogue.PRETRAIN_STYLES for k in range(n)))
+        monkeypatch.setattr(
+            catalogue,
+            "PRETRAIN_SCENES",
+            tuple(f"{style}-r{k}" for style in catalogue.PRETRAIN_STYLES for k in range(n)),
+        )
+
     return rooms
 
 
@@ -226,16 +327,37 @@ def test_a_grown_pretraining_set_prepares_only_its_new_rooms(fake_build, pretrai
     assert (calls["only"], calls["sequences"]) == ([None], [None])
     pretrain_rooms(6)
     plan = registry.plan_synthetic("synthetic-pretrain")
-    new = {(f"{style}-r5", k) for style in ("chess", "fire", "heads", "office", "pumpkin", "kitchen", "stairs",
-                                            "rgbdv2-like", "scannet-like", "realsense-like") for k in (1, 2)}
-    assert not plan.rebuild and set(plan.prepare) == set(plan.render) == new and len(plan.parts) == 100
+    new = {
+        (f"{style}-r5", k)
+        for style in (
+            "chess",
+            "fire",
+            "heads",
+            "office",
+            "pumpkin",
+            "kitchen",
+            "stairs",
+            "rgbdv2-like",
+            "scannet-like",
+            "realsense-like",
+        )
+        for k in (1, 2)
+    }
+    assert (
+        not plan.rebuild and set(plan.prepare) == set(plan.render) == new and len(plan.parts) == 100
+    )
     kept = root / "data" / "kept-pair.npy"
     kept.parent.mkdir(parents=True)
     kept.write_bytes(b"x")
     registry.ensure_synthetic("synthetic-pretrain", progress=False)
-    assert calls["only"][1] == new and sorted(calls["sequences"][1]) == sorted(f"{s}/seq-0{k}" for s, k in new)
+    assert calls["only"][1] == new and sorted(calls["sequences"][1]) == sorted(
+        f"{s}/seq-0{k}" for s, k in new
+    )
     assert kept.exists() and json.loads((root / registry.SPEC_FILE).read_text())["rooms"] == 6
-    assert not (root / registry.PARTS_FILE).exists() and registry.plan_synthetic("synthetic-pretrain").done
+    assert (
+        not (root / registry.PARTS_FILE).exists()
+        and registry.plan_synthetic("synthetic-pretrain").done
+    )
     pretrain_rooms(5)
     assert registry.plan_synthetic("synthetic-pretrain").rebuild
     pretrain_rooms(7)
@@ -255,15 +377,23 @@ def test_a_complete_folder_from_before_is_not_touched(fake_build):
 
 @pytest.fixture()
 def tiny_render(tmp_path, monkeypatch):
-    """The 7-Scenes stand-in shrunk to 15 tiny frames a sequence, so that a test renders and prepares
-    it for real under ``tmp_path``; returns the folder its frames are rendered into."""
+    """The 7-Scenes stand-in shrunk to 15 tiny frames a sequence, so that a test renders and
+    prepares it for real under ``tmp_path``; returns the folder its frames are rendered into."""
     import functools
 
     monkeypatch.setenv("MINCD_DATA", str(tmp_path))
-    monkeypatch.setitem(registry.SYNTHETIC, "synthetic-7scenes", registry.SyntheticDefault(
-        "7scenes", frames=15, sequences=3, fragment_stride=5, val_every=0, voxel=0.05))
-    monkeypatch.setattr(synthetic_mod, "synthesize", functools.partial(synthetic_mod.synthesize, _image_size=(48, 64),
-                                                                       _workers=1))
+    monkeypatch.setitem(
+        registry.SYNTHETIC,
+        "synthetic-7scenes",
+        registry.SyntheticDefault(
+            "7scenes", frames=15, sequences=3, fragment_stride=5, val_every=0, voxel=0.05
+        ),
+    )
+    monkeypatch.setattr(
+        synthetic_mod,
+        "synthesize",
+        functools.partial(synthetic_mod.synthesize, _image_size=(48, 64), _workers=1),
+    )
     return tmp_path / "synthetic-7scenes"
 
 
@@ -277,22 +407,39 @@ def test_sequence_by_sequence_gives_the_pairs_of_one_full_prepare(tiny_render, t
     from mincd_bench.data.prepare import PrepareOptions, prepare_dataset
     from mincd_bench.data.prepared import available_scenes
 
-    root = registry.ensure_synthetic("synthetic", progress=False, need={"train": ("office",), "test": ("office", "chess")})
+    root = registry.ensure_synthetic(
+        "synthetic", progress=False, need={"train": ("office",), "test": ("office", "chess")}
+    )
     raw = tiny_render
     assert sorted(str(p.relative_to(raw)) for p in raw.glob("*/seq-*")) == [
-        "chess/seq-03", "office/seq-01", "office/seq-02", "office/seq-03"]
+        "chess/seq-03",
+        "office/seq-01",
+        "office/seq-02",
+        "office/seq-03",
+    ]
     assert available_scenes(root) == {"train": ["office"], "val": [], "test": ["chess", "office"]}
     registry.ensure_synthetic("synthetic", progress=False, need={"train": ("chess",)})
-    assert available_scenes(root) == {"train": ["chess", "office"], "val": [], "test": ["chess", "office"]}
-    whole = prepare_dataset(raw, tmp_path / "whole", PrepareOptions(fragment_stride=5, val_every=0, voxel=0.05))
+    assert available_scenes(root) == {
+        "train": ["chess", "office"],
+        "val": [],
+        "test": ["chess", "office"],
+    }
+    whole = prepare_dataset(
+        raw, tmp_path / "whole", PrepareOptions(fragment_stride=5, val_every=0, voxel=0.05)
+    )
     assert whole.pairs == json.loads((root / "summary.json").read_text())["pairs"]
     for split in ("train", "test"):
         ours = pickle.loads((root / "metadata" / f"{split}.pkl").read_bytes())
         theirs = pickle.loads((tmp_path / "whole" / "metadata" / f"{split}.pkl").read_bytes())
         assert [e["cloud_file"] for e in ours] == [e["cloud_file"] for e in theirs] and ours
-        for a, b in zip(ours, theirs):
-            assert np.array_equal(a["cloud_to_image"], b["cloud_to_image"]) and a["overlap"] == b["overlap"]
-            assert (root / "data" / a["cloud_file"]).read_bytes() == (tmp_path / "whole" / "data" / b["cloud_file"]).read_bytes()
+        for a, b in zip(ours, theirs, strict=False):
+            assert (
+                np.array_equal(a["cloud_to_image"], b["cloud_to_image"])
+                and a["overlap"] == b["overlap"]
+            )
+            assert (root / "data" / a["cloud_file"]).read_bytes() == (
+                tmp_path / "whole" / "data" / b["cloud_file"]
+            ).read_bytes()
 
 
 def test_a_prepared_sequence_needs_no_frames(tiny_render):
@@ -305,8 +452,15 @@ def test_a_prepared_sequence_needs_no_frames(tiny_render):
     from mincd_bench.data.prepared import available_scenes, load_pairs
 
     def contents(pairs):
-        return [(p.pair_id, p.image_file.read_bytes(), p.depth_file.read_bytes(), p.cloud_file.read_bytes())
-                for p in pairs]
+        return [
+            (
+                p.pair_id,
+                p.image_file.read_bytes(),
+                p.depth_file.read_bytes(),
+                p.cloud_file.read_bytes(),
+            )
+            for p in pairs
+        ]
 
     office, raw = {"train": ("office",), "test": ("office",)}, tiny_render
     root = registry.ensure_synthetic("synthetic", progress=False, need=office)
@@ -314,7 +468,10 @@ def test_a_prepared_sequence_needs_no_frames(tiny_render):
     shutil.rmtree(raw / "office")
     assert registry.plan_synthetic("synthetic", office).done
     registry.ensure_synthetic("synthetic", progress=False, need={"train": ("office", "chess")})
-    assert sorted(str(p.relative_to(raw)) for p in raw.glob("*/seq-*")) == ["chess/seq-01", "chess/seq-02"]
+    assert sorted(str(p.relative_to(raw)) for p in raw.glob("*/seq-*")) == [
+        "chess/seq-01",
+        "chess/seq-02",
+    ]
     assert available_scenes(root) == {"train": ["chess", "office"], "val": [], "test": ["office"]}
     assert contents(load_pairs(root, "train", ["office"])) == before and before
 
@@ -342,7 +499,11 @@ def test_a_folder_of_an_older_prepared_format_counts_as_unprepared_so_a_run_upgr
     (folder / "metadata").mkdir(parents=True)
     (folder / "metadata" / "train.pkl").write_bytes(b"")
     (folder / registry.PARTS_FILE).write_text(json.dumps({"sequences": ["office/seq-01"]}))
-    (folder / "prepare.json").write_text(json.dumps({"format_version": prepare_mod.PREPARED_FORMAT}))
+    (folder / "prepare.json").write_text(
+        json.dumps({"format_version": prepare_mod.PREPARED_FORMAT})
+    )
     assert registry._prepared_parts("synthetic-7scenes", folder, None) == {"office/seq-01"}
-    (folder / "prepare.json").write_text(json.dumps({"format_version": prepare_mod.PREPARED_FORMAT - 1}))
+    (folder / "prepare.json").write_text(
+        json.dumps({"format_version": prepare_mod.PREPARED_FORMAT - 1})
+    )
     assert registry._prepared_parts("synthetic-7scenes", folder, None) == set()

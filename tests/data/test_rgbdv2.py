@@ -10,14 +10,24 @@ from scipy.spatial.transform import Rotation
 
 from mincd_bench.data import rgbdv2
 from mincd_bench.errors import InputError
-from tests.data.rgbd_scene import render_color, render_depth, rotation_to_quaternion, trajectory, write_color, write_depth
+from tests.data.rgbd_scene import (
+    render_color,
+    render_depth,
+    rotation_to_quaternion,
+    trajectory,
+    write_color,
+    write_depth,
+)
 
 K = rgbdv2.INTRINSICS
 SIZE = (480, 640)
 
 
-def make_release(base: Path, scenes: dict[int, int], rendered: bool = True, xyzw: bool = False) -> tuple[Path, dict]:
-    """``base/rgbd-scenes-v2`` with ``scenes = {number: n_frames}``; returns (root, {number: poses})."""
+def make_release(
+    base: Path, scenes: dict[int, int], rendered: bool = True, xyzw: bool = False
+) -> tuple[Path, dict]:
+    """``base/rgbd-scenes-v2`` with ``scenes = {number: n_frames}``; returns (root, {number:
+    poses})."""
     root = base / "rgbd-scenes-v2"
     all_poses = {}
     for number, n in scenes.items():
@@ -52,21 +62,38 @@ def test_reads_frames_poses_intrinsics(tmp_path):
     root, poses = make_release(tmp_path, {11: 3})
     assert rgbdv2.detect(root) and rgbdv2.detect(tmp_path)  # release folder or its parent
     (seq,) = rgbdv2.read_rgbdv2(tmp_path)
-    assert (seq.dataset, seq.scene, seq.name, seq.split) == ("rgbdv2", "scene_11", "scene_11", "test")
+    assert (seq.dataset, seq.scene, seq.name, seq.split) == (
+        "rgbdv2",
+        "scene_11",
+        "scene_11",
+        "test",
+    )
     assert [f.frame_id for f in seq.frames] == ["00000", "00001", "00002"]
-    for frame, pose in zip(seq.frames, poses[11]):
+    for frame, pose in zip(seq.frames, poses[11], strict=False):
         np.testing.assert_allclose(frame.camera_to_world, pose, atol=1e-7)
-        np.testing.assert_array_equal(frame.intrinsics, [[570.3, 0, 320], [0, 570.3, 240], [0, 0, 1]])
+        np.testing.assert_array_equal(
+            frame.intrinsics, [[570.3, 0, 320], [0, 570.3, 240], [0, 0, 1]]
+        )
         assert frame.color_file.name == f"{frame.frame_id}-color.png"
         assert frame.depth_file.name == f"{frame.frame_id}-depth.png"
-        assert (frame.depth_scale, frame.depth_invalid, frame.color_intrinsics) == (1000.0, (0,), None)
+        assert (frame.depth_scale, frame.depth_invalid, frame.color_intrinsics) == (
+            1000.0,
+            (0,),
+            None,
+        )
     assert rgbdv2.default_overlap == 0.3
 
 
 def test_camera_to_world_fuses_consistently(tmp_path):
-    """Frame 1's depth, taken to the world and into frame 0's camera, agrees with frame 0's depth."""
+    """Frame 1's depth, taken to the world and into frame 0's camera, agrees with frame 0's
+    depth."""
     from mincd_bench.data.io import read_depth
-    from mincd_bench.geometry.camera import apply_transform, depth_to_points, inverse_transform, project
+    from mincd_bench.geometry.camera import (
+        apply_transform,
+        depth_to_points,
+        inverse_transform,
+        project,
+    )
 
     make_release(tmp_path, {3: 2})
     f0, f1 = rgbdv2.read_rgbdv2(tmp_path)[0].frames
@@ -85,10 +112,16 @@ def test_matr_split_and_all_test(tmp_path):
     splits = {s.scene: s.split for s in rgbdv2.read_rgbdv2(tmp_path)}
     assert [k for k, v in splits.items() if v == "train"] == [f"scene_{n:02d}" for n in range(1, 9)]
     assert [k for k, v in splits.items() if v == "val"] == ["scene_09", "scene_10"]
-    assert [k for k, v in splits.items() if v == "test"] == [f"scene_{n:02d}" for n in range(11, 15)]
+    assert [k for k, v in splits.items() if v == "test"] == [
+        f"scene_{n:02d}" for n in range(11, 15)
+    ]
     assert {s.split for s in rgbdv2.read_rgbdv2(tmp_path, split="all-test")} == {"test"}
     picked = rgbdv2.read_rgbdv2(tmp_path, scenes=["scene_12", 1, "9"])
-    assert [(s.scene, s.split) for s in picked] == [("scene_12", "test"), ("scene_01", "train"), ("scene_09", "val")]
+    assert [(s.scene, s.split) for s in picked] == [
+        ("scene_12", "test"),
+        ("scene_01", "train"),
+        ("scene_09", "val"),
+    ]
 
 
 def test_xyzw_switch(tmp_path):
@@ -100,7 +133,9 @@ def test_xyzw_switch(tmp_path):
     assert np.abs(wrong.frames[1].camera_to_world[:3, :3] - poses[5][1][:3, :3]).max() > 0.1
 
 
-# ---- bad input: one line naming the file and what was expected ------------------------------------
+# ---- bad input: one line naming the file and what was expected
+# ------------------------------------
+
 
 @pytest.fixture()
 def release(tmp_path):
@@ -130,12 +165,15 @@ def test_missing_depth_for_colour(release):
     assert err.where.endswith("00001-depth.png")
 
 
-@pytest.mark.parametrize("line, match", [
-    ("1 0 0 0 0.1 0.2", "expected 7 numbers"),
-    ("1 0 0 0 0.1 0.2 x", "non-numeric"),
-    ("2 0 0 0 0.1 0.2 0.3", "unit quaternion"),
-    ("1 0 0 nan 0.1 0.2 0.3", "inf/NaN"),
-])
+@pytest.mark.parametrize(
+    "line, match",
+    [
+        ("1 0 0 0 0.1 0.2", "expected 7 numbers"),
+        ("1 0 0 0 0.1 0.2 x", "non-numeric"),
+        ("2 0 0 0 0.1 0.2 0.3", "unit quaternion"),
+        ("1 0 0 nan 0.1 0.2 0.3", "inf/NaN"),
+    ],
+)
 def test_bad_pose_line(release, line, match):
     pose_file = release / "pc/11.pose"
     lines = pose_file.read_text().splitlines()
@@ -181,7 +219,8 @@ def test_detect_rejects_other_layouts(tmp_path):
 
 
 def test_end_to_end_prepare(tmp_path):
-    """Release fixture -> data prepare (2-frame fragments, format default overlap 0.3) -> GT residual small."""
+    """Release fixture -> data prepare (2-frame fragments, format default overlap 0.3) -> GT
+    residual small."""
     from mincd_bench.data.prepare import PrepareOptions, prepare_dataset
     from mincd_bench.data.prepared import load_pairs
     from tests.data.rgbd_scene import gt_alignment_residual
@@ -194,4 +233,6 @@ def test_end_to_end_prepare(tmp_path):
     assert [p.pair_id for p in pairs] == ["scene_11/scene_11/00000", "scene_11/scene_11/00002"]
     for pair in pairs:
         assert pair.dataset == "rgbdv2" and pair.overlap > 0.9
-        assert gt_alignment_residual(pair) < 0.006  # measured ~0.002 m; a 2 cm / 1 deg pose error gives ~0.02
+        assert (
+            gt_alignment_residual(pair) < 0.006
+        )  # measured ~0.002 m; a 2 cm / 1 deg pose error gives ~0.02

@@ -28,13 +28,24 @@ def _k4(k: np.ndarray) -> np.ndarray:
 
 
 def cameras(scale: int = 1):
-    """(K_depth, K_color, depth (H, W), colour (H, W)) of the fixture, ``scale`` times the 1/10 size."""
-    return (scale_intrinsics(K_DEPTH, scale, scale), scale_intrinsics(K_COLOR, scale, scale),
-            (DEPTH_HW[0] * scale, DEPTH_HW[1] * scale), (COLOR_HW[0] * scale, COLOR_HW[1] * scale))
+    """(K_depth, K_color, depth (H, W), colour (H, W)) of the fixture, ``scale`` times the 1/10
+    size."""
+    return (
+        scale_intrinsics(K_DEPTH, scale, scale),
+        scale_intrinsics(K_COLOR, scale, scale),
+        (DEPTH_HW[0] * scale, DEPTH_HW[1] * scale),
+        (COLOR_HW[0] * scale, COLOR_HW[1] * scale),
+    )
 
 
-def make_scene(root: Path, name: str = "scene0000_00", n: int = 12, invalid: tuple[int, ...] = (3, 7),
-               seed: int = 0, scale: int = 1) -> tuple[Path, list[np.ndarray]]:
+def make_scene(
+    root: Path,
+    name: str = "scene0000_00",
+    n: int = 12,
+    invalid: tuple[int, ...] = (3, 7),
+    seed: int = 0,
+    scale: int = 1,
+) -> tuple[Path, list[np.ndarray]]:
     scene = root / name
     k_depth, k_color, depth_hw, color_hw = cameras(scale)
     poses = trajectory(n, seed=seed)
@@ -43,7 +54,9 @@ def make_scene(root: Path, name: str = "scene0000_00", n: int = 12, invalid: tup
         color = cv2.cvtColor(render_color(pose, k_color, color_hw), cv2.COLOR_RGB2BGR)
         (scene / "color").mkdir(parents=True, exist_ok=True)
         cv2.imwrite(str(scene / "color" / f"{i}.jpg"), color, [cv2.IMWRITE_JPEG_QUALITY, 95])
-        write_matrix(scene / "pose" / f"{i}.txt", np.full((4, 4), -np.inf) if i in invalid else pose)
+        write_matrix(
+            scene / "pose" / f"{i}.txt", np.full((4, 4), -np.inf) if i in invalid else pose
+        )
     write_matrix(scene / "intrinsic/intrinsic_depth.txt", _k4(k_depth))
     write_matrix(scene / "intrinsic/intrinsic_color.txt", _k4(k_color))
     return scene, poses
@@ -53,17 +66,24 @@ def _read(root, **kw):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         sequences = scannet.read_scannet(root, **kw)
-    return sequences, [w.message for w in caught if isinstance(w.message, scannet.InvalidPoseWarning)]
+    return sequences, [
+        w.message for w in caught if isinstance(w.message, scannet.InvalidPoseWarning)
+    ]
 
 
 def test_reads_numeric_order_skips_invalid_poses(tmp_path):
     _, poses = make_scene(tmp_path)
     assert scannet.detect(tmp_path) and scannet.detect(tmp_path / "scene0000_00")
     (seq,), reported = _read(tmp_path)
-    assert (seq.dataset, seq.scene, seq.name, seq.split) == ("scannet", "scene0000_00", "scene0000_00", "test")
+    assert (seq.dataset, seq.scene, seq.name, seq.split) == (
+        "scannet",
+        "scene0000_00",
+        "scene0000_00",
+        "test",
+    )
     expected = [i for i in range(12) if i not in (3, 7)]
     assert [f.frame_id for f in seq.frames] == [str(i) for i in expected]  # 10, 11 after 9
-    for frame, i in zip(seq.frames, expected):
+    for frame, i in zip(seq.frames, expected, strict=False):
         np.testing.assert_allclose(frame.camera_to_world, poses[i], atol=1e-8)
         np.testing.assert_allclose(frame.intrinsics, K_DEPTH)
         np.testing.assert_allclose(frame.color_intrinsics, K_COLOR)
@@ -108,12 +128,20 @@ def _interior_error(image, reference, margin=4):
     return np.abs(image[inner].astype(float) - reference[inner].astype(float))[valid].mean()
 
 
-@pytest.mark.parametrize("k_color, k_depth, color_hw, depth_hw", [
-    (K_COLOR, K_DEPTH, COLOR_HW, DEPTH_HW),
-    # full-size ScanNet-like calibration: 1296x968 colour with a wider view than the 640x480 depth
-    (np.array([[1170.19, 0, 647.75], [0, 1170.19, 483.75], [0, 0, 1]]),
-     np.array([[571.62, 0, 319.5], [0, 571.62, 239.5], [0, 0, 1]]), (968, 1296), (480, 640)),
-])
+@pytest.mark.parametrize(
+    "k_color, k_depth, color_hw, depth_hw",
+    [
+        (K_COLOR, K_DEPTH, COLOR_HW, DEPTH_HW),
+        # full-size ScanNet-like calibration: 1296x968 colour with a wider view than the 640x480
+        # depth
+        (
+            np.array([[1170.19, 0, 647.75], [0, 1170.19, 483.75], [0, 0, 1]]),
+            np.array([[571.62, 0, 319.5], [0, 571.62, 239.5], [0, 0, 1]]),
+            (968, 1296),
+            (480, 640),
+        ),
+    ],
+)
 def test_register_color_to_depth_matches_direct_rendering(k_color, k_depth, color_hw, depth_hw):
     pose = trajectory(2)[1]
     color = render_color(pose, k_color, color_hw)
@@ -124,7 +152,9 @@ def test_register_color_to_depth_matches_direct_rendering(k_color, k_depth, colo
     err, err_naive = _interior_error(registered, reference), _interior_error(naive, reference)
     assert err < 2.5, err
     assert err < 0.5 * err_naive, (err, err_naive)
-    gray = scannet.register_color_to_depth(cv2.cvtColor(color, cv2.COLOR_RGB2GRAY), k_color, k_depth, depth_hw)
+    gray = scannet.register_color_to_depth(
+        cv2.cvtColor(color, cv2.COLOR_RGB2GRAY), k_color, k_depth, depth_hw
+    )
     assert gray.shape == depth_hw
 
 
@@ -135,6 +165,7 @@ def test_register_identity_is_exact():
 
 
 # ---- bad input ---------------------------------------------------------------------------------
+
 
 def _raises(root, match, **kw):
     with pytest.raises(InputError, match=match) as info:
@@ -197,7 +228,8 @@ def test_unreadable_depth(scene):
 
 
 def test_end_to_end_prepare_registers_colour(tmp_path):
-    """Export fixture -> data prepare -> pairs: GT residual small, image registered to the depth camera."""
+    """Export fixture -> data prepare -> pairs: GT residual small, image registered to the depth
+    camera."""
     from mincd_bench.data.io import read_color
     from mincd_bench.data.prepare import PrepareOptions, prepare_dataset
     from mincd_bench.data.prepared import load_pairs

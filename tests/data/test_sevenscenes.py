@@ -20,8 +20,11 @@ def test_reads_scenes_sequences_splits_and_intrinsics(tmp_path):
     make_dataset(tmp_path, scenes=("chess", "office"), seqs=2, frames=5)
     seqs = sevenscenes.read_7scenes(tmp_path)
     assert [(s.scene, s.name, s.split, len(s.frames)) for s in seqs] == [
-        ("chess", "seq-01", "train", 5), ("chess", "seq-02", "test", 5),
-        ("office", "seq-01", "train", 5), ("office", "seq-02", "test", 5)]
+        ("chess", "seq-01", "train", 5),
+        ("chess", "seq-02", "test", 5),
+        ("office", "seq-01", "train", 5),
+        ("office", "seq-02", "test", 5),
+    ]
     frame = seqs[0].frames[3]
     assert frame.frame_id == "000003" and frame.color_file.name == "frame-000003.color.png"
     np.testing.assert_allclose(frame.intrinsics, K)
@@ -33,7 +36,9 @@ def test_reads_scenes_sequences_splits_and_intrinsics(tmp_path):
 
 def test_jpg_colour_fallback_intrinsics_no_splits_and_dataset_name(tmp_path):
     write_sequence(tmp_path / "fire" / "seq-03", trajectory(3), color_ext="jpg", invalid=0)
-    (tmp_path / "dataset.json").write_text(json.dumps({"name": "synthetic-7scenes", "synthetic": True}))
+    (tmp_path / "dataset.json").write_text(
+        json.dumps({"name": "synthetic-7scenes", "synthetic": True})
+    )
     seqs = sevenscenes.read_7scenes(tmp_path)
     assert len(seqs) == 1 and seqs[0].split == "train" and seqs[0].dataset == "synthetic-7scenes"
     assert seqs[0].frames[0].color_file.suffix == ".jpg"
@@ -78,7 +83,9 @@ def test_unknown_scene_lists_present_ones(tmp_path):
     make_dataset(tmp_path, scenes=("chess", "office"), seqs=1, frames=2)
     fmt, seqs = readers.read_raw(tmp_path, scenes=["office"])
     assert fmt.name == "7scenes" and [s.scene for s in seqs] == ["office"]
-    with pytest.raises(InputError, match=r"kitchen: expected one of the scenes present \(chess, office\)"):
+    with pytest.raises(
+        InputError, match=r"kitchen: expected one of the scenes present \(chess, office\)"
+    ):
         readers.read_raw(tmp_path, scenes=["kitchen"])
 
 
@@ -90,14 +97,18 @@ def test_real_mini_data():
     assert len(frames) == 200 and frames[1].frame_id == "000002"
     np.testing.assert_allclose(frames[0].intrinsics, sevenscenes.DEFAULT_INTRINSICS)
     depth = read_depth(frames[0].depth_file)
-    assert depth.shape == (480, 640) and (depth == 0).any() and 0.3 < np.median(depth[depth > 0]) < 4.0
+    assert (
+        depth.shape == (480, 640) and (depth == 0).any() and 0.3 < np.median(depth[depth > 0]) < 4.0
+    )
     step = np.linalg.norm(frames[1].camera_to_world[:3, 3] - frames[0].camera_to_world[:3, 3])
     assert step < 0.1  # consecutive frames (every 2nd of the release) move a few cm
 
 
 def test_dataset_name_from_synth_manifest_key(tmp_path):
     write_sequence(tmp_path / "stairs" / "seq-01", trajectory(2))
-    (tmp_path / "dataset.json").write_text(json.dumps({"dataset": "synthetic-rgbdv2-like", "synthetic": True}))
+    (tmp_path / "dataset.json").write_text(
+        json.dumps({"dataset": "synthetic-rgbdv2-like", "synthetic": True})
+    )
     assert sevenscenes.read_7scenes(tmp_path)[0].dataset == "synthetic-rgbdv2-like"
     (tmp_path / "dataset.json").write_text("{broken")
     with pytest.raises(InputError, match="dataset.json: expected a JSON object"):

@@ -1,4 +1,5 @@
-"""The prepare summary: the files the code before the typed summary wrote load, and write back byte for byte."""
+"""The prepare summary: the files the code before the typed summary wrote load, and write back byte
+for byte."""
 
 from __future__ import annotations
 
@@ -15,7 +16,8 @@ from mincd_bench.data.summary import PrepareSummary, Stats
 from mincd_bench.errors import InputError
 
 # Written before the typed summary: by `prepare_dataset` (the conftest's box room) and by
-# `ensure_synthetic` for a stand-in prepared in part (a 15-frame 7-Scenes default, office train + chess test).
+# `ensure_synthetic` for a stand-in prepared in part (a 15-frame 7-Scenes default, office train +
+# chess test).
 FIXTURES = Path(__file__).parent / "fixtures"
 WHOLE, PARTIAL = FIXTURES / "prepare-summary.json", FIXTURES / "prepare-summary-partial.json"
 
@@ -33,22 +35,32 @@ def test_fields_of_a_whole_and_a_partial_summary():
     assert (whole.dataset, whole.synthetic, whole.complete) == ("boxroom-test", True, True)
     assert whole.pairs == {"train": 6, "val": 2, "test": 8} and whole.fragments == whole.pairs
     assert whole.scenes["office"]["val"] == {"fragments": 1, "pairs": 1}
-    assert whole.overlap_kept == Stats(16, 0.8726708074534162, 0.8845685628550323, 0.8972122830724284,
-                                       0.9344231491920331)
+    assert whole.overlap_kept == Stats(
+        16, 0.8726708074534162, 0.8845685628550323, 0.8972122830724284, 0.9344231491920331
+    )
     assert whole.points_kept.max == 12308.0
     assert whole.provenance.source == "/tmp/e_raw/boxroom" and whole.provenance.format == "7scenes"
-    assert whole.provenance.parameters["fragment_frames"] == 6 and whole.provenance.source_info["synthetic"] is True
+    assert (
+        whole.provenance.parameters["fragment_frames"] == 6
+        and whole.provenance.source_info["synthetic"] is True
+    )
     assert (whole.sequences_prepared, whole.sequences) == (None, None)
     partial = PrepareSummary.from_json(json.loads(PARTIAL.read_text()))
-    assert (partial.dataset, partial.complete, partial.sequences_prepared, partial.sequences) == \
-        ("synthetic-7scenes", False, 3, 21)
+    assert (partial.dataset, partial.complete, partial.sequences_prepared, partial.sequences) == (
+        "synthetic-7scenes",
+        False,
+        3,
+        21,
+    )
     assert partial.pairs == {"train": 2, "val": 0, "test": 1}
 
 
 def test_nothing_kept_writes_the_count_alone(tmp_path):
     whole = PrepareSummary.from_json(json.loads(WHOLE.read_text()))
     empty = dataclasses.replace(whole, overlap_kept=Stats(0), points_kept=Stats(0))
-    assert empty.to_json()["overlap_kept"] == {"count": 0} and empty.to_json()["points_kept"] == {"count": 0}
+    assert empty.to_json()["overlap_kept"] == {"count": 0} and empty.to_json()["points_kept"] == {
+        "count": 0
+    }
     empty.write(tmp_path)
     assert PrepareSummary.read(tmp_path) == empty
 
@@ -70,7 +82,13 @@ def test_readers_take_the_dataset_name_and_provenance_from_it(tiny_prepared):
     resolved = resolve_data(tiny_prepared)
     assert (resolved.name, resolved.synthetic) == ("boxroom-test", True)
     assert resolved.summary == PrepareSummary.read(tiny_prepared) and resolved.summary.complete
-    assert _default_dataset(tiny_prepared) == "boxroom-test"  # for pairs whose metadata has no dataset
-    data = data_provenance(resolved)  # a record's data: its source and parameters from the provenance
-    assert data["source"] == resolved.summary.provenance.source and data["source"].endswith("boxroom")
+    assert (
+        _default_dataset(tiny_prepared) == "boxroom-test"
+    )  # for pairs whose metadata has no dataset
+    data = data_provenance(
+        resolved
+    )  # a record's data: its source and parameters from the provenance
+    assert data["source"] == resolved.summary.provenance.source and data["source"].endswith(
+        "boxroom"
+    )
     assert data["parameters"]["fragment_frames"] == 6 and data["pairs"] == resolved.summary.pairs

@@ -24,20 +24,34 @@ SIZE = (120, 160)  # (H, W)
 
 
 def _files(root: Path) -> dict[str, bytes]:
-    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+    return {
+        str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()
+    }
 
 
 @pytest.fixture(scope="module")
 def chess(tmp_path_factory) -> tuple[Path, dict]:
     root = tmp_path_factory.mktemp("synth") / "synthetic-7scenes"
-    summary = synth.synthesize(root, scenes=["chess"], frames=6, sequences=3, seed=3, progress=False,
-                               _image_size=SIZE, _workers=1)
+    summary = synth.synthesize(
+        root,
+        scenes=["chess"],
+        frames=6,
+        sequences=3,
+        seed=3,
+        progress=False,
+        _image_size=SIZE,
+        _workers=1,
+    )
     return root, summary
 
 
 def test_layout_matches_7scenes_raw_release(chess):
     root, summary = chess
-    assert summary["frames"] == {"chess": 6} and summary["sequences"] == [2, 2, 2] and summary["rendered"] == 6
+    assert (
+        summary["frames"] == {"chess": 6}
+        and summary["sequences"] == [2, 2, 2]
+        and summary["rendered"] == 6
+    )
     scene = root / "chess"
     assert (scene / "TrainSplit.txt").read_text() == "sequence1\nsequence2\n"
     assert (scene / "TestSplit.txt").read_text() == "sequence3\n"
@@ -45,7 +59,11 @@ def test_layout_matches_7scenes_raw_release(chess):
     assert np.allclose(k, synth.intrinsics("7scenes", "chess", SIZE))
     for seq in ("seq-01", "seq-02", "seq-03"):
         names = sorted(p.name for p in (scene / seq).iterdir())
-        assert names == [f"frame-{i:06d}.{kind}" for i in range(2) for kind in ("color.png", "depth.png", "pose.txt")]
+        assert names == [
+            f"frame-{i:06d}.{kind}"
+            for i in range(2)
+            for kind in ("color.png", "depth.png", "pose.txt")
+        ]
         pose = read_pose(scene / seq / "frame-000000.pose.txt")  # checks 4x4 and rigid
         color = read_color(scene / seq / "frame-000000.color.png")
         depth = read_depth(scene / seq / "frame-000000.depth.png")
@@ -55,19 +73,41 @@ def test_layout_matches_7scenes_raw_release(chess):
         assert color.std() > 10  # not a flat image
     meta = json.loads((root / "dataset.json").read_text())
     assert meta["synthetic"] is True and meta["complete"] is True
-    assert meta["dataset"] == "synthetic-7scenes" and meta["seed"] == 3 and meta["styles"] == ["chess"]
+    assert (
+        meta["dataset"] == "synthetic-7scenes" and meta["seed"] == 3 and meta["styles"] == ["chess"]
+    )
     assert meta["generator"] == synth.GENERATOR and meta["version"] == synth.VERSION
-    assert meta["scenes"]["chess"]["depth_invalid"] == 65535 and meta["scenes"]["chess"]["test"] == ["sequence3"]
+    assert meta["scenes"]["chess"]["depth_invalid"] == 65535 and meta["scenes"]["chess"][
+        "test"
+    ] == ["sequence3"]
 
 
 def test_same_seed_same_bytes_other_seed_other_bytes(chess, tmp_path):
     root, _ = chess
     again = tmp_path / "again"
     jobs._RUNTIMES.clear()  # rebuild the scene from the seed, not from the cache
-    synth.synthesize(again, scenes=["chess"], frames=6, sequences=3, seed=3, progress=False, _image_size=SIZE, _workers=1)
+    synth.synthesize(
+        again,
+        scenes=["chess"],
+        frames=6,
+        sequences=3,
+        seed=3,
+        progress=False,
+        _image_size=SIZE,
+        _workers=1,
+    )
     assert _files(again) == _files(root)
     other = tmp_path / "other"
-    synth.synthesize(other, scenes=["chess"], frames=2, sequences=1, seed=4, progress=False, _image_size=SIZE, _workers=1)
+    synth.synthesize(
+        other,
+        scenes=["chess"],
+        frames=2,
+        sequences=1,
+        seed=4,
+        progress=False,
+        _image_size=SIZE,
+        _workers=1,
+    )
     a, b = _files(other), _files(root)
     assert a["chess/seq-01/frame-000000.color.png"] != b["chess/seq-01/frame-000000.color.png"]
 
@@ -75,20 +115,47 @@ def test_same_seed_same_bytes_other_seed_other_bytes(chess, tmp_path):
 def test_resume_rewrites_only_missing_frames_identically(chess, tmp_path):
     root, _ = chess
     copy = tmp_path / "copy"
-    synth.synthesize(copy, scenes=["chess"], frames=6, sequences=3, seed=3, progress=False, _image_size=SIZE, _workers=1)
+    synth.synthesize(
+        copy,
+        scenes=["chess"],
+        frames=6,
+        sequences=3,
+        seed=3,
+        progress=False,
+        _image_size=SIZE,
+        _workers=1,
+    )
     lost = copy / "chess" / "seq-02" / "frame-000001.color.png"
     lost.unlink()
-    summary = synth.synthesize(copy, scenes=["chess"], frames=6, sequences=3, seed=3, progress=False,
-                               _image_size=SIZE, _workers=1)
+    summary = synth.synthesize(
+        copy,
+        scenes=["chess"],
+        frames=6,
+        sequences=3,
+        seed=3,
+        progress=False,
+        _image_size=SIZE,
+        _workers=1,
+    )
     assert summary["rendered"] == 1 and summary["skipped"] == 5
     assert lost.read_bytes() == (root / "chess" / "seq-02" / "frame-000001.color.png").read_bytes()
     # fewer frames later: the surplus frames are removed, the rest kept
-    summary = synth.synthesize(copy, scenes=["chess"], frames=3, sequences=3, seed=3, progress=False,
-                               _image_size=SIZE, _workers=1)
+    summary = synth.synthesize(
+        copy,
+        scenes=["chess"],
+        frames=3,
+        sequences=3,
+        seed=3,
+        progress=False,
+        _image_size=SIZE,
+        _workers=1,
+    )
     assert summary["rendered"] == 0 and summary["sequences"] == [1, 1, 1]
     assert not (copy / "chess" / "seq-01" / "frame-000001.pose.txt").exists()
     with pytest.raises(InputError, match="seed"):
-        synth.synthesize(copy, scenes=["chess"], frames=3, seed=5, progress=False, _image_size=SIZE, _workers=1)
+        synth.synthesize(
+            copy, scenes=["chess"], frames=3, seed=5, progress=False, _image_size=SIZE, _workers=1
+        )
 
 
 def _pixels(h, w):
@@ -123,7 +190,13 @@ def test_depth_pose_and_intrinsics_are_consistent_across_views(chess):
     frames = []
     for i in (0, 1):
         stem = seq / f"frame-{i:06d}"
-        frames.append((read_color(f"{stem}.color.png"), read_depth(f"{stem}.depth.png"), read_pose(f"{stem}.pose.txt")))
+        frames.append(
+            (
+                read_color(f"{stem}.color.png"),
+                read_depth(f"{stem}.depth.png"),
+                read_pose(f"{stem}.pose.txt"),
+            )
+        )
     predicted, measured, col_a, col_b = _reprojection(frames[0], frames[1], k, frames[1][2])
     err = np.abs(predicted - measured)
     assert len(err) > 0.5 * SIZE[0] * SIZE[1]
@@ -140,29 +213,60 @@ def test_depth_pose_and_intrinsics_are_consistent_across_views(chess):
 
 def test_invalid_depth_marker_per_style(chess, tmp_path):
     root, _ = chess
-    raw = [np.asarray(__import__("cv2").imread(str(p), -1)) for p in sorted((root / "chess").rglob("*.depth.png"))]
+    raw = [
+        np.asarray(__import__("cv2").imread(str(p), -1))
+        for p in sorted((root / "chess").rglob("*.depth.png"))
+    ]
     assert raw[0].dtype == np.uint16
     assert all((d == 65535).any() and not (d == 0).any() for d in raw)
     stand_in = tmp_path / "synthetic-realsense-like"
-    summary = synth.synthesize(stand_in, dataset="realsense-like", scenes=["S2"], frames=2, seed=0, progress=False,
-                               _image_size=SIZE, _workers=1)
+    summary = synth.synthesize(
+        stand_in,
+        dataset="realsense-like",
+        scenes=["S2"],
+        frames=2,
+        seed=0,
+        progress=False,
+        _image_size=SIZE,
+        _workers=1,
+    )
     assert summary["sequences"] == [2]
     scene = stand_in / "S2"
-    assert (scene / "TrainSplit.txt").read_text() == "" and (scene / "TestSplit.txt").read_text() == "sequence1\n"
-    assert np.allclose(read_intrinsics(scene / "camera-intrinsics.txt"), synth.intrinsics("realsense-like", "S2", SIZE))
+    assert (scene / "TrainSplit.txt").read_text() == "" and (
+        scene / "TestSplit.txt"
+    ).read_text() == "sequence1\n"
+    assert np.allclose(
+        read_intrinsics(scene / "camera-intrinsics.txt"),
+        synth.intrinsics("realsense-like", "S2", SIZE),
+    )
     d = np.asarray(__import__("cv2").imread(str(scene / "seq-01" / "frame-000000.depth.png"), -1))
-    assert (d == 0).any() and not (d == 65535).any() and d.max() <= 4000  # realsense-like: clipped at 4 m
+    assert (
+        (d == 0).any() and not (d == 65535).any() and d.max() <= 4000
+    )  # realsense-like: clipped at 4 m
     meta = json.loads((stand_in / "dataset.json").read_text())
-    assert meta["dataset"] == "synthetic-realsense-like" and meta["scenes"]["S2"]["depth_invalid"] == 0
+    assert (
+        meta["dataset"] == "synthetic-realsense-like" and meta["scenes"]["S2"]["depth_invalid"] == 0
+    )
 
 
 def test_intrinsics_of_every_dataset():
-    assert np.allclose(synth.intrinsics("7scenes", "office"), [[585, 0, 320], [0, 585, 240], [0, 0, 1]])
-    assert np.allclose(synth.intrinsics("rgbdv2-like", "S1"), [[570.3, 0, 320], [0, 570.3, 240], [0, 0, 1]])
-    assert np.allclose(synth.intrinsics("scannet-like", "S7"), [[577.9, 0, 319.5], [0, 577.9, 239.5], [0, 0, 1]])
-    assert np.allclose(synth.intrinsics("realsense-like", "S3"), [[615, 0, 320], [0, 615, 240], [0, 0, 1]])
+    assert np.allclose(
+        synth.intrinsics("7scenes", "office"), [[585, 0, 320], [0, 585, 240], [0, 0, 1]]
+    )
+    assert np.allclose(
+        synth.intrinsics("rgbdv2-like", "S1"), [[570.3, 0, 320], [0, 570.3, 240], [0, 0, 1]]
+    )
+    assert np.allclose(
+        synth.intrinsics("scannet-like", "S7"), [[577.9, 0, 319.5], [0, 577.9, 239.5], [0, 0, 1]]
+    )
+    assert np.allclose(
+        synth.intrinsics("realsense-like", "S3"), [[615, 0, 320], [0, 615, 240], [0, 0, 1]]
+    )
     assert synth.sequence_sizes(100, 3) == [34, 33, 33] and min(synth.sequence_sizes(100, 3)) >= 25
-    assert synth.splits("7scenes", 3) == ([1, 2], [3]) and synth.splits("scannet-like", 1) == ([], [1])
+    assert synth.splits("7scenes", 3) == ([1, 2], [3]) and synth.splits("scannet-like", 1) == (
+        [],
+        [1],
+    )
 
 
 @pytest.mark.parametrize("style", SEVEN_SCENES + ("rgbdv2-like",))
@@ -171,30 +275,48 @@ def test_camera_paths_are_smooth_and_inside_the_room(style):
     traj = trajectory(spec, 0, 1)
     poses = np.array([traj.pose(i) for i in range(60)])
     rot = poses[:, :3, :3]
-    assert np.allclose(rot @ rot.transpose(0, 2, 1), np.eye(3), atol=1e-9) and np.allclose(np.linalg.det(rot), 1)
+    assert np.allclose(rot @ rot.transpose(0, 2, 1), np.eye(3), atol=1e-9) and np.allclose(
+        np.linalg.det(rot), 1
+    )
     steps = np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1)
-    turns = np.degrees(np.arccos(np.clip((np.einsum("nij,nij->n", rot[1:], rot[:-1]) - 1) / 2, -1, 1)))
+    turns = np.degrees(
+        np.arccos(np.clip((np.einsum("nij,nij->n", rot[1:], rot[:-1]) - 1) / 2, -1, 1))
+    )
     assert steps.max() < 0.03 and turns.max() < 3.0 and steps.mean() > 0.005
     assert np.all(poses[:, :3, 3] > 0.2) and np.all(poses[:, :3, 3] < spec.room - 0.2)
 
 
 def test_styles_differ():
-    """Each style builds its own furniture in a room of its own size range (not just other random draws)."""
+    """Each style builds its own furniture in a room of its own size range (not just other random
+    draws)."""
     specs = {s: build_scene(s, 0, s, 0) for s in ("chess", "office")}
     materials = {s: {p.material for p in spec.parts} for s, spec in specs.items()}
     assert {"board", "boardframe"} <= materials["chess"] and "board" not in materials["office"]
-    assert {"desk", "keyboard"} <= materials["office"] and not {"desk", "keyboard"} & materials["chess"]
+    assert {"desk", "keyboard"} <= materials["office"] and not {"desk", "keyboard"} & materials[
+        "chess"
+    ]
     for style, spec in specs.items():
         assert spec.style == style and set(spec.textures) == materials[style]
-        assert all(lo <= x <= hi for x, (lo, hi) in zip(spec.room, STYLES[style].room))
-    again = build_scene("chess", 0, "chess", 0)  # deterministic: the differences come from the style
-    assert np.array_equal(again.room, specs["chess"].room) and len(again.parts) == len(specs["chess"].parts)
+        assert all(
+            lo <= x <= hi for x, (lo, hi) in zip(spec.room, STYLES[style].room, strict=False)
+        )
+    again = build_scene(
+        "chess", 0, "chess", 0
+    )  # deterministic: the differences come from the style
+    assert np.array_equal(again.room, specs["chess"].room) and len(again.parts) == len(
+        specs["chess"].parts
+    )
 
 
 def test_bad_arguments_name_the_argument(tmp_path):
-    with pytest.raises(InputError, match="--dataset.*7scenes, rgbdv2-like, scannet-like, realsense-like, pretrain, all"):
+    with pytest.raises(
+        InputError,
+        match="--dataset.*7scenes, rgbdv2-like, scannet-like, realsense-like, pretrain, all",
+    ):
         synth.synthesize(tmp_path, dataset="nyu")
-    with pytest.raises(InputError, match="--scenes.*chess, fire, heads, office, pumpkin, kitchen, stairs"):
+    with pytest.raises(
+        InputError, match="--scenes.*chess, fire, heads, office, pumpkin, kitchen, stairs"
+    ):
         synth.synthesize(tmp_path, scenes=["chess", "library"])
     with pytest.raises(InputError, match="--scenes.*S1"):
         synth.synthesize(tmp_path, dataset="scannet-like", scenes=["chess"])
@@ -215,9 +337,15 @@ def test_cli_command(tmp_path):
     app.add_typer(data_app, name="data")
     register(app, data_app)
     with pytest.raises(InputError, match="--dataset"):
-        app(args=["data", "synth", "--dataset", "tum", "--out", str(tmp_path)], standalone_mode=False)
+        app(
+            args=["data", "synth", "--dataset", "tum", "--out", str(tmp_path)],
+            standalone_mode=False,
+        )
     with pytest.raises(InputError, match="--scenes.*valid|--scenes.*chess, fire"):
-        app(args=["data", "synth", "--scenes", "chess,attic", "--out", str(tmp_path)], standalone_mode=False)
+        app(
+            args=["data", "synth", "--scenes", "chess,attic", "--out", str(tmp_path)],
+            standalone_mode=False,
+        )
     assert not any(tmp_path.iterdir())
 
 
@@ -225,8 +353,16 @@ def test_cli_command(tmp_path):
 def test_two_worker_processes_write_the_same_bytes(chess, tmp_path):
     root, _ = chess
     par = tmp_path / "parallel"
-    summary = synth.synthesize(par, scenes=["chess"], frames=6, sequences=3, seed=3, progress=False,
-                               _image_size=SIZE, _workers=2)
+    summary = synth.synthesize(
+        par,
+        scenes=["chess"],
+        frames=6,
+        sequences=3,
+        seed=3,
+        progress=False,
+        _image_size=SIZE,
+        _workers=2,
+    )
     assert summary["rendered"] == 6 and _files(par) == _files(root)
 
 
@@ -242,13 +378,20 @@ def test_pretraining_rooms_are_no_evaluation_room():
         for scene in synth.scene_names(default.dataset):
             evaluation.add((default.seed, *synth.scene_style(default.dataset, scene)))
     seed = SYNTHETIC["synthetic-pretrain"].seed
-    pretraining = {(seed, *synth.scene_style(catalogue.PRETRAIN, s)) for s in catalogue.PRETRAIN_SCENES}
-    assert len(pretraining) == len(catalogue.PRETRAIN_SCENES) == 900 and not pretraining & evaluation
-    assert {style for _, style, _ in pretraining} == {style for _, style, _ in evaluation}  # every style
-    # held-out rooms: r4 of each style (the last one while there were 5 rooms a style, so the trunk's
-    # validation set stayed when the set grew), all their sequences in the test split
-    assert [s for s in catalogue.PRETRAIN_SCENES if catalogue.is_pretrain_validation(s)] == \
-        [f"{style}-r4" for style in catalogue.PRETRAIN_STYLES]
+    pretraining = {
+        (seed, *synth.scene_style(catalogue.PRETRAIN, s)) for s in catalogue.PRETRAIN_SCENES
+    }
+    assert (
+        len(pretraining) == len(catalogue.PRETRAIN_SCENES) == 900 and not pretraining & evaluation
+    )
+    assert {style for _, style, _ in pretraining} == {
+        style for _, style, _ in evaluation
+    }  # every style
+    # held-out rooms: r4 of each style (the last one while there were 5 rooms a style, so the
+    # trunk's validation set stayed when the set grew), all their sequences in the test split
+    assert [s for s in catalogue.PRETRAIN_SCENES if catalogue.is_pretrain_validation(s)] == [
+        f"{style}-r4" for style in catalogue.PRETRAIN_STYLES
+    ]
     assert synth.splits(catalogue.PRETRAIN, 2, "office-r4") == ([], [1, 2])
     assert synth.splits(catalogue.PRETRAIN, 2, "office-r0") == ([1, 2], [])
     assert synth.splits(catalogue.PRETRAIN, 2, "office-r14") == ([1, 2], [])
@@ -258,7 +401,10 @@ def test_pretraining_rooms_are_no_evaluation_room():
     # the rooms differ: sizes of the room box, and the first rendered frame
     for style in ("office", "scannet-like"):
         room = build_scene(style, 0, style, 0)  # office / S1 of the stand-in
-        others = [build_scene(style, seed, f"{style}-r{k}", catalogue.PRETRAIN_INDEX_BASE + k) for k in range(5)]
+        others = [
+            build_scene(style, seed, f"{style}-r{k}", catalogue.PRETRAIN_INDEX_BASE + k)
+            for k in range(5)
+        ]
         assert all(not np.allclose(o.room, room.room) for o in others)
         size = (48, 64)
         frames = []
@@ -271,19 +417,26 @@ def test_pretraining_rooms_are_no_evaluation_room():
 
 def test_pretrain_rooms_selects_a_block_of_every_style_without_the_held_out_room():
     assert catalogue.pretrain_rooms(None) == range(90)
-    assert catalogue.pretrain_rooms("30-44") == range(30, 45) and catalogue.pretrain_rooms(7) == range(7, 8)
-    assert catalogue.pretrain_rooms("60-74") == range(60, 75) and catalogue.pretrain_rooms("75-89") == range(75, 90)
+    assert catalogue.pretrain_rooms("30-44") == range(30, 45) and catalogue.pretrain_rooms(
+        7
+    ) == range(7, 8)
+    assert catalogue.pretrain_rooms("60-74") == range(60, 75) and catalogue.pretrain_rooms(
+        "75-89"
+    ) == range(75, 90)
     block = catalogue.pretrain_train_scenes(catalogue.pretrain_rooms("3-5"))
     assert block == tuple(f"{style}-r{k}" for style in catalogue.PRETRAIN_STYLES for k in (3, 5))
-    assert catalogue.pretrain_validation_scenes() == tuple(f"{s}-r4" for s in catalogue.PRETRAIN_STYLES)
+    assert catalogue.pretrain_validation_scenes() == tuple(
+        f"{s}-r4" for s in catalogue.PRETRAIN_STYLES
+    )
     for bad in ("5-3", "0-90", "a-b", "30-", True, -1):
         with pytest.raises(InputError, match=r"pretrain.rooms.*0 <= A <= B <= 89"):
             catalogue.pretrain_rooms(bad)
 
 
 def test_single_threaded_builds_scenes_on_one_thread(monkeypatch):
-    """What a render worker does first and ``benchmarks/first_use.py`` calls to time one core: scenes
-    built afterwards get one open3d thread (before: the process's default, 0 = all), OpenCV one."""
+    """What a render worker does first and ``benchmarks/first_use.py`` calls to time one core:
+    scenes built afterwards get one open3d thread (before: the process's default, 0 = all), OpenCV
+    one."""
     import cv2
 
     built = []
@@ -310,17 +463,49 @@ def _angles_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def test_normal_maps_are_exact_camera_frame_normals_and_leave_the_images_alone(chess, tmp_path):
-    from mincd_bench.data.normals import check_normal_map, depth_normals, normal_map_path, read_normal_map
+    from mincd_bench.data.normals import (
+        check_normal_map,
+        depth_normals,
+        normal_map_path,
+        read_normal_map,
+    )
 
     root, _ = chess
     later = tmp_path / "later"  # rendered first without, then given normal maps alone
-    synth.synthesize(later, scenes=["chess"], frames=6, sequences=3, seed=3, progress=False, _image_size=SIZE, _workers=1)
-    summary = synth.synthesize(later, scenes=["chess"], frames=6, sequences=3, seed=3, progress=False, normals=True,
-                               _image_size=SIZE, _workers=1)
+    synth.synthesize(
+        later,
+        scenes=["chess"],
+        frames=6,
+        sequences=3,
+        seed=3,
+        progress=False,
+        _image_size=SIZE,
+        _workers=1,
+    )
+    summary = synth.synthesize(
+        later,
+        scenes=["chess"],
+        frames=6,
+        sequences=3,
+        seed=3,
+        progress=False,
+        normals=True,
+        _image_size=SIZE,
+        _workers=1,
+    )
     assert summary["rendered"] == 0
     at_once = tmp_path / "at_once"
-    synth.synthesize(at_once, scenes=["chess"], frames=6, sequences=3, seed=3, progress=False, normals=True,
-                     _image_size=SIZE, _workers=1)
+    synth.synthesize(
+        at_once,
+        scenes=["chess"],
+        frames=6,
+        sequences=3,
+        seed=3,
+        progress=False,
+        normals=True,
+        _image_size=SIZE,
+        _workers=1,
+    )
     files, later_files = _files(at_once), _files(later)
     maps = sorted(k for k in files if k.endswith(".normal.png"))
     assert len(maps) == 6 and later_files == files
@@ -339,7 +524,11 @@ def test_normal_maps_are_exact_camera_frame_normals_and_leave_the_images_alone(c
     from_depth = depth_normals(exact_depth, k)
     both = np.linalg.norm(from_depth, axis=-1) > 0
     angles = _angles_deg(normals[both], from_depth[both])
-    assert both.sum() > 0.9 * SIZE[0] * SIZE[1] and np.median(angles) < 0.01 and np.mean(angles < 1.0) > 0.85
+    assert (
+        both.sum() > 0.9 * SIZE[0] * SIZE[1]
+        and np.median(angles) < 0.01
+        and np.mean(angles < 1.0) > 0.85
+    )
     # a control the check can fail: the same map turned away from the camera
     with pytest.raises(InputError, match="facing"):
         check_normal_map(-normals, SIZE, k, color)
@@ -350,9 +539,14 @@ def test_normal_maps_are_exact_camera_frame_normals_and_leave_the_images_alone(c
     from mincd_bench.data.pairs import PairDataset
     from mincd_bench.data.prepared import load_pairs
 
-    prepare.prepare_dataset(at_once, tmp_path / "prepared", prepare.PrepareOptions(fragment_frames=1, voxel=0.0))
+    prepare.prepare_dataset(
+        at_once, tmp_path / "prepared", prepare.PrepareOptions(fragment_frames=1, voxel=0.0)
+    )
     pairs = load_pairs(tmp_path / "prepared", "test")
-    assert [p.image_normal_file.name for p in pairs] == ["frame-000000.normal.png", "frame-000001.normal.png"]
+    assert [p.image_normal_file.name for p in pairs] == [
+        "frame-000000.normal.png",
+        "frame-000001.normal.png",
+    ]
     cfg = load_config("smoke", ["data.image_normals=rendered"]).data
     sample = PairDataset(pairs, cfg, inputs="paper")[0]
     want = resize_normals(read_normal_map(pairs[0].image_normal_file), tuple(cfg.image_size))

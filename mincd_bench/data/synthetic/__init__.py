@@ -16,10 +16,32 @@ catalogue, :func:`frame_done`, :func:`synthesize`); the rendering parts are impo
 modules.
 """
 
-from mincd_bench.data.synthetic.catalogue import (GENERATOR, IMAGE_SIZE, SYNTH_DATASETS, VERSION, dataset_name,
-                                                  intrinsics, scene_names, scene_style, sequence_sizes, splits)
+from mincd_bench.data.synthetic.catalogue import (
+    GENERATOR,
+    IMAGE_SIZE,
+    SYNTH_DATASETS,
+    VERSION,
+    dataset_name,
+    intrinsics,
+    scene_names,
+    scene_style,
+    sequence_sizes,
+    splits,
+)
 from mincd_bench.data.synthetic.jobs import frame_done
 from mincd_bench.data.synthetic.write import synthesize
 
-__all__ = ["GENERATOR", "IMAGE_SIZE", "SYNTH_DATASETS", "VERSION", "dataset_name", "frame_done", "intrinsics",
-           "scene_names", "scene_style", "sequence_sizes", "splits", "synthesize"]
+__all__ = [
+    "GENERATOR",
+    "IMAGE_SIZE",
+    "SYNTH_DATASETS",
+    "VERSION",
+    "dataset_name",
+    "frame_done",
+    "intrinsics",
+    "scene_names",
+    "scene_style",
+    "sequence_sizes",
+    "splits",
+    "synthesize",
+]

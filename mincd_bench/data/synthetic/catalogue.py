@@ -24,19 +24,19 @@ VERSION = "1.0"  # bump whenever the same seed would render different pixels
 IMAGE_SIZE = (480, 640)  # (H, W) of the 7-Scenes release
 DATASETS = ("7scenes",) + STAND_INS
 STAND_IN_SCENES = tuple(f"S{k}" for k in range(1, 8))
-# The pretraining set (`--dataset pretrain`): PRETRAIN_ROOMS rooms of every style (the seven 7-Scenes
-# styles and the three stand-ins), scene "<style>-rK". Its rooms are built with scene indices from
-# PRETRAIN_INDEX_BASE on (evaluation rooms use 0, stand-ins 0..6) and, through the registry, another
-# seed, so no pretraining room is an evaluation room. Room r4 of each style (PRETRAIN_VALIDATION_ROOM)
-# is the validation split (written as that room's test split): the trunk is validated on rooms it
-# never saw. The set had 5 rooms a style (r0-r4) until the trunk's step 24000, 15 (r5-r14 added) until
-# its step 46800, 30 (r15-r29 added) until its step 61600, 60 (r30-r59 added) until its step 109200,
-# 75 (r60-r74 added) until its step 114800, and 90 (r75-r89 added) from there (docs/trunk.md). A
-# room's seed and scene index do not depend on the room count, so earlier rooms render as before, the
-# held-out set stays, and a prepared set that grows keeps what it has prepared (data/registry.py).
-# `pretrain.rooms` (A-B) trains on a block of the rooms only, and only that block and the held-out
-# rooms are rendered: a 2-core session on a fresh machine renders a block it can afford (300 rooms
-# ~1.5 h, estimated) instead of the whole set.
+# The pretraining set (`--dataset pretrain`): PRETRAIN_ROOMS rooms of every style (the seven
+# 7-Scenes styles and the three stand-ins), scene "<style>-rK". Its rooms are built with scene
+# indices from PRETRAIN_INDEX_BASE on (evaluation rooms use 0, stand-ins 0..6) and, through the
+# registry, another seed, so no pretraining room is an evaluation room. Room r4 of each style
+# (PRETRAIN_VALIDATION_ROOM) is the validation split (written as that room's test split): the trunk
+# is validated on rooms it never saw. The set had 5 rooms a style (r0-r4) until the trunk's step
+# 24000, 15 (r5-r14 added) until its step 46800, 30 (r15-r29 added) until its step 61600, 60
+# (r30-r59 added) until its step 109200, 75 (r60-r74 added) until its step 114800, and 90 (r75-r89
+# added) from there (docs/trunk.md). A room's seed and scene index do not depend on the room count,
+# so earlier rooms render as before, the held-out set stays, and a prepared set that grows keeps
+# what it has prepared (data/registry.py). `pretrain.rooms` (A-B) trains on a block of the rooms
+# only, and only that block and the held-out rooms are rendered: a 2-core session on a fresh machine
+# renders a block it can afford (300 rooms ~1.5 h, estimated) instead of the whole set.
 PRETRAIN = "pretrain"
 PRETRAIN_STYLES = SEVEN_SCENES + STAND_INS
 PRETRAIN_ROOMS = 90
@@ -59,7 +59,9 @@ def scene_names(dataset: str) -> tuple[str, ...]:
         return STAND_IN_SCENES
     if dataset == PRETRAIN:
         return PRETRAIN_SCENES
-    raise InputError("--dataset", f"expected one of {', '.join(SYNTH_DATASETS + ('all',))}, found {dataset!r}")
+    raise InputError(
+        "--dataset", f"expected one of {', '.join(SYNTH_DATASETS + ('all',))}, found {dataset!r}"
+    )
 
 
 def scene_style(dataset: str, scene: str) -> tuple[str, int]:
@@ -103,18 +105,25 @@ def pretrain_rooms(value) -> range:
     included), a whole number = that room."""
     if value is None:
         return range(PRETRAIN_ROOMS)
-    match = re.fullmatch(r"(\d+)(?:-(\d+))?", str(value).strip())  # str(True) = "True" does not match
+    match = re.fullmatch(
+        r"(\d+)(?:-(\d+))?", str(value).strip()
+    )  # str(True) = "True" does not match
     if match:
         first, last = int(match[1]), int(match[2] if match[2] is not None else match[1])
         if first <= last < PRETRAIN_ROOMS:
             return range(first, last + 1)
-    raise InputError("pretrain.rooms", f"expected null or a room range A-B with 0 <= A <= B <= "
-                                       f"{PRETRAIN_ROOMS - 1} (e.g. 30-44), found {json.dumps(value)}")
+    raise InputError(
+        "pretrain.rooms",
+        f"expected null or a room range A-B with 0 <= A <= B <= "
+        f"{PRETRAIN_ROOMS - 1} (e.g. 30-44), found {json.dumps(value)}",
+    )
 
 
 def pretrain_train_scenes(rooms: range) -> tuple[str, ...]:
     """The training scenes of the rooms ``rooms`` of every style (the held-out room left out)."""
-    return tuple(s for s in PRETRAIN_SCENES if pretrain_room(s) in rooms and not is_pretrain_validation(s))
+    return tuple(
+        s for s in PRETRAIN_SCENES if pretrain_room(s) in rooms and not is_pretrain_validation(s)
+    )
 
 
 def pretrain_validation_scenes() -> tuple[str, ...]:
@@ -122,8 +131,9 @@ def pretrain_validation_scenes() -> tuple[str, ...]:
     return tuple(s for s in PRETRAIN_SCENES if is_pretrain_validation(s))
 
 
-def grown_layout(dataset: str, frames: int, sequences: int, extra_train: int = 0,
-                 extra_test: int = 0) -> tuple[list[int], list[int], list[int]]:
+def grown_layout(
+    dataset: str, frames: int, sequences: int, extra_train: int = 0, extra_test: int = 0
+) -> tuple[list[int], list[int], list[int]]:
     """``(frames per sequence, train, test)`` of a scene whose ``sequences`` sequences (``frames``
     frames over them, split by :func:`splits`) are followed by ``extra_test`` more test sequences
     and then ``extra_train`` more train sequences, each as long as the first.
@@ -134,7 +144,9 @@ def grown_layout(dataset: str, frames: int, sequences: int, extra_train: int = 0
     train is 1-4 and 14-33 train, 5-13 test.
     """
     if frames % sequences:
-        raise ValueError(f"grown_layout: expected frames divisible by sequences, found {frames} / {sequences}")
+        raise ValueError(
+            f"grown_layout: expected frames divisible by sequences, found {frames} / {sequences}"
+        )
     train, test = splits(dataset, sequences)
     n = sequences
     test = test + list(range(n + 1, n + extra_test + 1))
@@ -150,4 +162,6 @@ def splits(dataset: str, sequences: int, scene: str | None = None) -> tuple[list
     if dataset != "7scenes":
         return [], list(range(1, sequences + 1))
     n_test = max(1, sequences // 3)
-    return list(range(1, sequences - n_test + 1)), list(range(sequences - n_test + 1, sequences + 1))
+    return list(range(1, sequences - n_test + 1)), list(
+        range(sequences - n_test + 1, sequences + 1)
+    )

@@ -10,7 +10,13 @@ import numpy as np
 
 from mincd_bench.data.synthetic.layout import Layout, at
 from mincd_bench.data.synthetic.pictures import tex_label, tex_poster, tex_window
-from mincd_bench.data.synthetic.textures import tex_checker, tex_metal, tex_plain, tex_stripes, tex_tartan
+from mincd_bench.data.synthetic.textures import (
+    tex_checker,
+    tex_metal,
+    tex_plain,
+    tex_stripes,
+    tex_tartan,
+)
 
 
 def table(L: Layout, pose, w, d, h, top: str, legs: str | None = None, top_scale=1.0, poi=1.0):
@@ -19,7 +25,12 @@ def table(L: Layout, pose, w, d, h, top: str, legs: str | None = None, top_scale
     L.box((w, d, t), at(pose, z=h - t / 2), top, top_scale)
     for sx in (-1, 1):
         for sy in (-1, 1):
-            L.box((0.05, 0.05, h - t), at(pose, sx * (w / 2 - 0.06), sy * (d / 2 - 0.06), (h - t) / 2), legs, 0.5)
+            L.box(
+                (0.05, 0.05, h - t),
+                at(pose, sx * (w / 2 - 0.06), sy * (d / 2 - 0.06), (h - t) / 2),
+                legs,
+                0.5,
+            )
     if poi:
         L.poi((pose @ np.array([0, 0, h, 1]))[:3], poi)
 
@@ -28,7 +39,12 @@ def chair(L: Layout, pose, seat: str, frame: str, h=0.45, w=0.45, back=True):
     L.box((w, w, 0.05), at(pose, z=h), seat, 0.5)
     for sx in (-1, 1):
         for sy in (-1, 1):
-            L.box((0.035, 0.035, h), at(pose, sx * (w / 2 - 0.03), sy * (w / 2 - 0.03), h / 2), frame, 0.5)
+            L.box(
+                (0.035, 0.035, h),
+                at(pose, sx * (w / 2 - 0.03), sy * (w / 2 - 0.03), h / 2),
+                frame,
+                0.5,
+            )
     if back:
         L.box((w, 0.04, 0.45), at(pose, 0, -w / 2 + 0.02, h + 0.25), seat, 0.5)
 
@@ -56,8 +72,13 @@ def shelf(L: Layout, pose, w, d, h, frame: str, spines: str, shelves=4, fill=0.8
             bd = rng.uniform(0.6, 0.9) * (d - t)
             if x + bw > w / 2 - t:
                 break
-            L.box((bw, bd, bh), at(pose, x + bw / 2, (d - t) / 2 - bd / 2 + t / 2, z + t + bh / 2), spines,
-                  (0.5, 0.5), tint=tuple(rng.uniform(0.75, 1.15, 3)))
+            L.box(
+                (bw, bd, bh),
+                at(pose, x + bw / 2, (d - t) / 2 - bd / 2 + t / 2, z + t + bh / 2),
+                spines,
+                (0.5, 0.5),
+                tint=tuple(rng.uniform(0.75, 1.15, 3)),
+            )
             x += bw + 0.001
     if poi:
         L.poi((pose @ np.array([0, 0, h * 0.55, 1]))[:3], poi)
@@ -88,8 +109,16 @@ def monitor(L: Layout, pose, screen: str, frame: str, w=0.55, h=0.34):
 
 def poster(L: Layout, wall_pose, w, h, z0, tex: str, frame: str | None = None):
     if frame:
-        L.box((w + 0.06, 0.02, h + 0.06), at(wall_pose, 0, 0.01, z0 + h / 2), frame, 0.5, obstacle=False)
-    L.box((w, 0.02, h), at(wall_pose, 0, 0.016, z0 + h / 2), tex, (w, h), fitted=True, obstacle=False)
+        L.box(
+            (w + 0.06, 0.02, h + 0.06),
+            at(wall_pose, 0, 0.01, z0 + h / 2),
+            frame,
+            0.5,
+            obstacle=False,
+        )
+    L.box(
+        (w, 0.02, h), at(wall_pose, 0, 0.016, z0 + h / 2), tex, (w, h), fitted=True, obstacle=False
+    )
     L.poi((wall_pose @ np.array([0, 0.1, z0 + h / 2, 1]))[:3], 0.5)
 
 
@@ -112,7 +141,13 @@ def bed(L: Layout, pose, w, d, cover: str, frame: str):
     L.box((w - 0.04, d - 0.04, 0.2), at(pose, 0, 0, 0.4), cover, 1.0)
     L.box((w, 0.06, 0.9), at(pose, 0, -d / 2 + 0.03, 0.45), frame, 1.0)
     for sx in (-1, 1):
-        L.box((w / 2 - 0.1, 0.35, 0.12), at(pose, sx * w / 4, -d / 2 + 0.3, 0.56), cover, 0.5, tint=(1.1, 1.1, 1.1))
+        L.box(
+            (w / 2 - 0.1, 0.35, 0.12),
+            at(pose, sx * w / 4, -d / 2 + 0.3, 0.56),
+            cover,
+            0.5,
+            tint=(1.1, 1.1, 1.1),
+        )
     L.poi((pose @ np.array([0, 0, 0.5, 1]))[:3], 1.0)
 
 
@@ -133,18 +168,39 @@ def small_objects(L: Layout, pose, w, d, z, n, kinds=("mug", "can", "bowl", "box
         p = at(pose, x, y, z, yaw)
         if kind == "mug":
             L.cyl(0.045, 0.1, at(p, z=0.05), L.unique(tex_label), fitted=True)
-            L.box((0.015, 0.03, 0.06), at(p, 0.05, 0, 0.05), L.tex("mugside", tex_plain, (230, 230, 225)), 0.2)
+            L.box(
+                (0.015, 0.03, 0.06),
+                at(p, 0.05, 0, 0.05),
+                L.tex("mugside", tex_plain, (230, 230, 225)),
+                0.2,
+            )
         elif kind == "can":
             L.cyl(0.033, 0.12, at(p, z=0.06), L.unique(tex_label), fitted=True)
         elif kind == "bowl":
-            L.cyl(0.09, 0.06, at(p, z=0.03), L.tex("bowl", tex_stripes, [(200, 60, 40), (240, 230, 210)], False), 0.1)
+            L.cyl(
+                0.09,
+                0.06,
+                at(p, z=0.03),
+                L.tex("bowl", tex_stripes, [(200, 60, 40), (240, 230, 210)], False),
+                0.1,
+            )
         elif kind == "box":
             bh = rng.uniform(0.2, 0.32)
             L.box((0.19, 0.07, bh), at(p, z=bh / 2), L.unique(tex_poster), (0.19, bh), fitted=True)
         elif kind == "cap":
-            L.sphere((0.2, 0.22, 0.14), at(p, z=0.0), L.tex("cap", tex_tartan, [(30, 50, 140), (200, 200, 200)]), 0.2)
+            L.sphere(
+                (0.2, 0.22, 0.14),
+                at(p, z=0.0),
+                L.tex("cap", tex_tartan, [(30, 50, 140), (200, 200, 200)]),
+                0.2,
+            )
         else:
-            L.sphere((0.14, 0.14, 0.14), at(p, z=0.07), L.tex("ball", tex_checker, 4, (240, 240, 240), (30, 30, 30)), 0.15)
+            L.sphere(
+                (0.14, 0.14, 0.14),
+                at(p, z=0.07),
+                L.tex("ball", tex_checker, 4, (240, 240, 240), (30, 30, 30)),
+                0.15,
+            )
     L.poi((pose @ np.array([0, 0, z + 0.08, 1]))[:3], 1.5)
 
 
@@ -160,7 +216,14 @@ def door(L: Layout, tex: str, frame: str, wall=None):
     wp = L.on_wall(0.9, 2.05, 0.0, wall)
     if wp is not None:
         L.box((1.0, 0.04, 2.1), at(wp, 0, 0.01, 1.05), frame, 0.5, obstacle=False)
-        L.box((0.9, 0.04, 2.05), at(wp, 0, 0.025, 1.025), tex, (0.9, 2.05), fitted=True, obstacle=False)
+        L.box(
+            (0.9, 0.04, 2.05),
+            at(wp, 0, 0.025, 1.025),
+            tex,
+            (0.9, 2.05),
+            fitted=True,
+            obstacle=False,
+        )
         L.cyl(0.03, 0.12, at(wp, 0.36, 0.07, 1.0), L.tex("metal", tex_metal), 0.2, obstacle=False)
 
 
@@ -168,5 +231,12 @@ def window(L: Layout, w, h, z0, frame: str, wall=None):
     wp = L.on_wall(w, h, z0, wall)
     if wp is not None:
         L.box((w + 0.1, 0.03, h + 0.1), at(wp, 0, 0.005, z0 + h / 2), frame, 0.5, obstacle=False)
-        L.box((w, 0.02, h), at(wp, 0, 0.012, z0 + h / 2), L.unique(tex_window), (w, h), fitted=True, emissive=True,
-              obstacle=False)
+        L.box(
+            (w, 0.02, h),
+            at(wp, 0, 0.012, z0 + h / 2),
+            L.unique(tex_window),
+            (w, h),
+            fitted=True,
+            emissive=True,
+            obstacle=False,
+        )

@@ -16,8 +16,8 @@ import cv2
 import numpy as np
 
 from mincd_bench.atomic import atomic_write_bytes
-from mincd_bench.data.synthetic.catalogue import intrinsics, scene_style
 from mincd_bench.data.normals import normal_map_path, write_normal_map
+from mincd_bench.data.synthetic.catalogue import intrinsics, scene_style
 from mincd_bench.data.synthetic.render import render, render_normals
 from mincd_bench.data.synthetic.runtime import SceneRuntime
 from mincd_bench.data.synthetic.seeds import frame_rng
@@ -25,7 +25,12 @@ from mincd_bench.data.synthetic.styles import build_scene
 from mincd_bench.data.synthetic.trajectory import trajectory
 from mincd_bench.processes import one_thread_per_process
 
-_PNG = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE]  # fast, small
+_PNG = [
+    cv2.IMWRITE_PNG_COMPRESSION,
+    1,
+    cv2.IMWRITE_PNG_STRATEGY,
+    cv2.IMWRITE_PNG_STRATEGY_RLE,
+]  # fast, small
 
 
 def format_matrix(m: np.ndarray) -> str:
@@ -66,12 +71,16 @@ _THREADS = 0  # open3d threads of the scenes this process builds (0: all; 1 in a
 
 
 def scene_runtime(dataset, scene, seed, image_size) -> tuple[SceneRuntime, dict]:
-    """``(runtime, sequence -> Trajectory)`` of a scene at ``image_size = (H, W)``, cached (two scenes)."""
+    """``(runtime, sequence -> Trajectory)`` of a scene at ``image_size = (H, W)``, cached (two
+    scenes)."""
     key = (dataset, scene, seed, tuple(image_size))
     if key not in _RUNTIMES:
         style, index = scene_style(dataset, scene)
         spec = build_scene(style, seed, scene, index)
-        _RUNTIMES[key] = (SceneRuntime(spec, image_size, intrinsics(dataset, scene, image_size), _THREADS), {})
+        _RUNTIMES[key] = (
+            SceneRuntime(spec, image_size, intrinsics(dataset, scene, image_size), _THREADS),
+            {},
+        )
         while len(_RUNTIMES) > 2:
             _RUNTIMES.popitem(last=False)
     _RUNTIMES.move_to_end(key)
@@ -80,8 +89,8 @@ def scene_runtime(dataset, scene, seed, image_size) -> tuple[SceneRuntime, dict]
 
 def run_job(job: RenderJob, on_frame=None) -> int:
     """Renders and writes the missing frames of a job; ``on_frame(wrote)`` after each frame. A frame
-    whose images are there and only its normal map is missing gets the normal map alone (the rays are
-    cast again; the images' bytes stay)."""
+    whose images are there and only its normal map is missing gets the normal map alone (the rays
+    are cast again; the images' bytes stay)."""
     rt, paths = scene_runtime(job.dataset, job.scene, job.seed, job.image_size)
     if job.sequence not in paths:
         paths[job.sequence] = trajectory(rt.spec, job.seed, job.sequence)
@@ -92,15 +101,24 @@ def run_job(job: RenderJob, on_frame=None) -> int:
     for frame in job.frames:
         wrote = not frame_done(seq_dir, frame, job.normals)
         if wrote and job.normals:
-            write_normal_map(normal_map_path(frame_paths(seq_dir, frame)[0]), render_normals(rt, traj.pose(frame)))
+            write_normal_map(
+                normal_map_path(frame_paths(seq_dir, frame)[0]),
+                render_normals(rt, traj.pose(frame)),
+            )
         if wrote and not frame_done(seq_dir, frame):
             pose = traj.pose(frame)
-            rgb, depth = render(rt, pose, frame_rng(job.seed, job.dataset, job.scene, job.sequence, frame))
+            rgb, depth = render(
+                rt, pose, frame_rng(job.seed, job.dataset, job.scene, job.sequence, frame)
+            )
             color_path, depth_path, pose_path = frame_paths(seq_dir, frame)
-            atomic_write_bytes(color_path, cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR),
-                                                   _PNG)[1].tobytes())
+            atomic_write_bytes(
+                color_path,
+                cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), _PNG)[1].tobytes(),
+            )
             atomic_write_bytes(depth_path, cv2.imencode(".png", depth, _PNG)[1].tobytes())
-            atomic_write_bytes(pose_path, format_matrix(pose).encode())  # last: a frame with a pose is complete
+            atomic_write_bytes(
+                pose_path, format_matrix(pose).encode()
+            )  # last: a frame with a pose is complete
             done += 1
         if on_frame is not None:
             on_frame(wrote)
@@ -139,15 +157,18 @@ def _worker_main(jobs, cursor, queue, from_back: bool) -> None:
 
 
 def run_parallel(jobs: list[RenderJob], workers: int, advance) -> int:
-    """Runs ``jobs`` in ``workers`` spawned processes; ``advance(wrote)`` per frame; returns frames written."""
+    """Runs ``jobs`` in ``workers`` spawned processes; ``advance(wrote)`` per frame; returns frames
+    written."""
     import multiprocessing as mp
     import queue as queue_mod
 
     ctx = mp.get_context("spawn")
     cursor = ctx.Array("i", [0, len(jobs) - 1])
     queue = ctx.Queue()
-    procs = [ctx.Process(target=_worker_main, args=(jobs, cursor, queue, k % 2 == 1), daemon=True)
-             for k in range(workers)]
+    procs = [
+        ctx.Process(target=_worker_main, args=(jobs, cursor, queue, k % 2 == 1), daemon=True)
+        for k in range(workers)
+    ]
     with one_thread_per_process():
         for proc in procs:
             proc.start()
@@ -159,7 +180,9 @@ def run_parallel(jobs: list[RenderJob], workers: int, advance) -> int:
             except queue_mod.Empty:
                 dead = [p for p in procs if not p.is_alive() and p.exitcode not in (0, None)]
                 if dead:
-                    raise RuntimeError(f"synth worker exited with code {dead[0].exitcode}") from None
+                    raise RuntimeError(
+                        f"synth worker exited with code {dead[0].exitcode}"
+                    ) from None
                 continue
             if kind == "frame":
                 written += value

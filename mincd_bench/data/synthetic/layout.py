@@ -6,7 +6,7 @@ while a style furnishes it, and finds free floor and wall space; poses are built
 from __future__ import annotations
 
 import math
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -64,8 +64,17 @@ class Layout:
         return self.tex(f"unique{self._unique}_{fn.__name__}", fn, *args)
 
     # parts
-    def add(self, shape: int, size, pose: np.ndarray, material: str, scale=(1.0, 1.0), fitted=False,
-            tint=(1.0, 1.0, 1.0), **flags) -> Part:
+    def add(
+        self,
+        shape: int,
+        size,
+        pose: np.ndarray,
+        material: str,
+        scale=(1.0, 1.0),
+        fitted=False,
+        tint=(1.0, 1.0, 1.0),
+        **flags,
+    ) -> Part:
         size = np.asarray(size, np.float64)
         if isinstance(scale, (int, float)):
             scale = (float(scale), float(scale))
@@ -93,7 +102,9 @@ class Layout:
 
     def fill(self, position, colour):
         """A fill light without shadows (cheaper: no shadow rays)."""
-        self.lights.append((np.asarray(position, np.float64), np.asarray(colour, np.float64), False))
+        self.lights.append(
+            (np.asarray(position, np.float64), np.asarray(colour, np.float64), False)
+        )
 
     def poi(self, point, weight=1.0):
         self.pois.append((np.asarray(point, np.float64), float(weight)))
@@ -101,29 +112,68 @@ class Layout:
     def light(self, x, y, intensity=1.0, colour=(1.0, 1.0, 1.0), lamp=True, shadows=True):
         """Ceiling light at ``(x, y)`` with an emissive lamp panel above it."""
         h = self.size[2]
-        self.lights.append((np.array([x, y, h - 0.18]), np.asarray(colour, np.float64) * intensity, shadows))
+        self.lights.append(
+            (np.array([x, y, h - 0.18]), np.asarray(colour, np.float64) * intensity, shadows)
+        )
         if lamp:
-            self.box((0.6, 0.6, 0.04), yaw_pose(0, (x, y, h - 0.02)), self.tex("lamp", tex_lamp), 0.6,
-                     fitted=True, emissive=True, obstacle=False)
+            self.box(
+                (0.6, 0.6, 0.04),
+                yaw_pose(0, (x, y, h - 0.02)),
+                self.tex("lamp", tex_lamp),
+                0.6,
+                fitted=True,
+                emissive=True,
+                obstacle=False,
+            )
 
     # room
-    def room(self, floor: str, walls, ceiling: str, floor_scale=2.0, wall_scale=2.0, ceiling_scale=1.2,
-             skirting: str | None = None):
-        """Floor, ceiling and four walls (``walls``: one texture or one per wall y=0, x=W, y=D, x=0)."""
+    def room(
+        self,
+        floor: str,
+        walls,
+        ceiling: str,
+        floor_scale=2.0,
+        wall_scale=2.0,
+        ceiling_scale=1.2,
+        skirting: str | None = None,
+    ):
+        """Floor, ceiling and four walls (``walls``: one texture or one per wall y=0, x=W, y=D,
+        x=0)."""
         w, d, h = self.size
         t = 0.2
-        self.box((w + 2 * t, d + 2 * t, t), yaw_pose(0, (w / 2, d / 2, -t / 2)), floor, floor_scale, obstacle=False)
-        self.box((w + 2 * t, d + 2 * t, t), yaw_pose(0, (w / 2, d / 2, h + t / 2)), ceiling, ceiling_scale, obstacle=False)
+        self.box(
+            (w + 2 * t, d + 2 * t, t),
+            yaw_pose(0, (w / 2, d / 2, -t / 2)),
+            floor,
+            floor_scale,
+            obstacle=False,
+        )
+        self.box(
+            (w + 2 * t, d + 2 * t, t),
+            yaw_pose(0, (w / 2, d / 2, h + t / 2)),
+            ceiling,
+            ceiling_scale,
+            obstacle=False,
+        )
         walls = [walls] * 4 if isinstance(walls, str) else list(walls)
-        geo = [((w + 2 * t, t, h), (w / 2, -t / 2, h / 2)), ((t, d + 2 * t, h), (w + t / 2, d / 2, h / 2)),
-               ((w + 2 * t, t, h), (w / 2, d + t / 2, h / 2)), ((t, d + 2 * t, h), (-t / 2, d / 2, h / 2))]
-        for (size, centre), tex in zip(geo, walls):
+        geo = [
+            ((w + 2 * t, t, h), (w / 2, -t / 2, h / 2)),
+            ((t, d + 2 * t, h), (w + t / 2, d / 2, h / 2)),
+            ((w + 2 * t, t, h), (w / 2, d + t / 2, h / 2)),
+            ((t, d + 2 * t, h), (-t / 2, d / 2, h / 2)),
+        ]
+        for (size, centre), tex in zip(geo, walls, strict=False):
             self.box(size, yaw_pose(0, centre), tex, wall_scale, obstacle=False)
         if skirting:
             for wall in range(4):
                 length = w if wall % 2 == 0 else d
-                self.box((length, 0.02, 0.09), at(self.wall_frame(wall, length / 2, 0.01), z=0.045), skirting, 0.5,
-                         obstacle=False)
+                self.box(
+                    (length, 0.02, 0.09),
+                    at(self.wall_frame(wall, length / 2, 0.01), z=0.045),
+                    skirting,
+                    0.5,
+                    obstacle=False,
+                )
 
     def wall_frame(self, wall: int, s: float, off: float) -> np.ndarray:
         """Pose on wall ``wall`` (0: y=0, 1: x=W, 2: y=D, 3: x=0) at ``s`` metres along it
@@ -138,7 +188,9 @@ class Layout:
         return yaw_pose(-math.pi / 2, (off, d - s, 0))
 
     def _footprint(self, pose, w, d):
-        corners = np.array([[sx * w / 2, sy * d / 2, 0, 1] for sx in (-1, 1) for sy in (-1, 1)]) @ pose.T
+        corners = (
+            np.array([[sx * w / 2, sy * d / 2, 0, 1] for sx in (-1, 1) for sy in (-1, 1)]) @ pose.T
+        )
         return (corners[:, 0].min(), corners[:, 1].min(), corners[:, 0].max(), corners[:, 1].max())
 
     def _free(self, fp, clearance):
@@ -146,8 +198,12 @@ class Layout:
         if fp[0] < -1e-6 or fp[1] < -1e-6 or fp[2] > w + 1e-6 or fp[3] > d + 1e-6:
             return False
         for o in self.footprints:
-            if (fp[0] < o[2] + clearance and o[0] < fp[2] + clearance
-                    and fp[1] < o[3] + clearance and o[1] < fp[3] + clearance):
+            if (
+                fp[0] < o[2] + clearance
+                and o[0] < fp[2] + clearance
+                and fp[1] < o[3] + clearance
+                and o[1] < fp[3] + clearance
+            ):
                 return False
         return True
 
@@ -180,20 +236,41 @@ class Layout:
         return None
 
     def on_wall(self, w, h, z0, wall=None, tries=40) -> np.ndarray | None:
-        """Pose for a flat wall item ``w x h`` with bottom at ``z0`` (not overlapping other items)."""
+        """Pose for a flat wall item ``w x h`` with bottom at ``z0`` (not overlapping other
+        items)."""
         for _ in range(tries):
             k = int(self.rng.integers(4)) if wall is None else wall
             length = self.size[0] if k % 2 == 0 else self.size[1]
             if length < w + 0.3:
                 continue
             s = self.rng.uniform(w / 2 + 0.1, length - w / 2 - 0.1)
-            if any(kk == k and s - w / 2 < s1 + 0.1 and s0 - 0.1 < s + w / 2 and z0 < z1 and zz0 < z0 + h
-                   for kk, s0, s1, zz0, z1 in self.wall_items):
+            if any(
+                kk == k
+                and s - w / 2 < s1 + 0.1
+                and s0 - 0.1 < s + w / 2
+                and z0 < z1
+                and zz0 < z0 + h
+                for kk, s0, s1, zz0, z1 in self.wall_items
+            ):
                 continue
             self.wall_items.append((k, s - w / 2, s + w / 2, z0, z0 + h))
             return self.wall_frame(k, s, 0.0)
         return None
 
-    def finish(self, name, style, camera, sensor, ambient, exposure=1.0, white_balance=(1, 1, 1)) -> SceneSpec:
-        return SceneSpec(name, style, self.size, self.parts, self.textures, self.lights,
-                         np.asarray(ambient, np.float64), self.pois, camera, sensor, exposure, white_balance)
+    def finish(
+        self, name, style, camera, sensor, ambient, exposure=1.0, white_balance=(1, 1, 1)
+    ) -> SceneSpec:
+        return SceneSpec(
+            name,
+            style,
+            self.size,
+            self.parts,
+            self.textures,
+            self.lights,
+            np.asarray(ambient, np.float64),
+            self.pois,
+            camera,
+            sensor,
+            exposure,
+            white_balance,
+        )

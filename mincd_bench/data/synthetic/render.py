@@ -49,7 +49,8 @@ class Hits:
 
 
 def cast(rt: SceneRuntime, camera_to_world: np.ndarray) -> Hits:
-    """Casts the rays of every pixel from ``camera_to_world (4, 4)`` and interpolates what they hit."""
+    """Casts the rays of every pixel from ``camera_to_world (4, 4)`` and interpolates what they
+    hit."""
     rot = camera_to_world[:3, :3].astype(np.float32)
     origin = camera_to_world[:3, 3].astype(np.float32)
     dirs = rot[:, :1] * rt.dirs[0] + rot[:, 1:2] * rt.dirs[1] + rot[:, 2:3]  # (3, N) = R d, d_z = 1
@@ -69,7 +70,16 @@ def cast(rt: SceneRuntime, camera_to_world: np.ndarray) -> Hits:
     normal = surface.normal.at(bu, bv)
     facing = _dot(normal, dirs)
     normal *= np.where(facing > 0, np.float32(-1), np.float32(1))
-    return Hits(good, z, dirs, origin[:, None] + dirs * z, surface, tex, normal, np.abs(facing) / rt.dir_norm)
+    return Hits(
+        good,
+        z,
+        dirs,
+        origin[:, None] + dirs * z,
+        surface,
+        tex,
+        normal,
+        np.abs(facing) / rt.dir_norm,
+    )
 
 
 def albedo(rt: SceneRuntime, hits: Hits) -> np.ndarray:
@@ -77,7 +87,9 @@ def albedo(rt: SceneRuntime, hits: Hits) -> np.ndarray:
     the pixel's footprint on the surface in texels."""
     surface = hits.surface
     footprint = hits.z / (rt.k[0, 0] * np.maximum(hits.cos, 0.3)) * surface.texels_per_metre
-    level = np.clip(np.log2(np.maximum(footprint, 1e-6)), 0, MIP_LEVELS - 1 - 1e-3).astype(np.float32)
+    level = np.clip(np.log2(np.maximum(footprint, 1e-6)), 0, MIP_LEVELS - 1 - 1e-3).astype(
+        np.float32
+    )
     lo = level.astype(np.int32)
     frac = (level - lo)[:, None]
     atlas, tex = rt.atlas, hits.tex
@@ -86,8 +98,13 @@ def albedo(rt: SceneRuntime, hits: Hits) -> np.ndarray:
         size = atlas.size[lvl]
         mx = atlas.x[lvl] + surface.cell[0] * (size + 2) + tex[0] * size
         my = atlas.y[lvl] + surface.cell[1] * (size + 2) + tex[1] * size
-        sample = cv2.remap(atlas.image, mx.reshape(rt.h, rt.w), my.reshape(rt.h, rt.w), cv2.INTER_LINEAR,
-                           borderMode=cv2.BORDER_REPLICATE).reshape(-1, 3)
+        sample = cv2.remap(
+            atlas.image,
+            mx.reshape(rt.h, rt.w),
+            my.reshape(rt.h, rt.w),
+            cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_REPLICATE,
+        ).reshape(-1, 3)
         out = sample * (1 - frac) if out is None else out + sample * frac
     out *= surface.tint.T * np.float32(1 / 255.0)
     return out
@@ -128,7 +145,9 @@ def _shading(rt: SceneRuntime, pts, normals, part, z, lit) -> np.ndarray:
     return shade
 
 
-def colour_image(rt: SceneRuntime, hits: Hits, surface_colour: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+def colour_image(
+    rt: SceneRuntime, hits: Hits, surface_colour: np.ndarray, rng: np.random.Generator
+) -> np.ndarray:
     """``(H, W, 3)`` uint8 RGB: ``surface_colour (N, 3)`` (:func:`albedo`) shaded, then the camera's
     exposure, white balance, vignetting, blur and noise."""
     spec, sensor = rt.spec, rt.spec.sensor
@@ -146,7 +165,9 @@ def colour_image(rt: SceneRuntime, hits: Hits, surface_colour: np.ndarray, rng: 
     return np.clip(color, 0, 255, out=color).astype(np.uint8)
 
 
-def depth_image(rt: SceneRuntime, hits: Hits, surface_colour: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+def depth_image(
+    rt: SceneRuntime, hits: Hits, surface_colour: np.ndarray, rng: np.random.Generator
+) -> np.ndarray:
     """``(H, W)`` uint16 millimetres, ``sensor.invalid`` where the sensor sees nothing: out of
     range, grazing, at depth edges, in the projector's shadow, in random blobs and speckle, on
     very dark surfaces (``surface_colour``); then axial noise."""
@@ -169,10 +190,16 @@ def depth_image(rt: SceneRuntime, hits: Hits, surface_colour: np.ndarray, rng: n
         ahead = np.concatenate([ahead[:, 1:], np.full((h, 1), -np.inf, np.float32)], axis=1)
         valid &= ~(ahead > g + 1.0)
     if sensor.blob_frac > 0:  # irregular blobs: two octaves of smooth noise, thresholded
-        field = cv2.resize(rng.standard_normal((h // 40 + 2, w // 40 + 2)).astype(np.float32), (w, h),
-                           interpolation=cv2.INTER_CUBIC)
-        field += 0.5 * cv2.resize(rng.standard_normal((h // 10 + 2, w // 10 + 2)).astype(np.float32), (w, h),
-                                  interpolation=cv2.INTER_CUBIC)
+        field = cv2.resize(
+            rng.standard_normal((h // 40 + 2, w // 40 + 2)).astype(np.float32),
+            (w, h),
+            interpolation=cv2.INTER_CUBIC,
+        )
+        field += 0.5 * cv2.resize(
+            rng.standard_normal((h // 10 + 2, w // 10 + 2)).astype(np.float32),
+            (w, h),
+            interpolation=cv2.INTER_CUBIC,
+        )
         thr = np.quantile(field[::4, ::4], 1 - sensor.blob_frac)
         valid &= field <= thr
     valid &= rt.noise(rng, "uniform") >= sensor.speckle
@@ -186,9 +213,10 @@ def depth_image(rt: SceneRuntime, hits: Hits, surface_colour: np.ndarray, rng: n
 
 
 def camera_normals(rt: SceneRuntime, hits: Hits, camera_to_world: np.ndarray) -> np.ndarray:
-    """The exact surface normal of each pixel's hit in the camera frame (x right, y down, z forward),
-    ``(H, W, 3)`` float32 unit vectors facing the camera; 0 where the ray hit nothing. Geometry only:
-    the sensor's depth noise and dropouts do not touch it (``data.image_normals=rendered``)."""
+    """The exact surface normal of each pixel's hit in the camera frame (x right, y down, z
+    forward), ``(H, W, 3)`` float32 unit vectors facing the camera; 0 where the ray hit nothing.
+    Geometry only: the sensor's depth noise and dropouts do not touch it
+    (``data.image_normals=rendered``)."""
     rot = camera_to_world[:3, :3].astype(np.float64)
     n = rot.T @ hits.normal.astype(np.float64)  # (3, N) world -> camera
     norm = np.linalg.norm(n, axis=0)
@@ -196,9 +224,12 @@ def camera_normals(rt: SceneRuntime, hits: Hits, camera_to_world: np.ndarray) ->
     return n.T.reshape(rt.h, rt.w, 3).astype(np.float32)
 
 
-def render(rt: SceneRuntime, camera_to_world: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """Renders one frame -> ``(rgb (H, W, 3) uint8, depth (H, W) uint16 mm, invalid = sensor.invalid)``;
-    ``rng`` draws the frame's sensor noise (colour first, then depth)."""
+def render(
+    rt: SceneRuntime, camera_to_world: np.ndarray, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Renders one frame ->
+    ``(rgb (H, W, 3) uint8, depth (H, W) uint16 mm, invalid = sensor.invalid)``; ``rng`` draws the
+    frame's sensor noise (colour first, then depth)."""
     hits = cast(rt, camera_to_world)
     surface_colour = albedo(rt, hits)
     return colour_image(rt, hits, surface_colour, rng), depth_image(rt, hits, surface_colour, rng)

@@ -18,7 +18,9 @@ from mincd_bench.data.synthetic.scene import BOX, CYL, TEX, Part, SceneSpec
 from mincd_bench.data.synthetic.seeds import crc
 
 MIP_LEVELS = 6
-NOISE_MARGIN = 64  # the fixed noise images are this much larger than the frame (see SceneRuntime.noise)
+NOISE_MARGIN = (
+    64  # the fixed noise images are this much larger than the frame (see SceneRuntime.noise)
+)
 
 
 def _unit_mesh(shape: int) -> tuple[np.ndarray, np.ndarray]:
@@ -32,16 +34,34 @@ def _unit_mesh(shape: int) -> tuple[np.ndarray, np.ndarray]:
         n = 32
         ang = 2 * np.pi * np.arange(n) / n
         ring = np.stack([0.5 * np.cos(ang), 0.5 * np.sin(ang)], 1)
-        v = np.concatenate([np.c_[ring, -0.5 * np.ones(n)], np.c_[ring, 0.5 * np.ones(n)], [[0, 0, -0.5], [0, 0, 0.5]]])
+        v = np.concatenate(
+            [
+                np.c_[ring, -0.5 * np.ones(n)],
+                np.c_[ring, 0.5 * np.ones(n)],
+                [[0, 0, -0.5], [0, 0, 0.5]],
+            ]
+        )
         k, k1 = np.arange(n), (np.arange(n) + 1) % n
-        tris = np.concatenate([np.c_[k, k1, k1 + n], np.c_[k, k1 + n, k + n],
-                               np.c_[np.full(n, 2 * n), k1, k], np.c_[np.full(n, 2 * n + 1), k + n, k1 + n]])
+        tris = np.concatenate(
+            [
+                np.c_[k, k1, k1 + n],
+                np.c_[k, k1 + n, k + n],
+                np.c_[np.full(n, 2 * n), k1, k],
+                np.c_[np.full(n, 2 * n + 1), k + n, k1 + n],
+            ]
+        )
         return v, tris
     lat, lon = 16, 32
     th = np.pi * np.arange(1, lat) / lat
     ph = 2 * np.pi * np.arange(lon) / lon
-    ring = 0.5 * np.stack([np.sin(th)[:, None] * np.cos(ph), np.sin(th)[:, None] * np.sin(ph),
-                           np.cos(th)[:, None] * np.ones(lon)], -1).reshape(-1, 3)
+    ring = 0.5 * np.stack(
+        [
+            np.sin(th)[:, None] * np.cos(ph),
+            np.sin(th)[:, None] * np.sin(ph),
+            np.cos(th)[:, None] * np.ones(lon),
+        ],
+        -1,
+    ).reshape(-1, 3)
     v = np.concatenate([[[0, 0, 0.5]], ring, [[0, 0, -0.5]]])
     idx = 1 + np.arange((lat - 1) * lon).reshape(lat - 1, lon)
     tris = [(0, idx[0, j], idx[0, (j + 1) % lon]) for j in range(lon)]
@@ -71,7 +91,8 @@ class MipAtlas:
 
     Attributes:
         image: ``(rows * (TEX + 2), width, 3)`` uint8.
-        size: ``(MIP_LEVELS + 1,)`` float32 tile side per level (the extra last level repeats the last).
+        size: ``(MIP_LEVELS + 1,)`` float32 tile side per level (the extra last level repeats the
+            last).
         x, y: ``(MIP_LEVELS + 1,)`` float32 remap coordinate of texel (0, 0)'s centre in cell (0, 0)
             of each level; cell ``c`` is ``c * (size + 2)`` further.
         cells: texture name -> ``(2,)`` float32 atlas cell (column, row).
@@ -98,19 +119,27 @@ class MipAtlas:
             level = np.zeros((rows * c, cols * c, 3), np.uint8)
             for k, tile in enumerate(tiles):
                 x, y = int(cells[k, 0]) * c, int(cells[k, 1]) * c
-                level[y:y + c, x:x + c] = np.pad(tile, ((1, 1), (1, 1), (0, 0)), mode="wrap")
+                level[y : y + c, x : x + c] = np.pad(tile, ((1, 1), (1, 1), (0, 0)), mode="wrap")
             levels.append(level)
             tiles = [cv2.resize(t, (s // 2, s // 2), interpolation=cv2.INTER_AREA) for t in tiles]
         image = np.zeros((levels[0].shape[0], sum(lv.shape[1] for lv in levels), 3), np.uint8)
         origin = np.zeros((MIP_LEVELS + 1, 2), np.float32)
         x = 0
         for lvl, lv in enumerate(levels):
-            image[:lv.shape[0], x:x + lv.shape[1]] = lv
+            image[: lv.shape[0], x : x + lv.shape[1]] = lv
             origin[lvl, 0] = x
             x += lv.shape[1]
         origin[-1] = origin[-2]
-        size = np.array([TEX >> min(lvl, MIP_LEVELS - 1) for lvl in range(MIP_LEVELS + 1)], np.float32)
-        return cls(image, size, origin[:, 0] + 0.5, origin[:, 1] + 0.5, {name: cells[k] for k, name in enumerate(names)})
+        size = np.array(
+            [TEX >> min(lvl, MIP_LEVELS - 1) for lvl in range(MIP_LEVELS + 1)], np.float32
+        )
+        return cls(
+            image,
+            size,
+            origin[:, 0] + 0.5,
+            origin[:, 1] + 0.5,
+            {name: cells[k] for k, name in enumerate(names)},
+        )
 
 
 @dataclass(frozen=True)
@@ -140,7 +169,8 @@ class Triangles:
             poles) use the two local axes across the face's dominant normal axis, signed so that
             pictures read left to right from the front; curved faces use (angle x radius, -z),
             unwrapped within each triangle.
-        normal: world vertex normals ``(3, T)`` (flat for boxes; analytic for cylinders and ellipsoids).
+        normal: world vertex normals ``(3, T)`` (flat for boxes; analytic for cylinders and
+            ellipsoids).
         cell: ``(2, T)`` atlas cell of the material (:class:`MipAtlas`).
         texels_per_metre: ``(T,)`` along the finer texture axis.
         tint: ``(3, T)`` RGB multiplier of the texture.
@@ -158,14 +188,20 @@ class Triangles:
 
     def take(self, tri: np.ndarray) -> Triangles:
         """The values of triangles ``tri (N,)``: ``(C, N)`` per field."""
+
         def pick(value):
-            return value.take(tri) if isinstance(value, Barycentric) else np.take(value, tri, axis=-1)
+            return (
+                value.take(tri) if isinstance(value, Barycentric) else np.take(value, tri, axis=-1)
+            )
 
         return Triangles(*(pick(getattr(self, f.name)) for f in fields(self)))
 
 
-def _part_triangles(p: Part, tri_local: np.ndarray, cell: np.ndarray, index: int) -> dict[str, np.ndarray]:
-    """Per-triangle values of part ``p`` (float64, triangle-major ``(T, ...)``; see :class:`Triangles`).
+def _part_triangles(
+    p: Part, tri_local: np.ndarray, cell: np.ndarray, index: int
+) -> dict[str, np.ndarray]:
+    """Per-triangle values of part ``p`` (float64, triangle-major ``(T, ...)``; see
+    :class:`Triangles`).
 
     ``tri_local (T, 3, 3)``: vertex positions in the part frame.
     """
@@ -173,7 +209,9 @@ def _part_triangles(p: Part, tri_local: np.ndarray, cell: np.ndarray, index: int
     e1, e2 = tri_local[:, 1] - tri_local[:, 0], tri_local[:, 2] - tri_local[:, 0]
     n = np.cross(e1, e2)
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
-    outward = np.sign(np.einsum("ti,ti->t", n, tri_local.mean(1))) + (np.einsum("ti,ti->t", n, tri_local.mean(1)) == 0)
+    outward = np.sign(np.einsum("ti,ti->t", n, tri_local.mean(1))) + (
+        np.einsum("ti,ti->t", n, tri_local.mean(1)) == 0
+    )
     n *= outward[:, None]
     flat = (p.shape == BOX) | (np.abs(n[:, 2]) > 0.8)
     ax = np.argmax(np.abs(n), axis=1)
@@ -190,7 +228,7 @@ def _part_triangles(p: Part, tri_local: np.ndarray, cell: np.ndarray, index: int
     if p.shape == BOX:
         normals = np.repeat(n[:, None], 3, axis=1)
     else:
-        normals = tri_local / half ** 2
+        normals = tri_local / half**2
         if p.shape == CYL:
             normals[..., 2] = 0
             normals = np.where(flat[:, None, None], n[:, None], normals)
@@ -198,22 +236,34 @@ def _part_triangles(p: Part, tri_local: np.ndarray, cell: np.ndarray, index: int
     normals = normals @ p.pose[:3, :3].T
     t = len(n)
     tex = np.stack([tu, tv], axis=-1)  # (T, 3 vertices, 2)
-    return {"tex0": tex[:, 0], "tex_d1": tex[:, 1] - tex[:, 0], "tex_d2": tex[:, 2] - tex[:, 0],
-            "normal0": normals[:, 0], "normal_d1": normals[:, 1] - normals[:, 0],
-            "normal_d2": normals[:, 2] - normals[:, 0], "cell": np.broadcast_to(cell.astype(np.float64), (t, 2)),
-            "texels_per_metre": np.full(t, TEX / min(p.scale)),
-            "tint": np.broadcast_to(np.asarray(p.tint, np.float64), (t, 3)),
-            "emissive": np.full(t, bool(p.emissive)), "part": np.full(t, index, np.int32)}
+    return {
+        "tex0": tex[:, 0],
+        "tex_d1": tex[:, 1] - tex[:, 0],
+        "tex_d2": tex[:, 2] - tex[:, 0],
+        "normal0": normals[:, 0],
+        "normal_d1": normals[:, 1] - normals[:, 0],
+        "normal_d2": normals[:, 2] - normals[:, 0],
+        "cell": np.broadcast_to(cell.astype(np.float64), (t, 2)),
+        "texels_per_metre": np.full(t, TEX / min(p.scale)),
+        "tint": np.broadcast_to(np.asarray(p.tint, np.float64), (t, 3)),
+        "emissive": np.full(t, bool(p.emissive)),
+        "part": np.full(t, index, np.int32),
+    }
 
 
 def _triangles(per_part: list[dict[str, np.ndarray]]) -> Triangles:
     def cat(key):  # float32, channel-first, contiguous
         return np.ascontiguousarray(np.concatenate([p[key] for p in per_part]).astype(np.float32).T)
 
-    return Triangles(Barycentric(cat("tex0"), cat("tex_d1"), cat("tex_d2")),
-                     Barycentric(cat("normal0"), cat("normal_d1"), cat("normal_d2")), cat("cell"),
-                     cat("texels_per_metre"), cat("tint"), np.concatenate([p["emissive"] for p in per_part]),
-                     np.concatenate([p["part"] for p in per_part]))
+    return Triangles(
+        Barycentric(cat("tex0"), cat("tex_d1"), cat("tex_d2")),
+        Barycentric(cat("normal0"), cat("normal_d1"), cat("normal_d2")),
+        cat("cell"),
+        cat("texels_per_metre"),
+        cat("tint"),
+        np.concatenate([p["emissive"] for p in per_part]),
+        np.concatenate([p["part"] for p in per_part]),
+    )
 
 
 class SceneRuntime:
@@ -226,7 +276,9 @@ class SceneRuntime:
     shared within a block); ``threads``: open3d threads (0: all).
     """
 
-    def __init__(self, spec: SceneSpec, image_size: tuple[int, int], k: np.ndarray, threads: int = 0):
+    def __init__(
+        self, spec: SceneSpec, image_size: tuple[int, int], k: np.ndarray, threads: int = 0
+    ):
         import open3d as o3d
 
         self.spec = spec
@@ -244,22 +296,38 @@ class SceneRuntime:
             per_part.append(_part_triangles(p, local[t], self.atlas.cells[p.material], i))
         self.triangles = _triangles(per_part)
         self.scene = o3d.t.geometry.RaycastingScene()
-        self.scene.add_triangles(o3d.core.Tensor(np.concatenate(verts).astype(np.float32)),
-                                 o3d.core.Tensor(np.concatenate(tris).astype(np.uint32)))
+        self.scene.add_triangles(
+            o3d.core.Tensor(np.concatenate(verts).astype(np.float32)),
+            o3d.core.Tensor(np.concatenate(tris).astype(np.uint32)),
+        )
         self.k = np.asarray(k, np.float64)
         u, v = np.meshgrid(np.arange(self.w, dtype=np.float64), np.arange(self.h, dtype=np.float64))
-        dirs = np.stack([(u - self.k[0, 2]) / self.k[0, 0], (v - self.k[1, 2]) / self.k[1, 1], np.ones_like(u)],
-                        -1).reshape(-1, 3).astype(np.float32)
+        dirs = (
+            np.stack(
+                [
+                    (u - self.k[0, 2]) / self.k[0, 0],
+                    (v - self.k[1, 2]) / self.k[1, 1],
+                    np.ones_like(u),
+                ],
+                -1,
+            )
+            .reshape(-1, 3)
+            .astype(np.float32)
+        )
         self.dirs = np.ascontiguousarray(dirs.T)
         self.dir_norm = np.linalg.norm(dirs, axis=1)
-        r2 = ((u - self.w / 2) ** 2 + (v - self.h / 2) ** 2) / ((self.w / 2) ** 2 + (self.h / 2) ** 2)
+        r2 = ((u - self.w / 2) ** 2 + (v - self.h / 2) ** 2) / (
+            (self.w / 2) ** 2 + (self.h / 2) ** 2
+        )
         self.vignette = (1 - spec.sensor.vignette * r2).astype(np.float32)[..., None]
         self.columns = np.arange(self.w, dtype=np.float32)[None, :]
         bank = np.random.default_rng([crc(spec.style), crc(spec.name), self.w, self.h])
         m = NOISE_MARGIN
-        self._noise = {"rgb": bank.standard_normal((self.h + m, self.w + m, 3), dtype=np.float32),
-                       "normal": bank.standard_normal((self.h + m, self.w + m), dtype=np.float32),
-                       "uniform": bank.random((self.h + m, self.w + m), dtype=np.float32)}
+        self._noise = {
+            "rgb": bank.standard_normal((self.h + m, self.w + m, 3), dtype=np.float32),
+            "normal": bank.standard_normal((self.h + m, self.w + m), dtype=np.float32),
+            "uniform": bank.random((self.h + m, self.w + m), dtype=np.float32),
+        }
         vv, uu = np.meshgrid(np.arange(self.h), np.arange(self.w), indexing="ij")
         self.block_rep = ((vv // 2) * 2 * self.w + (uu // 2) * 2).reshape(-1)
         self.block_pixels = np.unique(self.block_rep)
@@ -268,8 +336,12 @@ class SceneRuntime:
         """An ``(H, W[, 3])`` window of a fixed noise image (``rgb``/``normal``: N(0, 1),
         ``uniform``: U[0, 1)) at an offset drawn from ``rng``, mirrored at random: per-frame
         sensor noise at the cost of a view instead of fresh random numbers."""
-        dy, dx, flip = rng.integers(0, NOISE_MARGIN + 1), rng.integers(0, NOISE_MARGIN + 1), rng.integers(4)
-        out = self._noise[kind][dy:dy + self.h, dx:dx + self.w]
+        dy, dx, flip = (
+            rng.integers(0, NOISE_MARGIN + 1),
+            rng.integers(0, NOISE_MARGIN + 1),
+            rng.integers(4),
+        )
+        out = self._noise[kind][dy : dy + self.h, dx : dx + self.w]
         if flip & 1:
             out = out[::-1]
         if flip & 2:
@@ -287,4 +359,6 @@ class SceneRuntime:
 
         if len(rays) == 0:
             return np.zeros(0, bool)
-        return self.scene.test_occlusions(o3d.core.Tensor(rays), tnear=0.0, tfar=0.999, nthreads=self.threads).numpy()
+        return self.scene.test_occlusions(
+            o3d.core.Tensor(rays), tnear=0.0, tfar=0.999, nthreads=self.threads
+        ).numpy()

@@ -74,8 +74,8 @@ class Sensor:
     speckle: float = 0.002
     dark_drop: float = 0.3
     color_noise: float = 1.5  # grey levels (0-255), Gaussian
-    blur_sigma: float = 0.6   # optics blur of the colour image, pixels
-    vignette: float = 0.25    # brightness loss at the image corners
+    blur_sigma: float = 0.6  # optics blur of the colour image, pixels
+    vignette: float = 0.25  # brightness loss at the image corners
 
 
 @dataclass

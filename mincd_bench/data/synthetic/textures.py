@@ -1,4 +1,5 @@
-"""Tileable procedural materials, ``(TEX, TEX, 3)`` uint8 RGB, and the palettes the styles draw from.
+"""Tileable procedural materials, ``(TEX, TEX, 3)`` uint8 RGB, and the palettes the styles draw
+from.
 
 Each ``tex_*(rng, ...)`` makes one tile from its own seeded generator (see
 :meth:`~mincd_bench.data.synthetic.layout.Layout.tex`); the noise helpers here also serve
@@ -13,13 +14,33 @@ import numpy as np
 from mincd_bench.data.synthetic.scene import TEX
 
 WOODS = [(180, 130, 80), (150, 100, 60), (205, 170, 120), (120, 80, 50), (190, 150, 110)]
-PAINTS = [(225, 220, 205), (200, 215, 225), (215, 225, 200), (235, 225, 200), (210, 200, 215), (190, 200, 190)]
-BOOKS = [(160, 30, 30), (30, 60, 140), (40, 120, 60), (220, 180, 50), (90, 40, 110), (230, 230, 220), (40, 40, 40)]
+PAINTS = [
+    (225, 220, 205),
+    (200, 215, 225),
+    (215, 225, 200),
+    (235, 225, 200),
+    (210, 200, 215),
+    (190, 200, 190),
+]
+BOOKS = [
+    (160, 30, 30),
+    (30, 60, 140),
+    (40, 120, 60),
+    (220, 180, 50),
+    (90, 40, 110),
+    (230, 230, 220),
+    (40, 40, 40),
+]
 
 
-def power_noise(rng: np.random.Generator, beta: float = 2.0, aniso: tuple[float, float] = (1.0, 1.0),
-                size: int = TEX) -> np.ndarray:
-    """Tileable power-law noise ``(size, size)`` float32, zero mean, unit std (spectrum ~ f^-beta)."""
+def power_noise(
+    rng: np.random.Generator,
+    beta: float = 2.0,
+    aniso: tuple[float, float] = (1.0, 1.0),
+    size: int = TEX,
+) -> np.ndarray:
+    """Tileable power-law noise ``(size, size)`` float32, zero mean, unit std (spectrum ~
+    f^-beta)."""
     fy = np.fft.fftfreq(size)[:, None] * aniso[1]
     fx = np.fft.rfftfreq(size)[None, :] * aniso[0]
     f = np.hypot(fx, fy)
@@ -43,7 +64,8 @@ def to_u8(img: np.ndarray) -> np.ndarray:
 
 
 def jitter(rng, colour, amount=0.08) -> np.ndarray:
-    """``colour`` with random brightness (relative std ``amount``) and a third as much hue change."""
+    """``colour`` with random brightness (relative std ``amount``) and a third as much hue
+    change."""
     gain = (1 + amount * rng.standard_normal()) * (1 + amount / 3 * rng.standard_normal(3))
     return np.clip(np.asarray(colour, np.float32) * gain, 0, 255)
 
@@ -78,10 +100,12 @@ def tex_wood(rng, base, planks=8, seam=0.45):
         cuts = np.sort(rng.integers(0, TEX, 2))
         for a, b in [(0, cuts[0]), (cuts[0], cuts[1]), (cuts[1], TEX)]:
             col = jitter(rng, base, 0.12)
-            img[r0:r1, a:b] = col * (1 + 0.16 * grain[r0:r1, a:b, None] + 0.06 * fine[r0:r1, a:b, None])
-        img[r0:r0 + 2] *= seam
+            img[r0:r1, a:b] = col * (
+                1 + 0.16 * grain[r0:r1, a:b, None] + 0.06 * fine[r0:r1, a:b, None]
+            )
+        img[r0 : r0 + 2] *= seam
         for c in cuts:
-            img[r0:r1, max(c - 1, 0):c + 1] *= seam
+            img[r0:r1, max(c - 1, 0) : c + 1] *= seam
     return to_u8(img)
 
 
@@ -91,16 +115,16 @@ def tex_tiles(rng, n, colours, grout=(200, 200, 195), grout_px=4, vary=0.06):
     for i in range(n):
         for j in range(n):
             col = jitter(rng, colours[rng.integers(len(colours))], vary)
-            img[e[i]:e[i + 1], e[j]:e[j + 1]] = col
+            img[e[i] : e[i + 1], e[j] : e[j + 1]] = col
     img = add_grain(rng, img, 0.05)
     for k in range(n):
-        img[e[k]: e[k] + grout_px] = grout
-        img[:, e[k]: e[k] + grout_px] = grout
+        img[e[k] : e[k] + grout_px] = grout
+        img[:, e[k] : e[k] + grout_px] = grout
     return to_u8(img)
 
 
 def tex_checker(rng, n, c1, c2):
-    idx = (np.arange(TEX) * n // TEX)
+    idx = np.arange(TEX) * n // TEX
     mask = (idx[:, None] + idx[None, :]) % 2 == 0
     img = np.where(mask[..., None], np.asarray(c1, np.float32), np.asarray(c2, np.float32))
     return to_u8(add_grain(rng, img, 0.06))
@@ -117,7 +141,7 @@ def tex_bricks(rng, rows, cols, base, mortar=(190, 185, 175)):
             col = jitter(rng, base, 0.14)
             a, b = max(x0 + 3, 0), min(x0 + w - 3, TEX)
             if b > a:
-                img[r * h + 3:(r + 1) * h - 3, a:b] = col
+                img[r * h + 3 : (r + 1) * h - 3, a:b] = col
     return to_u8(add_grain(rng, img, 0.1, 1.4))
 
 
@@ -127,7 +151,9 @@ def tex_carpet(rng, base, accent=None, pattern=8):
     if accent is not None:
         y, x = np.mgrid[0:TEX, 0:TEX] * (pattern / TEX)
         d = np.abs(((x + y) % 1) - 0.5) + np.abs(((x - y) % 1) - 0.5)
-        img = np.where((d < 0.12)[..., None], np.asarray(accent, np.float32) * (1 + 0.15 * n[..., None]), img)
+        img = np.where(
+            (d < 0.12)[..., None], np.asarray(accent, np.float32) * (1 + 0.15 * n[..., None]), img
+        )
     return to_u8(img)
 
 
@@ -167,8 +193,8 @@ def tex_ceiling(rng):
         x, y = rng.integers(0, TEX, 2)
         cv2.circle(img, (int(x), int(y)), 1, (150, 150, 150), -1)
     for k in range(0, TEX, TEX // 2):
-        img[k:k + 5] = (160, 160, 165)
-        img[:, k:k + 5] = (160, 160, 165)
+        img[k : k + 5] = (160, 160, 165)
+        img[:, k : k + 5] = (160, 160, 165)
     return to_u8(img)
 
 
@@ -184,8 +210,15 @@ def tex_wallpaper(rng, bg, fg, n=8):
                 if (i + j) % 3 == 0:
                     cv2.circle(img, (cx + dx, cy), s // 4, fgc, -1, cv2.LINE_AA)
                 else:
-                    pts = np.array([[cx + dx, cy - s // 3], [cx + dx + s // 5, cy], [cx + dx, cy + s // 3],
-                                    [cx + dx - s // 5, cy]], np.int32)
+                    pts = np.array(
+                        [
+                            [cx + dx, cy - s // 3],
+                            [cx + dx + s // 5, cy],
+                            [cx + dx, cy + s // 3],
+                            [cx + dx - s // 5, cy],
+                        ],
+                        np.int32,
+                    )
                     cv2.fillPoly(img, [pts], fgc, cv2.LINE_AA)
     return to_u8(add_grain(rng, img, 0.04))
 
@@ -210,7 +243,10 @@ def tex_pumpkin(rng):
     x = np.arange(TEX, dtype=np.float32)[None, :]
     ribs = 0.5 + 0.5 * np.cos(2 * np.pi * x * 10 / TEX)
     n = power_noise(rng, 1.8)
-    img = _ramp(np.broadcast_to(0.25 + 0.6 * ribs + 0.08 * n, (TEX, TEX)), [(150, 60, 10), (235, 120, 25), (250, 165, 60)])
+    img = _ramp(
+        np.broadcast_to(0.25 + 0.6 * ribs + 0.08 * n, (TEX, TEX)),
+        [(150, 60, 10), (235, 120, 25), (250, 165, 60)],
+    )
     return to_u8(img)
 
 
@@ -220,15 +256,21 @@ def tex_skin(rng, base):
     img = np.ascontiguousarray(img)
     for _ in range(120):
         x, y = rng.integers(0, TEX, 2)
-        cv2.circle(img, (int(x), int(y)), int(rng.integers(2, 6)), tuple(float(c) for c in np.asarray(base) * 0.8), -1)
+        cv2.circle(
+            img,
+            (int(x), int(y)),
+            int(rng.integers(2, 6)),
+            tuple(float(c) for c in np.asarray(base) * 0.8),
+            -1,
+        )
     return to_u8(img)
 
 
 def tex_lamp(rng):
     img = np.full((TEX, TEX, 3), 255, np.float32)
     for k in range(0, TEX, TEX // 4):
-        img[k:k + 10] = 200
-        img[:, k:k + 10] = 200
+        img[k : k + 10] = 200
+        img[:, k : k + 10] = 200
     return to_u8(img)
 
 

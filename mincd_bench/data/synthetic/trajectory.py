@@ -27,31 +27,35 @@ U_COARSE = U_DENSE[::8]  # where a loop is checked while its control points are 
 class Trajectory:
     """A closed smooth camera loop: dense samples of position and look-at target over ``u``."""
 
-    u: np.ndarray        # (N,) spline parameter in [0, 1]
-    arclen: np.ndarray   # (N,) metres from u = 0
-    pos: object          # CubicSpline u -> (3,) camera centre, world
-    target: object       # CubicSpline u -> (3,) look-at point, world
-    start: float         # arclength of frame 0
-    speed: float         # metres per frame
-    phases: np.ndarray   # handheld wobble phases
+    u: np.ndarray  # (N,) spline parameter in [0, 1]
+    arclen: np.ndarray  # (N,) metres from u = 0
+    pos: object  # CubicSpline u -> (3,) camera centre, world
+    target: object  # CubicSpline u -> (3,) look-at point, world
+    start: float  # arclength of frame 0
+    speed: float  # metres per frame
+    phases: np.ndarray  # handheld wobble phases
 
     def pose(self, frame: int) -> np.ndarray:
         """``(4, 4)`` camera-to-world of frame ``frame`` (x right, y down, z forward)."""
         length = self.arclen[-1]
         s = (self.start + self.speed * frame) % length
         u = float(np.interp(s, self.arclen, self.u))
+
         def wave(period, phase):  # periodic in the loop length, so nothing jumps where it closes
             k = max(1, round(length / period))
             return np.sin(2 * np.pi * k * s / length + phase)
 
-        p = self.pos(u) + 0.004 * np.array([wave(0.61, self.phases[0]), wave(0.73, self.phases[1]),
-                                            wave(0.89, self.phases[2])])
+        p = self.pos(u) + 0.004 * np.array(
+            [wave(0.61, self.phases[0]), wave(0.73, self.phases[1]), wave(0.89, self.phases[2])]
+        )
         f = self.target(u) - p
         f /= np.linalg.norm(f)
         x = np.cross(f, [0.0, 0.0, 1.0])
         x /= np.linalg.norm(x)
         y = np.cross(f, x)
-        roll = math.radians(3.0) * wave(2.3, self.phases[3]) + math.radians(1.5) * wave(0.9, self.phases[4])
+        roll = math.radians(3.0) * wave(2.3, self.phases[3]) + math.radians(1.5) * wave(
+            0.9, self.phases[4]
+        )
         c, sn = math.cos(roll), math.sin(roll)
         x, y = c * x + sn * y, -sn * x + c * y
         out = np.eye(4)
@@ -64,7 +68,7 @@ def _boxes(spec: SceneSpec, walkable: bool) -> np.ndarray:
     out = []
     corners = np.array([[x, y, z] for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)])
     for p in spec.parts:
-        if (p.walkable if walkable else (p.obstacle and not p.walkable)):
+        if p.walkable if walkable else (p.obstacle and not p.walkable):
             c = (corners * p.size) @ p.pose[:3, :3].T + p.pose[:3, 3]
             out.append(np.concatenate([c.min(0), c.max(0)]))
     return np.array(out).reshape(-1, 6)
@@ -85,7 +89,9 @@ class FreeSpace:
         """Height of the floor under points ``xy (N, 2)``: 0 or the top of a walkable part."""
         g = np.zeros(len(xy))
         for b in self.walkable:
-            inside = (xy[:, 0] >= b[0]) & (xy[:, 0] <= b[3]) & (xy[:, 1] >= b[1]) & (xy[:, 1] <= b[4])
+            inside = (
+                (xy[:, 0] >= b[0]) & (xy[:, 0] <= b[3]) & (xy[:, 1] >= b[1]) & (xy[:, 1] <= b[4])
+            )
             g = np.where(inside, np.maximum(g, b[5]), g)
         return g
 
@@ -93,7 +99,12 @@ class FreeSpace:
         """``(N,)`` bool: camera centres ``pts (N, 3)`` that are free."""
         room, cam = self.room, self.camera
         m = cam.margin
-        good = (pts[:, 0] > m) & (pts[:, 0] < room[0] - m) & (pts[:, 1] > m) & (pts[:, 1] < room[1] - m)
+        good = (
+            (pts[:, 0] > m)
+            & (pts[:, 0] < room[0] - m)
+            & (pts[:, 1] > m)
+            & (pts[:, 1] < room[1] - m)
+        )
         good &= pts[:, 2] < room[2] - 0.35
         if check_height:
             h = pts[:, 2] - self.ground(pts[:, :2])
@@ -133,20 +144,37 @@ class _LoopSampler:
             if self.orbit:
                 c = np.asarray(cam.centre)
                 rad = rng.uniform(*cam.radius)
-                p = np.array([c[0] + rad * math.cos(angle), c[1] + rad * math.sin(angle), rng.uniform(*cam.height)])
+                p = np.array(
+                    [
+                        c[0] + rad * math.cos(angle),
+                        c[1] + rad * math.sin(angle),
+                        rng.uniform(*cam.height),
+                    ]
+                )
             else:
-                xy = rng.uniform([0, 0], self.space.room[:2]) if near is None else near[:2] + rng.normal(0, 0.4, 2)
-                p = np.array([xy[0], xy[1], self.space.ground(xy[None])[0] + rng.uniform(*cam.height)])
+                xy = (
+                    rng.uniform([0, 0], self.space.room[:2])
+                    if near is None
+                    else near[:2] + rng.normal(0, 0.4, 2)
+                )
+                p = np.array(
+                    [xy[0], xy[1], self.space.ground(xy[None])[0] + rng.uniform(*cam.height)]
+                )
             if self.free(p[None])[0]:
                 return p
         return None
 
     def control_points(self) -> tuple[np.ndarray | None, np.ndarray | None]:
         """``(ctrl (N_CTRL, 3), orbit angles or None)``; ctrl None if a point found no free place.
-        A walk's points are ordered by angle around their centre, so the loop does not cross itself."""
+        A walk's points are ordered by angle around their centre, so the loop does not cross
+        itself."""
         rng = self.rng
         if self.orbit:
-            angles = rng.uniform(0, 2 * np.pi) + 2 * np.pi * np.arange(N_CTRL) / N_CTRL + rng.normal(0, 0.15, N_CTRL)
+            angles = (
+                rng.uniform(0, 2 * np.pi)
+                + 2 * np.pi * np.arange(N_CTRL) / N_CTRL
+                + rng.normal(0, 0.15, N_CTRL)
+            )
             ctrl = [self.new_point(angle=a) for a in angles]
         else:
             angles = None
@@ -174,10 +202,14 @@ class _LoopSampler:
         return False
 
     def targets(self, ctrl: np.ndarray) -> np.ndarray:
-        """One look-at point per control point: a point of interest ``look_dist`` away (orbit: the centre)."""
+        """One look-at point per control point: a point of interest ``look_dist`` away (orbit: the
+        centre)."""
         cam, rng = self.camera, self.rng
         if self.orbit:
-            return np.asarray(cam.centre) + np.c_[rng.normal(0, 0.12, (N_CTRL, 2)), rng.normal(0, 0.03, N_CTRL)]
+            return (
+                np.asarray(cam.centre)
+                + np.c_[rng.normal(0, 0.12, (N_CTRL, 2)), rng.normal(0, 0.03, N_CTRL)]
+            )
         out = []
         for p in ctrl:
             d = np.linalg.norm(self.pois - p, axis=1)
@@ -185,7 +217,9 @@ class _LoopSampler:
             w = self.weights * good if good.any() else self.weights * (d > cam.look_dist[0] * 0.7)
             if w.sum() <= 0:
                 w = np.ones(len(self.pois))
-            out.append(self.pois[rng.choice(len(self.pois), p=w / w.sum())] + rng.normal(0, 0.08, 3))
+            out.append(
+                self.pois[rng.choice(len(self.pois), p=w / w.sum())] + rng.normal(0, 0.08, 3)
+            )
         return np.array(out)
 
     def look_at(self, ctrl: np.ndarray, dense: np.ndarray, step: np.ndarray):
@@ -225,6 +259,13 @@ def trajectory(spec: SceneSpec, seed: int, sequence: int, tries: int = 200) -> T
         target = sampler.look_at(ctrl, dense, step)
         if target is None:
             continue
-        return Trajectory(U_DENSE, arclen, pos, target, float(rng.uniform(0, arclen[-1])),
-                          float(spec.camera.speed * rng.uniform(0.85, 1.15)), rng.uniform(0, 2 * np.pi, 5))
+        return Trajectory(
+            U_DENSE,
+            arclen,
+            pos,
+            target,
+            float(rng.uniform(0, arclen[-1])),
+            float(spec.camera.speed * rng.uniform(0.85, 1.15)),
+            rng.uniform(0, 2 * np.pi, 5),
+        )
     raise RuntimeError(f"no collision-free camera loop for scene {spec.name} (style {spec.style})")
