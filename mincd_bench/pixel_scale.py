@@ -45,9 +45,8 @@ from typing import Any
 
 from mincd_bench.errors import InputError
 
-REFERENCE_WIDTH = (
-    640  # the paper's input width (480x640): the scale every profile file states pixels at
-)
+# the paper's input width (480x640): the scale every profile file states pixels at
+REFERENCE_WIDTH = 640
 
 # dotted key -> the power of W / 640 its value scales with (1: a distance in px; 2: a squared one).
 PIXEL_KEYS: dict[str, int] = {

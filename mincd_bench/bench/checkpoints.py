@@ -220,9 +220,8 @@ class LastCheckpoint(Callback):
 
     def on_train_end(self, trainer, pl_module) -> None:
         global interrupt_note
-        interrupt_note = (
-            None  # finished: what follows (the test, the record) is not this callback's
-        )
+        # finished: what follows (the test, the record) is not this callback's
+        interrupt_note = None
         self._restore_handlers()
 
     def on_exception(self, trainer, pl_module, exception) -> None:

@@ -33,9 +33,8 @@ SOURCES = ("none", "precomputed", "rendered", "depth")
 SCALE = 65535.0
 UNIT_TOLERANCE = 2e-3  # |len - 1| allowed by the 16-bit quantisation (worst case ~5e-5 per channel)
 FACING_TOLERANCE = 0.02  # a normal with cos(normal, ray) above this faces away from the camera
-DEPTH_JUMP = (
-    0.05  # depth normals: neighbours differing by more than this share of the depth are a jump
-)
+# depth normals: neighbours differing by more than this share of the depth are a jump
+DEPTH_JUMP = 0.05
 
 
 def normal_map_path(color_file: str | Path) -> Path:

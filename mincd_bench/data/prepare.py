@@ -85,10 +85,9 @@ from mincd_bench.geometry.camera import apply_transform, depth_to_points, invers
 from mincd_bench.geometry.visibility import visible_mask
 
 SPLITS = ("train", "val", "test")
-PREPARED_FORMAT = (
-    3  # 1: points only; 2: + point colours and normals (cloud-*.color.npy, cloud-*.normal.npy);
-)
-#                      3: the normals with up to NORMAL_MAX_NN = 128 neighbours (2 had 16)
+# 1: points only; 2: + point colours and normals (cloud-*.color.npy, cloud-*.normal.npy);
+# 3: the normals with up to NORMAL_MAX_NN = 128 neighbours (2 had 16)
+PREPARED_FORMAT = 3
 # normal estimation radius in voxels (as KPConv's 2.5; 2 cm voxels: 5 cm, ~20 cells of a plane)
 NORMAL_RADIUS_VOXELS = 2.5
 # at most this many neighbours within the radius (accuracy against 16 and 64: docs/inputs.md)

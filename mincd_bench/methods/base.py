@@ -72,9 +72,8 @@ class ExtraLosses:
     )  # one value per sample, for training_summary only
 
 
-STATS_KEY = (
-    "TrainingStats"  # the checkpoint's callbacks[...] entry holding the training's per-step rows
-)
+# the checkpoint's callbacks[...] entry holding the training's per-step rows
+STATS_KEY = "TrainingStats"
 
 
 def _per_epoch(rows: list[dict], key: str) -> list[float | None]:
@@ -143,9 +142,8 @@ def training_rows(checkpoint: Path) -> list[dict]:
     return list(blob.get("callbacks", {}).get(STATS_KEY, {}).get("rows", []))
 
 
-INELIGIBLE_OFFSET = (
-    10.0  # subtracted from the selection score of an epoch before the method's own losses are on
-)
+# subtracted from the selection score of an epoch before the method's own losses are on
+INELIGIBLE_OFFSET = 10.0
 
 
 def selection_score(mean: dict[str, float], rr_key: str, eligible: bool = True) -> float:

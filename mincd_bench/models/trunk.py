@@ -41,9 +41,8 @@ def sha256_file(path: Path) -> str:
 
 
 # ----------------------------------------------------------------------------- the trunk file
-NO_VERIFY = (
-    "MINCD_NO_VERIFY"  # set (by --no-verify): a trunk is used whatever its record's sha256 says
-)
+# set (by --no-verify): a trunk is used whatever its record's sha256 says
+NO_VERIFY = "MINCD_NO_VERIFY"
 
 
 def verify_trunk(path: str | Path) -> None:

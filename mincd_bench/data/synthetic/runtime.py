@@ -18,9 +18,8 @@ from mincd_bench.data.synthetic.scene import BOX, CYL, TEX, Part, SceneSpec
 from mincd_bench.data.synthetic.seeds import crc
 
 MIP_LEVELS = 6
-NOISE_MARGIN = (
-    64  # the fixed noise images are this much larger than the frame (see SceneRuntime.noise)
-)
+# the fixed noise images are this much larger than the frame (see SceneRuntime.noise)
+NOISE_MARGIN = 64
 
 
 def _unit_mesh(shape: int) -> tuple[np.ndarray, np.ndarray]:
