@@ -205,3 +205,27 @@ def test_version_prints_the_package_version_and_exits_0(capsys):
 
     assert main(["--version"]) == 0
     assert capsys.readouterr().out == f"mincd-bench {__version__}\n"
+
+
+def test_the_paper_profile_on_a_cpu_asks_for_yes_before_any_work(tmp_path, monkeypatch, capsys):
+    import json
+
+    from mincd_bench.commands import run as run_module
+
+    monkeypatch.setenv("MINCD_RESULTS", str(tmp_path / "results"))
+    monkeypatch.setattr(
+        run_module.Path, "exists", lambda self: False
+    )  # no GPU driver on this machine
+    argv = ["run", "--method", "matr", "--train", "office", "--profile", "paper"]
+    assert main(argv) == 2
+    from mincd_bench.config import ROOT
+
+    step = json.loads((ROOT / run_module.PAPER_STEP_S).read_text())
+    seconds = step["methods"]["matr"]["paper"]["train_step_ms"] / 1000
+    assert capsys.readouterr().err.strip() == (
+        "error: --profile paper: expected a GPU or --yes: there is none here, and one MATR step "
+        f"takes about {seconds:.0f} s on a 2-core CPU (results/bench/methods.json), so its 20 "
+        "epochs take days; add --yes to start it anyway, or use --profile cpu"
+    )
+    assert not (tmp_path / "results").exists()  # refused before anything was written
+    run_module.refuse_paper_on_cpu("gpu")  # an explicit GPU accelerator: no question

@@ -124,6 +124,37 @@ def skip_verify(no_verify: bool) -> None:
         os.environ[VAR] = "1"
 
 
+PAPER_STEP_S = "results/bench/methods.json"  # the measured paper-profile step on a 2-core CPU
+
+
+def refuse_paper_on_cpu(accelerator: str | None) -> None:
+    """InputError (one line, before any heavy work) when the paper profile would train on a CPU:
+    the measured time of one of its steps there, and what to do instead; nothing with a GPU (torch
+    is asked only where a GPU driver is present, so the refusal is quick)."""
+    import json
+
+    from mincd_bench.config import ROOT
+
+    if accelerator not in (None, "auto", "cpu"):
+        return
+    if accelerator != "cpu" and any(Path(p).exists() for p in ("/proc/driver/nvidia", "/dev/kfd")):
+        import torch
+
+        if torch.cuda.is_available():
+            return
+    try:
+        record = json.loads((ROOT / PAPER_STEP_S).read_text())
+        step_s = record["methods"]["matr"]["paper"]["train_step_ms"] / 1000
+        rate = f"one MATR step takes about {step_s:.0f} s on a 2-core CPU ({PAPER_STEP_S})"
+    except (OSError, ValueError, KeyError, TypeError):
+        rate = "its steps take tens of seconds each on a CPU"
+    raise InputError(
+        "--profile paper",
+        f"expected a GPU or --yes: there is none here, and {rate}, so its 20 epochs take days; add "
+        "--yes to start it anyway, or use --profile cpu",
+    )
+
+
 def register(app: typer.Typer, data_app: typer.Typer) -> None:
     @app.command("run")
     def run(
@@ -162,10 +193,15 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         precision: str | None = PRECISION,
         logger: list[str] = LOGGER,
         no_verify: bool = NO_VERIFY,
+        yes: bool = typer.Option(
+            False, "--yes", help="start a paper-profile training on a machine without a GPU"
+        ),
     ):
         """Train METHOD on the train scenes, test on every test scene, write a run record; committed
         stage-2 weights that match the run are tested instead of training (--retrain trains)."""
         skip_verify(no_verify)
+        if profile == "paper" and not yes:
+            refuse_paper_on_cpu(accelerator)
         from mincd_bench.bench.records import RunSpec
         from mincd_bench.bench.trainer_settings import check_placement, settings
         from mincd_bench.rank import is_rank_zero
