@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import fcntl
 import os
-import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -34,11 +33,9 @@ def file_lock(path: Path, what: str) -> Iterator[None]:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            print(
-                f"waiting: another process is running {what} (lock {path})",
-                file=sys.stderr,
-                flush=True,
-            )
+            from mincd_bench.log import warning
+
+            warning(f"waiting: another process is running {what} (lock {path})")
             fcntl.flock(fd, fcntl.LOCK_EX)
         yield
     finally:

@@ -154,7 +154,9 @@ def say(line: str) -> None:
     if target is not None:
         target.line(line)
     else:
-        print(line, flush=True)
+        from mincd_bench.log import info
+
+        info(line)
 
 
 def start_line(cfg: Config, sha256: str | None = None, own_modules: bool = False) -> str:

@@ -114,4 +114,6 @@ def write_bench(out: Path, body: dict[str, Any], markdown: str, tag: str) -> Non
     out.parent.mkdir(parents=True, exist_ok=True)
     out.with_suffix(".json").write_text(json.dumps(body, indent=2) + "\n")
     out.with_suffix(".md").write_text(markdown)
-    print(f"[{tag}] wrote {out.with_suffix('.json')} and {out.with_suffix('.md')}")
+    from mincd_bench.log import info
+
+    info(f"[{tag}] wrote {out.with_suffix('.json')} and {out.with_suffix('.md')}")

@@ -48,6 +48,7 @@ from mincd_bench.data.synthetic.catalogue import (
     pretrain_validation_scenes,
 )
 from mincd_bench.errors import InputError
+from mincd_bench.log import info
 from mincd_bench.methods.base import MatrMethod
 from mincd_bench.models.trunk import (
     TRUNK_FORMAT,
@@ -300,14 +301,13 @@ class PretrainCallback(Callback):
                 tmp, weights_only=False
             )  # the full state; says so (no log line an epoch)
         export_trunk(self.plan, self.cfg, pl_module, self.state, self.dm)
-        print(
+        info(
             f"[pretrain] epoch {done} step {point['step']} | "
             + " ".join(
                 f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}"
                 for k, v in point.items()
                 if k not in ("epoch", "step")
             ),
-            flush=True,
         )
         if self.plan.hours is not None:
             spent = time.time() - self._t_call
@@ -554,16 +554,15 @@ def pretrain(
         resumed_from = "scratch"
     if restart_lr is not None:
         if ckpt is not None:
-            print(
+            info(
                 f"[pretrain] pretrain.lr={restart_lr:g} left alone: the resumed {last.name} keeps "
-                f"its lr schedule",
-                flush=True,
+                f"its lr schedule"
             )
         else:
             resumed_from += f", lr restarted at {restart_lr:g} (pretrain.lr)"
     start_epoch = int(state["epochs"])
     if plan.target_epochs is not None and start_epoch >= plan.target_epochs:
-        print(
+        info(
             f"[pretrain] already at epoch {start_epoch} (step {state['steps']}) >= the {steps} "
             f"steps asked"
         )
@@ -571,10 +570,7 @@ def pretrain(
     state["sessions"] = list(state.get("sessions", [])) + [
         _session(plan, cfg, resumed_from, start_epoch)
     ]
-    print(
-        f"[pretrain] {profile} on {data}: from {resumed_from}; epochs of {epoch_steps} steps",
-        flush=True,
-    )
+    info(f"[pretrain] {profile} on {data}: from {resumed_from}; epochs of {epoch_steps} steps")
 
     L.seed_everything(seed, workers=True, verbose=False)
     dm = PretrainDataModule(cfg, data, seed=seed, offset_epochs=int(state["offset_epochs"]))

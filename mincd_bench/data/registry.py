@@ -490,7 +490,9 @@ def ensure_synthetic(
         if plan.done:
             return plan.prepared
         if progress if announce is None else announce:
-            print(plan.describe(), flush=True)
+            from mincd_bench.log import info
+
+            info(plan.describe())
         default = SYNTHETIC[name]
         prepared = plan.prepared
         if plan.rebuild:
