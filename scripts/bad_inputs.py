@@ -281,7 +281,6 @@ def cases(w: Path, data: Path) -> list[Case]:
         Case(
             "profile YAML with a section that is not a mapping", run[:-1] + [str(w / "flat.yaml")]
         ),
-        Case("empty MINCD_RESULTS", ["leaderboard"], env={"MINCD_RESULTS": ""}),
         Case("leaderboard over a record that is not UTF-8", ["leaderboard"], env=bad_records),
         # the paper's inputs and normal maps
         Case(

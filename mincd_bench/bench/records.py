@@ -455,7 +455,13 @@ def read_record(path: Path) -> RunRecord:
     try:
         body = json.loads(Path(path).read_text())
         return RunRecord.from_dict(body)
-    except (OSError, json.JSONDecodeError, TypeError, KeyError) as err:
+    except (
+        OSError,
+        ValueError,
+        TypeError,
+        KeyError,
+        AttributeError,
+    ) as err:  # ValueError: JSON, UTF-8
         raise InputError(path, f"expected a run record (JSON, schema {SCHEMA}): {err}") from err
 
 

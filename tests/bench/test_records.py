@@ -311,3 +311,20 @@ def test_git_commit_is_dirty_for_changed_tracked_files_except_the_excluded(tmp_p
     )
     (tmp_path / "code.py").write_text("a = 2\n")
     assert records.git_commit(exclude=(tmp_path / "trunk.pt",)) == head + "+dirty"
+
+
+@pytest.mark.parametrize(
+    "content, found",
+    [
+        (b"\xff\xfe{", "'utf-8' codec can't decode byte 0xff in position 0: invalid start byte"),
+        (b'{"spec": 5}', "'int' object has no attribute 'items'"),
+    ],
+)
+def test_a_record_that_is_not_utf8_or_has_a_bad_spec_is_one_error(tmp_path, content, found):
+    from mincd_bench.bench.records import SCHEMA, read_record
+
+    path = tmp_path / "record.json"
+    path.write_bytes(content)
+    with pytest.raises(InputError) as err:
+        read_record(path)
+    assert str(err.value) == f"{path}: expected a run record (JSON, schema {SCHEMA}): {found}"
