@@ -72,6 +72,13 @@ def test_format_2_clouds_carry_the_frames_colours_and_normals(prepared):
         assert first == len(cloud)
 
 
+def _paper_run_error(data: Path, capsys) -> str:
+    """The stderr of a smoke +MinCD-Net run (paper inputs) on ``data``, which must exit 2."""
+    argv = ["run", "--method", "mincd", "--train", "chess", "--test", "chess", "--data", str(data)]
+    assert main(argv + ["--profile", "smoke", "--accelerator", "cpu"]) == 2
+    return capsys.readouterr().err.strip()
+
+
 def _fragment_frames(raw: Path, dst: Path, pair) -> list[Path]:
     """The raw colour files of ``pair``'s fragment frames, in order (from its metadata entry)."""
     for split in ("train", "val", "test"):
@@ -96,27 +103,7 @@ def test_a_format_1_set_read_with_the_papers_inputs_is_one_error_naming_the_prep
                 e.pop(key, None)
         path.write_bytes(pickle.dumps(entries))
     assert {p.format_version for p in load_pairs(old, "train")} == {1}
-    assert (
-        main(
-            [
-                "run",
-                "--method",
-                "mincd",
-                "--train",
-                "chess",
-                "--test",
-                "chess",
-                "--data",
-                str(old),
-                "--profile",
-                "smoke",
-                "--accelerator",
-                "cpu",
-            ]
-        )
-        == 2
-    )
-    err = capsys.readouterr().err.strip()
+    err = _paper_run_error(old, capsys)
     assert "\n" not in err and "Traceback" not in err
     assert err.startswith(
         f"error: {old}: expected prepared pairs with point colours and normals (prepared format 3) "
@@ -155,27 +142,7 @@ def test_a_format_2_set_is_refused_for_the_papers_inputs_then_upgraded_in_place_
     old = tmp_path / "old"
     shutil.copytree(dst, old)
     _as_format_2(old)
-    assert (
-        main(
-            [
-                "run",
-                "--method",
-                "mincd",
-                "--train",
-                "chess",
-                "--test",
-                "chess",
-                "--data",
-                str(old),
-                "--profile",
-                "smoke",
-                "--accelerator",
-                "cpu",
-            ]
-        )
-        == 2
-    )
-    err = capsys.readouterr().err.strip()
+    err = _paper_run_error(old, capsys)
     assert "\n" not in err and err.startswith(
         f"error: {old}: expected prepared pairs with point colours and normals (prepared format 3) "
         f"for model.inputs=paper, found 2 of 2 pairs of format 2 (normals from 16 neighbours); "
