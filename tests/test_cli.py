@@ -120,6 +120,23 @@ def test_eval_of_an_unreadable_checkpoint_is_one_line(content, found, tmp_path, 
 
 
 @pytest.mark.parametrize(
+    "cfg, found", [("x", "a config of type str"), ({"model": {}}, "a config without one")]
+)
+def test_eval_of_a_checkpoint_whose_config_is_not_a_config_is_one_line(
+    cfg, found, tmp_path, capsys
+):
+    import torch
+
+    bad = tmp_path / "best.ckpt"
+    torch.save({"state_dict": {}, "hyper_parameters": {"cfg": cfg}}, bad)
+    assert main(["eval", "--checkpoint", str(bad), "--profile", "smoke"]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        f"error: --checkpoint {bad}: expected a mincd-bench checkpoint (.ckpt) whose config is a "
+        f"mapping with an eval section, found {found}"
+    ]
+
+
+@pytest.mark.parametrize(
     "argv",
     [
         ["run", "--method", "oracle", "--train", "office", "--profile", "smoke"],

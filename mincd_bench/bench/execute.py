@@ -277,6 +277,14 @@ def read_checkpoint(path: Path) -> dict:
         raise InputError(
             where, "expected a mincd-bench checkpoint (.ckpt), found no state_dict and config in it"
         )
+    cfg = blob["hyper_parameters"]["cfg"]
+    if not isinstance(cfg, dict) or not isinstance(cfg.get("eval"), dict):
+        found = f"of type {type(cfg).__name__}" if not isinstance(cfg, dict) else "without one"
+        raise InputError(
+            where,
+            "expected a mincd-bench checkpoint (.ckpt) whose config is a mapping with an eval "
+            f"section, found a config {found}",
+        )
     return blob
 
 
