@@ -282,6 +282,61 @@ def cases(w: Path, data: Path) -> list[Case]:
             "profile YAML with a section that is not a mapping", run[:-1] + [str(w / "flat.yaml")]
         ),
         Case("leaderboard over a record that is not UTF-8", ["leaderboard"], env=bad_records),
+        *[
+            Case(
+                f"leaderboard over a record {what}",
+                ["leaderboard"],
+                env={"MINCD_RESULTS": str(w / root)},
+            )
+            for what, root in (
+                ("that is a JSON string", "bad-results-str"),
+                ("whose spec is a number", "bad-results-spec"),
+                ("whose IR is a word", "bad-results-ir"),
+            )
+        ],
+        Case(
+            "rescore --seed beyond 64 bits",
+            ["rescore", "no-such-run", "--seed", "99999999999999999999"],
+        ),
+        *[
+            Case(f"eval --checkpoint {what}", ["eval", "--checkpoint", str(w / name), "--data", d])
+            for what, name in (
+                ("of a file without a state_dict", "no-state.ckpt"),
+                ("of a list", "list.ckpt"),
+                ("whose config is a string", "cfg-string.ckpt"),
+            )
+        ],
+        Case("data check of a half-prepared folder", ["data", "check", str(w / "tiny-half")]),
+        Case(
+            "run on a half-prepared folder",
+            [
+                "run",
+                "--method",
+                "matr",
+                "--train",
+                "chess",
+                "--data",
+                str(w / "tiny-half"),
+                "--profile",
+                "smoke",
+            ],
+        ),
+        Case(
+            "a trunk whose bytes do not match its record",
+            [
+                "run",
+                "--method",
+                "matr",
+                "--train",
+                "chess",
+                "--data",
+                d,
+                "--profile",
+                "smoke",
+                "--set",
+                f"train.init={w / 'bad-trunk.pt'}",
+            ],
+        ),
         # the paper's inputs and normal maps
         Case(
             "paper inputs on a prepared set of format 2",
@@ -320,6 +375,28 @@ def setup(w: Path) -> Path:
     return prepared
 
 
+def _record_body() -> dict:
+    """A run record's fields, as a schema-2 record holds them (values that parse)."""
+    return {
+        "spec": {
+            "method": "matr",
+            "train": ["chess"],
+            "test": [],
+            "data": "synthetic",
+            "profile": "smoke",
+            "seed": 0,
+            "overrides": [],
+            "test_data": "",
+            "checkpoint": "",
+        },
+        "metrics": {"chess": {"IR": 0.5}},
+        "mean": {"IR": 0.5},
+        "config": {},
+        "data": {"name": "synthetic"},
+        "schema": 2,
+    }
+
+
 def _bad_extras(w: Path, raw: Path, prepared: Path) -> None:
     """The scratch inputs of the later cases: profile YAMLs with a typo'd key and a flat section, a
     results folder holding a record that is not UTF-8, the tiny set's metadata set back to format 2,
@@ -333,9 +410,29 @@ def _bad_extras(w: Path, raw: Path, prepared: Path) -> None:
 
     (w / "typo.yaml").write_text("train:\n  epochz: 3\n")
     (w / "flat.yaml").write_text("eval: 5\n")
-    record = w / "bad-results" / "runs" / "x" / "record.json"
-    record.parent.mkdir(parents=True)
-    record.write_bytes(b"\xff\xfe{")
+    for root, body in (
+        ("bad-results", b"\xff\xfe{"),
+        ("bad-results-str", b'"ab"'),
+        ("bad-results-spec", b'{"spec": 5}'),
+        ("bad-results-ir", json.dumps({**_record_body(), "mean": {"IR": "high"}}).encode()),
+    ):
+        record = w / root / "runs" / "x" / "record.json"
+        record.parent.mkdir(parents=True)
+        record.write_bytes(body)
+    import torch
+
+    torch.save({"neighbor_limits": [8]}, w / "no-state.ckpt")
+    torch.save([1, 2], w / "list.ckpt")
+    torch.save({"state_dict": {}, "hyper_parameters": {"cfg": "x"}}, w / "cfg-string.ckpt")
+    half = w / "tiny-half"
+    shutil.copytree(prepared, half)
+    summary = json.loads((half / "summary.json").read_text())
+    (half / "summary.json").write_text(json.dumps({**summary, "complete": False}))
+    trunk = ROOT / "results" / "trunk" / "matr-cpu.pt"
+    shutil.copy(trunk, w / "bad-trunk.pt")
+    shutil.copy(trunk.with_suffix(".json"), w / "bad-trunk.json")
+    with open(w / "bad-trunk.pt", "ab") as f:
+        f.write(b"x")
     old = w / "tiny-format2"
     shutil.copytree(prepared, old)
     for path in (old / "metadata").glob("*.pkl"):

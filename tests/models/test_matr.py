@@ -145,9 +145,8 @@ def test_synthetic_pair_is_consistent(cfg):
 def test_forward_backward_end_to_end(cfg):
     torch.manual_seed(0)
     cfg = copy.deepcopy(cfg)
-    cfg.model.matching.fine_threshold = (
-        0.0  # untrained features rarely pass 0.75: keep every mutual top-k match
-    )
+    # untrained features rarely pass 0.75: keep every mutual top-k match
+    cfg.model.matching.fine_threshold = 0.0
     model = Matr(cfg)
     batch = _batch(cfg, [0])
     outs = model(batch)
