@@ -51,7 +51,8 @@ def weight_key(spec) -> dict[str, Any]:
     """What a committed weight must match to stand for the spec's training: method, train scenes,
     seed, profile, the resolved config's digest (stage-2 settings included), the trunk's sha256 and
     the data version (the synthetic stand-in's render spec, or a dataset path's metadata digest;
-    never the path itself)."""
+    never the path itself), and for a model that reads point colours and normals the prepared
+    format (their estimator)."""
     from mincd_bench.bench.records import synthetic_name
     from mincd_bench.data.registry import synthetic_spec
 
@@ -68,6 +69,11 @@ def weight_key(spec) -> dict[str, Any]:
                 "data": named,
                 "data_spec": synthetic_spec(named) if named else None,
                 "metadata_sha256": None if named else spec._data_digests.get("data"),
+                **(
+                    {"prepared_format": spec._identity()["prepared_format"]}
+                    if spec._reads_point_attributes
+                    else {}
+                ),
             },
             default=str,
         )

@@ -12,6 +12,7 @@ from mincd_bench.bench.records import RunSpec, config_digest
 from mincd_bench.bench.stage2 import (
     compare_tests,
     find_committed,
+    key_mismatch,
     load_weights,
     portable,
     save_weights,
@@ -398,3 +399,14 @@ def test_committed_weights_give_the_same_per_pair_rows_in_a_fresh_results_root_a
     assert arrays.keys() == arrays2.keys()
     for k in arrays:
         np.testing.assert_array_equal(arrays[k], arrays2[k], err_msg=k)
+
+
+def test_the_weight_key_of_a_paper_input_method_names_the_prepared_format():
+    from mincd_bench.data.prepare import PREPARED_FORMAT
+
+    matr = RunSpec("matr", ("office",), (), profile="smoke", overrides=("stage2.enabled=true",))
+    mincd = RunSpec("mincd", ("office",), (), profile="smoke", overrides=("stage2.enabled=true",))
+    assert "prepared_format" not in weight_key(matr)  # MATR reads no point normals
+    assert weight_key(mincd)["prepared_format"] == PREPARED_FORMAT
+    old = {**weight_key(mincd), "prepared_format": PREPARED_FORMAT - 1}
+    assert key_mismatch(old, weight_key(mincd)) == ["prepared_format"]
