@@ -140,21 +140,22 @@ def comparison_tables(root: Path) -> list[str]:
         out += [
             "",
             *_wrap(
-                f"Stage 2 from the trunk, train {comp['train']}, profile `{comp['profile']}`, data "
-                f"`{comp['data']}`, seed(s) {seeds}, {comp['test_pairs']} test pairs of all seven "
-                f"scenes (`{path.relative_to(root)}`, "
-                f"`mincd-bench compare --train {comp['train']}`). "
-                f"MATR (control): IR {100 * control['IR']:.1f} %, RR@0.05 "
-                f"{100 * control['RR@0.05']:.1f} %, RR@0.1 {100 * control['RR@0.1']:.1f} %. Each "
-                "method minus MATR on the same pairs, in points, [95 % paired bootstrap interval]; "
-                "resolved: the interval excludes 0."
+                f"Stage 2 from the trunk on {comp['train']}, `{comp['profile']}` profile, "
+                f"`{comp['data']}` data, seed(s) {seeds}, {comp['test_pairs']} test pairs "
+                f"(`mincd-bench compare --train {comp['train']}`, `{path.relative_to(root)}`). "
+                f"MATR: IR {100 * control['IR']:.1f} %, RR@0.05 {100 * control['RR@0.05']:.1f} %, "
+                f"RR@0.1 {100 * control['RR@0.1']:.1f} %; each method minus MATR on the same "
+                "pairs, in points [95 % paired bootstrap interval]; resolved: the interval "
+                "excludes 0."
             ),
             "",
             "| method | ΔIR | ΔRR@0.05 | ΔRR@0.1 | McNemar p (RR@0.1) "
             "| resolved (IR / RR@0.05 / RR@0.1) |",
             "|---|---|---|---|---|---|",
         ]
-        for key, m in comp["methods"].items():
+        order = [k for k, _ in METHODS if k in comp["methods"]]
+        for key in order + sorted(set(comp["methods"]) - set(order)):
+            m = comp["methods"][key]
             cells = []
             for metric in ("IR", "RR@0.05", "RR@0.1"):
                 lo, hi = m[f"delta_{metric}_ci"]

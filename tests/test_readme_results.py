@@ -88,6 +88,6 @@ def test_the_comparison_table_shows_each_paired_difference_its_interval_and_whet
     text = " ".join(lines)
     assert (
         "seed(s) 0, 993 test pairs" in text
-        and "MATR (control): IR 17.5 %, RR@0.05 4.0 %, RR@0.1 26.6 %" in text
+        and "MATR: IR 17.5 %, RR@0.05 4.0 %, RR@0.1 26.6 %" in text
     )
     assert script.comparison_tables(tmp_path / "none") == []
