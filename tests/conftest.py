@@ -1,4 +1,5 @@
-"""Shared fixtures: a tiny prepared dataset (box room, 2 scenes) for end-to-end method tests."""
+"""Shared fixtures: a tiny prepared dataset (box room, 2 scenes) for end-to-end method tests; no
+committed stage-2 weights."""
 
 from __future__ import annotations
 
@@ -9,6 +10,18 @@ import pytest
 
 os.environ.setdefault("WANDB_MODE", "offline")
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before torch loads OpenMP; see the Makefile
+
+
+@pytest.fixture(scope="session")
+def _empty_stage2(tmp_path_factory) -> Path:
+    return tmp_path_factory.mktemp("no-committed-stage2")
+
+
+@pytest.fixture(autouse=True)
+def _no_committed_weights(_empty_stage2, monkeypatch):
+    """No test sees the repository's committed stage-2 weights (results/stage2) unless it points
+    ``MINCD_STAGE2`` at them: a run that would reuse them trains, as the tests expect."""
+    monkeypatch.setenv("MINCD_STAGE2", str(_empty_stage2))
 
 
 @pytest.fixture(scope="session")

@@ -410,3 +410,16 @@ def test_the_weight_key_of_a_paper_input_method_names_the_prepared_format():
     assert weight_key(mincd)["prepared_format"] == PREPARED_FORMAT
     old = {**weight_key(mincd), "prepared_format": PREPARED_FORMAT - 1}
     assert key_mismatch(old, weight_key(mincd)) == ["prepared_format"]
+
+
+def test_the_committed_office_weights_stand_for_todays_cpu_runs(monkeypatch):
+    """The repository's committed stage-2 weights still match the cpu profile's office runs: a
+    change of the profile, the trunk or the stand-in that moves them must retrain and commit them
+    again (or remove them), never leave weights that no run reuses."""
+    monkeypatch.setenv("MINCD_STAGE2", str(ROOT / "results" / "stage2"))
+    committed = sorted(p.stem for p in (ROOT / "results" / "stage2" / "office").glob("*.pt"))
+    assert committed == ["bpnp-seed0", "diffpnp-seed0", "matr-seed0"]
+    for name in committed:
+        method = name.removesuffix("-seed0")
+        found, why = find_committed(RunSpec(method, ("office",), (), "synthetic", "cpu", 0))
+        assert why is None and found is not None and found.record["method"] == method
