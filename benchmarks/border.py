@@ -209,7 +209,7 @@ def pct(x: float) -> str:
 
 def markdown(results: list[dict], meta: dict) -> str:
     lines = [
-        "# Fine matches at the image border (issue 11)",
+        "# Fine matches at the image border",
         "",
         f"Machine: {meta['machine']}, {meta['cpus']} CPUs, torch {meta['torch']}, {meta['date']}. "
         f"The committed trunk alone (no fine-tuning) on held-out pairs (the pretraining's "

@@ -237,7 +237,7 @@ def test_the_paper_profile_on_a_cpu_asks_for_yes_before_any_work(tmp_path, monke
     assert main(argv) == 2
     from mincd_bench.config import ROOT
 
-    step = json.loads((ROOT / run_module.PAPER_STEP_S).read_text())
+    step = json.loads((ROOT / run_module.PAPER_STEP_RECORD).read_text())
     seconds = step["methods"]["matr"]["paper"]["train_step_ms"] / 1000
     assert capsys.readouterr().err.strip() == (
         "error: --profile paper: expected a GPU or --yes: there is none here, and one MATR step "

@@ -54,6 +54,7 @@ def weight_key(spec) -> dict[str, Any]:
     never the path itself), and for a model that reads point colours and normals the prepared
     format (their estimator)."""
     from mincd_bench.bench.records import synthetic_name
+    from mincd_bench.data.prepare import PREPARED_FORMAT
     from mincd_bench.data.registry import synthetic_spec
 
     named = synthetic_name(spec.data)
@@ -69,11 +70,7 @@ def weight_key(spec) -> dict[str, Any]:
                 "data": named,
                 "data_spec": synthetic_spec(named) if named else None,
                 "metadata_sha256": None if named else spec._data_digests.get("data"),
-                **(
-                    {"prepared_format": spec._identity()["prepared_format"]}
-                    if spec._reads_point_attributes
-                    else {}
-                ),
+                **({"prepared_format": PREPARED_FORMAT} if spec._reads_point_attributes else {}),
             },
             default=str,
         )

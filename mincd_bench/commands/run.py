@@ -124,7 +124,7 @@ def skip_verify(no_verify: bool) -> None:
         os.environ[VAR] = "1"
 
 
-PAPER_STEP_S = "results/bench/methods.json"  # the measured paper-profile step on a 2-core CPU
+PAPER_STEP_RECORD = "results/bench/methods.json"  # the measured paper-profile step on a 2-core CPU
 
 
 def refuse_paper_on_cpu(accelerator: str | None) -> None:
@@ -143,9 +143,9 @@ def refuse_paper_on_cpu(accelerator: str | None) -> None:
         if torch.cuda.is_available():
             return
     try:
-        record = json.loads((ROOT / PAPER_STEP_S).read_text())
+        record = json.loads((ROOT / PAPER_STEP_RECORD).read_text())
         step_s = record["methods"]["matr"]["paper"]["train_step_ms"] / 1000
-        rate = f"one MATR step takes about {step_s:.0f} s on a 2-core CPU ({PAPER_STEP_S})"
+        rate = f"one MATR step takes about {step_s:.0f} s on a 2-core CPU ({PAPER_STEP_RECORD})"
     except (OSError, ValueError, KeyError, TypeError):
         rate = "its steps take tens of seconds each on a CPU"
     raise InputError(

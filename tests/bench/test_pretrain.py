@@ -36,7 +36,7 @@ def test_resume_from_the_checkpoint_is_exact(tiny_prepared, results_dir, tmp_pat
     assert straight["steps"] == resumed["steps"] == 6 and straight["epochs"] == 3
     assert _strip(straight["curve"]) == _strip(resumed["curve"])
     assert [s["resumed_from"].split()[0] for s in resumed["sessions"]] == ["scratch", "checkpoint"]
-    # each sitting says what it trained on (a prepared folder: no synthetic spec)
+    # each session of the record says what it trained on (a prepared folder: no synthetic spec)
     assert [(s["data_spec"], s["train_pairs"]) for s in resumed["sessions"]] == [
         (None, resumed["train_pairs"])
     ] * 2
@@ -94,7 +94,7 @@ def test_a_continuation_from_the_trunk_takes_up_the_lr_where_the_curve_left_it(
     ]
 
 
-def test_pretrain_lr_restarts_a_sitting_from_the_trunk_and_leaves_a_resumed_checkpoint_alone(
+def test_pretrain_lr_restarts_a_new_run_from_the_trunk_and_leaves_a_resumed_checkpoint_alone(
     tiny_prepared, results_dir, tmp_path
 ):
     out = tmp_path / "w"
@@ -109,9 +109,7 @@ def test_pretrain_lr_restarts_a_sitting_from_the_trunk_and_leaves_a_resumed_chec
     )
     assert [p["lr"] for p in first["curve"]] == [3e-3, 3e-3 * gamma]  # from scratch, too
     assert first["sessions"][0]["resumed_from"] == "scratch, lr restarted at 0.003 (pretrain.lr)"
-    (
-        out / "last.ckpt"
-    ).unlink()  # a new sitting from the trunk file: warm restart at 2e-3, gamma 0.5
+    (out / "last.ckpt").unlink()  # a new run from the trunk file: warm restart at 2e-3, gamma 0.5
     more = pretrain(
         "smoke",
         str(tiny_prepared),
@@ -281,7 +279,7 @@ def test_an_epoch_checkpoint_logs_no_default_notice(tiny_prepared, results_dir, 
 
 
 def test_the_plan_counts_its_own_trunk_export_as_no_change_to_the_code(tmp_path, monkeypatch):
-    """The record's git_commit (and each sitting's) leaves out the trunk files the export
+    """The record's git_commit (and each session's) leaves out the trunk files the export
     rewrites."""
     from mincd_bench.bench import pretrain as pt
     from mincd_bench.bench import records

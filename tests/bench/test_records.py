@@ -278,8 +278,8 @@ def test_the_trunk_record_and_the_run_ids_share_one_config_digest():
 
 
 def test_git_commit_is_dirty_for_changed_tracked_files_except_the_excluded(tmp_path, monkeypatch):
-    """A trunk's record used to read "+dirty" whenever its sitting had exported an epoch: the export
-    rewrites the tracked trunk file, and git_commit counted it as a change to the code."""
+    """A trunk's record must not read "+dirty" because its training exported an epoch: the export
+    rewrites the tracked trunk file, which git_commit is not to count as a change to the code."""
     import subprocess
 
     def git(*args):
