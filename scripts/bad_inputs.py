@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import shutil
 import subprocess
 import sys
@@ -33,6 +34,7 @@ class Case:
     argv: list[str]
     expect: int = 2
     env: dict | None = None
+    file_size_limit: int | None = None  # bytes (``ulimit -f``) for the case's process
 
 
 def cases(w: Path, data: Path) -> list[Case]:
@@ -355,6 +357,30 @@ def cases(w: Path, data: Path) -> list[Case]:
         Case(
             "data check: a normal map of the wrong size", ["data", "check", str(w / "tiny-normals")]
         ),
+        # faults of files a finished smoke training left (setup trains one)
+        Case("eval --checkpoint with NaN weights", ["eval", "--checkpoint", str(w / "nan.ckpt")]),
+        Case(
+            "rescore over a truncated correspondences.npz",
+            ["rescore", (w / "run-id.txt").read_text()],
+            env={"MINCD_RESULTS": str(w / "res-npz")},
+        ),
+        Case("run over a corrupt trained.json", run, env={"MINCD_RESULTS": str(w / "res-trained")}),
+        *[
+            Case(
+                f"pretrain over {what}",
+                ["pretrain", "--profile", "smoke", "--data", d, "--steps", "1", "--out", str(out)],
+            )
+            for what, out in (
+                ("a truncated last.ckpt", w / "pt-truncated"),
+                ("a corrupt trunk record", w / "pt-record"),
+            )
+        ],
+        Case(
+            "a checkpoint save past the file-size limit (ulimit -f 1 MB)",
+            run,
+            env={"MINCD_RESULTS": str(w / "res-fsize")},
+            file_size_limit=1 << 20,
+        ),
     ]
 
 
@@ -372,7 +398,42 @@ def setup(w: Path) -> Path:
     ):
         subprocess.run(CLI + argv, env=env, check=True, capture_output=True, cwd=ROOT)
     _bad_extras(w, raw, prepared)
+    _trained_extras(w, prepared, env)
     return prepared
+
+
+def _trained_extras(w: Path, prepared: Path, env: dict) -> None:
+    """A smoke training on the tiny set, and damaged copies of what it left: its checkpoint with
+    NaN weights, results roots with a truncated correspondences.npz and a corrupt trained.json,
+    pretrain folders with a truncated last.ckpt and a corrupt trunk record."""
+    import torch
+
+    results = w / "results-trained"
+    argv = ["run", "--method", "matr", "--train", "chess", "--data", str(prepared)]
+    subprocess.run(
+        CLI + argv + ["--profile", "smoke"],
+        env={**env, "MINCD_RESULTS": str(results)},
+        check=True,
+        capture_output=True,
+        cwd=ROOT,
+    )
+    (run_dir,) = (results / "runs").glob("matr-*")
+    (w / "run-id.txt").write_text(run_dir.name)
+    (last,) = (results / "trainings").glob("*/checkpoints/last.ckpt")
+    ckpt = torch.load(last, map_location="cpu", weights_only=False)
+    next(iter(ckpt["state_dict"].values())).fill_(float("nan"))
+    torch.save(ckpt, w / "nan.ckpt")
+    shutil.copytree(results, w / "res-npz")
+    npz = w / "res-npz" / "runs" / run_dir.name / "correspondences.npz"
+    npz.write_bytes(npz.read_bytes()[:500])
+    shutil.copytree(results, w / "res-trained")
+    shutil.rmtree(w / "res-trained" / "runs")  # the run is tested again, from its training
+    next((w / "res-trained" / "trainings").glob("*/trained.json")).write_text("{")
+    (w / "pt-truncated").mkdir()
+    (w / "pt-truncated" / "last.ckpt").write_bytes(last.read_bytes()[:1000])
+    (w / "pt-record").mkdir()
+    shutil.copy(ROOT / "results" / "trunk" / "matr-cpu.pt", w / "pt-record" / "matr-smoke.pt")
+    (w / "pt-record" / "matr-smoke.json").write_text("{")
 
 
 def _record_body() -> dict:
@@ -456,10 +517,21 @@ def run_case(case: Case, w: Path, timeout: float) -> dict:
         "COLUMNS": "120",
         **(case.env or {}),
     }
+    limit = case.file_size_limit
+
+    def file_size_limit() -> None:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, resource.RLIM_INFINITY))
+
     t = time.perf_counter()
     try:
         proc = subprocess.run(
-            CLI + case.argv, env=env, capture_output=True, text=True, timeout=timeout, cwd=ROOT
+            CLI + case.argv,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+            cwd=ROOT,
+            preexec_fn=file_size_limit if limit else None,
         )
         code, err = proc.returncode, proc.stderr
     except subprocess.TimeoutExpired as exc:

@@ -246,3 +246,21 @@ def test_the_paper_profile_on_a_cpu_asks_for_yes_before_any_work(tmp_path, monke
     )
     assert not (tmp_path / "results").exists()  # refused before anything was written
     run_module.refuse_paper_on_cpu("gpu")  # an explicit GPU accelerator: no question
+
+
+def test_no_help_text_names_a_source_file(capfd):
+    """The help of every command speaks of commands and settings, not of the package's files."""
+    import re
+
+    import typer
+
+    from mincd_bench.cli import _register, app
+
+    _register()  # main() registers the commands when it runs
+    root = typer.main.get_command(app)
+    paths = [[name] for name in root.commands if name != "data"]
+    paths += [["data", name] for name in root.commands["data"].commands]
+    assert [main([*path, "--help"]) for path in paths] == [0] * len(paths)
+    text = capfd.readouterr().out
+    assert text.count("Usage: mincd-bench") == len(paths) and len(paths) > 10
+    assert re.findall(r"[\w/]+\.py\b", text) == []

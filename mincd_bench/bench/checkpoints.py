@@ -81,9 +81,14 @@ def write_checkpoint_file(checkpoint: dict[str, Any], path: str | Path) -> None:
             torch.save(checkpoint, fh)
             fh.flush()
             os.fsync(fh.fileno())
-    except OSError as err:
+    except (OSError, RuntimeError) as err:
+        # torch.save's zip writer turns a failed write (disk full, a file-size limit) into a
+        # RuntimeError when it closes the archive; the OSError is its context
+        cause = err if isinstance(err, OSError) else err.__context__
+        if not isinstance(cause, OSError):
+            raise
         raise CheckpointWriteError(
-            path, f"could not save the checkpoint ({err.strerror or err}); {_previous(path)}"
+            path, f"could not save the checkpoint ({cause.strerror or cause}); {_previous(path)}"
         ) from None
 
 

@@ -139,12 +139,30 @@ class ValidationLine(Callback):
             return "—" if v is None else f"{float(v):.3f}"
 
         selection = metrics.get("val/selection")
+        eligible = float(metrics.get("val/selection_eligible", 1.0)) > 0
         best = getattr(trainer.checkpoint_callback, "best_model_score", None)
         new_best = selection is not None and (best is None or float(selection) > float(best))
+        mark = " (new best)" if new_best else ""
+        if not eligible:  # a warm-up epoch: the best checkpoint is chosen among the later ones
+            mark = " (before the method's own losses: not eligible as best)"
         say(
             f"epoch {trainer.current_epoch + 1}/{trainer.max_epochs}: validation {rr} {value(rr)}, "
-            f"IR {value('IR')}, PIR {value('PIR')}" + (" (new best)" if new_best else "")
+            f"IR {value('IR')}, PIR {value('PIR')}{mark}"
         )
+
+
+class ProgressBar(RichProgressBar):
+    """Lightning's rich bar, counting epochs from 1 of N as the suite's own lines do (Lightning's
+    says ``Epoch 0/N-1``)."""
+
+    def __init__(self) -> None:
+        super().__init__(leave=False)
+
+    def _get_train_description(self, current_epoch: int) -> str:
+        text = f"Epoch {current_epoch + 1}"
+        if self.trainer.max_epochs is not None:
+            text += f"/{self.trainer.max_epochs}"
+        return f"{text:{len(self.validation_description)}}"
 
 
 def say(line: str) -> None:
@@ -198,7 +216,7 @@ def build_trainer(
     callbacks.append(ValidationLine())
     callbacks += _reporting()
     if progress:
-        callbacks.append(RichProgressBar(leave=False))
+        callbacks.append(ProgressBar())
     steps = cfg.train.max_steps_per_epoch
     return new_trainer(
         s,
@@ -412,7 +430,7 @@ def evaluate_on(
         logger=False,
         enable_checkpointing=False,
         enable_progress_bar=progress,
-        callbacks=([RichProgressBar(leave=False)] if progress else []) + _reporting(),
+        callbacks=([ProgressBar()] if progress else []) + _reporting(),
         enable_model_summary=False,
         default_root_dir=str(log_dir) if log_dir else None,
     )

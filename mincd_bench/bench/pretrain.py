@@ -484,7 +484,7 @@ def pretrain(
         data, create=False
     )  # a bad --data is an error even when there is nothing left to train
     epoch_steps = int(cfg.pretrain.epoch_steps)
-    out = Path(out) if out is not None else work_dir(profile)
+    out = Path(out).resolve() if out is not None else work_dir(profile)  # relative: to the cwd
     out.mkdir(parents=True, exist_ok=True)
     command = (
         "mincd-bench " + " ".join(shlex.quote(a) for a in sys.argv[1:])
@@ -533,12 +533,12 @@ def pretrain(
                 state.update(value)
         resumed_from = f"checkpoint {_rel(last)} (epoch {state['epochs']})"
     elif trunk_file.is_file():
-        trunk_blob = read_trunk(trunk_file)
-        old = (
+        old = (  # read first: a damaged record is pretrain's own file, not one to --no-verify
             read_trunk_record(record_path_of(trunk_file))
             if record_path_of(trunk_file).is_file()
             else {}
         )
+        trunk_blob = read_trunk(trunk_file)
         state.update(
             offset_epochs=int(trunk_blob.get("epochs", 0)),
             steps=int(trunk_blob.get("steps", 0)),

@@ -41,8 +41,8 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
             False, help="no progress bar (one line per pretraining epoch stays)"
         ),
     ):
-        """Train the MATR trunk on the pretraining rooms; resumable at any moment (see
-        bench/pretrain.py)."""
+        """Train the MATR trunk on the pretraining rooms; stopped at any moment, a rerun continues
+        from the last epoch saved."""
         from mincd_bench.bench.pretrain import pretrain
 
         record = pretrain(

@@ -18,6 +18,8 @@ offsets) and a JSON ``meta`` string; it loads with ``allow_pickle=False``.
 from __future__ import annotations
 
 import json
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -359,7 +361,15 @@ class RunCorrespondences:
                         preview=a["preview"][poff[i] : poff[i + 1]],
                     )
                 )
-        except (OSError, KeyError, ValueError, IndexError, json.JSONDecodeError) as err:
+        except (
+            OSError,
+            EOFError,
+            KeyError,
+            ValueError,
+            IndexError,
+            zipfile.BadZipFile,
+            zlib.error,
+        ) as err:  # truncated, damaged or foreign
             raise InputError(
                 path,
                 f"expected a correspondences file of format {FORMAT}: {type(err).__name__}: {err}",

@@ -353,7 +353,7 @@ def test_trained_json_stores_its_checkpoint_relative_to_the_root_and_a_corrupt_o
 
 
 def test_pretrain_exports_under_the_results_root_and_refuses_a_truncated_checkpoint(
-    results_dir, tmp_path
+    results_dir, tmp_path, monkeypatch
 ):
     from mincd_bench.bench import pretrain as pt
     from mincd_bench.errors import InputError
@@ -373,8 +373,9 @@ def test_pretrain_exports_under_the_results_root_and_refuses_a_truncated_checkpo
     (out / "last.ckpt").unlink()
     (out / "matr-smoke.pt").write_bytes(b"x")
     (out / "matr-smoke.json").write_text("{corrupt")
+    monkeypatch.chdir(tmp_path)  # a relative --out is the cwd's folder, not the checkout's
     with pytest.raises(InputError) as err:
-        pt.read_trunk_record(out / "matr-smoke.json")
+        pt.pretrain("smoke", None, 1, None, 0, (), Path("work"), progress=False)
     assert str(err.value) == (
         f"{out / 'matr-smoke.json'}: expected the trunk's record (JSON), could not read it "
         "(JSONDecodeError); restore it or pass --fresh"

@@ -65,10 +65,29 @@ def test_one_line_per_validation_epoch(capsys):
     checkpoint.best_model_score = torch.tensor(0.6)
     trainer.current_epoch = 3
     ValidationLine().on_validation_end(trainer, module)
+    # a warm-up epoch (before the method's own losses) is never the new best, whatever its score
+    checkpoint.best_model_score = None
+    trainer.current_epoch = 0
+    trainer.callback_metrics.update(
+        {"val/selection": torch.tensor(-1.5), "val/selection_eligible": torch.tensor(0.0)}
+    )
+    ValidationLine().on_validation_end(trainer, module)
     assert capsys.readouterr().out.splitlines() == [
         "epoch 3/20: validation RR@0.05 0.500, IR 0.312, PIR — (new best)",
         "epoch 4/20: validation RR@0.05 0.500, IR 0.312, PIR —",
+        "epoch 1/20: validation RR@0.05 0.500, IR 0.312, PIR — (before the method's own losses: "
+        "not eligible as best)",
     ]
+
+
+def test_the_progress_bar_counts_epochs_from_one_of_n():
+    from types import SimpleNamespace
+
+    from mincd_bench.bench.harness import ProgressBar
+
+    bar = ProgressBar()
+    bar._trainer = SimpleNamespace(max_epochs=16)
+    assert bar._get_train_description(7).strip() == "Epoch 8/16"
 
 
 def test_the_start_line_names_the_init_and_the_lr_in_use(tmp_path):

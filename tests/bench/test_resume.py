@@ -68,6 +68,35 @@ def test_a_failed_write_keeps_the_previous_file_and_removes_the_temp_file(tmp_pa
     assert sorted(p.name for p in tmp_path.iterdir()) == ["last.ckpt"]
 
 
+def test_a_save_past_the_file_size_limit_keeps_the_previous_file(tmp_path):
+    """A real short write (``ulimit -f``): torch's zip writer reports it as a RuntimeError on
+    closing the archive, with the OSError as its context."""
+    target = tmp_path / "last.ckpt"
+    write_checkpoint_file({"global_step": 3}, target)
+    before = target.read_bytes()
+    code = (
+        "import resource, sys, torch\n"
+        "from mincd_bench.bench.checkpoints import CheckpointWriteError, write_checkpoint_file\n"
+        "resource.setrlimit(resource.RLIMIT_FSIZE, (1 << 20, resource.RLIM_INFINITY))\n"
+        "try:\n"
+        "    write_checkpoint_file({'w': torch.zeros(1 << 19)}, sys.argv[1])\n"
+        "except CheckpointWriteError as err:\n"
+        "    print(err)\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code, str(target)], capture_output=True, text=True, cwd=ROOT
+    )
+    assert (out.returncode, out.stderr, out.stdout) == (
+        0,
+        "",
+        f"{target}: could not save the checkpoint (File too large); kept the previous "
+        "last.ckpt unchanged\n",
+    )
+    assert target.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == [
+        "last.ckpt"
+    ]
+
+
 def test_a_disk_full_save_during_training_is_one_line_and_keeps_last(
     tiny_prepared, results_dir, monkeypatch, capsys
 ):

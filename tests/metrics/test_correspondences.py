@@ -173,3 +173,16 @@ def test_missing_or_foreign_files_are_input_errors(tmp_path):
     np.savez(tmp_path / "other.npz", x=np.zeros(3))
     with pytest.raises(InputError, match="KeyError"):
         RunCorrespondences.load(tmp_path / "other.npz")
+
+
+@pytest.mark.parametrize("cut", [lambda n: 500, lambda n: n // 2, lambda n: n - 22])
+def test_a_truncated_file_is_an_input_error(tmp_path, cut):
+    """Cut after 500 bytes, at half, or short of its last 22 bytes (the zip's end record)."""
+    rng = np.random.default_rng(4)
+    run = RunCorrespondences(
+        [_pair("a/1", "a", 30, rng), _pair("a/2", "a", 9, rng)], {"run_id": "r"}
+    )
+    data = run.save(tmp_path / "c.npz").read_bytes()
+    (tmp_path / "c.npz").write_bytes(data[: cut(len(data))])
+    with pytest.raises(InputError, match=r"c\.npz.*expected a correspondences file of format 1"):
+        RunCorrespondences.load(tmp_path / "c.npz")
