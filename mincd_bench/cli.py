@@ -42,8 +42,16 @@ def _options(
     version: bool = typer.Option(
         False, "--version", callback=_version, is_eager=True, help="print the version and exit"
     ),
+    verbose: bool = typer.Option(
+        False, "--verbose", help="show the libraries' warnings and banners (Lightning, torch)"
+    ),
 ) -> None:
     """Experiment suite and leaderboard for image-to-point-cloud registration."""
+    if verbose:
+        from mincd_bench.quiet import VERBOSE, quiet_libraries
+
+        os.environ[VERBOSE] = "1"
+        quiet_libraries()
 
 
 def _register() -> None:

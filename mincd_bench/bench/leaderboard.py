@@ -205,7 +205,7 @@ def build_groups(records: list[RunRecord]) -> list[Group]:
         test_kind = dataset_kind(test_data, name if test_data == data else "")
         rr_metric = DATASETS[test_kind].rr if test_kind else "RR@0.05"
         label = (
-            f"train {data_label(data, name)}: {'+'.join(train) or 'all'} → test "
+            f"train {data_label(data, name)}: {recs[0].spec.train_label} → test "
             f"{data_label(test_data) if test_data != data else 'same data'}: "
             f"{'+'.join(test) or 'all'} · profile {profile}"
         )

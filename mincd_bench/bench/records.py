@@ -159,6 +159,15 @@ class RunSpec:
         return f"{self.method}-{train}-{self.profile}-s{self.seed}-{digest}"
 
     @property
+    def train_label(self) -> str:
+        """The train scenes as the console and the leaderboard name them: ``-`` for a run that
+        trains nothing (the oracle, a test of a given checkpoint), ``all`` for every train
+        scene."""
+        if self.train:
+            return "+".join(self.train)
+        return "-" if self.method == "oracle" or self.checkpoint else "all"
+
+    @property
     def train_id(self) -> str:
         """Identifies the training alone (no test sets): runs that differ only in what they test
         on share one trained model (``results/trainings/<train_id>``)."""

@@ -31,7 +31,7 @@ def print_record(record) -> None:
         k for k in record.mean if k not in metrics
     )  # a variant's own (e.g. key_precision)
     table = Table(
-        title=f"{record.spec.method} | train {'+'.join(record.spec.train) or '-'} | "
+        title=f"{record.spec.method} | train {record.spec.train_label} | "
         f"{record.data.get('name', record.spec.data)} | profile {record.spec.profile}"
     )
     table.add_column("scene")
@@ -226,6 +226,10 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         )  # fail fast on a bad option (the config, resolved once)
         record = run_spec(spec, force or retrain, resume=resume, retrain=retrain)
         if record.checkpoint and is_rank_zero():
+            typer.echo(
+                f"training: {spec.train_id} (run {spec.run_id} tests it; a run of the same "
+                "training on other test sets shares it)"
+            )
             typer.echo(
                 f"checkpoint: {record.checkpoint} (mincd-bench eval --checkpoint PATH tests it "
                 f"elsewhere)"

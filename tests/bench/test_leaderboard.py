@@ -165,3 +165,17 @@ def test_write_from_stored_records_and_cli(results_tmp):
     assert "| 1 | MATR |" in paths[0].read_text()
     assert main(["leaderboard"]) == 0
     assert (results_tmp / "LEADERBOARD.md").read_text() == paths[0].read_text()
+
+
+def test_a_test_of_a_given_checkpoint_is_labelled_as_training_nothing():
+    """As the console's run title says it: ``-`` where the run trains nothing, ``all`` for every
+    train scene."""
+    trunk_eval = RunSpec("matr", (), (), "synthetic", "cpu", checkpoint="results/trunk/matr-cpu.pt")
+    every_scene = RunSpec("matr", (), (), "synthetic", "cpu")
+    assert [s.train_label for s in (trunk_eval, every_scene, RunSpec("oracle", (), ()))] == [
+        "-",
+        "all",
+        "-",
+    ]
+    md, _ = render_leaderboard([fake_record(trunk_eval, {s: {"IR": 0.2} for s in SEVEN})])
+    assert "## train 7-Scenes (synthetic stand-in `synthetic`): - → test same data: all" in md

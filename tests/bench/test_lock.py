@@ -137,3 +137,8 @@ def test_two_cli_runners_on_the_smoke_profile_train_once(tiny_prepared, results_
         "(mincd-bench eval --checkpoint PATH tests it elsewhere)"
     )
     assert all(checkpoint in out.splitlines() for out in outs)
+    training = (
+        f"training: {spec.train_id} (run {spec.run_id} tests it; a run of the same training on "
+        "other test sets shares it)"
+    )
+    assert trainings[0].name == spec.train_id and all(training in out.splitlines() for out in outs)
