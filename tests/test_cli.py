@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+
 import pytest
 
 from mincd_bench.cli import main
@@ -264,3 +268,33 @@ def test_no_help_text_names_a_source_file(capfd):
     text = capfd.readouterr().out
     assert text.count("Usage: mincd-bench") == len(paths) and len(paths) > 10
     assert re.findall(r"[\w/]+\.py\b", text) == []
+
+
+@pytest.mark.parametrize(
+    "argv, where",
+    [
+        (["run", "--method", "nope", "--train", "chess"], "--method nope"),
+        (["eval", "--method", "nope"], "--method nope"),
+        (["compare", "--train", "office", "--methods", "diffpnp,nope"], "--methods nope"),
+        (["commit-stage2", "--method", "nope", "--train", "office"], "--method nope"),
+    ],
+)
+def test_a_method_typo_is_refused_before_torch_loads_and_leaves_no_file(argv, where, tmp_path):
+    code = (
+        "import sys\n"
+        "from mincd_bench.cli import main\n"
+        f"code = main({argv!r})\n"
+        "print(code, 'torch' in sys.modules)\n"
+    )
+    results = tmp_path / "results"
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "MINCD_RESULTS": str(results)},
+    )
+    assert (out.stdout, out.stderr) == (
+        "2 False\n",
+        f"error: {where}: expected one of oracle, matr, diffpnp, bpnp, mincd, matr_sn\n",
+    )
+    assert not results.exists()

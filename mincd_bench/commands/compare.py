@@ -41,10 +41,11 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         from mincd_bench.bench.records import writable_results_dir
         from mincd_bench.commands.table import data_sources
         from mincd_bench.config import load_config
+        from mincd_bench.methods import check_method
 
         load_config(profile)  # a bad profile: one line, before anything else
         chosen = (
-            tuple(m.strip() for m in methods.split(",") if m.strip())
+            tuple(check_method(m.strip(), "--methods") for m in methods.split(",") if m.strip())
             if methods is not None
             else None
         )

@@ -20,6 +20,7 @@ from mincd_bench.commands import (
     trainer_overrides,
 )
 from mincd_bench.errors import InputError
+from mincd_bench.methods import check_method
 
 
 def print_record(record) -> None:
@@ -158,7 +159,7 @@ def refuse_paper_on_cpu(accelerator: str | None) -> None:
 def register(app: typer.Typer, data_app: typer.Typer) -> None:
     @app.command("run")
     def run(
-        method: str = typer.Option(..., help="matr | diffpnp | bpnp | mincd | oracle"),
+        method: str = typer.Option(..., help="matr | diffpnp | bpnp | mincd | matr_sn | oracle"),
         train: str = typer.Option(..., help="train scenes, comma-separated (e.g. office), or all"),
         test: str = typer.Option("all", help="test scenes, comma-separated, or all"),
         data: str = typer.Option(
@@ -199,6 +200,7 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
     ):
         """Train METHOD on the train scenes, test on every test scene, write a run record; committed
         stage-2 weights that match the run are tested instead of training (--retrain trains)."""
+        check_method(method)
         skip_verify(no_verify)
         if profile == "paper" and not yes:
             refuse_paper_on_cpu(accelerator)
@@ -257,6 +259,7 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         """Commit the finished stage-2 training of a run (`run --stage2` with the same options) as
         results/stage2/<train>/<method>-seed<k>.pt and .json (sha256, provenance, fp32-vs-fp16
         check)."""
+        check_method(method)
         from mincd_bench.bench.records import RunSpec
         from mincd_bench.bench.stage2 import commit, portable, weights_path
 
@@ -315,6 +318,7 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         """Evaluate the oracle, or test a trained checkpoint, on the test scenes; writes a run
         record (a checkpoint is tested with the Trainer options and --profile's trainer section, not
         those it trained with)."""
+        check_method(method)
         skip_verify(no_verify)
         from mincd_bench.bench.records import RunSpec
         from mincd_bench.bench.trainer_settings import check_placement, settings

@@ -17,10 +17,20 @@ PAPER_NAMES = {
 }
 
 
+def check_method(key: str, where: str = "--method") -> str:
+    """``key`` when it names a method; InputError otherwise (nothing heavy imported: a typo is
+    refused before torch loads)."""
+    if key not in PAPER_NAMES:
+        from mincd_bench.errors import InputError
+
+        raise InputError(f"{where} {key}", f"expected one of {', '.join(PAPER_NAMES)}")
+    return key
+
+
 def method_class(key: str):
     """The class of method ``key`` (the oracle's is no LightningModule); InputError for an unknown
     key."""
-    from mincd_bench.errors import InputError
+    check_method(key)
     from mincd_bench.methods.base import MatrMethod
     from mincd_bench.methods.bpnp import BPnPMethod
     from mincd_bench.methods.diffpnp import DiffPnPMethod
@@ -36,6 +46,4 @@ def method_class(key: str):
         "mincd": MinCDMethod,
         "matr_sn": MatrSNMethod,
     }
-    if key not in classes:
-        raise InputError(f"--method {key}", f"expected one of {', '.join(PAPER_NAMES)}")
     return classes[key]
