@@ -23,40 +23,47 @@ from mincd_bench.errors import InputError
 from mincd_bench.methods import check_method
 
 
-def print_record(record) -> None:
+PROTOCOL = ("IR", "FMR", "PIR", "RR@0.05", "RR@0.1", "RRE", "RTE", "pairs")
+
+
+def _cell(key: str, value) -> str:
+    if value is None or value != value:
+        return "-"
+    if key == "pairs":
+        return f"{int(value)}"
+    if key == "RRE":
+        return f"{value:.2f}"
+    if key == "RTE":
+        return f"{value:.3f}"
+    if key in ("IR", "FMR", "PIR") or key.startswith("RR@"):
+        return f"{100 * value:.1f}"
+    return f"{value:.3g}"
+
+
+def print_record(record, console=None) -> None:
+    """The record's scene and mean rows: the protocol's metrics in one table, a variant's own
+    (e.g. +MinCD-Net's key_precision) in a second one, so each fits an 80-column console."""
     from rich.console import Console
     from rich.table import Table
 
-    metrics = ["IR", "FMR", "PIR", "RR@0.05", "RR@0.1", "RRE", "RTE", "pairs"]
-    metrics += sorted(
-        k for k in record.mean if k not in metrics
-    )  # a variant's own (e.g. key_precision)
-    table = Table(
-        title=f"{record.spec.method} | train {record.spec.train_label} | "
+    console = console or Console()
+    own = sorted(k for k in record.mean if k not in PROTOCOL)
+    title = (
+        f"{record.spec.method} | train {record.spec.train_label} | "
         f"{record.data.get('name', record.spec.data)} | profile {record.spec.profile}"
     )
-    table.add_column("scene")
-    for m in metrics:
-        table.add_column(m, justify="right")
-
-    def fmt(key, value):
-        if value is None or value != value:
-            return "-"
-        if key == "pairs":
-            return f"{int(value)}"
-        if key in ("RRE",):
-            return f"{value:.2f}"
-        if key in ("RTE",):
-            return f"{value:.3f}"
-        if key in ("IR", "FMR", "PIR") or key.startswith("RR@"):
-            return f"{100 * value:.1f}"
-        return f"{value:.3g}"
-
-    for scene, vals in record.metrics.items():
-        table.add_row(scene, *[fmt(m, vals.get(m)) for m in metrics])
-    table.add_row("[bold]mean[/bold]", *[fmt(m, record.mean.get(m)) for m in metrics])
-    Console().print(table)
-    Console().print("IR/FMR/PIR/RR in %, RRE in deg, RTE in m; mean = mean of scene means.")
+    for metrics, caption in ((PROTOCOL, title), (own, f"{record.spec.method}'s own metrics")):
+        if not metrics:
+            continue
+        table = Table(title=caption)
+        table.add_column("scene")
+        for m in metrics:
+            table.add_column(m, justify="right", no_wrap=True)
+        for scene, vals in record.metrics.items():
+            table.add_row(scene, *[_cell(m, vals.get(m)) for m in metrics])
+        table.add_row("[bold]mean[/bold]", *[_cell(m, record.mean.get(m)) for m in metrics])
+        console.print(table)
+    console.print("IR/FMR/PIR/RR in %, RRE in deg, RTE in m; mean = mean of scene means.")
 
 
 def stage2_on(profile: str, overrides: list[str]) -> list[str]:
