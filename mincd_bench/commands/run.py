@@ -22,7 +22,6 @@ from mincd_bench.commands import (
 from mincd_bench.errors import InputError
 from mincd_bench.methods import check_method
 
-
 PROTOCOL = ("IR", "FMR", "PIR", "RR@0.05", "RR@0.1", "RRE", "RTE", "pairs")
 
 
