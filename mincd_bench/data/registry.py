@@ -10,12 +10,15 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from mincd_bench.config import ROOT
 from mincd_bench.data.prepared import is_prepared, require_complete
+from mincd_bench.data.rates import BUILD_S_PER_SCENE, START_S, cores, load, rates, slowdown
+from mincd_bench.data.rates import record as record_rate
 from mincd_bench.data.summary import PrepareSummary
 from mincd_bench.errors import InputError
 
@@ -186,17 +189,6 @@ def synthetic_spec(data: str) -> dict[str, Any] | None:
     return SYNTHETIC[name].spec() if name in SYNTHETIC else None
 
 
-# What a first use costs on a 2-core AMD EPYC (CPU time of one process with one thread, as
-# benchmarks/first_use.py measures them: results/bench/first_use.md): render one 640x480 frame
-# (ray casting, shading, PNG writing), build one scene (meshes, textures) per process, prepare one
-# fragment (fuse 25 depth frames at 2 cm, overlap, write). Used only for the announcement's
-# estimate; for office's first run it gives 180 s, measured (machine otherwise idle): render 107 s +
-# prepare 66 s.
-RENDER_S_PER_FRAME = 0.19
-BUILD_S_PER_SCENE = 1.5
-PREPARE_S_PER_FRAGMENT = 0.70
-START_S = 8.0  # spawning the worker processes and importing open3d / torch in them, both passes
-
 # the sequences prepared so far (absent: all, if summary.json says complete)
 PARTS_FILE = "synthetic-parts.json"
 
@@ -245,18 +237,29 @@ class DataPlan:
     def done(self) -> bool:
         return not self.render and not self.prepare and not self.rebuild
 
-    def estimate_s(self) -> float:
-        """Seconds to render and prepare on this machine, from the constants measured above."""
+    def estimate_s(self, load_now: float | None = None) -> float:
+        """Seconds to render and prepare here: the rates measured on this machine (or the
+        defaults, :mod:`mincd_bench.data.rates`), slowed by the load now (``load_now``: the
+        machine's)."""
         if self.done:
             return 0.0
+        r = rates(data_home())
+        load_now = load() if load_now is None else load_now
         scenes = len({scene for scene, _ in self.render})
         render = (
-            self.frames * RENDER_S_PER_FRAME + (scenes + self.workers - 1) * BUILD_S_PER_SCENE
-        ) / self.workers
+            (self.frames * r.render_s_per_frame + (scenes + self.workers - 1) * BUILD_S_PER_SCENE)
+            / self.workers
+            * slowdown(self.workers, load_now)
+        )
+        processes = self.prepare_processes
         prepare = (
-            self.fragments * PREPARE_S_PER_FRAGMENT / max(1, min(self.workers, len(self.prepare)))
+            self.fragments * r.prepare_s_per_fragment / processes * slowdown(processes, load_now)
         )
         return START_S + render + prepare
+
+    @property
+    def prepare_processes(self) -> int:
+        return max(1, min(self.workers, len(self.prepare)))
 
     def describe(self) -> str:
         """The announcement: what will be rendered and prepared, where, roughly how long, and that
@@ -283,11 +286,13 @@ class DataPlan:
                 f"{self.name}: preparing {self.fragments} fragments ({len(self.prepare)} "
                 f"sequences, {which}) into {_where(self.prepared)}"
             )
+        r, load_now = rates(data_home()), load()
+        where = "measured on this machine" if r.measured else "of a 2-core CPU, none measured here"
         lines.append(
-            f"about {max(1, round(self.estimate_s() / 60))} min here (estimated from rates "
-            f"measured on a 2-core CPU: {RENDER_S_PER_FRAME:.2f} s per frame, "
-            f"{PREPARE_S_PER_FRAGMENT:.2f} s per fragment, per process); safe to interrupt: a "
-            f"rerun continues where it stopped"
+            f"about {max(1, round(self.estimate_s(load_now) / 60))} min here (rates {where}: "
+            f"{r.render_s_per_frame:.2f} s per frame, {r.prepare_s_per_fragment:.2f} s per "
+            f"fragment, per process, with a load of {load_now:.1f} on {cores()} cores now); safe "
+            f"to interrupt: a rerun continues where it stopped"
         )
         return "\n  ".join(lines)
 
@@ -498,6 +503,7 @@ def ensure_synthetic(
         if plan.rebuild:
             shutil.rmtree(prepared)  # pairs of another spec (or of a release before spec files)
         grown = {"layout": default.layout()} if default.extra else {}
+        start, load_at_start = time.perf_counter(), load()
         synthesize(
             plan.raw,
             dataset=default.dataset,
@@ -508,6 +514,14 @@ def ensure_synthetic(
             only=None if plan.whole else set(plan.prepare),
             **grown,
         )  # what is prepared needs no frames
+        record_rate(
+            data_home(),
+            "render_s_per_frame",
+            time.perf_counter() - start,
+            plan.frames,
+            plan.workers,
+            load_at_start,
+        )
         prepared.mkdir(parents=True, exist_ok=True)
         (prepared / SPEC_FILE).write_text(
             json.dumps(default.spec(), indent=2)
@@ -525,12 +539,21 @@ def ensure_synthetic(
             (prepared / PARTS_FILE).write_text(
                 json.dumps({"sequences": sorted(plan.parts or ())}, indent=2)
             )
+        start, load_at_start = time.perf_counter(), load()
         prepare_dataset(
             plan.raw,
             prepared,
             opts,
             progress=progress,
             **({} if plan.whole else {"sequences": keys}),
+        )
+        record_rate(
+            data_home(),
+            "prepare_s_per_fragment",
+            time.perf_counter() - start,
+            plan.fragments,
+            plan.prepare_processes,
+            load_at_start,
         )
         parts = sorted(set(plan.parts or ()) | set(keys))  # plan.parts is empty after a rebuild
         every = len(_needed(name, None))

@@ -11,7 +11,7 @@ import pytest
 
 import mincd_bench.data.prepare as prepare_mod
 import mincd_bench.data.synthetic as synthetic_mod
-from mincd_bench.data import registry
+from mincd_bench.data import rates, registry
 
 
 def summary_json(complete: bool) -> str:
@@ -141,6 +141,21 @@ def test_built_once_then_reused(fake_build):
     assert len(calls["synth"]) == 1 and len(calls["prepare"]) == 1
 
 
+def test_a_finished_render_and_prepare_keep_their_rates_for_the_next_estimate(
+    fake_build, monkeypatch
+):
+    home, _ = fake_build
+    plan = registry.plan_synthetic("synthetic-7scenes", None)
+    clock = iter([0.0, 100.0, 100.0, 150.0])  # render 100 s, prepare 50 s
+    monkeypatch.setattr(registry.time, "perf_counter", lambda: next(clock))
+    monkeypatch.setattr(registry, "load", lambda: 0.0)
+    monkeypatch.setattr(rates, "cores", lambda: 64)  # an idle machine: no slowdown
+    registry.ensure_synthetic("synthetic-7scenes", progress=False)
+    assert rates.rates(home) == rates.Rates(
+        100.0 * plan.workers / plan.frames, 50.0 * plan.prepare_processes / plan.fragments, True
+    )
+
+
 def test_changed_spec_rebuilds_pairs(fake_build, monkeypatch):
     home, calls = fake_build
     root = registry.ensure_synthetic("synthetic-7scenes", progress=False)
@@ -206,7 +221,6 @@ def test_plan_of_a_first_office_run(tmp_path, monkeypatch):
     fragments."""
     monkeypatch.setenv("MINCD_DATA", str(tmp_path))
     plan = registry.plan_synthetic("synthetic", OFFICE_RUN)
-    minutes = round(plan.estimate_s() / 60)
     assert (plan.frames, plan.total_frames, plan.fragments, len(plan.prepare), plan.full) == (
         11000,
         17200,
@@ -218,24 +232,34 @@ def test_plan_of_a_first_office_run(tmp_path, monkeypatch):
     assert registry.plan_synthetic("synthetic", {"test": ("office",)}).render == {
         ("office", k): 100 for k in range(5, 19)
     }
+    monkeypatch.setattr(registry, "load", lambda: 0.0)  # an idle machine
     assert plan.describe().splitlines() == [
         f"synthetic-7scenes: rendering 11000 of its 17200 frames, the 110 sequences asked for "
         f"(chess, fire, heads, pumpkin, kitchen, stairs 5-13; office 1-56), at 640x480 in 2 "
         f"processes into {tmp_path}/synthetic-7scenes",
         f"  then preparing 1760 fragments (110 sequences) into "
         f"{tmp_path}/synthetic-7scenes-prepared",
-        f"  about {minutes} min here (estimated from rates measured on a 2-core CPU: "
-        f"{registry.RENDER_S_PER_FRAME:.2f} s per frame, {registry.PREPARE_S_PER_FRAGMENT:.2f} s "
-        f"per fragment, per process); safe to interrupt: a rerun continues where it stopped",
+        f"  about 28 min here (rates of a 2-core CPU, none measured here: 0.19 s per frame, "
+        f"0.70 s per fragment, per process, with a load of 0.0 on {rates.cores()} cores now); "
+        f"safe to interrupt: a rerun continues where it stopped",
     ]
     # 11000 frames and 1760 fragments on 2 processes, 7 scenes built, the processes started
-    r, b, p, s = (
-        registry.RENDER_S_PER_FRAME,
-        registry.BUILD_S_PER_SCENE,
-        registry.PREPARE_S_PER_FRAGMENT,
-        registry.START_S,
-    )
-    assert plan.estimate_s() == s + (11000 * r + 8 * b) / 2 + 1760 * p / 2
+    assert plan.estimate_s(0.0) == 8.0 + (11000 * 0.19 + 8 * 1.5) / 2 + 1760 * 0.70 / 2
+
+
+def test_the_estimate_uses_the_rate_measured_here_and_the_load_now(tmp_path, monkeypatch):
+    """A render of 1000 frames in 200 s on 2 processes beside a load of 2 (on 2 cores: each process
+    at half speed) is 0.2 s a frame idle; beside a load of 1 it takes 1.5x that."""
+    monkeypatch.setenv("MINCD_DATA", str(tmp_path))
+    monkeypatch.setattr(rates, "cores", lambda: 2)
+    rates.record(tmp_path, "render_s_per_frame", 200.0, 1000, 2, 2.0)
+    rates.record(tmp_path, "prepare_s_per_fragment", 50.0, 100, 2, 0.0)
+    assert rates.rates(tmp_path) == rates.Rates(0.2, 1.0, True)
+    plan = registry.plan_synthetic("synthetic", OFFICE_RUN)
+    assert plan.estimate_s(1.0) == 8.0 + (11000 * 0.2 + 8 * 1.5) / 2 * 1.5 + 1760 * 1.0 / 2 * 1.5
+    assert plan.estimate_s(0.0) == 8.0 + (11000 * 0.2 + 8 * 1.5) / 2 + 1760 * 1.0 / 2
+    monkeypatch.setattr(rates, "machine", lambda: "another CPU")  # its rates are not this one's
+    assert rates.rates(tmp_path) == rates.Rates()
 
 
 def test_unknown_scene_is_an_error_before_anything_is_rendered(tmp_path, monkeypatch):
