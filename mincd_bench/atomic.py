@@ -39,12 +39,18 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
 
 
 def atomic_write_bytes(path: str | Path, data: bytes, fsync: bool = False) -> None:
-    """Writes ``data`` to ``path`` atomically (``fsync``: flushed to disk before the rename)."""
-    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        fh.write(data)
-        if fsync:
-            fh.flush()
-            os.fsync(fh.fileno())
+    """Writes ``data`` to ``path`` atomically (``fsync``: flushed to disk before the rename); a
+    failed write (disk full, a file-size limit) is an OSError that names ``path``."""
+    try:
+        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+            fh.write(data)
+            if fsync:
+                fh.flush()
+                os.fsync(fh.fileno())
+    except OSError as err:
+        if err.filename is not None:
+            raise
+        raise OSError(err.errno, err.strerror, str(path)) from err
 
 
 def atomic_write_text(path: str | Path, text: str) -> None:

@@ -306,6 +306,8 @@ def cases(w: Path, data: Path) -> list[Case]:
                 ("of a file without a state_dict", "no-state.ckpt"),
                 ("of a list", "list.ckpt"),
                 ("whose config is a string", "cfg-string.ckpt"),
+                ("whose config lacks an eval section", "cfg-no-eval.ckpt"),
+                ("of a trunk without neighbor_limits", "no-limits.pt"),
             )
         ],
         Case("data check of a half-prepared folder", ["data", "check", str(w / "tiny-half")]),
@@ -375,6 +377,19 @@ def cases(w: Path, data: Path) -> list[Case]:
                 ("a corrupt trunk record", w / "pt-record"),
             )
         ],
+        Case(
+            "data prepare past the file-size limit (ulimit -f 100 kB)",
+            [
+                "data",
+                "prepare",
+                str(w / "tiny"),
+                "--out",
+                str(w / "p-fsize"),
+                "--fragment-frames",
+                "5",
+            ],
+            file_size_limit=100_000,
+        ),
         Case(
             "a checkpoint save past the file-size limit (ulimit -f 1 MB)",
             run,
@@ -485,6 +500,10 @@ def _bad_extras(w: Path, raw: Path, prepared: Path) -> None:
     torch.save({"neighbor_limits": [8]}, w / "no-state.ckpt")
     torch.save([1, 2], w / "list.ckpt")
     torch.save({"state_dict": {}, "hyper_parameters": {"cfg": "x"}}, w / "cfg-string.ckpt")
+    torch.save(
+        {"state_dict": {}, "hyper_parameters": {"cfg": {"train": {}}}}, w / "cfg-no-eval.ckpt"
+    )
+    torch.save({"format": "mincd-bench-trunk/1", "state_dict": {}}, w / "no-limits.pt")
     half = w / "tiny-half"
     shutil.copytree(prepared, half)
     summary = json.loads((half / "summary.json").read_text())

@@ -4,10 +4,15 @@ from __future__ import annotations
 
 import os
 import stat
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 
 from mincd_bench.atomic import atomic_write_bytes, atomic_write_text
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 @pytest.mark.parametrize("umask, mode", [(0o022, 0o644), (0o077, 0o600), (0o002, 0o664)])
@@ -21,3 +26,23 @@ def test_written_files_keep_the_umask(tmp_path, umask, mode):
     assert stat.S_IMODE((tmp_path / "record.json").stat().st_mode) == mode
     assert stat.S_IMODE((tmp_path / "a" / "b.bin").stat().st_mode) == mode
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a", "record.json"]  # no temp file left
+
+
+def test_a_failed_write_names_the_target_and_leaves_no_temp_file(tmp_path):
+    """A real short write (``ulimit -f``) raises an OSError naming the file the caller asked for
+    (the CLI's one-line error needs a filename), and nothing is left beside it."""
+    target = tmp_path / "big.npy"
+    code = (
+        "import resource, sys\n"
+        "from mincd_bench.atomic import atomic_write_bytes\n"
+        "resource.setrlimit(resource.RLIMIT_FSIZE, (1 << 16, resource.RLIM_INFINITY))\n"
+        "try:\n"
+        "    atomic_write_bytes(sys.argv[1], bytes(1 << 20))\n"
+        "except OSError as err:\n"
+        "    print(err.errno, err.strerror, err.filename)\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code, str(target)], capture_output=True, text=True, cwd=ROOT
+    )
+    assert (out.returncode, out.stderr, out.stdout) == (0, "", f"27 File too large {target}\n")
+    assert list(tmp_path.iterdir()) == []
