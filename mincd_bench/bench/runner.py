@@ -16,6 +16,7 @@ from collections import Counter
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from mincd_bench.bench.estimates import Estimates
 from mincd_bench.bench.execute import Executor, data_needs
 from mincd_bench.bench.launchers import LAUNCHERS, Outcome, _duration, execute_runs, submitit_folder
 from mincd_bench.bench.placement import (
@@ -25,7 +26,7 @@ from mincd_bench.bench.placement import (
     visible_gpus,
 )
 from mincd_bench.bench.plan import Environment, TablePlan, plan_table
-from mincd_bench.bench.records import find_record, results_dir
+from mincd_bench.bench.records import all_records, find_record, results_dir
 from mincd_bench.bench.specs import DATASETS, TableSpec
 from mincd_bench.bench.tables import render_and_write
 from mincd_bench.config import load_config
@@ -43,6 +44,7 @@ class Report:
     outputs: dict[int, list[Path]] = field(default_factory=dict)
     dry_run: bool = False
     wall_s: float = 0.0
+    estimates: Estimates | None = None  # a dry run's: from the records of this results root
 
     @property
     def exit_code(self) -> int:
@@ -68,6 +70,10 @@ class Report:
                 parts.append(
                     f"{len(todo)} would run" if self.dry_run else f"{len(todo)} not run yet"
                 )
+                if self.estimates is not None:
+                    parts[-1] += " " + _estimated(
+                        self.estimates, [r.spec for r in runs if r.spec.run_id in todo]
+                    )
             if failed:
                 parts.append(f"{len(failed)} failed")
             line = f"table {plan.table.number}: " + ", ".join(parts)
@@ -96,9 +102,23 @@ class Report:
         )
 
 
-def print_plan(plans: list[TablePlan], env: Environment, console) -> None:
-    """The dry-run listing: per table, each run that exists, would execute, or cannot run and
-    why."""
+def _estimated(estimates: Estimates, specs: list) -> str:
+    seconds, unknown = estimates.total(specs)
+    known = len(specs) - unknown
+    text = (
+        f"(about {seconds / 3600:.1f} h here for {known}, from the timings of this results "
+        "root's records of the same method and profile"
+        if known
+        else "(no estimate: this results root holds no record of the same method and profile"
+    )
+    return text + (f"; {unknown} without one)" if known and unknown else ")")
+
+
+def print_plan(
+    plans: list[TablePlan], env: Environment, console, estimates: Estimates | None = None
+) -> None:
+    """The dry-run listing: per table, each run that exists, would execute (with its estimate,
+    where ``estimates`` has one), or cannot run and why."""
     from rich.markup import escape
 
     labels = {
@@ -124,6 +144,9 @@ def print_plan(plans: list[TablePlan], env: Environment, console) -> None:
                 if run.status == "blocked"
                 else f"  ({run.spec.run_id})"
             )
+            seconds = estimates.seconds_of(run.spec) if estimates and run.status == "todo" else None
+            if seconds is not None:
+                tail += f" ~{seconds / 60:.0f} min"
             console.print(f"  {labels[run.status]} {escape(run.describe())}{tail}", soft_wrap=True)
 
 
@@ -166,7 +189,8 @@ def run_tables(
     reused = {i for i, r in runs.items() if r.status == "done"}
     todo = [r for r in runs.values() if r.status == "todo"]
     if dry_run:
-        print_plan(plans, env, console)
+        estimates = Estimates.of(all_records())
+        print_plan(plans, env, console, estimates)
         for line in data_plan([run.spec for run in todo]):
             console.print(line, markup=False, highlight=False, soft_wrap=True)
         where = (
@@ -182,7 +206,7 @@ def run_tables(
         )
         for line in where:
             console.print(line, markup=False, highlight=False, soft_wrap=True)
-        return Report(plans, Outcome(), reused, dry_run=True)
+        return Report(plans, Outcome(), reused, dry_run=True, estimates=estimates)
     console.print(
         f"{len(runs)} distinct runs: {len(reused)} have records (reused), {len(todo)} to execute"
     )

@@ -50,6 +50,9 @@ def test_a_run_renders_what_it_reads_before_training(monkeypatch):
 def test_dry_run_announces_the_render(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("MINCD_DATA", str(tmp_path / "data"))
     monkeypatch.setenv("MINCD_RESULTS", str(tmp_path / "results"))
+    from mincd_bench.data import registry
+
+    monkeypatch.setattr(registry, "load", lambda: 0.0)  # the estimate below sees the same load
     assert main(["table", "1", "--dry-run"]) == 0
     out = capsys.readouterr().out
     line = next(x for x in out.splitlines() if x.startswith("data first · "))
@@ -63,10 +66,10 @@ def test_dry_run_announces_the_render(tmp_path, monkeypatch, capsys):
     minutes = round(
         plan_synthetic(
             "synthetic", {"train": ("chess", "kitchen", "office"), "test": None}
-        ).estimate_s()
+        ).estimate_s(0.0)
         / 60
     )
-    assert f"  about {minutes} min here (estimated from rates measured on a 2-core CPU" in out
+    assert f"  about {minutes} min here (rates of a 2-core CPU, none measured here" in out
     assert "safe to interrupt: a rerun continues where it stopped" in out
     assert not (tmp_path / "data").exists()  # a dry run renders nothing
 
