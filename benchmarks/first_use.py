@@ -1,8 +1,8 @@
 """First-use rates -> results/bench/first_use.json and first_use.md.
 
-The constants of ``mincd_bench/data/registry.py`` that estimate a first render (the announcement's
-"about N min"), measured in this process with one thread (what each of the two render and
-prepare worker processes has), as CPU seconds:
+The default rates of ``mincd_bench/data/rates.py`` that estimate a first render before one here
+measured its own (the announcement's "about N min"), measured in this process with one thread
+(what each of the two render and prepare worker processes has), as CPU seconds:
 
 - ``build``: one scene of the 7-Scenes stand-in built (meshes, textures, ray-casting scene), per
   process;
