@@ -1,10 +1,23 @@
-"""Worker processes that are the parallelism: each gets one BLAS/OpenMP thread."""
+"""Threads and processes: worker processes that are the parallelism get one BLAS/OpenMP thread
+each; a process that trains or tests picks its torch thread count from the CPUs free at its start.
+
+The choice (:func:`choose_threads`): the CPUs this process may use (:func:`thread_budget`), less the
+cores other processes keep busy, measured over a short window at start (``/proc/stat``; the 1-minute
+load average where there is none), rounded, at least one. Two threads on two cores that a
+training beside them shares make every step wait for the slower thread; one thread on an idle
+2-core machine leaves a core unused. ``$MINCD_TORCH_THREADS`` sets the count instead. Idle OpenMP
+threads sleep (``OMP_WAIT_POLICY=PASSIVE``, set by the CLI before torch loads): spinning threads on
+an oversubscribed CPU made tiny linear-algebra calls far slower. Both, and what the choice saw, go
+into every record's hardware block (:func:`thread_report`).
+"""
 
 from __future__ import annotations
 
 import os
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import asdict, dataclass
 
 THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
@@ -45,3 +58,83 @@ def loader_threads() -> int:
     if info is None:
         return max(1, torch.get_num_threads())
     return max(1, thread_budget() // max(1, info.num_workers))
+
+
+THREADS_VARIABLE = "MINCD_TORCH_THREADS"
+
+
+def _cpu_times() -> tuple[float, float] | None:
+    """(busy, total) jiffies of all CPUs from ``/proc/stat`` (None where there is none)."""
+    try:
+        with open("/proc/stat") as f:
+            fields = [float(x) for x in f.readline().split()[1:]]
+    except (OSError, ValueError):
+        return None
+    idle = fields[3] + (fields[4] if len(fields) > 4 else 0.0)  # idle + iowait
+    return sum(fields) - idle, sum(fields)
+
+
+def busy_cores(window_s: float = 0.3) -> tuple[float, str]:
+    """Cores other processes keep busy now, and how it was measured: this process sleeps through
+    the window, so what ``/proc/stat`` counts in it is theirs."""
+    first = _cpu_times()
+    if first is not None:
+        time.sleep(window_s)
+        second = _cpu_times()
+        if second is not None and second[1] > first[1]:
+            share = (second[0] - first[0]) / (second[1] - first[1])
+            return share * (os.cpu_count() or 1), f"/proc/stat over {window_s:g} s"
+    try:
+        return os.getloadavg()[0], "1-minute load average"
+    except OSError:
+        return 0.0, "not measurable here: taken as 0"
+
+
+@dataclass(frozen=True)
+class ThreadChoice:
+    threads: int
+    budget: int  # CPUs this process may use (:func:`thread_budget`)
+    busy: float | None  # cores busy with other work at start (None: set by the variable)
+    measured_by: str
+
+
+def choose_threads(budget: int | None = None, busy: float | None = None) -> ThreadChoice:
+    """The torch thread count for this process (see the module docstring)."""
+    budget = thread_budget() if budget is None else budget
+    given = os.environ.get(THREADS_VARIABLE, "")
+    if given.isdigit() and int(given) > 0:
+        return ThreadChoice(int(given), budget, None, f"${THREADS_VARIABLE}")
+    how = "given"
+    if busy is None:
+        busy, how = busy_cores()
+    free = (os.cpu_count() or 1) - busy
+    return ThreadChoice(max(1, min(budget, int(free + 0.5))), budget, round(busy, 2), how)
+
+
+_CHOSEN: ThreadChoice | None = None
+
+
+def apply_threads() -> ThreadChoice:
+    """Sets torch's intra-op threads to :func:`choose_threads` once per process (later calls keep
+    the first choice: the runs of one process compare on the same threads)."""
+    global _CHOSEN
+    import torch
+
+    if _CHOSEN is None:
+        _CHOSEN = choose_threads()
+        torch.set_num_threads(_CHOSEN.threads)
+    return _CHOSEN
+
+
+def thread_report() -> dict:
+    """The hardware block's thread entries: torch's threads, the OpenMP wait policy, and the
+    choice that set them (absent where nothing chose)."""
+    import torch
+
+    report = {
+        "torch_threads": torch.get_num_threads(),
+        "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY", "(unset)"),
+    }
+    if _CHOSEN is not None:
+        report["thread_choice"] = asdict(_CHOSEN)
+    return report

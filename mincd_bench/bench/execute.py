@@ -83,7 +83,9 @@ def execute(
     unless ``retrain`` (:mod:`mincd_bench.bench.stage2`). The synthetic data the run reads (train
     and test) is rendered first, in one go."""
     from mincd_bench.bench.stage2 import find_committed
+    from mincd_bench.processes import apply_threads
 
+    apply_threads()  # from the CPUs free now, before any torch work
     committed = None if retrain or spec.method == "oracle" else find_committed(spec)[0]
     ensure_run_data(
         [spec if committed is None else replace(spec, checkpoint="committed")], progress

@@ -58,6 +58,7 @@ from mincd_bench.models.trunk import (
     save_trunk,
     trunk_path,
 )
+from mincd_bench.processes import apply_threads
 
 CURVE_KEYS = ("IR", "PIR", "FMR", "RR@0.05", "RR@0.1", "loss", "coarse_loss", "fine_loss")
 
@@ -472,6 +473,7 @@ def pretrain(
     if hours is not None and not hours > 0:
         raise InputError("--hours", f"expected a positive number of hours, found {hours}")
     cfg = load_config(profile, overrides)
+    apply_threads()
     cfg.train.init = "scratch"  # the trunk itself starts from nothing (or from itself, below)
     cfg.train.lr_gamma = float(cfg.pretrain.lr_gamma)
     data = data or str(cfg.pretrain.data)

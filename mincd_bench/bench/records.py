@@ -331,12 +331,15 @@ def git_commit(exclude=()) -> str:
 def hardware() -> dict[str, Any]:
     import torch
 
+    from mincd_bench.processes import thread_report
+
     info = {
         "platform": platform.platform(),
         "python": platform.python_version(),
         "torch": torch.__version__,
         "cpu_count": os.cpu_count(),
         "cuda": torch.cuda.is_available(),
+        **thread_report(),
     }
     if torch.cuda.is_available():
         info["gpu"] = torch.cuda.get_device_name(0)
