@@ -125,11 +125,8 @@ class _Projection:
         self.x = x
         z = x[..., 2, :]
         self.free = z.abs() > prob.min_depth  # depth not clamped
-        z_eff = torch.where(
-            self.free,
-            z,
-            prob.min_depth * torch.where(z < 0, -torch.ones_like(z), torch.ones_like(z)),
-        )
+        clamped = torch.full_like(z, prob.min_depth).masked_fill_(z < 0, -prob.min_depth)
+        z_eff = torch.where(self.free, z, clamped)
         self.iz = 1 / z_eff
         self.q1 = x[..., 0, :] * self.iz
         self.q2 = x[..., 1, :] * self.iz
@@ -185,17 +182,25 @@ class ReprojectionProblem:
         steps."""
         pj = self.project(pose)
         x, iz, free = pj.x, pj.iz, pj.free.to(pose.dtype)
+        x0, x1, x2 = x[:, 0], x[:, 1], x[:, 2]
+        # d pi / d X of both residual rows, per component (B, N): a_u = fx dq1 + s dq2, a_v = fy dq2
+        # with dq1 = (iz, 0, -q1 iz free), dq2 = (0, iz, -q2 iz free)
+        fx, s, fy = pj.fx, pj.s, pj.fy
+        au0, au1 = fx * iz, s * iz
+        au2 = -(fx * pj.q1 + s * pj.q2) * iz * free
+        av1 = fy * iz
+        av2 = -fy * pj.q2 * iz * free
+        # J^T rows (B, 6, N): (X x a, a), X x a written out (a_v has no first component)
+        j_u = torch.stack(
+            [x1 * au2 - x2 * au1, x2 * au0 - x0 * au2, x0 * au1 - x1 * au0, au0, au1, au2], dim=1
+        )
         zero = torch.zeros_like(iz)
-        # d pi / d X for both residual rows: (B, 3, N)
-        dq1 = torch.stack([iz, zero, -pj.q1 * iz * free], dim=1)
-        dq2 = torch.stack([zero, iz, -pj.q2 * iz * free], dim=1)
-        a_u = pj.fx[:, None] * dq1 + pj.s[:, None] * dq2
-        a_v = pj.fy[:, None] * dq2
-        j_u = torch.cat([torch.linalg.cross(x, a_u, dim=1), a_u], dim=1)  # (B, 6, N)
-        j_v = torch.cat([torch.linalg.cross(x, a_v, dim=1), a_v], dim=1)
+        j_v = torch.stack([x1 * av2 - x2 * av1, -x0 * av2, x0 * av1, zero, av1, av2], dim=1)
+        a_u, a_v = j_u[:, 3:], j_v[:, 3:]
         s2 = pj.r_u**2 + pj.r_v**2
         c = 2 * self.w * _huber_weight(s2, self.huber)  # (B, N)
-        grad = (j_u * (c * pj.r_u)[:, None]).sum(-1) + (j_v * (c * pj.r_v)[:, None]).sum(-1)
+        cr_u, cr_v = c * pj.r_u, c * pj.r_v
+        grad = (j_u @ cr_u[..., None] + j_v @ cr_v[..., None])[..., 0]
         hess = (j_u * c[:, None]) @ j_u.transpose(1, 2) + (j_v * c[:, None]) @ j_v.transpose(1, 2)
         if self.huber is not None:
             # rho'' term 4 w rho''(s) (J^T r)(J^T r)^T (linear branch only): with it the
@@ -215,16 +220,15 @@ class ReprojectionProblem:
         alpha = c * pj.r_u * pj.fx
         beta = c * (pj.r_u * pj.s + pj.r_v * pj.fy)
         iz2 = iz * iz * free
-        m = torch.stack([alpha * iz2, beta * iz2, zero], dim=1)  # (B, 3, N)
+        m0, m1 = alpha * iz2, beta * iz2  # m = (m0, m1, 0)
         gamma = 2 * (alpha * pj.q1 + beta * pj.q2) * iz2
-        e3 = torch.zeros_like(x)
-        e3[:, 2] = 1
-        l3 = torch.cat([torch.linalg.cross(x, e3, dim=1), e3], dim=1)  # J_X^T e3
-        lm = torch.cat([torch.linalg.cross(x, m, dim=1), m], dim=1)  # J_X^T m
+        one = torch.ones_like(iz)
+        l3 = torch.stack([x1, -x0, zero, zero, zero, one], dim=1)  # J_X^T e3 = (X x e3, e3)
+        lm = torch.stack([-x2 * m1, x2 * m0, x0 * m1 - x1 * m0, m0, m1, zero], dim=1)  # J_X^T m
         cross = lm @ l3.transpose(1, 2)
         hess = hess - cross - cross.transpose(1, 2) + (l3 * gamma[:, None]) @ l3.transpose(1, 2)
         # second-order terms of the chart X(delta) = X + w x X + v + (w x (w x X) + w x v) / 2
-        e = a_u * (c * pj.r_u)[:, None] + a_v * (c * pj.r_v)[:, None]  # (B, 3, N): d cost / d X
+        e = a_u * cr_u[:, None] + a_v * cr_v[:, None]  # (B, 3, N): d cost / d X
         big_e = e @ x.transpose(1, 2)  # sum_i e_i X_i^T
         eye3 = torch.eye(3, dtype=pose.dtype, device=pose.device)
         e_sum = e.sum(-1)
@@ -245,7 +249,8 @@ class ReprojectionProblem:
     def refine(self, pose, max_iterations, xtol, active):
         """LM from ``pose (B, 4, 4)``: see :func:`levenberg_marquardt` (no gradient)."""
         x0 = self.project(pose).x
-        depth_scale = (self.w * x0.norm(dim=1)).sum(1) / self.w.sum(1).clamp_min(1e-300)
+        distance = (x0 * x0).sum(1).sqrt()  # |X| per point (norm over dim 1 is slower here)
+        depth_scale = (self.w * distance).sum(1) / self.w.sum(1).clamp_min(1e-300)
         return lm_on_se3(
             pose,
             self.cost,

@@ -219,7 +219,8 @@ def test_batched_epnp_start_is_the_per_candidate_one(planar, n, outliers, huber,
     monkeypatch.setattr(epnp, "_epnp_best", reference)
     ref = solve_pnp(points, pixels, K, weights, huber=huber)
     assert torch.equal(got.status, ref.status)
-    torch.testing.assert_close(got.cloud_to_camera, ref.cloud_to_camera, rtol=0, atol=1e-12)
+    # LM stops once its step is below xtol (1e-10): starts that differ by rounding end that close
+    torch.testing.assert_close(got.cloud_to_camera, ref.cloud_to_camera, rtol=0, atol=1e-10)
     torch.testing.assert_close(got.cost, ref.cost, rtol=1e-12, atol=0)
 
 

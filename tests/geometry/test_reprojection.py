@@ -30,6 +30,39 @@ def test_closed_form_derivatives_match_autograd():
         assert torch.allclose(h, hess, rtol=1e-9, atol=1e-10 * hess.abs().max().item())
 
 
+def test_gauss_newton_hessian_matches_autograd_jacobians_at_the_depth_clamp():
+    """``exact=False``: ``2 sum w J^T (rho' I + 2 rho'' r r^T) J`` with ``J`` the autograd Jacobian
+    of the residuals; one point sits at the depth clamp (no depth derivative there)."""
+    from mincd_bench.geometry.reprojection import reprojection_residuals
+
+    points, pixels, pose, _ = random_problems(2, 9, noise=3.0, outliers=0.3, seed=11)
+    weights = torch.rand(2, 9, generator=torch.Generator().manual_seed(12))
+    near = se3_exp(0.02 * torch.randn(2, 6, generator=torch.Generator().manual_seed(13))) @ pose
+    cam = torch.tensor([0.1, 0.2, 3e-5, 1.0], dtype=torch.float64)  # |z| < min_depth
+    points[1, 4] = torch.linalg.solve(near[1], cam)[:3]
+    for huber in (None, 2.0):
+        delta = torch.zeros(2, 6)
+        jac = torch.autograd.functional.jacobian(
+            lambda d: reprojection_residuals(se3_exp(d) @ near, points, pixels, K), delta
+        )  # (2, 9, 2, 2, 6): sample, point, u/v, sample, delta
+        j = torch.stack([jac[i, :, :, i] for i in range(2)])  # (2, 9, 2, 6)
+        r = reprojection_residuals(near, points, pixels, K)
+        s2 = (r * r).sum(-1)
+        if huber is None:
+            rho1, rho2 = torch.ones_like(s2), torch.zeros_like(s2)
+        else:
+            rho1 = torch.where(s2 <= huber**2, 1.0, huber / s2.sqrt())
+            rho2 = torch.where(s2 <= huber**2, 0.0, -huber / (2 * s2 * s2.sqrt()))
+        inner = rho1[..., None, None] * torch.eye(2) + 2 * rho2[..., None, None] * (
+            r[..., :, None] * r[..., None, :]
+        )
+        want = 2 * torch.einsum("bn,bnki,bnkl,bnlj->bij", weights, j, inner, j)
+        want_g = 2 * torch.einsum("bn,bnki,bnk->bi", weights * rho1, j, r)
+        g, h = reprojection_derivatives(near, points, pixels, K, weights, huber=huber, exact=False)
+        torch.testing.assert_close(g, want_g, rtol=1e-10, atol=1e-10 * want_g.abs().max().item())
+        torch.testing.assert_close(h, want, rtol=1e-10, atol=1e-10 * want.abs().max().item())
+
+
 def test_lm_public_entry_refines_a_perturbed_pose():
     points, pixels, pose, _ = random_problems(2, 15, seed=18)
     start = se3_exp(0.05 * torch.ones(2, 6)) @ pose
