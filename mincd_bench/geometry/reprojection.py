@@ -120,8 +120,11 @@ class _Projection:
     pose."""
 
     def __init__(self, pose, prob):
-        rot, t = pose[..., :3, :3], pose[..., :3, 3:]
-        x = rot @ prob.pt + t
+        # [R t] [p; 1] as one batched matmul per sample, every candidate's rows stacked: (B, 3C, 4)
+        # @ (B, 4, N), no broadcast copy of the points and no separate translation add
+        rows = pose[..., :3, :]
+        b, n = rows.shape[0], prob.pt_h.shape[-1]
+        x = (rows.reshape(b, -1, 4) @ prob.pt_h.reshape(b, 4, n)).reshape(*rows.shape[:-1], n)
         self.x = x
         z = x[..., 2, :]
         self.free = z.abs() > prob.min_depth  # depth not clamped
@@ -139,12 +142,13 @@ class _Projection:
 
 class ReprojectionProblem:
     """A weighted reprojection problem: ``points (B, N, 3)``, ``pixels (B, N, 2)``, ``k (B, 3, 3)``,
-    ``w (B, N)``, ``huber`` (px or None), ``min_depth``; kept as ``pt (B, 3, N)``, ``u``, ``v``
-    ``(B, N)``."""
+    ``w (B, N)``, ``huber`` (px or None), ``min_depth``; kept as ``pt_h (B, 4, N)`` (homogeneous
+    points), ``u``, ``v`` ``(B, N)``."""
 
     def __init__(self, points, pixels, k, w, huber, min_depth):
         self.points, self.pixels = points, pixels
-        self.pt = points.transpose(-1, -2)
+        pt = points.transpose(-1, -2)
+        self.pt_h = torch.cat([pt, torch.ones_like(pt[..., :1, :])], -2)  # (B, 4, N): [p; 1]
         self.u, self.v = pixels[..., 0], pixels[..., 1]
         self.k, self.w, self.huber, self.min_depth = k, w, huber, min_depth
 
