@@ -131,8 +131,14 @@ def solve_pnp(
         cost = torch.where(failed, torch.full_like(cost, float("inf")), cost)
 
     if torch.is_grad_enabled() and any(t.requires_grad for t in (p, u, k, w)):
-        grad, hess = ReprojectionProblem(p, u, k, w, huber, min_depth).derivatives(pose, exact=True)
-        pose, status = implicit_newton_step(pose, status, grad, hess.detach())
+        # the gradient carries the graph to the inputs; the exact Hessian is a constant of the
+        # step (detached), so it is computed without recording one
+        grad, _ = ReprojectionProblem(p, u, k, w, huber, min_depth).derivatives(
+            pose, with_hessian=False
+        )
+        with torch.no_grad():
+            _, hess = prob.derivatives(pose, exact=True)
+        pose, status = implicit_newton_step(pose, status, grad, hess)
     converged = status <= int(PnPStatus.HESSIAN_NOT_PD)
     return PnPResult(pose.to(dtype), converged, cost.to(dtype), iters, status)
 

@@ -180,10 +180,10 @@ class ReprojectionProblem:
         pj = self.project(pose)
         return self.w * _huber_weight(pj.r_u**2 + pj.r_v**2, self.huber)
 
-    def derivatives(self, pose, exact=True):
+    def derivatives(self, pose, exact=True, with_hessian=True):
         """Closed-form gradient ``(B, 6)`` / Hessian ``(B, 6, 6)`` of :meth:`cost` w.r.t. ``delta``
         of ``se3_exp(delta) pose`` at 0; ``exact=False``: the robust Gauss-Newton Hessian of the LM
-        steps."""
+        steps; ``with_hessian=False``: ``(gradient, None)``."""
         pj = self.project(pose)
         x, iz, free = pj.x, pj.iz, pj.free.to(pose.dtype)
         x0, x1, x2 = x[:, 0], x[:, 1], x[:, 2]
@@ -205,6 +205,8 @@ class ReprojectionProblem:
         c = 2 * self.w * _huber_weight(s2, self.huber)  # (B, N)
         cr_u, cr_v = c * pj.r_u, c * pj.r_v
         grad = (j_u @ cr_u[..., None] + j_v @ cr_v[..., None])[..., 0]
+        if not with_hessian:
+            return grad, None
         hess = (j_u * c[:, None]) @ j_u.transpose(1, 2) + (j_v * c[:, None]) @ j_v.transpose(1, 2)
         if self.huber is not None:
             # rho'' term 4 w rho''(s) (J^T r)(J^T r)^T (linear branch only): with it the
