@@ -616,10 +616,85 @@ def _t(t):
     return f"{t['wall_ms']:.1f} (CPU {t['cpu_ms']:.1f})"
 
 
+def versions(before: str, rounds: int, repeats: int) -> dict:
+    """The EPnP+LM speed of revision ``before`` and of this checkout, each in its own process (the
+    revision's tree unpacked by ``git archive``), alternating ``rounds`` times so that the load
+    falls on both; every child times OpenCV's loop beside its layer."""
+    import tempfile
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from op_calls import unpack
+
+    runs: dict[str, list[dict]] = {"before": [], "after": []}
+    with tempfile.TemporaryDirectory(prefix="mincd-pnp-") as tmp:
+        trees = {"before": unpack(before, Path(tmp)), "after": ROOT}
+        for _ in range(rounds):
+            for which, tree in trees.items():
+                done = subprocess.run(
+                    [sys.executable, str(Path(__file__).resolve()), "--epnp-child"]
+                    + ["--repeats", str(repeats)],
+                    env={**os.environ, "PYTHONPATH": str(tree)},
+                    capture_output=True,
+                    text=True,
+                    check=True,
+                )
+                line = next(x for x in done.stdout.splitlines() if x.startswith("RESULT "))
+                runs[which].append(json.loads(line[len("RESULT ") :]))
+    return {"before": before, "rounds": rounds, "repeats": repeats, "runs": runs}
+
+
+def versions_markdown(res: dict) -> str:
+    v, m = res["versions"], res["meta"]
+    lines = [
+        "# EPnP+LM layer: before and after",
+        "",
+        f"`python benchmarks/pnp.py --before {v['before']} --only-epnp`: B = 16, N = 1000 (float32 "
+        f"in), torch with 1 thread, {m['cpus']} CPUs, load average {m['load_average']:.2f} at "
+        f"start. Revision {v['before']} and this checkout alternate {v['rounds']} times, each in "
+        f"its own process with OpenCV's per-sample EPNP loop (forward only) timed beside it; "
+        f"medians of {v['repeats']} repeats, wall ms.",
+        "",
+        "| round | version | forward | forward+backward | OpenCV EPNP loop | ratio to OpenCV |",
+        "|---|---|---|---|---|---|",
+    ]
+    ratios: dict[str, list[float]] = {"before": [], "after": []}
+    for i in range(v["rounds"]):
+        for which in ("before", "after"):
+            r = v["runs"][which][i]
+            ratio = r["forward_backward"]["wall_ms"] / r["opencv_epnp_loop"]["wall_ms"]
+            ratios[which].append(ratio)
+            lines.append(
+                f"| {i + 1} | {which} | {r['forward']['wall_ms']:.1f} | "
+                f"{r['forward_backward']['wall_ms']:.1f} | "
+                f"{r['opencv_epnp_loop']['wall_ms']:.2f} | x{ratio:.1f} |"
+            )
+    speedup = [
+        a["forward_backward"]["wall_ms"] / b["forward_backward"]["wall_ms"]
+        for a, b in zip(v["runs"]["after"], v["runs"]["before"], strict=True)
+    ]
+    lines += [
+        "",
+        f"forward+backward, after / before per round: "
+        f"{', '.join(f'{x:.2f}' for x in speedup)}; ratio to OpenCV's loop (target at most x8): "
+        f"before median x{statistics.median(ratios['before']):.1f}, after median "
+        f"x{statistics.median(ratios['after']):.1f}.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--quick", action="store_true", help="fewer problems and repeats")
     ap.add_argument("--chamfer-child", type=int, help=argparse.SUPPRESS)
+    ap.add_argument("--epnp-child", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument(
+        "--before",
+        help="a git revision whose EPnP+LM layer is timed too, interleaved with this checkout's "
+        "(each in its own process, alternating --rounds times)",
+    )
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--only-epnp", action="store_true", help="the EPnP+LM speed alone")
     ap.add_argument("--repeats", type=int, default=7)
     args = ap.parse_args()
     torch.set_default_dtype(torch.float64)
@@ -628,6 +703,9 @@ def main() -> None:
         print("RESULT " + json.dumps(_chamfer_child(args.chamfer_child, args.repeats)))
         return
     torch.set_num_threads(1)
+    if args.epnp_child:
+        print("RESULT " + json.dumps(speed_epnp(args.repeats)))
+        return
     repeats = 3 if args.quick else args.repeats
     count = 50 if args.quick else 200
     meta = {
@@ -641,6 +719,14 @@ def main() -> None:
     }
     out = {"meta": meta}
     t0 = time.perf_counter()
+    if args.before:
+        print(f"[bench] pnp EPnP+LM speed, {args.before} against this checkout ...", flush=True)
+        out["versions"] = versions(args.before, args.rounds, repeats)
+        (OUT / "pnp_versions.json").write_text(json.dumps(out, indent=2) + "\n")
+        (OUT / "pnp_versions.md").write_text(versions_markdown(out))
+        print(versions_markdown(out))
+    if args.only_epnp:
+        return
     for key, fn in (
         ("accuracy", lambda: accuracy(count)),
         ("recovery", lambda: recovery(100)),
