@@ -170,15 +170,33 @@ class ReprojectionProblem:
     def project(self, pose):
         return _Projection(pose, self)
 
-    def cost(self, pose, proj=None):
-        proj = proj or self.project(pose)
-        return (self.w * _huber_rho(proj.r_u**2 + proj.r_v**2, self.huber)).sum(-1)
+    def residuals(self, pose):
+        """``(r_u, r_v)`` of ``pose`` as :class:`_Projection` has them, in fewer ops (what a cost
+        needs): ``[K0 R, K0 t] [p; 1]`` in one matmul, with ``K0`` the intrinsics without the
+        principal point (``fx x + s y``, ``fy y``, ``z``), then ``/ z + (c - u)``."""
+        k = self.k
+        k0 = k.clone()
+        k0[..., :2, 2] = 0
+        rows = k0 @ pose[..., :3, :]
+        b, n = rows.shape[0], self.pt_h.shape[-1]
+        m = (rows.reshape(b, -1, 4) @ self.pt_h.reshape(b, 4, n)).reshape(*rows.shape[:-1], n)
+        z = m[..., 2, :]
+        clamped = torch.full_like(z, self.min_depth).masked_fill_(z < 0, -self.min_depth)
+        iz = 1 / torch.where(z.abs() > self.min_depth, z, clamped)
+        return (
+            m[..., 0, :] * iz + (k[..., 0, 2, None] - self.u),
+            m[..., 1, :] * iz + (k[..., 1, 2, None] - self.v),
+        )
+
+    def cost(self, pose):
+        r_u, r_v = self.residuals(pose)
+        return (self.w * _huber_rho(r_u**2 + r_v**2, self.huber)).sum(-1)
 
     def irls_weights(self, pose):
         """``w_i rho'(|r_i|^2)`` at ``pose``: the weights of an IRLS re-solve (``w`` without
         Huber)."""
-        pj = self.project(pose)
-        return self.w * _huber_weight(pj.r_u**2 + pj.r_v**2, self.huber)
+        r_u, r_v = self.residuals(pose)
+        return self.w * _huber_weight(r_u**2 + r_v**2, self.huber)
 
     def derivatives(self, pose, exact=True, with_hessian=True):
         """Closed-form gradient ``(B, 6)`` / Hessian ``(B, 6, 6)`` of :meth:`cost` w.r.t. ``delta``

@@ -69,3 +69,27 @@ def test_lm_public_entry_refines_a_perturbed_pose():
     out, cost, iters, status = levenberg_marquardt(start, points, pixels, K, torch.ones(2, 15))
     assert (status == PnPStatus.OK).all() and (iters > 1).all() and cost.max() < 1e-15
     assert pose_errors(out, pose)[0].max() < 1e-9
+
+
+def test_the_cost_path_residuals_are_the_projections_for_candidates_and_at_the_clamp():
+    """``ReprojectionProblem.residuals`` (``[K0 R, K0 t] [p; 1]`` in one matmul, what costs use)
+    against :class:`_Projection`'s (``x / z`` through K, what derivatives use), for one pose per
+    sample and for several candidates per sample, with points at +-0 and inside the depth clamp."""
+    from mincd_bench.geometry.reprojection import ReprojectionProblem
+
+    points, pixels, pose, _ = random_problems(3, 40, noise=2.0, seed=21)
+    k = K.expand(3, 3, 3).clone()
+    k[1, 0, 1] = 0.7  # a skewed camera
+    for i, z in enumerate((0.0, -0.0, 5e-5, -5e-5)):
+        cam = torch.tensor([0.3, -0.2, z, 1.0], dtype=torch.float64)
+        points[0, i] = torch.linalg.solve(pose[0], cam)[:3]
+    prob = ReprojectionProblem(points, pixels, k, torch.ones(3, 40), None, 1e-4)
+    candidates = torch.stack(
+        [pose, se3_exp(0.1 * torch.ones(3, 6)) @ pose, se3_exp(-0.2 * torch.ones(3, 6)) @ pose], 1
+    )
+    for problem, poses in ((prob, pose), (prob.broadcast(), candidates)):
+        proj = problem.project(poses)
+        r_u, r_v = problem.residuals(poses)
+        scale = max(proj.r_u.abs().max().item(), proj.r_v.abs().max().item())
+        torch.testing.assert_close(r_u, proj.r_u, rtol=0, atol=1e-13 * scale)
+        torch.testing.assert_close(r_v, proj.r_v, rtol=0, atol=1e-13 * scale)
