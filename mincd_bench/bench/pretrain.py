@@ -33,11 +33,11 @@ from typing import Any
 import lightning as L
 import numpy as np
 import torch
-from lightning.pytorch.callbacks import Callback, RichProgressBar
-from lightning.pytorch.loggers import CSVLogger
+from lightning.pytorch.callbacks import Callback
 from torch.utils.data import DataLoader, Dataset, Sampler
 
 from mincd_bench.atomic import atomic_path, atomic_write_text
+from mincd_bench.bench.trainer_settings import build_loggers, new_trainer, settings
 from mincd_bench.config import Config, load_config
 from mincd_bench.data.datamodule import I2PDataModule
 from mincd_bench.data.pairs import Collate, PairDataset
@@ -474,6 +474,15 @@ def pretrain(
         raise InputError("--hours", f"expected a positive number of hours, found {hours}")
     cfg = load_config(profile, overrides)
     apply_threads()
+    # the run's trainer settings (accelerator, precision, loggers) on one device: the pretraining
+    # sampler is not a distributed one
+    s = settings(cfg.get("trainer"))
+    if s["devices"] not in ("auto", 1) or s["num_nodes"] != 1:
+        raise InputError(
+            f"trainer.devices {s['devices']}, num_nodes {s['num_nodes']}",
+            "expected one device for pretrain (its epoch sampler is not distributed)",
+        )
+    s = {**s, "devices": 1}
     cfg.train.init = "scratch"  # the trunk itself starts from nothing (or from itself, below)
     cfg.train.lr_gamma = float(cfg.pretrain.lr_gamma)
     data = data or str(cfg.pretrain.data)
@@ -604,14 +613,15 @@ def pretrain(
         if plan.target_epochs is not None
         else 10**9
     )
+    from mincd_bench.bench.harness import ProgressBar, ctrl_c_propagates
+
     callbacks: list[Callback] = [callback]
     if progress:
-        callbacks.append(RichProgressBar(leave=False))
-    trainer = L.Trainer(
+        callbacks.append(ProgressBar())
+    trainer = new_trainer(
+        s,
         max_epochs=remaining,
-        accelerator="auto",
-        devices=1,
-        logger=CSVLogger(str(out), name="logs"),
+        logger=build_loggers(s, out),
         callbacks=callbacks,
         enable_progress_bar=progress,
         enable_checkpointing=False,
@@ -621,8 +631,6 @@ def pretrain(
         enable_model_summary=False,
         use_distributed_sampler=False,
     )
-    from mincd_bench.bench.harness import ctrl_c_propagates
-
     with ctrl_c_propagates(trainer):  # Ctrl-C: exit 130; the last epoch's checkpoint and trunk stay
         trainer.fit(model, datamodule=dm, ckpt_path=str(ckpt) if ckpt else None)
     return read_trunk_record(record_path_of(trunk_file))

@@ -352,3 +352,32 @@ def test_a_block_of_rooms_trains_only_on_it_and_validates_on_the_held_out_rooms(
             progress=False,
             overrides=("pretrain.rooms=9-3",),
         )
+
+
+def test_pretrain_takes_the_trainer_section_on_one_device(tiny_prepared, results_dir, tmp_path):
+    """The run's trainer settings reach pretrain's Trainer (its loggers: a tensorboard folder);
+    more than one device is refused before any work (the epoch sampler is not distributed)."""
+    pytest.importorskip("tensorboard")
+    out = tmp_path / "tb"
+    pretrain(
+        "smoke",
+        str(tiny_prepared),
+        steps=2,
+        out=out,
+        progress=False,
+        overrides=("trainer.loggers=[csv,tensorboard]",),
+    )
+    assert sorted(p.name for p in out.iterdir() if p.is_dir()) == ["logs", "tensorboard"]
+    with pytest.raises(InputError) as err:
+        pretrain(
+            "smoke",
+            str(tiny_prepared),
+            steps=2,
+            out=tmp_path / "two",
+            progress=False,
+            overrides=("trainer.devices=2",),
+        )
+    assert str(err.value) == (
+        "trainer.devices 2, num_nodes 1: expected one device for pretrain (its epoch sampler is "
+        "not distributed)"
+    )
