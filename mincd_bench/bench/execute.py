@@ -427,8 +427,8 @@ def data_needs(specs) -> dict[str, dict]:
 
 def ensure_run_data(specs, progress: bool = True) -> None:
     """Renders and prepares, before any training, what of the synthetic stand-ins the runs read
-    (announced first; see :func:`~mincd_bench.data.registry.ensure_synthetic`)."""
-    from mincd_bench.data.registry import ensure_synthetic
+    (announced first; see :func:`~mincd_bench.data.render_plan.ensure_synthetic`)."""
+    from mincd_bench.data.render_plan import ensure_synthetic
 
     for name, need in data_needs(specs).items():
         ensure_synthetic(name, progress, need=need)

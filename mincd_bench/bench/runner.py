@@ -152,8 +152,8 @@ def print_plan(
 
 def data_plan(specs) -> list[str]:
     """The dry run's data lines: for each synthetic stand-in the runs read, what a real run would
-    render and prepare first, where, and about how long (``registry.DataPlan.describe``)."""
-    from mincd_bench.data.registry import plan_synthetic
+    render and prepare first, where, and about how long (``render_plan.DataPlan.describe``)."""
+    from mincd_bench.data.render_plan import plan_synthetic
 
     return [
         f"data first · {plan_synthetic(name, need).describe()}"

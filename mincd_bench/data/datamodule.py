@@ -87,7 +87,7 @@ class I2PDataModule(L.LightningDataModule):
 
     def need(self) -> dict | None:
         """What of a synthetic stand-in this module reads (split -> scenes, None = all; see
-        :func:`~mincd_bench.data.registry.ensure_synthetic`)."""
+        :func:`~mincd_bench.data.render_plan.ensure_synthetic`)."""
         if self.splits is None:
             return None
         scenes = {"train": self.train_scenes, "test": self.test_scenes}

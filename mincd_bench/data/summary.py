@@ -1,7 +1,7 @@
 """The prepare summary, ``DST/summary.json``: what ``data prepare`` made of a raw dataset.
 
 Written by :func:`mincd_bench.data.prepare.prepare_dataset` (and marked partial by
-:func:`mincd_bench.data.registry.ensure_synthetic` when only some sequences of a stand-in are
+:func:`mincd_bench.data.render_plan.ensure_synthetic` when only some sequences of a stand-in are
 prepared); read by the registry (complete? which dataset, synthetic?), the pair reader (the dataset
 name) and the run records (source, parameters, pairs). The JSON layout is the one ``data prepare``
 has always written (keys sorted; stats of nothing hold only their count):

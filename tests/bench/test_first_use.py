@@ -34,7 +34,7 @@ def test_a_run_reads_its_train_scenes_train_sequences_and_its_test_scenes_tests(
 def test_a_run_renders_what_it_reads_before_training(monkeypatch):
     order = []
     monkeypatch.setattr(
-        "mincd_bench.data.registry.ensure_synthetic",
+        "mincd_bench.data.render_plan.ensure_synthetic",
         lambda name, progress=True, need=None: order.append(("data", name, need)),
     )
     monkeypatch.setattr(
@@ -50,9 +50,9 @@ def test_a_run_renders_what_it_reads_before_training(monkeypatch):
 def test_dry_run_announces_the_render(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("MINCD_DATA", str(tmp_path / "data"))
     monkeypatch.setenv("MINCD_RESULTS", str(tmp_path / "results"))
-    from mincd_bench.data import registry
+    from mincd_bench.data import render_plan
 
-    monkeypatch.setattr(registry, "load", lambda: 0.0)  # the estimate below sees the same load
+    monkeypatch.setattr(render_plan, "load", lambda: 0.0)  # the estimate below sees the same load
     assert main(["table", "1", "--dry-run"]) == 0
     out = capsys.readouterr().out
     line = next(x for x in out.splitlines() if x.startswith("data first · "))
@@ -61,7 +61,7 @@ def test_dry_run_announces_the_render(tmp_path, monkeypatch, capsys):
         f"asked for (chess, kitchen 1-32; fire, heads, pumpkin, stairs 5-13; office 1-56), at "
         f"640x480 in 2 processes into {tmp_path}/data/synthetic-7scenes"
     )
-    from mincd_bench.data.registry import plan_synthetic
+    from mincd_bench.data.render_plan import plan_synthetic
 
     minutes = round(
         plan_synthetic(

@@ -11,7 +11,7 @@ import pytest
 
 import mincd_bench.data.prepare as prepare_mod
 import mincd_bench.data.synthetic as synthetic_mod
-from mincd_bench.data import rates, registry
+from mincd_bench.data import rates, registry, render_plan
 
 
 def summary_json(complete: bool) -> str:
@@ -132,12 +132,12 @@ def test_specs_are_those_of_before():
 
 def test_built_once_then_reused(fake_build):
     home, calls = fake_build
-    root = registry.ensure_synthetic("synthetic-7scenes", progress=False)
+    root = render_plan.ensure_synthetic("synthetic-7scenes", progress=False)
     assert root == home / "synthetic-7scenes-prepared"
     default = registry.SYNTHETIC["synthetic-7scenes"]
     assert calls["synth"] == [(default.frames, default.sequences)]
-    assert json.loads((root / registry.SPEC_FILE).read_text())["frames"] == default.frames
-    registry.ensure_synthetic("synthetic-7scenes", progress=False)
+    assert json.loads((root / render_plan.SPEC_FILE).read_text())["frames"] == default.frames
+    render_plan.ensure_synthetic("synthetic-7scenes", progress=False)
     assert len(calls["synth"]) == 1 and len(calls["prepare"]) == 1
 
 
@@ -145,12 +145,12 @@ def test_a_finished_render_and_prepare_keep_their_rates_for_the_next_estimate(
     fake_build, monkeypatch
 ):
     home, _ = fake_build
-    plan = registry.plan_synthetic("synthetic-7scenes", None)
+    plan = render_plan.plan_synthetic("synthetic-7scenes", None)
     clock = iter([0.0, 100.0, 100.0, 150.0])  # render 100 s, prepare 50 s
-    monkeypatch.setattr(registry.time, "perf_counter", lambda: next(clock))
-    monkeypatch.setattr(registry, "load", lambda: 0.0)
+    monkeypatch.setattr(render_plan.time, "perf_counter", lambda: next(clock))
+    monkeypatch.setattr(render_plan, "load", lambda: 0.0)
     monkeypatch.setattr(rates, "cores", lambda: 64)  # an idle machine: no slowdown
-    registry.ensure_synthetic("synthetic-7scenes", progress=False)
+    render_plan.ensure_synthetic("synthetic-7scenes", progress=False)
     assert rates.rates(home) == rates.Rates(
         100.0 * plan.workers / plan.frames, 50.0 * plan.prepare_processes / plan.fragments, True
     )
@@ -158,7 +158,7 @@ def test_a_finished_render_and_prepare_keep_their_rates_for_the_next_estimate(
 
 def test_changed_spec_rebuilds_pairs(fake_build, monkeypatch):
     home, calls = fake_build
-    root = registry.ensure_synthetic("synthetic-7scenes", progress=False)
+    root = render_plan.ensure_synthetic("synthetic-7scenes", progress=False)
     stale = root / "data" / "old-pair.npy"
     stale.parent.mkdir(parents=True)
     stale.write_bytes(b"x")
@@ -167,7 +167,7 @@ def test_changed_spec_rebuilds_pairs(fake_build, monkeypatch):
         "synthetic-7scenes",
         dataclasses.replace(registry.SYNTHETIC["synthetic-7scenes"], frames=600),
     )
-    registry.ensure_synthetic("synthetic-7scenes", progress=False)
+    render_plan.ensure_synthetic("synthetic-7scenes", progress=False)
     assert calls["synth"][-1][0] == 600 and len(calls["prepare"]) == 2
     assert not stale.exists()  # pairs of the old spec are gone, not mixed with the new ones
 
@@ -178,19 +178,19 @@ def test_legacy_folder_without_spec_is_rebuilt(fake_build):
     (legacy / "metadata").mkdir(parents=True)
     (legacy / "metadata" / "train.pkl").write_bytes(b"")
     (legacy / "summary.json").write_text(summary_json(True))
-    registry.ensure_synthetic("synthetic-7scenes", progress=False)
-    assert len(calls["prepare"]) == 1 and (legacy / registry.SPEC_FILE).is_file()
+    render_plan.ensure_synthetic("synthetic-7scenes", progress=False)
+    assert len(calls["prepare"]) == 1 and (legacy / render_plan.SPEC_FILE).is_file()
 
 
 def test_interrupted_prepare_resumes_in_place(fake_build):
     home, calls = fake_build
     calls["complete"] = False
-    root = registry.ensure_synthetic("synthetic-7scenes", progress=False)
+    root = render_plan.ensure_synthetic("synthetic-7scenes", progress=False)
     kept = root / "data" / "done-pair.npy"
     kept.parent.mkdir(parents=True)
     kept.write_bytes(b"x")
     calls["complete"] = True
-    registry.ensure_synthetic("synthetic-7scenes", progress=False)
+    render_plan.ensure_synthetic("synthetic-7scenes", progress=False)
     assert (
         len(calls["prepare"]) == 2 and kept.exists()
     )  # same spec: the prepare resumes, nothing deleted
@@ -220,7 +220,7 @@ def test_plan_of_a_first_office_run(tmp_path, monkeypatch):
     (chess and kitchen 32 sequences, fire, heads, pumpkin, stairs 13, office 56), 110 x 16
     fragments."""
     monkeypatch.setenv("MINCD_DATA", str(tmp_path))
-    plan = registry.plan_synthetic("synthetic", OFFICE_RUN)
+    plan = render_plan.plan_synthetic("synthetic", OFFICE_RUN)
     assert (plan.frames, plan.total_frames, plan.fragments, len(plan.prepare), plan.full) == (
         11000,
         17200,
@@ -228,11 +228,11 @@ def test_plan_of_a_first_office_run(tmp_path, monkeypatch):
         110,
         False,
     )
-    assert registry.plan_synthetic("synthetic", None).frames == 17200
-    assert registry.plan_synthetic("synthetic", {"test": ("office",)}).render == {
+    assert render_plan.plan_synthetic("synthetic", None).frames == 17200
+    assert render_plan.plan_synthetic("synthetic", {"test": ("office",)}).render == {
         ("office", k): 100 for k in range(5, 19)
     }
-    monkeypatch.setattr(registry, "load", lambda: 0.0)  # an idle machine
+    monkeypatch.setattr(render_plan, "load", lambda: 0.0)  # an idle machine
     assert plan.describe().splitlines() == [
         f"synthetic-7scenes: rendering 11000 of its 17200 frames, the 110 sequences asked for "
         f"(chess, fire, heads, pumpkin, kitchen, stairs 5-13; office 1-56), at 640x480 in 2 "
@@ -255,7 +255,7 @@ def test_the_estimate_uses_the_rate_measured_here_and_the_load_now(tmp_path, mon
     rates.record(tmp_path, "render_s_per_frame", 200.0, 1000, 2, 2.0)
     rates.record(tmp_path, "prepare_s_per_fragment", 50.0, 100, 2, 0.0)
     assert rates.rates(tmp_path) == rates.Rates(0.2, 1.0, True)
-    plan = registry.plan_synthetic("synthetic", OFFICE_RUN)
+    plan = render_plan.plan_synthetic("synthetic", OFFICE_RUN)
     assert plan.estimate_s(1.0) == 8.0 + (11000 * 0.2 + 8 * 1.5) / 2 * 1.5 + 1760 * 1.0 / 2 * 1.5
     assert plan.estimate_s(0.0) == 8.0 + (11000 * 0.2 + 8 * 1.5) / 2 + 1760 * 1.0 / 2
     monkeypatch.setattr(rates, "machine", lambda: "another CPU")  # its rates are not this one's
@@ -267,7 +267,7 @@ def test_unknown_scene_is_an_error_before_anything_is_rendered(tmp_path, monkeyp
 
     monkeypatch.setenv("MINCD_DATA", str(tmp_path))
     with pytest.raises(InputError, match="expected a scene of synthetic-7scenes"):
-        registry.plan_synthetic("synthetic", {"train": ("bogus",)})
+        render_plan.plan_synthetic("synthetic", {"train": ("bogus",)})
     assert list(tmp_path.iterdir()) == []
 
 
@@ -280,7 +280,7 @@ def test_announced_before_rendering_then_only_the_asked_sequences(fake_build, ca
         "synthesize",
         lambda *a, **k: (seen.append(capsys.readouterr().out), fake(*a, **k)),
     )
-    root = registry.ensure_synthetic("synthetic", progress=True, need=OFFICE_RUN)
+    root = render_plan.ensure_synthetic("synthetic", progress=True, need=OFFICE_RUN)
     assert seen[0].startswith("synthetic-7scenes: rendering 11000 of its 17200 frames")
     assert "safe to interrupt: a rerun continues where it stopped" in seen[0]
     office = {("office", k) for k in range(1, 57)}
@@ -294,7 +294,7 @@ def test_announced_before_rendering_then_only_the_asked_sequences(fake_build, ca
         calls["layout"][0] == registry.SYNTHETIC["synthetic-7scenes"].layout()
     )  # the grown splits
     assert len(calls["sequences"][0]) == 110 and "office/seq-01" in calls["sequences"][0]
-    assert json.loads((root / registry.PARTS_FILE).read_text())["sequences"] == sorted(
+    assert json.loads((root / render_plan.PARTS_FILE).read_text())["sequences"] == sorted(
         calls["sequences"][0]
     )
     summary = json.loads((root / "summary.json").read_text())
@@ -304,24 +304,24 @@ def test_announced_before_rendering_then_only_the_asked_sequences(fake_build, ca
         172,
     )
     # what is there is not asked again; a run on chess renders chess's 23 train sequences only
-    registry.ensure_synthetic("synthetic", progress=False, need={"test": ("office",)})
+    render_plan.ensure_synthetic("synthetic", progress=False, need={"test": ("office",)})
     assert len(calls["synth"]) == 1
-    registry.ensure_synthetic("synthetic", progress=False, need={"train": ("chess",)})
+    render_plan.ensure_synthetic("synthetic", progress=False, need={"train": ("chess",)})
     chess_train = [*range(1, 5), *range(14, 33)]
     assert calls["only"][1] == {("chess", k) for k in chess_train}
     assert calls["sequences"][1] == [f"chess/seq-{k:02d}" for k in chess_train]
     # everything: the 39 sequences not prepared yet (fire, heads, pumpkin, stairs 1-4, kitchen's 23
     # train sequences), and nothing of the 133 that are (their frames may be gone), after which the
     # folder is complete
-    registry.ensure_synthetic("synthetic", progress=False)
+    render_plan.ensure_synthetic("synthetic", progress=False)
     rest = {(s, k) for s in ("fire", "heads", "pumpkin", "stairs") for k in range(1, 5)} | {
         ("kitchen", k) for k in (*range(1, 5), *range(14, 33))
     }
     assert calls["only"][2] == rest and len(rest) == 39
     assert sorted(calls["sequences"][2]) == sorted(f"{s}/seq-{k:02d}" for s, k in rest)
     assert (
-        not (root / registry.PARTS_FILE).exists()
-        and registry.plan_synthetic("synthetic", None).done
+        not (root / render_plan.PARTS_FILE).exists()
+        and render_plan.plan_synthetic("synthetic", None).done
     )
 
 
@@ -347,10 +347,10 @@ def test_a_grown_pretraining_set_prepares_only_its_new_rooms(fake_build, pretrai
     Fewer rooms, or any other change of the spec, is another set: rebuilt."""
     home, calls = fake_build
     pretrain_rooms(5)
-    root = registry.ensure_synthetic("synthetic-pretrain", progress=False)
+    root = render_plan.ensure_synthetic("synthetic-pretrain", progress=False)
     assert (calls["only"], calls["sequences"]) == ([None], [None])
     pretrain_rooms(6)
-    plan = registry.plan_synthetic("synthetic-pretrain")
+    plan = render_plan.plan_synthetic("synthetic-pretrain")
     new = {
         (f"{style}-r5", k)
         for style in (
@@ -373,30 +373,30 @@ def test_a_grown_pretraining_set_prepares_only_its_new_rooms(fake_build, pretrai
     kept = root / "data" / "kept-pair.npy"
     kept.parent.mkdir(parents=True)
     kept.write_bytes(b"x")
-    registry.ensure_synthetic("synthetic-pretrain", progress=False)
+    render_plan.ensure_synthetic("synthetic-pretrain", progress=False)
     assert calls["only"][1] == new and sorted(calls["sequences"][1]) == sorted(
         f"{s}/seq-0{k}" for s, k in new
     )
-    assert kept.exists() and json.loads((root / registry.SPEC_FILE).read_text())["rooms"] == 6
+    assert kept.exists() and json.loads((root / render_plan.SPEC_FILE).read_text())["rooms"] == 6
     assert (
-        not (root / registry.PARTS_FILE).exists()
-        and registry.plan_synthetic("synthetic-pretrain").done
+        not (root / render_plan.PARTS_FILE).exists()
+        and render_plan.plan_synthetic("synthetic-pretrain").done
     )
     pretrain_rooms(5)
-    assert registry.plan_synthetic("synthetic-pretrain").rebuild
+    assert render_plan.plan_synthetic("synthetic-pretrain").rebuild
     pretrain_rooms(7)
-    spec = json.loads((root / registry.SPEC_FILE).read_text())
-    (root / registry.SPEC_FILE).write_text(json.dumps({**spec, "voxel": 0.01}))
-    assert registry.plan_synthetic("synthetic-pretrain").rebuild
+    spec = json.loads((root / render_plan.SPEC_FILE).read_text())
+    (root / render_plan.SPEC_FILE).write_text(json.dumps({**spec, "voxel": 0.01}))
+    assert render_plan.plan_synthetic("synthetic-pretrain").rebuild
 
 
 def test_a_complete_folder_from_before_is_not_touched(fake_build):
     """The folders the full prepare wrote (no parts file, summary complete) count as complete."""
     home, calls = fake_build
-    root = registry.ensure_synthetic("synthetic-7scenes", progress=False)
-    assert registry.plan_synthetic("synthetic", OFFICE_RUN).done
-    registry.ensure_synthetic("synthetic", progress=False, need=OFFICE_RUN)
-    assert len(calls["synth"]) == 1 and not (root / registry.PARTS_FILE).exists()
+    root = render_plan.ensure_synthetic("synthetic-7scenes", progress=False)
+    assert render_plan.plan_synthetic("synthetic", OFFICE_RUN).done
+    render_plan.ensure_synthetic("synthetic", progress=False, need=OFFICE_RUN)
+    assert len(calls["synth"]) == 1 and not (root / render_plan.PARTS_FILE).exists()
 
 
 @pytest.fixture()
@@ -431,7 +431,7 @@ def test_sequence_by_sequence_gives_the_pairs_of_one_full_prepare(tiny_render, t
     from mincd_bench.data.prepare import PrepareOptions, prepare_dataset
     from mincd_bench.data.prepared import available_scenes
 
-    root = registry.ensure_synthetic(
+    root = render_plan.ensure_synthetic(
         "synthetic", progress=False, need={"train": ("office",), "test": ("office", "chess")}
     )
     raw = tiny_render
@@ -442,7 +442,7 @@ def test_sequence_by_sequence_gives_the_pairs_of_one_full_prepare(tiny_render, t
         "office/seq-03",
     ]
     assert available_scenes(root) == {"train": ["office"], "val": [], "test": ["chess", "office"]}
-    registry.ensure_synthetic("synthetic", progress=False, need={"train": ("chess",)})
+    render_plan.ensure_synthetic("synthetic", progress=False, need={"train": ("chess",)})
     assert available_scenes(root) == {
         "train": ["chess", "office"],
         "val": [],
@@ -487,11 +487,11 @@ def test_a_prepared_sequence_needs_no_frames(tiny_render):
         ]
 
     office, raw = {"train": ("office",), "test": ("office",)}, tiny_render
-    root = registry.ensure_synthetic("synthetic", progress=False, need=office)
+    root = render_plan.ensure_synthetic("synthetic", progress=False, need=office)
     before = contents(load_pairs(root, "train"))
     shutil.rmtree(raw / "office")
-    assert registry.plan_synthetic("synthetic", office).done
-    registry.ensure_synthetic("synthetic", progress=False, need={"train": ("office", "chess")})
+    assert render_plan.plan_synthetic("synthetic", office).done
+    render_plan.ensure_synthetic("synthetic", progress=False, need={"train": ("office", "chess")})
     assert sorted(str(p.relative_to(raw)) for p in raw.glob("*/seq-*")) == [
         "chess/seq-01",
         "chess/seq-02",
@@ -510,24 +510,24 @@ def test_an_interrupted_partial_prepare_is_prepared_again(fake_build, monkeypatc
 
     monkeypatch.setattr(prepare_mod, "prepare_dataset", cut_short)
     with pytest.raises(KeyboardInterrupt):
-        registry.ensure_synthetic("synthetic", progress=False, need=OFFICE_RUN)
-    assert not registry.plan_synthetic("synthetic", OFFICE_RUN).done
+        render_plan.ensure_synthetic("synthetic", progress=False, need=OFFICE_RUN)
+    assert not render_plan.plan_synthetic("synthetic", OFFICE_RUN).done
     monkeypatch.setattr(prepare_mod, "prepare_dataset", fake)
-    registry.ensure_synthetic("synthetic", progress=False, need=OFFICE_RUN)
+    render_plan.ensure_synthetic("synthetic", progress=False, need=OFFICE_RUN)
     assert len(calls["prepare"]) == 2 and calls["sequences"][0] == calls["sequences"][1]
-    assert registry.plan_synthetic("synthetic", OFFICE_RUN).done
+    assert render_plan.plan_synthetic("synthetic", OFFICE_RUN).done
 
 
 def test_a_folder_of_an_older_prepared_format_counts_as_unprepared_so_a_run_upgrades_it(tmp_path):
     folder = tmp_path / "synthetic-7scenes-prepared"
     (folder / "metadata").mkdir(parents=True)
     (folder / "metadata" / "train.pkl").write_bytes(b"")
-    (folder / registry.PARTS_FILE).write_text(json.dumps({"sequences": ["office/seq-01"]}))
+    (folder / render_plan.PARTS_FILE).write_text(json.dumps({"sequences": ["office/seq-01"]}))
     (folder / "prepare.json").write_text(
         json.dumps({"format_version": prepare_mod.PREPARED_FORMAT})
     )
-    assert registry._prepared_parts("synthetic-7scenes", folder, None) == {"office/seq-01"}
+    assert render_plan._prepared_parts("synthetic-7scenes", folder, None) == {"office/seq-01"}
     (folder / "prepare.json").write_text(
         json.dumps({"format_version": prepare_mod.PREPARED_FORMAT - 1})
     )
-    assert registry._prepared_parts("synthetic-7scenes", folder, None) == set()
+    assert render_plan._prepared_parts("synthetic-7scenes", folder, None) == set()

@@ -34,7 +34,7 @@ STAND_IN_SCENES = tuple(f"S{k}" for k in range(1, 8))
 # (r30-r59 added) until its step 109200, 75 (r60-r74 added) until its step 114800, and 90 (r75-r89
 # added) from there (docs/trunk.md). A room's seed and scene index do not depend on the room count,
 # so earlier rooms render as before, the held-out set stays, and a prepared set that grows keeps
-# what it has prepared (data/registry.py). `pretrain.rooms` (A-B) trains on a block of the rooms
+# what it has prepared (data/render_plan.py). `pretrain.rooms` (A-B) trains on a block of the rooms
 # only, and only that block and the held-out rooms are rendered: a 2-core session on a fresh machine
 # renders a block it can afford (300 rooms ~1.5 h, estimated) instead of the whole set.
 PRETRAIN = "pretrain"
