@@ -31,6 +31,7 @@ METHODS = (
     ("diffpnp", "+Diff. PnP"),
     ("bpnp", "+BPnPNet"),
     ("mincd", "+MinCD-Net"),
+    ("matr_sn", "MATR+SN"),
 )
 PAPER_ROWS = {
     "matr": "Baseline",
@@ -154,8 +155,16 @@ def comparison_tables(root: Path) -> list[str]:
             "|---|---|---|---|---|---|",
         ]
         order = [k for k, _ in METHODS if k in comp["methods"]]
-        for key in order + sorted(set(comp["methods"]) - set(order)):
-            m = comp["methods"][key]
+        rows = [(labels.get(k, k), comp["methods"][k]) for k in order]
+        rows += [
+            (labels.get(k, k), comp["methods"][k])
+            for k in sorted(set(comp["methods"]) - set(order))
+        ]
+        rows += [
+            (f"{labels.get(k, k)} vs {labels.get(m['control'], m['control'])} (same inputs)", m)
+            for k, m in sorted(comp.get("matched", {}).items())
+        ]
+        for label, m in rows:
             cells = []
             for metric in ("IR", "RR@0.05", "RR@0.1"):
                 lo, hi = m[f"delta_{metric}_ci"]
@@ -163,10 +172,7 @@ def comparison_tables(root: Path) -> list[str]:
             resolved = " / ".join(
                 "yes" if m[k] else "no" for k in ("resolved_IR", "resolved_RR@0.05", "resolved")
             )
-            out.append(
-                f"| {labels.get(key, key)} | {' | '.join(cells)} | {m['mcnemar_p']:.3f} "
-                f"| {resolved} |"
-            )
+            out.append(f"| {label} | {' | '.join(cells)} | {m['mcnemar_p']:.3f} | {resolved} |")
     return out
 
 

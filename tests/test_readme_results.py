@@ -73,17 +73,22 @@ def test_the_comparison_table_shows_each_paired_difference_its_interval_and_whet
                 "seeds": [0],
                 "test_pairs": 993,
                 "control_mean": {"IR": 0.175, "RR@0.05": 0.04, "RR@0.1": 0.266},
-                "methods": {"diffpnp": method},
+                "methods": {"diffpnp": method, "matr_sn": {**method, "delta_IR": 0.02}},
+                "matched": {"mincd": {**method, "control": "matr_sn", "delta_IR": -0.016}},
             }
         )
     )
     lines = script.comparison_tables(tmp_path)
-    assert lines[-3:] == [
+    assert lines[-5:] == [
         "| method | ΔIR | ΔRR@0.05 | ΔRR@0.1 | McNemar p (RR@0.1) "
         "| resolved (IR / RR@0.05 / RR@0.1) |",
         "|---|---|---|---|---|---|",
         "| +Diff. PnP | +1.2 [+0.4, +2.0] | -1.0 [-3.0, +1.0] | -4.1 [-7.0, -1.2] | 0.006 "
         "| yes / no / yes |",
+        "| MATR+SN | +2.0 [+0.4, +2.0] | -1.0 [-3.0, +1.0] | -4.1 [-7.0, -1.2] | 0.006 "
+        "| yes / no / yes |",
+        "| +MinCD-Net vs MATR+SN (same inputs) | -1.6 [+0.4, +2.0] | -1.0 [-3.0, +1.0] "
+        "| -4.1 [-7.0, -1.2] | 0.006 | yes / no / yes |",
     ]
     text = " ".join(lines)
     assert (

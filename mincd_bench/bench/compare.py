@@ -54,6 +54,9 @@ PAIRED_METRICS = METRICS  # what Table 1's paired section shows
 CSV_COLUMNS = ("method", "seed", "scene", "pair", "IR", "RMSE") + RR_METRICS
 TABLE = 1  # the runs of a train scene are Table 1's
 NONZERO_KEY = ("training_stats", "mincd_losses_nonzero_share")  # in MinCD-Net's run record
+# a variant against the control that reads the same inputs (the paper's RGB and normals): what its
+# own modules and losses add, the inputs set apart
+MATCHED = {"mincd": "matr_sn"}
 CHECK_TOL = 1e-9
 
 
@@ -289,6 +292,7 @@ class Comparison:
     results: dict[str, Versus]
     nonzero: dict[int, Any] = field(default_factory=dict)  # MinCD-Net's, per seed
     control: str = CONTROL
+    matched: dict[str, Versus] = field(default_factory=dict)  # :data:`MATCHED`, where both ran
 
     @property
     def test_pairs(self) -> int:
@@ -336,6 +340,9 @@ class Comparison:
             "test_pairs_per_scene": self.per_scene(),
             "seeds": list(self.seeds),
             "methods": {m: self.results[m].to_json() for m in self.methods},
+            "matched": {
+                m: {"control": v.control, **v.to_json()} for m, v in sorted(self.matched.items())
+            },
             "control_mean": means(self.rows[self.control]),
             "mincd_losses_nonzero_share": self.nonzero_share(),
             "mincd_losses_nonzero_share_per_seed": {
@@ -373,8 +380,12 @@ class Comparison:
         for m in METRICS:
             table.add_column(f"Δ{m}", justify="right")
         table.add_column("McNemar p\n@.05 / @.1", justify="right")
-        for method in self.methods:
-            v = self.results[method]
+        rows = [(PAPER_NAMES.get(m, m), self.results[m]) for m in self.methods]
+        rows += [
+            (f"{PAPER_NAMES.get(m, m)}\nvs {PAPER_NAMES.get(v.control, v.control)}", v)
+            for m, v in sorted(self.matched.items())
+        ]
+        for name, v in rows:
             cells = []
             for m in METRICS:
                 d = v.get(m)
@@ -388,7 +399,7 @@ class Comparison:
                     text.append(f"\n({100 * lo:+.1f}…{100 * hi:+.1f})", style="dim")
                 cells.append(text)
             ps = " / ".join(f"{v.get(m).mcnemar.p:.3f}" for m in RR_METRICS)
-            table.add_row(PAPER_NAMES.get(method, method), *cells, ps)
+            table.add_row(name, *cells, ps)
         console.print(table)
         control = means(self.rows[self.control])
         console.print(
@@ -402,7 +413,12 @@ class Comparison:
             Text(
                 "Δ = method − control in percentage points, seeds averaged per pair; [95 % paired "
                 "bootstrap interval]; (…) range of the per-seed Δ; ✓ resolved: the interval "
-                "excludes 0; McNemar: exact test of the RR successes."
+                "excludes 0; McNemar: exact test of the RR successes"
+                + (
+                    "; a 'vs' row: against the control that reads the same inputs."
+                    if self.matched
+                    else "."
+                )
             )
         )
         share = self.nonzero_share()
@@ -532,13 +548,25 @@ def compare(
         runs.setdefault(method, {})[seed] = run.spec.run_id
         rows.setdefault(method, {})[seed] = pair_rows(run_dir(run.spec))
     results = {m: versus(m, rows[m], rows[CONTROL]) for m in methods}
+    matched = {
+        m: versus(m, rows[m], rows[c], c) for m, c in MATCHED.items() if m in methods and c in rows
+    }
     nonzero = (
         {s: nonzero_share(run_dir(planned[("mincd", s)].spec) / "record.json") for s in seeds}
         if "mincd" in methods
         else {}
     )
     return Comparison(
-        train, env.profile, env.sources.data, tuple(seeds), methods, runs, rows, results, nonzero
+        train,
+        env.profile,
+        env.sources.data,
+        tuple(seeds),
+        methods,
+        runs,
+        rows,
+        results,
+        nonzero,
+        matched=matched,
     )
 
 

@@ -54,7 +54,9 @@ OFFSETS = {
         np.nan,
     ],  # 3 more at 0.1 m
 }
-OUTLIERS = {"matr": 0.5, "diffpnp": 0.4, "bpnp": 0.6, "mincd": 0.3}
+OUTLIERS = {"matr": 0.5, "diffpnp": 0.4, "bpnp": 0.6, "mincd": 0.3, "matr_sn": 0.35}
+# MATR+SN (the paper's inputs, MATR's losses): two more successes at 0.1 m than MATR
+OFFSETS["matr_sn"] = [0, 0, 0, 0.07, 0.07, 0.07, 0.07, 0.07, 0.5, np.nan, np.nan, np.nan]
 
 
 def make_run(spec, method, seed):
@@ -217,3 +219,31 @@ def test_nonzero_share_is_read_from_the_record(tmp_path):
     assert nonzero_share(path) == 0.97
     path.write_text(json.dumps({"training_stats": {}}))
     assert nonzero_share(path) is None
+
+
+def test_mincd_is_also_compared_with_the_control_of_its_own_inputs(results_dir, capsys):
+    """With MATR+SN in the comparison, +MinCD-Net is also set against it on the same pairs: its
+    own modules and losses, the inputs set apart (``matched``)."""
+    planned = plan_runs(
+        "office", ("mincd", "matr_sn"), SEEDS, Environment(profile="smoke", seeds=SEEDS)
+    )
+    for key, run in planned.items():
+        make_run(run.spec, *key)
+    args = ["compare", "--train", "office", "--profile", "smoke", "--methods", "mincd,matr_sn"]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert "+MinCD-Net" in out and "vs MATR+SN" in out
+    body = json.loads((results_dir / "bench" / "comparison" / "office.json").read_text())
+    matched = body["matched"]["mincd"]
+    assert matched["control"] == "matr_sn"
+    # one more success at 0.1 m (pair 8) and none fewer: b = 1, c = 0 in both seeds
+    assert matched["discordant"]["RR@0.1"] == {"method_only": 1, "control_only": 0}
+    assert matched["delta_RR@0.1"] == pytest.approx(1 / 12, abs=1e-12)
+    rows = list(csv.DictReader((results_dir / "bench" / "comparison" / "office.csv").open()))
+    ir = {(r["method"], r["seed"], r["pair"]): float(r["IR"]) for r in rows}
+    pairs = sorted({r["pair"] for r in rows})
+    want = np.mean(
+        [np.mean([ir[("mincd", s, p)] - ir[("matr_sn", s, p)] for s in "01"]) for p in pairs]
+    )
+    assert matched["delta_IR"] == pytest.approx(want, abs=1e-11)
+    assert body["methods"]["mincd"]["delta_RR@0.1"] == pytest.approx(3 / 12, abs=1e-12)
