@@ -418,8 +418,14 @@ def test_the_committed_office_weights_stand_for_todays_cpu_runs(monkeypatch):
     again (or remove them), never leave weights that no run reuses."""
     monkeypatch.setenv("MINCD_STAGE2", str(ROOT / "results" / "stage2"))
     committed = sorted(p.stem for p in (ROOT / "results" / "stage2" / "office").glob("*.pt"))
-    assert committed == ["bpnp-seed0", "diffpnp-seed0", "matr-seed0"]
+    assert committed == [
+        "bpnp-seed0",
+        "diffpnp-seed0",
+        "matr-seed0",
+        "matr_sn-seed0",
+        "mincd-seed0",
+    ]
     for name in committed:
-        method = name.removesuffix("-seed0")
-        found, why = find_committed(RunSpec(method, ("office",), (), "synthetic", "cpu", 0))
+        method, seed = name.rsplit("-seed", 1)
+        found, why = find_committed(RunSpec(method, ("office",), (), "synthetic", "cpu", int(seed)))
         assert why is None and found is not None and found.record["method"] == method
