@@ -56,7 +56,7 @@ def share(mask: np.ndarray) -> float:
 def measure(profile: str, data: str, overrides: list[str], seed: int = 0) -> dict:
     import torch
 
-    from mincd_bench.bench.pretrain import PretrainDataModule
+    from mincd_bench.bench.running.pretrain import PretrainDataModule
     from mincd_bench.config import load_config
     from mincd_bench.geometry.camera import apply_transform
     from mincd_bench.methods.base import MatrMethod
@@ -289,7 +289,7 @@ def main() -> None:
     results = [
         measure(args.profile, d, args.overrides) for d in (args.data or ["synthetic-pretrain"])
     ]
-    from mincd_bench.bench.measurements import bench_meta, write_bench
+    from mincd_bench.bench.reporting.measurements import bench_meta, write_bench
 
     meta = bench_meta()
     write_bench(args.out, {"meta": meta, "results": results}, markdown(results, meta), "border")

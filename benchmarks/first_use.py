@@ -37,7 +37,7 @@ FIRST_STEP = """
 import sys, time
 t0 = time.time()
 import lightning as L
-import mincd_bench.bench.harness as train_mod
+import mincd_bench.bench.running.harness as train_mod
 import mincd_bench.data.synthetic as synth_mod
 import mincd_bench.data.prepare as prep_mod
 marks = {}

@@ -22,8 +22,8 @@ import statistics
 import time
 from pathlib import Path
 
-from mincd_bench.bench.records import read_record
-from mincd_bench.bench.step_timing import FULL_LOSS, METHODS, build_method, train_step
+from mincd_bench.bench.reporting.records import read_record
+from mincd_bench.bench.running.step_timing import FULL_LOSS, METHODS, build_method, train_step
 from mincd_bench.optim import adam
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -380,7 +380,7 @@ def main() -> None:
         }
     busy_after = other_busy_cores()
     try:
-        from mincd_bench.bench.records import git_commit
+        from mincd_bench.bench.reporting.records import git_commit
 
         commit = git_commit()
     except ImportError:

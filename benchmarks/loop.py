@@ -40,7 +40,7 @@ def measure(args) -> dict:
     import torch
     from lightning.pytorch.profilers import SimpleProfiler
 
-    from mincd_bench.bench.harness import build_trainer
+    from mincd_bench.bench.running.harness import build_trainer
     from mincd_bench.config import load_config
     from mincd_bench.data.datamodule import I2PDataModule
     from mincd_bench.methods.base import MatrMethod

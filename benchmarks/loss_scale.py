@@ -220,7 +220,7 @@ def main() -> None:
     args = ap.parse_args()
 
     result = measure(args.profile, args.data, args.steps, args.overrides, args.seed)
-    from mincd_bench.bench.measurements import bench_meta, write_bench
+    from mincd_bench.bench.reporting.measurements import bench_meta, write_bench
 
     meta = bench_meta()
     write_bench(args.out, {"meta": meta, "result": result}, markdown(result, meta), "loss-scale")

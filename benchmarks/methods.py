@@ -10,11 +10,11 @@ RANSAC, Sinkhorn, keypoint detection, ...: the functions :data:`SECTIONS` names,
 the time of a function is its own, without the sections it calls). Reported: the step's median and
 spread (min, max, IQR), the ratio to MATR's median (``ratio = step_ms / matr step_ms``) with a 95 %
 bootstrap interval over the paired steps (step k of a method and step k of MATR ran on the same
-batch back to back: the pairs are resampled, :mod:`mincd_bench.bench.paired`), the verdict against
-the paper's ratio (met / met within noise / missed within noise / not met), the extra parameters,
-the peak memory, and the split of each variant's extra time (variant - MATR). The cpu profile times
-30 steps a method by default: with 6, the interval of a ratio was wider than the gaps between the
-methods.
+batch back to back: the pairs are resampled, :mod:`mincd_bench.bench.reporting.paired`), the verdict
+against the paper's ratio (met / met within noise / missed within noise / not met), the extra
+parameters, the peak memory, and the split of each variant's extra time (variant - MATR). The cpu
+profile times 30 steps a method by default: with 6, the interval of a ratio was wider than the gaps
+between the methods.
 
 Post-warm-up state, made explicit:
 
@@ -58,8 +58,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
-from mincd_bench.bench.paired import paired_ratio  # noqa: E402
-from mincd_bench.bench.step_timing import FULL_LOSS, METHODS, build_method, train_step  # noqa: E402
+from mincd_bench.bench.reporting.paired import paired_ratio  # noqa: E402
+from mincd_bench.bench.running.step_timing import FULL_LOSS, METHODS, build_method, train_step  # noqa: E402
 from mincd_bench.optim import adam  # noqa: E402
 
 OUT = ROOT / "results" / "bench"
@@ -585,7 +585,8 @@ def markdown(body: dict) -> str:
 
 
 def _interval_text(d: dict) -> str:
-    """``x1.23 [1.10, 1.31]`` from a :class:`~mincd_bench.bench.paired.PairedRatio` dict."""
+    """``x1.23 [1.10, 1.31]`` from a :class:`~mincd_bench.bench.reporting.paired.PairedRatio`
+    dict."""
     if d["low"] is None:
         return f"x{d['ratio']:.2f} [n = {d['pairs']}: no interval]"
     return f"x{d['ratio']:.2f} [{d['low']:.2f}, {d['high']:.2f}]"

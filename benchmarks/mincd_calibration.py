@@ -245,7 +245,7 @@ def main() -> None:
     args = ap.parse_args()
 
     results = [measure(d, args.splits, args.max_pairs) for d in args.data]
-    from mincd_bench.bench.measurements import bench_meta, write_bench
+    from mincd_bench.bench.reporting.measurements import bench_meta, write_bench
 
     meta = bench_meta()
     write_bench(

@@ -87,7 +87,7 @@ def measure(profile: str, data: str, steps: int) -> dict:
     from torch.profiler import profile as torch_profile
 
     import mincd_bench
-    from mincd_bench.bench.step_timing import FULL_LOSS, build_method
+    from mincd_bench.bench.running.step_timing import FULL_LOSS, build_method
     from mincd_bench.config import load_config
     from mincd_bench.data.datamodule import I2PDataModule
 
@@ -160,7 +160,7 @@ def unpack(rev: str, into: Path) -> Path:
 
 
 def child(tree: Path, args) -> dict:
-    from mincd_bench.data.registry import data_home
+    from mincd_bench.data.standins import data_home
 
     env = {
         **os.environ,
@@ -273,7 +273,7 @@ def main() -> None:
         return
     import torch
 
-    from mincd_bench.bench.records import results_dir
+    from mincd_bench.bench.reporting.records import results_dir
 
     with tempfile.TemporaryDirectory(prefix="op-calls-") as tmp:
         trees = {"before": unpack(args.before, Path(tmp)), "after": ROOT}

@@ -71,7 +71,7 @@ def flattens_at(rows: list[dict], tol: float, key: str = "IR") -> int | None:
 
 def collect(spec, flat: float) -> dict:
     """One method's curve from its training folder and ``trained.json``."""
-    from mincd_bench.bench.records import training_dir
+    from mincd_bench.bench.reporting.records import training_dir
 
     folder = training_dir(spec)
     done = folder / "trained.json"
@@ -203,9 +203,9 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
 
-    from mincd_bench.bench.execute import run_and_write
-    from mincd_bench.bench.measurements import bench_meta, write_bench
-    from mincd_bench.bench.records import RunSpec
+    from mincd_bench.bench.reporting.measurements import bench_meta, write_bench
+    from mincd_bench.bench.reporting.records import RunSpec
+    from mincd_bench.bench.running.execute import run_and_write
     from mincd_bench.commands.run import stage2_on
 
     overrides = tuple(args.set_) + tuple(

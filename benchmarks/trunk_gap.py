@@ -96,7 +96,7 @@ def measure(
 ) -> list[dict]:
     """One row per trunk: its scores on each set (``row["sets"]`` names them in order). ``groups``:
     name -> regex on the scene name, one train set per group (default: every training room)."""
-    from mincd_bench.bench.pretrain import PretrainDataModule, spread
+    from mincd_bench.bench.running.pretrain import PretrainDataModule, spread
     from mincd_bench.config import load_config
     from mincd_bench.data.pairs import PairDataset
     from mincd_bench.errors import InputError
@@ -205,7 +205,7 @@ def main() -> None:
     )
     ap.add_argument("--out", type=Path, default=OUT / "trunk_gap")
     args = ap.parse_args()
-    from mincd_bench.bench.measurements import bench_meta, write_bench
+    from mincd_bench.bench.reporting.measurements import bench_meta, write_bench
     from mincd_bench.errors import InputError
     from mincd_bench.models.trunk import trunk_path
 

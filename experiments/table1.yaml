@@ -1,6 +1,6 @@
 # Table 1 of the seed (tab:res_1): cross-scene generalisation on 7-Scenes.
 # Train on one scene (chess, office or kitchen), test on all seven; AVG† = mean over the six unseen
-# scenes (per scene first). RR at 0.05 m (the paper's default RR@X). Schema: mincd_bench/bench/specs.py.
+# scenes (per scene first). RR at 0.05 m (the paper's default RR@X). Schema: mincd_bench/bench/reporting/specs.py.
 table: 1
 label: tab:res_1
 title: Cross-scene generalisation on 7-Scenes (train on one scene, test on all seven)

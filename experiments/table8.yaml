@@ -1,5 +1,5 @@
 # Table 8 of the seed (tab:ab_4): computation efficiency. Runtime, parameters and memory of a training step
-# come from `make bench` (results/bench/*.json, see mincd_bench/bench/measurements.py for the fields read),
+# come from `make bench` (results/bench/*.json, see mincd_bench/bench/reporting/measurements.py for the fields read),
 # measured on this machine for the table's profile (the paper: RTX 3080, GPU memory). RR is the office-trained
 # run of Table 1 averaged over the six other scenes (reused), printed in percent as the paper does.
 table: 8

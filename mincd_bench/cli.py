@@ -154,7 +154,7 @@ def main(argv: list[str] | None = None) -> int:
 def _interrupt_line() -> str:
     """What an interruption kept: a training's last save (or that none was made), else the records
     and files finished so far (each is written atomically when done)."""
-    checkpoints = sys.modules.get("mincd_bench.bench.checkpoints")
+    checkpoints = sys.modules.get("mincd_bench.bench.running.checkpoints")
     note = getattr(checkpoints, "interrupt_note", None)
     if note is None:
         return "interrupted: every record and file finished so far is kept"

@@ -2,7 +2,7 @@
 
 ``fcntl.flock`` on a lock file: the kernel drops the lock when its holder exits, however it exits
 (killed, out of memory); the lock file itself stays and is harmless. Used for the run and
-training locks (:mod:`mincd_bench.bench.lock`) and for rendering a synthetic dataset once
+training locks (:mod:`mincd_bench.bench.running.lock`) and for rendering a synthetic dataset once
 (:mod:`mincd_bench.data.render_plan`).
 """
 

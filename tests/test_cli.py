@@ -168,7 +168,7 @@ def test_sigint_during_a_table_exits_130_and_keeps_the_records(tiny_prepared, tm
     import sys
     from pathlib import Path
 
-    from mincd_bench.bench.records import read_record
+    from mincd_bench.bench.reporting.records import read_record
 
     env = {
         **os.environ,

@@ -18,7 +18,7 @@ def test_profiles_inherit_paper_values():
 
 
 def test_overrides_and_digest():
-    from mincd_bench.bench.records import config_digest
+    from mincd_bench.bench.reporting.records import config_digest
 
     a = load_config("smoke", ["train.epochs=3", "data.augment.jitter=0.001"])
     assert a.train.epochs == 3 and a.data.augment.jitter == 0.001
@@ -146,14 +146,14 @@ DIGESTS_BEFORE = [
 
 @pytest.mark.parametrize("profile, overrides, digest", DIGESTS_BEFORE)
 def test_keys_moved_from_code_into_the_profile_keep_the_run_ids(profile, overrides, digest):
-    from mincd_bench.bench.records import RunSpec
+    from mincd_bench.bench.reporting.records import RunSpec
 
     spec = RunSpec("matr", ("chess",), ("fire",), profile=profile, overrides=overrides)
     assert spec._config_digest == digest
 
 
 def test_a_later_key_at_another_value_is_another_config():
-    from mincd_bench.bench.records import RunSpec
+    from mincd_bench.bench.reporting.records import RunSpec
 
     def digest(*overrides):
         return RunSpec("matr", ("chess",), (), profile="cpu", overrides=overrides)._config_digest

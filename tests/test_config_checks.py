@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pytest
 
-from mincd_bench.bench.rescore import check_settings
+from mincd_bench.bench.reporting.rescore import check_settings
 from mincd_bench.config import load_config
 from mincd_bench.errors import InputError
 

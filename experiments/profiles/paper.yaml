@@ -30,7 +30,7 @@ train:
   init: scratch                 # scratch | a trunk file (results/trunk/matr-<profile>.pt) the MATR weights start from
   checkpoint_every_steps: 1000  # last.ckpt every N optimizer steps and at every epoch end, validation or not (a rerun
                                 # resumes there, mid-epoch included); never part of a run's identity
-pretrain:                       # `mincd-bench pretrain` (bench/pretrain.py): the MATR trunk on rooms no evaluation set has
+pretrain:                       # `mincd-bench pretrain` (bench/running/pretrain.py): the MATR trunk on rooms no evaluation set has
   data: synthetic-pretrain      # or a prepared folder (its train split trains, its test split validates)
   epoch_steps: 400              # a pretraining epoch: validation, checkpoint and one lr step at its end
   lr_gamma: 0.98                # StepLR per pretraining epoch
@@ -181,7 +181,7 @@ bpnp:                           # +BPnPNet (methods/bpnp.py): Sinkhorn + declara
   ransac_seed: 0                # cv2.setRNGSeed before each start (official: unseeded)
   max_iterations: 100           # LM cap on the weighted angular cost (official: L-BFGS, <= 100 iterations)
   max_jacobian_norm: 100.0      # clip of each implicit-gradient column (official 100); null = none
-trainer:                        # where and how Lightning runs (mincd_bench/bench/trainer_settings.py); --accelerator etc. set these
+trainer:                        # where and how Lightning runs (mincd_bench/bench/running/trainer_settings.py); --accelerator etc. set these
   accelerator: auto             # auto | cpu | gpu | cuda | mps
   devices: auto                 # auto (CPU: 1; GPUs: every visible one) | N | "0,2"
   num_nodes: 1

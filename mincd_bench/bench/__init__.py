@@ -1,9 +1,12 @@
-"""The bench: runs, their records, the paper tables and the leaderboard.
+"""The bench, in two rooms: running a training and a test, and reporting on what ran.
 
-One run: ``records.py`` (:class:`RunSpec` names it, its config resolved once; :class:`RunRecord`)
--> ``execute.py`` (``run_and_write``, the one execute-and-write path of ``mincd-bench run``,
-``eval`` and every table run; ``execute``) -> ``harness.py`` (training and testing through
-Lightning, placed by ``trainer_settings.py``), under the locks of ``lock.py``.
-A table: ``plan.py`` (the runs its cells need) -> ``runner.py`` (plan, execute, render) ->
-``launchers.py`` (local, slurm, submitit-local) -> ``tables.py`` (rendering).
+- :mod:`~mincd_bench.bench.running`: one run executed and written (``execute``), trained and tested
+  through Lightning (``harness``, placed by ``trainer_settings``; checkpoints, locks, committed
+  stage-2 weights), tables' runs launched (``launchers``, ``placement``, ``progress``) and the
+  trunk pretrained (``pretrain``).
+- :mod:`~mincd_bench.bench.reporting`: runs named and recorded (``records``), the paper tables'
+  specs and plans (``specs``, ``plan``), rendered (``tables``, ``plots``, ``baselines``), the
+  leaderboard, the paired comparison (``compare``, ``paired``), rescoring and figures.
+
+``runner`` joins the two for ``mincd-bench table``: plan, execute what is missing, render.
 """

@@ -1,12 +1,12 @@
 """A table command: plans the runs of paper tables, executes the missing ones, renders the tables.
 
-:func:`run_tables` plans (:mod:`mincd_bench.bench.plan`: every finished run is reused, a run that
-cannot be made here is blocked with the reason the table prints), executes what is missing, each
-distinct run once, with one of the launchers (:mod:`mincd_bench.bench.launchers`), and renders
-every table from the records (:mod:`mincd_bench.bench.tables`). Records are written atomically when
-a run finishes, so a killed table resumes where it stopped and never redoes a finished run. The
-dry run prints the plan, the data each run would render first and where the runs would go
-(:mod:`mincd_bench.bench.placement`).
+:func:`run_tables` plans (:mod:`mincd_bench.bench.reporting.plan`: every finished run is reused, a
+run that cannot be made here is blocked with the reason the table prints), executes what is missing,
+each distinct run once, with one of the launchers (:mod:`mincd_bench.bench.running.launchers`), and
+renders every table from the records (:mod:`mincd_bench.bench.reporting.tables`). Records are
+written atomically when a run finishes, so a killed table resumes where it stopped and never redoes
+a finished run. The dry run prints the plan, the data each run would render first and where the runs
+would go (:mod:`mincd_bench.bench.running.placement`).
 """
 
 from __future__ import annotations
@@ -16,19 +16,25 @@ from collections import Counter
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from mincd_bench.bench.estimates import Estimates
-from mincd_bench.bench.execute import Executor, data_needs
-from mincd_bench.bench.launchers import LAUNCHERS, Outcome, _duration, execute_runs, submitit_folder
-from mincd_bench.bench.placement import (
+from mincd_bench.bench.reporting.estimates import Estimates
+from mincd_bench.bench.reporting.plan import Environment, TablePlan, plan_table
+from mincd_bench.bench.reporting.records import all_records, find_record, results_dir
+from mincd_bench.bench.reporting.specs import DATASETS, TableSpec
+from mincd_bench.bench.reporting.tables import render_and_write
+from mincd_bench.bench.running.execute import Executor, data_needs
+from mincd_bench.bench.running.launchers import (
+    LAUNCHERS,
+    Outcome,
+    _duration,
+    execute_runs,
+    submitit_folder,
+)
+from mincd_bench.bench.running.placement import (
     SlurmOptions,
     describe_local,
     describe_submitit,
     visible_gpus,
 )
-from mincd_bench.bench.plan import Environment, TablePlan, plan_table
-from mincd_bench.bench.records import all_records, find_record, results_dir
-from mincd_bench.bench.specs import DATASETS, TableSpec
-from mincd_bench.bench.tables import render_and_write
 from mincd_bench.config import load_config
 from mincd_bench.errors import InputError
 from mincd_bench.rank import is_rank_zero

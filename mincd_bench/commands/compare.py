@@ -35,10 +35,10 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         results/bench/comparison/TRAIN.csv and .json."""
         from rich.console import Console
 
-        from mincd_bench.bench.compare import compare as run_compare
-        from mincd_bench.bench.compare import write_comparison
-        from mincd_bench.bench.plan import Environment
-        from mincd_bench.bench.records import writable_results_dir
+        from mincd_bench.bench.reporting.compare import compare as run_compare
+        from mincd_bench.bench.reporting.compare import write_comparison
+        from mincd_bench.bench.reporting.plan import Environment
+        from mincd_bench.bench.reporting.records import writable_results_dir
         from mincd_bench.commands.table import data_sources
         from mincd_bench.config import load_config
         from mincd_bench.methods import check_method

@@ -37,8 +37,13 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         """Draw each chosen test pair once per run: the image, the run's correspondences coloured
         inlier (< 5 cm) / outlier, and the fragment projected under the estimated pose (no model
         run)."""
-        from mincd_bench.bench.figure import FigureRun, default_pairs, default_path, draw_figure
-        from mincd_bench.bench.records import (
+        from mincd_bench.bench.reporting.figure import (
+            FigureRun,
+            default_pairs,
+            default_path,
+            draw_figure,
+        )
+        from mincd_bench.bench.reporting.records import (
             correspondences_path,
             read_record,
             resolve_run,
@@ -53,8 +58,8 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
                 "--table/--setting", "expected both (e.g. --table 1 --setting chess), or RUN ids"
             )
         if table is not None:
-            from mincd_bench.bench.figure import table_setting_runs
-            from mincd_bench.bench.plan import Environment
+            from mincd_bench.bench.reporting.figure import table_setting_runs
+            from mincd_bench.bench.reporting.plan import Environment
             from mincd_bench.commands.table import data_sources
 
             if runs:

@@ -43,7 +43,7 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
     ):
         """Train the MATR trunk on the pretraining rooms; stopped at any moment, a rerun continues
         from the last epoch saved."""
-        from mincd_bench.bench.pretrain import pretrain
+        from mincd_bench.bench.running.pretrain import pretrain
 
         record = pretrain(
             profile, data, steps, hours, seed, tuple(set_), out, progress=not quiet, fresh=fresh

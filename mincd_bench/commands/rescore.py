@@ -25,8 +25,8 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         """Recompute a run's metrics from its saved correspondences (no model run) with other RANSAC
         settings; writes rescored-ransac<N>-px<X>-seed<S>.json beside the record (never the
         record)."""
-        from mincd_bench.bench.records import read_record, resolve_run
-        from mincd_bench.bench.rescore import check_settings, rescore_run
+        from mincd_bench.bench.reporting.records import read_record, resolve_run
+        from mincd_bench.bench.reporting.rescore import check_settings, rescore_run
         from mincd_bench.commands.run import print_record
 
         check_settings(ransac_iterations, reprojection_px, seed)

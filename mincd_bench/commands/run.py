@@ -86,16 +86,16 @@ def run_spec(
     retrain: bool = False,
 ):
     """Makes the spec's run through the one execute-and-write path
-    (:func:`~mincd_bench.bench.execute.run_and_write`: its record reused unless ``force``, which
-    also drops its checkpoints; else executed, continuing from its last checkpoint when ``resume``,
-    and written) and says which; returns the record. ``executor``: what makes the record (default:
-    :func:`~mincd_bench.bench.execute.execute`; ``retrain``: it trains even where committed stage-2
-    weights match). Rank 0 alone prints where it wrote."""
+    (:func:`~mincd_bench.bench.running.execute.run_and_write`: its record reused unless ``force``,
+    which also drops its checkpoints; else executed, continuing from its last checkpoint when
+    ``resume``, and written) and says which; returns the record. ``executor``: what makes the record
+    (default: :func:`~mincd_bench.bench.running.execute.execute`; ``retrain``: it trains even where
+    committed stage-2 weights match). Rank 0 alone prints where it wrote."""
     from functools import partial
 
-    from mincd_bench.bench.execute import execute, run_and_write
-    from mincd_bench.bench.records import record_path, training_dir, writable_results_dir
-    from mincd_bench.bench.trainer_settings import wandb_sync_hint
+    from mincd_bench.bench.reporting.records import record_path, training_dir, writable_results_dir
+    from mincd_bench.bench.running.execute import execute, run_and_write
+    from mincd_bench.bench.running.trainer_settings import wandb_sync_hint
     from mincd_bench.rank import is_rank_zero
 
     writable_results_dir()
@@ -210,8 +210,8 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         skip_verify(no_verify)
         if profile == "paper" and not yes:
             refuse_paper_on_cpu(accelerator)
-        from mincd_bench.bench.records import RunSpec
-        from mincd_bench.bench.trainer_settings import check_placement, settings
+        from mincd_bench.bench.reporting.records import RunSpec
+        from mincd_bench.bench.running.trainer_settings import check_placement, settings
         from mincd_bench.rank import is_rank_zero
 
         overrides = list(set_) + ([f"train.epochs={epochs}"] if epochs is not None else [])
@@ -266,8 +266,8 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         results/stage2/<train>/<method>-seed<k>.pt and .json (sha256, provenance, fp32-vs-fp16
         check)."""
         check_method(method)
-        from mincd_bench.bench.records import RunSpec
-        from mincd_bench.bench.stage2 import commit, portable, weights_path
+        from mincd_bench.bench.reporting.records import RunSpec
+        from mincd_bench.bench.running.stage2 import commit, portable, weights_path
 
         spec = RunSpec(
             method=method,
@@ -326,15 +326,15 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         those it trained with)."""
         check_method(method)
         skip_verify(no_verify)
-        from mincd_bench.bench.records import RunSpec
-        from mincd_bench.bench.trainer_settings import check_placement, settings
+        from mincd_bench.bench.reporting.records import RunSpec
+        from mincd_bench.bench.running.trainer_settings import check_placement, settings
         from mincd_bench.config import load_config
         from mincd_bench.rank import is_rank_zero
 
         given = trainer_options(accelerator, devices, num_nodes, strategy, precision)
         if checkpoint is not None:
-            from mincd_bench.bench.execute import checkpoint_record, load_checkpoint_run
-            from mincd_bench.bench.records import writable_results_dir
+            from mincd_bench.bench.reporting.records import writable_results_dir
+            from mincd_bench.bench.running.execute import checkpoint_record, load_checkpoint_run
 
             if not checkpoint.is_file():
                 raise InputError(checkpoint, "expected a checkpoint file (.ckpt)")

@@ -146,8 +146,8 @@ def default(
 ) -> None:
     """Render and prepare an embedded default dataset exactly as runs use it (what `--data
     synthetic` reads)."""
-    from mincd_bench.data.registry import ALIASES, SYNTHETIC
     from mincd_bench.data.render_plan import ensure_synthetic
+    from mincd_bench.data.standins import ALIASES, SYNTHETIC
 
     names = list(SYNTHETIC) if name == "all" else [ALIASES.get(name, name)]
     for n in names:

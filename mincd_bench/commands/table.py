@@ -20,8 +20,9 @@ from mincd_bench.errors import InputError
 
 
 def data_sources(data: str, rgbdv2: str | None, scannet: str | None, realsense: str | None):
-    """CLI data options -> :class:`~mincd_bench.bench.specs.DataSources` (paths must exist)."""
-    from mincd_bench.bench.specs import DataSources
+    """CLI data options -> :class:`~mincd_bench.bench.reporting.specs.DataSources` (paths must
+    exist)."""
+    from mincd_bench.bench.reporting.specs import DataSources
 
     paths = {"rgbdv2": rgbdv2, "scannet": scannet, "realsense": realsense}
     if data != "synthetic":
@@ -91,12 +92,12 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         """Regenerate a paper table: plan its runs, reuse finished ones, run the rest, render it."""
         from rich.console import Console
 
-        from mincd_bench.bench.placement import SlurmOptions
-        from mincd_bench.bench.plan import Environment
-        from mincd_bench.bench.records import writable_results_dir
+        from mincd_bench.bench.reporting.plan import Environment
+        from mincd_bench.bench.reporting.records import writable_results_dir
+        from mincd_bench.bench.reporting.specs import load_tables
         from mincd_bench.bench.runner import run_tables
-        from mincd_bench.bench.specs import load_tables
-        from mincd_bench.bench.trainer_settings import check_placement, settings
+        from mincd_bench.bench.running.placement import SlurmOptions
+        from mincd_bench.bench.running.trainer_settings import check_placement, settings
         from mincd_bench.config import load_config
 
         overrides = tuple(
@@ -145,8 +146,8 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
     def leaderboard():
         """results/LEADERBOARD.md + .csv from every run record, with the oracle and the paper's
         numbers."""
-        from mincd_bench.bench.leaderboard import write_leaderboard
-        from mincd_bench.bench.records import writable_results_dir
+        from mincd_bench.bench.reporting.leaderboard import write_leaderboard
+        from mincd_bench.bench.reporting.records import writable_results_dir
 
         writable_results_dir()
         for path in write_leaderboard():

@@ -19,7 +19,7 @@ from typing import Any
 from mincd_bench.data.prepared import is_prepared
 from mincd_bench.data.rates import BUILD_S_PER_SCENE, START_S, cores, load, rates, slowdown
 from mincd_bench.data.rates import record as record_rate
-from mincd_bench.data.registry import ALIASES, SYNTHETIC, data_home
+from mincd_bench.data.standins import ALIASES, SYNTHETIC, data_home
 from mincd_bench.data.summary import PrepareSummary
 from mincd_bench.errors import InputError
 

@@ -1,4 +1,5 @@
-"""The train loader a resumed training continues exactly (:mod:`mincd_bench.bench.checkpoints`).
+"""The train loader a resumed training continues exactly
+(:mod:`mincd_bench.bench.running.checkpoints`).
 
 The train order of epoch ``e`` is a permutation seeded by ``(seed, e)`` (or an epoch-only order
 such as stage 2's interval sampler) and each sample's randomness is drawn from

@@ -1,9 +1,9 @@
 """The trunk file: MATR weights (fp16) that a training starts from (``train.init``).
 
-Written by ``mincd-bench pretrain`` (bench/pretrain.py) as ``results/trunk/matr-<profile>.pt``
-beside its record ``matr-<profile>.json``. ``{"format", "state_dict" (the Matr module's tensors,
-floats in fp16), "neighbor_limits", "profile", "steps", "epochs", "config_digest"}``, read with
-``weights_only=True``.
+Written by ``mincd-bench pretrain`` (bench/running/pretrain.py) as
+``results/trunk/matr-<profile>.pt`` beside its record ``matr-<profile>.json``. ``{"format",
+"state_dict" (the Matr module's tensors, floats in fp16), "neighbor_limits", "profile", "steps",
+"epochs", "config_digest"}``, read with ``weights_only=True``.
 """
 
 from __future__ import annotations

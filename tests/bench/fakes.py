@@ -12,7 +12,7 @@ import hashlib
 import os
 from pathlib import Path
 
-from mincd_bench.bench.records import RunRecord, RunSpec, Timings
+from mincd_bench.bench.reporting.records import RunRecord, RunSpec, Timings
 
 SCENES = {
     "synthetic": ("chess", "fire", "heads", "office", "pumpkin", "kitchen", "stairs"),

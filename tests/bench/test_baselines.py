@@ -5,7 +5,7 @@ import re
 
 import pytest
 
-from mincd_bench.bench.baselines import load_baselines, paper_value, read_baselines
+from mincd_bench.bench.reporting.baselines import load_baselines, paper_value, read_baselines
 from mincd_bench.config import ROOT
 
 SEED = ROOT.parent / "shared" / "seed" / "000_ce84eb535ae49681.txt"

@@ -10,9 +10,9 @@ import json
 import numpy as np
 import pytest
 
-from mincd_bench.bench.compare import CSV_COLUMNS, nonzero_share, pair_rows, plan_runs
-from mincd_bench.bench.plan import Environment
-from mincd_bench.bench.records import RunRecord, record_path, run_dir, write_record
+from mincd_bench.bench.reporting.compare import CSV_COLUMNS, nonzero_share, pair_rows, plan_runs
+from mincd_bench.bench.reporting.plan import Environment
+from mincd_bench.bench.reporting.records import RunRecord, record_path, run_dir, write_record
 from mincd_bench.cli import main
 from mincd_bench.metrics.correspondences import RunCorrespondences, ScoreSettings
 from mincd_bench.metrics.protocol import aggregate

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from mincd_bench.bench.estimates import Estimates
-from mincd_bench.bench.records import RunSpec, Timings
+from mincd_bench.bench.reporting.estimates import Estimates
+from mincd_bench.bench.reporting.records import RunSpec, Timings
 from mincd_bench.bench.runner import _estimated
 from tests.bench.fakes import fake_record
 

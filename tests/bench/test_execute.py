@@ -1,12 +1,13 @@
-"""bench/execute.py: the one execute-and-write path (reuse, force, a wrong record), and a run that
+"""bench/running/execute.py: the one execute-and-write path (reuse, force, a wrong record), and a
+run that
 resolves its config once."""
 
 from __future__ import annotations
 
 import pytest
 
-from mincd_bench.bench.execute import run_and_write
-from mincd_bench.bench.records import RunSpec, find_record, run_dir, training_dir
+from mincd_bench.bench.reporting.records import RunSpec, find_record, run_dir, training_dir
+from mincd_bench.bench.running.execute import run_and_write
 from tests.bench.fakes import fake_execute
 
 

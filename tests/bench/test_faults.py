@@ -91,7 +91,7 @@ def test_a_training_that_diverges_stops_with_one_line_and_writes_no_record(
 
 
 def test_finite_training_names_the_first_non_finite_parameter():
-    from mincd_bench.bench.harness import FiniteTraining, TrainingDiverged
+    from mincd_bench.bench.running.harness import FiniteTraining, TrainingDiverged
 
     class Trainer:
         global_step = 7
@@ -113,7 +113,7 @@ def test_finite_training_names_the_first_non_finite_parameter():
 
 # ----------------------------------------------------------------------------- NaN weights
 def test_a_checkpoint_with_nan_weights_is_refused_before_the_test(tmp_path, results_dir, capsys):
-    from mincd_bench.bench.execute import check_finite
+    from mincd_bench.bench.running.execute import check_finite
     from mincd_bench.config import load_config
     from mincd_bench.errors import InputError
     from mincd_bench.methods.base import MatrMethod
@@ -315,7 +315,7 @@ def test_a_trunk_without_its_parts_is_one_line(tmp_path, blob, missing):
 def test_an_empty_results_variable_is_unset_and_a_relative_one_is_resolved_once(
     tmp_path, monkeypatch
 ):
-    from mincd_bench.bench.records import RESULTS, from_root, results_dir, root_relative
+    from mincd_bench.bench.reporting.records import RESULTS, from_root, results_dir, root_relative
 
     monkeypatch.setenv("MINCD_RESULTS", "")
     assert results_dir() == RESULTS
@@ -335,7 +335,7 @@ def test_an_empty_results_variable_is_unset_and_a_relative_one_is_resolved_once(
 def test_trained_json_stores_its_checkpoint_relative_to_the_root_and_a_corrupt_one_is_one_line(
     results_dir,
 ):
-    from mincd_bench.bench.harness import TrainedInfo
+    from mincd_bench.bench.running.harness import TrainedInfo
     from mincd_bench.errors import InputError
 
     ckpt = results_dir / "trainings" / "t" / "checkpoints" / "best.ckpt"
@@ -355,7 +355,7 @@ def test_trained_json_stores_its_checkpoint_relative_to_the_root_and_a_corrupt_o
 def test_pretrain_exports_under_the_results_root_and_refuses_a_truncated_checkpoint(
     results_dir, tmp_path, monkeypatch
 ):
-    from mincd_bench.bench import pretrain as pt
+    from mincd_bench.bench.running import pretrain as pt
     from mincd_bench.errors import InputError
 
     plan = pt.PretrainPlan(

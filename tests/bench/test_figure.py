@@ -7,8 +7,7 @@ import json
 import numpy as np
 from PIL import Image
 
-from mincd_bench.bench.execute import execute_oracle, train_and_test
-from mincd_bench.bench.figure import (
+from mincd_bench.bench.reporting.figure import (
     INLIER,
     MARKER_RADIUS,
     NO_DEPTH,
@@ -20,7 +19,7 @@ from mincd_bench.bench.figure import (
     panel_pixel,
     scale_of,
 )
-from mincd_bench.bench.records import (
+from mincd_bench.bench.reporting.records import (
     RunSpec,
     correspondences_path,
     read_record,
@@ -28,7 +27,8 @@ from mincd_bench.bench.records import (
     training_dir,
     write_record,
 )
-from mincd_bench.bench.rescore import rescore_run
+from mincd_bench.bench.reporting.rescore import rescore_run
+from mincd_bench.bench.running.execute import execute_oracle, train_and_test
 from mincd_bench.cli import main
 from mincd_bench.metrics.correspondences import RunCorrespondences
 
@@ -151,9 +151,9 @@ def test_unknown_pairs_are_input_errors_and_a_missing_pair_is_a_blank_panel(tmp_
 def test_a_table_setting_names_its_runs(results_dir, capsys, tmp_path):
     from dataclasses import replace
 
-    from mincd_bench.bench.figure import table_setting_runs
-    from mincd_bench.bench.plan import Environment, RunKey, plan_table
-    from mincd_bench.bench.specs import load_table
+    from mincd_bench.bench.reporting.figure import table_setting_runs
+    from mincd_bench.bench.reporting.plan import Environment, RunKey, plan_table
+    from mincd_bench.bench.reporting.specs import load_table
     from tests.bench.test_rescore import run_of_four_pairs
 
     env = Environment(profile="smoke", seeds=(0,))

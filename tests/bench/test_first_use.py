@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from mincd_bench.bench import execute as execute_mod
-from mincd_bench.bench.records import RunSpec
+from mincd_bench.bench.reporting.records import RunSpec
+from mincd_bench.bench.running import execute as execute_mod
 from mincd_bench.cli import main
 
 
@@ -75,8 +75,8 @@ def test_dry_run_announces_the_render(tmp_path, monkeypatch, capsys):
 
 
 def test_the_table_runner_renders_first_only_for_an_executor_that_asks(monkeypatch, tmp_path):
-    from mincd_bench.bench.launchers import execute_runs
-    from mincd_bench.bench.plan import PlannedRun, RunKey
+    from mincd_bench.bench.reporting.plan import PlannedRun, RunKey
+    from mincd_bench.bench.running.launchers import execute_runs
     from tests.bench.fakes import fake_execute
 
     monkeypatch.setenv("MINCD_RESULTS", str(tmp_path / "results"))

@@ -1,4 +1,5 @@
-"""bench/harness.py: Ctrl-C inside Lightning reaches the CLI as a KeyboardInterrupt; one line per
+"""bench/running/harness.py: Ctrl-C inside Lightning reaches the CLI as a KeyboardInterrupt; one
+line per
 validation."""
 
 from __future__ import annotations
@@ -9,7 +10,7 @@ import lightning as L
 import pytest
 import torch
 
-from mincd_bench.bench.harness import ctrl_c_propagates
+from mincd_bench.bench.running.harness import ctrl_c_propagates
 
 
 class _Interrupted(L.LightningModule):
@@ -45,7 +46,7 @@ def test_ctrl_c_inside_fit_is_a_keyboard_interrupt(tmp_path):
 def test_one_line_per_validation_epoch(capsys):
     from types import SimpleNamespace
 
-    from mincd_bench.bench.harness import ValidationLine
+    from mincd_bench.bench.running.harness import ValidationLine
     from mincd_bench.config import load_config
 
     module = SimpleNamespace(cfg=load_config("smoke"))
@@ -83,7 +84,7 @@ def test_one_line_per_validation_epoch(capsys):
 def test_the_progress_bar_counts_epochs_from_one_of_n():
     from types import SimpleNamespace
 
-    from mincd_bench.bench.harness import ProgressBar
+    from mincd_bench.bench.running.harness import ProgressBar
 
     bar = ProgressBar()
     bar._trainer = SimpleNamespace(max_epochs=16)
@@ -91,7 +92,7 @@ def test_the_progress_bar_counts_epochs_from_one_of_n():
 
 
 def test_the_start_line_names_the_init_and_the_lr_in_use(tmp_path):
-    from mincd_bench.bench.harness import start_line
+    from mincd_bench.bench.running.harness import start_line
     from mincd_bench.config import load_config
 
     trunk = tmp_path / "t.pt"

@@ -6,14 +6,14 @@ import io
 
 import pytest
 
-from mincd_bench.bench.leaderboard import (
+from mincd_bench.bench.reporting.leaderboard import (
     build_groups,
     dataset_kind,
     paper_groups,
     render_leaderboard,
     write_leaderboard,
 )
-from mincd_bench.bench.records import RunSpec, write_record
+from mincd_bench.bench.reporting.records import RunSpec, write_record
 from tests.bench.fakes import fake_record
 
 SEVEN = ("chess", "fire", "heads", "office", "pumpkin", "kitchen", "stairs")

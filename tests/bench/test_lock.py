@@ -1,4 +1,5 @@
-"""bench/lock.py and file_lock.py: two runners on the same run execute it once; a killed holder
+"""bench/running/lock.py and file_lock.py: two runners on the same run execute it once; a killed
+holder
 leaves no stuck lock."""
 
 from __future__ import annotations
@@ -10,9 +11,9 @@ import threading
 import time
 from pathlib import Path
 
-from mincd_bench.bench.launchers import run_one
-from mincd_bench.bench.lock import run_lock
-from mincd_bench.bench.records import RunSpec, find_record
+from mincd_bench.bench.reporting.records import RunSpec, find_record
+from mincd_bench.bench.running.launchers import run_one
+from mincd_bench.bench.running.lock import run_lock
 from mincd_bench.file_lock import file_lock
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -1,4 +1,4 @@
-"""bench/measurements.py's writer: the JSON and Markdown pair a benchmark leaves in
+"""bench/reporting/measurements.py's writer: the JSON and Markdown pair a benchmark leaves in
 results/bench."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ import json
 
 import torch
 
-from mincd_bench.bench.measurements import bench_meta, write_bench
+from mincd_bench.bench.reporting.measurements import bench_meta, write_bench
 
 
 def test_write_bench_writes_the_body_and_the_markdown_side_by_side(tmp_path, capsys):

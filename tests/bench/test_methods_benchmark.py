@@ -14,7 +14,7 @@ import sys
 
 import pytest
 
-from mincd_bench.bench.measurements import load_measurements
+from mincd_bench.bench.reporting.measurements import load_measurements
 from mincd_bench.config import ROOT
 from tests.bench.test_tables import cell, setup_table
 from tests.scripts import load_script
@@ -176,7 +176,7 @@ def test_table8_reads_all_four_rows_from_methods_json(tmp_path):
     )
     measurements = load_measurements(tmp_path)
     assert {measurements[(m, "smoke")]["file"] for m in METHODS4} == {"methods.json"}
-    from mincd_bench.bench.tables import render_table
+    from mincd_bench.bench.reporting.tables import render_table
 
     plan, env = setup_table(8, (0,))
     rt = render_table(plan, {}, {}, env, measurements=measurements)

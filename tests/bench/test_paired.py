@@ -1,9 +1,9 @@
-"""Paired timing ratios with bootstrap intervals (mincd_bench.bench.paired)."""
+"""Paired timing ratios with bootstrap intervals (mincd_bench.bench.reporting.paired)."""
 
 import numpy as np
 import pytest
 
-from mincd_bench.bench.paired import MIN_PAIRS, paired_ratio
+from mincd_bench.bench.reporting.paired import MIN_PAIRS, paired_ratio
 from mincd_bench.errors import InputError
 
 

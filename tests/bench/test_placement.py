@@ -7,8 +7,10 @@ import queue
 
 import pytest
 
-from mincd_bench.bench import launchers, runner
-from mincd_bench.bench.placement import (
+from mincd_bench.bench import runner
+from mincd_bench.bench.reporting.specs import load_tables
+from mincd_bench.bench.running import launchers
+from mincd_bench.bench.running.placement import (
     SlurmOptions,
     describe_local,
     describe_submitit,
@@ -17,7 +19,6 @@ from mincd_bench.bench.placement import (
     submitit_parameters,
     visible_gpus,
 )
-from mincd_bench.bench.specs import load_tables
 from mincd_bench.cli import main
 from mincd_bench.errors import InputError
 from tests.bench.fakes import gpu_echo_execute

@@ -4,8 +4,8 @@ drawn differently from a measured 0."""
 import numpy as np
 from PIL import Image
 
-from mincd_bench.bench.plots import _panel_data, caption_lines, caption_text, plot_table
-from mincd_bench.bench.tables import render_table
+from mincd_bench.bench.reporting.plots import _panel_data, caption_lines, caption_text, plot_table
+from mincd_bench.bench.reporting.tables import render_table
 from tests.bench.test_tables import S17, metrics, rec, setup_table
 
 

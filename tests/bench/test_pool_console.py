@@ -9,10 +9,10 @@ import queue
 from rich.console import Console
 from rich.progress import Progress, TextColumn
 
-from mincd_bench.bench.plan import Environment
-from mincd_bench.bench.progress import PoolDisplay
+from mincd_bench.bench.reporting.plan import Environment
+from mincd_bench.bench.reporting.specs import DataSources, load_tables
 from mincd_bench.bench.runner import run_tables
-from mincd_bench.bench.specs import DataSources, load_tables
+from mincd_bench.bench.running.progress import PoolDisplay
 
 BANNERS = (
     "GPU available",

@@ -6,7 +6,7 @@ import json
 import pytest
 import torch
 
-from mincd_bench.bench.pretrain import EpochSampler, StepDataset, next_lr, pretrain, spread
+from mincd_bench.bench.running.pretrain import EpochSampler, StepDataset, next_lr, pretrain, spread
 from mincd_bench.config import load_config
 from mincd_bench.errors import InputError
 from mincd_bench.methods.base import MatrMethod
@@ -226,7 +226,7 @@ def test_spread_takes_evenly_spaced_pairs_per_scene():
 def test_eval_of_a_trunk_tests_matr_with_its_weights(tiny_prepared, results_dir, tmp_path):
     import hashlib
 
-    from mincd_bench.bench.execute import evaluate_checkpoint
+    from mincd_bench.bench.running.execute import evaluate_checkpoint
     from mincd_bench.models.trunk import is_trunk
 
     record = _run(tiny_prepared, tmp_path / "e", 2)
@@ -281,8 +281,8 @@ def test_an_epoch_checkpoint_logs_no_default_notice(tiny_prepared, results_dir, 
 def test_the_plan_counts_its_own_trunk_export_as_no_change_to_the_code(tmp_path, monkeypatch):
     """The record's git_commit (and each session's) leaves out the trunk files the export
     rewrites."""
-    from mincd_bench.bench import pretrain as pt
-    from mincd_bench.bench import records
+    from mincd_bench.bench.reporting import records
+    from mincd_bench.bench.running import pretrain as pt
 
     seen = []
     monkeypatch.setattr(

@@ -3,8 +3,14 @@ import json
 
 import pytest
 
-from mincd_bench.bench import records
-from mincd_bench.bench.records import RunRecord, RunSpec, find_record, read_record, write_record
+from mincd_bench.bench.reporting import records
+from mincd_bench.bench.reporting.records import (
+    RunRecord,
+    RunSpec,
+    find_record,
+    read_record,
+    write_record,
+)
 from mincd_bench.errors import InputError
 
 
@@ -24,7 +30,7 @@ def test_run_id_is_order_independent_and_sensitive():
 
 
 def test_ids_follow_the_profile_content_and_the_synthetic_spec(tmp_path, monkeypatch):
-    from mincd_bench.data import registry
+    from mincd_bench.data import standins
 
     profile = tmp_path / "mine.yaml"
     profile.write_text("base: smoke\ntrain: {epochs: 1}\n")
@@ -44,9 +50,9 @@ def test_ids_follow_the_profile_content_and_the_synthetic_spec(tmp_path, monkeyp
     )
     ids = synth.run_id, synth.train_id, real.run_id
     monkeypatch.setitem(
-        registry.SYNTHETIC,
+        standins.SYNTHETIC,
         "synthetic-7scenes",
-        dataclasses.replace(registry.SYNTHETIC["synthetic-7scenes"], frames=600),
+        dataclasses.replace(standins.SYNTHETIC["synthetic-7scenes"], frames=600),
     )
     assert (
         synth.run_id != ids[0] and synth.train_id != ids[1]
@@ -321,7 +327,7 @@ def test_git_commit_is_dirty_for_changed_tracked_files_except_the_excluded(tmp_p
     ],
 )
 def test_a_record_that_is_not_utf8_or_has_a_bad_spec_is_one_error(tmp_path, content, found):
-    from mincd_bench.bench.records import SCHEMA, read_record
+    from mincd_bench.bench.reporting.records import SCHEMA, read_record
 
     path = tmp_path / "record.json"
     path.write_bytes(content)

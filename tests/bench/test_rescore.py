@@ -7,14 +7,14 @@ import json
 import numpy as np
 import pytest
 
-from mincd_bench.bench.records import (
+from mincd_bench.bench.reporting.records import (
     RunRecord,
     RunSpec,
     correspondences_path,
     record_path,
     write_record,
 )
-from mincd_bench.bench.rescore import rescore, rescore_path
+from mincd_bench.bench.reporting.rescore import rescore, rescore_path
 from mincd_bench.cli import main
 from mincd_bench.errors import InputError
 from mincd_bench.geometry.camera import apply_transform, make_transform, project

@@ -13,13 +13,13 @@ from pathlib import Path
 import pytest
 import torch
 
-from mincd_bench.bench import checkpoints, harness
-from mincd_bench.bench.checkpoints import (
+from mincd_bench.bench.reporting.records import RunSpec, training_dir
+from mincd_bench.bench.running import checkpoints, harness
+from mincd_bench.bench.running.checkpoints import (
     CheckpointWriteError,
     TrainingInterrupted,
     write_checkpoint_file,
 )
-from mincd_bench.bench.records import RunSpec, training_dir
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -76,7 +76,8 @@ def test_a_save_past_the_file_size_limit_keeps_the_previous_file(tmp_path):
     before = target.read_bytes()
     code = (
         "import resource, sys, torch\n"
-        "from mincd_bench.bench.checkpoints import CheckpointWriteError, write_checkpoint_file\n"
+        "from mincd_bench.bench.running.checkpoints import (\n"
+        "    CheckpointWriteError, write_checkpoint_file)\n"
         "resource.setrlimit(resource.RLIMIT_FSIZE, (1 << 20, resource.RLIM_INFINITY))\n"
         "try:\n"
         "    write_checkpoint_file({'w': torch.zeros(1 << 19)}, sys.argv[1])\n"

@@ -7,7 +7,7 @@ import io
 
 from rich.console import Console
 
-from mincd_bench.bench.records import RunSpec
+from mincd_bench.bench.reporting.records import RunSpec
 from mincd_bench.commands.run import print_record
 from tests.bench.fakes import fake_record
 

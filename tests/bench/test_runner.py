@@ -6,11 +6,11 @@ from pathlib import Path
 
 import pytest
 
-from mincd_bench.bench.placement import SlurmOptions
-from mincd_bench.bench.plan import Environment, RunKey, config_problem, plan_table
-from mincd_bench.bench.records import RunSpec, find_record, record_path
+from mincd_bench.bench.reporting.plan import Environment, RunKey, config_problem, plan_table
+from mincd_bench.bench.reporting.records import RunSpec, find_record, record_path
+from mincd_bench.bench.reporting.specs import DataSources, load_table, load_tables
 from mincd_bench.bench.runner import run_tables
-from mincd_bench.bench.specs import DataSources, load_table, load_tables
+from mincd_bench.bench.running.placement import SlurmOptions
 from tests.bench.fakes import executed, fake_execute
 
 
@@ -230,7 +230,7 @@ def test_cli_dry_run_and_bad_data(results_tmp, capsys, monkeypatch):
 
 
 def test_cli_runs_and_exits_non_zero_on_a_failed_run(results_tmp, capsys, monkeypatch):
-    from mincd_bench.bench import launchers
+    from mincd_bench.bench.running import launchers
     from mincd_bench.cli import main
 
     monkeypatch.setattr(launchers, "execute", fake_execute)

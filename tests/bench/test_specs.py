@@ -3,8 +3,8 @@ key."""
 
 import pytest
 
-from mincd_bench.bench.baselines import read_baselines
-from mincd_bench.bench.specs import (
+from mincd_bench.bench.reporting.baselines import read_baselines
+from mincd_bench.bench.reporting.specs import (
     FORMATS,
     TABLES,
     DataSources,

@@ -1,5 +1,6 @@
 """Stage 2 of the comparison (config.stage2_schedule, the interval sampler) and committed stage-2
-weights (bench/stage2.py): resolved alike for every method, reused by `run`, fp32-vs-fp16 check."""
+weights (bench/running/stage2.py): resolved alike for every method, reused by `run`, fp32-vs-fp16
+check."""
 
 from __future__ import annotations
 
@@ -8,8 +9,8 @@ import json
 import pytest
 import torch
 
-from mincd_bench.bench.records import RunSpec, config_digest
-from mincd_bench.bench.stage2 import (
+from mincd_bench.bench.reporting.records import RunSpec, config_digest
+from mincd_bench.bench.running.stage2 import (
     compare_tests,
     find_committed,
     key_mismatch,
@@ -260,7 +261,7 @@ def test_run_tests_matching_committed_weights_instead_of_training(
 def test_retrain_trains_and_commit_writes_a_portable_record(
     tiny_prepared, results_dir, tmp_path, monkeypatch, capsys
 ):
-    from mincd_bench.bench.stage2 import commit
+    from mincd_bench.bench.running.stage2 import commit
     from mincd_bench.commands.run import run_spec
 
     monkeypatch.setenv("MINCD_STAGE2", str(tmp_path / "stage2"))
@@ -322,8 +323,8 @@ def test_smoke_stage2_trains_each_variant_with_its_own_losses_non_zero(
     them."""
     import math
 
-    from mincd_bench.bench.execute import train_and_test
-    from mincd_bench.bench.records import training_dir
+    from mincd_bench.bench.reporting.records import training_dir
+    from mincd_bench.bench.running.execute import train_and_test
     from tests.methods.logs import logged_values
 
     matches = () if method == "mincd" else ("model.matching.fine_threshold=0.0",)
@@ -359,8 +360,8 @@ def test_committed_weights_give_the_same_per_pair_rows_in_a_fresh_results_root_a
     root and at another torch thread count, gives the same rows and the same correspondences."""
     import numpy as np
 
-    from mincd_bench.bench.compare import pair_rows
-    from mincd_bench.bench.records import run_dir
+    from mincd_bench.bench.reporting.compare import pair_rows
+    from mincd_bench.bench.reporting.records import run_dir
     from mincd_bench.commands.run import run_spec
 
     monkeypatch.setenv("MINCD_STAGE2", str(tmp_path / "stage2"))

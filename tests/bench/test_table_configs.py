@@ -10,8 +10,8 @@ see the table's overrides too.
 
 import pytest
 
-from mincd_bench.bench.plan import Environment, plan_table
-from mincd_bench.bench.specs import load_tables
+from mincd_bench.bench.reporting.plan import Environment, plan_table
+from mincd_bench.bench.reporting.specs import load_tables
 from mincd_bench.config import load_config, parse_override
 from mincd_bench.methods import PAPER_NAMES, method_class
 

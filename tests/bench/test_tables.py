@@ -10,9 +10,9 @@ from pathlib import Path
 
 import pytest
 
-from mincd_bench.bench.plan import Environment, RunKey, plan_table
-from mincd_bench.bench.specs import load_table
-from mincd_bench.bench.tables import render_table, write_table
+from mincd_bench.bench.reporting.plan import Environment, RunKey, plan_table
+from mincd_bench.bench.reporting.specs import load_table
+from mincd_bench.bench.reporting.tables import render_table, write_table
 from tests.bench.fakes import fake_record
 
 GOLDEN = Path(__file__).parent / "golden"
@@ -230,7 +230,7 @@ def test_files_are_written_with_a_png(tmp_path):
 def test_measurements_read_the_matr_benchmark_and_the_plain_shape(tmp_path):
     import json
 
-    from mincd_bench.bench.measurements import load_measurements
+    from mincd_bench.bench.reporting.measurements import load_measurements
 
     (tmp_path / "matr.json").write_text(
         json.dumps(

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from mincd_bench.bench.harness import build_trainer
-from mincd_bench.bench.records import RunSpec
-from mincd_bench.bench.trainer_settings import (
+from mincd_bench.bench.reporting.records import RunSpec
+from mincd_bench.bench.running.harness import build_trainer
+from mincd_bench.bench.running.trainer_settings import (
     DEFAULTS,
     check_placement,
     resolved,

@@ -17,8 +17,8 @@ def _gap():
 def test_held_out_rows_equal_the_pretraining_validation_of_the_same_trunk(
     tiny_prepared, results_dir, tmp_path
 ):
-    from mincd_bench.bench.measurements import bench_meta
-    from mincd_bench.bench.pretrain import PretrainDataModule, pretrain
+    from mincd_bench.bench.reporting.measurements import bench_meta
+    from mincd_bench.bench.running.pretrain import PretrainDataModule, pretrain
     from mincd_bench.config import load_config
     from mincd_bench.methods.base import MatrMethod
     from mincd_bench.models.trunk import load_trunk_into, read_trunk

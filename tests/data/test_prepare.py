@@ -400,8 +400,8 @@ def test_raw_poses_off_so3_give_a_folder_that_passes_its_own_check_and_the_oracl
 ):
     """Item 1 of issue 12: each raw rotation scaled by 1 - 2e-4 (|det R - 1| = 6e-4, |R^T R - I| =
     4e-4, inside the reader's 1e-3) composes to det 0.9988 unless prepare projects onto SE(3)."""
-    from mincd_bench.bench.execute import execute
-    from mincd_bench.bench.records import RunSpec
+    from mincd_bench.bench.reporting.records import RunSpec
+    from mincd_bench.bench.running.execute import execute
     from mincd_bench.data.io import check_rigid
 
     raw = make_dataset(tmp_path / "raw", scenes=("chess",), frames=8)
@@ -442,8 +442,8 @@ def test_raw_poses_off_so3_give_a_folder_that_passes_its_own_check_and_the_oracl
 def test_real_poses_off_so3_pass_check_and_the_oracle(tmp_path, results_dir, capsys):
     """Item 1 of issue 12 on real frames: 7-Scenes poses (~3e-4 off SO(3)) scaled by 1 - 2e-4 stay
     inside the reader's 1e-3, compose beyond it (det 0.9985 before the fix), and must still pass."""
-    from mincd_bench.bench.execute import execute
-    from mincd_bench.bench.records import RunSpec
+    from mincd_bench.bench.reporting.records import RunSpec
+    from mincd_bench.bench.running.execute import execute
 
     seq = tmp_path / "mini" / "redkitchen" / "seq-01"
     seq.mkdir(parents=True)

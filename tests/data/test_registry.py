@@ -11,7 +11,7 @@ import pytest
 
 import mincd_bench.data.prepare as prepare_mod
 import mincd_bench.data.synthetic as synthetic_mod
-from mincd_bench.data import rates, registry, render_plan
+from mincd_bench.data import rates, render_plan, standins
 
 
 def summary_json(complete: bool) -> str:
@@ -120,21 +120,21 @@ SPECS_BEFORE = {
 def test_specs_are_those_of_before():
     """The same value, and the same text where run ids hash it (sorted keys: 5 and 5.0 would
     differ)."""
-    assert set(registry.SYNTHETIC) == set(SPECS_BEFORE)
+    assert set(standins.SYNTHETIC) == set(SPECS_BEFORE)
     for name, before in SPECS_BEFORE.items():
-        assert registry.synthetic_spec(name) == before
-        assert json.dumps(registry.synthetic_spec(name), sort_keys=True) == json.dumps(
+        assert standins.synthetic_spec(name) == before
+        assert json.dumps(standins.synthetic_spec(name), sort_keys=True) == json.dumps(
             before, sort_keys=True
         )
-    assert registry.synthetic_spec("synthetic") == SPECS_BEFORE["synthetic-7scenes"]
-    assert registry.synthetic_spec("/data/7scenes-prepared") is None
+    assert standins.synthetic_spec("synthetic") == SPECS_BEFORE["synthetic-7scenes"]
+    assert standins.synthetic_spec("/data/7scenes-prepared") is None
 
 
 def test_built_once_then_reused(fake_build):
     home, calls = fake_build
     root = render_plan.ensure_synthetic("synthetic-7scenes", progress=False)
     assert root == home / "synthetic-7scenes-prepared"
-    default = registry.SYNTHETIC["synthetic-7scenes"]
+    default = standins.SYNTHETIC["synthetic-7scenes"]
     assert calls["synth"] == [(default.frames, default.sequences)]
     assert json.loads((root / render_plan.SPEC_FILE).read_text())["frames"] == default.frames
     render_plan.ensure_synthetic("synthetic-7scenes", progress=False)
@@ -163,9 +163,9 @@ def test_changed_spec_rebuilds_pairs(fake_build, monkeypatch):
     stale.parent.mkdir(parents=True)
     stale.write_bytes(b"x")
     monkeypatch.setitem(
-        registry.SYNTHETIC,
+        standins.SYNTHETIC,
         "synthetic-7scenes",
-        dataclasses.replace(registry.SYNTHETIC["synthetic-7scenes"], frames=600),
+        dataclasses.replace(standins.SYNTHETIC["synthetic-7scenes"], frames=600),
     )
     render_plan.ensure_synthetic("synthetic-7scenes", progress=False)
     assert calls["synth"][-1][0] == 600 and len(calls["prepare"]) == 2
@@ -291,7 +291,7 @@ def test_announced_before_rendering_then_only_the_asked_sequences(fake_build, ca
     }
     assert calls["only"] == [office | others]
     assert (
-        calls["layout"][0] == registry.SYNTHETIC["synthetic-7scenes"].layout()
+        calls["layout"][0] == standins.SYNTHETIC["synthetic-7scenes"].layout()
     )  # the grown splits
     assert len(calls["sequences"][0]) == 110 and "office/seq-01" in calls["sequences"][0]
     assert json.loads((root / render_plan.PARTS_FILE).read_text())["sequences"] == sorted(
@@ -407,9 +407,9 @@ def tiny_render(tmp_path, monkeypatch):
 
     monkeypatch.setenv("MINCD_DATA", str(tmp_path))
     monkeypatch.setitem(
-        registry.SYNTHETIC,
+        standins.SYNTHETIC,
         "synthetic-7scenes",
-        registry.SyntheticDefault(
+        standins.SyntheticDefault(
             "7scenes", frames=15, sequences=3, fragment_stride=5, val_every=0, voxel=0.05
         ),
     )

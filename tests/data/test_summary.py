@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from mincd_bench.bench.records import data_provenance
+from mincd_bench.bench.reporting.records import data_provenance
 from mincd_bench.data.prepared import _default_dataset
 from mincd_bench.data.registry import resolve_data
 from mincd_bench.data.summary import PrepareSummary, Stats

@@ -369,7 +369,7 @@ def test_two_worker_processes_write_the_same_bytes(chess, tmp_path):
 def test_pretraining_rooms_are_no_evaluation_room():
     """No pretraining room shares its build key (seed, style, scene index) with a room of an
     evaluation dataset, and what they render differs."""
-    from mincd_bench.data.registry import SYNTHETIC
+    from mincd_bench.data.standins import SYNTHETIC
 
     evaluation = set()
     for default in SYNTHETIC.values():

@@ -7,8 +7,8 @@ import math
 
 import pytest
 
-from mincd_bench.bench.execute import evaluate_checkpoint, train_and_test
-from mincd_bench.bench.records import RunSpec, find_record, training_dir
+from mincd_bench.bench.reporting.records import RunSpec, find_record, training_dir
+from mincd_bench.bench.running.execute import evaluate_checkpoint, train_and_test
 from tests.bench.test_trainer_settings import CPU_ONE
 
 
@@ -84,7 +84,7 @@ def test_matr_smoke_train_test_deterministic_resume_and_eval(
             assert (math.isnan(a) and math.isnan(b)) or a == pytest.approx(b)
 
     # test-time overrides reach the modules built from the config (they were applied after building)
-    import mincd_bench.bench.harness as harness
+    import mincd_bench.bench.running.harness as harness
 
     built, evaluate_on = [], harness.evaluate_on
     monkeypatch.setattr(
@@ -137,7 +137,7 @@ def test_non_finite_loss_or_gradient_skips_the_step(tiny_prepared, results_dir, 
                 )  # d sqrt(x)/dx at 0 = inf
             return ExtraLosses()
 
-    from mincd_bench.bench import harness
+    from mincd_bench.bench.running import harness
 
     monkeypatch.setattr(harness, "method_class", lambda key: Poisoned)
     spec = RunSpec(
@@ -270,7 +270,7 @@ def test_set_reaches_a_key_the_checkpoint_was_saved_without(tmp_path):
 
     import torch
 
-    from mincd_bench.bench.execute import load_checkpoint_run
+    from mincd_bench.bench.running.execute import load_checkpoint_run
     from mincd_bench.config import identity, load_config
     from mincd_bench.methods.base import MatrMethod
 

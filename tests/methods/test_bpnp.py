@@ -8,8 +8,8 @@ import math
 import pytest
 import torch
 
-from mincd_bench.bench.execute import train_and_test
-from mincd_bench.bench.records import RunSpec, training_dir
+from mincd_bench.bench.reporting.records import RunSpec, training_dir
+from mincd_bench.bench.running.execute import train_and_test
 from mincd_bench.config import load_config
 from mincd_bench.data.batch import collate
 from mincd_bench.errors import InputError

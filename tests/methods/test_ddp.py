@@ -11,9 +11,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-from mincd_bench.bench.execute import evaluate_checkpoint
-from mincd_bench.bench.records import read_record
-from mincd_bench.bench.rescore import rescore_run
+from mincd_bench.bench.reporting.records import read_record
+from mincd_bench.bench.reporting.rescore import rescore_run
+from mincd_bench.bench.running.execute import evaluate_checkpoint
 from mincd_bench.config import ROOT
 from mincd_bench.metrics.correspondences import RunCorrespondences
 from tests.bench.test_trainer_settings import CPU_ONE

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from mincd_bench.bench.trainer_settings import wandb_sync_hint
+from mincd_bench.bench.running.trainer_settings import wandb_sync_hint
 from mincd_bench.cli import main
 from tests.methods.logs import logged_values
 

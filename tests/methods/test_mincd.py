@@ -13,8 +13,8 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from mincd_bench.bench.execute import train_and_test
-from mincd_bench.bench.records import RunSpec, training_dir
+from mincd_bench.bench.reporting.records import RunSpec, training_dir
+from mincd_bench.bench.running.execute import train_and_test
 from mincd_bench.config import load_config
 from mincd_bench.errors import InputError
 from mincd_bench.methods.mincd import MinCDMethod

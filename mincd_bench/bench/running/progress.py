@@ -54,7 +54,7 @@ def init_worker(slots, events) -> None:
     """Process-pool initialiser of ``table --jobs N``: one GPU slot (``placement.pin_worker``), the
     libraries quiet (:func:`mincd_bench.quiet.quiet_libraries`), events to the parent."""
     global _REPORTER
-    from mincd_bench.bench.placement import pin_worker
+    from mincd_bench.bench.running.placement import pin_worker
     from mincd_bench.quiet import quiet_libraries
 
     pin_worker(slots)

@@ -261,8 +261,8 @@ def table_setting_runs(table: int, setting: str, env) -> list[tuple[str, str]]:
     ``env``) that has a record, in the table's layout order: e.g. Table 1's ``chess`` setting gives
     its four methods and the oracle. An InputError for an unknown setting or when none has a
     record."""
-    from mincd_bench.bench.plan import plan_table
-    from mincd_bench.bench.specs import load_table
+    from mincd_bench.bench.reporting.plan import plan_table
+    from mincd_bench.bench.reporting.specs import load_table
 
     spec = load_table(table)
     if setting not in spec.settings:

@@ -12,7 +12,7 @@ import csv
 from dataclasses import dataclass
 from pathlib import Path
 
-from mincd_bench.bench.specs import BASELINE_DIR
+from mincd_bench.bench.reporting.specs import BASELINE_DIR
 from mincd_bench.errors import InputError
 
 FIELDS = (

@@ -8,8 +8,8 @@ first, or a field of a benchmark file, or the difference of two such cells (a ga
 
 A table whose spec names a ``paired`` control (Table 1: MATR) also gets, per setting, each other
 method's paired differences against that control on the same test pairs
-(:mod:`mincd_bench.bench.compare`: ΔIR, ΔRR@0.05, ΔRR@0.1 with 95 % bootstrap intervals, McNemar p,
-resolved or not), from the runs' saved correspondences; in the CSV as lines of block
+(:mod:`mincd_bench.bench.reporting.compare`: ΔIR, ΔRR@0.05, ΔRR@0.1 with 95 % bootstrap intervals,
+McNemar p, resolved or not), from the runs' saved correspondences; in the CSV as lines of block
 ``<setting>-paired``.
 
 ``results/tables/tableN.csv`` is long format (one line per cell, with row/column order, so it
@@ -26,12 +26,12 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from mincd_bench.bench.baselines import Baselines, PaperValue, load_baselines, paper_value
-from mincd_bench.bench.compare import PAIRED_METRICS, paired_text
-from mincd_bench.bench.measurements import Measurements, load_measurements
-from mincd_bench.bench.plan import Environment, RunKey, TablePlan
-from mincd_bench.bench.records import RunRecord, atomic_write_text, results_dir
-from mincd_bench.bench.specs import (
+from mincd_bench.bench.reporting.baselines import Baselines, PaperValue, load_baselines, paper_value
+from mincd_bench.bench.reporting.compare import PAIRED_METRICS, paired_text
+from mincd_bench.bench.reporting.measurements import Measurements, load_measurements
+from mincd_bench.bench.reporting.plan import Environment, RunKey, TablePlan
+from mincd_bench.bench.reporting.records import RunRecord, atomic_write_text, results_dir
+from mincd_bench.bench.reporting.specs import (
     DATASETS,
     FORMATS,
     Block,
@@ -97,7 +97,8 @@ class RenderedCell:
 @dataclass
 class PairedLine:
     """One method against the table's control in one setting: a
-    :class:`~mincd_bench.bench.compare.Versus` on ``seeds``, or ``None`` and why (``note``)."""
+    :class:`~mincd_bench.bench.reporting.compare.Versus` on ``seeds``, or ``None`` and why
+    (``note``)."""
 
     setting: str
     label: str
@@ -566,7 +567,7 @@ def paired_lines(
 ) -> list[PairedLine]:
     """Each method of the table's rows (but the control and the oracle) against the control, per
     setting, on the seeds both have records of (their saved correspondences beside them)."""
-    from mincd_bench.bench.compare import versus_of_specs
+    from mincd_bench.bench.reporting.compare import versus_of_specs
 
     t = plan.table
     control = t.paired
@@ -666,7 +667,7 @@ def tables_dir() -> Path:
 
 def write_table(rt: RenderedTable, out_dir: Path | None = None) -> list[Path]:
     """``tableN.csv``, ``tableN.md`` and ``tableN.png`` (atomically) in ``out_dir``."""
-    from mincd_bench.bench.plots import plot_table
+    from mincd_bench.bench.reporting.plots import plot_table
 
     out_dir = Path(out_dir or tables_dir())
     stem = out_dir / f"table{rt.table.number}"

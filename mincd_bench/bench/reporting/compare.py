@@ -99,7 +99,7 @@ def pair_rows(run_folder: Path) -> list[PairRow]:
 def _pair_rows(stamp: tuple[tuple[str, int, int], ...]) -> tuple[PairRow, ...]:
     """Keyed on (path, mtime, size) of the record and its correspondences: Table 1, the leaderboard
     and the figure of one command read each run once."""
-    from mincd_bench.bench.records import read_record
+    from mincd_bench.bench.reporting.records import read_record
     from mincd_bench.metrics.correspondences import RunCorrespondences
     from mincd_bench.metrics.registration import inlier_mask_at, pose_errors
 
@@ -435,7 +435,7 @@ class Comparison:
 
 
 def comparison_dir() -> Path:
-    from mincd_bench.bench.records import results_dir
+    from mincd_bench.bench.reporting.records import results_dir
 
     return results_dir() / "bench" / "comparison"
 
@@ -462,8 +462,8 @@ def plan_runs(
     train: str, methods: tuple[str, ...], seeds: tuple[int, ...], env
 ) -> dict[tuple[str, int], Any]:
     """``(method, seed) -> PlannedRun`` of Table 1's setting ``train`` (control first)."""
-    from mincd_bench.bench.plan import RunKey, plan_run
-    from mincd_bench.bench.specs import load_table
+    from mincd_bench.bench.reporting.plan import RunKey, plan_run
+    from mincd_bench.bench.reporting.specs import load_table
 
     table = load_table(TABLE)
     if train not in table.settings:
@@ -508,8 +508,8 @@ def compare(
     """The comparison of Table 1's runs of ``train`` (``env``: profile and data, as ``table``'s). A
     missing run is an InputError naming the ``mincd-bench run`` that makes it, unless
     ``run_missing``, which executes it the way ``table`` does (reusing every finished run)."""
-    from mincd_bench.bench.plan import Environment
-    from mincd_bench.bench.records import run_dir
+    from mincd_bench.bench.reporting.plan import Environment
+    from mincd_bench.bench.reporting.records import run_dir
 
     env = env or Environment(seeds=tuple(seeds))
     methods = check_methods(tuple(methods or default_variants()))
@@ -522,7 +522,7 @@ def compare(
         )
     todo = [r for r in planned.values() if r.status == "todo"]
     if todo and run_missing:
-        from mincd_bench.bench.launchers import execute_runs
+        from mincd_bench.bench.running.launchers import execute_runs
 
         outcome = execute_runs(todo, executor, console=console)
         if outcome.failures:
@@ -576,7 +576,7 @@ def versus_of_specs(
     """:func:`versus` of two sets of runs (seed -> RunSpec) on the seeds both have, or ``(None, why
     not)``: no common seed, a run without saved correspondences, other test pairs. For Table 1, the
     leaderboard and the figure, which print the reason instead of a number."""
-    from mincd_bench.bench.records import correspondences_path, record_path, run_dir
+    from mincd_bench.bench.reporting.records import correspondences_path, record_path, run_dir
 
     seeds = sorted(set(method_specs) & set(control_specs))
     if not seeds:

@@ -2,11 +2,11 @@
 or not.
 
 A table's cells name runs by ``(method, setting, variant, seed)`` (:class:`RunKey`); each becomes a
-:class:`~mincd_bench.bench.records.RunSpec` whose record, if it exists, is reused (same id): the
-run is ``done``, else ``todo``. A run that cannot be made here is ``blocked`` with the reason the
-table prints ("needs the ScanNet path (--data-scannet PATH)", a scene the data lacks, a config key
-that does not exist). :mod:`mincd_bench.bench.runner` executes a plan,
-:mod:`mincd_bench.bench.tables` renders it.
+:class:`~mincd_bench.bench.reporting.records.RunSpec` whose record, if it exists, is reused (same
+id): the run is ``done``, else ``todo``. A run that cannot be made here is ``blocked`` with the
+reason the table prints ("needs the ScanNet path (--data-scannet PATH)", a scene the data lacks, a
+config key that does not exist). :mod:`mincd_bench.bench.runner` executes a plan,
+:mod:`mincd_bench.bench.reporting.tables` renders it.
 """
 
 from __future__ import annotations
@@ -16,8 +16,14 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any
 
-from mincd_bench.bench.records import RunSpec, record_path
-from mincd_bench.bench.specs import STANDINS, DataSources, TableSpec, Variant, scene_matches
+from mincd_bench.bench.reporting.records import RunSpec, record_path
+from mincd_bench.bench.reporting.specs import (
+    STANDINS,
+    DataSources,
+    TableSpec,
+    Variant,
+    scene_matches,
+)
 from mincd_bench.errors import InputError
 
 

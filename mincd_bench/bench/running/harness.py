@@ -3,12 +3,12 @@
 A training lives in ``results/trainings/<train_id>``: checkpoints ``last`` and ``best`` (by
 validation RR, ties broken by IR then PIR, among the epochs with the method's own losses on), CSV
 logs and any other logger of ``trainer.loggers``, neighbour limits, and ``trained.json`` once
-finished (:class:`TrainedInfo`: with the chosen epoch and why, also the run record's
-``selection``). Runs that differ only in their test sets share it: the model is trained once and
-tested on each set. Placement, precision and loggers come from the config's ``trainer`` section
-(:mod:`mincd_bench.bench.trainer_settings`); under DDP every rank runs these functions, rank 0
-alone writes ``trained.json`` (Lightning writes the checkpoints there).
-:mod:`mincd_bench.bench.execute` builds the run records from what these functions return.
+finished (:class:`TrainedInfo`: with the chosen epoch and why, also the run record's ``selection``).
+Runs that differ only in their test sets share it: the model is trained once and tested on each set.
+Placement, precision and loggers come from the config's ``trainer`` section
+(:mod:`mincd_bench.bench.running.trainer_settings`); under DDP every rank runs these functions, rank
+0 alone writes ``trained.json`` (Lightning writes the checkpoints there).
+:mod:`mincd_bench.bench.running.execute` builds the run records from what these functions return.
 """
 
 from __future__ import annotations
@@ -26,15 +26,20 @@ import torch
 from lightning.pytorch.callbacks import Callback, ModelCheckpoint, RichProgressBar
 
 from mincd_bench.atomic import atomic_write_text
-from mincd_bench.bench.checkpoints import (
+from mincd_bench.bench.reporting.records import RunSpec, data_provenance, from_root, root_relative
+from mincd_bench.bench.running.checkpoints import (
     AtomicCheckpointIO,
     LastCheckpoint,
     TrainingInterrupted,
     checkpoint_step,
 )
-from mincd_bench.bench.progress import reporter
-from mincd_bench.bench.records import RunSpec, data_provenance, from_root, root_relative
-from mincd_bench.bench.trainer_settings import build_loggers, new_trainer, resolved, settings
+from mincd_bench.bench.running.progress import reporter
+from mincd_bench.bench.running.trainer_settings import (
+    build_loggers,
+    new_trainer,
+    resolved,
+    settings,
+)
 from mincd_bench.config import Config
 from mincd_bench.data.datamodule import I2PDataModule
 from mincd_bench.errors import InputError
@@ -46,7 +51,7 @@ from mincd_bench.rank import is_rank_zero
 
 class ReportProgress(Callback):
     """In a table's worker process: sends the training's and the test's steps to the parent
-    (:mod:`mincd_bench.bench.progress`), which shows them in its one progress display."""
+    (:mod:`mincd_bench.bench.running.progress`), which shows them in its one progress display."""
 
     def __init__(self, target):
         self.target = target
@@ -197,7 +202,7 @@ def build_trainer(
 ) -> L.Trainer:
     """The training Trainer: placement, precision and loggers from ``cfg.trainer``, checkpoints
     ``best`` (monitor ``val/selection``) and ``last`` (every ``train.checkpoint_every_steps`` steps,
-    every epoch end and on SIGINT/SIGTERM: :mod:`mincd_bench.bench.checkpoints`) in
+    every epoch end and on SIGINT/SIGTERM: :mod:`mincd_bench.bench.running.checkpoints`) in
     ``log_dir/checkpoints``, all written atomically; ``profiler`` for benchmarks/loop.py."""
     s = settings(cfg.trainer)
     callbacks = [

@@ -1,14 +1,14 @@
 """Executes one :class:`RunSpec` into its :class:`RunRecord`, and the one path that writes it.
 
-:func:`run_and_write` is how every run is made, by ``mincd-bench run`` and ``eval`` as by each
-run of a table (:mod:`mincd_bench.bench.launchers`): under the run's lock, an existing record is
+:func:`run_and_write` is how every run is made, by ``mincd-bench run`` and ``eval`` as by each run
+of a table (:mod:`mincd_bench.bench.running.launchers`): under the run's lock, an existing record is
 reused, else the executor makes one (default :func:`execute`) and it is written atomically.
 
 :func:`execute` resolves nothing itself: the spec's config (:attr:`RunSpec.config`, resolved once
-per spec, also for its id) goes to what runs it. ``oracle`` evaluates perturbed GT
-correspondences; a learned method trains on the spec's train scenes and tests on its test scenes
-through the Lightning harness (:mod:`mincd_bench.bench.harness`); :func:`evaluate_checkpoint`
-tests a saved model. The records of all three are built here.
+per spec, also for its id) goes to what runs it. ``oracle`` evaluates perturbed GT correspondences;
+a learned method trains on the spec's train scenes and tests on its test scenes through the
+Lightning harness (:mod:`mincd_bench.bench.running.harness`); :func:`evaluate_checkpoint` tests a
+saved model. The records of all three are built here.
 """
 
 from __future__ import annotations
@@ -21,8 +21,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from mincd_bench.bench.lock import run_lock, training_lock
-from mincd_bench.bench.records import (
+from mincd_bench.bench.reporting.records import (
     Counts,
     RunRecord,
     RunSpec,
@@ -33,6 +32,7 @@ from mincd_bench.bench.records import (
     training_dir,
     write_record,
 )
+from mincd_bench.bench.running.lock import run_lock, training_lock
 from mincd_bench.config import apply_overrides, completed, load_config
 from mincd_bench.errors import InputError
 from mincd_bench.rank import is_rank_zero
@@ -54,8 +54,8 @@ def run_and_write(
     """Reuses the spec's record if it exists (unless ``force``, which first drops the run's folder
     and its training's), else executes it with ``executor`` (default :func:`execute`) and writes the
     record atomically (its correspondences beside it); all under the run's lock
-    (:mod:`mincd_bench.bench.lock`): a run another process is executing is waited for, and its
-    record reused. Under DDP every rank runs this (Lightning re-runs the command); rank 0 alone
+    (:mod:`mincd_bench.bench.running.lock`): a run another process is executing is waited for, and
+    its record reused. Under DDP every rank runs this (Lightning re-runs the command); rank 0 alone
     deletes and writes (a later rank starts while rank 0 trains: its ``force`` must not delete)."""
     executor = executor or execute
     with run_lock(spec.run_id):
@@ -80,9 +80,9 @@ def execute(
     """Runs ``spec`` to completion. A learned method's training goes to
     ``results/trainings/<train_id>`` and is shared by runs that only test elsewhere (``resume``:
     continue an interrupted training); committed stage-2 weights that match the spec stand for it
-    unless ``retrain`` (:mod:`mincd_bench.bench.stage2`). The synthetic data the run reads (train
-    and test) is rendered first, in one go."""
-    from mincd_bench.bench.stage2 import find_committed
+    unless ``retrain`` (:mod:`mincd_bench.bench.running.stage2`). The synthetic data the run reads
+    (train and test) is rendered first, in one go."""
+    from mincd_bench.bench.running.stage2 import find_committed
     from mincd_bench.processes import apply_threads
 
     apply_threads()  # from the CPUs free now, before any torch work
@@ -100,7 +100,7 @@ def execute(
 def execute_oracle(spec: RunSpec, progress: bool = True) -> RunRecord:
     from rich.progress import Progress
 
-    from mincd_bench.bench.progress import reporter
+    from mincd_bench.bench.running.progress import reporter
     from mincd_bench.data.datamodule import I2PDataModule
     from mincd_bench.metrics.correspondences import RunCorrespondences, eval_settings, first_seen
     from mincd_bench.metrics.oracle import Oracle
@@ -156,8 +156,8 @@ def train_and_test(
     match the spec unless ``retrain``), then tests on ``spec.test`` of ``spec.test_data`` (or
     ``spec.data``), both with the spec's ``trainer`` settings; the record's ``trainer`` holds what
     each resolved to (``fit``: the training's, also when reused; ``test``)."""
-    from mincd_bench.bench.harness import evaluate_on, say, train
-    from mincd_bench.bench.stage2 import find_committed
+    from mincd_bench.bench.running.harness import evaluate_on, say, train
+    from mincd_bench.bench.running.stage2 import find_committed
     from mincd_bench.data.inputs import describe, inputs_record
     from mincd_bench.models.trunk import training_lr
 
@@ -370,7 +370,7 @@ def checkpoint_record(
 ) -> RunRecord:
     """Tests the checkpoint's model; its record (not written). ``trainer``: where to test (a
     ``trainer`` section; None: the defaults)."""
-    from mincd_bench.bench.harness import evaluate_on
+    from mincd_bench.bench.running.harness import evaluate_on
 
     dm, test_s, tested = evaluate_on(
         run.model, run.data, run.test_scenes, progress, trainer=trainer or {}
@@ -404,7 +404,7 @@ def evaluate_checkpoint(
 def data_needs(specs) -> dict[str, dict]:
     """Synthetic stand-in name -> what the runs ``specs`` read of it (split -> scenes, None = all),
     the union over the runs; datasets given by path are not listed (nothing to render)."""
-    from mincd_bench.data.registry import ALIASES, SYNTHETIC
+    from mincd_bench.data.standins import ALIASES, SYNTHETIC
 
     out: dict[str, dict] = {}
 

@@ -53,9 +53,9 @@ def weight_key(spec) -> dict[str, Any]:
     the data version (the synthetic stand-in's render spec, or a dataset path's metadata digest;
     never the path itself), and for a model that reads point colours and normals the prepared
     format (their estimator)."""
-    from mincd_bench.bench.records import synthetic_name
+    from mincd_bench.bench.reporting.records import synthetic_name
     from mincd_bench.data.prepare import PREPARED_FORMAT
-    from mincd_bench.data.registry import synthetic_spec
+    from mincd_bench.data.standins import synthetic_spec
 
     named = synthetic_name(spec.data)
     return json.loads(
@@ -86,7 +86,7 @@ def portable(obj: Any) -> Any:
     """``obj`` with every absolute path made repo-relative (``results/...``), data-root-relative
     (``$MINCD_DATA/...``) or, outside both, reduced to its name: a record holds no machine's
     paths."""
-    from mincd_bench.data.registry import data_home
+    from mincd_bench.data.standins import data_home
 
     if isinstance(obj, dict):
         return {k: portable(v) for k, v in obj.items()}
@@ -238,9 +238,10 @@ class Committed:
         return _relative(self.path)
 
     def trained(self):
-        """The harness's :class:`~mincd_bench.bench.harness.Trained` of it: the model, the original
+        """The harness's :class:`~mincd_bench.bench.running.harness.Trained` of it: the model, the
+        original
         training's info (its checkpoint: this file), reused."""
-        from mincd_bench.bench.harness import Trained, TrainedInfo
+        from mincd_bench.bench.running.harness import Trained, TrainedInfo
 
         info = dict(self.record["training"])
         info["checkpoint"] = self.relative()
@@ -285,8 +286,8 @@ def commit(spec, dtype: str = "auto", progress: bool = True) -> dict[str, Any]:
     committed stage-2 weights with their record; returns the record. The chosen checkpoint is tested
     on the spec's test scenes in fp32 and with its floats rounded to fp16 (:func:`compare_tests`);
     ``dtype`` ``auto`` stores fp16 when that left the test unchanged, else fp32."""
-    from mincd_bench.bench.harness import TrainedInfo, evaluate_on
-    from mincd_bench.bench.records import git_commit, training_dir
+    from mincd_bench.bench.reporting.records import git_commit, training_dir
+    from mincd_bench.bench.running.harness import TrainedInfo, evaluate_on
     from mincd_bench.methods import method_class
 
     if dtype not in DTYPES:

@@ -111,7 +111,7 @@ class RunSpec:
         reads, and for a model that reads the point colours and normals the prepared format (their
         estimator): an edited profile, re-prepared data, a new synthetic default or new point
         normals is a new experiment, so old records are not reused."""
-        from mincd_bench.data.registry import synthetic_spec
+        from mincd_bench.data.standins import synthetic_spec
 
         body = {k: v for k, v in asdict(self).items() if k not in drop}
         body["overrides"] = [
@@ -184,7 +184,7 @@ def config_digest(cfg: dict) -> str:
     (:func:`~mincd_bench.config.identity`); of its ``trainer`` section only the values that differ
     from the defaults, never the loggers (what is logged does not change the run; ids from before
     the section stay)."""
-    from mincd_bench.bench.trainer_settings import run_identity
+    from mincd_bench.bench.running.trainer_settings import run_identity
     from mincd_bench.config import identity
 
     body = {k: v for k, v in identity(cfg).items() if k != "trainer"}
@@ -197,7 +197,7 @@ def config_digest(cfg: dict) -> str:
 def synthetic_name(data: str) -> str | None:
     """``data`` when it names an embedded synthetic dataset (``synthetic``, a stand-in), else
     None."""
-    from mincd_bench.data.registry import synthetic_spec
+    from mincd_bench.data.standins import synthetic_spec
 
     return data if synthetic_spec(data) is not None else None
 
@@ -401,7 +401,7 @@ class RunRecord:
     checkpoint: str | None = None
     selection: dict[str, Any] = field(
         default_factory=dict
-    )  # the trained checkpoint's epoch and why (bench/harness.py)
+    )  # the trained checkpoint's epoch and why (bench/running/harness.py)
     training_stats: dict[str, Any] = field(
         default_factory=dict
     )  # the method's training_summary (methods/base.py)

@@ -22,9 +22,14 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from mincd_bench.bench.baselines import load_baselines, paper_value
-from mincd_bench.bench.records import RunRecord, all_records, atomic_write_text, results_dir
-from mincd_bench.bench.specs import DATASETS, STANDINS, load_table, scene_matches
+from mincd_bench.bench.reporting.baselines import load_baselines, paper_value
+from mincd_bench.bench.reporting.records import (
+    RunRecord,
+    all_records,
+    atomic_write_text,
+    results_dir,
+)
+from mincd_bench.bench.reporting.specs import DATASETS, STANDINS, load_table, scene_matches
 from mincd_bench.methods import PAPER_NAMES
 
 REFERENCE_TABLES = (

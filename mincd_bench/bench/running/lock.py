@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from contextlib import AbstractContextManager
 
-from mincd_bench.bench.records import results_dir
+from mincd_bench.bench.reporting.records import results_dir
 from mincd_bench.file_lock import file_lock
 
 

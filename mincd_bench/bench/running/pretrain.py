@@ -37,7 +37,7 @@ from lightning.pytorch.callbacks import Callback
 from torch.utils.data import DataLoader, Dataset, Sampler
 
 from mincd_bench.atomic import atomic_path, atomic_write_text
-from mincd_bench.bench.trainer_settings import build_loggers, new_trainer, settings
+from mincd_bench.bench.running.trainer_settings import build_loggers, new_trainer, settings
 from mincd_bench.config import Config, load_config
 from mincd_bench.data.datamodule import I2PDataModule
 from mincd_bench.data.pairs import Collate, PairDataset
@@ -65,7 +65,7 @@ CURVE_KEYS = ("IR", "PIR", "FMR", "RR@0.05", "RR@0.1", "loss", "coarse_loss", "f
 
 def work_dir(profile: str) -> Path:
     """Where a pretraining keeps its full checkpoint and logs (not committed)."""
-    from mincd_bench.bench.records import results_dir
+    from mincd_bench.bench.reporting.records import results_dir
 
     return results_dir() / "pretrain" / profile
 
@@ -212,7 +212,7 @@ class PretrainPlan:
     def trunk_file(self) -> Path:
         """Where the trunk is exported (``trunk/`` of the results root for the default ``out``: the
         committed ``results/trunk/`` when ``$MINCD_RESULTS`` is unset; its record beside it)."""
-        from mincd_bench.bench.records import results_dir
+        from mincd_bench.bench.reporting.records import results_dir
 
         if self.out == work_dir(self.profile):
             return results_dir() / "trunk" / trunk_path(self.profile).name
@@ -222,7 +222,7 @@ class PretrainPlan:
         """The checkout's commit, "+dirty" when a tracked file other than the trunk and its record
         differs (the export rewrites those two, which are tracked, so they say nothing of the
         code)."""
-        from mincd_bench.bench.records import git_commit
+        from mincd_bench.bench.reporting.records import git_commit
 
         return git_commit(exclude=(self.trunk_file, record_path_of(self.trunk_file)))
 
@@ -324,8 +324,8 @@ def export_trunk(
     dm: PretrainDataModule,
 ) -> Path:
     """Writes the trunk (fp16 weights) and its record beside it."""
-    from mincd_bench.bench.records import config_digest, data_provenance, hardware
-    from mincd_bench.data.registry import synthetic_spec
+    from mincd_bench.bench.reporting.records import config_digest, data_provenance, hardware
+    from mincd_bench.data.standins import synthetic_spec
 
     weights = plan.trunk_file
     meta = {
@@ -372,7 +372,7 @@ def export_trunk(
 def portable_paths(data: dict[str, Any]) -> dict[str, Any]:
     """A data provenance with its folders relative to the data home (``$MINCD_DATA``) when under it:
     a trunk record names no machine's paths."""
-    from mincd_bench.data.registry import data_home
+    from mincd_bench.data.standins import data_home
 
     home = Path(os.path.abspath(data_home()))
 
@@ -393,7 +393,7 @@ def portable_paths(data: dict[str, Any]) -> dict[str, Any]:
 
 
 def _rel(path: Path) -> str:
-    from mincd_bench.bench.records import root_relative
+    from mincd_bench.bench.reporting.records import root_relative
 
     return root_relative(path)
 
@@ -423,8 +423,8 @@ def _session(
 ) -> dict[str, Any]:
     """One session's entry in the record, with the data spec and the block of rooms it trained on
     (the set may grow between sessions; the record's top-level ``data`` is the last session's)."""
-    from mincd_bench.bench.records import hardware
-    from mincd_bench.data.registry import synthetic_spec
+    from mincd_bench.bench.reporting.records import hardware
+    from mincd_bench.data.standins import synthetic_spec
 
     hw = hardware()
     return {
@@ -613,7 +613,7 @@ def pretrain(
         if plan.target_epochs is not None
         else 10**9
     )
-    from mincd_bench.bench.harness import ProgressBar, ctrl_c_propagates
+    from mincd_bench.bench.running.harness import ProgressBar, ctrl_c_propagates
 
     callbacks: list[Callback] = [callback]
     if progress:

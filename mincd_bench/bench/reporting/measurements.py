@@ -29,7 +29,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from mincd_bench.bench.records import results_dir
+from mincd_bench.bench.reporting.records import results_dir
 
 Measurements = dict[tuple[str, str], dict[str, Any]]
 

@@ -7,10 +7,10 @@
   same path without a cluster (:func:`_execute_submitit`).
 
 Every run goes through :func:`run_one`, which makes it with
-:func:`~mincd_bench.bench.execute.run_and_write` (the path ``mincd-bench run`` takes too) and
-keeps a failure's traceback. The executor is injected: ``executor(spec, progress=bool) ->
-RunRecord`` (default :func:`mincd_bench.bench.execute.execute`); it must not write the record.
-Where runs go is planned in :mod:`mincd_bench.bench.placement`.
+:func:`~mincd_bench.bench.running.execute.run_and_write` (the path ``mincd-bench run`` takes too)
+and keeps a failure's traceback. The executor is injected: ``executor(spec, progress=bool) ->
+RunRecord`` (default :func:`mincd_bench.bench.running.execute.execute`); it must not write the
+record. Where runs go is planned in :mod:`mincd_bench.bench.running.placement`.
 """
 
 from __future__ import annotations
@@ -23,11 +23,22 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from mincd_bench.bench.execute import Executor, execute, run_and_write
-from mincd_bench.bench.placement import SlurmOptions, gpu_slots, submitit_parameters, visible_gpus
-from mincd_bench.bench.plan import PlannedRun
-from mincd_bench.bench.progress import reporter
-from mincd_bench.bench.records import RunRecord, RunSpec, atomic_write_text, results_dir, run_dir
+from mincd_bench.bench.reporting.plan import PlannedRun
+from mincd_bench.bench.reporting.records import (
+    RunRecord,
+    RunSpec,
+    atomic_write_text,
+    results_dir,
+    run_dir,
+)
+from mincd_bench.bench.running.execute import Executor, execute, run_and_write
+from mincd_bench.bench.running.placement import (
+    SlurmOptions,
+    gpu_slots,
+    submitit_parameters,
+    visible_gpus,
+)
+from mincd_bench.bench.running.progress import reporter
 from mincd_bench.errors import InputError
 
 LAUNCHERS = ("local", "slurm", "submitit-local")
@@ -72,7 +83,8 @@ def run_dir_of(run_id: str) -> Path:
 def run_one(
     executor: Executor, spec: RunSpec, progress: bool = False
 ) -> tuple[str, RunRecord | None, str | None]:
-    """One run of a table through :func:`~mincd_bench.bench.execute.run_and_write` (reused, or
+    """One run of a table through :func:`~mincd_bench.bench.running.execute.run_and_write` (reused,
+    or
     executed and written); ``(run_id, record, None)`` or ``(run_id, None, error)``.
 
     An exception is caught (the other runs go on) and its traceback kept in ``runs/<id>/error.txt``;
@@ -89,7 +101,7 @@ def run_one(
 
 def run_in_worker(executor: Executor, spec: RunSpec) -> tuple[str, RunRecord | None, str | None]:
     """What a pool worker runs: :func:`run_one`, with the worker's reporter
-    (:mod:`mincd_bench.bench.progress`) naming ``spec``'s run."""
+    (:mod:`mincd_bench.bench.running.progress`) naming ``spec``'s run."""
     target = reporter()
     if target is not None:
         target.run_id = spec.run_id
@@ -113,11 +125,12 @@ def _execute_serial(todo, executor, console, progress, outcome: Outcome) -> None
 
 def _execute_pool(todo, executor, jobs, console, progress, outcome: Outcome) -> None:
     """``jobs`` spawned worker processes, quiet (no Lightning banners, tips or deprecation warnings:
-    :func:`mincd_bench.bench.progress.init_worker`); their steps and validation lines come back on a
-    queue to one rich display here: a bar for the runs, one per run in flight with its steps."""
+    :func:`mincd_bench.bench.running.progress.init_worker`); their steps and validation lines come
+    back on a queue to one rich display here: a bar for the runs, one per run in flight with its
+    steps."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from mincd_bench.bench.progress import PoolDisplay, init_worker
+    from mincd_bench.bench.running.progress import PoolDisplay, init_worker
 
     ctx = multiprocessing.get_context("spawn")  # no fork of a process that may hold torch threads
     slots, events = ctx.Queue(), ctx.Queue()

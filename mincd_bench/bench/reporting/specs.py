@@ -20,7 +20,7 @@ A spec says which runs a table needs and how to lay it out. Schema (keys not lis
     rows: [...]                  # optional default rows of every block
     paired: {control: matr}      # optional: each other method of the rows vs this control on the
                                  # same test pairs (paired differences with intervals,
-                                 # mincd_bench/bench/compare.py)
+                                 # mincd_bench/bench/reporting/compare.py)
     blocks:                      # the paper's sub-tables, in order
       - id: chess-IR             # = `block` in baselines/tableN.csv
         corner: IR               # top-left header cell

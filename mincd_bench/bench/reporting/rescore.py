@@ -20,7 +20,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from mincd_bench.bench.records import (
+from mincd_bench.bench.reporting.records import (
     RunRecord,
     atomic_write_text,
     correspondences_path,

@@ -10,7 +10,7 @@ import statistics
 from collections.abc import Iterable
 from dataclasses import dataclass
 
-from mincd_bench.bench.records import RunRecord, RunSpec
+from mincd_bench.bench.reporting.records import RunRecord, RunSpec
 
 
 def run_seconds(record: RunRecord) -> float:
