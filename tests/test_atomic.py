@@ -4,15 +4,11 @@ from __future__ import annotations
 
 import os
 import stat
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 
 from mincd_bench.atomic import atomic_write_bytes, atomic_write_text
-
-ROOT = Path(__file__).resolve().parent.parent
+from tests.limits import under_file_size_limit
 
 
 @pytest.mark.parametrize("umask, mode", [(0o022, 0o644), (0o077, 0o600), (0o002, 0o664)])
@@ -33,16 +29,13 @@ def test_a_failed_write_names_the_target_and_leaves_no_temp_file(tmp_path):
     (the CLI's one-line error needs a filename), and nothing is left beside it."""
     target = tmp_path / "big.npy"
     code = (
-        "import resource, sys\n"
+        "import sys\n"
         "from mincd_bench.atomic import atomic_write_bytes\n"
-        "resource.setrlimit(resource.RLIMIT_FSIZE, (1 << 16, resource.RLIM_INFINITY))\n"
         "try:\n"
         "    atomic_write_bytes(sys.argv[1], bytes(1 << 20))\n"
         "except OSError as err:\n"
         "    print(err.errno, err.strerror, err.filename)\n"
     )
-    out = subprocess.run(
-        [sys.executable, "-c", code, str(target)], capture_output=True, text=True, cwd=ROOT
-    )
+    out = under_file_size_limit(1 << 16, code, str(target))
     assert (out.returncode, out.stderr, out.stdout) == (0, "", f"27 File too large {target}\n")
     assert list(tmp_path.iterdir()) == []

@@ -20,6 +20,7 @@ from mincd_bench.bench.running.checkpoints import (
     TrainingInterrupted,
     write_checkpoint_file,
 )
+from tests.limits import under_file_size_limit
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -75,18 +76,15 @@ def test_a_save_past_the_file_size_limit_keeps_the_previous_file(tmp_path):
     write_checkpoint_file({"global_step": 3}, target)
     before = target.read_bytes()
     code = (
-        "import resource, sys, torch\n"
+        "import sys, torch\n"
         "from mincd_bench.bench.running.checkpoints import (\n"
         "    CheckpointWriteError, write_checkpoint_file)\n"
-        "resource.setrlimit(resource.RLIMIT_FSIZE, (1 << 20, resource.RLIM_INFINITY))\n"
         "try:\n"
         "    write_checkpoint_file({'w': torch.zeros(1 << 19)}, sys.argv[1])\n"
         "except CheckpointWriteError as err:\n"
         "    print(err)\n"
     )
-    out = subprocess.run(
-        [sys.executable, "-c", code, str(target)], capture_output=True, text=True, cwd=ROOT
-    )
+    out = under_file_size_limit(1 << 20, code, str(target))
     assert (out.returncode, out.stderr, out.stdout) == (
         0,
         "",
