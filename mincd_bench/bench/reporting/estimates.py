@@ -20,19 +20,16 @@ def run_seconds(record: RunRecord) -> float:
 
 @dataclass(frozen=True)
 class Estimates:
-    """Seconds per (method, profile), each the median of ``counts`` records."""
+    """Seconds per (method, profile): the median over that method's and profile's records."""
 
     seconds: dict[tuple[str, str], float]
-    counts: dict[tuple[str, str], int]
 
     @classmethod
     def of(cls, records: Iterable[RunRecord]) -> Estimates:
         by: dict[tuple[str, str], list[float]] = {}
         for r in records:
             by.setdefault((r.spec.method, r.spec.profile), []).append(run_seconds(r))
-        return cls(
-            {k: statistics.median(v) for k, v in by.items()}, {k: len(v) for k, v in by.items()}
-        )
+        return cls({k: statistics.median(v) for k, v in by.items()})
 
     def seconds_of(self, spec: RunSpec) -> float | None:
         return self.seconds.get((spec.method, spec.profile))
