@@ -22,3 +22,16 @@ class InputError(Exception):
         self,
     ):  # picklable with both arguments: raised in a worker process, shown by the parent
         return (type(self), (self.where, self.expected))
+
+
+def require_extra(module: str, extra: str, option: str) -> None:
+    """InputError naming ``option`` when the optional package ``module`` is not installed, with the
+    one command that installs it (the ``extra`` of pyproject.toml)."""
+    import importlib.util
+
+    if importlib.util.find_spec(module) is None:
+        raise InputError(
+            option,
+            f'expected the {module} package, not installed: pip install "mincd-bench[{extra}]" '
+            f'(in a checkout: pip install -e ".[{extra}]")',
+        )

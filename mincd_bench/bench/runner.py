@@ -36,7 +36,7 @@ from mincd_bench.bench.running.placement import (
     visible_gpus,
 )
 from mincd_bench.config import load_config
-from mincd_bench.errors import InputError
+from mincd_bench.errors import InputError, require_extra
 from mincd_bench.rank import is_rank_zero
 
 
@@ -189,6 +189,8 @@ def run_tables(
     console = console or Console()
     if launcher not in LAUNCHERS:
         raise InputError(f"--launcher {launcher}", f"expected one of {', '.join(LAUNCHERS)}")
+    if launcher != "local" and not dry_run:
+        require_extra("submitit", "slurm", f"--launcher {launcher}")
     load_config(env.profile)  # a bad profile is the user's error, not a blocked run
     plans = [plan_table(t, env) for t in tables]
     runs = {r.spec.run_id: r for p in plans for r in p.runs.values() if r.status != "blocked"}

@@ -188,3 +188,39 @@ def test_a_placement_lightning_refuses_is_one_error_line(capsys):
         "a placement Lightning can use here: `devices` selected with `CPUAccelerator` should be an "
         "int > 0."
     ]
+
+
+@pytest.mark.parametrize("name", ["wandb", "tensorboard"])
+def test_a_logger_whose_package_is_missing_is_one_line_with_its_install_command(
+    name, monkeypatch, capsys
+):
+    import importlib.util
+
+    from mincd_bench.cli import main
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda m, *a: None if m == name else real(m, *a)
+    )
+    args = ["run", "--method", "matr", "--train", "chess", "--profile", "smoke", "--logger", name]
+    assert main(args) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        f"error: --logger {name}: expected the {name} package, not installed: pip install "
+        f'"mincd-bench[{name}]" (in a checkout: pip install -e ".[{name}]")'
+    ]
+
+
+def test_the_submitit_launchers_name_their_extra_when_submitit_is_missing(monkeypatch, capsys):
+    import importlib.util
+
+    from mincd_bench.cli import main
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda m, *a: None if m == "submitit" else real(m, *a)
+    )
+    assert main(["table", "1", "--profile", "smoke", "--launcher", "slurm"]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        "error: --launcher slurm: expected the submitit package, not installed: pip install "
+        '"mincd-bench[slurm]" (in a checkout: pip install -e ".[slurm]")'
+    ]

@@ -25,7 +25,7 @@ import re
 from pathlib import Path
 from typing import Any
 
-from mincd_bench.errors import InputError
+from mincd_bench.errors import InputError, require_extra
 
 DEFAULTS: dict[str, Any] = {
     "accelerator": "auto",
@@ -66,6 +66,8 @@ def settings(section: dict | None) -> dict[str, Any]:
     if bad:
         raise InputError(f"trainer.loggers {bad[0]}", f"expected some of {', '.join(LOGGERS)}")
     s["loggers"] = ["csv"] + sorted({n for n in names if n != "csv"}, key=LOGGERS.index)
+    for name in s["loggers"][1:]:  # before any work: a missing package is the user's to install
+        require_extra(name, name, f"--logger {name}")
     return s
 
 
