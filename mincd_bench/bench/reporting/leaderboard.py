@@ -183,6 +183,27 @@ def _mean_std(values: list[float | None]) -> tuple[float | None, float | None]:
     )
 
 
+def _oracle_entry(o: RunRecord, rr: float, ir: float) -> Entry:
+    """An oracle record's row: the protocol's upper bound, never ranked."""
+    label = method_label("oracle") + (
+        f" [{', '.join(o.spec.overrides)}]" if o.spec.overrides else ""
+    )
+    return Entry(
+        "oracle",
+        label + " — upper bound",
+        "oracle",
+        o.spec.overrides,
+        rr,
+        ir,
+        seeds=(o.spec.seed,),
+        runs=(o.run_id,),
+        source="run records",
+        rank="bound",
+        profile=o.spec.profile,
+        data=record_data(o),
+    )
+
+
 def _rank_key(e: Entry):
     return (
         -(e.rr if e.rr is not None else -math.inf),
@@ -265,27 +286,7 @@ def build_groups(records: list[RunRecord]) -> list[Group]:
                 and o.spec.profile == profile
                 and all(s in o.metrics for s in scenes)
             ):
-                rr, ir = record_score(o, rr_metric, scenes)
-                label_o = method_label("oracle") + (
-                    f" [{', '.join(o.spec.overrides)}]" if o.spec.overrides else ""
-                )
-                g.entries.insert(
-                    0,
-                    Entry(
-                        "oracle",
-                        label_o + " — upper bound",
-                        "oracle",
-                        o.spec.overrides,
-                        rr,
-                        ir,
-                        seeds=(o.spec.seed,),
-                        runs=(o.run_id,),
-                        source="run records",
-                        rank="bound",
-                        profile=profile,
-                        data=record_data(o),
-                    ),
-                )
+                g.entries.insert(0, _oracle_entry(o, *record_score(o, rr_metric, scenes)))
                 attached.add(o.run_id)
         groups.append(g)
     for o in sorted(oracles, key=lambda r: r.run_id):
@@ -293,32 +294,13 @@ def build_groups(records: list[RunRecord]) -> list[Group]:
             continue
         kind = dataset_kind(o.spec.data, o.data.get("name", "") if isinstance(o.data, dict) else "")
         rr_metric = DATASETS[kind].rr if kind else "RR@0.05"
-        rr, ir = record_score(o, rr_metric, list(o.metrics))
-        label_o = method_label("oracle") + (
-            f" [{', '.join(o.spec.overrides)}]" if o.spec.overrides else ""
-        )
         groups.append(
             Group(
                 f"test {data_label(o.spec.data)}: {'+'.join(o.spec.test) or 'all'} · profile "
                 f"{o.spec.profile} (oracle only)",
                 rr_metric,
                 profile=o.spec.profile,
-                entries=[
-                    Entry(
-                        "oracle",
-                        label_o + " — upper bound",
-                        "oracle",
-                        o.spec.overrides,
-                        rr,
-                        ir,
-                        seeds=(o.spec.seed,),
-                        runs=(o.run_id,),
-                        source="run records",
-                        rank="bound",
-                        profile=o.spec.profile,
-                        data=record_data(o),
-                    )
-                ],
+                entries=[_oracle_entry(o, *record_score(o, rr_metric, list(o.metrics)))],
             )
         )
     return groups
