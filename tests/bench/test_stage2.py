@@ -422,6 +422,7 @@ def test_the_committed_office_weights_stand_for_todays_cpu_runs(monkeypatch):
     assert committed == [
         "bpnp-seed0",
         "diffpnp-seed0",
+        "diffpnp-seed1",
         "matr-seed0",
         "matr-seed1",
         "matr_sn-seed0",
