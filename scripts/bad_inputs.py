@@ -46,7 +46,11 @@ def cases(w: Path, data: Path) -> list[Case]:
         str(w / "junk.ckpt"),
         str(w / "notes.txt"),
     )
-    run = ["run", "--method", "matr", "--train", "chess", "--data", d, "--profile", "smoke"]
+
+    def smoke(method: str = "matr", data: str = d) -> list[str]:
+        return ["run", "--method", method, "--train", "chess", "--data", data, "--profile", "smoke"]
+
+    run = smoke()
     under_file = {"MINCD_RESULTS": str(w / "notes.txt" / "results")}
     bad_records = {"MINCD_RESULTS": str(w / "bad-results")}
     return [
@@ -59,19 +63,7 @@ def cases(w: Path, data: Path) -> list[Case]:
         Case("unknown method", ["run", "--method", "nope", "--train", "chess", "--data", d]),
         Case(
             "oracle has no training to run",
-            [
-                "run",
-                "--method",
-                "oracle",
-                "--train",
-                "chess",
-                "--data",
-                d,
-                "--profile",
-                "smoke",
-                "--epochs",
-                "0",
-            ],
+            smoke("oracle") + ["--epochs", "0"],
         ),
         Case(
             "unknown train scene",
@@ -128,19 +120,7 @@ def cases(w: Path, data: Path) -> list[Case]:
         Case("--set train.init to a foreign file", run + ["--set", "train.init=" + txt]),
         Case(
             "--set unknown mincd detector",
-            [
-                "run",
-                "--method",
-                "mincd",
-                "--train",
-                "chess",
-                "--data",
-                d,
-                "--profile",
-                "smoke",
-                "--set",
-                "mincd.detector=orb",
-            ],
+            smoke("mincd") + ["--set", "mincd.detector=orb"],
         ),
         # checkpoints
         Case(
@@ -313,48 +293,16 @@ def cases(w: Path, data: Path) -> list[Case]:
         Case("data check of a half-prepared folder", ["data", "check", str(w / "tiny-half")]),
         Case(
             "run on a half-prepared folder",
-            [
-                "run",
-                "--method",
-                "matr",
-                "--train",
-                "chess",
-                "--data",
-                str(w / "tiny-half"),
-                "--profile",
-                "smoke",
-            ],
+            smoke("matr", str(w / "tiny-half")),
         ),
         Case(
             "a trunk whose bytes do not match its record",
-            [
-                "run",
-                "--method",
-                "matr",
-                "--train",
-                "chess",
-                "--data",
-                d,
-                "--profile",
-                "smoke",
-                "--set",
-                f"train.init={w / 'bad-trunk.pt'}",
-            ],
+            smoke() + ["--set", f"train.init={w / 'bad-trunk.pt'}"],
         ),
         # the paper's inputs and normal maps
         Case(
             "paper inputs on a prepared set of format 2",
-            [
-                "run",
-                "--method",
-                "mincd",
-                "--train",
-                "chess",
-                "--data",
-                str(w / "tiny-format2"),
-                "--profile",
-                "smoke",
-            ],
+            smoke("mincd", str(w / "tiny-format2")),
         ),
         Case(
             "data check: a normal map of the wrong size", ["data", "check", str(w / "tiny-normals")]
