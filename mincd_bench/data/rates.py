@@ -87,8 +87,11 @@ def record(home: Path, key: str, seconds: float, units: int, processes: int, loa
     if units < 1 or seconds <= 0:
         return
     body = _read(home)
-    mine = {**Rates().__dict__, **body.get(machine(), {})}
-    mine.pop("measured", None)
+    mine = {
+        "render_s_per_frame": RENDER_S_PER_FRAME,
+        "prepare_s_per_fragment": PREPARE_S_PER_FRAGMENT,
+        **body.get(machine(), {}),
+    }
     mine[key] = seconds * processes / units / slowdown(processes, load_at_start)
     body[machine()] = mine
     with contextlib.suppress(OSError):  # a read-only data root: the estimate keeps the defaults

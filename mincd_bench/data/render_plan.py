@@ -17,7 +17,15 @@ from pathlib import Path
 from typing import Any
 
 from mincd_bench.data.prepared import is_prepared
-from mincd_bench.data.rates import BUILD_S_PER_SCENE, START_S, cores, load, rates, slowdown
+from mincd_bench.data.rates import (
+    BUILD_S_PER_SCENE,
+    START_S,
+    Rates,
+    cores,
+    load,
+    rates,
+    slowdown,
+)
 from mincd_bench.data.rates import record as record_rate
 from mincd_bench.data.standins import ALIASES, SYNTHETIC, data_home
 from mincd_bench.data.summary import PrepareSummary
@@ -74,13 +82,13 @@ class DataPlan:
     def done(self) -> bool:
         return not self.render and not self.prepare and not self.rebuild
 
-    def estimate_s(self, load_now: float | None = None) -> float:
-        """Seconds to render and prepare here: the rates measured on this machine (or the
-        defaults, :mod:`mincd_bench.data.rates`), slowed by the load now (``load_now``: the
-        machine's)."""
+    def estimate_s(self, load_now: float | None = None, r: Rates | None = None) -> float:
+        """Seconds to render and prepare here: the rates measured on this machine (``r``: read
+        from the data root; the defaults before any, :mod:`mincd_bench.data.rates`), slowed by the
+        load now (``load_now``: the machine's)."""
         if self.done:
             return 0.0
-        r = rates(data_home())
+        r = rates(data_home()) if r is None else r
         load_now = load() if load_now is None else load_now
         scenes = len({scene for scene, _ in self.render})
         render = (
@@ -126,7 +134,7 @@ class DataPlan:
         r, load_now = rates(data_home()), load()
         where = "measured on this machine" if r.measured else "of a 2-core CPU, none measured here"
         lines.append(
-            f"about {max(1, round(self.estimate_s(load_now) / 60))} min here (rates {where}: "
+            f"about {max(1, round(self.estimate_s(load_now, r) / 60))} min here (rates {where}: "
             f"{r.render_s_per_frame:.2f} s per frame, {r.prepare_s_per_fragment:.2f} s per "
             f"fragment, per process, with a load of {load_now:.1f} on {cores()} cores now); safe "
             f"to interrupt: a rerun continues where it stopped"

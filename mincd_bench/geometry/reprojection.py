@@ -18,6 +18,8 @@ EPro-PnP's KL loss (:mod:`mincd_bench.losses.epro`).
 
 from __future__ import annotations
 
+from functools import cached_property
+
 import torch
 
 from mincd_bench.geometry.lm import lm_on_se3
@@ -115,22 +117,30 @@ def levenberg_marquardt(
 # the problem
 
 
+def _transform_points(rows, pt_h):
+    """``rows (B, ..., 3, 4) @ pt_h (B, [1,] 4, N)`` as one batched matmul per sample, every
+    candidate's rows stacked (``(B, 3C, 4) @ (B, 4, N)``): no broadcast copy of the points, no
+    separate translation add."""
+    b, n = rows.shape[0], pt_h.shape[-1]
+    return (rows.reshape(b, -1, 4) @ pt_h.reshape(b, 4, n)).reshape(*rows.shape[:-1], n)
+
+
+def _inverse_depth(z, min_depth):
+    """``(1 / z_eff, free)``: ``|z| <= min_depth`` clamped to ``+-min_depth`` (``+`` for ``z = 0``),
+    ``free`` where it is not clamped."""
+    free = z.abs() > min_depth
+    clamped = torch.full_like(z, min_depth).masked_fill_(z < 0, -min_depth)
+    return 1 / torch.where(free, z, clamped), free
+
+
 class _Projection:
     """Camera-frame points ``x (..., 3, N)`` and residuals ``r_u``, ``r_v`` ``(..., N)`` of a
     pose."""
 
     def __init__(self, pose, prob):
-        # [R t] [p; 1] as one batched matmul per sample, every candidate's rows stacked: (B, 3C, 4)
-        # @ (B, 4, N), no broadcast copy of the points and no separate translation add
-        rows = pose[..., :3, :]
-        b, n = rows.shape[0], prob.pt_h.shape[-1]
-        x = (rows.reshape(b, -1, 4) @ prob.pt_h.reshape(b, 4, n)).reshape(*rows.shape[:-1], n)
+        x = _transform_points(pose[..., :3, :], prob.pt_h)
         self.x = x
-        z = x[..., 2, :]
-        self.free = z.abs() > prob.min_depth  # depth not clamped
-        clamped = torch.full_like(z, prob.min_depth).masked_fill_(z < 0, -prob.min_depth)
-        z_eff = torch.where(self.free, z, clamped)
-        self.iz = 1 / z_eff
+        self.iz, self.free = _inverse_depth(x[..., 2, :], prob.min_depth)
         self.q1 = x[..., 0, :] * self.iz
         self.q2 = x[..., 1, :] * self.iz
         k = prob.k
@@ -170,23 +180,22 @@ class ReprojectionProblem:
     def project(self, pose):
         return _Projection(pose, self)
 
+    @cached_property
+    def _centred(self):
+        """``K0`` (the intrinsics without the principal point) and ``c - u``, ``c - v`` ``(B, N)``:
+        what :meth:`residuals` adds after the division."""
+        k0 = self.k.clone()
+        k0[..., :2, 2] = 0
+        return k0, self.k[..., 0, 2, None] - self.u, self.k[..., 1, 2, None] - self.v
+
     def residuals(self, pose):
         """``(r_u, r_v)`` of ``pose`` as :class:`_Projection` has them, in fewer ops (what a cost
-        needs): ``[K0 R, K0 t] [p; 1]`` in one matmul, with ``K0`` the intrinsics without the
-        principal point (``fx x + s y``, ``fy y``, ``z``), then ``/ z + (c - u)``."""
-        k = self.k
-        k0 = k.clone()
-        k0[..., :2, 2] = 0
-        rows = k0 @ pose[..., :3, :]
-        b, n = rows.shape[0], self.pt_h.shape[-1]
-        m = (rows.reshape(b, -1, 4) @ self.pt_h.reshape(b, 4, n)).reshape(*rows.shape[:-1], n)
-        z = m[..., 2, :]
-        clamped = torch.full_like(z, self.min_depth).masked_fill_(z < 0, -self.min_depth)
-        iz = 1 / torch.where(z.abs() > self.min_depth, z, clamped)
-        return (
-            m[..., 0, :] * iz + (k[..., 0, 2, None] - self.u),
-            m[..., 1, :] * iz + (k[..., 1, 2, None] - self.v),
-        )
+        needs): ``[K0 R, K0 t] [p; 1]`` in one matmul (``fx x + s y``, ``fy y``, ``z``), then
+        ``/ z + (c - u)``."""
+        k0, offset_u, offset_v = self._centred
+        m = _transform_points(k0 @ pose[..., :3, :], self.pt_h)
+        iz, _ = _inverse_depth(m[..., 2, :], self.min_depth)
+        return m[..., 0, :] * iz + offset_u, m[..., 1, :] * iz + offset_v
 
     def cost(self, pose):
         r_u, r_v = self.residuals(pose)
