@@ -57,9 +57,11 @@ class I2PDataModule(L.LightningDataModule):
         train_scenes / val_scenes / test_scenes: scene names; ``None`` = every scene of that split;
             ``val_scenes=None`` uses the train scenes' validation pairs.
         sample_transform: the model's per-sample preprocessing, run in the collate (in workers).
-        seed: seed of the fixed evaluation point subsets.
+        seed: seed of the train split's order and of the fixed validation point subsets.
         splits: the splits this module will load (``("train",)``: train and val; ``("test",)``);
             of a synthetic stand-in only their sequences are rendered. ``None``: every split.
+        test_data: the dataset of the test split (a cross-dataset run); ``None``: ``data``.
+        test_seed: seed of the fixed test point subsets; ``None``: ``seed``.
     """
 
     def __init__(
@@ -72,50 +74,74 @@ class I2PDataModule(L.LightningDataModule):
         sample_transform: Callable[[PairSample], PairSample] | None = None,
         seed: int = 0,
         splits: Sequence[str] | None = None,
+        test_data: str | Path | None = None,
+        test_seed: int | None = None,
     ):
         super().__init__()
         self.cfg = cfg
         self.data = str(data)
+        self.test_data = str(test_data) if test_data is not None else self.data
+        self.test_seed = int(seed if test_seed is None else test_seed)
         self.train_scenes = list(train_scenes) if train_scenes is not None else None
         self.val_scenes = list(val_scenes) if val_scenes is not None else self.train_scenes
         self.test_scenes = list(test_scenes) if test_scenes is not None else None
         self.sample_transform = sample_transform
         self.seed = seed
         self.splits = tuple(splits) if splits is not None else None
-        self.resolved: ResolvedData | None = None
+        self._resolved: dict[str, ResolvedData] = {}
         self.datasets: dict[str, PairDataset] = {}
 
-    def need(self) -> dict | None:
+    def source(self, split: str) -> str:
+        """The dataset ``split`` (train, val or test) is read from."""
+        return self.test_data if split == "test" else self.data
+
+    def need(self, source: str | None = None) -> dict | None:
         """What of a synthetic stand-in this module reads (split -> scenes, None = all; see
-        :func:`~mincd_bench.data.render_plan.ensure_synthetic`)."""
+        :func:`~mincd_bench.data.render_plan.ensure_synthetic`); ``source``: of that dataset
+        only."""
         if self.splits is None:
             return None
         scenes = {"train": self.train_scenes, "test": self.test_scenes}
         return {
             split: tuple(scenes[split]) if scenes[split] is not None else None
             for split in self.splits
+            if source is None or self.source(split) == source
         }
 
+    def resolved_for(self, split: str) -> ResolvedData:
+        """The resolved dataset of ``split`` (rendered and prepared on first use where a
+        stand-in lacks what the module's splits read)."""
+        source = self.source(split)
+        if source not in self._resolved:
+            self._resolved[source] = resolve_data(source, create=True, need=self.need(source))
+        return self._resolved[source]
+
+    @property
+    def resolved(self) -> ResolvedData:
+        """The resolved dataset of the train split, or of the test split for a test-only
+        module."""
+        return self.resolved_for("test" if self.splits == ("test",) else "train")
+
     def prepare_data(self) -> None:
-        self.resolved = resolve_data(self.data, create=True, need=self.need())
+        for split in self.splits or ("train", "test"):
+            self.resolved_for(split)
 
     def _pairs(self, split: str, scenes, strict: bool = True):
         """Pairs of ``split`` for ``scenes``; not ``strict``: scenes (or a split file) the dataset
         lacks are skipped instead of an error (validation is optional)."""
         from mincd_bench.data.prepared import available_scenes, load_pairs
 
-        if self.resolved is None:
-            self.resolved = resolve_data(self.data, create=True, need=self.need())
+        root = self.resolved_for(split).root
         if not strict:
-            present = available_scenes(self.resolved.root).get(split, [])
+            present = available_scenes(root).get(split, [])
             scenes = [s for s in (scenes if scenes is not None else present) if s in present]
             if not scenes:
                 return []
-        pairs = load_pairs(self.resolved.root, split, scenes)
+        pairs = load_pairs(root, split, scenes)
         if self.inputs == "paper":  # one line saying what to rerun, before any pair is read
             from mincd_bench.data.prepared import require_point_attributes
 
-            require_point_attributes(pairs, self.resolved.root, "model.inputs=paper")
+            require_point_attributes(pairs, root, "model.inputs=paper")
         return pairs
 
     @property
@@ -143,13 +169,14 @@ class I2PDataModule(L.LightningDataModule):
             )
 
     def _limited(self, split: str, scenes, limit, strict: bool = True) -> PairDataset:
+        seed = self.test_seed if split == "test" else self.seed
         pairs = self._pairs(split, scenes, strict)
         if limit:  # an even spread over the scenes: the first `limit` pairs of each scene
             by_scene: dict[str, list] = {}
             for p in pairs:
                 by_scene.setdefault(p.scene, []).append(p)
             pairs = [p for v in by_scene.values() for p in v[: int(limit)]]
-        return PairDataset(pairs, self.cfg.data, False, self.seed, inputs=self.inputs)
+        return PairDataset(pairs, self.cfg.data, False, seed, inputs=self.inputs)
 
     def set_sample_transform(self, transform: Callable[[PairSample], PairSample] | None) -> None:
         self.sample_transform = transform

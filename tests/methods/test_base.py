@@ -27,8 +27,15 @@ def _spec(data, seed=0, epochs=1):
 def test_matr_smoke_train_test_deterministic_resume_and_eval(
     tiny_prepared, results_dir, tmp_path, monkeypatch
 ):
+    from mincd_bench.data.datamodule import I2PDataModule
+
+    modules, init = [], I2PDataModule.__init__
+    monkeypatch.setattr(
+        I2PDataModule, "__init__", lambda self, *a, **k: (modules.append(k), init(self, *a, **k))[1]
+    )
     spec = _spec(tiny_prepared)
     rec = train_and_test(spec, training_dir(spec), progress=False)
+    assert [m["splits"] for m in modules] == [("train", "test")]  # one DataModule trains and tests
     assert sorted(rec.metrics) == ["chess", "office"]  # every test scene of the dataset
     for scene in rec.metrics.values():
         assert scene["pairs"] == 2  # smoke: test_max_pairs per scene
@@ -63,7 +70,9 @@ def test_matr_smoke_train_test_deterministic_resume_and_eval(
         overrides=("train.epochs=1",),
     )
     assert other.train_id == spec.train_id and other.run_id != spec.run_id
+    modules.clear()
     reused = train_and_test(other, training_dir(other), progress=False)
+    assert [m["splits"] for m in modules] == [("test",)]  # a reused training reads no train data
     assert reused.training_reused and sorted(reused.metrics) == ["office"]
     assert json.dumps(reused.metrics["office"]) == json.dumps(rec.metrics["office"])  # NaN-aware
 

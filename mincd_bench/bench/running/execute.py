@@ -156,7 +156,7 @@ def train_and_test(
     match the spec unless ``retrain``), then tests on ``spec.test`` of ``spec.test_data`` (or
     ``spec.data``), both with the spec's ``trainer`` settings; the record's ``trainer`` holds what
     each resolved to (``fit``: the training's, also when reused; ``test``)."""
-    from mincd_bench.bench.running.harness import evaluate_on, say, train
+    from mincd_bench.bench.running.harness import evaluate_on, run_datamodule, say, train
     from mincd_bench.bench.running.stage2 import find_committed
     from mincd_bench.data.inputs import describe, inputs_record
     from mincd_bench.models.trunk import training_lr
@@ -171,24 +171,19 @@ def train_and_test(
             f"(--retrain trains)"
         )
         trained = committed.trained()
+        dm = run_datamodule(spec, cfg, train=False)
     else:
         if why_not:
             say(f"training: {why_not}")
         with training_lock(
             spec.train_id
         ):  # a run testing the same training elsewhere waits, then reuses it
-            trained = train(spec, cfg, train_dir, progress, resume)
+            dm = run_datamodule(spec, cfg, train=not (train_dir / "trained.json").is_file())
+            trained = train(spec, cfg, train_dir, progress, resume, dm=dm)
     info = trained.info
-    dm, test_s, tested = evaluate_on(
-        trained.model,
-        spec.test_data or spec.data,
-        spec.test,
-        progress,
-        train_dir,
-        cfg.get("trainer"),
-    )
+    test_s, tested = evaluate_on(trained.model, dm, progress, train_dir, cfg.get("trainer"))
     data = {
-        **data_provenance(dm.resolved),
+        **data_provenance(dm.resolved_for("test")),
         "train": info.train_data,
         "train_scenes": info.train_scenes,
         "init": {"from": info.init, "sha256": info.init_sha256, "lr": training_lr(cfg)},
@@ -370,11 +365,10 @@ def checkpoint_record(
 ) -> RunRecord:
     """Tests the checkpoint's model; its record (not written). ``trainer``: where to test (a
     ``trainer`` section; None: the defaults)."""
-    from mincd_bench.bench.running.harness import evaluate_on
+    from mincd_bench.bench.running.harness import evaluate_on, test_datamodule
 
-    dm, test_s, tested = evaluate_on(
-        run.model, run.data, run.test_scenes, progress, trainer=trainer or {}
-    )
+    dm = test_datamodule(run.model.cfg, run.data, run.test_scenes)
+    test_s, tested = evaluate_on(run.model, dm, progress, trainer=trainer or {})
     return _record(
         run.model,
         run.spec,

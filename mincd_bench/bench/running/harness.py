@@ -318,12 +318,39 @@ class Trained:
     reused: bool
 
 
+def run_datamodule(spec: RunSpec, cfg: Config, train: bool = True) -> I2PDataModule:
+    """The one DataModule of a run: its train scenes of ``spec.data`` (with ``train``) and its test
+    scenes of ``spec.test_data`` (or ``spec.data``), the train split seeded by the run's seed, the
+    test split's fixed point subsets by seed 0 as every test of a model
+    (:func:`test_datamodule`)."""
+    return I2PDataModule(
+        cfg,
+        spec.data,
+        train_scenes=list(spec.train) or None,
+        test_scenes=list(spec.test) or None,
+        seed=spec.seed,
+        splits=("train", "test") if train else ("test",),
+        test_data=spec.test_data or spec.data,
+        test_seed=0,
+    )
+
+
+def test_datamodule(cfg: Config, data: str, scenes: Sequence[str] = ()) -> I2PDataModule:
+    """A DataModule of the test split alone: ``scenes`` (``()`` = all) of ``data``."""
+    return I2PDataModule(cfg, data, test_scenes=list(scenes) or None, splits=("test",))
+
+
 def train(
-    spec: RunSpec, cfg: Config, train_dir: Path, progress: bool = True, resume: bool = True
+    spec: RunSpec,
+    cfg: Config,
+    train_dir: Path,
+    progress: bool = True,
+    resume: bool = True,
+    dm: I2PDataModule | None = None,
 ) -> Trained:
     """Trains ``spec.method`` (with ``cfg``, the spec's resolved config) on ``spec.train`` (``()`` =
     every train scene) unless ``train_dir`` already holds a finished training; the best checkpoint
-    is loaded."""
+    is loaded. ``dm``: the run's DataModule (:func:`run_datamodule`; built here when None)."""
     done = train_dir / "trained.json"
     cls = method_class(spec.method)
     if done.is_file():
@@ -332,9 +359,7 @@ def train(
             cls.load_from_checkpoint(info.checkpoint, map_location="cpu"), info, reused=True
         )
     L.seed_everything(spec.seed, workers=True, verbose=False)
-    dm = I2PDataModule(
-        cfg, spec.data, train_scenes=list(spec.train) or None, seed=spec.seed, splits=("train",)
-    )
+    dm = dm if dm is not None else run_datamodule(spec, cfg)
     dm.prepare_data()
     dm.setup("fit")
     start = time.perf_counter()
@@ -375,7 +400,7 @@ def train(
         train_pairs=len(dm.datasets["train"]),
         val_pairs=len(dm.datasets["val"]),
         train_scenes=sorted({p.scene for p in dm.datasets["train"].pairs}),
-        train_data=data_provenance(dm.resolved),
+        train_data=data_provenance(dm.resolved_for("train")),
         selection=checkpoint_selection(model, best, f"RR@{cfg.eval.rr_thresholds[0]:g}"),
         trainer=resolved(trainer),
         training_stats=model.training_summary(rows),
@@ -413,18 +438,17 @@ def checkpoint_selection(model, checkpoint: str, rr_key: str) -> dict:
 
 def evaluate_on(
     model,
-    data: str,
-    scenes: Sequence[str] = (),
+    dm: I2PDataModule,
     progress: bool = True,
     log_dir: Path | None = None,
     trainer: dict | None = None,
 ):
-    """Tests ``model`` on ``scenes`` (``()`` = all) of the test split of ``data``; ``(dm, seconds,
-    resolved trainer settings)``. ``trainer``: a ``trainer`` section (None: the model config's).
+    """Tests ``model`` on the test split of ``dm`` (:func:`run_datamodule` or
+    :func:`test_datamodule`); ``(seconds, resolved trainer settings)``. ``trainer``: a ``trainer``
+    section (None: the model config's).
 
     Under DDP each rank tests its share of the pairs (the distributed sampler pads the last share
     with repeats); the test metric syncs and counts each pair once (its pair key)."""
-    dm = I2PDataModule(model.cfg, data, test_scenes=list(scenes) or None, splits=("test",))
     dm.prepare_data()
     dm.setup("test")
     dm.set_sample_transform(model.sample_transform())
@@ -442,4 +466,4 @@ def evaluate_on(
     start = time.perf_counter()
     with ctrl_c_propagates(tester):
         tester.test(model, datamodule=dm, verbose=False)
-    return dm, time.perf_counter() - start, resolved(tester)
+    return time.perf_counter() - start, resolved(tester)

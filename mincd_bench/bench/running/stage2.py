@@ -287,7 +287,7 @@ def commit(spec, dtype: str = "auto", progress: bool = True) -> dict[str, Any]:
     on the spec's test scenes in fp32 and with its floats rounded to fp16 (:func:`compare_tests`);
     ``dtype`` ``auto`` stores fp16 when that left the test unchanged, else fp32."""
     from mincd_bench.bench.reporting.records import git_commit, training_dir
-    from mincd_bench.bench.running.harness import TrainedInfo, evaluate_on
+    from mincd_bench.bench.running.harness import TrainedInfo, evaluate_on, test_datamodule
     from mincd_bench.methods import method_class
 
     if dtype not in DTYPES:
@@ -306,10 +306,11 @@ def commit(spec, dtype: str = "auto", progress: bool = True) -> dict[str, Any]:
     info = TrainedInfo.read(done)
     model = method_class(spec.method).load_from_checkpoint(info.checkpoint, map_location="cpu")
     data, scenes = spec.test_data or spec.data, spec.test
-    evaluate_on(model, data, scenes, progress, trainer=spec.config.get("trainer"))
+    dm = test_datamodule(model.cfg, data, scenes)
+    evaluate_on(model, dm, progress, trainer=spec.config.get("trainer"))
     full = _test_summary(model)
     half_model = rounded_copy(model)
-    evaluate_on(half_model, data, scenes, progress, trainer=spec.config.get("trainer"))
+    evaluate_on(half_model, dm, progress, trainer=spec.config.get("trainer"))
     check = compare_tests(full, _test_summary(half_model))
     chosen = dtype if dtype != "auto" else ("float16" if check["unchanged"] else "float32")
     path = weights_path(spec)
