@@ -3,9 +3,11 @@
 A profile is a YAML file under ``experiments/profiles/``; ``base: NAME`` inherits another
 profile and deep-merges on top of it. ``paper`` holds the paper's values; every deviation in
 ``cpu``/``smoke`` is a size or schedule change of the same code, never a different algorithm.
-Every key a run reads is in ``paper.yaml`` (code reads the config directly, no defaults of its
-own). Pixel radii and thresholds are stated at the paper's 640-wide scale and derived for
-``data.image_size`` at load (:mod:`mincd_bench.pixel_scale`); a ``--set`` value is the value in use.
+Every key a run reads, its type, range and history, is declared once in :mod:`mincd_bench.schema`;
+``paper.yaml`` holds each at the paper's value (code reads the config directly, no defaults of its
+own). A profile file and a ``--set`` are checked against the schema alike. Pixel radii and
+thresholds are stated at the paper's 640-wide scale and derived for ``data.image_size`` at load
+(:mod:`mincd_bench.pixel_scale`); a ``--set`` value is the value in use.
 """
 
 from __future__ import annotations
@@ -15,32 +17,20 @@ import copy
 import json
 import math
 from collections.abc import Iterable
+from dataclasses import is_dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, get_args, get_origin
 
 import yaml
 
+from mincd_bench import schema
 from mincd_bench.errors import InputError
 from mincd_bench.pixel_scale import PIXEL_KEYS, SET_NOTE, scale_pixels
+from mincd_bench.schema import Key
 
 ROOT = Path(__file__).resolve().parent.parent
 PROFILE_DIR = ROOT / "experiments" / "profiles"
 PROFILES = ("smoke", "cpu", "paper")
-
-# Keys the profiles gained after runs were recorded (until then defaults in code), at the value
-# every earlier run used. At that value a key stays out of the run identity (:func:`identity`),
-# so those runs keep their ids; a config saved before the key existed (a checkpoint's) gets it
-# (:func:`completed`).
-LATER_KEYS: dict[str, Any] = {
-    "data.max_depth": 6.0,
-    "model.transformer.dropout": 0.0,
-    "train.trunk_lr": None,
-    "pretrain.rooms": None,
-    "pretrain.lr": None,
-    "model.inputs": None,
-    "data.image_normals": None,
-    "mincd.keypoint_share": None,
-}
 
 
 class Config(dict):
@@ -99,12 +89,12 @@ def _read_yaml(path: Path) -> dict:
     return data
 
 
-REFERENCE = PROFILE_DIR / "paper.yaml"  # every key a run reads, at its type
+REFERENCE = PROFILE_DIR / "paper.yaml"  # every key of the schema, at the paper's value
 
 
 def _load_raw(name_or_path: str, seen: tuple[str, ...] = (), check: bool = True) -> dict:
     """The merged profile; with ``check`` each file's keys and value types are checked against
-    :data:`REFERENCE` as ``--set`` checks them (:func:`check_profile_file`)."""
+    the schema as ``--set`` checks them (:func:`check_profile_file`)."""
     path = Path(name_or_path)
     if not path.suffix:
         if name_or_path not in PROFILES and not (PROFILE_DIR / f"{name_or_path}.yaml").is_file():
@@ -114,8 +104,9 @@ def _load_raw(name_or_path: str, seen: tuple[str, ...] = (), check: bool = True)
         path = PROFILE_DIR / f"{name_or_path}.yaml"
     data = _read_yaml(path)
     base = data.pop("base", None)
-    if check and path.resolve() != REFERENCE.resolve():
-        check_profile_file(path, data, _read_yaml(REFERENCE), _nullable())
+    if check:
+        reference = data if path.resolve() == REFERENCE.resolve() else _read_yaml(REFERENCE)
+        data = check_profile_file(path, data, reference)
     if base is None:
         return data
     if not isinstance(base, str):
@@ -128,28 +119,27 @@ def _load_raw(name_or_path: str, seen: tuple[str, ...] = (), check: bool = True)
 
 
 def check_profile_file(
-    path: Path,
-    data: dict,
-    reference: dict,
-    nullable: set[tuple[str, ...]],
-    prefix: tuple[str, ...] = (),
-) -> None:
-    """InputError naming ``path`` and the dotted key for a key the reference profile lacks, a
-    section that is not a mapping, or a value of another type (the checks of ``--set``)."""
+    path: Path, data: dict, reference: dict, prefix: tuple[str, ...] = ()
+) -> dict:
+    """``data`` (a profile file's keys under ``prefix``) with its values typed by the schema
+    (``1e-4`` becomes a number); InputError naming ``path`` and the dotted key for a key the schema
+    lacks, a section that is not a mapping, or a value of another type (the checks of ``--set``).
+    ``reference``: the paper profile's values under ``prefix``, named in the error."""
+    out = {}
     for key, value in data.items():
         dotted = ".".join(prefix + (str(key),))
-        if key not in reference:
+        spec = SCHEMA.get(dotted)
+        if spec is None:
             what = "config section" if prefix == () else "config key"
             raise InputError(path, f"no {what} {dotted!r}")
-        ref = reference[key]
-        if isinstance(ref, dict):
+        where = f"{path}: {dotted}"
+        if is_dataclass(spec.kind):
             if not isinstance(value, dict):
-                raise InputError(
-                    f"{path}: {dotted}", f"expected a config section, found {json.dumps(value)}"
-                )
-            check_profile_file(path, value, ref, nullable, prefix + (key,))
+                raise InputError(where, f"expected a config section, found {json.dumps(value)}")
+            out[key] = check_profile_file(path, value, reference.get(key) or {}, prefix + (key,))
             continue
-        _typed(f"{path}: {dotted}", ref, value, prefix + (key,) in nullable)
+        out[key] = _typed(where, spec, value, reference.get(key, _UNSHOWN))
+    return out
 
 
 def parse_override(text: str) -> tuple[list[str], Any]:
@@ -165,32 +155,24 @@ def parse_override(text: str) -> tuple[list[str], Any]:
         ) from err
 
 
-_KINDS = (
-    (bool, "true or false"),
-    (int, "an integer"),
-    (float, "a number"),
-    (str, "a string"),
-    (list, "a list"),
-    (dict, "a config section"),
-)
+_NAMES = {
+    bool: "true or false",
+    int: "an integer",
+    float: "a number",
+    str: "a string",
+    list: "a list",
+}
+_UNSHOWN = object()  # no profile value to name in an error
 
 
-def _kind(value: Any) -> tuple[type, str] | None:
-    """The first of :data:`_KINDS` that ``value`` is (bool before int: a bool is an int in
-    Python)."""
-    return next((k for k in _KINDS if isinstance(value, k[0])), None)
-
-
-def _typed(where: str, reference: Any, value: Any, nullable: bool) -> Any:
-    """``value`` checked against the type of the profile's ``reference`` value; a number for a float
-    key becomes a float (``1e-4`` is a string in YAML 1.1), a non-string for a string key its
-    text."""
-    if value is None and (nullable or reference is None):
+def _typed(where: str, spec: Key, value: Any, shown: Any = _UNSHOWN) -> Any:
+    """``value`` checked against the schema type of ``spec``; a number for a float key becomes a
+    float (``1e-4`` is a string in YAML 1.1), a non-string for a string key its text. ``shown``: the
+    profile's value, named in the error."""
+    if value is None and spec.nullable:
         return None
-    kind = _kind(reference)
-    if kind is None:  # the profile's value is null: any type goes
-        return value
-    cls, name = kind
+    base = spec.base
+    cls = get_origin(base) or base
     if cls is float and not isinstance(value, bool):
         number = value if isinstance(value, (int, float)) else None
         if isinstance(value, str):
@@ -202,129 +184,32 @@ def _typed(where: str, reference: Any, value: Any, nullable: bool) -> Any:
             return float(number)
     elif cls is str and value is not None and not isinstance(value, (list, dict)):
         return value if isinstance(value, str) else str(value)
-    elif _kind(value) == kind:
-        if cls is list and reference:
-            return [_typed(where, reference[0], v, False) for v in value]
+    elif cls is list and isinstance(value, list):
+        item = Key(get_args(base)[0])
+        first = shown[0] if isinstance(shown, list) and shown else _UNSHOWN
+        return [_typed(where, item, v, first) for v in value]
+    elif cls in (bool, int) and isinstance(value, cls) and isinstance(value, bool) == (cls is bool):
         return value
-    null = " or null" if nullable else ""
-    has = "" if cls is dict else f" (the profile has {json.dumps(reference)})"
-    raise InputError(where, f"expected {name}{null}{has}, found {json.dumps(value)}")
+    null = " or null" if spec.nullable else ""
+    has = "" if shown is _UNSHOWN else f" (the profile has {json.dumps(shown)})"
+    raise InputError(where, f"expected {_NAMES[cls]}{null}{has}, found {json.dumps(value)}")
 
 
+SCHEMA = schema.keys()
 # Ranges of the numeric settings a typo or a sign could break far from the command line (RANSAC with
-# -5 iterations, a negative learning rate): (low, high, low inclusive, high inclusive). A list value
-# is checked element-wise; null passes (a nullable key's "off").
-_POSITIVE_INT, _COUNT = (1, None, True, True), (0, None, True, True)
-_POSITIVE, _NONNEGATIVE = (0.0, None, False, True), (0.0, None, True, True)
-_SHARE, _UNIT, _OPEN_UNIT = (0.0, 1.0, True, True), (0.0, 1.0, False, True), (0.0, 1.0, True, False)
-# OpenCV takes RANSAC's iteration count and its RNG seed as a C int; a larger value is an
-# overload error there, not a pose.
-INT32_MAX = 2**31 - 1
-_RANSAC_ITERATIONS, _RANSAC_SEED = (1, INT32_MAX, True, True), (0, INT32_MAX, True, True)
+# -5 iterations, a negative learning rate); null passes (a nullable key's "off").
+RANGES: dict[str, tuple] = {k: v.bounds for k, v in SCHEMA.items() if v.bounds is not None}
 # Lists a run indexes into (RR at the first threshold decides "registered"): empty is an error.
-NONEMPTY: set[str] = {"eval.rr_thresholds"}
-RANGES: dict[str, tuple] = {
-    **dict.fromkeys(
-        (
-            "data.max_points",
-            "train.epochs",
-            "train.batch_size",
-            "pretrain.epoch_steps",
-            "pretrain.val_pairs_per_room",
-            "model.matching.max_patch_points",
-            "model.matching.coarse_topk",
-            "model.matching.fine_topk",
-            "model.matching.patch_pixel_stride",
-            "loss.fine.max_correspondences",
-            "diffpnp.epro_samples",
-            "diffpnp.max_iterations",
-            "mincd.num_keypoints",
-            "mincd.pose_head.neighbors",
-            "bpnp.max_keypoints",
-            "bpnp.sinkhorn_iterations",
-            "bpnp.max_iterations",
-            "trainer.num_nodes",
-            "train.max_steps_per_epoch",
-            "mincd.max_keypoints_3d",
-            "train.checkpoint_every_steps",
-        ),
-        _POSITIVE_INT,
-    ),
-    **dict.fromkeys(("eval.ransac_iterations", "bpnp.ransac_iterations"), _RANSAC_ITERATIONS),
-    **dict.fromkeys(("eval.ransac_seed", "bpnp.ransac_seed"), _RANSAC_SEED),
-    **dict.fromkeys(
-        (
-            "data.num_workers",
-            "diffpnp.start_epoch",
-            "model.matching.coarse_min_pairs",
-            "model.matching.min_patch_points",
-        ),
-        _COUNT,
-    ),
-    **dict.fromkeys(
-        ("diffpnp.min_correspondences", "bpnp.min_keypoints"), (4, None, True, True)
-    ),  # a PnP needs 4
-    **dict.fromkeys(
-        (
-            "data.matching_radius_3d",
-            "data.matching_radius_2d",
-            "train.lr",
-            "train.trunk_lr",
-            "pretrain.lr",
-            "eval.ir_threshold",
-            "eval.ransac_reprojection_px",
-            "eval.rr_thresholds",
-            "model.point.voxel_size",
-            "loss.fine.positive_radius_3d",
-            "loss.fine.positive_radius_2d",
-            "loss.fine.negative_radius_3d",
-            "loss.fine.negative_radius_2d",
-            "bpnp.temperature",
-            "bpnp.ransac_threshold",
-            "mincd.epochs_factor",
-            "mincd.tau_px2",
-            "mincd.metric_radius_px",
-            "mincd.min_distance_px",
-            "data.max_depth",
-        ),
-        _POSITIVE,
-    ),
-    **dict.fromkeys(
-        (
-            "data.augment.rotation",
-            "data.augment.translation_std",
-            "data.augment.jitter",
-            "train.weight_decay",
-            "oracle.noise_px",
-            "mincd.lambda_key",
-            "mincd.lambda_chamfer",
-            "mincd.visibility_tolerance",
-            "mincd.min_depth",
-            "eval.fmr_threshold",
-            "mincd.official_key_disks_px",
-        ),
-        _NONNEGATIVE,
-    ),
-    **dict.fromkeys(
-        ("eval.pir_acceptance_overlap", "oracle.outliers", "model.matching.fine_threshold"), _SHARE
-    ),
-    **dict.fromkeys(
-        (
-            "model.point.neighbor_percentile",
-            "train.lr_gamma",
-            "pretrain.lr_gamma",
-            "mincd.score_threshold",
-            "mincd.keypoint_share",
-        ),
-        _UNIT,
-    ),
-    **dict.fromkeys(
-        ("mincd.warmup_share", "bpnp.warmup_share", "model.transformer.dropout"), _OPEN_UNIT
-    ),
-    **dict.fromkeys(("stage2.steps", "stage2.val_every"), _POSITIVE_INT),
-    **dict.fromkeys(("stage2.lr", "stage2.own_lr"), _POSITIVE),
-    "stage2.lr_gamma": _UNIT,
+NONEMPTY: set[str] = {k for k, v in SCHEMA.items() if v.nonempty}
+# Keys the profiles gained after runs were recorded, at the value every earlier run used. At that
+# value a key stays out of the run identity (:func:`identity`), so those runs keep their ids; a
+# config saved before the key existed (a checkpoint's) gets it (:func:`completed`).
+LATER_KEYS: dict[str, Any] = {
+    k: v.since for k, v in SCHEMA.items() if v.identity and v.since is not schema.ALWAYS
 }
+# Keys that never change what a run computes (how often a training saves), so never name it;
+# a config saved without one gets this value (:func:`completed`).
+NOT_IDENTITY: dict[str, Any] = {k: v.since for k, v in SCHEMA.items() if not v.identity}
 
 
 def _range_text(bounds: tuple) -> str:
@@ -364,31 +249,11 @@ def _check_ranges(cfg: dict, where: str) -> None:
         check_range(f"{where}: {dotted}", dotted, None if node is None else node.get(key))
 
 
-def _nullable() -> set[tuple[str, ...]]:
-    """Dotted keys that are null in some built-in profile (``train.max_steps_per_epoch``: null =
-    the whole split): ``--set KEY=null`` is a valid value there."""
-    found: set[tuple[str, ...]] = set()
-
-    def walk(node: dict, prefix: tuple[str, ...]) -> None:
-        for key, value in node.items():
-            if isinstance(value, dict):
-                walk(value, prefix + (key,))
-            elif value is None:
-                found.add(prefix + (key,))
-
-    for name in (
-        PROFILES
-    ):  # each built-in file as written (a null in any file is one in the profiles built on it)
-        walk(_read_yaml(REFERENCE.parent / f"{name}.yaml"), ())
-    return found
-
-
 def apply_overrides(cfg: dict, overrides: Iterable[str]) -> dict:
     """Applies dotted ``KEY=VALUE`` overrides; unknown keys and values of another type than the
-    profile's are an error (typos must not pass, ``ransac_iterations=abc`` must not reach
-    RANSAC)."""
+    schema's are an error (typos must not pass, ``ransac_iterations=abc`` must not reach RANSAC).
+    A section given a mapping is merged with it, key by key."""
     out = copy.deepcopy(dict(cfg))
-    nullable = None
     for text in overrides:
         keys, value = parse_override(text)
         node = out
@@ -396,24 +261,24 @@ def apply_overrides(cfg: dict, overrides: Iterable[str]) -> dict:
             if not isinstance(node.get(k), dict):
                 raise InputError(f"--set {text}", f"no config section {k!r}")
             node = node[k]
-        if keys[-1] not in node:
-            raise InputError(f"--set {text}", f"no config key {'.'.join(keys)!r}")
-        if value is None and nullable is None:
-            nullable = _nullable()
-        if node[keys[-1]] is None and ".".join(keys) in RANGES and isinstance(value, str):
-            # a numeric key that is null in the profile: 1e-4 is a string in YAML 1.1 (not a
-            # number: check_range says what it expected)
-            with contextlib.suppress(ValueError):
-                value = float(value)
+        dotted = ".".join(keys)
+        spec = SCHEMA.get(dotted)
+        if keys[-1] not in node or spec is None:
+            raise InputError(f"--set {text}", f"no config key {dotted!r}")
         try:
-            node[keys[-1]] = _typed(
-                f"--set {text}", node[keys[-1]], value, tuple(keys) in (nullable or ())
-            )
-            check_range(f"--set {text}", ".".join(keys), node[keys[-1]])
+            if is_dataclass(spec.kind):
+                if not isinstance(value, dict):
+                    raise InputError(
+                        f"--set {text}", f"expected a config section, found {json.dumps(value)}"
+                    )
+                node[keys[-1]] = deep_merge(
+                    node[keys[-1]], check_profile_file(f"--set {text}", value, {}, tuple(keys))
+                )
+                continue
+            node[keys[-1]] = _typed(f"--set {text}", spec, value, node[keys[-1]])
+            check_range(f"--set {text}", dotted, node[keys[-1]])
         except InputError as err:
-            if (
-                ".".join(keys) in PIXEL_KEYS
-            ):  # which scale the value is at, in the one line the user reads
+            if dotted in PIXEL_KEYS:  # which scale the value is at, in the one line the user reads
                 raise InputError(err.where, f"{err.expected} ({SET_NOTE})") from err
             raise
     return out
@@ -505,11 +370,6 @@ def _parent(cfg: dict, dotted: str) -> tuple[dict | None, str]:
     for part in path:
         node = node.get(part) if isinstance(node, dict) else None
     return (node if isinstance(node, dict) else None), key
-
-
-# Keys that never change what a run computes (how often a training saves), so never name it;
-# a config saved without one gets this value (:func:`completed`).
-NOT_IDENTITY: dict[str, Any] = {"train.checkpoint_every_steps": None}
 
 
 def identity(cfg: dict) -> dict:

@@ -171,7 +171,9 @@ def test_a_numeric_key_that_is_null_in_the_profile_takes_a_number_in_exponent_fo
     assert load_config("paper", ["train.trunk_lr=3e-5"]).train.trunk_lr == 3e-5
     assert load_config("cpu", ["pretrain.lr=6e-5"]).pretrain.lr == 6e-5
     with pytest.raises(
-        InputError, match=r'--set pretrain.lr=fast: expected a number > 0.0, found "fast"'
+        InputError,
+        match=r"--set pretrain.lr=fast: expected a number or null \(the profile has null\), "
+        r'found "fast"',
     ):
         load_config("cpu", ["pretrain.lr=fast"])
 

@@ -136,10 +136,13 @@ def test_a_pixel_key_set_on_the_command_line_is_the_value_in_use():
     )
     assert cfg.mincd.metric_radius_px == 0.75  # the others derived as before
     section = load_config("cpu", ["loss.fine={positive_radius_2d: 5.0, negative_radius_2d: 7.0}"])
+    fine = load_config("cpu").loss.fine
     assert section.loss.fine == {
+        **fine,
         "positive_radius_2d": 5.0,
         "negative_radius_2d": 7.0,
-    }  # a whole section: as given
+    }  # a section given a mapping: merged, its values as given
+    assert fine["positive_radius_2d"] == 2.0  # the profile's 8 at 640 wide, derived at 160
 
 
 @pytest.mark.parametrize(

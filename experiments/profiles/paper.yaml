@@ -1,7 +1,8 @@
 # The paper's sizes and schedule (2D3D-MATR / MinCD-PnP, 7-Scenes). Other profiles inherit this.
-# Every key a run reads is here. Pixel radii and thresholds ("px at 640 wide") are stated at this
-# 640-wide scale in every profile file; the loader derives the value in use from data.image_size
-# (mincd_bench/pixel_scale.py: x W/640, tau x (W/640)^2). A --set value is the value in use.
+# Every key a run reads is here (its type and range: mincd_bench/schema.py). Pixel radii and
+# thresholds ("px at 640 wide") are stated at this 640-wide scale in every profile file; the loader
+# derives the value in use from data.image_size (mincd_bench/pixel_scale.py: x W/640, tau x
+# (W/640)^2). A --set value is the value in use.
 data:
   image_size: [480, 640]        # H, W fed to the network
   max_points: 30000             # fragment points kept (random subset when larger)

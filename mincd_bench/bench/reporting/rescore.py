@@ -27,10 +27,10 @@ from mincd_bench.bench.reporting.records import (
     git_commit,
     read_record,
 )
-from mincd_bench.config import INT32_MAX
 from mincd_bench.errors import InputError
 from mincd_bench.metrics.correspondences import RunCorrespondences, ScoreSettings
 from mincd_bench.metrics.protocol import aggregate
+from mincd_bench.schema import INT32_MAX
 
 PROTOCOL_KEYS = ("pairs", "IR", "FMR", "PIR", "RRE", "RTE")  # with RR@X: what aggregate() computes
 
