@@ -9,8 +9,11 @@ the code on the same batches:
   folder; its own configs and committed trunk), the code these optimisations started from;
 - ``after``: this checkout.
 
-Each version runs in its own subprocess, the two alternating ``--rounds`` times so that a change
-in the machine's load falls on both; the step time is the median over every timed step of a
+Both versions read one prepared folder, rendered and prepared by this checkout before the first
+round (the other version is handed its path, and a scratch data root for anything it would render:
+its own stand-in spec must never rewrite the shared one). Each version runs in its own
+subprocess, the two alternating ``--rounds`` times so that a change in the machine's load falls on
+both; the step time is the median over every timed step of a
 version, with the share of after/before per round. Calls are counted twice: ``all`` is every
 ``aten::`` event (an op and the ATen ops it calls: what dispatch costs), ``top`` only those not
 inside another ATen op (the calls the Python code makes).
@@ -37,6 +40,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 BEFORE = "adcc10e"  # the trunk these optimisations started from
 PHASES = ("forward", "losses", "backward", "optimizer")
+TRAIN_SCENE = "office"  # the train pairs the step is timed on (only they are rendered)
 
 
 def _count(prof) -> dict:
@@ -87,7 +91,11 @@ def measure(profile: str, data: str, steps: int) -> dict:
     from torch.profiler import profile as torch_profile
 
     import mincd_bench
-    from mincd_bench.bench.running.step_timing import FULL_LOSS, build_method
+
+    try:
+        from mincd_bench.bench.running.step_timing import FULL_LOSS, build_method
+    except ImportError:  # code before bench/ had its two rooms
+        from mincd_bench.bench.step_timing import FULL_LOSS, build_method
     from mincd_bench.config import load_config
     from mincd_bench.data.datamodule import I2PDataModule
 
@@ -99,7 +107,7 @@ def measure(profile: str, data: str, steps: int) -> dict:
             return torch.optim.Adam(params, lr=lr)
 
     cfg = load_config(profile, FULL_LOSS)
-    dm = I2PDataModule(cfg, data, seed=0)
+    dm = I2PDataModule(cfg, data, train_scenes=[TRAIN_SCENE], seed=0, splits=("train",))
     dm.prepare_data()
     dm.setup("fit")
     model = build_method("matr", cfg, dm, Path(tempfile.mkdtemp(prefix="op-calls-")))
@@ -159,14 +167,27 @@ def unpack(rev: str, into: Path) -> Path:
     return into / "tree"
 
 
-def child(tree: Path, args) -> dict:
-    from mincd_bench.data.standins import data_home
+def prepared_data(data: str, profile: str) -> str:
+    """The prepared folder of ``data`` that both versions read, rendered and prepared by this
+    checkout (the train scene only): the other version's code gets the folder, never the name of
+    a stand-in, so its own stand-in spec cannot re-render or re-prepare the shared data root."""
+    from mincd_bench.config import load_config
+    from mincd_bench.data.datamodule import I2PDataModule
 
+    dm = I2PDataModule(
+        load_config(profile), data, train_scenes=[TRAIN_SCENE], seed=0, splits=("train",)
+    )
+    return str(dm.resolved.root)
+
+
+def child(tree: Path, args, data: str, data_home: Path) -> dict:
+    """One measurement in a subprocess of ``tree``'s code on the prepared folder ``data``; a
+    stand-in that code would render goes to ``data_home`` (a scratch folder)."""
     env = {
         **os.environ,
         "PYTHONPATH": str(tree),
         "WANDB_MODE": "offline",
-        "MINCD_DATA": str(data_home()),
+        "MINCD_DATA": str(data_home),
     }
     proc = subprocess.run(
         [
@@ -176,7 +197,7 @@ def child(tree: Path, args) -> dict:
             "--profile",
             args.profile,
             "--data",
-            args.data,
+            data,
             "--steps",
             str(args.steps),
         ],
@@ -275,14 +296,16 @@ def main() -> None:
 
     from mincd_bench.bench.reporting.records import results_dir
 
+    data = prepared_data(args.data, args.profile)
     with tempfile.TemporaryDirectory(prefix="op-calls-") as tmp:
         trees = {"before": unpack(args.before, Path(tmp)), "after": ROOT}
+        scratch = Path(tmp) / "data"
         load_before = os.getloadavg()[0]
         runs = {"before": [], "after": []}
         for k in range(args.rounds):
             for name in ("before", "after") if k % 2 == 0 else ("after", "before"):
                 print(f"[bench] op calls: round {k + 1}/{args.rounds}, {name} ...", flush=True)
-                runs[name].append(child(trees[name], args))
+                runs[name].append(child(trees[name], args, data, scratch))
     meta = {
         "profile": args.profile,
         "data": args.data,

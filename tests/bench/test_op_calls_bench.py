@@ -73,3 +73,26 @@ def test_summary_ratios_are_after_over_before():
     ]
     md = ops.markdown(out)
     assert "| step | 1000 | 600 | 0.60 | 400 | 300 | 0.75 |" in md and "all: 60%, top: 75%" in md
+
+
+def test_the_other_version_reads_the_prepared_folder_and_renders_nothing_shared(
+    tiny_prepared, tmp_path, monkeypatch
+):
+    import argparse
+    import json
+    import subprocess
+
+    ops = bench_module()
+    assert ops.prepared_data(str(tiny_prepared), "smoke") == str(tiny_prepared.resolve())
+    seen = {}
+
+    def fake_run(cmd, cwd, capture_output, text, env):
+        seen.update(cmd=cmd, env=env)
+        return subprocess.CompletedProcess(cmd, 0, "RESULT " + json.dumps({"ok": 1}), "")
+
+    monkeypatch.setattr(ops.subprocess, "run", fake_run)
+    args = argparse.Namespace(profile="smoke", steps=1)
+    scratch = tmp_path / "scratch-data"
+    assert ops.child(tmp_path / "tree", args, "/prepared/folder", scratch) == {"ok": 1}
+    assert seen["env"]["MINCD_DATA"] == str(scratch)
+    assert seen["cmd"][seen["cmd"].index("--data") + 1] == "/prepared/folder"
