@@ -18,8 +18,8 @@ version, with the share of after/before per round. Calls are counted twice: ``al
 ``aten::`` event (an op and the ATen ops it calls: what dispatch costs), ``top`` only those not
 inside another ATen op (the calls the Python code makes).
 
-Usage: python benchmarks/op_calls.py [--profile cpu] [--data synthetic] [--before REV] [--steps 3]
-       [--rounds 3]
+Usage: python benchmarks/op_calls.py [--profile cpu] [--data synthetic] [--scene office]
+       [--before REV] [--steps 3] [--rounds 3]
 Writes under ``$MINCD_RESULTS/bench`` (default results/bench).
 """
 
@@ -40,7 +40,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 BEFORE = "adcc10e"  # the trunk these optimisations started from
 PHASES = ("forward", "losses", "backward", "optimizer")
-TRAIN_SCENE = "office"  # the train pairs the step is timed on (only they are rendered)
+TRAIN_SCENE = "office"  # the default train scene the step is timed on (only it is rendered)
 
 
 def _count(prof) -> dict:
@@ -76,7 +76,7 @@ def _count(prof) -> dict:
     return {"calls": counts, "top_ops": top_ops.most_common(25)}
 
 
-def measure(profile: str, data: str, steps: int) -> dict:
+def measure(profile: str, data: str, steps: int, scene: str = TRAIN_SCENE) -> dict:
     """In this process's ``mincd_bench``: the MATR step as the methods benchmark builds it, one
     warm-up step, one profiled step, then ``steps`` timed steps (one batch each)."""
     # only the tree on PYTHONPATH: the editable install's finder would fill in the modules it lacks
@@ -107,7 +107,7 @@ def measure(profile: str, data: str, steps: int) -> dict:
             return torch.optim.Adam(params, lr=lr)
 
     cfg = load_config(profile, FULL_LOSS)
-    dm = I2PDataModule(cfg, data, train_scenes=[TRAIN_SCENE], seed=0, splits=("train",))
+    dm = I2PDataModule(cfg, data, train_scenes=[scene], seed=0, splits=("train",))
     dm.prepare_data()
     dm.setup("fit")
     model = build_method("matr", cfg, dm, Path(tempfile.mkdtemp(prefix="op-calls-")))
@@ -167,16 +167,14 @@ def unpack(rev: str, into: Path) -> Path:
     return into / "tree"
 
 
-def prepared_data(data: str, profile: str) -> str:
+def prepared_data(data: str, profile: str, scene: str = TRAIN_SCENE) -> str:
     """The prepared folder of ``data`` that both versions read, rendered and prepared by this
     checkout (the train scene only): the other version's code gets the folder, never the name of
     a stand-in, so its own stand-in spec cannot re-render or re-prepare the shared data root."""
     from mincd_bench.config import load_config
     from mincd_bench.data.datamodule import I2PDataModule
 
-    dm = I2PDataModule(
-        load_config(profile), data, train_scenes=[TRAIN_SCENE], seed=0, splits=("train",)
-    )
+    dm = I2PDataModule(load_config(profile), data, train_scenes=[scene], seed=0, splits=("train",))
     return str(dm.resolved.root)
 
 
@@ -200,6 +198,8 @@ def child(tree: Path, args, data: str, data_home: Path) -> dict:
             data,
             "--steps",
             str(args.steps),
+            "--scene",
+            args.scene,
         ],
         cwd=tree,
         capture_output=True,
@@ -244,7 +244,8 @@ def markdown(out: dict) -> str:
     lines = [
         "# ATen calls per MATR training step",
         "",
-        f"Profile {m['profile']}, data {m['data']}, {m['cpus']} CPUs, torch {m['torch']}, "
+        f"Profile {m['profile']}, data {m['data']} (train scene {m.get('scene', TRAIN_SCENE)}), "
+        f"{m['cpus']} CPUs, torch {m['torch']}, "
         f"{m['threads']} torch threads, load average {m['load_before']} before / {m['load_after']} "
         f"after. before = revision {m['before']}, after = this checkout; {m['rounds']} alternating "
         f"rounds of {m['steps']} timed steps each.",
@@ -284,19 +285,20 @@ def main() -> None:
     ap.add_argument("--data", default="synthetic")
     ap.add_argument("--before", default=BEFORE, help="git revision of the code to compare with")
     ap.add_argument("--steps", type=int, default=3, help="timed steps per round")
+    ap.add_argument("--scene", default=TRAIN_SCENE, help="the train scene whose pairs are stepped")
     ap.add_argument(
         "--rounds", type=int, default=3, help="alternating before/after subprocess pairs"
     )
     ap.add_argument("--one", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.one:  # child: the mincd_bench on PYTHONPATH
-        print("RESULT " + json.dumps(measure(args.profile, args.data, args.steps)))
+        print("RESULT " + json.dumps(measure(args.profile, args.data, args.steps, args.scene)))
         return
     import torch
 
     from mincd_bench.bench.reporting.records import results_dir
 
-    data = prepared_data(args.data, args.profile)
+    data = prepared_data(args.data, args.profile, args.scene)
     with tempfile.TemporaryDirectory(prefix="op-calls-") as tmp:
         trees = {"before": unpack(args.before, Path(tmp)), "after": ROOT}
         scratch = Path(tmp) / "data"
@@ -309,6 +311,7 @@ def main() -> None:
     meta = {
         "profile": args.profile,
         "data": args.data,
+        "scene": args.scene,
         "before": args.before,
         "steps": args.steps,
         "rounds": args.rounds,

@@ -91,7 +91,7 @@ def test_the_other_version_reads_the_prepared_folder_and_renders_nothing_shared(
         return subprocess.CompletedProcess(cmd, 0, "RESULT " + json.dumps({"ok": 1}), "")
 
     monkeypatch.setattr(ops.subprocess, "run", fake_run)
-    args = argparse.Namespace(profile="smoke", steps=1)
+    args = argparse.Namespace(profile="smoke", steps=1, scene="chess")
     scratch = tmp_path / "scratch-data"
     assert ops.child(tmp_path / "tree", args, "/prepared/folder", scratch) == {"ok": 1}
     assert seen["env"]["MINCD_DATA"] == str(scratch)
