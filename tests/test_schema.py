@@ -5,16 +5,7 @@ import pytest
 from mincd_bench import schema
 from mincd_bench.config import REFERENCE, _read_yaml, load_config
 from mincd_bench.errors import InputError
-
-
-def _flat(node: dict, prefix: str = "") -> dict:
-    out = {}
-    for key, value in node.items():
-        if isinstance(value, dict):
-            out.update(_flat(value, f"{prefix}{key}."))
-        else:
-            out[f"{prefix}{key}"] = value
-    return out
+from tests.test_pixel_scale import _flat
 
 
 def test_the_paper_profile_holds_every_key_of_the_schema_and_no_other():
