@@ -259,7 +259,9 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         seed: int = typer.Option(0, min=0, max=2**31 - 1),
         set_: list[str] = SET,
         dtype: str = typer.Option(
-            "auto", help="auto (float16 when it leaves the test unchanged) | float16 | float32"
+            "auto",
+            help="auto (float16 when it leaves the test unchanged) | float16 | float32 (no fp16 "
+            "test)",
         ),
     ):
         """Commit the finished stage-2 training of a run (`run --stage2` with the same options) as
@@ -280,15 +282,19 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         )
         record = commit(spec, dtype)
         check = record["fp16_check"]
-        typer.echo(
-            f"fp16 check on {check['pairs']} test pairs: "
-            + (
-                "unchanged"
-                if check["unchanged"]
-                else f"changed ({', '.join(check['means_differing']) or 'RR outcomes'})"
+        if check is None:
+            pairs = record["test"]["pairs"]
+            typer.echo(f"fp16 check skipped (--dtype {dtype}); {pairs} test pairs")
+        else:
+            typer.echo(
+                f"fp16 check on {check['pairs']} test pairs: "
+                + (
+                    "unchanged"
+                    if check["unchanged"]
+                    else f"changed ({', '.join(check['means_differing']) or 'RR outcomes'})"
+                )
+                + f"; max per-pair IR difference {check['max_abs_pair_IR_diff']}"
             )
-            + f"; max per-pair IR difference {check['max_abs_pair_IR_diff']}"
-        )
         typer.echo(
             f"wrote {portable(str(weights_path(spec)))} ({record['dtype']}, sha256 "
             f"{record['sha256'][:12]}) and its .json"

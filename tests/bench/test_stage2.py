@@ -287,7 +287,21 @@ def test_retrain_trains_and_commit_writes_a_portable_record(
     assert "/tmp" not in text and str(ROOT) not in text and str(tiny_prepared) not in text
     assert record["key"] == weight_key(spec) and record["training"]["train_steps"] == 4
     assert record["dtype"] == ("float16" if record["fp16_check"]["unchanged"] else "float32")
-    assert record["fp16_check"]["pairs"] == trained.mean["pairs"]
+    assert record["fp16_check"]["pairs"] == trained.mean["pairs"] == record["test"]["pairs"]
+
+    # fp32 asked: one test (fp32), no fp16 check, the same test summary
+    from mincd_bench.bench.running import harness
+
+    tested, real = [], harness.evaluate_on
+
+    def counted(model, *a, **k):
+        tested.append(model)
+        return real(model, *a, **k)
+
+    monkeypatch.setattr(harness, "evaluate_on", counted)
+    forced = commit(spec, dtype="float32", progress=False)
+    assert len(tested) == 1 and forced["fp16_check"] is None and forced["dtype"] == "float32"
+    assert json.dumps(forced["test"], sort_keys=True) == json.dumps(record["test"], sort_keys=True)
     capsys.readouterr()
     again = run_spec(spec, force=True, progress=False)
     assert "using the committed stage-2 weights" in capsys.readouterr().out

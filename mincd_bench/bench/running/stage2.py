@@ -285,7 +285,8 @@ def commit(spec, dtype: str = "auto", progress: bool = True) -> dict[str, Any]:
     """Writes the finished training of ``spec`` (``results/trainings/<train_id>/trained.json``) as
     committed stage-2 weights with their record; returns the record. The chosen checkpoint is tested
     on the spec's test scenes in fp32 and with its floats rounded to fp16 (:func:`compare_tests`);
-    ``dtype`` ``auto`` stores fp16 when that left the test unchanged, else fp32."""
+    ``dtype`` ``auto`` stores fp16 when that left the test unchanged, else fp32; ``float32`` stores
+    fp32 without the fp16 test (the record's ``fp16_check`` is None)."""
     from mincd_bench.bench.reporting.records import git_commit, training_dir
     from mincd_bench.bench.running.harness import TrainedInfo, evaluate_on, test_datamodule
     from mincd_bench.methods import method_class
@@ -309,9 +310,11 @@ def commit(spec, dtype: str = "auto", progress: bool = True) -> dict[str, Any]:
     dm = test_datamodule(model.cfg, data, scenes)
     evaluate_on(model, dm, progress, trainer=spec.config.get("trainer"))
     full = _test_summary(model)
-    half_model = rounded_copy(model)
-    evaluate_on(half_model, dm, progress, trainer=spec.config.get("trainer"))
-    check = compare_tests(full, _test_summary(half_model))
+    check = None
+    if dtype != "float32":
+        half_model = rounded_copy(model)
+        evaluate_on(half_model, dm, progress, trainer=spec.config.get("trainer"))
+        check = compare_tests(full, _test_summary(half_model))
     chosen = dtype if dtype != "auto" else ("float16" if check["unchanged"] else "float32")
     path = weights_path(spec)
     sha256 = save_weights(path, model, chosen)
@@ -336,7 +339,7 @@ def commit(spec, dtype: str = "auto", progress: bool = True) -> dict[str, Any]:
             if not str(data).startswith("/")
             else portable(str(data)),
             "scenes": list(scenes) or "all",
-            "pairs": check["pairs"],
+            "pairs": len(full["pairs"]),
             "mean_float32": full["mean"],
         },
         "fp16_check": check,
