@@ -227,6 +227,30 @@ def _grown(current: dict[str, Any] | None, record: dict[str, Any]) -> bool:
     )
 
 
+def _refuse_newer(prepared: Path, current: dict | None, record: dict) -> None:
+    """InputError when the folder's spec is of a later stand-in or renderer version than this
+    code's: an older checkout on the same data root must not take the newer pairs for stale ones and
+    delete them."""
+    if not isinstance(current, dict):
+        return
+
+    def number(v) -> tuple[int, ...]:  # 2, "1.0": a version as numbers (absent: 1)
+        try:
+            return tuple(int(x) for x in str(1 if v is None else v).split("."))
+        except ValueError:
+            return ()
+
+    for key, what in (("version", "stand-in"), ("renderer_version", "renderer")):
+        theirs, mine = current.get(key) or 1, record.get(key) or 1
+        if number(theirs) > number(mine):
+            raise InputError(
+                prepared / SPEC_FILE,
+                f"expected the {what} version of this code ({mine}) or an earlier one, found "
+                f"{theirs}: prepared by a later mincd-bench; give this checkout a data root of its "
+                "own (MINCD_DATA) so that nothing there is rebuilt",
+            )
+
+
 def _older_format(prepared: Path) -> bool:
     """Whether ``prepared/prepare.json`` names a prepared format older than ``PREPARED_FORMAT``."""
     from mincd_bench.data.prepare import PREPARED_FORMAT
@@ -275,6 +299,7 @@ def plan_synthetic(name: str, need=None) -> DataPlan:
     raw, prepared = data_home() / name, data_home() / f"{name}-prepared"
     spec_path = prepared / SPEC_FILE
     current = json.loads(spec_path.read_text()) if spec_path.is_file() else None
+    _refuse_newer(prepared, current, record)
     scenes, layout = _layout(name)
     sequences = _needed(name, need)
     grown = _grown(current, record)

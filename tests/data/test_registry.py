@@ -12,6 +12,7 @@ import pytest
 import mincd_bench.data.prepare as prepare_mod
 import mincd_bench.data.synthetic as synthetic_mod
 from mincd_bench.data import rates, render_plan, standins
+from mincd_bench.errors import InputError
 
 
 def summary_json(complete: bool) -> str:
@@ -170,6 +171,28 @@ def test_changed_spec_rebuilds_pairs(fake_build, monkeypatch):
     render_plan.ensure_synthetic("synthetic-7scenes", progress=False)
     assert calls["synth"][-1][0] == 600 and len(calls["prepare"]) == 2
     assert not stale.exists()  # pairs of the old spec are gone, not mixed with the new ones
+
+
+@pytest.mark.parametrize("key", ["version", "renderer_version"])
+def test_a_folder_of_a_later_version_is_refused_and_kept(fake_build, monkeypatch, key):
+    home, calls = fake_build
+    root = render_plan.ensure_synthetic("synthetic-7scenes", progress=False)
+    pair = root / "data" / "later-pair.npy"
+    pair.parent.mkdir(parents=True)
+    pair.write_bytes(b"x")
+    spec = json.loads((root / render_plan.SPEC_FILE).read_text())
+    later = 9 if key == "version" else "9.0"
+    (root / render_plan.SPEC_FILE).write_text(json.dumps({**spec, key: later}))
+    with pytest.raises(InputError) as err:
+        render_plan.ensure_synthetic("synthetic-7scenes", progress=False)
+    what = "stand-in" if key == "version" else "renderer"
+    assert str(err.value) == (
+        f"{root / render_plan.SPEC_FILE}: expected the {what} version of this code "
+        f"({spec.get(key) or 1}) or an earlier one, found {later}: prepared by a later "
+        "mincd-bench; give this checkout a data root of its own (MINCD_DATA) so that nothing "
+        "there is rebuilt"
+    )
+    assert pair.read_bytes() == b"x" and len(calls["prepare"]) == 1  # nothing deleted or redone
 
 
 def test_legacy_folder_without_spec_is_rebuilt(fake_build):
