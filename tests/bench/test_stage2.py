@@ -435,6 +435,7 @@ def test_the_committed_office_weights_stand_for_todays_cpu_runs(monkeypatch):
     committed = sorted(p.stem for p in (ROOT / "results" / "stage2" / "office").glob("*.pt"))
     assert committed == [
         "bpnp-seed0",
+        "bpnp-seed1",
         "diffpnp-seed0",
         "diffpnp-seed1",
         "matr-seed0",
