@@ -132,8 +132,12 @@ def test_pretrain_lr_restarts_a_new_run_from_the_trunk_and_leaves_a_resumed_chec
     assert [p["lr"] for p in resumed["curve"]] == [3e-3, 3e-3 * gamma, 2e-3, 1e-3]
     assert resumed["sessions"][-1]["resumed_from"].startswith("checkpoint")
     assert lr0 not in [p["lr"] for p in resumed["curve"]]
-    for bad in ("pretrain.lr=0", "pretrain.lr=-1e-4", "pretrain.lr=fast"):
-        with pytest.raises(InputError, match=f"--set {bad}: expected a number > 0.0, found"):
+    for bad, expected in (
+        ("pretrain.lr=0", "expected a number > 0.0, found 0.0"),
+        ("pretrain.lr=-1e-4", "expected a number > 0.0, found -0.0001"),
+        ("pretrain.lr=fast", 'expected a number or null (the profile has null), found "fast"'),
+    ):
+        with pytest.raises(InputError) as err:
             pretrain(
                 "smoke",
                 str(tiny_prepared),
@@ -142,6 +146,7 @@ def test_pretrain_lr_restarts_a_new_run_from_the_trunk_and_leaves_a_resumed_chec
                 progress=False,
                 overrides=(bad,),
             )
+        assert str(err.value) == f"--set {bad}: {expected}"
 
 
 def test_next_lr_of_a_record_without_the_lr_in_its_curve_assumes_one_gamma():
