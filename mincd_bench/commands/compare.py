@@ -3,6 +3,8 @@ pairs."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import typer
 
 
@@ -28,6 +30,9 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
             "--run-missing",
             help="train and test the runs that have no record "
             "yet (as `table` does), instead of an error",
+        ),
+        out: Path | None = typer.Option(
+            None, help="folder of TRAIN.csv and .json (default: results/bench/comparison)"
         ),
     ):
         """Paired differences (ΔIR, ΔRR@0.05, ΔRR@0.1) of each method vs the MATR control on the
@@ -55,7 +60,7 @@ def register(app: typer.Typer, data_app: typer.Typer) -> None:
         comp = run_compare(
             train, chosen, tuple(range(seeds)), env, run_missing=run_missing, console=console
         )
-        paths = write_comparison(comp)
+        paths = write_comparison(comp, out)
         comp.print_rich(console)
         for path in paths:
             console.print(f"wrote {path}", markup=False, highlight=False, soft_wrap=True)

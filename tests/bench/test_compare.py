@@ -182,6 +182,9 @@ def test_compare_writes_exactly_the_columns_and_keys_and_a_rerun_the_same_bytes(
         csv_path.read_bytes(),
         json_path.read_bytes(),
     ) == first  # a rerun regenerates identical files
+    other = results_dir / "elsewhere"
+    assert main(["compare", "--train", "office", "--profile", "smoke", "--out", str(other)]) == 0
+    assert ((other / "office.csv").read_bytes(), (other / "office.json").read_bytes()) == first
 
 
 def test_a_missing_run_is_one_error_line_naming_the_run_to_do(office_runs, capsys):
