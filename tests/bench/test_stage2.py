@@ -442,6 +442,7 @@ def test_the_committed_office_weights_stand_for_todays_cpu_runs(monkeypatch):
         "matr-seed1",
         "matr_sn-seed0",
         "mincd-seed0",
+        "mincd-seed1",
     ]
     for name in committed:
         method, seed = name.rsplit("-seed", 1)
