@@ -441,6 +441,7 @@ def test_the_committed_office_weights_stand_for_todays_cpu_runs(monkeypatch):
         "matr-seed0",
         "matr-seed1",
         "matr_sn-seed0",
+        "matr_sn-seed1",
         "mincd-seed0",
         "mincd-seed1",
     ]
