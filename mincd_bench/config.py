@@ -26,7 +26,6 @@ import yaml
 from mincd_bench import schema
 from mincd_bench.errors import InputError
 from mincd_bench.pixel_scale import PIXEL_KEYS, SET_NOTE, scale_pixels
-from mincd_bench.schema import Key
 
 ROOT = Path(__file__).resolve().parent.parent
 PROFILE_DIR = ROOT / "experiments" / "profiles"
@@ -165,7 +164,7 @@ _NAMES = {
 _UNSHOWN = object()  # no profile value to name in an error
 
 
-def _typed(where: str, spec: Key, value: Any, shown: Any = _UNSHOWN) -> Any:
+def _typed(where: str, spec: schema.Key, value: Any, shown: Any = _UNSHOWN) -> Any:
     """``value`` checked against the schema type of ``spec``; a number for a float key becomes a
     float (``1e-4`` is a string in YAML 1.1), a non-string for a string key its text. ``shown``: the
     profile's value, named in the error."""
@@ -185,7 +184,7 @@ def _typed(where: str, spec: Key, value: Any, shown: Any = _UNSHOWN) -> Any:
     elif cls is str and value is not None and not isinstance(value, (list, dict)):
         return value if isinstance(value, str) else str(value)
     elif cls is list and isinstance(value, list):
-        item = Key(get_args(base)[0])
+        item = schema.Key(get_args(base)[0])
         first = shown[0] if isinstance(shown, list) and shown else _UNSHOWN
         return [_typed(where, item, v, first) for v in value]
     elif cls in (bool, int) and isinstance(value, cls) and isinstance(value, bool) == (cls is bool):

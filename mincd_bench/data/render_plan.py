@@ -234,9 +234,9 @@ def _refuse_newer(prepared: Path, current: dict | None, record: dict) -> None:
     if not isinstance(current, dict):
         return
 
-    def number(v) -> tuple[int, ...]:  # 2, "1.0": a version as numbers (absent: 1)
+    def number(v) -> tuple[int, ...]:  # 2, "1.0": a version as numbers
         try:
-            return tuple(int(x) for x in str(1 if v is None else v).split("."))
+            return tuple(int(x) for x in str(v).split("."))
         except ValueError:
             return ()
 

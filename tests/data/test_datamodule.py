@@ -10,7 +10,7 @@ def _points(dm: I2PDataModule, split: str) -> list[np.ndarray]:
     return [dm.datasets[split][i].points for i in range(len(dm.datasets[split]))]
 
 
-def test_a_run_module_tests_the_pairs_a_test_module_tests(tiny_prepared, tmp_path):
+def test_a_run_module_tests_the_pairs_a_test_module_tests(tiny_prepared):
     cfg = load_config("smoke", ["data.max_points=64"])  # clouds subsampled: the seed picks them
     run = I2PDataModule(
         cfg,

@@ -156,7 +156,13 @@ def train_and_test(
     match the spec unless ``retrain``), then tests on ``spec.test`` of ``spec.test_data`` (or
     ``spec.data``), both with the spec's ``trainer`` settings; the record's ``trainer`` holds what
     each resolved to (``fit``: the training's, also when reused; ``test``)."""
-    from mincd_bench.bench.running.harness import evaluate_on, run_datamodule, say, train
+    from mincd_bench.bench.running.harness import (
+        evaluate_on,
+        finished,
+        run_datamodule,
+        say,
+        train,
+    )
     from mincd_bench.bench.running.stage2 import find_committed
     from mincd_bench.data.inputs import describe, inputs_record
     from mincd_bench.models.trunk import training_lr
@@ -178,7 +184,7 @@ def train_and_test(
         with training_lock(
             spec.train_id
         ):  # a run testing the same training elsewhere waits, then reuses it
-            dm = run_datamodule(spec, cfg, train=not (train_dir / "trained.json").is_file())
+            dm = run_datamodule(spec, cfg, train=not finished(train_dir))
             trained = train(spec, cfg, train_dir, progress, resume, dm=dm)
     info = trained.info
     test_s, tested = evaluate_on(trained.model, dm, progress, train_dir, cfg.get("trainer"))

@@ -340,6 +340,11 @@ def test_datamodule(cfg: Config, data: str, scenes: Sequence[str] = ()) -> I2PDa
     return I2PDataModule(cfg, data, test_scenes=list(scenes) or None, splits=("test",))
 
 
+def finished(train_dir: Path) -> bool:
+    """Whether ``train_dir`` holds a finished training (its ``trained.json``)."""
+    return (train_dir / "trained.json").is_file()
+
+
 def train(
     spec: RunSpec,
     cfg: Config,
@@ -353,7 +358,7 @@ def train(
     is loaded. ``dm``: the run's DataModule (:func:`run_datamodule`; built here when None)."""
     done = train_dir / "trained.json"
     cls = method_class(spec.method)
-    if done.is_file():
+    if finished(train_dir):
         info = TrainedInfo.read(done)
         return Trained(
             cls.load_from_checkpoint(info.checkpoint, map_location="cpu"), info, reused=True
