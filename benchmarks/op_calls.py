@@ -297,6 +297,7 @@ def main() -> None:
     import torch
 
     from mincd_bench.bench.reporting.records import results_dir
+    from mincd_bench.bench.running.stage2 import portable
 
     data = prepared_data(args.data, args.profile, args.scene)
     with tempfile.TemporaryDirectory(prefix="op-calls-") as tmp:
@@ -323,7 +324,7 @@ def main() -> None:
         "load_after": round(os.getloadavg()[0], 2),
         "date": time.strftime("%Y-%m-%d %H:%M"),
     }
-    out = summarise(runs, meta)
+    out = portable(summarise(runs, meta))  # no machine's paths in the record
     folder = results_dir() / "bench"
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "op_calls.json").write_text(json.dumps(out, indent=2) + "\n")

@@ -39,7 +39,7 @@ from mincd_bench.metrics.scoring import ScoringQueue
 from mincd_bench.models.matr import Matr, MatrOutput
 from mincd_bench.models.pyramid import PyramidTransform, calibrate_neighbor_limits, pyramid_params
 from mincd_bench.models.trunk import training_lr
-from mincd_bench.optim import adam
+from mincd_bench.optim import FlatAdam, adam
 
 
 def patch_inlier_ratio(out: MatrOutput, acceptance_overlap: float = 0.3) -> float:
@@ -364,7 +364,12 @@ class MatrMethod(L.LightningModule):
         """A finite loss can still give non-finite gradients (an implicit-function backward at a
         degenerate optimum): then this step's gradients are zeroed (Adam's moments still move the
         weights a little) and the step is counted as skipped."""
-        grads = [p.grad for p in self.parameters() if p.grad is not None]
+        optimizer = getattr(optimizer, "_optimizer", optimizer)  # a LightningOptimizer's
+        grads = (
+            optimizer.flat_grads()
+            if isinstance(optimizer, FlatAdam)
+            else [p.grad for p in self.parameters() if p.grad is not None]
+        )
         # a finite L2 norm (one fused call) proves every entry finite; only a non-finite norm, which
         # an overflowing sum of squares can also give, is checked entry by entry (cpu profile: ~2 ms
         # a step instead of ~11-13 ms for one isfinite per parameter tensor, measured idle)
@@ -533,8 +538,14 @@ class MatrMethod(L.LightningModule):
                 {"params": own, "lr": own_lr},
             ]
         )
+        # fused kernel over flat buffers (mincd_bench.optim); per-tensor under data parallelism,
+        # whose reducer owns the gradients' storage
+        trainer = self._trainer
         opt = adam(
-            groups, lr=lr, weight_decay=float(t.weight_decay)
-        )  # fused kernel (mincd_bench.optim)
+            groups,
+            lr=lr,
+            weight_decay=float(t.weight_decay),
+            flat=trainer is None or trainer.world_size == 1,
+        )
         sched = torch.optim.lr_scheduler.StepLR(opt, step_size=1, gamma=float(t.lr_gamma))
         return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "epoch"}}

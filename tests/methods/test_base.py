@@ -166,21 +166,24 @@ def test_non_finite_loss_or_gradient_skips_the_step(tiny_prepared, results_dir, 
     "poison, skipped",
     [(None, 0), (float("inf"), 1), (float("-inf"), 1), (float("nan"), 1), (3.0e38, 0)],
 )  # finite, but its square overflows the norm
-def test_one_non_finite_gradient_entry_zeroes_the_step(poison, skipped):
+@pytest.mark.parametrize("flat", [False, True])  # the gradients as tensors, or a FlatAdam's views
+def test_one_non_finite_gradient_entry_zeroes_the_step(poison, skipped, flat):
     import torch
 
     from mincd_bench.config import load_config
     from mincd_bench.methods.base import MatrMethod
+    from mincd_bench.optim import FlatAdam
 
     m = MatrMethod(load_config("smoke").to_dict())
     m.log = lambda *a, **k: None  # no Trainer attached
+    opt = FlatAdam(m.parameters(), lr=1e-4) if flat else None
     params = list(m.parameters())
     for i, p in enumerate(params):
         p.grad = torch.full_like(p, 0.5 + i)
     if poison is not None:
         params[7].grad.view(-1)[-1] = poison  # a single entry of one tensor among ~hundreds
     before = [p.grad.clone() for p in params]
-    m.on_before_optimizer_step(None)
+    m.on_before_optimizer_step(opt)
     assert m._skipped_steps == skipped
     expected = [torch.zeros_like(g) if skipped else g for g in before]
     assert all(torch.equal(p.grad, e) for p, e in zip(params, expected, strict=False))
@@ -314,16 +317,18 @@ def test_the_optimiser_trains_the_trunk_at_trunk_lr_and_own_modules_at_lr(method
 
     cls = method_class(method)
     model = cls(load_config("smoke", ["train.init=any.pt", "train.trunk_lr=3e-5"]))
-    groups = model.configure_optimizers()["optimizer"].param_groups
+    opt = model.configure_optimizers()["optimizer"]
+    groups, views = opt.param_groups, opt.views  # a FlatAdam: one buffer per group, its tensors
     matr = [id(p) for p in model.model.parameters()]
     if method == "matr":
         assert [(g["lr"], g["initial_lr"]) for g in groups] == [(3e-5, 3e-5)]
-        assert [id(p) for p in groups[0]["params"]] == matr
+        assert [id(p) for p in views[0]] == matr
     else:
         assert [(g["lr"], g["initial_lr"]) for g in groups] == [(3e-5, 3e-5), (1e-4, 1e-4)]
-        assert [id(p) for p in groups[0]["params"]] == matr
-        assert [id(p) for p in groups[1]["params"]] == [id(p) for p in model.pose_head.parameters()]
+        assert [id(p) for p in views[0]] == matr
+        assert [id(p) for p in views[1]] == [id(p) for p in model.pose_head.parameters()]
+    assert [g["params"][0].numel() for g in groups] == [sum(p.numel() for p in v) for v in views]
     scratch = cls(load_config("smoke", ["train.trunk_lr=3e-5"]))  # smoke: train.init scratch
-    groups = scratch.configure_optimizers()["optimizer"].param_groups
-    assert [g["lr"] for g in groups] == [1e-4]
-    assert [id(p) for p in groups[0]["params"]] == [id(p) for p in scratch.parameters()]
+    opt = scratch.configure_optimizers()["optimizer"]
+    assert [g["lr"] for g in opt.param_groups] == [1e-4]
+    assert [id(p) for p in opt.views[0]] == [id(p) for p in scratch.parameters()]
