@@ -427,25 +427,27 @@ def test_the_weight_key_of_a_paper_input_method_names_the_prepared_format():
     assert key_mismatch(old, weight_key(mincd)) == ["prepared_format"]
 
 
-def test_the_committed_office_weights_stand_for_todays_cpu_runs(monkeypatch):
-    """The repository's committed stage-2 weights still match the cpu profile's office runs: a
-    change of the profile, the trunk or the stand-in that moves them must retrain and commit them
-    again (or remove them), never leave weights that no run reuses."""
+COMMITTED_STAGE2 = {  # train scene -> the committed stage-2 weights (method-seed)
+    "office": [
+        f"{m}-seed{s}" for m in ("bpnp", "diffpnp", "matr", "matr_sn", "mincd") for s in (0, 1)
+    ],
+    "chess": [f"{m}-seed0" for m in ("bpnp", "diffpnp", "matr", "matr_sn", "mincd")],
+}
+
+
+def test_the_committed_stage2_weights_stand_for_todays_cpu_runs(monkeypatch):
+    """The repository's committed stage-2 weights still match the cpu profile's runs of their train
+    scene: a change of the profile, the trunk or the stand-in that moves them must retrain and
+    commit them again (or remove them), never leave weights that no run reuses."""
     monkeypatch.setenv("MINCD_STAGE2", str(ROOT / "results" / "stage2"))
-    committed = sorted(p.stem for p in (ROOT / "results" / "stage2" / "office").glob("*.pt"))
-    assert committed == [
-        "bpnp-seed0",
-        "bpnp-seed1",
-        "diffpnp-seed0",
-        "diffpnp-seed1",
-        "matr-seed0",
-        "matr-seed1",
-        "matr_sn-seed0",
-        "matr_sn-seed1",
-        "mincd-seed0",
-        "mincd-seed1",
-    ]
-    for name in committed:
-        method, seed = name.rsplit("-seed", 1)
-        found, why = find_committed(RunSpec(method, ("office",), (), "synthetic", "cpu", int(seed)))
-        assert why is None and found is not None and found.record["method"] == method
+    scenes = sorted(p.name for p in (ROOT / "results" / "stage2").iterdir() if p.is_dir())
+    assert scenes == sorted(COMMITTED_STAGE2)
+    for scene, expected in COMMITTED_STAGE2.items():
+        committed = sorted(p.stem for p in (ROOT / "results" / "stage2" / scene).glob("*.pt"))
+        assert committed == sorted(expected)
+        for name in committed:
+            method, seed = name.rsplit("-seed", 1)
+            found, why = find_committed(
+                RunSpec(method, (scene,), (), "synthetic", "cpu", int(seed))
+            )
+            assert why is None and found is not None and found.record["method"] == method
