@@ -65,14 +65,18 @@ class FlatAdam(torch.optim.Adam):
 
     @staticmethod
     def can_flatten(params: list) -> bool:
-        """Whether every group's tensors are dense, contiguous, of one dtype and device, and need
-        gradients (else the per-tensor fused Adam is used)."""
+        """Whether every group's tensors are dense, contiguous, of one dtype and device that has
+        the fused kernel, and need gradients (else nothing is rebound and the per-tensor Adam is
+        used)."""
+        from torch.utils._foreach_utils import _get_fused_kernels_supported_devices
+
+        fused_devices = _get_fused_kernels_supported_devices()
         for group in _groups(params):
             ps = group["params"]
             if not ps or not all(isinstance(p, torch.Tensor) for p in ps):
                 return False
             first = ps[0]
-            if not all(
+            if first.device.type not in fused_devices or not all(
                 p.requires_grad
                 and p.layout == torch.strided
                 and p.is_contiguous()

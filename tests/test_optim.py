@@ -148,3 +148,9 @@ def test_flat_adam_refuses_a_parameter_moved_after_it_was_built():
     model[0].weight.data = model[0].weight.data.clone()
     with pytest.raises(RuntimeError, match="storage was replaced after the optimiser was built"):
         flat.step()
+
+
+def test_flat_adam_leaves_parameters_alone_on_a_device_without_the_fused_kernel():
+    params = [torch.nn.Parameter(torch.zeros(3, device="meta"))]  # meta: no fused Adam kernel
+    assert FlatAdam.can_flatten(params) is False
+    assert FlatAdam.can_flatten([torch.nn.Parameter(torch.zeros(3))]) is True
