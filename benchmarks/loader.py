@@ -352,6 +352,9 @@ def main() -> None:
         help="torch threads of this process (the in-process split's searches)",
     )
     args = ap.parse_args()
+    from mincd_bench.processes import keep_freed_memory
+
+    keep_freed_memory()  # as every CLI process (results/bench/allocator.md)
     import scipy
     import torch
 

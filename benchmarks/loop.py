@@ -134,7 +134,8 @@ def markdown(r: dict, meta: dict) -> str:
         f"Machine: {meta['cpus']} CPUs, torch {meta['torch']}, {meta['date']}. Profile "
         f"`{r['profile']}`, data {r['data']}, train {r['train']} ({r['train_pairs']} pairs, "
         f"{r['val_pairs']} validation pairs), {r['epochs']} epochs, {r['num_workers']} loader "
-        f"workers, {r['threads']} torch threads.",
+        f"workers, {r['threads']} torch threads; allocator: "
+        f"{meta.get('allocator', 'not recorded')}.",
         "",
         "| plain step, mean (s) | median (s) | loop per step (s) | loop wall (s) | steps | kept |",
         "|---|---|---|---|---|---|",
@@ -179,6 +180,9 @@ def main() -> None:
         help="config override, e.g. data.num_workers=1 (repeatable)",
     )
     args = ap.parse_args()
+    from mincd_bench.processes import keep_freed_memory
+
+    keep_freed_memory()  # as every CLI process (results/bench/allocator.md)
     import platform
 
     import torch
@@ -190,6 +194,7 @@ def main() -> None:
         "cpus": os.cpu_count(),
         "torch": torch.__version__,
         "date": time.strftime("%Y-%m-%d %H:%M"),
+        "allocator": keep_freed_memory(),
     }
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "loop.json").write_text(json.dumps({"meta": meta, "result": r}, indent=2) + "\n")

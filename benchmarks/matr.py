@@ -142,6 +142,9 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=3, help="timed steps per profile (paper: 1)")
     ap.add_argument("--one", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    from mincd_bench.processes import keep_freed_memory
+
+    keep_freed_memory()  # as every CLI process (results/bench/allocator.md)
     if args.one:  # child process: one profile, JSON on stdout
         steps = 1 if args.one == "paper" else args.steps
         print("RESULT " + json.dumps(measure(args.one, args.data, steps)))

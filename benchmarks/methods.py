@@ -480,7 +480,7 @@ def markdown(body: dict) -> str:
         "",
         f"Machine: {meta['machine']}, {meta['cpus']} CPUs, torch {meta['torch']}, device "
         f"{meta['device']}, {meta['date']}. Data: {meta['data']}. Load while measuring: "
-        f"{meta['load']}.",
+        f"{meta['load']}. Allocator: {meta.get('allocator', 'not recorded')}.",
         "",
         "Each profile: the four methods in one process, trained on the same batches, interleaved "
         "(order rotated per step), own losses on (post-warm-up); median of the timed steps after "
@@ -686,6 +686,9 @@ def main() -> None:
     ap.add_argument("--timing", help=argparse.SUPPRESS)
     ap.add_argument("--memory", nargs=2, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    from mincd_bench.processes import keep_freed_memory
+
+    keep_freed_memory()  # as every CLI process (results/bench/allocator.md)
     before = set(filter(None, args.before.split(",")))
 
     def steps_of(profile):
@@ -764,6 +767,7 @@ def main() -> None:
         "date": time.strftime("%Y-%m-%d %H:%M"),
         "data": args.data,
         "load": f"{load} (start); {machine_load()} (end)",
+        "allocator": keep_freed_memory(),
         "memory": (
             "torch.cuda.max_memory_allocated per method in the timing process"
             if args.device.startswith("cuda")

@@ -522,7 +522,8 @@ def markdown(res: dict) -> str:
         "",
         f"Machine: {m['machine']}, {m['cpus']} CPUs (shared; load average {m['load_average']:.1f} "
         f"at start), torch {m['torch']} with {m['threads']} thread, OpenCV {m['opencv']}, "
-        f"{m['date']}. Synthetic problems: K = 585/585/320/240, 640x480, points 1-5 m in front, "
+        f"{m['date']}, allocator: {m.get('allocator', 'not recorded')}. Synthetic problems: "
+        f"K = 585/585/320/240, 640x480, points 1-5 m in front, "
         f"random rotation (up to pi) and translation.",
         "",
         "## Accuracy (N = 100, 1 px noise)",
@@ -697,6 +698,9 @@ def main() -> None:
     ap.add_argument("--only-epnp", action="store_true", help="the EPnP+LM speed alone")
     ap.add_argument("--repeats", type=int, default=7)
     args = ap.parse_args()
+    from mincd_bench.processes import keep_freed_memory
+
+    keep_freed_memory()  # as every CLI process (results/bench/allocator.md)
     torch.set_default_dtype(torch.float64)
     if args.chamfer_child:
         torch.set_default_dtype(torch.float32)
@@ -716,6 +720,7 @@ def main() -> None:
         "threads": torch.get_num_threads(),
         "date": time.strftime("%Y-%m-%d %H:%M"),
         "load_average": os.getloadavg()[0],
+        "allocator": keep_freed_memory(),
     }
     out = {"meta": meta}
     t0 = time.perf_counter()

@@ -18,6 +18,9 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before torch loads OpenMP
 import typer  # noqa: E402
 
 from mincd_bench.errors import InputError  # noqa: E402
+from mincd_bench.processes import keep_freed_memory  # noqa: E402
+
+keep_freed_memory()
 
 app = typer.Typer(
     add_completion=False,

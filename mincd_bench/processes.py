@@ -9,6 +9,12 @@ training beside them shares make every step wait for the slower thread; one thre
 threads sleep (``OMP_WAIT_POLICY=PASSIVE``, set by the CLI before torch loads): spinning threads on
 an oversubscribed CPU made tiny linear-algebra calls far slower. Both, and what the choice saw, go
 into every record's hardware block (:func:`thread_report`).
+
+Freed memory stays with the process (:func:`keep_freed_memory`): glibc's malloc by default returns
+the top of its heap to the OS once 128 KiB lie free there and serves blocks above an adaptive
+threshold by ``mmap`` of fresh pages, so a training step that frees and allocates the same
+tensors again took tens of thousands of page faults (``results/bench/allocator.md``).
+``$MINCD_MALLOC=default`` keeps glibc's defaults.
 """
 
 from __future__ import annotations
@@ -61,6 +67,38 @@ def loader_threads() -> int:
 
 
 THREADS_VARIABLE = "MINCD_TORCH_THREADS"
+ALLOCATOR_VARIABLE = "MINCD_MALLOC"
+MMAP_THRESHOLD = 32 * 2**20  # blocks below it come from the heap (glibc's own ceiling)
+TRIM_THRESHOLD = 256 * 2**20  # free memory the heap keeps at its top
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # glibc's mallopt parameters
+_ALLOCATOR: str | None = None
+
+
+def keep_freed_memory() -> str:
+    """Sets glibc's malloc to keep freed memory for reuse (:data:`MMAP_THRESHOLD`,
+    :data:`TRIM_THRESHOLD`) once per process, unless ``$MINCD_MALLOC=default``; returns what the
+    allocator does, in words (the hardware block's ``allocator``). No numbers change: only where
+    the memory comes from."""
+    global _ALLOCATOR
+    if _ALLOCATOR is None:
+        _ALLOCATOR = _set_allocator()
+    return _ALLOCATOR
+
+
+def _set_allocator() -> str:
+    if os.environ.get(ALLOCATOR_VARIABLE, "") == "default":
+        return f"malloc defaults (${ALLOCATOR_VARIABLE}=default)"
+    try:
+        import ctypes
+
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return "malloc defaults (no mallopt in this C library)"
+    if mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD) != 1:
+        return "malloc defaults (mallopt refused the mmap threshold)"
+    if mallopt(_M_TRIM_THRESHOLD, TRIM_THRESHOLD) != 1:
+        return f"mmap threshold {MMAP_THRESHOLD >> 20} MiB (mallopt refused the trim threshold)"
+    return f"mmap threshold {MMAP_THRESHOLD >> 20} MiB, trim threshold {TRIM_THRESHOLD >> 20} MiB"
 
 
 def _cpu_times() -> tuple[float, float] | None:
@@ -116,10 +154,12 @@ _CHOSEN: ThreadChoice | None = None
 
 def apply_threads() -> ThreadChoice:
     """Sets torch's intra-op threads to :func:`choose_threads` once per process (later calls keep
-    the first choice: the runs of one process compare on the same threads)."""
+    the first choice: the runs of one process compare on the same threads), and the allocator
+    (:func:`keep_freed_memory`)."""
     global _CHOSEN
     import torch
 
+    keep_freed_memory()
     if _CHOSEN is None:
         _CHOSEN = choose_threads()
         torch.set_num_threads(_CHOSEN.threads)
@@ -127,13 +167,14 @@ def apply_threads() -> ThreadChoice:
 
 
 def thread_report() -> dict:
-    """The hardware block's thread entries: torch's threads, the OpenMP wait policy, and the
-    choice that set them (absent where nothing chose)."""
+    """The hardware block's process entries: torch's threads, the OpenMP wait policy, the
+    allocator, and the choice that set the threads (absent where nothing chose)."""
     import torch
 
     report = {
         "torch_threads": torch.get_num_threads(),
         "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY", "(unset)"),
+        "allocator": keep_freed_memory(),
     }
     if _CHOSEN is not None:
         report["thread_choice"] = asdict(_CHOSEN)

@@ -11,6 +11,10 @@ import pytest
 os.environ.setdefault("WANDB_MODE", "offline")
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before torch loads OpenMP; see the Makefile
 
+from mincd_bench.processes import keep_freed_memory  # noqa: E402
+
+keep_freed_memory()  # as every CLI process
+
 
 @pytest.fixture(scope="session")
 def _empty_stage2(tmp_path_factory) -> Path:

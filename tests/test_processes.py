@@ -1,3 +1,9 @@
+import hashlib
+import os
+import subprocess
+import sys
+
+import pytest
 import torch
 from torch.utils.data import DataLoader, Dataset
 
@@ -71,6 +77,7 @@ def test_the_choice_is_applied_once_and_reported(monkeypatch):
         assert processes.thread_report() == {
             "torch_threads": 1,
             "omp_wait_policy": "PASSIVE",
+            "allocator": "mmap threshold 32 MiB, trim threshold 256 MiB",
             "thread_choice": {
                 "threads": 1,
                 "budget": processes.thread_budget(),
@@ -80,3 +87,65 @@ def test_the_choice_is_applied_once_and_reported(monkeypatch):
         }
     finally:
         torch.set_num_threads(threads)
+
+
+_STEP = """
+import hashlib, sys, torch
+from mincd_bench.processes import keep_freed_memory, ALLOCATOR_VARIABLE
+from mincd_bench.geometry.epnp import solve_pnp
+from mincd_bench.models.pose_head import PoseHead
+said = keep_freed_memory()
+torch.manual_seed(0)
+torch.set_num_threads(1)
+g = torch.Generator().manual_seed(1)
+head = PoseHead(8, 8, dim=16, hidden=16, neighbors=4)
+torch.nn.init.normal_(head.mlp[-1].weight, std=0.5)
+f2, f3 = torch.randn(40, 8, requires_grad=True), torch.randn(300, 8, requires_grad=True)
+ahead = torch.tensor([0, 0, 3.0])
+bear = torch.nn.functional.normalize(torch.randn(40, 3, generator=g) + ahead, dim=1)
+box = torch.tensor([2.0, 2.0, 3.0])
+cam = torch.rand(4, 500, 3, generator=g) * box + torch.tensor([-1.0, -1.0, 1.0])
+k = torch.tensor([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]])
+pix = (cam @ k.t())[..., :2] / cam[..., 2:] + torch.randn(4, 500, 2, generator=g)
+w = torch.rand(4, 500, generator=g, requires_grad=True)
+digest = hashlib.sha256()
+for _ in range(3):  # repeated: later steps reuse (or not) the memory earlier ones freed
+    xi, _ = head(bear, f2, torch.randn(300, 3, generator=g), f3)
+    res = solve_pnp(cam, pix, k, w)
+    (xi.sum() + res.cloud_to_camera.sum()).backward()
+    grads = [p.grad for p in head.parameters()]
+    for t in (xi, res.cloud_to_camera, f2.grad, f3.grad, w.grad, *grads):
+        digest.update(t.detach().contiguous().numpy().tobytes())
+print(said)
+print(digest.hexdigest())
+"""
+
+
+def _step_in_a_process(malloc: str | None) -> list[str]:
+    env = {k: v for k, v in os.environ.items() if k != "MINCD_MALLOC"}
+    if malloc is not None:
+        env["MINCD_MALLOC"] = malloc
+    out = subprocess.run(
+        [sys.executable, "-c", _STEP], env=env, capture_output=True, text=True, check=True
+    )
+    return out.stdout.split("\n")[:2]
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")
+def test_kept_memory_changes_no_number_of_a_training_computation():
+    """The pose head and the EPnP+LM layer, forward and backward three times: the same bits with
+    glibc's defaults and with freed memory kept, and each process says which it ran."""
+    tuned, default = _step_in_a_process(None), _step_in_a_process("default")
+    assert tuned[0] == "mmap threshold 32 MiB, trim threshold 256 MiB"
+    assert default[0] == "malloc defaults ($MINCD_MALLOC=default)"
+    assert tuned[1] == default[1] and len(tuned[1]) == len(hashlib.sha256().hexdigest())
+
+
+def test_the_allocator_is_set_once(monkeypatch):
+    from mincd_bench import processes
+
+    monkeypatch.setattr(processes, "_ALLOCATOR", None)
+    monkeypatch.setenv(processes.ALLOCATOR_VARIABLE, "default")
+    assert processes.keep_freed_memory() == "malloc defaults ($MINCD_MALLOC=default)"
+    monkeypatch.delenv(processes.ALLOCATOR_VARIABLE)
+    assert processes.keep_freed_memory() == "malloc defaults ($MINCD_MALLOC=default)"  # kept
