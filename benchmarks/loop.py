@@ -5,9 +5,10 @@ train pairs, (a) the plain step (forward + losses + backward + the profile's gra
 Adam) on batches collated beforehand: one epoch of the loop (every train pair once, or
 ``train.max_steps_per_epoch`` of them, or ``--steps``), timed one by one; (b) the Lightning loop
 exactly as `run` builds it (``build_trainer``: the profile's loader workers, validation every
-epoch with RANSAC, checkpointing, logging) for the profile's ``train.epochs`` (or ``--epochs``),
-with Lightning's SimpleProfiler splitting its wall time. The ratio of the mean plain step to the
-loop's wall time per step is the share of the model's rate the loop keeps (target >= 0.85). Both
+epoch with RANSAC, checkpointing, logging) for :data:`LOOP_EPOCHS` of the profile's epochs (or
+``--epochs``; under stage 2 an epoch is one validation interval, ``stage2.val_every`` steps), with
+Lightning's SimpleProfiler splitting its wall time. The ratio of the mean plain step to the
+loop's wall time per step is the share of the model's rate the loop keeps (target >= 0.90). Both
 are means: a rate is steps over time, and the steps' times are skewed (the median plain step,
 reported beside, is 3-6 % below the mean on cpu).
 
@@ -28,6 +29,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "results" / "bench"
+LOOP_EPOCHS = 2  # the loop's steady state: every epoch ends in a validation and a checkpoint
 ACTIONS = (
     "run_training_batch",
     "[_TrainingEpochLoop].train_dataloader_next",
@@ -47,9 +49,14 @@ def measure(args) -> dict:
     from mincd_bench.models.trunk import init_path, load_trunk_into
     from mincd_bench.optim import adam
 
-    cfg = load_config(
-        args.profile, list(args.set) + ([f"train.epochs={args.epochs}"] if args.epochs else [])
-    )
+    profile = load_config(args.profile, list(args.set))
+    epochs = args.epochs or min(LOOP_EPOCHS, int(profile.train.epochs))
+    s = profile.get("stage2") or {}
+    if s.get("enabled") and s.get("steps") is not None:  # stage 2 sets train.epochs from its steps
+        length = f"stage2.steps={epochs * int(s['val_every'])}"
+    else:
+        length = f"train.epochs={epochs}"
+    cfg = load_config(args.profile, list(args.set) + [length])
     args.epochs = int(cfg.train.epochs)
     dm = I2PDataModule(
         cfg, args.data, train_scenes=[args.train], seed=0, splits=("train",)
@@ -166,7 +173,10 @@ def main() -> None:
     ap.add_argument("--train", default="office")
     ap.add_argument("--profile", default="cpu")
     ap.add_argument(
-        "--epochs", type=int, default=0, help="loop epochs (default: the profile's train.epochs)"
+        "--epochs",
+        type=int,
+        default=0,
+        help=f"loop epochs (default: {LOOP_EPOCHS}, or the profile's train.epochs if fewer)",
     )
     ap.add_argument(
         "--steps", type=int, default=0, help="timed plain steps (default: one epoch of the loop)"
