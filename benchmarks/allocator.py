@@ -3,7 +3,7 @@ results/bench/allocator.json and allocator.md.
 
 A setting of the allocator holds for a whole process (glibc's adaptive mmap threshold cannot be
 restored once set), so the two configurations run in separate child processes that alternate,
-``--rounds`` times each, on the same work: the MATR training step of the cpu profile (forward,
+``--rounds`` times each, on the same work: the MATR training step of the profile (forward,
 losses, backward, Adam; the methods benchmark's build: the committed trunk, own losses on) on the
 same train batches of office, and before it the +Diff. PnP layer (EPnP + LM, forward and backward,
 B = 16, N = 1000, one torch thread: the PnP benchmark's speed case). Per timed step: wall and CPU
@@ -12,7 +12,8 @@ configurations is a pair (the same batch); the ratio kept / defaults is the rati
 with a 95 % bootstrap interval over the pairs (:mod:`mincd_bench.bench.reporting.paired`). No
 number changes with the allocator (tests/test_processes.py); only the time does.
 
-Usage: python benchmarks/allocator.py [--rounds 3] [--steps 8] [--threads 2]
+Usage: python benchmarks/allocator.py [--rounds 3] [--steps 8] [--threads 2] [--profile cpu]
+       [--data synthetic] [--train office]
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ CONFIGS = ("default", "kept")  # $MINCD_MALLOC=default | the suite's setting
 WORK = ("EPnP+LM layer", "MATR step")
 
 
-def child(steps: int, threads: int) -> dict:
+def child(steps: int, threads: int, profile: str, data: str, train: str) -> dict:
     """In this process (its allocator already set by its environment): ``steps`` timed rounds of
     each piece of :data:`WORK` after one warm-up each."""
     import resource
@@ -53,8 +54,8 @@ def child(steps: int, threads: int) -> dict:
     from mincd_bench.geometry.epnp import solve_pnp
     from mincd_bench.optim import adam
 
-    cfg = load_config("cpu", FULL_LOSS)
-    dm = I2PDataModule(cfg, "synthetic", train_scenes=["office"], seed=0, splits=("train",))
+    cfg = load_config(profile, FULL_LOSS)
+    dm = I2PDataModule(cfg, data, train_scenes=[train], seed=0, splits=("train",))
     dm.prepare_data()
     dm.setup("fit")
     model = build_method("matr", cfg, dm, Path(tempfile.mkdtemp(prefix="allocator-")))
@@ -109,7 +110,8 @@ def run_child(config: str, args) -> dict:
     if config == "default":
         env["MINCD_MALLOC"] = "default"
     cmd = [sys.executable, __file__, "--child", "--steps", str(args.steps)]
-    cmd += ["--threads", str(args.threads)]
+    cmd += ["--threads", str(args.threads), "--profile", args.profile, "--data", args.data]
+    cmd += ["--train", args.train]
     out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -139,13 +141,16 @@ def summarise(runs: dict[str, list[dict]]) -> dict:
 
 def markdown(result: dict, meta: dict) -> str:
     def ratio(r):
+        if r["low"] is None:
+            return f"x{r['ratio']:.2f} (too few pairs for an interval)"
         return f"x{r['ratio']:.2f} [{r['low']:.2f}, {r['high']:.2f}]"
 
     lines = [
         "# Freed memory kept vs glibc's malloc defaults",
         "",
         f"`python benchmarks/allocator.py --rounds {meta['rounds']} --steps {meta['steps']} "
-        f"--threads {meta['threads']}`: {meta['machine']}, {meta['cpus']} CPUs, torch "
+        f"--threads {meta['threads']}`: profile `{meta['profile']}`, data {meta['data']} (train "
+        f"{meta['train']}); {meta['machine']}, {meta['cpus']} CPUs, torch "
         f"{meta['torch']}, {meta['date']}; load average {meta['load_start']:.2f} at the start, "
         f"{meta['load_end']:.2f} at the end. The two configurations in alternating child "
         f"processes, {meta['rounds']} rounds, {meta['steps']} timed steps each after one warm-up; "
@@ -191,11 +196,14 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--steps", type=int, default=8)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--profile", default="cpu")
+    ap.add_argument("--data", default="synthetic")
+    ap.add_argument("--train", default="office")
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
-        print(json.dumps(child(args.steps, args.threads)))
+        print(json.dumps(child(args.steps, args.threads, args.profile, args.data, args.train)))
         return
     import torch
 
@@ -213,6 +221,9 @@ def main() -> None:
         "rounds": args.rounds,
         "steps": args.steps,
         "threads": args.threads,
+        "profile": args.profile,
+        "data": args.data,
+        "train": args.train,
         "load_start": load_start,
         "load_end": os.getloadavg()[0],
     }

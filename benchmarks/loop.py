@@ -38,25 +38,32 @@ ACTIONS = (
 )  # + ModelCheckpoint's save (its key names its arguments)
 
 
+def loop_config(profile: str, overrides: list[str], epochs: int = 0):
+    """The profile's config for ``epochs`` loop epochs (0: :data:`LOOP_EPOCHS`, or the profile's
+    train.epochs if fewer); under stage 2, whose steps set train.epochs, as ``stage2.steps``."""
+    from mincd_bench.config import load_config
+
+    base = load_config(profile, overrides)
+    epochs = epochs or min(LOOP_EPOCHS, int(base.train.epochs))
+    s = base.get("stage2") or {}
+    if s.get("enabled") and s.get("steps") is not None:
+        length = f"stage2.steps={epochs * int(s['val_every'])}"
+    else:
+        length = f"train.epochs={epochs}"
+    return load_config(profile, overrides + [length])
+
+
 def measure(args) -> dict:
     import torch
     from lightning.pytorch.profilers import SimpleProfiler
 
     from mincd_bench.bench.running.harness import build_trainer
-    from mincd_bench.config import load_config
     from mincd_bench.data.datamodule import I2PDataModule
     from mincd_bench.methods.base import MatrMethod
     from mincd_bench.models.trunk import init_path, load_trunk_into
     from mincd_bench.optim import adam
 
-    profile = load_config(args.profile, list(args.set))
-    epochs = args.epochs or min(LOOP_EPOCHS, int(profile.train.epochs))
-    s = profile.get("stage2") or {}
-    if s.get("enabled") and s.get("steps") is not None:  # stage 2 sets train.epochs from its steps
-        length = f"stage2.steps={epochs * int(s['val_every'])}"
-    else:
-        length = f"train.epochs={epochs}"
-    cfg = load_config(args.profile, list(args.set) + [length])
+    cfg = loop_config(args.profile, list(args.set), args.epochs)
     args.epochs = int(cfg.train.epochs)
     dm = I2PDataModule(
         cfg, args.data, train_scenes=[args.train], seed=0, splits=("train",)

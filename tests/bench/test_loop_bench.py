@@ -9,6 +9,7 @@ import subprocess
 import sys
 
 from mincd_bench.config import ROOT
+from tests.scripts import load_script
 
 
 def test_loop_benchmark_times_one_epoch_plain_and_the_profile_epochs_in_the_loop(
@@ -45,3 +46,12 @@ def test_loop_benchmark_times_one_epoch_plain_and_the_profile_epochs_in_the_loop
     md = (tmp_path / "loop.md").read_text()
     assert f"| {r['loop_steps']} | {100 * r['ratio']:.0f} % |" in md
     assert f"({r['plain_steps_timed']} steps, each timed" in md
+
+
+def test_the_loop_runs_two_validation_intervals_of_stage2_by_default():
+    loop = load_script("benchmarks/loop.py", "loop_bench")
+    cfg = loop.loop_config("cpu", [])  # stage 2: 1200 steps, validation every 200
+    assert (cfg.stage2.steps, cfg.train.epochs, cfg.train.max_steps_per_epoch) == (400, 2, 200)
+    assert loop.loop_config("cpu", [], 3).train.epochs == 3
+    assert loop.loop_config("smoke", []).train.epochs == 1  # fewer epochs than two: the profile's
+    assert loop.loop_config("smoke", ["train.epochs=5"]).train.epochs == 2
