@@ -64,6 +64,7 @@ from mincd_bench.optim import adam  # noqa: E402
 
 OUT = ROOT / "results" / "bench"
 KP_SHARE = 0.28  # paper Table 5: ~8.4K learned 3D keypoints at s_th = e^-0.4 of 30K points
+TRAIN_SCENE = "office"  # the batches: train pairs of office (only its train split is rendered)
 
 # (module, attribute, label) per method: the functions whose own time makes up its split
 SECTIONS = {
@@ -252,12 +253,20 @@ def _setup(
 
     from mincd_bench.config import load_config
     from mincd_bench.data.datamodule import I2PDataModule
+    from mincd_bench.data.inputs import inputs_of
     from mincd_bench.models.trunk import init_path
 
     base = load_config(profile, FULL_LOSS)
-    dm = I2PDataModule(base, data, seed=0)
-    dm.prepare_data()
-    dm.setup("fit")
+
+    def datamodule(cfg):
+        dm = I2PDataModule(
+            cfg, data, train_scenes=[TRAIN_SCENE], seed=0, splits=("train",)
+        )  # renders (the stand-in) and reads only what it trains on
+        dm.prepare_data()
+        dm.setup("fit")
+        return dm
+
+    dm = datamodule(base)
     seeded = corr == "gt" or (corr == "auto" and init_path(base) is None)
     hook = gt_seeded if seeded else None
     models, info = {}, {}
@@ -270,32 +279,41 @@ def _setup(
             "overrides": overrides,
             "params": sum(p.numel() for p in models[name].parameters()),
         }
-    dm.set_sample_transform(models[entries[0][0]].sample_transform())
-    torch.manual_seed(0)
-    it = iter(dm.train_dataloader())
-    batches = [move_data_to_device(next(it), dev) for _ in range(n_batches)]
+    # the same pairs, points and augmentation for every method (the loader's order and each
+    # sample's randomness depend on the seed only), collated once per kind of inputs: MATR's
+    # grey image, or the paper's RGB and normals (+MinCD-Net, MATR+SN)
+    kinds = {name: inputs_of(models[name].cfg) for name in models}
+    collated = {}
+    for kind in dict.fromkeys(kinds.values()):
+        first = next(name for name in models if kinds[name] == kind)
+        kind_dm = dm if kind == inputs_of(dm.cfg) else datamodule(models[first].cfg)
+        kind_dm.set_sample_transform(models[first].sample_transform())
+        torch.manual_seed(0)
+        it = iter(kind_dm.train_dataloader())
+        collated[kind] = [move_data_to_device(next(it), dev) for _ in range(n_batches)]
+    batches = {name: collated[kinds[name]] for name in models}
     for name, method, _ in entries:
         if method != "mincd":
             continue
         m = models[name]
         info[name]["score_threshold"], info[name]["max_keypoints_3d"] = calibrate_keypoints(
-            m, batches[0], hook, kp_share
+            m, batches[name][0], hook, kp_share
         )
         det, t = m.detector(), time.perf_counter()
-        for b in (
-            batches
-        ):  # every train image was seen in the warm-up epochs: the detector's cache has it
+        # every train image was seen in the warm-up epochs: the detector's cache has it
+        for b in batches[name]:
             for img in b.image_u8:
                 det(img.cpu().numpy())
         info[name]["detector_ms_uncached"] = (
-            1000 * (time.perf_counter() - t) / sum(b.size for b in batches)
+            1000 * (time.perf_counter() - t) / sum(b.size for b in batches[name])
         )
     meta = {
         "gt_seeded": seeded,
         "train_init": str(base.train.init),
-        "points_in_batch": int(batches[0].points[0].shape[0]),
+        "points_in_batch": int(next(iter(collated.values()))[0].points[0].shape[0]),
         "image_size": list(base.data.image_size),
-        "gt_pairs": [int(b.corr_indices[0].numel()) for b in batches],
+        "gt_pairs": [int(b.corr_indices[0].numel()) for b in next(iter(collated.values()))],
+        "inputs": kinds,
         "threads": torch.get_num_threads(),
     }
     return models, batches, hook, info, meta
@@ -318,11 +336,12 @@ def timing(
     names = [e[0] for e in entries]
     runs = {name: [] for name in names}
     peaks = {name: 0 for name in names}
-    for k, batch in enumerate(batches):
+    for k in range(len(next(iter(batches.values())))):
         order = (
             names[k % len(names) :] + names[: k % len(names)]
         )  # rotate: no method always runs first
         for name in order:
+            batch = batches[name][k]
             if cuda:
                 torch.cuda.reset_peak_memory_stats()
             sections.reset()
@@ -352,7 +371,7 @@ def memory(profile: str, data: str, entry, steps: int, corr: str, kp_share: floa
     model = models[entry[0]]
     before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     opt = adam(model.parameters(), lr=1e-4)
-    for batch in batches:
+    for batch in batches[entry[0]]:
         train_step(model, opt, batch, outputs_hook=hook)
     return {
         "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
@@ -479,7 +498,8 @@ def markdown(body: dict) -> str:
         "# Table 8 for every method (training step)",
         "",
         f"Machine: {meta['machine']}, {meta['cpus']} CPUs, torch {meta['torch']}, device "
-        f"{meta['device']}, {meta['date']}. Data: {meta['data']}. Load while measuring: "
+        f"{meta['device']}, {meta['date']}. Data: {meta['data']}, the train pairs of "
+        f"{meta.get('train', 'every scene')}. Load while measuring: "
         f"{meta['load']}. Allocator: {meta.get('allocator', 'not recorded')}.",
         "",
         "Each profile: the four methods in one process, trained on the same batches, interleaved "
@@ -766,6 +786,7 @@ def main() -> None:
         "device": args.device,
         "date": time.strftime("%Y-%m-%d %H:%M"),
         "data": args.data,
+        "train": TRAIN_SCENE,
         "load": f"{load} (start); {machine_load()} (end)",
         "allocator": keep_freed_memory(),
         "memory": (

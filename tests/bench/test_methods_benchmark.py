@@ -240,4 +240,6 @@ def test_the_benchmark_on_the_smoke_profile_writes_methods_json(tiny_prepared, t
         rows["mincd"]["keypoints_3d"] == rows["mincd"]["max_keypoints_3d"]
     )  # K_P held at the paper's share
     assert body["profiles"]["smoke"]["meta"]["gt_seeded"] is True
+    inputs = body["profiles"]["smoke"]["meta"]["inputs"]  # each method on its own inputs
+    assert (inputs["matr"], inputs["diffpnp"], inputs["mincd"]) == ("matr", "matr", "paper")
     assert "## Profile `smoke`" in (tmp_path / "methods.md").read_text()
