@@ -64,7 +64,9 @@ def loader_for(profile: str, data: str, train: str, workers: int, transform=None
     from mincd_bench.data.datamodule import I2PDataModule
 
     cfg = load_config(profile, [f"data.num_workers={workers}"])
-    dm = I2PDataModule(cfg, data, train_scenes=[train], seed=0)
+    dm = I2PDataModule(
+        cfg, data, train_scenes=[train], seed=0, splits=("train",)
+    )  # renders (the stand-in) and reads only what it trains on
     dm.prepare_data()
     dm.setup("fit")
     if transform is not None:

@@ -23,6 +23,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "results" / "bench"
+TRAIN_SCENE = "office"  # the batches: train pairs of office (only its train split is rendered)
 
 
 def measure(profile: str, data: str, steps: int) -> dict:
@@ -35,7 +36,9 @@ def measure(profile: str, data: str, steps: int) -> dict:
 
     torch.manual_seed(0)
     cfg = load_config(profile, ["data.num_workers=0"])
-    dm = I2PDataModule(cfg, data, train_scenes=None, seed=0)
+    dm = I2PDataModule(
+        cfg, data, train_scenes=[TRAIN_SCENE], seed=0, splits=("train",)
+    )  # renders (the stand-in) and reads only what it trains on
     dm.prepare_data()
     dm.setup("fit")
     method = MatrMethod(cfg)
@@ -99,7 +102,8 @@ def markdown(results: list[dict], meta: dict) -> str:
         "# MATR benchmark",
         "",
         f"Machine: {meta['machine']}, {meta['cpus']} CPUs, torch {meta['torch']}, {meta['date']}. "
-        f"Data: {meta['data']}. One process per profile; peak RSS of that process.",
+        f"Data: {meta['data']}, the train pairs of {TRAIN_SCENE}. One process per profile; peak "
+        "RSS of that process.",
         "",
         "| profile | image | points | params (M) | step fwd+bwd (s) | forward (s) | peak RSS (GiB) "
         "| loading (pairs/s) | training (steps/s) | loader-bound |",
