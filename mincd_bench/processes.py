@@ -174,7 +174,7 @@ def thread_report() -> dict:
     report = {
         "torch_threads": torch.get_num_threads(),
         "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY", "(unset)"),
-        "allocator": keep_freed_memory(),
+        "allocator": _ALLOCATOR or "malloc defaults (not set in this process)",
     }
     if _CHOSEN is not None:
         report["thread_choice"] = asdict(_CHOSEN)

@@ -432,7 +432,7 @@ COMMITTED_STAGE2 = {  # train scene -> the committed stage-2 weights (method-see
         f"{m}-seed{s}" for m in ("bpnp", "diffpnp", "matr", "matr_sn", "mincd") for s in (0, 1)
     ],
     "chess": [f"{m}-seed0" for m in ("bpnp", "diffpnp", "matr", "matr_sn", "mincd")],
-    "kitchen": ["bpnp-seed0", "diffpnp-seed0", "matr-seed0", "mincd-seed0"],
+    "kitchen": [f"{m}-seed0" for m in ("bpnp", "diffpnp", "matr", "matr_sn", "mincd")],
 }
 
 
