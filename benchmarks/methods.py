@@ -4,17 +4,18 @@ results/bench/methods.{json,md}.
 Per profile (default cpu and paper), in ONE process: the four methods are built as a training builds
 them (``train.init``: the committed cpu trunk in the cpu profile, scratch in the paper profile) with
 their own losses on from the first step (``FULL_LOSS``: the post-warm-up state), and trained on the
-SAME collated batches, interleaved (step k runs every method on batch k; the order rotates per
-step). Timed per step: forward, losses, backward + Adam, and the variant's own sections (EPnP, LM,
-RANSAC, Sinkhorn, keypoint detection, ...: the functions :data:`SECTIONS` names, wrapped by timers;
-the time of a function is its own, without the sections it calls). Reported: the step's median and
-spread (min, max, IQR), the ratio to MATR's median (``ratio = step_ms / matr step_ms``) with a 95 %
-bootstrap interval over the paired steps (step k of a method and step k of MATR ran on the same
-batch back to back: the pairs are resampled, :mod:`mincd_bench.bench.reporting.paired`), the verdict
-against the paper's ratio (met / met within noise / missed within noise / not met), the extra
-parameters, the peak memory, and the split of each variant's extra time (variant - MATR). The cpu
-profile times 30 steps a method by default: with 6, the interval of a ratio was wider than the gaps
-between the methods.
+SAME batches of office's train pairs (the same points, collated once per kind of inputs: MATR's grey
+image, or the paper's RGB and normals), interleaved (step k runs every method on batch k; the order
+rotates per step). Timed per step: forward, losses, backward + Adam, and the variant's own sections
+(EPnP, LM, RANSAC, Sinkhorn, keypoint detection, ...: the functions :data:`SECTIONS` names, wrapped
+by timers; the time of a function is its own, without the sections it calls). Reported: the step's
+median and spread (min, max, IQR), the ratio to MATR's median (``ratio = step_ms / matr step_ms``)
+with a 95 % bootstrap interval over the paired steps (step k of a method and step k of MATR ran on
+the same batch back to back: the pairs are resampled, :mod:`mincd_bench.bench.reporting.paired`),
+the verdict against the paper's ratio (met / met within noise / missed within noise / not met), the
+extra parameters, the peak memory, and the split of each variant's extra time (variant - MATR). The
+cpu profile times 30 steps a method by default: with 6, the interval of a ratio was wider than the
+gaps between the methods.
 
 Post-warm-up state, made explicit:
 
