@@ -48,7 +48,7 @@ def child(steps: int, threads: int, profile: str, data: str, train: str) -> dict
     sys.path.insert(0, str(ROOT / "benchmarks"))
     from pnp import K, problems
 
-    from mincd_bench.bench.running.step_timing import FULL_LOSS, build_method
+    from mincd_bench.bench.running.step_timing import FULL_LOSS, build_method, train_step
     from mincd_bench.config import load_config
     from mincd_bench.data.datamodule import I2PDataModule
     from mincd_bench.geometry.epnp import solve_pnp
@@ -65,10 +65,7 @@ def child(steps: int, threads: int, profile: str, data: str, train: str) -> dict
     opt = adam(model.parameters(), lr=1e-5)
 
     def matr_step(k: int) -> None:
-        batch = batches[k % len(batches)]
-        model.compute_losses(model(batch), batch)["loss"].backward()
-        opt.step()
-        opt.zero_grad()
+        train_step(model, opt, batches[k % len(batches)])
 
     p, u, _ = problems(16, 1000, noise=1.0, seed=40)
     w = torch.rand(16, 1000, generator=torch.Generator().manual_seed(41), dtype=torch.float64)
@@ -83,11 +80,8 @@ def child(steps: int, threads: int, profile: str, data: str, train: str) -> dict
         work(0)  # warm-up
         rows = []
         for k in range(1, steps + 1):
-            before, wall, cpu = (
-                resource.getrusage(resource.RUSAGE_SELF),
-                time.perf_counter(),
-                (time.process_time()),
-            )
+            before = resource.getrusage(resource.RUSAGE_SELF)
+            wall, cpu = time.perf_counter(), time.process_time()
             work(k)
             wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
             after = resource.getrusage(resource.RUSAGE_SELF)

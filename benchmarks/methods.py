@@ -293,6 +293,7 @@ def _setup(
         it = iter(kind_dm.train_dataloader())
         collated[kind] = [move_data_to_device(next(it), dev) for _ in range(n_batches)]
     batches = {name: collated[kinds[name]] for name in models}
+    any_batches = next(iter(collated.values()))  # the same pairs and points in every kind
     for name, method, _ in entries:
         if method != "mincd":
             continue
@@ -311,9 +312,9 @@ def _setup(
     meta = {
         "gt_seeded": seeded,
         "train_init": str(base.train.init),
-        "points_in_batch": int(next(iter(collated.values()))[0].points[0].shape[0]),
+        "points_in_batch": int(any_batches[0].points[0].shape[0]),
         "image_size": list(base.data.image_size),
-        "gt_pairs": [int(b.corr_indices[0].numel()) for b in next(iter(collated.values()))],
+        "gt_pairs": [int(b.corr_indices[0].numel()) for b in any_batches],
         "inputs": kinds,
         "threads": torch.get_num_threads(),
     }
@@ -337,7 +338,7 @@ def timing(
     names = [e[0] for e in entries]
     runs = {name: [] for name in names}
     peaks = {name: 0 for name in names}
-    for k in range(len(next(iter(batches.values())))):
+    for k in range(steps + 1):
         order = (
             names[k % len(names) :] + names[: k % len(names)]
         )  # rotate: no method always runs first

@@ -9,6 +9,7 @@ import sys
 
 import pytest
 
+from mincd_bench.bench.reporting.paired import paired_ratio
 from mincd_bench.config import ROOT
 
 
@@ -33,6 +34,6 @@ def test_allocator_benchmark_pairs_the_steps_of_both_settings(tiny_prepared, tmp
         med = sorted(kept)[2:4], sorted(default)[2:4]
         ratio = result[name]["ratio_wall_s"]
         assert ratio["ratio"] == pytest.approx(sum(med[0]) / sum(med[1]))
-        assert ratio["low"] <= ratio["ratio"] <= ratio["high"]
+        assert ratio == paired_ratio(kept, default).to_dict()  # the interval over these pairs
     md = (tmp_path / "allocator.md").read_text()
     assert "| MATR step | 6 | x" in md and "malloc defaults ($MINCD_MALLOC=default)" in md
